@@ -1,0 +1,49 @@
+# Neucomp: two commands.  `make run` sets up on first use and runs the demo;
+# `make test` sets up the same way and runs the whole suite.
+SHELL := /bin/bash
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.neucomp-installed
+SYSSTAMP := $(VENV)/.neucomp-sysdeps
+
+# Debian packages: the stack (pyrender needs libxrender1 even headless), a real
+# Qt window under Xvfb, blender-data for its CC0 HDR panoramas, openexr for exrheader.
+DEB_PACKAGES := libglib2.0-0 libdbus-1-3 libfontconfig1 libxkbcommon0 libgl1 libegl1 \
+	libxrender1 libusb-1.0-0 xvfb xauth libxkbcommon-x11-0 libxcb-cursor0 libxcb-icccm4 \
+	libxcb-image0 libxcb-keysyms1 libxcb-render-util0 libxcb-shape0 libxcb-xkb1 \
+	blender-data openexr
+
+export PYOPENGL_PLATFORM := egl
+export OPENCV_IO_ENABLE_OPENEXR := 1
+
+.PHONY: run test setup sysdeps clean
+
+run: setup
+	$(VENV)/bin/neucomp demo --output out/demo
+
+test: setup
+	QT_QPA_PLATFORM=offscreen $(PY) -m pytest
+
+setup: $(STAMP)
+
+sysdeps: $(SYSSTAMP)
+
+$(SYSSTAMP):
+	@missing=$$(for p in $(DEB_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q 'install ok installed' || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  echo "Installing system libraries: $$missing"; \
+	  if [ "$$(id -u)" = 0 ]; then SUDO=; elif command -v sudo >/dev/null && sudo -n true 2>/dev/null; then SUDO=sudo; \
+	  else echo "Missing Debian packages. Run:  sudo apt-get install -y $$missing" >&2; exit 1; fi; \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
+	fi
+	@mkdir -p $(VENV) && touch $@
+
+$(STAMP): pyproject.toml $(SYSSTAMP)
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	touch $@
+
+clean:
+	rm -rf $(VENV) out
