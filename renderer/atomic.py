@@ -1,0 +1,62 @@
+"""Atomic file writes: a user's file or a dataset scene is written to a
+temporary name in the same folder, flushed to disk and renamed over the final
+name, so an interrupted or failed write never leaves a partial file there and
+never damages the previous version."""
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+from typing import Iterator
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; on success rename it to ``path``.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        Final file name.  Its folder must exist.
+    suffix : str, optional
+        Suffix of the temporary name (defaults to the final suffix, so writers
+        that pick a codec by extension, like OpenCV's, still work).
+
+    The caller writes the whole file to the yielded path.  If the block raises,
+    the temporary file is removed and ``path`` is untouched.
+    """
+    final = Path(path)
+    folder = final.parent if str(final.parent) else Path(".")
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{final.name}.", suffix=final.suffix if suffix is None else suffix, dir=folder)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, final)
+        with contextlib.suppress(OSError):
+            dir_fd = os.open(folder, os.O_RDONLY)
+            try:
+                os.fsync(dir_fd)
+            finally:
+                os.close(dir_fd)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        raise
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (temporary name, fsync, rename)."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Write UTF-8 ``text`` to ``path`` atomically."""
+    atomic_write_bytes(path, text.encode("utf-8"))
