@@ -1,0 +1,86 @@
+"""``neucomp run``, ``neucomp demo`` and ``neucomp nodes``: batch replay from the
+command line.  Imports no Qt and no torch."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from nodes.batch import apply_assignments, expand_inputs, replay
+from nodes.graph_file import load_graph
+from nodes.registry import all_schemas
+from resources import RESOURCES_DIR
+
+DEFAULT_GRAPH = RESOURCES_DIR / "graphs" / "default.json"
+DEMO_PHOTO = RESOURCES_DIR / "demo" / "photo.png"
+
+
+def _progress(quiet: bool):
+    if quiet:
+        return None
+    from tqdm import tqdm
+    return lambda photos: tqdm(photos, desc="photos", unit="photo", file=sys.stderr, dynamic_ncols=True)
+
+
+def _report(result, output_dir: Path) -> int:
+    for photo, files in result.written.items():
+        print(f"{photo} → {', '.join(files)}")
+    n_ok, n_bad = len(result.written), len(result.failures)
+    print(f"{n_ok} photo(s) written to {output_dir}, {n_bad} failed", file=sys.stderr)
+    for photo, message in result.failures:
+        print(f"  FAILED {photo}: {message}", file=sys.stderr)
+    return 0 if n_bad == 0 else 1
+
+
+def cmd_run(args) -> int:
+    graph = load_graph(args.graph)
+    apply_assignments(graph, args.set)
+    photos, problems = expand_inputs(args.input)
+    output_dir = Path(args.output)
+    if output_dir.exists() and not output_dir.is_dir():
+        from renderer.errors import InputError
+        raise InputError(f"--output {output_dir}: exists and is not a folder")
+    result = replay(graph, photos, output_dir, layers=args.layers, fmt=args.format,
+                    input_node=args.input_node, progress=_progress(args.quiet))
+    result.failures[:0] = problems
+    return _report(result, output_dir)
+
+
+def cmd_demo(args) -> int:
+    """The main job of ``make run`` until the desktop app exists: the default
+    graph on the demo photo, composite and layer stack written to --output."""
+    graph = load_graph(DEFAULT_GRAPH)
+    waiting = [what for node, what in (("render", "the PRT renderer (issue #3)"),
+                                       ("shadow", "the shadow and reflection networks (issue #5)"))
+               if node not in graph.nodes]
+    output_dir = Path(args.output)
+    result = replay(graph, [DEMO_PHOTO], output_dir, layers=True, progress=None)
+    code = _report(result, output_dir)
+    if waiting:
+        print("note: the default graph does not composite an object yet; it is waiting for "
+              + " and ".join(waiting) + ". What exists ran.", file=sys.stderr)
+    return code
+
+
+def cmd_nodes(args) -> int:
+    schemas = all_schemas()
+    if args.json:
+        print(json.dumps([{
+            "type": s.type_id, "title": s.title, "category": s.category, "version": s.version,
+            "description": s.description,
+            "inputs": [{"name": p.name, "type": p.type.value, "optional": p.optional, "description": p.description}
+                       for p in s.inputs],
+            "outputs": [{"name": p.name, "type": p.type.value, "description": p.description} for p in s.outputs],
+            "params": [p.to_dict() for p in s.params], "bypass": dict(s.bypass)} for s in schemas], indent=2))
+        return 0
+    for s in schemas:
+        print(f"{s.type_id} (v{s.version}, {s.category}): {s.description}")
+        for p in s.inputs:
+            print(f"   in  {p.name}: {p.type.value}{' (optional)' if p.optional else ''} — {p.description}")
+        for p in s.outputs:
+            print(f"   out {p.name}: {p.type.value} — {p.description}")
+        for p in s.params:
+            rng = f" [{p.minimum}, {p.maximum}]" if p.minimum is not None or p.maximum is not None else ""
+            ch = f" {{{', '.join(p.choices)}}}" if p.choices else ""
+            print(f"   param {p.name} ({p.kind}{rng}{ch}) = {p.default!r} — {p.description}")
+    return 0

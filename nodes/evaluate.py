@@ -1,0 +1,275 @@
+"""Pull evaluation of a graph with a content-keyed cache.
+
+Every node output is cached under a key built from the node's type, version,
+parameters, bypass state and the keys of its inputs, plus a content
+fingerprint of the files it reads (ComfyUI's signature idea).  Changing a
+parameter changes the key of that node and of everything downstream, so only
+those re-run; an overridden port's key is the override's own.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from typing import Any, Iterable
+
+import numpy as np
+
+from renderer.errors import NeucompError
+
+from .errors import NodeError, PortValueError
+from .events import GraphEvent
+from .fingerprint import canonical_json, digest, file_fingerprint
+from .graph import Graph, Override
+from .graph_file import graph_to_dict
+from .overrides import load_override
+from .paths import resolve_path
+from .schema import ExecContext
+from .types import check_value
+
+
+@dataclass
+class NodeRun:
+    """How one node fared in one evaluation."""
+
+    time_ms: float = 0.0
+    cached: bool = False
+    error: str | None = None
+    notes: list[str] = field(default_factory=list)
+
+
+@dataclass
+class EvalReport:
+    """Per-node timings and cache hits of one :meth:`Evaluator.evaluate` call."""
+
+    runs: dict[str, NodeRun] = field(default_factory=dict)
+    total_ms: float = 0.0
+
+    def executed(self) -> list[str]:
+        """Nodes that really ran (not served from the cache), in run order."""
+        return [n for n, r in self.runs.items() if not r.cached and r.error is None]
+
+    def summary(self) -> str:
+        parts = [f"{n} {'cache' if r.cached else f'{r.time_ms:.1f} ms'}" for n, r in self.runs.items()]
+        return f"{self.total_ms:.1f} ms total: " + ", ".join(parts)
+
+
+def _nbytes(outputs: dict[str, Any]) -> int:
+    total = 0
+    for v in outputs.values():
+        if isinstance(v, np.ndarray):
+            total += v.nbytes
+        elif isinstance(v, dict):
+            total += sum(a.nbytes for a in v.values() if isinstance(a, np.ndarray))
+    return total
+
+
+class OutputCache:
+    """LRU cache of node outputs, bounded in bytes."""
+
+    def __init__(self, max_bytes: int = 2 << 30) -> None:
+        self.max_bytes = max_bytes
+        self._entries: OrderedDict[str, tuple[dict[str, Any], int]] = OrderedDict()
+        self._bytes = 0
+
+    def get(self, key: str) -> dict[str, Any] | None:
+        entry = self._entries.get(key)
+        if entry is None:
+            return None
+        self._entries.move_to_end(key)
+        return entry[0]
+
+    def put(self, key: str, outputs: dict[str, Any]) -> None:
+        size = _nbytes(outputs)
+        if key in self._entries:
+            self._bytes -= self._entries.pop(key)[1]
+        self._entries[key] = (outputs, size)
+        self._bytes += size
+        while self._bytes > self.max_bytes and len(self._entries) > 1:
+            _, (_, s) = self._entries.popitem(last=False)
+            self._bytes -= s
+
+    def clear(self) -> None:
+        self._entries.clear()
+        self._bytes = 0
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+
+class Evaluator:
+    """Evaluates a :class:`Graph` on demand, caching every node's outputs.
+
+    One evaluator belongs to one graph; it is safe to call from one worker
+    thread at a time (a lock serialises calls).
+    """
+
+    def __init__(self, graph: Graph, cache: OutputCache | None = None) -> None:
+        self.graph = graph
+        self.cache = cache or OutputCache()
+        self.last_report = EvalReport()
+        self.last_values: dict[str, dict[str, Any]] = {}
+        self._lock = threading.RLock()
+
+    # ----- keys ------------------------------------------------------------------
+    def node_key(self, node_id: str, _memo: dict[str, str] | None = None) -> str:
+        """The cache key of a node's outputs."""
+        memo = {} if _memo is None else _memo
+        if node_id in memo:
+            return memo[node_id]
+        node = self.graph.node(node_id)
+        schema = node.schema
+        inputs = {port: self.port_key(src, sport, memo) for port, (src, sport) in self.graph.inputs_of(node_id).items()}
+        files = {name: file_fingerprint(resolve_path(node.params[name], self.graph.base_dir))
+                 for name in schema.file_params if node.params.get(name)}
+        key = digest(schema.type_id, str(schema.version), canonical_json(node.params), str(node.bypass),
+                     canonical_json(inputs), canonical_json(files))
+        memo[node_id] = key
+        return key
+
+    def port_key(self, node_id: str, port: str, _memo: dict[str, str] | None = None) -> str:
+        """The key of one output port (the override's own key when overridden)."""
+        ov = self.graph.node(node_id).overrides.get(port)
+        if ov is not None:
+            return self._override_key(ov)
+        return self.node_key(node_id, _memo) + ":" + port
+
+    def _override_key(self, ov: Override) -> str:
+        if ov.kind == "file":
+            path = resolve_path(ov.path, self.graph.base_dir)
+            return digest("override-file", path, file_fingerprint(path))
+        return digest("override-constant", canonical_json(ov.value))
+
+    # ----- evaluation ------------------------------------------------------------
+    def evaluate(self, targets: Iterable[tuple[str, str] | str]) -> dict:
+        """Evaluate output ports.
+
+        Parameters
+        ----------
+        targets : iterable of ``(node_id, port)`` or ``node_id``
+            A bare node id evaluates all that node's outputs (for sinks,
+            running them is the point).
+
+        Returns
+        -------
+        dict mapping each target to its value (a port) or its outputs dict (a node).
+
+        Raises
+        ------
+        NodeError
+            From the first node that fails; nodes evaluated before it keep
+            their cache entries, and ``last_report`` records the failure.
+        """
+        with self._lock:
+            report = EvalReport()
+            self.last_report = report
+            memo: dict[str, str] = {}
+            t0 = time.perf_counter()
+            try:
+                out: dict = {}
+                for t in targets:
+                    if isinstance(t, str):
+                        out[t] = self._outputs(t, report, memo)
+                    else:
+                        out[t] = self._port_value(t[0], t[1], report, memo)
+                return out
+            finally:
+                report.total_ms = (time.perf_counter() - t0) * 1000.0
+
+    def value(self, node_id: str, port: str) -> Any:
+        """Evaluate one output port and return its value."""
+        return self.evaluate([(node_id, port)])[(node_id, port)]
+
+    def _port_value(self, node_id: str, port: str, report: EvalReport, memo: dict[str, str]) -> Any:
+        node = self.graph.node(node_id)
+        schema = node.schema
+        out_port = schema.output(port)
+        if out_port is None:
+            raise NodeError(node_id, node.type, f"has no output '{port}'")
+        ov = node.overrides.get(port)
+        if ov is not None:
+            key = self._override_key(ov)
+            cached = self.cache.get(key)
+            if cached is None:
+                try:
+                    cached = {port: load_override(ov, out_port.type, self.graph.base_dir)}
+                except NeucompError as exc:
+                    raise NodeError(node_id, node.type, f"override of output '{port}': {exc}") from exc
+                self.cache.put(key, cached)
+            report.runs.setdefault(node_id, NodeRun(cached=True, notes=[f"output '{port}' overridden"]))
+            return cached[port]
+        outputs = self._outputs(node_id, report, memo)
+        if port not in outputs:
+            why = "is bypassed and its bypass does not pass this output" if node.bypass else "did not produce it"
+            raise NodeError(node_id, node.type, f"output '{port}' is not available: the node {why}")
+        return outputs[port]
+
+    def _outputs(self, node_id: str, report: EvalReport, memo: dict[str, str]) -> dict[str, Any]:
+        node = self.graph.node(node_id)
+        schema = node.schema
+        key = self.node_key(node_id, memo)
+        hit = self.cache.get(key) if schema.cacheable else None
+        if hit is not None:
+            report.runs.setdefault(node_id, NodeRun(cached=True))
+            self.last_values[node_id] = hit
+            return hit
+        inputs: dict[str, Any] = {}
+        links = self.graph.inputs_of(node_id)
+        for port in schema.inputs:
+            if port.name in links:
+                src, sport = links[port.name]
+                inputs[port.name] = self._port_value(src, sport, report, memo)
+            elif port.optional:
+                inputs[port.name] = None
+            else:
+                raise NodeError(node_id, node.type, "is not connected", port=port.name)
+        ctx = ExecContext(node_id=node_id, base_dir=self.graph.base_dir or "",
+                          graph_document=lambda: graph_to_dict(self.graph))
+        t0 = time.perf_counter()
+        try:
+            if node.bypass:
+                outputs = {out: inputs.get(inp) for out, inp in schema.bypass.items() if inputs.get(inp) is not None}
+            else:
+                outputs = schema.execute(ctx, inputs, dict(node.params))
+            self._check_outputs(node_id, outputs)
+        except NodeError as exc:
+            self._fail(node_id, report, exc)
+            raise
+        except PortValueError as exc:
+            err = NodeError(node_id, node.type, str(exc), port=exc.port)
+            self._fail(node_id, report, err)
+            raise err from exc
+        except NeucompError as exc:
+            err = NodeError(node_id, node.type, str(exc))
+            self._fail(node_id, report, err)
+            raise err from exc
+        except MemoryError as exc:
+            err = NodeError(node_id, node.type, "ran out of memory")
+            self._fail(node_id, report, err)
+            raise err from exc
+        except Exception as exc:  # a bug in a node: still one message, the cause kept
+            err = NodeError(node_id, node.type, f"internal error: {type(exc).__name__}: {exc}")
+            self._fail(node_id, report, err)
+            raise err from exc
+        ms = (time.perf_counter() - t0) * 1000.0
+        report.runs[node_id] = NodeRun(time_ms=ms, cached=False, notes=list(ctx.notes))
+        if schema.cacheable:
+            self.cache.put(key, outputs)
+        self.last_values[node_id] = outputs
+        self.graph.events.emit(GraphEvent("output_changed", node_id, {"time_ms": ms}))
+        return outputs
+
+    def _check_outputs(self, node_id: str, outputs: dict[str, Any]) -> None:
+        node = self.graph.node(node_id)
+        for name, value in outputs.items():
+            port = node.schema.output(name)
+            if port is None:
+                raise NodeError(node_id, node.type, f"produced an undeclared output '{name}'")
+            problem = check_value(port.type, value)
+            if problem:
+                raise NodeError(node_id, node.type, f"output '{name}': {problem}")
+
+    def _fail(self, node_id: str, report: EvalReport, err: NodeError) -> None:
+        report.runs[node_id] = NodeRun(error=err.reason)
+        self.graph.events.emit(GraphEvent("node_failed", node_id, {"error": str(err)}))

@@ -1,0 +1,217 @@
+"""Graph files (SPEC section 4): versioned JSON, loaded whole or refused.
+
+```
+{"schema": 1, "app_version": "...",
+ "nodes": {id: {"type": ..., "version": ..., "params": {...},
+                "inputs": {port: [src_id, src_port]},
+                "bypass": false, "overrides": {port: {"kind": "file", "path": ...}}}},
+ "ui": {...}}
+```
+
+Older schema versions are migrated step by step (:data:`SCHEMA_MIGRATIONS`);
+an older node version is migrated by its type's ``migrate`` hook; anything
+newer than this build is refused with a message naming the file and field.
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any, Callable
+
+from renderer.atomic import atomic_write_text
+from renderer.errors import NeucompError
+
+from .errors import GraphError, GraphFileError
+from .graph import Graph, Override
+from .registry import get_schema
+
+SCHEMA_VERSION = 1
+APP_VERSION = "0.1.0"
+
+
+def _migrate_schema_0(data: dict) -> dict:
+    """Schema 0 (pre-release) kept links in a top-level list
+    ``[[src, src_port, dst, dst_port], ...]`` and had no per-node versions."""
+    data = dict(data)
+    nodes = {k: dict(v) if isinstance(v, dict) else v for k, v in data.get("nodes", {}).items()}
+    links = data.pop("links", [])
+    if not isinstance(links, list):
+        raise GraphError("'links' must be a list in a schema 0 graph", field="links")
+    for k, link in enumerate(links):
+        if not (isinstance(link, list) and len(link) == 4 and all(isinstance(x, str) for x in link)):
+            raise GraphError("each link must be [src, src_port, dst, dst_port]", field=f"links[{k}]")
+        src, sport, dst, dport = link
+        if dst not in nodes or not isinstance(nodes[dst], dict):
+            raise GraphError(f"link into unknown node '{dst}'", field=f"links[{k}]")
+        nodes[dst].setdefault("inputs", {})[dport] = [src, sport]
+    for node in nodes.values():
+        if isinstance(node, dict):
+            node.setdefault("version", 1)
+    data["nodes"] = nodes
+    data["schema"] = 1
+    return data
+
+
+#: ``SCHEMA_MIGRATIONS[n]`` turns a schema-n document into schema n+1.
+SCHEMA_MIGRATIONS: dict[int, Callable[[dict], dict]] = {0: _migrate_schema_0}
+
+
+def graph_to_dict(graph: Graph) -> dict[str, Any]:
+    """The JSON document of a graph (current schema)."""
+    nodes: dict[str, Any] = {}
+    for node_id in sorted(graph.nodes):
+        node = graph.nodes[node_id]
+        entry: dict[str, Any] = {
+            "type": node.type, "version": node.version, "params": dict(node.params),
+            "inputs": {port: list(src) for port, src in sorted(graph.inputs_of(node_id).items())},
+        }
+        if node.bypass:
+            entry["bypass"] = True
+        if node.overrides:
+            entry["overrides"] = {p: ov.to_dict() for p, ov in sorted(node.overrides.items())}
+        nodes[node_id] = entry
+    return {"schema": SCHEMA_VERSION, "app_version": APP_VERSION, "nodes": nodes, "ui": graph.ui}
+
+
+def graph_from_dict(data: Any, *, base_dir: str | None = None) -> Graph:
+    """Build a graph from a JSON document, migrating older versions.
+
+    Raises
+    ------
+    GraphError
+        With ``field`` set to the dotted path of the first problem.
+    """
+    if not isinstance(data, dict):
+        raise GraphError("the file is not a graph (expected a JSON object)")
+    if "nodes" not in data or "schema" not in data:
+        raise GraphError("the file is not a graph (no 'schema' and 'nodes')")
+    schema = data["schema"]
+    if isinstance(schema, bool) or not isinstance(schema, int):
+        raise GraphError(f"'schema' must be an integer, got {schema!r}", field="schema")
+    if schema > SCHEMA_VERSION:
+        raise GraphError(f"schema version {schema} is newer than this Neucomp understands ({SCHEMA_VERSION}); "
+                         "update Neucomp", field="schema")
+    if schema < 0:
+        raise GraphError(f"unknown schema version {schema}", field="schema")
+    while schema < SCHEMA_VERSION:
+        data = SCHEMA_MIGRATIONS[schema](data)
+        schema = data["schema"]
+    nodes = data["nodes"]
+    if not isinstance(nodes, dict):
+        raise GraphError("'nodes' must be an object of id → node", field="nodes")
+    ui = data.get("ui", {})
+    if not isinstance(ui, dict):
+        raise GraphError("'ui' must be an object", field="ui")
+
+    graph = Graph(base_dir)
+    pending_links: list[tuple[str, str, str, str]] = []
+    for node_id, entry in nodes.items():
+        where = f"nodes.{node_id}"
+        if not isinstance(entry, dict):
+            raise GraphError("a node must be an object", field=where)
+        type_id = entry.get("type")
+        if not isinstance(type_id, str):
+            raise GraphError("missing or non-string 'type'", field=f"{where}.type")
+        try:
+            node_schema = get_schema(type_id)
+        except GraphError as exc:
+            raise GraphError(str(exc), field=f"{where}.type") from None
+        version = entry.get("version", node_schema.version)
+        if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+            raise GraphError(f"'version' must be a positive integer, got {version!r}", field=f"{where}.version")
+        params = entry.get("params", {})
+        if not isinstance(params, dict):
+            raise GraphError("'params' must be an object", field=f"{where}.params")
+        if version > node_schema.version:
+            raise GraphError(f"node '{node_id}' is {type_id} version {version}, newer than this Neucomp's "
+                             f"version {node_schema.version}", field=f"{where}.version")
+        if version < node_schema.version:
+            if node_schema.migrate is None:
+                raise GraphError(f"node '{node_id}' is {type_id} version {version} and there is no migration "
+                                 f"to version {node_schema.version}", field=f"{where}.version")
+            params = node_schema.migrate(version, dict(params))
+        graph.add_node(node_schema.type_id, node_id, params)
+        bypass = entry.get("bypass", False)
+        if not isinstance(bypass, bool):
+            raise GraphError("'bypass' must be true or false", field=f"{where}.bypass")
+        if bypass:
+            graph.set_bypass(node_id, True)
+        overrides = entry.get("overrides", {})
+        if not isinstance(overrides, dict):
+            raise GraphError("'overrides' must be an object", field=f"{where}.overrides")
+        for port, ov in overrides.items():
+            if not isinstance(ov, dict):
+                raise GraphError("an override must be an object", field=f"{where}.overrides.{port}")
+            graph.set_override(node_id, port, Override(kind=ov.get("kind"), path=ov.get("path"), value=ov.get("value")))
+        inputs = entry.get("inputs", {})
+        if not isinstance(inputs, dict):
+            raise GraphError("'inputs' must be an object of port → [node, port]", field=f"{where}.inputs")
+        for port, src in inputs.items():
+            if not (isinstance(src, list) and len(src) == 2 and all(isinstance(s, str) for s in src)):
+                raise GraphError("a link must be [source node id, source port]", field=f"{where}.inputs.{port}")
+            pending_links.append((src[0], src[1], node_id, port))
+    for src, sport, dst, dport in pending_links:
+        graph.connect(src, sport, dst, dport)
+    graph.ui = ui
+    return graph
+
+
+def loads_graph(text: str, *, source: str = "<string>", base_dir: str | None = None) -> Graph:
+    """Parse a graph from JSON text; errors name ``source`` and the field."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise GraphFileError(f"{source}: not valid JSON ({exc.msg} at line {exc.lineno}, column {exc.colno})") from None
+    try:
+        return graph_from_dict(data, base_dir=base_dir)
+    except GraphError as exc:
+        where = f" (at {exc.field})" if exc.field else ""
+        raise GraphFileError(f"{source}{where}: {exc}", field=exc.field) from None
+    except RecursionError:
+        raise GraphFileError(f"{source}: the document is nested too deeply") from None
+
+
+def load_graph(path: str | os.PathLike) -> Graph:
+    """Load a graph file; relative paths inside it resolve against its folder.
+
+    Raises GraphFileError naming the file (and field) for every problem.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise GraphFileError(f"{p}: no such file")
+    if p.is_dir():
+        raise GraphFileError(f"{p}: is a folder, not a graph file")
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise GraphFileError(f"{p}: cannot be read ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise GraphFileError(f"{p}: not a graph file (not UTF-8 text)") from None
+    if not text.strip():
+        raise GraphFileError(f"{p}: the file is empty")
+    return loads_graph(text, source=str(p), base_dir=str(p.resolve().parent))
+
+
+def dumps_graph(graph: Graph) -> str:
+    """JSON text of a graph, stable (sorted ids, two-space indent)."""
+    return json.dumps(graph_to_dict(graph), indent=2, sort_keys=False) + "\n"
+
+
+def save_graph(graph: Graph, path: str | os.PathLike) -> None:
+    """Save atomically: temporary file, fsync, rename; a failed save never
+    damages the previous file."""
+    p = Path(path)
+    if not p.parent.is_dir():
+        raise GraphFileError(f"{p}: the folder {p.parent} does not exist")
+    try:
+        atomic_write_text(p, dumps_graph(graph))
+    except OSError as exc:
+        raise GraphFileError(f"{p}: cannot be written ({exc.strerror or exc})") from None
+    graph.base_dir = str(p.resolve().parent)
+
+
+__all__ = ["SCHEMA_VERSION", "graph_to_dict", "graph_from_dict", "loads_graph", "load_graph",
+           "dumps_graph", "save_graph", "NeucompError"]

@@ -1,0 +1,92 @@
+"""Compositing nodes: the Eq. 1 blend, constants and layer extraction."""
+from __future__ import annotations
+
+import numpy as np
+
+from renderer.errors import InputError
+
+from ..errors import PortValueError
+from ..registry import register
+from ..schema import NodeSchema, Param, Port
+from ..types import PortType
+
+_ZERO3 = np.zeros((1, 1, 3), np.float32)
+_ZERO1 = np.zeros((1, 1, 1), np.float32)
+
+
+def _blend(ctx, inputs, params):
+    from renderer.compositing import blend
+    b = inputs["background"]
+    layers = {"shadow": inputs.get("shadow"), "alpha": inputs.get("alpha"),
+              "colour": inputs.get("colour"), "reflection": inputs.get("reflection")}
+    for port, layer in layers.items():
+        if layer is not None and layer.shape[:2] not in ((1, 1), b.shape[:2]):
+            raise PortValueError(port, f"is {layer.shape[1]}×{layer.shape[0]} but the background is "
+                                       f"{b.shape[1]}×{b.shape[0]}: resample it first")
+    s = layers["shadow"] if layers["shadow"] is not None else _ZERO1
+    a = layers["alpha"] if layers["alpha"] is not None else _ZERO1
+    c = layers["colour"] if layers["colour"] is not None else _ZERO3
+    r = layers["reflection"] if layers["reflection"] is not None else _ZERO3
+    out = blend(b, s * params["shadow_gain"], a, c, r * params["reflection_gain"])
+    return {"composite": np.ascontiguousarray(np.broadcast_to(out, b.shape), dtype=np.float32)}
+
+
+register(NodeSchema(
+    type_id="blend", title="Blend (Eq. 1)", category="Compositing",
+    description="I = B∘(1−S)∘(1−A) + C∘A + R: the fixed composite of the paper.",
+    execute=_blend,
+    inputs=(Port("background", PortType.IMAGE, "B, the photo"),
+            Port("shadow", PortType.MASK, "S (0 when unconnected)", optional=True),
+            Port("alpha", PortType.MASK, "A (0 when unconnected)", optional=True),
+            Port("colour", PortType.IMAGE, "C (0 when unconnected)", optional=True),
+            Port("reflection", PortType.IMAGE, "R (0 when unconnected)", optional=True)),
+    outputs=(Port("composite", PortType.IMAGE, "I"),),
+    params=(Param("shadow_gain", "float", 1.0, "multiplies S (an artist's density control; 1 = Eq. 1)", 0.0, 4.0),
+            Param("reflection_gain", "float", 1.0, "multiplies R (1 = Eq. 1)", 0.0, 4.0)),
+    bypass={"composite": "background"},
+))
+
+
+def _constant(ctx, inputs, params):
+    v = params["value"]
+    if len(v) not in (1, 3, 9):
+        raise InputError(f"parameter 'value' has {len(v)} numbers; give 1, 3 or 9")
+    w, h = params["width"], params["height"]
+    rgb = np.broadcast_to(np.asarray((v + v + v)[:3] if len(v) == 1 else v[:3], np.float32), (h, w, 3))
+    out = {"image": np.ascontiguousarray(rgb), "mask": np.full((h, w, 1), v[0], np.float32)}
+    if len(v) == 9:
+        out["sh"] = np.asarray(v, np.float64)
+    return out
+
+
+register(NodeSchema(
+    type_id="constant", title="Constant", category="Compositing",
+    description="A constant image and mask of a given size (and SH lighting when 9 values are given).",
+    execute=_constant,
+    outputs=(Port("image", PortType.IMAGE, "RGB from the first 3 values (or 1 value repeated)"),
+             Port("mask", PortType.MASK, "the first value"),
+             Port("sh", PortType.SH, "the 9 values as SH lighting (only with 9 values)")),
+    params=(Param("value", "floats", [0.5], "1, 3 or 9 numbers"),
+            Param("width", "int", 1280, "width in pixels", 1, 16384),
+            Param("height", "int", 720, "height in pixels", 1, 16384)),
+))
+
+
+def _extract_layer(ctx, inputs, params):
+    stack, name = inputs["stack"], params["layer"]
+    if name not in stack:
+        raise PortValueError("stack", f"has no layer '{name}' (layers: {', '.join(sorted(stack)) or 'none'})")
+    a = stack[name]
+    rgb = np.repeat(a[..., :1], 3, axis=2) if a.shape[2] < 3 else a[..., :3]
+    return {"image": np.ascontiguousarray(rgb, np.float32), "mask": np.ascontiguousarray(a[..., :1], np.float32)}
+
+
+register(NodeSchema(
+    type_id="extract_layer", title="Extract Layer", category="Compositing",
+    description="One named layer of a stack, as an image (RGB) and a mask (first channel).",
+    execute=_extract_layer,
+    inputs=(Port("stack", PortType.STACK, "layer stack"),),
+    outputs=(Port("image", PortType.IMAGE, "the layer's RGB (1-channel layers repeated)"),
+             Port("mask", PortType.MASK, "the layer's first channel")),
+    params=(Param("layer", "str", "B", "layer name, e.g. B, S, Rspec_sh0"),),
+))

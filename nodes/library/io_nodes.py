@@ -1,0 +1,141 @@
+"""Nodes that read and write files: photos, layer stacks, images, and the viewer."""
+from __future__ import annotations
+
+import numpy as np
+
+from renderer.errors import InputError
+
+from ..errors import PortValueError
+from ..registry import register
+from ..schema import NodeSchema, Param, Port
+from ..types import PortType
+
+MEGAPIXEL = 1_000_000
+
+
+def _load_image(ctx, inputs, params):
+    from renderer.image_io import read_image
+    if not params["path"]:
+        raise InputError("parameter 'path' is empty: choose a photo")
+    img = read_image(ctx.resolve(params["path"]), max_pixels=int(params["max_megapixels"] * MEGAPIXEL),
+                     downscale=params["downscale"])
+    alpha = img.alpha if img.alpha is not None else np.ones(img.rgb.shape[:2], np.float32)
+    return {"image": img.rgb, "alpha": np.ascontiguousarray(alpha[..., None], dtype=np.float32)}
+
+
+LOAD_IMAGE = register(NodeSchema(
+    type_id="load_image", title="Load Image", category="Input",
+    description="Reads a photo (PNG, JPEG, TIFF, EXR, HDR) into linear float RGB; 8/16-bit files are sRGB-decoded.",
+    execute=_load_image,
+    outputs=(Port("image", PortType.IMAGE, "the photo, linear RGB"),
+             Port("alpha", PortType.MASK, "the file's alpha, or 1 where it has none")),
+    params=(Param("path", "path", "", "image file (relative to the graph file, or $RESOURCES/...)"),
+            Param("max_megapixels", "float", 64.0, "refuse (or downscale) images larger than this", 0.01, 1000.0),
+            Param("downscale", "bool", False, "downscale images over the limit instead of refusing them")),
+    file_params=("path",),
+))
+
+
+def _load_stack(ctx, inputs, params):
+    from renderer.layer_stack import read_layer_stack
+    if not params["path"]:
+        raise InputError("parameter 'path' is empty: choose an EXR layer stack")
+    stack = read_layer_stack(ctx.resolve(params["path"]))
+    return {"stack": dict(stack.layers)}
+
+
+register(NodeSchema(
+    type_id="load_stack", title="Load Layer Stack", category="Input",
+    description="Reads a multi-layer EXR (SPEC §4 names) into a layer stack.",
+    execute=_load_stack,
+    outputs=(Port("stack", PortType.STACK, "every layer of the file by name"),),
+    params=(Param("path", "path", "", "EXR file"),),
+    file_params=("path",),
+))
+
+
+def _save_image(ctx, inputs, params):
+    from renderer.image_io import write_image
+    if not params["path"]:
+        raise InputError("parameter 'path' is empty: choose where to save")
+    alpha = inputs.get("alpha")
+    write_image(ctx.resolve(params["path"]), inputs["image"], None if alpha is None else alpha[..., 0],
+                bit_depth=params["bit_depth"])
+    return {}
+
+
+register(NodeSchema(
+    type_id="save_image", title="Save Image", category="Output",
+    description="Writes an image: PNG/JPEG/TIFF sRGB-encoded and clipped, EXR linear float.",
+    execute=_save_image, output_node=True, cacheable=False,
+    inputs=(Port("image", PortType.IMAGE, "image to write"),
+            Port("alpha", PortType.MASK, "optional alpha channel", optional=True)),
+    params=(Param("path", "path", "out/composite.png", "output file; the extension picks the format"),
+            Param("bit_depth", "int", 8, "PNG bit depth (8 or 16)", 8, 16)),
+))
+
+#: input port → layer name in the exported stack (SPEC §3 names).
+EXPORT_LAYERS = (("composite", "composite"), ("background", "B"), ("shadow", "S"), ("reflection", "R"),
+                 ("colour", "C"), ("alpha", "A"), ("mask", "M"))
+
+
+def _export_stack(ctx, inputs, params):
+    from renderer.layer_stack import write_layer_stack
+    if not params["path"]:
+        raise InputError("parameter 'path' is empty: choose where to export")
+    layers: dict[str, np.ndarray] = {}
+    if inputs.get("stack"):
+        layers.update(inputs["stack"])
+    for port, name in EXPORT_LAYERS:
+        if inputs.get(port) is not None:
+            layers[name] = inputs[port]
+    if not layers:
+        raise InputError("nothing to export: connect at least one layer")
+    shapes = {name: a.shape[:2] for name, a in layers.items()}
+    full = max(shapes.values(), key=lambda s: s[0] * s[1])
+    for name, a in list(layers.items()):
+        if a.shape[:2] == (1, 1):
+            layers[name] = np.ascontiguousarray(np.broadcast_to(a, full + a.shape[2:]), dtype=np.float32)
+        elif a.shape[:2] != full:
+            port = next((p for p, n in EXPORT_LAYERS if n == name), "stack")
+            raise PortValueError(port, f"layer '{name}' is {a.shape[1]}×{a.shape[0]}, the stack is {full[1]}×{full[0]}")
+    metadata = {"generator": "neucomp export_stack", "node": ctx.node_id}
+    if inputs.get("sh") is not None:
+        metadata["sh_coefficients"] = [float(v) for v in inputs["sh"]]
+    if ctx.graph_document is not None:
+        metadata["graph"] = ctx.graph_document()
+    write_layer_stack(ctx.resolve(params["path"]), layers, metadata,
+                      default_layer="composite" if "composite" in layers else None,
+                      half=params["half"])
+    return {}
+
+
+register(NodeSchema(
+    type_id="export_stack", title="Export Layer Stack", category="Output",
+    description="Writes every connected layer into one multi-layer EXR that Nuke, Natron and Blender read.",
+    execute=_export_stack, output_node=True, cacheable=False,
+    inputs=(Port("composite", PortType.IMAGE, "final image (also the file's default RGB)", optional=True),
+            Port("background", PortType.IMAGE, "B", optional=True),
+            Port("shadow", PortType.MASK, "S", optional=True),
+            Port("reflection", PortType.IMAGE, "R", optional=True),
+            Port("colour", PortType.IMAGE, "C", optional=True),
+            Port("alpha", PortType.MASK, "A", optional=True),
+            Port("mask", PortType.MASK, "M", optional=True),
+            Port("stack", PortType.STACK, "further layers (e.g. the PRT per-basis layers)", optional=True),
+            Port("sh", PortType.SH, "lighting recorded in the header", optional=True)),
+    params=(Param("path", "path", "out/layers.exr", "output EXR file"),
+            Param("half", "bool", False, "store per-basis layers as half floats")),
+))
+
+
+def _viewer(ctx, inputs, params):
+    return {"image": inputs["image"]}
+
+
+register(NodeSchema(
+    type_id="viewer", title="Viewer", category="Output",
+    description="What the viewer shows (and what batch replay writes when a graph has no Save Image).",
+    execute=_viewer, output_node=True,
+    inputs=(Port("image", PortType.IMAGE, "image to show"),),
+    outputs=(Port("image", PortType.IMAGE, "the same image"),),
+))

@@ -1,0 +1,191 @@
+"""Node types as small declared schemas (in the spirit of ComfyUI's typed
+``io.Schema`` and Blender's ``node_declare``): typed ports, parameters with
+defaults, ranges or choices and a description, a version, and an ``execute``
+function that calls plain functions in ``renderer/`` or ``nets/``."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
+
+from .errors import GraphError
+from .types import PortType
+
+PARAM_KINDS = ("float", "int", "bool", "str", "choice", "path", "floats")
+
+
+@dataclass(frozen=True)
+class Param:
+    """A node parameter.
+
+    ``kind`` is one of ``float int bool str choice path floats``.  ``floats``
+    is a list of numbers of length ``length`` (or any length when None).
+    ``minimum`` / ``maximum`` bound numbers (and every element of ``floats``).
+    """
+
+    name: str
+    kind: str
+    default: Any
+    description: str
+    minimum: float | None = None
+    maximum: float | None = None
+    choices: tuple[str, ...] = ()
+    length: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in PARAM_KINDS:
+            raise ValueError(f"parameter {self.name}: unknown kind {self.kind!r}")
+
+    def coerce(self, value: Any, where: str) -> Any:
+        """Check ``value`` and return it in canonical form.
+
+        Raises
+        ------
+        GraphError
+            Naming ``where`` (e.g. ``node 'render' parameter 'samples'``) and
+            saying what was expected.
+        """
+        k = self.kind
+        if k == "bool":
+            if isinstance(value, bool):
+                return value
+            raise GraphError(f"{where}: expected true or false, got {value!r}")
+        if k in ("str", "path"):
+            if isinstance(value, str):
+                return value
+            raise GraphError(f"{where}: expected a string, got {value!r}")
+        if k == "choice":
+            if isinstance(value, str) and value in self.choices:
+                return value
+            raise GraphError(f"{where}: expected one of {', '.join(self.choices)}, got {value!r}")
+        if k == "int":
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or float(value) != int(value):
+                raise GraphError(f"{where}: expected an integer, got {value!r}")
+            value = int(value)
+            self._check_range(value, where)
+            return value
+        if k == "float":
+            value = self._number(value, where)
+            self._check_range(value, where)
+            return value
+        # floats
+        if not isinstance(value, (list, tuple)):
+            raise GraphError(f"{where}: expected a list of numbers, got {value!r}")
+        if self.length is not None and len(value) != self.length:
+            raise GraphError(f"{where}: expected {self.length} numbers, got {len(value)}")
+        out = [self._number(v, where) for v in value]
+        for v in out:
+            self._check_range(v, where)
+        return out
+
+    @staticmethod
+    def _number(value: Any, where: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise GraphError(f"{where}: expected a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise GraphError(f"{where}: expected a finite number, got {value!r}")
+        return value
+
+    def _check_range(self, value: float, where: str) -> None:
+        if self.minimum is not None and value < self.minimum:
+            raise GraphError(f"{where}: {value} is below the minimum {self.minimum}")
+        if self.maximum is not None and value > self.maximum:
+            raise GraphError(f"{where}: {value} is above the maximum {self.maximum}")
+
+    def to_dict(self) -> dict:
+        """JSON description of the parameter (for the app's properties panel and docs)."""
+        d = {"name": self.name, "kind": self.kind, "default": self.default,
+             "description": self.description}
+        for key in ("minimum", "maximum", "length"):
+            if getattr(self, key) is not None:
+                d[key] = getattr(self, key)
+        if self.choices:
+            d["choices"] = list(self.choices)
+        return d
+
+
+@dataclass(frozen=True)
+class Port:
+    """A typed input or output port.  Optional inputs may stay unconnected."""
+
+    name: str
+    type: PortType
+    description: str
+    optional: bool = False
+
+
+ExecuteFn = Callable[["ExecContext", Mapping[str, Any], Mapping[str, Any]], dict[str, Any]]
+MigrateFn = Callable[[int, dict], dict]
+
+
+@dataclass(frozen=True)
+class NodeSchema:
+    """The declaration of one node type.
+
+    Attributes
+    ----------
+    type_id : str
+        Stable identifier saved in graph files (``load_image``).
+    version : int
+        Bumped when parameters change meaning; ``migrate(old_version, params)``
+        turns saved parameters of an older version into the current ones.
+    execute : callable
+        ``execute(ctx, inputs, params) -> {output port: value}``.  Pure: it
+        depends only on its inputs, parameters and the files they name.
+    bypass : mapping output port -> input port
+        What passes through when the node is bypassed; empty means the node
+        cannot be bypassed.
+    file_params : names of ``path`` parameters whose file content is part of
+        the cache key.
+    output_node : True for nodes that write files or show results (sinks).
+    cacheable : False for nodes with side effects (file writers): they run
+        every time they are asked for.
+    legacy_ids : older type ids that load as this type.
+    """
+
+    type_id: str
+    title: str
+    category: str
+    description: str
+    execute: ExecuteFn
+    version: int = 1
+    inputs: tuple[Port, ...] = ()
+    outputs: tuple[Port, ...] = ()
+    params: tuple[Param, ...] = ()
+    bypass: Mapping[str, str] = field(default_factory=dict)
+    file_params: tuple[str, ...] = ()
+    output_node: bool = False
+    cacheable: bool = True
+    migrate: MigrateFn | None = None
+    legacy_ids: tuple[str, ...] = ()
+
+    def input(self, name: str) -> Port | None:
+        return next((p for p in self.inputs if p.name == name), None)
+
+    def output(self, name: str) -> Port | None:
+        return next((p for p in self.outputs if p.name == name), None)
+
+    def param(self, name: str) -> Param | None:
+        return next((p for p in self.params if p.name == name), None)
+
+    def default_params(self) -> dict[str, Any]:
+        return {p.name: (list(p.default) if isinstance(p.default, (list, tuple)) else p.default)
+                for p in self.params}
+
+
+@dataclass
+class ExecContext:
+    """What ``execute`` may know beyond its inputs: the node id (for messages),
+    the graph's folder (to resolve relative paths) and a place to put notes
+    (warnings) that the evaluation report carries."""
+
+    node_id: str
+    base_dir: str
+    notes: list[str] = field(default_factory=list)
+    #: returns the JSON document of the graph being evaluated (for file headers)
+    graph_document: Callable[[], dict] | None = None
+
+    def resolve(self, path: str) -> str:
+        from .paths import resolve_path
+        return resolve_path(path, self.base_dir)
