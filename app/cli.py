@@ -54,8 +54,7 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", action="store_true", help="print one JSON object")
 
     for name, what in NOT_BUILT.items():
-        sp = sub.add_parser(name, help=f"[not built yet: {what}]", add_help=True)
-        sp.add_argument("args", nargs=argparse.REMAINDER)
+        sub.add_parser(name, help=f"[not built yet: {what}]")
     return p
 
 
@@ -66,7 +65,10 @@ def _not_built(command: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra and args.command not in NOT_BUILT:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
     from renderer.errors import NeucompError, NotBuiltError
     try:
         if args.command in NOT_BUILT:
