@@ -1,0 +1,457 @@
+"""Virtual objects: import from mesh files, normalisation and simplification.
+
+A :class:`Mesh` is in its *object frame*: millimetres, Z up, centred in x and
+y at the origin (bounding-box centre) with its lowest point at z = 0, so that
+placing it on the floor (SPEC section 1 "object placement") is a yaw, a
+uniform scale and a translation in x and y.
+
+Import (:func:`load_object`) goes through trimesh for OBJ, PLY, STL, OFF and
+glTF/GLB.  Units and axes:
+
+* glTF/GLB are metres and +Y up by the glTF specification: they are scaled by
+  1000 to millimetres and turned +Y up -> +Z up by a +90 degree rotation about
+  X, ``(x, y, z) -> (x, -z, y)``, which also turns the asset's front (+Z in
+  glTF) to face -Y, towards the camera of a photo.
+* All other formats carry no units or axes: the file's numbers are taken as
+  millimetres in the world frame (Z up).  ``size_mm`` rescales any file to a
+  known size instead.
+
+Colour: per-vertex colours are decoded to linear albedo (8-bit sRGB in OBJ,
+PLY and OFF; glTF's COLOR_0 is linear by its specification and is only
+rescaled); a base colour texture is sampled (bilinearly, sRGB decoded, times glTF's linear
+``baseColorFactor``) at each vertex's UV; an OBJ material without texture
+gives its ``Kd`` (taken as linear).  Otherwise, or when ``albedo`` is given,
+the albedo is constant (default 0.8 grey, linear).  Albedo is clamped to
+[0, 1].  Colours live on vertices only, so texture detail between vertices is
+lost.
+"""
+from __future__ import annotations
+
+import hashlib
+import logging
+import re
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from renderer.colour import srgb_to_linear
+from renderer.errors import InputError
+
+#: Albedo (linear RGB) of objects whose file has no colour.
+DEFAULT_ALBEDO = (0.8, 0.8, 0.8)
+#: File suffixes :func:`load_object` reads, and trimesh's name for each.
+SUPPORTED_SUFFIXES = {".obj": "obj", ".ply": "ply", ".stl": "stl", ".off": "off",
+                      ".gltf": "gltf", ".glb": "glb"}
+#: Warning text for geometry whose shadowing/occlusion may be wrong.
+OPEN_MESH_WARNING = "open or non-manifold: shadowing transfer may be unreliable"
+
+_GLTF_SUFFIXES = (".gltf", ".glb")
+#: glTF (metres, +Y up) -> object frame (millimetres, +Z up).
+_GLTF_TO_WORLD = np.array([[1.0, 0.0, 0.0, 0.0],
+                           [0.0, 0.0, -1.0, 0.0],
+                           [0.0, 1.0, 0.0, 0.0],
+                           [0.0, 0.0, 0.0, 1.0]]) @ np.diag([1000.0, 1000.0, 1000.0, 1.0])
+#: trimesh reports unreadable textures and material libraries only through
+#: its debug log (trimesh.util); these are its messages in 5.2.
+_TEXTURE_PROBLEM = re.compile(r"(failed to load image|unable to load image|unable to load materials"
+                              r"|specified material .* not loaded)", re.IGNORECASE)
+
+
+@dataclass
+class Mesh:
+    """A triangle mesh with per-vertex albedo, in the object frame.
+
+    Attributes
+    ----------
+    vertices : (N, 3) float32
+        Millimetres, object frame (Z up, lowest point z = 0 once normalised).
+    faces : (F, 3) int32
+        Vertex indices, counter-clockwise seen from outside.
+    albedo : (N, 3) float32
+        Linear RGB albedo in [0, 1] per vertex.
+    name : str
+        Display name (the file's stem for imported objects).
+    source : str
+        Where it came from (a path, or a description for generated meshes).
+    warnings : list of str
+        Problems a user should know about that did not prevent loading.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    albedo: np.ndarray
+    name: str = ""
+    source: str = ""
+    warnings: list[str] = field(default_factory=list)
+
+    def __post_init__(self):
+        self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float32).reshape(-1, 3)
+        self.faces = np.ascontiguousarray(self.faces, dtype=np.int32).reshape(-1, 3)
+        self.albedo = np.ascontiguousarray(self.albedo, dtype=np.float32).reshape(-1, 3)
+        if len(self.albedo) != len(self.vertices):
+            raise ValueError(f"Mesh {self.name!r}: {len(self.albedo)} albedo rows for "
+                             f"{len(self.vertices)} vertices")
+
+    def content_hash(self) -> str:
+        """SHA-256 (hex) of the vertex and face bytes (float32, int32, C order).
+
+        Identifies the geometry, e.g. for caching precomputed transfer;
+        albedo, name and warnings do not enter it.
+        """
+        h = hashlib.sha256()
+        h.update(self.vertices.tobytes())
+        h.update(self.faces.tobytes())
+        return h.hexdigest()
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) float32: per-axis minimum and maximum of the vertices, mm."""
+        return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+
+
+def load_object(path, *, size_mm: float | None = None, albedo=None,
+                face_budget: int | None = None) -> Mesh:
+    """Read a mesh file into a normalised :class:`Mesh`.
+
+    Parameters
+    ----------
+    path : str or Path
+        OBJ, PLY, STL, OFF, glTF or GLB file.  A scene with several meshes is
+        merged into one, each placed by its node transform.
+    size_mm : float, optional
+        Scale uniformly so the largest bounding-box extent is this many
+        millimetres.  None keeps the file's size (millimetres; glTF metres
+        converted).
+    albedo : (3,) float, optional
+        Constant linear albedo in [0, 1], overriding the file's colours.
+    face_budget : int, optional
+        If the mesh has more faces, it is simplified (:func:`simplify`).
+
+    Returns
+    -------
+    Mesh
+        Centred in x, y (bounding-box centre at the origin), lowest point at
+        z = 0; ``source`` is the path, ``name`` its stem.
+
+    Raises
+    ------
+    InputError
+        Naming the file: missing, unsupported, unreadable or corrupt, without
+        a triangle mesh (empty, or a point cloud), with NaN/inf vertices or
+        of degenerate size; or naming the bad argument.
+
+    Notes
+    -----
+    Not failures but entries in ``Mesh.warnings``: a texture or material
+    library that cannot be read (the albedo then falls back to constant),
+    and open or non-manifold geometry (:data:`OPEN_MESH_WARNING`).
+    """
+    path = Path(path)
+    label = str(path)
+    constant = None if albedo is None else _check_albedo(albedo)
+    if size_mm is not None and not _positive_finite(size_mm):
+        raise InputError(f"{label}: size_mm must be a positive number of millimetres, got {size_mm!r}")
+    if face_budget is not None and not (isinstance(face_budget, (int, np.integer))
+                                        and not isinstance(face_budget, bool) and face_budget >= 1):
+        raise InputError(f"{label}: face_budget must be a positive integer, got {face_budget!r}")
+    suffix = path.suffix.lower()
+    if suffix not in SUPPORTED_SUFFIXES:
+        raise InputError(f"{label}: unsupported object format {path.suffix!r} "
+                         f"(supported: {', '.join(sorted(SUPPORTED_SUFFIXES))})")
+    if not path.is_file():
+        raise InputError(f"{label}: file not found")
+
+    warnings: list[str] = []
+    with _collect_trimesh_problems() as problems:
+        try:
+            scene = trimesh.load(str(path), file_type=SUPPORTED_SUFFIXES[suffix],
+                                 force="scene", process=False)
+        except Exception as exc:  # trimesh raises many types on bad data
+            raise InputError(f"{label}: cannot read {suffix[1:].upper()} file ({type(exc).__name__}: {exc})") from exc
+    if problems and constant is None:
+        warnings.append(f"texture or material could not be read ({problems[0]}): "
+                        f"constant albedo used instead")
+
+    parts_v, parts_f, parts_c = [], [], []
+    point_clouds = 0
+    offset = 0
+    for node in scene.graph.nodes_geometry:
+        transform, geom_name = scene.graph[node]
+        geom = scene.geometry[geom_name]
+        if not isinstance(geom, trimesh.Trimesh):
+            point_clouds += isinstance(geom, trimesh.PointCloud)
+            continue
+        verts = np.asarray(geom.vertices, dtype=np.float64)
+        faces = np.asarray(geom.faces, dtype=np.int64)
+        if len(verts) == 0 or len(faces) == 0:
+            continue
+        if not np.isfinite(verts).all():
+            raise InputError(f"{label}: vertex coordinates contain NaN or infinity")
+        if faces.min() < 0 or faces.max() >= len(verts):
+            raise InputError(f"{label}: face indices out of range")
+        if suffix in _GLTF_SUFFIXES:
+            transform = _GLTF_TO_WORLD @ transform
+        verts = trimesh.transformations.transform_points(verts, transform)
+        if np.linalg.det(transform[:3, :3]) < 0:  # a mirroring node turns faces inside out
+            faces = faces[:, ::-1]
+        colours, failed = (None, None) if constant is not None else \
+            _vertex_albedo(geom, label, linear_vertex_colours=suffix in _GLTF_SUFFIXES)
+        if failed:
+            warnings.append(failed)
+        parts_v.append(verts)
+        parts_f.append(faces + offset)
+        parts_c.append(colours)
+        offset += len(verts)
+    if not parts_v:
+        if point_clouds:
+            raise InputError(f"{label}: has no faces (a point cloud), a surface mesh is needed")
+        raise InputError(f"{label}: contains no triangle mesh (empty or unreadable)")
+
+    verts = np.concatenate(parts_v)
+    faces = np.concatenate(parts_f)
+    if not np.isfinite(verts).all():
+        raise InputError(f"{label}: vertex coordinates overflow after the node transforms")
+    if constant is not None:
+        colours = np.broadcast_to(constant, verts.shape)
+    else:
+        colours = np.concatenate([np.broadcast_to(DEFAULT_ALBEDO, (len(v), 3)) if c is None else c
+                                  for v, c in zip(parts_v, parts_c)])
+    colours = np.clip(colours, 0.0, 1.0)
+
+    # Only the referenced vertices define the object's extent.
+    used = np.unique(faces)
+    extent = np.ptp(verts[used], axis=0)
+    if extent.max() <= max(1e-6, 1e-9 * float(np.abs(verts[used]).max())):
+        raise InputError(f"{label}: degenerate size (all extents are ~0: {extent.max():.3g})")
+    remap = np.full(len(verts), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    verts, colours, faces = _weld_exact(verts[used], colours[used], remap[faces])
+
+    verts = normalise_vertices(verts, size_mm)
+    if not _closed_and_consistent(verts, faces):
+        warnings.append(OPEN_MESH_WARNING)
+    mesh = Mesh(verts, faces, colours, name=path.stem, source=label, warnings=warnings)
+    if face_budget is not None and len(mesh.faces) > face_budget:
+        mesh = simplify(mesh, face_budget)
+    return mesh
+
+
+def normalise_vertices(vertices, size_mm: float | None = None) -> np.ndarray:
+    """Put vertices in the object frame.
+
+    Translates so the bounding box is centred at x = y = 0 with its lowest
+    point at z = 0; if ``size_mm`` is given, first scales uniformly so the
+    largest bounding-box extent is ``size_mm``.
+
+    Parameters
+    ----------
+    vertices : (N, 3) float
+        Millimetres.
+
+    Returns
+    -------
+    (N, 3) float64.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    if size_mm is not None:
+        v = v * (float(size_mm) / np.ptp(v, axis=0).max())
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    return v - np.array([(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, lo[2]])
+
+
+def simplify(mesh: Mesh, face_budget: int) -> Mesh:
+    """Quadric-error decimation (open3d) to at most ``face_budget`` faces.
+
+    Vertices at the same position are welded first (averaging their albedo)
+    so that seams of the file do not stop the decimation.  open3d carries the
+    vertex colours through the decimation (collapsed vertices average them),
+    which keeps the albedo.  The result is re-normalised (lowest point z = 0,
+    centred) because collapses move vertices slightly.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    face_budget : int
+        Maximum number of faces, >= 1.
+
+    Returns
+    -------
+    Mesh with ``<= face_budget`` faces; ``mesh`` itself if it already fits.
+    """
+    import open3d as o3d
+
+    if not (isinstance(face_budget, (int, np.integer)) and face_budget >= 1):
+        raise InputError(f"{mesh.source or mesh.name}: face_budget must be a positive integer, got {face_budget!r}")
+    if len(mesh.faces) <= face_budget:
+        return mesh
+    verts, faces, colours = _weld(mesh.vertices.astype(np.float64), mesh.faces.astype(np.int64),
+                                  mesh.albedo.astype(np.float64))
+    o3 = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(verts), o3d.utility.Vector3iVector(faces))
+    o3.vertex_colors = o3d.utility.Vector3dVector(colours)
+    target = int(face_budget)
+    out_faces = np.zeros((0, 3), dtype=np.int64)
+    # open3d may stop a little above the target: tighten it until it fits.
+    for _ in range(8):
+        out = o3.simplify_quadric_decimation(target_number_of_triangles=target)
+        out.remove_degenerate_triangles()
+        out.remove_unreferenced_vertices()
+        out_faces = np.asarray(out.triangles, dtype=np.int64)
+        if len(out_faces) <= face_budget:
+            break
+        target = max(1, int(target * face_budget / len(out_faces)) - 1)
+    if len(out_faces) == 0 or len(out_faces) > face_budget:
+        raise InputError(f"{mesh.source or mesh.name}: cannot simplify to {face_budget} faces")
+    out_verts = normalise_vertices(np.asarray(out.vertices))
+    out_colours = np.clip(np.asarray(out.vertex_colors), 0.0, 1.0)
+    warnings = list(mesh.warnings)
+    if OPEN_MESH_WARNING not in warnings and not _closed_and_consistent(out_verts, out_faces):
+        warnings.append(OPEN_MESH_WARNING)
+    return Mesh(out_verts, out_faces, out_colours, name=mesh.name, source=mesh.source,
+                warnings=warnings)
+
+
+# --------------------------------------------------------------------- helpers
+def _positive_finite(x) -> bool:
+    try:
+        return bool(np.isfinite(x) and x > 0)
+    except TypeError:
+        return False
+
+
+def _check_albedo(albedo) -> np.ndarray:
+    a = np.asarray(albedo, dtype=np.float64).reshape(-1)
+    if a.shape == (1,):
+        a = np.repeat(a, 3)
+    if a.shape != (3,) or not np.isfinite(a).all() or (a < 0).any() or (a > 1).any():
+        raise InputError(f"object albedo: need 3 linear values in [0, 1], got {albedo!r}")
+    return a
+
+
+@contextmanager
+def _collect_trimesh_problems():
+    """Collect trimesh's debug messages about textures/materials during a load
+    without letting its debug output reach the application's log."""
+    logger = logging.getLogger("trimesh.util")
+    problems: list[str] = []
+    old_level = logger.level
+    passing = logger.getEffectiveLevel()
+
+    def _filter(record: logging.LogRecord) -> bool:
+        message = record.getMessage()
+        if _TEXTURE_PROBLEM.search(message):
+            problems.append(message)
+        return record.levelno >= passing
+
+    logger.addFilter(_filter)
+    logger.setLevel(logging.DEBUG)
+    try:
+        yield problems
+    finally:
+        logger.setLevel(old_level)
+        logger.removeFilter(_filter)
+
+
+def _vertex_albedo(geom: trimesh.Trimesh, label: str, *,
+                   linear_vertex_colours: bool = False) -> tuple[np.ndarray | None, str | None]:
+    """Linear per-vertex albedo of one trimesh geometry, or None if it has no
+    colour; plus a warning if a texture was there but unusable."""
+    visual = geom.visual
+    n = len(geom.vertices)
+    if isinstance(visual, trimesh.visual.ColorVisuals):
+        if visual.kind is None:
+            return None, None
+        rgb = np.asarray(visual.vertex_colors, dtype=np.float64)[:, :3] / 255.0
+        return (rgb if linear_vertex_colours else srgb_to_linear(rgb)), None
+    if not isinstance(visual, trimesh.visual.TextureVisuals):
+        return None, None
+    material = visual.material
+    factor = np.ones(3)
+    image = None
+    if isinstance(material, trimesh.visual.material.PBRMaterial):
+        image = material.baseColorTexture
+        if material.baseColorFactor is not None:
+            factor = np.asarray(material.baseColorFactor, dtype=np.float64)[:3] / 255.0
+    elif isinstance(material, trimesh.visual.material.SimpleMaterial):
+        image = material.image
+        if image is None and material.diffuse is not None:
+            # an OBJ material without a texture: its Kd (linear) is the albedo
+            factor = np.asarray(material.diffuse, dtype=np.float64)[:3] / 255.0
+    uv = visual.uv
+    if _is_placeholder(image):
+        # trimesh's stand-in for "UVs but no material": the file has no colour
+        return None, None
+    if image is None:
+        if isinstance(material, (trimesh.visual.material.PBRMaterial,
+                                 trimesh.visual.material.SimpleMaterial)):
+            return np.broadcast_to(factor, (n, 3)).copy(), None
+        return None, None
+    if uv is None or len(uv) != n:
+        return None, f"texture without per-vertex UVs in {label}: constant albedo used"
+    try:
+        texels = np.asarray(image.convert("RGB"), dtype=np.float64) / 255.0
+    except Exception as exc:  # PIL decodes lazily; a corrupt image fails here
+        return None, f"texture could not be read ({type(exc).__name__}: {exc}): constant albedo used"
+    return srgb_to_linear(_sample_bilinear(texels, np.asarray(uv, dtype=np.float64))) * factor, None
+
+
+def _is_placeholder(image) -> bool:
+    """True for the one-colour 2x2 image trimesh makes up (empty_material) when
+    a file has UVs but no material; images read from files have a format."""
+    if image is None or getattr(image, "format", None) is not None:
+        return False
+    if image.size != (2, 2):
+        return False
+    pixels = np.asarray(image.convert("RGBA")).reshape(-1, 4)
+    return bool((pixels == pixels[0]).all())
+
+
+def _sample_bilinear(texels: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Bilinear lookup with wrap-around; ``uv`` in OpenGL convention (v = 0 is
+    the image's bottom row, as trimesh stores UVs), texel centres at +0.5."""
+    h, w = texels.shape[:2]
+    x = uv[:, 0] * w - 0.5
+    y = (1.0 - uv[:, 1]) * h - 0.5
+    x0, y0 = np.floor(x), np.floor(y)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
+    x1, y1 = (x0 + 1) % w, (y0 + 1) % h
+    x0, y0 = x0 % w, y0 % h
+    top = texels[y0, x0] * (1 - fx) + texels[y0, x1] * fx
+    bottom = texels[y1, x0] * (1 - fx) + texels[y1, x1] * fx
+    return top * (1 - fy) + bottom * fy
+
+
+def _weld_exact(verts: np.ndarray, colours: np.ndarray, faces: np.ndarray):
+    """Merge vertices equal in position and albedo (an STL's per-face copies,
+    say); vertices split by a colour seam stay apart.  Faces that become
+    degenerate are kept: they are the file's."""
+    key = np.concatenate([verts, colours], axis=1)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)  # keep the file's vertex order
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    keep = first[order]
+    return verts[keep], colours[keep], rank[inverse.reshape(-1)][faces]
+
+
+def _weld(verts: np.ndarray, faces: np.ndarray, colours: np.ndarray):
+    """Merge vertices at identical positions (albedo averaged); drop faces that
+    become degenerate."""
+    _, first, inverse = np.unique(verts, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    sums = np.zeros((len(first), 3))
+    np.add.at(sums, inverse, colours)
+    counts = np.bincount(inverse, minlength=len(first))[:, None]
+    faces = inverse[faces]
+    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+    return verts[first], faces[keep], sums / counts
+
+
+def _closed_and_consistent(verts: np.ndarray, faces: np.ndarray) -> bool:
+    """Watertight with consistent winding, judged on positions only (seams of
+    UVs or normals split vertices in files without opening the surface)."""
+    welded = trimesh.Trimesh(vertices=verts, faces=faces, process=True)
+    return bool(welded.is_watertight and welded.is_winding_consistent)
