@@ -97,8 +97,12 @@ def _export_stack(ctx, inputs, params):
         if a.shape[:2] == (1, 1):
             layers[name] = np.ascontiguousarray(np.broadcast_to(a, full + a.shape[2:]), dtype=np.float32)
         elif a.shape[:2] != full:
-            port = next((p for p, n in EXPORT_LAYERS if n == name), "stack")
-            raise PortValueError(port, f"layer '{name}' is {a.shape[1]}×{a.shape[0]}, the stack is {full[1]}×{full[0]}")
+            if not params["resample"]:
+                port = next((p for p, n in EXPORT_LAYERS if n == name), "stack")
+                raise PortValueError(port, f"layer '{name}' is {a.shape[1]}×{a.shape[0]}, the stack is "
+                                           f"{full[1]}×{full[0]} (switch on 'resample')")
+            from renderer.realtime import upsample
+            layers[name] = np.ascontiguousarray(upsample(a, full[1], full[0]), dtype=np.float32)
     metadata = {"generator": "neucomp export_stack", "node": ctx.node_id}
     if inputs.get("sh") is not None:
         metadata["sh_coefficients"] = [float(v) for v in inputs["sh"]]
@@ -124,7 +128,8 @@ register(NodeSchema(
             Port("stack", PortType.STACK, "further layers (e.g. the PRT per-basis layers)", optional=True),
             Port("sh", PortType.SH, "lighting recorded in the header", optional=True)),
     params=(Param("path", "path", "out/layers.exr", "output EXR file"),
-            Param("half", "bool", False, "store per-basis layers as half floats")),
+            Param("half", "bool", False, "store per-basis layers as half floats"),
+            Param("resample", "bool", True, "resample network-resolution layers bilinearly to the composite's size")),
 ))
 
 

@@ -1,0 +1,727 @@
+"""PRT precomputation (paper 3.3, Eq. 7-12): per-vertex shadowed diffuse
+transfer and the floor's diffuse-shadow numerator field, both in the object's
+own frame.
+
+Frames and units: the object frame is right-handed, Z up, millimetres, the
+floor is the infinite plane z = 0 and the object stands on it (lowest point at
+z = 0).  An object placed with yaw ``+yaw`` about +Z (SPEC section 1) sees the
+world lighting rotated by ``-yaw``: use :func:`object_frame_lighting` for the
+lighting and :func:`world_to_object_xy` for floor points.
+
+Integrals (``Y_i`` the real SH basis of :mod:`renderer.sh`):
+
+- vertex transfer ``T_i(v) = ∫ Y_i(ω) max(0, n·ω)/π V(v, ω) dω`` with
+  ``V = 0`` where the ray from ``v`` hits the mesh or goes below the floor, so
+  a white Lambertian vertex under lighting ``c`` leaves with radiance
+  ``Σ c_i T_i``;
+- floor numerator ``N_i(x) = ∫_{z>0} Y_i(ω) cosθ/π S_F(x, ω) dω`` with
+  ``S_F = 1`` where the ray from floor point ``x`` hits the object; the raw
+  diffuse shadow is ``S_diff = Σ c_i N_i / Σ c_i d_i`` (Eq. 11) with ``d`` =
+  :data:`renderer.sh.FLOOR_DENOMINATOR`.
+
+Both are estimated with open3d's Embree ray casting (``test_occlusions``) on
+a rank-1 (golden-ratio) lattice of directions with a random Cranley-Patterson
+shift per vertex / floor point, so neighbouring points do not share one
+direction set (no banding) and each estimate is stratified.  A floor point
+samples only the box in (azimuth, elevation) that can hold the object (its
+footprint's azimuth range, elevations up to ``atan(z_max / distance)``),
+cosine-weighted: all samples go where the object can be, which keeps the
+relative error of faint, far shadows small; points that can only hold faint
+shadows get fewer samples.
+
+The disk cache (:func:`renderer.prt_cache.precompute`) and the benchmark
+are in :mod:`renderer.prt_cache`.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .sh import FLOOR_DENOMINATOR, SH_COUNT, sh_basis, sh_rotation_matrix
+
+#: Version of the precomputation; bump it whenever results would change.
+PRT_VERSION = 1
+
+#: Default sample counts and floor-grid settings.
+DEFAULT_VERTEX_SAMPLES = 256
+DEFAULT_FLOOR_SAMPLES = 2048
+DEFAULT_GRID_SIZE = 96
+DEFAULT_GRID_MARGIN = 3.0
+
+# Rays per open3d call: large enough to keep Embree busy, small enough that
+# the arrays of one batch stay around 60 MB.
+_RAYS_PER_BATCH = 1 << 20
+_GOLDEN = 0.5 * (math.sqrt(5.0) - 1.0)
+
+
+# ---------------------------------------------------------------- inputs ----
+
+def _check_mesh(vertices, faces) -> tuple[np.ndarray, np.ndarray]:
+    v = np.asarray(vertices)
+    f = np.asarray(faces)
+    if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] == 0:
+        raise InputError(f"vertices: expected shape (N, 3), got {v.shape}")
+    if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] == 0:
+        raise InputError(f"faces: expected shape (F, 3), got {f.shape}")
+    if not np.issubdtype(f.dtype, np.integer):
+        raise InputError(f"faces: expected integer vertex indices, got {f.dtype}")
+    v = np.ascontiguousarray(v, dtype=np.float32)
+    if not np.all(np.isfinite(v)):
+        raise InputError("vertices: contain NaN or infinite coordinates")
+    if f.min() < 0 or f.max() >= v.shape[0]:
+        raise InputError(f"faces: indices must lie in [0, {v.shape[0] - 1}], got [{f.min()}, {f.max()}]")
+    f = np.ascontiguousarray(f, dtype=np.int32)
+    size = float(np.ptp(v, axis=0).max())
+    if v[:, 2].min() < -1e-3 * size:
+        raise InputError(f"vertices: the object must stand on the floor z = 0 "
+                         f"(lowest point at z = 0), its lowest z is {v[:, 2].min():.6g} mm")
+    return v, f
+
+
+def _epsilon(vertices: np.ndarray) -> float:
+    """Ray offset in mm, relative to the object's size (float32 safe)."""
+    diag = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    return max(1e-4 * diag, 1e-6)
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted vertex normals.
+
+    Parameters
+    ----------
+    vertices : (N, 3) float array
+        Positions in mm, any frame.
+    faces : (F, 3) int array
+        Counter-clockwise (outward) vertex indices.
+
+    Returns
+    -------
+    (N, 3) float32
+        Unit normals, the sum of the adjacent faces' normals weighted by their
+        areas.  Vertices no face uses (or whose faces are all degenerate) get
+        +Z.
+    """
+    v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
+    # The cross product's length is twice the face area: area weighting for free.
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    idx = f.reshape(-1)
+    acc = np.stack([np.bincount(idx, weights=np.repeat(fn[:, k], 3), minlength=len(v))
+                    for k in range(3)], axis=1)
+    length = np.linalg.norm(acc, axis=1, keepdims=True)
+    out = np.where(length > 0, acc / np.where(length > 0, length, 1.0), [0.0, 0.0, 1.0])
+    return out.astype(np.float32)
+
+
+# -------------------------------------------------------------- sampling ----
+
+def _make_scene(vertices: np.ndarray, faces: np.ndarray):
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(vertices, dtype=o3d.core.float32),
+                        o3d.core.Tensor(faces.astype(np.uint32), dtype=o3d.core.uint32))
+    # Embree builds its BVH on the first query: do it here, not in a timed stage.
+    scene.test_occlusions(o3d.core.Tensor(np.array([[0, 0, 0, 0, 0, 1]], dtype=np.float32)))
+    return scene
+
+
+def _sh_quadratic_form() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The order-3 basis as polynomials ``Y_i(d) = a_i + b_i·d + dᵀ C_i d``.
+
+    Read off :func:`renderer.sh.sh_basis` (each Y_i is a quadratic polynomial
+    of the direction), so that ``Σ_s w_s Y_i(d_s)`` needs only the weighted
+    moments of the directions.  Returns a (9,), b (3, 9), C (3, 3, 9).
+    """
+    e = np.eye(3)
+    a = sh_basis(np.zeros(3))
+    plus, minus = sh_basis(e), sh_basis(-e)
+    b = 0.5 * (plus - minus)
+    c = np.zeros((3, 3, SH_COUNT))
+    for k in range(3):
+        c[k, k] = 0.5 * (plus[k] + minus[k]) - a
+    for k in range(3):
+        for j in range(k + 1, 3):
+            both = sh_basis(e[k] + e[j])
+            c[k, j] = c[j, k] = 0.5 * (both - a - b[k] - b[j] - c[k, k] - c[j, j])
+    return a, b, c
+
+
+_SH_A, _SH_B, _SH_C = _sh_quadratic_form()
+
+
+def _weighted_basis(w: np.ndarray, d: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
+    """``Σ_s w[p, s] Y_i(d[p, s])`` for (P, S) weights and direction components: (P, 9) float64."""
+    wd = [w * dk for dk in d]
+    m0 = w.sum(axis=1, dtype=np.float64)
+    out = m0[:, None] * _SH_A[None, :]
+    for k in range(3):
+        out += wd[k].sum(axis=1, dtype=np.float64)[:, None] * _SH_B[k][None, :]
+        for j in range(k, 3):
+            mkj = np.einsum("ps,ps->p", wd[k], d[j]).astype(np.float64)
+            out += mkj[:, None] * (_SH_C[k, j] if j == k else 2.0 * _SH_C[k, j])[None, :]
+    return out
+
+
+def _lattice(samples: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rank-1 (golden-ratio) lattice in the unit square: u1, u2 (S,) float32.
+
+    Ordered row by row in u1 with alternating direction in u2, so that
+    consecutive rays of one point are close (Embree runs faster on coherent
+    rays).
+    """
+    k = np.arange(samples, dtype=np.float64)
+    u1 = (k + 0.5) / samples
+    u2 = np.mod(k * _GOLDEN, 1.0)
+    rows = max(1, int(round(math.sqrt(samples))))
+    band = np.floor(u1 * rows)
+    order = np.lexsort((np.where(band % 2 == 0, u2, -u2), band))
+    return u1[order].astype(np.float32), u2[order].astype(np.float32)
+
+
+def _frames(axis: np.ndarray, spin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Orthonormal tangents (t, b) of unit axes (P, 3), turned by ``spin`` (P,) rad about the axis.
+
+    Branchless basis of Duff et al. (2017); the per-point spin is the
+    Cranley-Patterson shift of the lattice's azimuth.
+    """
+    x, y, z = axis[:, 0], axis[:, 1], axis[:, 2]
+    sign = np.where(z >= 0, 1.0, -1.0)
+    a = -1.0 / (sign + z)
+    bb = x * y * a
+    t = np.stack([1.0 + sign * x * x * a, sign * bb, -sign * x], axis=-1)
+    b = np.stack([bb, sign + y * y * a, -y], axis=-1)
+    cs, sn = np.cos(spin)[:, None], np.sin(spin)[:, None]
+    return cs * t + sn * b, cs * b - sn * t
+
+
+def _directions(axis, spin, cos_t, sin_t, cphi, sphi):
+    """World directions as three contiguous (P, S) float32 arrays.
+
+    ``axis`` (P, 3) unit, ``spin`` (P,) rad, ``cos_t``/``sin_t`` (P, S) polar
+    angle about the axis, ``cphi``/``sphi`` (S,) lattice azimuth.
+    """
+    t, b = _frames(axis.astype(np.float64), spin)
+    lx, ly = sin_t * cphi[None, :], sin_t * sphi[None, :]
+    t, b, axis = t.astype(np.float32), b.astype(np.float32), axis.astype(np.float32)
+    return tuple(lx * t[:, k, None] + ly * b[:, k, None] + cos_t * axis[:, k, None] for k in range(3))
+
+
+def _occluded(scene, origins: np.ndarray, d, below_z: float) -> np.ndarray:
+    """(P, S) bool: does the ray from origin (P, 3) along d hit the mesh.
+
+    Rays pointing below the horizon (d_z <= 0) are moved below the whole
+    scene (origin z = ``below_z``) so Embree rejects them at once; their
+    answer is never used.
+    """
+    import open3d as o3d
+
+    p, s = d[0].shape
+    rays = np.empty((p, s, 6), dtype=np.float32)
+    rays[..., 0] = origins[:, 0, None]
+    rays[..., 1] = origins[:, 1, None]
+    rays[..., 2] = np.where(d[2] > 0, np.float32(origins[:, 2, None]), np.float32(below_z))
+    for k in range(3):
+        rays[..., 3 + k] = d[k]
+    return scene.test_occlusions(o3d.core.Tensor.from_numpy(rays.reshape(-1, 6))).numpy().reshape(p, s)
+
+
+def _shifts(count: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Per-point Cranley-Patterson shifts: of u1 (P, 1) float32 and of the azimuth (P,) rad."""
+    shift = rng.random((count, 2))
+    return shift[:, :1].astype(np.float32), 2.0 * np.pi * shift[:, 1]
+
+
+def _wrapped_shift(u: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """(P, S) float32: lattice coordinate u (S,) plus per-point shift (P, 1), modulo 1."""
+    out = u[None, :] + shift
+    out -= (out >= 1.0).astype(np.float32)
+    return out
+
+
+def _batches(count: int, samples: int):
+    step = max(1, _RAYS_PER_BATCH // max(samples, 1))
+    for start in range(0, count, step):
+        yield slice(start, min(count, start + step))
+
+
+def _check_samples(samples: int, name: str) -> int:
+    if int(samples) != samples or samples < 1:
+        raise InputError(f"{name}: expected a positive integer sample count, got {samples!r}")
+    return int(samples)
+
+
+def _below_scene(v: np.ndarray) -> float:
+    return float(v[:, 2].min() - 10.0 * np.linalg.norm(np.ptp(v, axis=0)) - 1.0)
+
+
+# ------------------------------------------------------- vertex transfer ----
+
+def _vertex_transfer(scene, v, n, samples, rng, eps) -> np.ndarray:
+    out = np.empty((len(v), SH_COUNT), dtype=np.float32)
+    u1, u2 = _lattice(samples)
+    phi = 2.0 * np.pi * u2.astype(np.float64)
+    cphi, sphi = np.cos(phi).astype(np.float32), np.sin(phi).astype(np.float32)
+    s1, spin = _shifts(len(v), rng)
+    below = _below_scene(v)
+    for sl in _batches(len(v), samples):
+        u = _wrapped_shift(u1, s1[sl])
+        # Cosine-weighted hemisphere (pdf cosθ/π): the estimator is a plain mean.
+        d = _directions(n[sl], spin[sl], np.sqrt(1.0 - u), np.sqrt(u), cphi, sphi)
+        hit = _occluded(scene, v[sl] + eps * n[sl], d, below)
+        vis = ((d[2] > 0) & ~hit).astype(np.float32)
+        out[sl] = _weighted_basis(vis, d) / samples
+    return out
+
+
+def vertex_transfer(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None = None, *,
+                    samples: int = DEFAULT_VERTEX_SAMPLES, seed: int = 0) -> np.ndarray:
+    """Shadowed diffuse transfer vector of every vertex.
+
+    ``T_i(v) = ∫ Y_i(ω) max(0, n·ω)/π V(v, ω) dω``; ``V = 0`` where the ray
+    from ``v`` (offset along ``n`` by 1e-4 of the bounding-box diagonal) hits
+    the mesh or points below the floor (ω_z < 0).  The outgoing radiance of a
+    white Lambertian vertex under lighting ``c`` is ``Σ c_i T_i``.
+
+    Parameters
+    ----------
+    vertices : (N, 3) float array
+        Positions in mm in the object frame (Z up, standing on z = 0).
+    faces : (F, 3) int array
+        Triangles (vertex indices).
+    normals : (N, 3) float array, optional
+        Vertex normals in the object frame (normalised here); area-weighted
+        face normals (:func:`vertex_normals`) when omitted.
+    samples : int
+        Cosine-weighted hemisphere directions per vertex (stratified lattice,
+        shifted randomly per vertex).
+    seed : int
+        Seed of the per-vertex lattice shifts (results are deterministic).
+
+    Returns
+    -------
+    (N, 9) float32
+        Transfer coefficients, SH index ``i = l(l+1)+m`` (object frame).
+    """
+    v, f = _check_mesh(vertices, faces)
+    samples = _check_samples(samples, "samples")
+    n = vertex_normals(v, f) if normals is None else _unit_normals(normals, len(v))
+    return _vertex_transfer(_make_scene(v, f), v, n, samples, np.random.default_rng(seed), _epsilon(v))
+
+
+def _unit_normals(normals, count: int) -> np.ndarray:
+    n = np.asarray(normals, dtype=np.float32)
+    if n.shape != (count, 3):
+        raise InputError(f"normals: expected shape ({count}, 3), got {n.shape}")
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    if not np.all(np.isfinite(length)) or np.any(length == 0):
+        raise InputError("normals: contain zero-length or non-finite vectors")
+    return n / length
+
+
+# ---------------------------------------------------------- floor shadow ----
+
+def _footprint_polygon(v: np.ndarray) -> np.ndarray:
+    """Counter-clockwise convex polygon (H, 2) holding the object's floor footprint, mm."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    xy = v[:, :2].astype(np.float64)
+    try:
+        hull = ConvexHull(xy)
+        return xy[hull.vertices]
+    except (QhullError, ValueError):
+        # Flat footprint (all vertices on a line or one point): its bounding box, padded.
+        lo, hi = xy.min(axis=0), xy.max(axis=0)
+        pad = 1e-3 * max(float(np.ptp(v, axis=0).max()), 1e-3)
+        lo, hi = lo - pad, hi + pad
+        return np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+
+
+def _sky_boxes(poly: np.ndarray, z_max: float, pts: np.ndarray):
+    """Per floor point, a box in (azimuth, elevation) holding every direction to the object.
+
+    Any object point lies over the footprint's convex hull and at most
+    ``z_max`` high, so seen from ``x`` its azimuth lies within the hull's
+    azimuth range and its elevation below ``atan(z_max / ρ)``, ρ the
+    distance from ``x`` to the hull.  Points over the hull get the whole
+    hemisphere.  Returns azimuth start and width (P,) rad, and
+    ``cos² e_max`` (P,) (the box spans sin²θ in [cos² e_max, 1], θ polar).
+    """
+    a, b = poly, np.roll(poly, -1, axis=0)
+    edge = b - a
+    rel = pts[:, None, :] - a[None, :, :]
+    # Counter-clockwise polygon: outside iff on the right of some edge.
+    cross = edge[None, :, 0] * rel[..., 1] - edge[None, :, 1] * rel[..., 0]
+    outside = np.any(cross < 0, axis=1)
+    t = np.clip(np.einsum("phk,hk->ph", rel, edge) / np.maximum(np.einsum("hk,hk->h", edge, edge), 1e-30),
+                0.0, 1.0)
+    rho = np.sqrt(np.min(np.sum((rel - t[..., None] * edge[None]) ** 2, axis=-1), axis=1))
+    centre = poly.mean(axis=0)
+    phi_c = np.arctan2(centre[1] - pts[:, 1], centre[0] - pts[:, 0])
+    phi_v = np.arctan2(poly[None, :, 1] - pts[:, None, 1], poly[None, :, 0] - pts[:, None, 0])
+    dphi = np.mod(phi_v - phi_c[:, None] + np.pi, 2.0 * np.pi) - np.pi
+    margin = 1e-4
+    start = np.where(outside, phi_c + dphi.min(axis=1) - margin, 0.0)
+    width = np.where(outside, np.minimum(2.0 * np.pi, np.ptp(dphi, axis=1) + 2 * margin), 2.0 * np.pi)
+    e_max = np.where(outside & (rho > 0), np.minimum(0.5 * np.pi, np.arctan2(z_max, rho) + margin), 0.5 * np.pi)
+    return start, width, np.cos(e_max) ** 2
+
+
+#: Sample tiers of the floor: a point whose sky box carries at least this
+#: much cosine weight (the deepest shadow an ambient light could leave there)
+#: gets this fraction of the samples.
+_FLOOR_TIERS = ((0.1, 1.0), (0.03, 0.25), (0.01, 0.125), (0.0, 0.0625))
+_MIN_FLOOR_SAMPLES = 32
+
+
+def _floor_coefficients(scene, v, points_xy, samples, rng, eps) -> tuple[np.ndarray, int]:
+    """(P, 9) float32 numerators at floor points (P, 2) and the number of directions sampled."""
+    pts = np.asarray(points_xy, dtype=np.float64).reshape(-1, 2)
+    origins = np.concatenate([pts, np.full((len(pts), 1), eps)], axis=1)
+    poly = _footprint_polygon(v)
+    step = max(1, (1 << 20) // len(poly))
+    boxes = [_sky_boxes(poly, float(v[:, 2].max()), pts[i:i + step]) for i in range(0, len(pts), step)]
+    start, width, cos2_lo = (np.concatenate(part) for part in zip(*boxes))
+    # Cosine-weighted hemisphere sampling restricted to the box: sin²θ uniform
+    # in [cos² e_max, 1], azimuth uniform; every sample weighs the box's weight.
+    box_weight = width / (2.0 * np.pi) * (1.0 - cos2_lo)
+    per_point = np.empty(len(pts), dtype=np.int64)
+    for low, fraction in reversed(_FLOOR_TIERS):
+        per_point[box_weight >= low] = max(min(samples, _MIN_FLOOR_SAMPLES), int(round(samples * fraction)))
+    out = np.empty((len(pts), SH_COUNT), dtype=np.float32)
+    shift = rng.random((len(pts), 2)).astype(np.float32)
+    below = _below_scene(v)
+    for count in np.unique(per_point):
+        group = np.nonzero(per_point == count)[0]
+        u1, u2 = _lattice(int(count))
+        for sl in _batches(len(group), int(count)):
+            idx = group[sl]
+            a = _wrapped_shift(u1, shift[idx, :1])
+            b = _wrapped_shift(u2, shift[idx, 1:])
+            lo = cos2_lo[idx, None].astype(np.float32)
+            sin2 = lo + a * (1.0 - lo)
+            sin_t = np.sqrt(sin2)
+            phi = start[idx, None].astype(np.float32) + b * width[idx, None].astype(np.float32)
+            d = (sin_t * np.cos(phi), sin_t * np.sin(phi), np.sqrt(np.maximum(np.float32(0.0), 1.0 - sin2)))
+            hit = _occluded(scene, origins[idx], d, below).astype(np.float32)
+            out[idx] = _weighted_basis(hit, d) * (box_weight[idx, None] / count)
+    return out, int(per_point.sum())
+
+
+def floor_shadow_coefficients(vertices: np.ndarray, faces: np.ndarray, points_xy: np.ndarray, *,
+                              samples: int = DEFAULT_FLOOR_SAMPLES, seed: int = 0) -> np.ndarray:
+    """Diffuse-shadow numerator coefficients at given floor points.
+
+    ``N_i(x) = ∫_{z>0} Y_i(ω) cosθ/π S_F(x, ω) dω`` with ``S_F = 1`` where
+    the ray from ``x`` (lifted to z = 1e-4 of the bounding-box diagonal) hits
+    the object.  ``S_diff = Σ c_i N_i / Σ c_i d_i`` (Eq. 11).
+
+    Parameters
+    ----------
+    vertices, faces : as in :func:`vertex_transfer`
+        The object in its own frame (mm, standing on z = 0).
+    points_xy : (..., 2) float array
+        Floor points (x, y) in mm in the object frame.
+    samples : int
+        Directions for points that can hold a deep shadow, cosine-weighted
+        within the point's sky box (see the module notes), stratified and
+        shifted per point.  Points whose box carries little cosine weight
+        ``W`` (so little shadow: ``N_0 ≤ Y_0 W``) get fewer: ``W ≥ 0.1`` →
+        all, ``≥ 0.03`` → 1/4, ``≥ 0.01`` → 1/8, else 1/16.  With the
+        default 2048 the raw shadow ``S_diff`` of a point with ``W ≥ 0.1``
+        is within 0.4 % rms, 1.5 % at worst, of a brute-force reference
+        where it exceeds 0.05 (tests/test_prt.py).
+    seed : int
+        Seed of the per-point lattice shifts.
+
+    Returns
+    -------
+    (..., 9) float32
+        ``N_i`` per point (object frame).
+    """
+    v, f = _check_mesh(vertices, faces)
+    samples = _check_samples(samples, "samples")
+    pts = np.asarray(points_xy, dtype=np.float64)
+    if pts.shape[-1:] != (2,):
+        raise InputError(f"points_xy: expected shape (..., 2), got {pts.shape}")
+    out, _ = _floor_coefficients(_make_scene(v, f), v, pts, samples, np.random.default_rng(seed), _epsilon(v))
+    return out.reshape(pts.shape[:-1] + (SH_COUNT,))
+
+
+@dataclass(frozen=True, eq=False)
+class ShadowField:
+    """Floor diffuse-shadow numerators on a regular grid in the object frame.
+
+    Node ``[j, k]`` lies at ``origin_xy + (k, j) * cell_mm`` (row j along +y,
+    column k along +x).  Between nodes the field is bilinear.
+
+    Beyond the grid the numerator is taken as zero, fading linearly to zero
+    over one cell past the last node.  The grid's extent bounds that error:
+    at distance ρ from the footprint the object fills at most the sky box of
+    cosine weight ``W ≤ sin²(atan(z_max / ρ)) · Δφ / 2π`` (Δφ the footprint's
+    azimuth range, < π), so with the default margin of three object heights
+    ``W < 0.05`` past the border: ambient light leaves no shadow deeper than
+    that there, though light from near the horizon can.
+
+    Bilinear interpolation blurs the cusp of contact shadows.  On the test
+    ring (80 mm tall, default grid, 6.2 mm cells) the field is within 1 % of
+    a brute-force reference two cells or more from the footprint, but off by
+    up to 27 % within two cells of it and 35 % under the object (p90 2.5 %).
+    """
+
+    coeffs: np.ndarray      #: (Gy, Gx, 9) float32, N_i at each node
+    origin_xy: np.ndarray   #: (2,) float64, mm, position of node [0, 0]
+    cell_mm: float          #: node spacing in mm
+
+    def __post_init__(self):
+        coeffs = np.asarray(self.coeffs, dtype=np.float32)
+        origin = np.asarray(self.origin_xy, dtype=np.float64)
+        if coeffs.ndim != 3 or coeffs.shape[2] != SH_COUNT or min(coeffs.shape[:2]) < 1:
+            raise InputError(f"shadow field: coeffs must have shape (Gy, Gx, 9), got {coeffs.shape}")
+        if origin.shape != (2,) or not (math.isfinite(self.cell_mm) and self.cell_mm > 0):
+            raise InputError(f"shadow field: needs origin_xy (2,) and a positive cell_mm, "
+                             f"got {origin.shape} and {self.cell_mm!r}")
+        object.__setattr__(self, "coeffs", coeffs)
+        object.__setattr__(self, "origin_xy", origin)
+        object.__setattr__(self, "cell_mm", float(self.cell_mm))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Grid size (Gy, Gx)."""
+        return self.coeffs.shape[0], self.coeffs.shape[1]
+
+    def node_positions(self) -> np.ndarray:
+        """(Gy, Gx, 2) float64: (x, y) of every node in mm, object frame."""
+        gy, gx = self.shape
+        xs = self.origin_xy[0] + self.cell_mm * np.arange(gx)
+        ys = self.origin_xy[1] + self.cell_mm * np.arange(gy)
+        return np.stack(np.meshgrid(xs, ys, indexing="xy"), axis=-1)
+
+    def sample(self, points_xy: np.ndarray) -> np.ndarray:
+        """Bilinear lookup of the numerators.
+
+        Parameters
+        ----------
+        points_xy : (..., 2) float array
+            Floor points (x, y) in mm in the object frame.
+
+        Returns
+        -------
+        (..., 9) float32
+            ``N_i`` at each point; zero more than one cell beyond the grid.
+        """
+        pts = np.asarray(points_xy, dtype=np.float64)
+        if pts.shape[-1:] != (2,):
+            raise InputError(f"points_xy: expected shape (..., 2), got {pts.shape}")
+        gy, gx = self.shape
+        padded = np.zeros((gy + 2, gx + 2, SH_COUNT), dtype=np.float32)
+        padded[1:-1, 1:-1] = self.coeffs
+        # Continuous index into the padded grid (one ring of zero nodes).
+        fx = (pts[..., 0] - self.origin_xy[0]) / self.cell_mm + 1.0
+        fy = (pts[..., 1] - self.origin_xy[1]) / self.cell_mm + 1.0
+        inside = (fx >= 0) & (fx <= gx + 1) & (fy >= 0) & (fy <= gy + 1)
+        fx, fy = np.where(inside, fx, 0.0), np.where(inside, fy, 0.0)
+        x0 = np.clip(np.floor(fx).astype(np.int64), 0, gx)
+        y0 = np.clip(np.floor(fy).astype(np.int64), 0, gy)
+        ax = (fx - x0).astype(np.float32)[..., None]
+        ay = (fy - y0).astype(np.float32)[..., None]
+        out = ((1 - ay) * ((1 - ax) * padded[y0, x0] + ax * padded[y0, x0 + 1])
+               + ay * ((1 - ax) * padded[y0 + 1, x0] + ax * padded[y0 + 1, x0 + 1]))
+        return np.where(inside[..., None], out, np.float32(0.0)).astype(np.float32)
+
+    def shadow(self, c: np.ndarray, points_xy: np.ndarray) -> np.ndarray:
+        """Raw diffuse shadow ``S_diff = Σ c_i N_i / Σ c_i d_i`` (Eq. 11).
+
+        Parameters
+        ----------
+        c : (9,) float array
+            Lighting in the object frame (see :func:`object_frame_lighting`).
+            Not clamped: a windowed lighting can give values outside [0, 1].
+        points_xy : (..., 2) float array
+            Floor points in mm in the object frame.
+
+        Returns
+        -------
+        (...) float32
+        """
+        c = _check_lighting(c)
+        den = float(FLOOR_DENOMINATOR @ c)
+        if not den > 0.0:
+            raise InputError(f"c: the lighting gives the unoccluded floor no light (Σ c·d = {den:.6g})")
+        return (self.sample(points_xy) @ c.astype(np.float32) / np.float32(den)).astype(np.float32)
+
+
+def _check_lighting(c) -> np.ndarray:
+    c = np.asarray(c, dtype=np.float64)
+    if c.shape != (SH_COUNT,) or not np.all(np.isfinite(c)):
+        raise InputError(f"c: expected 9 finite SH coefficients, got shape {c.shape}")
+    return c
+
+
+def floor_grid(vertices: np.ndarray, *, size: int = DEFAULT_GRID_SIZE,
+               margin: float = DEFAULT_GRID_MARGIN) -> tuple[np.ndarray, float]:
+    """Square floor grid around the object: origin (2,) mm and cell size mm.
+
+    Centred on the footprint's bounding-box centre; half-width = footprint
+    radius (largest horizontal distance of a vertex from that centre) +
+    ``margin`` × object height; ``size`` nodes per side.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    if int(size) != size or size < 2:
+        raise InputError(f"grid_size: expected an integer >= 2, got {size!r}")
+    if not margin >= 0:
+        raise InputError(f"grid_margin: expected a non-negative number of object heights, got {margin!r}")
+    centre = 0.5 * (v[:, :2].min(axis=0) + v[:, :2].max(axis=0))
+    radius = float(np.linalg.norm(v[:, :2] - centre, axis=1).max())
+    height = float(v[:, 2].max() - min(0.0, v[:, 2].min()))
+    half = max(radius + margin * height, 1e-3)
+    cell = 2.0 * half / (int(size) - 1)
+    return centre - half, cell
+
+
+def _shadow_field(scene, v, size, margin, samples, rng, eps) -> tuple[ShadowField, int]:
+    origin, cell = floor_grid(v, size=size, margin=margin)
+    idx = np.arange(int(size), dtype=np.float64) * cell
+    grid = np.stack(np.meshgrid(origin[0] + idx, origin[1] + idx, indexing="xy"), axis=-1)
+    coeffs, rays = _floor_coefficients(scene, v, grid.reshape(-1, 2), samples, rng, eps)
+    field = ShadowField(coeffs.reshape(int(size), int(size), SH_COUNT), origin.astype(np.float64), float(cell))
+    return field, rays
+
+
+def shadow_field(vertices: np.ndarray, faces: np.ndarray, *, grid_size: int = DEFAULT_GRID_SIZE,
+                 grid_margin: float = DEFAULT_GRID_MARGIN, samples: int = DEFAULT_FLOOR_SAMPLES,
+                 seed: int = 0) -> ShadowField:
+    """Floor shadow-numerator field of an object (object frame).
+
+    Parameters
+    ----------
+    vertices, faces : as in :func:`vertex_transfer`
+    grid_size : int
+        Nodes per side of the square grid.
+    grid_margin : float
+        Grid half-width beyond the footprint radius, in object heights
+        (shadows under low light reach far).
+    samples : int
+        Directions per node near the object (see
+        :func:`floor_shadow_coefficients`).
+    seed : int
+        Seed of the per-node lattice shifts.
+
+    Returns
+    -------
+    ShadowField
+    """
+    v, f = _check_mesh(vertices, faces)
+    samples = _check_samples(samples, "samples")
+    field, _ = _shadow_field(_make_scene(v, f), v, grid_size, grid_margin, samples,
+                             np.random.default_rng(seed), _epsilon(v))
+    return field
+
+
+def compute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None = None, *,
+            vertex_samples: int = DEFAULT_VERTEX_SAMPLES, floor_samples: int = DEFAULT_FLOOR_SAMPLES,
+            grid_size: int = DEFAULT_GRID_SIZE, grid_margin: float = DEFAULT_GRID_MARGIN, seed: int = 0,
+            stats: dict | None = None) -> tuple[np.ndarray, np.ndarray, ShadowField]:
+    """Vertex transfer and floor shadow field of one object, sharing one ray-casting scene.
+
+    Uncached; :func:`renderer.prt_cache.precompute` caches this on disk.
+
+    Parameters
+    ----------
+    vertices, faces, normals : as in :func:`vertex_transfer`
+    vertex_samples : int
+        Hemisphere directions per vertex.
+    floor_samples, grid_size, grid_margin : as in :func:`shadow_field`
+    seed : int
+        Seed of the lattice shifts (transfer and floor use separate streams).
+    stats : dict, optional
+        Filled with ``normals_s``, ``scene_s``, ``transfer_s``, ``shadow_s``
+        (seconds) and ``vertex_rays``, ``floor_rays`` (directions sampled).
+
+    Returns
+    -------
+    transfer : (N, 9) float32
+    normals : (N, 3) float32, the unit normals used (object frame)
+    field : ShadowField
+    """
+    v, f = _check_mesh(vertices, faces)
+    vertex_samples = _check_samples(vertex_samples, "vertex_samples")
+    floor_samples = _check_samples(floor_samples, "floor_samples")
+    t0 = time.perf_counter()
+    n = vertex_normals(v, f) if normals is None else _unit_normals(normals, len(v))
+    t1 = time.perf_counter()
+    scene = _make_scene(v, f)
+    t2 = time.perf_counter()
+    seq_transfer, seq_floor = np.random.SeedSequence(seed).spawn(2)
+    eps = _epsilon(v)
+    transfer = _vertex_transfer(scene, v, n, vertex_samples, np.random.default_rng(seq_transfer), eps)
+    t3 = time.perf_counter()
+    field, floor_rays = _shadow_field(scene, v, grid_size, grid_margin, floor_samples,
+                                      np.random.default_rng(seq_floor), eps)
+    t4 = time.perf_counter()
+    if stats is not None:
+        stats.update(normals_s=t1 - t0, scene_s=t2 - t1, transfer_s=t3 - t2, shadow_s=t4 - t3,
+                     vertex_rays=len(v) * vertex_samples, floor_rays=floor_rays)
+    return transfer, n, field
+
+
+# ------------------------------------------------------------------ yaw ----
+
+def object_frame_lighting(c_world: np.ndarray, yaw_deg: float) -> np.ndarray:
+    """World lighting seen in the frame of an object yawed by ``yaw_deg``.
+
+    An object placed with yaw ``+yaw`` about +Z (counter-clockwise seen from
+    above) has object-frame direction ``ω_o`` at world direction
+    ``R_z(yaw) ω_o``, so its lighting is the world lighting rotated by
+    ``-yaw``: ``L_obj(ω_o) = L_world(R_z(yaw) ω_o)``.
+
+    Parameters
+    ----------
+    c_world : (..., 9) float array
+        World lighting coefficients.
+    yaw_deg : float
+        Object yaw in degrees.
+
+    Returns
+    -------
+    (..., 9) float64
+        Object-frame coefficients (bands 0 and the m = 0 terms unchanged).
+    """
+    c = np.asarray(c_world, dtype=np.float64)
+    if c.shape[-1:] != (SH_COUNT,):
+        raise InputError(f"c: expected (..., 9) SH coefficients, got shape {c.shape}")
+    # L_obj(ω) = L_world(R_z(yaw) ω): the world lighting rotated by R_z(-yaw).
+    a = math.radians(float(yaw_deg))
+    r = np.array([[math.cos(a), math.sin(a), 0.0], [-math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    return c @ sh_rotation_matrix(r).T
+
+
+def world_to_object_xy(points_xy: np.ndarray, position_xy, yaw_deg: float, scale: float = 1.0) -> np.ndarray:
+    """World floor points into the frame of a placed object.
+
+    Parameters
+    ----------
+    points_xy : (..., 2) float array
+        World floor points (x, y) in mm.
+    position_xy : (2,) float
+        Object position on the floor in mm (SPEC object placement).
+    yaw_deg : float
+        Object yaw about +Z in degrees.
+    scale : float
+        Object's uniform scale (object-frame mm × scale = world mm).
+
+    Returns
+    -------
+    (..., 2) float64
+        ``R_z(-yaw) (p - position) / scale``.
+    """
+    p = np.asarray(points_xy, dtype=np.float64) - np.asarray(position_xy, dtype=np.float64)
+    if not scale > 0:
+        raise InputError(f"scale: expected a positive uniform scale, got {scale!r}")
+    a = math.radians(float(yaw_deg))
+    ca, sa = math.cos(a), math.sin(a)
+    x, y = p[..., 0], p[..., 1]
+    return np.stack([ca * x + sa * y, -sa * x + ca * y], axis=-1) / scale
