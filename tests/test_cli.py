@@ -85,7 +85,7 @@ def test_bad_graph_file_is_one_message(tmp_path, capsys):
 
 def test_unbuilt_parts_say_so_and_fail():
     assert main(["datagen", "--count", "3"]) == 3
-    assert main(["bench", "gui"]) == 3
+    assert main(["bench", "nets"]) == 3
 
 
 def test_demo_writes_what_exists(tmp_path, capsys):
