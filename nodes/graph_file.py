@@ -21,6 +21,7 @@ from typing import Any, Callable
 
 from renderer.atomic import atomic_write_text
 from renderer.errors import NeucompError
+from renderer.user_files import read_user_bytes
 
 from .errors import GraphError, GraphFileError
 from .graph import Graph, Override
@@ -178,20 +179,16 @@ def load_graph(path: str | os.PathLike) -> Graph:
     Raises GraphFileError naming the file (and field) for every problem.
     """
     p = Path(path)
-    if not p.exists():
-        raise GraphFileError(f"{p}: no such file")
-    if p.is_dir():
-        raise GraphFileError(f"{p}: is a folder, not a graph file")
     try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise GraphFileError(f"{p}: cannot be read ({exc.strerror})") from None
+        raw = read_user_bytes(p, "a graph file")
+    except NeucompError as exc:
+        raise GraphFileError(str(exc)) from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise GraphFileError(f"{p}: not a graph file (not UTF-8 text)") from None
     if not text.strip():
-        raise GraphFileError(f"{p}: the file is empty")
+        raise GraphFileError(f"{p}: the file holds only white space")
     return loads_graph(text, source=str(p), base_dir=str(p.resolve().parent))
 
 

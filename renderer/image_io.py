@@ -26,6 +26,7 @@ import OpenEXR
 from .atomic import atomic_path
 from .colour import linear_to_srgb, srgb_to_linear
 from .errors import InputError
+from .user_files import read_user_bytes
 
 #: Largest image read without downscaling: 64 Mi pixels (8192 x 8192 fits).
 DEFAULT_MAX_PIXELS = 64 * 1024 * 1024
@@ -159,20 +160,10 @@ def read_image(path: str | os.PathLike, *, max_pixels: int = DEFAULT_MAX_PIXELS,
 def _read_file_bytes(p: Path, name: str, extensions: dict[str, str]) -> bytes:
     """The whole file, after the checks every reader shares (exists, not a
     folder, known extension, not empty)."""
-    if not p.exists():
-        raise InputError(f"{name} does not exist")
-    if p.is_dir():
-        raise InputError(f"{name} is a folder, not an image file")
-    if p.suffix.lower() not in extensions:
+    if p.exists() and not p.is_dir() and p.suffix.lower() not in extensions:
         known = ", ".join(sorted(extensions))
         raise InputError(f"{name} has an unsupported extension '{p.suffix}' (supported: {known})")
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise InputError(f"{name} cannot be read: {exc.strerror or exc}") from None
-    if not data:
-        raise InputError(f"{name} is empty (0 bytes)")
-    return data
+    return read_user_bytes(name, "an image file")
 
 
 def _sniff(data: bytes) -> str | None:

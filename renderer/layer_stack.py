@@ -21,6 +21,7 @@ import OpenEXR
 
 from .atomic import atomic_path
 from .errors import InputError
+from .user_files import read_user_bytes
 from .image_io import DEFAULT_MAX_PIXELS, HALF_MAX, check_output_path, exr_header, read_exr_channels
 from .layers import basis_layer_name, channel_names
 from .sh import SH_COUNT
@@ -211,17 +212,7 @@ def read_layer_stack(path: str | os.PathLike, *, max_pixels: int = DEFAULT_MAX_P
         JSON.  The message names the file.
     """
     name = os.fspath(path)
-    p = Path(name)
-    if not p.exists():
-        raise InputError(f"{name} does not exist")
-    if p.is_dir():
-        raise InputError(f"{name} is a folder, not a layer stack")
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise InputError(f"{name} cannot be read: {exc.strerror or exc}") from None
-    if not data:
-        raise InputError(f"{name} is empty (0 bytes)")
+    data = read_user_bytes(name, "a layer stack")
     if not data.startswith(b"\x76\x2f\x31\x01"):
         raise InputError(f"{name} is not an OpenEXR file")
 

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 import tests.test_engine  # noqa: F401  (registers the test node types)
-from nodes.errors import GraphError, GraphFileError
+from nodes.errors import GraphFileError
 from nodes.graph import Graph, Override
 from nodes.graph_file import (SCHEMA_VERSION, dumps_graph, graph_to_dict, load_graph, loads_graph, save_graph)
 from resources import RESOURCES_DIR
@@ -87,7 +87,7 @@ def test_cycle_in_file_is_refused():
 
 
 @pytest.mark.parametrize("content, message", [
-    (b"", "empty"), (b"{not json", "not valid JSON"), (b"[1, 2]", "not a graph"),
+    (b"", "empty"), (b"  \n", "only white space"), (b"{not json", "not valid JSON"), (b"[1, 2]", "not a graph"),
     (b'{"hello": 1}', "not a graph"), (b"\xff\xfe\x00", "not UTF-8"),
 ])
 def test_files_that_are_not_graphs(tmp_path, content, message):
@@ -99,7 +99,7 @@ def test_files_that_are_not_graphs(tmp_path, content, message):
 
 
 def test_missing_path_and_folder(tmp_path):
-    with pytest.raises(GraphFileError, match="no such file"):
+    with pytest.raises(GraphFileError, match="nope.json does not exist"):
         load_graph(tmp_path / "nope.json")
     with pytest.raises(GraphFileError, match="is a folder"):
         load_graph(tmp_path)
