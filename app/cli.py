@@ -53,8 +53,45 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", action="store_true", help="print one JSON object")
 
     for name, what in NOT_BUILT.items():
-        sub.add_parser(name, help=f"[not built yet: {what}]")
+        if not _add_part_arguments(name, sub):
+            sub.add_parser(name, help=f"[not built yet: {what}]")
     return p
+
+
+#: subcommand → (module, function adding its arguments, function running it)
+PART_COMMANDS = {
+    "datagen": ("datagen.cli", "add_arguments", "run"),
+    "train": ("nets.cli", "add_train_arguments", "run_train"),
+    "eval": ("nets.cli", "add_eval_arguments", "run_eval"),
+    "export": ("nets.cli", "add_export_arguments", "run_export"),
+}
+
+
+def _part(name: str):
+    """The (module, add, run) of a part's subcommand when that part is built."""
+    import importlib
+    import importlib.util
+    entry = PART_COMMANDS.get(name)
+    if entry is None or importlib.util.find_spec(entry[0]) is None:
+        return None
+    module = importlib.import_module(entry[0])
+    add, run = getattr(module, entry[1], None), getattr(module, entry[2], None)
+    return (module, add, run) if add and run else None
+
+
+def _add_part_arguments(name: str, sub) -> bool:
+    if name == "gui":
+        import importlib.util
+        if importlib.util.find_spec("app.main") is None:
+            return False
+        gui = sub.add_parser("gui", help="open the desktop compositor", add_help=False)
+        gui.add_argument("gui_args", nargs=argparse.REMAINDER)
+        return True
+    part = _part(name)
+    if part is None:
+        return False
+    part[1](sub)
+    return True
 
 
 def _not_built(command: str) -> int:
@@ -66,10 +103,17 @@ def _not_built(command: str) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = _parser()
     args, extra = parser.parse_known_args(argv)
-    if extra and args.command not in NOT_BUILT:
+    unbuilt = args.command in NOT_BUILT and not hasattr(args, "gui_args") and _part(args.command) is None
+    if extra and not unbuilt and args.command != "gui":
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     from renderer.errors import NeucompError, NotBuiltError
     try:
+        if args.command == "gui" and hasattr(args, "gui_args"):
+            from .main import run_gui
+            return run_gui(list(args.gui_args) + extra)
+        part = _part(args.command)
+        if part is not None:
+            return part[2](args)
         if args.command in NOT_BUILT:
             return _not_built(args.command)
         if args.command == "run":
