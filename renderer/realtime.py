@@ -1,0 +1,365 @@
+"""Real-time layer rendering of one placed object (paper 3.3, Eq. 7-12; SPEC 1-3).
+
+Per frame, for an object with precomputed transfer (:mod:`renderer.prt`), a
+placement (:mod:`renderer.placement`), the photo's camera and the world
+lighting ``c`` (9 SH coefficients, SPEC section 1):
+
+* full resolution (W x H): the colour ``C`` (straight, not premultiplied)
+  ``albedo ∘ Σ_i c_obj,i T_i`` per vertex, ``c_obj`` the lighting in the
+  object frame, and the anti-aliased alpha ``A``.  Only the object's screen
+  rectangle is rasterised (its placed bounding box projected, padded by 2 px)
+  with an off-centre pinhole, then pasted into zero layers.
+* network resolution (w x h, :func:`net_size`), see
+  :mod:`renderer.realtime_view` for how the grids align:
+
+  - diffuse shadow (Eq. 11): per pixel the floor point, moved into the object
+    frame and looked up in the shadow field: ``N_obj`` (9).  Layers are in
+    the world SH basis: with ``c_obj = M c``, ``N_obj·c_obj = (Mᵀ N_obj)·c``,
+    so ``S_diff,n^i = (Mᵀ N_obj)_i`` and ``S_diff,d^i = d_i``
+    (:data:`renderer.sh.FLOOR_DENOMINATOR`) everywhere (numerator 0 off the
+    floor).  ``shadow_inputs = c_i S_n^i / Σ_j c_j S_d^j`` (the shadow net's
+    input, Eq. 14) and ``raw_shadow = Σ c·S_n / Σ c·S_d``.
+  - specular reference floor (albedo 0.5): the mirror image of the object
+    (z -> -z, faces re-wound) is rasterised with the vertex colour times 0.5;
+    its coverage is ``m``.  The real object hides it where it is in front: in
+    the image the real object can only ever be in front of the mirror image
+    (it is above the floor, the mirror image below), so its hiding is the
+    factor ``1 - A`` with ``A`` the full-resolution alpha area-averaged onto
+    the network grid.  This is exact per sample wherever a network pixel is
+    entirely covered or uncovered, needs no second rasterisation of the
+    object, and keeps the unoccluded mirror image for the glossy floor.
+    ``Rspec = 0.5 C_mirror m (1 - A)``, ``SspecB = 0.5 L(ω_r) m (1 - A)`` with
+    ``ω_r`` the camera ray reflected in the floor (Eq. 12: the background
+    radiance that the mirror image blocks).
+  - glossy reference floor: :mod:`renderer.glossy` (GGX α =
+    :data:`renderer.glossy.GLOSSY_ALPHA`, albedo 0.5) blurs the unoccluded
+    mirror layers by the lobe's footprint, then applies ``(1 - A)`` and the
+    floor mask.
+  - reflection-net inputs (Eq. 16): ``Rglossy − SglossyB`` and
+    ``Rspec − SspecB`` (the monochrome S∘B subtracted from every channel).
+
+With ``per_basis=True`` every layer is also produced under each basis
+lighting ``Y_i`` (world basis, index ``l(l+1)+m``) and the combined layers
+are their sums ``Σ c_i X^i`` (:func:`renderer.compositing.relight`); without
+it the combined layers are rendered directly (3 channels instead of 27).
+
+GL: one :class:`LayerRenderer` owns its float rasterisers
+(:class:`renderer.gl_float.VertexDataRenderer`) in the process's shared EGL
+context; use it on the thread that made the first GL call.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pyrender
+
+from . import glossy, prt
+from .camera import PhotoCamera
+from .compositing import relight
+from .errors import InputError
+from .gl_float import VertexDataRenderer
+from .placement import Placement
+from .realtime_layers import FLOOR_ALBEDO, RenderedLayers, raw_composite, upsample
+from .realtime_object import PreparedObject, _Geometry, prepare_object
+from .realtime_view import NET_SHORT_SIDE, View, make_view, net_size, screen_rect
+from .sh import FLOOR_DENOMINATOR, SH_COUNT
+
+__all__ = [
+    "FLOOR_ALBEDO",
+    "SUPERSAMPLING",
+    "LayerRenderer",
+    "PreparedObject",
+    "RenderedLayers",
+    "net_size",
+    "prepare_object",
+    "raw_composite",
+    "upsample",
+]
+
+#: Anti-aliasing of the rasterised layers: "ordered" draws once into a
+#: buffer of twice the size and averages 2 x 2 blocks (4 samples per pixel,
+#: one pass over the geometry); "rotated" uses gl_float's 4 rotated-grid
+#: samples (4 passes, better on near-axis edges, slower when geometry-bound).
+SUPERSAMPLING = "ordered"
+#: Margin of the rasterised rectangles, px.
+RECT_PAD = 2
+#: Framebuffer sizes are rounded up to this many pixels, so an object that
+#: moves does not reallocate them every frame.
+_BUFFER_QUANTUM = 32
+
+
+def _check_lighting(c) -> np.ndarray:
+    a = np.asarray(c, dtype=np.float64)
+    if a.shape != (SH_COUNT,) or not np.all(np.isfinite(a)):
+        raise InputError(f"lighting: expected 9 finite SH coefficients, got shape {a.shape}")
+    return a
+
+
+def _box_rect(view: View, corners_world: np.ndarray, net: bool):
+    """Screen rectangle of world points on the full or network grid, and depths."""
+    pix, depth = view.camera.world_to_pixel(corners_world, view.width, view.height)
+    w, h = view.width, view.height
+    if net:
+        pix, w, h = view.to_net_pixels(pix), view.net_width, view.net_height
+    return screen_rect(pix, depth, w, h, pad=RECT_PAD), depth
+
+
+def _paste(shape, rect, values) -> np.ndarray:
+    out = np.zeros(shape, np.float32)
+    if rect is not None:
+        x0, y0, x1, y1 = rect
+        out[y0:y1, x0:x1] = values
+    return out
+
+
+class LayerRenderer:
+    """Renders :class:`RenderedLayers` frame after frame, reusing GL buffers and views.
+
+    Use as a context manager or call :meth:`delete` to free the GL objects.
+    """
+
+    def __init__(self):
+        samples = 1 if SUPERSAMPLING == "ordered" else 4
+        self._renderers = {"full": VertexDataRenderer(_BUFFER_QUANTUM, _BUFFER_QUANTUM, samples),
+                           "net": VertexDataRenderer(_BUFFER_QUANTUM, _BUFFER_QUANTUM, samples)}
+        self._view: View | None = None
+
+    # -------------------------------------------------------------- public
+    def view(self, camera: PhotoCamera, width: int, height: int, short_side: int = NET_SHORT_SIDE) -> View:
+        """The camera-dependent data for this camera and size (cached)."""
+        key = (_camera_key(camera), int(width), int(height), net_size(width, height, short_side))
+        if self._view is None or self._view_key != key:
+            self._view = make_view(camera, width, height, short_side)
+            self._view_key = key
+        return self._view
+
+    def render(self, obj: PreparedObject, placement: Placement, camera: PhotoCamera, c,
+               width: int, height: int, *, short_side: int = NET_SHORT_SIDE,
+               per_basis: bool = False) -> RenderedLayers:
+        """Render every real-time layer of ``obj`` placed in a photo.
+
+        Parameters
+        ----------
+        obj : PreparedObject
+        placement : Placement
+            Position (mm), yaw (degrees) and scale on the floor.
+        camera : PhotoCamera
+            The photo's camera.
+        c : (9,) float
+            World-frame monochrome SH lighting (not clamped).
+        width, height : int
+            Photo size in pixels.
+        short_side : int
+            Short side of the network grid, px.
+        per_basis : bool
+            Also return the per-basis layers (``RenderedLayers.basis``).
+
+        Returns
+        -------
+        RenderedLayers
+
+        Raises
+        ------
+        InputError
+            Bad lighting, placement, camera or size; the floor not visible;
+            the object behind the camera or entirely outside the photo; a
+            lighting that gives the floor no light (``Σ c·d <= 0``).
+        """
+        t_start = time.perf_counter()
+        timings: dict[str, float] = {}
+        c = _check_lighting(c)
+        placement.validate()
+        camera.validate()
+        den = float(FLOOR_DENOMINATOR @ c)
+        if not den > 0.0:
+            raise InputError(f"the lighting gives the floor no light (Σ c·d = {den:.6g} <= 0)")
+        view = self.view(camera, width, height, short_side)
+        corners = placement.object_to_world_points(obj.box_corners)
+        mirror_corners = corners * np.array([1.0, 1.0, -1.0])
+        rect, depth = _box_rect(view, corners, net=False)
+        if rect is None:
+            if np.all(depth <= 0):
+                raise InputError("the object is behind the camera")
+            raise InputError("the object is entirely outside the photo")
+        mrect, mdepth = _box_rect(view, mirror_corners, net=True)
+        all_depth = np.concatenate([depth, mdepth])
+        near = max(1.0, 0.5 * float(all_depth[all_depth > 0].min()))
+        far = 2.0 * float(all_depth.max()) + 10.0
+        pose = placement.world_to_object() @ view.pose      # object-frame "camera pose"
+        m_rot = prt.object_frame_lighting(np.eye(SH_COUNT), placement.yaw_deg).T  # c_obj = M c
+        light = np.eye(SH_COUNT) if per_basis else c[:, None]                      # (9, B)
+        nb = light.shape[1]
+        transfer = obj.prt.transfer.astype(np.float64) @ (m_rot @ light)           # (N, B)
+        values = (obj.mesh.albedo[:, None, :] * transfer[:, :, None]).reshape(len(transfer), 3 * nb)
+        values = values.astype(np.float32)
+        timings["setup"] = _ms(t_start)
+
+        # ---- full resolution: colour and alpha
+        t = time.perf_counter()
+        prem, cov = self._draw("full", obj.geometry, pose, view.intrinsics, rect, values, near, far,
+                               obj.closed)
+        straight = np.where(cov[..., None] > 0, prem / np.where(cov > 0, cov, 1.0)[..., None], 0.0)
+        x0, y0, x1, y1 = rect
+        if per_basis:   # relight only the rectangle; the rest is 0
+            slices = straight.reshape(y1 - y0, x1 - x0, nb, 3).transpose(2, 0, 1, 3)
+            colour_b = np.zeros((nb, view.height, view.width, 3), np.float32)
+            colour_b[:, y0:y1, x0:x1] = slices
+            colour = _paste((view.height, view.width, 3), rect, relight(slices, c.astype(np.float32)))
+        else:
+            colour = colour_b = _paste((view.height, view.width, 3), rect, straight)
+        alpha = _paste((view.height, view.width, 1), rect, cov[..., None])
+        hidden = view.downsample_area(cov, rect)           # A on the network grid
+        # Float32 area sums miss 0 and 1 by rounding: snap them, so that fully
+        # covered network pixels hide the mirror image exactly.
+        hidden[hidden > 1.0 - 1e-5] = 1.0
+        hidden[hidden < 1e-5] = 0.0
+        visible = (1.0 - hidden)[..., None]
+        timings["colour"] = _ms(t)
+
+        h, w = view.net_height, view.net_width
+        # ---- diffuse shadow
+        t = time.perf_counter()
+        n_world = self._shadow_numerator(obj, placement, view, m_rot)          # (h, w, 9)
+        shadow_inputs = n_world * (c / den).astype(np.float32)
+        raw_shadow = (n_world @ (c / den).astype(np.float32))[..., None]
+        timings["shadow"] = _ms(t)
+
+        # ---- specular reference floor
+        t = time.perf_counter()
+        if mrect is not None:
+            mprem, mcov = self._draw("net", obj.mirror_geometry, pose, view.net_intrinsics, mrect,
+                                     FLOOR_ALBEDO * values, near, far, obj.closed)
+        else:
+            mprem, mcov = None, None
+        rspec_open = _paste((h, w, 3 * nb), mrect, mprem)
+        m_open = _paste((h, w), mrect, mcov)
+        sspec_open = (FLOOR_ALBEDO * (view.reflected_basis @ light.astype(np.float32))
+                      * m_open[..., None]).astype(np.float32)                  # (h, w, B)
+        rspec_b = rspec_open * visible
+        sspec_b = sspec_open * visible
+        mirror_coverage = (m_open[..., None] * visible).astype(np.float32)
+        timings["specular"] = _ms(t)
+
+        # ---- glossy reference floor
+        t = time.perf_counter()
+        blurred = np.zeros((h, w, 4 * nb), np.float32)
+        if mrect is not None:
+            centre = 0.5 * (corners.min(axis=0) + corners.max(axis=0))
+            _glossy_into(blurred, np.concatenate([rspec_open, sspec_open], axis=-1), view, mrect, centre)
+            blurred *= visible * view.on_floor[..., None]
+        rglossy_b, sglossy_b = blurred[..., :3 * nb], blurred[..., 3 * nb:]
+        timings["glossy"] = _ms(t)
+
+        # ---- assemble
+        t = time.perf_counter()
+        basis = None
+        if per_basis:
+            basis = {"C": colour_b,
+                     "Rspec": _split(rspec_b, 3), "Rglossy": _split(rglossy_b, 3),
+                     "SspecB": _split(sspec_b, 1), "SglossyB": _split(sglossy_b, 1),
+                     "Sdiffn": _split(n_world, 1),
+                     "Sdiffd": np.broadcast_to(FLOOR_DENOMINATOR.astype(np.float32)[:, None, None, None],
+                                               (SH_COUNT, h, w, 1)).copy()}
+            cf = c.astype(np.float32)
+            rspec, rglossy = relight(basis["Rspec"], cf), relight(basis["Rglossy"], cf)
+            sspec, sglossy = relight(basis["SspecB"], cf), relight(basis["SglossyB"], cf)
+        else:
+            rspec, rglossy, sspec, sglossy = rspec_b, rglossy_b, sspec_b, sglossy_b
+        out = RenderedLayers(
+            width=view.width, height=view.height, net_width=w, net_height=h, lighting=c.copy(),
+            camera=camera, placement=placement, colour=colour.astype(np.float32, copy=False), alpha=alpha,
+            shadow_inputs=shadow_inputs, raw_shadow=raw_shadow,
+            sdiffn=(n_world @ c.astype(np.float32))[..., None].astype(np.float32),
+            sdiffd=np.full((h, w, 1), den, np.float32),
+            rspec=rspec.astype(np.float32), mirror_coverage=mirror_coverage,
+            sspecB=sspec.astype(np.float32), rglossy=rglossy.astype(np.float32),
+            sglossyB=sglossy.astype(np.float32),
+            refl_spec_input=(rspec - sspec).astype(np.float32),
+            refl_glossy_input=(rglossy - sglossy).astype(np.float32), basis=basis, timings=timings)
+        timings["assemble"] = _ms(t)
+        timings["total"] = _ms(t_start)
+        return out
+
+    def delete(self) -> None:
+        """Free the GL objects (the shared EGL context stays)."""
+        for r in self._renderers.values():
+            r.delete()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.delete()
+        return False
+
+    # ------------------------------------------------------------- helpers
+    def _draw(self, which: str, geometry: _Geometry, pose, intrinsics, rect, values, near, far, cull):
+        """Rasterise ``values`` in the image rectangle ``rect`` of a camera with ``intrinsics``.
+
+        Returns premultiplied values (rh, rw, K) and coverage (rh, rw) of the rectangle.
+        """
+        fx, fy, cx, cy = intrinsics
+        x0, y0, x1, y1 = rect
+        rw, rh = x1 - x0, y1 - y0
+        f = 2 if SUPERSAMPLING == "ordered" else 1
+        q = _BUFFER_QUANTUM
+        need_w, need_h = -(-rw * f // q) * q, -(-rh * f // q) * q
+        r = self._renderers[which]
+        # Grow at once, shrink only when much too big: a moving object keeps its buffers.
+        bw = need_w if not need_w <= r.width <= 2 * need_w else r.width
+        bh = need_h if not need_h <= r.height <= 2 * need_h else r.height
+        if (r.width, r.height) != (bw, bh):
+            r.resize(bw, bh)
+        cam = pyrender.IntrinsicsCamera(f * fx, f * fy, f * (cx - x0), f * (cy - y0), znear=near, zfar=far)
+        prem, cov = r.render(geometry, pose, cam, values, cull_back_faces=cull)
+        prem, cov = prem[:rh * f, :rw * f], cov[:rh * f, :rw * f]
+        if f == 2:   # exact: a sum of 4 floats times 1/4
+            prem = (prem[0::2, 0::2] + prem[1::2, 0::2] + prem[0::2, 1::2] + prem[1::2, 1::2]) * np.float32(0.25)
+            cov = (cov[0::2, 0::2] + cov[1::2, 0::2] + cov[0::2, 1::2] + cov[1::2, 1::2]) * np.float32(0.25)
+        return prem, cov
+
+    @staticmethod
+    def _shadow_numerator(obj: PreparedObject, placement: Placement, view: View,
+                          m_rot: np.ndarray) -> np.ndarray:
+        """World-basis numerators ``Mᵀ N_obj`` (h, w, 9) float32, 0 off the floor and the field."""
+        h, w = view.net_height, view.net_width
+        field_ = obj.prt.shadow
+        gy, gx = field_.shape
+        lo = field_.origin_xy - field_.cell_mm           # the field fades to 0 one cell out
+        hi = field_.origin_xy + field_.cell_mm * np.array([gx, gy])
+        square = np.array([[x, y, 0.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])])
+        rect, _ = _box_rect(view, placement.object_to_world_points(square), net=True)
+        out = np.zeros((h, w, SH_COUNT), np.float32)
+        if rect is None:
+            return out
+        x0, y0, x1, y1 = rect
+        on = view.on_floor[y0:y1, x0:x1]
+        if not np.any(on):
+            return out
+        pts = placement.world_to_object_points(view.floor_points[y0:y1, x0:x1])
+        n_obj = field_.sample(pts[..., :2]) * on[..., None]
+        out[y0:y1, x0:x1] = n_obj @ m_rot.astype(np.float32)
+        return out
+
+
+def _glossy_into(out: np.ndarray, mirror: np.ndarray, view: View, mrect, centre) -> None:
+    """Blur the unoccluded mirror layers (h, w, K) into ``out`` (h, w, K) (:mod:`renderer.glossy`)."""
+    fx, fy = view.net_intrinsics[:2]
+    kx, ky = glossy.lobe_scales(view.floor_points, view.on_floor, view.position, view.rays, centre, fx, fy)
+    out[...] = glossy.glossy_blur(mirror, kx, ky, rect=mrect)
+
+
+def _split(layer: np.ndarray, channels: int) -> np.ndarray:
+    """(h, w, 9·C) basis-major channels to (9, h, w, C)."""
+    h, w = layer.shape[:2]
+    return np.ascontiguousarray(layer.reshape(h, w, SH_COUNT, channels).transpose(2, 0, 1, 3))
+
+
+def _camera_key(camera: PhotoCamera) -> tuple:
+    return (float(camera.fov_y_deg), float(camera.height_mm), float(camera.pitch_deg),
+            float(camera.roll_deg))
+
+
+def _ms(t0: float) -> float:
+    return (time.perf_counter() - t0) * 1e3

@@ -1,0 +1,158 @@
+"""The layers of one real-time frame (:mod:`renderer.realtime`) and the raw composite.
+
+Names follow SPEC section 3; full-resolution layers are (H, W, C), network
+grid layers (h, w, C) (see :mod:`renderer.realtime_view`), float32, linear,
+row 0 at the top.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from . import glossy
+from .camera import PhotoCamera
+from .compositing import blend
+from .errors import InputError
+from .placement import Placement
+from .sh import SH_COUNT
+
+#: Albedo of the three reference floors (paper 3.1).
+FLOOR_ALBEDO = 0.5
+
+
+@dataclass(eq=False)
+class RenderedLayers:
+    """The layers of one frame (their meaning: :mod:`renderer.realtime`).
+
+    Full resolution (H, W, C): ``colour`` (3, straight), ``alpha`` (1).
+    Network resolution (h, w, C): ``shadow_inputs`` (9), ``raw_shadow``,
+    ``sdiffn`` (``Σ c·S_n``), ``sdiffd`` (``Σ c·S_d``), ``rspec`` (3),
+    ``mirror_coverage`` (``m (1 - A)``), ``sspecB``, ``rglossy`` (3),
+    ``sglossyB``, ``refl_spec_input`` (3), ``refl_glossy_input`` (3).  All
+    float32, linear, row 0 at the top.  ``basis`` (with ``per_basis``) maps
+    ``C, Rspec, Rglossy, SspecB, SglossyB, Sdiffn, Sdiffd`` to (9, ., ., C)
+    arrays in the world SH basis.  ``timings``: milliseconds per group.
+    """
+
+    width: int
+    height: int
+    net_width: int
+    net_height: int
+    lighting: np.ndarray
+    camera: PhotoCamera
+    placement: Placement
+    colour: np.ndarray
+    alpha: np.ndarray
+    shadow_inputs: np.ndarray
+    raw_shadow: np.ndarray
+    sdiffn: np.ndarray
+    sdiffd: np.ndarray
+    rspec: np.ndarray
+    mirror_coverage: np.ndarray
+    sspecB: np.ndarray
+    rglossy: np.ndarray
+    sglossyB: np.ndarray
+    refl_spec_input: np.ndarray
+    refl_glossy_input: np.ndarray
+    basis: dict | None = None
+    timings: dict = field(default_factory=dict)
+
+    _NET = ("Rspec", "Rglossy", "SspecB", "SglossyB", "Sdiffn", "Sdiffd")
+
+    def combined(self) -> dict[str, np.ndarray]:
+        """The combined layers under SPEC section 3 names, each at its native resolution."""
+        return {"A": self.alpha, "C": self.colour, "Rspec": self.rspec, "Rglossy": self.rglossy,
+                "SspecB": self.sspecB, "SglossyB": self.sglossyB, "Sdiffn": self.sdiffn,
+                "Sdiffd": self.sdiffd}
+
+    def to_layer_dict(self, size: str = "net") -> dict[str, np.ndarray]:
+        """Layers under SPEC section 3/4 names for export.
+
+        ``A``, ``C``, ``Rspec``, ``Rglossy``, ``SspecB``, ``SglossyB``,
+        ``Sdiffn``, ``Sdiffd`` (combined under ``c``) and, when rendered per
+        basis, ``<name>_sh<i>`` for i = 0..8.
+
+        Parameters
+        ----------
+        size : {"net", "full", "native"}
+            "net" (default, the networks' and the dataset's layout): ``A``
+            area-averaged and ``C`` area-averaged premultiplied, then divided
+            by that alpha, onto the network grid; "full": network-grid layers
+            upsampled bilinearly to W x H (as the composite uses them),
+            aligned with the photo; "native": each layer at its own
+            resolution (not writable as one EXR).
+
+        Returns
+        -------
+        dict of str to (., ., C) float32
+        """
+        if size not in ("full", "net", "native"):
+            raise InputError(f"layer size: expected 'full', 'net' or 'native', got {size!r}")
+        layers = dict(self.combined())
+        if self.basis is not None:
+            for name, stack in self.basis.items():
+                for i in range(SH_COUNT):
+                    layers[f"{name}_sh{i}"] = stack[i]
+        out = {}
+        for name, arr in layers.items():
+            base = name.split("_sh")[0]
+            if size == "full" and base in self._NET:
+                arr = upsample(arr, self.width, self.height)
+            elif size == "net" and base in ("A", "C"):
+                arr = self._area_to_net(arr, premultiply=base == "C")
+            out[name] = np.ascontiguousarray(arr, np.float32)
+        return out
+
+    def _area_to_net(self, arr: np.ndarray, premultiply: bool) -> np.ndarray:
+        size = (self.net_width, self.net_height)
+        a = cv2.resize(self.alpha, size, interpolation=cv2.INTER_AREA).reshape(self.net_height, self.net_width, 1)
+        if not premultiply:
+            return a
+        c = cv2.resize(np.ascontiguousarray(arr * self.alpha), size, interpolation=cv2.INTER_AREA)
+        c = c.reshape(self.net_height, self.net_width, -1)
+        return np.where(a > 0, c / np.where(a > 0, a, 1.0), 0.0)
+
+    def metadata(self) -> dict:
+        """JSON-ready description for a layer-stack header."""
+        return {"lighting": [float(x) for x in self.lighting], "camera": self.camera.to_dict(),
+                "placement": self.placement.to_dict(), "floor_albedo": FLOOR_ALBEDO,
+                "glossy_alpha": glossy.GLOSSY_ALPHA, "net_size": [self.net_width, self.net_height],
+                "size": [self.width, self.height]}
+
+
+def upsample(layer: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Bilinear resize (``cv2.INTER_LINEAR``) of an (h, w, C) layer to (height, width, C) float32."""
+    a = np.ascontiguousarray(layer, np.float32)
+    if a.ndim == 2:
+        a = a[..., None]
+    c = a.shape[2]
+    if a.shape[:2] == (height, width):
+        return a.copy()
+    return cv2.resize(a, (int(width), int(height)), interpolation=cv2.INTER_LINEAR).reshape(height, width, c)
+
+
+def raw_composite(background: np.ndarray, layers: RenderedLayers) -> np.ndarray:
+    """The "raw" composite of paper Table 2: no networks.
+
+    ``blend(B, upsample(raw_shadow), A, C, upsample(rspec))`` (Eq. 1) with
+    bilinear upsampling to full resolution.
+
+    Parameters
+    ----------
+    background : (H, W, 3) float
+        The photo, linear, the size the layers were rendered at.
+    layers : RenderedLayers
+
+    Returns
+    -------
+    (H, W, 3) float32
+    """
+    b = np.asarray(background, np.float32)
+    if b.shape != (layers.height, layers.width, 3):
+        raise InputError(f"background: shape {b.shape} does not match the layers' "
+                         f"{layers.height} x {layers.width} x 3")
+    s = upsample(layers.raw_shadow, layers.width, layers.height)
+    r = upsample(layers.rspec, layers.width, layers.height)
+    return blend(b, s, layers.alpha, layers.colour, r).astype(np.float32)
