@@ -50,15 +50,16 @@ def cmd_demo(args) -> int:
     """The main job of ``make run`` until the desktop app exists: the default
     graph on the demo photo, composite and layer stack written to --output."""
     graph = load_graph(DEFAULT_GRAPH)
-    waiting = [what for node, what in (("render", "the PRT renderer (issue #3)"),
-                                       ("shadow", "the shadow and reflection networks (issue #5)"))
-               if node not in graph.nodes]
+    types = {n.type for n in graph.nodes.values()}
+    waiting = [what for node_type, what in (("prt_render", "the PRT renderer (issue #3)"),
+                                            ("shadow_net", "the trained shadow and reflection networks (issue #5)"))
+               if node_type not in types]
     output_dir = Path(args.output)
     result = replay(graph, [DEMO_PHOTO], output_dir, layers=True, progress=None)
     code = _report(result, output_dir)
     if waiting:
-        print("note: the default graph does not composite an object yet; it is waiting for "
-              + " and ".join(waiting) + ". What exists ran.", file=sys.stderr)
+        print("note: the default graph runs without " + " and ".join(waiting)
+              + " (raw shadow and raw reflection instead, paper Table 2); what exists ran.", file=sys.stderr)
     return code
 
 

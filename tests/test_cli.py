@@ -1,6 +1,7 @@
 """The neucomp command line end to end: batch replay with progress, layer
 stacks that a second reader (Debian's exrheader) lists, failure summaries
 and clear errors with non-zero exits."""
+import json
 import shutil
 import subprocess
 import sys
@@ -13,7 +14,27 @@ from app.cli import main
 from renderer.image_io import read_image, write_image
 from resources import RESOURCES_DIR
 
-GRAPH = str(RESOURCES_DIR / "graphs" / "default.json")
+RAW_GRAPH = str(RESOURCES_DIR / "graphs" / "raw.json")
+
+#: photo → blend → viewer, plus a layer export: the composite must equal the photo.
+PASS_THROUGH = {
+    "schema": 1,
+    "nodes": {
+        "photo": {"type": "load_image", "params": {"path": "x.png"}},
+        "light": {"type": "sh_light"},
+        "blend": {"type": "blend", "inputs": {"background": ["photo", "image"]}},
+        "viewer": {"type": "viewer", "inputs": {"image": ["blend", "composite"]}},
+        "export": {"type": "export_stack", "inputs": {"composite": ["blend", "composite"],
+                                                      "background": ["photo", "image"], "sh": ["light", "sh"]}},
+    },
+}
+
+
+@pytest.fixture(scope="module")
+def graph_file(tmp_path_factory):
+    p = tmp_path_factory.mktemp("graph") / "pass.json"
+    p.write_text(json.dumps(PASS_THROUGH))
+    return str(p)
 
 
 @pytest.fixture
@@ -34,16 +55,16 @@ def test_help_lists_subcommands():
         assert sub in out
 
 
-def test_run_writes_composites_and_stacks(photos, tmp_path, capsys):
+def test_run_writes_composites_and_stacks(photos, tmp_path, capsys, graph_file):
     out = tmp_path / "out"
-    code = main(["run", GRAPH, "--input", str(photos / "p*.png"), "--output", str(out), "--layers"])
+    code = main(["run", graph_file, "--input", str(photos / "p*.png"), "--output", str(out), "--layers"])
     assert code == 0
     err = capsys.readouterr().err
     assert "3/3" in err and "photos" in err            # tqdm progress bar
     for k in range(3):
         composite = read_image(out / f"p{k}.png").rgb
         original = read_image(photos / f"p{k}.png").rgb
-        assert np.allclose(composite, original, atol=1e-6)   # default graph without object: I = B
+        assert np.allclose(composite, original, atol=1e-6)   # no object: I = B
         assert (out / f"p{k}.exr").exists()
     if shutil.which("exrheader"):
         header = subprocess.run(["exrheader", str(out / "p0.exr")], capture_output=True, text=True, check=True).stdout
@@ -52,9 +73,9 @@ def test_run_writes_composites_and_stacks(photos, tmp_path, capsys):
         assert "neucomp_sh_coefficients" in header
 
 
-def test_a_failing_photo_is_reported_and_the_others_finish(photos, tmp_path, capsys):
+def test_a_failing_photo_is_reported_and_the_others_finish(photos, tmp_path, capsys, graph_file):
     out = tmp_path / "out"
-    code = main(["run", GRAPH, "--input", str(photos / "*.png"), str(tmp_path / "missing.png"),
+    code = main(["run", graph_file, "--input", str(photos / "*.png"), str(tmp_path / "missing.png"),
                  "--output", str(out), "-q"])
     assert code == 1
     err = capsys.readouterr().err
@@ -63,8 +84,9 @@ def test_a_failing_photo_is_reported_and_the_others_finish(photos, tmp_path, cap
     assert sorted(p.name for p in out.iterdir()) == ["p0.png", "p1.png", "p2.png"]
 
 
-def test_set_applies_and_unknown_targets_are_refused(photos, tmp_path, capsys):
+def test_set_applies_and_unknown_targets_are_refused(photos, tmp_path, capsys, graph_file):
     out = tmp_path / "o"
+    GRAPH = graph_file
     assert main(["run", GRAPH, "-i", str(photos / "p0.png"), "-o", str(out), "-q",
                  "--set", "blend.shadow_gain=0.5"]) == 0
     assert main(["run", GRAPH, "-i", str(photos / "p0.png"), "-o", str(out), "--set", "nosuch.x=1"]) == 2
@@ -83,12 +105,36 @@ def test_bad_graph_file_is_one_message(tmp_path, capsys):
     assert "bad.json" in err and "warp_drive" in err and "Traceback" not in err
 
 
-def test_unbuilt_parts_say_so_and_fail():
-    assert main(["datagen", "--count", "3"]) == 3
-    assert main(["bench", "nets"]) == 3
+def test_unbuilt_parts_say_so_and_fail(capsys):
+    import importlib.util
+    from app import cli
+    unbuilt = [name for name in cli.NOT_BUILT if cli._part(name) is None
+               and not (name == "gui" and importlib.util.find_spec("app.main"))]
+    if not unbuilt:
+        pytest.skip("every part is built")
+    for name in unbuilt:
+        assert main([name, "--some-option", "3"]) == 3
+        assert "not built yet" in capsys.readouterr().err
 
 
 def test_demo_writes_what_exists(tmp_path, capsys):
     out = tmp_path / "demo"
     assert main(["demo", "--output", str(out)]) == 0
     assert (out / "photo.png").exists() and (out / "photo.exr").exists()
+
+
+def test_raw_graph_replays_with_documented_sets(tmp_path):
+    """The README's example: move the object and change the lighting from the
+    command line; the composite differs from the photo only around the object,
+    and moving the object moves that difference."""
+    photo = RESOURCES_DIR / "demo" / "photo.png"
+    b = read_image(photo).rgb
+    centres = []
+    for x in (-600.0, 600.0):
+        out = tmp_path / f"x{x:+.0f}"
+        assert main(["run", RAW_GRAPH, "-i", str(photo), "-o", str(out), "-q", "--set", f"object.x={x}",
+                     "--set", "light.coefficients=[3.4,-0.5,2.5,1.5,-0.3,-0.5,0.8,1.3,0.35]"]) == 0
+        diff = np.abs(read_image(out / "photo.png").rgb - b).max(axis=2) > 0.02
+        assert 200 < diff.sum() < 0.1 * diff.size
+        centres.append(np.nonzero(diff)[1].mean())
+    assert centres[1] - centres[0] > 100      # the object moved right in the image
