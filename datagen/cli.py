@@ -1,0 +1,151 @@
+"""``neucomp datagen``: generate a training dataset; ``neucomp datagen preview DIR``: its contact sheet.
+
+Exit status: 0 done; 1 stopped because the disk is full (finished scenes are
+kept: free space and run the same command again); 2 bad input; 130
+interrupted (finished scenes are kept; the same command resumes).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+EXIT_OK, EXIT_DISK_FULL, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}")
+    return value
+
+
+def default_workers() -> int:
+    """The CPUs this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def add_arguments(subparsers) -> argparse.ArgumentParser:
+    """Add the ``datagen`` subcommand (and its ``preview`` form) to an argparse subparsers object."""
+    from .dataset import DEFAULT_SPLIT
+    from .lighting import DEFAULT_HOLDOUT
+    from .tracer import DEFAULT_MAX_BOUNCES
+
+    p = subparsers.add_parser(
+        "datagen", help="generate the synthetic training dataset (paper 3.5)",
+        description="Render random scenes (paper 3.5) with the path tracer into one multi-layer EXR per scene "
+                    "(every layer of paper Table 1) plus a manifest with the train/val/test split. Kill it at "
+                    "any time: the same command resumes. 'neucomp datagen preview DIR' writes DIR/preview.png, "
+                    "a contact sheet of backgrounds and final images.")
+    p.add_argument("action", nargs="?", choices=["preview"], help="'preview': write the contact sheet of DIR")
+    p.add_argument("dir", nargs="?", metavar="DIR", help="dataset folder (for preview)")
+    p.add_argument("--count", type=_positive_int, metavar="N", help="number of scenes")
+    p.add_argument("--res", type=_positive_int, default=128, metavar="PX", help="image size (default 128)")
+    p.add_argument("--spp", type=_positive_int, default=512, metavar="N",
+                   help="paths per pixel per pass (default 512, as the paper)")
+    p.add_argument("--seed", type=_seed, default=0, help="dataset seed (default 0)")
+    p.add_argument("--out", "-o", metavar="DIR", help="output folder (created if missing)")
+    p.add_argument("--workers", type=_positive_int, default=None, metavar="K",
+                   help=f"worker processes (default: the CPUs available, here {default_workers()})")
+    p.add_argument("--hdri", action="extend", nargs="+", default=[], metavar="DIR",
+                   help="folders of extra equirectangular .exr/.hdr panoramas")
+    p.add_argument("--holdout", nargs="*", default=None, metavar="SOURCE",
+                   help=f"light sources kept out of training (default: {' '.join(DEFAULT_HOLDOUT)})")
+    p.add_argument("--bounces", type=_positive_int, default=DEFAULT_MAX_BOUNCES, metavar="N",
+                   help=f"scattering events per path (default {DEFAULT_MAX_BOUNCES})")
+    p.add_argument("--split", nargs=3, type=float, default=list(DEFAULT_SPLIT), metavar=("TRAIN", "VAL", "TEST"),
+                   help="split fractions (default 0.9 0.05 0.05)")
+    p.add_argument("--no-builtin-maps", dest="builtin", action="store_false",
+                   help="do not use the installed blender-data and open3d maps (only --hdri and procedural)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the dataset in --out with the settings its manifest records")
+    p.add_argument("--preview-count", type=_positive_int, default=8, metavar="N",
+                   help="scenes on the contact sheet (default 8)")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    return p
+
+
+def run(args) -> int:
+    """Run ``neucomp datagen`` with parsed arguments; returns the exit status."""
+    from renderer.errors import InputError
+
+    from .dataset import DiskFullError
+
+    try:
+        if args.action == "preview":
+            return _preview(args)
+        return _generate(args)
+    except DiskFullError as exc:
+        print(f"neucomp datagen: {exc}; finished scenes are kept, free some space and run the same command "
+              "to resume", file=sys.stderr)
+        return EXIT_DISK_FULL
+    except InputError as exc:
+        print(f"neucomp datagen: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print("neucomp datagen: interrupted; finished scenes are kept, run the same command to resume",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _preview(args) -> int:
+    from renderer.errors import InputError
+
+    from .preview import contact_sheet
+
+    folder = args.dir or args.out
+    if not folder:
+        raise InputError("datagen preview: give the dataset folder (neucomp datagen preview DIR)")
+    path = contact_sheet(folder, count=args.preview_count)
+    print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _generate(args) -> int:
+    from renderer.errors import InputError
+
+    from .dataset import DatasetSettings, generate, plan_dataset
+    from .lighting import DEFAULT_HOLDOUT
+
+    if args.dir is not None:
+        raise InputError(f"unexpected argument {args.dir!r} (did you mean 'neucomp datagen preview {args.dir}'?)")
+    if not args.out:
+        raise InputError("--out: give the output folder")
+    from .dataset import read_manifest
+    if args.count is None and not (args.resume and os.path.isdir(args.out) and read_manifest(args.out)):
+        raise InputError("--count: give the number of scenes (a positive integer)")
+    holdout = DEFAULT_HOLDOUT if args.holdout is None else tuple(args.holdout)
+    settings = DatasetSettings(count=args.count or 1, res=args.res, spp=args.spp, seed=args.seed,
+                               max_bounces=args.bounces, hdri=tuple(args.hdri), holdout=holdout,
+                               split=tuple(args.split), builtin=args.builtin)
+    workers = args.workers or default_workers()
+    plan = plan_dataset(settings, args.out, resume=args.resume, workers=workers)
+    s = plan.settings
+    if not args.quiet:
+        print(f"neucomp datagen: {s.count} scenes, {s.res} px, {s.spp} spp, seed {s.seed}, {workers} worker(s), "
+              f"{len(plan.sources)} training light sources + procedural -> {args.out}", file=sys.stderr)
+    result = generate(plan, workers=min(workers, s.count), quiet=args.quiet)
+    if result.disk_full:
+        print(f"neucomp datagen: stopped, the disk is full; {result.done} of {result.total} scenes are finished "
+              f"and kept. Free some space and run the same command to resume.", file=sys.stderr)
+        return EXIT_DISK_FULL
+    rate = f", {result.scenes_per_minute:.2f} scenes/min" if result.rendered else ""
+    print(f"{result.done} of {result.total} scenes in {args.out} ({result.rendered} rendered in "
+          f"{result.seconds:.1f} s{rate})")
+    return EXIT_OK
