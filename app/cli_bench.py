@@ -43,7 +43,7 @@ def cmd_bench(args) -> int:
     if args.json:
         print(json.dumps(figures, default=float))
     else:
-        printer = getattr(module, "print_" + func_name, None)
+        printer = getattr(module, "print_" + func_name, None) or getattr(module, "print_bench", None)
         if printer is not None:
             printer(figures)
         else:
