@@ -107,7 +107,7 @@ class Evaluator:
 
     def __init__(self, graph: Graph, cache: OutputCache | None = None) -> None:
         self.graph = graph
-        self.cache = cache or OutputCache()
+        self.cache = cache if cache is not None else OutputCache()
         self.last_report = EvalReport()
         self.last_values: dict[str, dict[str, Any]] = {}
         self._lock = threading.RLock()

@@ -30,7 +30,8 @@ def blend(background: Array, shadow: Array, alpha: Array, colour: Array, reflect
     Any argument may be a broadcastable constant (a ``(1, 1, C)`` layer or a
     scalar).  Returns the composite ``I``, same kind of array as the inputs.
     """
-    return background * (1 - shadow) * (1 - alpha) + colour * alpha + reflection
+    # (1 − S)(1 − A) first: it is one channel, so the RGB products are two, not three
+    return background * ((1 - shadow) * (1 - alpha)) + colour * alpha + reflection
 
 
 def relight(basis_layers: Array, coefficients: Array) -> Array:

@@ -27,7 +27,11 @@ def _blend(ctx, inputs, params):
     a = layers["alpha"] if layers["alpha"] is not None else _ZERO1
     c = layers["colour"] if layers["colour"] is not None else _ZERO3
     r = layers["reflection"] if layers["reflection"] is not None else _ZERO3
-    out = blend(b, s * params["shadow_gain"], a, c, r * params["reflection_gain"])
+    if params["shadow_gain"] != 1.0:
+        s = s * np.float32(params["shadow_gain"])
+    if params["reflection_gain"] != 1.0:
+        r = r * np.float32(params["reflection_gain"])
+    out = blend(b, s, a, c, r)
     return {"composite": np.ascontiguousarray(np.broadcast_to(out, b.shape), dtype=np.float32)}
 
 

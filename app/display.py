@@ -1,0 +1,257 @@
+"""Turning port values into 8-bit pictures for the viewer and the layer
+inspector (no Qt here: plain numpy, so the worker thread can make thumbnails).
+
+Values follow SPEC section 1: float32 linear light, ``(H, W, C)``, row 0 at
+the top.  What a picture shows is chosen by a *channel* string:
+
+``"RGB"``   the first three channels (one channel is shown grey)
+``"R" "G" "B"``  one colour channel, grey
+``"L"``     Rec. 709 luminance
+``"c<k>"``  channel ``k`` (features and masks), grey
+
+Exposure is in stops (the value is multiplied by ``2**exposure`` before
+display).  The normal mode encodes to sRGB; the false-colour mode is for
+signed layers (differences, SH basis slices, features): negative values
+blue, positive orange, zero black, scaled so that the 99.5th percentile of
+``|v|`` (times the exposure) reaches full brightness.
+"""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+_REC709 = np.array([0.2126, 0.7152, 0.0722], np.float32)
+
+
+def _sqrt_srgb_lut() -> np.ndarray:
+    k = np.arange(256, dtype=np.float64) / 255.0
+    x = k * k
+    s = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
+    return np.clip(np.rint(s * 255.0), 0, 255).astype(np.uint8)
+
+
+#: sRGB 8-bit of the linear value (k/255)**2, k = 0..255
+SQRT_SRGB_LUT = _sqrt_srgb_lut()
+
+
+def layer_array(value: Any, layer: str | None = None) -> np.ndarray | None:
+    """The ``(H, W, C)`` float array a port value shows, or None.
+
+    Arrays are returned as they are; a layer stack (a dict of arrays) gives
+    ``layer`` when named and present, else its ``composite``, ``I`` or ``B``
+    layer, else the first layer by name.
+    """
+    if isinstance(value, np.ndarray) and value.ndim == 3:
+        return value
+    if isinstance(value, np.ndarray) and value.ndim == 2:
+        return value[..., None]
+    if isinstance(value, dict):
+        arrays = {k: v for k, v in value.items() if isinstance(v, np.ndarray) and v.ndim in (2, 3)}
+        if not arrays:
+            return None
+        for name in (layer, "composite", "I", "B"):
+            if name is not None and name in arrays:
+                return layer_array(arrays[name])
+        return layer_array(arrays[sorted(arrays)[0]])
+    return None
+
+
+def stack_layers(value: Any) -> list[str]:
+    """Names of the array layers of a stack value (sorted), [] for others."""
+    if isinstance(value, dict):
+        return sorted(k for k, v in value.items() if isinstance(v, np.ndarray) and v.ndim in (2, 3))
+    return []
+
+
+def channel_choices(array: np.ndarray) -> list[str]:
+    """The channel strings that make sense for an ``(H, W, C)`` array."""
+    c = array.shape[2]
+    if c == 1:
+        return ["c0"]
+    if c == 3:
+        return ["RGB", "R", "G", "B", "L"]
+    if c == 4:
+        return ["RGB", "R", "G", "B", "c3", "L"]
+    return ["RGB"] + [f"c{k}" for k in range(c)]
+
+
+def select_channels(array: np.ndarray, channel: str = "RGB") -> np.ndarray:
+    """``(H, W, 3)`` or ``(H, W, 1)`` float32 view of what ``channel`` shows.
+
+    Raises
+    ------
+    ValueError
+        For an unknown channel string or a channel the array does not have.
+    """
+    c = array.shape[2]
+    if channel == "RGB":
+        return array[..., :3] if c >= 3 else array[..., :1]
+    if channel in ("R", "G", "B"):
+        k = "RGB".index(channel)
+        if k >= c:
+            raise ValueError(f"channel {channel} of a {c}-channel layer")
+        return array[..., k:k + 1]
+    if channel == "L":
+        if c < 3:
+            return array[..., :1]
+        return (array[..., :3] @ _REC709)[..., None]
+    if channel.startswith("c") and channel[1:].isdigit():
+        k = int(channel[1:])
+        if k >= c:
+            raise ValueError(f"channel {k} of a {c}-channel layer")
+        return array[..., k:k + 1]
+    raise ValueError(f"unknown channel {channel!r}")
+
+
+def to_rgb8(array: np.ndarray, *, channel: str = "RGB", exposure: float = 0.0,
+            false_colour: bool = False) -> np.ndarray:
+    """An 8-bit RGB picture of a layer.
+
+    Parameters
+    ----------
+    array : (H, W, C) float
+        Linear values (any sign; NaN shows black).
+    channel : str
+        What to show (module docstring).
+    exposure : float
+        Stops: the value is multiplied by ``2**exposure``.
+    false_colour : bool
+        Diverging colours for signed data instead of sRGB encoding.
+
+    Returns
+    -------
+    (H, W, 3) uint8, C-contiguous, sRGB (or false colour).
+    """
+    sel = select_channels(array, channel)
+    gain = float(2.0 ** exposure)
+    if false_colour:
+        return _false_colour(sel[..., 0] if sel.shape[2] == 1 else sel[..., :3] @ _REC709, gain)
+    out = encode_srgb8(sel, gain)
+    if out.shape[2] == 1:
+        out = np.repeat(out, 3, axis=2)
+    return np.ascontiguousarray(out)
+
+
+def encode_srgb8(x: np.ndarray, gain: float = 1.0) -> np.ndarray:
+    """``x * gain`` (linear, any shape, float) as 8-bit sRGB for display.
+
+    The value is clipped to [0, 1] (NaN shows black), its square root is
+    quantised to 8 bits and a 256-entry table maps that code to sRGB: the
+    square root spaces codes much as sRGB does, so the result is within one
+    level of the exact encoding (the tests check a fine ramp), and every step
+    is an OpenCV call (about 2x faster than a 4096-entry numpy look-up, which
+    matters at 25 frames per second on two cores).
+    """
+    import cv2
+    flat = np.ascontiguousarray(x, dtype=np.float32).reshape(x.shape[0], -1)
+    y = cv2.multiply(flat, float(gain)) if gain != 1.0 else cv2.max(flat, 0.0)
+    cv2.patchNaNs(y, 0.0)
+    y = cv2.min(cv2.max(y, 0.0), 1.0)
+    code = cv2.convertScaleAbs(cv2.sqrt(y), alpha=255.0)
+    return cv2.LUT(code, SQRT_SRGB_LUT).reshape(x.shape)
+
+
+def _false_colour(v: np.ndarray, gain: float) -> np.ndarray:
+    v = np.nan_to_num(v.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+    a = np.abs(v)
+    scale = float(np.percentile(a, 99.5)) if a.size else 0.0
+    if scale <= 0.0:
+        scale = float(a.max()) if a.size else 0.0
+    t = np.clip(v * np.float32(gain / scale), -1.0, 1.0) if scale > 0 else np.zeros_like(v)
+    pos, neg = np.clip(t, 0, 1), np.clip(-t, 0, 1)
+    # orange (1, 0.55, 0.1) for positive, blue (0.15, 0.45, 1) for negative, in display space
+    r = pos * 1.0 + neg * 0.15
+    g = pos * 0.55 + neg * 0.45
+    b = pos * 0.10 + neg * 1.0
+    out = np.stack([r, g, b], axis=-1)
+    return np.ascontiguousarray(np.rint(np.sqrt(out) * 255.0).astype(np.uint8))
+
+
+def thumbnail(array: np.ndarray, max_side: int = 112) -> np.ndarray:
+    """A small sRGB picture of a layer: ``(h, w, 3)`` uint8 with the longer
+    side at most ``max_side``, area-averaged in linear light; 1-channel
+    layers grey, layers of other channel counts show their first three (or
+    first) channels, signed layers (any value below 0) in false colour."""
+    import cv2
+    c = array.shape[2]
+    many = c not in (1, 3, 4)
+    a = np.nan_to_num(np.ascontiguousarray(array[..., :3] if c >= 3 else array[..., :1], dtype=np.float32))
+    h, w = a.shape[:2]
+    s = min(1.0, max_side / max(h, w))
+    if s < 1.0:
+        size = (max(1, round(w * s)), max(1, round(h * s)))
+        a = cv2.resize(a, size, interpolation=cv2.INTER_AREA)
+        if a.ndim == 2:
+            a = a[..., None]
+    elif h == 1 and w == 1:  # a constant: show a flat tile
+        a = np.broadcast_to(a, (max_side // 2, max_side // 2, a.shape[2])).copy()
+    signed = many or bool((a < 0).any())
+    return to_rgb8(a, channel="RGB" if a.shape[2] == 3 else "c0", false_colour=signed)
+
+
+def sh_probe(coefficients, size: int = 96) -> np.ndarray:
+    """A diffuse sphere lit by monochrome SH lighting, seen from the photo's
+    camera side (looking along +Y, Z up): ``(size, size, 3)`` uint8.
+
+    The irradiance is normalised by its maximum over the sphere, so the
+    picture shows the direction of the light, not its strength.
+    """
+    from renderer.sh import eval_irradiance
+    c = np.asarray(coefficients, dtype=np.float64).reshape(9)
+    u = (np.arange(size) + 0.5) / size * 2.0 - 1.0
+    x, z = np.meshgrid(u, -u)
+    r2 = x * x + z * z
+    inside = r2 < 1.0
+    y = -np.sqrt(np.clip(1.0 - r2, 0.0, 1.0))
+    normals = np.stack([x, y, z], axis=-1)
+    e = eval_irradiance(c, normals.reshape(-1, 3)).reshape(size, size)
+    peak = float(e[inside].max()) if inside.any() else 0.0
+    v = np.where(inside, e / peak if peak > 0 else 0.0, 0.0).astype(np.float32)
+    rgb = to_rgb8(np.clip(v, 0.0, 1.0)[..., None], channel="c0")
+    rgb[~inside] = (38, 38, 38)
+    return rgb
+
+
+def describe(value: Any) -> str:
+    """One line saying what a port value is (for tooltips and text tiles)."""
+    if isinstance(value, np.ndarray):
+        if value.ndim == 3:
+            lo, hi = (float(np.nanmin(value)), float(np.nanmax(value))) if value.size else (0.0, 0.0)
+            return f"{value.shape[1]}×{value.shape[0]}, {value.shape[2]} ch, {value.dtype}, range [{lo:.4g}, {hi:.4g}]"
+        if value.shape == (9,):
+            return "SH lighting: " + ", ".join(f"{v:.3g}" for v in value)
+        return f"array {value.shape} {value.dtype}"
+    if isinstance(value, dict):
+        names = stack_layers(value)
+        return f"layer stack, {len(names)} layers: " + ", ".join(names[:12]) + (" …" if len(names) > 12 else "")
+    if value is None:
+        return "nothing"
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        parts = []
+        for f in dataclasses.fields(value):
+            v = getattr(value, f.name)
+            if isinstance(v, np.ndarray):
+                parts.append(f"{f.name} {v.shape[0]}" if v.ndim else f"{f.name} {float(v):.4g}")
+            elif isinstance(v, bool) or isinstance(v, int):
+                parts.append(f"{f.name} {v}")
+            elif isinstance(v, float):
+                parts.append(f"{f.name} {v:.4g}")
+            elif isinstance(v, str) and v:
+                parts.append(f"{f.name} {Path(v).name if '/' in v else v}"[:40])
+        return f"{type(value).__name__}: " + ", ".join(parts[:6])
+    text = repr(value)
+    return text if len(text) < 160 else text[:157] + "…"
+
+
+def thumbnail_for(value: Any, max_side: int = 112) -> np.ndarray | None:
+    """Thumbnail of any port value that has a picture (arrays, stacks, SH
+    lighting); None for the others (camera, object, ...)."""
+    if isinstance(value, np.ndarray) and value.shape == (9,):
+        return sh_probe(value, max(32, max_side * 3 // 4))
+    a = layer_array(value)
+    if a is None or a.size == 0:
+        return None
+    return thumbnail(a, max_side)

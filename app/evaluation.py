@@ -1,0 +1,358 @@
+"""Graph evaluation off the GUI thread.
+
+One persistent worker thread per process (:func:`shared_worker`, a
+``QThread`` with a worker ``QObject``) runs every evaluation.  It has to be
+the same thread every time: the renderer's EGL/OpenGL context is bound to the
+thread that creates it (``renderer.gl_float.shared_context``), so a pool, or
+a second thread, would fail on its first render.
+
+The GUI side (:class:`EvalService`, one per window) snapshots the graph on
+the GUI thread (``graph.copy()``) when it asks for an evaluation, so the
+worker never reads the live graph that the user keeps editing.  Requests are
+coalesced: the worker keeps only the newest pending request per window, so
+while the user drags, the newest position always wins and no backlog builds
+up.  Each request evaluates a fresh :class:`~nodes.evaluate.Evaluator`
+pointed at that copy with the worker's one shared
+:class:`~nodes.evaluate.OutputCache` (keys are content hashes, so they are
+valid across copies): unchanged nodes are cache hits.
+"""
+from __future__ import annotations
+
+import atexit
+import itertools
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+from PySide6.QtCore import QCoreApplication, QObject, QThread, QTimer, Qt, Signal, Slot
+
+from nodes.errors import NodeError
+from nodes.evaluate import EvalReport, Evaluator, NodeRun, OutputCache
+from nodes.graph import Graph
+from nodes.types import PortType
+from renderer.errors import NeucompError
+
+from .display import thumbnail_for
+from .settings import logger
+
+#: port types whose values the layer inspector shows
+PICTURE_TYPES = (PortType.IMAGE, PortType.MASK, PortType.FEATURES, PortType.STACK, PortType.SH, PortType.LAYERS)
+CACHE_BYTES = 3 << 30
+
+
+@dataclass
+class EvalRequest:
+    """What a window asks the worker to evaluate."""
+
+    owner: int
+    generation: int
+    graph: Graph
+    primary: tuple[str, str] | None
+    full: bool = True            # also every other output (thumbnails)
+    thumb_size: int = 112
+
+
+@dataclass
+class EvalResult:
+    """What came back.  ``report`` is the primary evaluation's
+    (``Evaluator.last_report``: per-node ms and cache hits); ``runs`` merges
+    every evaluation of this request (first one wins per node)."""
+
+    owner: int
+    generation: int
+    primary: tuple[str, str] | None
+    value: Any = None
+    error: str | None = None
+    failed: dict[str, str] = field(default_factory=dict)        # node id → reason
+    report: EvalReport = field(default_factory=EvalReport)
+    runs: dict[str, NodeRun] = field(default_factory=dict)
+    values: dict[tuple[str, str], Any] = field(default_factory=dict)
+    thumbnails: dict[tuple[str, str], np.ndarray | None] = field(default_factory=dict)
+    full: bool = False
+    complete: bool = True       # False when a newer request cut the full pass short
+    wall_ms: float = 0.0
+
+
+@dataclass
+class EvalTask:
+    """A one-off evaluation (an export): not coalesced; answered by the
+    worker's ``task_done(token, values or None, error or None)``."""
+
+    owner: int
+    graph: Graph
+    targets: list
+    token: int = 0
+
+
+class SharedCache(OutputCache):
+    """The worker's cache.  Always true: ``Evaluator(graph, cache=c)`` uses
+    ``cache or OutputCache()``, and an empty OutputCache has ``len() == 0``,
+    so without this the first evaluations would each get a private cache."""
+
+    def __bool__(self) -> bool:
+        return True
+
+
+class EvalWorker(QObject):
+    """Lives on the evaluation thread.  ``submit`` and ``submit_task`` may be
+    called from any thread; the work runs on the worker's thread."""
+
+    finished = Signal(object)        # EvalResult
+    task_done = Signal(int, object, object)   # token, values, error
+    _wake = Signal()
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.cache = SharedCache(CACHE_BYTES)
+        self._lock = threading.Lock()
+        self._pending: dict[int, EvalRequest] = {}
+        self._tasks: deque[EvalTask] = deque()
+        self._scheduled = False
+        self.thread_ident: int | None = None
+        self.evaluations = 0
+        self._wake.connect(self._process, Qt.ConnectionType.QueuedConnection)
+
+    def submit(self, request: EvalRequest) -> None:
+        """Queue ``request``, replacing any older pending one of its owner."""
+        with self._lock:
+            self._pending[request.owner] = request
+            self._schedule()
+
+    def submit_task(self, task: EvalTask) -> None:
+        with self._lock:
+            self._tasks.append(task)
+            self._schedule()
+
+    def has_pending(self, owner: int) -> bool:
+        with self._lock:
+            return owner in self._pending
+
+    def _schedule(self) -> None:
+        if not self._scheduled:
+            self._scheduled = True
+            self._wake.emit()
+
+    @Slot()
+    def _process(self) -> None:
+        self.thread_ident = threading.get_ident()
+        while True:
+            with self._lock:
+                if self._tasks:
+                    job: EvalTask | EvalRequest = self._tasks.popleft()
+                elif self._pending:
+                    owner = next(iter(self._pending))
+                    job = self._pending.pop(owner)
+                else:
+                    self._scheduled = False
+                    return
+            try:
+                if isinstance(job, EvalTask):
+                    self._run_task(job)
+                else:
+                    self.finished.emit(self._evaluate(job))
+            except Exception as exc:  # noqa: BLE001 - never let a failure kill the worker
+                logger().exception("evaluation worker")
+                if isinstance(job, EvalRequest):
+                    self.finished.emit(EvalResult(job.owner, job.generation, job.primary,
+                                                  error=f"internal error: {type(exc).__name__}: {exc}"))
+
+    def _run_task(self, task: EvalTask) -> None:
+        ev = Evaluator(task.graph, cache=self.cache)
+        try:
+            values = ev.evaluate(task.targets)
+        except NeucompError as exc:
+            self.task_done.emit(task.token, None, str(exc))
+            return
+        except Exception as exc:  # noqa: BLE001
+            logger().exception("evaluation task")
+            self.task_done.emit(task.token, None, f"internal error: {type(exc).__name__}: {exc}")
+            return
+        self.task_done.emit(task.token, values, None)
+
+    def _evaluate(self, req: EvalRequest) -> EvalResult:
+        t0 = time.perf_counter()
+        self.evaluations += 1
+        graph = req.graph
+        ev = Evaluator(graph, cache=self.cache)
+        res = EvalResult(req.owner, req.generation, req.primary, full=req.full)
+        if req.primary is not None and req.primary[0] in graph.nodes:
+            try:
+                res.value = ev.evaluate([req.primary])[req.primary]
+                res.values[req.primary] = res.value
+            except NodeError as exc:
+                res.error = str(exc)
+                res.failed[exc.node_id] = exc.reason
+            except NeucompError as exc:
+                res.error = str(exc)
+            res.report = ev.last_report
+            _merge(res.runs, ev.last_report)
+        elif req.primary is not None:
+            res.error = f"no node '{req.primary[0]}' to show"
+        if req.full:
+            for node_id in graph.topological_order():
+                node = graph.nodes[node_id]
+                if not node.schema.cacheable:
+                    continue  # writers (save, export) run only when asked
+                for port in node.schema.outputs:
+                    if self.has_pending(req.owner):
+                        res.complete = False
+                        break
+                    target = (node_id, port.name)
+                    if target not in res.values:
+                        if any(n in res.failed for n in graph.upstream(node_id) | {node_id}):
+                            continue
+                        try:
+                            res.values[target] = ev.evaluate([target])[target]
+                        except NodeError as exc:
+                            res.failed.setdefault(exc.node_id, exc.reason)
+                            continue
+                        except NeucompError:
+                            continue
+                        finally:
+                            _merge(res.runs, ev.last_report)
+                    if port.type in PICTURE_TYPES:
+                        try:
+                            res.thumbnails[target] = thumbnail_for(res.values[target], req.thumb_size)
+                        except Exception:  # noqa: BLE001 - a value without a picture
+                            res.thumbnails[target] = None
+                if not res.complete:
+                    break
+        res.wall_ms = (time.perf_counter() - t0) * 1000.0
+        return res
+
+
+def _merge(runs: dict[str, NodeRun], report: EvalReport) -> None:
+    for node_id, run in report.runs.items():
+        if node_id not in runs or (runs[node_id].cached and not run.cached):
+            runs[node_id] = run
+
+
+_shared: tuple[QThread, EvalWorker] | None = None
+
+
+def shared_worker() -> EvalWorker:
+    """The process's one evaluation worker (started on first use)."""
+    global _shared
+    if _shared is None:
+        thread = QThread()
+        thread.setObjectName("neucomp-evaluation")
+        worker = EvalWorker()
+        worker.moveToThread(thread)
+        thread.start()
+        _shared = (thread, worker)
+        app = QCoreApplication.instance()
+        if app is not None:
+            app.aboutToQuit.connect(stop_shared_worker)
+        atexit.register(stop_shared_worker)
+    return _shared[1]
+
+
+def stop_shared_worker() -> None:
+    """Stop the worker thread (at exit); waits for a running evaluation."""
+    global _shared
+    if _shared is None:
+        return
+    thread, _ = _shared
+    thread.quit()
+    thread.wait(10000)
+    _shared = None
+
+
+class EvalService(QObject):
+    """A window's access to the worker.
+
+    :meth:`schedule` may be called many times per event-loop turn (one edit
+    emits several events); the snapshot and the request are made once, on
+    the next turn.  :attr:`result_ready` delivers results on the GUI thread.
+    """
+
+    result_ready = Signal(object)     # EvalResult
+    _ids = itertools.count(1)
+
+    def __init__(self, copy_graph: Callable[[], Graph], parent=None) -> None:
+        super().__init__(parent)
+        self.owner = next(self._ids)
+        self.worker = shared_worker()
+        self._copy_graph = copy_graph
+        self.primary: tuple[str, str] | None = None
+        self.generation = 0
+        self.delivered = 0
+        self.last: EvalResult | None = None
+        self._full = False
+        self._timer = QTimer(self)
+        self._timer.setSingleShot(True)
+        self._timer.setInterval(0)
+        self._timer.timeout.connect(self._submit)
+        self.worker.finished.connect(self._on_finished)
+        self.worker.task_done.connect(self._on_task_done)
+        self._tasks: dict[int, Callable] = {}
+        self._task_ids = itertools.count(1)
+        self.busy = False
+        self._waiting = False
+        self._min_generation = 0
+
+    def schedule(self, full: bool = True) -> None:
+        """Ask for an evaluation of the current graph soon (coalesced)."""
+        self._full = self._full or full
+        if not self._timer.isActive():
+            self._timer.start()
+
+    def _submit(self) -> None:
+        if self.busy:
+            # one request is in flight: snapshot when it is answered, so a
+            # drag copies the graph once per frame, not once per mouse move
+            self._waiting = True
+            return
+        self._waiting = False
+        self.generation += 1
+        request = EvalRequest(self.owner, self.generation, self._copy_graph(), self.primary, full=self._full)
+        self._full = False
+        self.busy = True
+        self.worker.submit(request)
+
+    def run_task(self, targets: list, graph: Graph, callback: Callable[[dict | None, str | None], None]) -> None:
+        """Evaluate ``targets`` of ``graph`` (a copy) once on the worker, e.g.
+        an export node; ``callback(values, error)`` runs on the GUI thread."""
+        token = next(self._task_ids)
+        self._tasks[token] = callback
+        self.worker.submit_task(EvalTask(self.owner, graph, targets, token))
+
+    def reset(self) -> None:
+        """A new graph was opened: answers to older requests are dropped."""
+        self._min_generation = self.generation + 1
+
+    @Slot(object)
+    def _on_finished(self, result: EvalResult) -> None:
+        if result.owner != self.owner:
+            return
+        if result.generation == self.generation:
+            self.busy = False
+        if result.generation < self._min_generation:
+            if self._waiting and not self.busy:
+                self._submit()
+            return
+        self.delivered += 1
+        self.last = result
+        self.result_ready.emit(result)
+        if self._waiting and not self.busy:
+            self._submit()
+
+    @Slot(int, object, object)
+    def _on_task_done(self, token: int, values, error) -> None:
+        callback = self._tasks.pop(token, None)
+        if callback is not None:
+            callback(values, error)
+
+    def wait_idle(self, timeout_s: float = 30.0) -> bool:
+        """Process events until the newest request has been answered (tests, bench)."""
+        app = QCoreApplication.instance()
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            app.processEvents()
+            if not self._timer.isActive() and not self.busy and not self._waiting:
+                return True
+            time.sleep(0.002)
+        return False

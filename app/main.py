@@ -1,0 +1,240 @@
+"""Entry points of the desktop compositor: ``neucomp gui`` (:func:`run_gui`)
+and ``neucomp bench gui`` (:func:`bench_gui`)."""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
+
+EXIT_USAGE = 2
+
+
+def _has_display() -> bool:
+    return bool(os.environ.get("QT_QPA_PLATFORM") or os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _application(argv0: str = "neucomp"):
+    from PySide6.QtWidgets import QApplication
+    app = QApplication.instance()
+    if app is None:
+        app = QApplication([argv0])
+    app.setApplicationName("Neucomp")
+    app.setOrganizationName("Neucomp")
+    app.setApplicationVersion("0.1.0")
+    from .theme import apply_theme
+    apply_theme(app)
+    return app
+
+
+def _offer_recovery(window) -> bool:
+    from PySide6.QtWidgets import QMessageBox
+    from .autosave import find_recoverable
+    entries = find_recoverable()
+    if not entries:
+        return False
+    entry = entries[0]
+    when = time.strftime("%Y-%m-%d %H:%M", time.localtime(entry.get("saved_at", 0)))
+    name = Path(entry["graph_path"]).name if entry.get("graph_path") else "an untitled graph"
+    answer = QMessageBox.question(
+        window, "Recover unsaved work",
+        f"Neucomp did not close properly last time. Recover the unsaved changes to {name} autosaved at {when}?",
+        QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No, QMessageBox.StandardButton.Yes)
+    if answer == QMessageBox.StandardButton.Yes:
+        return window.recover(entry)
+    from .autosave import discard
+    discard(entry)
+    return False
+
+
+def run_gui(argv: list[str]) -> int:
+    """Start the compositor.
+
+    Parameters
+    ----------
+    argv : list of str
+        ``[FILE ...] [--demo]``: photos, objects and a graph file to open
+        (by suffix); ``--demo`` opens the demo photo with the default graph
+        and, when the graph has an object node, an object placed.
+
+    Returns
+    -------
+    int
+        The exit status: 0 normally, 2 for bad arguments or no display.
+    """
+    parser = argparse.ArgumentParser(prog="neucomp gui", description="The Neucomp desktop compositor.")
+    parser.add_argument("files", nargs="*", metavar="FILE", help="photo, object (OBJ/PLY/STL/OFF/GLB) or graph file")
+    parser.add_argument("--demo", action="store_true", help="the demo photo with the default graph and an object")
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0) and EXIT_USAGE
+    if not _has_display():
+        print("neucomp gui: no display to open a window on (DISPLAY is not set). Run it in a desktop session, "
+              "under `xvfb-run -a neucomp gui`, or with QT_QPA_PLATFORM=offscreen.", file=sys.stderr)
+        return EXIT_USAGE
+    app = _application()
+    from .errors_ui import install_excepthook
+    from .scene import classify_file
+    from .window import MainWindow
+    install_excepthook()
+    window = MainWindow()
+    window.show()
+    recovered = _offer_recovery(window)
+    if not recovered:
+        graphs = [f for f in args.files if classify_file(f) == "graph"]
+        if not (graphs and window.open_graph(graphs[0], ask=False)):
+            window.load_template(demo=args.demo)
+        rest = [f for f in args.files if f not in graphs[:1]]
+        if rest:
+            window.open_files(rest)
+        window.doc.undo_stack.setClean()
+    shot = os.environ.get("NEUCOMP_SCREENSHOT")
+    if shot:
+        _schedule_screenshot(window, shot)
+    return int(app.exec())
+
+
+def _schedule_screenshot(window, path: str) -> None:
+    """Save a screenshot of the window once the first evaluation has been
+    shown, then quit (``NEUCOMP_SCREENSHOT=PATH``; the tests use it)."""
+    from PySide6.QtCore import QTimer
+    from PySide6.QtWidgets import QApplication
+    start = time.monotonic()
+    timer = QTimer(window)
+
+    def check() -> None:
+        done = window.last_result is not None and window.last_result.full and not window.service.busy
+        if done or time.monotonic() - start > 60:
+            timer.stop()
+            QTimer.singleShot(400, shoot)
+
+    def shoot() -> None:
+        window.grab().save(path)
+        window.doc.undo_stack.setClean()
+        window.close()
+        QApplication.instance().quit()
+
+    timer.timeout.connect(check)
+    timer.start(100)
+
+
+def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0) -> dict:
+    """A scripted drag of the object across the demo photo (1280×720).
+
+    Mouse-move events at ``rate_hz`` go to the viewer for ``duration_s``
+    seconds; each moves the object along the floor (one undo step in all).
+    ``fps`` is the number of composites the viewer received per second of
+    dragging (evaluation on the worker thread, coalesced to the newest
+    position, plus conversion and display).
+
+    Returns
+    -------
+    dict with ``fps``, ``frames``, ``seconds``, ``moves``, ``eval_ms_mean``,
+    ``stages_ms`` (mean per node over the drag), ``image``, ``graph``,
+    ``undo_steps`` (1: the drag is one step), ``cpu_count`` and
+    ``load_average_1min`` (other work on the machine lowers the figure).
+
+    Raises
+    ------
+    renderer.errors.NotBuiltError
+        When no bundled graph has an object node to drag (the renderer of
+        issue 3 is not built).
+    """
+    from renderer.errors import NeucompError, NotBuiltError
+    if not _has_display():
+        os.environ["QT_QPA_PLATFORM"] = "offscreen"
+    app = _application("neucomp-bench")
+    from PySide6.QtCore import QPointF, QTimer
+    from nodes.graph_file import load_graph
+    from resources import RESOURCES_DIR
+    from . import scene
+    from .gestures import send_mouse
+    from .window import MainWindow
+
+    graph_path = None
+    for name in ("default.json", "raw.json"):
+        p = RESOURCES_DIR / "graphs" / name
+        if p.exists() and scene.object_node(load_graph(p)) is not None and scene.camera_node(load_graph(p)):
+            graph_path = p
+            break
+    if graph_path is None:
+        raise NotBuiltError("no bundled graph has an object and a camera node to drag (the PRT renderer, "
+                            "issue #3, is not built)")
+    window = MainWindow(autosave=False)
+    window.resize(1600, 960)
+    window.show()
+    window.load_template(graph_path, demo=True)
+    if not window.service.wait_idle(300):
+        raise NeucompError("bench gui: the first evaluation of the demo did not finish in 300 s")
+    if window.last_result is not None and window.last_result.error:
+        raise NeucompError(f"bench gui: the demo graph failed: {window.last_result.error}")
+    canvas = window.viewer.canvas
+    app.processEvents()
+    w, h = canvas.geometry_size()
+    cam = scene.photo_camera(window.doc.graph)
+    x0, y0, _, _ = window.placement.object_position()
+    here = scene.floor_to_pixel(cam, x0, y0, w, h)
+    if here is None or not (0 <= here[0] < w and 0 <= here[1] < h):
+        here = (w / 2, h * 0.75)
+    # a figure of eight on the floor around the start, in photo pixels
+    amp_x, amp_y = w * 0.18, h * 0.08
+
+    def point(t: float) -> QPointF:
+        col = here[0] + amp_x * math.sin(2 * math.pi * t / 2.0)
+        row = here[1] + amp_y * math.sin(4 * math.pi * t / 2.0)
+        return canvas.photo_to_widget(col, min(max(row, 0.0), h - 1.0))
+
+    evals: list[float] = []
+    stages: dict[str, list[float]] = {}
+
+    def record(res) -> None:
+        evals.append(res.report.total_ms)
+        for n, r in res.report.runs.items():
+            if not r.cached:
+                stages.setdefault(n, []).append(r.time_ms)
+
+    start_frames = window.service.delivered
+    window.service.result_ready.connect(record)
+    send_mouse(canvas, "press", point(0.0))
+    t0 = time.perf_counter()
+    moves = 0
+    timer = QTimer()
+
+    def tick() -> None:
+        nonlocal moves
+        send_mouse(canvas, "move", point(time.perf_counter() - t0))
+        moves += 1
+
+    timer.timeout.connect(tick)
+    timer.start(max(1, int(1000 / rate_hz)))
+    while time.perf_counter() - t0 < duration_s:
+        app.processEvents()
+        time.sleep(0.001)
+    timer.stop()
+    elapsed = time.perf_counter() - t0
+    frames = window.service.delivered - start_frames
+    send_mouse(canvas, "release", point(elapsed))
+    window.service.wait_idle(60)
+    window.service.result_ready.disconnect(record)
+    result = {
+        "fps": round(frames / elapsed, 2), "frames": frames, "seconds": round(elapsed, 3), "moves": moves,
+        "eval_ms_mean": round(sum(evals) / len(evals), 2) if evals else None,
+        "stages_ms": {n: round(sum(v) / len(v), 2) for n, v in stages.items()},
+        "image": f"{w}x{h}", "graph": graph_path.name, "undo_steps": window.doc.undo_stack.count(),
+        "cpu_count": os.cpu_count(), "load_average_1min": round(os.getloadavg()[0], 2),
+    }
+    window.doc.undo_stack.setClean()
+    window.hide()
+    window.deleteLater()
+    app.processEvents()
+    return result
+
+
+if __name__ == "__main__":
+    sys.exit(run_gui(sys.argv[1:]))

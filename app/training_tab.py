@@ -1,0 +1,216 @@
+"""The Training tab: pick a dataset and a stage, start and stop
+``neucomp train``, watch the loss curve, export to ONNX with
+``neucomp export`` and swap the new models into the open graph."""
+from __future__ import annotations
+
+import csv
+import time
+from pathlib import Path
+
+from PySide6.QtCore import QTimer, Signal
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QFormLayout, QGroupBox, QHBoxLayout, QLabel,
+                               QLineEdit, QPlainTextEdit, QProgressBar, QPushButton, QVBoxLayout, QWidget)
+
+from resources import RESOURCES_DIR
+
+from .dataset_tab import _folder_row
+from .jobs import EXIT_NOT_BUILT, CliJob, format_eta
+from .loss_plot import LossPlot
+
+STAGES = ("light", "shadow", "reflection", "mask", "e2e", "all")
+
+
+def read_loss_log(run_dir: Path) -> list[float]:
+    """Loss values from the CSV log of a run (the first column named like
+    ``loss`` or ``train_loss``), [] when there is none."""
+    for path in sorted(run_dir.glob("*.csv")):
+        try:
+            with open(path, newline="", encoding="utf-8") as fh:
+                rows = list(csv.DictReader(fh))
+        except (OSError, csv.Error, UnicodeDecodeError):
+            continue
+        if not rows:
+            continue
+        column = next((c for c in rows[0] if c and c.strip().lower() in ("loss", "train_loss")), None)
+        if column is None:
+            continue
+        out = []
+        for r in rows:
+            try:
+                out.append(float(r[column]))
+            except (TypeError, ValueError):
+                pass
+        return out
+    return []
+
+
+class TrainingTab(QWidget):
+    """Signals ``about_to_start`` (autosave first) and ``swap_models(str)``:
+    the folder of exported ONNX files to put into the graph."""
+
+    about_to_start = Signal()
+    swap_models = Signal(str)
+
+    def __init__(self, parent=None) -> None:
+        super().__init__(parent)
+        self.job = CliJob(self)
+        self.job.line.connect(self._line)
+        self.job.progress.connect(self._progress)
+        self.job.loss.connect(self._loss)
+        self.job.finished.connect(self._finished)
+        self.export_job = CliJob(self)
+        self.export_job.line.connect(self._line)
+        self.export_job.finished.connect(self._export_finished)
+        self.data = QLineEdit(str(Path.cwd() / "out" / "dataset"))
+        self.stage = QComboBox()
+        self.stage.addItems(STAGES)
+        self.run_dir = QLineEdit(str(Path.cwd() / "out" / "run"))
+        self.device = QComboBox()
+        self.device.addItems(["cpu", "cuda"])
+        self.resume = QCheckBox("resume the run in this folder")
+        box = QGroupBox("neucomp train")
+        form = QFormLayout(box)
+        form.addRow("dataset (--data)", _folder_row(self.data, "Dataset folder", self))
+        form.addRow("stage (--stage)", self.stage)
+        form.addRow("run folder (--out)", _folder_row(self.run_dir, "Run folder", self))
+        form.addRow("device (--device)", self.device)
+        form.addRow("", self.resume)
+        self.start_button = QPushButton("Start training")
+        self.start_button.setObjectName("primary")
+        self.stop_button = QPushButton("Stop")
+        self.stop_button.setEnabled(False)
+        self.start_button.clicked.connect(self.start)
+        self.stop_button.clicked.connect(self.stop)
+        row = QHBoxLayout()
+        row.addWidget(self.start_button)
+        row.addWidget(self.stop_button)
+        row.addStretch(1)
+        self.models_dir = QLineEdit(str(RESOURCES_DIR / "models"))
+        export_box = QGroupBox("Export and use")
+        ef = QFormLayout(export_box)
+        ef.addRow("ONNX folder (--out)", _folder_row(self.models_dir, "Models folder", self))
+        self.export_button = QPushButton("Export to ONNX")
+        self.swap_button = QPushButton("Use these models in the graph")
+        self.export_button.clicked.connect(self.export)
+        self.swap_button.clicked.connect(lambda: self.swap_models.emit(self.models_dir.text().strip()))
+        er = QHBoxLayout()
+        er.addWidget(self.export_button)
+        er.addWidget(self.swap_button)
+        er.addStretch(1)
+        ef.addRow(er)
+        self.banner = QLabel()
+        self.banner.setObjectName("banner")
+        self.banner.setWordWrap(True)
+        self.banner.hide()
+        self.progress = QProgressBar()
+        self.status = QLabel("idle")
+        self.status.setObjectName("dim")
+        self.plot = LossPlot()
+        self.log = QPlainTextEdit()
+        self.log.setReadOnly(True)
+        self.log.setMaximumBlockCount(2000)
+        self.log.setPlaceholderText("the trainer's output appears here")
+        left = QVBoxLayout()
+        left.addWidget(box)
+        left.addLayout(row)
+        left.addWidget(export_box)
+        left.addWidget(self.banner)
+        left.addWidget(self.progress)
+        left.addWidget(self.status)
+        left.addStretch(1)
+        right = QVBoxLayout()
+        title = QLabel("Loss")
+        title.setObjectName("heading")
+        right.addWidget(title)
+        right.addWidget(self.plot, 2)
+        right.addWidget(self.log, 1)
+        layout = QHBoxLayout(self)
+        layout.addLayout(left, 2)
+        layout.addLayout(right, 3)
+        self._poll = QTimer(self)
+        self._poll.setInterval(2000)
+        self._poll.timeout.connect(self._poll_log)
+
+    def arguments(self) -> list[str]:
+        args = ["train", "--data", self.data.text().strip(), "--stage", self.stage.currentText(),
+                "--out", self.run_dir.text().strip(), "--device", self.device.currentText()]
+        if self.resume.isChecked():
+            args.append("--resume")
+        return args
+
+    def start(self) -> None:
+        if self.job.running():
+            return
+        self.about_to_start.emit()
+        self.banner.hide()
+        self.plot.clear()
+        self.log.clear()
+        self.progress.setRange(0, 0)
+        self.status.setText("starting…")
+        self.start_button.setEnabled(False)
+        self.stop_button.setEnabled(True)
+        self.job.start(self.arguments())
+        self._poll.start()
+
+    def stop(self) -> None:
+        self.status.setText("stopping…")
+        self.job.cancel()
+
+    def export(self) -> None:
+        if self.export_job.running():
+            return
+        self.about_to_start.emit()
+        self.banner.hide()
+        self.status.setText("exporting…")
+        self.export_button.setEnabled(False)
+        self.export_job.start(["export", self.run_dir.text().strip(), "--out", self.models_dir.text().strip()])
+
+    def _line(self, text: str) -> None:
+        self.log.appendPlainText(text)
+
+    def _progress(self, done: int, total: int) -> None:
+        self.progress.setRange(0, total)
+        self.progress.setValue(done)
+        self.status.setText(f"step {done} / {total} · ETA {format_eta(self.job.eta_seconds())}")
+
+    def _loss(self, value: float) -> None:
+        if not read_loss_log(Path(self.run_dir.text().strip())):
+            self.plot.add(value)
+
+    def _poll_log(self) -> None:
+        values = read_loss_log(Path(self.run_dir.text().strip()))
+        if values:
+            self.plot.set_values(values)
+
+    def _finished(self, code: int, message: str) -> None:
+        self._poll.stop()
+        self._poll_log()
+        self.progress.setRange(0, 1)
+        self.progress.setValue(1 if code == 0 else 0)
+        self.start_button.setEnabled(True)
+        self.stop_button.setEnabled(False)
+        if code == EXIT_NOT_BUILT:
+            self.status.setText("not built")
+            self.banner.setText("Training is not built in this version of Neucomp.\n" + message)
+            self.banner.show()
+        elif message == "cancelled":
+            self.status.setText("stopped — tick 'resume' to continue from the last checkpoint")
+        elif code != 0:
+            self.status.setText(f"failed (exit status {code})")
+            self.banner.setText(message)
+            self.banner.show()
+        else:
+            self.status.setText(f"finished at {time.strftime('%H:%M:%S')}")
+
+    def _export_finished(self, code: int, message: str) -> None:
+        self.export_button.setEnabled(True)
+        if code == EXIT_NOT_BUILT:
+            self.status.setText("export not built")
+            self.banner.setText("ONNX export is not built in this version of Neucomp.\n" + message)
+            self.banner.show()
+        elif code != 0:
+            self.status.setText(f"export failed (exit status {code})")
+            self.banner.setText(message)
+            self.banner.show()
+        else:
+            self.status.setText("exported — 'Use these models in the graph' swaps them in")

@@ -1,0 +1,480 @@
+"""The viewer: the composite or any port, pan and zoom at any image size,
+exposure, channel choice and false colour for signed layers; the horizon
+line and the object's placement gizmo drawn over the photo, and the mouse
+gestures of :mod:`app.placement`.
+
+Navigation as in Nuke and Natron: wheel zooms about the cursor, middle-drag
+or Alt-drag pans, F fits, H shows 1:1.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from PySide6.QtCore import QPointF, QRectF, Qt, QTimer, Signal
+from PySide6.QtGui import QAction, QColor, QFont, QImage, QKeySequence, QPainter, QPen, QPolygonF
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QHBoxLayout, QLabel, QSlider, QToolButton,
+                               QVBoxLayout, QWidget)
+
+from . import scene, theme
+from .display import channel_choices, describe, layer_array, stack_layers, to_rgb8
+from .placement import PlacementController
+
+HORIZON_TOLERANCE_PX = 7.0
+GIZMO_RADIUS_MM = 120.0
+
+
+class ViewerCanvas(QWidget):
+    """Draws one picture with overlays; mouse gestures go to the placement
+    controller.  Signals: ``files_dropped(list, QPointF)`` (paths and the
+    photo pixel they were dropped on, or None), ``hover(str)`` (pixel readout)."""
+
+    files_dropped = Signal(list, object)
+    hover = Signal(str)
+    zoom_changed = Signal(float)
+
+    def __init__(self, placement: PlacementController, parent=None) -> None:
+        super().__init__(parent)
+        self.placement = placement
+        self.setMouseTracking(True)
+        self.setAcceptDrops(True)
+        self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
+        self.setMinimumSize(320, 200)
+        self.array: np.ndarray | None = None     # float (H, W, C) being shown
+        self.rgb8: np.ndarray | None = None
+        self.qimage: QImage | None = None
+        self.zoom = 1.0
+        self.offset = QPointF(0, 0)
+        self.fit_mode = True
+        self.message = "No image — open a photo (Ctrl+Shift+O) or drop one here"
+        self.error: str | None = None
+        self.caption = ""
+        self.show_overlays = True
+        self.photo_size: tuple[int, int] | None = None
+        self._pan_from: QPointF | None = None
+        self._picture_serial = 0
+        self._scaled_key = None
+        self._scaled: QImage | None = None
+        # overlay-only repaints (gizmo, horizon) follow edits at most at 40 Hz:
+        # every repaint is Python work that competes with the worker thread
+        self._overlay_timer = QTimer(self)
+        self._overlay_timer.setSingleShot(True)
+        self._overlay_timer.setInterval(25)
+        self._overlay_timer.timeout.connect(self.update)
+        self.setCursor(Qt.CursorShape.CrossCursor)
+
+    # ------------------------------------------------------------- picture
+    def set_picture(self, rgb8: np.ndarray | None, array: np.ndarray | None) -> None:
+        """Show an ``(H, W, 3)`` uint8 picture of ``array`` (kept for readouts)."""
+        old = None if self.rgb8 is None else self.rgb8.shape[:2]
+        self.array, self.rgb8 = array, rgb8
+        if rgb8 is None:
+            self.qimage = None
+        else:
+            h, w = rgb8.shape[:2]
+            self.qimage = QImage(rgb8.data, w, h, 3 * w, QImage.Format.Format_RGB888)
+        self._picture_serial += 1
+        if rgb8 is not None and (self.fit_mode or old is None):
+            self.fit()
+        self.update()
+
+    def request_overlay_update(self) -> None:
+        """Repaint soon (the overlays changed); many requests make one repaint."""
+        if not self._overlay_timer.isActive():
+            self._overlay_timer.start()
+
+    def image_size(self) -> tuple[int, int] | None:
+        return None if self.rgb8 is None else (self.rgb8.shape[1], self.rgb8.shape[0])
+
+    def geometry_size(self) -> tuple[int, int] | None:
+        """The size the camera geometry is computed at (the photo's, else the picture's)."""
+        return self.photo_size or self.image_size()
+
+    # ------------------------------------------------------------- view
+    def fit(self) -> None:
+        size = self.image_size()
+        self.fit_mode = True
+        if size is None or self.width() < 2 or self.height() < 2:
+            return
+        w, h = size
+        self.zoom = min((self.width() - 20) / w, (self.height() - 20) / h)
+        self.zoom = max(self.zoom, 1e-3)
+        self.offset = QPointF((self.width() - w * self.zoom) / 2, (self.height() - h * self.zoom) / 2)
+        self.zoom_changed.emit(self.zoom)
+        self.update()
+
+    def one_to_one(self) -> None:
+        size = self.image_size()
+        if size is None:
+            return
+        self.fit_mode = False
+        self.zoom = 1.0
+        self.offset = QPointF((self.width() - size[0]) / 2, (self.height() - size[1]) / 2)
+        self.zoom_changed.emit(self.zoom)
+        self.update()
+
+    def zoom_about(self, factor: float, at: QPointF) -> None:
+        new = min(64.0, max(0.01, self.zoom * factor))
+        image_pt = (at - self.offset) / self.zoom
+        self.zoom = new
+        self.offset = at - image_pt * new
+        self.fit_mode = False
+        self.zoom_changed.emit(self.zoom)
+        self.update()
+
+    def to_image(self, p: QPointF) -> QPointF:
+        return (p - self.offset) / self.zoom
+
+    def to_widget(self, p: QPointF) -> QPointF:
+        return p * self.zoom + self.offset
+
+    def _photo_scale(self) -> tuple[float, float]:
+        """Photo pixels per picture pixel (the picture may be a smaller layer)."""
+        img, geo = self.image_size(), self.geometry_size()
+        if img is None or geo is None:
+            return 1.0, 1.0
+        return geo[0] / img[0], geo[1] / img[1]
+
+    def widget_to_photo(self, p: QPointF) -> tuple[float, float]:
+        q = self.to_image(p)
+        sx, sy = self._photo_scale()
+        return q.x() * sx, q.y() * sy
+
+    def photo_to_widget(self, col: float, row: float) -> QPointF:
+        sx, sy = self._photo_scale()
+        return self.to_widget(QPointF(col / sx, row / sy))
+
+    def resizeEvent(self, event) -> None:  # noqa: N802
+        if self.fit_mode:
+            self.fit()
+        super().resizeEvent(event)
+
+    # ------------------------------------------------------------- painting
+    def paintEvent(self, event) -> None:  # noqa: N802
+        p = QPainter(self)
+        p.fillRect(self.rect(), QColor(28, 28, 28))
+        if self.qimage is None:
+            p.setPen(theme.TEXT_DIM)
+            p.drawText(self.rect(), Qt.AlignmentFlag.AlignCenter, self.message)
+        else:
+            size = self.image_size()
+            target = QRectF(self.offset.x(), self.offset.y(), size[0] * self.zoom, size[1] * self.zoom)
+            if self.zoom < 1.0:
+                # scale once per picture and zoom: overlay repaints (every
+                # mouse move of a drag) then only blit
+                key = (self._picture_serial, round(self.zoom, 6))
+                if key != self._scaled_key:
+                    import cv2
+                    tw, th = max(1, round(target.width())), max(1, round(target.height()))
+                    self._scaled_rgb = np.ascontiguousarray(cv2.resize(self.rgb8, (tw, th), interpolation=cv2.INTER_AREA))
+                    self._scaled = QImage(self._scaled_rgb.data, tw, th, 3 * tw, QImage.Format.Format_RGB888)
+                    self._scaled_key = key
+                p.drawImage(target.topLeft(), self._scaled)
+            else:
+                p.drawImage(target, self.qimage)
+            p.setPen(QPen(QColor(70, 70, 70), 1))
+            p.drawRect(target.adjusted(-1, -1, 1, 1))
+            if self.show_overlays:
+                p.setRenderHint(QPainter.RenderHint.Antialiasing)
+                self._draw_horizon(p)
+                self._draw_gizmo(p)
+        self._draw_hud(p)
+        p.end()
+
+    def _draw_horizon(self, p: QPainter) -> None:
+        cam = self.placement.camera()
+        geo = self.geometry_size()
+        if cam is None or geo is None:
+            return
+        line = cam.horizon_line(*geo)
+        if line is None:
+            return
+        a, b = self.photo_to_widget(*line[0]), self.photo_to_widget(*line[1])
+        p.setPen(QPen(QColor(0, 0, 0, 140), 3))
+        p.drawLine(a, b)
+        pen = QPen(QColor(90, 210, 255), 1.4, Qt.PenStyle.DashLine)
+        p.setPen(pen)
+        p.drawLine(a, b)
+        label = f"horizon · pitch {cam.pitch_deg:.1f}° · drag to set"
+        at = a + QPointF(8, -8)
+        box = p.fontMetrics().boundingRect(label).adjusted(-4, -2, 4, 2).translated(at.toPoint())
+        p.fillRect(box, QColor(0, 0, 0, 150))
+        p.setPen(QColor(150, 225, 255))
+        p.drawText(at, label)
+
+    def _draw_gizmo(self, p: QPainter) -> None:
+        pos = self.placement.object_position()
+        cam = self.placement.camera()
+        geo = self.geometry_size()
+        if pos is None or cam is None or geo is None:
+            return
+        x, y, yaw, s = pos
+        ring = scene.floor_ellipse(cam, x, y, GIZMO_RADIUS_MM * max(s, 1e-3), *geo)
+        if not np.all(np.isfinite(ring)):
+            return
+        poly = QPolygonF([self.photo_to_widget(float(c), float(r)) for c, r in ring])
+        active = self.placement.mode is not None
+        colour = theme.ACCENT if active else QColor(242, 143, 28, 170)
+        p.setPen(QPen(QColor(0, 0, 0, 120), 3))
+        p.drawPolygon(poly)
+        p.setPen(QPen(colour, 1.6))
+        p.drawPolygon(poly)
+        centre = scene.floor_to_pixel(cam, x, y, *geo)
+        t = math.radians(yaw)
+        tip = scene.floor_to_pixel(cam, x + GIZMO_RADIUS_MM * s * math.sin(t), y - GIZMO_RADIUS_MM * s * math.cos(t), *geo)
+        if centre is None:
+            return
+        c = self.photo_to_widget(*centre)
+        p.drawLine(c - QPointF(6, 0), c + QPointF(6, 0))
+        p.drawLine(c - QPointF(0, 6), c + QPointF(0, 6))
+        if tip is not None:
+            p.setPen(QPen(colour, 2.2))
+            p.drawLine(c, self.photo_to_widget(*tip))
+        if active:
+            p.setPen(QColor(255, 220, 170))
+            p.drawText(c + QPointF(10, 18), f"x {x:.0f}  y {y:.0f} mm  yaw {yaw:.0f}°  ×{s:.2f}")
+
+    def _draw_hud(self, p: QPainter) -> None:
+        font = QFont(p.font())
+        font.setPointSizeF(8.0)
+        p.setFont(font)
+        if self.caption:
+            p.setPen(QColor(0, 0, 0, 160))
+            p.drawText(QPointF(11, 19), self.caption)
+            p.setPen(QColor(220, 220, 220))
+            p.drawText(QPointF(10, 18), self.caption)
+        if self.error:
+            box = QRectF(10, self.height() - 58, self.width() - 20, 48)
+            p.setPen(Qt.PenStyle.NoPen)
+            p.setBrush(QColor(90, 25, 20, 220))
+            p.drawRoundedRect(box, 4, 4)
+            p.setPen(QColor(255, 190, 180))
+            p.drawText(box.adjusted(10, 4, -10, -4), Qt.TextFlag.TextWordWrap | Qt.AlignmentFlag.AlignVCenter,
+                       "⚠ " + self.error)
+
+    # ------------------------------------------------------------- mouse
+    def mousePressEvent(self, event) -> None:  # noqa: N802
+        pos = event.position()
+        self.setFocus()
+        if event.button() == Qt.MouseButton.MiddleButton or (
+                event.button() == Qt.MouseButton.LeftButton and event.modifiers() & Qt.KeyboardModifier.AltModifier):
+            self._pan_from = pos
+            self.setCursor(Qt.CursorShape.ClosedHandCursor)
+            return
+        if event.button() == Qt.MouseButton.LeftButton and self.qimage is not None:
+            geo = self.geometry_size()
+            col, row = self.widget_to_photo(pos)
+            sx, _ = self._photo_scale()
+            mods = event.modifiers()
+            self.placement.press(col, row, *geo,
+                                 rotate=bool(mods & Qt.KeyboardModifier.ControlModifier),
+                                 scale=bool(mods & Qt.KeyboardModifier.ShiftModifier),
+                                 horizon_tolerance_px=HORIZON_TOLERANCE_PX * sx / self.zoom)
+            self.update()
+
+    def mouseMoveEvent(self, event) -> None:  # noqa: N802
+        pos = event.position()
+        if self._pan_from is not None:
+            self.offset += pos - self._pan_from
+            self._pan_from = pos
+            self.fit_mode = False
+            self.update()
+            return
+        if self.placement.mode is not None:
+            self.placement.move(*self.widget_to_photo(pos))
+            self.request_overlay_update()
+            return
+        self._readout(pos)
+        geo = self.geometry_size()
+        if geo is not None and self.show_overlays:
+            col, row = self.widget_to_photo(pos)
+            sx, _ = self._photo_scale()
+            on_line = self.placement.horizon_hit(col, row, *geo, HORIZON_TOLERANCE_PX * sx / self.zoom)
+            self.setCursor(Qt.CursorShape.SizeVerCursor if on_line else Qt.CursorShape.CrossCursor)
+
+    def mouseReleaseEvent(self, event) -> None:  # noqa: N802
+        if self._pan_from is not None:
+            self._pan_from = None
+            self.setCursor(Qt.CursorShape.CrossCursor)
+            return
+        self.placement.release()
+        self.update()
+
+    def wheelEvent(self, event) -> None:  # noqa: N802
+        self.zoom_about(1.2 ** (event.angleDelta().y() / 120.0), event.position())
+
+    def _readout(self, pos: QPointF) -> None:
+        if self.array is None:
+            return
+        q = self.to_image(pos)
+        col, row = int(math.floor(q.x())), int(math.floor(q.y()))
+        h, w = self.array.shape[:2]
+        if h == 1 and w == 1:
+            col, row = 0, 0
+        if 0 <= col < w and 0 <= row < h:
+            v = self.array[row, col]
+            vals = " ".join(f"{float(x):.4f}" for x in v[:4])
+            self.hover.emit(f"x {col} y {row}  [{vals}]" + (" …" if v.shape[0] > 4 else ""))
+
+    # ------------------------------------------------------------- drops
+    def dragEnterEvent(self, event) -> None:  # noqa: N802
+        if event.mimeData().hasUrls() and any(scene.classify_file(u.toLocalFile()) for u in event.mimeData().urls()):
+            event.acceptProposedAction()
+
+    def dragMoveEvent(self, event) -> None:  # noqa: N802
+        event.acceptProposedAction()
+
+    def dropEvent(self, event) -> None:  # noqa: N802
+        paths = [u.toLocalFile() for u in event.mimeData().urls() if u.isLocalFile()]
+        at = None
+        if self.qimage is not None:
+            at = self.widget_to_photo(event.position())
+        event.acceptProposedAction()
+        self.files_dropped.emit(paths, at)
+
+
+class ViewerPanel(QWidget):
+    """The viewer with its tool bar (what is shown, layer, channel, exposure,
+    false colour, overlays, fit)."""
+
+    back_to_composite = Signal()
+    files_dropped = Signal(list, object)
+
+    def __init__(self, placement: PlacementController, parent=None) -> None:
+        super().__init__(parent)
+        self.canvas = ViewerCanvas(placement)
+        self.canvas.files_dropped.connect(self.files_dropped)
+        self.value = None
+        self.target: tuple[str, str] | None = None
+        self.default_target: tuple[str, str] | None = None
+        bar = QWidget()
+        bar.setObjectName("viewerBar")
+        bar.setStyleSheet("#viewerBar { background: #2c2c2c; border-bottom: 1px solid #1a1a1a; }")
+        row = QHBoxLayout(bar)
+        row.setContentsMargins(6, 3, 6, 3)
+        row.setSpacing(6)
+        self.target_label = QLabel("—")
+        self.target_label.setMinimumWidth(140)
+        self.home = QToolButton()
+        self.home.setText("Composite")
+        self.home.setToolTip("Show the viewer node's image again")
+        self.home.clicked.connect(self.back_to_composite)
+        self.layer = QComboBox()
+        self.layer.setToolTip("Layer of a layer stack")
+        self.layer.setMinimumContentsLength(10)
+        self.channel = QComboBox()
+        self.channel.setToolTip("Channels shown (R, G, B, luminance, single channels)")
+        self.exposure = QDoubleSpinBox()
+        self.exposure.setRange(-16.0, 16.0)
+        self.exposure.setSingleStep(0.25)
+        self.exposure.setDecimals(2)
+        self.exposure.setPrefix("f/ ")
+        self.exposure.setToolTip("Exposure in stops (display only)")
+        self.exposure_slider = QSlider(Qt.Orientation.Horizontal)
+        self.exposure_slider.setRange(-160, 160)
+        self.exposure_slider.setFixedWidth(120)
+        self.false_colour = QToolButton()
+        self.false_colour.setText("± false colour")
+        self.false_colour.setCheckable(True)
+        self.false_colour.setToolTip("Signed layers: negative blue, positive orange")
+        self.overlays = QCheckBox("overlays")
+        self.overlays.setChecked(True)
+        self.overlays.setToolTip("Horizon line and object gizmo")
+        fit = QToolButton()
+        fit.setText("Fit")
+        fit.setToolTip("Fit the image (F)")
+        fit.clicked.connect(self.canvas.fit)
+        one = QToolButton()
+        one.setText("1:1")
+        one.setToolTip("Actual pixels (H)")
+        one.clicked.connect(self.canvas.one_to_one)
+        self.zoom_label = QLabel("100%")
+        self.zoom_label.setObjectName("dim")
+        self.zoom_label.setMinimumWidth(44)
+        for w in (self.target_label, self.home, self.layer, self.channel, QLabel("exposure"), self.exposure,
+                  self.exposure_slider, self.false_colour, self.overlays):
+            row.addWidget(w)
+        row.addStretch(1)
+        for w in (self.zoom_label, fit, one):
+            row.addWidget(w)
+        layout = QVBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.setSpacing(0)
+        layout.addWidget(bar)
+        layout.addWidget(self.canvas, 1)
+        self.layer.currentTextChanged.connect(lambda _: self.refresh())
+        self.channel.currentTextChanged.connect(lambda _: self.refresh(keep_channels=True))
+        self.exposure.valueChanged.connect(self._exposure_changed)
+        self.exposure_slider.valueChanged.connect(lambda v: self.exposure.setValue(v / 10.0))
+        self.false_colour.toggled.connect(lambda _: self.refresh(keep_channels=True))
+        self.overlays.toggled.connect(self._overlays)
+        self.canvas.zoom_changed.connect(lambda z: self.zoom_label.setText(f"{z * 100:.0f}%"))
+        for keys, slot in (("F", self.canvas.fit), ("H", self.canvas.one_to_one)):
+            act = QAction(self)
+            act.setShortcut(QKeySequence(keys))
+            act.setShortcutContext(Qt.ShortcutContext.WidgetWithChildrenShortcut)
+            act.triggered.connect(slot)
+            self.addAction(act)
+
+    def _exposure_changed(self, v: float) -> None:
+        self.exposure_slider.blockSignals(True)
+        self.exposure_slider.setValue(int(round(v * 10)))
+        self.exposure_slider.blockSignals(False)
+        self.refresh(keep_channels=True)
+
+    def _overlays(self, on: bool) -> None:
+        self.canvas.show_overlays = on
+        self.canvas.update()
+
+    def set_value(self, target: tuple[str, str] | None, value, error: str | None = None) -> None:
+        """Show ``value`` (the evaluated ``target`` port)."""
+        changed_target = target != self.target
+        self.target, self.value = target, value
+        name = f"{target[0]}.{target[1]}" if target else "—"
+        is_default = target == self.default_target
+        self.target_label.setText(("▶ " if is_default else "◆ ") + name)
+        self.home.setEnabled(not is_default and self.default_target is not None)
+        self.canvas.error = error
+        layers = stack_layers(value)
+        self.layer.blockSignals(True)
+        if layers != [self.layer.itemText(i) for i in range(self.layer.count())]:
+            current = self.layer.currentText()
+            self.layer.clear()
+            self.layer.addItems(layers)
+            if current in layers:
+                self.layer.setCurrentText(current)
+        self.layer.setVisible(bool(layers))
+        self.layer.blockSignals(False)
+        self.refresh(keep_channels=not changed_target)
+
+    def refresh(self, keep_channels: bool = False) -> None:
+        """Convert the current value to a picture with the current settings."""
+        value, target = self.value, self.target
+        array = layer_array(value, self.layer.currentText() or None)
+        name = f"{target[0]}.{target[1]}" if target else ""
+        if array is None:
+            self.canvas.set_picture(None, None)
+            self.canvas.caption = ""
+            if value is not None:
+                self.canvas.message = f"{name}: {describe(value)} (no picture)"
+            elif self.canvas.error is None:
+                self.canvas.message = "No image — open a photo (Ctrl+Shift+O) or drop one here"
+            else:
+                self.canvas.message = ""
+            self.canvas.update()
+            return
+        choices = channel_choices(array)
+        current = self.channel.currentText()
+        if [self.channel.itemText(i) for i in range(self.channel.count())] != choices:
+            self.channel.blockSignals(True)
+            self.channel.clear()
+            self.channel.addItems(choices)
+            if current in choices:
+                self.channel.setCurrentText(current)
+            self.channel.blockSignals(False)
+        channel = self.channel.currentText() or choices[0]
+        rgb8 = to_rgb8(array, channel=channel, exposure=self.exposure.value(),
+                       false_colour=self.false_colour.isChecked())
+        self.canvas.set_picture(rgb8, array)
+        layer = f" [{self.layer.currentText()}]" if self.layer.isVisible() and self.layer.currentText() else ""
+        self.canvas.caption = f"{name}{layer}  {array.shape[1]}×{array.shape[0]}  {channel}"

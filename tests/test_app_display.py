@@ -1,0 +1,56 @@
+"""Display conversion of the viewer and the inspector, against the sRGB
+formula of renderer.colour (an independent implementation)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.display import channel_choices, select_channels, sh_probe, thumbnail, thumbnail_for, to_rgb8
+from renderer.colour import linear_to_srgb
+
+
+def _exact(x):
+    return np.rint(linear_to_srgb(np.clip(np.asarray(x, np.float64), 0, 1)) * 255)
+
+
+def test_srgb_within_one_level_on_a_fine_ramp():
+    ramp = np.linspace(0, 1, 200001, dtype=np.float32).reshape(1, -1, 1)
+    got = to_rgb8(ramp, channel="c0")
+    assert got.shape == (1, 200001, 3) and got.dtype == np.uint8
+    assert np.abs(got[..., 0].astype(int) - _exact(ramp[..., 0])).max() <= 1
+    assert (got[..., 0] == got[..., 2]).all()
+
+
+def test_exposure_nan_inf_and_negative():
+    a = np.array([[[0.1, 0.2, 0.05], [np.nan, np.inf, -1.0]]], np.float32)
+    two = to_rgb8(a, exposure=1.0)
+    assert np.abs(two[0, 0].astype(int) - _exact(2 * a[0, 0])).max() <= 1
+    assert list(to_rgb8(a)[0, 1]) == [0, 255, 0]
+
+
+def test_channels_and_false_colour():
+    a = np.zeros((2, 2, 3), np.float32)
+    a[..., 1] = 0.5
+    assert channel_choices(a) == ["RGB", "R", "G", "B", "L"]
+    assert np.array_equal(select_channels(a, "G"), a[..., 1:2])
+    lum = select_channels(a, "L")[..., 0]
+    assert np.allclose(lum, 0.7152 * 0.5)
+    with pytest.raises(ValueError):
+        select_channels(a, "c7")
+    signed = np.array([[[-1.0], [0.0], [1.0]]], np.float32)
+    fc = to_rgb8(signed, channel="c0", false_colour=True)[0].astype(int)
+    assert fc[0, 2] > 200 and fc[0, 0] < 120       # negative: blue
+    assert fc[2, 0] > 200 and fc[2, 2] < 120       # positive: orange
+    assert fc[1].max() == 0                        # zero: black
+
+
+def test_thumbnails():
+    big = np.random.default_rng(0).random((720, 1280, 9), dtype=np.float32)
+    t = thumbnail(big, 112)
+    assert t.shape == (63, 112, 3) and t.dtype == np.uint8
+    assert thumbnail_for({"B": big[..., :3], "S": big[..., :1]}).shape == (63, 112, 3)
+    assert thumbnail_for(np.ones((1, 1, 3), np.float32)).shape == (56, 56, 3)
+    assert thumbnail_for(object()) is None
+    # light from above: the top of the probe sphere is brighter than its bottom
+    probe = sh_probe([1.0, 0.0, 0.8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 64)
+    assert probe[10, 32].mean() > probe[54, 32].mean()

@@ -1,0 +1,209 @@
+"""Placing the object with the mouse in the viewer and dragging the horizon.
+
+The synthetic scene (test_app_support) draws a red disc where the camera
+projects the object's floor position, so the check "the composite changed
+where the object is" is made against the camera's own projection of the
+parameters the app wrote.  The same checks run on the real renderer graph
+when one with an object node exists."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from test_app_support import (DISC_RADIUS_PX, boxes, generic_graph, make_window, scene_graph,  # noqa: F401
+                              state_dir, wait, window)
+
+from PySide6.QtCore import QPointF, Qt
+from PySide6.QtWidgets import QApplication
+
+from app import scene
+from app.gestures import drag, send_mouse
+from nodes.graph_file import dumps_graph, load_graph
+from renderer.image_io import read_image
+from resources import RESOURCES_DIR
+
+PHOTO = read_image(RESOURCES_DIR / "demo" / "photo.png").rgb
+
+
+@pytest.fixture
+def scene_window(make_window):
+    w = make_window(demo=False)
+    w.doc.replace(scene_graph(), None)
+    wait(w)
+    assert w.viewer.canvas.photo_size == (1280, 720)
+    return w
+
+
+def _widget(w, col, row):
+    return w.viewer.canvas.photo_to_widget(col, row)
+
+
+def _pixel_of_object(w):
+    x, y, _, _ = w.placement.object_position()
+    return scene.floor_to_pixel(scene.photo_camera(w.doc.graph), x, y, 1280, 720)
+
+
+def test_click_places_and_drag_slides_the_object(scene_window):
+    w = scene_window
+    canvas = w.viewer.canvas
+    loaded = w.doc.loaded_text
+    start, end = (500.0, 560.0), (820.0, 600.0)
+    path = [lambda t=t: _widget(w, start[0] + (end[0] - start[0]) * t, start[1] + (end[1] - start[1]) * t)
+            for t in np.linspace(0, 1, 12)]
+    drag(canvas, path, between=QApplication.processEvents)
+    wait(w)
+    # one undo step for the whole drag
+    assert w.doc.undo_stack.count() == 1
+    # the object's floor position projects back to where the mouse let go
+    col, row = _pixel_of_object(w)
+    assert abs(col - end[0]) < 0.6 and abs(row - end[1]) < 0.6
+    # the composite is red there and still the photo far from it
+    shown = canvas.array
+    r, c = int(end[1]), int(end[0])
+    assert shown[r, c, 0] > 0.9 and shown[r, c, 1] < 0.2
+    assert not np.allclose(shown[r, c], PHOTO[r, c], atol=0.05)
+    far = (int(start[1]), int(start[0]))
+    assert np.allclose(shown[far], PHOTO[far], atol=1e-6)
+    assert np.allclose(shown[100, 100], PHOTO[100, 100], atol=1e-6)
+    w.doc.undo_stack.undo()
+    assert dumps_graph(w.doc.graph) == loaded
+
+
+def test_modifier_drags_rotate_and_scale(scene_window):
+    w = scene_window
+    canvas = w.viewer.canvas
+    x0, y0, yaw0, s0 = w.placement.object_position()
+    here = QPointF(*_pixel_of_object(w))
+    a = _widget(w, here.x(), here.y())
+    drag(canvas, [a, a + QPointF(30, 0), a + QPointF(60, 0)], modifiers=Qt.KeyboardModifier.ControlModifier)
+    x, y, yaw, s = w.placement.object_position()
+    assert (x, y, s) == (x0, y0, s0) and yaw != yaw0
+    drag(canvas, [a, a + QPointF(0, -20), a + QPointF(0, -40)], modifiers=Qt.KeyboardModifier.ShiftModifier)
+    x, y, yaw2, s = w.placement.object_position()
+    assert (x, y, yaw2) == (x0, y0, yaw) and s > s0
+    assert w.doc.undo_stack.count() == 2
+    wait(w)
+    # a bigger disc: red further from the centre than before
+    col, row = _pixel_of_object(w)
+    probe = (int(row), int(col + DISC_RADIUS_PX * 1.1))
+    assert w.viewer.canvas.array[probe][0] > 0.9
+
+
+def test_dragging_the_horizon_sets_the_pitch(scene_window):
+    w = scene_window
+    cam = scene.photo_camera(w.doc.graph)
+    row0 = cam.horizon_row(1280, 720)
+    assert 0 < row0 < 720
+    target = row0 + 60.0
+    drag(w.viewer.canvas, [lambda: _widget(w, 300, row0), lambda: _widget(w, 300, row0 + 30),
+                           lambda: _widget(w, 300, target)], between=QApplication.processEvents)
+    new = scene.photo_camera(w.doc.graph)
+    assert new.pitch_deg != cam.pitch_deg
+    assert abs(new.horizon_row(1280, 720) - target) < 0.5
+    assert w.doc.undo_stack.count() == 1
+    # the object did not move
+    assert w.doc.graph.nodes["object"].params["x"] == 0.0
+
+
+def test_fast_drags_are_coalesced_and_the_newest_position_wins(scene_window):
+    w = scene_window
+    canvas = w.viewer.canvas
+    before = w.service.worker.evaluations
+    points = [_widget(w, 400 + 8 * k, 600) for k in range(40)]
+    send_mouse(canvas, "press", points[0])
+    for p in points[1:]:
+        send_mouse(canvas, "move", p)   # no event processing between moves: a user faster than the worker
+    send_mouse(canvas, "release", points[-1])
+    wait(w)
+    ran = w.service.worker.evaluations - before
+    assert ran < 10, ran
+    col, row = _pixel_of_object(w)
+    end = (400 + 8 * 39, 600)
+    assert abs(col - end[0]) < 0.6 and abs(row - end[1]) < 0.6
+    assert w.viewer.canvas.array[end[1], end[0], 0] > 0.9
+
+
+def test_placement_is_inactive_without_an_object_node(window):
+    before = dumps_graph(window.doc.graph)
+    drag(window.viewer.canvas, [_widget(window, 600, 600), _widget(window, 700, 620)])
+    assert dumps_graph(window.doc.graph) == before
+    assert window.doc.undo_stack.count() == 0
+
+
+def test_a_corrupt_object_file_is_reported(scene_window, boxes, tmp_path):
+    bad = tmp_path / "broken.obj"
+    bad.write_text("v 0 0 0\nf 1 2 3\n")
+    before = dumps_graph(scene_window.doc.graph)
+    assert not scene_window.import_object(bad)
+    assert any("broken.obj" in t for t in boxes.texts("critical"))
+    assert dumps_graph(scene_window.doc.graph) == before
+
+
+def _renderer_graph():
+    for name in ("default.json", "raw.json"):
+        p = RESOURCES_DIR / "graphs" / name
+        if p.exists():
+            g = load_graph(p)
+            if scene.object_node(g) is not None and scene.camera_node(g) is not None:
+                return p
+    return None
+
+
+#: Run in a subprocess: the renderer's EGL context belongs to the thread that
+#: creates it, and in the app that is the evaluation worker thread.  In the
+#: pytest process it must stay free for the renderer's own tests, which render
+#: on the main thread.
+_REAL_DRAG = r"""
+import json, os, sys
+import numpy as np
+from PySide6.QtWidgets import QApplication
+from app.main import _application
+from app import scene
+from app.gestures import drag
+from app.window import MainWindow
+app = _application()
+w = MainWindow(autosave=False)
+w.resize(1400, 900)
+w.show()
+assert w.load_template(sys.argv[1], demo=True)
+assert w.service.wait_idle(300)
+out = {"error": w.last_result.error}
+if out["error"] is None:
+    before = w.viewer.canvas.array.copy()
+    end = (900.0, 560.0)
+    at = lambda c, r: (lambda: w.viewer.canvas.photo_to_widget(c, r))
+    drag(w.viewer.canvas, [at(640, 560), at(770, 560), at(*end)], between=QApplication.processEvents)
+    assert w.service.wait_idle(300)
+    x, y, _, _ = w.placement.object_position()
+    col, row = scene.floor_to_pixel(scene.photo_camera(w.doc.graph), x, y, 1280, 720)
+    after = w.viewer.canvas.array
+    r0, r1, c0, c1 = int(end[1]) - 30, int(end[1]) + 5, int(end[0]) - 25, int(end[0]) + 25
+    far = np.abs(after[:100, :200] - before[:100, :200]).max()
+    out.update(col=col, row=row, near=float(np.abs(after[r0:r1, c0:c1] - before[r0:r1, c0:c1]).max()),
+               far=float(far), steps=w.doc.undo_stack.count(), error=w.last_result.error)
+w.doc.undo_stack.setClean()
+print("RESULT " + json.dumps(out))
+"""
+
+
+def test_real_renderer_object_follows_the_mouse(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+    path = _renderer_graph()
+    if path is None:
+        pytest.skip("no bundled graph has an 'object' and a 'camera' node yet (the PRT renderer nodes of "
+                    "issue #3 are not in resources/graphs); this test runs as soon as one does")
+    env = dict(os.environ, QT_QPA_PLATFORM="offscreen", NEUCOMP_STATE_DIR=str(tmp_path / "state"))
+    proc = subprocess.run([sys.executable, "-c", _REAL_DRAG, str(path)], cwd=RESOURCES_DIR.parent, env=env,
+                          capture_output=True, text=True, timeout=300)
+    lines = [l for l in proc.stdout.splitlines() if l.startswith("RESULT ")]
+    assert proc.returncode == 0 and lines, proc.stdout[-2000:] + proc.stderr[-3000:]
+    out = json.loads(lines[-1][7:])
+    assert out["error"] is None, out["error"]
+    # the object's floor point projects to where the mouse let go; the composite changed there only
+    assert abs(out["col"] - 900.0) < 1 and abs(out["row"] - 560.0) < 1
+    assert out["near"] > 0.02
+    assert out["far"] < 1e-6
+    assert out["steps"] == 1
