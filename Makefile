@@ -19,8 +19,12 @@ export OPENCV_IO_ENABLE_OPENEXR := 1
 
 .PHONY: run test setup sysdeps clean
 
+# With a display the app opens on the demo; without one the default graph runs
+# headless and writes out/demo (the app itself: xvfb-run -a .venv/bin/neucomp gui --demo).
 run: setup
-	$(VENV)/bin/neucomp demo --output out/demo
+	@if [ -n "$$DISPLAY$$WAYLAND_DISPLAY" ]; then $(VENV)/bin/neucomp gui --demo; \
+	else echo "No display: running the demo headless into out/demo (for the app: xvfb-run -a $(VENV)/bin/neucomp gui --demo)"; \
+	$(VENV)/bin/neucomp demo --output out/demo; fi
 
 test: setup
 	QT_QPA_PLATFORM=offscreen $(PY) -m pytest

@@ -139,6 +139,7 @@ def replay(graph: Graph, photos: list[Path], output_dir: Path, *, layers: bool =
     input_id = find_input_node(graph, input_node)
     result_port = find_result(graph)
     exporters = sorted(i for i, n in graph.nodes.items() if n.type == "export_stack")
+    output_dir = output_dir.resolve()   # node paths resolve against the graph's folder, not the cwd
     output_dir.mkdir(parents=True, exist_ok=True)
     evaluator = evaluator or Evaluator(graph)
     result = BatchResult()

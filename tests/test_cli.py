@@ -117,10 +117,10 @@ def test_unbuilt_parts_say_so_and_fail(capsys):
         assert "not built yet" in capsys.readouterr().err
 
 
-def test_demo_writes_what_exists(tmp_path, capsys):
-    out = tmp_path / "demo"
-    assert main(["demo", "--output", str(out)]) == 0
-    assert (out / "photo.png").exists() and (out / "photo.exr").exists()
+def test_demo_writes_what_exists(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)          # a relative --output is relative to the working folder
+    assert main(["demo", "--output", "demo"]) == 0
+    assert (tmp_path / "demo" / "photo.png").exists() and (tmp_path / "demo" / "photo.exr").exists()
 
 
 def test_raw_graph_replays_with_documented_sets(tmp_path):
