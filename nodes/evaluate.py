@@ -66,33 +66,38 @@ def _nbytes(outputs: dict[str, Any]) -> int:
 
 
 class OutputCache:
-    """LRU cache of node outputs, bounded in bytes."""
+    """LRU cache of node outputs, bounded in bytes; safe to share between
+    threads (the app's GUI thread may clear it while its worker evaluates)."""
 
     def __init__(self, max_bytes: int = 2 << 30) -> None:
+        self._lock = threading.Lock()
         self.max_bytes = max_bytes
         self._entries: OrderedDict[str, tuple[dict[str, Any], int]] = OrderedDict()
         self._bytes = 0
 
     def get(self, key: str) -> dict[str, Any] | None:
-        entry = self._entries.get(key)
-        if entry is None:
-            return None
-        self._entries.move_to_end(key)
-        return entry[0]
+        with self._lock:
+            entry = self._entries.get(key)
+            if entry is None:
+                return None
+            self._entries.move_to_end(key)
+            return entry[0]
 
     def put(self, key: str, outputs: dict[str, Any]) -> None:
         size = _nbytes(outputs)
-        if key in self._entries:
-            self._bytes -= self._entries.pop(key)[1]
-        self._entries[key] = (outputs, size)
-        self._bytes += size
-        while self._bytes > self.max_bytes and len(self._entries) > 1:
-            _, (_, s) = self._entries.popitem(last=False)
-            self._bytes -= s
+        with self._lock:
+            if key in self._entries:
+                self._bytes -= self._entries.pop(key)[1]
+            self._entries[key] = (outputs, size)
+            self._bytes += size
+            while self._bytes > self.max_bytes and len(self._entries) > 1:
+                _, (_, s) = self._entries.popitem(last=False)
+                self._bytes -= s
 
     def clear(self) -> None:
-        self._entries.clear()
-        self._bytes = 0
+        with self._lock:
+            self._entries.clear()
+            self._bytes = 0
 
     def __len__(self) -> int:
         return len(self._entries)

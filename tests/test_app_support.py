@@ -98,6 +98,10 @@ def make_window(qtbot, state_dir, boxes, generic_graph):
     made = []
 
     def make(demo: bool = True):
+        from app.evaluation import shared_worker
+        # the worker's cache is process-wide: start each test's window cold, so
+        # what a test sees does not depend on which tests ran before it
+        shared_worker().cache.clear()
         w = MainWindow()
         qtbot.addWidget(w)
         w.resize(1400, 900)

@@ -1,0 +1,142 @@
+"""``neucomp train``, ``neucomp eval`` and ``neucomp export`` (wired into
+:mod:`app.cli`).  Imports nothing heavy at load time: the parser is built for
+every ``neucomp`` command, and only ``train`` and ``export`` import torch.
+
+Each ``run_*`` returns the exit status (0 on success); bad input raises
+:class:`renderer.errors.InputError`, which the caller turns into a message
+and status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+STAGE_CHOICES = ("light", "shadow", "reflection", "mask", "e2e", "all")
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _default_models() -> str:
+    from resources import RESOURCES_DIR
+    return os.path.join(str(RESOURCES_DIR), "models")
+
+
+def add_train_arguments(subparsers) -> argparse.ArgumentParser:
+    """Add the ``train`` subcommand."""
+    p = subparsers.add_parser(
+        "train", help="train the networks on a dataset (paper 3.6)",
+        description="Train the light, roughness, shadow and reflection networks in stages (light; shadow; "
+                    "reflection; mask; e2e; or all five in order). A run folder keeps config.json, checkpoint.pt, "
+                    "log.csv and loss.png; a killed run continues with the same command plus --resume.")
+    p.add_argument("--data", required=True, metavar="DIR", help="dataset folder (neucomp datagen)")
+    p.add_argument("--stage", required=True, choices=STAGE_CHOICES, help="what to train")
+    p.add_argument("--out", required=True, metavar="RUN", help="run folder (created if missing)")
+    p.add_argument("--device", default="cpu", help="torch device: cpu or cuda (default cpu)")
+    p.add_argument("--resume", action="store_true", help="continue the run's checkpoint where it stopped")
+    p.add_argument("--epochs", type=_positive, metavar="N", help="epochs per stage (default: each stage's own)")
+    p.add_argument("--max-steps", type=_positive, metavar="N", help="at most N optimiser steps per stage")
+    p.add_argument("--batch-size", type=_positive, default=16, metavar="N", help="scenes per batch (default 16)")
+    p.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate (default 1e-4)")
+    p.add_argument("--seed", type=int, default=0, help="initial weights and data order (default 0)")
+    p.add_argument("--val-every", type=_positive, metavar="STEPS", help="validate every STEPS (default: each epoch)")
+    p.add_argument("--val-batches", type=_positive, metavar="N", help="validate on at most N batches (default all)")
+    p.add_argument("--checkpoint-every", type=_positive, default=50, metavar="STEPS",
+                   help="write the checkpoint every STEPS (default 50; also at each validation)")
+    p.add_argument("--limit", type=_positive, metavar="N", help="use only the first N scenes of each split")
+    p.add_argument("--threads", type=_positive, metavar="N", help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
+    return p
+
+
+def run_train(args) -> int:
+    """Run ``neucomp train``."""
+    from .train import TrainSettings, train
+    settings = TrainSettings(data=args.data, stage=args.stage, out=args.out, device=args.device,
+                             resume=args.resume, epochs=args.epochs, max_steps=args.max_steps,
+                             batch_size=args.batch_size, lr=args.lr, seed=args.seed, val_every=args.val_every,
+                             val_batches=args.val_batches, checkpoint_every=args.checkpoint_every,
+                             limit=args.limit, threads=args.threads, progress=not args.quiet)
+    result = train(settings)
+    for st in result.stages:
+        val = "-" if st.val_loss is None else f"{st.val_loss:.5g}"
+        train_loss = "-" if st.train_loss is None else f"{st.train_loss:.5g}"
+        print(f"{st.stage}: {st.steps} steps, train loss {train_loss}, validation loss {val}, {st.seconds:.0f} s")
+    print(result.message)
+    return 0
+
+
+def add_eval_arguments(subparsers) -> argparse.ArgumentParser:
+    """Add the ``eval`` subcommand."""
+    p = subparsers.add_parser(
+        "eval", help="evaluate the ONNX networks (paper Table 2, light estimation)",
+        description="Paper Table 2 on a dataset split (all effects, raw shadow, raw reflection: L1 and L2 of I), "
+                    "the light net's coefficient and diffuse-sphere errors, and the real-photo check on held-out "
+                    "panoramas beside an ambient-only baseline. Runs the ONNX files with onnxruntime.")
+    p.add_argument("--data", required=True, metavar="DIR", help="dataset folder")
+    p.add_argument("--split", default="test", choices=("test", "val", "train"), help="split (default test)")
+    p.add_argument("--models", default=None, metavar="DIR", help="folder of the ONNX files (default resources/models)")
+    p.add_argument("--out", default=None, metavar="STEM",
+                   help="write STEM.json and STEM.md (default <models>/eval-<split>)")
+    p.add_argument("--panoramas", nargs="+", metavar="FILE",
+                   help="panoramas for the real-photo check (default: the dataset's held-out ones)")
+    p.add_argument("--batch-size", type=_positive, default=8, metavar="N", help="scenes per call (default 8)")
+    p.add_argument("--limit", type=_positive, metavar="N", help="only the first N scenes of the split")
+    p.add_argument("--embed", action="store_true", help="also store the figures in each model's metadata")
+    p.add_argument("--json", action="store_true", help="print the JSON instead of the Markdown")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    return p
+
+
+def run_eval(args) -> int:
+    """Run ``neucomp eval``."""
+    from .evaluate import check_finite, embed_figures, evaluate, format_markdown, write_report
+    models = args.models or _default_models()
+    result = evaluate(args.data, models, split=args.split, batch_size=args.batch_size, panoramas=args.panoramas,
+                      limit=args.limit, progress=not args.quiet)
+    check_finite(result)
+    stem = args.out or os.path.join(models, f"eval-{args.split}")
+    js, md = write_report(result, stem)
+    print(json.dumps(result, indent=2, default=float) if args.json else format_markdown(result))
+    print(f"wrote {js} and {md}")
+    if args.embed:
+        for path in embed_figures(result, models):
+            print(f"stored the figures in {path}")
+    return 0
+
+
+def add_export_arguments(subparsers) -> argparse.ArgumentParser:
+    """Add the ``export`` subcommand."""
+    p = subparsers.add_parser(
+        "export", help="export a run's networks to ONNX",
+        description="Write light.onnx, roughness.onnx, shadow.onnx and reflection.onnx from a run's checkpoint, "
+                    "with dynamic height and width where the net allows and SPEC 4 metadata, after checking that "
+                    "onnxruntime matches torch to 1e-4.")
+    p.add_argument("run", metavar="RUN", help="training run folder")
+    p.add_argument("--out", default=None, metavar="DIR", help="output folder (default resources/models)")
+    p.add_argument("--eval", dest="evaluation", metavar="FILE", help="evaluation JSON to store in the metadata")
+    p.add_argument("--nets", nargs="+", choices=("light", "roughness", "shadow", "reflection"),
+                   help="export only these networks")
+    p.add_argument("--no-real-inputs", action="store_true", help="check parity on random inputs only")
+    return p
+
+
+def run_export(args) -> int:
+    """Run ``neucomp export``."""
+    from .export import export_run
+    from .layout import NET_NAMES
+    out = args.out or _default_models()
+    report = export_run(args.run, out, evaluation=args.evaluation, names=args.nets or NET_NAMES,
+                        real_inputs=not args.no_real_inputs)
+    for kind, r in report.items():
+        inputs = "random and dataset inputs" if r["real_inputs"] else "random inputs"
+        print(f"{kind}: {r['path']} (torch vs onnxruntime max |diff| {r['parity_max_abs_error']:.2e} on {inputs})")
+    return 0

@@ -1,0 +1,305 @@
+"""Evaluation of the shipped ONNX networks: paper Table 2 and the light net.
+
+Runs the files the app runs (onnxruntime, :mod:`nets.inference`), never
+torch.  On one split of a dataset, per scene, with the lighting the light net
+estimates (the full pipeline; the same figures with the true lighting are
+reported beside it):
+
+- **all effects**: ``I = B(1 − S)(1 − A) + C·A + R`` with ``S`` from the
+  shadow net and ``R = M∘R'`` from the roughness and reflection nets;
+- **raw shadow**: the shadow net bypassed, ``S = S_diff`` (Eq. 11);
+- **raw refl.**: the roughness and reflection nets bypassed, ``R = R_spec``.
+
+Figures: ``l1`` is the mean over scenes of the mean |I − I_gt| over pixels
+and channels; ``l2`` the mean over scenes of the root mean square
+difference (the paper's L2 exceeds its L1, which a mean *squared* error of
+values below 1 could not).
+
+Light net: mean |c − c_gt| over the 9 coefficients, and the error of a
+white diffuse sphere seen along +Y (the photo's viewing direction, SPEC §1)
+shaded by :func:`renderer.sh.eval_irradiance`: RMSE, scale-invariant RMSE
+(after the best scale of the estimate), and both relative to the RMS of the
+true sphere.  The real-photo check does the same on perspective crops of
+held-out real panoramas (the crop is the photo, the panorama's windowed SH
+its truth), beside the ambient-only baseline: the best constant lighting
+for the true sphere.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from renderer.compositing import blend, raw_diffuse_shadow, relight_batched
+from renderer.errors import InputError
+from renderer.sh import SH_COUNT, eval_irradiance
+
+from .dataset import manifest_summary, open_split
+from .inference import NetModel, light_view, load_model, resize
+from .layout import LIGHT_SIZE, NET_NAMES, NET_SPECS
+from .net_inputs import reflection_inputs, shadow_inputs
+
+ROWS = (("all_effects", "All effects"), ("raw_shadow", "Raw shadow"), ("raw_refl", "Raw refl."))
+#: Crops per held-out panorama (yaws evenly spaced) in the real-photo check.
+CROPS_PER_PANORAMA = 8
+#: Crop camera: the default photo camera (SPEC §1, renderer.camera.PhotoCamera).
+CROP_PITCH_DEG, CROP_FOV_DEG = 28.44, 47.0
+_SPHERE_PIXELS = 64
+_LAYERS = ("B", "A", "C", "Sdiffn", "Sdiffd", "Rglossy", "SglossyB", "Rspec", "SspecB", "I", "sh")
+
+
+def sphere_normals(pixels: int = _SPHERE_PIXELS) -> np.ndarray:
+    """Unit normals of the visible half of a sphere seen along +Y
+    (orthographic, ``pixels``² image, pixels inside the disc), (K, 3)."""
+    u = (np.arange(pixels) + 0.5) / pixels * 2.0 - 1.0
+    x, z = np.meshgrid(u, -u)
+    r2 = x * x + z * z
+    inside = r2 < 1.0
+    return np.stack([x[inside], -np.sqrt(1.0 - r2[inside]), z[inside]], axis=-1)
+
+
+def light_errors(estimated: np.ndarray, truth: np.ndarray, normals: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Per-lighting errors of SH estimates (module docstring).
+
+    Parameters
+    ----------
+    estimated, truth : (N, 9) float arrays
+    normals : (K, 3), default :func:`sphere_normals`
+
+    Returns
+    -------
+    dict of (N,) float64 arrays: ``coeff_l1``, ``sphere_rmse``,
+    ``sphere_si_rmse``, ``sphere_rel_rmse``, ``sphere_rel_si_rmse``.
+    """
+    n = sphere_normals() if normals is None else normals
+    est = eval_irradiance(np.asarray(estimated, np.float64).T, n)   # (K, N)
+    tru = eval_irradiance(np.asarray(truth, np.float64).T, n)
+    rmse = np.sqrt(np.mean((est - tru) ** 2, axis=0))
+    scale = np.sum(est * tru, axis=0) / np.maximum(np.sum(est * est, axis=0), 1e-30)
+    si = np.sqrt(np.mean((scale * est - tru) ** 2, axis=0))
+    ref = np.maximum(np.sqrt(np.mean(tru * tru, axis=0)), 1e-30)
+    return {"coeff_l1": np.mean(np.abs(np.asarray(estimated) - np.asarray(truth)), axis=1),
+            "sphere_rmse": rmse, "sphere_si_rmse": si, "sphere_rel_rmse": rmse / ref, "sphere_rel_si_rmse": si / ref}
+
+
+def ambient_baseline(truth: np.ndarray, normals: np.ndarray | None = None) -> np.ndarray:
+    """The best constant lighting for each true lighting's sphere, (N, 9):
+    ``c_0 = mean(E_true) / Y_0`` (a constant radiance L gives E/π = L)."""
+    n = sphere_normals() if normals is None else normals
+    tru = eval_irradiance(np.asarray(truth, np.float64).T, n)
+    out = np.zeros((len(tru.T), SH_COUNT))
+    out[:, 0] = tru.mean(axis=0) / 0.282095
+    return out
+
+
+def load_models(models_dir: str | os.PathLike) -> dict[str, NetModel]:
+    """The four networks of a models folder (``light.onnx`` ...)."""
+    folder = Path(models_dir)
+    return {k: load_model(folder / NET_SPECS[k].file_name, k) for k in NET_NAMES}
+
+
+def _light_batch(model: NetModel, b: np.ndarray) -> np.ndarray:
+    views = np.stack([np.moveaxis(light_view(np.moveaxis(x, 0, -1), LIGHT_SIZE), -1, 0) for x in b])
+    return model.run(B=views)["sh"].astype(np.float64)
+
+
+def composites(models: dict[str, NetModel], batch: dict[str, np.ndarray], c: np.ndarray,
+               roughness: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    """The three composites of Table 2 for a batch under lighting ``c`` (N, 9).
+
+    Returns ``{row: (N, 3, H, W)}`` for the rows of :data:`ROWS`.
+    """
+    b = batch["B"]
+    c32 = c.astype(np.float32)
+    shin = shadow_inputs(batch["Sdiffn"], batch["Sdiffd"], c32)
+    s_net = models["shadow"].run(B=b, shadow_inputs=shin)["S"]
+    s_raw = np.stack([raw_diffuse_shadow(batch["Sdiffn"][k], batch["Sdiffd"][k], c32[k]) for k in range(len(b))])
+    m, f = roughness if roughness is not None else _roughness(models, b)
+    glossy, spec = reflection_inputs(batch["Rglossy"], batch["SglossyB"], batch["Rspec"], batch["SspecB"], c32)
+    r_net = m * models["reflection"].run(F=f, refl_glossy=glossy, refl_spec=spec)["R_prime"]
+    r_spec = relight_batched(batch["Rspec"], c32)
+    colour = relight_batched(batch["C"], c32)
+    a = batch["A"]
+    return {"all_effects": blend(b, s_net, a, colour, r_net), "raw_shadow": blend(b, s_raw, a, colour, r_net),
+            "raw_refl": blend(b, s_net, a, colour, r_spec)}
+
+
+def _roughness(models, b):
+    out = models["roughness"].run(B=b)
+    return out["M"], out["F"]
+
+
+def image_errors(predicted: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-scene ``(l1, l2)``: mean |d| and sqrt(mean d²) over pixels and channels, (N,) each."""
+    d = (predicted - truth).reshape(len(truth), -1).astype(np.float64)
+    return np.abs(d).mean(axis=1), np.sqrt((d * d).mean(axis=1))
+
+
+def evaluate(data_dir: str | os.PathLike, models_dir: str | os.PathLike, *, split: str = "test",
+             batch_size: int = 8, panoramas: Sequence[str] | None = None, limit: int | None = None,
+             crops: int = CROPS_PER_PANORAMA, progress: bool = True) -> dict:
+    """The evaluation of the module docstring.
+
+    Parameters
+    ----------
+    data_dir : dataset folder.
+    models_dir : folder with the four ONNX files.
+    split : ``test`` (default), ``val`` or ``train``.
+    batch_size : scenes per onnxruntime call.
+    panoramas : equirectangular panorama files for the real-photo check;
+        None takes the dataset's held-out real panoramas (:func:`holdout_panoramas`).
+    limit : evaluate only the first scenes of the split.
+    crops : perspective crops per panorama (yaws evenly spaced).
+
+    Returns
+    -------
+    dict with ``all_effects``, ``raw_shadow``, ``raw_refl`` (each ``l1``, ``l2``),
+    ``true_light`` (the same three with the true lighting), ``light`` and
+    ``real_photos`` (see the module docstring), and what was evaluated.
+    """
+    models = load_models(models_dir)
+    data = open_split(data_dir, split, progress=progress, limit=limit)
+    sums = {mode: {row: [] for row, _ in ROWS} for mode in ("net", "gt")}
+    est_all, gt_all = [], []
+    starts = range(0, len(data), batch_size)
+    if progress:
+        from tqdm import tqdm
+        starts = tqdm(starts, desc=f"evaluating {split}", unit="batch")
+    for start in starts:
+        idx = np.arange(start, min(len(data), start + batch_size))
+        batch = data.batch(idx, _LAYERS)
+        c_est = _light_batch(models["light"], batch["B"])
+        est_all.append(c_est)
+        gt_all.append(batch["sh"].astype(np.float64))
+        rough = _roughness(models, batch["B"])
+        for mode, c in (("net", c_est), ("gt", batch["sh"].astype(np.float64))):
+            for row, image in composites(models, batch, c, rough).items():
+                sums[mode][row].append(np.stack(image_errors(image, batch["I"]), axis=1))
+    table = {mode: {row: _mean_pair(np.concatenate(v)) for row, v in rows.items()} for mode, rows in sums.items()}
+    light = {k: float(np.mean(v)) for k, v in light_errors(np.concatenate(est_all), np.concatenate(gt_all)).items()}
+    result = {
+        "split": split, "scenes": len(data), "data": str(Path(data_dir).resolve()),
+        "dataset": manifest_summary(data.manifest),
+        "models": {k: m.path for k, m in models.items()},
+        **table["net"], "true_light": table["gt"], "light": light,
+        "definitions": {"l1": "mean over scenes of mean |I - I_gt| over pixels and channels",
+                        "l2": "mean over scenes of sqrt(mean (I - I_gt)^2) over pixels and channels",
+                        "lighting": "the light net's estimate (true_light: the scene's lighting)"},
+    }
+    pano_list = list(panoramas) if panoramas is not None else holdout_panoramas(data.manifest.raw)
+    result["real_photos"] = real_photo_check(models["light"], pano_list, crops) if pano_list else {
+        "skipped": "no held-out panoramas given or recorded in the manifest"}
+    return result
+
+
+def _mean_pair(rows: np.ndarray) -> dict[str, float]:
+    return {"l1": float(rows[:, 0].mean()), "l2": float(rows[:, 1].mean())}
+
+
+def holdout_panoramas(manifest: dict) -> list[str]:
+    """Files of the real equirectangular panoramas a dataset kept out of
+    training: the manifest's ``holdout_sources`` of kind ``equirect`` whose
+    file exists (cube-map sources are left out: the crops need a panorama)."""
+    files = []
+    for e in manifest.get("holdout_sources") or []:
+        if isinstance(e, dict) and e.get("kind") == "equirect":
+            path = e.get("path")
+            if isinstance(path, str) and os.path.isfile(path) and path not in files:
+                files.append(path)
+    return files
+
+
+def real_photo_check(model: NetModel, panoramas: Sequence[str], crops: int = CROPS_PER_PANORAMA) -> dict:
+    """Light-net figures on perspective crops of real panoramas (module docstring)."""
+    from renderer.image_io import read_image
+    from renderer.panorama import crop_lighting, crop_perspective
+    est, tru, names = [], [], []
+    for path in panoramas:
+        pano = read_image(path, max_pixels=64_000_000).rgb
+        for k in range(crops):
+            yaw = 360.0 * k / crops
+            # Render the crop finer and average it down, as a camera's pixels integrate.
+            crop = crop_perspective(pano, yaw_deg=yaw, pitch_deg=CROP_PITCH_DEG, fov_y_deg=CROP_FOV_DEG,
+                                    width=2 * LIGHT_SIZE, height=2 * LIGHT_SIZE)
+            view = resize(crop, LIGHT_SIZE, LIGHT_SIZE)
+            est.append(model.run(B=np.moveaxis(view, -1, 0)[None])["sh"][0].astype(np.float64))
+            tru.append(crop_lighting(pano, yaw)[0])
+            names.append(f"{Path(path).stem}@{yaw:g}")
+    est, tru = np.asarray(est), np.asarray(tru)
+    net = {k: float(np.mean(v)) for k, v in light_errors(est, tru).items()}
+    amb = {k: float(np.mean(v)) for k, v in light_errors(ambient_baseline(tru), tru).items()}
+    return {"panoramas": [str(p) for p in panoramas], "crops": len(names), "pitch_deg": CROP_PITCH_DEG,
+            "fov_y_deg": CROP_FOV_DEG, "light_net": net, "ambient_baseline": amb}
+
+
+def format_markdown(result: dict) -> str:
+    """A Markdown report of :func:`evaluate`'s result."""
+    lines = [f"# Evaluation on the {result['split']} split ({result['scenes']} scenes)", "",
+             f"Dataset `{result['data']}`; models: " + ", ".join(f"`{p}`" for p in result["models"].values()), "",
+             "## Paper Table 2 protocol", "",
+             "| Loss | " + " | ".join(t for _, t in ROWS) + " |", "|---|" + "---|" * len(ROWS)]
+    for metric in ("l1", "l2"):
+        lines.append(f"| {metric.upper()} | " + " | ".join(f"{result[r][metric]:.4f}" for r, _ in ROWS) + " |")
+    lines += ["", "With the true lighting instead of the light net's estimate:", "",
+              "| Loss | " + " | ".join(t for _, t in ROWS) + " |", "|---|" + "---|" * len(ROWS)]
+    for metric in ("l1", "l2"):
+        lines.append(f"| {metric.upper()} | " + " | ".join(f"{result['true_light'][r][metric]:.4f}"
+                                                          for r, _ in ROWS) + " |")
+    lines += ["", f"L1: {result['definitions']['l1']}; L2: {result['definitions']['l2']}.", "",
+              "## Light estimation", "", "| | coeff. L1 | sphere RMSE | si-RMSE | rel. RMSE | rel. si-RMSE |",
+              "|---|---|---|---|---|---|", _light_row("synthetic " + result["split"], result["light"])]
+    real = result.get("real_photos", {})
+    if "light_net" in real:
+        lines += [_light_row(f"real crops ({real['crops']}): light net", real["light_net"]),
+                  _light_row("real crops: ambient-only baseline", real["ambient_baseline"]), "",
+                  "Real crops: " + ", ".join(f"`{Path(p).name}`" for p in real["panoramas"]) +
+                  f", {real['crops'] // len(real['panoramas'])} yaws each, pitch {real['pitch_deg']}°, "
+                  f"vertical FOV {real['fov_y_deg']}°."]
+    else:
+        lines += ["", f"Real-photo check skipped: {real.get('skipped', 'not run')}."]
+    lines += ["", "Sphere: a white diffuse sphere seen along +Y, E/π from renderer.sh.eval_irradiance; "
+              "relative figures divide by the RMS of the true sphere.", ""]
+    return "\n".join(lines)
+
+
+def _light_row(label: str, f: dict) -> str:
+    return (f"| {label} | {f['coeff_l1']:.4f} | {f['sphere_rmse']:.4f} | {f['sphere_si_rmse']:.4f} | "
+            f"{f['sphere_rel_rmse']:.4f} | {f['sphere_rel_si_rmse']:.4f} |")
+
+
+def write_report(result: dict, out_stem: str | os.PathLike) -> tuple[str, str]:
+    """Write ``<out_stem>.json`` and ``<out_stem>.md`` atomically; returns both paths."""
+    from renderer.atomic import atomic_write_text
+    stem = Path(out_stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    js, md = stem.with_name(stem.name + ".json"), stem.with_name(stem.name + ".md")
+    atomic_write_text(js, json.dumps(result, indent=2, default=float, allow_nan=False) + "\n")
+    atomic_write_text(md, format_markdown(result))
+    return str(js), str(md)
+
+
+def embed_figures(result: dict, models_dir: str | os.PathLike) -> list[str]:
+    """Put the evaluation figures into each model's ``evaluation`` metadata."""
+    from .model_files import update_metadata
+    figures = {k: result[k] for k in ("split", "scenes", "all_effects", "raw_shadow", "raw_refl",
+                                      "true_light", "light", "real_photos", "definitions")}
+    figures["dataset"] = result.get("dataset")
+    paths = []
+    for kind in NET_NAMES:
+        path = Path(models_dir) / NET_SPECS[kind].file_name
+        update_metadata(path, {"evaluation": figures})
+        paths.append(str(path))
+    return paths
+
+
+def check_finite(result: dict) -> None:
+    """Raise InputError when a figure is not finite (a broken model)."""
+    for row, _ in ROWS:
+        for metric in ("l1", "l2"):
+            if not math.isfinite(result[row][metric]):
+                raise InputError(f"evaluation: {row} {metric} is {result[row][metric]}: the models give non-finite "
+                                 f"images")

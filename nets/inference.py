@@ -1,0 +1,221 @@
+"""Running the shipped ONNX networks with onnxruntime (no torch).
+
+:func:`load_model` opens a model file once (sessions are kept per file
+content) with 2 intra-op threads, and checks that it is the network it is
+asked to be (inputs and outputs of :data:`nets.layout.NET_SPECS`), so a
+missing, corrupt or wrong file fails with one message naming it.  The
+``estimate_*`` / ``refine_*`` functions take and give (H, W, C) float32
+layers as the node graph does, resample the inputs to network resolution
+(area averaging when shrinking, bilinear when enlarging) and hand back
+network-resolution outputs; :func:`resize` brings them to the photo size.
+"""
+from __future__ import annotations
+
+import os
+import threading
+import weakref
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from renderer.errors import InputError
+
+from .layout import LIGHT_SIZE, NET_SHORT_SIDE, NET_SPECS, NetSpec, network_size
+
+#: Threads per onnxruntime session (the machine's budget, SPEC targets).
+INTRA_OP_THREADS = 2
+HOW_TO_MAKE = ("make the models with 'neucomp train --data DATASET --stage all --out RUN' and "
+               "'neucomp export RUN --out resources/models/'")
+
+
+@dataclass
+class NetModel:
+    """An opened network: its session, spec and ONNX metadata."""
+
+    path: str
+    spec: NetSpec
+    session: object
+    metadata: dict = field(default_factory=dict)
+
+    def run(self, **inputs: np.ndarray) -> dict[str, np.ndarray]:
+        """Run on NCHW float32 inputs named as in the spec; outputs by name."""
+        feeds = {}
+        for t in self.spec.inputs:
+            if t.name not in inputs:
+                raise ValueError(f"{self.spec.name} network: input {t.name!r} missing")
+            feeds[t.name] = np.ascontiguousarray(inputs[t.name], dtype=np.float32)
+        names = [t.name for t in self.spec.outputs]
+        try:
+            values = self.session.run(names, feeds)
+        except Exception as exc:  # onnxruntime raises its own exception types
+            raise InputError(f"{self.path}: running the {self.spec.name} network failed ({exc})") from None
+        return dict(zip(names, values))
+
+
+_MODELS: dict[tuple, NetModel] = {}
+_LOCK = threading.Lock()
+
+
+def load_model(path: str | os.PathLike, kind: str) -> NetModel:
+    """Open the ONNX file of network ``kind`` (``light``, ``roughness``, ``shadow``, ``reflection``).
+
+    Raises
+    ------
+    InputError
+        The file is missing (the message says how to make it), is not a
+        readable ONNX model, or has the inputs or outputs of another network.
+    """
+    import onnxruntime as ort
+    spec = NET_SPECS[kind]
+    name = os.fspath(path)
+    p = Path(name)
+    if not p.is_file():
+        what = "is a folder, not a model file" if p.is_dir() else "does not exist"
+        raise InputError(f"{kind} network model {name} {what}: {HOW_TO_MAKE}")
+    st = p.stat()
+    key = (str(p.resolve()), st.st_size, st.st_mtime_ns, kind)
+    with _LOCK:
+        if key in _MODELS:
+            return _MODELS[key]
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = INTRA_OP_THREADS
+    options.inter_op_num_threads = 1
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    options.log_severity_level = 3
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    try:
+        session = ort.InferenceSession(name, options, providers=["CPUExecutionProvider"])
+    except Exception as exc:
+        raise InputError(f"{kind} network model {name} is not a readable ONNX model "
+                         f"({type(exc).__name__}: {str(exc).strip()[:300]}); {HOW_TO_MAKE}") from None
+    _check_signature(name, spec, session)
+    meta = dict(session.get_modelmeta().custom_metadata_map)
+    recorded = meta.get("neucomp_model")
+    if recorded and recorded != kind:
+        raise InputError(f"{name} is the {recorded} network, not the {kind} network")
+    model = NetModel(name, spec, session, meta)
+    with _LOCK:
+        for old in [k for k in _MODELS if k[0] == key[0] and k[3] == kind]:
+            del _MODELS[old]
+        _MODELS[key] = model
+    return model
+
+
+def _check_signature(name: str, spec: NetSpec, session) -> None:
+    def describe(args) -> str:
+        return ", ".join(f"{a.name} {list(a.shape)}" for a in args)
+
+    def fits(arg, t) -> bool:
+        shape = list(arg.shape)
+        rank = 4 if t.spatial else 2
+        if len(shape) != rank or shape[1] != t.channels:
+            return False
+        if t.size is not None:
+            return all(d in (t.size, None) or isinstance(d, str) for d in shape[2:])
+        return True
+
+    got_in, got_out = {a.name: a for a in session.get_inputs()}, {a.name: a for a in session.get_outputs()}
+    want = [(t, got_in.get(t.name)) for t in spec.inputs] + [(t, got_out.get(t.name)) for t in spec.outputs]
+    if len(got_in) != len(spec.inputs) or any(a is None or not fits(a, t) for t, a in want):
+        expected = "inputs " + ", ".join(f"{t.name} {t.shape_text()}" for t in spec.inputs) + \
+                   "; outputs " + ", ".join(f"{t.name} {t.shape_text()}" for t in spec.outputs)
+        raise InputError(f"{name} does not have the shape of the {spec.name} network: it has inputs "
+                         f"{describe(session.get_inputs())}; outputs {describe(session.get_outputs())}; "
+                         f"expected {expected}")
+
+
+# ------------------------------------------------------------------ resampling
+
+def resize(layer: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Resample an (H, W, C) float32 layer to ``width``×``height``.
+
+    Area averaging when both sides shrink (what a camera's pixels integrate,
+    as the dataset's path-traced pixels do), bilinear otherwise (SPEC §1).
+    Returns (height, width, C) float32, the input itself when already that size.
+    """
+    import cv2
+    a = np.asarray(layer, dtype=np.float32)
+    if a.shape[:2] == (height, width):
+        return a
+    shrink = width <= a.shape[1] and height <= a.shape[0]
+    out = cv2.resize(a, (int(width), int(height)), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+    return out.reshape(int(height), int(width), a.shape[2])
+
+
+class _SameArrayMemo:
+    """Remembers resampled copies of the last few arrays *objects*: graph
+    values are never modified in place, so the same array object (the photo,
+    served from the engine's cache every frame) has the same content."""
+
+    def __init__(self, size: int = 4):
+        self.size, self.entries, self.lock = size, [], threading.Lock()
+
+    def resize(self, a: np.ndarray, width: int, height: int) -> np.ndarray:
+        key = (a.shape, a.dtype.str, width, height)
+        with self.lock:
+            for ref, k, value in self.entries:
+                if ref() is a and k == key:
+                    return value
+        value = resize(a, width, height)
+        with self.lock:
+            self.entries = [e for e in self.entries if e[0]() is not None][-(self.size - 1):]
+            self.entries.append((weakref.ref(a), key, value))
+        return value
+
+
+_MEMO = _SameArrayMemo()
+
+
+def _nchw(layer: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(np.moveaxis(np.asarray(layer, np.float32), -1, 0)[None])
+
+
+def _hwc(tensor: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(np.moveaxis(tensor[0], 0, -1), dtype=np.float32)
+
+
+def light_view(photo: np.ndarray, size: int = LIGHT_SIZE) -> np.ndarray:
+    """The light net's view of a photo: its centre square resampled to
+    ``size``² ((size, size, 3) float32); the centre keeps the vertical field
+    of view the dataset's square images have."""
+    h, w = photo.shape[:2]
+    side = min(h, w)
+    top, left = (h - side) // 2, (w - side) // 2
+    return resize(photo[top:top + side, left:left + side], size, size)
+
+
+# ------------------------------------------------------------------ the four networks
+
+def estimate_light(model: NetModel, photo: np.ndarray) -> np.ndarray:
+    """Eq. 13: the photo's SH lighting, (9,) float64 (photo (H, W, 3) linear)."""
+    out = model.run(B=_nchw(light_view(photo, LIGHT_SIZE)))
+    return np.asarray(out["sh"][0], dtype=np.float64)
+
+
+def estimate_roughness(model: NetModel, photo: np.ndarray,
+                       short_side: int = NET_SHORT_SIDE) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 15 at network resolution: mask ``M`` (h, w, 1) and features ``F`` (h, w, K)."""
+    w, h = network_size(photo.shape[1], photo.shape[0], short_side)
+    out = model.run(B=_nchw(_MEMO.resize(photo, w, h)))
+    return _hwc(out["M"]), _hwc(out["F"])
+
+
+def refine_shadow(model: NetModel, photo: np.ndarray, shadow_inputs: np.ndarray) -> np.ndarray:
+    """Eq. 14: ``S`` (h, w, 1) at the size of ``shadow_inputs`` (h, w, 9);
+    the photo is resampled to that size."""
+    h, w = shadow_inputs.shape[:2]
+    out = model.run(B=_nchw(_MEMO.resize(photo, w, h)), shadow_inputs=_nchw(shadow_inputs))
+    return _hwc(out["S"])
+
+
+def refine_reflection(model: NetModel, features: np.ndarray, refl_glossy: np.ndarray,
+                      refl_spec: np.ndarray) -> np.ndarray:
+    """Eq. 16: ``R'`` (h, w, 3) at the size of the reflection inputs (h, w, 3);
+    the features are resampled to that size if they differ."""
+    h, w = refl_glossy.shape[:2]
+    if refl_spec.shape[:2] != (h, w):
+        raise InputError(f"the glossy reflection input is {w}x{h} but the specular one is "
+                         f"{refl_spec.shape[1]}x{refl_spec.shape[0]}")
+    out = model.run(F=_nchw(resize(features, w, h)), refl_glossy=_nchw(refl_glossy), refl_spec=_nchw(refl_spec))
+    return _hwc(out["R_prime"])

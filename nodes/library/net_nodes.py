@@ -1,0 +1,140 @@
+"""Network nodes (issue 5): the light, roughness, shadow and reflection
+networks of paper Fig. 2, run from their ONNX files with onnxruntime
+(:mod:`nets.inference`; torch is never imported).
+
+Bypassing the shadow node passes its ``raw_shadow`` input through (connect
+the Raw Shadow node's photo-size output there) and bypassing the reflection
+node passes ``raw_reflection`` (the Raw Reflection node's output): the "raw
+shadow" and "raw refl." rows of paper Table 2 as graph variants.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from renderer.errors import InputError
+
+from ..errors import PortValueError
+from ..registry import register
+from ..schema import NodeSchema, Param, Port
+from ..types import PortType
+
+
+def _model(ctx, params, kind):
+    from nets.inference import load_model
+    if not params["model"]:
+        raise InputError(f"parameter 'model' is empty: choose the {kind} network's ONNX file")
+    return load_model(ctx.resolve(params["model"]), kind)
+
+
+def _to_photo(layer, background):
+    from nets.inference import resize
+    h, w = background.shape[:2]
+    return np.ascontiguousarray(resize(layer, w, h), dtype=np.float32)
+
+
+def _model_param(kind):
+    return Param("model", "path", f"$RESOURCES/models/{kind}.onnx", f"the {kind} network (ONNX file)")
+
+
+def _light_net(ctx, inputs, params):
+    from nets.inference import estimate_light
+    from renderer.sh import window_lighting
+    c = estimate_light(_model(ctx, params, "light"), inputs["background"])
+    if not np.all(np.isfinite(c)):
+        raise InputError(f"the light network gave non-finite coefficients {c.tolist()}")
+    if params["window"]:
+        if c[0] <= 0:
+            raise InputError(f"the light network estimated no positive mean radiance (c[0] = {c[0]:.4g}); "
+                             f"is the photo black?")
+        c, info = window_lighting(c)
+        if info.strength > 0:
+            ctx.notes.append(f"windowed (band factors {np.round(info.factors, 4).tolist()}) "
+                             f"to remove negative radiance")
+    return {"sh": c}
+
+
+register(NodeSchema(
+    type_id="light_net", title="Light Network", category="Networks",
+    description="Estimates the photo's monochrome SH lighting (paper Eq. 13) from its centre square at 128×128.",
+    execute=_light_net,
+    inputs=(Port("background", PortType.IMAGE, "the photo B, linear"),),
+    outputs=(Port("sh", PortType.SH, "estimated lighting c (world frame, Z up)"),),
+    params=(_model_param("light"),
+            Param("window", "bool", True, "window the estimate so the radiance is nowhere negative (SPEC §1)")),
+    file_params=("model",),
+))
+
+
+def _roughness_net(ctx, inputs, params):
+    from nets.inference import estimate_roughness
+    m, f = estimate_roughness(_model(ctx, params, "roughness"), inputs["background"], params["net_short_side"])
+    return {"mask": m, "features": f}
+
+
+register(NodeSchema(
+    type_id="roughness_net", title="Roughness Network", category="Networks",
+    description="Reflection mask M and latent features F of the photo's floor (paper Eq. 15), at network resolution.",
+    execute=_roughness_net,
+    inputs=(Port("background", PortType.IMAGE, "the photo B, linear"),),
+    outputs=(Port("mask", PortType.MASK, "M: reflection mask (network resolution)"),
+             Port("features", PortType.FEATURES, "F: latent features for the reflection network (network resolution)")),
+    params=(_model_param("roughness"),
+            Param("net_short_side", "int", 128, "network resolution: short side in pixels (aspect kept)", 16, 1024)),
+    file_params=("model",),
+))
+
+
+def _shadow_net(ctx, inputs, params):
+    from nets.inference import refine_shadow
+    x = inputs["shadow_inputs"]
+    if x.shape[2] != 9:
+        raise PortValueError("shadow_inputs", f"has {x.shape[2]} channels; the shadow network takes the 9 "
+                                              f"channels c_i·S_diff,n^i / Σ c·S_diff,d (PRT Render's shadow_inputs)")
+    s = refine_shadow(_model(ctx, params, "shadow"), inputs["background"], x)
+    return {"shadow": _to_photo(s, inputs["background"])}
+
+
+register(NodeSchema(
+    type_id="shadow_net", title="Shadow Network", category="Networks",
+    description="Refines the diffuse shadow from the photo and the 9 shadow channels (paper Eq. 14); "
+                "bypassed, it passes the raw shadow (paper Table 2 'raw shadow').",
+    execute=_shadow_net,
+    inputs=(Port("background", PortType.IMAGE, "the photo B (gives the output size)"),
+            Port("shadow_inputs", PortType.FEATURES, "c_i·S_diff,n^i / Σ c·S_diff,d, 9 channels (network resolution)"),
+            Port("raw_shadow", PortType.MASK, "S_diff at photo size (Raw Shadow node): passed through when bypassed",
+                 optional=True)),
+    outputs=(Port("shadow", PortType.MASK, "S at photo size"),),
+    params=(_model_param("shadow"),),
+    bypass={"shadow": "raw_shadow"},
+    file_params=("model",),
+))
+
+
+def _reflection_net(ctx, inputs, params):
+    from nets.inference import refine_reflection, resize
+    glossy, spec = inputs["refl_glossy"], inputs["refl_spec"]
+    features = inputs["features"]
+    r_prime = refine_reflection(_model(ctx, params, "reflection"), features, glossy, spec)
+    h, w = r_prime.shape[:2]
+    mask = resize(inputs["mask"], w, h)
+    return {"reflection": _to_photo(mask * r_prime, inputs["background"]), "r_prime": r_prime}
+
+
+register(NodeSchema(
+    type_id="reflection_net", title="Reflection Network", category="Networks",
+    description="Refines the floor reflection from the roughness features and the glossy and specular layers "
+                "(paper Eq. 16), R = M∘R'; bypassed, it passes the raw specular reflection (Table 2 'raw refl.').",
+    execute=_reflection_net,
+    inputs=(Port("background", PortType.IMAGE, "the photo B (gives the output size)"),
+            Port("mask", PortType.MASK, "M from the roughness network"),
+            Port("features", PortType.FEATURES, "F from the roughness network"),
+            Port("refl_glossy", PortType.IMAGE, "R_glossy − S_glossy∘B (network resolution)"),
+            Port("refl_spec", PortType.IMAGE, "R_spec − S_spec∘B (network resolution)"),
+            Port("raw_reflection", PortType.IMAGE, "R_spec at photo size (Raw Reflection node): passed through "
+                                                   "when bypassed", optional=True)),
+    outputs=(Port("reflection", PortType.IMAGE, "R = M∘R' at photo size"),
+             Port("r_prime", PortType.IMAGE, "R' at network resolution")),
+    params=(_model_param("reflection"),),
+    bypass={"reflection": "raw_reflection"},
+    file_params=("model",),
+))
