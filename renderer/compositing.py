@@ -78,4 +78,7 @@ def raw_diffuse_shadow(numerator_layers: Array, denominator_layers: Array, coeff
     """
     num = relight(numerator_layers, coefficients)
     den = relight(denominator_layers, coefficients)
-    return num / (den * (den > eps) + eps * (den <= eps)) * (den > eps)
+    lit = den > eps
+    # where the floor gets no light the divisor is 1 and the numerator 0; no
+    # Python float enters, so float32 stays float32 (numpy and torch alike)
+    return num * lit / (den * lit + (den <= eps))
