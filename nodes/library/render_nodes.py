@@ -116,7 +116,7 @@ def _prt_render(ctx, inputs, params):
         "colour": layers.colour, "alpha": layers.alpha,
         "shadow_inputs": layers.shadow_inputs, "raw_shadow": layers.raw_shadow,
         "rspec": layers.rspec, "refl_spec": layers.refl_spec_input, "refl_glossy": layers.refl_glossy_input,
-        "layers": layers.to_layer_dict(),
+        "rendered": layers,
     }
 
 
@@ -136,9 +136,25 @@ register(NodeSchema(
              Port("rspec", PortType.IMAGE, "R_spec: mirror reflection (network resolution)"),
              Port("refl_spec", PortType.IMAGE, "R_spec − S_spec∘B (network resolution)"),
              Port("refl_glossy", PortType.IMAGE, "R_glossy − S_glossy∘B (network resolution)"),
-             Port("layers", PortType.STACK, "network-resolution layers by SPEC name (per basis when asked)")),
+             Port("rendered", PortType.LAYERS, "every rendered layer (to the PRT Layer Stack node for export)")),
     params=(Param("net_short_side", "int", 128, "network resolution: short side in pixels (aspect kept)", 16, 1024),
             Param("per_basis", "bool", False, "also produce every per-basis layer (for export; slower)")),
+))
+
+
+def _prt_layers(ctx, inputs, params):
+    return {"stack": inputs["rendered"].to_layer_dict(size=params["size"])}
+
+
+register(NodeSchema(
+    type_id="prt_layers", title="PRT Layer Stack", category="Render",
+    description="The PRT render's layers under SPEC §3 names (A, C, Rspec, ..., and <layer>_sh<i> per basis) "
+                "as a layer stack, for export. Built only when something asks for it, so dragging stays fast.",
+    execute=_prt_layers,
+    inputs=(Port("rendered", PortType.LAYERS, "the PRT Render node's layers"),),
+    outputs=(Port("stack", PortType.STACK, "the layers by name"),),
+    params=(Param("size", "choice", "net", "network resolution (as the dataset) or upsampled to the photo",
+                  choices=("net", "full")),),
 ))
 
 
