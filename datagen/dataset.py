@@ -61,8 +61,10 @@ SCENES_DIR = "scenes"
 MANIFEST_FORMAT = "neucomp-dataset"
 DEFAULT_SPLIT = (0.9, 0.05, 0.05)
 SPLIT_NAMES = ("train", "val", "test")
-#: Worker processes are replaced after this many scenes (keeps memory flat).
-TASKS_PER_WORKER = 100
+# No max_tasks_per_child: on Python 3.11 a ProcessPoolExecutor whose workers
+# retire after N tasks deadlocks when they exit (seen here: the run stopped at
+# exactly 2 x 100 scenes, twice).  Memory per worker is flat, so none is needed.
+TASKS_PER_WORKER = None
 
 
 class DiskFullError(NeucompError):
