@@ -52,14 +52,18 @@ def cmd_demo(args) -> int:
     graph = load_graph(DEFAULT_GRAPH)
     types = {n.type for n in graph.nodes.values()}
     waiting = [what for node_type, what in (("prt_render", "the PRT renderer (issue #3)"),
-                                            ("shadow_net", "the trained shadow and reflection networks (issue #5)"))
+                                            ("shadow_net", "the trained networks (issue #5)"))
                if node_type not in types]
+    bypassed = sorted(i for i, n in graph.nodes.items() if n.bypass)
     output_dir = Path(args.output)
     result = replay(graph, [DEMO_PHOTO], output_dir, layers=True, progress=None)
     code = _report(result, output_dir)
     if waiting:
         print("note: the default graph runs without " + " and ".join(waiting)
               + " (raw shadow and raw reflection instead, paper Table 2); what exists ran.", file=sys.stderr)
+    if bypassed:
+        print(f"note: bypassed in the default graph: {', '.join(bypassed)} (see resources/models/README.md)",
+              file=sys.stderr)
     return code
 
 

@@ -29,6 +29,15 @@ cosine-weighted: all samples go where the object can be, which keeps the
 relative error of faint, far shadows small; points that can only hold faint
 shadows get fewer samples.
 
+The floor field (:class:`ShadowField`) is a coarse grid over the whole extent
+refined where the shadow changes fast (next to the object, at its contact
+with the floor, along walls rising from it): cells whose bilinear error,
+estimated from second differences of the ray-cast nodes under a set of probe
+lightings, exceeds a tolerance are split in four, level after level, and
+their new nodes ray cast.  Floor inside the object's solid base (every
+direction blocked: no camera sees it) takes the field of the visible floor
+next to it, extrapolated, so that it does not blur the contact shadow.
+
 The disk cache (:func:`renderer.prt_cache.precompute`) and the benchmark
 are in :mod:`renderer.prt_cache`.
 """
@@ -41,15 +50,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
-from .sh import FLOOR_DENOMINATOR, SH_COUNT, sh_basis, sh_rotation_matrix
+from .sh import COSINE_LOBE, FLOOR_DENOMINATOR, SH_BAND, SH_COUNT, sh_basis, sh_rotation_matrix
 
 #: Version of the precomputation; bump it whenever results would change.
-PRT_VERSION = 1
+PRT_VERSION = 2
 
 #: Default sample counts and floor-grid settings.
 DEFAULT_VERTEX_SAMPLES = 256
 DEFAULT_FLOOR_SAMPLES = 2048
-DEFAULT_GRID_SIZE = 96
+DEFAULT_GRID_SIZE = 80
 DEFAULT_GRID_MARGIN = 3.0
 
 # Rays per open3d call: large enough to keep Embree busy, small enough that
@@ -372,13 +381,21 @@ def _sky_boxes(poly: np.ndarray, z_max: float, pts: np.ndarray):
 
 #: Sample tiers of the floor: a point whose sky box carries at least this
 #: much cosine weight (the deepest shadow an ambient light could leave there)
-#: gets this fraction of the samples.
-_FLOOR_TIERS = ((0.1, 1.0), (0.03, 0.25), (0.01, 0.125), (0.0, 0.0625))
+#: gets this fraction of the samples.  Under the lightings of the accuracy
+#: criterion no point with ``W < 0.03`` was seen to hold a shadow deeper than
+#: 0.05; the tiers above it keep the relative noise near 1 % at worst.
+_FLOOR_TIERS = ((0.1, 1.0), (0.03, 0.5), (0.01, 0.125), (0.0, 0.03125))
 _MIN_FLOOR_SAMPLES = 32
 
 
-def _floor_coefficients(scene, v, points_xy, samples, rng, eps) -> tuple[np.ndarray, int]:
-    """(P, 9) float32 numerators at floor points (P, 2) and the number of directions sampled."""
+def _floor_coefficients(scene, v, points_xy, samples, rng, eps) -> tuple[np.ndarray, np.ndarray, int]:
+    """Numerators at floor points (P, 2): (P, 9) float32, ``enclosed`` (P,) bool and the directions sampled.
+
+    ``enclosed`` marks points where every sampled direction of the whole
+    hemisphere hits the object: floor covered by the object in every
+    direction (inside its solid base, or sealed under it), which no camera
+    above the floor can see.
+    """
     pts = np.asarray(points_xy, dtype=np.float64).reshape(-1, 2)
     origins = np.concatenate([pts, np.full((len(pts), 1), eps)], axis=1)
     poly = _footprint_polygon(v)
@@ -392,6 +409,7 @@ def _floor_coefficients(scene, v, points_xy, samples, rng, eps) -> tuple[np.ndar
     for low, fraction in reversed(_FLOOR_TIERS):
         per_point[box_weight >= low] = max(min(samples, _MIN_FLOOR_SAMPLES), int(round(samples * fraction)))
     out = np.empty((len(pts), SH_COUNT), dtype=np.float32)
+    enclosed = np.zeros(len(pts), dtype=bool)
     shift = rng.random((len(pts), 2)).astype(np.float32)
     below = _below_scene(v)
     for count in np.unique(per_point):
@@ -406,9 +424,10 @@ def _floor_coefficients(scene, v, points_xy, samples, rng, eps) -> tuple[np.ndar
             sin_t = np.sqrt(sin2)
             phi = start[idx, None].astype(np.float32) + b * width[idx, None].astype(np.float32)
             d = (sin_t * np.cos(phi), sin_t * np.sin(phi), np.sqrt(np.maximum(np.float32(0.0), 1.0 - sin2)))
-            hit = _occluded(scene, origins[idx], d, below).astype(np.float32)
-            out[idx] = _weighted_basis(hit, d) * (box_weight[idx, None] / count)
-    return out, int(per_point.sum())
+            hit = _occluded(scene, origins[idx], d, below)
+            enclosed[idx] = hit.all(axis=1) & (box_weight[idx] > 1.0 - 1e-9)   # whole hemisphere sampled
+            out[idx] = _weighted_basis(hit.astype(np.float32), d) * (box_weight[idx, None] / count)
+    return out, enclosed, int(per_point.sum())
 
 
 def floor_shadow_coefficients(vertices: np.ndarray, faces: np.ndarray, points_xy: np.ndarray, *,
@@ -430,10 +449,11 @@ def floor_shadow_coefficients(vertices: np.ndarray, faces: np.ndarray, points_xy
         within the point's sky box (see the module notes), stratified and
         shifted per point.  Points whose box carries little cosine weight
         ``W`` (so little shadow: ``N_0 ≤ Y_0 W``) get fewer: ``W ≥ 0.1`` →
-        all, ``≥ 0.03`` → 1/4, ``≥ 0.01`` → 1/8, else 1/16.  With the
-        default 2048 the raw shadow ``S_diff`` of a point with ``W ≥ 0.1``
-        is within 0.4 % rms, 1.5 % at worst, of a brute-force reference
-        where it exceeds 0.05 (tests/test_prt.py).
+        all, ``≥ 0.03`` → 1/2, ``≥ 0.01`` → 1/8, else 1/32 (at least 32).
+        With the default 2048 the raw shadow ``S_diff`` is within 0.26 %
+        rms, 1.2 % at worst, of a brute-force reference where it exceeds
+        0.05 (2600 points around the test object of tests/test_prt.py, 3
+        lightings).
     seed : int
         Seed of the per-point lattice shifts.
 
@@ -447,34 +467,123 @@ def floor_shadow_coefficients(vertices: np.ndarray, faces: np.ndarray, points_xy
     pts = np.asarray(points_xy, dtype=np.float64)
     if pts.shape[-1:] != (2,):
         raise InputError(f"points_xy: expected shape (..., 2), got {pts.shape}")
-    out, _ = _floor_coefficients(_make_scene(v, f), v, pts, samples, np.random.default_rng(seed), _epsilon(v))
+    out, _, _ = _floor_coefficients(_make_scene(v, f), v, pts, samples, np.random.default_rng(seed), _epsilon(v))
     return out.reshape(pts.shape[:-1] + (SH_COUNT,))
+
+
+def _lerp(table: np.ndarray, width: int, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
+    """Bilinear lookup in a flattened (rows * width, 9) node table at continuous indices (P,): (P, 9) float32.
+
+    Indices must lie in [0, width - 1] and [0, rows - 1]; the last row and
+    column are reached with weight 1 on the previous cell.
+    """
+    rows = table.shape[0] // width
+    x0 = np.minimum(fx.astype(np.intp), width - 2)
+    y0 = np.minimum(fy.astype(np.intp), rows - 2)
+    ax = (fx - x0).astype(np.float32)[:, None]
+    ay = (fy - y0).astype(np.float32)[:, None]
+    i = y0 * width + x0
+    c00, c01 = np.take(table, i, axis=0), np.take(table, i + 1, axis=0)
+    c10, c11 = np.take(table, i + width, axis=0), np.take(table, i + width + 1, axis=0)
+    c01 -= c00
+    c01 *= ax
+    c00 += c01
+    c11 -= c10
+    c11 *= ax
+    c10 += c11
+    c10 -= c00
+    c10 *= ay
+    c00 += c10
+    return c00
+
+
+@dataclass(frozen=True, eq=False)
+class ShadowLevel:
+    """One refinement level of a :class:`ShadowField`: a bilinear grid over a rectangle.
+
+    Node ``[j, k]`` lies at ``origin_xy + (k, j) * cell_mm``; the level
+    answers for points inside its node rectangle (border included).
+    """
+
+    coeffs: np.ndarray      #: (Ly, Lx, 9) float32, N_i at each node, Ly, Lx >= 2
+    origin_xy: np.ndarray   #: (2,) float64, mm, position of node [0, 0]
+    cell_mm: float          #: node spacing in mm
+
+    def __post_init__(self):
+        coeffs = np.asarray(self.coeffs, dtype=np.float32)
+        origin = np.asarray(self.origin_xy, dtype=np.float64)
+        if coeffs.ndim != 3 or coeffs.shape[2] != SH_COUNT or min(coeffs.shape[:2]) < 2:
+            raise InputError(f"shadow level: coeffs must have shape (Ly, Lx, 9) with Ly, Lx >= 2, "
+                             f"got {coeffs.shape}")
+        if origin.shape != (2,) or not np.all(np.isfinite(origin)) or not (
+                math.isfinite(self.cell_mm) and self.cell_mm > 0):
+            raise InputError(f"shadow level: needs a finite origin_xy (2,) and a positive cell_mm, "
+                             f"got {origin.shape} and {self.cell_mm!r}")
+        object.__setattr__(self, "coeffs", coeffs)
+        object.__setattr__(self, "origin_xy", origin)
+        object.__setattr__(self, "cell_mm", float(self.cell_mm))
+
+    def contains(self, pts: np.ndarray) -> np.ndarray:
+        """(...) bool: which points (..., 2) (mm, object frame) lie in the node rectangle."""
+        lo, hi = _rectangle(self)
+        return ((pts[..., 0] >= lo[0]) & (pts[..., 0] <= hi[0])
+                & (pts[..., 1] >= lo[1]) & (pts[..., 1] <= hi[1]))
+
+    def interpolate(self, pts: np.ndarray) -> np.ndarray:
+        """Bilinear numerators (P, 9) float32 at points (P, 2) inside the rectangle (clamped to it)."""
+        gy, gx = self.coeffs.shape[:2]
+        fx = np.clip((pts[:, 0] - self.origin_xy[0]) / self.cell_mm, 0.0, gx - 1.0)
+        fy = np.clip((pts[:, 1] - self.origin_xy[1]) / self.cell_mm, 0.0, gy - 1.0)
+        return _lerp(self.coeffs.reshape(-1, SH_COUNT), gx, fx, fy)
+
+
+def _rectangle(level: ShadowLevel) -> tuple[np.ndarray, np.ndarray]:
+    """Lower-left and upper-right node positions (2,) mm of a level."""
+    gy, gx = level.coeffs.shape[:2]
+    return level.origin_xy, level.origin_xy + level.cell_mm * np.array([gx - 1, gy - 1])
 
 
 @dataclass(frozen=True, eq=False)
 class ShadowField:
-    """Floor diffuse-shadow numerators on a regular grid in the object frame.
+    """Floor diffuse-shadow numerators in the object frame: a coarse grid plus finer levels.
 
-    Node ``[j, k]`` lies at ``origin_xy + (k, j) * cell_mm`` (row j along +y,
-    column k along +x).  Between nodes the field is bilinear.
-
-    Beyond the grid the numerator is taken as zero, fading linearly to zero
-    over one cell past the last node.  The grid's extent bounds that error:
-    at distance ρ from the footprint the object fills at most the sky box of
-    cosine weight ``W ≤ sin²(atan(z_max / ρ)) · Δφ / 2π`` (Δφ the footprint's
-    azimuth range, < π), so with the default margin of three object heights
+    The coarse grid covers the whole extent: node ``[j, k]`` lies at
+    ``origin_xy + (k, j) * cell_mm`` (row j along +y, column k along +x),
+    bilinear between nodes.  Beyond it the numerator is taken as zero,
+    fading linearly to zero over one cell past the last node.  The grid's
+    extent bounds that error: at distance ρ from the footprint the object
+    fills at most the sky box of cosine weight
+    ``W ≤ sin²(atan(z_max / ρ)) · Δφ / 2π`` (Δφ the footprint's azimuth
+    range, < π), so with the default margin of three object heights
     ``W < 0.05`` past the border: ambient light leaves no shadow deeper than
     that there, though light from near the horizon can.
 
-    Bilinear interpolation blurs the cusp of contact shadows.  On the test
-    ring (80 mm tall, default grid, 6.2 mm cells) the field is within 1 % of
-    a brute-force reference two cells or more from the footprint, but off by
-    up to 27 % within two cells of it and 35 % under the object (p90 2.5 %).
+    ``levels`` refine it where the shadow changes fast (next to the object,
+    at its contact with the floor, along walls rising from the floor): level
+    ``l`` has cell ``cell_mm / 2^(l+1)`` on the same lattice and a node
+    rectangle inside the previous level's; a point is looked up bilinearly
+    in the finest level whose rectangle holds it.  A level's nodes on and
+    next to its border are the previous level's interpolant, so the field
+    is continuous across the hand-over.
+
+    Accuracy against brute-force ray casting (tests/test_prt.py), ``S_diff``
+    where it exceeds 0.05, three lightings, default settings: on the test
+    object (a ring 80 mm tall with a post; coarse cells 7.4 mm, finest
+    0.23 mm) within 1.3 % (0.27 % rms) at 2576 random points over the whole
+    extent, around the object and right next to it, the floor under the
+    ring included; on the benchmark star within 0.9 %.  Except (i) floor
+    inside the post's solid base, where the object stands on the floor:
+    covered in every direction, never visible, and not held to it; (ii)
+    within about 0.7 mm (3 finest cells) of the foot of a vertical edge
+    standing on the floor (the post's corners), where the shadow's limit
+    depends on the direction of approach and no continuous interpolant can
+    follow it (measured: up to 17 % at 0.05 mm, 2 % at 0.6 mm).
     """
 
-    coeffs: np.ndarray      #: (Gy, Gx, 9) float32, N_i at each node
+    coeffs: np.ndarray      #: (Gy, Gx, 9) float32, N_i at each coarse node
     origin_xy: np.ndarray   #: (2,) float64, mm, position of node [0, 0]
-    cell_mm: float          #: node spacing in mm
+    cell_mm: float          #: coarse node spacing in mm
+    levels: tuple[ShadowLevel, ...] = ()  #: finer grids, coarse to fine, each inside the previous
 
     def __post_init__(self):
         coeffs = np.asarray(self.coeffs, dtype=np.float32)
@@ -484,24 +593,35 @@ class ShadowField:
         if origin.shape != (2,) or not (math.isfinite(self.cell_mm) and self.cell_mm > 0):
             raise InputError(f"shadow field: needs origin_xy (2,) and a positive cell_mm, "
                              f"got {origin.shape} and {self.cell_mm!r}")
+        levels = tuple(self.levels)
+        if not all(isinstance(level, ShadowLevel) for level in levels):
+            raise InputError("shadow field: levels must be ShadowLevel instances")
+        for i in range(1, len(levels)):
+            if not (_rectangle(levels[i])[0] >= _rectangle(levels[i - 1])[0] - 1e-6).all() or not (
+                    _rectangle(levels[i])[1] <= _rectangle(levels[i - 1])[1] + 1e-6).all():
+                raise InputError(f"shadow field: level {i} does not lie inside level {i - 1}")
         object.__setattr__(self, "coeffs", coeffs)
         object.__setattr__(self, "origin_xy", origin)
         object.__setattr__(self, "cell_mm", float(self.cell_mm))
+        object.__setattr__(self, "levels", levels)
+        padded = np.zeros((coeffs.shape[0] + 2, coeffs.shape[1] + 2, SH_COUNT), dtype=np.float32)
+        padded[1:-1, 1:-1] = coeffs
+        object.__setattr__(self, "_padded", padded.reshape(-1, SH_COUNT))
 
     @property
     def shape(self) -> tuple[int, int]:
-        """Grid size (Gy, Gx)."""
+        """Coarse grid size (Gy, Gx)."""
         return self.coeffs.shape[0], self.coeffs.shape[1]
 
     def node_positions(self) -> np.ndarray:
-        """(Gy, Gx, 2) float64: (x, y) of every node in mm, object frame."""
+        """(Gy, Gx, 2) float64: (x, y) of every coarse node in mm, object frame."""
         gy, gx = self.shape
         xs = self.origin_xy[0] + self.cell_mm * np.arange(gx)
         ys = self.origin_xy[1] + self.cell_mm * np.arange(gy)
         return np.stack(np.meshgrid(xs, ys, indexing="xy"), axis=-1)
 
     def sample(self, points_xy: np.ndarray) -> np.ndarray:
-        """Bilinear lookup of the numerators.
+        """Lookup of the numerators: bilinear in the finest level holding each point.
 
         Parameters
         ----------
@@ -511,26 +631,39 @@ class ShadowField:
         Returns
         -------
         (..., 9) float32
-            ``N_i`` at each point; zero more than one cell beyond the grid.
+            ``N_i`` at each point; zero more than one coarse cell beyond the
+            coarse grid.
         """
         pts = np.asarray(points_xy, dtype=np.float64)
         if pts.shape[-1:] != (2,):
             raise InputError(f"points_xy: expected shape (..., 2), got {pts.shape}")
+        flat = pts.reshape(-1, 2)
+        # The finest level holding each point (-1: the coarse grid); levels are nested.
+        which = np.full(len(flat), -1, dtype=np.int8)
+        held = np.arange(len(flat))
+        for i, level in enumerate(self.levels):
+            held = held[level.contains(flat[held])]
+            which[held] = i
+        out = np.empty((len(flat), SH_COUNT), dtype=np.float32)
+        for i in range(-1, len(self.levels)):
+            sel = np.nonzero(which == i)[0]
+            if len(sel) == len(flat):
+                sel = slice(None)
+            elif len(sel) == 0:
+                continue
+            out[sel] = self._coarse(flat[sel]) if i < 0 else self.levels[i].interpolate(flat[sel])
+        return out.reshape(pts.shape[:-1] + (SH_COUNT,))
+
+    def _coarse(self, pts: np.ndarray) -> np.ndarray:
+        """Coarse-grid numerators (P, 9) float32 at points (P, 2), fading to zero one cell beyond the grid."""
         gy, gx = self.shape
-        padded = np.zeros((gy + 2, gx + 2, SH_COUNT), dtype=np.float32)
-        padded[1:-1, 1:-1] = self.coeffs
-        # Continuous index into the padded grid (one ring of zero nodes).
-        fx = (pts[..., 0] - self.origin_xy[0]) / self.cell_mm + 1.0
-        fy = (pts[..., 1] - self.origin_xy[1]) / self.cell_mm + 1.0
+        # Continuous index into the grid padded with one ring of zero nodes.
+        fx = (pts[:, 0] - self.origin_xy[0]) / self.cell_mm + 1.0
+        fy = (pts[:, 1] - self.origin_xy[1]) / self.cell_mm + 1.0
         inside = (fx >= 0) & (fx <= gx + 1) & (fy >= 0) & (fy <= gy + 1)
-        fx, fy = np.where(inside, fx, 0.0), np.where(inside, fy, 0.0)
-        x0 = np.clip(np.floor(fx).astype(np.int64), 0, gx)
-        y0 = np.clip(np.floor(fy).astype(np.int64), 0, gy)
-        ax = (fx - x0).astype(np.float32)[..., None]
-        ay = (fy - y0).astype(np.float32)[..., None]
-        out = ((1 - ay) * ((1 - ax) * padded[y0, x0] + ax * padded[y0, x0 + 1])
-               + ay * ((1 - ax) * padded[y0 + 1, x0] + ax * padded[y0 + 1, x0 + 1]))
-        return np.where(inside[..., None], out, np.float32(0.0)).astype(np.float32)
+        out = _lerp(self._padded, gx + 2, np.clip(fx, 0.0, gx + 1.0), np.clip(fy, 0.0, gy + 1.0))
+        out[~inside] = 0.0
+        return out
 
     def shadow(self, c: np.ndarray, points_xy: np.ndarray) -> np.ndarray:
         """Raw diffuse shadow ``S_diff = Σ c_i N_i / Σ c_i d_i`` (Eq. 11).
@@ -582,17 +715,243 @@ def floor_grid(vertices: np.ndarray, *, size: int = DEFAULT_GRID_SIZE,
     return centre - half, cell
 
 
-def _shadow_field(scene, v, size, margin, samples, rng, eps) -> tuple[ShadowField, int]:
+# ---------------------------------------------------------- refinement ----
+
+def _probe_lightings() -> tuple[np.ndarray, np.ndarray]:
+    """Lightings the refinement holds to its tolerance: (9, K) coefficients and their ``Σ c·d`` (K,).
+
+    An ambient of radiance 0.1 plus one clamped-cosine lobe (``COSINE_LOBE``
+    times the basis at its direction, peak radiance 0.34) from 12 azimuths
+    at elevations 10°, 25°, 40° and 60° and from the zenith, and the ambient
+    alone.  The relative error of ``S_diff`` under a positive mixture of
+    lightings is at most the largest of its parts' (a ratio of sums), so
+    these stand for the accuracy criterion's lightings: ambient 0.2-0.5
+    plus two or three such lobes of weight 1-5 (tests/test_prt.py).
+    """
+    ambient = np.eye(SH_COUNT)[0] / sh_basis(np.zeros(3))[0]      # radiance 1 from every direction
+    lobe = COSINE_LOBE[SH_BAND]
+    cols = [ambient]
+    dirs = []
+    for el, az0 in ((10, 0), (25, 15), (40, 0), (60, 15)):
+        for az in np.radians(az0 + 30.0 * np.arange(12)):
+            e = math.radians(el)
+            dirs.append((math.cos(e) * math.cos(az), math.cos(e) * math.sin(az), math.sin(e)))
+    dirs.append((0.0, 0.0, 1.0))
+    cols += [0.1 * ambient + lobe * sh_basis(np.array(d)) for d in dirs]
+    c = np.stack(cols, axis=1)
+    return c, FLOOR_DENOMINATOR @ c
+
+
+_PROBES, _PROBE_DEN = _probe_lightings()
+#: Refinement defaults: estimated bilinear error allowed per cell (relative
+#: to the probe lightings' shadow where it exceeds 0.05) and the number of
+#: levels (finest cell = coarse cell / 2^levels).
+DEFAULT_REFINE_TOL = 0.01
+DEFAULT_REFINE_LEVELS = 5
+# Probes whose shadow over a cell is fainter than this are ignored there,
+# and errors are measured relative to at least 0.05 (the criterion's floor).
+_REFINE_GATE = 0.03
+# Guard against runaway refinement (pathological meshes): new nodes in all.
+_MAX_REFINED_NODES = 60000
+# The D/8 estimate is exact for a locally quadratic field but 4x low at worst
+# across a kink (a line where the shadow's slope jumps, e.g. in the plane of
+# a flat face): a compromise factor, measured on the test objects.
+_KINK_FACTOR = 1.5
+
+
+def _second_difference(a: np.ndarray, open_: np.ndarray, axis: int) -> np.ndarray:
+    """Second differences of a (Gy, Gx, K) along ``axis`` (0 or 1), per node.
+
+    Central where its three nodes are open (not enclosed), else one-sided
+    (forward, then backward), else 0: enclosed nodes hold extrapolated
+    values that would hide the curvature next to them.
+    """
+    a = np.moveaxis(a, axis, 0)
+    o = np.moveaxis(open_, axis, 0)
+    out = np.zeros_like(a)
+    if a.shape[0] < 3:
+        return np.moveaxis(out, 0, axis)
+    c = a[:-2] - 2.0 * a[1:-1] + a[2:]           # the stencil centred on node m, stored at m - 1
+    ok = o[:-2] & o[1:-1] & o[2:]
+    have = np.zeros(o.shape, dtype=bool)
+    # Node i takes the stencil centred on itself, else on i + 1, else on i - 1.
+    for dst in (slice(1, -1), slice(0, -2), slice(2, None)):
+        take = ok & ~have[dst]
+        out[dst] = np.where(take[..., None], c, out[dst])
+        have[dst] |= take
+    return np.moveaxis(out, 0, axis)
+
+
+def _cell_errors(values: np.ndarray, enclosed: np.ndarray, gate: float = _REFINE_GATE) -> np.ndarray:
+    """Estimated worst relative bilinear error of every cell: (Gy-1, Gx-1) float64.
+
+    For a locally quadratic field the bilinear error is ``D/8`` at an edge's
+    midpoint (D the second difference along the edge) and ``(Dxx + Dyy)/8``
+    at the centre; D per edge is the mean of its two nodes', and the
+    estimate is scaled by :data:`_KINK_FACTOR`.  Relative to each probe
+    lighting's shadow over the cell (at least 0.05), over the probes that
+    shadow the cell by ``gate`` or more.
+    """
+    a = values.astype(np.float64) @ _PROBES                     # (Gy, Gx, K)
+    open_ = ~enclosed
+    dxx = _second_difference(a, open_, 1)
+    dyy = _second_difference(a, open_, 0)
+    ex = 0.5 * (dxx[:, :-1] + dxx[:, 1:])                       # horizontal edges (Gy, Gx-1)
+    ey = 0.5 * (dyy[:-1] + dyy[1:])                             # vertical edges (Gy-1, Gx)
+    bottom, top, left, right = ex[:-1], ex[1:], ey[:, :-1], ey[:, 1:]
+    centre = 0.5 * (bottom + top + left + right)
+    err = np.maximum.reduce([np.abs(bottom), np.abs(top), np.abs(left), np.abs(right), np.abs(centre)])
+    err *= _KINK_FACTOR / 8.0
+    s = 0.25 * (a[:-1, :-1] + a[:-1, 1:] + a[1:, :-1] + a[1:, 1:])
+    den = np.where(s >= gate * _PROBE_DEN, np.maximum(s, 0.05 * _PROBE_DEN), np.inf)
+    return (err / den).max(axis=-1)
+
+
+def _fill_enclosed(values: np.ndarray, enclosed: np.ndarray) -> np.ndarray:
+    """Enclosed nodes next to open ones get the open side's field, extrapolated.
+
+    Their own value (fully shadowed floor that no camera sees) would leak
+    into the bilinear cells it shares with visible floor.  Each such node
+    takes the mean, over the grid axes with an open neighbour, of the
+    least-squares line through up to three open nodes in a row, extrapolated
+    one step; diagonals only where no axis has an open neighbour.  Returns a
+    new (Gy, Gx, 9) float32 array.
+    """
+    out = values.copy()
+    todo = enclosed.copy()
+    if not todo.any() or todo.all():
+        return out
+    gy, gx = enclosed.shape
+    pad = 3
+    vp = np.zeros((gy + 2 * pad, gx + 2 * pad, SH_COUNT), dtype=np.float64)
+    vp[pad:-pad, pad:-pad] = values
+    op = np.zeros((gy + 2 * pad, gx + 2 * pad), dtype=bool)
+    op[pad:-pad, pad:-pad] = ~enclosed
+
+    def at(arr, dj, dk):
+        return arr[pad + dj:pad + dj + gy, pad + dk:pad + dk + gx]
+
+    for dirs in (((0, 1), (0, -1), (1, 0), (-1, 0)), ((1, 1), (1, -1), (-1, 1), (-1, -1))):
+        acc = np.zeros((gy, gx, SH_COUNT))
+        count = np.zeros((gy, gx))
+        for dj, dk in dirs:
+            o1, o2, o3 = (at(op, s * dj, s * dk) for s in (1, 2, 3))
+            v1, v2, v3 = (at(vp, s * dj, s * dk) for s in (1, 2, 3))
+            line = np.where((o2 & o3)[..., None], (4.0 * v1 + v2 - 2.0 * v3) / 3.0,
+                            np.where(o2[..., None], 2.0 * v1 - v2, v1))
+            use = todo & o1
+            acc += np.where(use[..., None], line, 0.0)
+            count += use
+        done = count > 0
+        out[done] = (acc[done] / count[done][:, None]).astype(np.float32)
+        todo &= ~done
+        if not todo.any():
+            break
+    return out
+
+
+def _refine(scene, v, field: ShadowField, enclosed0: np.ndarray, samples: int, rng, eps,
+            tol: float, max_levels: int) -> tuple[ShadowField, list[int], int]:
+    """Add refinement levels to a coarse field: the field, new nodes per level and directions sampled.
+
+    Level by level, every cell whose estimated error (:func:`_cell_errors`)
+    exceeds the tolerance, or that has both enclosed and open corners, is
+    split in four; the new nodes are ray cast (the coarser level's node
+    values are kept where they were ray cast), the rest of the level's
+    rectangle is the coarser field's interpolant.  The tolerance is raised
+    to the sampling noise (~1 % at 2048 samples, × (2048/samples)^0.75):
+    differences below it are noise, not curvature.  Refinement stops before
+    a level that would take the new nodes past ``_MAX_REFINED_NODES``.
+    """
+    tol = max(float(tol), 0.01 * (DEFAULT_FLOOR_SAMPLES / samples) ** 0.75)
+    values, enc = field.coeffs, enclosed0
+    cast = np.ones(enc.shape, dtype=bool)            # nodes whose values were ray cast (or reused)
+    offset = np.zeros(2, dtype=np.int64)             # (row, column) of node [0, 0] on this level's lattice
+    cell = field.cell_mm
+    levels: list[ShadowLevel] = []
+    counts: list[int] = []
+    rays = 0
+    budget = _MAX_REFINED_NODES
+    for _ in range(int(max_levels)):
+        err = _cell_errors(values, enc)
+        corners = enc[:-1, :-1].astype(np.int8) + enc[:-1, 1:] + enc[1:, :-1] + enc[1:, 1:]
+        straddles = (corners > 0) & (corners < 4)
+        score = np.where(straddles, np.inf, np.where(corners == 0, err, 0.0))
+        # The outermost cells stay unsplit, so that every level lies inside the previous one.
+        score[0, :] = score[-1, :] = score[:, 0] = score[:, -1] = 0.0
+        cj, ck = np.nonzero(score > tol)
+        if len(cj) == 0:
+            break
+        # The 3 x 3 nodes of each split cell on the next lattice.
+        sub = np.arange(3)
+        fj = (2 * (cj + offset[0]))[:, None, None] + sub[None, :, None]
+        fk = (2 * (ck + offset[1]))[:, None, None] + sub[None, None, :]
+        fj, fk = np.broadcast_arrays(fj, fk)
+        new_offset = np.array([fj.min() - 1, fk.min() - 1])
+        shape = (int(fj.max() - new_offset[0] + 2), int(fk.max() - new_offset[1] + 2))
+        flat = np.unique((fj - new_offset[0]) * shape[1] + (fk - new_offset[1]))
+        jj, kk = flat // shape[1], flat % shape[1]
+        gj, gk = jj + new_offset[0], kk + new_offset[1]
+        pj, pk = gj // 2 - offset[0], gk // 2 - offset[1]
+        reuse = (gj % 2 == 0) & (gk % 2 == 0)
+        reuse[reuse] = cast[pj[reuse], pk[reuse]]
+        fresh = ~reuse
+        if fresh.sum() > budget:
+            break
+        cell /= 2.0
+        origin = field.origin_xy + cell * new_offset[::-1].astype(np.float64)
+        xs = origin[0] + cell * np.arange(shape[1])
+        ys = origin[1] + cell * np.arange(shape[0])
+        nodes = np.stack(np.meshgrid(xs, ys, indexing="xy"), axis=-1)
+        level_values = field.sample(nodes)
+        level_enc = np.zeros(shape, dtype=bool)
+        level_cast = np.zeros(shape, dtype=bool)
+        level_cast[jj, kk] = True
+        level_values[jj[reuse], kk[reuse]] = values[pj[reuse], pk[reuse]]
+        level_enc[jj[reuse], kk[reuse]] = enc[pj[reuse], pk[reuse]]
+        new_values, new_enc, r = _floor_coefficients(scene, v, nodes[jj[fresh], kk[fresh]], samples, rng, eps)
+        level_values[jj[fresh], kk[fresh]] = new_values
+        level_enc[jj[fresh], kk[fresh]] = new_enc
+        level_values = _fill_enclosed(level_values, level_enc)
+        levels.append(ShadowLevel(level_values, origin, cell))
+        field = ShadowField(field.coeffs, field.origin_xy, field.cell_mm, tuple(levels))
+        counts.append(int(fresh.sum()))
+        rays += r
+        budget -= int(fresh.sum())
+        values, enc, cast, offset = level_values, level_enc, level_cast, new_offset
+    return field, counts, rays
+
+
+def _shadow_field(scene, v, size, margin, samples, rng, eps, refine_tol=DEFAULT_REFINE_TOL,
+                  refine_levels=DEFAULT_REFINE_LEVELS) -> tuple[ShadowField, int, list[int]]:
+    """The field, the directions sampled and the nodes ray cast per level (coarse first)."""
     origin, cell = floor_grid(v, size=size, margin=margin)
     idx = np.arange(int(size), dtype=np.float64) * cell
     grid = np.stack(np.meshgrid(origin[0] + idx, origin[1] + idx, indexing="xy"), axis=-1)
-    coeffs, rays = _floor_coefficients(scene, v, grid.reshape(-1, 2), samples, rng, eps)
-    field = ShadowField(coeffs.reshape(int(size), int(size), SH_COUNT), origin.astype(np.float64), float(cell))
-    return field, rays
+    coeffs, enclosed, rays = _floor_coefficients(scene, v, grid.reshape(-1, 2), samples, rng, eps)
+    shape = (int(size), int(size))
+    enclosed = enclosed.reshape(shape)
+    coeffs = _fill_enclosed(coeffs.reshape(shape + (SH_COUNT,)), enclosed)
+    field = ShadowField(coeffs, origin.astype(np.float64), float(cell))
+    field, counts, more = _refine(scene, v, field, enclosed, samples, rng, eps, refine_tol, refine_levels)
+    return field, rays + more, [shape[0] * shape[1]] + counts
+
+
+def _check_refinement(refine_tol, refine_levels) -> tuple[float, int]:
+    try:
+        tol = float(refine_tol)
+    except (TypeError, ValueError):
+        tol = math.nan
+    if not (math.isfinite(tol) and tol > 0):
+        raise InputError(f"refine_tol: expected a positive relative error, got {refine_tol!r}")
+    if not (isinstance(refine_levels, (int, np.integer)) and 0 <= refine_levels <= 10):
+        raise InputError(f"refine_levels: expected an integer in [0, 10], got {refine_levels!r}")
+    return tol, int(refine_levels)
 
 
 def shadow_field(vertices: np.ndarray, faces: np.ndarray, *, grid_size: int = DEFAULT_GRID_SIZE,
                  grid_margin: float = DEFAULT_GRID_MARGIN, samples: int = DEFAULT_FLOOR_SAMPLES,
+                 refine_tol: float = DEFAULT_REFINE_TOL, refine_levels: int = DEFAULT_REFINE_LEVELS,
                  seed: int = 0) -> ShadowField:
     """Floor shadow-numerator field of an object (object frame).
 
@@ -600,13 +959,19 @@ def shadow_field(vertices: np.ndarray, faces: np.ndarray, *, grid_size: int = DE
     ----------
     vertices, faces : as in :func:`vertex_transfer`
     grid_size : int
-        Nodes per side of the square grid.
+        Nodes per side of the square coarse grid.
     grid_margin : float
-        Grid half-width beyond the footprint radius, in object heights
+        Coarse grid half-width beyond the footprint radius, in object heights
         (shadows under low light reach far).
     samples : int
         Directions per node near the object (see
         :func:`floor_shadow_coefficients`).
+    refine_tol : float
+        Estimated relative bilinear error above which a cell is split (see
+        :class:`ShadowField`); at least the sampling noise.
+    refine_levels : int
+        Most refinement levels (0: the coarse grid alone); the finest cell is
+        the coarse one / 2^refine_levels.
     seed : int
         Seed of the per-node lattice shifts.
 
@@ -616,15 +981,17 @@ def shadow_field(vertices: np.ndarray, faces: np.ndarray, *, grid_size: int = DE
     """
     v, f = _check_mesh(vertices, faces)
     samples = _check_samples(samples, "samples")
-    field, _ = _shadow_field(_make_scene(v, f), v, grid_size, grid_margin, samples,
-                             np.random.default_rng(seed), _epsilon(v))
+    refine_tol, refine_levels = _check_refinement(refine_tol, refine_levels)
+    field, _, _ = _shadow_field(_make_scene(v, f), v, grid_size, grid_margin, samples,
+                                np.random.default_rng(seed), _epsilon(v), refine_tol, refine_levels)
     return field
 
 
 def compute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None = None, *,
             vertex_samples: int = DEFAULT_VERTEX_SAMPLES, floor_samples: int = DEFAULT_FLOOR_SAMPLES,
-            grid_size: int = DEFAULT_GRID_SIZE, grid_margin: float = DEFAULT_GRID_MARGIN, seed: int = 0,
-            stats: dict | None = None) -> tuple[np.ndarray, np.ndarray, ShadowField]:
+            grid_size: int = DEFAULT_GRID_SIZE, grid_margin: float = DEFAULT_GRID_MARGIN,
+            refine_tol: float = DEFAULT_REFINE_TOL, refine_levels: int = DEFAULT_REFINE_LEVELS,
+            seed: int = 0, stats: dict | None = None) -> tuple[np.ndarray, np.ndarray, ShadowField]:
     """Vertex transfer and floor shadow field of one object, sharing one ray-casting scene.
 
     Uncached; :func:`renderer.prt_cache.precompute` caches this on disk.
@@ -634,12 +1001,13 @@ def compute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None 
     vertices, faces, normals : as in :func:`vertex_transfer`
     vertex_samples : int
         Hemisphere directions per vertex.
-    floor_samples, grid_size, grid_margin : as in :func:`shadow_field`
+    floor_samples, grid_size, grid_margin, refine_tol, refine_levels : as in :func:`shadow_field`
     seed : int
         Seed of the lattice shifts (transfer and floor use separate streams).
     stats : dict, optional
         Filled with ``normals_s``, ``scene_s``, ``transfer_s``, ``shadow_s``
-        (seconds) and ``vertex_rays``, ``floor_rays`` (directions sampled).
+        (seconds), ``vertex_rays``, ``floor_rays`` (directions sampled) and
+        ``floor_nodes`` (list: coarse nodes, then nodes ray cast per level).
 
     Returns
     -------
@@ -650,6 +1018,7 @@ def compute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None 
     v, f = _check_mesh(vertices, faces)
     vertex_samples = _check_samples(vertex_samples, "vertex_samples")
     floor_samples = _check_samples(floor_samples, "floor_samples")
+    refine_tol, refine_levels = _check_refinement(refine_tol, refine_levels)
     t0 = time.perf_counter()
     n = vertex_normals(v, f) if normals is None else _unit_normals(normals, len(v))
     t1 = time.perf_counter()
@@ -659,12 +1028,12 @@ def compute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None 
     eps = _epsilon(v)
     transfer = _vertex_transfer(scene, v, n, vertex_samples, np.random.default_rng(seq_transfer), eps)
     t3 = time.perf_counter()
-    field, floor_rays = _shadow_field(scene, v, grid_size, grid_margin, floor_samples,
-                                      np.random.default_rng(seq_floor), eps)
+    field, floor_rays, nodes = _shadow_field(scene, v, grid_size, grid_margin, floor_samples,
+                                             np.random.default_rng(seq_floor), eps, refine_tol, refine_levels)
     t4 = time.perf_counter()
     if stats is not None:
         stats.update(normals_s=t1 - t0, scene_s=t2 - t1, transfer_s=t3 - t2, shadow_s=t4 - t3,
-                     vertex_rays=len(v) * vertex_samples, floor_rays=floor_rays)
+                     vertex_rays=len(v) * vertex_samples, floor_rays=floor_rays, floor_nodes=nodes)
     return transfer, n, field
 
 

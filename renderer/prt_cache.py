@@ -76,6 +76,7 @@ def precompute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | No
                vertex_samples: int = prt.DEFAULT_VERTEX_SAMPLES,
                floor_samples: int = prt.DEFAULT_FLOOR_SAMPLES,
                grid_size: int = prt.DEFAULT_GRID_SIZE, grid_margin: float = prt.DEFAULT_GRID_MARGIN,
+               refine_tol: float = prt.DEFAULT_REFINE_TOL, refine_levels: int = prt.DEFAULT_REFINE_LEVELS,
                seed: int = 0, stats: dict | None = None) -> PRTData:
     """Vertex transfer and floor shadow field, from the disk cache when there.
 
@@ -91,7 +92,7 @@ def precompute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | No
         Cache folder (see :func:`default_cache_dir`); created when missing.
     use_cache : bool
         False computes without reading or writing the cache.
-    vertex_samples, floor_samples, grid_size, grid_margin, seed
+    vertex_samples, floor_samples, grid_size, grid_margin, refine_tol, refine_levels, seed
         As in :func:`renderer.prt.compute`; they are part of the key.
     stats : dict, optional
         Filled with ``cache_hit`` (bool), ``total_s`` and, when computed, the
@@ -103,7 +104,8 @@ def precompute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | No
     """
     t0 = time.perf_counter()
     params = {"vertex_samples": int(vertex_samples), "floor_samples": int(floor_samples),
-              "grid_size": int(grid_size), "grid_margin": float(grid_margin), "seed": int(seed)}
+              "grid_size": int(grid_size), "grid_margin": float(grid_margin),
+              "refine_tol": float(refine_tol), "refine_levels": int(refine_levels), "seed": int(seed)}
     stats = {} if stats is None else stats
     key = cache_key(vertices, faces, normals, params)
     path = Path(cache_dir if cache_dir is not None else default_cache_dir()) / f"{key}.npz"
@@ -114,7 +116,8 @@ def precompute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | No
             return cached
     transfer, used_normals, field = prt.compute(
         vertices, faces, normals, vertex_samples=vertex_samples, floor_samples=floor_samples,
-        grid_size=grid_size, grid_margin=grid_margin, seed=seed, stats=stats)
+        grid_size=grid_size, grid_margin=grid_margin, refine_tol=refine_tol, refine_levels=refine_levels,
+        seed=seed, stats=stats)
     data = PRTData(transfer, used_normals, field, params, prt.PRT_VERSION, key)
     if use_cache:
         _save(path, data)
@@ -126,12 +129,18 @@ def _save(path: Path, data: PRTData) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(path) as tmp:
+            levels = {}
+            for i, level in enumerate(data.shadow.levels):
+                levels[f"level{i}_coeffs"] = level.coeffs
+                levels[f"level{i}_origin"] = level.origin_xy
+                levels[f"level{i}_cell"] = np.float64(level.cell_mm)
             with open(tmp, "wb") as fh:
                 np.savez(fh, transfer=data.transfer, normals=data.normals,
                          shadow_coeffs=data.shadow.coeffs, shadow_origin=data.shadow.origin_xy,
                          shadow_cell=np.float64(data.shadow.cell_mm),
+                         shadow_levels=np.int64(len(data.shadow.levels)),
                          params=np.array(json.dumps(data.params, sort_keys=True)),
-                         version=np.int64(data.version), key=np.array(data.key))
+                         version=np.int64(data.version), key=np.array(data.key), **levels)
     except OSError as exc:
         # A cache that cannot be written only costs time, never the result.
         _log.warning("PRT cache: cannot write %s (%s); continuing without caching", path, exc)
@@ -144,7 +153,13 @@ def _load(path: Path, key: str, vertex_count: int, params: dict) -> PRTData | No
     try:
         with np.load(path, allow_pickle=False) as z:
             stored = {name: z[name] for name in ("transfer", "normals", "shadow_coeffs", "shadow_origin",
-                                                  "shadow_cell", "params", "version", "key")}
+                                                  "shadow_cell", "shadow_levels", "params", "version", "key")}
+            count = int(stored["shadow_levels"])
+            if not 0 <= count <= params["refine_levels"]:
+                raise ValueError(f"{count} shadow levels")
+            levels = [(z[f"level{i}_coeffs"].astype(np.float32, copy=False),
+                       z[f"level{i}_origin"].astype(np.float64, copy=False), float(z[f"level{i}_cell"]))
+                      for i in range(count)]
         size = params["grid_size"]
         transfer = stored["transfer"].astype(np.float32, copy=False)
         normals = stored["normals"].astype(np.float32, copy=False)
@@ -163,13 +178,20 @@ def _load(path: Path, key: str, vertex_count: int, params: dict) -> PRTData | No
             not (np.all(np.isfinite(transfer)) and np.all(np.isfinite(coeffs))
                  and np.all(np.isfinite(origin))) and "non-finite values",
         ]
+        for i, (lc, lo, lcell) in enumerate(levels):
+            problems += [
+                (lc.ndim != 3 or lc.shape[2] != SH_COUNT or min(lc.shape[:2]) < 2) and f"level {i} shape",
+                lo.shape != (2,) and f"level {i} origin shape",
+                not math.isclose(lcell, cell / 2 ** (i + 1), rel_tol=1e-9) and f"level {i} cell size",
+                not (np.all(np.isfinite(lc)) and np.all(np.isfinite(lo))) and f"level {i} non-finite values",
+            ]
         problems = [p for p in problems if p]
         if problems:
             raise ValueError(", ".join(problems))
     except Exception as exc:  # any unreadable or foreign file: recompute
         _log.warning("PRT cache: ignoring %s (%s: %s); recomputing", path, type(exc).__name__, exc)
         return None
-    field = prt.ShadowField(coeffs, origin, cell)
+    field = prt.ShadowField(coeffs, origin, cell, tuple(prt.ShadowLevel(*level) for level in levels))
     return PRTData(transfer, normals, field, params, prt.PRT_VERSION, key, from_cache=True)
 
 
@@ -194,9 +216,10 @@ def bench_mesh(faces: int = 20000) -> tuple[np.ndarray, np.ndarray]:
 def bench_precompute(faces: int = 20000) -> dict:
     """Time the PRT precomputation of a star-shaped object of ~``faces`` triangles.
 
-    Default parameters (256 directions per vertex, 96² floor grid with up to
-    2048 per node), into a fresh temporary cache: a cold run (hash, compute,
-    atomic save) and a warm one (cache hit).
+    Default parameters (256 directions per vertex, 96² coarse floor grid
+    refined near the object, up to 2048 directions per node), into a fresh
+    temporary cache: a cold run (hash, compute, atomic save) and a warm one
+    (cache hit).
 
     Returns
     -------
@@ -204,7 +227,7 @@ def bench_precompute(faces: int = 20000) -> dict:
         ``faces``, ``vertices``, ``import_s`` (open3d import, 0 when already
         imported), the stage figures of :func:`renderer.prt.compute`
         (``normals_s``, ``scene_s``, ``transfer_s``, ``shadow_s``,
-        ``vertex_rays``, ``floor_rays``), ``cold_s`` (whole cold
+        ``vertex_rays``, ``floor_rays``, ``floor_nodes``), ``cold_s`` (whole cold
         :func:`precompute`), ``hit_s`` (cache hit) and ``mrays_per_s``.
     """
     t = time.perf_counter()

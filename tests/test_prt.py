@@ -1,7 +1,8 @@
 """PRT precomputation (renderer.prt, renderer.prt_cache) against independent
-integrators: fine latitude-longitude midpoint quadrature over the sphere of
-directions (brute-force ray casting for the floor), analytic cosine-lobe
-values, and a second bilinear interpolator."""
+integrators: brute-force ray casting of a fine latitude-longitude grid of
+directions, subdivided on the object's silhouette (floor), midpoint
+quadrature over the sphere (vertex transfer), analytic cosine-lobe values,
+and a second bilinear interpolator."""
 from __future__ import annotations
 
 import math
@@ -47,20 +48,55 @@ def _lat_long(n_theta: int, n_phi: int, theta_max: float = math.pi):
     return d, (np.sin(tt) * dt * dp).reshape(-1)
 
 
-def _brute_floor(vertices, faces, points_xy, n_theta=192, n_phi=768) -> np.ndarray:
-    """N_i(x) by ray casting every direction of a fine upper-hemisphere grid."""
+def _brute_floor(vertices, faces, points_xy, n_theta=96, n_phi=384, sub=8) -> np.ndarray:
+    """N_i(x) by ray casting every direction of a latitude-longitude grid of the upper hemisphere.
+
+    Cells whose hit differs from one of their 8 neighbours' (the object's
+    silhouette) are cast again on a ``sub`` x ``sub`` grid of their own, so
+    edges are resolved as by a 768 x 3072 grid; the others count whole.
+    Midpoint weights ``sinθ cosθ dθ dφ / π``; origin 1e-3 mm above the floor.
+    """
     import open3d as o3d
 
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(np.asarray(vertices, np.float32)),
                         o3d.core.Tensor(np.asarray(faces, np.uint32)))
-    d, w = _lat_long(n_theta, n_phi, math.pi / 2)
-    wy = (w * d[:, 2] / math.pi)[:, None] * sh_basis(d)
+    dt, dp = 0.5 * math.pi / n_theta, 2 * math.pi / n_phi
+    frac = (np.arange(sub) + 0.5) / sub
+    t_sub = (np.arange(n_theta)[:, None] + frac) * dt             # (T, sub) polar angles per cell row
+    p_sub = (np.arange(n_phi)[:, None] + frac) * dp               # (P, sub) azimuths per cell column
+    st, ct, cp, sp = np.sin(t_sub), np.cos(t_sub), np.cos(p_sub), np.sin(p_sub)
+    w_sub = st * ct * (dt / sub) * (dp / sub) / math.pi
+    # Each cell's whole weighted basis, summed over its sub-grid.
+    cell_y = np.stack([np.einsum("a,apbk->pk", w_sub[i], sh_basis(np.stack(
+        [st[i][:, None, None] * cp[None], st[i][:, None, None] * sp[None],
+         np.broadcast_to(ct[i][:, None, None], (sub, n_phi, sub))], -1))) for i in range(n_theta)])
+    cell_y = cell_y.reshape(-1, 9)
+    tc, pc = (np.arange(n_theta) + 0.5) * dt, (np.arange(n_phi) + 0.5) * dp
+    d = np.stack([np.outer(np.sin(tc), np.cos(pc)), np.outer(np.sin(tc), np.sin(pc)),
+                  np.repeat(np.cos(tc)[:, None], n_phi, 1)], -1).reshape(-1, 3)
+
+    def cast(origin, dirs):
+        rays = np.concatenate([np.broadcast_to(origin, dirs.shape), dirs], 1).astype(np.float32)
+        return scene.test_occlusions(o3d.core.Tensor(rays)).numpy()
+
     out = []
     for x, y in np.asarray(points_xy, np.float64).reshape(-1, 2):
-        o = np.broadcast_to(np.array([x, y, 1e-3]), d.shape)
-        hit = scene.test_occlusions(o3d.core.Tensor(np.concatenate([o, d], 1).astype(np.float32))).numpy()
-        out.append(hit.astype(np.float64) @ wy)
+        origin = np.array([x, y, 1e-3])
+        hit = cast(origin, d).reshape(n_theta, n_phi)
+        ring = np.pad(hit, ((1, 1), (0, 0)), mode="edge")
+        ring = np.concatenate([ring[:, -1:], ring, ring[:, :1]], axis=1)      # azimuth wraps
+        edge = np.zeros_like(hit)
+        for a in range(3):
+            for b in range(3):
+                edge |= ring[a:a + n_theta, b:b + n_phi] != hit
+        acc = (hit & ~edge).reshape(-1).astype(np.float64) @ cell_y
+        ci, cj = np.nonzero(edge)
+        dd = np.stack([st[ci][:, :, None] * cp[cj][:, None, :], st[ci][:, :, None] * sp[cj][:, None, :],
+                       np.broadcast_to(ct[ci][:, :, None], (len(ci), sub, sub))], -1).reshape(-1, 3)
+        hh = cast(origin, dd)
+        ww = np.broadcast_to(w_sub[ci][:, :, None], (len(ci), sub, sub)).reshape(-1)
+        out.append(acc + ww[hh] @ sh_basis(dd[hh]))
     return np.array(out)
 
 
@@ -94,9 +130,31 @@ def _relative_errors(est, ref, lightings, threshold=0.05):
     return np.concatenate(errs), deep
 
 
+# The post of the test object stands on the floor on this square (mm).
+_POST_BASE = np.array([[-61.0, 9.0], [-49.0, 21.0]])
+
+
+def _on_post_base(p: np.ndarray) -> np.ndarray:
+    """Floor inside the post's solid base: covered in every direction, seen by no camera."""
+    return np.all((p >= _POST_BASE[0]) & (p <= _POST_BASE[1]), axis=-1)
+
+
+def _near_post_edge(p: np.ndarray, r: float) -> np.ndarray:
+    """Within r mm of the foot of one of the post's four vertical edges."""
+    corners = np.array([[x, y] for x in _POST_BASE[:, 0] for y in _POST_BASE[:, 1]])
+    return np.min(np.linalg.norm(p[:, None] - corners[None], axis=-1), axis=1) < r
+
+
 @pytest.fixture(scope="module")
 def ring():
     return _ring_with_post()
+
+
+@pytest.fixture(scope="module")
+def ring_field(ring):
+    """The default shadow field of the test object."""
+    v, f = ring
+    return prt.shadow_field(v, f)
 
 
 @pytest.fixture(scope="module")
@@ -107,7 +165,8 @@ def lightings():
 # -------------------------------------------------------- floor shadow ----
 
 def test_floor_numerators_match_brute_force(ring, lightings):
-    """The issue's criterion: S_diff within 2 % where the shadow is deeper than 0.05."""
+    """Ray-cast numerators at the points themselves (no field): S_diff within
+    2 % where the shadow is deeper than 0.05."""
     v, f = ring
     rng = np.random.default_rng(3)
     pts = np.concatenate([rng.uniform(-70, 70, (12, 2)), rng.uniform(-200, 200, (8, 2))])
@@ -121,36 +180,102 @@ def test_floor_numerators_match_brute_force(ring, lightings):
         assert np.abs(_s_diff(est, c) - _s_diff(ref, c)).max() < 0.004
 
 
-def _near_footprint(p: np.ndarray, grow: float) -> np.ndarray:
-    """Points over the ring's or the post's footprint box grown by ``grow`` mm."""
-    ring_box = (np.abs(p[:, 0]) < 40 + grow) & (np.abs(p[:, 1]) < 10 + grow)
-    post_box = np.all((p >= [-61 - grow, 9 - grow]) & (p <= [-49 + grow, 21 + grow]), axis=1)
-    return ring_box | post_box
+def _near_outlines(rng, count: int, width: float) -> np.ndarray:
+    """Random floor points within ``width`` mm (per axis) of the post's base
+    outline or of the ring's footprint outline (|x| = 40, |y| = 10)."""
+    boxes = np.array([_POST_BASE, [[-40.0, -10.0], [40.0, 10.0]]])
+    box = boxes[rng.integers(0, 2, count)]                      # (n, lo/hi, x/y)
+    p = rng.uniform(box[:, 0], box[:, 1])
+    side = rng.integers(0, 4, count)                            # onto x = lo, x = hi, y = lo or y = hi
+    rows = np.arange(count)
+    p[rows, side // 2] = box[rows, side % 2, side // 2]
+    return p + rng.uniform(-width, width, (count, 2))
 
 
-def test_shadow_field_nodes_and_interpolation(ring, lightings):
-    """Default grid: 2 % at the nodes and between nodes two cells or more
-    from the footprint.  Closer to the contact the field has a cusp that
-    bilinear interpolation over one cell blurs (measured: p90 2.5 %, worst
-    27 % within two cells, 35 % under the object), so those points are not
-    held to the criterion here."""
+def _against_post_faces(rng, count: int, gap: float) -> np.ndarray:
+    """Random floor points up to ``gap`` mm outside a face of the post (off its corners)."""
+    (x0, y0), (x1, y1) = _POST_BASE
+    side = rng.integers(0, 4, count)
+    along_x, along_y = rng.uniform(x0, x1, count), rng.uniform(y0, y1, count)
+    out = rng.uniform(0.01, gap, count)
+    x = np.choose(side, [x0 - out, x1 + out, along_x, along_x])
+    y = np.choose(side, [along_y, along_y, y0 - out, y1 + out])
+    return np.stack([x, y], axis=-1)
+
+
+def test_shadow_field_matches_brute_force_everywhere(ring, ring_field, lightings):
+    """The issue's criterion on the default field: S_diff within 2 % where it
+    exceeds 0.05 under 3 lightings, at random floor points uniform over the
+    whole extent, uniform over the footprint grown by half the object's
+    height, within 3 mm of the post's base and the ring's outline, and up
+    to 0.3 mm from the post's faces; fainter shadows within 0.001 (2 % of
+    0.05).  Not held to it: floor
+    inside the post's solid base (no camera sees it) and within 0.7 mm
+    (3 finest cells) of the foot of the post's vertical edges, where the
+    shadow's limit depends on the direction of approach (see ShadowField)."""
     v, f = ring
-    field = prt.shadow_field(v, f)
-    assert field.coeffs.shape == (96, 96, 9) and field.coeffs.dtype == np.float32
-    lo, hi = v[:, :2].min(0), v[:, :2].max(0)
-    np.testing.assert_allclose(lo, [-61, -10], atol=0.01)
-    np.testing.assert_allclose(hi, [40, 21], atol=0.01)
-    nodes = field.node_positions()
-    rng = np.random.default_rng(5)
-    near = np.argwhere(np.linalg.norm(nodes, axis=-1) < 90)
-    pick = near[rng.choice(len(near), 8, replace=False)]
-    cand = rng.uniform(-90, 90, (400, 2))
-    off_pts = cand[~_near_footprint(cand, 2 * field.cell_mm)][:10]
-    ref = _brute_floor(v, f, np.concatenate([nodes[pick[:, 0], pick[:, 1]], off_pts]))
-    errs, deep = _relative_errors(field.coeffs[pick[:, 0], pick[:, 1]], ref[:8], lightings)
-    assert deep >= 10 and errs.max() <= 0.02, f"nodes: max relative error {errs.max():.4f}"
-    errs, deep = _relative_errors(field.sample(off_pts), ref[8:], lightings)
-    assert deep >= 10 and errs.max() <= 0.02, f"between nodes: max relative error {errs.max():.4f}"
+    rng = np.random.default_rng(21)
+    extent = ring_field.cell_mm * (ring_field.shape[0] - 1)
+    sets = {"extent": ring_field.origin_xy + rng.uniform(0.0, extent, (90, 2)),
+            "near": rng.uniform(v[:, :2].min(0) - 40.0, v[:, :2].max(0) + 40.0, (120, 2)),
+            "band": _near_outlines(rng, 80, 3.0),
+            "wall": _against_post_faces(rng, 60, 0.3)}
+    sizes = {"extent": 80, "near": 110, "band": 50, "wall": 30}
+    report = []
+    for name, p in sets.items():
+        p = p[~_on_post_base(p) & ~_near_post_edge(p, 0.7)][:sizes[name]]
+        est, ref = ring_field.sample(p), _brute_floor(v, f, p)
+        errs, deep = _relative_errors(est, ref, lightings)
+        report.append(f"{name}: {deep} deep, max {errs.max():.4f}, rms {np.sqrt(np.mean(errs ** 2)):.4f}")
+        assert deep >= {"extent": 5, "near": 150, "band": 100, "wall": 60}[name], report
+        assert errs.max() <= 0.02, report
+        for c in lightings:
+            faint = _s_diff(ref, c) <= 0.05
+            assert np.all(np.abs(_s_diff(est, c) - _s_diff(ref, c))[faint] < 0.001), report
+
+
+def test_shadow_field_refines_where_the_shadow_changes_fast(ring, ring_field):
+    v, f = ring
+    assert ring_field.coeffs.shape == (prt.DEFAULT_GRID_SIZE,) * 2 + (9,)
+    assert ring_field.coeffs.dtype == np.float32
+    np.testing.assert_allclose(v[:, :2].min(0), [-61, -10], atol=0.01)
+    np.testing.assert_allclose(v[:, :2].max(0), [40, 21], atol=0.01)
+    levels = ring_field.levels
+    assert len(levels) == prt.DEFAULT_REFINE_LEVELS
+    outer_lo, outer_hi = ring_field.origin_xy, ring_field.node_positions()[-1, -1]
+    for i, level in enumerate(levels):
+        cell = ring_field.cell_mm / 2 ** (i + 1)
+        assert math.isclose(level.cell_mm, cell, rel_tol=1e-12) and level.coeffs.dtype == np.float32
+        # On the coarse lattice, inside the previous level's rectangle.
+        steps = (level.origin_xy - ring_field.origin_xy) / cell
+        np.testing.assert_allclose(steps, np.round(steps), atol=1e-6)
+        lo = level.origin_xy
+        hi = lo + level.cell_mm * (np.array(level.coeffs.shape[1::-1]) - 1)
+        assert np.all(lo >= outer_lo - 1e-9) and np.all(hi <= outer_hi + 1e-9)
+        outer_lo, outer_hi = lo, hi
+    # The finest level holds the outline of the post's base (a wall rising
+    # from the floor), the finer ones the ring's contact with the floor, and
+    # none the floor far out.
+    outline = np.array([[-61.2, 15.0], [-48.8, 15.0], [-55.0, 8.8], [-55.0, 21.2]])
+    assert np.all(levels[-1].contains(outline))
+    assert levels[-2].contains(np.array([0.0, 0.0])) and not levels[-1].contains(np.array([0.0, 0.0]))
+    assert not np.any(levels[0].contains(np.array([[150.0, 0.0], [0.0, 150.0], [-200.0, -100.0]])))
+
+
+def test_enclosed_floor_takes_the_visible_field_extrapolated():
+    """Nodes inside a solid base next to visible floor get the visible field
+    extended: exact for a field linear in x and y; the rest is untouched."""
+    gy, gx = 12, 14
+    jj, kk = np.mgrid[0:gy, 0:gx]
+    coef = np.random.default_rng(6).normal(size=(3, 9))
+    linear = (coef[0] + jj[..., None] * coef[1] + kk[..., None] * coef[2]).astype(np.float32)
+    enclosed = (jj >= 4) & (jj <= 8) & (kk >= 3) & (kk <= 9)
+    values = np.where(enclosed[..., None], np.float32(7.0), linear)
+    filled = prt._fill_enclosed(values, enclosed)
+    rim = enclosed & ~((jj >= 5) & (jj <= 7) & (kk >= 4) & (kk <= 8))
+    np.testing.assert_allclose(filled[rim], linear[rim], atol=1e-4)
+    np.testing.assert_array_equal(filled[~enclosed], values[~enclosed])
+    np.testing.assert_array_equal(filled[enclosed & ~rim], 7.0)
 
 
 def test_shadow_field_sample_is_bilinear_and_zero_outside():
@@ -168,6 +293,43 @@ def test_shadow_field_sample_is_bilinear_and_zero_outside():
     far = np.array([[100.0, 0.0], [-10.0, -3.0], [0.0, 40.0]])
     assert np.all(field.sample(far) == 0)
     assert field.sample(pts.reshape(20, 10, 2)).shape == (20, 10, 9)
+
+
+def test_shadow_levels_are_bilinear_and_hand_over_continuously():
+    """A point is looked up bilinearly in the finest level holding it (a
+    second interpolator per level); a level whose border nodes are the
+    coarser interpolant joins it without a step."""
+    rng = np.random.default_rng(12)
+    coarse = prt.ShadowField(rng.normal(size=(9, 11, 9)).astype(np.float32), np.array([0.0, 0.0]), 4.0)
+
+    def level_over(parent, lo_node, shape, cell):
+        origin = np.asarray(lo_node, float) * cell
+        xs, ys = origin[0] + cell * np.arange(shape[1]), origin[1] + cell * np.arange(shape[0])
+        nodes = np.stack(np.meshgrid(xs, ys, indexing="xy"), -1)
+        c = parent.sample(nodes)
+        c[1:-1, 1:-1] += rng.normal(size=(shape[0] - 2, shape[1] - 2, 9)).astype(np.float32)
+        return prt.ShadowLevel(c, origin, cell), (ys, xs)
+
+    one, axes1 = level_over(coarse, (4, 2), (9, 13), 2.0)
+    two, axes2 = level_over(prt.ShadowField(coarse.coeffs, coarse.origin_xy, 4.0, (one,)), (12, 8), (7, 9), 1.0)
+    field = prt.ShadowField(coarse.coeffs, coarse.origin_xy, 4.0, (one, two))
+    pts = rng.uniform([-2.0, -2.0], [42.0, 34.0], (3000, 2))
+    got = field.sample(pts)
+    in2, in1 = two.contains(pts), one.contains(pts) & ~two.contains(pts)
+    assert in2.sum() > 50 and in1.sum() > 200 and (~in1 & ~in2).sum() > 500
+    np.testing.assert_allclose(got[in2], RegularGridInterpolator(axes2, two.coeffs)(pts[in2][:, ::-1]), atol=1e-5)
+    np.testing.assert_allclose(got[in1], RegularGridInterpolator(axes1, one.coeffs)(pts[in1][:, ::-1]), atol=1e-5)
+    np.testing.assert_allclose(got[~in1 & ~in2], coarse.sample(pts[~in1 & ~in2]), atol=1e-6)
+    # Across each level's border: no step.
+    for level in (one, two):
+        lo = level.origin_xy
+        hi = lo + level.cell_mm * (np.array(level.coeffs.shape[1::-1]) - 1)
+        t = rng.uniform(0, 1, 40)
+        border = np.concatenate([np.stack([lo[0] + t * (hi[0] - lo[0]), np.full(40, lo[1])], -1),
+                                 np.stack([np.full(40, hi[0]), lo[1] + t * (hi[1] - lo[1])], -1)])
+        outward = np.where(border[:, 1:] == lo[1], [0.0, -1.0], [1.0, 0.0])
+        np.testing.assert_allclose(field.sample(border - 1e-6 * outward), field.sample(border + 1e-6 * outward),
+                                   atol=1e-4)
 
 
 def test_shadow_is_eq11_and_linear_in_lighting(ring, lightings):
@@ -320,6 +482,10 @@ def test_bad_inputs_are_input_errors(sphere):
         prt.vertex_transfer(v, f, np.zeros_like(v))
     with pytest.raises(InputError, match="samples"):
         prt.shadow_field(v, f, samples=0)
+    with pytest.raises(InputError, match="refine_tol"):
+        prt.shadow_field(v, f, refine_tol=0.0)
+    with pytest.raises(InputError, match="refine_levels"):
+        prt.shadow_field(v, f, refine_levels=-1)
 
 
 # ---------------------------------------------------------------- cache ----
@@ -348,6 +514,13 @@ def test_cache_hit_is_fast_and_identical(tmp_path):
     np.testing.assert_array_equal(first.shadow.coeffs, second.shadow.coeffs)
     np.testing.assert_array_equal(first.shadow.origin_xy, second.shadow.origin_xy)
     assert first.shadow.cell_mm == second.shadow.cell_mm and first.key == second.key
+    assert len(first.shadow.levels) >= 1 and len(second.shadow.levels) == len(first.shadow.levels)
+    for a, b in zip(first.shadow.levels, second.shadow.levels):
+        np.testing.assert_array_equal(a.coeffs, b.coeffs)
+        np.testing.assert_array_equal(a.origin_xy, b.origin_xy)
+        assert a.cell_mm == b.cell_mm
+    probe = np.random.default_rng(1).uniform(-40, 40, (500, 2))
+    np.testing.assert_array_equal(first.shadow.sample(probe), second.shadow.sample(probe))
     # Other parameters or another mesh: another entry.
     third = prt_cache.precompute(v, f, stats=(s3 := {}), **{**kw, "grid_size": 32})
     assert not s3["cache_hit"] and third.shadow.coeffs.shape == (32, 32, 9)
@@ -356,7 +529,7 @@ def test_cache_hit_is_fast_and_identical(tmp_path):
     assert prt_cache.cache_key(moved, f, None, first.params) != first.key
 
 
-@pytest.mark.parametrize("damage", ["garbage", "truncated", "foreign"])
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "foreign", "level"])
 def test_corrupt_cache_file_is_recomputed(tmp_path, damage):
     v, f = _cache_mesh()
     kw = dict(vertex_samples=32, floor_samples=64, grid_size=16, cache_dir=tmp_path)
@@ -367,13 +540,21 @@ def test_corrupt_cache_file_is_recomputed(tmp_path, damage):
         path.write_bytes(b"not a zip file at all" * 10)
     elif damage == "truncated":
         path.write_bytes(raw[: len(raw) // 2])
-    else:  # a valid npz of the wrong shape under this key
+    elif damage == "foreign":  # a valid npz of the wrong shape under this key
         np.savez(path, transfer=np.zeros((3, 9)))
+    else:  # complete but for a refinement level of the wrong cell size
+        assert first.shadow.levels
+        with np.load(path) as z:
+            arrays = {k: z[k] for k in z.files}
+        arrays["level0_cell"] = arrays["level0_cell"] * 3
+        with open(path, "wb") as fh:
+            np.savez(fh, **arrays)
     stats = {}
     again = prt_cache.precompute(v, f, stats=stats, **kw)
     assert not stats["cache_hit"] and not again.from_cache
     np.testing.assert_array_equal(again.transfer, first.transfer)
     np.testing.assert_array_equal(again.shadow.coeffs, first.shadow.coeffs)
+    assert [lv.cell_mm for lv in again.shadow.levels] == [lv.cell_mm for lv in first.shadow.levels]
     assert prt_cache.precompute(v, f, **kw).from_cache, "the rewritten file is valid"
 
 
@@ -391,5 +572,7 @@ def test_bench_precompute_reports_figures():
     out = prt_cache.bench_precompute(faces=1280)
     assert out["faces"] == 1280 and out["vertices"] == 642
     assert out["vertex_rays"] == 642 * prt.DEFAULT_VERTEX_SAMPLES
-    assert 0 < out["floor_rays"] <= prt.DEFAULT_GRID_SIZE ** 2 * prt.DEFAULT_FLOOR_SAMPLES
+    nodes = out["floor_nodes"]
+    assert nodes[0] == prt.DEFAULT_GRID_SIZE ** 2 and len(nodes) <= 1 + prt.DEFAULT_REFINE_LEVELS
+    assert 0 < out["floor_rays"] <= sum(nodes) * prt.DEFAULT_FLOOR_SAMPLES
     assert out["hit_s"] < out["cold_s"] and out["mrays_per_s"] > 0
