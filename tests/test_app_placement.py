@@ -140,7 +140,10 @@ def test_a_corrupt_object_file_is_reported(scene_window, boxes, tmp_path):
 
 
 def _renderer_graph():
-    for name in ("default.json", "raw.json"):
+    # raw.json first: its composite is exactly the photo away from the object's
+    # layers, so "changed only near the object" can be checked to 1e-6 (the
+    # reflection network of default.json adds a faint R everywhere)
+    for name in ("raw.json", "default.json"):
         p = RESOURCES_DIR / "graphs" / name
         if p.exists():
             g = load_graph(p)
