@@ -20,6 +20,20 @@ GRID_LIMIT = 64
 THUMB = 96
 
 
+def start_stop_row(start_text: str, on_start, stop_text: str, on_stop) -> tuple[QPushButton, QPushButton, QHBoxLayout]:
+    """A job's Start (primary) and Stop/Cancel buttons in a row; Stop starts disabled."""
+    start, stop = QPushButton(start_text), QPushButton(stop_text)
+    start.setObjectName("primary")
+    stop.setEnabled(False)
+    start.clicked.connect(on_start)
+    stop.clicked.connect(on_stop)
+    row = QHBoxLayout()
+    row.addWidget(start)
+    row.addWidget(stop)
+    row.addStretch(1)
+    return start, stop, row
+
+
 def _folder_row(edit: QLineEdit, title: str, parent: QWidget) -> QWidget:
     w = QWidget()
     row = QHBoxLayout(w)
@@ -83,16 +97,7 @@ class DatasetTab(QWidget):
         form.addRow("output folder (--out)", _folder_row(self.out, "Dataset folder", self))
         form.addRow("panoramas (--hdri)", self.hdri)
         form.addRow("", self.resume)
-        self.start_button = QPushButton("Start")
-        self.start_button.setObjectName("primary")
-        self.cancel_button = QPushButton("Cancel")
-        self.cancel_button.setEnabled(False)
-        self.start_button.clicked.connect(self.start)
-        self.cancel_button.clicked.connect(self.cancel)
-        buttons = QHBoxLayout()
-        buttons.addWidget(self.start_button)
-        buttons.addWidget(self.cancel_button)
-        buttons.addStretch(1)
+        self.start_button, self.cancel_button, buttons = start_stop_row("Start", self.start, "Cancel", self.cancel)
         self.progress = QProgressBar()
         self.progress.setFormat("%v / %m scenes")
         self.status = QLabel("idle")

@@ -13,7 +13,7 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QFormLayout, QGroupBox, QHB
 
 from resources import RESOURCES_DIR
 
-from .dataset_tab import _folder_row
+from .dataset_tab import _folder_row, start_stop_row
 from .jobs import EXIT_NOT_BUILT, CliJob, format_eta
 from .loss_plot import LossPlot
 
@@ -75,16 +75,7 @@ class TrainingTab(QWidget):
         form.addRow("run folder (--out)", _folder_row(self.run_dir, "Run folder", self))
         form.addRow("device (--device)", self.device)
         form.addRow("", self.resume)
-        self.start_button = QPushButton("Start training")
-        self.start_button.setObjectName("primary")
-        self.stop_button = QPushButton("Stop")
-        self.stop_button.setEnabled(False)
-        self.start_button.clicked.connect(self.start)
-        self.stop_button.clicked.connect(self.stop)
-        row = QHBoxLayout()
-        row.addWidget(self.start_button)
-        row.addWidget(self.stop_button)
-        row.addStretch(1)
+        self.start_button, self.stop_button, row = start_stop_row("Start training", self.start, "Stop", self.stop)
         self.models_dir = QLineEdit(str(RESOURCES_DIR / "models"))
         export_box = QGroupBox("Export and use")
         ef = QFormLayout(export_box)
