@@ -154,12 +154,12 @@ def replay(graph: Graph, photos: list[Path], output_dir: Path, *, layers: bool =
             written: list[str] = []
             out_path = output_dir / f"{stem}.{fmt}"
             if layers and exporters:
-                for k, ex in enumerate(exporters):
-                    name = f"{stem}.exr" if len(exporters) == 1 else f"{stem}_{ex}.exr"
-                    graph.set_param(ex, "path", str(output_dir / name))
+                stacks = {ex: output_dir / (f"{stem}.exr" if len(exporters) == 1 else f"{stem}_{ex}.exr")
+                          for ex in exporters}
+                for ex, stack_path in stacks.items():
+                    graph.set_param(ex, "path", str(stack_path))
                 values = evaluator.evaluate([result_port, *exporters])
-                written += [str(output_dir / (f"{stem}.exr" if len(exporters) == 1 else f"{stem}_{ex}.exr"))
-                            for ex in exporters]
+                written += [str(p) for p in stacks.values()]
             else:
                 values = evaluator.evaluate([result_port])
             image = values[result_port]
