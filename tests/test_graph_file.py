@@ -157,6 +157,8 @@ def mutated_graphs(draw):
         target = doc
         try:
             for k in path:
+                if not isinstance(target, (dict, list)):   # an earlier mutation put a leaf here
+                    raise TypeError
                 parent, key, target = target, k, target[k]
         except (KeyError, IndexError, TypeError):
             continue
