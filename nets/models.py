@@ -26,6 +26,11 @@ from .layout import DEFAULT_ARCH, FEATURE_CHANNELS, LIGHT_SIZE
 
 _SLOPE = 0.1
 _EPS = 1e-6
+#: Factor on the shadow net's default head initialisation (:class:`ShadowNet`).
+SHADOW_HEAD_INIT_SCALE = 0.01
+#: Initial logit of the mask head: sigmoid(−0.4) ≈ 0.4, about the mean of the
+#: training data's ``M`` (1 − roughness, roughness uniform in the generator).
+MASK_INIT_LOGIT = -0.4
 
 
 def _act(x: torch.Tensor) -> torch.Tensor:
@@ -130,8 +135,16 @@ class RoughnessNet(nn.Module):
     def __init__(self, encoder, decoder, feature_channels: int = FEATURE_CHANNELS):
         super().__init__()
         self.backbone = UNet(3, feature_channels, encoder, decoder)
-        self.mask_head = nn.Sequential(nn.Conv2d(feature_channels, feature_channels, 3, padding=1),
+        # The features are trained first, for the reflection alone, and come
+        # out at whatever scale that left them (tens): normalising them per
+        # sample (one group: relative channel levels and spatial structure
+        # survive) keeps the sigmoid out of saturation, where the mask stage
+        # could not move it.
+        self.mask_head = nn.Sequential(nn.GroupNorm(1, feature_channels),
+                                       nn.Conv2d(feature_channels, feature_channels, 3, padding=1),
                                        nn.LeakyReLU(_SLOPE), nn.Conv2d(feature_channels, 1, 1))
+        with torch.no_grad():
+            self.mask_head[-1].bias.fill_(MASK_INIT_LOGIT)
 
     def features(self, b: torch.Tensor) -> torch.Tensor:
         return self.backbone(b / _mean_scale(b))
@@ -149,12 +162,19 @@ class ShadowNet(nn.Module):
 
     The output is the sum of the 9 inputs (the raw shadow ``S_diff``) plus
     the U-Net's correction: training starts from the raw shadow, and the
-    network still does the combination the paper asks of it.
+    network still does the combination the paper asks of it.  The
+    correction's 1×1 head starts at :data:`SHADOW_HEAD_INIT_SCALE` of its
+    default initialisation (and zero bias), so an untrained net is the raw
+    shadow to within about a percent instead of the raw shadow plus the
+    noise of a random head; gradients still reach every layer.
     """
 
     def __init__(self, encoder, decoder):
         super().__init__()
         self.unet = UNet(12, 1, encoder, decoder)
+        with torch.no_grad():
+            self.unet.head.weight.mul_(SHADOW_HEAD_INIT_SCALE)
+            self.unet.head.bias.zero_()
 
     def forward(self, b: torch.Tensor, shadow_inputs: torch.Tensor) -> torch.Tensor:
         x = torch.cat([b / _mean_scale(b), shadow_inputs], dim=1)

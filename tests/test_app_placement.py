@@ -164,6 +164,13 @@ from app.main import _application
 from app import scene
 from app.gestures import drag
 from app.window import MainWindow
+from renderer.realtime import LayerRenderer
+used = []          # which LayerRenderer served each render (a spy, the real render runs)
+_render = LayerRenderer.render
+def _spy(self, *a, **k):
+    used.append(id(self))
+    return _render(self, *a, **k)
+LayerRenderer.render = _spy
 app = _application()
 w = MainWindow(autosave=False)
 w.resize(1400, 900)
@@ -183,7 +190,8 @@ if out["error"] is None:
     r0, r1, c0, c1 = int(end[1]) - 30, int(end[1]) + 5, int(end[0]) - 25, int(end[0]) + 25
     far = np.abs(after[:100, :200] - before[:100, :200]).max()
     out.update(col=col, row=row, near=float(np.abs(after[r0:r1, c0:c1] - before[r0:r1, c0:c1]).max()),
-               far=float(far), steps=w.doc.undo_stack.count(), error=w.last_result.error)
+               far=float(far), steps=w.doc.undo_stack.count(), error=w.last_result.error,
+               renders=len(used), renderers=len(set(used)))
 w.doc.undo_stack.setClean()
 print("RESULT " + json.dumps(out))
 """
@@ -210,3 +218,6 @@ def test_real_renderer_object_follows_the_mouse(tmp_path):
     assert out["near"] > 0.02
     assert out["far"] < 1e-6
     assert out["steps"] == 1
+    # every frame of the drag reused the worker thread's one renderer (its GL
+    # buffers, shaders and view): a new one per frame cost 30 ms and leaked GL objects
+    assert out["renders"] >= 2 and out["renderers"] == 1

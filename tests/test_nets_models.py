@@ -204,3 +204,30 @@ def test_coefficient_l1():
     b = torch.full((2, 9), 0.5)
     b[1, 0] = 2.0
     assert coefficient_l1(a, b).item() == pytest.approx((17 * 0.5 + 2.0) / 18)
+
+
+def test_an_untrained_shadow_net_is_close_to_the_raw_shadow():
+    # The small head initialisation: before any training the correction is a
+    # small fraction of the raw shadow's range, not the noise of a random head.
+    torch.manual_seed(3)
+    net = build_nets()["shadow"]
+    batch = _batch()
+    with torch.no_grad():
+        s = net(batch["B"], shadow_inputs(batch["Sdiffn"], batch["Sdiffd"], batch["sh"]))
+        raw = torch.stack([torch.from_numpy(raw_diffuse_shadow(batch["Sdiffn"][k].numpy(), batch["Sdiffd"][k].numpy(),
+                                                               batch["sh"][k].numpy())) for k in range(2)])
+    assert float((s - raw).abs().max()) < 0.02
+    assert float((s - raw).abs().max()) > 0.0
+
+
+def test_the_mask_head_ignores_the_scale_and_offset_of_the_features():
+    # The reflection stage leaves F at any scale; the mask must stay out of
+    # sigmoid saturation whatever it is (GroupNorm over each sample).
+    torch.manual_seed(4)
+    rough = build_nets()["roughness"]
+    f = torch.randn(2, 8, 20, 24)
+    with torch.no_grad():
+        m = rough.mask(f)
+        m_scaled = rough.mask(20.0 * f + 15.0)
+    assert torch.allclose(m, m_scaled, atol=1e-4)
+    assert 0.2 < float(m.mean()) < 0.6

@@ -92,15 +92,25 @@ register(NodeSchema(
     file_params=("path",),
 ))
 
-_RENDERERS = threading.local()
+# One layer renderer per OS thread (its OpenGL context is thread-bound).
+# Keyed by threading.get_ident(), not a threading.local: a thread that Python
+# did not start (the app's QThread worker) gets a fresh Python thread state
+# each time Qt calls into it, and a threading.local would forget the renderer,
+# so every frame would build new GL buffers and compile its shaders again.
+_RENDERERS: dict[int, object] = {}
+_RENDERERS_LOCK = threading.Lock()
 
 
 def layer_renderer():
-    """The calling thread's layer renderer (its OpenGL context is thread-bound)."""
+    """The calling thread's :class:`renderer.realtime.LayerRenderer`, made on first use."""
     from renderer.realtime import LayerRenderer
-    r = getattr(_RENDERERS, "renderer", None)
+    ident = threading.get_ident()
+    with _RENDERERS_LOCK:
+        r = _RENDERERS.get(ident)
     if r is None:
-        r = _RENDERERS.renderer = LayerRenderer()
+        r = LayerRenderer()
+        with _RENDERERS_LOCK:
+            _RENDERERS[ident] = r
     return r
 
 
