@@ -334,11 +334,13 @@ class EvalService(QObject):
             if self._waiting and not self.busy:
                 self._submit()
             return
+        # Ask for the newest state before showing this answer: the worker
+        # evaluates the next frame while this thread converts and paints.
+        if self._waiting and not self.busy:
+            self._submit()
         self.delivered += 1
         self.last = result
         self.result_ready.emit(result)
-        if self._waiting and not self.busy:
-            self._submit()
 
     @Slot(int, object, object)
     def _on_task_done(self, token: int, values, error) -> None:

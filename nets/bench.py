@@ -135,7 +135,7 @@ def bench_pipeline(models_dir: str | None = None, frames: int = 30, warmup: int 
     import numpy as np
     from renderer.bench_render import BENCH_LIGHTING
     from renderer.camera import PhotoCamera
-    from renderer.compositing import blend
+    from renderer.fast_blend import blend_frame as blend
     from renderer.demo import load_demo
     from renderer.image_io import read_image
     from renderer.objects import load_object

@@ -221,8 +221,11 @@ class Evaluator:
             return hit
         inputs: dict[str, Any] = {}
         links = self.graph.inputs_of(node_id)
+        passed = set(schema.bypass.values()) if node.bypass else None
         for port in schema.inputs:
-            if port.name in links:
+            if (port.name not in passed) if passed is not None else port.bypass_only:
+                inputs[port.name] = None          # not read by this evaluation (Port.bypass_only)
+            elif port.name in links:
                 src, sport = links[port.name]
                 inputs[port.name] = self._port_value(src, sport, report, memo)
             elif port.optional:

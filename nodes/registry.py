@@ -13,6 +13,10 @@ def register(schema: NodeSchema) -> NodeSchema:
     """Add a node type; its ``legacy_ids`` become aliases.  Returns the schema."""
     if schema.type_id in _SCHEMAS and _SCHEMAS[schema.type_id] is not schema:
         raise ValueError(f"node type {schema.type_id!r} is registered twice")
+    for port in schema.inputs:
+        if port.bypass_only and not (port.optional and port.name in schema.bypass.values()):
+            raise ValueError(f"node type {schema.type_id!r}: input {port.name!r} is bypass_only, so it must be "
+                             f"optional and passed by the bypass")
     _SCHEMAS[schema.type_id] = schema
     for old in schema.legacy_ids:
         _ALIASES[old] = schema.type_id

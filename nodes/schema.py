@@ -107,12 +107,19 @@ class Param:
 
 @dataclass(frozen=True)
 class Port:
-    """A typed input or output port.  Optional inputs may stay unconnected."""
+    """A typed input or output port.  Optional inputs may stay unconnected.
+
+    ``bypass_only`` marks an input that only the node's bypass reads (its
+    raw pass-through): the engine evaluates it only while the node is
+    bypassed, so an active network node does not pay for the raw layer it
+    would fall back to.  A bypassed node evaluates only its bypass inputs.
+    """
 
     name: str
     type: PortType
     description: str
     optional: bool = False
+    bypass_only: bool = False
 
 
 ExecuteFn = Callable[["ExecContext", Mapping[str, Any], Mapping[str, Any]], dict[str, Any]]

@@ -41,6 +41,12 @@ def _sh(ctx, inputs, params):
 
 
 
+def _refine(ctx, inputs, params):
+    CALLS.append(ctx.node_id)
+    assert inputs["raw"] is None, "a bypass-only input was evaluated for a running node"
+    return {"image": -inputs["image"]}
+
+
 def _register_once():
     try:
         get_schema("t_source")
@@ -61,6 +67,11 @@ def _register_once():
                         inputs=(Port("a", PortType.IMAGE, ""), Port("b", PortType.IMAGE, "", optional=True)),
                         outputs=(Port("image", PortType.IMAGE, ""), Port("mask", PortType.MASK, ""))))
     register(NodeSchema("t_sh", "SH", "Test", "sh", _sh, outputs=(Port("sh", PortType.SH, ""),)))
+    register(NodeSchema("t_refine", "Refine", "Test", "negate, or pass 'raw' when bypassed", _refine,
+                        inputs=(Port("image", PortType.IMAGE, ""),
+                                Port("raw", PortType.IMAGE, "", optional=True, bypass_only=True)),
+                        outputs=(Port("image", PortType.IMAGE, ""),),
+                        bypass={"image": "raw"}))
 
 
 _register_once()
@@ -159,6 +170,29 @@ def test_bypass_passes_the_declared_input(chain):
     assert np.allclose(ev.value("add", "image"), 1.0 + 3.0)
     with pytest.raises(GraphError, match="cannot be bypassed"):
         chain.set_bypass("add", True)
+
+
+def test_bypass_only_inputs_are_evaluated_only_while_bypassed(chain):
+    # src → a(×2) → refine ← b(×3) [raw]: running, refine never pulls b;
+    # bypassed, it pulls only b (not a).
+    chain.add_node("t_refine", "refine")
+    chain.connect("a", "image", "refine", "image")
+    chain.connect("b", "image", "refine", "raw")
+    ev = Evaluator(chain)
+    CALLS.clear()
+    assert np.allclose(ev.value("refine", "image"), -2.0)
+    assert sorted(CALLS) == ["a", "refine", "src"]
+    chain.set_bypass("refine", True)
+    CALLS.clear()
+    assert np.allclose(ev.value("refine", "image"), 3.0)
+    assert CALLS == ["b"]
+
+
+def test_a_bypass_only_input_must_be_an_optional_bypass_source():
+    with pytest.raises(ValueError, match="bypass_only"):
+        register(NodeSchema("t_bad_refine", "Bad", "Test", "", _refine,
+                            inputs=(Port("raw", PortType.IMAGE, "", bypass_only=True),),
+                            outputs=(Port("image", PortType.IMAGE, ""),)))
 
 
 def test_type_mismatch_and_unknown_ports_are_refused(chain):

@@ -15,7 +15,7 @@ _ZERO1 = np.zeros((1, 1, 1), np.float32)
 
 
 def _blend(ctx, inputs, params):
-    from renderer.compositing import blend
+    from renderer.fast_blend import blend_frame
     b = inputs["background"]
     layers = {"shadow": inputs.get("shadow"), "alpha": inputs.get("alpha"),
               "colour": inputs.get("colour"), "reflection": inputs.get("reflection")}
@@ -31,8 +31,7 @@ def _blend(ctx, inputs, params):
         s = s * np.float32(params["shadow_gain"])
     if params["reflection_gain"] != 1.0:
         r = r * np.float32(params["reflection_gain"])
-    out = blend(b, s, a, c, r)
-    return {"composite": np.ascontiguousarray(np.broadcast_to(out, b.shape), dtype=np.float32)}
+    return {"composite": blend_frame(b, s, a, c, r)}
 
 
 register(NodeSchema(

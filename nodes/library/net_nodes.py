@@ -102,7 +102,7 @@ register(NodeSchema(
     inputs=(Port("background", PortType.IMAGE, "the photo B (gives the output size)"),
             Port("shadow_inputs", PortType.FEATURES, "c_i·S_diff,n^i / Σ c·S_diff,d, 9 channels (network resolution)"),
             Port("raw_shadow", PortType.MASK, "S_diff at photo size (Raw Shadow node): passed through when bypassed",
-                 optional=True)),
+                 optional=True, bypass_only=True)),
     outputs=(Port("shadow", PortType.MASK, "S at photo size"),),
     params=(_model_param("shadow"),),
     bypass={"shadow": "raw_shadow"},
@@ -131,7 +131,7 @@ register(NodeSchema(
             Port("refl_glossy", PortType.IMAGE, "R_glossy − S_glossy∘B (network resolution)"),
             Port("refl_spec", PortType.IMAGE, "R_spec − S_spec∘B (network resolution)"),
             Port("raw_reflection", PortType.IMAGE, "R_spec at photo size (Raw Reflection node): passed through "
-                                                   "when bypassed", optional=True)),
+                                                   "when bypassed", optional=True, bypass_only=True)),
     outputs=(Port("reflection", PortType.IMAGE, "R = M∘R' at photo size"),
              Port("r_prime", PortType.IMAGE, "R' at network resolution")),
     params=(_model_param("reflection"),),
