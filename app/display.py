@@ -18,6 +18,7 @@ blue, positive orange, zero black, scaled so that the 99.5th percentile of
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 from typing import Any
 
@@ -141,16 +142,20 @@ def encode_srgb8(x: np.ndarray, gain: float = 1.0) -> np.ndarray:
     The value is clipped to [0, 1] (NaN shows black), its square root is
     quantised to 8 bits and a 256-entry table maps that code to sRGB: the
     square root spaces codes much as sRGB does, so the result is within one
-    level of the exact encoding (the tests check a fine ramp), and every step
-    is an OpenCV call (about 2x faster than a 4096-entry numpy look-up, which
-    matters at 25 frames per second on two cores).
+    level of the exact encoding (the tests check a fine ramp).  Four passes
+    over the floats, OpenCV calls that run without the GIL and write one
+    buffer: ``max`` with 0 (which also sends NaN to 0), ``min`` at
+    ``1/gain`` (infinity included), ``sqrt``, then ``convertScaleAbs`` with
+    the gain folded in as ``255·√gain``.  This runs on the GUI thread for
+    every frame of a drag, beside the evaluation: it used to take seven
+    passes and four buffers.
     """
     import cv2
     flat = np.ascontiguousarray(x, dtype=np.float32).reshape(x.shape[0], -1)
-    y = cv2.multiply(flat, float(gain)) if gain != 1.0 else cv2.max(flat, 0.0)
-    cv2.patchNaNs(y, 0.0)
-    y = cv2.min(cv2.max(y, 0.0), 1.0)
-    code = cv2.convertScaleAbs(cv2.sqrt(y), alpha=255.0)
+    g = max(float(gain), 1e-30)
+    y = cv2.max(flat, 0.0)                        # NaN and negatives to 0
+    cv2.min(y, min(1.0 / g, 3e38), dst=y)         # +inf would cast to 0, not 255
+    code = cv2.convertScaleAbs(cv2.sqrt(y, dst=y), alpha=255.0 * math.sqrt(g))
     return cv2.LUT(code, SQRT_SRGB_LUT).reshape(x.shape)
 
 

@@ -26,6 +26,12 @@ def test_exposure_nan_inf_and_negative():
     two = to_rgb8(a, exposure=1.0)
     assert np.abs(two[0, 0].astype(int) - _exact(2 * a[0, 0])).max() <= 1
     assert list(to_rgb8(a)[0, 1]) == [0, 255, 0]
+    # the same with a gain, and -inf, huge and tiny negative values
+    b = np.array([[[np.nan, -np.inf, 1e30], [-1e-30, 0.0, 0.5]]], np.float32)
+    for stops in (-3.0, 0.0, 2.5):
+        got = to_rgb8(b, exposure=stops)
+        assert list(got[0, 0]) == [0, 0, 255] and list(got[0, 1, :2]) == [0, 0]
+        assert abs(int(got[0, 1, 2]) - int(_exact(0.5 * 2 ** stops))) <= 1
 
 
 def test_channels_and_false_colour():
