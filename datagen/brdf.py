@@ -32,6 +32,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .rows import dot3, put_rows, take_rows
+
 #: Normal-incidence reflectance of the dielectric objects and floors (IOR 1.5).
 DIELECTRIC_F0 = 0.04
 #: Smallest GGX α the sampler is used with (below it a material is a mirror).
@@ -64,8 +66,12 @@ def tangent_frames(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def to_local(v: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
     """Components of world vectors v (M, 3) in the frames (t, b, n): (M, 3)."""
-    return np.stack([np.einsum("ij,ij->i", v, t), np.einsum("ij,ij->i", v, b),
-                     np.einsum("ij,ij->i", v, n)], axis=-1)
+    x = dot3(v, t)
+    out = np.empty((len(x), 3), dtype=x.dtype)
+    out[:, 0] = x
+    out[:, 1] = dot3(v, b)
+    out[:, 2] = dot3(v, n)
+    return out
 
 
 def to_world(v: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -164,30 +170,56 @@ def sample_ggx_vndf(wo_local: np.ndarray, alpha, u1: np.ndarray, u2: np.ndarray)
     weight : (M,) float32, 0 where wi is below the surface.
     """
     a = np.asarray(alpha, dtype=_F32)
-    vh = np.stack([a * wo_local[:, 0], a * wo_local[:, 1], wo_local[:, 2]], axis=-1)
-    vh /= np.linalg.norm(vh, axis=1, keepdims=True)
-    lensq = vh[:, 0] ** 2 + vh[:, 1] ** 2
+    # Component by component (1-D columns, no stacking); the arithmetic is the
+    # 3-vector form's, operation for operation (stack, norm, cross).
+    w0, w1, w2 = wo_local[:, 0], wo_local[:, 1], wo_local[:, 2]
+    vh0, vh1, vh2 = a * w0, a * w1, w2
+    length = _norm(vh0, vh1, vh2)
+    vh0, vh1, vh2 = vh0 / length, vh1 / length, vh2 / length
+    lensq = vh0 ** 2 + vh1 ** 2
     inv = np.where(lensq > 0, 1.0 / np.sqrt(np.maximum(lensq, 1e-30)), 0.0).astype(_F32)
-    t1 = np.stack([-vh[:, 1] * inv, vh[:, 0] * inv, np.zeros_like(inv)], axis=-1)
-    t1[lensq <= 0] = (1.0, 0.0, 0.0)
-    t2 = np.cross(vh, t1)
+    flat = lensq <= 0
+    t10, t11 = -vh1 * inv, vh0 * inv
+    t12 = np.zeros_like(t10)
+    if flat.any():
+        t10[flat], t11[flat], t12[flat] = 1.0, 0.0, 0.0
+    t20, t21, t22 = vh1 * t12 - vh2 * t11, vh2 * t10 - vh0 * t12, vh0 * t11 - vh1 * t10
     r = np.sqrt(u1)
     phi = _F32(2.0 * np.pi) * u2
     p1 = r * np.cos(phi)
     p2 = r * np.sin(phi)
-    s = 0.5 * (1.0 + vh[:, 2])
+    s = 0.5 * (1.0 + vh2)
     p2 = (1.0 - s) * np.sqrt(np.maximum(1.0 - p1 * p1, 0.0)) + s * p2
     p3 = np.sqrt(np.maximum(1.0 - p1 * p1 - p2 * p2, 0.0))
-    nh = p1[:, None] * t1 + p2[:, None] * t2 + p3[:, None] * vh
-    ne = np.stack([a * nh[:, 0], a * nh[:, 1], np.maximum(nh[:, 2], 0.0)], axis=-1)
-    ne /= np.maximum(np.linalg.norm(ne, axis=1, keepdims=True), 1e-20)
-    vdot = np.einsum("ij,ij->i", wo_local, ne)
-    wi = (2.0 * vdot)[:, None] * ne - wo_local
-    lam_o = smith_lambda(wo_local[:, 2], a)
+    nh0 = p1 * t10 + p2 * t20 + p3 * vh0
+    nh1 = p1 * t11 + p2 * t21 + p3 * vh1
+    nh2 = p1 * t12 + p2 * t22 + p3 * vh2
+    ne0, ne1 = a * nh0, a * nh1
+    ne2 = np.maximum(nh2, 0.0)
+    length = np.maximum(_norm(ne0, ne1, ne2), 1e-20)
+    ne0, ne1, ne2 = ne0 / length, ne1 / length, ne2 / length
+    vdot = w0 * ne0
+    vdot += w1 * ne1
+    vdot += w2 * ne2
+    vdot += 0.0   # as einsum's sum from 0 (see datagen.rows.dot3)
+    vd2 = 2.0 * vdot
+    wi = np.empty((len(vdot), 3), dtype=np.result_type(vd2, ne0, wo_local))
+    wi[:, 0] = vd2 * ne0 - w0
+    wi[:, 1] = vd2 * ne1 - w1
+    wi[:, 2] = vd2 * ne2 - w2
+    lam_o = smith_lambda(w2, a)
     lam_i = smith_lambda(wi[:, 2], a)
     weight = (1.0 + lam_o) / (1.0 + lam_o + lam_i)
     weight = np.where(wi[:, 2] > 0, weight, 0.0).astype(_F32, copy=False)
     return wi.astype(_F32, copy=False), weight
+
+
+def _norm(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Length of the vectors with components x, y, z (1-D), as ``np.linalg.norm`` of their stack."""
+    s = x * x
+    s += y * y
+    s += z * z
+    return np.sqrt(s, out=s)
 
 
 def sample_material(wo_local: np.ndarray, albedo: np.ndarray, alpha: np.ndarray, f0: np.ndarray,
@@ -212,11 +244,12 @@ def sample_material(wo_local: np.ndarray, albedo: np.ndarray, alpha: np.ndarray,
     weight : (M, 3) float32, 0 where wi is below the surface.
     """
     fr = schlick(wo_local[:, 2], f0)
-    spec = u[:, 0] < fr
+    spec = np.flatnonzero(u[:, 0] < fr)
     wi = sample_cosine(u[:, 1], u[:, 2])
     weight = albedo.astype(_F32, copy=True)
-    if spec.any():
-        ws, gw = sample_ggx_vndf(wo_local[spec], alpha[spec], u[spec, 1], u[spec, 2])
-        wi[spec] = ws
-        weight[spec] = gw[:, None]
+    if len(spec):
+        us = take_rows(u, spec)
+        ws, gw = sample_ggx_vndf(take_rows(wo_local, spec), np.asarray(alpha).take(spec), us[:, 1], us[:, 2])
+        put_rows(wi, spec, ws)
+        put_rows(weight, spec, np.repeat(gw[:, None], 3, axis=1))
     return wi, weight

@@ -18,10 +18,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .rows import norm3, put_rows, take_rows
+
 MISS, FLOOR, OBJECT = 0, 1, 2
 #: Offset of a new ray's origin from an object surface along its geometric normal, mm.
 SURFACE_EPSILON_MM = 0.05
 VIEWS = ("fg", "bg", "all")
+_ROW3 = np.dtype((np.void, 12))   # one float32 3-vector
 
 
 @dataclass
@@ -58,8 +61,13 @@ class Hits:
         self.t[idx] = other.t
         self.obj[idx] = other.obj
         self.face[idx] = other.face
-        self.uv[idx] = other.uv
-        self.ng[idx] = other.ng
+        put_rows(self.uv, idx, other.uv)
+        put_rows(self.ng, idx, other.ng)
+
+    def take(self, idx: np.ndarray) -> Hits:
+        """The hits of rays ``idx`` (int array), as a new Hits."""
+        return Hits(self.kind.take(idx), self.t.take(idx), self.obj.take(idx), self.face.take(idx),
+                    take_rows(self.uv, idx), take_rows(self.ng, idx))
 
 
 class TraceGeometry:
@@ -102,7 +110,7 @@ class TraceGeometry:
         self.scenes, self.view_objects = {}, {}
         for view, ids in members.items():
             ids = [k for k in ids if 0 <= k < len(objects)]
-            self.view_objects[view] = np.asarray(ids, dtype=np.int16)
+            self.view_objects[view] = np.asarray(ids, dtype=np.int64)
             if not ids:
                 self.scenes[view] = None
                 continue
@@ -114,9 +122,14 @@ class TraceGeometry:
 
     # ----------------------------------------------------------- queries ----
     def _rays(self, o: np.ndarray, d: np.ndarray):
+        """open3d (M, 6) float32 tensor of rays (origin, direction)."""
         rays = np.empty((len(o), 6), dtype=np.float32)
-        rays[:, :3] = o
-        rays[:, 3:] = d
+        # Whole 12-byte rows at a time where the inputs allow it (faster than column slices).
+        for k, a in enumerate((o, d)):
+            if a.dtype == np.float32 and a.flags.c_contiguous and len(a):
+                rays.view(_ROW3)[:, k] = a.view(_ROW3)[:, 0]
+            else:
+                rays[:, 3 * k:3 * k + 3] = a
         return self._o3d.core.Tensor.from_numpy(rays)
 
     def intersect(self, view: str, o: np.ndarray, d: np.ndarray, floor: bool) -> Hits:
@@ -142,9 +155,14 @@ class TraceGeometry:
             self.cast_count += m
             t = res["t_hit"].numpy()
             kind = np.where(np.isfinite(t), np.int8(OBJECT), np.int8(MISS))
-            obj = self.view_objects[view][res["geometry_ids"].numpy() % max(len(self.view_objects[view]), 1)]
-            obj = obj.astype(np.int64)
-            face = self.face_offset[obj] + res["primitive_ids"].numpy()
+            ids = self.view_objects[view]
+            if len(ids) == 1:
+                obj = np.full(m, ids[0], dtype=np.int64)
+                face = res["primitive_ids"].numpy() + self.face_offset[ids[0]]
+            else:
+                # A miss has an invalid geometry id: any index will do there ("wrap" as % would).
+                obj = ids.take(res["geometry_ids"].numpy(), mode="wrap")
+                face = self.face_offset.take(obj) + res["primitive_ids"].numpy()
             uv = res["primitive_uvs"].numpy()
             ng = res["primitive_normals"].numpy()
         if sc is None or not m:
@@ -157,7 +175,7 @@ class TraceGeometry:
         if floor and m:
             dz = d[:, 2]
             with np.errstate(divide="ignore", invalid="ignore"):
-                tf = np.where(dz < 0, -o[:, 2] / dz, np.float32(np.inf)).astype(np.float32)
+                tf = np.where(dz < 0, -o[:, 2] / dz, np.float32(np.inf)).astype(np.float32, copy=False)
             wins = tf < t
             t = np.where(wins, tf, t)
             kind = np.where(wins, np.int8(FLOOR), kind)
@@ -183,8 +201,9 @@ class TraceGeometry:
         face : (M,) int64 global face indices; uv : (M, 2) barycentrics;
         ng : (M, 3) geometric normals (used where the interpolation vanishes).
         """
-        f = self.faces[face]
+        f = take_rows(self.faces, face)
         u, v = uv[:, 0:1], uv[:, 1:2]
-        n = (1.0 - u - v) * self.normals[f[:, 0]] + u * self.normals[f[:, 1]] + v * self.normals[f[:, 2]]
-        length = np.linalg.norm(n, axis=1, keepdims=True)
-        return np.where(length > 1e-6, n / np.maximum(length, 1e-6), ng).astype(np.float32)
+        nv = self.normals
+        n = (1.0 - u - v) * take_rows(nv, f[:, 0]) + u * take_rows(nv, f[:, 1]) + v * take_rows(nv, f[:, 2])
+        length = norm3(n)[:, None]
+        return np.where(length > 1e-6, n / np.maximum(length, 1e-6), ng).astype(np.float32, copy=False)

@@ -401,8 +401,15 @@ class VertexDataRenderer:
         self._width, self._height = _check_size(width, height)
 
     def render(self, meshes, pose, camera, values_per_vertex=None, *,
-               cull_back_faces: bool = False):
-        """Rasterise per-vertex float data; see :func:`render_vertex_data`."""
+               cull_back_faces: bool = False, region: tuple[int, int] | None = None):
+        """Rasterise per-vertex float data; see :func:`render_vertex_data`.
+
+        ``region = (rw, rh)`` renders and reads back only the image's top-left
+        ``rw × rh`` pixels (the camera still spans the whole buffer): the
+        results are (rh, rw, ...) and equal that corner of a full render.  A
+        caller that keeps a buffer larger than this frame needs does not pay
+        for clearing and reading the rest.
+        """
         if self._deleted:
             raise RuntimeError("VertexDataRenderer used after delete()")
         positions, indices = _gather_geometry(meshes)
@@ -411,6 +418,9 @@ class VertexDataRenderer:
         k = values.shape[1]
         w, h = self._width, self._height
         pv = _view_projection(pose, camera, w, h)
+        rw, rh = (w, h) if region is None else (int(region[0]), int(region[1]))
+        if not (1 <= rw <= w and 1 <= rh <= h):
+            raise InputError(f"region {rw}x{rh} is not inside the {w}x{h} buffer")
         jittered = [_jitter(pv, dx, dy, w, h)
                     for dx, dy in SAMPLE_PATTERNS[self._samples]]
 
@@ -421,16 +431,16 @@ class VertexDataRenderer:
         slots = np.zeros((n_vertices, 4 * n_vec4), np.float32)
         slots[:, 1:k + 1] = values
         if len(indices) == 0:
-            return (np.zeros((h, w, k), np.float32),
-                    np.zeros((h, w), np.float32))
+            return (np.zeros((rh, rw, k), np.float32),
+                    np.zeros((rh, rw), np.float32))
 
         shared_context()
         per_pass = self.targets_per_pass
         fb = self._framebuffer(per_pass)
         # One contiguous plane per attachment, bottom row first as GL reads;
         # flipped and interleaved in a single copy at the end.
-        acc = np.empty((n_vec4, h, w, 4), np.float32)
-        plane = np.empty((h, w, 4), np.float32)
+        acc = np.empty((n_vec4, rh, rw, 4), np.float32)
+        plane = np.empty((rh, rw, 4), np.float32)
         vao = gl.glGenVertexArrays(1)
         buffers = gl.glGenBuffers(3)
         try:
@@ -448,6 +458,9 @@ class VertexDataRenderer:
             gl.glBufferData(gl.GL_ELEMENT_ARRAY_BUFFER, indices.nbytes,
                             indices, gl.GL_STATIC_DRAW)
             _set_draw_state(w, h, cull_back_faces)
+            if (rw, rh) != (w, h):   # the image's top rows are GL's last ones
+                gl.glEnable(gl.GL_SCISSOR_TEST)
+                gl.glScissor(0, h - rh, rw, rh)
             gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, fb)
 
             for first in range(0, n_vec4, per_pass):
@@ -473,11 +486,12 @@ class VertexDataRenderer:
                     for i in range(n):
                         gl.glReadBuffer(gl.GL_COLOR_ATTACHMENT0 + i)
                         if s == 0:
-                            _read_pixels_into(acc[first + i], gl.GL_RGBA)
+                            _read_pixels_into(acc[first + i], gl.GL_RGBA, h - rh)
                         else:
-                            _read_pixels_into(plane, gl.GL_RGBA)
+                            _read_pixels_into(plane, gl.GL_RGBA, h - rh)
                             acc[first + i] += plane
         finally:
+            gl.glDisable(gl.GL_SCISSOR_TEST)
             gl.glUseProgram(0)
             gl.glBindVertexArray(0)
             gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, 0)
@@ -486,7 +500,7 @@ class VertexDataRenderer:
         # 1/samples is a power of two: the mean is exact.
         if self._samples > 1:
             acc *= np.float32(1.0 / self._samples)
-        upright = acc[:, ::-1].transpose(1, 2, 0, 3).reshape(h, w, -1)
+        upright = acc[:, ::-1].transpose(1, 2, 0, 3).reshape(rh, rw, -1)
         return upright[..., 1:k + 1].copy(), acc[0, ::-1, :, 0].copy()
 
     def delete(self) -> None:
@@ -685,12 +699,12 @@ def _attach(fb, color_rbs, depth_rb):
         raise RuntimeError(f"float framebuffer incomplete (status {status:#x})")
 
 
-def _read_pixels_into(buf: np.ndarray, fmt) -> None:
+def _read_pixels_into(buf: np.ndarray, fmt, y0: int = 0) -> None:
     """Read the bound read buffer as float32 into contiguous (H, W, C) ``buf``,
-    in GL's row order (row 0 at the bottom)."""
+    from GL row ``y0`` up, in GL's row order (row 0 at the bottom)."""
     h, w = buf.shape[:2]
     gl.glPixelStorei(gl.GL_PACK_ALIGNMENT, 1)
-    gl.glReadPixels(0, 0, w, h, fmt, gl.GL_FLOAT, buf)
+    gl.glReadPixels(0, y0, w, h, fmt, gl.GL_FLOAT, buf)
 
 
 def _read_pixels(w: int, h: int, fmt, channels: int) -> np.ndarray:

@@ -312,8 +312,7 @@ class LayerRenderer:
         if (r.width, r.height) != (bw, bh):
             r.resize(bw, bh)
         cam = pyrender.IntrinsicsCamera(f * fx, f * fy, f * (cx - x0), f * (cy - y0), znear=near, zfar=far)
-        prem, cov = r.render(geometry, pose, cam, values, cull_back_faces=cull)
-        prem, cov = prem[:rh * f, :rw * f], cov[:rh * f, :rw * f]
+        prem, cov = r.render(geometry, pose, cam, values, cull_back_faces=cull, region=(rw * f, rh * f))
         if f == 2:   # exact: a sum of 4 floats times 1/4
             prem = (prem[0::2, 0::2] + prem[1::2, 0::2] + prem[0::2, 1::2] + prem[1::2, 1::2]) * np.float32(0.25)
             cov = (cov[0::2, 0::2] + cov[1::2, 0::2] + cov[0::2, 1::2] + cov[1::2, 1::2]) * np.float32(0.25)

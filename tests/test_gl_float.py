@@ -355,3 +355,19 @@ def test_gl_calls_from_another_thread_are_refused():
     t.start()
     t.join()
     assert caught and "thread" in str(caught[0])
+
+
+@pytest.mark.parametrize("samples", [1, 4])
+def test_a_region_equals_that_corner_of_the_full_render(tilted_triangle, samples):
+    mesh, pose, values = tilted_triangle
+    with gl_float.VertexDataRenderer(80, 60, samples) as r:
+        full_v, full_c = r.render(mesh, pose, _camera(), values)
+        # an earlier full frame left data everywhere: the region must not see it
+        part_v, part_c = r.render(mesh, pose, _camera(), values, region=(50, 37))
+        again_v, again_c = r.render(mesh, pose, _camera(), values)
+        with pytest.raises(InputError, match="region"):
+            r.render(mesh, pose, _camera(), values, region=(81, 10))
+    assert full_c[:37, :50].any() and full_c[:37, :50].min() == 0.0
+    np.testing.assert_array_equal(part_v, full_v[:37, :50])
+    np.testing.assert_array_equal(part_c, full_c[:37, :50])
+    np.testing.assert_array_equal(again_v, full_v)   # scissor is off again
