@@ -10,9 +10,9 @@ data=${1:-/work/datasets/ds1}
 run=${2:-/work/runs/r2}
 nc=.venv/bin/neucomp
 common=(--data "$data" --out "$run" --seed 0 --threads 2 --val-batches 4 --quiet)
-$nc train "${common[@]}" --stage light      --max-steps 2500 --val-every 500
-$nc train "${common[@]}" --stage shadow     --max-steps 1200 --val-every 400
-$nc train "${common[@]}" --stage reflection --max-steps 700  --val-every 350
-$nc train "${common[@]}" --stage mask       --max-steps 600  --val-every 300
+$nc train "${common[@]}" --stage light      --max-steps 2000 --val-every 500
+$nc train "${common[@]}" --stage shadow     --max-steps 1000 --val-every 500
+$nc train "${common[@]}" --stage reflection --max-steps 600  --val-every 300
+$nc train "${common[@]}" --stage mask       --max-steps 400  --val-every 200
 cp "$run/checkpoint.pt" "$run/checkpoint-before-e2e.pt"
-$nc train "${common[@]}" --stage e2e        --max-steps 400  --val-every 200
+$nc train "${common[@]}" --stage e2e        --max-steps 200  --val-every 100
