@@ -43,9 +43,7 @@ def default_workers() -> int:
 
 def add_arguments(subparsers) -> argparse.ArgumentParser:
     """Add the ``datagen`` subcommand (and its ``preview`` form) to an argparse subparsers object."""
-    from .dataset import DEFAULT_SPLIT
-    from .lighting import DEFAULT_HOLDOUT
-    from .tracer import DEFAULT_MAX_BOUNCES
+    from .defaults import DEFAULT_HOLDOUT, DEFAULT_MAX_BOUNCES, DEFAULT_SPLIT
 
     p = subparsers.add_parser(
         "datagen", help="generate the synthetic training dataset (paper 3.5)",
@@ -85,22 +83,28 @@ def run(args) -> int:
     """Run ``neucomp datagen`` with parsed arguments; returns the exit status."""
     from renderer.errors import InputError
 
-    from .dataset import DiskFullError
+    from .ctrl_c import watching
 
     try:
-        if args.action == "preview":
-            return _preview(args)
-        return _generate(args)
-    except DiskFullError as exc:
-        print(f"neucomp datagen: {exc}; finished scenes are kept, free some space and run the same command "
-              "to resume", file=sys.stderr)
-        return EXIT_DISK_FULL
+        with watching() as ctrl_c:
+            # The import loads trimesh, which may swallow a Ctrl-C.
+            from .dataset import DiskFullError
+            ctrl_c.check()
+            try:
+                if args.action == "preview":
+                    return _preview(args)
+                return _generate(args, ctrl_c)
+            except DiskFullError as exc:
+                print(f"neucomp datagen: {exc}; finished scenes are kept, free some space and run the same "
+                      "command to resume", file=sys.stderr)
+                return EXIT_DISK_FULL
     except InputError as exc:
         print(f"neucomp datagen: {exc}", file=sys.stderr)
         return EXIT_INPUT
-    except KeyboardInterrupt:
-        print("neucomp datagen: interrupted; finished scenes are kept, run the same command to resume",
-              file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        done = f"{exc.done} of {exc.total} scenes are done and kept" if hasattr(exc, "done") else \
+            "finished scenes are kept"
+        print(f"neucomp datagen: interrupted; {done}; run the same command again to resume", file=sys.stderr)
         return EXIT_INTERRUPTED
 
 
@@ -117,11 +121,11 @@ def _preview(args) -> int:
     return EXIT_OK
 
 
-def _generate(args) -> int:
+def _generate(args, ctrl_c) -> int:
     from renderer.errors import InputError
 
     from .dataset import DatasetSettings, generate, plan_dataset
-    from .lighting import DEFAULT_HOLDOUT
+    from .defaults import DEFAULT_HOLDOUT
 
     if args.dir is not None:
         raise InputError(f"unexpected argument {args.dir!r} (did you mean 'neucomp datagen preview {args.dir}'?)")
@@ -136,6 +140,7 @@ def _generate(args) -> int:
                                split=tuple(args.split), builtin=args.builtin)
     workers = args.workers or default_workers()
     plan = plan_dataset(settings, args.out, resume=args.resume, workers=workers)
+    ctrl_c.check()      # a Ctrl-C while trimesh was imported
     s = plan.settings
     if not args.quiet:
         print(f"neucomp datagen: {s.count} scenes, {s.res} px, {s.spp} spp, seed {s.seed}, {workers} worker(s), "

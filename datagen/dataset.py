@@ -38,6 +38,7 @@ import hashlib
 import json
 import math
 import os
+import signal
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -50,6 +51,8 @@ from renderer.atomic import atomic_write_text
 from renderer.errors import InputError, NeucompError
 from renderer.layer_stack import split_basis, write_layer_stack
 
+from .ctrl_c import watching
+from .defaults import DEFAULT_SPLIT
 from .lighting import DEFAULT_HOLDOUT, LightSource, builtin_sources, load_sources
 from .scene import random_scene
 from .tracer import DEFAULT_MAX_BOUNCES, PER_BASIS_FG, PathTracer, RenderSettings
@@ -59,7 +62,6 @@ GENERATOR_VERSION = "1.0"
 MANIFEST_NAME = "manifest.json"
 SCENES_DIR = "scenes"
 MANIFEST_FORMAT = "neucomp-dataset"
-DEFAULT_SPLIT = (0.9, 0.05, 0.05)
 SPLIT_NAMES = ("train", "val", "test")
 # No max_tasks_per_child: on Python 3.11 a ProcessPoolExecutor whose workers
 # retire after N tasks deadlocks when they exit (seen here: the run stopped at
@@ -69,6 +71,21 @@ TASKS_PER_WORKER = None
 
 class DiskFullError(NeucompError):
     """The disk filled up while writing a scene (errno ENOSPC)."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a run; the finished scenes are kept.
+
+    Attributes
+    ----------
+    done : int, scene files present after the stop.
+    total : int, scenes of the dataset.
+    """
+
+    def __init__(self, done: int, total: int):
+        super().__init__(f"{done} of {total} scenes done")
+        self.done = done
+        self.total = total
 
 
 @dataclass(frozen=True)
@@ -238,8 +255,11 @@ _WORKER_PLAN: DatasetPlan | None = None
 def _init_worker(plan: DatasetPlan) -> None:
     global _WORKER_PLAN
     _WORKER_PLAN = plan
-    import signal
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
+    # The parent handles Ctrl-C and stops the workers.  They were started with
+    # SIGINT blocked (_sigint_blocked); ignoring it discards one sent since.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 def _worker_scene(index: int) -> int:
@@ -392,14 +412,63 @@ def _remove_temporaries(out_dir: Path) -> None:
                 pass
 
 
-def _stop_workers(pool: ProcessPoolExecutor) -> None:
-    """Terminate the pool's processes now (Ctrl-C): a scene being written is
-    lost whole (its temporary file is removed by the next run), never half."""
-    procs = getattr(pool, "_processes", None) or {}
-    for proc in list(procs.values()):
-        with contextlib.suppress(OSError, ValueError):   # already gone / closed
+@contextlib.contextmanager
+def _sigint_blocked():
+    """Block SIGINT in this thread for the block's duration.
+
+    Worker processes started meanwhile inherit the blocked signal, so a
+    Ctrl-C sent to the whole process group while they import cannot
+    interrupt them (their initializer then ignores it); a Ctrl-C to this
+    process is delivered when the block ends.
+    """
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """Ignore Ctrl-C for the block's duration (in the main thread), so a second one cannot cut a cleanup short."""
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _stop_workers(pool: ProcessPoolExecutor, out_dir: Path, timeout: float = 5.0) -> None:
+    """Kill the pool's processes now and remove the temporary files they leave.
+
+    A scene being rendered or written is lost whole, never half (its file is
+    written to a temporary name and renamed).  The futures are left to the
+    pool, which fails the running ones and cancels the rest (cancelling them
+    here as well races with that and makes it raise in its thread).
+    """
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for proc in procs:
+        with contextlib.suppress(OSError, ValueError, AttributeError):   # already gone / closed
             proc.terminate()
+    deadline = time.monotonic() + timeout
+    for proc in procs:
+        with contextlib.suppress(OSError, ValueError, AttributeError, AssertionError):
+            proc.join(max(0.0, deadline - time.monotonic()))
+            if proc.is_alive():
+                proc.kill()
+                proc.join(1.0)
+    manager = getattr(pool, "_executor_manager_thread", None)
     pool.shutdown(wait=False, cancel_futures=True)
+    if manager is not None:
+        manager.join(max(0.0, deadline - time.monotonic()) + 1.0)
+    _remove_temporaries(out_dir)
 
 
 def _progress(total: int, initial: int, quiet: bool):
@@ -431,8 +500,11 @@ def generate(plan: DatasetPlan, *, workers: int = 1, indices=None, quiet: bool =
 
     Raises
     ------
-    KeyboardInterrupt
-        After the pool is stopped; finished scenes are kept.
+    Interrupted
+        (a KeyboardInterrupt) on Ctrl-C, within a few seconds: the workers
+        are stopped, the scenes being rendered are dropped, no temporary
+        file is left; finished scenes are kept, and the same run again
+        renders the rest.
     """
     if log is None:
         log = (lambda msg: None) if quiet else (lambda msg: print(msg, file=sys.stderr))
@@ -460,25 +532,29 @@ def generate(plan: DatasetPlan, *, workers: int = 1, indices=None, quiet: bool =
         if dt > 0:
             bar.set_postfix_str(f"{60.0 * rendered / dt:.2f} scenes/min", refresh=False)
 
-    try:
-        if workers <= 1 or len(todo) <= 1:
-            for k in todo:
+    with watching() as ctrl_c:
+        try:
+            if workers <= 1 or len(todo) <= 1:
+                for k in todo:
+                    ctrl_c.check()
+                    try:
+                        write_scene(plan, k)
+                    except DiskFullError as exc:
+                        log(str(exc))
+                        disk_full = True
+                        break
+                    tick()
+            else:
+                import multiprocessing as mp
+                ctx = mp.get_context("spawn")
+                pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                           initargs=(plan,), max_tasks_per_child=TASKS_PER_WORKER)
                 try:
-                    write_scene(plan, k)
-                except DiskFullError as exc:
-                    log(str(exc))
-                    disk_full = True
-                    break
-                tick()
-        else:
-            import multiprocessing as mp
-            ctx = mp.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
-                                     initargs=(plan,), max_tasks_per_child=TASKS_PER_WORKER) as pool:
-                pending = {pool.submit(_worker_scene, k) for k in todo}
-                try:
-                    while pending:
-                        finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    with _sigint_blocked():     # the workers start here
+                        pending = {pool.submit(_worker_scene, k) for k in todo}
+                    while pending and not disk_full:
+                        finished, pending = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
+                        ctrl_c.check()
                         for fut in finished:
                             exc = fut.exception()
                             if exc is None:
@@ -489,21 +565,23 @@ def generate(plan: DatasetPlan, *, workers: int = 1, indices=None, quiet: bool =
                                 disk_full = True
                             else:
                                 raise exc
-                        if disk_full:
-                            for f in pending:
-                                f.cancel()
-                            wait(pending)
-                            for f in pending:
-                                if not f.cancelled() and f.exception() is None:
-                                    tick()
-                            pending = set()
+                    if disk_full:
+                        # The other workers' scenes cannot be written either: stop them now.
+                        _stop_workers(pool, out)
+                        for f in pending:
+                            if f.done() and not f.cancelled() and f.exception() is None:
+                                tick()
+                    else:
+                        pool.shutdown(wait=True)
                 except BaseException:
-                    for f in pending:
-                        f.cancel()
-                    _stop_workers(pool)
+                    with _sigint_ignored():
+                        _stop_workers(pool, out)
                     raise
-    finally:
-        bar.close()
+        except KeyboardInterrupt:
+            bar.close()
+            raise Interrupted(len(finished_scenes(out, count)), count) from None
+        finally:
+            bar.close()
     done = finished_scenes(out, count)
     manifest["complete"] = len(done) == count
     try:

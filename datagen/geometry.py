@@ -51,6 +51,9 @@ class Hits:
     uv: np.ndarray
     ng: np.ndarray
 
+    def __len__(self) -> int:
+        return len(self.kind)
+
     def copy(self) -> Hits:
         return Hits(self.kind.copy(), self.t.copy(), self.obj.copy(), self.face.copy(), self.uv.copy(),
                     self.ng.copy())
@@ -160,8 +163,8 @@ class TraceGeometry:
                 obj = np.full(m, ids[0], dtype=np.int64)
                 face = res["primitive_ids"].numpy() + self.face_offset[ids[0]]
             else:
-                # A miss has an invalid geometry id: any index will do there ("wrap" as % would).
-                obj = ids.take(res["geometry_ids"].numpy(), mode="wrap")
+                # A miss has an invalid geometry id (2^32 - 1): clipped, as its obj is arbitrary.
+                obj = ids.take(res["geometry_ids"].numpy(), mode="clip")
                 face = self.face_offset.take(obj) + res["primitive_ids"].numpy()
             uv = res["primitive_uvs"].numpy()
             ng = res["primitive_normals"].numpy()

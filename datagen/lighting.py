@@ -53,11 +53,11 @@ from renderer.sh import (
     window_lighting,
 )
 
+from .defaults import DEFAULT_HOLDOUT  # noqa: F401  (re-exported: its old home)
+
 #: Bump when the projection of sources changes (invalidates the cache).
 SH_CACHE_VERSION = 1
 BLENDER_WORLD_DIR = "/usr/share/blender/datafiles/studiolights/world"
-#: Real panoramas kept out of training by default (for the networks' real-photo check).
-DEFAULT_HOLDOUT = ("blender/courtyard", "blender/forest")
 #: Largest tilt of a rotated environment, degrees.
 MAX_TILT_DEG = 20.0
 #: Probability that a lighting component is procedural rather than a real map.

@@ -88,6 +88,13 @@ ALL pass — everything.
 
 Random numbers come from generators seeded by (render seed, stream, batch),
 so a render is a function of the scene, its seed and the settings alone.
+
+Datasets are reproduced bit for bit from their command, so the random draws
+(streams, shapes, order), the order in which rays are kept and every
+floating-point operation that reaches a layer (including the order of the
+float64 per-pixel sums) are part of what a render is: a change of speed must
+not change them (``tests/test_datagen_rows.py`` pins the fast array helpers
+to the plain numpy forms they replace).
 """
 from __future__ import annotations
 
@@ -97,14 +104,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from renderer.glossy import GLOSSY_ALPHA
-from renderer.sh import RGB_TO_LUMA, SH_COUNT, sh_basis
+from renderer.sh import RGB_TO_LUMA, SH_COUNT
 
 from .brdf import sample_ggx_vndf, sample_material, tangent_frames, to_local, to_world
+from .defaults import DEFAULT_MAX_BOUNCES
 from .geometry import FLOOR, MISS, OBJECT, SURFACE_EPSILON_MM, Hits, TraceGeometry
+from .rows import dot3, put_rows, take_rows
 
 #: Albedo of the three reference floor materials (paper 3.1).
 REFERENCE_ALBEDO = 0.5
-DEFAULT_MAX_BOUNCES = 3
 #: Camera rays per wavefront batch (rounded to whole samples per pixel).
 RAYS_PER_BATCH = 1 << 17
 
@@ -112,6 +120,42 @@ _F32 = np.float32
 _LUMA = RGB_TO_LUMA.astype(np.float32)
 # Random streams.
 _S_CAMERA, _S_BOUNCE1, _S_BG, _S_FG, _S_FG_SDIFF, _S_FG_SPEC, _S_FG_GLOSSY, _S_ALL = range(1, 9)
+
+
+def _sel(a, idx: np.ndarray):
+    """Rows ``idx`` (increasing) of an array or Hits ``a``; ``a`` itself where they are all of them.
+
+    Only for values that are read, never written to, afterwards.
+    """
+    if len(idx) == len(a):
+        return a
+    return a.take(idx) if isinstance(a, Hits) else a.take(idx, axis=0)
+
+
+def _rows_of(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Rows ``idx`` of (M, 3) ``a``; of a broadcast single row (the camera's origins) without a gather."""
+    return a[:len(idx)] if a.strides[0] == 0 else take_rows(a, idx)
+
+
+def _sh_columns(d: np.ndarray) -> np.ndarray:
+    """The 9 SH basis functions at unit directions d (M, 3) float32, as rows: (9, M) float32.
+
+    :func:`renderer.sh.sh_basis` transposed, computed with the same
+    operations (so the same values), each basis function contiguous.
+    """
+    x, y, z = d[:, 0], d[:, 1], d[:, 2]
+    out = np.empty((SH_COUNT, len(d)), dtype=d.dtype)
+    out[0] = 0.282095
+    out[1] = 0.488603 * y
+    out[2] = 0.488603 * z
+    out[3] = 0.488603 * x
+    out[4] = 1.092548 * x * y
+    out[5] = 1.092548 * y * z
+    out[6] = 0.315392 * (3.0 * z * z - 1.0)
+    out[7] = 1.092548 * x * z
+    out[8] = 0.546274 * (x * x - y * y)
+    return out
+
 
 PER_BASIS_FG = ("C", "Rspec", "Rglossy", "SspecB", "SglossyB", "Sdiffn", "Sdiffd")
 _FG_CHANNELS = {"C": 3, "Rspec": 3, "Rglossy": 3, "SspecB": 1, "SglossyB": 1, "Sdiffn": 1, "Sdiffd": 1}
@@ -147,8 +191,11 @@ class _Acc:
     """Per-pixel sums of several layers, float64, shape (P, K) each.
 
     ``add`` bins values by pixel (np.bincount); ``add_rows`` takes values of
-    camera samples ``rows`` of the current batch (sample j is pixel j % P,
-    rows unique) and sums them over the batch's samples, which is cheaper.
+    camera samples ``rows`` of the current batch (sample j is pixel j % P).
+
+    Every call adds its own float64 partial sums to the slots, each pixel's
+    values in the order given; the order of the additions is part of what
+    makes a render reproducible bit for bit, so calls are never merged.
     """
 
     def __init__(self, pixels: int):
@@ -160,29 +207,54 @@ class _Acc:
             self.data[name] = np.zeros((self.p, k))
         return self.data[name]
 
+    def _bincount(self, slot: np.ndarray, bins: np.ndarray, cols) -> None:
+        """``slot[b, j] += Σ cols[j][i]`` over the i with ``bins[i] == b``, in order of i.
+
+        A column at a time: the same per-(pixel, column) sums in the same
+        order as one bincount over interleaved indices, without the index
+        array.  For few values, one interleaved bincount over the pixels
+        present only (the others would add 0, which changes no slot).
+        """
+        k = len(cols)
+        if len(bins) * 8 < self.p:
+            present, inverse = np.unique(bins, return_inverse=True)
+            idx = (inverse[:, None] * k + np.arange(k)).ravel()
+            vals = np.asarray(cols).T.ravel()       # (M, k) row-major, as idx
+            slot[present] += np.bincount(idx, weights=vals, minlength=len(present) * k).reshape(-1, k)
+            return
+        for j, col in enumerate(cols):
+            slot[:, j] += np.bincount(bins, weights=col, minlength=self.p)
+
     def add(self, name: str, bins: np.ndarray, vals: np.ndarray) -> None:
+        """Add values ``vals`` (M,) or (M, k) to pixels ``bins`` (M,)."""
         if not len(bins):
             return
         vals = vals.reshape(len(bins), -1)
-        k = vals.shape[1]
-        slot = self._slot(name, k)
-        if k == 1:
-            slot[:, 0] += np.bincount(bins, weights=vals[:, 0], minlength=self.p)
-        else:
-            idx = (bins[:, None] * k + np.arange(k)).ravel()
-            slot += np.bincount(idx, weights=vals.ravel(), minlength=self.p * k).reshape(self.p, k)
+        self._bincount(self._slot(name, vals.shape[1]), bins, vals.T)
 
-    def add_rows(self, name: str, n: int, rows, vals: np.ndarray) -> None:
-        """Add values of the camera samples ``rows`` (index or mask into the n samples of the batch)."""
-        if not len(vals):
+    def add_planar(self, name: str, bins: np.ndarray, cols: np.ndarray) -> None:
+        """Add values given as columns, ``cols`` (k, M), to pixels ``bins`` (M,)."""
+        if len(bins):
+            self._bincount(self._slot(name, len(cols)), bins, cols)
+
+    def add_rows(self, name: str, n: int, rows: np.ndarray, cols: np.ndarray) -> None:
+        """Add values of the camera samples ``rows`` (increasing int indices into the n samples of the batch).
+
+        ``cols`` is (M,) or, for k channels, (k, M) (one row per channel).
+        A pixel's sum runs over its samples in order, skipping those not in
+        ``rows``; that is the sum over all samples with 0 for the missing
+        ones, as float32 values summed in float64 (x + 0 = x; the one
+        exception, −0 + 0 = +0, vanishes once added to a slot).
+        """
+        if not len(rows):
             return
-        k = vals.reshape(len(vals), -1).shape[1]
-        if len(vals) == n:      # every sample (rows is then a permutation-free arange)
-            dense = vals.reshape(n, k)
+        cols = cols.reshape(-1, len(rows))
+        k = len(cols)
+        slot = self._slot(name, k)
+        if len(rows) == n:      # every sample (rows is then arange(n))
+            slot += cols.reshape(k, -1, self.p).sum(axis=1, dtype=np.float64).T
         else:
-            dense = np.zeros((n, k), dtype=np.float32)
-            dense[rows] = vals.reshape(len(vals), k)
-        self._slot(name, k)[:] += dense.reshape(-1, self.p, k).sum(axis=0, dtype=np.float64)
+            self._bincount(slot, rows % self.p, cols.astype(np.float32, copy=False))
 
     def get(self, name: str, k: int) -> np.ndarray:
         return self.data.get(name, np.zeros((self.p, k)))
@@ -229,10 +301,20 @@ class PathTracer:
                                0.488603 * c[3], 1.092548 * c[4], 1.092548 * c[5], 3.0 * 0.315392 * c[6],
                                1.092548 * c[7], 0.546274 * c[8]], dtype=np.float32)
         self._materials = [o.material for o in scene.objects]
+        self._grids: dict[int, tuple] = {}
 
     # ------------------------------------------------------------ helpers ----
     def _rng(self, stream: int, batch: int) -> np.random.Generator:
         return np.random.default_rng([self.seed, stream, batch])
+
+    def _grid(self, samples: int):
+        """Pixel index, column and row (float32) of camera sample j = pixel j % P, for ``samples`` per pixel."""
+        if samples not in self._grids:
+            w, h = self.settings.width, self.settings.height
+            self._grids[samples] = (np.tile(np.arange(self.pixels, dtype=np.int64), samples),
+                                    np.tile(np.tile(np.arange(w, dtype=_F32), h), samples),
+                                    np.tile(np.repeat(np.arange(h, dtype=_F32), w), samples))
+        return self._grids[samples]
 
     def _camera(self, b: int):
         """Camera samples of batch b: pixel index, origins and unit directions (sample j is pixel j % P).
@@ -242,18 +324,18 @@ class PathTracer:
         """
         s0, s1 = self.batches[b]
         n = (s1 - s0) * self.pixels
-        pix = np.tile(np.arange(self.pixels, dtype=np.int64), s1 - s0)
+        pix, col0, row0 = self._grid(s1 - s0)
         u = self._rng(_S_CAMERA, b).random((n, 2), dtype=_F32)
         w, h = self.settings.width, self.settings.height
-        col = np.tile(np.tile(np.arange(w, dtype=_F32), h), s1 - s0) + u[:, 0]
-        row = np.tile(np.repeat(np.arange(h, dtype=_F32), w), s1 - s0) + u[:, 1]
+        col = col0 + u[:, 0]
+        row = row0 + u[:, 1]
         r = self.cam_rot.astype(np.float64)
         ex, ey = r[:, 0] / self.focal, -r[:, 1] / self.focal
         d0 = -r[:, 2] - 0.5 * w * ex - 0.5 * h * ey
         d = np.empty((n, 3), dtype=_F32)
         for k in range(3):
             d[:, k] = _F32(d0[k]) + col * _F32(ex[k]) + row * _F32(ey[k])
-        d *= (1.0 / np.sqrt(np.einsum("ij,ij->i", d, d)))[:, None]
+        d *= (1.0 / np.sqrt(dot3(d, d)))[:, None]
         o = np.broadcast_to(self.eye, (n, 3))
         self.stats.camera_rays += n
         return pix, o, d
@@ -280,12 +362,15 @@ class PathTracer:
         fg = self.scene.foreground
         h_all = self._intersect("all", o, d, self.has_floor)
         is_obj = h_all.kind == OBJECT
+        is_fg = h_all.obj == fg
         out = {"all": h_all}
-        for view, mine in (("fg", is_obj & (h_all.obj == fg)), ("bg", is_obj & (h_all.obj != fg))):
-            h = h_all.copy()
-            redo = np.flatnonzero(is_obj & ~mine)
+        # Rays to cast again: in "fg" those that hit a background object, in "bg" the foreground.
+        for view, other in (("fg", is_obj & ~is_fg), ("bg", is_obj & is_fg)):
+            redo = np.flatnonzero(other)
+            h = h_all      # never modified in place: shared where nothing changes
             if len(redo):
-                h.assign(redo, self._intersect(view, o[redo], d[redo], self.has_floor))
+                h = h_all.copy()
+                h.assign(redo, self._intersect(view, _rows_of(o, redo), take_rows(d, redo), self.has_floor))
             out[view] = h
         return out
 
@@ -308,8 +393,8 @@ class PathTracer:
             pm = patch.material
             if pm.texture is not None:
                 local = np.zeros((len(idx), 3), _F32)
-                local[:, 0], local[:, 1] = lu[idx], lv[idx]
-                albedo[idx] = pm.texture.lookup(local)
+                local[:, 0], local[:, 1] = lu.take(idx), lv.take(idx)
+                put_rows(albedo, idx, pm.texture.lookup(local))
             else:
                 albedo[idx] = np.asarray(pm.albedo, dtype=_F32)
             alpha[idx] = pm.alpha
@@ -321,11 +406,17 @@ class PathTracer:
         albedo = np.empty((m, 3), dtype=_F32)
         alpha = np.empty(m, dtype=_F32)
         f0 = np.empty(m, dtype=_F32)
-        for k in np.unique(obj):
-            sel = np.flatnonzero(obj == k)
+        present = np.flatnonzero(np.bincount(obj, minlength=len(self._materials)))   # np.unique(obj)
+        for k in present:
             mat = self._materials[int(k)]
+            if len(present) == 1:       # all rows
+                alpha[:] = mat.alpha
+                f0[:] = mat.f0
+                albedo[:] = mat.texture.lookup(p) if mat.texture is not None else np.asarray(mat.albedo, dtype=_F32)
+                break
+            sel = np.flatnonzero(obj == k)
             if mat.texture is not None:
-                albedo[sel] = mat.texture.lookup(p[sel])
+                put_rows(albedo, sel, mat.texture.lookup(take_rows(p, sel)))
             else:
                 albedo[sel] = np.asarray(mat.albedo, dtype=_F32)
             alpha[sel] = mat.alpha
@@ -333,58 +424,72 @@ class PathTracer:
         return albedo, alpha, f0
 
     def _scatter_floor(self, p, d, thr, u):
-        """Sample the floor material at points p (z = 0): the local frame is the world frame."""
+        """Sample the floor material at points p (z = 0): the local frame is the world frame.
+
+        Returns o, d, thr of the survivors and their positions in p (int array).
+        """
         albedo, alpha, f0 = self.floor_material(p)
         wo = -d
         wo[:, 2] = np.maximum(wo[:, 2], 1e-4)
         wi, w = sample_material(wo, albedo, alpha, f0, u)
-        alive = wi[:, 2] > 0
-        if alive.all():
+        alive = np.flatnonzero(wi[:, 2] > 0)
+        if len(alive) == len(p):
             return p, wi, thr * w, alive
-        return p[alive], wi[alive], thr[alive] * w[alive], alive
+        return take_rows(p, alive), take_rows(wi, alive), take_rows(thr, alive) * take_rows(w, alive), alive
 
     def _scatter_object(self, p, d, hits, rows, thr, u):
-        """Sample the object materials at hits ``rows`` of ``hits`` (points p, incoming d)."""
-        face, uv, ng = hits.face[rows], hits.uv[rows], hits.ng[rows].copy()
+        """Sample the object materials at hits ``rows`` of ``hits`` (points p, incoming d).
+
+        Returns o, d, thr of the survivors and their positions in ``rows`` (int array).
+        """
+        face, uv, ng = hits.face.take(rows), take_rows(hits.uv, rows), take_rows(hits.ng, rows)
         ns = self.geom.shading_normals(face, uv, ng)
-        albedo, alpha, f0 = self._object_material(hits.obj[rows], p)
+        albedo, alpha, f0 = self._object_material(hits.obj.take(rows), p)
         wo = -d
         # Two-sided: face the normals towards the viewer; a shading normal the
         # viewer is behind falls back to the geometric one.
-        flip = np.einsum("ij,ij->i", ng, wo) < 0
-        ng[flip] *= -1.0
-        ns[flip] *= -1.0
-        bad = np.einsum("ij,ij->i", ns, wo) <= 1e-4
-        ns[bad] = ng[bad]
+        flip = np.flatnonzero(dot3(ng, wo) < 0)
+        if len(flip):
+            put_rows(ng, flip, take_rows(ng, flip) * -1.0)
+            put_rows(ns, flip, take_rows(ns, flip) * -1.0)
+        bad = np.flatnonzero(dot3(ns, wo) <= 1e-4)
+        put_rows(ns, bad, take_rows(ng, bad))
         t, b = tangent_frames(ns)
         wo_l = to_local(wo, t, b, ns)
         wo_l[:, 2] = np.maximum(wo_l[:, 2], 1e-4)
         wi_l, w = sample_material(wo_l, albedo, alpha, f0, u)
         wi = to_world(wi_l, t, b, ns)
-        alive = (np.einsum("ij,ij->i", ng, wi) > 0) & (w.max(axis=1) > 0)
-        new_o = p + _F32(SURFACE_EPSILON_MM) * ng
-        return new_o[alive], wi[alive].astype(_F32), (thr[alive] * w[alive]).astype(_F32), alive
+        wmax = np.maximum(np.maximum(w[:, 0], w[:, 1]), w[:, 2])     # w.max(axis=1)
+        alive = np.flatnonzero((dot3(ng, wi) > 0) & (wmax > 0))
+        new_o = _sel(p, alive) + _F32(SURFACE_EPSILON_MM) * _sel(ng, alive)
+        return new_o, _sel(wi, alive), _sel(thr, alive) * _sel(w, alive), alive
 
     def _scatter(self, hits, rows, o, d, thr, u):
-        """Scatter the rays ``rows`` (all at surfaces).  Returns o, d, thr of the
-        survivors and their positions in ``rows`` (int array)."""
-        kind = hits.kind[rows]
-        p = o[rows] + hits.t[rows, None] * d[rows]
-        on_floor = kind == FLOOR
-        outs = []
-        fl = np.flatnonzero(on_floor)
-        if len(fl):
-            pf = p[fl]
-            pf[:, 2] = 0.0
-            no, nd, nt, alive = self._scatter_floor(pf, d[rows[fl]], thr[fl], u[fl])
-            outs.append((no, nd, nt, fl[alive]))
-        ob = np.flatnonzero(~on_floor)
-        if len(ob):
-            no, nd, nt, alive = self._scatter_object(p[ob], d[rows[ob]], hits, rows[ob], thr[ob], u[ob])
-            outs.append((no, nd, nt, ob[alive]))
-        if len(outs) == 1:
-            return outs[0]
-        return tuple(np.concatenate([x[k] for x in outs]) for k in range(4))
+        """Scatter the rays ``rows`` (all at surfaces; ``thr`` and ``u`` are theirs, in that order).
+
+        Returns o, d, thr of the survivors (floor scatterings first) and
+        their positions in ``rows`` (int array).
+        """
+        on_floor = hits.kind.take(rows) == FLOOR
+        res = []
+        for floor, part in ((True, np.flatnonzero(on_floor)), (False, np.flatnonzero(~on_floor))):
+            if not len(part):
+                continue
+            whole = len(part) == len(rows)
+            r = rows if whole else rows.take(part)
+            dr = take_rows(d, r)
+            p = _rows_of(o, r) + hits.t.take(r)[:, None] * dr
+            tp = thr if whole else take_rows(thr, part)
+            up = u if whole else take_rows(u, part)
+            if floor:
+                p[:, 2] = 0.0
+                no, nd, nt, alive = self._scatter_floor(p, dr, tp, up)
+            else:
+                no, nd, nt, alive = self._scatter_object(p, dr, hits, r, tp, up)
+            res.append((no, nd, nt, part.take(alive)))
+        if len(res) == 1:
+            return res[0]
+        return tuple(np.concatenate([x[k] for x in res]) for k in range(4))
 
     def _trace(self, view, drop_floor, o, d, thr, tag, depth, rng, on_escape, hits=None):
         """Follow rays until they escape (``on_escape(tag, d, thr)``), are dropped or end.
@@ -395,18 +500,19 @@ class PathTracer:
             if hits is None:
                 hits = self._intersect(view, o, d, self.has_floor)
             esc = hits.kind == MISS
-            if esc.any():
-                on_escape(tag[esc], d[esc], thr[esc])
+            ei = np.flatnonzero(esc)
+            if len(ei):
+                on_escape(_sel(tag, ei), _sel(d, ei), _sel(thr, ei))
             surf = (hits.kind == OBJECT) if drop_floor else ~esc
             surf &= depth < self.settings.max_bounces
             rows = np.flatnonzero(surf)
             if not len(rows):
                 return
             u = rng.random((len(rows), 3), dtype=_F32)
-            o, d, thr, keep = self._scatter(hits, rows, o, d, thr[rows], u)
-            sel = rows[keep]
-            tag = tag[sel]
-            depth = depth[sel] + 1
+            o, d, thr, keep = self._scatter(hits, rows, o, d, _sel(thr, rows), u)
+            sel = rows.take(keep)
+            tag = tag.take(sel)
+            depth = depth.take(sel) + 1
             hits = None
 
     # -------------------------------------------------------- estimators ----
@@ -418,15 +524,18 @@ class PathTracer:
                 + k[7] * (x * z) + k[8] * (x * x - y * y))
 
     def _colour(self, thr, d, basis: bool):
+        """Path radiance of throughputs thr (M, 3) escaping along d, as columns: (27, M) ``Y_i c`` or (3, M)."""
         if basis:
-            y = sh_basis(d)
-            return (y[:, :, None] * thr[:, None, :]).reshape(len(d), SH_COUNT * 3)
-        return thr * self._radiance(d)[:, None]
+            return (_sh_columns(d)[:, None, :] * thr.T[None, :, :]).reshape(SH_COUNT * 3, len(d))
+        return (thr * self._radiance(d)[:, None]).T
 
     def _mono(self, w, d, basis: bool):
+        """``w Y_i(d)`` (9, M) or ``w L(d)`` (1, M); ``w = None`` is a weight of 1 (x · 1 = x)."""
         if basis:
-            return sh_basis(d) * w[:, None]
-        return (w * self._radiance(d))[:, None]
+            y = _sh_columns(d)
+            return y if w is None else y * w[None, :]
+        rad = self._radiance(d)
+        return (rad if w is None else w * rad)[None, :]
 
     # ------------------------------------------------------------- passes ----
     def _floor_bounce(self, cam) -> dict:
@@ -440,15 +549,15 @@ class PathTracer:
             return cam["floor_bounce"]
         d, u1, hits = cam["d"], cam["u1"], cam["hits"]["all"]
         flo = np.flatnonzero(hits.kind == FLOOR)
-        dflo = d[flo]
-        pf = self.eye + hits.t[flo, None] * dflo
+        dflo = take_rows(d, flo)
+        pf = self.eye + hits.t.take(flo)[:, None] * dflo
         pf[:, 2] = 0.0
         albedo, alpha_f, f0 = self.floor_material(pf)
         wo = -dflo
         wo[:, 2] = np.maximum(wo[:, 2], 1e-4)
-        wi, w = sample_material(wo, albedo, alpha_f, f0, u1[flo])
-        alive = wi[:, 2] > 0
-        frows, no, nd, nt = flo[alive], pf[alive], wi[alive], w[alive]
+        wi, w = sample_material(wo, albedo, alpha_f, f0, take_rows(u1, flo))
+        alive = np.flatnonzero(wi[:, 2] > 0)
+        frows, no, nd, nt = _sel(flo, alive), _sel(pf, alive), _sel(wi, alive), _sel(w, alive)
         fb = {"flo": flo, "alpha": alpha_f, "rows": frows, "o": no, "d": nd, "thr": nt,
               "light": self._radiance(nd), "hits_all": self._intersect("all", no, nd, False)}
         cam["floor_bounce"] = fb
@@ -459,8 +568,9 @@ class PathTracer:
         fg = self.scene.foreground
         rng = self._rng(_S_BG, b)
         esc = hits.kind == MISS
-        if esc.any():
-            acc.add("B", pix[esc], np.repeat(self._radiance(d[esc])[:, None], 3, axis=1))
+        ei = np.flatnonzero(esc)
+        if len(ei):
+            acc.add("B", pix.take(ei), np.repeat(self._radiance(take_rows(d, ei))[:, None], 3, axis=1))
         if self.settings.max_bounces < 1:
             return
 
@@ -472,23 +582,25 @@ class PathTracer:
         if self.has_floor:
             fb = self._floor_bounce(cam)
             shared[fb["flo"]] = True
-            h2 = fb["hits_all"].copy()
+            h2 = fb["hits_all"]
             redo = np.flatnonzero((h2.kind == OBJECT) & (h2.obj == fg))
             if len(redo):
-                h2.assign(redo, self._intersect("bg", fb["o"][redo], fb["d"][redo], False))
+                h2 = h2.copy()
+                h2.assign(redo, self._intersect("bg", take_rows(fb["o"], redo), take_rows(fb["d"], redo), False))
             e2 = h2.kind == MISS
-            if e2.any():
-                acc.add("B", pix[fb["rows"][e2]], fb["thr"][e2] * fb["light"][e2, None])
+            ei2 = np.flatnonzero(e2)
+            if len(ei2):
+                acc.add("B", pix.take(fb["rows"].take(ei2)), take_rows(fb["thr"], ei2) * fb["light"].take(ei2)[:, None])
             keep = np.flatnonzero(~e2)
             if len(keep):
-                hk = Hits(h2.kind[keep], h2.t[keep], h2.obj[keep], h2.face[keep], h2.uv[keep], h2.ng[keep])
-                self._trace("bg", False, fb["o"][keep], fb["d"][keep], fb["thr"][keep], pix[fb["rows"][keep]],
-                            np.ones(len(keep), np.int64), rng, on_escape, hits=hk)
+                self._trace("bg", False, _sel(fb["o"], keep), _sel(fb["d"], keep), _sel(fb["thr"], keep),
+                            pix.take(_sel(fb["rows"], keep)), np.ones(len(keep), np.int64), rng, on_escape,
+                            hits=_sel(h2, keep))
         rows = np.flatnonzero(~esc & ~shared)
         if not len(rows):
             return
-        no, nd, nt, keep = self._scatter(hits, rows, o, d, np.ones((len(rows), 3), _F32), u1[rows])
-        tag = pix[rows[keep]]
+        no, nd, nt, keep = self._scatter(hits, rows, o, d, np.ones((len(rows), 3), _F32), take_rows(u1, rows))
+        tag = pix.take(rows.take(keep))
         self._trace("bg", False, no, nd, nt, tag, np.ones(len(tag), np.int64), rng, on_escape)
 
     def _pass_all(self, b, cam, acc):
@@ -497,23 +609,23 @@ class PathTracer:
         pix, o, d, u1, hits = cam["pix"], cam["o"], cam["d"], cam["u1"], cam["hits"]["all"]
         n = len(pix)
         rng = self._rng(_S_ALL, b)
-        esc = hits.kind == MISS
-        if esc.any():
-            acc.add("I", pix[esc], np.repeat(self._radiance(d[esc])[:, None], 3, axis=1))
+        ei = np.flatnonzero(hits.kind == MISS)
+        if len(ei):
+            acc.add("I", pix.take(ei), np.repeat(self._radiance(take_rows(d, ei))[:, None], 3, axis=1))
 
         def on_escape(tag, dd, th, light=None):
             rad = th * (self._radiance(dd) if light is None else light)[:, None]
             acc.add("I", tag % P, rad)
-            refl = tag >= P
-            if refl.any():
-                acc.add("R", tag[refl] - P, rad[refl])
+            refl = np.flatnonzero(tag >= P)
+            if len(refl):
+                acc.add("R", tag.take(refl) - P, take_rows(rad, refl))
 
         if self.settings.max_bounces < 1:
             return
         obj = np.flatnonzero(hits.kind == OBJECT)
         if len(obj):
-            no, nd, nt, keep = self._scatter(hits, obj, o, d, np.ones((len(obj), 3), _F32), u1[obj])
-            tag = pix[obj[keep]]
+            no, nd, nt, keep = self._scatter(hits, obj, o, d, np.ones((len(obj), 3), _F32), take_rows(u1, obj))
+            tag = pix.take(obj.take(keep))
             self._trace("all", False, no, nd, nt, tag, np.ones(len(tag), np.int64), rng, on_escape)
         if not self.has_floor:
             return
@@ -524,37 +636,38 @@ class PathTracer:
         frows, no, nd, nt, h2 = fb["rows"], fb["o"], fb["d"], fb["thr"], fb["hits_all"]
         light = (nt @ _LUMA) * fb["light"]
         e2 = h2.kind == MISS
-        acc.add_rows("Sden", n, frows[e2], light[e2])
+        ei2 = np.flatnonzero(e2)
+        acc.add_rows("Sden", n, frows.take(ei2), light.take(ei2))
         hit_fg = (h2.kind == OBJECT) & (h2.obj == fg)
-        if hit_fg.any():
-            vis = ~self._occluded("bg", no[hit_fg], nd[hit_fg])
-            val = light[hit_fg] * vis
-            acc.add_rows("Snum", n, frows[hit_fg], val)
-            acc.add_rows("Sden", n, frows[hit_fg], val)
-        if e2.any():
-            on_escape(pix[frows[e2]], nd[e2], nt[e2], fb["light"][e2])
-        cont = ~e2
-        if cont.any():
-            tag = pix[frows] + P * hit_fg.astype(np.int64)
-            keep = np.flatnonzero(cont)
-            h2c = Hits(h2.kind[keep], h2.t[keep], h2.obj[keep], h2.face[keep], h2.uv[keep], h2.ng[keep])
-            self._trace("all", False, no[keep], nd[keep], nt[keep], tag[keep], np.ones(len(keep), np.int64),
-                        rng, on_escape, hits=h2c)
+        hi = np.flatnonzero(hit_fg)
+        if len(hi):
+            vis = ~self._occluded("bg", take_rows(no, hi), take_rows(nd, hi))
+            val = light.take(hi) * vis
+            acc.add_rows("Snum", n, frows.take(hi), val)
+            acc.add_rows("Sden", n, frows.take(hi), val)
+        if len(ei2):
+            on_escape(pix.take(frows.take(ei2)), take_rows(nd, ei2), take_rows(nt, ei2), fb["light"].take(ei2))
+        keep = np.flatnonzero(~e2)
+        if len(keep):
+            tag = pix.take(frows) + P * hit_fg.astype(np.int64)
+            self._trace("all", False, _sel(no, keep), _sel(nd, keep), _sel(nt, keep), _sel(tag, keep),
+                        np.ones(len(keep), np.int64), rng, on_escape, hits=_sel(h2, keep))
 
     def _pass_fg(self, b, cam, acc, basis: bool):
         P = self.pixels
         pix, o, d, u1, hits = cam["pix"], cam["o"], cam["d"], cam["u1"], cam["hits"]["fg"]
         n = len(pix)
         rng = self._rng(_S_FG, b)
-        obj = np.flatnonzero(hits.kind == OBJECT)
-        flo = np.flatnonzero(hits.kind == FLOOR)
+        is_obj, is_floor = hits.kind == OBJECT, hits.kind == FLOOR
+        obj = np.flatnonzero(is_obj)
+        flo = np.flatnonzero(is_floor)
         acc.add_rows("A", n, obj, np.ones(len(obj), _F32))
 
         # Diffuse shadow: floor points of floor samples and, behind the object, of object samples.
         if self.has_floor:
-            sd = np.flatnonzero((hits.kind == FLOOR) | ((hits.kind == OBJECT) & (d[:, 2] < 0)))
+            sd = np.flatnonzero(is_floor | (is_obj & (d[:, 2] < 0)))
             if len(sd):
-                dsd = d[sd]
+                dsd = take_rows(d, sd)
                 x = self.eye + (-self.eye[2] / dsd[:, 2])[:, None] * dsd
                 x[:, 2] = 0.0
                 us = self._rng(_S_FG_SDIFF, b).random((len(sd), 2), dtype=_F32)
@@ -563,20 +676,20 @@ class PathTracer:
                 wi = np.empty((len(sd), 3), _F32)
                 wi[:, 0], wi[:, 1] = r * np.cos(phi), r * np.sin(phi)
                 wi[:, 2] = np.sqrt(np.maximum(1 - us[:, 0], 0))
-                occ = self._occluded("fg", x, wi)
-                y = self._mono(np.ones(len(sd), _F32), wi, basis)
+                occ = np.flatnonzero(self._occluded("fg", x, wi))
+                y = self._mono(None, wi, basis)
                 acc.add_rows("Sdiffd", n, sd, y)
-                acc.add_rows("Sdiffn", n, sd[occ], y[occ])
+                acc.add_rows("Sdiffn", n, sd.take(occ), y.take(occ, axis=1))
 
         starts = []
         if len(obj) and self.settings.max_bounces >= 1:
-            no, nd, nt, keep = self._scatter(hits, obj, o, d, np.ones((len(obj), 3), _F32), u1[obj])
-            tag = pix[obj[keep]]
+            no, nd, nt, keep = self._scatter(hits, obj, o, d, np.ones((len(obj), 3), _F32), take_rows(u1, obj))
+            tag = pix.take(obj.take(keep))
             starts.append((no, nd, nt, tag, 1))
 
         if len(flo):
-            dflo = d[flo]
-            x = self.eye + hits.t[flo, None] * dflo
+            dflo = take_rows(d, flo)
+            x = self.eye + hits.t.take(flo)[:, None] * dflo
             x[:, 2] = 0.0
             for kind in ("spec", "glossy"):
                 if kind == "spec":
@@ -585,21 +698,26 @@ class PathTracer:
                     rows, xs = flo, x
                 else:
                     # The floor's local frame is the world frame (normal +Z).
-                    wi, w = sample_ggx_vndf(-dflo, _F32(self.settings.glossy_alpha), u1[flo, 1], u1[flo, 2])
+                    u1f = take_rows(u1, flo)
+                    wi, w = sample_ggx_vndf(-dflo, _F32(self.settings.glossy_alpha), u1f[:, 1], u1f[:, 2])
                     w = w * _F32(REFERENCE_ALBEDO)
                     ok = np.flatnonzero(w > 0)
-                    rows, xs, wi, w = flo[ok], x[ok], wi[ok], w[ok]
+                    if len(ok) < len(flo):
+                        rows, xs, wi, w = flo.take(ok), take_rows(x, ok), take_rows(wi, ok), w.take(ok)
+                    else:
+                        rows, xs = flo, x
                 h = self._intersect("fg", xs, wi, False)
                 hit = np.flatnonzero(h.kind == OBJECT)
                 if not len(hit):
                     continue
                 name, cat, stream = (("SspecB", 1, _S_FG_SPEC) if kind == "spec" else ("SglossyB", 2, _S_FG_GLOSSY))
-                acc.add_rows(name, n, rows[hit], self._mono(w[hit], wi[hit], basis))
+                wh = w.take(hit)
+                acc.add_rows(name, n, rows.take(hit), self._mono(wh, take_rows(wi, hit), basis))
                 if self.settings.max_bounces >= 2:
                     u = self._rng(stream, b).random((len(hit), 3), dtype=_F32)
-                    thr = np.repeat(w[hit, None], 3, axis=1)
+                    thr = np.repeat(wh[:, None], 3, axis=1)
                     no, nd, nt, keep = self._scatter(h, hit, xs, wi, thr, u)
-                    tag = pix[rows[hit[keep]]] + cat * P
+                    tag = pix.take(rows.take(hit.take(keep))) + cat * P
                     starts.append((no, nd, nt, tag, 2))
 
         names = ("C", "Rspec", "Rglossy")
@@ -610,7 +728,7 @@ class PathTracer:
             for k in range(3):
                 sel = np.flatnonzero(cat == k)
                 if len(sel):
-                    acc.add(names[k], tag[sel] - k * P, rad[sel])
+                    acc.add_planar(names[k], tag.take(sel) - k * P, rad.take(sel, axis=1))
 
         if starts:
             cat = lambda k: np.concatenate([s[k] for s in starts])

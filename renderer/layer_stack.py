@@ -9,6 +9,7 @@ metadata as JSON.  Files are single-part scanline images.
 """
 from __future__ import annotations
 
+import io
 import json
 import os
 import re
@@ -132,8 +133,11 @@ def write_layer_stack(path: str | os.PathLike, layers: Mapping[str, np.ndarray],
     InputError
         Bad path, names, shapes, metadata, half layers, compression, NaN or
         infinite values, values over the half range in a half layer, or the
-        write failed.  The message names the file; a failed write leaves no
-        file under ``path`` and an existing one untouched.
+        write failed.  The message names the file, and for a failed write
+        the system's reason (``No space left on device``, ``Permission
+        denied``, ...), whose OSError is the exception's ``__cause__``; a
+        failed write leaves no file under ``path`` and an existing one
+        untouched.
     """
     name = os.fspath(path)
     p = Path(name)
@@ -173,12 +177,39 @@ def write_layer_stack(path: str | os.PathLike, layers: Mapping[str, np.ndarray],
         for suffix in channel_names(default_layer, prepared[default_layer].shape[2]):
             channels[suffix] = channels[f"{default_layer}.{suffix}"].copy()
 
+    # Encoded in memory and written by Python: OpenEXR's own file output
+    # reports an OS error only as text, and none at all when it happens while
+    # its last buffered bytes are flushed (a full disk then leaves a truncated
+    # file without an error).  The bytes are the same either way.
+    encoded = io.BytesIO()
+    try:
+        # OpenEXR.File replaces the values of the dict it is given with Channel objects.
+        OpenEXR.File(header, dict(channels)).write(encoded)
+    except Exception as exc:  # OpenEXR's RuntimeError, ValueError
+        raise InputError(f"could not write {name}: {exc}") from None
     try:
         with atomic_path(p) as tmp:
-            # OpenEXR.File replaces the values of the dict it is given with Channel objects.
-            OpenEXR.File(header, dict(channels)).write(str(tmp))
-    except Exception as exc:  # OSError, OpenEXR's RuntimeError
-        raise InputError(f"could not write {name}: {exc}") from None
+            _write_file(tmp, encoded.getbuffer())
+    except OSError as exc:
+        raise InputError(f"could not write {name}: {exc.strerror or exc}") from exc
+
+
+def _write_file(path: Path, data) -> None:
+    """Write the bytes ``data`` to the existing file ``path`` and flush them to disk.
+
+    Raises
+    ------
+    OSError
+        As the system reports it (``errno.ENOSPC`` for a full disk, ...).
+    """
+    fd = os.open(path, os.O_WRONLY | os.O_TRUNC | getattr(os, "O_BINARY", 0))
+    try:
+        view = memoryview(data).cast("B")
+        while len(view):
+            view = view[os.write(fd, view):]
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def read_layer_stack(path: str | os.PathLike, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> LayerStack:

@@ -1,10 +1,13 @@
 """Layer stacks, checked by second readers: Debian's ``exrheader`` for channel
 names, types and header attributes, and OpenEXR's plain per-channel API for
 every pixel value."""
+import errno
 import json
+import os
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -296,13 +299,90 @@ def test_failed_write_leaves_previous_file_untouched(tmp_path, monkeypatch):
         def __init__(self, header, channels):
             pass
 
-        def write(self, name):
-            Path(name).write_bytes(b"\x76\x2f\x31\x01 half a file")
+        def write(self, out):
+            out.write(b"\x76\x2f\x31\x01 half a file")
             raise RuntimeError("killed")
     monkeypatch.setattr(layer_stack.OpenEXR, "File", Exploding)
     assert "killed" in raises_naming(path, write_layer_stack, path, {"I": np.zeros((2, 2, 3), np.float32)})
     assert path.read_bytes() == previous
     assert [p.name for p in tmp_path.iterdir()] == ["scene.exr"]
+
+
+def test_full_disk_error_gives_the_system_reason(tmp_path, monkeypatch):
+    path = tmp_path / "scene.exr"
+    write_layer_stack(path, {"I": np.ones((2, 2, 3), np.float32)})
+    previous = path.read_bytes()
+    real_write = os.write
+    written = []
+
+    def filling_disk(fd, data):     # the disk fills up after the first 100 bytes
+        if written:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        written.append(real_write(fd, bytes(data[:100])))
+        return written[-1]
+    monkeypatch.setattr(layer_stack.os, "write", filling_disk)
+    with pytest.raises(InputError) as info:
+        write_layer_stack(path, {"I": RNG.random((64, 64, 3)).astype(np.float32)})
+    monkeypatch.undo()
+    message = str(info.value)
+    assert str(path) in message and "No space left on device" in message, message
+    assert info.value.__cause__.errno == errno.ENOSPC
+    assert written == [100]
+    assert path.read_bytes() == previous
+    assert [p.name for p in tmp_path.iterdir()] == ["scene.exr"]
+
+
+def test_file_size_limit_gives_the_system_reason(tmp_path):
+    """A real refusal by the kernel (RLIMIT_FSIZE: EFBIG), in a child process."""
+    path = tmp_path / "big.exr"
+    script = f"""
+import resource
+import numpy as np
+from renderer.errors import InputError
+from renderer.layer_stack import write_layer_stack
+resource.setrlimit(resource.RLIMIT_FSIZE, (4096, resource.getrlimit(resource.RLIMIT_FSIZE)[1]))
+try:
+    write_layer_stack({str(path)!r}, {{"I": np.random.default_rng(1).random((64, 64, 3)).astype(np.float32)}})
+except InputError as exc:
+    print("InputError:", exc, "| errno", exc.__cause__.errno)
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60,
+                         cwd=Path(layer_stack.__file__).parents[1])
+    assert out.returncode == 0, out.stderr
+    assert f"InputError: could not write {path}: {os.strerror(errno.EFBIG)} | errno {errno.EFBIG}" in out.stdout
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="needs POSIX permissions and a non-root user")
+def test_read_only_folder_gives_the_system_reason(tmp_path):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o500)
+    try:
+        message = raises_naming("s.exr", write_layer_stack, folder / "s.exr", {"I": np.zeros((2, 2, 3), np.float32)})
+    finally:
+        folder.chmod(0o700)
+    assert os.strerror(errno.EACCES) in message
+    assert list(folder.iterdir()) == []
+
+
+def test_written_bytes_are_openexrs_own_file_output(tmp_path, monkeypatch):
+    """Encoding in memory and writing with Python gives the bytes OpenEXR writes to a file itself."""
+    layers = scene_layers()
+    ours = tmp_path / "ours.exr"
+    write_layer_stack(ours, layers, {"seed": 3}, default_layer="I", half=True)
+    captured = {}
+    real = OpenEXR.File
+
+    class Recording(real):
+        def __init__(self, header, channels):
+            captured["args"] = (dict(header), {k: v.copy() for k, v in channels.items()})
+            super().__init__(header, channels)
+    monkeypatch.setattr(layer_stack.OpenEXR, "File", Recording)
+    write_layer_stack(tmp_path / "again.exr", layers, {"seed": 3}, default_layer="I", half=True)
+    monkeypatch.undo()
+    real(*captured["args"]).write(str(tmp_path / "theirs.exr"))
+    assert ours.read_bytes() == (tmp_path / "theirs.exr").read_bytes()
 
 
 def test_caller_arrays_are_not_modified(tmp_path):
