@@ -93,10 +93,11 @@ register(NodeSchema(
 ))
 
 # One layer renderer per OS thread (its OpenGL context is thread-bound).
-# Keyed by threading.get_ident(), not a threading.local: a thread that Python
-# did not start (the app's QThread worker) gets a fresh Python thread state
-# each time Qt calls into it, and a threading.local would forget the renderer,
-# so every frame would build new GL buffers and compile its shaders again.
+# Keyed by threading.get_ident(), not a threading.local: in the app's QThread
+# evaluation worker (a thread Python did not start, shown as "Dummy-1") a
+# threading.local was observed to come back empty on every evaluation, so
+# every frame built new GL buffers, compiled its shaders again and leaked the
+# old ones (tests/test_app_placement.py checks one renderer serves a drag).
 _RENDERERS: dict[int, object] = {}
 _RENDERERS_LOCK = threading.Lock()
 
