@@ -53,6 +53,7 @@ class EvalRequest:
     primary: tuple[str, str] | None
     full: bool = True            # also every other output (thumbnails)
     thumb_size: int = 112
+    transient: bool = False      # a drag frame: new outputs go to the cache's frame tier
 
 
 @dataclass
@@ -88,11 +89,55 @@ class EvalTask:
 
 
 class SharedCache(OutputCache):
-    """The worker's cache.  Always true: ``Evaluator(graph, cache=c)`` uses
-    ``cache or OutputCache()``, and an empty OutputCache has ``len() == 0``,
-    so without this the first evaluations would each get a private cache."""
+    """The worker's cache, with a one-frame tier for drags.
+
+    While the user drags, every frame produces new full-resolution outputs
+    (about 45 MB at 1280×720) that no later frame will ask for again.  Kept
+    in the LRU tier they would fill it for seconds, and every frame would
+    write its outputs into fresh memory pages.  Between :meth:`begin` calls
+    with ``transient=True`` new outputs go to a frame tier that the next
+    such call drops, so a drag reuses one frame's worth of memory; outputs
+    that did not change (the photo, the roughness features, the object) stay
+    hits in the LRU tier.  ``begin(transient=False)`` (a full evaluation,
+    e.g. when the drag ends) moves the last frame's outputs into the LRU tier.
+    """
+
+    def __init__(self, max_bytes: int = 2 << 30) -> None:
+        super().__init__(max_bytes)
+        self._frame: dict[str, dict] = {}
+        self._transient = False
+
+    def begin(self, transient: bool) -> None:
+        """Start an evaluation; ``transient`` for the frames of a drag."""
+        with self._lock:
+            frame, self._frame, self._transient = self._frame, {}, bool(transient)
+        if not transient:
+            for key, outputs in frame.items():
+                super().put(key, outputs)
+
+    def get(self, key: str):
+        hit = super().get(key)
+        if hit is None:
+            with self._lock:
+                hit = self._frame.get(key)
+        return hit
+
+    def put(self, key: str, outputs) -> None:
+        with self._lock:
+            if self._transient:
+                self._frame[key] = outputs
+                return
+        super().put(key, outputs)
+
+    def clear(self) -> None:
+        with self._lock:
+            self._frame = {}
+        super().clear()
 
     def __bool__(self) -> bool:
+        # Always true: ``Evaluator(graph, cache=c)`` takes ``c`` only when it
+        # is not None, but older callers tested truth, and an empty cache has
+        # len() == 0.
         return True
 
 
@@ -160,6 +205,7 @@ class EvalWorker(QObject):
                                                   error=f"internal error: {type(exc).__name__}: {exc}"))
 
     def _run_task(self, task: EvalTask) -> None:
+        self.cache.begin(transient=False)
         ev = Evaluator(task.graph, cache=self.cache)
         try:
             values = ev.evaluate(task.targets)
@@ -176,6 +222,7 @@ class EvalWorker(QObject):
         t0 = time.perf_counter()
         self.evaluations += 1
         graph = req.graph
+        self.cache.begin(transient=req.transient)
         ev = Evaluator(graph, cache=self.cache)
         res = EvalResult(req.owner, req.generation, req.primary, full=req.full)
         if req.primary is not None and req.primary[0] in graph.nodes:
@@ -282,6 +329,7 @@ class EvalService(QObject):
         self.delivered = 0
         self.last: EvalResult | None = None
         self._full = False
+        self._transient = True     # AND of the schedule() calls since the last request
         self._timer = QTimer(self)
         self._timer.setSingleShot(True)
         self._timer.setInterval(0)
@@ -294,9 +342,15 @@ class EvalService(QObject):
         self._waiting = False
         self._min_generation = 0
 
-    def schedule(self, full: bool = True) -> None:
-        """Ask for an evaluation of the current graph soon (coalesced)."""
+    def schedule(self, full: bool = True, transient: bool = False) -> None:
+        """Ask for an evaluation of the current graph soon (coalesced).
+
+        ``transient``: a frame of a drag, whose new outputs no later frame
+        will reuse (:class:`SharedCache`); coalesced requests are transient
+        only if all of them are.
+        """
         self._full = self._full or full
+        self._transient = self._transient and transient
         if not self._timer.isActive():
             self._timer.start()
 
@@ -308,8 +362,10 @@ class EvalService(QObject):
             return
         self._waiting = False
         self.generation += 1
-        request = EvalRequest(self.owner, self.generation, self._copy_graph(), self.primary, full=self._full)
+        request = EvalRequest(self.owner, self.generation, self._copy_graph(), self.primary, full=self._full,
+                              transient=self._transient and not self._full)
         self._full = False
+        self._transient = True     # nothing asked since this request
         self.busy = True
         self.worker.submit(request)
 

@@ -752,7 +752,7 @@ class MainWindow(QMainWindow):
         default = scene.viewer_target(self.doc.graph)
         self.viewer.default_target = default
         self.service.primary = self.view_target or default
-        self.service.schedule(full=not self.dragging)
+        self.service.schedule(full=not self.dragging, transient=self.dragging)
         self.viewer.canvas.request_overlay_update()
 
     def _drag_state(self, active: bool) -> None:
