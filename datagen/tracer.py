@@ -104,7 +104,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from renderer.glossy import GLOSSY_ALPHA
-from renderer.sh import RGB_TO_LUMA, SH_COUNT
+from renderer.sh import RGB_TO_LUMA, SH_COUNT, sh_basis_planar
 
 from .brdf import sample_ggx_vndf, sample_material, tangent_frames, to_local, to_world
 from .defaults import DEFAULT_MAX_BOUNCES
@@ -135,26 +135,6 @@ def _sel(a, idx: np.ndarray):
 def _rows_of(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """Rows ``idx`` of (M, 3) ``a``; of a broadcast single row (the camera's origins) without a gather."""
     return a[:len(idx)] if a.strides[0] == 0 else take_rows(a, idx)
-
-
-def _sh_columns(d: np.ndarray) -> np.ndarray:
-    """The 9 SH basis functions at unit directions d (M, 3) float32, as rows: (9, M) float32.
-
-    :func:`renderer.sh.sh_basis` transposed, computed with the same
-    operations (so the same values), each basis function contiguous.
-    """
-    x, y, z = d[:, 0], d[:, 1], d[:, 2]
-    out = np.empty((SH_COUNT, len(d)), dtype=d.dtype)
-    out[0] = 0.282095
-    out[1] = 0.488603 * y
-    out[2] = 0.488603 * z
-    out[3] = 0.488603 * x
-    out[4] = 1.092548 * x * y
-    out[5] = 1.092548 * y * z
-    out[6] = 0.315392 * (3.0 * z * z - 1.0)
-    out[7] = 1.092548 * x * z
-    out[8] = 0.546274 * (x * x - y * y)
-    return out
 
 
 PER_BASIS_FG = ("C", "Rspec", "Rglossy", "SspecB", "SglossyB", "Sdiffn", "Sdiffd")
@@ -526,13 +506,13 @@ class PathTracer:
     def _colour(self, thr, d, basis: bool):
         """Path radiance of throughputs thr (M, 3) escaping along d, as columns: (27, M) ``Y_i c`` or (3, M)."""
         if basis:
-            return (_sh_columns(d)[:, None, :] * thr.T[None, :, :]).reshape(SH_COUNT * 3, len(d))
+            return (sh_basis_planar(d)[:, None, :] * thr.T[None, :, :]).reshape(SH_COUNT * 3, len(d))
         return (thr * self._radiance(d)[:, None]).T
 
     def _mono(self, w, d, basis: bool):
         """``w Y_i(d)`` (9, M) or ``w L(d)`` (1, M); ``w = None`` is a weight of 1 (x · 1 = x)."""
         if basis:
-            y = _sh_columns(d)
+            y = sh_basis_planar(d)
             return y if w is None else y * w[None, :]
         rad = self._radiance(d)
         return (rad if w is None else w * rad)[None, :]

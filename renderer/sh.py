@@ -42,21 +42,42 @@ def sh_basis(dirs: np.ndarray) -> np.ndarray:
     -------
     (..., 9) float array, same dtype as ``dirs`` (float64 for integer input).
     """
+    x, y, z = _components(dirs)
+    out = np.empty(x.shape + (SH_COUNT,), dtype=x.dtype)
+    _fill_basis(np.moveaxis(out, -1, 0), x, y, z)
+    return out
+
+
+def sh_basis_planar(dirs: np.ndarray) -> np.ndarray:
+    """:func:`sh_basis` with the basis index first: (9, ...) for ``dirs`` (..., 3).
+
+    The same values (the same operations), each basis function one
+    contiguous plane: what a caller that works channel by channel wants.
+    """
+    x, y, z = _components(dirs)
+    out = np.empty((SH_COUNT,) + x.shape, dtype=x.dtype)
+    _fill_basis(out, x, y, z)
+    return out
+
+
+def _components(dirs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     d = np.asarray(dirs)
     if not np.issubdtype(d.dtype, np.floating):
         d = d.astype(np.float64)
-    x, y, z = d[..., 0], d[..., 1], d[..., 2]
-    out = np.empty(d.shape[:-1] + (SH_COUNT,), dtype=d.dtype)
-    out[..., 0] = 0.282095
-    out[..., 1] = 0.488603 * y
-    out[..., 2] = 0.488603 * z
-    out[..., 3] = 0.488603 * x
-    out[..., 4] = 1.092548 * x * y
-    out[..., 5] = 1.092548 * y * z
-    out[..., 6] = 0.315392 * (3.0 * z * z - 1.0)
-    out[..., 7] = 1.092548 * x * z
-    out[..., 8] = 0.546274 * (x * x - y * y)
-    return out
+    return d[..., 0], d[..., 1], d[..., 2]
+
+
+def _fill_basis(out, x, y, z) -> None:
+    """Write Y_0..Y_8 at the directions' components into ``out[0] .. out[8]``."""
+    out[0] = 0.282095
+    out[1] = 0.488603 * y
+    out[2] = 0.488603 * z
+    out[3] = 0.488603 * x
+    out[4] = 1.092548 * x * y
+    out[5] = 1.092548 * y * z
+    out[6] = 0.315392 * (3.0 * z * z - 1.0)
+    out[7] = 1.092548 * x * z
+    out[8] = 0.546274 * (x * x - y * y)
 
 
 # --------------------------------------------------------------------------

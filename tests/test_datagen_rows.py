@@ -15,8 +15,8 @@ from datagen.brdf import (
     to_local,
 )
 from datagen.rows import dot3, norm3, put_rows, take_rows
-from datagen.tracer import _Acc, _sh_columns
-from renderer.sh import sh_basis
+from datagen.tracer import _Acc
+from renderer.sh import sh_basis, sh_basis_planar
 
 RNG = np.random.default_rng(2024)
 F32 = np.float32
@@ -69,9 +69,12 @@ def test_take_and_put_rows_are_fancy_indexing(shape):
     assert strided.sum() == 900
 
 
-def test_sh_columns_are_sh_basis_transposed():
+def test_planar_sh_basis_is_sh_basis_transposed():
+    # the tracer's per-basis layers use the planar layout; test_sh checks sh_basis itself against scipy
     d = unit(50_000)
-    assert bits(_sh_columns(d)) == bits(np.ascontiguousarray(sh_basis(d).T))
+    planar = sh_basis_planar(d)
+    assert planar.flags.c_contiguous and planar.dtype == F32
+    assert bits(planar) == bits(np.ascontiguousarray(sh_basis(d).T))
 
 
 def _vndf_with_stacks(wo_local, alpha, u1, u2):
