@@ -135,9 +135,8 @@ class SharedCache(OutputCache):
         super().clear()
 
     def __bool__(self) -> bool:
-        # Always true: ``Evaluator(graph, cache=c)`` takes ``c`` only when it
-        # is not None, but older callers tested truth, and an empty cache has
-        # len() == 0.
+        # An empty cache has len() == 0; the worker's cache stays true so that
+        # a ``cache or OutputCache()`` (as Evaluator once had) keeps sharing it.
         return True
 
 

@@ -578,7 +578,6 @@ def generate(plan: DatasetPlan, *, workers: int = 1, indices=None, quiet: bool =
                         _stop_workers(pool, out)
                     raise
         except KeyboardInterrupt:
-            bar.close()
             raise Interrupted(len(finished_scenes(out, count)), count) from None
         finally:
             bar.close()

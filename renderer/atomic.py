@@ -56,13 +56,25 @@ def _umask() -> int:
     return mask
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temporary name, fsync, rename)."""
+def atomic_write_bytes(path: str | os.PathLike, data) -> None:
+    """Write ``data`` (bytes or any buffer) to ``path`` atomically (temporary name, fsync, rename).
+
+    Raises
+    ------
+    OSError
+        As the system reports it (``errno.ENOSPC`` for a full disk, ...);
+        ``path`` is then untouched and no temporary file is left.
+    """
     with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+        # os.write, unbuffered: every error surfaces here with its errno
+        # (atomic_path fsyncs the file before the rename).
+        fd = os.open(tmp, os.O_WRONLY | os.O_TRUNC | getattr(os, "O_BINARY", 0))
+        try:
+            view = memoryview(data).cast("B")
+            while len(view):
+                view = view[os.write(fd, view):]
+        finally:
+            os.close(fd)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:

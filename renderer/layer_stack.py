@@ -20,7 +20,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 import OpenEXR
 
-from .atomic import atomic_path
+from .atomic import atomic_write_bytes
 from .errors import InputError
 from .user_files import read_user_bytes
 from .image_io import DEFAULT_MAX_PIXELS, HALF_MAX, check_output_path, exr_header, read_exr_channels
@@ -188,28 +188,9 @@ def write_layer_stack(path: str | os.PathLike, layers: Mapping[str, np.ndarray],
     except Exception as exc:  # OpenEXR's RuntimeError, ValueError
         raise InputError(f"could not write {name}: {exc}") from None
     try:
-        with atomic_path(p) as tmp:
-            _write_file(tmp, encoded.getbuffer())
+        atomic_write_bytes(p, encoded.getbuffer())
     except OSError as exc:
         raise InputError(f"could not write {name}: {exc.strerror or exc}") from exc
-
-
-def _write_file(path: Path, data) -> None:
-    """Write the bytes ``data`` to the existing file ``path`` and flush them to disk.
-
-    Raises
-    ------
-    OSError
-        As the system reports it (``errno.ENOSPC`` for a full disk, ...).
-    """
-    fd = os.open(path, os.O_WRONLY | os.O_TRUNC | getattr(os, "O_BINARY", 0))
-    try:
-        view = memoryview(data).cast("B")
-        while len(view):
-            view = view[os.write(fd, view):]
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def read_layer_stack(path: str | os.PathLike, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> LayerStack:
