@@ -15,8 +15,8 @@ import pytest
 
 from renderer import image_io
 from renderer.colour import linear_to_srgb, srgb_to_linear
-from renderer.errors import InputError
 from renderer.image_io import DEFAULT_MAX_PIXELS, read_image, to_srgb8, write_image
+from file_checks import raises_naming, read_only_folder
 
 
 # --------------------------------------------------------------------------- references
@@ -57,14 +57,6 @@ def exr_write(path, channels, header=None):
 
 def exr_channels(path):
     return {k: c.pixels for k, c in OpenEXR.File(str(path), separate_channels=True).channels().items()}
-
-
-def raises_naming(path, fn, *args, **kwargs) -> str:
-    with pytest.raises(InputError) as info:
-        fn(*args, **kwargs)
-    message = str(info.value)
-    assert Path(path).name in message, message
-    return message
 
 
 RNG = np.random.default_rng(7)
@@ -551,11 +543,6 @@ def test_failed_exr_write_leaves_no_partial_file(tmp_path, monkeypatch):
 
 @pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="root ignores folder permissions")
 def test_write_into_read_only_folder(tmp_path):
-    folder = tmp_path / "ro"
-    folder.mkdir()
-    folder.chmod(0o555)
-    try:
+    with read_only_folder(tmp_path) as folder:
         raises_naming("out.png", write_image, folder / "out.png", smooth_image())
         assert list(folder.iterdir()) == []
-    finally:
-        folder.chmod(0o755)

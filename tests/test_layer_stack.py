@@ -17,6 +17,7 @@ import pytest
 from renderer import layer_stack
 from renderer.errors import InputError
 from renderer.layer_stack import read_layer_stack, split_basis, stack_basis, write_layer_stack
+from file_checks import raises_naming, read_only_folder
 
 H, W = 6, 7
 RNG = np.random.default_rng(11)
@@ -39,14 +40,6 @@ def openexr_channels(path):
     """Every channel's pixels, read with OpenEXR's per-channel API."""
     with OpenEXR.File(str(path), separate_channels=True) as f:
         return {name: ch.pixels.copy() for name, ch in f.channels().items()}
-
-
-def raises_naming(path, fn, *args, **kwargs) -> str:
-    with pytest.raises(InputError) as info:
-        fn(*args, **kwargs)
-    message = str(info.value)
-    assert Path(path).name in message, message
-    return message
 
 
 def scene_layers():
@@ -355,13 +348,8 @@ except InputError as exc:
 
 @pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="needs POSIX permissions and a non-root user")
 def test_read_only_folder_gives_the_system_reason(tmp_path):
-    folder = tmp_path / "ro"
-    folder.mkdir()
-    folder.chmod(0o500)
-    try:
+    with read_only_folder(tmp_path, 0o500) as folder:
         message = raises_naming("s.exr", write_layer_stack, folder / "s.exr", {"I": np.zeros((2, 2, 3), np.float32)})
-    finally:
-        folder.chmod(0o700)
     assert os.strerror(errno.EACCES) in message
     assert list(folder.iterdir()) == []
 
