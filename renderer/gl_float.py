@@ -66,6 +66,7 @@ import ctypes
 import os
 import threading
 
+import cv2
 import numpy as np
 
 from .errors import InputError
@@ -401,7 +402,8 @@ class VertexDataRenderer:
         self._width, self._height = _check_size(width, height)
 
     def render(self, meshes, pose, camera, values_per_vertex=None, *,
-               cull_back_faces: bool = False, region: tuple[int, int] | None = None):
+               cull_back_faces: bool = False, region: tuple[int, int] | None = None,
+               downsample: int = 1):
         """Rasterise per-vertex float data; see :func:`render_vertex_data`.
 
         ``region = (rw, rh)`` renders and reads back only the image's top-left
@@ -409,6 +411,12 @@ class VertexDataRenderer:
         results are (rh, rw, ...) and equal that corner of a full render.  A
         caller that keeps a buffer larger than this frame needs does not pay
         for clearing and reading the rest.
+
+        ``downsample = 2`` averages 2 x 2 pixel blocks of the result (ordered
+        supersampling: render at twice the size): the results are
+        (rh / 2, rw / 2, ...), ``rw`` and ``rh`` must be even.  Each block's
+        mean is a sum of 4 floats times 1/4 (``cv2.INTER_AREA``), so the
+        coverage stays an exact multiple of 1/4.
         """
         if self._deleted:
             raise RuntimeError("VertexDataRenderer used after delete()")
@@ -421,6 +429,8 @@ class VertexDataRenderer:
         rw, rh = (w, h) if region is None else (int(region[0]), int(region[1]))
         if not (1 <= rw <= w and 1 <= rh <= h):
             raise InputError(f"region {rw}x{rh} is not inside the {w}x{h} buffer")
+        if downsample not in (1, 2) or rw % downsample or rh % downsample:
+            raise InputError(f"downsample {downsample!r}: must be 1, or 2 with an even region (got {rw}x{rh})")
         jittered = [_jitter(pv, dx, dy, w, h)
                     for dx, dy in SAMPLE_PATTERNS[self._samples]]
 
@@ -431,8 +441,8 @@ class VertexDataRenderer:
         slots = np.zeros((n_vertices, 4 * n_vec4), np.float32)
         slots[:, 1:k + 1] = values
         if len(indices) == 0:
-            return (np.zeros((rh, rw, k), np.float32),
-                    np.zeros((rh, rw), np.float32))
+            return (np.zeros((rh // downsample, rw // downsample, k), np.float32),
+                    np.zeros((rh // downsample, rw // downsample), np.float32))
 
         shared_context()
         per_pass = self.targets_per_pass
@@ -500,6 +510,10 @@ class VertexDataRenderer:
         # 1/samples is a power of two: the mean is exact.
         if self._samples > 1:
             acc *= np.float32(1.0 / self._samples)
+        if downsample == 2:
+            acc = np.stack([cv2.resize(plane, (rw // 2, rh // 2), interpolation=cv2.INTER_AREA)
+                            .reshape(rh // 2, rw // 2, 4) for plane in acc])
+            rh, rw = rh // 2, rw // 2
         upright = acc[:, ::-1].transpose(1, 2, 0, 3).reshape(rh, rw, -1)
         return upright[..., 1:k + 1].copy(), acc[0, ::-1, :, 0].copy()
 

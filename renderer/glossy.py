@@ -61,6 +61,7 @@ by up to 0.5 px with the sub-pixel phase).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -107,7 +108,7 @@ def _halve(a: np.ndarray, axis: int) -> np.ndarray:
     return 0.5 * (b[0::2] + b[1::2])
 
 
-def axis_levels(image: np.ndarray, axis: int, top: int) -> list[np.ndarray]:
+def axis_levels(image: np.ndarray, axis: int, top: int, out: np.ndarray | None = None) -> list[np.ndarray]:
     """Pyramid levels 0..``top`` of ``image`` along one axis, at full size.
 
     Parameters
@@ -117,6 +118,8 @@ def axis_levels(image: np.ndarray, axis: int, top: int) -> list[np.ndarray]:
         1 blurs along rows (horizontally), 0 along columns (vertically).
     top : int
         Highest level, 0..:data:`PYRAMID_LEVELS`.
+    out : (top + 1, H, W, C) float32, optional
+        Written with the levels (and the returned list holds its slices).
 
     Returns
     -------
@@ -125,21 +128,27 @@ def axis_levels(image: np.ndarray, axis: int, top: int) -> list[np.ndarray]:
     """
     img = np.ascontiguousarray(image, np.float32)
     h, w, c = img.shape
-    levels = [img]
+    if out is None:
+        out = np.empty((top + 1, h, w, c), np.float32)
+    out[0] = img
+    levels = [out[0]]
     if top <= 0:
         return levels
     n = img.shape[axis]
     step = 1 << top
     padded_n = -(-n // step) * step
-    pad = [(0, 0)] * 3
-    pad[axis] = (0, padded_n - n)
-    cur = np.pad(img, pad, mode="edge") if padded_n != n else img
+    cur = img
+    if padded_n != n:
+        extra = padded_n - n
+        cur = cv2.copyMakeBorder(img, 0, extra if axis == 0 else 0, 0, extra if axis == 1 else 0,
+                                 cv2.BORDER_REPLICATE).reshape((padded_n, w, c) if axis == 0 else (h, padded_n, c))
     full = (padded_n, w) if axis == 0 else (h, padded_n)
-    for _ in range(top):
+    for k in range(1, top + 1):
         cur = np.ascontiguousarray(_halve(cur, axis))
         up = cv2.resize(cur, (full[1], full[0]), interpolation=cv2.INTER_LINEAR)
         up = _as_hwc(up, full + (c,))
-        levels.append(up[:n] if axis == 0 else up[:, :n])
+        out[k] = up[:n] if axis == 0 else up[:, :n]
+        levels.append(out[k])
     return levels
 
 
@@ -168,10 +177,63 @@ def variable_blur_axis(image: np.ndarray, sigma: np.ndarray, axis: int) -> np.nd
     k = np.clip(np.searchsorted(_LEVEL_VARIANCES32, var, side="right") - 1, 0, PYRAMID_LEVELS - 1)
     f = (var - _LEVEL_VARIANCES32[k]) / (_LEVEL_VARIANCES32[k + 1] - _LEVEL_VARIANCES32[k])
     top = int(k.max()) + 1
-    rows = np.stack(axis_levels(img, axis, top)).reshape(-1, c)   # level-major rows
+    rows = np.empty((top + 1, h, w, c), np.float32)
+    axis_levels(img, axis, top, out=rows)
+    rows = rows.reshape(-1, c)                                      # level-major rows
     first = k.reshape(-1) * (h * w) + np.arange(h * w)
-    lo = rows[first]
-    return (lo + f.reshape(-1, 1) * (rows[first + h * w] - lo)).reshape(h, w, c)
+    lo = np.take(rows, first, axis=0)
+    return (lo + f.reshape(-1, 1) * (np.take(rows, first + h * w, axis=0) - lo)).reshape(h, w, c)
+
+
+@dataclass(frozen=True, eq=False)
+class LobeGeometry:
+    """The per-pixel parts of :func:`lobe_scales` that depend on the camera only.
+
+    Arrays (H, W) float64 unless noted; built once per view by
+    :meth:`from_view_arrays` and reused while the object (the billboard) moves.
+    """
+
+    px: np.ndarray          #: floor point x, mm
+    py: np.ndarray          #: floor point y, mm
+    ray_x: np.ndarray       #: camera ray x (unit direction)
+    ray_y: np.ndarray       #: camera ray y
+    camera_distance: np.ndarray  #: |camera - floor point|, mm
+    cos_view: np.ndarray    #: cos θ_o, clipped to [0, 1]
+    on_floor: np.ndarray    #: (H, W) bool
+    camera_position: np.ndarray  #: (3,) mm
+    rays_mean_xy: np.ndarray     #: (2,) mean horizontal ray, for a camera right above the object
+    fx: float
+    fy: float
+
+    @classmethod
+    def from_view_arrays(cls, floor_points: np.ndarray, on_floor: np.ndarray, camera_position: np.ndarray,
+                         rays: np.ndarray, fx: float, fy: float) -> "LobeGeometry":
+        """Precompute from the arguments of :func:`lobe_scales` (all but the centre)."""
+        cam = np.asarray(camera_position, np.float64)
+        px, py, pz = floor_points[..., 0], floor_points[..., 1], floor_points[..., 2]
+        dist = np.sqrt((px - cam[0]) ** 2 + (py - cam[1]) ** 2 + (pz - cam[2]) ** 2)
+        return cls(px=np.ascontiguousarray(px), py=np.ascontiguousarray(py),
+                   ray_x=np.ascontiguousarray(rays[..., 0]), ray_y=np.ascontiguousarray(rays[..., 1]),
+                   camera_distance=dist, cos_view=np.clip(-rays[..., 2], 0.0, 1.0),
+                   on_floor=np.asarray(on_floor, bool), camera_position=cam,
+                   rays_mean_xy=np.array([rays[..., 0].mean(), rays[..., 1].mean()]),
+                   fx=float(fx), fy=float(fy))
+
+    def scales(self, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(kx, ky)`` of :func:`lobe_scales` for the billboard through ``centre`` (3,) mm."""
+        cam, c = self.camera_position, np.asarray(centre, np.float64)
+        normal = np.array([cam[0] - c[0], cam[1] - c[1]])
+        if np.linalg.norm(normal) < 1e-6:     # camera right above the object
+            normal = -self.rays_mean_xy
+        nx, ny = normal / max(np.linalg.norm(normal), 1e-12)
+        # The billboard's normal is horizontal: only x and y enter, and the
+        # reflected ray has the camera ray's horizontal part.
+        denom = self.ray_x * nx + self.ray_y * ny
+        num = (c[0] - self.px) * nx + (c[1] - self.py) * ny
+        ok = self.on_floor & (denom < -1e-9)
+        t = np.maximum(np.where(ok, num, 0.0) / np.where(ok, denom, -1.0), 0.0)
+        ratio = t / np.maximum(self.camera_distance + t, 1e-9)
+        return 2.0 * self.fx * self.cos_view * ratio, 2.0 * self.fy * ratio
 
 
 def lobe_scales(floor_points: np.ndarray, on_floor: np.ndarray, camera_position: np.ndarray,
@@ -198,43 +260,42 @@ def lobe_scales(floor_points: np.ndarray, on_floor: np.ndarray, camera_position:
     kx, ky : (H, W) float64
         Pixels per unit slope across (``2 f_x cos θ_o t / D``) and along
         (``2 f_y t / D``) the plane of incidence; 0 off the floor and where
-        the billboard is not in front of the reflected ray.
+        the billboard is not in front of the reflected ray.  A caller that
+        moves the billboard under a fixed camera keeps a
+        :class:`LobeGeometry` and calls its :meth:`~LobeGeometry.scales`.
     """
-    cam = np.asarray(camera_position, np.float64)
-    c = np.asarray(centre, np.float64)
-    normal = np.array([cam[0] - c[0], cam[1] - c[1]])
-    if np.linalg.norm(normal) < 1e-6:     # camera right above the object
-        normal = -np.array([rays[..., 0].mean(), rays[..., 1].mean()])
-    nx, ny = normal / max(np.linalg.norm(normal), 1e-12)
-    px, py, pz = floor_points[..., 0], floor_points[..., 1], floor_points[..., 2]
-    # The billboard's normal is horizontal: only x and y enter, and the
-    # reflected ray has the camera ray's horizontal part.
-    denom = rays[..., 0] * nx + rays[..., 1] * ny
-    num = (c[0] - px) * nx + (c[1] - py) * ny
-    ok = on_floor & (denom < -1e-9)
-    t = np.maximum(np.where(ok, num, 0.0) / np.where(ok, denom, -1.0), 0.0)
-    dist = np.sqrt((px - cam[0]) ** 2 + (py - cam[1]) ** 2 + (pz - cam[2]) ** 2) + t
-    ratio = t / np.maximum(dist, 1e-9)
-    cos_view = np.clip(-rays[..., 2], 0.0, 1.0)
-    return 2.0 * fx * cos_view * ratio, 2.0 * fy * ratio
+    return LobeGeometry.from_view_arrays(floor_points, on_floor, camera_position, rays, fx, fy).scales(centre)
 
 
-def _blur_component(img: np.ndarray, sx: np.ndarray, sy: np.ndarray, half: bool) -> np.ndarray:
-    """Separable variable blur (σ maps in px), optionally on a half-resolution grid."""
-    if not half:
-        return variable_blur_axis(variable_blur_axis(img, sx, axis=1), sy, axis=0)
+def _blur_component(img: np.ndarray, sx: np.ndarray, sy: np.ndarray, half: bool,
+                    rows: tuple[int, int]) -> np.ndarray:
+    """Separable variable blur (σ maps in px), optionally on a half-resolution grid.
+
+    ``img`` is zero outside its rows ``rows = (r0, r1)``: the horizontal pass
+    leaves zero rows zero, so it runs on those rows only (the same numbers).
+    """
     h, w, c = img.shape
+    if not half:
+        r0, r1 = rows
+        across = np.zeros_like(img)
+        across[r0:r1] = variable_blur_axis(img[r0:r1], sx[r0:r1], axis=1)
+        return variable_blur_axis(across, sy, axis=0)
     ph, pw = h + h % 2, w + w % 2
 
     def _halved(a):
-        a = np.pad(a, ((0, ph - h), (0, pw - w)) + ((0, 0),) * (a.ndim - 2), mode="edge")
+        if a.shape[:2] != (ph, pw):
+            a = np.pad(a, ((0, ph - h), (0, pw - w)) + ((0, 0),) * (a.ndim - 2), mode="edge")
         return cv2.resize(np.ascontiguousarray(a, np.float32), (pw // 2, ph // 2), interpolation=cv2.INTER_AREA)
 
     def _half_sigma(sig):
         return np.sqrt(np.maximum(_halved(sig) ** 2 - HALF_RESOLUTION_VARIANCE, 0.0)) / 2.0
 
     small = _halved(img).reshape(ph // 2, pw // 2, c)
-    small = variable_blur_axis(variable_blur_axis(small, _half_sigma(sx), axis=1), _half_sigma(sy), axis=0)
+    # Half-resolution rows holding the image's rows (2 x 2 averaging pairs rows 2i, 2i + 1).
+    s0, s1 = rows[0] // 2, min(-(-rows[1] // 2), ph // 2)
+    across = np.zeros_like(small)
+    across[s0:s1] = variable_blur_axis(small[s0:s1], _half_sigma(sx)[s0:s1], axis=1)
+    small = variable_blur_axis(across, _half_sigma(sy), axis=0)
     up = cv2.resize(small, (pw, ph), interpolation=cv2.INTER_LINEAR).reshape(ph, pw, c)
     return up[:h, :w]
 
@@ -284,7 +345,9 @@ def glossy_blur(image: np.ndarray, kx: np.ndarray, ky: np.ndarray, rect=None,
         cx0, cy0, cx1, cy1 = used_cols[0], used_rows[0], used_cols[-1] + 1, used_rows[-1] + 1
         sxc, syc = sx[cy0:cy1, cx0:cx1], sy[cy0:cy1, cx0:cx1]
         half = s >= HALF_RESOLUTION_WIDTH
-        out[cy0:cy1, cx0:cx1] += np.float32(weight) * _blur_component(img[cy0:cy1, cx0:cx1], sxc, syc, half)
+        rows_in_box = (max(y0, cy0) - cy0, min(y1, cy1) - cy0)
+        out[cy0:cy1, cx0:cx1] += np.float32(weight) * _blur_component(img[cy0:cy1, cx0:cx1], sxc, syc, half,
+                                                                      rows_in_box)
     return out
 
 

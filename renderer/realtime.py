@@ -132,6 +132,9 @@ class LayerRenderer:
         if self._view is None or self._view_key != key:
             self._view = make_view(camera, width, height, short_side)
             self._view_key = key
+            v = self._view
+            self._lobe = glossy.LobeGeometry.from_view_arrays(v.floor_points, v.on_floor, v.position, v.rays,
+                                                              *v.net_intrinsics[:2])
         return self._view
 
     def render(self, obj: PreparedObject, placement: Placement, camera: PhotoCamera, c,
@@ -228,8 +231,14 @@ class LayerRenderer:
         # ---- specular reference floor
         t = time.perf_counter()
         if mrect is not None:
-            mprem, mcov = self._draw("net", obj.mirror_geometry, pose, view.net_intrinsics, mrect,
-                                     FLOOR_ALBEDO * values, near, far, obj.closed)
+            lod = obj.net
+            if lod.mirror_geometry is obj.mirror_geometry:
+                net_values = values
+            else:
+                net_transfer = lod.transfer @ (m_rot @ light).astype(np.float32)      # (M, B)
+                net_values = (lod.albedo[:, None, :] * net_transfer[:, :, None]).reshape(len(net_transfer), 3 * nb)
+            mprem, mcov = self._draw("net", lod.mirror_geometry, pose, view.net_intrinsics, mrect,
+                                     FLOOR_ALBEDO * net_values, near, far, lod.closed)
         else:
             mprem, mcov = None, None
         rspec_open = _paste((h, w, 3 * nb), mrect, mprem)
@@ -246,7 +255,8 @@ class LayerRenderer:
         blurred = np.zeros((h, w, 4 * nb), np.float32)
         if mrect is not None:
             centre = 0.5 * (corners.min(axis=0) + corners.max(axis=0))
-            _glossy_into(blurred, np.concatenate([rspec_open, sspec_open], axis=-1), view, mrect, centre)
+            _glossy_into(blurred, np.concatenate([rspec_open, sspec_open], axis=-1), self._lobe, mrect,
+                         centre)
             blurred *= visible * view.on_floor[..., None]
         rglossy_b, sglossy_b = blurred[..., :3 * nb], blurred[..., 3 * nb:]
         timings["glossy"] = _ms(t)
@@ -312,11 +322,8 @@ class LayerRenderer:
         if (r.width, r.height) != (bw, bh):
             r.resize(bw, bh)
         cam = pyrender.IntrinsicsCamera(f * fx, f * fy, f * (cx - x0), f * (cy - y0), znear=near, zfar=far)
-        prem, cov = r.render(geometry, pose, cam, values, cull_back_faces=cull, region=(rw * f, rh * f))
-        if f == 2:   # exact: a sum of 4 floats times 1/4
-            prem = (prem[0::2, 0::2] + prem[1::2, 0::2] + prem[0::2, 1::2] + prem[1::2, 1::2]) * np.float32(0.25)
-            cov = (cov[0::2, 0::2] + cov[1::2, 0::2] + cov[0::2, 1::2] + cov[1::2, 1::2]) * np.float32(0.25)
-        return prem, cov
+        return r.render(geometry, pose, cam, values, cull_back_faces=cull, region=(rw * f, rh * f),
+                        downsample=f)
 
     @staticmethod
     def _shadow_numerator(obj: PreparedObject, placement: Placement, view: View,
@@ -342,10 +349,9 @@ class LayerRenderer:
         return out
 
 
-def _glossy_into(out: np.ndarray, mirror: np.ndarray, view: View, mrect, centre) -> None:
+def _glossy_into(out: np.ndarray, mirror: np.ndarray, lobe: glossy.LobeGeometry, mrect, centre) -> None:
     """Blur the unoccluded mirror layers (h, w, K) into ``out`` (h, w, K) (:mod:`renderer.glossy`)."""
-    fx, fy = view.net_intrinsics[:2]
-    kx, ky = glossy.lobe_scales(view.floor_points, view.on_floor, view.position, view.rays, centre, fx, fy)
+    kx, ky = lobe.scales(centre)
     out[...] = glossy.glossy_blur(mirror, kx, ky, rect=mrect)
 
 

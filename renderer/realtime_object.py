@@ -5,6 +5,21 @@ z = 0), its PRT precomputation (:mod:`renderer.prt_cache`, disk-cached) and
 the triangle data the float rasteriser draws: the object and its mirror
 image in the floor, both in the object frame (the placement enters the
 render as part of the camera pose).
+
+The network-grid layers (the mirror image, 128 px on the photo's short
+side) draw a decimated copy of a large mesh: at that size an object spans a
+few dozen pixels, a 20k-face mesh puts dozens of triangles in every pixel,
+and the software rasteriser's cost grows with the triangle count, not the
+pixels.  :data:`NET_FACE_BUDGET` faces (open3d's quadric decimation) keep
+the silhouette well inside a network pixel; the copy's vertices carry the
+transfer and albedo of the closest point on the full mesh (barycentric
+interpolation), so its colours are the full mesh's where the copy's
+triangles can follow them.  Measured on the bundled mug (10,344 faces) and
+the 20k-face benchmark star over 7 placements each (tests/test_network_lod.py
+checks one): the mirror layers' totals within 4.3 % of the full mesh's
+(mostly under 1.5 %; the mug's worst poses show the inside of its handle),
+the mirror coverage within 0.5 %; a few tenths of a millisecond for each
+thousand faces the copy saves on the software rasteriser.
 """
 from __future__ import annotations
 
@@ -17,6 +32,12 @@ from .errors import InputError
 from .objects import Mesh
 from .prt_cache import PRTData, precompute
 from .sh import SH_COUNT
+
+#: Faces of the copy the network-grid layers draw (see the module notes).
+NET_FACE_BUDGET = 5000
+#: Meshes with at most this many times :data:`NET_FACE_BUDGET` faces are drawn
+#: as they are on the network grid too (decimating them would save little).
+NET_LOD_MIN_RATIO = 2
 
 
 @dataclass(frozen=True)
@@ -46,6 +67,9 @@ class PreparedObject:
         re-wound), both in the object frame, sharing vertex order.
     box_corners : (8, 3) float64
         Corners of the object-frame bounding box, mm.
+    net : NetworkLOD
+        What the network-grid layers draw: the mesh itself or its decimated
+        copy (see the module notes).
     """
 
     mesh: Mesh
@@ -55,6 +79,7 @@ class PreparedObject:
     geometry: _Geometry
     mirror_geometry: _Geometry
     box_corners: np.ndarray
+    net: NetworkLOD
 
     @classmethod
     def from_parts(cls, mesh: Mesh, prt_data: PRTData) -> PreparedObject:
@@ -65,13 +90,104 @@ class PreparedObject:
         v = np.ascontiguousarray(mesh.vertices, np.float32)
         f = np.ascontiguousarray(mesh.faces, np.int32)
         tm = trimesh.Trimesh(v, f, process=False)
-        closed = bool(tm.is_watertight and tm.is_winding_consistent and tm.volume > 0)
+        closed = _cullable(tm)
         mirrored = v * np.array([1.0, 1.0, -1.0], np.float32)
         lo, hi = v.min(axis=0).astype(np.float64), v.max(axis=0).astype(np.float64)
         corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
                             for z in (lo[2], hi[2])])
-        return cls(mesh, prt_data, tm, closed, _Geometry(v, f),
-                   _Geometry(np.ascontiguousarray(mirrored), np.ascontiguousarray(f[:, ::-1])), corners)
+        mirror = _Geometry(np.ascontiguousarray(mirrored), np.ascontiguousarray(f[:, ::-1]))
+        if len(f) > NET_LOD_MIN_RATIO * NET_FACE_BUDGET:
+            net = network_lod(v, f, prt_data.transfer, mesh.albedo, NET_FACE_BUDGET)
+        else:
+            net = NetworkLOD(mirror, np.asarray(prt_data.transfer, np.float32),
+                             np.asarray(mesh.albedo, np.float32), closed)
+        return cls(mesh, prt_data, tm, closed, _Geometry(v, f), mirror, corners, net)
+
+
+@dataclass(frozen=True, eq=False)
+class NetworkLOD:
+    """The mirror image drawn on the network grid, with its per-vertex data.
+
+    Attributes
+    ----------
+    mirror_geometry : _Geometry
+        Mirror image (z -> -z, faces re-wound), object frame, mm; N vertices.
+    transfer : (N, 9) float32
+        Diffuse transfer per vertex (object-frame SH basis).
+    albedo : (N, 3) float32
+        Linear albedo per vertex.
+    closed : bool
+        Back faces can be culled.
+    """
+
+    mirror_geometry: _Geometry
+    transfer: np.ndarray
+    albedo: np.ndarray
+    closed: bool
+
+
+def network_lod(vertices: np.ndarray, faces: np.ndarray, transfer: np.ndarray, albedo: np.ndarray,
+                face_budget: int) -> NetworkLOD:
+    """Decimated mirror image of a mesh for the network grid (see the module notes).
+
+    Parameters
+    ----------
+    vertices : (N, 3) float, mm, object frame
+    faces : (F, 3) int
+    transfer : (N, 9) float
+        Per-vertex diffuse transfer of the full mesh.
+    albedo : (N, 3) float
+        Per-vertex linear albedo of the full mesh.
+    face_budget : int
+        Target face count of the copy (open3d may end a few faces off it).
+
+    Returns
+    -------
+    NetworkLOD
+        Vertices where open3d's quadric decimation put them (not re-centred:
+        the same object frame); transfer and albedo of each vertex
+        interpolated barycentrically at its closest point on the full mesh.
+        The full mesh itself (mirrored) if decimation fails to reduce it.
+    """
+    import open3d as o3d
+
+    from .objects import _weld
+
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    wv, wf, _ = _weld(v, f, np.zeros((len(v), 3)))
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(wv), o3d.utility.Vector3iVector(wf))
+    out = mesh.simplify_quadric_decimation(target_number_of_triangles=int(face_budget))
+    out.remove_degenerate_triangles()
+    out.remove_unreferenced_vertices()
+    lv = np.asarray(out.vertices, np.float64)
+    lf = np.asarray(out.triangles, np.int64)
+    if len(lf) == 0 or len(lf) >= len(f):
+        mirrored = (v * np.array([1.0, 1.0, -1.0])).astype(np.float32)
+        return NetworkLOD(_Geometry(mirrored, np.ascontiguousarray(f[:, ::-1], np.int32)),
+                          np.asarray(transfer, np.float32), np.asarray(albedo, np.float32),
+                          _cullable(trimesh.Trimesh(v, f, process=False)))
+    # Per-vertex data at the closest point of the full mesh.  (Not the
+    # colours open3d carries through the collapses: on flat walls a vertex
+    # slides along the surface while its colour averages the whole strip it
+    # swallowed, e.g. a mug's rim getting the shading of its foot.)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(f.astype(np.uint32)))
+    closest = scene.compute_closest_points(o3d.core.Tensor(lv.astype(np.float32)))
+    tri = f[closest["primitive_ids"].numpy().astype(np.int64)]                      # (M, 3)
+    uv = closest["primitive_uvs"].numpy().astype(np.float64)                        # (M, 2)
+    bary = np.stack([1.0 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], axis=1)[:, :, None]
+    lod_transfer = (np.asarray(transfer, np.float64)[tri] * bary).sum(axis=1)
+    lod_albedo = (np.asarray(albedo, np.float64)[tri] * bary).sum(axis=1)
+    mirrored = (lv * np.array([1.0, 1.0, -1.0])).astype(np.float32)
+    return NetworkLOD(_Geometry(np.ascontiguousarray(mirrored), np.ascontiguousarray(lf[:, ::-1], np.int32)),
+                      lod_transfer.astype(np.float32), lod_albedo.astype(np.float32),
+                      _cullable(trimesh.Trimesh(lv, lf, process=False)))
+
+
+def _cullable(tm: trimesh.Trimesh) -> bool:
+    """Watertight with consistent outward winding: back faces can be culled."""
+    return bool(tm.is_watertight and tm.is_winding_consistent and tm.volume > 0)
 
 
 def prepare_object(mesh: Mesh, *, cache_dir=None, use_cache: bool = True, **prt_params) -> PreparedObject:

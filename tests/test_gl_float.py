@@ -371,3 +371,17 @@ def test_a_region_equals_that_corner_of_the_full_render(tilted_triangle, samples
     np.testing.assert_array_equal(part_v, full_v[:37, :50])
     np.testing.assert_array_equal(part_c, full_c[:37, :50])
     np.testing.assert_array_equal(again_v, full_v)   # scissor is off again
+
+
+def test_downsampling_averages_2x2_blocks_of_the_region(tilted_triangle):
+    mesh, pose, values = tilted_triangle
+    with gl_float.VertexDataRenderer(80, 60, 1) as r:
+        full_v, full_c = r.render(mesh, pose, _camera(), values, region=(50, 36))
+        half_v, half_c = r.render(mesh, pose, _camera(), values, region=(50, 36), downsample=2)
+        with pytest.raises(InputError, match="downsample"):
+            r.render(mesh, pose, _camera(), values, region=(51, 36), downsample=2)
+    assert half_v.shape == (18, 25, 27) and half_c.shape == (18, 25)
+    blocks = lambda a: a.reshape(18, 2, 25, 2, *a.shape[2:]).astype(np.float64).mean(axis=(1, 3))
+    np.testing.assert_allclose(half_v, blocks(full_v), rtol=1e-6, atol=1e-6)
+    np.testing.assert_array_equal(half_c, blocks(full_c))       # multiples of 1/4, exact
+    assert 0.0 < half_c.mean() < 1.0 and set(np.unique(half_c)) <= {0.0, 0.25, 0.5, 0.75, 1.0}

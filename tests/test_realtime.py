@@ -392,6 +392,20 @@ def test_glossy_blur_keeps_energy_and_constants():
     assert abs(out.sum() - 1.0) < 0.02 and out.max() < 0.2
 
 
+def test_horizontal_pass_on_the_image_rows_only_changes_nothing():
+    # The image is zero outside rows 20..31: the first (horizontal) pass is
+    # run on those rows only, and must give what a pass over every row gives.
+    rng = np.random.default_rng(5)
+    img = np.zeros((60, 80, 3), np.float32)
+    img[20:31, 30:50] = rng.uniform(0.0, 1.0, (11, 20, 3))
+    sx, sy = rng.uniform(0.0, 12.0, (60, 80)), rng.uniform(0.0, 25.0, (60, 80))
+    for half in (False, True):
+        rows_only = glossy._blur_component(img, sx, sy, half, rows=(20, 31))
+        every_row = glossy._blur_component(img, sx, sy, half, rows=(0, 60))
+        np.testing.assert_array_equal(rows_only, every_row)
+        assert rows_only[:20].any() and rows_only[31:].any()   # the vertical pass spreads it
+
+
 def test_lobe_scales_analytic():
     cam = np.array([0.0, -1000.0, 1000.0])
     x = np.array([[[0.0, -500.0, 0.0]]])
