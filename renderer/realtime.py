@@ -98,7 +98,7 @@ def _check_lighting(c) -> np.ndarray:
 
 def _box_rect(view: View, corners_world: np.ndarray, net: bool):
     """Screen rectangle of world points on the full or network grid, and depths."""
-    pix, depth = view.camera.world_to_pixel(corners_world, view.width, view.height)
+    pix, depth = view.world_to_pixel(corners_world)
     w, h = view.width, view.height
     if net:
         pix, w, h = view.to_net_pixels(pix), view.net_width, view.net_height

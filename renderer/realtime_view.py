@@ -88,6 +88,28 @@ class View:
     area_x: np.ndarray          #: (w, W) float32 area weights, full -> network columns
     area_y: np.ndarray          #: (h, H) float32 area weights, full -> network rows
 
+    def world_to_pixel(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`PhotoCamera.world_to_pixel` at full resolution with this view's cached pose.
+
+        Parameters
+        ----------
+        points : (..., 3) float, world mm
+
+        Returns
+        -------
+        pixels : (..., 2) float64 ``[col, row]``, NaN not in front of the camera
+        depth : (...) float64, mm along the optical axis
+        """
+        fx, fy, cx, cy = self.intrinsics
+        local = (np.asarray(points, dtype=np.float64) - self.pose[:3, 3]) @ self.pose[:3, :3]
+        depth = -local[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            col = cx + fx * local[..., 0] / depth
+            row = cy - fy * local[..., 1] / depth
+        pixels = np.stack([col, row], axis=-1)
+        pixels[depth <= 0.0] = np.nan
+        return pixels, depth
+
     def to_net_pixels(self, pixels: np.ndarray) -> np.ndarray:
         """Full-resolution pixel coordinates (..., 2) to network-grid ones."""
         return np.asarray(pixels, np.float64) * np.array(

@@ -225,3 +225,16 @@ def test_look_at_pose_general_eye():
     forward = -pose[:3, 2]
     np.testing.assert_allclose(forward, -eye / np.linalg.norm(eye), atol=1e-12)
     assert abs(pose[2, 0]) < 1e-12  # zero roll: the camera's right is horizontal
+
+
+def test_view_projection_equals_the_camera_projection():
+    from renderer.realtime_view import make_view
+    cam = PhotoCamera(fov_y_deg=50.0, height_mm=900.0, pitch_deg=25.0, roll_deg=4.0)
+    view = make_view(cam, 800, 450)
+    pts = np.random.default_rng(1).uniform([-600, -300, -100], [600, 3000, 800], (50, 3))
+    pts[0] = cam.position() + np.array([0.0, -100.0, 0.0])    # behind the camera
+    p1, d1 = view.world_to_pixel(pts)
+    p2, d2 = cam.world_to_pixel(pts, 800, 450)
+    np.testing.assert_array_equal(p1, p2)
+    np.testing.assert_array_equal(d1, d2)
+    assert np.isnan(p1[0]).all()
