@@ -18,7 +18,11 @@ lighting ``c`` (9 SH coefficients, SPEC section 1):
     so ``S_diff,n^i = (Mᵀ N_obj)_i`` and ``S_diff,d^i = d_i``
     (:data:`renderer.sh.FLOOR_DENOMINATOR`) everywhere (numerator 0 off the
     floor).  ``shadow_inputs = c_i S_n^i / Σ_j c_j S_d^j`` (the shadow net's
-    input, Eq. 14) and ``raw_shadow = Σ c·S_n / Σ c·S_d``.
+    input, Eq. 14) and ``raw_shadow = Σ c·S_n / Σ c·S_d``.  A frame looks
+    the field up on the rasteriser (:mod:`renderer.gl_shadow`: the field's
+    floor square drawn as a quad, the lookup in a fragment shader, agreeing
+    with numpy's to ~1e-5); ``per_basis`` keeps numpy's lookup
+    (:meth:`renderer.prt.ShadowField.sample`).
   - specular reference floor (albedo 0.5): the mirror image of the object
     (z -> -z, faces re-wound) is rasterised with the vertex colour times 0.5;
     its coverage is ``m``.  The real object hides it where it is in front: in
@@ -59,6 +63,7 @@ from .camera import PhotoCamera
 from .compositing import relight
 from .errors import InputError
 from .gl_float import VertexDataRenderer
+from .gl_shadow import ShadowFieldRenderer
 from .placement import Placement
 from .realtime_layers import FLOOR_ALBEDO, RenderedLayers, raw_composite, upsample
 from .realtime_object import PreparedObject, _Geometry, prepare_object
@@ -123,6 +128,7 @@ class LayerRenderer:
         samples = 1 if SUPERSAMPLING == "ordered" else 4
         self._renderers = {"full": VertexDataRenderer(_BUFFER_QUANTUM, _BUFFER_QUANTUM, samples),
                            "net": VertexDataRenderer(_BUFFER_QUANTUM, _BUFFER_QUANTUM, samples)}
+        self._shadow_gl = ShadowFieldRenderer()
         self._view: View | None = None
 
     # -------------------------------------------------------------- public
@@ -223,9 +229,13 @@ class LayerRenderer:
         h, w = view.net_height, view.net_width
         # ---- diffuse shadow
         t = time.perf_counter()
-        n_world = self._shadow_numerator(obj, placement, view, m_rot)          # (h, w, 9)
-        shadow_inputs = n_world * (c / den).astype(np.float32)
-        raw_shadow = (n_world @ (c / den).astype(np.float32))[..., None]
+        n_world = sdiffn = None
+        if per_basis or not ShadowFieldRenderer.supports(obj.prt.shadow):
+            n_world = self._shadow_numerator(obj, placement, view, m_rot)      # (h, w, 9)
+            shadow_inputs = n_world * (c / den).astype(np.float32)
+            raw_shadow = (n_world @ (c / den).astype(np.float32))[..., None]
+        else:
+            shadow_inputs, raw_shadow, sdiffn = self._shadow_on_gl(obj, placement, view, pose, m_rot, c, den)
         timings["shadow"] = _ms(t)
 
         # ---- specular reference floor
@@ -280,7 +290,7 @@ class LayerRenderer:
             width=view.width, height=view.height, net_width=w, net_height=h, lighting=c.copy(),
             camera=camera, placement=placement, colour=colour.astype(np.float32, copy=False), alpha=alpha,
             shadow_inputs=shadow_inputs, raw_shadow=raw_shadow,
-            sdiffn=(n_world @ c.astype(np.float32))[..., None].astype(np.float32),
+            sdiffn=(n_world @ c.astype(np.float32))[..., None].astype(np.float32) if sdiffn is None else sdiffn,
             sdiffd=np.full((h, w, 1), den, np.float32),
             rspec=rspec.astype(np.float32), mirror_coverage=mirror_coverage,
             sspecB=sspec.astype(np.float32), rglossy=rglossy.astype(np.float32),
@@ -295,6 +305,7 @@ class LayerRenderer:
         """Free the GL objects (the shared EGL context stays)."""
         for r in self._renderers.values():
             r.delete()
+        self._shadow_gl.delete()
 
     def __enter__(self):
         return self
@@ -326,16 +337,36 @@ class LayerRenderer:
                         downsample=f)
 
     @staticmethod
-    def _shadow_numerator(obj: PreparedObject, placement: Placement, view: View,
-                          m_rot: np.ndarray) -> np.ndarray:
-        """World-basis numerators ``Mᵀ N_obj`` (h, w, 9) float32, 0 off the floor and the field."""
-        h, w = view.net_height, view.net_width
+    def _field_square(obj: PreparedObject, placement: Placement, view: View):
+        """The floor square the shadow field covers (4, 3) (object frame, mm) and its network-grid rectangle."""
         field_ = obj.prt.shadow
         gy, gx = field_.shape
         lo = field_.origin_xy - field_.cell_mm           # the field fades to 0 one cell out
         hi = field_.origin_xy + field_.cell_mm * np.array([gx, gy])
         square = np.array([[x, y, 0.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])])
         rect, _ = _box_rect(view, placement.object_to_world_points(square), net=True)
+        return square, rect
+
+    def _shadow_on_gl(self, obj: PreparedObject, placement: Placement, view: View, pose, m_rot, c, den):
+        """``shadow_inputs`` (h, w, 9), ``raw_shadow`` and ``sdiffn`` (h, w, 1) by :mod:`renderer.gl_shadow`."""
+        h, w = view.net_height, view.net_width
+        square, rect = self._field_square(obj, placement, view)
+        si = np.zeros((h, w, SH_COUNT), np.float32)
+        raw = np.zeros((h, w, 1), np.float32)
+        num = np.zeros((h, w, 1), np.float32)
+        if rect is not None:
+            x0, y0, x1, y1 = rect
+            a, b, d = self._shadow_gl.render(obj.prt.shadow, square, pose, view.net_intrinsics, rect, m_rot, c, den)
+            si[y0:y1, x0:x1], raw[y0:y1, x0:x1, 0], num[y0:y1, x0:x1, 0] = a, b, d
+        return si, raw, num
+
+    @classmethod
+    def _shadow_numerator(cls, obj: PreparedObject, placement: Placement, view: View,
+                          m_rot: np.ndarray) -> np.ndarray:
+        """World-basis numerators ``Mᵀ N_obj`` (h, w, 9) float32, 0 off the floor and the field."""
+        h, w = view.net_height, view.net_width
+        field_ = obj.prt.shadow
+        _, rect = cls._field_square(obj, placement, view)
         out = np.zeros((h, w, SH_COUNT), np.float32)
         if rect is None:
             return out
