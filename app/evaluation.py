@@ -54,6 +54,7 @@ class EvalRequest:
     full: bool = True            # also every other output (thumbnails)
     thumb_size: int = 112
     transient: bool = False      # a drag frame: new outputs go to the cache's frame tier
+    proxy: int = 1               # evaluate at 1/proxy of the photo's resolution (a drag's proxy frames)
 
 
 @dataclass
@@ -75,6 +76,7 @@ class EvalResult:
     full: bool = False
     complete: bool = True       # False when a newer request cut the full pass short
     wall_ms: float = 0.0
+    proxy: int = 1              # the scale the values were evaluated at (1: full resolution)
 
 
 @dataclass
@@ -222,11 +224,21 @@ class EvalWorker(QObject):
         self.evaluations += 1
         graph = req.graph
         self.cache.begin(transient=req.transient)
-        ev = Evaluator(graph, cache=self.cache)
-        res = EvalResult(req.owner, req.generation, req.primary, full=req.full)
+        proxy = req.proxy if not req.full else 1
+        ev = Evaluator(graph, cache=self.cache, proxy=proxy)
+        res = EvalResult(req.owner, req.generation, req.primary, full=req.full, proxy=proxy)
         if req.primary is not None and req.primary[0] in graph.nodes:
             try:
-                res.value = ev.evaluate([req.primary])[req.primary]
+                try:
+                    res.value = ev.evaluate([req.primary])[req.primary]
+                except NeucompError:
+                    if proxy == 1:
+                        raise
+                    # a graph that cannot run at the proxy size (a layer of a
+                    # fixed size, say): this frame at full resolution
+                    ev = Evaluator(graph, cache=self.cache)
+                    res.proxy = 1
+                    res.value = ev.evaluate([req.primary])[req.primary]
                 res.values[req.primary] = res.value
             except NodeError as exc:
                 res.error = str(exc)
@@ -329,6 +341,7 @@ class EvalService(QObject):
         self.last: EvalResult | None = None
         self._full = False
         self._transient = True     # AND of the schedule() calls since the last request
+        self._proxy: int | None = None  # smallest proxy scale asked since the last request
         self._timer = QTimer(self)
         self._timer.setSingleShot(True)
         self._timer.setInterval(0)
@@ -341,15 +354,18 @@ class EvalService(QObject):
         self._waiting = False
         self._min_generation = 0
 
-    def schedule(self, full: bool = True, transient: bool = False) -> None:
+    def schedule(self, full: bool = True, transient: bool = False, proxy: int = 1) -> None:
         """Ask for an evaluation of the current graph soon (coalesced).
 
         ``transient``: a frame of a drag, whose new outputs no later frame
         will reuse (:class:`SharedCache`); coalesced requests are transient
-        only if all of them are.
+        only if all of them are.  ``proxy``: evaluate the primary output at
+        1/proxy of the photo's resolution (a drag frame; a full request is
+        always full resolution); coalesced requests take the smallest scale.
         """
         self._full = self._full or full
         self._transient = self._transient and transient
+        self._proxy = proxy if self._proxy is None else min(self._proxy, proxy)
         if not self._timer.isActive():
             self._timer.start()
 
@@ -362,9 +378,11 @@ class EvalService(QObject):
         self._waiting = False
         self.generation += 1
         request = EvalRequest(self.owner, self.generation, self._copy_graph(), self.primary, full=self._full,
-                              transient=self._transient and not self._full)
+                              transient=self._transient and not self._full,
+                              proxy=1 if self._full else (self._proxy or 1))
         self._full = False
         self._transient = True     # nothing asked since this request
+        self._proxy = None
         self.busy = True
         self.worker.submit(request)
 

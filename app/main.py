@@ -125,20 +125,26 @@ def _schedule_screenshot(window, path: str) -> None:
 
 
 def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0) -> dict:
-    """A scripted drag of the object across the demo photo (1280×720).
+    """Two scripted drags of the object across the demo photo (1280×720).
 
     Mouse-move events at ``rate_hz`` go to the viewer for ``duration_s``
-    seconds; each moves the object along the floor (one undo step in all).
-    ``fps`` is the number of composites the viewer received per second of
-    dragging (evaluation on the worker thread, coalesced to the newest
-    position, plus conversion and display).
+    seconds; each moves the object along the floor (one undo step per
+    drag).  ``fps`` is the number of composites the viewer received per
+    second of dragging (evaluation on the worker thread, coalesced to the
+    newest position, plus conversion and display).  The first drag runs as
+    the app does by default, with View > Proxy While Dragging on (frames at
+    half resolution, :data:`app.window.DRAG_PROXY`); the second at full
+    resolution.
 
     Returns
     -------
-    dict with ``fps``, ``frames``, ``seconds``, ``moves``, ``eval_ms_mean``,
-    ``stages_ms`` (mean per node over the drag), ``image``, ``graph``,
-    ``undo_steps`` (1: the drag is one step), ``cpu_count`` and
-    ``load_average_1min`` (other work on the machine lowers the figure).
+    dict with the proxy drag's ``fps``, ``frames``, ``seconds``, ``moves``,
+    ``eval_ms_mean``, ``stages_ms`` (mean per node over the drag) and
+    ``proxy_frames`` (frames shown at the proxy scale), ``proxy`` (the
+    scale), ``full_resolution`` (the same figures for the full-resolution
+    drag) and ``fps_full_resolution``, ``image``, ``graph``, ``undo_steps``
+    (2: each drag is one step), ``cpu_count`` and ``load_average_1min``
+    (other work on the machine lowers the figures).
 
     Raises
     ------
@@ -155,7 +161,7 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0) -> dict:
     from resources import RESOURCES_DIR
     from . import scene
     from .gestures import send_mouse
-    from .window import MainWindow
+    from .window import DRAG_PROXY, MainWindow
 
     graph_path = None
     for name in ("default.json", "raw.json"):
@@ -190,42 +196,54 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0) -> dict:
         row = here[1] + amp_y * math.sin(4 * math.pi * t / 2.0)
         return canvas.photo_to_widget(col, min(max(row, 0.0), h - 1.0))
 
-    evals: list[float] = []
-    stages: dict[str, list[float]] = {}
+    def drag(proxy: bool) -> dict:
+        window.proxy_while_dragging = proxy        # not saved: the user's setting stays
+        evals: list[float] = []
+        stages: dict[str, list[float]] = {}
+        scales: list[int] = []
 
-    def record(res) -> None:
-        evals.append(res.report.total_ms)
-        for n, r in res.report.runs.items():
-            if not r.cached:
-                stages.setdefault(n, []).append(r.time_ms)
+        def record(res) -> None:
+            evals.append(res.report.total_ms)
+            scales.append(res.proxy)
+            for n, r in res.report.runs.items():
+                if not r.cached:
+                    stages.setdefault(n, []).append(r.time_ms)
 
-    start_frames = window.service.delivered
-    window.service.result_ready.connect(record)
-    send_mouse(canvas, "press", point(0.0))
-    t0 = time.perf_counter()
-    moves = 0
-    timer = QTimer()
+        start_frames = window.service.delivered
+        window.service.result_ready.connect(record)
+        send_mouse(canvas, "press", point(0.0))
+        t0 = time.perf_counter()
+        moves = 0
+        timer = QTimer()
 
-    def tick() -> None:
-        nonlocal moves
-        send_mouse(canvas, "move", point(time.perf_counter() - t0))
-        moves += 1
+        def tick() -> None:
+            nonlocal moves
+            send_mouse(canvas, "move", point(time.perf_counter() - t0))
+            moves += 1
 
-    timer.timeout.connect(tick)
-    timer.start(max(1, int(1000 / rate_hz)))
-    while time.perf_counter() - t0 < duration_s:
-        app.processEvents()
-        time.sleep(0.001)
-    timer.stop()
-    elapsed = time.perf_counter() - t0
-    frames = window.service.delivered - start_frames
-    send_mouse(canvas, "release", point(elapsed))
-    window.service.wait_idle(60)
-    window.service.result_ready.disconnect(record)
+        timer.timeout.connect(tick)
+        timer.start(max(1, int(1000 / rate_hz)))
+        while time.perf_counter() - t0 < duration_s:
+            app.processEvents()
+            time.sleep(0.001)
+        timer.stop()
+        elapsed = time.perf_counter() - t0
+        frames = window.service.delivered - start_frames
+        send_mouse(canvas, "release", point(elapsed))
+        window.service.wait_idle(60)
+        window.service.result_ready.disconnect(record)
+        return {"fps": round(frames / elapsed, 2), "frames": frames, "seconds": round(elapsed, 3), "moves": moves,
+                "eval_ms_mean": round(sum(evals) / len(evals), 2) if evals else None,
+                "stages_ms": {n: round(sum(v) / len(v), 2) for n, v in stages.items()},
+                "proxy_frames": sum(1 for x in scales if x > 1)}
+
+    saved = window.proxy_while_dragging
+    with_proxy = drag(True)
+    full = drag(False)
+    window.proxy_while_dragging = saved
     result = {
-        "fps": round(frames / elapsed, 2), "frames": frames, "seconds": round(elapsed, 3), "moves": moves,
-        "eval_ms_mean": round(sum(evals) / len(evals), 2) if evals else None,
-        "stages_ms": {n: round(sum(v) / len(v), 2) for n, v in stages.items()},
+        **with_proxy, "proxy": DRAG_PROXY,
+        "full_resolution": full, "fps_full_resolution": full["fps"],
         "image": f"{w}x{h}", "graph": graph_path.name, "undo_steps": window.doc.undo_stack.count(),
         "cpu_count": os.cpu_count(), "load_average_1min": round(os.getloadavg()[0], 2),
     }
@@ -234,6 +252,21 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0) -> dict:
     window.deleteLater()
     app.processEvents()
     return result
+
+
+def print_bench_gui(f: dict) -> None:
+    """Human-readable output of :func:`bench_gui`."""
+    full = f["full_resolution"]
+    print(f"scripted drag on {f['image']} ({f['graph']})")
+    print(f"  proxy 1/{f['proxy']} while dragging (the default): {f['fps']:.1f} fps "
+          f"({f['frames']} frames in {f['seconds']:.1f} s, {f['proxy_frames']} at the proxy scale)")
+    print(f"  full resolution: {full['fps']:.1f} fps ({full['frames']} frames in {full['seconds']:.1f} s)")
+    for label, d in (("proxy", f), ("full", full)):
+        stages = ", ".join(f"{n} {ms:.1f}" for n, ms in d["stages_ms"].items() if ms >= 0.5)
+        print(f"  {label} drag, ms per node: {stages}")
+    print(f"  1-minute load {f['load_average_1min']:.2f} (other work on the cores lowers the figures)")
+    if "machine" in f:
+        print(f"  machine: {f['machine']}")
 
 
 if __name__ == "__main__":

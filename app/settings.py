@@ -36,6 +36,14 @@ def settings() -> QSettings:
     return QSettings(str(state_dir() / "settings.ini"), QSettings.Format.IniFormat)
 
 
+def setting_bool(key: str, default: bool) -> bool:
+    """A yes/no preference (QSettings stores them as the strings "true"/"false")."""
+    value = settings().value(key, default)
+    if isinstance(value, str):
+        return value.strip().lower() in ("true", "1", "yes")
+    return bool(value)
+
+
 def recent_files() -> list[str]:
     """Recently opened or saved files, newest first, existing ones only."""
     value = settings().value("recent_files", [])

@@ -42,6 +42,7 @@ class ViewerCanvas(QWidget):
         self.setMinimumSize(320, 200)
         self.array: np.ndarray | None = None     # float (H, W, C) being shown
         self.rgb8: np.ndarray | None = None
+        self.proxy = 1                           # the picture is at 1/proxy of image_size()
         self.qimage: QImage | None = None
         self.zoom = 1.0
         self.offset = QPointF(0, 0)
@@ -64,10 +65,16 @@ class ViewerCanvas(QWidget):
         self.setCursor(Qt.CursorShape.CrossCursor)
 
     # ------------------------------------------------------------- picture
-    def set_picture(self, rgb8: np.ndarray | None, array: np.ndarray | None) -> None:
-        """Show an ``(H, W, 3)`` uint8 picture of ``array`` (kept for readouts)."""
-        old = None if self.rgb8 is None else self.rgb8.shape[:2]
-        self.array, self.rgb8 = array, rgb8
+    def set_picture(self, rgb8: np.ndarray | None, array: np.ndarray | None, proxy: int = 1) -> None:
+        """Show an ``(H, W, 3)`` uint8 picture of ``array`` (kept for readouts).
+
+        ``proxy``: the picture is a frame evaluated at 1/proxy of the photo's
+        resolution (a drag's proxy frame): it covers the rectangle of the
+        full-resolution picture (:meth:`image_size` is the full size), smoothly
+        scaled, so zoom, pan and overlays do not move.
+        """
+        old = self.image_size()
+        self.array, self.rgb8, self.proxy = array, rgb8, max(1, int(proxy))
         if rgb8 is None:
             self.qimage = None
         else:
@@ -84,7 +91,8 @@ class ViewerCanvas(QWidget):
             self._overlay_timer.start()
 
     def image_size(self) -> tuple[int, int] | None:
-        return None if self.rgb8 is None else (self.rgb8.shape[1], self.rgb8.shape[0])
+        """The picture's size in its full-resolution layout (a proxy frame's times its scale)."""
+        return None if self.rgb8 is None else (self.rgb8.shape[1] * self.proxy, self.rgb8.shape[0] * self.proxy)
 
     def geometry_size(self) -> tuple[int, int] | None:
         """The size the camera geometry is computed at (the photo's, else the picture's)."""
@@ -159,9 +167,10 @@ class ViewerCanvas(QWidget):
         else:
             size = self.image_size()
             target = QRectF(self.offset.x(), self.offset.y(), size[0] * self.zoom, size[1] * self.zoom)
-            if self.zoom < 1.0:
+            if self.zoom < 1.0 or self.proxy > 1:
                 # scale once per picture and zoom: overlay repaints (every
-                # mouse move of a drag) then only blit
+                # mouse move of a drag) then only blit; a proxy frame is scaled
+                # smoothly (not as pixels) even when it is enlarged
                 key = (self._picture_serial, round(self.zoom, 6))
                 if key != self._scaled_key:
                     import cv2
@@ -169,7 +178,7 @@ class ViewerCanvas(QWidget):
                     # Area averaging at non-integer ratios costs 15 ms a frame at
                     # 1280x720 -> 900 px; down to half size bilinear samples every
                     # source pixel and looks the same, at a fifth of the time.
-                    how = cv2.INTER_LINEAR if self.zoom >= 0.5 else cv2.INTER_AREA
+                    how = cv2.INTER_LINEAR if self.zoom * self.proxy >= 0.5 else cv2.INTER_AREA
                     self._scaled_rgb = np.ascontiguousarray(cv2.resize(self.rgb8, (tw, th), interpolation=how))
                     self._scaled = QImage(self._scaled_rgb.data, tw, th, 3 * tw, QImage.Format.Format_RGB888)
                     self._scaled_key = key
@@ -310,7 +319,7 @@ class ViewerCanvas(QWidget):
     def _readout(self, pos: QPointF) -> None:
         if self.array is None:
             return
-        q = self.to_image(pos)
+        q = self.to_image(pos) / self.proxy
         col, row = int(math.floor(q.x())), int(math.floor(q.y()))
         h, w = self.array.shape[:2]
         if h == 1 and w == 1:
@@ -349,6 +358,7 @@ class ViewerPanel(QWidget):
         self.canvas = ViewerCanvas(placement)
         self.canvas.files_dropped.connect(self.files_dropped)
         self.value = None
+        self.proxy = 1
         self.target: tuple[str, str] | None = None
         self.default_target: tuple[str, str] | None = None
         bar = QWidget()
@@ -430,10 +440,10 @@ class ViewerPanel(QWidget):
         self.canvas.show_overlays = on
         self.canvas.update()
 
-    def set_value(self, target: tuple[str, str] | None, value, error: str | None = None) -> None:
-        """Show ``value`` (the evaluated ``target`` port)."""
+    def set_value(self, target: tuple[str, str] | None, value, error: str | None = None, proxy: int = 1) -> None:
+        """Show ``value`` (the evaluated ``target`` port), evaluated at 1/``proxy`` resolution."""
         changed_target = target != self.target
-        self.target, self.value = target, value
+        self.target, self.value, self.proxy = target, value, proxy
         name = f"{target[0]}.{target[1]}" if target else "—"
         is_default = target == self.default_target
         self.target_label.setText(("▶ " if is_default else "◆ ") + name)
@@ -479,6 +489,7 @@ class ViewerPanel(QWidget):
         channel = self.channel.currentText() or choices[0]
         rgb8 = to_rgb8(array, channel=channel, exposure=self.exposure.value(),
                        false_colour=self.false_colour.isChecked())
-        self.canvas.set_picture(rgb8, array)
+        self.canvas.set_picture(rgb8, array, proxy=self.proxy)
         layer = f" [{self.layer.currentText()}]" if self.layer.isVisible() and self.layer.currentText() else ""
-        self.canvas.caption = f"{name}{layer}  {array.shape[1]}×{array.shape[0]}  {channel}"
+        proxy = f" (proxy 1/{self.proxy})" if self.proxy > 1 else ""
+        self.canvas.caption = f"{name}{layer}  {array.shape[1]}×{array.shape[0]}{proxy}  {channel}"

@@ -42,13 +42,16 @@ from .mask_painter import MaskPainter
 from .node_editor import NodeEditor
 from .placement import PlacementController
 from .properties import PropertiesPanel
-from .settings import add_recent_file, logger, recent_files, settings
+from .settings import add_recent_file, logger, recent_files, setting_bool, settings
 from .training_tab import TrainingTab
 from .viewer import ViewerPanel
 
 DEFAULT_GRAPH = RESOURCES_DIR / "graphs" / "default.json"
 RAW_GRAPH = RESOURCES_DIR / "graphs" / "raw.json"
 DEMO_DIR = RESOURCES_DIR / "demo"
+#: Drag frames are evaluated at 1/DRAG_PROXY of the photo's resolution when
+#: View > Proxy While Dragging is on (the network grid does not change).
+DRAG_PROXY = 2
 DEMO_OBJECT = "$RESOURCES/objects/teapot.ply"
 PHOTO_FILTER = "Images (*.png *.jpg *.jpeg *.tif *.tiff *.exr *.hdr)"
 OBJECT_FILTER = "Objects (*.obj *.ply *.stl *.off *.glb *.gltf)"
@@ -79,6 +82,8 @@ class MainWindow(QMainWindow):
         self.doc = Document(parent=self)
         self.view_target: tuple[str, str] | None = None
         self.dragging = False
+        self._drag_frames = 0
+        self.proxy_while_dragging = setting_bool("proxy_while_dragging", True)
         self._frame_times: deque[float] = deque(maxlen=60)
         self._badges_at = 0.0
         self.last_result: EvalResult | None = None
@@ -225,6 +230,14 @@ class MainWindow(QMainWindow):
         self._action(v, "Actual &Pixels", self.viewer.canvas.one_to_one)
         self._action(v, "Reset &Exposure", lambda: self.viewer.exposure.setValue(0.0), "Ctrl+0")
         self._action(v, "Toggle False &Colour", self.viewer.false_colour.toggle, "Ctrl+Shift+F")
+        proxy = QAction("&Proxy While Dragging (Half Resolution)", self)
+        proxy.setCheckable(True)
+        proxy.setChecked(self.proxy_while_dragging)
+        proxy.setToolTip("While an object or the horizon is dragged, evaluate the graph at half the photo's "
+                         "resolution (as Nuke's proxy mode); the full-resolution frame follows on release")
+        proxy.toggled.connect(self.set_proxy_while_dragging)
+        v.addAction(proxy)
+        self.proxy_action = proxy
         v.addSeparator()
         for dock in (self.viewer_dock, self.editor_dock, self.props_dock, self.layers_dock, self.library_dock,
                      self.history_dock, self.dataset_dock, self.training_dock):
@@ -752,13 +765,29 @@ class MainWindow(QMainWindow):
         default = scene.viewer_target(self.doc.graph)
         self.viewer.default_target = default
         self.service.primary = self.view_target or default
-        self.service.schedule(full=not self.dragging, transient=self.dragging)
+        if self.dragging:
+            # The drag's first frame keeps its outputs (the proxy-sized photo
+            # and what depends only on it are reused by every later frame).
+            first = self._drag_frames == 0
+            self._drag_frames += 1
+            self.service.schedule(full=False, transient=not first,
+                                  proxy=DRAG_PROXY if self.proxy_while_dragging else 1)
+        else:
+            self.service.schedule(full=True)
         self.viewer.canvas.request_overlay_update()
 
     def _drag_state(self, active: bool) -> None:
         self.dragging = active
+        self._drag_frames = 0
         if not active:
             self.service.schedule(full=True)
+
+    def set_proxy_while_dragging(self, on: bool) -> None:
+        """Evaluate drag frames at 1/:data:`DRAG_PROXY` resolution (a View menu toggle, remembered)."""
+        self.proxy_while_dragging = bool(on)
+        settings().setValue("proxy_while_dragging", self.proxy_while_dragging)
+        if self.proxy_action.isChecked() != self.proxy_while_dragging:
+            self.proxy_action.setChecked(self.proxy_while_dragging)
 
     def view_port(self, node_id: str, port: str) -> None:
         """Show one output port full size in the viewer."""
@@ -789,18 +818,20 @@ class MainWindow(QMainWindow):
         if res.full:
             self.last_result = res
         elif self.last_result is not None:
-            self.last_result.values.update(res.values)
+            if res.proxy == 1:      # proxy frames are not the graph's values: not kept
+                self.last_result.values.update(res.values)
             self.last_result.runs.update(res.runs)
         else:
             self.last_result = res
         photo = scene.photo_node(self.doc.graph)
-        pv = res.values.get((photo, "image")) if photo else None
+        pv = res.values.get((photo, "image")) if photo and res.proxy == 1 else None
         if isinstance(pv, np.ndarray) and pv.ndim == 3:
             self.viewer.canvas.photo_size = (pv.shape[1], pv.shape[0])
         if res.primary == self.service.primary:
-            self.viewer.set_value(res.primary, res.value, res.error)
+            self.viewer.set_value(res.primary, res.value, res.error, proxy=res.proxy)
             a = layer_array(res.value)
-            self.size_label.setText(f"{a.shape[1]}×{a.shape[0]}" if a is not None else "")
+            size = f"{a.shape[1]}×{a.shape[0]}" if a is not None else ""
+            self.size_label.setText(f"{size} (proxy 1/{res.proxy})" if size and res.proxy > 1 else size)
         # while dragging, the node badges follow at a few hertz (repainting
         # the graph on every frame would cost the viewer frames)
         if res.full or now - self._badges_at > 0.25:

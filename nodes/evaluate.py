@@ -110,8 +110,15 @@ class Evaluator:
     thread at a time (a lock serialises calls).
     """
 
-    def __init__(self, graph: Graph, cache: OutputCache | None = None) -> None:
+    def __init__(self, graph: Graph, cache: OutputCache | None = None, proxy: int = 1) -> None:
+        """``proxy``: evaluate at 1/proxy of the sources' resolution (Nuke's proxy
+        mode): the :attr:`NodeSchema.proxy_outputs` of every source node are
+        area-averaged by that factor (:func:`proxy_picture`) and cached under
+        their own keys; 1 (the default) is full resolution."""
+        if isinstance(proxy, bool) or not isinstance(proxy, int) or not 1 <= proxy <= 8:
+            raise ValueError(f"proxy scale must be an integer 1..8, got {proxy!r}")
         self.graph = graph
+        self.proxy = proxy
         self.cache = cache if cache is not None else OutputCache()
         self.last_report = EvalReport()
         self.last_values: dict[str, dict[str, Any]] = {}
@@ -130,8 +137,13 @@ class Evaluator:
                  for name in schema.file_params if node.params.get(name)}
         key = digest(schema.type_id, str(schema.version), canonical_json(node.params), str(node.bypass),
                      canonical_json(inputs), canonical_json(files))
+        if self._proxied(schema, node):
+            key = digest(key, "proxy", str(self.proxy))
         memo[node_id] = key
         return key
+
+    def _proxied(self, schema, node) -> bool:
+        return self.proxy > 1 and bool(schema.proxy_outputs) and not node.bypass
 
     def port_key(self, node_id: str, port: str, _memo: dict[str, str] | None = None) -> str:
         """The key of one output port (the override's own key when overridden)."""
@@ -219,6 +231,8 @@ class Evaluator:
             report.runs.setdefault(node_id, NodeRun(cached=True))
             self.last_values[node_id] = hit
             return hit
+        if self._proxied(schema, node):
+            return self._proxy_outputs(node_id, key, report, memo)
         inputs: dict[str, Any] = {}
         links = self.graph.inputs_of(node_id)
         passed = set(schema.bypass.values()) if node.bypass else None
@@ -268,6 +282,21 @@ class Evaluator:
         self.graph.events.emit(GraphEvent("output_changed", node_id, {"time_ms": ms}))
         return outputs
 
+    def _proxy_outputs(self, node_id: str, key: str, report: EvalReport, memo: dict[str, str]) -> dict[str, Any]:
+        """A source node's outputs at the proxy scale, from its full-resolution ones."""
+        schema = self.graph.node(node_id).schema
+        full_eval = Evaluator(self.graph, self.cache)
+        full = full_eval._outputs(node_id, report, {})
+        t0 = time.perf_counter()
+        outputs = {name: proxy_picture(value, self.proxy) if name in schema.proxy_outputs else value
+                   for name, value in full.items()}
+        run = report.runs.get(node_id) or NodeRun()
+        report.runs[node_id] = NodeRun(time_ms=run.time_ms + (time.perf_counter() - t0) * 1000.0,
+                                       cached=False, notes=run.notes + [f"proxy 1/{self.proxy}"])
+        self.cache.put(key, outputs)
+        self.last_values[node_id] = outputs
+        return outputs
+
     def _check_outputs(self, node_id: str, outputs: dict[str, Any]) -> None:
         node = self.graph.node(node_id)
         for name, value in outputs.items():
@@ -281,3 +310,22 @@ class Evaluator:
     def _fail(self, node_id: str, report: EvalReport, err: NodeError) -> None:
         report.runs[node_id] = NodeRun(error=err.reason)
         self.graph.events.emit(GraphEvent("node_failed", node_id, {"error": str(err)}))
+
+
+def proxy_picture(value: Any, scale: int) -> Any:
+    """An (H, W, C) float picture area-averaged to ``(ceil(H / scale), ceil(W / scale), C)``.
+
+    ``cv2.INTER_AREA`` (the mean of each ``scale x scale`` block; blocks cut by
+    the border average what they hold, as the image is edge-padded first).
+    Other values are returned unchanged.
+    """
+    import cv2
+    if scale == 1 or not isinstance(value, np.ndarray) or value.ndim != 3 or value.shape[:2] == (1, 1):
+        return value
+    h, w, c = value.shape
+    ph, pw = -(-h // scale) * scale, -(-w // scale) * scale
+    a = np.ascontiguousarray(value, np.float32)
+    if (ph, pw) != (h, w):
+        a = np.pad(a, ((0, ph - h), (0, pw - w), (0, 0)), mode="edge")
+    out = cv2.resize(a, (pw // scale, ph // scale), interpolation=cv2.INTER_AREA)
+    return np.ascontiguousarray(out.reshape(ph // scale, pw // scale, c), dtype=np.float32)

@@ -149,6 +149,10 @@ class NodeSchema:
     cacheable : False for nodes with side effects (file writers): they run
         every time they are asked for.
     legacy_ids : older type ids that load as this type.
+    proxy_outputs : full-resolution picture outputs (IMAGE or MASK ports of a
+        source such as a photo) that an evaluation at a proxy scale
+        (:class:`~nodes.evaluate.Evaluator` ``proxy``) area-averages down;
+        everything downstream then runs at the smaller size.
     """
 
     type_id: str
@@ -166,6 +170,7 @@ class NodeSchema:
     cacheable: bool = True
     migrate: MigrateFn | None = None
     legacy_ids: tuple[str, ...] = ()
+    proxy_outputs: tuple[str, ...] = ()
 
     def input(self, name: str) -> Port | None:
         return next((p for p in self.inputs if p.name == name), None)

@@ -33,6 +33,7 @@ LOAD_IMAGE = register(NodeSchema(
             Param("max_megapixels", "float", 64.0, "refuse (or downscale) images larger than this", 0.01, 1000.0),
             Param("downscale", "bool", False, "downscale images over the limit instead of refusing them")),
     file_params=("path",),
+    proxy_outputs=("image", "alpha"),
 ))
 
 
