@@ -37,3 +37,26 @@ def test_clear_empties_both_tiers():
     c.clear()
     assert c.get("a") is None and c.get("b") is None
     assert bool(c)   # an empty cache is still the worker's cache
+
+
+def test_a_proxy_frame_that_cannot_run_small_falls_back_to_full_resolution(tmp_path):
+    """A constant layer of the photo's full size cannot blend with a proxy-sized
+    photo: the worker answers that frame at full resolution instead of failing."""
+    import nodes.library.builtin  # noqa: F401
+    from app.evaluation import EvalRequest, EvalWorker
+    from nodes.graph import Graph
+    from renderer.image_io import write_image
+    write_image(tmp_path / "photo.exr", np.full((24, 40, 3), 0.5, np.float32))
+    g = Graph(base_dir=str(tmp_path))
+    g.add_node("load_image", "photo", {"path": "photo.exr"})
+    g.add_node("constant", "tint", {"value": [0.25], "width": 40, "height": 24})
+    g.add_node("blend", "blend")
+    g.connect("photo", "image", "blend", "background")
+    g.connect("tint", "image", "blend", "reflection")
+    worker = EvalWorker()
+    small = worker._evaluate(EvalRequest(1, 1, g, ("blend", "composite"), full=False, proxy=2))
+    assert small.error is None and small.proxy == 1 and small.value.shape == (24, 40, 3)
+    np.testing.assert_allclose(small.value, 0.75)
+    g.remove_node("tint")
+    ok = worker._evaluate(EvalRequest(1, 2, g, ("blend", "composite"), full=False, proxy=2))
+    assert ok.error is None and ok.proxy == 2 and ok.value.shape == (12, 20, 3)
