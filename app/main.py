@@ -139,8 +139,8 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0) -> dict:
     Returns
     -------
     dict with the proxy drag's ``fps``, ``frames``, ``seconds``, ``moves``,
-    ``eval_ms_mean``, ``stages_ms`` (mean per node over the drag) and
-    ``proxy_frames`` (frames shown at the proxy scale), ``proxy`` (the
+    ``eval_ms_mean``, ``stages_ms`` (mean per node over the frames that ran
+    it), ``stage_runs`` (how many frames ran each node) and ``proxy_frames`` (frames shown at the proxy scale), ``proxy`` (the
     scale), ``full_resolution`` (the same figures for the full-resolution
     drag) and ``fps_full_resolution``, ``image``, ``graph``, ``undo_steps``
     (2: each drag is one step), ``cpu_count`` and ``load_average_1min``
@@ -235,6 +235,7 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0) -> dict:
         return {"fps": round(frames / elapsed, 2), "frames": frames, "seconds": round(elapsed, 3), "moves": moves,
                 "eval_ms_mean": round(sum(evals) / len(evals), 2) if evals else None,
                 "stages_ms": {n: round(sum(v) / len(v), 2) for n, v in stages.items()},
+                "stage_runs": {n: len(v) for n, v in stages.items()},
                 "proxy_frames": sum(1 for x in scales if x > 1)}
 
     saved = window.proxy_while_dragging
