@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import time
 
+import cv2
 import numpy as np
 import pyrender
 
@@ -129,6 +130,7 @@ class LayerRenderer:
         self._renderers = {"full": VertexDataRenderer(_BUFFER_QUANTUM, _BUFFER_QUANTUM, samples),
                            "net": VertexDataRenderer(_BUFFER_QUANTUM, _BUFFER_QUANTUM, samples)}
         self._shadow_gl = ShadowFieldRenderer()
+        self._reflected = None
         self._view: View | None = None
 
     # -------------------------------------------------------------- public
@@ -202,6 +204,7 @@ class LayerRenderer:
         transfer = obj.prt.transfer.astype(np.float64) @ (m_rot @ light)           # (N, B)
         values = (obj.mesh.albedo[:, None, :] * transfer[:, :, None]).reshape(len(transfer), 3 * nb)
         values = values.astype(np.float32)
+        obj_light = (m_rot @ light).astype(np.float32)                              # (9, B)
         timings["setup"] = _ms(t_start)
 
         # ---- full resolution: colour and alpha
@@ -245,7 +248,7 @@ class LayerRenderer:
             if lod.mirror_geometry is obj.mirror_geometry:
                 net_values = values
             else:
-                net_transfer = lod.transfer @ (m_rot @ light).astype(np.float32)      # (M, B)
+                net_transfer = lod.transfer @ obj_light                               # (M, B)
                 net_values = (lod.albedo[:, None, :] * net_transfer[:, :, None]).reshape(len(net_transfer), 3 * nb)
             mprem, mcov = self._draw("net", lod.mirror_geometry, pose, view.net_intrinsics, mrect,
                                      FLOOR_ALBEDO * net_values, near, far, lod.closed)
@@ -253,8 +256,7 @@ class LayerRenderer:
             mprem, mcov = None, None
         rspec_open = _paste((h, w, 3 * nb), mrect, mprem)
         m_open = _paste((h, w), mrect, mcov)
-        sspec_open = (FLOOR_ALBEDO * (view.reflected_basis @ light.astype(np.float32))
-                      * m_open[..., None]).astype(np.float32)                  # (h, w, B)
+        sspec_open = (self._reflected_light(view, light) * m_open[..., None]).astype(np.float32)  # (h, w, B)
         rspec_b = rspec_open * visible
         sspec_b = sspec_open * visible
         mirror_coverage = (m_open[..., None] * visible).astype(np.float32)
@@ -268,7 +270,11 @@ class LayerRenderer:
             _glossy_into(blurred, np.concatenate([rspec_open, sspec_open], axis=-1), self._lobe, mrect,
                          centre)
             blurred *= visible * view.on_floor[..., None]
-        rglossy_b, sglossy_b = blurred[..., :3 * nb], blurred[..., 3 * nb:]
+        if nb == 1:     # contiguous copies at once (strided views cost 10x as much later)
+            planes = cv2.split(blurred)
+            rglossy_b, sglossy_b = cv2.merge(planes[:3]), planes[3][..., None]
+        else:
+            rglossy_b, sglossy_b = blurred[..., :3 * nb], blurred[..., 3 * nb:]
         timings["glossy"] = _ms(t)
 
         # ---- assemble
@@ -292,14 +298,21 @@ class LayerRenderer:
             shadow_inputs=shadow_inputs, raw_shadow=raw_shadow,
             sdiffn=(n_world @ c.astype(np.float32))[..., None].astype(np.float32) if sdiffn is None else sdiffn,
             sdiffd=np.full((h, w, 1), den, np.float32),
-            rspec=rspec.astype(np.float32), mirror_coverage=mirror_coverage,
-            sspecB=sspec.astype(np.float32), rglossy=rglossy.astype(np.float32),
-            sglossyB=sglossy.astype(np.float32),
-            refl_spec_input=(rspec - sspec).astype(np.float32),
-            refl_glossy_input=(rglossy - sglossy).astype(np.float32), basis=basis, timings=timings)
+            rspec=_contiguous32(rspec), mirror_coverage=mirror_coverage,
+            sspecB=_contiguous32(sspec), rglossy=_contiguous32(rglossy), sglossyB=_contiguous32(sglossy),
+            refl_spec_input=_minus_mono(rspec, sspec), refl_glossy_input=_minus_mono(rglossy, sglossy),
+            basis=basis, timings=timings)
         timings["assemble"] = _ms(t)
         timings["total"] = _ms(t_start)
         return out
+
+    def _reflected_light(self, view: View, light: np.ndarray) -> np.ndarray:
+        """``0.5 L(ω_r)`` (h, w, B) float32: the background the mirror image hides, per pixel
+        (kept while the camera and the lighting stay, as during a drag)."""
+        key = (self._view_key, light.shape, light.tobytes())     # view is self._view, made for that key
+        if self._reflected is None or self._reflected[0] != key:
+            self._reflected = (key, FLOOR_ALBEDO * (view.reflected_basis @ light.astype(np.float32)))
+        return self._reflected[1]
 
     def delete(self) -> None:
         """Free the GL objects (the shared EGL context stays)."""
@@ -384,6 +397,23 @@ def _glossy_into(out: np.ndarray, mirror: np.ndarray, lobe: glossy.LobeGeometry,
     """Blur the unoccluded mirror layers (h, w, K) into ``out`` (h, w, K) (:mod:`renderer.glossy`)."""
     kx, ky = lobe.scales(centre)
     out[...] = glossy.glossy_blur(mirror, kx, ky, rect=mrect)
+
+
+def _contiguous32(a: np.ndarray) -> np.ndarray:
+    """``a`` as C-contiguous float32, a copy only when it is not already."""
+    return np.ascontiguousarray(a, dtype=np.float32)
+
+
+def _minus_mono(rgb: np.ndarray, mono: np.ndarray) -> np.ndarray:
+    """``rgb - mono`` for (h, w, 3) and (h, w, 1) float32 as a new (h, w, 3) array.
+
+    The same floats as numpy's broadcast, which loops over the innermost axis
+    of length 3 several times slower than a subtraction of two (h, w, 3) arrays.
+    """
+    if rgb.ndim == 3 and rgb.shape[2] == 3 and mono.shape == rgb.shape[:2] + (1,):
+        plane = np.ascontiguousarray(mono[..., 0], np.float32)
+        return np.subtract(np.ascontiguousarray(rgb, np.float32), cv2.merge((plane, plane, plane)))
+    return (rgb - mono).astype(np.float32)
 
 
 def _split(layer: np.ndarray, channels: int) -> np.ndarray:
