@@ -235,6 +235,7 @@ class MainWindow(QMainWindow):
         proxy.setChecked(self.proxy_while_dragging)
         proxy.setToolTip("While an object or the horizon is dragged, evaluate the graph at half the photo's "
                          "resolution (as Nuke's proxy mode); the full-resolution frame follows on release")
+        proxy.setShortcut(QKeySequence("Ctrl+P"))           # Nuke's proxy toggle
         proxy.toggled.connect(self.set_proxy_while_dragging)
         v.addAction(proxy)
         self.proxy_action = proxy
@@ -296,7 +297,8 @@ class MainWindow(QMainWindow):
             "Viewer: click the floor to place the object · drag to slide · Ctrl-drag rotate · Shift-drag scale · "
             "drag the horizon to set the pitch · wheel zoom · middle-drag pan · F fit · H 1:1\n\n"
             "Ctrl+Z undo · Ctrl+Shift+Z redo · Ctrl+S save · Ctrl+O open graph · Ctrl+Shift+O open photo · "
-            "Ctrl+I import object · Ctrl+E export composite · Ctrl+Shift+E export layer stack · Ctrl+1 composite"))
+            "Ctrl+I import object · Ctrl+E export composite · Ctrl+Shift+E export layer stack · Ctrl+1 composite · "
+            "Ctrl+P proxy (half resolution) while dragging"))
 
     def _about(self) -> None:
         QMessageBox.about(self, "About Neucomp", "Neucomp 0.1.0 — a node compositor that puts virtual objects "
