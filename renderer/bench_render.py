@@ -4,8 +4,9 @@ For every bundled object and for a ~20k-face star-shaped object
 (:func:`renderer.prt_cache.bench_mesh`), at 1280 x 720 with the default
 photo camera (the paper's training camera, object about 1.2 m away):
 
-* ``precompute_s``: the one-time PRT precomputation with default settings,
-  uncached (``use_cache=False``);
+* ``precompute_s``: the one-time preparation with default settings,
+  uncached (``use_cache=False``): the PRT precomputation and, for meshes
+  over 10,000 faces, the decimated copy the network grid draws;
 * ``layers_ms``: median milliseconds per layer group (the ``timings`` of
   :meth:`renderer.realtime.LayerRenderer.render`) over ``frames`` frames
   after warm-up, the object moving every frame (position and yaw change);
