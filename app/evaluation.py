@@ -224,7 +224,7 @@ class EvalWorker(QObject):
         self.evaluations += 1
         graph = req.graph
         self.cache.begin(transient=req.transient)
-        proxy = req.proxy if not req.full else 1
+        proxy = req.proxy if not req.full else 1      # a full evaluation is never a proxy
         ev = Evaluator(graph, cache=self.cache, proxy=proxy)
         res = EvalResult(req.owner, req.generation, req.primary, full=req.full, proxy=proxy)
         if req.primary is not None and req.primary[0] in graph.nodes:
@@ -378,8 +378,7 @@ class EvalService(QObject):
         self._waiting = False
         self.generation += 1
         request = EvalRequest(self.owner, self.generation, self._copy_graph(), self.primary, full=self._full,
-                              transient=self._transient and not self._full,
-                              proxy=1 if self._full else (self._proxy or 1))
+                              transient=self._transient and not self._full, proxy=self._proxy or 1)
         self._full = False
         self._transient = True     # nothing asked since this request
         self._proxy = None

@@ -218,17 +218,7 @@ class PhotoCamera:
             Distance in front of the camera along the optical axis, mm
             (<= 0 for points at or behind the camera plane).
         """
-        fx, fy, cx, cy = self.intrinsics(width, height)
-        pose = self.pose()
-        p = np.asarray(points, dtype=np.float64)
-        local = (p - pose[:3, 3]) @ pose[:3, :3]
-        depth = -local[..., 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            col = cx + fx * local[..., 0] / depth
-            row = cy - fy * local[..., 1] / depth
-        pixels = np.stack([col, row], axis=-1)
-        pixels[depth <= 0.0] = np.nan
-        return pixels, depth
+        return project_points(points, self.pose(), self.intrinsics(width, height))
 
     def pixel_rays(self, pixels, width: int, height: int) -> np.ndarray:
         """World directions (unit, (..., 3) float64) of the rays through ``pixels``."""
@@ -383,3 +373,33 @@ def _check_size(width, height) -> None:
     for name, v in (("width", width), ("height", height)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
             raise InputError(f"image {name}: expected a positive integer, got {v!r}")
+
+
+def project_points(points, pose: np.ndarray, intrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """Project world points through a pinhole camera (:meth:`PhotoCamera.world_to_pixel`).
+
+    Parameters
+    ----------
+    points : (..., 3) float
+        World points in millimetres.
+    pose : (4, 4) float
+        Camera-to-world, OpenGL frame (looks down -Z).
+    intrinsics : (fx, fy, cx, cy)
+        Pixels.
+
+    Returns
+    -------
+    pixels : (..., 2) float64
+        ``[col, row]``; NaN where the point is not in front of the camera.
+    depth : (...) float64
+        Distance in front of the camera along the optical axis, mm.
+    """
+    fx, fy, cx, cy = intrinsics
+    local = (np.asarray(points, dtype=np.float64) - pose[:3, 3]) @ pose[:3, :3]
+    depth = -local[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        col = cx + fx * local[..., 0] / depth
+        row = cy - fy * local[..., 1] / depth
+    pixels = np.stack([col, row], axis=-1)
+    pixels[depth <= 0.0] = np.nan
+    return pixels, depth

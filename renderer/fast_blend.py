@@ -63,27 +63,24 @@ def blend_frame(background: np.ndarray, shadow: np.ndarray, alpha: np.ndarray, c
             and all(x.shape[:2] in (full, (1, 1)) for x in (shadow, alpha, colour, reflection))):
         return np.ascontiguousarray(np.broadcast_to(blend(background, shadow, alpha, colour, reflection),
                                                     background.shape), dtype=np.float32)
-    if alpha.shape[:2] == full and colour.shape[:2] == full:
-        # (1 − S)(1 − A), as blend() groups it; outside the box of A ≠ 0 the
-        # factor (1 − A) is exactly 1 and x·1 = x, so only the box multiplies.
-        box = alpha_box(alpha)
-        k = np.subtract(_ONE, shadow)
-        if k.shape[:2] != full:
-            k = np.ascontiguousarray(np.broadcast_to(k, (h, w, 1)))
-        if box is not None:
-            y0, y1, x0, x1 = box
-            k[y0:y1, x0:x1] *= np.subtract(_ONE, alpha[y0:y1, x0:x1])
-        out = _three_channels(k)
-        np.multiply(background, out, out=out)
-        if box is not None:
-            out[y0:y1, x0:x1] += colour[y0:y1, x0:x1] * alpha[y0:y1, x0:x1]
-    else:
-        k = np.subtract(_ONE, shadow)
+    # (1 − S)(1 − A), as blend() groups it; with full-size A and C, outside the
+    # box of A ≠ 0 the factor (1 − A) is exactly 1 and x·1 = x, so only the box
+    # multiplies, and only the box holds C∘A.
+    boxed = alpha.shape[:2] == full and colour.shape[:2] == full
+    box = alpha_box(alpha) if boxed else None
+    k = np.subtract(_ONE, shadow)
+    if k.shape[:2] != full:
+        k = np.ascontiguousarray(np.broadcast_to(k, (h, w, 1)))
+    if not boxed:
         k = k * np.subtract(_ONE, alpha)
-        if k.shape[:2] != full:
-            k = np.broadcast_to(k, (h, w, 1))
-        out = np.repeat(k, 3, axis=2)
-        np.multiply(background, out, out=out)
+    elif box is not None:
+        y0, y1, x0, x1 = box
+        k[y0:y1, x0:x1] *= np.subtract(_ONE, alpha[y0:y1, x0:x1])
+    out = _three_channels(k)
+    np.multiply(background, out, out=out)
+    if not boxed:
         out += colour * alpha
+    elif box is not None:
+        out[y0:y1, x0:x1] += colour[y0:y1, x0:x1] * alpha[y0:y1, x0:x1]
     out += reflection
     return out

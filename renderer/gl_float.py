@@ -65,6 +65,7 @@ from __future__ import annotations
 import ctypes
 import os
 import threading
+from contextlib import contextmanager
 
 import cv2
 import numpy as np
@@ -156,6 +157,21 @@ def shared_context():
 # pyrender scenes into float targets
 # ---------------------------------------------------------------------------
 
+class GLOwner:
+    """Owners of GL objects: leaving a ``with`` block calls :meth:`delete`
+    (garbage collection may run on another thread, so it never frees them)."""
+
+    def delete(self) -> None:  # pragma: no cover - every owner defines it
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.delete()
+        return False
+
+
 class FloatRenderer(pyrender.renderer.Renderer):
     """pyrender's renderer with ``GL_RGBA32F`` colour targets and float read-back.
 
@@ -212,7 +228,7 @@ class FloatRenderer(pyrender.renderer.Renderer):
         return color, depth
 
 
-class FloatOffscreenRenderer:
+class FloatOffscreenRenderer(GLOwner):
     """Offscreen renderer of pyrender scenes with float32 colour read-back.
 
     Like ``pyrender.OffscreenRenderer`` (EGL), but colour comes back as
@@ -298,13 +314,6 @@ class FloatOffscreenRenderer:
             self._renderer.delete()
             self._renderer = None
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.delete()
-        return False
-
 
 # ---------------------------------------------------------------------------
 # arbitrary per-vertex float data, unclamped
@@ -332,7 +341,7 @@ def _data_shaders(n: int, coverage: bool) -> tuple[str, str]:
     return "\n".join(vs) + "\n", "\n".join(fs) + "\n"
 
 
-class VertexDataRenderer:
+class VertexDataRenderer(GLOwner):
     """Rasteriser of float vertex attributes into float images (see module doc).
 
     Owns a single-sample framebuffer of up to eight ``GL_RGBA32F``
@@ -451,22 +460,7 @@ class VertexDataRenderer:
         # flipped and interleaved in a single copy at the end.
         acc = np.empty((n_vec4, rh, rw, 4), np.float32)
         plane = np.empty((rh, rw, 4), np.float32)
-        vao = gl.glGenVertexArrays(1)
-        buffers = gl.glGenBuffers(3)
-        try:
-            gl.glBindVertexArray(vao)
-            gl.glBindBuffer(gl.GL_ARRAY_BUFFER, buffers[0])
-            gl.glBufferData(gl.GL_ARRAY_BUFFER, positions.nbytes, positions,
-                            gl.GL_STATIC_DRAW)
-            gl.glEnableVertexAttribArray(0)
-            gl.glVertexAttribPointer(0, 3, gl.GL_FLOAT, gl.GL_FALSE, 12,
-                                     ctypes.c_void_p(0))
-            gl.glBindBuffer(gl.GL_ARRAY_BUFFER, buffers[1])
-            gl.glBufferData(gl.GL_ARRAY_BUFFER, slots.nbytes, slots,
-                            gl.GL_STATIC_DRAW)
-            gl.glBindBuffer(gl.GL_ELEMENT_ARRAY_BUFFER, buffers[2])
-            gl.glBufferData(gl.GL_ELEMENT_ARRAY_BUFFER, indices.nbytes,
-                            indices, gl.GL_STATIC_DRAW)
+        with bound_triangles(positions, indices, slots):
             _set_draw_state(w, h, cull_back_faces)
             if (rw, rh) != (w, h):   # the image's top rows are GL's last ones
                 gl.glEnable(gl.GL_SCISSOR_TEST)
@@ -500,13 +494,6 @@ class VertexDataRenderer:
                         else:
                             _read_pixels_into(plane, gl.GL_RGBA, h - rh)
                             acc[first + i] += plane
-        finally:
-            gl.glDisable(gl.GL_SCISSOR_TEST)
-            gl.glUseProgram(0)
-            gl.glBindVertexArray(0)
-            gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, 0)
-            gl.glDeleteBuffers(3, buffers)
-            gl.glDeleteVertexArrays(1, [vao])
         # 1/samples is a power of two: the mean is exact.
         if self._samples > 1:
             acc *= np.float32(1.0 / self._samples)
@@ -528,23 +515,11 @@ class VertexDataRenderer:
         self._programs = {}
         self._deleted = True
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.delete()
-        return False
-
     # -- GL object management ------------------------------------------------
 
     def _program(self, n: int, coverage: bool) -> int:
         if (n, coverage) not in self._programs:
-            from OpenGL.GL import shaders
-            vs, fs = _data_shaders(n, coverage)
-            self._programs[n, coverage] = shaders.compileProgram(
-                shaders.compileShader(vs, gl.GL_VERTEX_SHADER),
-                shaders.compileShader(fs, gl.GL_FRAGMENT_SHADER),
-                validate=False)
+            self._programs[n, coverage] = compile_program(*_data_shaders(n, coverage))
         return self._programs[n, coverage]
 
     def _framebuffer(self, n_targets: int):
@@ -552,26 +527,14 @@ class VertexDataRenderer:
         if self._fbo is not None and self._fbo[:2] == (dims, n_targets):
             return self._fbo[2]
         self._delete_framebuffers()
-        w, h = dims
-        rbs = [int(rb) for rb in
-               np.atleast_1d(gl.glGenRenderbuffers(n_targets + 1))]
-        for rb in rbs[:-1]:
-            gl.glBindRenderbuffer(gl.GL_RENDERBUFFER, rb)
-            gl.glRenderbufferStorage(gl.GL_RENDERBUFFER, gl.GL_RGBA32F, w, h)
-        gl.glBindRenderbuffer(gl.GL_RENDERBUFFER, rbs[-1])
-        gl.glRenderbufferStorage(gl.GL_RENDERBUFFER, gl.GL_DEPTH_COMPONENT32F,
-                                 w, h)
-        fb = gl.glGenFramebuffers(1)
-        _attach(fb, rbs[:-1], rbs[-1])
+        fb, rbs = float_framebuffer(*dims, n_targets, depth=True)
         self._fbo = (dims, n_targets, fb, rbs)
         return fb
 
     def _delete_framebuffers(self):
         if self._fbo is None:
             return
-        _, _, fb, rbs = self._fbo
-        gl.glDeleteFramebuffers(1, [fb])
-        gl.glDeleteRenderbuffers(len(rbs), rbs)
+        delete_framebuffer(*self._fbo[2:])
         self._fbo = None
 
 
@@ -696,6 +659,83 @@ def _set_draw_state(width, height, cull_back_faces):
         gl.glCullFace(gl.GL_BACK)
     else:
         gl.glDisable(gl.GL_CULL_FACE)
+
+
+#: Framebuffer sizes are rounded up to this many pixels (see :func:`buffer_size`).
+BUFFER_QUANTUM = 32
+
+
+def buffer_size(width: int, height: int, current: tuple[int, int]) -> tuple[int, int]:
+    """The framebuffer size for a ``width`` x ``height`` draw, given the ``current`` one.
+
+    Each side is rounded up to :data:`BUFFER_QUANTUM`; a side keeps its current
+    size while that is between the need and twice it (grow at once, shrink
+    only when much too big), so a moving object does not reallocate every frame.
+    """
+    out = []
+    for n, cur in zip((width, height), current):
+        need = -(-int(n) // BUFFER_QUANTUM) * BUFFER_QUANTUM
+        out.append(cur if need <= cur <= 2 * need else need)
+    return out[0], out[1]
+
+
+def compile_program(vertex: str, fragment: str) -> int:
+    """Compile and link a GLSL program from vertex and fragment sources."""
+    from OpenGL.GL import shaders
+    return shaders.compileProgram(shaders.compileShader(vertex, gl.GL_VERTEX_SHADER),
+                                  shaders.compileShader(fragment, gl.GL_FRAGMENT_SHADER), validate=False)
+
+
+def float_framebuffer(width: int, height: int, n_targets: int, depth: bool) -> tuple[int, list[int]]:
+    """A complete framebuffer of ``n_targets`` ``GL_RGBA32F`` renderbuffers, plus a
+    ``GL_DEPTH_COMPONENT32F`` one (last in the list) when ``depth``: (fb, renderbuffers)."""
+    rbs = [int(rb) for rb in np.atleast_1d(gl.glGenRenderbuffers(n_targets + int(depth)))]
+    for i, rb in enumerate(rbs):
+        fmt = gl.GL_DEPTH_COMPONENT32F if depth and i == n_targets else gl.GL_RGBA32F
+        gl.glBindRenderbuffer(gl.GL_RENDERBUFFER, rb)
+        gl.glRenderbufferStorage(gl.GL_RENDERBUFFER, fmt, width, height)
+    fb = gl.glGenFramebuffers(1)
+    _attach(fb, rbs[:n_targets], rbs[n_targets] if depth else None)
+    return fb, rbs
+
+
+def delete_framebuffer(fb: int, rbs: list[int]) -> None:
+    """Free a framebuffer of :func:`float_framebuffer` and its renderbuffers."""
+    gl.glDeleteFramebuffers(1, [fb])
+    gl.glDeleteRenderbuffers(len(rbs), rbs)
+
+
+@contextmanager
+def bound_triangles(positions: np.ndarray, indices: np.ndarray, attributes: np.ndarray | None = None):
+    """Upload a triangle list into a fresh vertex array for one frame's draws.
+
+    ``positions`` (N, 3) float32 go to attribute 0, ``indices`` (3F,) uint32
+    to the element buffer and ``attributes`` (N, K) float32, if given, to the
+    buffer left bound as ``GL_ARRAY_BUFFER`` (the caller points attributes 1..
+    into it).  On exit the buffers and the vertex array are deleted and the
+    scissor test, program, vertex array and framebuffer are reset.
+    """
+    vao = gl.glGenVertexArrays(1)
+    buffers = gl.glGenBuffers(3)
+    try:
+        gl.glBindVertexArray(vao)
+        gl.glBindBuffer(gl.GL_ARRAY_BUFFER, buffers[0])
+        gl.glBufferData(gl.GL_ARRAY_BUFFER, positions.nbytes, positions, gl.GL_STATIC_DRAW)
+        gl.glEnableVertexAttribArray(0)
+        gl.glVertexAttribPointer(0, 3, gl.GL_FLOAT, gl.GL_FALSE, 12, ctypes.c_void_p(0))
+        if attributes is not None:
+            gl.glBindBuffer(gl.GL_ARRAY_BUFFER, buffers[1])
+            gl.glBufferData(gl.GL_ARRAY_BUFFER, attributes.nbytes, attributes, gl.GL_STATIC_DRAW)
+        gl.glBindBuffer(gl.GL_ELEMENT_ARRAY_BUFFER, buffers[2])
+        gl.glBufferData(gl.GL_ELEMENT_ARRAY_BUFFER, indices.nbytes, indices, gl.GL_STATIC_DRAW)
+        yield vao
+    finally:
+        gl.glDisable(gl.GL_SCISSOR_TEST)
+        gl.glUseProgram(0)
+        gl.glBindVertexArray(0)
+        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, 0)
+        gl.glDeleteBuffers(3, buffers)
+        gl.glDeleteVertexArrays(1, [vao])
 
 
 def _attach(fb, color_rbs, depth_rb):

@@ -33,7 +33,8 @@ import ctypes
 
 import numpy as np
 
-from .gl_float import _attach, _read_pixels_into, _view_projection, shared_context
+from .gl_float import (GLOwner, _read_pixels_into, _view_projection, bound_triangles, buffer_size,
+                       compile_program, delete_framebuffer, float_framebuffer, shared_context)
 from .prt import ShadowField
 from .sh import SH_COUNT
 
@@ -42,7 +43,6 @@ from OpenGL import GL as gl
 
 #: Levels the shader handles (the coarse grid included); finer ones fall back to numpy.
 MAX_LEVELS = 8
-_BUFFER_QUANTUM = 32
 
 _VERTEX = """#version 330 core
 layout(location = 0) in vec3 position;
@@ -129,7 +129,7 @@ def _tables(field: ShadowField) -> list[tuple[np.ndarray, np.ndarray, float, tup
     return out
 
 
-class ShadowFieldRenderer:
+class ShadowFieldRenderer(GLOwner):
     """Looks up a :class:`~renderer.prt.ShadowField` for every floor pixel of a frame (see module doc).
 
     Use as a context manager or call :meth:`delete` to free the GL objects.
@@ -198,17 +198,8 @@ class ShadowFieldRenderer:
 
         quad = np.ascontiguousarray(square_obj, np.float32)
         indices = np.array([0, 2, 3, 0, 3, 1], np.uint32)
-        vao = gl.glGenVertexArrays(1)
-        buffers = gl.glGenBuffers(2)
         planes = np.empty((3, rh, rw, 4), np.float32)
-        try:
-            gl.glBindVertexArray(vao)
-            gl.glBindBuffer(gl.GL_ARRAY_BUFFER, buffers[0])
-            gl.glBufferData(gl.GL_ARRAY_BUFFER, quad.nbytes, quad, gl.GL_STREAM_DRAW)
-            gl.glEnableVertexAttribArray(0)
-            gl.glVertexAttribPointer(0, 3, gl.GL_FLOAT, gl.GL_FALSE, 12, ctypes.c_void_p(0))
-            gl.glBindBuffer(gl.GL_ELEMENT_ARRAY_BUFFER, buffers[1])
-            gl.glBufferData(gl.GL_ELEMENT_ARRAY_BUFFER, indices.nbytes, indices, gl.GL_STREAM_DRAW)
+        with bound_triangles(quad, indices):
             gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, fb)
             gl.glViewport(0, 0, bw, bh)
             gl.glDisable(gl.GL_DEPTH_TEST)
@@ -224,13 +215,6 @@ class ShadowFieldRenderer:
             for i in range(3):
                 gl.glReadBuffer(gl.GL_COLOR_ATTACHMENT0 + i)
                 _read_pixels_into(planes[i], gl.GL_RGBA, bh - rh)
-        finally:
-            gl.glDisable(gl.GL_SCISSOR_TEST)
-            gl.glUseProgram(0)
-            gl.glBindVertexArray(0)
-            gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, 0)
-            gl.glDeleteBuffers(2, buffers)
-            gl.glDeleteVertexArrays(1, [vao])
         up = planes[:, ::-1]
         shadow_inputs = np.concatenate([up[0], up[1], up[2][..., :1]], axis=-1)
         return shadow_inputs, np.ascontiguousarray(up[2][..., 1]), np.ascontiguousarray(up[2][..., 2])
@@ -242,48 +226,28 @@ class ShadowFieldRenderer:
         shared_context()
         self._release_field()
         if self._fbo is not None:
-            gl.glDeleteFramebuffers(1, [self._fbo[1]])
-            gl.glDeleteRenderbuffers(len(self._fbo[2]), self._fbo[2])
+            delete_framebuffer(*self._fbo[1:])
             self._fbo = None
         if self._program is not None:
             gl.glDeleteProgram(self._program)
             self._program = None
         self._deleted = True
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.delete()
-        return False
-
     # ------------------------------------------------------------- helpers
     def _use_program(self) -> int:
         if self._program is None:
-            from OpenGL.GL import shaders
-            self._program = shaders.compileProgram(shaders.compileShader(_VERTEX, gl.GL_VERTEX_SHADER),
-                                                   shaders.compileShader(_FRAGMENT, gl.GL_FRAGMENT_SHADER),
-                                                   validate=False)
+            self._program = compile_program(_VERTEX, _FRAGMENT)
         gl.glUseProgram(self._program)
         return self._program
 
     def _framebuffer(self, rw: int, rh: int):
-        q = _BUFFER_QUANTUM
-        need = (-(-rw // q) * q, -(-rh // q) * q)
-        if self._fbo is not None:
-            (w, h), fb, _ = self._fbo
-            if need[0] <= w <= 2 * need[0] and need[1] <= h <= 2 * need[1]:
-                return fb, (w, h)
-            gl.glDeleteFramebuffers(1, [fb])
-            gl.glDeleteRenderbuffers(3, self._fbo[2])
-        rbs = [int(rb) for rb in np.atleast_1d(gl.glGenRenderbuffers(3))]
-        for rb in rbs:
-            gl.glBindRenderbuffer(gl.GL_RENDERBUFFER, rb)
-            gl.glRenderbufferStorage(gl.GL_RENDERBUFFER, gl.GL_RGBA32F, *need)
-        fb = gl.glGenFramebuffers(1)
-        _attach(fb, rbs, None)
-        self._fbo = (need, fb, rbs)
-        return fb, need
+        current = self._fbo[0] if self._fbo is not None else (0, 0)
+        size = buffer_size(rw, rh, current)
+        if self._fbo is None or size != current:
+            if self._fbo is not None:
+                delete_framebuffer(*self._fbo[1:])
+            self._fbo = (size, *float_framebuffer(*size, 3, depth=False))
+        return self._fbo[1], size
 
     def _bind_field(self, field: ShadowField, program: int) -> None:
         if self._field is None or self._field[0] is not field:

@@ -63,7 +63,7 @@ from . import glossy, prt
 from .camera import PhotoCamera
 from .compositing import relight
 from .errors import InputError
-from .gl_float import VertexDataRenderer
+from .gl_float import BUFFER_QUANTUM, GLOwner, VertexDataRenderer, buffer_size
 from .gl_shadow import ShadowFieldRenderer
 from .placement import Placement
 from .realtime_layers import FLOOR_ALBEDO, RenderedLayers, raw_composite, upsample
@@ -90,9 +90,6 @@ __all__ = [
 SUPERSAMPLING = "ordered"
 #: Margin of the rasterised rectangles, px.
 RECT_PAD = 2
-#: Framebuffer sizes are rounded up to this many pixels, so an object that
-#: moves does not reallocate them every frame.
-_BUFFER_QUANTUM = 32
 
 
 def _check_lighting(c) -> np.ndarray:
@@ -119,7 +116,7 @@ def _paste(shape, rect, values) -> np.ndarray:
     return out
 
 
-class LayerRenderer:
+class LayerRenderer(GLOwner):
     """Renders :class:`RenderedLayers` frame after frame, reusing GL buffers and views.
 
     Use as a context manager or call :meth:`delete` to free the GL objects.
@@ -127,8 +124,8 @@ class LayerRenderer:
 
     def __init__(self):
         samples = 1 if SUPERSAMPLING == "ordered" else 4
-        self._renderers = {"full": VertexDataRenderer(_BUFFER_QUANTUM, _BUFFER_QUANTUM, samples),
-                           "net": VertexDataRenderer(_BUFFER_QUANTUM, _BUFFER_QUANTUM, samples)}
+        self._renderers = {"full": VertexDataRenderer(BUFFER_QUANTUM, BUFFER_QUANTUM, samples),
+                           "net": VertexDataRenderer(BUFFER_QUANTUM, BUFFER_QUANTUM, samples)}
         self._shadow_gl = ShadowFieldRenderer()
         self._reflected = None
         self._view: View | None = None
@@ -320,13 +317,6 @@ class LayerRenderer:
             r.delete()
         self._shadow_gl.delete()
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.delete()
-        return False
-
     # ------------------------------------------------------------- helpers
     def _draw(self, which: str, geometry: _Geometry, pose, intrinsics, rect, values, near, far, cull):
         """Rasterise ``values`` in the image rectangle ``rect`` of a camera with ``intrinsics``.
@@ -337,12 +327,8 @@ class LayerRenderer:
         x0, y0, x1, y1 = rect
         rw, rh = x1 - x0, y1 - y0
         f = 2 if SUPERSAMPLING == "ordered" else 1
-        q = _BUFFER_QUANTUM
-        need_w, need_h = -(-rw * f // q) * q, -(-rh * f // q) * q
         r = self._renderers[which]
-        # Grow at once, shrink only when much too big: a moving object keeps its buffers.
-        bw = need_w if not need_w <= r.width <= 2 * need_w else r.width
-        bh = need_h if not need_h <= r.height <= 2 * need_h else r.height
+        bw, bh = buffer_size(rw * f, rh * f, (r.width, r.height))   # a moving object keeps its buffers
         if (r.width, r.height) != (bw, bh):
             r.resize(bw, bh)
         cam = pyrender.IntrinsicsCamera(f * fx, f * fy, f * (cx - x0), f * (cy - y0), znear=near, zfar=far)

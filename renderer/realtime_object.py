@@ -91,11 +91,10 @@ class PreparedObject:
         f = np.ascontiguousarray(mesh.faces, np.int32)
         tm = trimesh.Trimesh(v, f, process=False)
         closed = _cullable(tm)
-        mirrored = v * np.array([1.0, 1.0, -1.0], np.float32)
         lo, hi = v.min(axis=0).astype(np.float64), v.max(axis=0).astype(np.float64)
         corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
                             for z in (lo[2], hi[2])])
-        mirror = _Geometry(np.ascontiguousarray(mirrored), np.ascontiguousarray(f[:, ::-1]))
+        mirror = _mirror(v, f)
         if len(f) > NET_LOD_MIN_RATIO * NET_FACE_BUDGET:
             net = network_lod(v, f, prt_data.transfer, mesh.albedo, NET_FACE_BUDGET)
         else:
@@ -163,9 +162,7 @@ def network_lod(vertices: np.ndarray, faces: np.ndarray, transfer: np.ndarray, a
     lv = np.asarray(out.vertices, np.float64)
     lf = np.asarray(out.triangles, np.int64)
     if len(lf) == 0 or len(lf) >= len(f):
-        mirrored = (v * np.array([1.0, 1.0, -1.0])).astype(np.float32)
-        return NetworkLOD(_Geometry(mirrored, np.ascontiguousarray(f[:, ::-1], np.int32)),
-                          np.asarray(transfer, np.float32), np.asarray(albedo, np.float32),
+        return NetworkLOD(_mirror(v, f), np.asarray(transfer, np.float32), np.asarray(albedo, np.float32),
                           _cullable(trimesh.Trimesh(v, f, process=False)))
     # Per-vertex data at the closest point of the full mesh.  (Not the
     # colours open3d carries through the collapses: on flat walls a vertex
@@ -179,10 +176,14 @@ def network_lod(vertices: np.ndarray, faces: np.ndarray, transfer: np.ndarray, a
     bary = np.stack([1.0 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], axis=1)[:, :, None]
     lod_transfer = (np.asarray(transfer, np.float64)[tri] * bary).sum(axis=1)
     lod_albedo = (np.asarray(albedo, np.float64)[tri] * bary).sum(axis=1)
-    mirrored = (lv * np.array([1.0, 1.0, -1.0])).astype(np.float32)
-    return NetworkLOD(_Geometry(np.ascontiguousarray(mirrored), np.ascontiguousarray(lf[:, ::-1], np.int32)),
-                      lod_transfer.astype(np.float32), lod_albedo.astype(np.float32),
+    return NetworkLOD(_mirror(lv, lf), lod_transfer.astype(np.float32), lod_albedo.astype(np.float32),
                       _cullable(trimesh.Trimesh(lv, lf, process=False)))
+
+
+def _mirror(vertices: np.ndarray, faces: np.ndarray) -> _Geometry:
+    """The mirror image in the floor: z -> -z (float32 mm), faces re-wound (int32)."""
+    v = np.asarray(vertices, np.float32) * np.array([1.0, 1.0, -1.0], np.float32)
+    return _Geometry(np.ascontiguousarray(v), np.ascontiguousarray(np.asarray(faces)[:, ::-1], dtype=np.int32))
 
 
 def _cullable(tm: trimesh.Trimesh) -> bool:

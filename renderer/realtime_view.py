@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .camera import PhotoCamera
+from .camera import PhotoCamera, project_points
 from .errors import InputError
 from .sh import sh_basis
 
@@ -100,15 +100,7 @@ class View:
         pixels : (..., 2) float64 ``[col, row]``, NaN not in front of the camera
         depth : (...) float64, mm along the optical axis
         """
-        fx, fy, cx, cy = self.intrinsics
-        local = (np.asarray(points, dtype=np.float64) - self.pose[:3, 3]) @ self.pose[:3, :3]
-        depth = -local[..., 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            col = cx + fx * local[..., 0] / depth
-            row = cy - fy * local[..., 1] / depth
-        pixels = np.stack([col, row], axis=-1)
-        pixels[depth <= 0.0] = np.nan
-        return pixels, depth
+        return project_points(points, self.pose, self.intrinsics)
 
     def to_net_pixels(self, pixels: np.ndarray) -> np.ndarray:
         """Full-resolution pixel coordinates (..., 2) to network-grid ones."""
