@@ -376,6 +376,7 @@ class VertexDataRenderer(GLOwner):
             int(gl.glGetIntegerv(gl.GL_MAX_VERTEX_ATTRIBS)) - 1)
         self._programs: dict[tuple[int, bool], int] = {}
         self._fbo = None     # (dims, n_targets, fb, renderbuffers)
+        self._triangles = TriangleBuffers()
         self._deleted = False
 
     @property
@@ -429,8 +430,13 @@ class VertexDataRenderer(GLOwner):
         """
         if self._deleted:
             raise RuntimeError("VertexDataRenderer used after delete()")
-        positions, indices = _gather_geometry(meshes)
-        n_vertices = len(positions)
+        tb = self._triangles
+        if tb.holds(meshes):        # the same read-only triangles as the last frame
+            positions = indices = None
+            n_vertices, n_indices = tb.counts
+        else:
+            positions, indices = _gather_geometry(meshes)
+            n_vertices, n_indices = len(positions), len(indices)
         values = _gather_values(values_per_vertex, n_vertices)
         k = values.shape[1]
         w, h = self._width, self._height
@@ -449,7 +455,7 @@ class VertexDataRenderer(GLOwner):
         n_vec4 = (k + 1 + 3) // 4
         slots = np.zeros((n_vertices, 4 * n_vec4), np.float32)
         slots[:, 1:k + 1] = values
-        if len(indices) == 0:
+        if n_indices == 0:
             return (np.zeros((rh // downsample, rw // downsample, k), np.float32),
                     np.zeros((rh // downsample, rw // downsample), np.float32))
 
@@ -460,7 +466,7 @@ class VertexDataRenderer(GLOwner):
         # flipped and interleaved in a single copy at the end.
         acc = np.empty((n_vec4, rh, rw, 4), np.float32)
         plane = np.empty((rh, rw, 4), np.float32)
-        with bound_triangles(positions, indices, slots):
+        with tb.bound(positions, indices, slots, source=meshes):
             _set_draw_state(w, h, cull_back_faces)
             if (rw, rh) != (w, h):   # the image's top rows are GL's last ones
                 gl.glEnable(gl.GL_SCISSOR_TEST)
@@ -485,7 +491,7 @@ class VertexDataRenderer(GLOwner):
                 for s, pv_s in enumerate(jittered):
                     gl.glUniformMatrix4fv(pv_location, 1, gl.GL_TRUE, pv_s)
                     gl.glClear(gl.GL_COLOR_BUFFER_BIT | gl.GL_DEPTH_BUFFER_BIT)
-                    gl.glDrawElements(gl.GL_TRIANGLES, len(indices),
+                    gl.glDrawElements(gl.GL_TRIANGLES, n_indices,
                                       gl.GL_UNSIGNED_INT, ctypes.c_void_p(0))
                     for i in range(n):
                         gl.glReadBuffer(gl.GL_COLOR_ATTACHMENT0 + i)
@@ -510,6 +516,7 @@ class VertexDataRenderer(GLOwner):
             return
         shared_context()
         self._delete_framebuffers()
+        self._triangles.delete()
         for vs_fs_program in self._programs.values():
             gl.glDeleteProgram(vs_fs_program)
         self._programs = {}
@@ -705,37 +712,84 @@ def delete_framebuffer(fb: int, rbs: list[int]) -> None:
     gl.glDeleteRenderbuffers(len(rbs), rbs)
 
 
-@contextmanager
-def bound_triangles(positions: np.ndarray, indices: np.ndarray, attributes: np.ndarray | None = None):
-    """Upload a triangle list into a fresh vertex array for one frame's draws.
-
-    ``positions`` (N, 3) float32 go to attribute 0, ``indices`` (3F,) uint32
-    to the element buffer and ``attributes`` (N, K) float32, if given, to the
-    buffer left bound as ``GL_ARRAY_BUFFER`` (the caller points attributes 1..
-    into it).  On exit the buffers and the vertex array are deleted and the
-    scissor test, program, vertex array and framebuffer are reset.
-    """
-    vao = gl.glGenVertexArrays(1)
-    buffers = gl.glGenBuffers(3)
+def _frozen(meshes) -> bool:
+    """Whether every mesh's vertex and face arrays are read-only numpy arrays
+    (then their content cannot change under a cached upload)."""
     try:
-        gl.glBindVertexArray(vao)
-        gl.glBindBuffer(gl.GL_ARRAY_BUFFER, buffers[0])
-        gl.glBufferData(gl.GL_ARRAY_BUFFER, positions.nbytes, positions, gl.GL_STATIC_DRAW)
-        gl.glEnableVertexAttribArray(0)
-        gl.glVertexAttribPointer(0, 3, gl.GL_FLOAT, gl.GL_FALSE, 12, ctypes.c_void_p(0))
-        if attributes is not None:
-            gl.glBindBuffer(gl.GL_ARRAY_BUFFER, buffers[1])
-            gl.glBufferData(gl.GL_ARRAY_BUFFER, attributes.nbytes, attributes, gl.GL_STATIC_DRAW)
-        gl.glBindBuffer(gl.GL_ELEMENT_ARRAY_BUFFER, buffers[2])
-        gl.glBufferData(gl.GL_ELEMENT_ARRAY_BUFFER, indices.nbytes, indices, gl.GL_STATIC_DRAW)
-        yield vao
-    finally:
-        gl.glDisable(gl.GL_SCISSOR_TEST)
-        gl.glUseProgram(0)
-        gl.glBindVertexArray(0)
-        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, 0)
-        gl.glDeleteBuffers(3, buffers)
-        gl.glDeleteVertexArrays(1, [vao])
+        return all(isinstance(a, np.ndarray) and not a.flags.writeable
+                   for m in _mesh_list(meshes) for a in (m.vertices, m.faces))
+    except (AttributeError, TypeError):
+        return False
+
+
+class TriangleBuffers:
+    """A vertex array and its position, attribute and element buffers, kept from frame to frame.
+
+    Creating and deleting GL objects every frame costs about as much as
+    drawing a small mesh on llvmpipe, so an owner keeps one of these.  The
+    triangles of the last :meth:`bound` call stay uploaded: a caller that
+    draws the same read-only geometry again (:meth:`holds`) passes
+    ``positions = None`` and only its per-vertex attributes are sent.
+    Free with :meth:`delete` (needs the shared context current).
+    """
+
+    def __init__(self):
+        self._vao = None
+        self._buffers = None
+        self._source = None        # the meshes whose triangles are uploaded (kept alive here)
+        self._counts = (0, 0)      # their vertex and index counts
+
+    def holds(self, meshes) -> bool:
+        """Whether ``meshes`` (the same object, with read-only arrays) are the uploaded triangles."""
+        return meshes is self._source and _frozen(meshes)
+
+    @property
+    def counts(self) -> tuple[int, int]:
+        """Vertices and indices of the uploaded triangles."""
+        return self._counts
+
+    @contextmanager
+    def bound(self, positions: np.ndarray | None, indices: np.ndarray | None,
+              attributes: np.ndarray | None = None, source=None):
+        """Bind the vertex array, uploading what is given, for one frame's draws.
+
+        ``positions`` (N, 3) float32 go to attribute 0 and ``indices`` (3F,)
+        uint32 to the element buffer (``None``: keep the uploaded ones, see
+        :meth:`holds`; ``source`` names the meshes they come from);
+        ``attributes`` (N, K) float32, if given, go to the buffer left bound as
+        ``GL_ARRAY_BUFFER`` (the caller points attributes 1.. into it).  On
+        exit the scissor test, program, vertex array and framebuffer are reset.
+        """
+        if self._vao is None:
+            self._vao = gl.glGenVertexArrays(1)
+            self._buffers = [int(b) for b in gl.glGenBuffers(3)]
+        try:
+            gl.glBindVertexArray(self._vao)
+            if positions is not None:
+                self._source, self._counts = None, (len(positions), len(indices))
+                gl.glBindBuffer(gl.GL_ARRAY_BUFFER, self._buffers[0])
+                gl.glBufferData(gl.GL_ARRAY_BUFFER, positions.nbytes, positions, gl.GL_STATIC_DRAW)
+                gl.glEnableVertexAttribArray(0)
+                gl.glVertexAttribPointer(0, 3, gl.GL_FLOAT, gl.GL_FALSE, 12, ctypes.c_void_p(0))
+                gl.glBindBuffer(gl.GL_ELEMENT_ARRAY_BUFFER, self._buffers[2])
+                gl.glBufferData(gl.GL_ELEMENT_ARRAY_BUFFER, indices.nbytes, indices, gl.GL_STATIC_DRAW)
+                self._source = source
+            if attributes is not None:
+                gl.glBindBuffer(gl.GL_ARRAY_BUFFER, self._buffers[1])
+                gl.glBufferData(gl.GL_ARRAY_BUFFER, attributes.nbytes, attributes, gl.GL_STREAM_DRAW)
+            yield self._vao
+        finally:
+            gl.glDisable(gl.GL_SCISSOR_TEST)
+            gl.glUseProgram(0)
+            gl.glBindVertexArray(0)
+            gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, 0)
+
+    def delete(self) -> None:
+        """Free the vertex array and buffers."""
+        if self._vao is not None:
+            gl.glDeleteBuffers(3, self._buffers)
+            gl.glDeleteVertexArrays(1, [self._vao])
+        self._vao, self._buffers, self._source = None, None, None
 
 
 def _attach(fb, color_rbs, depth_rb):

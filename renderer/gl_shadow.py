@@ -33,7 +33,7 @@ import ctypes
 
 import numpy as np
 
-from .gl_float import (GLOwner, _read_pixels_into, _view_projection, bound_triangles, buffer_size,
+from .gl_float import (GLOwner, _read_pixels_into, _view_projection, TriangleBuffers, buffer_size,
                        compile_program, delete_framebuffer, float_framebuffer, shared_context)
 from .prt import ShadowField
 from .sh import SH_COUNT
@@ -140,6 +140,7 @@ class ShadowFieldRenderer(GLOwner):
         self._program = None
         self._fbo = None          # ((w, h), fb, renderbuffers)
         self._field = None        # (field, textures, uniforms)
+        self._triangles = TriangleBuffers()
         self._deleted = False
 
     @staticmethod
@@ -199,7 +200,7 @@ class ShadowFieldRenderer(GLOwner):
         quad = np.ascontiguousarray(square_obj, np.float32)
         indices = np.array([0, 2, 3, 0, 3, 1], np.uint32)
         planes = np.empty((3, rh, rw, 4), np.float32)
-        with bound_triangles(quad, indices):
+        with self._triangles.bound(quad, indices):
             gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, fb)
             gl.glViewport(0, 0, bw, bh)
             gl.glDisable(gl.GL_DEPTH_TEST)
@@ -225,6 +226,7 @@ class ShadowFieldRenderer(GLOwner):
             return
         shared_context()
         self._release_field()
+        self._triangles.delete()
         if self._fbo is not None:
             delete_framebuffer(*self._fbo[1:])
             self._fbo = None

@@ -47,6 +47,13 @@ class _Geometry:
     vertices: np.ndarray   #: (N, 3) float32
     faces: np.ndarray      #: (F, 3) int32
 
+    def __post_init__(self):
+        # Read-only copies, so that a renderer may keep them uploaded (gl_float.TriangleBuffers).
+        for name in ("vertices", "faces"):
+            a = np.array(getattr(self, name), copy=True)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
 
 @dataclass(frozen=True, eq=False)
 class PreparedObject:
