@@ -63,6 +63,7 @@ images have row 0 at the top.
 from __future__ import annotations
 
 import ctypes
+import math
 import os
 import threading
 from contextlib import contextmanager
@@ -417,10 +418,14 @@ class VertexDataRenderer(GLOwner):
         """Rasterise per-vertex float data; see :func:`render_vertex_data`.
 
         ``region = (rw, rh)`` renders and reads back only the image's top-left
-        ``rw × rh`` pixels (the camera still spans the whole buffer): the
-        results are (rh, rw, ...) and equal that corner of a full render.  A
-        caller that keeps a buffer larger than this frame needs does not pay
-        for clearing and reading the rest.
+        ``rw × rh`` pixels: the results are (rh, rw, ...), that corner of a
+        full render.  For a ``pyrender.IntrinsicsCamera`` (pixel units) the
+        projection is the region's own, so the result does not depend on the
+        buffer's size (and agrees with the full render's corner to rounding:
+        a sample right on an edge may fall the other way); other cameras span
+        the whole buffer and give that corner exactly.  A caller that keeps a
+        buffer larger than this frame needs does not pay for clearing and
+        reading the rest.
 
         ``downsample = 2`` averages 2 x 2 pixel blocks of the result (ordered
         supersampling: render at twice the size): the results are
@@ -440,13 +445,19 @@ class VertexDataRenderer(GLOwner):
         values = _gather_values(values_per_vertex, n_vertices)
         k = values.shape[1]
         w, h = self._width, self._height
-        pv = _view_projection(pose, camera, w, h)
         rw, rh = (w, h) if region is None else (int(region[0]), int(region[1]))
         if not (1 <= rw <= w and 1 <= rh <= h):
             raise InputError(f"region {rw}x{rh} is not inside the {w}x{h} buffer")
         if downsample not in (1, 2) or rw % downsample or rh % downsample:
             raise InputError(f"downsample {downsample!r}: must be 1, or 2 with an even region (got {rw}x{rh})")
-        jittered = [_jitter(pv, dx, dy, w, h)
+        if (rw, rh) != (w, h) and isinstance(camera, pyrender.IntrinsicsCamera):
+            # A camera in pixels gets the region's own projection and viewport (the
+            # same pixels): the frame does not depend on the size earlier frames left.
+            view_w, view_h, y_read = rw, rh, 0
+        else:   # the camera spans the buffer; the region is its top rows, GL's last ones
+            view_w, view_h, y_read = w, h, h - rh
+        pv = _view_projection(pose, camera, view_w, view_h)
+        jittered = [_jitter(pv, dx, dy, view_w, view_h)
                     for dx, dy in SAMPLE_PATTERNS[self._samples]]
 
         # Slot 0 is written as the constant 1 by the shader (it sums to the
@@ -460,17 +471,17 @@ class VertexDataRenderer(GLOwner):
                     np.zeros((rh // downsample, rw // downsample), np.float32))
 
         shared_context()
-        per_pass = self.targets_per_pass
+        per_pass = min(self.targets_per_pass, n_vec4)
         fb = self._framebuffer(per_pass)
         # One contiguous plane per attachment, bottom row first as GL reads;
         # flipped and interleaved in a single copy at the end.
         acc = np.empty((n_vec4, rh, rw, 4), np.float32)
         plane = np.empty((rh, rw, 4), np.float32)
         with tb.bound(positions, indices, slots, source=meshes):
-            _set_draw_state(w, h, cull_back_faces)
-            if (rw, rh) != (w, h):   # the image's top rows are GL's last ones
+            _set_draw_state(view_w, view_h, cull_back_faces)
+            if (rw, rh) != (w, h):
                 gl.glEnable(gl.GL_SCISSOR_TEST)
-                gl.glScissor(0, h - rh, rw, rh)
+                gl.glScissor(0, y_read, rw, rh)
             gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, fb)
 
             for first in range(0, n_vec4, per_pass):
@@ -496,9 +507,9 @@ class VertexDataRenderer(GLOwner):
                     for i in range(n):
                         gl.glReadBuffer(gl.GL_COLOR_ATTACHMENT0 + i)
                         if s == 0:
-                            _read_pixels_into(acc[first + i], gl.GL_RGBA, h - rh)
+                            _read_pixels_into(acc[first + i], gl.GL_RGBA, y_read)
                         else:
-                            _read_pixels_into(plane, gl.GL_RGBA, h - rh)
+                            _read_pixels_into(plane, gl.GL_RGBA, y_read)
                             acc[first + i] += plane
         # 1/samples is a power of two: the mean is exact.
         if self._samples > 1:
@@ -530,8 +541,10 @@ class VertexDataRenderer(GLOwner):
         return self._programs[n, coverage]
 
     def _framebuffer(self, n_targets: int):
+        """A framebuffer of the current size with at least ``n_targets`` attachments (the
+        draws select theirs with glDrawBuffers; each RGBA32F attachment is W*H*16 bytes)."""
         dims = (self._width, self._height)
-        if self._fbo is not None and self._fbo[:2] == (dims, n_targets):
+        if self._fbo is not None and self._fbo[0] == dims and self._fbo[1] >= n_targets:
             return self._fbo[2]
         self._delete_framebuffers()
         fb, rbs = float_framebuffer(*dims, n_targets, depth=True)
@@ -670,19 +683,26 @@ def _set_draw_state(width, height, cull_back_faces):
 
 #: Framebuffer sizes are rounded up to this many pixels (see :func:`buffer_size`).
 BUFFER_QUANTUM = 32
+#: A framebuffer that must grow (or shrink) is made this much larger than the draw needs.
+BUFFER_HEADROOM = 1.25
 
 
 def buffer_size(width: int, height: int, current: tuple[int, int]) -> tuple[int, int]:
     """The framebuffer size for a ``width`` x ``height`` draw, given the ``current`` one.
 
-    Each side is rounded up to :data:`BUFFER_QUANTUM`; a side keeps its current
-    size while that is between the need and twice it (grow at once, shrink
-    only when much too big), so a moving object does not reallocate every frame.
+    A side keeps its current size while that is between the need (rounded up
+    to :data:`BUFFER_QUANTUM`) and twice it; otherwise it becomes
+    :data:`BUFFER_HEADROOM` times the need, rounded up, so that an object
+    that grows a little from frame to frame (turning, coming closer) does not
+    reallocate every frame: a new framebuffer costs as much as several draws.
     """
+    def rounded(n: float) -> int:
+        return -(-int(math.ceil(n)) // BUFFER_QUANTUM) * BUFFER_QUANTUM
+
     out = []
     for n, cur in zip((width, height), current):
-        need = -(-int(n) // BUFFER_QUANTUM) * BUFFER_QUANTUM
-        out.append(cur if need <= cur <= 2 * need else need)
+        need = rounded(n)
+        out.append(cur if need <= cur <= 2 * need else rounded(BUFFER_HEADROOM * n))
     return out[0], out[1]
 
 

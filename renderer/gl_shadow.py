@@ -185,10 +185,10 @@ class ShadowFieldRenderer(GLOwner):
         shared_context()
         x0, y0, x1, y1 = rect
         rw, rh = x1 - x0, y1 - y0
-        fb, (bw, bh) = self._framebuffer(rw, rh)
+        fb, _ = self._framebuffer(rw, rh)
         fx, fy, cx, cy = intrinsics
         cam = pyrender.IntrinsicsCamera(fx, fy, cx - x0, cy - y0, znear=1.0, zfar=1e7)
-        pv = _view_projection(pose, cam, bw, bh)
+        pv = _view_projection(pose, cam, rw, rh)      # the rectangle's, whatever the buffer's size
         program = self._use_program()
         self._bind_field(field, program)
         loc = gl.glGetUniformLocation
@@ -202,20 +202,20 @@ class ShadowFieldRenderer(GLOwner):
         planes = np.empty((3, rh, rw, 4), np.float32)
         with self._triangles.bound(quad, indices):
             gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, fb)
-            gl.glViewport(0, 0, bw, bh)
+            gl.glViewport(0, 0, rw, rh)
             gl.glDisable(gl.GL_DEPTH_TEST)
             gl.glDisable(gl.GL_CULL_FACE)
             gl.glDisable(gl.GL_BLEND)
             gl.glDisable(gl.GL_MULTISAMPLE)
             gl.glEnable(gl.GL_SCISSOR_TEST)
-            gl.glScissor(0, bh - rh, rw, rh)      # the image's top rows are GL's last ones
+            gl.glScissor(0, 0, rw, rh)
             gl.glDrawBuffers(3, [gl.GL_COLOR_ATTACHMENT0 + i for i in range(3)])
             gl.glClearColor(0.0, 0.0, 0.0, 0.0)
             gl.glClear(gl.GL_COLOR_BUFFER_BIT)
             gl.glDrawElements(gl.GL_TRIANGLES, 6, gl.GL_UNSIGNED_INT, ctypes.c_void_p(0))
             for i in range(3):
                 gl.glReadBuffer(gl.GL_COLOR_ATTACHMENT0 + i)
-                _read_pixels_into(planes[i], gl.GL_RGBA, bh - rh)
+                _read_pixels_into(planes[i], gl.GL_RGBA)
         up = planes[:, ::-1]
         shadow_inputs = np.concatenate([up[0], up[1], up[2][..., :1]], axis=-1)
         return shadow_inputs, np.ascontiguousarray(up[2][..., 1]), np.ascontiguousarray(up[2][..., 2])

@@ -54,6 +54,7 @@ context; use it on the thread that made the first GL call.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
@@ -127,6 +128,7 @@ class LayerRenderer(GLOwner):
         self._renderers = {"full": VertexDataRenderer(BUFFER_QUANTUM, BUFFER_QUANTUM, samples),
                            "net": VertexDataRenderer(BUFFER_QUANTUM, BUFFER_QUANTUM, samples)}
         self._shadow_gl = ShadowFieldRenderer()
+        self._pool = None       # the helper thread (numpy work beside the GL draws)
         self._reflected = None
         self._view: View | None = None
 
@@ -204,41 +206,8 @@ class LayerRenderer(GLOwner):
         obj_light = (m_rot @ light).astype(np.float32)                              # (9, B)
         timings["setup"] = _ms(t_start)
 
-        # ---- full resolution: colour and alpha
-        t = time.perf_counter()
-        prem, cov = self._draw("full", obj.geometry, pose, view.intrinsics, rect, values, near, far,
-                               obj.closed)
-        straight = np.where(cov[..., None] > 0, prem / np.where(cov > 0, cov, 1.0)[..., None], 0.0)
-        x0, y0, x1, y1 = rect
-        if per_basis:   # relight only the rectangle; the rest is 0
-            slices = straight.reshape(y1 - y0, x1 - x0, nb, 3).transpose(2, 0, 1, 3)
-            colour_b = np.zeros((nb, view.height, view.width, 3), np.float32)
-            colour_b[:, y0:y1, x0:x1] = slices
-            colour = _paste((view.height, view.width, 3), rect, relight(slices, c.astype(np.float32)))
-        else:
-            colour = colour_b = _paste((view.height, view.width, 3), rect, straight)
-        alpha = _paste((view.height, view.width, 1), rect, cov[..., None])
-        hidden = view.downsample_area(cov, rect)           # A on the network grid
-        # Float32 area sums miss 0 and 1 by rounding: snap them, so that fully
-        # covered network pixels hide the mirror image exactly.
-        hidden[hidden > 1.0 - 1e-5] = 1.0
-        hidden[hidden < 1e-5] = 0.0
-        visible = (1.0 - hidden)[..., None]
-        timings["colour"] = _ms(t)
-
         h, w = view.net_height, view.net_width
-        # ---- diffuse shadow
-        t = time.perf_counter()
-        n_world = sdiffn = None
-        if per_basis or not ShadowFieldRenderer.supports(obj.prt.shadow):
-            n_world = self._shadow_numerator(obj, placement, view, m_rot)      # (h, w, 9)
-            shadow_inputs = n_world * (c / den).astype(np.float32)
-            raw_shadow = (n_world @ (c / den).astype(np.float32))[..., None]
-        else:
-            shadow_inputs, raw_shadow, sdiffn = self._shadow_on_gl(obj, placement, view, pose, m_rot, c, den)
-        timings["shadow"] = _ms(t)
-
-        # ---- specular reference floor
+        # ---- specular reference floor, unoccluded (the glossy blur needs it first)
         t = time.perf_counter()
         if mrect is not None:
             lod = obj.net
@@ -254,25 +223,70 @@ class LayerRenderer(GLOwner):
         rspec_open = _paste((h, w, 3 * nb), mrect, mprem)
         m_open = _paste((h, w), mrect, mcov)
         sspec_open = (self._reflected_light(view, light) * m_open[..., None]).astype(np.float32)  # (h, w, B)
+        timings["specular"] = _ms(t)
+
+        # ---- glossy reference floor: numpy on the helper thread while this one draws
+        glossy_job = None
+        if mrect is not None:
+            centre = 0.5 * (corners.min(axis=0) + corners.max(axis=0))
+            glossy_job = self._helper().submit(_glossy_open, np.concatenate([rspec_open, sspec_open], axis=-1),
+                                               self._lobe, mrect, centre)
+        try:
+            # ---- full resolution: colour and alpha
+            t = time.perf_counter()
+            prem, cov = self._draw("full", obj.geometry, pose, view.intrinsics, rect, values, near, far,
+                                   obj.closed)
+            x0, y0, x1, y1 = rect
+            if per_basis:   # relight only the rectangle; the rest is 0
+                straight = _straight(prem, cov, np.zeros(prem.shape, np.float32))
+                slices = straight.reshape(y1 - y0, x1 - x0, nb, 3).transpose(2, 0, 1, 3)
+                colour_b = np.zeros((nb, view.height, view.width, 3), np.float32)
+                colour_b[:, y0:y1, x0:x1] = slices
+                colour = _paste((view.height, view.width, 3), rect, relight(slices, c.astype(np.float32)))
+            else:           # straight colour divided straight into the full-size layer
+                colour = colour_b = np.zeros((view.height, view.width, 3), np.float32)
+                _straight(prem, cov, colour[y0:y1, x0:x1])
+            alpha = _paste((view.height, view.width, 1), rect, cov[..., None])
+            hidden = view.downsample_area(cov, rect)           # A on the network grid
+            # Float32 area sums miss 0 and 1 by rounding: snap them, so that fully
+            # covered network pixels hide the mirror image exactly.
+            hidden[hidden > 1.0 - 1e-5] = 1.0
+            hidden[hidden < 1e-5] = 0.0
+            visible = (1.0 - hidden)[..., None]
+            timings["colour"] = _ms(t)
+
+            # ---- diffuse shadow
+            t = time.perf_counter()
+            n_world = sdiffn = None
+            if per_basis or not ShadowFieldRenderer.supports(obj.prt.shadow):
+                n_world = self._shadow_numerator(obj, placement, view, m_rot)      # (h, w, 9)
+                shadow_inputs = n_world * (c / den).astype(np.float32)
+                raw_shadow = (n_world @ (c / den).astype(np.float32))[..., None]
+            else:
+                shadow_inputs, raw_shadow, sdiffn = self._shadow_on_gl(obj, placement, view, pose, m_rot, c,
+                                                                       den)
+            timings["shadow"] = _ms(t)
+        finally:
+            t = time.perf_counter()
+            blurred, glossy_ms = glossy_job.result() if glossy_job is not None else (None, 0.0)
+            timings["glossy_wait"] = _ms(t)
+
+        # ---- occlusion by the object
+        t = time.perf_counter()
         rspec_b = rspec_open * visible
         sspec_b = sspec_open * visible
         mirror_coverage = (m_open[..., None] * visible).astype(np.float32)
-        timings["specular"] = _ms(t)
-
-        # ---- glossy reference floor
-        t = time.perf_counter()
-        blurred = np.zeros((h, w, 4 * nb), np.float32)
-        if mrect is not None:
-            centre = 0.5 * (corners.min(axis=0) + corners.max(axis=0))
-            _glossy_into(blurred, np.concatenate([rspec_open, sspec_open], axis=-1), self._lobe, mrect,
-                         centre)
+        if blurred is None:
+            blurred = np.zeros((h, w, 4 * nb), np.float32)
+        else:
             blurred *= visible * view.on_floor[..., None]
         if nb == 1:     # contiguous copies at once (strided views cost 10x as much later)
             planes = cv2.split(blurred)
             rglossy_b, sglossy_b = cv2.merge(planes[:3]), planes[3][..., None]
         else:
             rglossy_b, sglossy_b = blurred[..., :3 * nb], blurred[..., 3 * nb:]
-        timings["glossy"] = _ms(t)
+        timings["occlusion"] = _ms(t)
+        timings["glossy"] = glossy_ms
 
         # ---- assemble
         t = time.perf_counter()
@@ -312,10 +326,20 @@ class LayerRenderer(GLOwner):
         return self._reflected[1]
 
     def delete(self) -> None:
-        """Free the GL objects (the shared EGL context stays)."""
+        """Free the GL objects (the shared EGL context stays) and stop the helper thread."""
         for r in self._renderers.values():
             r.delete()
         self._shadow_gl.delete()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def _helper(self) -> ThreadPoolExecutor:
+        """One thread for the glossy blur, so that it overlaps the GL draws (GL stays on this
+        thread); numpy and OpenCV release the GIL in their loops, ctypes around the GL calls."""
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="neucomp-glossy")
+        return self._pool
 
     # ------------------------------------------------------------- helpers
     def _draw(self, which: str, geometry: _Geometry, pose, intrinsics, rect, values, near, far, cull):
@@ -379,10 +403,17 @@ class LayerRenderer(GLOwner):
         return out
 
 
-def _glossy_into(out: np.ndarray, mirror: np.ndarray, lobe: glossy.LobeGeometry, mrect, centre) -> None:
-    """Blur the unoccluded mirror layers (h, w, K) into ``out`` (h, w, K) (:mod:`renderer.glossy`)."""
+def _glossy_open(mirror: np.ndarray, lobe: glossy.LobeGeometry, mrect, centre) -> tuple[np.ndarray, float]:
+    """The unoccluded mirror layers (h, w, K) blurred into glossy ones (:mod:`renderer.glossy`),
+    and the milliseconds it took.  Pure numpy: runs on the renderer's helper thread."""
+    t = time.perf_counter()
     kx, ky = lobe.scales(centre)
-    out[...] = glossy.glossy_blur(mirror, kx, ky, rect=mrect)
+    return glossy.glossy_blur(mirror, kx, ky, rect=mrect), _ms(t)
+
+
+def _straight(prem: np.ndarray, cov: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Straight colour ``prem / cov`` where ``cov > 0`` into ``out`` (zeros, (h, w, K) float32), left 0 elsewhere."""
+    return np.divide(prem, cov[..., None], out=out, where=cov[..., None] > 0)
 
 
 def _contiguous32(a: np.ndarray) -> np.ndarray:

@@ -373,6 +373,25 @@ def test_a_region_equals_that_corner_of_the_full_render(tilted_triangle, samples
     np.testing.assert_array_equal(again_v, full_v)   # scissor is off again
 
 
+def test_a_pixel_camera_region_does_not_depend_on_the_buffer_size(tilted_triangle):
+    """An IntrinsicsCamera region gets its own projection: the same numbers in a
+    bigger buffer, and the full render's corner to rounding."""
+    mesh, pose, values = tilted_triangle
+    fy = 30.0 / np.tan(YFOV / 2.0)       # the same view as _camera() at 80 x 60
+    cam = pyrender.IntrinsicsCamera(fy, fy, 40.0, 30.0, znear=10.0, zfar=5000.0)
+    with gl_float.VertexDataRenderer(80, 60, 4) as r:
+        full_v, full_c = r.render(mesh, pose, cam, values)
+        part_v, part_c = r.render(mesh, pose, cam, values, region=(50, 38))
+    with gl_float.VertexDataRenderer(128, 96, 4) as big:
+        big_v, big_c = big.render(mesh, pose, cam, values, region=(50, 38))
+    assert part_c.any() and part_c.min() == 0.0
+    np.testing.assert_array_equal(big_v, part_v)
+    np.testing.assert_array_equal(big_c, part_c)
+    same = part_c == full_c[:38, :50]
+    assert same.mean() > 0.99
+    np.testing.assert_allclose(part_v[same], full_v[:38, :50][same], rtol=1e-5, atol=1e-5)
+
+
 def test_downsampling_averages_2x2_blocks_of_the_region(tilted_triangle):
     mesh, pose, values = tilted_triangle
     with gl_float.VertexDataRenderer(80, 60, 1) as r:

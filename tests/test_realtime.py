@@ -225,8 +225,10 @@ def test_combined_layers_are_sums_over_the_basis(placed_layers, basis_layers):
         np.testing.assert_allclose(got, want, atol=_tol(want), err_msg=name)
     den = float(FLOOR_DENOMINATOR @ LIGHT)
     np.testing.assert_allclose(relight(b["Sdiffd"], LIGHT), den, rtol=1e-6)
-    np.testing.assert_allclose(direct.shadow_inputs, b["Sdiffn"][..., 0].transpose(1, 2, 0) * LIGHT / den,
-                               atol=1e-6)
+    # The direct frame looks the field up on the rasteriser (float32 shader arithmetic, ~1e-5 of
+    # the range, see test_gl_shadow), the per-basis one with numpy.
+    want = b["Sdiffn"][..., 0].transpose(1, 2, 0) * LIGHT / den
+    np.testing.assert_allclose(direct.shadow_inputs, want, atol=_tol(want))
     np.testing.assert_allclose(direct.raw_shadow, direct.sdiffn / direct.sdiffd, atol=1e-6)
     np.testing.assert_allclose(direct.refl_spec_input, direct.rspec - direct.sspecB, atol=1e-7)
     np.testing.assert_allclose(direct.refl_glossy_input, direct.rglossy - direct.sglossyB, atol=1e-7)
