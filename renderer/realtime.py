@@ -54,6 +54,7 @@ context; use it on the thread that made the first GL call.
 from __future__ import annotations
 
 import time
+from concurrent import futures
 from concurrent.futures import ThreadPoolExecutor
 
 import cv2
@@ -226,7 +227,7 @@ class LayerRenderer(GLOwner):
         timings["specular"] = _ms(t)
 
         # ---- glossy reference floor: numpy on the helper thread while this one draws
-        glossy_job = None
+        glossy_job = colour_job = None
         if mrect is not None:
             centre = 0.5 * (corners.min(axis=0) + corners.max(axis=0))
             glossy_job = self._helper().submit(_glossy_open, np.concatenate([rspec_open, sspec_open], axis=-1),
@@ -236,23 +237,7 @@ class LayerRenderer(GLOwner):
             t = time.perf_counter()
             prem, cov = self._draw("full", obj.geometry, pose, view.intrinsics, rect, values, near, far,
                                    obj.closed)
-            x0, y0, x1, y1 = rect
-            if per_basis:   # relight only the rectangle; the rest is 0
-                straight = _straight(prem, cov, np.zeros(prem.shape, np.float32))
-                slices = straight.reshape(y1 - y0, x1 - x0, nb, 3).transpose(2, 0, 1, 3)
-                colour_b = np.zeros((nb, view.height, view.width, 3), np.float32)
-                colour_b[:, y0:y1, x0:x1] = slices
-                colour = _paste((view.height, view.width, 3), rect, relight(slices, c.astype(np.float32)))
-            else:           # straight colour divided straight into the full-size layer
-                colour = colour_b = np.zeros((view.height, view.width, 3), np.float32)
-                _straight(prem, cov, colour[y0:y1, x0:x1])
-            alpha = _paste((view.height, view.width, 1), rect, cov[..., None])
-            hidden = view.downsample_area(cov, rect)           # A on the network grid
-            # Float32 area sums miss 0 and 1 by rounding: snap them, so that fully
-            # covered network pixels hide the mirror image exactly.
-            hidden[hidden > 1.0 - 1e-5] = 1.0
-            hidden[hidden < 1e-5] = 0.0
-            visible = (1.0 - hidden)[..., None]
+            colour_job = self._helper().submit(_colour_layers, prem, cov, rect, view, c, nb, per_basis)
             timings["colour"] = _ms(t)
 
             # ---- diffuse shadow
@@ -266,10 +251,13 @@ class LayerRenderer(GLOwner):
                 shadow_inputs, raw_shadow, sdiffn = self._shadow_on_gl(obj, placement, view, pose, m_rot, c,
                                                                        den)
             timings["shadow"] = _ms(t)
-        finally:
-            t = time.perf_counter()
-            blurred, glossy_ms = glossy_job.result() if glossy_job is not None else (None, 0.0)
-            timings["glossy_wait"] = _ms(t)
+        except BaseException:   # let the helper finish with this frame's arrays first
+            futures.wait([job for job in (glossy_job, colour_job) if job is not None])
+            raise
+        t = time.perf_counter()
+        blurred, glossy_ms = glossy_job.result() if glossy_job is not None else (None, 0.0)
+        colour, colour_b, alpha, visible, colour_ms = colour_job.result()
+        timings["helper_wait"] = _ms(t)
 
         # ---- occlusion by the object
         t = time.perf_counter()
@@ -287,6 +275,7 @@ class LayerRenderer(GLOwner):
             rglossy_b, sglossy_b = blurred[..., :3 * nb], blurred[..., 3 * nb:]
         timings["occlusion"] = _ms(t)
         timings["glossy"] = glossy_ms
+        timings["colour_layers"] = colour_ms
 
         # ---- assemble
         t = time.perf_counter()
@@ -409,6 +398,33 @@ def _glossy_open(mirror: np.ndarray, lobe: glossy.LobeGeometry, mrect, centre) -
     t = time.perf_counter()
     kx, ky = lobe.scales(centre)
     return glossy.glossy_blur(mirror, kx, ky, rect=mrect), _ms(t)
+
+
+def _colour_layers(prem: np.ndarray, cov: np.ndarray, rect, view: View, c: np.ndarray, nb: int,
+                   per_basis: bool):
+    """The full-size colour layers from the rectangle's draw (premultiplied (rh, rw, 3B) and
+    coverage (rh, rw)): straight colour (H, W, 3), its basis slices (B, H, W, 3) with
+    ``per_basis`` (else the colour itself), alpha (H, W, 1), the network-grid visibility
+    ``1 - A`` (h, w, 1) of the mirror image, and the milliseconds it took.  Pure numpy: runs on
+    the renderer's helper thread."""
+    t = time.perf_counter()
+    x0, y0, x1, y1 = rect
+    if per_basis:   # relight only the rectangle; the rest is 0
+        straight = _straight(prem, cov, np.zeros(prem.shape, np.float32))
+        slices = straight.reshape(y1 - y0, x1 - x0, nb, 3).transpose(2, 0, 1, 3)
+        colour_b = np.zeros((nb, view.height, view.width, 3), np.float32)
+        colour_b[:, y0:y1, x0:x1] = slices
+        colour = _paste((view.height, view.width, 3), rect, relight(slices, c.astype(np.float32)))
+    else:           # straight colour divided straight into the full-size layer
+        colour = colour_b = np.zeros((view.height, view.width, 3), np.float32)
+        _straight(prem, cov, colour[y0:y1, x0:x1])
+    alpha = _paste((view.height, view.width, 1), rect, cov[..., None])
+    hidden = view.downsample_area(cov, rect)           # A on the network grid
+    # Float32 area sums miss 0 and 1 by rounding: snap them, so that fully
+    # covered network pixels hide the mirror image exactly.
+    hidden[hidden > 1.0 - 1e-5] = 1.0
+    hidden[hidden < 1e-5] = 0.0
+    return colour, colour_b, alpha, (1.0 - hidden)[..., None], _ms(t)
 
 
 def _straight(prem: np.ndarray, cov: np.ndarray, out: np.ndarray) -> np.ndarray:
