@@ -49,7 +49,12 @@ it the combined layers are rendered directly (3 channels instead of 27).
 
 GL: one :class:`LayerRenderer` owns its float rasterisers
 (:class:`renderer.gl_float.VertexDataRenderer`) in the process's shared EGL
-context; use it on the thread that made the first GL call.
+context; use it on the thread that made the first GL call.  It also owns one
+helper thread: while the GL thread draws the colour and shadow layers, the
+helper blurs the mirror image into the glossy layers and then makes the
+full-size colour and alpha layers from the colour draw (numpy and OpenCV
+release the GIL in their loops, ctypes around the GL calls).  The numbers
+are the same as in one thread.
 """
 from __future__ import annotations
 

@@ -33,7 +33,10 @@ class RenderedLayers:
     ``sglossyB``, ``refl_spec_input`` (3), ``refl_glossy_input`` (3).  All
     float32, linear, row 0 at the top.  ``basis`` (with ``per_basis``) maps
     ``C, Rspec, Rglossy, SspecB, SglossyB, Sdiffn, Sdiffd`` to (9, ., ., C)
-    arrays in the world SH basis.  ``timings``: milliseconds per group.
+    arrays in the world SH basis.  ``timings``: milliseconds per group
+    (``glossy`` and ``colour_layers`` ran on the renderer's helper thread
+    beside the GL draws, ``helper_wait`` is the GL thread waiting for them;
+    ``total`` is the wall clock).
     """
 
     width: int
