@@ -9,6 +9,7 @@ the GGX slope CDF, and impulse responses measured numerically.
 """
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import math
 
@@ -198,6 +199,48 @@ def test_sub_rectangle_equals_a_full_frame_render(placed_layers, star):
     np.testing.assert_array_equal(L.alpha[..., 0], cov)
     scale = float(np.abs(values).max())
     np.testing.assert_allclose(L.colour * L.alpha, prem, atol=3e-5 * scale)
+
+
+class _InlineHelper:
+    """An executor that runs each job at once, on the calling thread."""
+
+    def submit(self, fn, *args):
+        future = concurrent.futures.Future()
+        try:
+            future.set_result(fn(*args))
+        except Exception as exc:   # noqa: BLE001 - handed over as the thread pool would
+            future.set_exception(exc)
+        return future
+
+    def shutdown(self, wait=True):
+        pass
+
+
+def test_the_helper_thread_changes_no_number(gl, star, placed_layers, monkeypatch):
+    """The glossy blur and the full-size colour layers run beside the GL draws;
+    the same frame made on one thread is the same to the bit."""
+    monkeypatch.setattr(realtime.LayerRenderer, "_helper", lambda self: _InlineHelper())
+    inline = gl.render(star, PLACED, CAM, LIGHT, W, H)
+    for name in ("colour", "alpha", "rspec", "sspecB", "rglossy", "sglossyB", "mirror_coverage",
+                 "refl_glossy_input", "shadow_inputs"):
+        np.testing.assert_array_equal(getattr(inline, name), getattr(placed_layers, name), err_msg=name)
+    assert placed_layers.timings["glossy"] > 0 and "helper_wait" in placed_layers.timings
+
+
+def test_a_failed_frame_leaves_the_renderer_working(star, monkeypatch):
+    """An error in a GL draw while the helper works: the error comes through, the
+    helper finishes, and the next frame renders as before."""
+    with realtime.LayerRenderer() as r:
+        good = r.render(star, PLACED, CAM, LIGHT, W, H)
+        with monkeypatch.context() as m:
+            def broken(*args, **kwargs):
+                raise RuntimeError("the shadow draw failed")
+            m.setattr(r, "_shadow_on_gl", broken)
+            with pytest.raises(RuntimeError, match="shadow draw failed"):
+                r.render(star, PLACED, CAM, LIGHT, W, H)
+        again = r.render(star, PLACED, CAM, LIGHT, W, H)
+    for name in ("colour", "rglossy", "shadow_inputs"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(good, name), err_msg=name)
 
 
 # --------------------------------------------------------- linearity ----
