@@ -433,8 +433,20 @@ def _colour_layers(prem: np.ndarray, cov: np.ndarray, rect, view: View, c: np.nd
 
 
 def _straight(prem: np.ndarray, cov: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """Straight colour ``prem / cov`` where ``cov > 0`` into ``out`` (zeros, (h, w, K) float32), left 0 elsewhere."""
-    return np.divide(prem, cov[..., None], out=out, where=cov[..., None] > 0)
+    """Straight colour ``prem / cov`` where ``cov > 0``, 0 elsewhere, into ``out`` ((h, w, K) float32).
+
+    Where ``cov`` is 0 no sample was drawn, so ``prem`` is 0 too and is divided
+    by 1.  The divisor is repeated over the channels first (``cv2.merge``):
+    numpy's broadcast over a short innermost axis, or a masked divide, runs
+    10x slower (11 ms for an object filling half the photo).
+    """
+    den = np.where(cov > 0, cov, np.float32(1.0)).astype(np.float32, copy=False)
+    k = prem.shape[-1]
+    if k <= 4:
+        out[...] = cv2.divide(np.ascontiguousarray(prem), cv2.merge([den] * k)).reshape(prem.shape)
+    else:
+        out[...] = prem / den[..., None]
+    return out
 
 
 def _contiguous32(a: np.ndarray) -> np.ndarray:
