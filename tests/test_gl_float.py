@@ -357,6 +357,32 @@ def test_gl_calls_from_another_thread_are_refused():
     assert caught and "thread" in str(caught[0])
 
 
+def test_kept_geometry_is_redrawn_right(tilted_triangle):
+    """TriangleBuffers: read-only geometry stays uploaded, other geometry in between
+    replaces it, and writeable arrays are sent again (so an edit in place shows)."""
+    import types
+    mesh, pose, values = tilted_triangle
+    frozen = types.SimpleNamespace(vertices=np.array(mesh.vertices, np.float32), faces=np.array(mesh.faces))
+    for a in (frozen.vertices, frozen.faces):
+        a.setflags(write=False)
+    moved = types.SimpleNamespace(vertices=np.array(mesh.vertices, np.float32) + [40.0, 0.0, 0.0],
+                                  faces=np.array(mesh.faces))
+    with gl_float.VertexDataRenderer(80, 60, 1) as r:
+        first = r.render(frozen, pose, _camera(), values)
+        again = r.render(frozen, pose, _camera(), values)
+        other = r.render(moved, pose, _camera(), values)
+        moved.vertices -= [40.0, 0.0, 0.0]          # writeable: edited in place between two draws
+        edited = r.render(moved, pose, _camera(), values)
+    with gl_float.VertexDataRenderer(80, 60, 1) as fresh:
+        want_other = fresh.render(types.SimpleNamespace(vertices=moved.vertices + [40.0, 0.0, 0.0],
+                                                        faces=moved.faces), pose, _camera(), values)
+    assert not np.array_equal(first[1], other[1])
+    np.testing.assert_array_equal(other[1], want_other[1])
+    for got in (again, edited):
+        np.testing.assert_array_equal(got[0], first[0])
+        np.testing.assert_array_equal(got[1], first[1])
+
+
 @pytest.mark.parametrize("samples", [1, 4])
 def test_a_region_equals_that_corner_of_the_full_render(tilted_triangle, samples):
     mesh, pose, values = tilted_triangle
