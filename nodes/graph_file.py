@@ -35,7 +35,10 @@ def _migrate_schema_0(data: dict) -> dict:
     """Schema 0 (pre-release) kept links in a top-level list
     ``[[src, src_port, dst, dst_port], ...]`` and had no per-node versions."""
     data = dict(data)
-    nodes = {k: dict(v) if isinstance(v, dict) else v for k, v in data.get("nodes", {}).items()}
+    nodes = data.get("nodes", {})
+    if not isinstance(nodes, dict):
+        raise GraphError("'nodes' must be an object of id → node", field="nodes")
+    nodes = {k: dict(v) if isinstance(v, dict) else v for k, v in nodes.items()}
     links = data.pop("links", [])
     if not isinstance(links, list):
         raise GraphError("'links' must be a list in a schema 0 graph", field="links")

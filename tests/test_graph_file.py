@@ -68,6 +68,7 @@ def test_node_version_migration_and_legacy_type_id():
     (lambda d: d["nodes"]["s"]["inputs"].update(image=["ghost", "image"]), "nodes.s.inputs.image"),
     (lambda d: d["nodes"]["s"]["inputs"].update(image="src"), "nodes.s.inputs.image"),
     (lambda d: d["nodes"]["sum"]["inputs"].update(a=["src", "mask"]), "nodes.sum.inputs.a"),
+    (lambda d: d.update(schema=0, nodes=None), "nodes"),      # found by the fuzz test below
 ])
 def test_bad_documents_name_the_field(mutate, field):
     doc = graph_to_dict(_sample_graph())
