@@ -1,19 +1,6 @@
 #!/usr/bin/env bash
-# Run r3: run r2 (training/r2/checkpoint.pt) continued with 1,500 more shadow-net
-# steps and 300 more end-to-end steps, seed 1 (new batch orders).
+# Run r3: run r2 (training/r2/) continued with 1,500 more shadow-net steps and 300
+# more end-to-end steps, seed 1 (new batch orders).
 # Usage: training/train_r3.sh DATASET RUN
-# A stage killed half-way continues with the same line plus --resume.
 set -euo pipefail
-data=${1:-/work/datasets/ds1}
-run=${2:-/work/runs/r3}
-nc=.venv/bin/neucomp
-mkdir -p "$run"
-if [ ! -e "$run/checkpoint.pt" ]; then
-  cp training/r2/checkpoint.pt training/r2/config.json "$run/"
-fi
-common=(--data "$data" --out "$run" --seed 1 --threads 2 --val-batches 4 --quiet)
-$nc train "${common[@]}" --stage shadow --max-steps 1500 --val-every 500
-cp "$run/checkpoint.pt" "$run/checkpoint-before-e2e.pt"
-$nc train "${common[@]}" --stage e2e    --max-steps 300  --val-every 100
-$nc export "$run" --out "$run/onnx"
-$nc eval --data "$data" --split val --models "$run/onnx" --out "$run/onnx/eval-val" --quiet
+exec training/continue_run.sh "${1:-/work/datasets/ds1}" training/r2 "${2:-/work/runs/r3}" 1
