@@ -35,10 +35,7 @@ def _migrate_schema_0(data: dict) -> dict:
     """Schema 0 (pre-release) kept links in a top-level list
     ``[[src, src_port, dst, dst_port], ...]`` and had no per-node versions."""
     data = dict(data)
-    nodes = data.get("nodes", {})
-    if not isinstance(nodes, dict):
-        raise GraphError("'nodes' must be an object of id → node", field="nodes")
-    nodes = {k: dict(v) if isinstance(v, dict) else v for k, v in nodes.items()}
+    nodes = {k: dict(v) if isinstance(v, dict) else v for k, v in data["nodes"].items()}
     links = data.pop("links", [])
     if not isinstance(links, list):
         raise GraphError("'links' must be a list in a schema 0 graph", field="links")
@@ -90,6 +87,8 @@ def graph_from_dict(data: Any, *, base_dir: str | None = None) -> Graph:
         raise GraphError("the file is not a graph (expected a JSON object)")
     if "nodes" not in data or "schema" not in data:
         raise GraphError("the file is not a graph (no 'schema' and 'nodes')")
+    if not isinstance(data["nodes"], dict):      # in every schema version
+        raise GraphError("'nodes' must be an object of id → node", field="nodes")
     schema = data["schema"]
     if isinstance(schema, bool) or not isinstance(schema, int):
         raise GraphError(f"'schema' must be an integer, got {schema!r}", field="schema")
@@ -102,8 +101,6 @@ def graph_from_dict(data: Any, *, base_dir: str | None = None) -> Graph:
         data = SCHEMA_MIGRATIONS[schema](data)
         schema = data["schema"]
     nodes = data["nodes"]
-    if not isinstance(nodes, dict):
-        raise GraphError("'nodes' must be an object of id → node", field="nodes")
     ui = data.get("ui", {})
     if not isinstance(ui, dict):
         raise GraphError("'ui' must be an object", field="ui")

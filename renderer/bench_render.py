@@ -34,12 +34,10 @@ from .camera import PhotoCamera
 from .objects import Mesh, load_object
 from .placement import Placement
 from .prt_cache import bench_mesh
-from .realtime import SUPERSAMPLING, LayerRenderer, net_size, prepare_object
+from .realtime import HELPER_TIMINGS, SUPERSAMPLING, LayerRenderer, net_size, prepare_object
 from .realtime_view import make_view
 
-#: Timing groups of :meth:`LayerRenderer.render` that run on its helper thread.
-HELPER_GROUPS = ("glossy", "colour_layers")
-_LABELS = {"helper_wait": "wait", "colour_layers": "col.layers", "occlusion": "occlusion"}
+_LABELS = {"helper_wait": "wait", "colour_layers": "col.layers"}
 #: Image size of the benchmark.
 BENCH_SIZE = (1280, 720)
 #: A bright sky with a key light from the right, behind the camera.
@@ -125,9 +123,9 @@ def bench_render(frames: int = 20, warmup: int = 3) -> dict:
 def format_bench(result: dict) -> str:
     """The result of :func:`bench_render` as a text table."""
     present = list(next(iter(result["objects"].values()))["layers_ms"])
-    groups = [g for g in present if g not in HELPER_GROUPS] + [g for g in present if g in HELPER_GROUPS]
+    groups = [g for g in present if g not in HELPER_TIMINGS] + [g for g in present if g in HELPER_TIMINGS]
     head = (f"{'object':<10}{'faces':>7}{'precomp s':>10}"
-            + "".join(f"{_LABELS.get(g, g) + ('*' if g in HELPER_GROUPS else ''):>12}" for g in groups)
+            + "".join(f"{_LABELS.get(g, g) + ('*' if g in HELPER_TIMINGS else ''):>12}" for g in groups)
             + f"{'frame ms':>10}")
     title = (f"real-time layers at {result['size'][0]}x{result['size'][1]} (network grid "
              f"{result['net_size'][0]}x{result['net_size'][1]}), median of {result['frames']} moving frames, "
@@ -138,7 +136,7 @@ def format_bench(result: dict) -> str:
         lines.append(f"{name:<10}{e['faces']:>7}{e['precompute_s']:>10.2f}"
                      + "".join(f"{e['layers_ms'].get(g, float('nan')):>12.2f}" for g in groups)
                      + f"{e['per_frame_ms']:>10.2f}")
-    if any(g in HELPER_GROUPS for g in groups):
+    if any(g in HELPER_TIMINGS for g in groups):
         lines.append("* on the renderer's helper thread, beside the GL draws of colour and shadow: "
                      "they overlap the other columns (wait: the GL thread waiting for them); frame ms is the "
                      "wall clock")

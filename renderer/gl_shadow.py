@@ -185,7 +185,7 @@ class ShadowFieldRenderer(GLOwner):
         shared_context()
         x0, y0, x1, y1 = rect
         rw, rh = x1 - x0, y1 - y0
-        fb, _ = self._framebuffer(rw, rh)
+        fb = self._framebuffer(rw, rh)
         fx, fy, cx, cy = intrinsics
         cam = pyrender.IntrinsicsCamera(fx, fy, cx - x0, cy - y0, znear=1.0, zfar=1e7)
         pv = _view_projection(pose, cam, rw, rh)      # the rectangle's, whatever the buffer's size
@@ -249,7 +249,7 @@ class ShadowFieldRenderer(GLOwner):
             if self._fbo is not None:
                 delete_framebuffer(*self._fbo[1:])
             self._fbo = (size, *float_framebuffer(*size, 3, depth=False))
-        return self._fbo[1], size
+        return self._fbo[1]
 
     def _bind_field(self, field: ShadowField, program: int) -> None:
         if self._field is None or self._field[0] is not field:

@@ -95,6 +95,9 @@ __all__ = [
 #: one pass over the geometry); "rotated" uses gl_float's 4 rotated-grid
 #: samples (4 passes, better on near-axis edges, slower when geometry-bound).
 SUPERSAMPLING = "ordered"
+#: Timing groups of :meth:`LayerRenderer.render` measured on its helper thread
+#: (they overlap the GL thread's groups).
+HELPER_TIMINGS = ("glossy", "colour_layers")
 #: Margin of the rasterised rectangles, px.
 RECT_PAD = 2
 
@@ -329,10 +332,11 @@ class LayerRenderer(GLOwner):
             self._pool = None
 
     def _helper(self) -> ThreadPoolExecutor:
-        """One thread for the glossy blur, so that it overlaps the GL draws (GL stays on this
-        thread); numpy and OpenCV release the GIL in their loops, ctypes around the GL calls."""
+        """One thread for the numpy work of :data:`HELPER_TIMINGS` (the glossy blur, the colour
+        layers), so that it overlaps the GL draws (GL stays on this thread); numpy and OpenCV
+        release the GIL in their loops, ctypes around the GL calls."""
         if self._pool is None:
-            self._pool = ThreadPoolExecutor(1, thread_name_prefix="neucomp-glossy")
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="neucomp-render-helper")
         return self._pool
 
     # ------------------------------------------------------------- helpers
@@ -415,14 +419,12 @@ def _colour_layers(prem: np.ndarray, cov: np.ndarray, rect, view: View, c: np.nd
     t = time.perf_counter()
     x0, y0, x1, y1 = rect
     if per_basis:   # relight only the rectangle; the rest is 0
-        straight = _straight(prem, cov, np.zeros(prem.shape, np.float32))
-        slices = straight.reshape(y1 - y0, x1 - x0, nb, 3).transpose(2, 0, 1, 3)
+        slices = _straight(prem, cov).reshape(y1 - y0, x1 - x0, nb, 3).transpose(2, 0, 1, 3)
         colour_b = np.zeros((nb, view.height, view.width, 3), np.float32)
         colour_b[:, y0:y1, x0:x1] = slices
         colour = _paste((view.height, view.width, 3), rect, relight(slices, c.astype(np.float32)))
-    else:           # straight colour divided straight into the full-size layer
-        colour = colour_b = np.zeros((view.height, view.width, 3), np.float32)
-        _straight(prem, cov, colour[y0:y1, x0:x1])
+    else:
+        colour = colour_b = _paste((view.height, view.width, 3), rect, _straight(prem, cov))
     alpha = _paste((view.height, view.width, 1), rect, cov[..., None])
     hidden = view.downsample_area(cov, rect)           # A on the network grid
     # Float32 area sums miss 0 and 1 by rounding: snap them, so that fully
@@ -432,8 +434,8 @@ def _colour_layers(prem: np.ndarray, cov: np.ndarray, rect, view: View, c: np.nd
     return colour, colour_b, alpha, (1.0 - hidden)[..., None], _ms(t)
 
 
-def _straight(prem: np.ndarray, cov: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """Straight colour ``prem / cov`` where ``cov > 0``, 0 elsewhere, into ``out`` ((h, w, K) float32).
+def _straight(prem: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Straight colour ``prem / cov`` where ``cov > 0``, 0 elsewhere: (h, w, K) float32.
 
     Where ``cov`` is 0 no sample was drawn, so ``prem`` is 0 too and is divided
     by 1.  The divisor is repeated over the channels first (``cv2.merge``):
@@ -443,10 +445,8 @@ def _straight(prem: np.ndarray, cov: np.ndarray, out: np.ndarray) -> np.ndarray:
     den = np.where(cov > 0, cov, np.float32(1.0)).astype(np.float32, copy=False)
     k = prem.shape[-1]
     if k <= 4:
-        out[...] = cv2.divide(np.ascontiguousarray(prem), cv2.merge([den] * k)).reshape(prem.shape)
-    else:
-        out[...] = prem / den[..., None]
-    return out
+        return cv2.divide(np.ascontiguousarray(prem), cv2.merge([den] * k)).reshape(prem.shape)
+    return prem / den[..., None]
 
 
 def _contiguous32(a: np.ndarray) -> np.ndarray:
