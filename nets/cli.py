@@ -53,6 +53,9 @@ def add_train_arguments(subparsers) -> argparse.ArgumentParser:
                    help="write the checkpoint every STEPS (default 50; also at each validation)")
     p.add_argument("--limit", type=_positive, metavar="N", help="use only the first N scenes of each split")
     p.add_argument("--threads", type=_positive, metavar="N", help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--freeze", nargs="+", default=(), choices=("light", "roughness", "shadow", "reflection"),
+                   metavar="NET", help="networks to keep fixed in every stage, e.g. '--stage e2e --freeze light' "
+                                       "(light, roughness, shadow, reflection)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
     return p
 
@@ -64,7 +67,8 @@ def run_train(args) -> int:
                              resume=args.resume, epochs=args.epochs, max_steps=args.max_steps,
                              batch_size=args.batch_size, lr=args.lr, seed=args.seed, val_every=args.val_every,
                              val_batches=args.val_batches, checkpoint_every=args.checkpoint_every,
-                             limit=args.limit, threads=args.threads, progress=not args.quiet)
+                             limit=args.limit, threads=args.threads, progress=not args.quiet,
+                             freeze=tuple(args.freeze))
     result = train(settings)
     for st in result.stages:
         val = "-" if st.val_loss is None else f"{st.val_loss:.5g}"

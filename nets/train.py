@@ -16,6 +16,11 @@ e2e        all four, light estimated                    Laplacian L1 on ``I``
 all        the five above in this order
 ========== ============================================ =========================
 
+``freeze`` (``--freeze NET ...``) keeps networks out of every stage: an
+end-to-end stage with ``--freeze light`` tunes the other three to the light
+net's estimates without tuning the light net for the composite (which, in
+runs r2–r4, made its coefficients and its real-photo estimates worse).
+
 A run folder holds ``config.json`` (settings, architecture, dataset summary
 and every invocation), ``checkpoint.pt`` (all four networks, the stage in
 progress with its step and optimiser state, the stages finished; written
@@ -105,6 +110,7 @@ class TrainSettings:
     limit: int | None = None         #: use only the first scenes of each split
     threads: int | None = None
     progress: bool = True
+    freeze: tuple[str, ...] = ()     #: networks no stage changes (their weights stay as loaded)
 
 
 @dataclass
@@ -136,8 +142,29 @@ def stage_plan(stage: str) -> list[str]:
     return [stage]
 
 
-def stage_parameters(nets: torch.nn.ModuleDict, stage: str) -> list[torch.nn.Parameter]:
-    """The parameters a stage trains."""
+NET_NAMES = ("light", "roughness", "shadow", "reflection")
+
+
+def stage_parameters(nets: torch.nn.ModuleDict, stage: str, freeze: tuple[str, ...] = ()) -> list[torch.nn.Parameter]:
+    """The parameters a stage trains, less those of the networks in ``freeze``.
+
+    Raises
+    ------
+    InputError
+        ``freeze`` names an unknown network, or leaves the stage nothing to train.
+    """
+    unknown = [f for f in freeze if f not in NET_NAMES]
+    if unknown:
+        raise InputError(f"--freeze {unknown[0]!r}: not a network (choose from {', '.join(NET_NAMES)})")
+    frozen = {id(p) for f in freeze for p in nets[f].parameters()}
+    params = [p for p in _stage_parameters(nets, stage) if id(p) not in frozen]
+    if not params:
+        raise InputError(f"stage {stage!r} trains only {'/'.join(freeze)}, which --freeze keeps fixed: "
+                         f"nothing to train")
+    return params
+
+
+def _stage_parameters(nets: torch.nn.ModuleDict, stage: str) -> list[torch.nn.Parameter]:
     if stage == "light":
         return list(nets["light"].parameters())
     if stage == "shadow":
@@ -320,6 +347,8 @@ def train(settings: TrainSettings, *, on_step: Callable[[str, int, float], None]
         torch.manual_seed(s.seed)
         arch = default_arch()
         nets = build_nets(arch)
+    for name in plan:                       # a bad --freeze fails before any data is read
+        stage_parameters(nets, name, tuple(s.freeze))
     current = None
     done: list[str] = []
     if s.resume and ckpt is not None:
@@ -382,7 +411,7 @@ def _train_stage(nets, name: str, datasets: dict[str, Dataset], s: TrainSettings
     epochs = s.epochs or stage.default_epochs
     total = epochs * per_epoch if s.max_steps is None else min(epochs * per_epoch, s.max_steps)
     val_every = s.val_every or per_epoch
-    params = stage_parameters(nets, name)
+    params = stage_parameters(nets, name, tuple(s.freeze))
     for p in nets.parameters():
         p.requires_grad_(False)
     for p in params:

@@ -191,6 +191,22 @@ def test_mask_stage_trains_only_the_mask_head(tiny, tmp_path):
     assert changed and all(k.startswith("roughness.mask_head.") for k in changed)
 
 
+def test_a_frozen_network_keeps_its_weights_end_to_end(tiny, tmp_path):
+    folder, _ = tiny
+    run = tmp_path / "run"
+    torch.manual_seed(0)
+    train(_settings(folder, run, "light", max_steps=1, lr=1e-12))
+    before = nets_from_checkpoint(load_checkpoint(run / CHECKPOINT_NAME), "x").state_dict()
+    train(_settings(folder, run, "e2e", max_steps=2, lr=1e-3, freeze=("light",)))
+    after = nets_from_checkpoint(load_checkpoint(run / CHECKPOINT_NAME), "x").state_dict()
+    changed = {k.split(".")[0] for k in before if not torch.equal(before[k], after[k])}
+    assert changed == {"roughness", "shadow", "reflection"}
+    with pytest.raises(InputError, match="nothing to train"):
+        train(_settings(folder, run, "light", max_steps=1, freeze=("light",)))
+    with pytest.raises(InputError, match="--freeze 'lights'"):
+        train(_settings(folder, run, "e2e", max_steps=1, freeze=("lights",)))
+
+
 def test_corrupt_checkpoint_is_named(tmp_path):
     bad = tmp_path / CHECKPOINT_NAME
     bad.write_bytes(b"not a checkpoint")
