@@ -497,6 +497,16 @@ def rotate_sh(c: np.ndarray, R: np.ndarray) -> np.ndarray:
     return sh_rotation_matrix(R) @ _check_coeffs(c)
 
 
+def rotate_about_z(c: np.ndarray, yaw_deg: float) -> np.ndarray:
+    """:func:`rotate_sh` by ``yaw_deg`` degrees about +Z (counter-clockwise seen from above).
+
+    ``c`` is (9,) or (9, C); returns float64 of its shape (a copy even for 0°).
+    """
+    t = np.radians(float(yaw_deg))
+    rz = np.array([[np.cos(t), -np.sin(t), 0.0], [np.sin(t), np.cos(t), 0.0], [0.0, 0.0, 1.0]])
+    return rotate_sh(c, rz)
+
+
 # --------------------------------------------------------------------------
 # Evaluation
 

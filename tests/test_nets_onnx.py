@@ -197,6 +197,21 @@ def test_network_nodes_in_a_graph(exported):
     assert np.allclose(out[("blend", "composite")], want_i, atol=1e-5)
 
 
+def test_light_net_yaw_and_intensity_turn_and_scale_the_estimate(exported):
+    """The rotated estimate's radiance along ω equals the plain estimate's along R_z(−yaw) ω (and scales)."""
+    from renderer import sh
+    _, folder = exported
+    g = _graph(folder)
+    ev = Evaluator(g)
+    plain = ev.evaluate([("light", "sh")])[("light", "sh")]
+    g.set_param("light", "yaw_deg", 90.0)
+    g.set_param("light", "intensity", 0.5)
+    turned = Evaluator(g).evaluate([("light", "sh")])[("light", "sh")]
+    dirs = sh.fibonacci_sphere(200)
+    back = np.stack([dirs[:, 1], -dirs[:, 0], dirs[:, 2]], axis=-1)     # R_z(-90°) ω
+    np.testing.assert_allclose(sh.eval_radiance(turned, dirs), 0.5 * sh.eval_radiance(plain, back), atol=1e-9)
+
+
 def test_bypassed_network_nodes_pass_the_raw_layers(exported):
     _, folder = exported
     g = _graph(folder)

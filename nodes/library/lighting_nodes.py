@@ -26,11 +26,8 @@ def _sh_light(ctx, inputs, params):
         if pano.shape[1] != 2 * pano.shape[0]:
             ctx.notes.append(f"panorama is {pano.shape[1]}×{pano.shape[0]}, not 2:1; taken as equirectangular anyway")
         c = sh.luminance(sh.project_equirect(pano))
-    yaw = params["yaw_deg"]
-    if yaw:
-        t = np.radians(yaw)
-        rz = np.array([[np.cos(t), -np.sin(t), 0.0], [np.sin(t), np.cos(t), 0.0], [0.0, 0.0, 1.0]])
-        c = sh.rotate_sh(c, rz)
+    if params["yaw_deg"]:
+        c = sh.rotate_about_z(c, params["yaw_deg"])
     c = c * params["intensity"]
     if params["window"]:
         c, info = sh.window_lighting(c)

@@ -38,7 +38,7 @@ def _model_param(kind):
 
 def _light_net(ctx, inputs, params):
     from nets.inference import estimate_light
-    from renderer.sh import window_lighting
+    from renderer.sh import rotate_about_z, window_lighting
     c = estimate_light(_model(ctx, params, "light"), inputs["background"])
     if not np.all(np.isfinite(c)):
         raise InputError(f"the light network gave non-finite coefficients {c.tolist()}")
@@ -50,6 +50,10 @@ def _light_net(ctx, inputs, params):
         if info.strength > 0:
             ctx.notes.append(f"windowed (band factors {np.round(info.factors, 4).tolist()}) "
                              f"to remove negative radiance")
+    # Rotation about Z and a positive scale keep a windowed lighting non-negative.
+    if params["yaw_deg"]:
+        c = rotate_about_z(c, params["yaw_deg"])
+    c = c * params["intensity"]
     return {"sh": c}
 
 
@@ -60,6 +64,10 @@ register(NodeSchema(
     inputs=(Port("background", PortType.IMAGE, "the photo B, linear"),),
     outputs=(Port("sh", PortType.SH, "estimated lighting c (world frame, Z up)"),),
     params=(_model_param("light"),
+            Param("yaw_deg", "float", 0.0, "rotate the estimate about +Z (degrees, counter-clockwise from above)",
+                  -360.0, 360.0),
+            Param("intensity", "float", 1.0, "multiplies the estimate (the photo's brightness is ambiguous "
+                  "between light and surfaces)", 0.0, 1e6),
             Param("window", "bool", True, "window the estimate so the radiance is nowhere negative (SPEC §1)")),
     file_params=("model",),
 ))
