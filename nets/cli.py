@@ -56,6 +56,9 @@ def add_train_arguments(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--freeze", nargs="+", default=(), choices=("light", "roughness", "shadow", "reflection"),
                    metavar="NET", help="networks to keep fixed in every stage, e.g. '--stage e2e --freeze light' "
                                        "(light, roughness, shadow, reflection)")
+    p.add_argument("--real-crops", type=int, default=0, metavar="N",
+                   help="add N crops of the dataset's real training panoramas to every light-stage batch "
+                        "(default 0)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
     return p
 
@@ -68,7 +71,7 @@ def run_train(args) -> int:
                              batch_size=args.batch_size, lr=args.lr, seed=args.seed, val_every=args.val_every,
                              val_batches=args.val_batches, checkpoint_every=args.checkpoint_every,
                              limit=args.limit, threads=args.threads, progress=not args.quiet,
-                             freeze=tuple(args.freeze))
+                             freeze=tuple(args.freeze), real_crops=args.real_crops)
     result = train(settings)
     for st in result.stages:
         val = "-" if st.val_loss is None else f"{st.val_loss:.5g}"

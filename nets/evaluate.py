@@ -39,7 +39,7 @@ from renderer.errors import InputError
 from renderer.sh import SH_COUNT, eval_irradiance
 
 from .dataset import manifest_summary, open_split
-from .inference import NetModel, light_view, load_model, resize
+from .inference import NetModel, light_view, load_model
 from .layout import LIGHT_SIZE, NET_NAMES, NET_SPECS
 from .net_inputs import reflection_inputs, shadow_inputs
 
@@ -216,16 +216,14 @@ def holdout_panoramas(manifest: dict) -> list[str]:
 def real_photo_check(model: NetModel, panoramas: Sequence[str], crops: int = CROPS_PER_PANORAMA) -> dict:
     """Light-net figures on perspective crops of real panoramas (module docstring)."""
     from renderer.image_io import read_image
-    from renderer.panorama import crop_lighting, crop_perspective
+    from renderer.panorama import crop_lighting
+    from .real_crops import crop_view
     est, tru, names = [], [], []
     for path in panoramas:
         pano = read_image(path, max_pixels=64_000_000).rgb
         for k in range(crops):
             yaw = 360.0 * k / crops
-            # Render the crop finer and average it down, as a camera's pixels integrate.
-            crop = crop_perspective(pano, yaw_deg=yaw, pitch_deg=CROP_PITCH_DEG, fov_y_deg=CROP_FOV_DEG,
-                                    width=2 * LIGHT_SIZE, height=2 * LIGHT_SIZE)
-            view = resize(crop, LIGHT_SIZE, LIGHT_SIZE)
+            view = crop_view(pano, yaw_deg=yaw, pitch_deg=CROP_PITCH_DEG, fov_y_deg=CROP_FOV_DEG, size=LIGHT_SIZE)
             est.append(model.run(B=np.moveaxis(view, -1, 0)[None])["sh"][0].astype(np.float64))
             tru.append(crop_lighting(pano, yaw)[0])
             names.append(f"{Path(path).stem}@{yaw:g}")

@@ -16,6 +16,11 @@ e2e        all four, light estimated                    Laplacian L1 on ``I``
 all        the five above in this order
 ========== ============================================ =========================
 
+``real_crops`` (``--real-crops N``) adds N perspective crops of the
+dataset's real training panoramas (:mod:`nets.real_crops`, mirrored half
+the time) to every light-stage batch; validation stays on the synthetic
+validation scenes.
+
 ``freeze`` (``--freeze NET ...``) keeps networks out of every stage: an
 end-to-end stage with ``--freeze light`` tunes the other three to the light
 net's estimates without tuning the light net for the composite (which, in
@@ -111,6 +116,7 @@ class TrainSettings:
     threads: int | None = None
     progress: bool = True
     freeze: tuple[str, ...] = ()     #: networks no stage changes (their weights stay as loaded)
+    real_crops: int = 0              #: real-panorama crops added to each light-stage batch (nets.real_crops)
 
 
 @dataclass
@@ -328,6 +334,8 @@ def train(settings: TrainSettings, *, on_step: Callable[[str, int, float], None]
             raise InputError(f"{name} must be at least 1, got {v}")
     if s.epochs is not None and s.epochs < 1 or s.max_steps is not None and s.max_steps < 1:
         raise InputError("--epochs and --max-steps must be at least 1")
+    if s.real_crops < 0:
+        raise InputError(f"--real-crops must be 0 or more, got {s.real_crops}")
     if not re.fullmatch(r"cpu|cuda(:\d+)?", s.device):
         raise InputError(f"--device {s.device!r}: choose cpu or cuda (or cuda:N)")
     if s.device.startswith("cuda") and not torch.cuda.is_available():
@@ -374,6 +382,11 @@ def train(settings: TrainSettings, *, on_step: Callable[[str, int, float], None]
         print(f"note: {exc}; training without validation")
     _write_config(folder, s, arch, datasets)
     nets.to(s.device)
+    real_bank = None
+    if s.real_crops and "light" in plan:
+        from .real_crops import build_bank, training_panoramas
+        real_bank = build_bank(training_panoramas(datasets["train"].manifest.raw),
+                               size=nets["light"].input_size, progress=s.progress)
 
     def keep(row: dict) -> bool:
         # Drop what was logged after the checkpoint we resume from (a kill
@@ -391,7 +404,8 @@ def train(settings: TrainSettings, *, on_step: Callable[[str, int, float], None]
         if name in done:
             continue
         start = current if (current is not None and current["stage"] == name) else None
-        stage_result = _train_stage(nets, name, datasets, s, log, ckpt_path, base, done, start, on_step)
+        bank = real_bank if name == "light" else None
+        stage_result = _train_stage(nets, name, datasets, s, log, ckpt_path, base, done, start, on_step, bank)
         result.stages.append(stage_result)
         done.append(name)
         current = None
@@ -402,7 +416,7 @@ def train(settings: TrainSettings, *, on_step: Callable[[str, int, float], None]
 
 
 def _train_stage(nets, name: str, datasets: dict[str, Dataset], s: TrainSettings, log: _Log, ckpt_path: Path,
-                 base: dict, done: list[str], start: dict | None, on_step) -> StageResult:
+                 base: dict, done: list[str], start: dict | None, on_step, bank=None) -> StageResult:
     stage = STAGES[name]
     data = datasets["train"]
     n = len(data)
@@ -441,6 +455,9 @@ def _train_stage(nets, name: str, datasets: dict[str, Dataset], s: TrainSettings
             order = epoch_order(s.seed, name, epoch, n)
             idx = order[pos * batch:(pos + 1) * batch]
             tensors = to_tensors(data.batch(idx, stage.layers), s.device)
+            if bank is not None:
+                tensors = _with_real_crops(tensors, bank, nets["light"].input_size, s,
+                                           np.random.default_rng([s.seed, list(STAGES).index(name), epoch, pos, 1]))
             loss = stage_loss(nets, tensors, name)
             if not torch.isfinite(loss):
                 raise InputError(f"stage {name}: the loss became {loss.item()} at step {step + 1}; "
@@ -477,6 +494,16 @@ def _train_stage(nets, name: str, datasets: dict[str, Dataset], s: TrainSettings
         if bar is not None:
             bar.close()
     return StageResult(name, step, last_train, last_val, time.perf_counter() - t0)
+
+
+def _with_real_crops(tensors: dict, bank, size: int, s: TrainSettings, rng: np.random.Generator) -> dict:
+    """A light-stage batch with ``s.real_crops`` crops of ``bank`` appended
+    (``B`` as the light net's ``size``² view, ``sh``)."""
+    views, sh = bank.draw(rng, s.real_crops)
+    if views.shape[-1] != size:
+        raise InputError(f"--real-crops: the crops are {views.shape[-1]} px but the light net takes {size} px")
+    return {"B": torch.cat([light_view(tensors["B"], size), torch.from_numpy(views).to(s.device)]),
+            "sh": torch.cat([tensors["sh"], torch.from_numpy(sh).to(s.device)])}
 
 
 def evaluate_loss(nets, data: Dataset, stage: str, s: TrainSettings) -> float:

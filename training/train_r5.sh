@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Run r5: r4's checkpoint; the light net retrained on the coefficients alone (6,000
-# light-stage steps, seed 3), then 300 end-to-end steps that keep it fixed
+# Run r5: r4's checkpoint; the light net retrained on the coefficients alone (the light
+# stage's default 40 epochs, 5,080 steps: --max-steps 6000 does not bind; seed 3), then
+# 300 end-to-end steps that keep it fixed
 # (--freeze light), so the shadow, roughness and reflection nets adapt to its
 # estimates without the composite loss pulling the light net off the lighting.
 # Then export and evaluate on the validation split.
