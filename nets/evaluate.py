@@ -202,15 +202,9 @@ def _mean_pair(rows: np.ndarray) -> dict[str, float]:
 
 def holdout_panoramas(manifest: dict) -> list[str]:
     """Files of the real equirectangular panoramas a dataset kept out of
-    training: the manifest's ``holdout_sources`` of kind ``equirect`` whose
-    file exists (cube-map sources are left out: the crops need a panorama)."""
-    files = []
-    for e in manifest.get("holdout_sources") or []:
-        if isinstance(e, dict) and e.get("kind") == "equirect":
-            path = e.get("path")
-            if isinstance(path, str) and os.path.isfile(path) and path not in files:
-                files.append(path)
-    return files
+    training (:func:`nets.real_crops.manifest_panoramas` of ``holdout_sources``)."""
+    from .real_crops import manifest_panoramas
+    return manifest_panoramas(manifest, "holdout_sources")
 
 
 def real_photo_check(model: NetModel, panoramas: Sequence[str], crops: int = CROPS_PER_PANORAMA) -> dict:

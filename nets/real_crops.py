@@ -47,17 +47,23 @@ def crop_view(pano: np.ndarray, *, yaw_deg: float, pitch_deg: float, fov_y_deg: 
     return resize(crop, size, size)
 
 
-def training_panoramas(manifest: dict) -> list[str]:
-    """Files of the real equirectangular panoramas a dataset lit its scenes
-    with (its manifest's ``sources`` of kind ``equirect`` whose file exists;
-    the held-out ones are in ``holdout_sources`` instead)."""
+def manifest_panoramas(manifest: dict, key: str = "sources") -> list[str]:
+    """Files of the real equirectangular panoramas listed under ``key`` of a
+    dataset manifest (``sources``: those its scenes were lit with;
+    ``holdout_sources``: those kept out of training) whose file exists.
+    Cube-map sources are left out: crops need a panorama."""
     files = []
-    for e in manifest.get("sources") or []:
+    for e in manifest.get(key) or []:
         if isinstance(e, dict) and e.get("kind") == "equirect":
             path = e.get("path")
             if isinstance(path, str) and os.path.isfile(path) and path not in files:
                 files.append(path)
     return files
+
+
+def training_panoramas(manifest: dict) -> list[str]:
+    """:func:`manifest_panoramas` of ``sources``: the panoramas the training scenes were lit with."""
+    return manifest_panoramas(manifest, "sources")
 
 
 @dataclass
