@@ -9,7 +9,8 @@ from pathlib import Path
 
 from PySide6.QtCore import QTimer, Signal
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QFormLayout, QGroupBox, QHBoxLayout, QLabel,
-                               QLineEdit, QPlainTextEdit, QProgressBar, QPushButton, QVBoxLayout, QWidget)
+                               QLineEdit, QPlainTextEdit, QProgressBar, QPushButton, QSpinBox, QVBoxLayout,
+                               QWidget)
 
 from resources import RESOURCES_DIR
 
@@ -18,6 +19,7 @@ from .jobs import EXIT_NOT_BUILT, CliJob, format_eta
 from .loss_plot import LossPlot
 
 STAGES = ("light", "shadow", "reflection", "mask", "e2e", "all")
+NETS = ("light", "roughness", "shadow", "reflection")
 
 
 def read_loss_log(run_dir: Path) -> list[float]:
@@ -68,12 +70,24 @@ class TrainingTab(QWidget):
         self.device = QComboBox()
         self.device.addItems(["cpu", "cuda"])
         self.resume = QCheckBox("resume the run in this folder")
+        self.freeze = {n: QCheckBox(n) for n in NETS}
+        for n, box_ in self.freeze.items():
+            box_.setToolTip(f"keep the {n} network's weights fixed in every stage")
+        freeze_row = QHBoxLayout()
+        for box_ in self.freeze.values():
+            freeze_row.addWidget(box_)
+        freeze_row.addStretch(1)
+        self.real_crops = QSpinBox()
+        self.real_crops.setRange(0, 64)
+        self.real_crops.setToolTip("crops of the dataset's real training panoramas added to every light-stage batch")
         box = QGroupBox("neucomp train")
         form = QFormLayout(box)
         form.addRow("dataset (--data)", _folder_row(self.data, "Dataset folder", self))
         form.addRow("stage (--stage)", self.stage)
         form.addRow("run folder (--out)", _folder_row(self.run_dir, "Run folder", self))
         form.addRow("device (--device)", self.device)
+        form.addRow("keep fixed (--freeze)", freeze_row)
+        form.addRow("real crops per light batch (--real-crops)", self.real_crops)
         form.addRow("", self.resume)
         self.start_button, self.stop_button, row = start_stop_row("Start training", self.start, "Stop", self.stop)
         self.models_dir = QLineEdit(str(RESOURCES_DIR / "models"))
@@ -125,6 +139,11 @@ class TrainingTab(QWidget):
     def arguments(self) -> list[str]:
         args = ["train", "--data", self.data.text().strip(), "--stage", self.stage.currentText(),
                 "--out", self.run_dir.text().strip(), "--device", self.device.currentText()]
+        frozen = [n for n, box in self.freeze.items() if box.isChecked()]
+        if frozen:
+            args += ["--freeze", *frozen]
+        if self.real_crops.value():
+            args += ["--real-crops", str(self.real_crops.value())]
         if self.resume.isChecked():
             args.append("--resume")
         return args

@@ -77,6 +77,25 @@ def test_training_tab_reports_not_built_or_runs(window, qtbot, tmp_path):
         assert "not built" in tab.banner.text()
 
 
+def test_training_tab_arguments_parse_as_the_cli_does(window):
+    from app.cli import _parser as build_parser
+    tab = window.training_tab
+    tab.data.setText("/d")
+    tab.run_dir.setText("/r")
+    tab.stage.setCurrentText("e2e")
+    tab.freeze["light"].setChecked(True)
+    tab.freeze["shadow"].setChecked(True)
+    tab.real_crops.setValue(4)
+    args = build_parser().parse_args(tab.arguments())
+    assert (args.data, args.stage, args.out, list(args.freeze), args.real_crops) == ("/d", "e2e", "/r",
+                                                                                    ["light", "shadow"], 4)
+    for box in tab.freeze.values():
+        box.setChecked(False)
+    tab.real_crops.setValue(0)
+    args = build_parser().parse_args(tab.arguments())
+    assert (list(args.freeze), args.real_crops) == ([], 0)
+
+
 def test_loss_curve_follows_the_output(window):
     tab = window.training_tab
     for v in (1.0, 0.5, 0.25):
