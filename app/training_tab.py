@@ -12,6 +12,7 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QFormLayout, QGroupBox, QHB
                                QLineEdit, QPlainTextEdit, QProgressBar, QPushButton, QSpinBox, QVBoxLayout,
                                QWidget)
 
+from nets.layout import NET_NAMES
 from resources import RESOURCES_DIR
 
 from .dataset_tab import _folder_row, start_stop_row
@@ -19,7 +20,6 @@ from .jobs import EXIT_NOT_BUILT, CliJob, format_eta
 from .loss_plot import LossPlot
 
 STAGES = ("light", "shadow", "reflection", "mask", "e2e", "all")
-NETS = ("light", "roughness", "shadow", "reflection")
 
 
 def read_loss_log(run_dir: Path) -> list[float]:
@@ -70,7 +70,7 @@ class TrainingTab(QWidget):
         self.device = QComboBox()
         self.device.addItems(["cpu", "cuda"])
         self.resume = QCheckBox("resume the run in this folder")
-        self.freeze = {n: QCheckBox(n) for n in NETS}
+        self.freeze = {n: QCheckBox(n) for n in NET_NAMES}
         for n, box_ in self.freeze.items():
             box_.setToolTip(f"keep the {n} network's weights fixed in every stage")
         freeze_row = QHBoxLayout()

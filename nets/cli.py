@@ -12,6 +12,8 @@ import argparse
 import json
 import os
 
+from .layout import NET_NAMES
+
 STAGE_CHOICES = ("light", "shadow", "reflection", "mask", "e2e", "all")
 
 
@@ -53,9 +55,9 @@ def add_train_arguments(subparsers) -> argparse.ArgumentParser:
                    help="write the checkpoint every STEPS (default 50; also at each validation)")
     p.add_argument("--limit", type=_positive, metavar="N", help="use only the first N scenes of each split")
     p.add_argument("--threads", type=_positive, metavar="N", help="torch CPU threads (default: torch's choice)")
-    p.add_argument("--freeze", nargs="+", default=(), choices=("light", "roughness", "shadow", "reflection"),
-                   metavar="NET", help="networks to keep fixed in every stage, e.g. '--stage e2e --freeze light' "
-                                       "(light, roughness, shadow, reflection)")
+    p.add_argument("--freeze", nargs="+", default=(), choices=NET_NAMES, metavar="NET",
+                   help="networks to keep fixed in every stage, e.g. '--stage e2e --freeze light' "
+                        f"({', '.join(NET_NAMES)})")
     p.add_argument("--real-crops", type=int, default=0, metavar="N",
                    help="add N crops of the dataset's real training panoramas to every light-stage batch "
                         "(default 0)")
@@ -130,7 +132,7 @@ def add_export_arguments(subparsers) -> argparse.ArgumentParser:
     p.add_argument("run", metavar="RUN", help="training run folder")
     p.add_argument("--out", default=None, metavar="DIR", help="output folder (default resources/models)")
     p.add_argument("--eval", dest="evaluation", metavar="FILE", help="evaluation JSON to store in the metadata")
-    p.add_argument("--nets", nargs="+", choices=("light", "roughness", "shadow", "reflection"),
+    p.add_argument("--nets", nargs="+", choices=NET_NAMES,
                    help="export only these networks")
     p.add_argument("--no-real-inputs", action="store_true", help="check parity on random inputs only")
     return p

@@ -57,7 +57,7 @@ from renderer.atomic import atomic_path, atomic_write_text
 from renderer.errors import InputError
 
 from .dataset import Dataset, manifest_summary, open_split
-from .layout import default_arch
+from .layout import NET_NAMES, default_arch
 from .losses import coefficient_l1, laplacian_l1
 from .models import build_nets
 from .pipeline import light_view, predict
@@ -146,9 +146,6 @@ def stage_plan(stage: str) -> list[str]:
     if stage not in STAGES:
         raise InputError(f"unknown stage {stage!r}: choose one of {', '.join(STAGE_CHOICES)}")
     return [stage]
-
-
-NET_NAMES = ("light", "roughness", "shadow", "reflection")
 
 
 def stage_parameters(nets: torch.nn.ModuleDict, stage: str, freeze: tuple[str, ...] = ()) -> list[torch.nn.Parameter]:
