@@ -73,7 +73,10 @@ def light_errors(estimated: np.ndarray, truth: np.ndarray, normals: np.ndarray |
     Returns
     -------
     dict of (N,) float64 arrays: ``coeff_l1``, ``sphere_rmse``,
-    ``sphere_si_rmse``, ``sphere_rel_rmse``, ``sphere_rel_si_rmse``.
+    ``sphere_si_rmse``, ``sphere_rel_rmse``, ``sphere_rel_si_rmse``, and
+    ``brightness_log_ratio``: ln(estimated / true mean radiance ``c_0``) (its
+    mean over lightings is the log of the geometric-mean brightness factor;
+    mean radiances at or below 1e-12 count as 1e-12).
     """
     n = sphere_normals() if normals is None else normals
     est = eval_irradiance(np.asarray(estimated, np.float64).T, n)   # (K, N)
@@ -82,7 +85,10 @@ def light_errors(estimated: np.ndarray, truth: np.ndarray, normals: np.ndarray |
     scale = np.sum(est * tru, axis=0) / np.maximum(np.sum(est * est, axis=0), 1e-30)
     si = np.sqrt(np.mean((scale * est - tru) ** 2, axis=0))
     ref = np.maximum(np.sqrt(np.mean(tru * tru, axis=0)), 1e-30)
+    c0_est, c0_tru = np.asarray(estimated, np.float64)[:, 0], np.asarray(truth, np.float64)[:, 0]
+    log_ratio = np.log(np.maximum(c0_est, 1e-12)) - np.log(np.maximum(c0_tru, 1e-12))
     return {"coeff_l1": np.mean(np.abs(np.asarray(estimated) - np.asarray(truth)), axis=1),
+            "brightness_log_ratio": log_ratio,
             "sphere_rmse": rmse, "sphere_si_rmse": si, "sphere_rel_rmse": rmse / ref, "sphere_rel_si_rmse": si / ref}
 
 
@@ -242,8 +248,9 @@ def format_markdown(result: dict) -> str:
         lines.append(f"| {metric.upper()} | " + " | ".join(f"{result['true_light'][r][metric]:.4f}"
                                                           for r, _ in ROWS) + " |")
     lines += ["", f"L1: {result['definitions']['l1']}; L2: {result['definitions']['l2']}.", "",
-              "## Light estimation", "", "| | coeff. L1 | sphere RMSE | si-RMSE | rel. RMSE | rel. si-RMSE |",
-              "|---|---|---|---|---|---|", _light_row("synthetic " + result["split"], result["light"])]
+              "## Light estimation", "",
+              "| | coeff. L1 | sphere RMSE | si-RMSE | rel. RMSE | rel. si-RMSE | brightness × |",
+              "|---|---|---|---|---|---|---|", _light_row("synthetic " + result["split"], result["light"])]
     real = result.get("real_photos", {})
     if "light_net" in real:
         lines += [_light_row(f"real crops ({real['crops']}): light net", real["light_net"]),
@@ -254,13 +261,14 @@ def format_markdown(result: dict) -> str:
     else:
         lines += ["", f"Real-photo check skipped: {real.get('skipped', 'not run')}."]
     lines += ["", "Sphere: a white diffuse sphere seen along +Y, E/π from renderer.sh.eval_irradiance; "
-              "relative figures divide by the RMS of the true sphere.", ""]
+              "relative figures divide by the RMS of the true sphere. Brightness ×: the geometric mean of "
+              "estimated / true mean radiance c_0.", ""]
     return "\n".join(lines)
 
 
 def _light_row(label: str, f: dict) -> str:
     return (f"| {label} | {f['coeff_l1']:.4f} | {f['sphere_rmse']:.4f} | {f['sphere_si_rmse']:.4f} | "
-            f"{f['sphere_rel_rmse']:.4f} | {f['sphere_rel_si_rmse']:.4f} |")
+            f"{f['sphere_rel_rmse']:.4f} | {f['sphere_rel_si_rmse']:.4f} | {math.exp(f['brightness_log_ratio']):.3f} |")
 
 
 def write_report(result: dict, out_stem: str | os.PathLike) -> tuple[str, str]:

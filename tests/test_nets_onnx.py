@@ -259,6 +259,7 @@ def test_light_errors_on_known_cases():
     assert double["sphere_si_rmse"][0] == pytest.approx(0.0, abs=1e-9)  # only the scale is wrong
     assert double["sphere_rel_rmse"][0] == pytest.approx(1.0)           # E_est − E = E
     assert double["coeff_l1"][0] == pytest.approx(np.abs(c).mean())
+    assert double["brightness_log_ratio"][0] == pytest.approx(np.log(2.0))
     constant = np.array([[1.5, 0, 0, 0, 0, 0, 0, 0, 0]])
     assert np.allclose(ambient_baseline(constant), constant)  # a constant lighting is its own best constant
 
