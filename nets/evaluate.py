@@ -216,16 +216,18 @@ def holdout_panoramas(manifest: dict) -> list[str]:
 def real_photo_check(model: NetModel, panoramas: Sequence[str], crops: int = CROPS_PER_PANORAMA) -> dict:
     """Light-net figures on perspective crops of real panoramas (module docstring)."""
     from renderer.image_io import read_image
-    from renderer.panorama import crop_lighting
+    from renderer.panorama import crop_coefficients, panorama_coefficients
+    from renderer.sh import window_lighting
     from .real_crops import crop_view
     est, tru, names = [], [], []
     for path in panoramas:
         pano = read_image(path, max_pixels=64_000_000).rgb
+        projected = panorama_coefficients(pano)      # once per panorama, not per crop
         for k in range(crops):
             yaw = 360.0 * k / crops
             view = crop_view(pano, yaw_deg=yaw, pitch_deg=CROP_PITCH_DEG, fov_y_deg=CROP_FOV_DEG, size=LIGHT_SIZE)
             est.append(model.run(B=np.moveaxis(view, -1, 0)[None])["sh"][0].astype(np.float64))
-            tru.append(crop_lighting(pano, yaw)[0])
+            tru.append(window_lighting(crop_coefficients(projected, yaw))[0])   # crop_lighting(pano, yaw)
             names.append(f"{Path(path).stem}@{yaw:g}")
     est, tru = np.asarray(est), np.asarray(tru)
     net = {k: float(np.mean(v)) for k, v in light_errors(est, tru).items()}

@@ -47,7 +47,7 @@ def crop_view(pano: np.ndarray, *, yaw_deg: float, pitch_deg: float, fov_y_deg: 
     return resize(crop, size, size)
 
 
-def manifest_panoramas(manifest: dict, key: str = "sources") -> list[str]:
+def manifest_panoramas(manifest: dict, key: str) -> list[str]:
     """Files of the real equirectangular panoramas listed under ``key`` of a
     dataset manifest (``sources``: those its scenes were lit with;
     ``holdout_sources``: those kept out of training) whose file exists.
@@ -106,19 +106,19 @@ def build_bank(panoramas: Sequence[str], *, yaws: int = BANK_YAWS, pitches: Sequ
     InputError
         No panorama given, or one that cannot be read (named).
     """
-    from renderer import sh as shm
     from renderer.image_io import read_image
-    from renderer.panorama import photo_frame_rotation
+    from renderer.panorama import crop_coefficients, panorama_coefficients
+    from renderer.sh import window_lighting
     if not panoramas:
         raise InputError("--real-crops: the dataset's manifest lists no real equirectangular panorama "
                          "that exists on this machine")
     views, coeffs, names = [], [], []
     for path in panoramas:
         pano = read_image(path, max_pixels=64_000_000).rgb
-        c_pano = shm.luminance(shm.project_equirect(pano))    # once; each yaw is a rotation of it
+        projected = panorama_coefficients(pano)      # once; each crop's lighting is a rotation of it
         for k in range(yaws):
             yaw = 360.0 * k / yaws
-            c, _ = shm.window_lighting(shm.rotate_sh(c_pano, photo_frame_rotation(yaw)))
+            c, _ = window_lighting(crop_coefficients(projected, yaw))    # = crop_lighting(pano, yaw)
             for pitch in pitches:
                 views.append(np.moveaxis(crop_view(pano, yaw_deg=yaw, pitch_deg=pitch, fov_y_deg=fov_y_deg,
                                                    size=size), -1, 0))

@@ -28,6 +28,8 @@ __all__ = [
     "sample_equirect",
     "crop_perspective",
     "photo_frame_rotation",
+    "panorama_coefficients",
+    "crop_coefficients",
     "crop_lighting_unwindowed",
     "crop_lighting",
 ]
@@ -209,12 +211,43 @@ def photo_frame_rotation(yaw_deg: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def panorama_coefficients(pano: np.ndarray) -> np.ndarray:
+    """The panorama projected onto the SH basis, in the panorama's frame: the
+    part of :func:`crop_lighting_unwindowed` shared by every crop of it.
+
+    Parameters
+    ----------
+    pano : (H, W), (H, W, 1) or (H, W, 3) float array
+        Equirect panorama, linear light, in the units the photo is in.
+
+    Returns
+    -------
+    (9,) or (9, C) float64 array (one column per channel of a 3-D ``pano``).
+    """
+    p = np.asarray(pano)
+    if p.ndim == 3 and p.shape[2] not in (1, 3):
+        raise InputError(f"panorama: expected 1 or 3 channels, got {p.shape[2]}")
+    return project_equirect(p)
+
+
+def crop_coefficients(coeffs: np.ndarray, yaw_deg: float) -> np.ndarray:
+    """:func:`panorama_coefficients` rotated into the photo's world frame of a
+    crop at ``yaw_deg`` (:func:`photo_frame_rotation`) and reduced to luminance
+    (Rec. 709 weights) when they have three columns: (9,) float64."""
+    out = rotate_sh(coeffs, photo_frame_rotation(yaw_deg))
+    if out.ndim == 2:
+        out = luminance(out) if out.shape[1] == 3 else out[:, 0]
+    return out
+
+
 def crop_lighting_unwindowed(pano: np.ndarray, yaw_deg: float) -> np.ndarray:
     """Monochrome SH lighting of a crop's photo, before windowing.
 
     The whole panorama is projected onto the SH basis, rotated into the
     photo's world frame (:func:`photo_frame_rotation`) and reduced to
-    luminance (Rec. 709 weights) when it has three channels.
+    luminance (Rec. 709 weights) when it has three channels
+    (:func:`crop_coefficients` of :func:`panorama_coefficients`; for many
+    crops of one panorama, project it once and call those two).
 
     Parameters
     ----------
@@ -229,13 +262,7 @@ def crop_lighting_unwindowed(pano: np.ndarray, yaw_deg: float) -> np.ndarray:
     (9,) float64 array: SH coefficients in the photo's world frame (Z up,
     +Y away from the camera), units of the panorama's radiance.
     """
-    p = np.asarray(pano)
-    if p.ndim == 3 and p.shape[2] not in (1, 3):
-        raise InputError(f"panorama: expected 1 or 3 channels, got {p.shape[2]}")
-    coeffs = rotate_sh(project_equirect(p), photo_frame_rotation(yaw_deg))
-    if coeffs.ndim == 2:
-        coeffs = luminance(coeffs) if coeffs.shape[1] == 3 else coeffs[:, 0]
-    return coeffs
+    return crop_coefficients(panorama_coefficients(pano), yaw_deg)
 
 
 def crop_lighting(pano: np.ndarray, yaw_deg: float) -> tuple[np.ndarray, WindowInfo]:

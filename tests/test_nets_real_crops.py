@@ -64,9 +64,9 @@ def test_bank_lighting_is_crop_lighting_and_draws_mirror_both(tmp_path):
     bank = build_bank([str(path)], yaws=4, pitches=(15.0, 30.0), size=16)
     assert len(bank) == 8 and bank.views.shape == (8, 3, 16, 16) and bank.views.dtype == np.float32
     for k, yaw in enumerate((0.0, 90.0, 180.0, 270.0)):
-        want = crop_lighting(pano, yaw)[0]
-        np.testing.assert_allclose(bank.sh[2 * k], want, rtol=1e-4, atol=1e-5)
-        np.testing.assert_allclose(bank.sh[2 * k + 1], want, rtol=1e-4, atol=1e-5)
+        want = crop_lighting(pano, yaw)[0].astype(np.float32)
+        np.testing.assert_array_equal(bank.sh[2 * k], want)
+        np.testing.assert_array_equal(bank.sh[2 * k + 1], want)
         v = crop_view(pano, yaw_deg=yaw, pitch_deg=30.0, fov_y_deg=47.0, size=16)
         np.testing.assert_allclose(bank.views[2 * k + 1], np.moveaxis(v, -1, 0), atol=1e-4)
     views, coeffs = bank.draw(np.random.default_rng(0), 64)
