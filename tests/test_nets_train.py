@@ -179,28 +179,27 @@ def test_resume_of_another_stage_is_refused(tiny, tmp_path):
         train(_settings(folder, run, "mask", resume=True, max_steps=1))
 
 
-def test_mask_stage_trains_only_the_mask_head(tiny, tmp_path):
-    folder, _ = tiny
-    run = tmp_path / "run"
+def _weights_changed_by(folder, run, stage, **kw) -> set[str]:
+    """The state-dict keys that 2 steps of ``stage`` change, from a 1-step, lr 1e-12 start."""
     torch.manual_seed(0)
     train(_settings(folder, run, "light", max_steps=1, lr=1e-12))
     before = nets_from_checkpoint(load_checkpoint(run / CHECKPOINT_NAME), "x").state_dict()
-    train(_settings(folder, run, "mask", max_steps=2, lr=1e-3))
+    train(_settings(folder, run, stage, max_steps=2, lr=1e-3, **kw))
     after = nets_from_checkpoint(load_checkpoint(run / CHECKPOINT_NAME), "x").state_dict()
-    changed = {k for k in before if not torch.equal(before[k], after[k])}
+    return {k for k in before if not torch.equal(before[k], after[k])}
+
+
+def test_mask_stage_trains_only_the_mask_head(tiny, tmp_path):
+    folder, _ = tiny
+    changed = _weights_changed_by(folder, tmp_path / "run", "mask")
     assert changed and all(k.startswith("roughness.mask_head.") for k in changed)
 
 
 def test_a_frozen_network_keeps_its_weights_end_to_end(tiny, tmp_path):
     folder, _ = tiny
     run = tmp_path / "run"
-    torch.manual_seed(0)
-    train(_settings(folder, run, "light", max_steps=1, lr=1e-12))
-    before = nets_from_checkpoint(load_checkpoint(run / CHECKPOINT_NAME), "x").state_dict()
-    train(_settings(folder, run, "e2e", max_steps=2, lr=1e-3, freeze=("light",)))
-    after = nets_from_checkpoint(load_checkpoint(run / CHECKPOINT_NAME), "x").state_dict()
-    changed = {k.split(".")[0] for k in before if not torch.equal(before[k], after[k])}
-    assert changed == {"roughness", "shadow", "reflection"}
+    changed = _weights_changed_by(folder, run, "e2e", freeze=("light",))
+    assert {k.split(".")[0] for k in changed} == {"roughness", "shadow", "reflection"}
     with pytest.raises(InputError, match="nothing to train"):
         train(_settings(folder, run, "light", max_steps=1, freeze=("light",)))
     with pytest.raises(InputError, match="--freeze 'lights'"):
