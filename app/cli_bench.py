@@ -14,7 +14,7 @@ BENCHES = {
     "render": ("renderer.bench_render", "bench_render", "the PRT layer renderer (issue #3)"),
     "datagen": ("datagen.bench", "bench_datagen", "the dataset generator (issue #4)"),
     "nets": ("nets.bench", "bench_nets", "the networks (issue #5)"),
-    "pipeline": ("nets.bench", "bench_pipeline", "the full per-frame pipeline (issues #3 and #5)"),
+    "pipeline": ("nodes.bench_pipeline", "bench_pipeline", "the full per-frame pipeline (issues #3 and #5)"),
     "gui": ("app.main", "bench_gui", "the desktop compositor (issue #6)"),
 }
 

@@ -37,9 +37,24 @@ class NetModel:
     spec: NetSpec
     session: object
     metadata: dict = field(default_factory=dict)
+    #: sessions with fewer intra-op threads, made on first use (by thread count)
+    narrow: dict = field(default_factory=dict)
 
-    def run(self, **inputs: np.ndarray) -> dict[str, np.ndarray]:
-        """Run on NCHW float32 inputs named as in the spec; outputs by name."""
+    def session_for(self, threads: int | None):
+        """The session with ``threads`` intra-op threads (None or
+        :data:`INTRA_OP_THREADS` or more: the default one).  A branch of the graph
+        that runs beside another gets a 1-thread session: two nets side by side on
+        one thread each finish sooner than one after the other on two."""
+        if threads is None or threads >= INTRA_OP_THREADS:
+            return self.session
+        with _LOCK:
+            if threads not in self.narrow:
+                self.narrow[threads] = _open_session(self.path, threads)
+            return self.narrow[threads]
+
+    def run(self, threads: int | None = None, **inputs: np.ndarray) -> dict[str, np.ndarray]:
+        """Run on NCHW float32 inputs named as in the spec; outputs by name.
+        ``threads``: CPU threads to use (default :data:`INTRA_OP_THREADS`)."""
         feeds = {}
         for t in self.spec.inputs:
             if t.name not in inputs:
@@ -47,7 +62,7 @@ class NetModel:
             feeds[t.name] = np.ascontiguousarray(inputs[t.name], dtype=np.float32)
         names = [t.name for t in self.spec.outputs]
         try:
-            values = self.session.run(names, feeds)
+            values = self.session_for(threads).run(names, feeds)
         except Exception as exc:  # onnxruntime raises its own exception types
             raise InputError(f"{self.path}: running the {self.spec.name} network failed ({exc})") from None
         return dict(zip(names, values))
@@ -66,7 +81,6 @@ def load_model(path: str | os.PathLike, kind: str) -> NetModel:
         The file is missing (the message says how to make it), is not a
         readable ONNX model, or has the inputs or outputs of another network.
     """
-    import onnxruntime as ort
     spec = NET_SPECS[kind]
     name = os.fspath(path)
     p = Path(name)
@@ -78,14 +92,8 @@ def load_model(path: str | os.PathLike, kind: str) -> NetModel:
     with _LOCK:
         if key in _MODELS:
             return _MODELS[key]
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = INTRA_OP_THREADS
-    options.inter_op_num_threads = 1
-    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    options.log_severity_level = 3
-    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
     try:
-        session = ort.InferenceSession(name, options, providers=["CPUExecutionProvider"])
+        session = _open_session(name, INTRA_OP_THREADS)
     except Exception as exc:
         raise InputError(f"{kind} network model {name} is not a readable ONNX model "
                          f"({type(exc).__name__}: {str(exc).strip()[:300]}); {HOW_TO_MAKE}") from None
@@ -100,6 +108,17 @@ def load_model(path: str | os.PathLike, kind: str) -> NetModel:
             del _MODELS[old]
         _MODELS[key] = model
     return model
+
+
+def _open_session(path: str, threads: int):
+    import onnxruntime as ort
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    options.inter_op_num_threads = 1
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    options.log_severity_level = 3
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    return ort.InferenceSession(path, options, providers=["CPUExecutionProvider"])
 
 
 def _check_signature(name: str, spec: NetSpec, session) -> None:
@@ -187,35 +206,40 @@ def light_view(photo: np.ndarray, size: int = LIGHT_SIZE) -> np.ndarray:
 
 # ------------------------------------------------------------------ the four networks
 
-def estimate_light(model: NetModel, photo: np.ndarray) -> np.ndarray:
-    """Eq. 13: the photo's SH lighting, (9,) float64 (photo (H, W, 3) linear)."""
-    out = model.run(B=_nchw(light_view(photo, LIGHT_SIZE)))
+def estimate_light(model: NetModel, photo: np.ndarray, threads: int | None = None) -> np.ndarray:
+    """Eq. 13: the photo's SH lighting, (9,) float64 (photo (H, W, 3) linear).
+
+    ``threads`` here and in the other three: CPU threads for the network
+    (:meth:`NetModel.run`)."""
+    out = model.run(threads, B=_nchw(light_view(photo, LIGHT_SIZE)))
     return np.asarray(out["sh"][0], dtype=np.float64)
 
 
 def estimate_roughness(model: NetModel, photo: np.ndarray,
-                       short_side: int = NET_SHORT_SIDE) -> tuple[np.ndarray, np.ndarray]:
+                       short_side: int = NET_SHORT_SIDE,
+                       threads: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 15 at network resolution: mask ``M`` (h, w, 1) and features ``F`` (h, w, K)."""
     w, h = network_size(photo.shape[1], photo.shape[0], short_side)
-    out = model.run(B=_nchw(_MEMO.resize(photo, w, h)))
+    out = model.run(threads, B=_nchw(_MEMO.resize(photo, w, h)))
     return _hwc(out["M"]), _hwc(out["F"])
 
 
-def refine_shadow(model: NetModel, photo: np.ndarray, shadow_inputs: np.ndarray) -> np.ndarray:
+def refine_shadow(model: NetModel, photo: np.ndarray, shadow_inputs: np.ndarray,
+                  threads: int | None = None) -> np.ndarray:
     """Eq. 14: ``S`` (h, w, 1) at the size of ``shadow_inputs`` (h, w, 9);
     the photo is resampled to that size."""
     h, w = shadow_inputs.shape[:2]
-    out = model.run(B=_nchw(_MEMO.resize(photo, w, h)), shadow_inputs=_nchw(shadow_inputs))
+    out = model.run(threads, B=_nchw(_MEMO.resize(photo, w, h)), shadow_inputs=_nchw(shadow_inputs))
     return _hwc(out["S"])
 
 
 def refine_reflection(model: NetModel, features: np.ndarray, refl_glossy: np.ndarray,
-                      refl_spec: np.ndarray) -> np.ndarray:
+                      refl_spec: np.ndarray, threads: int | None = None) -> np.ndarray:
     """Eq. 16: ``R'`` (h, w, 3) at the size of the reflection inputs (h, w, 3);
     the features are resampled to that size if they differ."""
     h, w = refl_glossy.shape[:2]
     if refl_spec.shape[:2] != (h, w):
         raise InputError(f"the glossy reflection input is {w}x{h} but the specular one is "
                          f"{refl_spec.shape[1]}x{refl_spec.shape[0]}")
-    out = model.run(F=_nchw(resize(features, w, h)), refl_glossy=_nchw(refl_glossy), refl_spec=_nchw(refl_spec))
+    out = model.run(threads, F=_nchw(resize(features, w, h)), refl_glossy=_nchw(refl_glossy), refl_spec=_nchw(refl_spec))
     return _hwc(out["R_prime"])

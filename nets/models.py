@@ -56,24 +56,33 @@ class UNet(nn.Module):
         ``0 .. depth-1`` (``len(encoder) - 1`` values): each upsamples the
         level below bilinearly ×2, concatenates the encoder's skip and
         convolves.
+    full_res_kernel : int
+        Kernel size (1 or 3) of the two convolutions at full resolution: the
+        stem and the last decoder convolution.  They cost most of the
+        net's time on a CPU (their tensors do not fit the core's cache),
+        and with 1 the spatial context comes from the levels below.
 
     ``forward(x)``: (N, in_channels, H, W) → (N, out_channels, H, W), any H, W.
     """
 
-    def __init__(self, in_channels: int, out_channels: int, encoder, decoder):
+    def __init__(self, in_channels: int, out_channels: int, encoder, decoder, full_res_kernel: int = 3):
         super().__init__()
         encoder, decoder = list(encoder), list(decoder)
         if len(encoder) < 2 or len(decoder) != len(encoder) - 1:
             raise ValueError(f"U-Net needs >= 2 encoder levels and one decoder width fewer, "
                              f"got encoder {encoder}, decoder {decoder}")
+        if full_res_kernel not in (1, 3):
+            raise ValueError(f"U-Net full_res_kernel must be 1 or 3, got {full_res_kernel!r}")
+        k = full_res_kernel
         self.multiple = 2 ** (len(encoder) - 1)
-        self.stem = nn.Conv2d(in_channels, encoder[0], 3, padding=1)
+        self.stem = nn.Conv2d(in_channels, encoder[0], k, padding=k // 2)
         self.down = nn.ModuleList(nn.Conv2d(encoder[k - 1], encoder[k], 3, stride=2, padding=1)
                                   for k in range(1, len(encoder)))
         ups, below = [], encoder[-1]
-        for k in range(len(encoder) - 2, -1, -1):
-            ups.append(nn.Conv2d(below + encoder[k], decoder[k], 3, padding=1))
-            below = decoder[k]
+        for level in range(len(encoder) - 2, -1, -1):
+            size = k if level == 0 else 3
+            ups.append(nn.Conv2d(below + encoder[level], decoder[level], size, padding=size // 2))
+            below = decoder[level]
         self.up = nn.ModuleList(ups)
         self.head = nn.Conv2d(below, out_channels, 1)
 
@@ -169,9 +178,9 @@ class ShadowNet(nn.Module):
     noise of a random head; gradients still reach every layer.
     """
 
-    def __init__(self, encoder, decoder):
+    def __init__(self, encoder, decoder, full_res_kernel: int = 3):
         super().__init__()
-        self.unet = UNet(12, 1, encoder, decoder)
+        self.unet = UNet(12, 1, encoder, decoder, full_res_kernel)
         with torch.no_grad():
             self.unet.head.weight.mul_(SHADOW_HEAD_INIT_SCALE)
             self.unet.head.bias.zero_()
@@ -188,9 +197,9 @@ class ReflectionNet(nn.Module):
     multiplied back by it, so ``R'`` is proportional to the lighting.
     """
 
-    def __init__(self, encoder, decoder, feature_channels: int = FEATURE_CHANNELS):
+    def __init__(self, encoder, decoder, feature_channels: int = FEATURE_CHANNELS, full_res_kernel: int = 3):
         super().__init__()
-        self.unet = UNet(feature_channels + 6, 3, encoder, decoder)
+        self.unet = UNet(feature_channels + 6, 3, encoder, decoder, full_res_kernel)
 
     def forward(self, f: torch.Tensor, refl_glossy: torch.Tensor, refl_spec: torch.Tensor) -> torch.Tensor:
         refl = torch.cat([refl_glossy, refl_spec], dim=1)
@@ -207,8 +216,10 @@ def build_nets(arch: dict | None = None) -> nn.ModuleDict:
         return nn.ModuleDict({
             "light": LightNet(a["light"]["channels"], a["light"]["fc"], int(a["light"]["input_size"])),
             "roughness": RoughnessNet(a["roughness"]["encoder"], a["roughness"]["decoder"], fc),
-            "shadow": ShadowNet(a["shadow"]["encoder"], a["shadow"]["decoder"]),
-            "reflection": ReflectionNet(a["reflection"]["encoder"], a["reflection"]["decoder"], fc),
+            "shadow": ShadowNet(a["shadow"]["encoder"], a["shadow"]["decoder"],
+                                a["shadow"].get("full_res_kernel", 3)),
+            "reflection": ReflectionNet(a["reflection"]["encoder"], a["reflection"]["decoder"], fc,
+                                        a["reflection"].get("full_res_kernel", 3)),
         })
     except (KeyError, TypeError) as exc:
         raise ValueError(f"architecture dict is incomplete or malformed ({exc!r})") from None

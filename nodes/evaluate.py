@@ -18,6 +18,7 @@ import numpy as np
 
 from renderer.errors import NeucompError
 
+from .branches import BranchRunner, machine_threads
 from .errors import NodeError, PortValueError
 from .events import GraphEvent
 from .fingerprint import canonical_json, digest, file_fingerprint
@@ -107,14 +108,21 @@ class Evaluator:
     """Evaluates a :class:`Graph` on demand, caching every node's outputs.
 
     One evaluator belongs to one graph; it is safe to call from one worker
-    thread at a time (a lock serialises calls).
+    thread at a time (a lock serialises calls).  Within a call, independent
+    branches may run on helper threads (:mod:`nodes.branches`); events and
+    report entries of those nodes come from the thread that ran them.
     """
 
-    def __init__(self, graph: Graph, cache: OutputCache | None = None, proxy: int = 1) -> None:
+    def __init__(self, graph: Graph, cache: OutputCache | None = None, proxy: int = 1,
+                 threads: int | None = None, parallel: bool = True) -> None:
         """``proxy``: evaluate at 1/proxy of the sources' resolution (Nuke's proxy
         mode): the :attr:`NodeSchema.proxy_outputs` of every source node are
         area-averaged by that factor (:func:`proxy_picture`) and cached under
-        their own keys; 1 (the default) is full resolution."""
+        their own keys; 1 (the default) is full resolution.
+
+        ``threads``: CPU threads the evaluation may use (default: those of this
+        process); ``parallel``: run independent branches side by side, each with
+        its share of them (:mod:`nodes.branches`); False runs every node in turn."""
         if isinstance(proxy, bool) or not isinstance(proxy, int) or not 1 <= proxy <= 8:
             raise ValueError(f"proxy scale must be an integer 1..8, got {proxy!r}")
         self.graph = graph
@@ -123,6 +131,7 @@ class Evaluator:
         self.last_report = EvalReport()
         self.last_values: dict[str, dict[str, Any]] = {}
         self._lock = threading.RLock()
+        self._branches = BranchRunner(self, machine_threads() if threads is None else threads, parallel)
 
     # ----- keys ------------------------------------------------------------------
     def node_key(self, node_id: str, _memo: dict[str, str] | None = None) -> str:
@@ -181,6 +190,7 @@ class Evaluator:
         with self._lock:
             report = EvalReport()
             self.last_report = report
+            self._branches.reset()
             memo: dict[str, str] = {}
             t0 = time.perf_counter()
             try:
@@ -231,23 +241,27 @@ class Evaluator:
             report.runs.setdefault(node_id, NodeRun(cached=True))
             self.last_values[node_id] = hit
             return hit
-        if self._proxied(schema, node):
-            return self._proxy_outputs(node_id, key, report, memo)
-        inputs: dict[str, Any] = {}
-        links = self.graph.inputs_of(node_id)
-        passed = set(schema.bypass.values()) if node.bypass else None
-        for port in schema.inputs:
-            if (port.name not in passed) if passed is not None else port.bypass_only:
-                inputs[port.name] = None          # not read by this evaluation (Port.bypass_only)
-            elif port.name in links:
-                src, sport = links[port.name]
-                inputs[port.name] = self._port_value(src, sport, report, memo)
-            elif port.optional:
-                inputs[port.name] = None
+        flight, owner = self._branches.flights.claim(node_id)
+        if not owner:                    # another branch is computing it: wait for its outputs
+            return flight.result()
+        try:
+            if self._proxied(schema, node):
+                outputs = self._proxy_outputs(node_id, key, report, memo)
             else:
-                raise NodeError(node_id, node.type, "is not connected", port=port.name)
+                outputs = self._run_node(node_id, key, report, memo)
+        except BaseException as exc:
+            flight.fail(exc)
+            raise
+        flight.finish(outputs)
+        return outputs
+
+    def _run_node(self, node_id: str, key: str, report: EvalReport, memo: dict[str, str]) -> dict[str, Any]:
+        node = self.graph.node(node_id)
+        schema = node.schema
+        values = self._branches.input_values(node_id, self.read_links(node_id), report, memo)
+        inputs = {port.name: values.get(port.name) for port in schema.inputs}
         ctx = ExecContext(node_id=node_id, base_dir=self.graph.base_dir or "",
-                          graph_document=lambda: graph_to_dict(self.graph))
+                          graph_document=lambda: graph_to_dict(self.graph), threads=self._branches.threads())
         t0 = time.perf_counter()
         try:
             if node.bypass:
@@ -281,6 +295,30 @@ class Evaluator:
         self.last_values[node_id] = outputs
         self.graph.events.emit(GraphEvent("output_changed", node_id, {"time_ms": ms}))
         return outputs
+
+    def read_links(self, node_id: str) -> dict[str, tuple[str, str]]:
+        """The links into ``node_id`` that its evaluation reads: input port →
+        (source node, source port).  A bypassed node reads only what its bypass
+        passes; a running one skips its ``bypass_only`` inputs.
+
+        Raises
+        ------
+        NodeError
+            A required input that is read is not connected.
+        """
+        node = self.graph.node(node_id)
+        schema = node.schema
+        links = self.graph.inputs_of(node_id)
+        passed = set(schema.bypass.values()) if node.bypass else None
+        read: dict[str, tuple[str, str]] = {}
+        for port in schema.inputs:
+            if (port.name not in passed) if passed is not None else port.bypass_only:
+                continue
+            if port.name in links:
+                read[port.name] = links[port.name]
+            elif not port.optional:
+                raise NodeError(node_id, node.type, "is not connected", port=port.name)
+        return read
 
     def _proxy_outputs(self, node_id: str, key: str, report: EvalReport, memo: dict[str, str]) -> dict[str, Any]:
         """A source node's outputs at the proxy scale, from its full-resolution ones."""

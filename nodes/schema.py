@@ -153,6 +153,9 @@ class NodeSchema:
         source such as a photo) that an evaluation at a proxy scale
         (:class:`~nodes.evaluate.Evaluator` ``proxy``) area-averages down;
         everything downstream then runs at the smaller size.
+    thread_bound : True for nodes that must run on the thread that evaluates
+        the graph (their state is bound to it, as an OpenGL context is); the
+        evaluator never hands them to its branch threads.
     """
 
     type_id: str
@@ -171,6 +174,7 @@ class NodeSchema:
     migrate: MigrateFn | None = None
     legacy_ids: tuple[str, ...] = ()
     proxy_outputs: tuple[str, ...] = ()
+    thread_bound: bool = False
 
     def input(self, name: str) -> Port | None:
         return next((p for p in self.inputs if p.name == name), None)
@@ -197,6 +201,10 @@ class ExecContext:
     notes: list[str] = field(default_factory=list)
     #: returns the JSON document of the graph being evaluated (for file headers)
     graph_document: Callable[[], dict] | None = None
+    #: CPU threads this run may use: all the evaluator's when it runs alone,
+    #: a share when independent branches of the graph run beside it (None: the
+    #: node's own default)
+    threads: int | None = None
 
     def resolve(self, path: str) -> str:
         from .paths import resolve_path

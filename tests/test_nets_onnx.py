@@ -333,7 +333,7 @@ def test_holdout_panoramas_come_from_the_manifest(tmp_path):
 
 
 def test_bench_pipeline_times_the_per_frame_path(exported):
-    from nets.bench import bench_pipeline
+    from nodes.bench_pipeline import bench_pipeline
     _, folder = exported
     f = bench_pipeline(str(folder), frames=2, warmup=1)
     assert f["photo"] == "1280x720" and f["network_resolution"] == "228x128"

@@ -39,7 +39,7 @@ def _model_param(kind):
 def _light_net(ctx, inputs, params):
     from nets.inference import estimate_light
     from renderer.sh import rotate_about_z, window_lighting
-    c = estimate_light(_model(ctx, params, "light"), inputs["background"])
+    c = estimate_light(_model(ctx, params, "light"), inputs["background"], ctx.threads)
     if not np.all(np.isfinite(c)):
         raise InputError(f"the light network gave non-finite coefficients {c.tolist()}")
     if params["window"]:
@@ -75,7 +75,8 @@ register(NodeSchema(
 
 def _roughness_net(ctx, inputs, params):
     from nets.inference import estimate_roughness
-    m, f = estimate_roughness(_model(ctx, params, "roughness"), inputs["background"], params["net_short_side"])
+    m, f = estimate_roughness(_model(ctx, params, "roughness"), inputs["background"], params["net_short_side"],
+                              ctx.threads)
     return {"mask": m, "features": f}
 
 
@@ -98,7 +99,7 @@ def _shadow_net(ctx, inputs, params):
     if x.shape[2] != 9:
         raise PortValueError("shadow_inputs", f"has {x.shape[2]} channels; the shadow network takes the 9 "
                                               f"channels c_i·S_diff,n^i / Σ c·S_diff,d (PRT Render's shadow_inputs)")
-    s = refine_shadow(_model(ctx, params, "shadow"), inputs["background"], x)
+    s = refine_shadow(_model(ctx, params, "shadow"), inputs["background"], x, ctx.threads)
     return {"shadow": _to_photo(s, inputs["background"])}
 
 
@@ -122,7 +123,7 @@ def _reflection_net(ctx, inputs, params):
     from nets.inference import refine_reflection, resize
     glossy, spec = inputs["refl_glossy"], inputs["refl_spec"]
     features = inputs["features"]
-    r_prime = refine_reflection(_model(ctx, params, "reflection"), features, glossy, spec)
+    r_prime = refine_reflection(_model(ctx, params, "reflection"), features, glossy, spec, ctx.threads)
     h, w = r_prime.shape[:2]
     mask = resize(inputs["mask"], w, h)
     return {"reflection": _to_photo(mask * r_prime, inputs["background"]), "r_prime": r_prime}

@@ -150,6 +150,7 @@ register(NodeSchema(
              Port("rendered", PortType.LAYERS, "every rendered layer (to the PRT Layer Stack node for export)")),
     params=(Param("net_short_side", "int", 128, "network resolution: short side in pixels (aspect kept)", 16, 1024),
             Param("per_basis", "bool", False, "also produce every per-basis layer (for export; slower)")),
+    thread_bound=True,      # its OpenGL context belongs to the thread that made it
 ))
 
 

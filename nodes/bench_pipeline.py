@@ -1,0 +1,88 @@
+"""``neucomp bench pipeline``: the whole per-frame path of the default graph
+at 1280×720, evaluated by the engine (:func:`bench_pipeline`).
+
+Timings are wall-clock; the 1-minute load average before and after is
+reported, since other work on the two cores inflates them.
+"""
+from __future__ import annotations
+
+import os
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+from nets.bench import BenchModels
+
+from .evaluate import Evaluator
+from .graph_file import load_graph
+
+
+def bench_pipeline(models_dir: str | None = None, frames: int = 30, warmup: int = 3,
+                   object_name: str = "teapot") -> dict:
+    """The per-frame path of the default graph at 1280×720, median milliseconds.
+
+    ``resources/graphs/default.json`` is evaluated by the engine
+    (:class:`nodes.evaluate.Evaluator`, as the app and batch replay do) while
+    the object moves and turns each frame: the PRT Render node, the shadow and
+    reflection network nodes (side by side, each with its upsampling to the
+    photo; a node the graph bypasses passes its raw layer), the Blend node
+    and the engine's own bookkeeping.  The photo's nodes and the roughness
+    net run once, before the frames (served from the cache after).
+
+    Returns
+    -------
+    dict with ``per_frame_ms`` (target 40) and its parts ``render_ms`` (PRT
+    Render node), ``nets_ms`` (the network nodes' wall time, side by side,
+    upsampling included), ``blend_ms`` (Blend node), and what was timed.
+    """
+    from resources import RESOURCES_DIR
+    graph = load_graph(Path(RESOURCES_DIR) / "graphs" / "default.json")
+    graph.set_param("object", "path", f"$RESOURCES/objects/{object_name}.ply")
+    x0, y0, yaw0 = (graph.node("object").params[k] for k in ("x", "y", "yaw"))
+    parts = {"render_ms": [], "nets_ms": [], "blend_ms": [], "per_frame_ms": []}
+    load = os.getloadavg()[0]
+    with BenchModels(models_dir) as m:
+        for node, kind in (("roughness", "roughness"), ("shadow", "shadow"), ("reflection", "reflection")):
+            graph.set_param(node, "model", m.models[kind].path)
+        ev = Evaluator(graph)
+        target = [("blend", "composite")]
+        ev.evaluate(target)                              # the photo, object and roughness net, once
+        count = warmup + frames
+        for i in range(count):                   # no two frames alike: each one renders
+            a = 2.0 * np.pi * i / count
+            graph.set_param("object", "x", x0 + 80.0 * np.cos(a))
+            graph.set_param("object", "y", y0 + 60.0 * np.sin(a))
+            graph.set_param("object", "yaw", (yaw0 + 360.0 * i / count + 180.0) % 360.0 - 180.0)
+            t0 = time.perf_counter()
+            composite = ev.evaluate(target)[target[0]]
+            wall = (time.perf_counter() - t0) * 1000.0
+            runs = ev.last_report.runs
+            t_render, t_blend = runs["render"].time_ms, runs["blend"].time_ms
+            if i >= warmup:
+                for key, ms in (("render_ms", t_render), ("blend_ms", t_blend),
+                                ("nets_ms", wall - t_render - t_blend), ("per_frame_ms", wall)):
+                    parts[key].append(ms)
+        source, random_weights = m.source, m.random_weights
+        layers = ev.value("render", "shadow_inputs")
+    h, w = composite.shape[:2]
+    return {**{k: statistics.median(v) for k, v in parts.items()}, "photo": f"{w}x{h}",
+            "network_resolution": f"{layers.shape[1]}x{layers.shape[0]}",
+            "object": object_name, "frames": frames,
+            "bypassed": [n for n in ("shadow", "reflection") if graph.node(n).bypass],
+            "models": source, "random_weights": random_weights, "target_ms": 40.0,
+            "load_1min": [load, os.getloadavg()[0]]}
+
+
+def print_bench_pipeline(f: dict) -> None:
+    """Human-readable output of :func:`bench_pipeline`."""
+    skipped = f", {' and '.join(f['bypassed'])} net bypassed by the graph" if f["bypassed"] else ""
+    print(f"per-frame path of the default graph at {f['photo']} ({f['object']}; {f['models']}{skipped})")
+    print(f"  {f['per_frame_ms']:.1f} ms per frame (target <= {f['target_ms']:g}): render {f['render_ms']:.1f}, "
+          f"shadow + reflection net nodes at {f['network_resolution']} side by side, with their "
+          f"upsampling, {f['nets_ms']:.1f}, blend {f['blend_ms']:.1f} (medians of {f['frames']} moving frames)")
+    print(f"  1-minute load before/after: {f['load_1min'][0]:.2f} / {f['load_1min'][1]:.2f} "
+          f"(other work on the cores inflates the figures)")
+    if "machine" in f:
+        print(f"  machine: {f['machine']}")

@@ -1,0 +1,241 @@
+"""Running independent branches of a graph at the same time.
+
+When a node reads two or more upstream nodes that still have to run (in
+the default graph: the Blend node's shadow-net and reflection-net
+branches), :class:`BranchRunner` runs them on separate threads and gives
+each its share of the CPU threads (``ExecContext.threads``), as Nuke's and
+Blender's compositors run independent nodes side by side.  onnxruntime,
+numpy and OpenCV release the GIL in their loops, so two network branches
+overlap for real.
+
+Rules that keep the results those of a one-thread evaluation:
+
+- a node runs at most once per evaluation: a branch that needs a node
+  another branch is running waits for it (:class:`FlightTable`);
+- nodes with ``thread_bound`` (the PRT render's OpenGL context) run on the
+  evaluating thread, before the branches that need them are handed out, and
+  so do nodes that several branches need (with all the threads);
+- a branch handed to the pool that no pool thread has started yet is run
+  by the evaluating thread itself, so nested branches cannot deadlock, and
+  when :meth:`BranchRunner.input_values` returns no branch work is left
+  behind (the next evaluation never meets a stale one).
+"""
+from __future__ import annotations
+
+import os
+import threading
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Any
+
+_POOL: ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def machine_threads() -> int:
+    """The CPU threads this process may use (its affinity mask), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def _pool() -> ThreadPoolExecutor:
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None:
+            _POOL = ThreadPoolExecutor(max(2, machine_threads()), thread_name_prefix="neucomp-branch")
+        return _POOL
+
+
+class Flight:
+    """One node's run in progress within one evaluation: its outputs or its error, once done."""
+
+    def __init__(self) -> None:
+        self._done = threading.Event()
+        self._outputs: dict[str, Any] | None = None
+        self._error: BaseException | None = None
+
+    def finish(self, outputs: dict[str, Any]) -> None:
+        self._outputs = outputs
+        self._done.set()
+
+    def fail(self, error: BaseException) -> None:
+        self._error = error
+        self._done.set()
+
+    @property
+    def done(self) -> bool:
+        return self._done.is_set()
+
+    def result(self) -> dict[str, Any]:
+        """Wait for the run; its outputs, or its error raised again."""
+        self._done.wait()
+        if self._error is not None:
+            raise self._error
+        return self._outputs
+
+
+class FlightTable:
+    """The nodes started in one evaluation, by node id."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._flights: dict[str, Flight] = {}
+
+    def claim(self, node_id: str) -> tuple[Flight, bool]:
+        """The node's flight and whether the caller owns it (must run the node and
+        then call ``finish`` or ``fail``); a caller that does not own it waits on
+        ``result()``."""
+        with self._lock:
+            flight = self._flights.get(node_id)
+            if flight is not None:
+                return flight, False
+            flight = self._flights[node_id] = Flight()
+            return flight, True
+
+    def finished(self, node_id: str) -> bool:
+        with self._lock:
+            flight = self._flights.get(node_id)
+        return flight is not None and flight.done
+
+
+class _Branch:
+    """One upstream node handed to the pool; whoever claims it first runs it."""
+
+    def __init__(self, node_id: str) -> None:
+        self.node_id = node_id
+        self._claimed = False
+        self._lock = threading.Lock()
+        self.future: Future | None = None
+
+    def claim(self) -> bool:
+        with self._lock:
+            if self._claimed:
+                return False
+            self._claimed = True
+            return True
+
+
+class BranchRunner:
+    """An evaluator's branch scheduling (see the module docstring).
+
+    Parameters
+    ----------
+    evaluator : nodes.evaluate.Evaluator
+        Provides ``_outputs``, ``_port_value``, ``read_links``, ``node_key``,
+        ``cache`` and ``graph``.
+    threads : int
+        CPU threads of the whole evaluation (shared out among branches).
+    parallel : bool
+        False evaluates every input in turn on the calling thread.
+    """
+
+    def __init__(self, evaluator, threads: int, parallel: bool = True) -> None:
+        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+            raise ValueError(f"threads must be a positive integer, got {threads!r}")
+        self.ev = evaluator
+        self.total = threads
+        self.parallel = parallel
+        self.flights = FlightTable()
+        self._local = threading.local()
+
+    def reset(self) -> None:
+        """Start a new evaluation (a fresh flight table)."""
+        self.flights = FlightTable()
+
+    def threads(self) -> int:
+        """CPU threads of the node now running on the calling thread."""
+        return getattr(self._local, "threads", self.total)
+
+    # ----- scheduling --------------------------------------------------------
+    def input_values(self, node_id: str, read: dict[str, tuple[str, str]], report, memo) -> dict[str, Any]:
+        """The values of the input ports ``read`` (port → (source node, port)) of
+        ``node_id``, with the sources that still have to run run side by side."""
+        ev = self.ev
+        if self.parallel:
+            pending = self._pending(read, memo)
+            if len(pending) >= 2:
+                for first in self._run_first(pending, memo):
+                    ev._outputs(first, report, memo)
+                pending = [n for n in pending if self._needs_run(n, memo)]
+            if len(pending) >= 2:
+                self._run_side_by_side(pending, report, memo)
+        return {port: ev._port_value(src, sport, report, memo) for port, (src, sport) in read.items()}
+
+    def _needs_run(self, node_id: str, memo) -> bool:
+        node = self.ev.graph.node(node_id)
+        if self.flights.finished(node_id):
+            return False
+        return not node.schema.cacheable or self.ev.cache.get(self.ev.node_key(node_id, memo)) is None
+
+    def _pending(self, read: dict[str, tuple[str, str]], memo) -> list[str]:
+        """Distinct source nodes of ``read`` (in port order) that must run: not
+        cached, not finished, and read through at least one port that is not overridden."""
+        out: list[str] = []
+        for src, sport in read.values():
+            if src in out or sport in self.ev.graph.node(src).overrides:
+                continue
+            if self._needs_run(src, memo):
+                out.append(src)
+        return out
+
+    def _run_first(self, roots: list[str], memo) -> list[str]:
+        """Nodes to run before the branches ``roots`` are handed out, dependencies
+        first: the thread-bound ones, and those that two or more branches need
+        (they then run once, with all the threads, instead of inside one branch
+        while the others wait)."""
+        needed_by: dict[str, int] = {}
+        order: list[str] = []
+
+        def visit(node_id: str, seen: set[str]) -> None:
+            if node_id in seen or not self._needs_run(node_id, memo):
+                return
+            seen.add(node_id)
+            for src, sport in self.ev.read_links(node_id).values():
+                if sport not in self.ev.graph.node(src).overrides:
+                    visit(src, seen)
+            if node_id not in needed_by:
+                order.append(node_id)
+            needed_by[node_id] = needed_by.get(node_id, 0) + 1
+
+        for root in roots:
+            visit(root, set())
+        return [n for n in order
+                if n not in roots and (needed_by[n] >= 2 or self.ev.graph.node(n).schema.thread_bound)
+                or n in roots and self.ev.graph.node(n).schema.thread_bound]
+
+    def _run_side_by_side(self, nodes: list[str], report, memo) -> None:
+        share = max(1, self.threads() // len(nodes))
+        branches = [_Branch(n) for n in nodes[1:]]
+        pool = _pool()
+        for b in branches:
+            b.future = pool.submit(self._pool_branch, b, share, report, memo)
+        try:
+            self._with_threads(share, nodes[0], report, memo)
+            for b in branches:
+                if b.claim():                     # no pool thread took it: run it here
+                    self._with_threads(share, b.node_id, report, memo)
+                else:
+                    b.future.result()
+        finally:
+            for b in branches:                    # leave nothing running behind us
+                b.claim()
+                try:
+                    b.future.result()
+                except BaseException:             # noqa: BLE001 - its flight holds the error
+                    pass
+
+    def _pool_branch(self, branch: _Branch, share: int, report, memo) -> None:
+        if branch.claim():
+            self._with_threads(share, branch.node_id, report, memo)
+
+    def _with_threads(self, share: int, node_id: str, report, memo) -> None:
+        before = getattr(self._local, "threads", None)
+        self._local.threads = min(share, self.threads())
+        try:
+            self.ev._outputs(node_id, report, memo)
+        finally:
+            if before is None:
+                del self._local.threads
+            else:
+                self._local.threads = before

@@ -1,0 +1,174 @@
+"""Independent branches of a graph run side by side (nodes/branches.py).
+
+Concurrency is shown without timing: two branch nodes meet at a
+``threading.Barrier`` of two parties, which only a side-by-side run passes
+(one after the other, the first would wait for a partner that never comes).
+"""
+import threading
+
+import numpy as np
+import pytest
+
+from nodes.errors import GraphError, NodeError
+from nodes.evaluate import Evaluator
+from nodes.graph import Graph
+from nodes.registry import get_schema, register
+from nodes.schema import NodeSchema, Param, Port
+from nodes.types import PortType
+
+RUNS: list[tuple[str, int, int | None]] = []     # (node id, thread ident, ctx.threads)
+BARRIER: dict[str, threading.Barrier] = {}
+LOCK = threading.Lock()
+
+
+def _record(ctx):
+    with LOCK:
+        RUNS.append((ctx.node_id, threading.get_ident(), ctx.threads))
+
+
+def _source(ctx, inputs, params):
+    _record(ctx)
+    return {"image": np.full((2, 3, 3), params["value"], np.float32)}
+
+
+def _meet(ctx, inputs, params):
+    _record(ctx)
+    if params["barrier"]:
+        BARRIER[params["barrier"]].wait(timeout=10)
+    if params["fail"]:
+        raise ValueError("meant to fail")
+    return {"image": inputs["image"] * np.float32(params["factor"])}
+
+
+def _join(ctx, inputs, params):
+    _record(ctx)
+    return {"image": inputs["a"] + inputs["b"]}
+
+
+def _register_once():
+    try:
+        get_schema("tb_source")
+        return
+    except GraphError:
+        pass
+    image = (Port("image", PortType.IMAGE, ""),)
+    register(NodeSchema("tb_source", "Source", "Test", "constant", _source, outputs=image,
+                        params=(Param("value", "float", 1.0, "value", -10, 10),)))
+    register(NodeSchema("tb_bound", "Bound source", "Test", "constant, thread-bound", _source, outputs=image,
+                        params=(Param("value", "float", 1.0, "value", -10, 10),), thread_bound=True))
+    register(NodeSchema("tb_meet", "Meet", "Test", "scale, after meeting the other branch", _meet,
+                        inputs=image, outputs=image,
+                        params=(Param("factor", "float", 2.0, "factor", -10, 10),
+                                Param("barrier", "str", "", "barrier name"),
+                                Param("fail", "bool", False, "raise"))))
+    register(NodeSchema("tb_join", "Join", "Test", "a + b", _join,
+                        inputs=(Port("a", PortType.IMAGE, ""), Port("b", PortType.IMAGE, "")), outputs=image))
+
+
+_register_once()
+
+
+def _diamond(source_type="tb_source", barrier="meet", fail_b=False):
+    """src → a (×2), b (×3) → join: 5 × value."""
+    g = Graph()
+    g.add_node(source_type, "src", {"value": 1.0})
+    g.add_node("tb_meet", "a", {"factor": 2.0, "barrier": barrier})
+    g.add_node("tb_meet", "b", {"factor": 3.0, "barrier": barrier, "fail": fail_b})
+    g.add_node("tb_join", "join")
+    for n in ("a", "b"):
+        g.connect("src", "image", n, "image")
+    g.connect("a", "image", "join", "a")
+    g.connect("b", "image", "join", "b")
+    BARRIER[barrier] = threading.Barrier(2)
+    RUNS.clear()
+    return g
+
+
+def _runs(node):
+    return [r for r in RUNS if r[0] == node]
+
+
+def test_branches_run_side_by_side_and_share_the_threads():
+    ev = Evaluator(_diamond(), threads=2)
+    assert np.allclose(ev.value("join", "image"), 5.0)
+    assert {r[2] for r in _runs("a") + _runs("b")} == {1}         # one thread each
+    assert _runs("join")[0][2] == 2 and _runs("src")[0][2] == 2   # the whole budget alone
+
+
+def test_shared_upstream_node_runs_once():
+    ev = Evaluator(_diamond(), threads=2)
+    ev.value("join", "image")
+    assert len(_runs("src")) == 1 and len(_runs("a")) == 1 and len(_runs("b")) == 1
+
+
+def test_thread_bound_node_runs_on_the_evaluating_thread():
+    ev = Evaluator(_diamond("tb_bound"), threads=2)
+    assert np.allclose(ev.value("join", "image"), 5.0)
+    assert _runs("src")[0][1] == threading.get_ident()
+    assert len({r[1] for r in _runs("a") + _runs("b")}) == 2       # still side by side
+
+
+def test_not_parallel_runs_everything_in_turn_on_this_thread():
+    g = _diamond(barrier="")
+    ev = Evaluator(g, threads=2, parallel=False)
+    assert np.allclose(ev.value("join", "image"), 5.0)
+    assert {r[1] for r in RUNS} == {threading.get_ident()}
+    assert {r[2] for r in RUNS} == {2}
+
+
+def test_failing_branch_names_its_node_and_leaves_nothing_running():
+    g = _diamond(fail_b=True)
+    ev = Evaluator(g, threads=2)
+    with pytest.raises(NodeError) as err:
+        ev.value("join", "image")
+    assert "'b'" in str(err.value) and "meant to fail" in str(err.value)
+    assert len(_runs("a")) == 1 and ev.last_report.runs["b"].error
+    g.set_param("b", "fail", False)
+    g.set_param("b", "barrier", "")
+    RUNS.clear()
+    assert np.allclose(ev.value("join", "image"), 5.0)
+    assert [r[0] for r in RUNS] == ["b", "join"]                   # a came from the cache
+
+
+def test_nested_branches_finish_with_a_busy_pool():
+    """join4 ← (join_l ← a, b), (join_r ← c, d): more branches than pool threads."""
+    g = Graph()
+    g.add_node("tb_source", "src", {"value": 1.0})
+    for n, f in zip("abcd", (1.0, 2.0, 3.0, 4.0)):
+        g.add_node("tb_meet", n, {"factor": f})
+        g.connect("src", "image", n, "image")
+    for j, (x, y) in (("jl", "ab"), ("jr", "cd")):
+        g.add_node("tb_join", j)
+        g.connect(x, "image", j, "a")
+        g.connect(y, "image", j, "b")
+    g.add_node("tb_join", "top")
+    g.connect("jl", "image", "top", "a")
+    g.connect("jr", "image", "top", "b")
+    RUNS.clear()
+    result = {}
+    worker = threading.Thread(target=lambda: result.update(v=Evaluator(g, threads=2).value("top", "image")))
+    worker.start()
+    worker.join(timeout=30)
+    assert not worker.is_alive(), "nested branch evaluation deadlocked"
+    assert np.allclose(result["v"], 10.0)
+    assert sorted(r[0] for r in RUNS) == sorted(["src", "a", "b", "c", "d", "jl", "jr", "top"])
+
+
+def test_the_network_branches_of_the_default_graph_run_side_by_side_with_the_same_result():
+    """Shadow and reflection nets in parallel (1-thread onnxruntime sessions)
+    give the composite of an evaluation that runs them in turn (2 threads)."""
+    from pathlib import Path
+
+    from nets.inference import load_model
+    from nodes.graph_file import load_graph
+    from nodes.paths import resolve_path
+    from resources import RESOURCES_DIR
+    graph = load_graph(Path(RESOURCES_DIR) / "graphs" / "default.json")
+    graph.set_bypass("shadow", False)
+    target = [("blend", "composite")]
+    one_by_one = Evaluator(graph, threads=2, parallel=False).evaluate(target)[target[0]]
+    side_by_side = Evaluator(graph, threads=2).evaluate(target)[target[0]]
+    assert np.abs(side_by_side - one_by_one).max() < 1e-5
+    for node in ("shadow", "reflection"):
+        model = load_model(resolve_path(graph.node(node).params["model"], graph.base_dir), node)
+        assert 1 in model.narrow, f"the {node} net did not run on one thread"
