@@ -85,13 +85,16 @@ NET_SPECS: dict[str, NetSpec] = {s.name: s for s in [
 ]}
 
 #: Default architecture of the four networks (one convolution per level, sized
-#: for 2-thread CPU inference: see ``neucomp bench nets``).
+#: for CPU inference: see ``neucomp bench nets``).  The per-frame shadow and
+#: reflection U-Nets have 1x1 convolutions at full resolution
+#: (``full_res_kernel``; the shipped models since run r9, ``nets/slim.py``);
+#: an architecture dict without the key means 3x3 (runs r2-r8).
 DEFAULT_ARCH: dict = {
     "feature_channels": FEATURE_CHANNELS,
     "light": {"input_size": LIGHT_SIZE, "channels": [16, 32, 64, 128, 256], "fc": [256]},
     "roughness": {"encoder": [16, 32, 64, 128, 128], "decoder": [16, 32, 64, 128]},
-    "shadow": {"encoder": [16, 32, 64, 64, 64], "decoder": [8, 16, 32, 64]},
-    "reflection": {"encoder": [16, 32, 64, 64], "decoder": [8, 16, 32]},
+    "shadow": {"encoder": [16, 32, 64, 64, 64], "decoder": [8, 16, 32, 64], "full_res_kernel": 1},
+    "reflection": {"encoder": [16, 32, 64, 64], "decoder": [8, 16, 32], "full_res_kernel": 1},
 }
 
 
