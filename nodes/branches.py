@@ -10,6 +10,10 @@ overlap for real.
 
 Rules that keep the results those of a one-thread evaluation:
 
+- only branches worth it run apart: one whose node took under
+  :data:`CHEAP_BRANCH_MS` the last time runs first, on the evaluating
+  thread (a bypassed node, a resampling), so the heavy branch beside it
+  keeps all the threads;
 - a node runs at most once per evaluation: a branch that needs a node
   another branch is running waits for it (:class:`FlightTable`);
 - nodes with ``thread_bound`` (the PRT render's OpenGL context) run on the
@@ -26,6 +30,10 @@ import os
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
+
+#: A branch whose node took less than this (milliseconds) the last time it ran
+#: is not worth a thread of its own: it runs first, on the evaluating thread.
+CHEAP_BRANCH_MS = 2.0
 
 _POOL: ThreadPoolExecutor | None = None
 _POOL_LOCK = threading.Lock()
@@ -123,7 +131,8 @@ class BranchRunner:
     ----------
     evaluator : nodes.evaluate.Evaluator
         Provides ``_outputs``, ``_port_value``, ``read_links``, ``node_key``,
-        ``cache`` and ``graph``.
+        ``cache``, ``graph`` and ``recent_ms`` (node id → milliseconds of its
+        last run).
     threads : int
         CPU threads of the whole evaluation (shared out among branches).
     parallel : bool
@@ -138,14 +147,22 @@ class BranchRunner:
         self.parallel = parallel
         self.flights = FlightTable()
         self._local = threading.local()
+        self._running = 0                  # branches running now, on any thread
+        self._running_lock = threading.Lock()
 
     def reset(self) -> None:
         """Start a new evaluation (a fresh flight table)."""
         self.flights = FlightTable()
 
     def threads(self) -> int:
-        """CPU threads of the node now running on the calling thread."""
-        return getattr(self._local, "threads", self.total)
+        """CPU threads of the node now running on the calling thread: all of them
+        outside branches; inside one, an equal share among the branches running at
+        this moment (a branch that starts beside a short one that has finished gets
+        them all)."""
+        if not getattr(self._local, "in_branch", False):
+            return self.total
+        with self._running_lock:
+            return max(1, self.total // max(1, self._running))
 
     # ----- scheduling --------------------------------------------------------
     def input_values(self, node_id: str, read: dict[str, tuple[str, str]], report, memo) -> dict[str, Any]:
@@ -158,9 +175,17 @@ class BranchRunner:
                 for first in self._run_first(pending, memo):
                     ev._outputs(first, report, memo)
                 pending = [n for n in pending if self._needs_run(n, memo)]
-            if len(pending) >= 2:
-                self._run_side_by_side(pending, report, memo)
+            heavy = [n for n in pending if not self._cheap(n)]
+            if len(heavy) >= 2:
+                for n in pending:
+                    if n not in heavy:
+                        ev._outputs(n, report, memo)
+                self._run_side_by_side(heavy, report, memo)
         return {port: ev._port_value(src, sport, report, memo) for port, (src, sport) in read.items()}
+
+    def _cheap(self, node_id: str) -> bool:
+        ms = self.ev.recent_ms.get(node_id)
+        return ms is not None and ms < CHEAP_BRANCH_MS
 
     def _needs_run(self, node_id: str, memo) -> bool:
         node = self.ev.graph.node(node_id)
@@ -205,37 +230,48 @@ class BranchRunner:
                 or n in roots and self.ev.graph.node(n).schema.thread_bound]
 
     def _run_side_by_side(self, nodes: list[str], report, memo) -> None:
-        share = max(1, self.threads() // len(nodes))
+        # Every branch counts as running from here until it finishes, so the
+        # branches share the threads from their start; the calling thread's own
+        # branch is counted already when this is a branch inside a branch.
+        nested = getattr(self._local, "in_branch", False)
+        with self._running_lock:
+            self._running += len(nodes) - (1 if nested else 0)
         branches = [_Branch(n) for n in nodes[1:]]
         pool = _pool()
         for b in branches:
-            b.future = pool.submit(self._pool_branch, b, share, report, memo)
+            b.future = pool.submit(self._pool_branch, b, report, memo)
         try:
-            self._with_threads(share, nodes[0], report, memo)
+            self._in_branch(nodes[0], report, memo, counted_here=not nested)
             for b in branches:
                 if b.claim():                     # no pool thread took it: run it here
-                    self._with_threads(share, b.node_id, report, memo)
+                    self._in_branch(b.node_id, report, memo)
                 else:
                     b.future.result()
         finally:
             for b in branches:                    # leave nothing running behind us
-                b.claim()
+                if b.claim():
+                    self._branch_done()
                 try:
                     b.future.result()
                 except BaseException:             # noqa: BLE001 - its flight holds the error
                     pass
 
-    def _pool_branch(self, branch: _Branch, share: int, report, memo) -> None:
+    def _pool_branch(self, branch: _Branch, report, memo) -> None:
         if branch.claim():
-            self._with_threads(share, branch.node_id, report, memo)
+            self._in_branch(branch.node_id, report, memo)
 
-    def _with_threads(self, share: int, node_id: str, report, memo) -> None:
-        before = getattr(self._local, "threads", None)
-        self._local.threads = min(share, self.threads())
+    def _in_branch(self, node_id: str, report, memo, counted_here: bool = True) -> None:
+        """Run one branch on this thread; ``counted_here``: it ends its count in
+        ``_running`` when done (not so for a branch inside a branch's own thread)."""
+        outer = getattr(self._local, "in_branch", False)
+        self._local.in_branch = True
         try:
             self.ev._outputs(node_id, report, memo)
         finally:
-            if before is None:
-                del self._local.threads
-            else:
-                self._local.threads = before
+            self._local.in_branch = outer
+            if counted_here:
+                self._branch_done()
+
+    def _branch_done(self) -> None:
+        with self._running_lock:
+            self._running -= 1

@@ -130,6 +130,8 @@ class Evaluator:
         self.cache = cache if cache is not None else OutputCache()
         self.last_report = EvalReport()
         self.last_values: dict[str, dict[str, Any]] = {}
+        #: milliseconds of each node's last run (the branch scheduling reads it)
+        self.recent_ms: dict[str, float] = {}
         self._lock = threading.RLock()
         self._branches = BranchRunner(self, machine_threads() if threads is None else threads, parallel)
 
@@ -290,6 +292,7 @@ class Evaluator:
             raise err from exc
         ms = (time.perf_counter() - t0) * 1000.0
         report.runs[node_id] = NodeRun(time_ms=ms, cached=False, notes=list(ctx.notes))
+        self.recent_ms[node_id] = ms
         if schema.cacheable:
             self.cache.put(key, outputs)
         self.last_values[node_id] = outputs

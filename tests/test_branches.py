@@ -166,9 +166,26 @@ def test_the_network_branches_of_the_default_graph_run_side_by_side_with_the_sam
     graph = load_graph(Path(RESOURCES_DIR) / "graphs" / "default.json")
     graph.set_bypass("shadow", False)
     target = [("blend", "composite")]
-    one_by_one = Evaluator(graph, threads=2, parallel=False).evaluate(target)[target[0]]
-    side_by_side = Evaluator(graph, threads=2).evaluate(target)[target[0]]
-    assert np.abs(side_by_side - one_by_one).max() < 1e-5
+    one_by_one, side_by_side = Evaluator(graph, threads=2, parallel=False), Evaluator(graph, threads=2)
+    for x in (0.0, 40.0):             # the second frame: only the object moved, both nets re-run
+        graph.set_param("object", "x", x)
+        a = one_by_one.evaluate(target)[target[0]]
+        b = side_by_side.evaluate(target)[target[0]]
+        assert np.abs(a - b).max() < 1e-5
+    assert sorted(side_by_side.last_report.executed()) == ["blend", "object", "reflection", "render", "shadow"]
     for node in ("shadow", "reflection"):
         model = load_model(resolve_path(graph.node(node).params["model"], graph.base_dir), node)
         assert 1 in model.narrow, f"the {node} net did not run on one thread"
+
+
+def test_cheap_branches_run_in_turn_on_this_thread():
+    """Once a and b are known to take well under CHEAP_BRANCH_MS, a change that
+    re-runs both runs them one after the other with all the threads."""
+    g = _diamond(barrier="")
+    ev = Evaluator(g, threads=2)
+    ev.value("join", "image")
+    assert ev.recent_ms["a"] < 2.0 and ev.recent_ms["b"] < 2.0
+    RUNS.clear()
+    g.set_param("src", "value", 2.0)
+    assert np.allclose(ev.value("join", "image"), 10.0)
+    assert {r[1] for r in RUNS} == {threading.get_ident()} and {r[2] for r in RUNS} == {2}
