@@ -30,7 +30,8 @@ import numpy as np
 from PySide6.QtCore import QCoreApplication, QObject, QThread, QTimer, Qt, Signal, Slot
 
 from nodes.errors import NodeError
-from nodes.evaluate import EvalReport, Evaluator, NodeRun, OutputCache
+from nodes.evaluate import EvalReport, Evaluator, NodeRun
+from nodes.frame_cache import FrameCache
 from nodes.graph import Graph
 from nodes.types import PortType
 from renderer.errors import NeucompError
@@ -90,58 +91,6 @@ class EvalTask:
     token: int = 0
 
 
-class SharedCache(OutputCache):
-    """The worker's cache, with a one-frame tier for drags.
-
-    While the user drags, every frame produces new full-resolution outputs
-    (about 45 MB at 1280×720) that no later frame will ask for again.  Kept
-    in the LRU tier they would fill it for seconds, and every frame would
-    write its outputs into fresh memory pages.  Between :meth:`begin` calls
-    with ``transient=True`` new outputs go to a frame tier that the next
-    such call drops, so a drag reuses one frame's worth of memory; outputs
-    that did not change (the photo, the roughness features, the object) stay
-    hits in the LRU tier.  ``begin(transient=False)`` (a full evaluation,
-    e.g. when the drag ends) moves the last frame's outputs into the LRU tier.
-    """
-
-    def __init__(self, max_bytes: int = 2 << 30) -> None:
-        super().__init__(max_bytes)
-        self._frame: dict[str, dict] = {}
-        self._transient = False
-
-    def begin(self, transient: bool) -> None:
-        """Start an evaluation; ``transient`` for the frames of a drag."""
-        with self._lock:
-            frame, self._frame, self._transient = self._frame, {}, bool(transient)
-        if not transient:
-            for key, outputs in frame.items():
-                super().put(key, outputs)
-
-    def get(self, key: str):
-        hit = super().get(key)
-        if hit is None:
-            with self._lock:
-                hit = self._frame.get(key)
-        return hit
-
-    def put(self, key: str, outputs) -> None:
-        with self._lock:
-            if self._transient:
-                self._frame[key] = outputs
-                return
-        super().put(key, outputs)
-
-    def clear(self) -> None:
-        with self._lock:
-            self._frame = {}
-        super().clear()
-
-    def __bool__(self) -> bool:
-        # An empty cache has len() == 0; the worker's cache stays true so that
-        # a ``cache or OutputCache()`` (as Evaluator once had) keeps sharing it.
-        return True
-
-
 class EvalWorker(QObject):
     """Lives on the evaluation thread.  ``submit`` and ``submit_task`` may be
     called from any thread; the work runs on the worker's thread."""
@@ -152,7 +101,7 @@ class EvalWorker(QObject):
 
     def __init__(self) -> None:
         super().__init__()
-        self.cache = SharedCache(CACHE_BYTES)
+        self.cache = FrameCache(CACHE_BYTES)
         self._lock = threading.Lock()
         self._pending: dict[int, EvalRequest] = {}
         self._tasks: deque[EvalTask] = deque()
@@ -358,7 +307,7 @@ class EvalService(QObject):
         """Ask for an evaluation of the current graph soon (coalesced).
 
         ``transient``: a frame of a drag, whose new outputs no later frame
-        will reuse (:class:`SharedCache`); coalesced requests are transient
+        will reuse (:class:`nodes.frame_cache.FrameCache`); coalesced requests are transient
         only if all of them are.  ``proxy``: evaluate the primary output at
         1/proxy of the photo's resolution (a drag frame; a full request is
         always full resolution); coalesced requests take the smallest scale.

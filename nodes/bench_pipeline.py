@@ -16,6 +16,7 @@ import numpy as np
 from nets.bench import BenchModels
 
 from .evaluate import Evaluator
+from .frame_cache import FrameCache
 from .graph_file import load_graph
 
 
@@ -24,8 +25,9 @@ def bench_pipeline(models_dir: str | None = None, frames: int = 30, warmup: int 
     """The per-frame path of the default graph at 1280×720, median milliseconds.
 
     ``resources/graphs/default.json`` is evaluated by the engine
-    (:class:`nodes.evaluate.Evaluator`, as the app and batch replay do) while
-    the object moves and turns each frame: the PRT Render node, the shadow and
+    (:class:`nodes.evaluate.Evaluator`) while the object moves and turns each
+    frame, with the cache the app's drag uses (:class:`FrameCache`: a frame's
+    outputs are kept until the next frame, whose outputs reuse their memory): the PRT Render node, the shadow and
     reflection network nodes (side by side, each with its upsampling to the
     photo; a node the graph bypasses passes its raw layer), the Blend node
     and the engine's own bookkeeping.  The photo's nodes and the roughness
@@ -46,8 +48,10 @@ def bench_pipeline(models_dir: str | None = None, frames: int = 30, warmup: int 
     with BenchModels(models_dir) as m:
         for node, kind in (("roughness", "roughness"), ("shadow", "shadow"), ("reflection", "reflection")):
             graph.set_param(node, "model", m.models[kind].path)
-        ev = Evaluator(graph)
+        cache = FrameCache()
+        ev = Evaluator(graph, cache=cache)
         target = [("blend", "composite")]
+        cache.begin(transient=False)
         ev.evaluate(target)                              # the photo, object and roughness net, once
         count = warmup + frames
         for i in range(count):                   # no two frames alike: each one renders
@@ -55,6 +59,7 @@ def bench_pipeline(models_dir: str | None = None, frames: int = 30, warmup: int 
             graph.set_param("object", "x", x0 + 80.0 * np.cos(a))
             graph.set_param("object", "y", y0 + 60.0 * np.sin(a))
             graph.set_param("object", "yaw", (yaw0 + 360.0 * i / count + 180.0) % 360.0 - 180.0)
+            cache.begin(transient=True)                  # a drag frame, as the app evaluates it
             t0 = time.perf_counter()
             composite = ev.evaluate(target)[target[0]]
             wall = (time.perf_counter() - t0) * 1000.0

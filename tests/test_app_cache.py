@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.evaluation import SharedCache
+from nodes.frame_cache import FrameCache
 
 
 def _out(mb: float) -> dict:
@@ -11,7 +11,7 @@ def _out(mb: float) -> dict:
 
 
 def test_drag_frames_replace_each_other_and_a_full_evaluation_keeps_the_last():
-    c = SharedCache(max_bytes=100 << 20)
+    c = FrameCache(max_bytes=100 << 20)
     c.begin(transient=False)
     c.put("photo", _out(1))
     for frame in range(5):
@@ -29,7 +29,7 @@ def test_drag_frames_replace_each_other_and_a_full_evaluation_keeps_the_last():
 
 
 def test_clear_empties_both_tiers():
-    c = SharedCache()
+    c = FrameCache()
     c.begin(transient=False)
     c.put("a", _out(0.1))
     c.begin(transient=True)
