@@ -11,7 +11,8 @@ overlap for real.
 Rules that keep the results those of a one-thread evaluation:
 
 - only branches worth it run apart: one whose node took under
-  :data:`CHEAP_BRANCH_MS` the last time runs first, on the evaluating
+  :data:`CHEAP_BRANCH_MS` the last time it ran with this cache (the app's
+  worker shares one across its evaluations) runs first, on the evaluating
   thread (a bypassed node, a resampling), so the heavy branch beside it
   keeps all the threads;
 - a node runs at most once per evaluation: a branch that needs a node
@@ -19,8 +20,11 @@ Rules that keep the results those of a one-thread evaluation:
 - nodes with ``thread_bound`` (the PRT render's OpenGL context) run on the
   evaluating thread, before the branches that need them are handed out, and
   so do nodes that several branches need (with all the threads);
+- cache hits found while planning are kept for the evaluation, so a node
+  the cache evicts meanwhile is not run again (on a branch thread);
 - a branch handed to the pool that no pool thread has started yet is run
-  by the evaluating thread itself, so nested branches cannot deadlock, and
+  by the evaluating thread itself (its pool task is cancelled), so nested
+  branches cannot deadlock, and
   when :meth:`BranchRunner.input_values` returns no branch work is left
   behind (the next evaluation never meets a stale one).
 """
@@ -30,6 +34,8 @@ import os
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
+
+from .errors import NodeError
 
 #: A branch whose node took less than this (milliseconds) the last time it ran
 #: is not worth a thread of its own: it runs first, on the evaluating thread.
@@ -101,6 +107,15 @@ class FlightTable:
             flight = self._flights[node_id] = Flight()
             return flight, True
 
+    def settle(self, node_id: str, outputs: dict[str, Any]) -> None:
+        """Record outputs found in the cache while planning, so that the branches
+        get them even if the cache evicts them meanwhile (unless a run is already
+        recorded)."""
+        with self._lock:
+            if node_id not in self._flights:
+                flight = self._flights[node_id] = Flight()
+                flight.finish(outputs)
+
     def finished(self, node_id: str) -> bool:
         with self._lock:
             flight = self._flights.get(node_id)
@@ -115,12 +130,14 @@ class _Branch:
         self._claimed = False
         self._lock = threading.Lock()
         self.future: Future | None = None
+        self.on_pool = False          # a pool thread claimed it (so wait for that thread)
 
-    def claim(self) -> bool:
+    def claim(self, on_pool: bool = False) -> bool:
         with self._lock:
             if self._claimed:
                 return False
             self._claimed = True
+            self.on_pool = on_pool
             return True
 
 
@@ -131,8 +148,8 @@ class BranchRunner:
     ----------
     evaluator : nodes.evaluate.Evaluator
         Provides ``_outputs``, ``_port_value``, ``read_links``, ``node_key``,
-        ``cache``, ``graph`` and ``recent_ms`` (node id → milliseconds of its
-        last run).
+        ``cache``, ``graph`` and ``recent_run_ms`` (milliseconds of a node's
+        last run with that cache).
     threads : int
         CPU threads of the whole evaluation (shared out among branches).
     parallel : bool
@@ -153,6 +170,10 @@ class BranchRunner:
     def reset(self) -> None:
         """Start a new evaluation (a fresh flight table)."""
         self.flights = FlightTable()
+
+    def on_pool_thread(self) -> bool:
+        """Whether the calling thread is one of the branch pool's."""
+        return getattr(self._local, "on_pool", False)
 
     def threads(self) -> int:
         """CPU threads of the node now running on the calling thread: all of them
@@ -184,14 +205,20 @@ class BranchRunner:
         return {port: ev._port_value(src, sport, report, memo) for port, (src, sport) in read.items()}
 
     def _cheap(self, node_id: str) -> bool:
-        ms = self.ev.recent_ms.get(node_id)
+        ms = self.ev.recent_run_ms(node_id)
         return ms is not None and ms < CHEAP_BRANCH_MS
 
     def _needs_run(self, node_id: str, memo) -> bool:
         node = self.ev.graph.node(node_id)
         if self.flights.finished(node_id):
             return False
-        return not node.schema.cacheable or self.ev.cache.get(self.ev.node_key(node_id, memo)) is None
+        if not node.schema.cacheable:
+            return True
+        hit = self.ev.cache.get(self.ev.node_key(node_id, memo))
+        if hit is None:
+            return True
+        self.flights.settle(node_id, hit)
+        return False
 
     def _pending(self, read: dict[str, tuple[str, str]], memo) -> list[str]:
         """Distinct source nodes of ``read`` (in port order) that must run: not
@@ -216,7 +243,11 @@ class BranchRunner:
             if node_id in seen or not self._needs_run(node_id, memo):
                 return
             seen.add(node_id)
-            for src, sport in self.ev.read_links(node_id).values():
+            try:
+                links = self.ev.read_links(node_id)
+            except NodeError:                 # reported when the node is evaluated, in its turn
+                links = {}
+            for src, sport in links.values():
                 if sport not in self.ev.graph.node(src).overrides:
                     visit(src, seen)
             if node_id not in needed_by:
@@ -237,27 +268,32 @@ class BranchRunner:
         with self._running_lock:
             self._running += len(nodes) - (1 if nested else 0)
         branches = [_Branch(n) for n in nodes[1:]]
-        pool = _pool()
-        for b in branches:
-            b.future = pool.submit(self._pool_branch, b, report, memo)
         try:
+            pool = _pool()
+            for b in branches:
+                b.future = pool.submit(self._pool_branch, b, report, memo)
             self._in_branch(nodes[0], report, memo, counted_here=not nested)
             for b in branches:
                 if b.claim():                     # no pool thread took it: run it here
+                    b.future.cancel()
                     self._in_branch(b.node_id, report, memo)
                 else:
                     b.future.result()
         finally:
             for b in branches:                    # leave nothing running behind us
-                if b.claim():
+                if b.claim():                     # never started (an error came first)
+                    if b.future is not None:
+                        b.future.cancel()
                     self._branch_done()
-                try:
-                    b.future.result()
-                except BaseException:             # noqa: BLE001 - its flight holds the error
-                    pass
+                elif b.on_pool:
+                    try:
+                        b.future.result()
+                    except BaseException:         # noqa: BLE001 - its flight holds the error
+                        pass
 
     def _pool_branch(self, branch: _Branch, report, memo) -> None:
-        if branch.claim():
+        if branch.claim(on_pool=True):
+            self._local.on_pool = True
             self._in_branch(branch.node_id, report, memo)
 
     def _in_branch(self, node_id: str, report, memo, counted_here: bool = True) -> None:

@@ -75,6 +75,9 @@ class OutputCache:
         self.max_bytes = max_bytes
         self._entries: OrderedDict[str, tuple[dict[str, Any], int]] = OrderedDict()
         self._bytes = 0
+        #: milliseconds of each node's last run, by (node id, type, bypass state):
+        #: evaluators sharing this cache share it (the branch scheduling reads it)
+        self.run_ms: dict[tuple, float] = {}
 
     def get(self, key: str) -> dict[str, Any] | None:
         with self._lock:
@@ -130,8 +133,6 @@ class Evaluator:
         self.cache = cache if cache is not None else OutputCache()
         self.last_report = EvalReport()
         self.last_values: dict[str, dict[str, Any]] = {}
-        #: milliseconds of each node's last run (the branch scheduling reads it)
-        self.recent_ms: dict[str, float] = {}
         self._lock = threading.RLock()
         self._branches = BranchRunner(self, machine_threads() if threads is None else threads, parallel)
 
@@ -260,6 +261,9 @@ class Evaluator:
     def _run_node(self, node_id: str, key: str, report: EvalReport, memo: dict[str, str]) -> dict[str, Any]:
         node = self.graph.node(node_id)
         schema = node.schema
+        if schema.thread_bound and self._branches.on_pool_thread():
+            raise NodeError(node_id, node.type, "must run on the thread that evaluates the graph, not on a "
+                                                "branch thread (evaluate it with parallel=False)")
         values = self._branches.input_values(node_id, self.read_links(node_id), report, memo)
         inputs = {port.name: values.get(port.name) for port in schema.inputs}
         ctx = ExecContext(node_id=node_id, base_dir=self.graph.base_dir or "",
@@ -292,12 +296,21 @@ class Evaluator:
             raise err from exc
         ms = (time.perf_counter() - t0) * 1000.0
         report.runs[node_id] = NodeRun(time_ms=ms, cached=False, notes=list(ctx.notes))
-        self.recent_ms[node_id] = ms
+        self.cache.run_ms[self._run_key(node_id)] = ms
         if schema.cacheable:
             self.cache.put(key, outputs)
         self.last_values[node_id] = outputs
         self.graph.events.emit(GraphEvent("output_changed", node_id, {"time_ms": ms}))
         return outputs
+
+    def _run_key(self, node_id: str) -> tuple:
+        node = self.graph.node(node_id)
+        return node_id, node.schema.type_id, node.bypass
+
+    def recent_run_ms(self, node_id: str) -> float | None:
+        """Milliseconds of the last run of this node (same id, type and bypass
+        state) with this cache, in any evaluation; None if it has not run."""
+        return self.cache.run_ms.get(self._run_key(node_id))
 
     def read_links(self, node_id: str) -> dict[str, tuple[str, str]]:
         """The links into ``node_id`` that its evaluation reads: input port →
@@ -326,7 +339,8 @@ class Evaluator:
     def _proxy_outputs(self, node_id: str, key: str, report: EvalReport, memo: dict[str, str]) -> dict[str, Any]:
         """A source node's outputs at the proxy scale, from its full-resolution ones."""
         schema = self.graph.node(node_id).schema
-        full_eval = Evaluator(self.graph, self.cache)
+        full_eval = Evaluator(self.graph, self.cache, threads=self._branches.threads(),
+                              parallel=self._branches.parallel)
         full = full_eval._outputs(node_id, report, {})
         t0 = time.perf_counter()
         outputs = {name: proxy_picture(value, self.proxy) if name in schema.proxy_outputs else value

@@ -155,7 +155,8 @@ class NodeSchema:
         everything downstream then runs at the smaller size.
     thread_bound : True for nodes that must run on the thread that evaluates
         the graph (their state is bound to it, as an OpenGL context is); the
-        evaluator never hands them to its branch threads.
+        evaluator runs them before it hands out the branches that need them,
+        and refuses with a clear error if one is ever asked for on a branch thread.
     """
 
     type_id: str

@@ -182,10 +182,43 @@ def test_cheap_branches_run_in_turn_on_this_thread():
     """Once a and b are known to take well under CHEAP_BRANCH_MS, a change that
     re-runs both runs them one after the other with all the threads."""
     g = _diamond(barrier="")
-    ev = Evaluator(g, threads=2)
-    ev.value("join", "image")
-    assert ev.recent_ms["a"] < 2.0 and ev.recent_ms["b"] < 2.0
+    first = Evaluator(g, threads=2)
+    first.value("join", "image")
+    ev = Evaluator(g, cache=first.cache, threads=2)      # a new evaluator on the same cache, as the app makes
+    assert ev.recent_run_ms("a") < 2.0 and ev.recent_run_ms("b") < 2.0
     RUNS.clear()
     g.set_param("src", "value", 2.0)
     assert np.allclose(ev.value("join", "image"), 10.0)
     assert {r[1] for r in RUNS} == {threading.get_ident()} and {r[2] for r in RUNS} == {2}
+
+
+def test_a_thread_bound_node_evicted_during_the_evaluation_is_not_run_again():
+    """The planner saw the thread-bound source cached; the cache then drops it
+    before the branches read it: they get the planned outputs (no run on a
+    branch thread, where its OpenGL context would not be current)."""
+    from nodes.evaluate import OutputCache
+
+    class Forgetful(OutputCache):
+        forget: str | None = None
+
+        def get(self, key):
+            hit = super().get(key)
+            if key == self.forget and hit is not None:
+                self.forget = None
+                return hit                       # the planner's look-up, then it is gone
+            return None if key == getattr(self, "gone", None) else hit
+
+    g = _diamond("tb_bound")
+    cache = Forgetful()
+    ev = Evaluator(g, cache=cache, threads=2)
+    ev.value("join", "image")
+    g.set_param("a", "factor", 4.0)
+    g.set_param("b", "factor", 5.0)
+    BARRIER["meet"] = threading.Barrier(2)
+    for n in ("a", "b"):                         # both heavy, whatever the first run measured
+        cache.run_ms[(n, "tb_meet", False)] = 100.0
+    key = ev.node_key("src")
+    cache.forget = cache.gone = key
+    RUNS.clear()
+    assert np.allclose(ev.value("join", "image"), 9.0)
+    assert not _runs("src")
