@@ -8,15 +8,10 @@
 set -euo pipefail
 data=${1:-/work/datasets/ds1}
 run=${2:-/work/runs/r9}
-nc=${NEUCOMP:-.venv/bin/neucomp}
 mkdir -p "$run"
 if [ ! -e "$run/checkpoint.pt" ]; then
-  .venv/bin/python training/slim_checkpoint.py training/r8/checkpoint.pt "$run/checkpoint.pt"
-fi
-if [ ! -e "$run/checkpoint-after-shadow.pt" ]; then
-  $nc train --data "$data" --out "$run" --seed 7 --threads 2 --val-batches 4 --quiet \
-    --stage shadow --max-steps 1000 --val-every 500
-  cp "$run/checkpoint.pt" "$run/checkpoint-after-shadow.pt"
+  ${PYTHON:-.venv/bin/python} training/slim_checkpoint.py training/r8/checkpoint.pt "$run/checkpoint.pt"
 fi
 exec training/continue_run.sh "$data" training/r8 "$run" 7 \
+  --stage shadow --max-steps 1000 --val-every 500 + \
   --stage reflection --max-steps 900 --val-every 300 -- --freeze light
