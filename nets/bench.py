@@ -7,8 +7,8 @@ reported, since other work on the two cores inflates them.
 
 Per frame the shadow and reflection nets run at the network resolution of a
 1280×720 photo (228×128), side by side on one thread each, as the engine
-runs the two branches (``nodes.branches``); once per photo the light net runs at 128×128 and
-the roughness net at 228×128.  The shipped models in ``resources/models/``
+runs the two branches (``nodes.branches``); once per photo the light net
+runs at 128×128 and the roughness net at 228×128.  The shipped models in ``resources/models/``
 are timed when all four are there; otherwise freshly exported random-weight
 models of the default architecture (the same cost), and the output says so.
 """

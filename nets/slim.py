@@ -50,9 +50,9 @@ def pointwise_full_res(arch: dict, state: dict, nets: tuple[str, ...] = SLIM_NET
             raise ValueError(f"the {kind} net's full-resolution convolutions are already 1x1")
         arch[kind]["full_res_kernel"] = 1
     slim = build_nets(arch)
-    top = len(arch["shadow"]["decoder"]) - 1, len(arch["reflection"]["decoder"]) - 1
-    full_res = {f"{kind}.unet.stem.weight" for kind in nets} | \
-               {f"{kind}.unet.up.{top[SLIM_NETS.index(kind)]}.weight" for kind in nets}
+    # UNet.up runs from the deepest level up: its last convolution is the full-resolution one.
+    full_res = {name for kind in nets
+                for name in (f"{kind}.unet.stem.weight", f"{kind}.unet.up.{len(arch[kind]['decoder']) - 1}.weight")}
     new_state = {}
     for name, value in slim.state_dict().items():
         old = state[name]

@@ -27,10 +27,11 @@ def bench_pipeline(models_dir: str | None = None, frames: int = 30, warmup: int 
     ``resources/graphs/default.json`` is evaluated by the engine
     (:class:`nodes.evaluate.Evaluator`) while the object moves and turns each
     frame, with the cache the app's drag uses (:class:`FrameCache`: a frame's
-    outputs are kept until the next frame, whose outputs reuse their memory): the PRT Render node, the shadow and
-    reflection network nodes (side by side, each with its upsampling to the
-    photo; a node the graph bypasses passes its raw layer), the Blend node
-    and the engine's own bookkeeping.  The photo's nodes and the roughness
+    outputs are kept until the next frame, whose outputs reuse their memory).
+    Timed are the PRT Render node, the shadow and reflection network nodes
+    (side by side, each with its upsampling to the photo; a node the graph
+    bypasses passes its raw layer), the Blend node and the engine's own
+    bookkeeping.  The photo's nodes and the roughness
     net run once, before the frames (served from the cache after).
 
     Returns

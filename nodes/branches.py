@@ -24,9 +24,9 @@ Rules that keep the results those of a one-thread evaluation:
   the cache evicts meanwhile is not run again (on a branch thread);
 - a branch handed to the pool that no pool thread has started yet is run
   by the evaluating thread itself (its pool task is cancelled), so nested
-  branches cannot deadlock, and
-  when :meth:`BranchRunner.input_values` returns no branch work is left
-  behind (the next evaluation never meets a stale one).
+  branches cannot deadlock, and when :meth:`BranchRunner.input_values`
+  returns no branch work is left behind (the next evaluation never meets
+  a stale one).
 """
 from __future__ import annotations
 
@@ -190,18 +190,19 @@ class BranchRunner:
         """The values of the input ports ``read`` (port → (source node, port)) of
         ``node_id``, with the sources that still have to run run side by side."""
         ev = self.ev
-        if self.parallel:
-            pending = self._pending(read, memo)
-            if len(pending) >= 2:
-                for first in self._run_first(pending, memo):
-                    ev._outputs(first, report, memo)
-                pending = [n for n in pending if self._needs_run(n, memo)]
+        pending = self._pending(read, memo) if self.parallel else []
+        if len(pending) >= 2:
+            for first in self._run_first(pending, memo):
+                ev._outputs(first, report, memo)
+            pending = [n for n in pending if self._needs_run(n, memo)]
             heavy = [n for n in pending if not self._cheap(n)]
             if len(heavy) >= 2:
                 for n in pending:
                     if n not in heavy:
                         ev._outputs(n, report, memo)
                 self._run_side_by_side(heavy, report, memo)
+        # Everything that had to run has run: these are cache hits or finished flights
+        # (or, with fewer than two heavy branches, the ordinary evaluation in turn).
         return {port: ev._port_value(src, sport, report, memo) for port, (src, sport) in read.items()}
 
     def _cheap(self, node_id: str) -> bool:
@@ -209,6 +210,8 @@ class BranchRunner:
         return ms is not None and ms < CHEAP_BRANCH_MS
 
     def _needs_run(self, node_id: str, memo) -> bool:
+        """Whether the node has yet to run in this evaluation; a cache hit found
+        here is kept in the flight table (:meth:`FlightTable.settle`)."""
         node = self.ev.graph.node(node_id)
         if self.flights.finished(node_id):
             return False
