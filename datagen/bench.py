@@ -11,6 +11,8 @@ Embree, as one dataset worker runs):
   rays alone (a pure Embree figure for comparison);
 - ``overhead_ratio`` = ``embree_rays_per_s / tracer_rays_per_s``: how many
   times longer the tracer takes than its ray queries alone (target ≤ 2);
+  the process renders one scene at 1 spp first, untimed, as a dataset
+  worker has loaded the compiled kernels before its second scene;
 - ``seconds_per_scene_<spp>spp``: one worker's time per 128-px scene (scene
   drawing, texture baking, geometry build, rendering, EXR writing),
   extrapolated from renders at ``measure_spp`` (rendering time is linear
@@ -68,6 +70,11 @@ def bench_datagen(*, res: int = 128, measure_spp: int = 32, scenes: int = 2, wor
     sources = [s for s in load_sources(builtin=builtin_maps) if s.name not in DEFAULT_HOLDOUT]
     per_scene_fixed, per_spp, rays, tracer_s, embree_s, raw_rates = [], [], 0, 0.0, 0.0, []
     cpu_fixed, cpu_per_spp = [], []
+    # A dataset worker renders many scenes in one process: leave out what only
+    # the first pays (loading the compiled kernels, numpy's first calls).
+    warm_seed = scene_seed(seed, 0)
+    PathTracer(random_scene(np.random.default_rng(warm_seed), sources, seed=warm_seed),
+               RenderSettings(res, res, 1, nthreads=1), seed=warm_seed).render()
     for k in range(scenes):
         sd = scene_seed(seed, k)
         t0, c0 = time.perf_counter(), time.process_time()

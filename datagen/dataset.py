@@ -58,7 +58,7 @@ from .scene import random_scene
 from .tracer import DEFAULT_MAX_BOUNCES, PER_BASIS_FG, PathTracer, RenderSettings
 
 #: Version of the generator; bump whenever scene files would change.
-GENERATOR_VERSION = "1.0"
+GENERATOR_VERSION = "1.1"
 MANIFEST_NAME = "manifest.json"
 SCENES_DIR = "scenes"
 MANIFEST_FORMAT = "neucomp-dataset"

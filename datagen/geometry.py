@@ -18,13 +18,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .rows import norm3, put_rows, take_rows
+from . import kernels
+from .kernels import FLOOR, MISS, OBJECT  # noqa: F401  (the kinds of hit)
+from .rows import put_rows, take_rows
 
-MISS, FLOOR, OBJECT = 0, 1, 2
 #: Offset of a new ray's origin from an object surface along its geometric normal, mm.
 SURFACE_EPSILON_MM = 0.05
 VIEWS = ("fg", "bg", "all")
-_ROW3 = np.dtype((np.void, 12))   # one float32 3-vector
 
 
 @dataclass
@@ -71,6 +71,16 @@ class Hits:
         """The hits of rays ``idx`` (int array), as a new Hits."""
         return Hits(self.kind.take(idx), self.t.take(idx), self.obj.take(idx), self.face.take(idx),
                     take_rows(self.uv, idx), take_rows(self.ng, idx))
+
+
+def origins(o: np.ndarray) -> tuple[np.ndarray, int]:
+    """Ray origins (M, 3) as the kernels take them: the array and stride 1, or one row and stride 0.
+
+    A broadcast single origin (the camera's, stride 0) is passed as that one row.
+    """
+    if len(o) and o.strides[0] == 0:
+        return np.ascontiguousarray(o[:1], dtype=np.float32), 0
+    return np.ascontiguousarray(o, dtype=np.float32), 1
 
 
 class TraceGeometry:
@@ -126,14 +136,7 @@ class TraceGeometry:
     # ----------------------------------------------------------- queries ----
     def _rays(self, o: np.ndarray, d: np.ndarray):
         """open3d (M, 6) float32 tensor of rays (origin, direction)."""
-        rays = np.empty((len(o), 6), dtype=np.float32)
-        # Whole 12-byte rows at a time where the inputs allow it (faster than column slices).
-        for k, a in enumerate((o, d)):
-            if a.dtype == np.float32 and a.flags.c_contiguous and len(a):
-                rays.view(_ROW3)[:, k] = a.view(_ROW3)[:, 0]
-            else:
-                rays[:, 3 * k:3 * k + 3] = a
-        return self._o3d.core.Tensor.from_numpy(rays)
+        return self._o3d.core.Tensor.from_numpy(kernels.pack_rays(*origins(o), np.ascontiguousarray(d)))
 
     def intersect(self, view: str, o: np.ndarray, d: np.ndarray, floor: bool) -> Hits:
         """Nearest hit of each ray among the view's objects and (if ``floor``) the floor.
@@ -156,32 +159,18 @@ class TraceGeometry:
             res = sc.cast_rays(rays, nthreads=self.nthreads)
             self.embree_seconds += time.perf_counter() - t0
             self.cast_count += m
-            t = res["t_hit"].numpy()
-            kind = np.where(np.isfinite(t), np.int8(OBJECT), np.int8(MISS))
-            ids = self.view_objects[view]
-            if len(ids) == 1:
-                obj = np.full(m, ids[0], dtype=np.int64)
-                face = res["primitive_ids"].numpy() + self.face_offset[ids[0]]
-            else:
-                # A miss has an invalid geometry id (2^32 - 1): clipped, as its obj is arbitrary.
-                obj = ids.take(res["geometry_ids"].numpy(), mode="clip")
-                face = self.face_offset.take(obj) + res["primitive_ids"].numpy()
+            t_hit, geometry_ids, primitive_ids = (res[k].numpy() for k in ("t_hit", "geometry_ids", "primitive_ids"))
             uv = res["primitive_uvs"].numpy()
             ng = res["primitive_normals"].numpy()
-        if sc is None or not m:
-            t = np.full(m, np.inf, dtype=np.float32)
-            kind = np.zeros(m, dtype=np.int8)
-            obj = np.zeros(m, dtype=np.int64)
-            face = np.zeros(m, dtype=np.int64)
+        else:
+            t_hit = np.full(m, np.inf, dtype=np.float32)
+            geometry_ids = primitive_ids = np.zeros(m, dtype=np.uint32)
             uv = np.zeros((m, 2), dtype=np.float32)
             ng = np.zeros((m, 3), dtype=np.float32)
-        if floor and m:
-            dz = d[:, 2]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                tf = np.where(dz < 0, -o[:, 2] / dz, np.float32(np.inf)).astype(np.float32, copy=False)
-            wins = tf < t
-            t = np.where(wins, tf, t)
-            kind = np.where(wins, np.int8(FLOOR), kind)
+        o_arr, o_stride = origins(o)
+        kind, t, obj, face = kernels.resolve_hits(t_hit, geometry_ids, primitive_ids, self.view_objects[view],
+                                                  self.face_offset, o_arr, o_stride, np.ascontiguousarray(d),
+                                                  bool(floor))
         return Hits(kind, t, obj, face, uv, ng)
 
     def occluded(self, view: str, o: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -195,18 +184,3 @@ class TraceGeometry:
         self.embree_seconds += time.perf_counter() - t0
         self.occlusion_count += len(o)
         return occ.numpy().astype(bool)
-
-    def shading_normals(self, face: np.ndarray, uv: np.ndarray, ng: np.ndarray) -> np.ndarray:
-        """(M, 3) float32 interpolated vertex normals at object hits (unit).
-
-        Parameters
-        ----------
-        face : (M,) int64 global face indices; uv : (M, 2) barycentrics;
-        ng : (M, 3) geometric normals (used where the interpolation vanishes).
-        """
-        f = take_rows(self.faces, face)
-        u, v = uv[:, 0:1], uv[:, 1:2]
-        nv = self.normals
-        n = (1.0 - u - v) * take_rows(nv, f[:, 0]) + u * take_rows(nv, f[:, 1]) + v * take_rows(nv, f[:, 2])
-        length = norm3(n)[:, None]
-        return np.where(length > 1e-6, n / np.maximum(length, 1e-6), ng).astype(np.float32, copy=False)

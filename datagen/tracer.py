@@ -106,10 +106,18 @@ import numpy as np
 from renderer.glossy import GLOSSY_ALPHA
 from renderer.sh import RGB_TO_LUMA, SH_COUNT, sh_basis_planar
 
-from .brdf import sample_ggx_vndf, sample_material, tangent_frames, to_local, to_world
+from . import kernels
 from .defaults import DEFAULT_MAX_BOUNCES
-from .geometry import FLOOR, MISS, OBJECT, SURFACE_EPSILON_MM, Hits, TraceGeometry
-from .rows import dot3, put_rows, take_rows
+from .geometry import (
+    FLOOR,
+    MISS,
+    OBJECT,
+    SURFACE_EPSILON_MM,
+    Hits,
+    TraceGeometry,
+    origins,
+)
+from .rows import dot3, take_rows
 
 #: Albedo of the three reference floor materials (paper 3.1).
 REFERENCE_ALBEDO = 0.5
@@ -187,54 +195,24 @@ class _Acc:
             self.data[name] = np.zeros((self.p, k))
         return self.data[name]
 
-    def _bincount(self, slot: np.ndarray, bins: np.ndarray, cols) -> None:
-        """``slot[b, j] += Σ cols[j][i]`` over the i with ``bins[i] == b``, in order of i.
-
-        A column at a time: the same per-(pixel, column) sums in the same
-        order as one bincount over interleaved indices, without the index
-        array.  For few values, one interleaved bincount over the pixels
-        present only (the others would add 0, which changes no slot).
-        """
-        k = len(cols)
-        if len(bins) * 8 < self.p:
-            present, inverse = np.unique(bins, return_inverse=True)
-            idx = (inverse[:, None] * k + np.arange(k)).ravel()
-            vals = np.asarray(cols).T.ravel()       # (M, k) row-major, as idx
-            slot[present] += np.bincount(idx, weights=vals, minlength=len(present) * k).reshape(-1, k)
-            return
-        for j, col in enumerate(cols):
-            slot[:, j] += np.bincount(bins, weights=col, minlength=self.p)
-
     def add(self, name: str, bins: np.ndarray, vals: np.ndarray) -> None:
         """Add values ``vals`` (M,) or (M, k) to pixels ``bins`` (M,)."""
-        if not len(bins):
-            return
-        vals = vals.reshape(len(bins), -1)
-        self._bincount(self._slot(name, vals.shape[1]), bins, vals.T)
+        if len(bins):
+            vals = np.ascontiguousarray(vals).reshape(len(bins), -1)
+            kernels.bin_rows(self._slot(name, vals.shape[1]), bins, vals)
 
     def add_planar(self, name: str, bins: np.ndarray, cols: np.ndarray) -> None:
         """Add values given as columns, ``cols`` (k, M), to pixels ``bins`` (M,)."""
         if len(bins):
-            self._bincount(self._slot(name, len(cols)), bins, cols)
+            kernels.bin_columns(self._slot(name, len(cols)), bins, np.ascontiguousarray(cols))
 
     def add_rows(self, name: str, n: int, rows: np.ndarray, cols: np.ndarray) -> None:
-        """Add values of the camera samples ``rows`` (increasing int indices into the n samples of the batch).
+        """Add values of the camera samples ``rows`` (int indices into the n samples of the batch).
 
         ``cols`` is (M,) or, for k channels, (k, M) (one row per channel).
-        A pixel's sum runs over its samples in order, skipping those not in
-        ``rows``; that is the sum over all samples with 0 for the missing
-        ones, as float32 values summed in float64 (x + 0 = x; the one
-        exception, −0 + 0 = +0, vanishes once added to a slot).
         """
-        if not len(rows):
-            return
-        cols = cols.reshape(-1, len(rows))
-        k = len(cols)
-        slot = self._slot(name, k)
-        if len(rows) == n:      # every sample (rows is then arange(n))
-            slot += cols.reshape(k, -1, self.p).sum(axis=1, dtype=np.float64).T
-        else:
-            self._bincount(slot, rows % self.p, cols.astype(np.float32, copy=False))
+        if len(rows):
+            self.add_planar(name, rows % self.p, np.asarray(cols).reshape(-1, len(rows)))
 
     def get(self, name: str, k: int) -> np.ndarray:
         return self.data.get(name, np.zeros((self.p, k)))
@@ -280,7 +258,7 @@ class PathTracer:
         self._poly = np.array([0.282095 * c[0] - 0.315392 * c[6], 0.488603 * c[1], 0.488603 * c[2],
                                0.488603 * c[3], 1.092548 * c[4], 1.092548 * c[5], 3.0 * 0.315392 * c[6],
                                1.092548 * c[7], 0.546274 * c[8]], dtype=np.float32)
-        self._materials = [o.material for o in scene.objects]
+        self._tables = kernels.scene_tables(scene.objects, scene.floor)
         self._grids: dict[int, tuple] = {}
 
     # ------------------------------------------------------------ helpers ----
@@ -354,122 +332,21 @@ class PathTracer:
             out[view] = h
         return out
 
-    def floor_material(self, p: np.ndarray):
-        """Albedo (M, 3), GGX α (M,) and f0 (M,) of the floor at points p (M, 3)."""
-        m = len(p)
-        mat = self.scene.floor.material
-        albedo = np.empty((m, 3), dtype=_F32)
-        albedo[:] = np.asarray(mat.albedo, dtype=_F32)
-        alpha = np.full(m, mat.alpha, dtype=_F32)
-        f0 = np.full(m, mat.f0, dtype=_F32)
-        for patch in self.scene.floor.patches:
-            ca, sa = math.cos(patch.angle), math.sin(patch.angle)
-            dx, dy = p[:, 0] - _F32(patch.centre[0]), p[:, 1] - _F32(patch.centre[1])
-            lu, lv = _F32(ca) * dx + _F32(sa) * dy, _F32(ca) * dy - _F32(sa) * dx
-            inside = (np.abs(lu) < patch.half_size[0]) & (np.abs(lv) < patch.half_size[1])
-            idx = np.flatnonzero(inside)
-            if not len(idx):
-                continue
-            pm = patch.material
-            if pm.texture is not None:
-                local = np.zeros((len(idx), 3), _F32)
-                local[:, 0], local[:, 1] = lu.take(idx), lv.take(idx)
-                put_rows(albedo, idx, pm.texture.lookup(local))
-            else:
-                albedo[idx] = np.asarray(pm.albedo, dtype=_F32)
-            alpha[idx] = pm.alpha
-            f0[idx] = pm.f0
-        return albedo, alpha, f0
-
-    def _object_material(self, obj: np.ndarray, p: np.ndarray):
-        m = len(p)
-        albedo = np.empty((m, 3), dtype=_F32)
-        alpha = np.empty(m, dtype=_F32)
-        f0 = np.empty(m, dtype=_F32)
-        present = np.flatnonzero(np.bincount(obj, minlength=len(self._materials)))   # np.unique(obj)
-        for k in present:
-            mat = self._materials[int(k)]
-            if len(present) == 1:       # all rows
-                alpha[:] = mat.alpha
-                f0[:] = mat.f0
-                albedo[:] = mat.texture.lookup(p) if mat.texture is not None else np.asarray(mat.albedo, dtype=_F32)
-                break
-            sel = np.flatnonzero(obj == k)
-            if mat.texture is not None:
-                put_rows(albedo, sel, mat.texture.lookup(take_rows(p, sel)))
-            else:
-                albedo[sel] = np.asarray(mat.albedo, dtype=_F32)
-            alpha[sel] = mat.alpha
-            f0[sel] = mat.f0
-        return albedo, alpha, f0
-
-    def _scatter_floor(self, p, d, thr, u):
-        """Sample the floor material at points p (z = 0): the local frame is the world frame.
-
-        Returns o, d, thr of the survivors and their positions in p (int array).
-        """
-        albedo, alpha, f0 = self.floor_material(p)
-        wo = -d
-        wo[:, 2] = np.maximum(wo[:, 2], 1e-4)
-        wi, w = sample_material(wo, albedo, alpha, f0, u)
-        alive = np.flatnonzero(wi[:, 2] > 0)
-        if len(alive) == len(p):
-            return p, wi, thr * w, alive
-        return take_rows(p, alive), take_rows(wi, alive), take_rows(thr, alive) * take_rows(w, alive), alive
-
-    def _scatter_object(self, p, d, hits, rows, thr, u):
-        """Sample the object materials at hits ``rows`` of ``hits`` (points p, incoming d).
-
-        Returns o, d, thr of the survivors and their positions in ``rows`` (int array).
-        """
-        face, uv, ng = hits.face.take(rows), take_rows(hits.uv, rows), take_rows(hits.ng, rows)
-        ns = self.geom.shading_normals(face, uv, ng)
-        albedo, alpha, f0 = self._object_material(hits.obj.take(rows), p)
-        wo = -d
-        # Two-sided: face the normals towards the viewer; a shading normal the
-        # viewer is behind falls back to the geometric one.
-        flip = np.flatnonzero(dot3(ng, wo) < 0)
-        if len(flip):
-            put_rows(ng, flip, take_rows(ng, flip) * -1.0)
-            put_rows(ns, flip, take_rows(ns, flip) * -1.0)
-        bad = np.flatnonzero(dot3(ns, wo) <= 1e-4)
-        put_rows(ns, bad, take_rows(ng, bad))
-        t, b = tangent_frames(ns)
-        wo_l = to_local(wo, t, b, ns)
-        wo_l[:, 2] = np.maximum(wo_l[:, 2], 1e-4)
-        wi_l, w = sample_material(wo_l, albedo, alpha, f0, u)
-        wi = to_world(wi_l, t, b, ns)
-        wmax = np.maximum(np.maximum(w[:, 0], w[:, 1]), w[:, 2])     # w.max(axis=1)
-        alive = np.flatnonzero((dot3(ng, wi) > 0) & (wmax > 0))
-        new_o = _sel(p, alive) + _F32(SURFACE_EPSILON_MM) * _sel(ng, alive)
-        return new_o, _sel(wi, alive), _sel(thr, alive) * _sel(w, alive), alive
-
     def _scatter(self, hits, rows, o, d, thr, u):
         """Scatter the rays ``rows`` (all at surfaces; ``thr`` and ``u`` are theirs, in that order).
 
-        Returns o, d, thr of the survivors (floor scatterings first) and
-        their positions in ``rows`` (int array).
+        Returns o, d, thr of the survivors (in the order of ``rows``) and
+        their positions in ``rows`` (int array); see :func:`datagen.kernels.scatter`.
         """
-        on_floor = hits.kind.take(rows) == FLOOR
-        res = []
-        for floor, part in ((True, np.flatnonzero(on_floor)), (False, np.flatnonzero(~on_floor))):
-            if not len(part):
-                continue
-            whole = len(part) == len(rows)
-            r = rows if whole else rows.take(part)
-            dr = take_rows(d, r)
-            p = _rows_of(o, r) + hits.t.take(r)[:, None] * dr
-            tp = thr if whole else take_rows(thr, part)
-            up = u if whole else take_rows(u, part)
-            if floor:
-                p[:, 2] = 0.0
-                no, nd, nt, alive = self._scatter_floor(p, dr, tp, up)
-            else:
-                no, nd, nt, alive = self._scatter_object(p, dr, hits, r, tp, up)
-            res.append((no, nd, nt, part.take(alive)))
-        if len(res) == 1:
-            return res[0]
-        return tuple(np.concatenate([x[k] for x in res]) for k in range(4))
+        return self._scatter_with_alpha(hits, rows, o, d, thr, u)[:4]
+
+    def _scatter_with_alpha(self, hits, rows, o, d, thr, u):
+        """:meth:`_scatter`, and the GGX α (M,) of the material at each of the ``rows``' hits."""
+        o_arr, o_stride = origins(o)
+        return kernels.scatter(rows, hits.kind, hits.t, hits.obj, hits.face, hits.uv, hits.ng, o_arr, o_stride,
+                               np.ascontiguousarray(d), np.ascontiguousarray(thr, dtype=_F32), u, kernels.azimuth_trig(u),
+                               self.geom.faces,
+                               self.geom.normals, *self._tables, _F32(SURFACE_EPSILON_MM))
 
     def _trace(self, view, drop_floor, o, d, thr, tag, depth, rng, on_escape, hits=None):
         """Follow rays until they escape (``on_escape(tag, d, thr)``), are dropped or end.
@@ -529,15 +406,9 @@ class PathTracer:
             return cam["floor_bounce"]
         d, u1, hits = cam["d"], cam["u1"], cam["hits"]["all"]
         flo = np.flatnonzero(hits.kind == FLOOR)
-        dflo = take_rows(d, flo)
-        pf = self.eye + hits.t.take(flo)[:, None] * dflo
-        pf[:, 2] = 0.0
-        albedo, alpha_f, f0 = self.floor_material(pf)
-        wo = -dflo
-        wo[:, 2] = np.maximum(wo[:, 2], 1e-4)
-        wi, w = sample_material(wo, albedo, alpha_f, f0, take_rows(u1, flo))
-        alive = np.flatnonzero(wi[:, 2] > 0)
-        frows, no, nd, nt = _sel(flo, alive), _sel(pf, alive), _sel(wi, alive), _sel(w, alive)
+        no, nd, nt, alive, alpha_f = self._scatter_with_alpha(hits, flo, cam["o"], d, np.ones((len(flo), 3), _F32),
+                                                              take_rows(u1, flo))
+        frows = flo.take(alive)
         fb = {"flo": flo, "alpha": alpha_f, "rows": frows, "o": no, "d": nd, "thr": nt,
               "light": self._radiance(nd), "hits_all": self._intersect("all", no, nd, False)}
         cam["floor_bounce"] = fb
@@ -679,7 +550,7 @@ class PathTracer:
                 else:
                     # The floor's local frame is the world frame (normal +Z).
                     u1f = take_rows(u1, flo)
-                    wi, w = sample_ggx_vndf(-dflo, _F32(self.settings.glossy_alpha), u1f[:, 1], u1f[:, 2])
+                    wi, w = kernels.sample_ggx_vndf(-dflo, self.settings.glossy_alpha, u1f, kernels.azimuth_trig(u1f))
                     w = w * _F32(REFERENCE_ALBEDO)
                     ok = np.flatnonzero(w > 0)
                     if len(ok) < len(flo):

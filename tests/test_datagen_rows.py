@@ -1,6 +1,7 @@
 """The path tracer's fast array helpers give the same bits as the plain numpy
 forms they replace (a dataset must stay reproducible by its command): each is
-compared, bit for bit, with the straightforward expression."""
+compared, bit for bit, with the straightforward expression.  The per-pixel
+accumulator adds every value in order, as numpy's unbuffered ``add.at``."""
 from __future__ import annotations
 
 import numpy as np
@@ -149,16 +150,20 @@ def test_material_sampling_is_the_masked_form():
 P, S = 500, 8       # pixels, samples per pixel in a batch
 
 
+def _added_in_order(ref: np.ndarray, bins: np.ndarray, vals: np.ndarray) -> None:
+    """``ref[bins[i], j] += vals[i, j]`` one value at a time, in order of i (numpy's unbuffered add.at)."""
+    np.add.at(ref, (bins[:, None], np.arange(ref.shape[1])[None, :]), vals.astype(np.float64))
+
+
 @pytest.mark.parametrize("k", [1, 3, 27])
-def test_accumulating_by_pixel_is_one_interleaved_bincount(k):
+def test_accumulating_by_pixel_adds_each_value_in_order(k):
     acc = _Acc(P)
     ref = np.zeros((P, k))
-    for _ in range(3):      # several calls: each adds its own partial sums
+    for _ in range(3):
         bins = RNG.integers(0, P, 4000)
         vals = (RNG.standard_normal((4000, k)) * 10.0 ** RNG.uniform(-8, 8, (4000, k))).astype(F32)
         acc.add("x", bins, vals if k > 1 else vals[:, 0])
-        idx = (bins[:, None] * k + np.arange(k)).ravel()
-        ref += np.bincount(idx, weights=vals.ravel(), minlength=P * k).reshape(P, k)
+        _added_in_order(ref, bins, vals)
     assert bits(acc.get("x", k)) == bits(ref)
     if k > 1:
         planar = _Acc(P)
@@ -170,16 +175,19 @@ def test_accumulating_by_pixel_is_one_interleaved_bincount(k):
 
 @pytest.mark.parametrize("k", [1, 9])
 @pytest.mark.parametrize("fraction", [0.3, 1.0])
-def test_accumulating_camera_samples_is_the_dense_sum(k, fraction):
+def test_accumulating_camera_samples_bins_them_by_pixel(k, fraction):
     n = S * P
     acc = _Acc(P)
     ref = np.zeros((P, k))
+    dense_sum = np.zeros((P, k))
     for _ in range(3):
         rows = np.sort(RNG.choice(n, int(fraction * n), replace=False))
-        vals = (RNG.standard_normal((len(rows), k)) * 10.0 ** RNG.uniform(-8, 8, (len(rows), k))).astype(F32)
+        vals = (RNG.standard_normal((len(rows), k)) * RNG.uniform(0.5, 2.0, (len(rows), k))).astype(F32)
         vals[:20] = -0.0
         acc.add_rows("x", n, rows, np.ascontiguousarray(vals.T) if k > 1 else vals[:, 0])
-        dense = np.zeros((n, k), F32)      # every sample of the batch, 0 where there is none
+        _added_in_order(ref, rows % P, vals)       # sample j is pixel j % P
+        dense = np.zeros((n, k), F32)              # every sample of the batch, 0 where there is none
         dense[rows] = vals
-        ref += dense.reshape(S, P, k).sum(axis=0, dtype=np.float64)
+        dense_sum += dense.reshape(S, P, k).sum(axis=0, dtype=np.float64)
     assert bits(acc.get("x", k)) == bits(ref)
+    assert np.allclose(acc.get("x", k), dense_sum, rtol=0, atol=1e-12)     # the per-pixel sums, to rounding

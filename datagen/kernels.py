@@ -1,0 +1,482 @@
+"""Compiled (numba) kernels of the path tracer's per-ray work.
+
+The wavefront tracer (:mod:`datagen.tracer`) spends most of its time outside
+Embree in many small numpy passes over the rays of a batch: gathers,
+temporaries and one ufunc call per operation.  These kernels do the same work
+one ray at a time in a single compiled loop:
+
+- :func:`pack_rays`: open3d's (M, 6) ray tensor from origins and directions;
+- :func:`resolve_hits`: the nearest-hit record from open3d's answer and the
+  analytic floor;
+- :func:`scatter`: a surface interaction (hit point, material with its
+  texture, shading frame, BRDF sample, survivor compaction), for the floor
+  and the objects alike;
+- :func:`bin_rows` / :func:`bin_columns`: per-pixel float64 sums.
+
+The material is that of :mod:`datagen.brdf`, which stays the reference: the
+tests compare these kernels with its numpy functions on the same random
+numbers.  The arithmetic is done in float64 and stored as float32, so the
+results agree with the float32 numpy forms to about 1e-6, not bit for bit;
+renders made with them are generator version 1.1 (see
+:data:`datagen.dataset.GENERATOR_VERSION`).
+
+All arrays are C-contiguous; vectors are world-frame (Z up) unit vectors in
+float32 rows, distances in mm.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+# Per-ray helpers are inlined into the loops that call them: as separate
+# functions every call would count references to the table arrays it is
+# passed (atomic operations, which made a lookup 10x slower).
+_INLINE = {**_JIT, "inline": "always"}
+
+#: Kinds of hit (re-exported by datagen.geometry).
+MISS, FLOOR, OBJECT = 0, 1, 2
+_TWO_PI = np.float32(2.0 * math.pi)
+
+
+def azimuth_trig(u: np.ndarray) -> np.ndarray:
+    """(M, 2) float32 cosine and sine of the azimuth ``2π u[:, 2]`` of the samplers' uniforms u (M, 3).
+
+    Computed with numpy, whose SIMD float32 sine and cosine are 3x faster
+    than the scalar libm calls a compiled loop makes.
+    """
+    phi = _TWO_PI * u[:, 2]
+    out = np.empty((len(u), 2), dtype=np.float32)
+    np.cos(phi, out=out[:, 0])
+    np.sin(phi, out=out[:, 1])
+    return out
+
+
+@njit(**_JIT)
+def pack_rays(o: np.ndarray, o_stride: int, d: np.ndarray) -> np.ndarray:
+    """(M, 6) float32 rays (origin, direction) for open3d.
+
+    ``o`` is (M, 3) with ``o_stride = 1`` or a single origin (1, 3) with
+    ``o_stride = 0``; ``d`` is (M, 3).
+    """
+    m = d.shape[0]
+    out = np.empty((m, 6), dtype=np.float32)
+    for i in range(m):
+        j = i * o_stride
+        out[i, 0] = o[j, 0]
+        out[i, 1] = o[j, 1]
+        out[i, 2] = o[j, 2]
+        out[i, 3] = d[i, 0]
+        out[i, 4] = d[i, 1]
+        out[i, 5] = d[i, 2]
+    return out
+
+
+@njit(**_JIT)
+def resolve_hits(t_hit, geometry_ids, primitive_ids, view_objects, face_offset, o, o_stride, d, floor):
+    """Kind, distance, object and global face of the nearest hits.
+
+    Parameters
+    ----------
+    t_hit : (M,) float32, open3d's distances (inf for a miss); geometry_ids,
+        primitive_ids : (M,) uint32, open3d's ids.
+    view_objects : (G,) int64, scene object of each open3d geometry of the view.
+    face_offset : (N_objects,) int64, first global face of each object.
+    o, o_stride, d : the rays (see :func:`pack_rays`).
+    floor : bool, whether the plane z = 0 takes part.
+
+    Returns
+    -------
+    kind (M,) int8, t (M,) float32, obj (M,) int64, face (M,) int64.
+    """
+    m = t_hit.shape[0]
+    kind = np.empty(m, dtype=np.int8)
+    t = np.empty(m, dtype=np.float32)
+    obj = np.zeros(m, dtype=np.int64)
+    face = np.zeros(m, dtype=np.int64)
+    for i in range(m):
+        ti = t_hit[i]
+        if math.isfinite(ti):
+            k = view_objects[geometry_ids[i]]
+            obj[i] = k
+            face[i] = face_offset[k] + primitive_ids[i]
+            kind[i] = OBJECT
+        else:
+            kind[i] = MISS
+        if floor:
+            dz = d[i, 2]
+            if dz < 0.0:
+                tf = np.float32(-o[i * o_stride, 2] / dz)
+                if tf < ti:
+                    ti = tf
+                    kind[i] = FLOOR
+        t[i] = ti
+    return kind, t, obj, face
+
+
+@njit(**_JIT)
+def bin_rows(slot: np.ndarray, bins: np.ndarray, vals: np.ndarray) -> None:
+    """``slot[bins[i], j] += vals[i, j]`` in float64, in order of i; slot (P, K), vals (M, K)."""
+    k = slot.shape[1]
+    for i in range(bins.shape[0]):
+        b = bins[i]
+        for j in range(k):
+            slot[b, j] += vals[i, j]
+
+
+@njit(**_JIT)
+def bin_columns(slot: np.ndarray, bins: np.ndarray, cols: np.ndarray) -> None:
+    """``slot[bins[i], j] += cols[j, i]`` in float64, in order of i; slot (P, K), cols (K, M)."""
+    k = slot.shape[1]
+    for i in range(bins.shape[0]):
+        b = bins[i]
+        for j in range(k):
+            slot[b, j] += cols[j, i]
+
+
+# ------------------------------------------------------------ textures ----
+@njit(**_INLINE)
+def _texture(texs, tex, x, y, z):
+    """Trilinear lookup of texture ``tex`` of the tables ``texs`` at (x, y, z) in its frame: (r, g, b).
+
+    As :meth:`datagen.wood.TextureGrid.lookup` (clamped at the grid's faces).
+    ``texs`` is ``(cells, cell0, shape, lower, step, three_d)``: cells
+    (C, 24) float32 (per cell its 8 or, for a 2-D texture, 4 corner colours),
+    first cell (T,) int64, cell counts (T, 3) int64, lower corner and step
+    (T, 3) float32, three_d (T,) bool.
+    """
+    cells, cell0, shape, lower, step, three_d = texs
+    c0, c1, c2 = shape[tex, 0], shape[tex, 1], shape[tex, 2]
+    g0 = (x - lower[tex, 0]) / step[tex, 0]
+    g1 = (y - lower[tex, 1]) / step[tex, 1]
+    g2 = (z - lower[tex, 2]) / step[tex, 2]
+    i0 = min(max(math.floor(g0), 0.0), c0 - 1.0)
+    i1 = min(max(math.floor(g1), 0.0), c1 - 1.0)
+    i2 = min(max(math.floor(g2), 0.0), c2 - 1.0)
+    f0 = min(max(g0 - i0, 0.0), 1.0)
+    f1 = min(max(g1 - i1, 0.0), 1.0)
+    f2 = min(max(g2 - i2, 0.0), 1.0)
+    cell = cell0[tex] + (int(i0) * c1 + int(i1)) * c2 + int(i2)
+    nz = 2 if three_d[tex] else 1
+    r = 0.0
+    g = 0.0
+    b = 0.0
+    k = 0
+    for dx in range(2):
+        wx = f0 if dx else 1.0 - f0
+        for dy in range(2):
+            wxy = wx * (f1 if dy else 1.0 - f1)
+            for dz in range(nz):
+                w = wxy if nz == 1 else wxy * (f2 if dz else 1.0 - f2)
+                r += w * cells[cell, 3 * k]
+                g += w * cells[cell, 3 * k + 1]
+                b += w * cells[cell, 3 * k + 2]
+                k += 1
+    return r, g, b
+
+
+@njit(**_JIT)
+def texture_lookup(texs, tex, p):
+    """(M, 3) float32 albedo of texture ``tex`` at points p (M, 3) (for the tests)."""
+    out = np.empty((p.shape[0], 3), dtype=np.float32)
+    for i in range(p.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = _texture(texs, tex, p[i, 0], p[i, 1], p[i, 2])
+    return out
+
+
+# ------------------------------------------------------------ material ----
+@njit(**_INLINE)
+def _smith_lambda(c, a):
+    c2 = max(c * c, 1e-12)
+    return 0.5 * (math.sqrt(1.0 + a * a * (max(1.0 - c2, 0.0) / c2)) - 1.0)
+
+
+@njit(**_INLINE)
+def _sample_ggx_vndf(w0, w1, w2, a, u1, cos_phi, sin_phi):
+    """One GGX visible-normal sample (as :func:`datagen.brdf.sample_ggx_vndf`): wi (local) and G2/G1.
+
+    Divisions by a length are multiplications by its reciprocal: a division
+    costs as much as a square root, and this is the tracer's costliest loop.
+    """
+    vh0, vh1, vh2 = a * w0, a * w1, w2
+    inv = 1.0 / math.sqrt(vh0 * vh0 + vh1 * vh1 + vh2 * vh2)
+    vh0, vh1, vh2 = vh0 * inv, vh1 * inv, vh2 * inv
+    lensq = vh0 * vh0 + vh1 * vh1
+    if lensq > 0.0:
+        inv = 1.0 / math.sqrt(lensq)
+        t10, t11 = -vh1 * inv, vh0 * inv
+    else:
+        t10, t11 = 1.0, 0.0
+    t20, t21, t22 = -vh2 * t11, vh2 * t10, vh0 * t11 - vh1 * t10
+    r = math.sqrt(u1)
+    p1 = r * cos_phi
+    p2 = r * sin_phi
+    s = 0.5 * (1.0 + vh2)
+    p2 = (1.0 - s) * math.sqrt(max(1.0 - p1 * p1, 0.0)) + s * p2
+    p3 = math.sqrt(max(1.0 - p1 * p1 - p2 * p2, 0.0))
+    ne0 = a * (p1 * t10 + p2 * t20 + p3 * vh0)
+    ne1 = a * (p1 * t11 + p2 * t21 + p3 * vh1)
+    ne2 = max(p2 * t22 + p3 * vh2, 0.0)
+    inv = 1.0 / max(math.sqrt(ne0 * ne0 + ne1 * ne1 + ne2 * ne2), 1e-20)
+    ne0, ne1, ne2 = ne0 * inv, ne1 * inv, ne2 * inv
+    vd2 = 2.0 * (w0 * ne0 + w1 * ne1 + w2 * ne2)
+    wi0, wi1, wi2 = vd2 * ne0 - w0, vd2 * ne1 - w1, vd2 * ne2 - w2
+    if wi2 > 0.0:
+        lam_o = _smith_lambda(w2, a)
+        weight = (1.0 + lam_o) / (1.0 + lam_o + _smith_lambda(wi2, a))
+    else:
+        weight = 0.0
+    return wi0, wi1, wi2, weight
+
+
+@njit(**_JIT)
+def sample_ggx_vndf(wo, alpha, u, trig):
+    """:func:`datagen.brdf.sample_ggx_vndf` compiled, for one α: wi (M, 3) and weight (M,) float32.
+
+    ``wo`` (M, 3) float32 local view directions (z > 0); ``u`` (M, 3) float32
+    uniforms, of which columns 1 and 2 are used (column 0 picks a lobe
+    elsewhere), ``trig = azimuth_trig(u)``.
+    """
+    m = wo.shape[0]
+    wi = np.empty((m, 3), dtype=np.float32)
+    w = np.empty(m, dtype=np.float32)
+    for i in range(m):
+        wi[i, 0], wi[i, 1], wi[i, 2], w[i] = _sample_ggx_vndf(wo[i, 0], wo[i, 1], wo[i, 2], alpha, u[i, 1],
+                                                              trig[i, 0], trig[i, 1])
+    return wi, w
+
+
+@njit(**_INLINE)
+def _sample_material(w0, w1, w2, ar, ag, ab, alpha, f0, u0, u1, cos_phi, sin_phi):
+    """One sample of the material (as :func:`datagen.brdf.sample_material`): wi (local) and RGB weight."""
+    c = min(max(w2, 0.0), 1.0)
+    fr = f0 + (1.0 - f0) * (1.0 - c) ** 5 if f0 > 0.0 else 0.0
+    if u0 < fr:
+        wi0, wi1, wi2, g = _sample_ggx_vndf(w0, w1, w2, alpha, u1, cos_phi, sin_phi)
+        return wi0, wi1, wi2, g, g, g
+    r = math.sqrt(u1)
+    return r * cos_phi, r * sin_phi, math.sqrt(max(1.0 - u1, 0.0)), ar, ag, ab
+
+
+@njit(**_JIT)
+def sample_material(wo, albedo, alpha, f0, u, trig):
+    """:func:`datagen.brdf.sample_material` compiled: wi (M, 3) and weight (M, 3) float32.
+
+    ``trig = azimuth_trig(u)``.
+    """
+    m = wo.shape[0]
+    wi = np.empty((m, 3), dtype=np.float32)
+    w = np.empty((m, 3), dtype=np.float32)
+    for i in range(m):
+        (wi[i, 0], wi[i, 1], wi[i, 2], w[i, 0], w[i, 1], w[i, 2]) = _sample_material(
+            wo[i, 0], wo[i, 1], wo[i, 2], albedo[i, 0], albedo[i, 1], albedo[i, 2], alpha[i], f0[i],
+            u[i, 0], u[i, 1], trig[i, 0], trig[i, 1])
+    return wi, w
+
+
+@njit(**_INLINE)
+def _floor_material(floor, patches, texs, x, y):
+    """Albedo, α and f0 of the floor at (x, y) (as :meth:`datagen.tracer.PathTracer.floor_material`)."""
+    base_albedo, base_alpha, base_f0 = floor
+    ar, ag, ab = base_albedo[0], base_albedo[1], base_albedo[2]
+    alpha, f0 = base_alpha, base_f0
+    centre, rot, half, p_albedo, p_alpha, p_f0, p_tex = patches
+    for k in range(centre.shape[0]):
+        dx, dy = x - centre[k, 0], y - centre[k, 1]
+        lu = rot[k, 0] * dx + rot[k, 1] * dy
+        lv = rot[k, 0] * dy - rot[k, 1] * dx
+        if abs(lu) < half[k, 0] and abs(lv) < half[k, 1]:
+            if p_tex[k] >= 0:
+                ar, ag, ab = _texture(texs, p_tex[k], lu, lv, 0.0)
+            else:
+                ar, ag, ab = p_albedo[k, 0], p_albedo[k, 1], p_albedo[k, 2]
+            alpha, f0 = p_alpha[k], p_f0[k]
+    return ar, ag, ab, alpha, f0
+
+
+@njit(**_JIT)
+def floor_material(floor, patches, texs, p):
+    """Albedo (M, 3), α (M,) and f0 (M,) float32 of the floor at points p (M, 3)."""
+    m = p.shape[0]
+    albedo = np.empty((m, 3), dtype=np.float32)
+    alpha = np.empty(m, dtype=np.float32)
+    f0 = np.empty(m, dtype=np.float32)
+    for i in range(m):
+        albedo[i, 0], albedo[i, 1], albedo[i, 2], alpha[i], f0[i] = _floor_material(floor, patches, texs,
+                                                                                    p[i, 0], p[i, 1])
+    return albedo, alpha, f0
+
+
+# ------------------------------------------------------------- scatter ----
+@njit(**_JIT)
+def scatter(rows, kind, t, obj, face, uv, ng, o, o_stride, d, thr, u, trig, faces, normals, objects, floor, patches,
+            texs, epsilon):
+    """Scatter the rays ``rows`` at their surface hits (floor or object) and keep the survivors.
+
+    Parameters
+    ----------
+    rows : (M,) int64, rays to scatter (indices into the hit and ray arrays).
+    kind, t, obj, face, uv, ng : the hits of those arrays (:class:`datagen.geometry.Hits`).
+    o, o_stride, d : the rays (see :func:`pack_rays`).
+    thr : (M, 3) float32 throughputs, u : (M, 3) float32 uniforms and ``trig = azimuth_trig(u)``,
+        one row per entry of ``rows``.
+    faces : (F, 3) int64 global faces, normals : (V, 3) float32 vertex normals.
+    objects : (albedo (N, 3) float32, α (N,) float32, f0 (N,) float32, texture (N,) int64 or −1).
+    floor : (albedo (3,) float64, α, f0), the base floor material.
+    patches : (centre (K, 2), (cos, sin) of the angle (K, 2), half size (K, 2), albedo (K, 3),
+        α (K,), f0 (K,)) float32 and texture (K,) int64 (−1: plain albedo).
+    texs : texture tables (see :func:`_texture`).
+    epsilon : float, offset of a new origin from an object surface along its normal, mm.
+
+    Returns
+    -------
+    new_o, new_d, new_thr : (n, 3) float32 of the n survivors, in the order of ``rows``;
+    keep : (n,) int64 positions of the survivors in ``rows``;
+    alpha : (M,) float32 GGX α of the material at each hit.
+
+    Floor hits (z = 0, normal +Z) sample the floor material in the world
+    frame; a survivor leaves upwards.  Object hits use the interpolated
+    vertex normal (two-sided, falling back to the geometric normal where the
+    viewer is behind it) and survive when the new direction leaves the
+    geometric surface with a non-zero weight; their origin is lifted by
+    ``epsilon`` along the geometric normal.
+    """
+    m = rows.shape[0]
+    new_o = np.empty((m, 3), dtype=np.float32)
+    new_d = np.empty((m, 3), dtype=np.float32)
+    new_thr = np.empty((m, 3), dtype=np.float32)
+    keep = np.empty(m, dtype=np.int64)
+    alpha_out = np.empty(m, dtype=np.float32)
+    o_albedo, o_alpha, o_f0, o_tex = objects
+    n = 0
+    for i in range(m):
+        r = rows[i]
+        j = r * o_stride
+        dx, dy, dz = d[r, 0], d[r, 1], d[r, 2]
+        ti = t[r]
+        px, py, pz = o[j, 0] + ti * dx, o[j, 1] + ti * dy, o[j, 2] + ti * dz
+        if kind[r] == FLOOR:
+            ar, ag, ab, alpha, f0 = _floor_material(floor, patches, texs, px, py)
+            alpha_out[i] = alpha
+            wo2 = max(-dz, 1e-4)
+            wi0, wi1, wi2, w0, w1, w2 = _sample_material(-dx, -dy, wo2, ar, ag, ab, alpha, f0,
+                                                         u[i, 0], u[i, 1], trig[i, 0], trig[i, 1])
+            if not wi2 > 0.0:
+                continue
+            new_o[n, 0], new_o[n, 1], new_o[n, 2] = px, py, 0.0
+            new_d[n, 0], new_d[n, 1], new_d[n, 2] = wi0, wi1, wi2
+        else:
+            k = obj[r]
+            alpha, f0 = o_alpha[k], o_f0[k]
+            alpha_out[i] = alpha
+            if o_tex[k] >= 0:
+                ar, ag, ab = _texture(texs, o_tex[k], px, py, pz)
+            else:
+                ar, ag, ab = o_albedo[k, 0], o_albedo[k, 1], o_albedo[k, 2]
+            f = face[r]
+            bu, bv = uv[r, 0], uv[r, 1]
+            bw = 1.0 - bu - bv
+            a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+            nx = bw * normals[a, 0] + bu * normals[b, 0] + bv * normals[c, 0]
+            ny = bw * normals[a, 1] + bu * normals[b, 1] + bv * normals[c, 1]
+            nz = bw * normals[a, 2] + bu * normals[b, 2] + bv * normals[c, 2]
+            gx, gy, gz = ng[r, 0], ng[r, 1], ng[r, 2]
+            length = math.sqrt(nx * nx + ny * ny + nz * nz)
+            if length > 1e-6:
+                nx, ny, nz = nx / length, ny / length, nz / length
+            else:
+                nx, ny, nz = gx, gy, gz
+            wox, woy, woz = -dx, -dy, -dz
+            if gx * wox + gy * woy + gz * woz < 0.0:
+                gx, gy, gz, nx, ny, nz = -gx, -gy, -gz, -nx, -ny, -nz
+            if nx * wox + ny * woy + nz * woz <= 1e-4:
+                nx, ny, nz = gx, gy, gz
+            # Tangent frame of Duff et al. (2017), as datagen.brdf.tangent_frames.
+            sign = 1.0 if nz >= 0.0 else -1.0
+            aa = -1.0 / (sign + nz)
+            bb = nx * ny * aa
+            tx, ty, tz = 1.0 + sign * nx * nx * aa, sign * bb, -sign * nx
+            sx, sy, sz = bb, sign + ny * ny * aa, -ny
+            l0 = wox * tx + woy * ty + woz * tz
+            l1 = wox * sx + woy * sy + woz * sz
+            l2 = max(wox * nx + woy * ny + woz * nz, 1e-4)
+            wl0, wl1, wl2, w0, w1, w2 = _sample_material(l0, l1, l2, ar, ag, ab, alpha, f0,
+                                                         u[i, 0], u[i, 1], trig[i, 0], trig[i, 1])
+            wi0 = wl0 * tx + wl1 * sx + wl2 * nx
+            wi1 = wl0 * ty + wl1 * sy + wl2 * ny
+            wi2 = wl0 * tz + wl1 * sz + wl2 * nz
+            if not (gx * wi0 + gy * wi1 + gz * wi2 > 0.0 and max(w0, max(w1, w2)) > 0.0):
+                continue
+            new_o[n, 0] = px + epsilon * gx
+            new_o[n, 1] = py + epsilon * gy
+            new_o[n, 2] = pz + epsilon * gz
+            new_d[n, 0], new_d[n, 1], new_d[n, 2] = wi0, wi1, wi2
+        new_thr[n, 0] = thr[i, 0] * w0
+        new_thr[n, 1] = thr[i, 1] * w1
+        new_thr[n, 2] = thr[i, 2] * w2
+        keep[n] = i
+        n += 1
+    return new_o[:n], new_d[:n], new_thr[:n], keep[:n], alpha_out
+
+
+# -------------------------------------------------------------- tables ----
+def scene_tables(objects, floor) -> tuple:
+    """The materials and textures of a scene as the arrays :func:`scatter` reads.
+
+    Parameters
+    ----------
+    objects : list of datagen.scene.SceneObject.
+    floor : datagen.scene.Floor or None.
+
+    Returns
+    -------
+    (objects, floor, patches, texs) tables, see :func:`scatter` and :func:`_texture`.
+    """
+    grids = []
+
+    def tex_index(material) -> int:
+        if material.texture is None:
+            return -1
+        grids.append(material.texture)
+        return len(grids) - 1
+
+    f32 = np.float32
+    obj_tex = np.array([tex_index(o.material) for o in objects], dtype=np.int64)
+    obj_table = (np.array([o.material.albedo for o in objects], dtype=f32).reshape(-1, 3),
+                 np.array([o.material.alpha for o in objects], dtype=f32),
+                 np.array([o.material.f0 for o in objects], dtype=f32), obj_tex)
+    base = floor.material if floor is not None else None
+    floor_table = (np.asarray(base.albedo if base else (0.0, 0.0, 0.0), dtype=np.float64),
+                   float(base.alpha) if base else 1.0, float(base.f0) if base else 0.0)
+    patches = floor.patches if floor is not None else []
+    patch_tex = np.array([tex_index(p.material) for p in patches], dtype=np.int64)
+    patch_table = (np.array([p.centre for p in patches], dtype=f32).reshape(-1, 2),
+                   np.array([(math.cos(p.angle), math.sin(p.angle)) for p in patches], dtype=f32).reshape(-1, 2),
+                   np.array([p.half_size for p in patches], dtype=f32).reshape(-1, 2),
+                   np.array([p.material.albedo for p in patches], dtype=f32).reshape(-1, 3),
+                   np.array([p.material.alpha for p in patches], dtype=f32),
+                   np.array([p.material.f0 for p in patches], dtype=f32), patch_tex)
+    return obj_table, floor_table, patch_table, texture_tables(grids)
+
+
+def texture_tables(grids) -> tuple:
+    """Tables of :func:`_texture` for a list of :class:`datagen.wood.TextureGrid`."""
+    cells, cell0, shape, lower, step, three_d = [], [], [], [], [], []
+    start = 0
+    for g in grids:
+        c = np.zeros((len(g._cells), 24), dtype=np.float32)
+        c[:, :g._cells.shape[1]] = g._cells
+        cells.append(c)
+        cell0.append(start)
+        start += len(c)
+        shape.append(g._cell_shape)
+        lower.append(g.lower)
+        step.append(g.step)
+        three_d.append(g._three_d)
+    if not grids:
+        cells = [np.zeros((1, 24), dtype=np.float32)]
+    return (np.concatenate(cells), np.array(cell0, dtype=np.int64), np.array(shape, dtype=np.int64).reshape(-1, 3),
+            np.array(lower, dtype=np.float32).reshape(-1, 3), np.array(step, dtype=np.float32).reshape(-1, 3),
+            np.array(three_d, dtype=np.bool_))
