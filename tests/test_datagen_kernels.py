@@ -1,0 +1,201 @@
+"""The path tracer's compiled kernels (``datagen/kernels.py``) against the
+numpy reference forms of the same work, on the same random numbers: the
+material of ``datagen.brdf``, the textures of ``datagen.wood`` and, for a
+whole scattering step, the numpy form the tracer used up to generator 1.0
+(written out below).  The kernels compute in float64 and the numpy forms in
+float32, so they agree to float32 rounding, not bit for bit; a lobe choice
+whose uniform lies within rounding of the Fresnel weight may go either way."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from datagen import brdf, kernels
+from datagen.geometry import FLOOR, OBJECT, SURFACE_EPSILON_MM
+from datagen.lighting import load_sources
+from datagen.rows import norm3, take_rows
+from datagen.scene import random_scene
+from datagen.tracer import PathTracer, RenderSettings
+from datagen.wood import bake_object_texture, bake_patch_texture, random_wood
+
+RNG = np.random.default_rng(11)
+F32 = np.float32
+
+
+def views(m: int) -> np.ndarray:
+    v = RNG.standard_normal((m, 3)).astype(F32)
+    v[:, 2] = np.abs(v[:, 2])
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    v[:, 2] = np.maximum(v[:, 2], 1e-3)
+    v[:50] = (0.0, 0.0, 1.0)                # normal incidence: the degenerate tangent
+    return v
+
+
+def worst(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a.astype(np.float64) - b.astype(np.float64)))) if len(a) else 0.0
+
+
+def agree(a: np.ndarray, b: np.ndarray, top: float) -> None:
+    """a and b agree to float32 rounding: per row, the median error is an ulp or two, 99.9 % are
+    within 3e-5, and none is off by more than ``top`` (where the sampling is ill-conditioned:
+    grazing views of low-α lobes, whose float32 and float64 forms differ from each other as much)."""
+    err = np.abs(a.astype(np.float64) - b.astype(np.float64)).reshape(len(a), -1).max(axis=1)
+    assert np.median(err) < 3e-7 and np.quantile(err, 0.999) < 3e-5 and err.max() < top, (
+        np.median(err), np.quantile(err, 0.999), err.max())
+
+
+@pytest.mark.parametrize("alpha", [0.02, 0.1, 0.6, 1.0])
+def test_visible_normal_sampling_is_the_numpy_form(alpha):
+    m = 100_000
+    wo, u = views(m), RNG.random((m, 3), dtype=F32)
+    wi, w = kernels.sample_ggx_vndf(wo, alpha, u, kernels.azimuth_trig(u))
+    wi_ref, w_ref = brdf.sample_ggx_vndf(wo, F32(alpha), u[:, 1], u[:, 2])
+    assert wi.dtype == w.dtype == F32
+    agree(wi, wi_ref, top=2e-3)
+    agree(w, w_ref, top=0.05)
+
+
+def test_material_sampling_is_the_numpy_form():
+    m = 200_000
+    wo = views(m)
+    albedo = RNG.random((m, 3), dtype=F32)
+    alpha = RNG.uniform(0.02, 1.0, m).astype(F32)
+    f0 = np.where(RNG.random(m) < 0.3, 0.0, RNG.uniform(0.02, 0.9, m)).astype(F32)
+    u = RNG.random((m, 3), dtype=F32)
+    wi, w = kernels.sample_material(wo, albedo, alpha, f0, u, kernels.azimuth_trig(u))
+    wi_ref, w_ref = brdf.sample_material(wo, albedo, alpha, f0, u)
+    clear = np.abs(u[:, 0] - brdf.schlick(wo[:, 2], f0)) > 1e-5       # the lobe choice is not a coin toss
+    assert clear.mean() > 0.999
+    spec = u[:, 0] < brdf.schlick(wo[:, 2], f0)
+    assert 0.05 < spec.mean() < 0.5                                  # both lobes are exercised
+    agree(wi[clear], wi_ref[clear], top=2e-3)
+    agree(w[clear], w_ref[clear], top=0.05)
+
+
+def test_texture_lookup_is_trilinear_interpolation_of_the_grid():
+    rng = np.random.default_rng(3)
+    cube = bake_object_texture(random_wood(rng), np.array([-100.0, -80, 0]), np.array([120.0, 90, 150]), size=12)
+    patch = bake_patch_texture(random_wood(rng), np.array([150.0, 90.0]), size=16)
+    tables = kernels.texture_tables([cube, patch])
+    p3 = RNG.uniform(-140, 170, (50_000, 3)).astype(F32)              # inside the grid and beyond its faces
+    p2 = np.zeros((50_000, 3), F32)
+    p2[:, :2] = RNG.uniform(-200, 200, (50_000, 2))
+    for k, (grid, p) in enumerate(((cube, p3), (patch, p2))):
+        got, want = kernels.texture_lookup(tables, k, p), grid.lookup(p)
+        assert worst(got, want) < 1e-5, k
+
+
+def _patched_scene():
+    """A training scene with textured and plain floor patches (the first such seed)."""
+    sources = load_sources(builtin=False)
+    for seed in range(200):
+        scene = random_scene(np.random.default_rng(seed), sources, seed=seed)
+        pts = scene.floor.patches
+        if any(p.material.texture is not None for p in pts) and len(pts) >= 2:
+            return scene
+    raise AssertionError("no seed below 200 gives a scene with textured floor patches")
+
+
+def _floor_material_ref(scene, p):
+    """The floor material at points p (M, 3), numpy form of generator 1.0."""
+    mat = scene.floor.material
+    albedo = np.tile(np.asarray(mat.albedo, F32), (len(p), 1))
+    alpha, f0 = np.full(len(p), mat.alpha, F32), np.full(len(p), mat.f0, F32)
+    for patch in scene.floor.patches:
+        ca, sa = math.cos(patch.angle), math.sin(patch.angle)
+        dx, dy = p[:, 0] - F32(patch.centre[0]), p[:, 1] - F32(patch.centre[1])
+        lu, lv = F32(ca) * dx + F32(sa) * dy, F32(ca) * dy - F32(sa) * dx
+        inside = (np.abs(lu) < patch.half_size[0]) & (np.abs(lv) < patch.half_size[1])
+        pm = patch.material
+        if pm.texture is not None:
+            local = np.stack([lu[inside], lv[inside], np.zeros(inside.sum(), F32)], -1)
+            albedo[inside] = pm.texture.lookup(local)
+        else:
+            albedo[inside] = np.asarray(pm.albedo, F32)
+        alpha[inside], f0[inside] = pm.alpha, pm.f0
+    return albedo, alpha, f0
+
+
+def test_floor_material_follows_the_patches():
+    scene = _patched_scene()
+    _, floor, patches, texs = kernels.scene_tables(scene.objects, scene.floor)
+    p = np.zeros((100_000, 3), F32)
+    p[:, :2] = RNG.uniform(-700, 700, (len(p), 2))
+    got, want = kernels.floor_material(floor, patches, texs, p), _floor_material_ref(scene, p)
+    for g, w in zip(got, want):
+        assert worst(g, w) < 1e-5
+    on_patch = want[1] != scene.floor.material.alpha
+    assert 0.02 < on_patch.mean() < 0.98                              # points on and off the patches
+
+
+def _scatter_ref(tracer, hits, rows, o, d, u):
+    """Survivors (o, d, throughput) of scattering ``rows`` from a unit throughput: generator 1.0's numpy form."""
+    scene, geom = tracer.scene, tracer.geom
+    p = o[rows] + hits.t[rows][:, None] * d[rows]
+    wo = -d[rows]
+    floor = hits.kind[rows] == FLOOR
+    out_o, out_d, out_w = np.zeros_like(p), np.zeros_like(p), np.zeros_like(p)
+    alive = np.zeros(len(rows), bool)
+    # floor: the local frame is the world frame
+    pf = p[floor].copy()
+    pf[:, 2] = 0.0
+    wof = wo[floor].copy()
+    wof[:, 2] = np.maximum(wof[:, 2], 1e-4)
+    wi, w = brdf.sample_material(wof, *_floor_material_ref(scene, pf), u[floor])
+    out_o[floor], out_d[floor], out_w[floor], alive[floor] = pf, wi, w, wi[:, 2] > 0
+    # objects: interpolated normals, two-sided, tangent frames
+    ob = ~floor
+    r = rows[ob]
+    f = geom.faces[hits.face[r]]
+    uv = hits.uv[r]
+    nv = geom.normals
+    n = (1 - uv[:, :1] - uv[:, 1:]) * nv[f[:, 0]] + uv[:, :1] * nv[f[:, 1]] + uv[:, 1:] * nv[f[:, 2]]
+    length = norm3(n)[:, None]
+    ng = hits.ng[r].copy()
+    ns = np.where(length > 1e-6, n / np.maximum(length, 1e-6), ng).astype(F32)
+    wob = wo[ob]
+    flip = np.einsum("ij,ij->i", ng, wob) < 0
+    ng[flip], ns[flip] = -ng[flip], -ns[flip]
+    bad = np.einsum("ij,ij->i", ns, wob) <= 1e-4
+    ns[bad] = ng[bad]
+    albedo = np.zeros((len(r), 3), F32)
+    for k, obj in enumerate(scene.objects):
+        sel = hits.obj[r] == k
+        tex = obj.material.texture
+        albedo[sel] = tex.lookup(p[ob][sel]) if tex is not None else obj.material.albedo
+    alpha = np.array([o_.material.alpha for o_ in scene.objects], F32)[hits.obj[r]]
+    f0 = np.array([o_.material.f0 for o_ in scene.objects], F32)[hits.obj[r]]
+    t, b = brdf.tangent_frames(ns)
+    wo_l = brdf.to_local(wob, t, b, ns)
+    wo_l[:, 2] = np.maximum(wo_l[:, 2], 1e-4)
+    wi_l, w = brdf.sample_material(wo_l, albedo, alpha, f0, u[ob])
+    wi = brdf.to_world(wi_l, t, b, ns)
+    out_o[ob] = p[ob] + F32(SURFACE_EPSILON_MM) * ng
+    out_d[ob], out_w[ob] = wi, w
+    alive[ob] = (np.einsum("ij,ij->i", ng, wi) > 0) & (w.max(axis=1) > 0)
+    keep = np.flatnonzero(alive)
+    return out_o[keep], out_d[keep], out_w[keep], keep
+
+
+def test_a_scattering_step_is_generator_1_0s():
+    scene = _patched_scene()
+    tracer = PathTracer(scene, RenderSettings(96, 96, 8), seed=1)
+    _, o, d = tracer._camera(0)
+    o = np.ascontiguousarray(o)
+    hits = tracer._intersect("all", o, d, True)
+    rows = np.flatnonzero(hits.kind != 0)
+    assert (hits.kind[rows] == OBJECT).mean() > 0.05 and (hits.kind[rows] == FLOOR).mean() > 0.3
+    u = RNG.random((len(rows), 3), dtype=F32)
+    got = tracer._scatter(hits, rows, o, d, np.ones((len(rows), 3), F32), u)
+    want = _scatter_ref(tracer, hits, rows, o, d, u)
+    # the same survivors, give or take a lobe choice or a grazing direction decided within rounding
+    same = np.intersect1d(got[3], want[3])
+    assert len(same) > 0.999 * max(len(got[3]), len(want[3]))
+    pos_got, pos_want = np.searchsorted(got[3], same), np.searchsorted(want[3], same)
+    scale = (1000.0, 1.0, 1.0)          # origins (mm), directions, throughputs
+    err = np.max([np.abs(got[k][pos_got].astype(np.float64) - want[k][pos_want]).max(axis=1) / scale[k]
+                  for k in range(3)], axis=0)
+    assert np.median(err) < 3e-7 and np.quantile(err, 0.999) < 3e-5
+    assert np.mean(err > 1e-3) < 1e-3       # lobe choices within rounding of the Fresnel weight
