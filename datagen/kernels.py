@@ -63,14 +63,16 @@ def pack_rays(o: np.ndarray, o_stride: int, d: np.ndarray) -> np.ndarray:
     """
     m = d.shape[0]
     out = np.empty((m, 6), dtype=np.float32)
+    # Flat views with constant strides: loops the compiler vectorises.
+    of, df, rf = o.reshape(o.size), d.reshape(d.size), out.reshape(out.size)
     for i in range(m):
-        j = i * o_stride
-        out[i, 0] = o[j, 0]
-        out[i, 1] = o[j, 1]
-        out[i, 2] = o[j, 2]
-        out[i, 3] = d[i, 0]
-        out[i, 4] = d[i, 1]
-        out[i, 5] = d[i, 2]
+        j = 3 * i * o_stride
+        rf[6 * i] = of[j]
+        rf[6 * i + 1] = of[j + 1]
+        rf[6 * i + 2] = of[j + 2]
+        rf[6 * i + 3] = df[3 * i]
+        rf[6 * i + 4] = df[3 * i + 1]
+        rf[6 * i + 5] = df[3 * i + 2]
     return out
 
 
@@ -81,7 +83,7 @@ def resolve_hits(t_hit, geometry_ids, primitive_ids, view_objects, face_offset, 
     Parameters
     ----------
     t_hit : (M,) float32, open3d's distances (inf for a miss); geometry_ids,
-        primitive_ids : (M,) uint32, open3d's ids.
+        primitive_ids : (M,) uint32, open3d's ids (invalid for a miss).
     view_objects : (G,) int64, scene object of each open3d geometry of the view.
     face_offset : (N_objects,) int64, first global face of each object.
     o, o_stride, d : the rays (see :func:`pack_rays`).
@@ -89,30 +91,28 @@ def resolve_hits(t_hit, geometry_ids, primitive_ids, view_objects, face_offset, 
 
     Returns
     -------
-    kind (M,) int8, t (M,) float32, obj (M,) int64, face (M,) int64.
+    kind (M,) int8, t (M,) float32, obj (M,) int64, face (M,) int64
+    (obj and face are 0 where nothing but the floor or nothing is hit).
     """
     m = t_hit.shape[0]
     kind = np.empty(m, dtype=np.int8)
     t = np.empty(m, dtype=np.float32)
-    obj = np.zeros(m, dtype=np.int64)
-    face = np.zeros(m, dtype=np.int64)
+    obj = np.empty(m, dtype=np.int64)
+    face = np.empty(m, dtype=np.int64)
+    last = max(view_objects.shape[0] - 1, 0)
+    of, df = o.reshape(o.size), d.reshape(d.size)
+    inf = np.float32(np.inf)
     for i in range(m):
         ti = t_hit[i]
-        if math.isfinite(ti):
-            k = view_objects[geometry_ids[i]]
-            obj[i] = k
-            face[i] = face_offset[k] + primitive_ids[i]
-            kind[i] = OBJECT
-        else:
-            kind[i] = MISS
-        if floor:
-            dz = d[i, 2]
-            if dz < 0.0:
-                tf = np.float32(-o[i * o_stride, 2] / dz)
-                if tf < ti:
-                    ti = tf
-                    kind[i] = FLOOR
-        t[i] = ti
+        hit = ti < inf
+        k = view_objects[min(np.int64(geometry_ids[i]), last)] if hit else 0
+        obj[i] = k
+        face[i] = face_offset[k] + primitive_ids[i] if hit else 0
+        dz = df[3 * i + 2]
+        tf = np.float32(-of[3 * i * o_stride + 2] / dz) if floor and dz < 0.0 else inf
+        on_floor = tf < ti
+        t[i] = tf if on_floor else ti
+        kind[i] = FLOOR if on_floor else (OBJECT if hit else MISS)
     return kind, t, obj, face
 
 
@@ -136,44 +136,116 @@ def bin_columns(slot: np.ndarray, bins: np.ndarray, cols: np.ndarray) -> None:
             slot[b, j] += cols[j, i]
 
 
+@njit(**_INLINE)
+def _sh9(x, y, z, out):
+    """``out[k] = Y_k(x, y, z)``, k = 0..8 (the basis of :func:`renderer.sh.sh_basis`)."""
+    out[0] = 0.282095
+    out[1] = 0.488603 * y
+    out[2] = 0.488603 * z
+    out[3] = 0.488603 * x
+    out[4] = 1.092548 * x * y
+    out[5] = 1.092548 * y * z
+    out[6] = 0.315392 * (3.0 * z * z - 1.0)
+    out[7] = 1.092548 * x * z
+    out[8] = 0.546274 * (x * x - y * y)
+
+
+@njit(**_INLINE)
+def _light(basis, poly, x, y, z, out):
+    """``out[:9]`` = the SH basis at (x, y, z) when ``basis``, else ``out[0]`` = the radiance
+    ``Σ c_i Y_i`` from its monomial coefficients ``poly`` (9,) (as ``PathTracer._radiance``)."""
+    if basis:
+        _sh9(x, y, z, out)
+    else:
+        out[0] = (poly[0] + poly[1] * y + poly[2] * z + poly[3] * x + poly[4] * (x * y) + poly[5] * (y * z)
+                  + poly[6] * (z * z) + poly[7] * (x * z) + poly[8] * (x * x - y * y))
+
+
+@njit(**_JIT)
+def bin_light(slot, bins, sel, d, w, basis, poly):
+    """``slot[bins[j], k] += w[j] Y_k(d[j])`` for j in ``sel``, in order (per-basis shadow layers).
+
+    slot (P, 9) float64 (``basis``) or (P, 1) (then the radiance of the
+    lighting whose monomial coefficients are ``poly``); bins (M,) int64
+    pixels; sel (S,) int64 rows of bins, d (M, 3) and w (M,) float32 (an
+    empty ``w`` weighs 1).
+    """
+    weighted = w.shape[0] > 0
+    kk = slot.shape[1]
+    y = np.empty(9)
+    for i in range(sel.shape[0]):
+        j = sel[i]
+        wj = w[j] if weighted else 1.0
+        b = bins[j]
+        _light(basis, poly, d[j, 0], d[j, 1], d[j, 2], y)
+        for k in range(kk):
+            slot[b, k] += wj * y[k]
+
+
+@njit(**_JIT)
+def bin_colour(slots, tag, pixels, d, thr, basis, poly):
+    """``slots[c][p, 3 k + ch] += thr[j, ch] Y_k(d[j])`` with ``tag[j] = c·pixels + p``: escaped paths' colour.
+
+    slots: a tuple of (P, 27) float64 slots (``basis``; (P, 3) otherwise,
+    under the lighting ``poly``), one per category of tag; tag (M,) int64;
+    d, thr (M, 3) float32.
+    """
+    kk = 9 if basis else 1
+    y = np.empty(9)
+    for j in range(tag.shape[0]):
+        c = tag[j] // pixels
+        p = tag[j] - c * pixels
+        slot = slots[c]
+        _light(basis, poly, d[j, 0], d[j, 1], d[j, 2], y)
+        for k in range(kk):
+            slot[p, 3 * k] += thr[j, 0] * y[k]
+            slot[p, 3 * k + 1] += thr[j, 1] * y[k]
+            slot[p, 3 * k + 2] += thr[j, 2] * y[k]
+
+
 # ------------------------------------------------------------ textures ----
 @njit(**_INLINE)
 def _texture(texs, tex, x, y, z):
     """Trilinear lookup of texture ``tex`` of the tables ``texs`` at (x, y, z) in its frame: (r, g, b).
 
     As :meth:`datagen.wood.TextureGrid.lookup` (clamped at the grid's faces).
-    ``texs`` is ``(cells, cell0, shape, lower, step, three_d)``: cells
-    (C, 24) float32 (per cell its 8 or, for a 2-D texture, 4 corner colours),
-    first cell (T,) int64, cell counts (T, 3) int64, lower corner and step
-    (T, 3) float32, three_d (T,) bool.
+    ``texs`` is ``(values, first, size, lower, step)``: the grid values of
+    all textures, (V, 3) float32, each texture's grid points in C order from
+    row ``first[tex]`` (T,) int64, its grid size (T, 3) int64 (size 1 along
+    z for a 2-D texture), lower corner and step (T, 3) float32.  The values
+    are read from the grid itself rather than from per-cell copies of the
+    corners: a third of the memory, so random lookups miss the cache less.
     """
-    cells, cell0, shape, lower, step, three_d = texs
-    c0, c1, c2 = shape[tex, 0], shape[tex, 1], shape[tex, 2]
+    values, first, size, lower, step = texs
+    n0, n1, n2 = size[tex, 0], size[tex, 1], size[tex, 2]
     g0 = (x - lower[tex, 0]) / step[tex, 0]
     g1 = (y - lower[tex, 1]) / step[tex, 1]
     g2 = (z - lower[tex, 2]) / step[tex, 2]
-    i0 = min(max(math.floor(g0), 0.0), c0 - 1.0)
-    i1 = min(max(math.floor(g1), 0.0), c1 - 1.0)
-    i2 = min(max(math.floor(g2), 0.0), c2 - 1.0)
+    i0 = min(max(math.floor(g0), 0.0), max(n0 - 1, 1) - 1.0)
+    i1 = min(max(math.floor(g1), 0.0), max(n1 - 1, 1) - 1.0)
+    i2 = min(max(math.floor(g2), 0.0), max(n2 - 1, 1) - 1.0)
     f0 = min(max(g0 - i0, 0.0), 1.0)
     f1 = min(max(g1 - i1, 0.0), 1.0)
     f2 = min(max(g2 - i2, 0.0), 1.0)
-    cell = cell0[tex] + (int(i0) * c1 + int(i1)) * c2 + int(i2)
-    nz = 2 if three_d[tex] else 1
+    j0, j1, j2 = int(i0), int(i1), int(i2)
+    # Neighbours along each axis (the point itself along an axis of size 1).
+    s0 = n1 * n2 if n0 > 1 else 0
+    s1 = n2 if n1 > 1 else 0
+    s2 = 1 if n2 > 1 else 0
+    base = first[tex] + (j0 * n1 + j1) * n2 + j2
     r = 0.0
     g = 0.0
     b = 0.0
-    k = 0
     for dx in range(2):
         wx = f0 if dx else 1.0 - f0
         for dy in range(2):
             wxy = wx * (f1 if dy else 1.0 - f1)
-            for dz in range(nz):
-                w = wxy if nz == 1 else wxy * (f2 if dz else 1.0 - f2)
-                r += w * cells[cell, 3 * k]
-                g += w * cells[cell, 3 * k + 1]
-                b += w * cells[cell, 3 * k + 2]
-                k += 1
+            for dz in range(2 if n2 > 1 else 1):
+                w = wxy * (f2 if dz else 1.0 - f2) if n2 > 1 else wxy
+                k = base + dx * s0 + dy * s1 + dz * s2
+                r += w * values[k, 0]
+                g += w * values[k, 1]
+                b += w * values[k, 2]
     return r, g, b
 
 
@@ -463,20 +535,18 @@ def scene_tables(objects, floor) -> tuple:
 
 def texture_tables(grids) -> tuple:
     """Tables of :func:`_texture` for a list of :class:`datagen.wood.TextureGrid`."""
-    cells, cell0, shape, lower, step, three_d = [], [], [], [], [], []
+    values, first, size, lower, step = [], [], [], [], []
     start = 0
     for g in grids:
-        c = np.zeros((len(g._cells), 24), dtype=np.float32)
-        c[:, :g._cells.shape[1]] = g._cells
-        cells.append(c)
-        cell0.append(start)
-        start += len(c)
-        shape.append(g._cell_shape)
+        v = np.asarray(g.values, dtype=np.float32)
+        values.append(v.reshape(-1, 3))
+        first.append(start)
+        start += len(values[-1])
+        size.append(v.shape[:3])
         lower.append(g.lower)
         step.append(g.step)
-        three_d.append(g._three_d)
     if not grids:
-        cells = [np.zeros((1, 24), dtype=np.float32)]
-    return (np.concatenate(cells), np.array(cell0, dtype=np.int64), np.array(shape, dtype=np.int64).reshape(-1, 3),
-            np.array(lower, dtype=np.float32).reshape(-1, 3), np.array(step, dtype=np.float32).reshape(-1, 3),
-            np.array(three_d, dtype=np.bool_))
+        values = [np.zeros((1, 3), dtype=np.float32)]
+    return (np.ascontiguousarray(np.concatenate(values)), np.array(first, dtype=np.int64),
+            np.array(size, dtype=np.int64).reshape(-1, 3), np.array(lower, dtype=np.float32).reshape(-1, 3),
+            np.array(step, dtype=np.float32).reshape(-1, 3))

@@ -104,7 +104,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from renderer.glossy import GLOSSY_ALPHA
-from renderer.sh import RGB_TO_LUMA, SH_COUNT, sh_basis_planar
+from renderer.sh import RGB_TO_LUMA, SH_COUNT
 
 from . import kernels
 from .defaults import DEFAULT_MAX_BOUNCES
@@ -125,6 +125,7 @@ REFERENCE_ALBEDO = 0.5
 RAYS_PER_BATCH = 1 << 17
 
 _F32 = np.float32
+_NO_WEIGHT = np.zeros(0, dtype=np.float32)     # bin_light's weight of 1
 _LUMA = RGB_TO_LUMA.astype(np.float32)
 # Random streams.
 _S_CAMERA, _S_BOUNCE1, _S_BG, _S_FG, _S_FG_SDIFF, _S_FG_SPEC, _S_FG_GLOSSY, _S_ALL = range(1, 9)
@@ -380,19 +381,11 @@ class PathTracer:
         return (k[0] + k[1] * y + k[2] * z + k[3] * x + k[4] * (x * y) + k[5] * (y * z) + k[6] * (z * z)
                 + k[7] * (x * z) + k[8] * (x * x - y * y))
 
-    def _colour(self, thr, d, basis: bool):
-        """Path radiance of throughputs thr (M, 3) escaping along d, as columns: (27, M) ``Y_i c`` or (3, M)."""
-        if basis:
-            return (sh_basis_planar(d)[:, None, :] * thr.T[None, :, :]).reshape(SH_COUNT * 3, len(d))
-        return (thr * self._radiance(d)[:, None]).T
-
-    def _mono(self, w, d, basis: bool):
-        """``w Y_i(d)`` (9, M) or ``w L(d)`` (1, M); ``w = None`` is a weight of 1 (x · 1 = x)."""
-        if basis:
-            y = sh_basis_planar(d)
-            return y if w is None else y * w[None, :]
-        rad = self._radiance(d)
-        return (rad if w is None else w * rad)[None, :]
+    def _bin_light(self, acc, name: str, bins, sel, d, w, basis: bool) -> None:
+        """Add ``w Y_i(d)`` (``basis``) or ``w L(d)`` of rows ``sel`` of bins, d and w to layer ``name``."""
+        if len(sel):
+            kernels.bin_light(acc._slot(name, SH_COUNT if basis else 1), bins, sel, np.ascontiguousarray(d), w,
+                              basis, self._poly)
 
     # ------------------------------------------------------------- passes ----
     def _floor_bounce(self, cam) -> dict:
@@ -528,9 +521,9 @@ class PathTracer:
                 wi[:, 0], wi[:, 1] = r * np.cos(phi), r * np.sin(phi)
                 wi[:, 2] = np.sqrt(np.maximum(1 - us[:, 0], 0))
                 occ = np.flatnonzero(self._occluded("fg", x, wi))
-                y = self._mono(None, wi, basis)
-                acc.add_rows("Sdiffd", n, sd, y)
-                acc.add_rows("Sdiffn", n, sd.take(occ), y.take(occ, axis=1))
+                bins = sd % P
+                self._bin_light(acc, "Sdiffd", bins, np.arange(len(sd)), wi, _NO_WEIGHT, basis)
+                self._bin_light(acc, "Sdiffn", bins, occ, wi, _NO_WEIGHT, basis)
 
         starts = []
         if len(obj) and self.settings.max_bounces >= 1:
@@ -563,7 +556,7 @@ class PathTracer:
                     continue
                 name, cat, stream = (("SspecB", 1, _S_FG_SPEC) if kind == "spec" else ("SglossyB", 2, _S_FG_GLOSSY))
                 wh = w.take(hit)
-                acc.add_rows(name, n, rows.take(hit), self._mono(wh, take_rows(wi, hit), basis))
+                self._bin_light(acc, name, rows % P, hit, wi, w, basis)
                 if self.settings.max_bounces >= 2:
                     u = self._rng(stream, b).random((len(hit), 3), dtype=_F32)
                     thr = np.repeat(wh[:, None], 3, axis=1)
@@ -573,13 +566,10 @@ class PathTracer:
 
         names = ("C", "Rspec", "Rglossy")
 
+        slots = tuple(acc._slot(name, 3 * (SH_COUNT if basis else 1)) for name in names)
+
         def on_escape(tag, dd, th):
-            rad = self._colour(th, dd, basis)
-            cat = tag // P
-            for k in range(3):
-                sel = np.flatnonzero(cat == k)
-                if len(sel):
-                    acc.add_planar(names[k], tag.take(sel) - k * P, rad.take(sel, axis=1))
+            kernels.bin_colour(slots, tag, P, np.ascontiguousarray(dd), np.ascontiguousarray(th), basis, self._poly)
 
         if starts:
             cat = lambda k: np.concatenate([s[k] for s in starts])
