@@ -209,43 +209,48 @@ def _texture(texs, tex, x, y, z):
     """Trilinear lookup of texture ``tex`` of the tables ``texs`` at (x, y, z) in its frame: (r, g, b).
 
     As :meth:`datagen.wood.TextureGrid.lookup` (clamped at the grid's faces).
-    ``texs`` is ``(values, first, size, lower, step)``: the grid values of
-    all textures, (V, 3) float32, each texture's grid points in C order from
-    row ``first[tex]`` (T,) int64, its grid size (T, 3) int64 (size 1 along
-    z for a 2-D texture), lower corner and step (T, 3) float32.  The values
-    are read from the grid itself rather than from per-cell copies of the
-    corners: a third of the memory, so random lookups miss the cache less.
+    ``texs`` is ``(values, first, size, lower, inv_step)``: the grid values
+    of all textures, flat (3 V,) float32, each texture's grid points in C
+    order from point ``first[tex]`` (T,) int64, its grid size (T, 3) int64
+    (size 1 along z for a 2-D texture), lower corner and reciprocal step
+    (T, 3) float64.  The values are read from the grid itself rather than
+    from per-cell copies of the corners: a third of the memory.
     """
-    values, first, size, lower, step = texs
+    values, first, size, lower, inv_step = texs
     n0, n1, n2 = size[tex, 0], size[tex, 1], size[tex, 2]
-    g0 = (x - lower[tex, 0]) / step[tex, 0]
-    g1 = (y - lower[tex, 1]) / step[tex, 1]
-    g2 = (z - lower[tex, 2]) / step[tex, 2]
-    i0 = min(max(math.floor(g0), 0.0), max(n0 - 1, 1) - 1.0)
-    i1 = min(max(math.floor(g1), 0.0), max(n1 - 1, 1) - 1.0)
-    i2 = min(max(math.floor(g2), 0.0), max(n2 - 1, 1) - 1.0)
+    g0 = (x - lower[tex, 0]) * inv_step[tex, 0]
+    g1 = (y - lower[tex, 1]) * inv_step[tex, 1]
+    g2 = (z - lower[tex, 2]) * inv_step[tex, 2]
+    # Cell (clamped to the grid; floor = truncation once clamped at 0) and position in it.
+    i0 = min(max(int(g0) if g0 >= 0.0 else 0, 0), max(n0 - 2, 0))
+    i1 = min(max(int(g1) if g1 >= 0.0 else 0, 0), max(n1 - 2, 0))
+    i2 = min(max(int(g2) if g2 >= 0.0 else 0, 0), max(n2 - 2, 0))
     f0 = min(max(g0 - i0, 0.0), 1.0)
     f1 = min(max(g1 - i1, 0.0), 1.0)
     f2 = min(max(g2 - i2, 0.0), 1.0)
-    j0, j1, j2 = int(i0), int(i1), int(i2)
-    # Neighbours along each axis (the point itself along an axis of size 1).
-    s0 = n1 * n2 if n0 > 1 else 0
-    s1 = n2 if n1 > 1 else 0
-    s2 = 1 if n2 > 1 else 0
-    base = first[tex] + (j0 * n1 + j1) * n2 + j2
-    r = 0.0
-    g = 0.0
-    b = 0.0
-    for dx in range(2):
-        wx = f0 if dx else 1.0 - f0
-        for dy in range(2):
-            wxy = wx * (f1 if dy else 1.0 - f1)
-            for dz in range(2 if n2 > 1 else 1):
-                w = wxy * (f2 if dz else 1.0 - f2) if n2 > 1 else wxy
-                k = base + dx * s0 + dy * s1 + dz * s2
-                r += w * values[k, 0]
-                g += w * values[k, 1]
-                b += w * values[k, 2]
+    s0 = 3 * n1 * n2 if n0 > 1 else 0
+    s1 = 3 * n2 if n1 > 1 else 0
+    k = 3 * (first[tex] + (i0 * n1 + i1) * n2 + i2)
+    e0, e1 = 1.0 - f0, 1.0 - f1
+    w00, w01, w10, w11 = e0 * e1, e0 * f1, f0 * e1, f0 * f1
+    if n2 > 1:
+        e2 = 1.0 - f2
+        r = g = b = 0.0
+        for c in range(3):
+            v = (e2 * (w00 * values[k + c] + w01 * values[k + s1 + c] + w10 * values[k + s0 + c]
+                       + w11 * values[k + s0 + s1 + c])
+                 + f2 * (w00 * values[k + 3 + c] + w01 * values[k + s1 + 3 + c] + w10 * values[k + s0 + 3 + c]
+                         + w11 * values[k + s0 + s1 + 3 + c]))
+            if c == 0:
+                r = v
+            elif c == 1:
+                g = v
+            else:
+                b = v
+        return r, g, b
+    r = w00 * values[k] + w01 * values[k + s1] + w10 * values[k + s0] + w11 * values[k + s0 + s1]
+    g = w00 * values[k + 1] + w01 * values[k + s1 + 1] + w10 * values[k + s0 + 1] + w11 * values[k + s0 + s1 + 1]
+    b = w00 * values[k + 2] + w01 * values[k + s1 + 2] + w10 * values[k + s0 + 2] + w11 * values[k + s0 + s1 + 2]
     return r, g, b
 
 
@@ -314,17 +319,19 @@ def sample_ggx_vndf(wo, alpha, u, trig):
     m = wo.shape[0]
     wi = np.empty((m, 3), dtype=np.float32)
     w = np.empty(m, dtype=np.float32)
+    vf, uf, tf, of = wo.reshape(wo.size), u.reshape(u.size), trig.reshape(trig.size), wi.reshape(wi.size)
     for i in range(m):
-        wi[i, 0], wi[i, 1], wi[i, 2], w[i] = _sample_ggx_vndf(wo[i, 0], wo[i, 1], wo[i, 2], alpha, u[i, 1],
-                                                              trig[i, 0], trig[i, 1])
+        of[3 * i], of[3 * i + 1], of[3 * i + 2], w[i] = _sample_ggx_vndf(
+            vf[3 * i], vf[3 * i + 1], vf[3 * i + 2], alpha, uf[3 * i + 1], tf[2 * i], tf[2 * i + 1])
     return wi, w
 
 
 @njit(**_INLINE)
 def _sample_material(w0, w1, w2, ar, ag, ab, alpha, f0, u0, u1, cos_phi, sin_phi):
     """One sample of the material (as :func:`datagen.brdf.sample_material`): wi (local) and RGB weight."""
-    c = min(max(w2, 0.0), 1.0)
-    fr = f0 + (1.0 - f0) * (1.0 - c) ** 5 if f0 > 0.0 else 0.0
+    c = 1.0 - min(max(w2, 0.0), 1.0)
+    c2 = c * c
+    fr = f0 + (1.0 - f0) * (c2 * c2 * c) if f0 > 0.0 else 0.0
     if u0 < fr:
         wi0, wi1, wi2, g = _sample_ggx_vndf(w0, w1, w2, alpha, u1, cos_phi, sin_phi)
         return wi0, wi1, wi2, g, g, g
@@ -547,6 +554,6 @@ def texture_tables(grids) -> tuple:
         step.append(g.step)
     if not grids:
         values = [np.zeros((1, 3), dtype=np.float32)]
-    return (np.ascontiguousarray(np.concatenate(values)), np.array(first, dtype=np.int64),
-            np.array(size, dtype=np.int64).reshape(-1, 3), np.array(lower, dtype=np.float32).reshape(-1, 3),
-            np.array(step, dtype=np.float32).reshape(-1, 3))
+    return (np.ascontiguousarray(np.concatenate(values)).reshape(-1), np.array(first, dtype=np.int64),
+            np.array(size, dtype=np.int64).reshape(-1, 3), np.array(lower, dtype=np.float64).reshape(-1, 3),
+            1.0 / np.array(step, dtype=np.float64).reshape(-1, 3))
