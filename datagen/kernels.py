@@ -183,24 +183,40 @@ def bin_light(slot, bins, sel, d, w, basis, poly):
 
 
 @njit(**_JIT)
-def bin_colour(slots, tag, pixels, d, thr, basis, poly):
-    """``slots[c][p, 3 k + ch] += thr[j, ch] Y_k(d[j])`` with ``tag[j] = c·pixels + p``: escaped paths' colour.
+def bin_escaped(slots, sel, tag, pixels, d, thr, light, basis, poly, also_first):
+    """Add the colour of escaped paths ``sel`` to their pixels' slots.
 
-    slots: a tuple of (P, 27) float64 slots (``basis``; (P, 3) otherwise,
-    under the lighting ``poly``), one per category of tag; tag (M,) int64;
-    d, thr (M, 3) float32.
+    For j in ``sel`` (in order), with ``tag[j] = c·pixels + p``:
+    ``slots[c][p, 3 k + ch] += thr[j, ch] Y_k(d[j])`` (``basis``, slots of
+    (P, 27)), else ``slots[c][p, ch] += thr[j, ch] L_j`` (slots of (P, 3))
+    with ``L_j = light[j]`` or, for an empty ``light``, the radiance along
+    d[j] of the lighting whose monomial coefficients are ``poly``.  With
+    ``also_first``, a path of category c > 0 is added to ``slots[0]`` too
+    (the ALL pass: a reflection path is part of the image as well).
+
+    slots: tuple of float64 arrays; sel, tag int64; d, thr (M, 3) float32;
+    light (M,) or (0,) float32.
     """
     kk = 9 if basis else 1
+    given = light.shape[0] > 0
     y = np.empty(9)
-    for j in range(tag.shape[0]):
+    df, tf = d.reshape(d.size), thr.reshape(thr.size)
+    for i in range(sel.shape[0]):
+        j = sel[i]
         c = tag[j] // pixels
         p = tag[j] - c * pixels
-        slot = slots[c]
-        _light(basis, poly, d[j, 0], d[j, 1], d[j, 2], y)
-        for k in range(kk):
-            slot[p, 3 * k] += thr[j, 0] * y[k]
-            slot[p, 3 * k + 1] += thr[j, 1] * y[k]
-            slot[p, 3 * k + 2] += thr[j, 2] * y[k]
+        if given:
+            y[0] = light[j]
+        else:
+            _light(basis, poly, df[3 * j], df[3 * j + 1], df[3 * j + 2], y)
+        for target in range(2):
+            if target == 1 and not (also_first and c > 0):
+                break
+            slot = slots[c] if target == 0 else slots[0]
+            for k in range(kk):
+                slot[p, 3 * k] += tf[3 * j] * y[k]
+                slot[p, 3 * k + 1] += tf[3 * j + 1] * y[k]
+                slot[p, 3 * k + 2] += tf[3 * j + 2] * y[k]
 
 
 # ------------------------------------------------------------ textures ----

@@ -350,7 +350,7 @@ class PathTracer:
                                self.geom.normals, *self._tables, _F32(SURFACE_EPSILON_MM))
 
     def _trace(self, view, drop_floor, o, d, thr, tag, depth, rng, on_escape, hits=None):
-        """Follow rays until they escape (``on_escape(tag, d, thr)``), are dropped or end.
+        """Follow rays until they escape (``on_escape(rows, tag, d, thr)`` for the escaped rows), are dropped or end.
 
         ``depth`` is the number of scattering events each ray has had.
         """
@@ -358,9 +358,7 @@ class PathTracer:
             if hits is None:
                 hits = self._intersect(view, o, d, self.has_floor)
             esc = hits.kind == MISS
-            ei = np.flatnonzero(esc)
-            if len(ei):
-                on_escape(_sel(tag, ei), _sel(d, ei), _sel(thr, ei))
+            on_escape(np.flatnonzero(esc), tag, d, thr)
             surf = (hits.kind == OBJECT) if drop_floor else ~esc
             surf &= depth < self.settings.max_bounces
             rows = np.flatnonzero(surf)
@@ -380,6 +378,22 @@ class PathTracer:
         x, y, z = d[:, 0], d[:, 1], d[:, 2]
         return (k[0] + k[1] * y + k[2] * z + k[3] * x + k[4] * (x * y) + k[5] * (y * z) + k[6] * (z * z)
                 + k[7] * (x * z) + k[8] * (x * x - y * y))
+
+    def _escapes(self, acc, names, basis: bool = False, also_first: bool = False):
+        """``on_escape(rows, tag, d, thr, light=None)``: add escaped paths' colour to the layers ``names``.
+
+        Rows ``rows`` of tag, d (M, 3), thr (M, 3) and light (M,) (default: the
+        radiance along d) are added as :func:`datagen.kernels.bin_escaped`
+        says: category ``tag // P`` picks the layer, ``tag % P`` the pixel.
+        """
+        slots = tuple(acc._slot(name, 3 * (SH_COUNT if basis else 1)) for name in names)
+
+        def on_escape(rows, tag, d, thr, light=None):
+            if len(rows):
+                kernels.bin_escaped(slots, rows, tag, self.pixels, np.ascontiguousarray(d),
+                                    np.ascontiguousarray(thr, dtype=_F32), _NO_WEIGHT if light is None else light,
+                                    basis, self._poly, also_first)
+        return on_escape
 
     def _bin_light(self, acc, name: str, bins, sel, d, w, basis: bool) -> None:
         """Add ``w Y_i(d)`` (``basis``) or ``w L(d)`` of rows ``sel`` of bins, d and w to layer ``name``."""
@@ -412,14 +426,10 @@ class PathTracer:
         fg = self.scene.foreground
         rng = self._rng(_S_BG, b)
         esc = hits.kind == MISS
-        ei = np.flatnonzero(esc)
-        if len(ei):
-            acc.add("B", pix.take(ei), np.repeat(self._radiance(take_rows(d, ei))[:, None], 3, axis=1))
+        on_escape = self._escapes(acc, ("B",))
+        on_escape(np.flatnonzero(esc), pix, d, cam["ones"])
         if self.settings.max_bounces < 1:
             return
-
-        def on_escape(t, dd, th):
-            acc.add("B", t, th * self._radiance(dd)[:, None])
 
         # Shared first bounce of the floor samples (see _floor_bounce).
         shared = np.zeros(len(pix), dtype=bool)
@@ -432,14 +442,12 @@ class PathTracer:
                 h2 = h2.copy()
                 h2.assign(redo, self._intersect("bg", take_rows(fb["o"], redo), take_rows(fb["d"], redo), False))
             e2 = h2.kind == MISS
-            ei2 = np.flatnonzero(e2)
-            if len(ei2):
-                acc.add("B", pix.take(fb["rows"].take(ei2)), take_rows(fb["thr"], ei2) * fb["light"].take(ei2)[:, None])
+            tag = pix.take(fb["rows"])
+            on_escape(np.flatnonzero(e2), tag, fb["d"], fb["thr"], fb["light"])
             keep = np.flatnonzero(~e2)
             if len(keep):
                 self._trace("bg", False, _sel(fb["o"], keep), _sel(fb["d"], keep), _sel(fb["thr"], keep),
-                            pix.take(_sel(fb["rows"], keep)), np.ones(len(keep), np.int64), rng, on_escape,
-                            hits=_sel(h2, keep))
+                            _sel(tag, keep), np.ones(len(keep), np.int64), rng, on_escape, hits=_sel(h2, keep))
         rows = np.flatnonzero(~esc & ~shared)
         if not len(rows):
             return
@@ -453,16 +461,9 @@ class PathTracer:
         pix, o, d, u1, hits = cam["pix"], cam["o"], cam["d"], cam["u1"], cam["hits"]["all"]
         n = len(pix)
         rng = self._rng(_S_ALL, b)
-        ei = np.flatnonzero(hits.kind == MISS)
-        if len(ei):
-            acc.add("I", pix.take(ei), np.repeat(self._radiance(take_rows(d, ei))[:, None], 3, axis=1))
-
-        def on_escape(tag, dd, th, light=None):
-            rad = th * (self._radiance(dd) if light is None else light)[:, None]
-            acc.add("I", tag % P, rad)
-            refl = np.flatnonzero(tag >= P)
-            if len(refl):
-                acc.add("R", tag.take(refl) - P, take_rows(rad, refl))
+        # Tags: pixel, plus P for paths camera -> floor -> foreground (they add to R as well as I).
+        on_escape = self._escapes(acc, ("I", "R"), also_first=True)
+        on_escape(np.flatnonzero(hits.kind == MISS), pix, d, cam["ones"])
 
         if self.settings.max_bounces < 1:
             return
@@ -489,11 +490,10 @@ class PathTracer:
             val = light.take(hi) * vis
             acc.add_rows("Snum", n, frows.take(hi), val)
             acc.add_rows("Sden", n, frows.take(hi), val)
-        if len(ei2):
-            on_escape(pix.take(frows.take(ei2)), take_rows(nd, ei2), take_rows(nt, ei2), fb["light"].take(ei2))
+        tag = pix.take(frows) + P * hit_fg.astype(np.int64)
+        on_escape(ei2, tag, nd, nt, fb["light"])
         keep = np.flatnonzero(~e2)
         if len(keep):
-            tag = pix.take(frows) + P * hit_fg.astype(np.int64)
             self._trace("all", False, _sel(no, keep), _sel(nd, keep), _sel(nt, keep), _sel(tag, keep),
                         np.ones(len(keep), np.int64), rng, on_escape, hits=_sel(h2, keep))
 
@@ -564,12 +564,7 @@ class PathTracer:
                     tag = pix.take(rows.take(hit.take(keep))) + cat * P
                     starts.append((no, nd, nt, tag, 2))
 
-        names = ("C", "Rspec", "Rglossy")
-
-        slots = tuple(acc._slot(name, 3 * (SH_COUNT if basis else 1)) for name in names)
-
-        def on_escape(tag, dd, th):
-            kernels.bin_colour(slots, tag, P, np.ascontiguousarray(dd), np.ascontiguousarray(th), basis, self._poly)
+        on_escape = self._escapes(acc, ("C", "Rspec", "Rglossy"), basis=basis)
 
         if starts:
             cat = lambda k: np.concatenate([s[k] for s in starts])
@@ -604,7 +599,8 @@ class PathTracer:
         for b in range(len(self.batches)):
             pix, o, d = self._camera(b)
             u1 = self._rng(_S_BOUNCE1, b).random((len(pix), 3), dtype=_F32)
-            cam = {"pix": pix, "o": o, "d": d, "u1": u1, "hits": self._camera_hits(o, d)}
+            cam = {"pix": pix, "o": o, "d": d, "u1": u1, "hits": self._camera_hits(o, d),
+                   "ones": np.ones((len(pix), 3), _F32)}
             if "BG" in accs:
                 self._pass_bg(b, cam, accs["BG"])
             if "FG" in accs:
