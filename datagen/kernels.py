@@ -77,6 +77,29 @@ def pack_rays(o: np.ndarray, o_stride: int, d: np.ndarray) -> np.ndarray:
 
 
 @njit(**_JIT)
+def camera_directions(u, width, pixels, d0, ex, ey):
+    """(n, 3) float32 unit directions of camera samples j = pixel j % P, jittered by u (n, 2).
+
+    Pixel p is column ``p % width``, row ``p // width``; the direction is
+    ``d0 + (col + u0) ex + (row + u1) ey`` normalised (d0, ex, ey (3,)
+    float64, world frame).
+    """
+    n = u.shape[0]
+    d = np.empty((n, 3), dtype=np.float32)
+    uf, df = u.reshape(u.size), d.reshape(d.size)
+    for j in range(n):
+        p = j % pixels
+        col = (p % width) + uf[2 * j]
+        row = (p // width) + uf[2 * j + 1]
+        x = d0[0] + col * ex[0] + row * ey[0]
+        y = d0[1] + col * ex[1] + row * ey[1]
+        z = d0[2] + col * ex[2] + row * ey[2]
+        inv = 1.0 / math.sqrt(x * x + y * y + z * z)
+        df[3 * j], df[3 * j + 1], df[3 * j + 2] = x * inv, y * inv, z * inv
+    return d
+
+
+@njit(**_JIT)
 def resolve_hits(t_hit, geometry_ids, primitive_ids, view_objects, face_offset, o, o_stride, d, floor):
     """Kind, distance, object and global face of the nearest hits.
 

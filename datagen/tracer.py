@@ -117,7 +117,7 @@ from .geometry import (
     TraceGeometry,
     origins,
 )
-from .rows import dot3, take_rows
+from .rows import take_rows
 
 #: Albedo of the three reference floor materials (paper 3.1).
 REFERENCE_ALBEDO = 0.5
@@ -266,35 +266,28 @@ class PathTracer:
     def _rng(self, stream: int, batch: int) -> np.random.Generator:
         return np.random.default_rng([self.seed, stream, batch])
 
-    def _grid(self, samples: int):
-        """Pixel index, column and row (float32) of camera sample j = pixel j % P, for ``samples`` per pixel."""
+    def _pixels_of_samples(self, samples: int) -> np.ndarray:
+        """Pixel index (int64) of camera sample j = pixel j % P, for ``samples`` per pixel."""
         if samples not in self._grids:
-            w, h = self.settings.width, self.settings.height
-            self._grids[samples] = (np.tile(np.arange(self.pixels, dtype=np.int64), samples),
-                                    np.tile(np.tile(np.arange(w, dtype=_F32), h), samples),
-                                    np.tile(np.repeat(np.arange(h, dtype=_F32), w), samples))
+            self._grids[samples] = np.tile(np.arange(self.pixels, dtype=np.int64), samples)
         return self._grids[samples]
 
     def _camera(self, b: int):
         """Camera samples of batch b: pixel index, origins and unit directions (sample j is pixel j % P).
 
-        Pinhole: the ray through image point (col, row) is
-        ``R ((col − w/2)/f, −(row − h/2)/f, −1)``, i.e. ``d0 + col ex + row ey``.
+        Pinhole: the ray through image point (col, row), jittered uniformly in
+        its pixel, is ``R ((col − w/2)/f, −(row − h/2)/f, −1)``, i.e.
+        ``d0 + col ex + row ey`` (:func:`datagen.kernels.camera_directions`).
         """
         s0, s1 = self.batches[b]
         n = (s1 - s0) * self.pixels
-        pix, col0, row0 = self._grid(s1 - s0)
+        pix = self._pixels_of_samples(s1 - s0)
         u = self._rng(_S_CAMERA, b).random((n, 2), dtype=_F32)
         w, h = self.settings.width, self.settings.height
-        col = col0 + u[:, 0]
-        row = row0 + u[:, 1]
         r = self.cam_rot.astype(np.float64)
         ex, ey = r[:, 0] / self.focal, -r[:, 1] / self.focal
         d0 = -r[:, 2] - 0.5 * w * ex - 0.5 * h * ey
-        d = np.empty((n, 3), dtype=_F32)
-        for k in range(3):
-            d[:, k] = _F32(d0[k]) + col * _F32(ex[k]) + row * _F32(ey[k])
-        d *= (1.0 / np.sqrt(dot3(d, d)))[:, None]
+        d = kernels.camera_directions(u, w, self.pixels, d0, ex, ey)
         o = np.broadcast_to(self.eye, (n, 3))
         self.stats.camera_rays += n
         return pix, o, d
