@@ -41,13 +41,13 @@ MISS, FLOOR, OBJECT = 0, 1, 2
 _TWO_PI = np.float32(2.0 * math.pi)
 
 
-def azimuth_trig(u: np.ndarray) -> np.ndarray:
-    """(M, 2) float32 cosine and sine of the azimuth ``2π u[:, 2]`` of the samplers' uniforms u (M, 3).
+def azimuth_trig(u: np.ndarray, column: int = 2) -> np.ndarray:
+    """(M, 2) float32 cosine and sine of the azimuth ``2π u[:, column]`` of the samplers' uniforms u (M, k).
 
     Computed with numpy, whose SIMD float32 sine and cosine are 3x faster
     than the scalar libm calls a compiled loop makes.
     """
-    phi = _TWO_PI * u[:, 2]
+    phi = _TWO_PI * u[:, column]
     out = np.empty((len(u), 2), dtype=np.float32)
     np.cos(phi, out=out[:, 0])
     np.sin(phi, out=out[:, 1])
@@ -97,6 +97,40 @@ def camera_directions(u, width, pixels, d0, ex, ey):
         inv = 1.0 / math.sqrt(x * x + y * y + z * z)
         df[3 * j], df[3 * j + 1], df[3 * j + 2] = x * inv, y * inv, z * inv
     return d
+
+
+@njit(**_JIT)
+def floor_points(eye, d, rows, t):
+    """(M, 3) float32 points where the rays from ``eye`` along ``d[rows]`` meet the floor z = 0.
+
+    eye (3,) float32; d (N, 3) float32; rows (M,) int64; t (N,) float32
+    distances to the floor, or empty: then ``−eye_z / d_z`` (rays that go down).
+    """
+    m = rows.shape[0]
+    x = np.empty((m, 3), dtype=np.float32)
+    df, xf = d.reshape(d.size), x.reshape(x.size)
+    given = t.shape[0] > 0
+    for i in range(m):
+        r = rows[i]
+        ti = t[r] if given else -eye[2] / df[3 * r + 2]
+        xf[3 * i] = eye[0] + ti * df[3 * r]
+        xf[3 * i + 1] = eye[1] + ti * df[3 * r + 1]
+        xf[3 * i + 2] = 0.0
+    return x
+
+
+@njit(**_JIT)
+def cosine_directions(u, trig):
+    """(M, 3) float32 cosine-distributed directions about +Z from uniforms u (M, 2), ``trig = azimuth_trig(u, 1)``."""
+    m = u.shape[0]
+    w = np.empty((m, 3), dtype=np.float32)
+    uf, tf, wf = u.reshape(u.size), trig.reshape(trig.size), w.reshape(w.size)
+    for i in range(m):
+        r = math.sqrt(np.float64(uf[2 * i]))
+        wf[3 * i] = r * tf[2 * i]
+        wf[3 * i + 1] = r * tf[2 * i + 1]
+        wf[3 * i + 2] = math.sqrt(max(1.0 - uf[2 * i], 0.0))
+    return w
 
 
 @njit(**_JIT)

@@ -126,6 +126,7 @@ RAYS_PER_BATCH = 1 << 17
 
 _F32 = np.float32
 _NO_WEIGHT = np.zeros(0, dtype=np.float32)     # bin_light's weight of 1
+_NO_DISTANCE = np.zeros(0, dtype=np.float32)   # floor_points: the distance to the floor plane
 _LUMA = RGB_TO_LUMA.astype(np.float32)
 # Random streams.
 _S_CAMERA, _S_BOUNCE1, _S_BG, _S_FG, _S_FG_SDIFF, _S_FG_SPEC, _S_FG_GLOSSY, _S_ALL = range(1, 9)
@@ -504,15 +505,9 @@ class PathTracer:
         if self.has_floor:
             sd = np.flatnonzero(is_floor | (is_obj & (d[:, 2] < 0)))
             if len(sd):
-                dsd = take_rows(d, sd)
-                x = self.eye + (-self.eye[2] / dsd[:, 2])[:, None] * dsd
-                x[:, 2] = 0.0
+                x = kernels.floor_points(self.eye, d, sd, _NO_DISTANCE)
                 us = self._rng(_S_FG_SDIFF, b).random((len(sd), 2), dtype=_F32)
-                r = np.sqrt(us[:, 0])
-                phi = _F32(2 * np.pi) * us[:, 1]
-                wi = np.empty((len(sd), 3), _F32)
-                wi[:, 0], wi[:, 1] = r * np.cos(phi), r * np.sin(phi)
-                wi[:, 2] = np.sqrt(np.maximum(1 - us[:, 0], 0))
+                wi = kernels.cosine_directions(us, kernels.azimuth_trig(us, 1))
                 occ = np.flatnonzero(self._occluded("fg", x, wi))
                 bins = sd % P
                 self._bin_light(acc, "Sdiffd", bins, np.arange(len(sd)), wi, _NO_WEIGHT, basis)
@@ -526,8 +521,7 @@ class PathTracer:
 
         if len(flo):
             dflo = take_rows(d, flo)
-            x = self.eye + hits.t.take(flo)[:, None] * dflo
-            x[:, 2] = 0.0
+            x = kernels.floor_points(self.eye, d, flo, hits.t)
             for kind in ("spec", "glossy"):
                 if kind == "spec":
                     wi = dflo * np.array([1, 1, -1], _F32)
