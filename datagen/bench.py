@@ -34,6 +34,7 @@ import time
 
 import numpy as np
 
+from .heap import keep_freed_memory
 from .tracer import RAYS_PER_BATCH, PathTracer, RenderSettings
 
 TARGET_SCENES = 5000
@@ -67,6 +68,7 @@ def bench_datagen(*, res: int = 128, measure_spp: int = 32, scenes: int = 2, wor
     from .tracer import PER_BASIS_FG
 
     workers = workers or default_workers()
+    keep_freed_memory()       # as a dataset worker does
     sources = [s for s in load_sources(builtin=builtin_maps) if s.name not in DEFAULT_HOLDOUT]
     per_scene_fixed, per_spp, rays, tracer_s, embree_s, raw_rates = [], [], 0, 0.0, 0.0, []
     cpu_fixed, cpu_per_spp = [], []

@@ -53,6 +53,7 @@ from renderer.layer_stack import split_basis, write_layer_stack
 
 from .ctrl_c import watching
 from .defaults import DEFAULT_SPLIT
+from .heap import keep_freed_memory
 from .lighting import DEFAULT_HOLDOUT, LightSource, builtin_sources, load_sources
 from .scene import random_scene
 from .tracer import DEFAULT_MAX_BOUNCES, PER_BASIS_FG, PathTracer, RenderSettings
@@ -255,6 +256,7 @@ _WORKER_PLAN: DatasetPlan | None = None
 def _init_worker(plan: DatasetPlan) -> None:
     global _WORKER_PLAN
     _WORKER_PLAN = plan
+    keep_freed_memory()
     # The parent handles Ctrl-C and stops the workers.  They were started with
     # SIGINT blocked (_sigint_blocked); ignoring it discards one sent since.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
