@@ -117,6 +117,8 @@ class TraceGeometry:
         self.vertices = np.concatenate(verts).astype(np.float32) if verts else np.zeros((0, 3), np.float32)
         self.faces = np.concatenate(faces) if faces else np.zeros((0, 3), np.int64)
         self.normals = np.concatenate(normals).astype(np.float32) if normals else np.zeros((0, 3), np.float32)
+        #: (F, 9) float32: the vertex normals of each face's three corners, side by side (one read per hit).
+        self.corner_normals = np.ascontiguousarray(self.normals[self.faces].reshape(-1, 9))
         self.face_offset = np.asarray(self.face_offset, dtype=np.int64)
         members = {"fg": [foreground], "bg": [k for k in range(len(objects)) if k != foreground],
                    "all": list(range(len(objects)))}

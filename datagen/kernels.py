@@ -463,7 +463,7 @@ def floor_material(floor, patches, texs, p):
 
 # ------------------------------------------------------------- scatter ----
 @njit(**_JIT)
-def scatter(rows, kind, t, obj, face, uv, ng, o, o_stride, d, thr, u, trig, faces, normals, objects, floor, patches,
+def scatter(rows, kind, t, obj, face, uv, ng, o, o_stride, d, thr, u, trig, corner_normals, objects, floor, patches,
             texs, epsilon):
     """Scatter the rays ``rows`` at their surface hits (floor or object) and keep the survivors.
 
@@ -474,7 +474,7 @@ def scatter(rows, kind, t, obj, face, uv, ng, o, o_stride, d, thr, u, trig, face
     o, o_stride, d : the rays (see :func:`pack_rays`).
     thr : (M, 3) float32 throughputs, u : (M, 3) float32 uniforms and ``trig = azimuth_trig(u)``,
         one row per entry of ``rows``.
-    faces : (F, 3) int64 global faces, normals : (V, 3) float32 vertex normals.
+    corner_normals : (F, 9) float32, the vertex normals at each face's corners.
     objects : (albedo (N, 3) float32, α (N,) float32, f0 (N,) float32, texture (N,) int64 or −1).
     floor : (albedo (3,) float64, α, f0), the base floor material.
     patches : (centre (K, 2), (cos, sin) of the angle (K, 2), half size (K, 2), albedo (K, 3),
@@ -502,6 +502,7 @@ def scatter(rows, kind, t, obj, face, uv, ng, o, o_stride, d, thr, u, trig, face
     keep = np.empty(m, dtype=np.int64)
     alpha_out = np.empty(m, dtype=np.float32)
     o_albedo, o_alpha, o_f0, o_tex = objects
+    corners = corner_normals.reshape(corner_normals.size)
     n = 0
     for i in range(m):
         r = rows[i]
@@ -527,13 +528,12 @@ def scatter(rows, kind, t, obj, face, uv, ng, o, o_stride, d, thr, u, trig, face
                 ar, ag, ab = _texture(texs, o_tex[k], px, py, pz)
             else:
                 ar, ag, ab = o_albedo[k, 0], o_albedo[k, 1], o_albedo[k, 2]
-            f = face[r]
+            f = 9 * face[r]
             bu, bv = uv[r, 0], uv[r, 1]
             bw = 1.0 - bu - bv
-            a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
-            nx = bw * normals[a, 0] + bu * normals[b, 0] + bv * normals[c, 0]
-            ny = bw * normals[a, 1] + bu * normals[b, 1] + bv * normals[c, 1]
-            nz = bw * normals[a, 2] + bu * normals[b, 2] + bv * normals[c, 2]
+            nx = bw * corners[f] + bu * corners[f + 3] + bv * corners[f + 6]
+            ny = bw * corners[f + 1] + bu * corners[f + 4] + bv * corners[f + 7]
+            nz = bw * corners[f + 2] + bu * corners[f + 5] + bv * corners[f + 8]
             gx, gy, gz = ng[r, 0], ng[r, 1], ng[r, 2]
             length = math.sqrt(nx * nx + ny * ny + nz * nz)
             if length > 1e-6:

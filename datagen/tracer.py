@@ -340,8 +340,7 @@ class PathTracer:
         o_arr, o_stride = origins(o)
         return kernels.scatter(rows, hits.kind, hits.t, hits.obj, hits.face, hits.uv, hits.ng, o_arr, o_stride,
                                np.ascontiguousarray(d), np.ascontiguousarray(thr, dtype=_F32), u, kernels.azimuth_trig(u),
-                               self.geom.faces,
-                               self.geom.normals, *self._tables, _F32(SURFACE_EPSILON_MM))
+                               self.geom.corner_normals, *self._tables, _F32(SURFACE_EPSILON_MM))
 
     def _trace(self, view, drop_floor, o, d, thr, tag, depth, rng, on_escape, hits=None):
         """Follow rays until they escape (``on_escape(rows, tag, d, thr)`` for the escaped rows), are dropped or end.
