@@ -244,17 +244,16 @@ def bin_escaped(slots, sel, tag, pixels, d, thr, light, basis, poly, also_first)
     """Add the colour of escaped paths ``sel`` to their pixels' slots.
 
     For j in ``sel`` (in order), with ``tag[j] = c·pixels + p``:
-    ``slots[c][p, 3 k + ch] += thr[j, ch] Y_k(d[j])`` (``basis``, slots of
-    (P, 27)), else ``slots[c][p, ch] += thr[j, ch] L_j`` (slots of (P, 3))
+    ``slots[c, p, 3 k + ch] += thr[j, ch] Y_k(d[j])`` (``basis``, slots
+    (C, P, 27)), else ``slots[c, p, ch] += thr[j, ch] L_j`` (slots (C, P, 3))
     with ``L_j = light[j]`` or, for an empty ``light``, the radiance along
     d[j] of the lighting whose monomial coefficients are ``poly``.  With
     ``also_first``, a path of category c > 0 is added to ``slots[0]`` too
     (the ALL pass: a reflection path is part of the image as well).
 
-    slots: tuple of float64 arrays; sel, tag int64; d, thr (M, 3) float32;
-    light (M,) or (0,) float32.
+    slots float64; sel, tag int64; d, thr (M, 3) float32; light (M,) or
+    (0,) float32.
     """
-    kk = 9 if basis else 1
     given = light.shape[0] > 0
     y = np.empty(9)
     df, tf = d.reshape(d.size), thr.reshape(thr.size)
@@ -262,18 +261,29 @@ def bin_escaped(slots, sel, tag, pixels, d, thr, light, basis, poly, also_first)
         j = sel[i]
         c = tag[j] // pixels
         p = tag[j] - c * pixels
-        if given:
-            y[0] = light[j]
+        t0, t1, t2 = tf[3 * j], tf[3 * j + 1], tf[3 * j + 2]
+        if basis:
+            _sh9(df[3 * j], df[3 * j + 1], df[3 * j + 2], y)
+            for target in (c, 0):
+                for k in range(9):
+                    slots[target, p, 3 * k] += t0 * y[k]
+                    slots[target, p, 3 * k + 1] += t1 * y[k]
+                    slots[target, p, 3 * k + 2] += t2 * y[k]
+                if not (also_first and c > 0):
+                    break
         else:
-            _light(basis, poly, df[3 * j], df[3 * j + 1], df[3 * j + 2], y)
-        for target in range(2):
-            if target == 1 and not (also_first and c > 0):
-                break
-            slot = slots[c] if target == 0 else slots[0]
-            for k in range(kk):
-                slot[p, 3 * k] += tf[3 * j] * y[k]
-                slot[p, 3 * k + 1] += tf[3 * j + 1] * y[k]
-                slot[p, 3 * k + 2] += tf[3 * j + 2] * y[k]
+            if given:
+                rad = np.float64(light[j])
+            else:
+                _light(False, poly, df[3 * j], df[3 * j + 1], df[3 * j + 2], y)
+                rad = y[0]
+            slots[c, p, 0] += t0 * rad
+            slots[c, p, 1] += t1 * rad
+            slots[c, p, 2] += t2 * rad
+            if also_first and c > 0:
+                slots[0, p, 0] += t0 * rad
+                slots[0, p, 1] += t1 * rad
+                slots[0, p, 2] += t2 * rad
 
 
 # ------------------------------------------------------------ textures ----

@@ -180,22 +180,36 @@ class RenderSettings:
 class _Acc:
     """Per-pixel sums of several layers, float64, shape (P, K) each.
 
-    ``add`` bins values by pixel (np.bincount); ``add_rows`` takes values of
-    camera samples ``rows`` of the current batch (sample j is pixel j % P).
-
-    Every call adds its own float64 partial sums to the slots, each pixel's
-    values in the order given; the order of the additions is part of what
-    makes a render reproducible bit for bit, so calls are never merged.
+    ``add`` bins values by pixel; ``add_rows`` takes values of camera
+    samples ``rows`` of the current batch (sample j is pixel j % P).  Each
+    value is added to its slot in the order given (the order of the
+    additions is part of what makes a render reproducible bit for bit).
     """
 
     def __init__(self, pixels: int):
         self.p = pixels
         self.data: dict[str, np.ndarray] = {}
+        self._stacks: dict[tuple, np.ndarray] = {}
 
     def _slot(self, name: str, k: int) -> np.ndarray:
         if name not in self.data:
             self.data[name] = np.zeros((self.p, k))
         return self.data[name]
+
+    def stacked(self, names: tuple, k: int) -> np.ndarray:
+        """(len(names), P, k) float64 whose planes are the slots of the layers ``names``.
+
+        For kernels that add to one of several layers per value (an array of
+        arrays would cost them a reference count per value).
+        """
+        if names not in self._stacks:
+            stack = np.zeros((len(names), self.p, k))
+            for name, plane in zip(names, stack):
+                if name in self.data:
+                    raise ValueError(f"layer {name} is already accumulated on its own")
+                self.data[name] = plane
+            self._stacks[names] = stack
+        return self._stacks[names]
 
     def add(self, name: str, bins: np.ndarray, vals: np.ndarray) -> None:
         """Add values ``vals`` (M,) or (M, k) to pixels ``bins`` (M,)."""
@@ -379,7 +393,7 @@ class PathTracer:
         radiance along d) are added as :func:`datagen.kernels.bin_escaped`
         says: category ``tag // P`` picks the layer, ``tag % P`` the pixel.
         """
-        slots = tuple(acc._slot(name, 3 * (SH_COUNT if basis else 1)) for name in names)
+        slots = acc.stacked(tuple(names), 3 * (SH_COUNT if basis else 1))
 
         def on_escape(rows, tag, d, thr, light=None):
             if len(rows):
