@@ -41,7 +41,7 @@ TARGET_SCENES = 5000
 TARGET_HOURS = 6.0
 
 
-def bench_datagen(*, res: int = 128, measure_spp: int = 32, scenes: int = 2, workers: int | None = None,
+def bench_datagen(*, res: int = 128, measure_spp: int = 32, scenes: int = 4, workers: int | None = None,
                   seed: int = 1, builtin_maps: bool = True) -> dict:
     """Measure the tracer and extrapolate dataset throughput.
 
