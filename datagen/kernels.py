@@ -11,7 +11,7 @@ one ray at a time in a single compiled loop:
 - :func:`scatter`: a surface interaction (hit point, material with its
   texture, shading frame, BRDF sample, survivor compaction), for the floor
   and the objects alike;
-- :func:`bin_rows` / :func:`bin_columns`: per-pixel float64 sums.
+- :func:`bin_columns`, :func:`bin_light`, :func:`bin_escaped`: per-pixel float64 sums.
 
 The material is that of :mod:`datagen.brdf`, which stays the reference: the
 tests compare these kernels with its numpy functions on the same random
@@ -29,6 +29,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+from renderer.sh import fill_basis
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 # Per-ray helpers are inlined into the loops that call them: as separate
@@ -174,16 +176,6 @@ def resolve_hits(t_hit, geometry_ids, primitive_ids, view_objects, face_offset, 
 
 
 @njit(**_JIT)
-def bin_rows(slot: np.ndarray, bins: np.ndarray, vals: np.ndarray) -> None:
-    """``slot[bins[i], j] += vals[i, j]`` in float64, in order of i; slot (P, K), vals (M, K)."""
-    k = slot.shape[1]
-    for i in range(bins.shape[0]):
-        b = bins[i]
-        for j in range(k):
-            slot[b, j] += vals[i, j]
-
-
-@njit(**_JIT)
 def bin_columns(slot: np.ndarray, bins: np.ndarray, cols: np.ndarray) -> None:
     """``slot[bins[i], j] += cols[j, i]`` in float64, in order of i; slot (P, K), cols (K, M)."""
     k = slot.shape[1]
@@ -193,18 +185,8 @@ def bin_columns(slot: np.ndarray, bins: np.ndarray, cols: np.ndarray) -> None:
             slot[b, j] += cols[j, i]
 
 
-@njit(**_INLINE)
-def _sh9(x, y, z, out):
-    """``out[k] = Y_k(x, y, z)``, k = 0..8 (the basis of :func:`renderer.sh.sh_basis`)."""
-    out[0] = 0.282095
-    out[1] = 0.488603 * y
-    out[2] = 0.488603 * z
-    out[3] = 0.488603 * x
-    out[4] = 1.092548 * x * y
-    out[5] = 1.092548 * y * z
-    out[6] = 0.315392 * (3.0 * z * z - 1.0)
-    out[7] = 1.092548 * x * z
-    out[8] = 0.546274 * (x * x - y * y)
+#: ``_sh9(out, x, y, z)``: ``out[k] = Y_k(x, y, z)``, k = 0..8, renderer.sh's own formulas compiled.
+_sh9 = njit(**_INLINE)(fill_basis)
 
 
 @njit(**_INLINE)
@@ -212,7 +194,7 @@ def _light(basis, poly, x, y, z, out):
     """``out[:9]`` = the SH basis at (x, y, z) when ``basis``, else ``out[0]`` = the radiance
     ``Σ c_i Y_i`` from its monomial coefficients ``poly`` (9,) (as ``PathTracer._radiance``)."""
     if basis:
-        _sh9(x, y, z, out)
+        _sh9(out, x, y, z)
     else:
         out[0] = (poly[0] + poly[1] * y + poly[2] * z + poly[3] * x + poly[4] * (x * y) + poly[5] * (y * z)
                   + poly[6] * (z * z) + poly[7] * (x * z) + poly[8] * (x * x - y * y))
@@ -263,7 +245,7 @@ def bin_escaped(slots, sel, tag, pixels, d, thr, light, basis, poly, also_first)
         p = tag[j] - c * pixels
         t0, t1, t2 = tf[3 * j], tf[3 * j + 1], tf[3 * j + 2]
         if basis:
-            _sh9(df[3 * j], df[3 * j + 1], df[3 * j + 2], y)
+            _sh9(y, df[3 * j], df[3 * j + 1], df[3 * j + 2])
             for target in (c, 0):
                 for k in range(9):
                     slots[target, p, 3 * k] += t0 * y[k]

@@ -180,8 +180,8 @@ class RenderSettings:
 class _Acc:
     """Per-pixel sums of several layers, float64, shape (P, K) each.
 
-    ``add`` bins values by pixel; ``add_rows`` takes values of camera
-    samples ``rows`` of the current batch (sample j is pixel j % P).  Each
+    ``add_planar`` bins values by pixel; ``add_rows`` takes values of
+    camera samples ``rows`` of the current batch (sample j is pixel j % P).  Each
     value is added to its slot in the order given (the order of the
     additions is part of what makes a render reproducible bit for bit).
     """
@@ -210,12 +210,6 @@ class _Acc:
                 self.data[name] = plane
             self._stacks[names] = stack
         return self._stacks[names]
-
-    def add(self, name: str, bins: np.ndarray, vals: np.ndarray) -> None:
-        """Add values ``vals`` (M,) or (M, k) to pixels ``bins`` (M,)."""
-        if len(bins):
-            vals = np.ascontiguousarray(vals).reshape(len(bins), -1)
-            kernels.bin_rows(self._slot(name, vals.shape[1]), bins, vals)
 
     def add_planar(self, name: str, bins: np.ndarray, cols: np.ndarray) -> None:
         """Add values given as columns, ``cols`` (k, M), to pixels ``bins`` (M,)."""

@@ -44,7 +44,7 @@ def sh_basis(dirs: np.ndarray) -> np.ndarray:
     """
     x, y, z = _components(dirs)
     out = np.empty(x.shape + (SH_COUNT,), dtype=x.dtype)
-    _fill_basis(np.moveaxis(out, -1, 0), x, y, z)
+    fill_basis(np.moveaxis(out, -1, 0), x, y, z)
     return out
 
 
@@ -56,7 +56,7 @@ def sh_basis_planar(dirs: np.ndarray) -> np.ndarray:
     """
     x, y, z = _components(dirs)
     out = np.empty((SH_COUNT,) + x.shape, dtype=x.dtype)
-    _fill_basis(out, x, y, z)
+    fill_basis(out, x, y, z)
     return out
 
 
@@ -67,8 +67,12 @@ def _components(dirs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return d[..., 0], d[..., 1], d[..., 2]
 
 
-def _fill_basis(out, x, y, z) -> None:
-    """Write Y_0..Y_8 at the directions' components into ``out[0] .. out[8]``."""
+def fill_basis(out, x, y, z) -> None:
+    """Write Y_0..Y_8 at the directions' components into ``out[0] .. out[8]``.
+
+    Plain arithmetic on arrays or scalars: the path tracer's kernels compile
+    this same function for one direction at a time (``datagen.kernels``).
+    """
     out[0] = 0.282095
     out[1] = 0.488603 * y
     out[2] = 0.488603 * z

@@ -15,7 +15,7 @@ import pytest
 from datagen import brdf, kernels
 from datagen.geometry import FLOOR, OBJECT, SURFACE_EPSILON_MM
 from datagen.lighting import load_sources
-from datagen.rows import norm3, take_rows
+from datagen.rows import norm3
 from datagen.scene import random_scene
 from datagen.tracer import PathTracer, RenderSettings
 from datagen.wood import bake_object_texture, bake_patch_texture, random_wood

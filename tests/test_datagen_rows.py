@@ -162,15 +162,9 @@ def test_accumulating_by_pixel_adds_each_value_in_order(k):
     for _ in range(3):
         bins = RNG.integers(0, P, 4000)
         vals = (RNG.standard_normal((4000, k)) * 10.0 ** RNG.uniform(-8, 8, (4000, k))).astype(F32)
-        acc.add("x", bins, vals if k > 1 else vals[:, 0])
+        acc.add_planar("x", bins, np.ascontiguousarray(vals.T))
         _added_in_order(ref, bins, vals)
     assert bits(acc.get("x", k)) == bits(ref)
-    if k > 1:
-        planar = _Acc(P)
-        planar.add_planar("x", bins, np.ascontiguousarray(vals.T))
-        single = _Acc(P)
-        single.add("x", bins, vals)
-        assert bits(planar.get("x", k)) == bits(single.get("x", k))
 
 
 @pytest.mark.parametrize("k", [1, 9])
