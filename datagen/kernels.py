@@ -41,6 +41,8 @@ _INLINE = {**_JIT, "inline": "always"}
 #: Kinds of hit (re-exported by datagen.geometry).
 MISS, FLOOR, OBJECT = 0, 1, 2
 _TWO_PI = np.float32(2.0 * math.pi)
+#: How :func:`scatter` reads throughputs: one per scattered row, one per ray, or none (1).
+THR_OF_ROW, THR_OF_RAY, THR_ONE = 0, 1, 2
 
 
 def azimuth_trig(u: np.ndarray, column: int = 2) -> np.ndarray:
@@ -455,7 +457,8 @@ def floor_material(floor, patches, texs, p):
 
 # ------------------------------------------------------------- scatter ----
 @njit(**_JIT)
-def scatter(rows, kind, t, obj, face, uv, ng, o, o_stride, d, thr, u, trig, corner_normals, objects, floor, patches,
+def scatter(rows, kind, t, obj, face, uv, ng, o, o_stride, d, thr, thr_mode, u, trig, corner_normals, objects, floor,
+            patches,
             texs, epsilon):
     """Scatter the rays ``rows`` at their surface hits (floor or object) and keep the survivors.
 
@@ -464,8 +467,9 @@ def scatter(rows, kind, t, obj, face, uv, ng, o, o_stride, d, thr, u, trig, corn
     rows : (M,) int64, rays to scatter (indices into the hit and ray arrays).
     kind, t, obj, face, uv, ng : the hits of those arrays (:class:`datagen.geometry.Hits`).
     o, o_stride, d : the rays (see :func:`pack_rays`).
-    thr : (M, 3) float32 throughputs, u : (M, 3) float32 uniforms and ``trig = azimuth_trig(u)``,
-        one row per entry of ``rows``.
+    thr, thr_mode : float32 throughputs, (M, 3) one per entry of ``rows`` (:data:`THR_OF_ROW`),
+        (N, 3) one per ray (:data:`THR_OF_RAY`), or 1 (:data:`THR_ONE`, thr unused).
+    u : (M, 3) float32 uniforms and ``trig = azimuth_trig(u)``, one row per entry of ``rows``.
     corner_normals : (F, 9) float32, the vertex normals at each face's corners.
     objects : (albedo (N, 3) float32, α (N,) float32, f0 (N,) float32, texture (N,) int64 or −1).
     floor : (albedo (3,) float64, α, f0), the base floor material.
@@ -557,9 +561,13 @@ def scatter(rows, kind, t, obj, face, uv, ng, o, o_stride, d, thr, u, trig, corn
             new_o[n, 1] = py + epsilon * gy
             new_o[n, 2] = pz + epsilon * gz
             new_d[n, 0], new_d[n, 1], new_d[n, 2] = wi0, wi1, wi2
-        new_thr[n, 0] = thr[i, 0] * w0
-        new_thr[n, 1] = thr[i, 1] * w1
-        new_thr[n, 2] = thr[i, 2] * w2
+        if thr_mode == THR_ONE:
+            new_thr[n, 0], new_thr[n, 1], new_thr[n, 2] = w0, w1, w2
+        else:
+            tj = i if thr_mode == THR_OF_ROW else r
+            new_thr[n, 0] = thr[tj, 0] * w0
+            new_thr[n, 1] = thr[tj, 1] * w1
+            new_thr[n, 2] = thr[tj, 2] * w2
         keep[n] = i
         n += 1
     return new_o[:n], new_d[:n], new_thr[:n], keep[:n], alpha_out

@@ -127,6 +127,7 @@ RAYS_PER_BATCH = 1 << 17
 _F32 = np.float32
 _NO_WEIGHT = np.zeros(0, dtype=np.float32)     # bin_light's weight of 1
 _NO_DISTANCE = np.zeros(0, dtype=np.float32)   # floor_points: the distance to the floor plane
+_ONE_THROUGHPUT = np.ones((1, 3), dtype=np.float32)
 _LUMA = RGB_TO_LUMA.astype(np.float32)
 # Random streams.
 _S_CAMERA, _S_BOUNCE1, _S_BG, _S_FG, _S_FG_SDIFF, _S_FG_SPEC, _S_FG_GLOSSY, _S_ALL = range(1, 9)
@@ -335,19 +336,23 @@ class PathTracer:
             out[view] = h
         return out
 
-    def _scatter(self, hits, rows, o, d, thr, u):
-        """Scatter the rays ``rows`` (all at surfaces; ``thr`` and ``u`` are theirs, in that order).
+    def _scatter(self, hits, rows, o, d, u, thr=None, thr_of_rays=False):
+        """Scatter the rays ``rows`` (all at surfaces) with uniforms ``u`` (one row per entry of ``rows``).
 
-        Returns o, d, thr of the survivors (in the order of ``rows``) and
-        their positions in ``rows`` (int array); see :func:`datagen.kernels.scatter`.
+        ``thr``: their throughputs, one per entry of ``rows`` or, with
+        ``thr_of_rays``, one per ray (row ``rows[i]``); None is 1.  Returns
+        o, d, thr of the survivors (in the order of ``rows``) and their
+        positions in ``rows`` (int array); see :func:`datagen.kernels.scatter`.
         """
-        return self._scatter_with_alpha(hits, rows, o, d, thr, u)[:4]
+        return self._scatter_with_alpha(hits, rows, o, d, u, thr, thr_of_rays)[:4]
 
-    def _scatter_with_alpha(self, hits, rows, o, d, thr, u):
+    def _scatter_with_alpha(self, hits, rows, o, d, u, thr=None, thr_of_rays=False):
         """:meth:`_scatter`, and the GGX α (M,) of the material at each of the ``rows``' hits."""
         o_arr, o_stride = origins(o)
+        mode = kernels.THR_ONE if thr is None else kernels.THR_OF_RAY if thr_of_rays else kernels.THR_OF_ROW
+        thr = _ONE_THROUGHPUT if thr is None else np.ascontiguousarray(thr, dtype=_F32)
         return kernels.scatter(rows, hits.kind, hits.t, hits.obj, hits.face, hits.uv, hits.ng, o_arr, o_stride,
-                               np.ascontiguousarray(d), np.ascontiguousarray(thr, dtype=_F32), u, kernels.azimuth_trig(u),
+                               np.ascontiguousarray(d), thr, mode, u, kernels.azimuth_trig(u),
                                self.geom.corner_normals, *self._tables, _F32(SURFACE_EPSILON_MM))
 
     def _trace(self, view, drop_floor, o, d, thr, tag, depth, rng, on_escape, hits=None):
@@ -366,7 +371,7 @@ class PathTracer:
             if not len(rows):
                 return
             u = rng.random((len(rows), 3), dtype=_F32)
-            o, d, thr, keep = self._scatter(hits, rows, o, d, _sel(thr, rows), u)
+            o, d, thr, keep = self._scatter(hits, rows, o, d, u, thr, thr_of_rays=True)
             sel = rows.take(keep)
             tag = tag.take(sel)
             depth = depth.take(sel) + 1
@@ -414,8 +419,7 @@ class PathTracer:
             return cam["floor_bounce"]
         d, u1, hits = cam["d"], cam["u1"], cam["hits"]["all"]
         flo = np.flatnonzero(hits.kind == FLOOR)
-        no, nd, nt, alive, alpha_f = self._scatter_with_alpha(hits, flo, cam["o"], d, np.ones((len(flo), 3), _F32),
-                                                              take_rows(u1, flo))
+        no, nd, nt, alive, alpha_f = self._scatter_with_alpha(hits, flo, cam["o"], d, take_rows(u1, flo))
         frows = flo.take(alive)
         fb = {"flo": flo, "alpha": alpha_f, "rows": frows, "o": no, "d": nd, "thr": nt,
               "light": self._radiance(nd), "hits_all": self._intersect("all", no, nd, False)}
@@ -452,7 +456,7 @@ class PathTracer:
         rows = np.flatnonzero(~esc & ~shared)
         if not len(rows):
             return
-        no, nd, nt, keep = self._scatter(hits, rows, o, d, np.ones((len(rows), 3), _F32), take_rows(u1, rows))
+        no, nd, nt, keep = self._scatter(hits, rows, o, d, take_rows(u1, rows))
         tag = pix.take(rows.take(keep))
         self._trace("bg", False, no, nd, nt, tag, np.ones(len(tag), np.int64), rng, on_escape)
 
@@ -470,7 +474,7 @@ class PathTracer:
             return
         obj = np.flatnonzero(hits.kind == OBJECT)
         if len(obj):
-            no, nd, nt, keep = self._scatter(hits, obj, o, d, np.ones((len(obj), 3), _F32), take_rows(u1, obj))
+            no, nd, nt, keep = self._scatter(hits, obj, o, d, take_rows(u1, obj))
             tag = pix.take(obj.take(keep))
             self._trace("all", False, no, nd, nt, tag, np.ones(len(tag), np.int64), rng, on_escape)
         if not self.has_floor:
@@ -522,7 +526,7 @@ class PathTracer:
 
         starts = []
         if len(obj) and self.settings.max_bounces >= 1:
-            no, nd, nt, keep = self._scatter(hits, obj, o, d, np.ones((len(obj), 3), _F32), take_rows(u1, obj))
+            no, nd, nt, keep = self._scatter(hits, obj, o, d, take_rows(u1, obj))
             tag = pix.take(obj.take(keep))
             starts.append((no, nd, nt, tag, 1))
 
@@ -554,7 +558,7 @@ class PathTracer:
                 if self.settings.max_bounces >= 2:
                     u = self._rng(stream, b).random((len(hit), 3), dtype=_F32)
                     thr = np.repeat(wh[:, None], 3, axis=1)
-                    no, nd, nt, keep = self._scatter(h, hit, xs, wi, thr, u)
+                    no, nd, nt, keep = self._scatter(h, hit, xs, wi, u, thr)
                     tag = pix.take(rows.take(hit.take(keep))) + cat * P
                     starts.append((no, nd, nt, tag, 2))
 

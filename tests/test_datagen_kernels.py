@@ -188,7 +188,7 @@ def test_a_scattering_step_is_generator_1_0s():
     rows = np.flatnonzero(hits.kind != 0)
     assert (hits.kind[rows] == OBJECT).mean() > 0.05 and (hits.kind[rows] == FLOOR).mean() > 0.3
     u = RNG.random((len(rows), 3), dtype=F32)
-    got = tracer._scatter(hits, rows, o, d, np.ones((len(rows), 3), F32), u)
+    got = tracer._scatter(hits, rows, o, d, u, thr=np.ones((len(rows), 3), F32))
     want = _scatter_ref(tracer, hits, rows, o, d, u)
     # the same survivors, give or take a lobe choice or a grazing direction decided within rounding
     same = np.intersect1d(got[3], want[3])
