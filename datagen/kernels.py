@@ -192,14 +192,32 @@ _sh9 = njit(**_INLINE)(fill_basis)
 
 
 @njit(**_INLINE)
+def _radiance(poly, x, y, z):
+    """Radiance ``Σ c_i Y_i(x, y, z)`` of a lighting c from its monomial coefficients ``poly`` (9,)
+    (see ``PathTracer._poly``)."""
+    return (poly[0] + poly[1] * y + poly[2] * z + poly[3] * x + poly[4] * (x * y) + poly[5] * (y * z)
+            + poly[6] * (z * z) + poly[7] * (x * z) + poly[8] * (x * x - y * y))
+
+
+@njit(**_JIT)
+def radiance(poly, d):
+    """(M,) float32 radiance along the unit directions d (M, 3) float32 of the lighting ``poly``."""
+    m = d.shape[0]
+    out = np.empty(m, dtype=np.float32)
+    df = d.reshape(d.size)
+    for i in range(m):
+        out[i] = _radiance(poly, df[3 * i], df[3 * i + 1], df[3 * i + 2])
+    return out
+
+
+@njit(**_INLINE)
 def _light(basis, poly, x, y, z, out):
     """``out[:9]`` = the SH basis at (x, y, z) when ``basis``, else ``out[0]`` = the radiance
-    ``Σ c_i Y_i`` from its monomial coefficients ``poly`` (9,) (as ``PathTracer._radiance``)."""
+    of the lighting ``poly`` (:func:`_radiance`)."""
     if basis:
         _sh9(out, x, y, z)
     else:
-        out[0] = (poly[0] + poly[1] * y + poly[2] * z + poly[3] * x + poly[4] * (x * y) + poly[5] * (y * z)
-                  + poly[6] * (z * z) + poly[7] * (x * z) + poly[8] * (x * x - y * y))
+        out[0] = _radiance(poly, x, y, z)
 
 
 @njit(**_JIT)

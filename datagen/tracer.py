@@ -379,11 +379,8 @@ class PathTracer:
 
     # -------------------------------------------------------- estimators ----
     def _radiance(self, d: np.ndarray) -> np.ndarray:
-        """Radiance ``Σ c_i Y_i(d)`` of the scene's lighting, (M,) float32, as one polynomial."""
-        k = self._poly
-        x, y, z = d[:, 0], d[:, 1], d[:, 2]
-        return (k[0] + k[1] * y + k[2] * z + k[3] * x + k[4] * (x * y) + k[5] * (y * z) + k[6] * (z * z)
-                + k[7] * (x * z) + k[8] * (x * x - y * y))
+        """Radiance ``Σ c_i Y_i(d)`` of the scene's lighting along d (M, 3), (M,) float32."""
+        return kernels.radiance(self._poly, np.ascontiguousarray(d))
 
     def _escapes(self, acc, names, basis: bool = False, also_first: bool = False):
         """``on_escape(rows, tag, d, thr, light=None)``: add escaped paths' colour to the layers ``names``.
