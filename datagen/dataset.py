@@ -58,7 +58,8 @@ from .lighting import DEFAULT_HOLDOUT, LightSource, builtin_sources, load_source
 from .scene import random_scene
 from .tracer import DEFAULT_MAX_BOUNCES, PER_BASIS_FG, PathTracer, RenderSettings
 
-#: Version of the generator; bump whenever scene files would change.
+#: Version of the generator; bump whenever scene files would change.  1.1: the
+#: per-ray work in compiled float64 kernels (1.0: float32 numpy), same estimators.
 GENERATOR_VERSION = "1.1"
 MANIFEST_NAME = "manifest.json"
 SCENES_DIR = "scenes"

@@ -3,7 +3,10 @@
 Every pass traces ``spp`` camera paths per pixel in batches of about
 :data:`RAYS_PER_BATCH` rays; a batch is one wavefront: all its rays are
 intersected together (Embree for the objects, the floor z = 0 analytically,
-:mod:`datagen.geometry`), shaded together with numpy, and continued together.
+:mod:`datagen.geometry`), shaded together and continued together.  numpy
+moves the rays between the stages; the per-ray work (hit points, materials,
+BRDF samples, per-pixel sums) is done by the compiled kernels of
+:mod:`datagen.kernels` and :mod:`datagen.surface_kernels`.
 
 Light transport
 ---------------
@@ -92,9 +95,11 @@ so a render is a function of the scene, its seed and the settings alone.
 Datasets are reproduced bit for bit from their command, so the random draws
 (streams, shapes, order), the order in which rays are kept and every
 floating-point operation that reaches a layer (including the order of the
-float64 per-pixel sums) are part of what a render is: a change of speed must
-not change them (``tests/test_datagen_rows.py`` pins the fast array helpers
-to the plain numpy forms they replace).
+float64 per-pixel sums) are part of what a render is: a change that alters
+any of them is a new generator version (:data:`datagen.dataset.GENERATOR_VERSION`).
+Version 1.1 moved the per-ray work from float32 numpy into the float64
+kernels; ``tests/test_datagen_kernels.py`` compares them with 1.0's numpy
+forms, ``tests/test_datagen_rows.py`` pins the array helpers.
 """
 from __future__ import annotations
 
@@ -106,7 +111,7 @@ import numpy as np
 from renderer.glossy import GLOSSY_ALPHA
 from renderer.sh import RGB_TO_LUMA, SH_COUNT
 
-from . import kernels
+from . import kernels, surface_kernels
 from .defaults import DEFAULT_MAX_BOUNCES
 from .geometry import (
     FLOOR,
@@ -269,7 +274,7 @@ class PathTracer:
         self._poly = np.array([0.282095 * c[0] - 0.315392 * c[6], 0.488603 * c[1], 0.488603 * c[2],
                                0.488603 * c[3], 1.092548 * c[4], 1.092548 * c[5], 3.0 * 0.315392 * c[6],
                                1.092548 * c[7], 0.546274 * c[8]], dtype=np.float32)
-        self._tables = kernels.scene_tables(scene.objects, scene.floor)
+        self._tables = surface_kernels.scene_tables(scene.objects, scene.floor)
         self._grids: dict[int, tuple] = {}
 
     # ------------------------------------------------------------ helpers ----
@@ -342,7 +347,7 @@ class PathTracer:
         ``thr``: their throughputs, one per entry of ``rows`` or, with
         ``thr_of_rays``, one per ray (row ``rows[i]``); None is 1.  Returns
         o, d, thr of the survivors (in the order of ``rows``) and their
-        positions in ``rows`` (int array); see :func:`datagen.kernels.scatter`.
+        positions in ``rows`` (int array); see :func:`datagen.surface_kernels.scatter`.
         """
         return self._scatter_with_alpha(hits, rows, o, d, u, thr, thr_of_rays)[:4]
 
@@ -351,7 +356,7 @@ class PathTracer:
         o_arr, o_stride = origins(o)
         mode = kernels.THR_ONE if thr is None else kernels.THR_OF_RAY if thr_of_rays else kernels.THR_OF_ROW
         thr = _ONE_THROUGHPUT if thr is None else np.ascontiguousarray(thr, dtype=_F32)
-        return kernels.scatter(rows, hits.kind, hits.t, hits.obj, hits.face, hits.uv, hits.ng, o_arr, o_stride,
+        return surface_kernels.scatter(rows, hits.kind, hits.t, hits.obj, hits.face, hits.uv, hits.ng, o_arr, o_stride,
                                np.ascontiguousarray(d), thr, mode, u, kernels.azimuth_trig(u),
                                self.geom.corner_normals, *self._tables, _F32(SURFACE_EPSILON_MM))
 
@@ -538,7 +543,7 @@ class PathTracer:
                 else:
                     # The floor's local frame is the world frame (normal +Z).
                     u1f = take_rows(u1, flo)
-                    wi, w = kernels.sample_ggx_vndf(-dflo, self.settings.glossy_alpha, u1f, kernels.azimuth_trig(u1f))
+                    wi, w = surface_kernels.sample_ggx_vndf(-dflo, self.settings.glossy_alpha, u1f, kernels.azimuth_trig(u1f))
                     w = w * _F32(REFERENCE_ALBEDO)
                     ok = np.flatnonzero(w > 0)
                     if len(ok) < len(flo):

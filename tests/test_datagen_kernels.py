@@ -1,4 +1,4 @@
-"""The path tracer's compiled kernels (``datagen/kernels.py``) against the
+"""The path tracer's compiled kernels (``datagen/kernels.py``, ``surface_kernels.py``) against the
 numpy reference forms of the same work, on the same random numbers: the
 material of ``datagen.brdf``, the textures of ``datagen.wood`` and, for a
 whole scattering step, the numpy form the tracer used up to generator 1.0
@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from datagen import brdf, kernels
+from datagen import brdf, kernels, surface_kernels
 from datagen.geometry import FLOOR, OBJECT, SURFACE_EPSILON_MM
 from datagen.lighting import load_sources
 from datagen.rows import norm3
@@ -50,7 +50,7 @@ def agree(a: np.ndarray, b: np.ndarray, top: float) -> None:
 def test_visible_normal_sampling_is_the_numpy_form(alpha):
     m = 100_000
     wo, u = views(m), RNG.random((m, 3), dtype=F32)
-    wi, w = kernels.sample_ggx_vndf(wo, alpha, u, kernels.azimuth_trig(u))
+    wi, w = surface_kernels.sample_ggx_vndf(wo, alpha, u, kernels.azimuth_trig(u))
     wi_ref, w_ref = brdf.sample_ggx_vndf(wo, F32(alpha), u[:, 1], u[:, 2])
     assert wi.dtype == w.dtype == F32
     agree(wi, wi_ref, top=2e-3)
@@ -64,7 +64,7 @@ def test_material_sampling_is_the_numpy_form():
     alpha = RNG.uniform(0.02, 1.0, m).astype(F32)
     f0 = np.where(RNG.random(m) < 0.3, 0.0, RNG.uniform(0.02, 0.9, m)).astype(F32)
     u = RNG.random((m, 3), dtype=F32)
-    wi, w = kernels.sample_material(wo, albedo, alpha, f0, u, kernels.azimuth_trig(u))
+    wi, w = surface_kernels.sample_material(wo, albedo, alpha, f0, u, kernels.azimuth_trig(u))
     wi_ref, w_ref = brdf.sample_material(wo, albedo, alpha, f0, u)
     clear = np.abs(u[:, 0] - brdf.schlick(wo[:, 2], f0)) > 1e-5       # the lobe choice is not a coin toss
     assert clear.mean() > 0.999
@@ -78,12 +78,12 @@ def test_texture_lookup_is_trilinear_interpolation_of_the_grid():
     rng = np.random.default_rng(3)
     cube = bake_object_texture(random_wood(rng), np.array([-100.0, -80, 0]), np.array([120.0, 90, 150]), size=12)
     patch = bake_patch_texture(random_wood(rng), np.array([150.0, 90.0]), size=16)
-    tables = kernels.texture_tables([cube, patch])
+    tables = surface_kernels.texture_tables([cube, patch])
     p3 = RNG.uniform(-140, 170, (50_000, 3)).astype(F32)              # inside the grid and beyond its faces
     p2 = np.zeros((50_000, 3), F32)
     p2[:, :2] = RNG.uniform(-200, 200, (50_000, 2))
     for k, (grid, p) in enumerate(((cube, p3), (patch, p2))):
-        got, want = kernels.texture_lookup(tables, k, p), grid.lookup(p)
+        got, want = surface_kernels.texture_lookup(tables, k, p), grid.lookup(p)
         assert worst(got, want) < 1e-5, k
 
 
@@ -120,10 +120,10 @@ def _floor_material_ref(scene, p):
 
 def test_floor_material_follows_the_patches():
     scene = _patched_scene()
-    _, floor, patches, texs = kernels.scene_tables(scene.objects, scene.floor)
+    _, floor, patches, texs = surface_kernels.scene_tables(scene.objects, scene.floor)
     p = np.zeros((100_000, 3), F32)
     p[:, :2] = RNG.uniform(-700, 700, (len(p), 2))
-    got, want = kernels.floor_material(floor, patches, texs, p), _floor_material_ref(scene, p)
+    got, want = surface_kernels.floor_material(floor, patches, texs, p), _floor_material_ref(scene, p)
     for g, w in zip(got, want):
         assert worst(g, w) < 1e-5
     on_patch = want[1] != scene.floor.material.alpha
