@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import colorsys
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -188,18 +189,21 @@ class TextureGrid:
     lower : (3,) float32, coordinate of grid point (0, 0, 0), mm (world frame for
         objects, patch-local for patches).
     step : (3,) float32, spacing of the grid, mm.
+
+    :meth:`lookup` is the numpy form; the path tracer reads ``values``
+    through :mod:`datagen.surface_kernels`, which the tests compare with it.
     """
 
     values: np.ndarray
     lower: np.ndarray
     step: np.ndarray
 
-    def __post_init__(self):
-        # Per cell, the 8 (3-D) or 4 (2-D) corner values side by side, so that
-        # a lookup is one gather of contiguous rows instead of 8 gathers.
+    @cached_property
+    def _cells(self) -> np.ndarray:
+        """Per cell, the 8 (3-D) or 4 (2-D) corner values side by side: a lookup is one gather of rows."""
         v = np.asarray(self.values, dtype=np.float32)
         g0, g1, g2 = v.shape[:3]
-        c0, c1, c2 = max(g0 - 1, 1), max(g1 - 1, 1), max(g2 - 1, 1)
+        c0, c1, c2 = self._cell_shape
         corners = []
         for dx in (0, 1):
             for dy in (0, 1):
@@ -207,9 +211,15 @@ class TextureGrid:
                     corners.append(v[min(dx, g0 - 1):min(dx, g0 - 1) + c0,
                                      min(dy, g1 - 1):min(dy, g1 - 1) + c1,
                                      min(dz, g2 - 1):min(dz, g2 - 1) + c2])
-        self._cells = np.ascontiguousarray(np.stack(corners, axis=3)).reshape(c0 * c1 * c2, len(corners) * 3)
-        self._cell_shape = np.array([c0, c1, c2])
-        self._three_d = g2 > 1
+        return np.ascontiguousarray(np.stack(corners, axis=3)).reshape(c0 * c1 * c2, len(corners) * 3)
+
+    @property
+    def _cell_shape(self) -> np.ndarray:
+        return np.array([max(n - 1, 1) for n in np.shape(self.values)[:3]])
+
+    @property
+    def _three_d(self) -> bool:
+        return np.shape(self.values)[2] > 1
 
     def lookup(self, points: np.ndarray) -> np.ndarray:
         """Trilinearly interpolated albedo at points (M, 3) in the grid's frame (mm): (M, 3) float32.
