@@ -35,6 +35,10 @@ from numba import njit
 
 from renderer.sh import fill_basis
 
+from .jit_cache import use_source_keyed_cache
+
+use_source_keyed_cache()       # before the first cached kernel is defined
+
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 # Per-ray helpers are inlined into the loops that call them: as separate
 # functions every call would count references to the table arrays it is

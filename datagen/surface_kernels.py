@@ -206,6 +206,19 @@ def floor_material(floor, patches, texs, p):
 
 # ------------------------------------------------------------- scatter ----
 @njit(**_JIT)
+def _floor_first(rows, kind):
+    """Positions in ``rows`` of its floor hits, then of the others, each in order."""
+    order = np.empty(rows.shape[0], dtype=np.int64)
+    n = 0
+    for floor in (True, False):
+        for i in range(rows.shape[0]):
+            if (kind[rows[i]] == FLOOR) == floor:
+                order[n] = i
+                n += 1
+    return order
+
+
+@njit(**_JIT)
 def scatter(rows, kind, t, obj, face, uv, ng, o, o_stride, d, thr, thr_mode, u, trig, corner_normals, objects, floor,
             patches,
             texs, epsilon):
@@ -229,7 +242,8 @@ def scatter(rows, kind, t, obj, face, uv, ng, o, o_stride, d, thr, thr_mode, u, 
 
     Returns
     -------
-    new_o, new_d, new_thr : (n, 3) float32 of the n survivors, in the order of ``rows``;
+    new_o, new_d, new_thr : (n, 3) float32 of the n survivors: those on the floor, then those on
+        objects, each in the order of ``rows``;
     keep : (n,) int64 positions of the survivors in ``rows``;
     alpha : (M,) float32 GGX α of the material at each hit.
 
@@ -249,7 +263,10 @@ def scatter(rows, kind, t, obj, face, uv, ng, o, o_stride, d, thr, thr_mode, u, 
     o_albedo, o_alpha, o_f0, o_tex = objects
     corners = corner_normals.reshape(corner_normals.size)
     n = 0
-    for i in range(m):
+    # Floor hits first, then object hits (each in the order of rows), as
+    # generator 1.0 kept them: the next bounce's random numbers go to the
+    # survivors in this order.
+    for i in _floor_first(rows, kind):
         r = rows[i]
         j = r * o_stride
         dx, dy, dz = d[r, 0], d[r, 1], d[r, 2]

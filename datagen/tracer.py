@@ -346,8 +346,9 @@ class PathTracer:
 
         ``thr``: their throughputs, one per entry of ``rows`` or, with
         ``thr_of_rays``, one per ray (row ``rows[i]``); None is 1.  Returns
-        o, d, thr of the survivors (in the order of ``rows``) and their
-        positions in ``rows`` (int array); see :func:`datagen.surface_kernels.scatter`.
+        o, d, thr of the survivors (floor scatterings first, then object
+        ones, each in the order of ``rows``) and their positions in ``rows``
+        (int array); see :func:`datagen.surface_kernels.scatter`.
         """
         return self._scatter_with_alpha(hits, rows, o, d, u, thr, thr_of_rays)[:4]
 

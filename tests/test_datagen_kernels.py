@@ -175,7 +175,7 @@ def _scatter_ref(tracer, hits, rows, o, d, u):
     out_o[ob] = p[ob] + F32(SURFACE_EPSILON_MM) * ng
     out_d[ob], out_w[ob] = wi, w
     alive[ob] = (np.einsum("ij,ij->i", ng, wi) > 0) & (w.max(axis=1) > 0)
-    keep = np.flatnonzero(alive)
+    keep = np.concatenate([np.flatnonzero(alive & floor), np.flatnonzero(alive & ~floor)])   # floor first
     return out_o[keep], out_d[keep], out_w[keep], keep
 
 
@@ -190,7 +190,14 @@ def test_a_scattering_step_is_generator_1_0s():
     u = RNG.random((len(rows), 3), dtype=F32)
     got = tracer._scatter(hits, rows, o, d, u, thr=np.ones((len(rows), 3), F32))
     want = _scatter_ref(tracer, hits, rows, o, d, u)
+    # survivors in generator 1.0's order: floor scatterings first, then object ones, each in row order
+    kinds = hits.kind[rows[got[3]]]
+    assert np.all(np.diff(kinds) >= 0) and kinds[0] == FLOOR and kinds[-1] == OBJECT
+    for k in (FLOOR, OBJECT):
+        assert np.all(np.diff(got[3][kinds == k]) > 0)
     # the same survivors, give or take a lobe choice or a grazing direction decided within rounding
+    got = tuple(x[np.argsort(got[3])] for x in got)
+    want = tuple(x[np.argsort(want[3])] for x in want)
     same = np.intersect1d(got[3], want[3])
     assert len(same) > 0.999 * max(len(got[3]), len(want[3]))
     pos_got, pos_want = np.searchsorted(got[3], same), np.searchsorted(want[3], same)
@@ -199,3 +206,65 @@ def test_a_scattering_step_is_generator_1_0s():
                   for k in range(3)], axis=0)
     assert np.median(err) < 3e-7 and np.quantile(err, 0.999) < 3e-5
     assert np.mean(err > 1e-3) < 1e-3       # lobe choices within rounding of the Fresnel weight
+
+
+def test_per_pixel_sums_use_the_renderers_sh_basis():
+    # the kernels compile renderer.sh's formulas: a stale compiled copy would show here
+    from renderer.sh import sh_basis_planar
+    pixels, m = 50, 4000
+    d = views(m)
+    d[:, 2] *= np.where(RNG.random(m) < 0.5, -1, 1).astype(F32)
+    thr = RNG.random((m, 3), dtype=F32)
+    w = RNG.random(m, dtype=F32)
+    y = sh_basis_planar(d).T.astype(np.float64)                       # (M, 9)
+    tag = RNG.integers(0, 3 * pixels, m)
+    sel = np.sort(RNG.choice(m, m // 2, replace=False))
+    poly = np.zeros(9, F32)
+    slot = np.zeros((pixels, 9))
+    kernels.bin_light(slot, tag % pixels, sel, d, w, True, poly)
+    want = np.zeros((pixels, 9))
+    np.add.at(want, tag[sel] % pixels, w[sel, None] * y[sel])
+    assert np.allclose(slot, want, rtol=1e-5, atol=1e-5)      # float32 reference basis
+    slots = np.zeros((3, pixels, 27))
+    kernels.bin_escaped(slots, sel, tag, pixels, d, thr, np.zeros(0, F32), True, poly, False)
+    want = np.zeros((3, pixels, 27))
+    np.add.at(want, (tag[sel] // pixels, tag[sel] % pixels),
+              (y[sel, :, None] * thr[sel, None, :].astype(np.float64)).reshape(-1, 27))   # index 3 k + channel
+    assert np.allclose(slots, want, rtol=1e-5, atol=1e-5)
+
+
+def test_escaped_light_adds_reflection_paths_to_the_image_too():
+    pixels, m = 20, 500
+    d, thr = views(m), RNG.random((m, 3), dtype=F32)
+    light = RNG.random(m, dtype=F32)
+    tag = RNG.integers(0, 2 * pixels, m)              # category 1: camera -> floor -> foreground
+    sel = np.arange(m)
+    slots = np.zeros((2, pixels, 3))
+    kernels.bin_escaped(slots, sel, tag, pixels, d, thr, light, False, np.zeros(9, F32), True)
+    rad = thr.astype(np.float64) * light[:, None]
+    image, reflection = np.zeros((pixels, 3)), np.zeros((pixels, 3))
+    np.add.at(image, tag % pixels, rad)
+    np.add.at(reflection, tag[tag >= pixels] - pixels, rad[tag >= pixels])
+    assert np.allclose(slots[0], image) and np.allclose(slots[1], reflection)
+
+
+def test_compiled_kernels_are_cached_under_the_hash_of_their_sources(monkeypatch, tmp_path):
+    import os
+
+    import numba
+
+    from datagen import jit_cache
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        pytest.skip("NUMBA_CACHE_DIR is set: the user's cache folder is used as it is")
+    assert numba.config.CACHE_DIR.endswith(jit_cache.PREFIX + jit_cache.sources_digest())
+    assert any(p.name == "sh.py" and p.parent.name == "renderer" for p in jit_cache.KERNEL_SOURCES)
+    # an edit of any source names another folder
+    copies = []
+    for k, path in enumerate(jit_cache.KERNEL_SOURCES):
+        copy = tmp_path / f"{k}.py"
+        copy.write_bytes(path.read_bytes())
+        copies.append(copy)
+    monkeypatch.setattr(jit_cache, "KERNEL_SOURCES", tuple(copies))
+    before = jit_cache.sources_digest()
+    copies[2].write_text(copies[2].read_text().replace("0.282095", "0.282096"))
+    assert jit_cache.sources_digest() != before
