@@ -38,9 +38,11 @@ def _texture(texs, tex, x, y, z):
     g1 = (y - lower[tex, 1]) * inv_step[tex, 1]
     g2 = (z - lower[tex, 2]) * inv_step[tex, 2]
     # Cell (clamped to the grid; floor = truncation once clamped at 0) and position in it.
-    i0 = min(max(int(g0) if g0 >= 0.0 else 0, 0), max(n0 - 2, 0))
-    i1 = min(max(int(g1) if g1 >= 0.0 else 0, 0), max(n1 - 2, 0))
-    i2 = min(max(int(g2) if g2 >= 0.0 else 0, 0), max(n2 - 2, 0))
+    # Clamped before the conversion (int() of inf, NaN or 2^63 and beyond is undefined):
+    # max(0.0, nan) is 0.0.
+    i0 = min(int(min(max(0.0, g0), n0)), max(n0 - 2, 0))
+    i1 = min(int(min(max(0.0, g1), n1)), max(n1 - 2, 0))
+    i2 = min(int(min(max(0.0, g2), n2)), max(n2 - 2, 0))
     f0 = min(max(g0 - i0, 0.0), 1.0)
     f1 = min(max(g1 - i1, 0.0), 1.0)
     f2 = min(max(g2 - i2, 0.0), 1.0)

@@ -85,6 +85,10 @@ def test_texture_lookup_is_trilinear_interpolation_of_the_grid():
     for k, (grid, p) in enumerate(((cube, p3), (patch, p2))):
         got, want = surface_kernels.texture_lookup(tables, k, p), grid.lookup(p)
         assert worst(got, want) < 1e-5, k
+    # far beyond the grid the nearest face's value; no read outside the tables for any input
+    far = np.array([[np.inf, 0, 0], [-np.inf, 0, 0], [3e38, -3e38, 3e38]], F32)
+    assert worst(surface_kernels.texture_lookup(tables, 0, far), cube.lookup(far)) < 1e-5
+    assert np.all(np.isnan(surface_kernels.texture_lookup(tables, 0, np.full((4, 3), np.nan, F32))))
 
 
 def _patched_scene():
