@@ -34,6 +34,7 @@ import time
 
 import numpy as np
 
+from .geometry import origins
 from .heap import keep_freed_memory
 from .tracer import RAYS_PER_BATCH, PathTracer, RenderSettings
 
@@ -102,7 +103,7 @@ def bench_datagen(*, res: int = 128, measure_spp: int = 32, scenes: int = 4, wor
         embree_s += tracer.geom.embree_seconds
         # Pure cast_rays on this scene's camera rays (one batch).
         pix, o, d = tracer._camera(0)
-        rr = tracer.geom._rays(o, d)
+        rr = tracer.geom._rays(*origins(o), d)
         sc = tracer.geom.scenes["all"]
         sc.cast_rays(rr, nthreads=1)
         t5 = time.perf_counter()

@@ -136,9 +136,9 @@ class TraceGeometry:
             self.scenes[view] = sc
 
     # ----------------------------------------------------------- queries ----
-    def _rays(self, o: np.ndarray, d: np.ndarray):
-        """open3d (M, 6) float32 tensor of rays (origin, direction)."""
-        return self._o3d.core.Tensor.from_numpy(kernels.pack_rays(*origins(o), np.ascontiguousarray(d)))
+    def _rays(self, o: np.ndarray, o_stride: int, d: np.ndarray):
+        """open3d (M, 6) float32 tensor of rays (origin, direction); o, o_stride as :func:`origins` gives them."""
+        return self._o3d.core.Tensor.from_numpy(kernels.pack_rays(o, o_stride, d))
 
     def intersect(self, view: str, o: np.ndarray, d: np.ndarray, floor: bool) -> Hits:
         """Nearest hit of each ray among the view's objects and (if ``floor``) the floor.
@@ -155,8 +155,10 @@ class TraceGeometry:
         """
         m = len(o)
         sc = self.scenes[view]
+        o, o_stride = origins(o)
+        d = np.ascontiguousarray(d)
         if sc is not None and m:
-            rays = self._rays(o, d)
+            rays = self._rays(o, o_stride, d)
             t0 = time.perf_counter()
             res = sc.cast_rays(rays, nthreads=self.nthreads)
             self.embree_seconds += time.perf_counter() - t0
@@ -169,10 +171,8 @@ class TraceGeometry:
             geometry_ids = primitive_ids = np.zeros(m, dtype=np.uint32)
             uv = np.zeros((m, 2), dtype=np.float32)
             ng = np.zeros((m, 3), dtype=np.float32)
-        o_arr, o_stride = origins(o)
         kind, t, obj, face = kernels.resolve_hits(t_hit, geometry_ids, primitive_ids, self.view_objects[view],
-                                                  self.face_offset, o_arr, o_stride, np.ascontiguousarray(d),
-                                                  bool(floor))
+                                                  self.face_offset, o, o_stride, d, bool(floor))
         return Hits(kind, t, obj, face, uv, ng)
 
     def occluded(self, view: str, o: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -180,7 +180,7 @@ class TraceGeometry:
         sc = self.scenes[view]
         if sc is None or not len(o):
             return np.zeros(len(o), dtype=bool)
-        rays = self._rays(o, d)
+        rays = self._rays(*origins(o), np.ascontiguousarray(d))
         t0 = time.perf_counter()
         occ = sc.test_occlusions(rays, nthreads=self.nthreads)
         self.embree_seconds += time.perf_counter() - t0

@@ -48,7 +48,7 @@ _INLINE = {**_JIT, "inline": "always"}
 #: Kinds of hit (re-exported by datagen.geometry).
 MISS, FLOOR, OBJECT = 0, 1, 2
 _TWO_PI = np.float32(2.0 * math.pi)
-#: How :func:`scatter` reads throughputs: one per scattered row, one per ray, or none (1).
+#: How :func:`datagen.surface_kernels.scatter` reads throughputs: one per scattered row, one per ray, or none (1).
 THR_OF_ROW, THR_OF_RAY, THR_ONE = 0, 1, 2
 
 
@@ -264,6 +264,7 @@ def bin_escaped(slots, sel, tag, pixels, d, thr, light, basis, poly, also_first)
     (0,) float32.
     """
     given = light.shape[0] > 0
+    kk = 9 if basis else 1
     y = np.empty(9)
     df, tf = d.reshape(d.size), thr.reshape(thr.size)
     for i in range(sel.shape[0]):
@@ -271,25 +272,14 @@ def bin_escaped(slots, sel, tag, pixels, d, thr, light, basis, poly, also_first)
         c = tag[j] // pixels
         p = tag[j] - c * pixels
         t0, t1, t2 = tf[3 * j], tf[3 * j + 1], tf[3 * j + 2]
-        if basis:
-            _sh9(y, df[3 * j], df[3 * j + 1], df[3 * j + 2])
-            for target in (c, 0):
-                for k in range(9):
-                    slots[target, p, 3 * k] += t0 * y[k]
-                    slots[target, p, 3 * k + 1] += t1 * y[k]
-                    slots[target, p, 3 * k + 2] += t2 * y[k]
-                if not (also_first and c > 0):
-                    break
+        if given and not basis:
+            y[0] = light[j]
         else:
-            if given:
-                rad = np.float64(light[j])
-            else:
-                _light(False, poly, df[3 * j], df[3 * j + 1], df[3 * j + 2], y)
-                rad = y[0]
-            slots[c, p, 0] += t0 * rad
-            slots[c, p, 1] += t1 * rad
-            slots[c, p, 2] += t2 * rad
-            if also_first and c > 0:
-                slots[0, p, 0] += t0 * rad
-                slots[0, p, 1] += t1 * rad
-                slots[0, p, 2] += t2 * rad
+            _light(basis, poly, df[3 * j], df[3 * j + 1], df[3 * j + 2], y)
+        for target in (c, 0):
+            for k in range(kk):
+                slots[target, p, 3 * k] += t0 * y[k]
+                slots[target, p, 3 * k + 1] += t1 * y[k]
+                slots[target, p, 3 * k + 2] += t2 * y[k]
+            if not (also_first and c > 0):
+                break

@@ -51,21 +51,17 @@ def _texture(texs, tex, x, y, z):
     k = 3 * (first[tex] + (i0 * n1 + i1) * n2 + i2)
     e0, e1 = 1.0 - f0, 1.0 - f1
     w00, w01, w10, w11 = e0 * e1, e0 * f1, f0 * e1, f0 * f1
-    if n2 > 1:
+    r, g, b = _bilinear(values, k, s0, s1, w00, w01, w10, w11)
+    if n2 > 1:          # and between the two planes of the cell along z
         e2 = 1.0 - f2
-        r = g = b = 0.0
-        for c in range(3):
-            v = (e2 * (w00 * values[k + c] + w01 * values[k + s1 + c] + w10 * values[k + s0 + c]
-                       + w11 * values[k + s0 + s1 + c])
-                 + f2 * (w00 * values[k + 3 + c] + w01 * values[k + s1 + 3 + c] + w10 * values[k + s0 + 3 + c]
-                         + w11 * values[k + s0 + s1 + 3 + c]))
-            if c == 0:
-                r = v
-            elif c == 1:
-                g = v
-            else:
-                b = v
-        return r, g, b
+        r1, g1, b1 = _bilinear(values, k + 3, s0, s1, w00, w01, w10, w11)
+        r, g, b = e2 * r + f2 * r1, e2 * g + f2 * g1, e2 * b + f2 * b1
+    return r, g, b
+
+
+@njit(**_INLINE)
+def _bilinear(values, k, s0, s1, w00, w01, w10, w11):
+    """RGB at flat index k of ``values`` blended with its neighbours k + s0, k + s1, k + s0 + s1."""
     r = w00 * values[k] + w01 * values[k + s1] + w10 * values[k + s0] + w11 * values[k + s0 + s1]
     g = w00 * values[k + 1] + w01 * values[k + s1 + 1] + w10 * values[k + s0 + 1] + w11 * values[k + s0 + s1 + 1]
     b = w00 * values[k + 2] + w01 * values[k + s1 + 2] + w10 * values[k + s0 + 2] + w11 * values[k + s0 + s1 + 2]
@@ -175,7 +171,7 @@ def sample_material(wo, albedo, alpha, f0, u, trig):
 
 @njit(**_INLINE)
 def _floor_material(floor, patches, texs, x, y):
-    """Albedo, α and f0 of the floor at (x, y) (as :meth:`datagen.tracer.PathTracer.floor_material`)."""
+    """Albedo, α and f0 of the floor at (x, y): the base material, or that of the last patch over it."""
     base_albedo, base_alpha, base_f0 = floor
     ar, ag, ab = base_albedo[0], base_albedo[1], base_albedo[2]
     alpha, f0 = base_alpha, base_f0
@@ -222,17 +218,16 @@ def _floor_first(rows, kind):
 
 @njit(**_JIT)
 def scatter(rows, kind, t, obj, face, uv, ng, o, o_stride, d, thr, thr_mode, u, trig, corner_normals, objects, floor,
-            patches,
-            texs, epsilon):
+            patches, texs, epsilon):
     """Scatter the rays ``rows`` at their surface hits (floor or object) and keep the survivors.
 
     Parameters
     ----------
     rows : (M,) int64, rays to scatter (indices into the hit and ray arrays).
     kind, t, obj, face, uv, ng : the hits of those arrays (:class:`datagen.geometry.Hits`).
-    o, o_stride, d : the rays (see :func:`pack_rays`).
-    thr, thr_mode : float32 throughputs, (M, 3) one per entry of ``rows`` (:data:`THR_OF_ROW`),
-        (N, 3) one per ray (:data:`THR_OF_RAY`), or 1 (:data:`THR_ONE`, thr unused).
+    o, o_stride, d : the rays (see :func:`datagen.kernels.pack_rays`).
+    thr, thr_mode : float32 throughputs, (M, 3) one per entry of ``rows`` (``THR_OF_ROW``),
+        (N, 3) one per ray (``THR_OF_RAY``), or 1 (``THR_ONE``, thr unused): :mod:`datagen.kernels`.
     u : (M, 3) float32 uniforms and ``trig = azimuth_trig(u)``, one row per entry of ``rows``.
     corner_normals : (F, 9) float32, the vertex normals at each face's corners.
     objects : (albedo (N, 3) float32, α (N,) float32, f0 (N,) float32, texture (N,) int64 or −1).

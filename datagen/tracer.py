@@ -130,8 +130,9 @@ REFERENCE_ALBEDO = 0.5
 RAYS_PER_BATCH = 1 << 17
 
 _F32 = np.float32
-_NO_WEIGHT = np.zeros(0, dtype=np.float32)     # bin_light's weight of 1
-_NO_DISTANCE = np.zeros(0, dtype=np.float32)   # floor_points: the distance to the floor plane
+# An optional array argument of a kernel that is not given (a weight of 1, no
+# distances, no light): the kernels read an empty array so.
+_NOT_GIVEN = np.zeros(0, dtype=np.float32)
 _ONE_THROUGHPUT = np.ones((1, 3), dtype=np.float32)
 _LUMA = RGB_TO_LUMA.astype(np.float32)
 # Random streams.
@@ -275,7 +276,7 @@ class PathTracer:
                                0.488603 * c[3], 1.092548 * c[4], 1.092548 * c[5], 3.0 * 0.315392 * c[6],
                                1.092548 * c[7], 0.546274 * c[8]], dtype=np.float32)
         self._tables = surface_kernels.scene_tables(scene.objects, scene.floor)
-        self._grids: dict[int, tuple] = {}
+        self._sample_pixels: dict[int, np.ndarray] = {}
 
     # ------------------------------------------------------------ helpers ----
     def _rng(self, stream: int, batch: int) -> np.random.Generator:
@@ -283,9 +284,9 @@ class PathTracer:
 
     def _pixels_of_samples(self, samples: int) -> np.ndarray:
         """Pixel index (int64) of camera sample j = pixel j % P, for ``samples`` per pixel."""
-        if samples not in self._grids:
-            self._grids[samples] = np.tile(np.arange(self.pixels, dtype=np.int64), samples)
-        return self._grids[samples]
+        if samples not in self._sample_pixels:
+            self._sample_pixels[samples] = np.tile(np.arange(self.pixels, dtype=np.int64), samples)
+        return self._sample_pixels[samples]
 
     def _camera(self, b: int):
         """Camera samples of batch b: pixel index, origins and unit directions (sample j is pixel j % P).
@@ -357,9 +358,9 @@ class PathTracer:
         o_arr, o_stride = origins(o)
         mode = kernels.THR_ONE if thr is None else kernels.THR_OF_RAY if thr_of_rays else kernels.THR_OF_ROW
         thr = _ONE_THROUGHPUT if thr is None else np.ascontiguousarray(thr, dtype=_F32)
-        return surface_kernels.scatter(rows, hits.kind, hits.t, hits.obj, hits.face, hits.uv, hits.ng, o_arr, o_stride,
-                               np.ascontiguousarray(d), thr, mode, u, kernels.azimuth_trig(u),
-                               self.geom.corner_normals, *self._tables, _F32(SURFACE_EPSILON_MM))
+        return surface_kernels.scatter(rows, hits.kind, hits.t, hits.obj, hits.face, hits.uv, hits.ng, o_arr,
+                                       o_stride, np.ascontiguousarray(d), thr, mode, u, kernels.azimuth_trig(u),
+                                       self.geom.corner_normals, *self._tables, _F32(SURFACE_EPSILON_MM))
 
     def _trace(self, view, drop_floor, o, d, thr, tag, depth, rng, on_escape, hits=None):
         """Follow rays until they escape (``on_escape(rows, tag, d, thr)`` for the escaped rows), are dropped or end.
@@ -400,7 +401,7 @@ class PathTracer:
         def on_escape(rows, tag, d, thr, light=None):
             if len(rows):
                 kernels.bin_escaped(slots, rows, tag, self.pixels, np.ascontiguousarray(d),
-                                    np.ascontiguousarray(thr, dtype=_F32), _NO_WEIGHT if light is None else light,
+                                    np.ascontiguousarray(thr, dtype=_F32), _NOT_GIVEN if light is None else light,
                                     basis, self._poly, also_first)
         return on_escape
 
@@ -519,13 +520,13 @@ class PathTracer:
         if self.has_floor:
             sd = np.flatnonzero(is_floor | (is_obj & (d[:, 2] < 0)))
             if len(sd):
-                x = kernels.floor_points(self.eye, d, sd, _NO_DISTANCE)
+                x = kernels.floor_points(self.eye, d, sd, _NOT_GIVEN)
                 us = self._rng(_S_FG_SDIFF, b).random((len(sd), 2), dtype=_F32)
                 wi = kernels.cosine_directions(us, kernels.azimuth_trig(us, 1))
                 occ = np.flatnonzero(self._occluded("fg", x, wi))
                 bins = sd % P
-                self._bin_light(acc, "Sdiffd", bins, np.arange(len(sd)), wi, _NO_WEIGHT, basis)
-                self._bin_light(acc, "Sdiffn", bins, occ, wi, _NO_WEIGHT, basis)
+                self._bin_light(acc, "Sdiffd", bins, np.arange(len(sd)), wi, _NOT_GIVEN, basis)
+                self._bin_light(acc, "Sdiffn", bins, occ, wi, _NOT_GIVEN, basis)
 
         starts = []
         if len(obj) and self.settings.max_bounces >= 1:
