@@ -51,17 +51,23 @@ def _texture(texs, tex, x, y, z):
     k = 3 * (first[tex] + (i0 * n1 + i1) * n2 + i2)
     e0, e1 = 1.0 - f0, 1.0 - f1
     w00, w01, w10, w11 = e0 * e1, e0 * f1, f0 * e1, f0 * f1
-    r, g, b = _bilinear(values, k, s0, s1, w00, w01, w10, w11)
-    if n2 > 1:          # and between the two planes of the cell along z
+    # Written out per channel: as two calls of an inlined bilinear helper (one
+    # per z plane) the whole tracer ran 20 % slower.
+    if n2 > 1:
         e2 = 1.0 - f2
-        r1, g1, b1 = _bilinear(values, k + 3, s0, s1, w00, w01, w10, w11)
-        r, g, b = e2 * r + f2 * r1, e2 * g + f2 * g1, e2 * b + f2 * b1
-    return r, g, b
-
-
-@njit(**_INLINE)
-def _bilinear(values, k, s0, s1, w00, w01, w10, w11):
-    """RGB at flat index k of ``values`` blended with its neighbours k + s0, k + s1, k + s0 + s1."""
+        r = g = b = 0.0
+        for c in range(3):
+            v = (e2 * (w00 * values[k + c] + w01 * values[k + s1 + c] + w10 * values[k + s0 + c]
+                       + w11 * values[k + s0 + s1 + c])
+                 + f2 * (w00 * values[k + 3 + c] + w01 * values[k + s1 + 3 + c] + w10 * values[k + s0 + 3 + c]
+                         + w11 * values[k + s0 + s1 + 3 + c]))
+            if c == 0:
+                r = v
+            elif c == 1:
+                g = v
+            else:
+                b = v
+        return r, g, b
     r = w00 * values[k] + w01 * values[k + s1] + w10 * values[k + s0] + w11 * values[k + s0 + s1]
     g = w00 * values[k + 1] + w01 * values[k + s1 + 1] + w10 * values[k + s0 + 1] + w11 * values[k + s0 + s1 + 1]
     b = w00 * values[k + 2] + w01 * values[k + s1 + 2] + w10 * values[k + s0 + 2] + w11 * values[k + s0 + s1 + 2]
