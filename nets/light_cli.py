@@ -1,0 +1,130 @@
+"""``neucomp lighting fit`` and ``neucomp lighting eval``: the lighting prior
+learnt from the panorama library, and its leave-panorama-out evaluation.
+
+Both read the library that ``neucomp lighting fetch`` puts in its cache
+(:mod:`datagen.light_library`).  The evaluation photographs every real
+capture that may be used commercially; the prior that estimates its photos is
+learnt from every other panorama of the library, real or synthetic
+(:mod:`nets.light_eval`).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+DEFAULT_PRIOR_OUT = os.path.join("out", "light_prior.npz")
+DEFAULT_EVAL_OUT = os.path.join("out", "eval-light")
+#: Weight of a synthetic panorama in the prior, against 1 for a real capture.
+SYNTHETIC_WEIGHT = 0.5
+
+
+def add_fit_arguments(sub) -> argparse.ArgumentParser:
+    """Add ``fit`` to the ``lighting`` subcommands."""
+    p = sub.add_parser("fit", help="learn the lighting prior from the panorama library",
+                       description="Learn the prior of the lighting estimate (nets/light_prior.py) from every "
+                                   "panorama of the fetched library that may be used commercially.")
+    p.add_argument("--cache", metavar="DIR", help="library cache (default: neucomp lighting fetch's)")
+    p.add_argument("--out", default=DEFAULT_PRIOR_OUT, metavar="FILE",
+                   help=f"prior file to write (default {DEFAULT_PRIOR_OUT}; the shipped one is "
+                        "resources/models/light_prior.npz)")
+    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    return p
+
+
+def add_eval_arguments(sub) -> argparse.ArgumentParser:
+    """Add ``eval`` to the ``lighting`` subcommands."""
+    p = sub.add_parser("eval", help="leave-panorama-out evaluation of the lighting estimate",
+                       description="Photograph each real panorama of the library (random yaw, pitch 0-45°, "
+                                   "FOV 35-75°, auto exposure, white balance, 8-bit sRGB JPEG), estimate the "
+                                   "lighting with a prior learnt from every other panorama, and report the "
+                                   "diffuse-sphere si-RMSE, the dominant-direction angle and the c0 ratio beside "
+                                   "the ambient-only and mean-SH baselines.")
+    p.add_argument("--cache", metavar="DIR", help="library cache (default: neucomp lighting fetch's)")
+    p.add_argument("--views", type=int, default=16, metavar="N", help="photos per panorama (default 16)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the photos (default 0)")
+    p.add_argument("--only", nargs="+", metavar="NAME", help="evaluate only these panoramas")
+    p.add_argument("--out", default=DEFAULT_EVAL_OUT, metavar="STEM",
+                   help=f"write STEM.json and STEM.md (default {DEFAULT_EVAL_OUT})")
+    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    return p
+
+
+def _library(cache):
+    from datagen.light_library import library_entries
+    return [e for e in library_entries(cache) if e.commercial_ok]
+
+
+def _samples(entries, grid, progress):
+    from .light_prior import samples_from_files
+    weights = {e.name: (1.0 if e.real else SYNTHETIC_WEIGHT) for e in entries}
+    return samples_from_files([(e.name, str(e.path)) for e in entries], grid, weights, progress=progress)
+
+
+def run_fit(args) -> int:
+    """Run ``neucomp lighting fit``."""
+    from renderer.sky_grid import SkyGrid
+    from .light_prior import fit_prior, save_prior
+    entries = _library(args.cache)
+    samples = _samples(entries, SkyGrid(), not args.quiet)
+    info = {"command": "neucomp lighting fit " + " ".join(sys.argv[3:]) if len(sys.argv) > 3 else
+            "neucomp lighting fit",
+            "made": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "synthetic_weight": SYNTHETIC_WEIGHT,
+            "panoramas": [{"name": e.name, "real": e.real, "indoor": e.indoor, "licence": e.licence,
+                           "package": e.package, "version": e.version, "weight": s.weight}
+                          for e, s in zip(entries, samples)]}
+    prior = fit_prior(samples, info=info)
+    path = save_prior(prior, args.out)
+    summary = {"prior": str(path), "panoramas": len(samples), "real": sum(e.real for e in entries),
+               "synthetic": sum(not e.real for e in entries), "grid": [prior.grid.rows, prior.grid.cols],
+               "hyper": prior.hyper.as_dict()}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"wrote {path}: prior of {len(samples)} panoramas ({summary['real']} real, "
+              f"{summary['synthetic']} synthetic)", file=sys.stderr)
+    return 0
+
+
+def run_eval(args) -> int:
+    """Run ``neucomp lighting eval``."""
+    from renderer.errors import InputError
+    from renderer.image_io import read_image
+    from renderer.sky_grid import SkyGrid
+    from .light_eval import format_markdown, leave_one_out, report
+    if args.views < 1:
+        raise InputError(f"--views: expected a positive number, got {args.views}")
+    entries = _library(args.cache)
+    names = [e.name for e in entries if e.real]
+    if args.only:
+        unknown = sorted(set(args.only) - set(names))
+        if unknown:
+            raise InputError(f"--only: not a real panorama of the library: {', '.join(unknown)}")
+        names = [n for n in names if n in args.only]
+    samples = _samples(entries, SkyGrid(), not args.quiet)
+    panos = {e.name: read_image(e.path, max_pixels=64_000_000).rgb for e in entries if e.name in names}
+    t0 = time.time()
+    rows = leave_one_out(samples, panos, names, views=args.views, seed=args.seed, progress=not args.quiet)
+    result = report(rows)
+    result["protocol"] = {"views_per_panorama": args.views, "seed": args.seed, "evaluated": names,
+                          "training_pool": [s.name for s in samples], "seconds": round(time.time() - t0, 1),
+                          "command": "neucomp lighting eval " + " ".join(sys.argv[3:])}
+    result["rows"] = rows
+    stem = Path(args.out)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    from renderer.atomic import atomic_write_text
+    md = format_markdown(result)
+    atomic_write_text(stem.with_suffix(".json"), json.dumps(result, indent=1))
+    atomic_write_text(stem.with_suffix(".md"), md + "\n")
+    if args.json:
+        print(json.dumps({k: v for k, v in result.items() if k != "rows"}, indent=2))
+    else:
+        print(md)
+    print(f"wrote {stem.with_suffix('.json')} and {stem.with_suffix('.md')}", file=sys.stderr)
+    return 0

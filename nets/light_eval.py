@@ -1,0 +1,247 @@
+"""Lighting estimation measured on photos of panoramas it never learnt from.
+
+Protocol (issue 15, item 2):
+
+- **Photos.** Each evaluation panorama is photographed ``views`` times by a
+  pinhole camera from its centre (:func:`make_photo`): yaw uniform, pitch
+  uniform in [0°, 45°], vertical field of view uniform in [35°, 75°], 4:3 or
+  16:9, rendered at twice the size and area-averaged as a sensor integrates.
+  Then what a phone does to it: an auto exposure that puts the photo's mean
+  luminance at 0.18 × 2^U(−1, 1), a white-balance error (each channel
+  × e^N(0, 0.08), luminance kept), clipping at 1, the sRGB curve, 8 bits and
+  JPEG at quality 60–95; the estimator reads it back to linear as the app's
+  Load Image does.  The truth is the panorama's SH (exposure and white
+  balance applied), rotated into the photo's world frame and windowed
+  (:func:`renderer.panorama.crop_lighting`).
+- **Leave-panorama-out.** The prior that estimates a panorama's photos is
+  learnt from every *other* panorama; no photo is ever a crop of a panorama
+  its prior saw.
+- **Figures per photo** (:func:`photo_figures`): the diffuse-sphere
+  scale-invariant RMSE over the whole sphere of normals (relative to the RMS
+  of the true irradiance), the angle between the dominant directions of the
+  L1 bands, and the ratio of the c_0 terms.
+- **Baselines**: *ambient only* (a constant lighting) and *mean SH* (the
+  mean normalised lighting of the training panoramas, symmetric in
+  azimuth), both scaled to the photo's mean radiance (c_0 = 4π·Y_0·mean,
+  as if the photo showed an average part of the sphere).
+- Photos whose top edge is below the horizon are *ground only*; the others
+  show the horizon.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from renderer.sh import RGB_TO_LUMA, SH_COUNT, eval_irradiance, fibonacci_sphere, rotate_sh, window_lighting
+
+from .light_prior import C0_PER_MEAN, Hyper, LightPrior, PanoramaSample, estimate_lighting, fit_prior
+
+#: Targets of issue 15 item 2.
+TARGET_SI_GAIN = 0.30         # median si-RMSE at least 30 % below both baselines
+TARGET_ANGLE_DEG = 25.0       # median angle at most 25° ...
+TARGET_ANGLE_GAIN = 0.30      # ... and 30 % below the mean-SH baseline's
+TARGET_C0_FACTOR = 1.5        # c_0 within × 1.5 ...
+TARGET_C0_SHARE = 0.80        # ... for at least 80 % of the photos
+METHODS = ("estimate", "ambient", "mean_sh")
+_NORMALS = fibonacci_sphere(2048)
+
+
+@dataclass(frozen=True)
+class PhotoSpec:
+    """The camera and the phone processing of one synthetic photo."""
+
+    yaw_deg: float
+    pitch_deg: float
+    fov_y_deg: float
+    width: int
+    height: int
+    exposure_grey: float       # the photo's mean luminance after auto exposure
+    wb_gains: tuple[float, float, float]
+    jpeg_quality: int
+
+    @property
+    def ground_only(self) -> bool:
+        """True when the photo's top edge is below the horizon."""
+        return self.pitch_deg - 0.5 * self.fov_y_deg > 0.0
+
+    def as_dict(self) -> dict:
+        d = dict(self.__dict__)
+        d["wb_gains"] = list(self.wb_gains)
+        d["ground_only"] = self.ground_only
+        return d
+
+
+def random_spec(rng: np.random.Generator, long_side: int = 320) -> PhotoSpec:
+    """A random :class:`PhotoSpec` (module docstring's distribution)."""
+    aspect = 4.0 / 3.0 if rng.random() < 0.5 else 16.0 / 9.0
+    w, h = long_side, int(round(long_side / aspect))
+    gains = np.exp(rng.normal(0.0, 0.08, 3))
+    gains /= float(gains @ RGB_TO_LUMA)
+    return PhotoSpec(float(rng.uniform(0, 360)), float(rng.uniform(0, 45)), float(rng.uniform(35, 75)), w, h,
+                     float(0.18 * 2.0 ** rng.uniform(-1, 1)), tuple(float(g) for g in gains),
+                     int(rng.integers(60, 96)))
+
+
+def make_photo(pano: np.ndarray, spec: PhotoSpec) -> tuple[np.ndarray, float]:
+    """An 8-bit phone photo of a panorama, read back to linear.
+
+    Parameters
+    ----------
+    pano : (H, W, 3) float32 equirect panorama, linear (renderer.panorama's convention)
+    spec : PhotoSpec
+
+    Returns
+    -------
+    photo : (spec.height, spec.width, 3) float32, linear, in [0, 1]
+    exposure : float, the factor the panorama was multiplied by (before the white balance)
+    """
+    import cv2
+    from nets.inference import resize
+    from renderer.colour import linear_to_srgb, srgb_to_linear
+    from renderer.panorama import crop_perspective
+    raw = crop_perspective(pano, yaw_deg=spec.yaw_deg, pitch_deg=spec.pitch_deg, fov_y_deg=spec.fov_y_deg,
+                           width=2 * spec.width, height=2 * spec.height)
+    raw = resize(raw, spec.height, spec.width)
+    mean = float(np.mean(raw[..., :3] @ RGB_TO_LUMA))
+    exposure = spec.exposure_grey / max(mean, 1e-12)
+    img = np.clip(raw[..., :3] * exposure * np.asarray(spec.wb_gains, np.float32), 0.0, 1.0)
+    code = np.round(linear_to_srgb(img) * 255.0).astype(np.uint8)
+    ok, jpg = cv2.imencode(".jpg", code[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, spec.jpeg_quality])
+    back = cv2.imdecode(jpg, cv2.IMREAD_COLOR)[..., ::-1]
+    return srgb_to_linear(back.astype(np.float32) / 255.0).astype(np.float32), exposure
+
+
+def true_lighting(pano_sh_rgb: np.ndarray, spec: PhotoSpec, exposure: float) -> np.ndarray:
+    """The windowed luminance SH (9,) of a photo's world: panorama SH (9, 3) in its frame."""
+    from renderer.panorama import photo_frame_rotation
+    c = pano_sh_rgb * exposure * np.asarray(spec.wb_gains)[None, :]
+    c = rotate_sh(c @ RGB_TO_LUMA, photo_frame_rotation(spec.yaw_deg))
+    return window_lighting(c)[0]
+
+
+def dominant_direction(c: np.ndarray) -> np.ndarray:
+    """Unit direction (3,) of the L1 band of SH ``c`` (9,): (c_3, c_1, c_2) = (x, y, z)."""
+    d = np.array([c[3], c[1], c[2]], dtype=np.float64)
+    n = np.linalg.norm(d)
+    return d / n if n > 0 else np.array([0.0, 0.0, 1.0])
+
+
+def photo_figures(est: np.ndarray, truth: np.ndarray) -> dict[str, float]:
+    """Figures of one estimate (9,) against the truth (9,) (module docstring).
+
+    Returns ``si_rmse`` (relative), ``angle_deg`` and ``c0_ratio``.
+    """
+    e = eval_irradiance(np.asarray(est, np.float64), _NORMALS)
+    t = eval_irradiance(np.asarray(truth, np.float64), _NORMALS)
+    scale = float(e @ t / max(e @ e, 1e-30))
+    si = math.sqrt(float(np.mean((scale * e - t) ** 2))) / max(math.sqrt(float(np.mean(t * t))), 1e-30)
+    cos = float(np.clip(dominant_direction(est) @ dominant_direction(truth), -1.0, 1.0))
+    return {"si_rmse": si, "angle_deg": math.degrees(math.acos(cos)),
+            "c0_ratio": float(est[0] / truth[0]) if truth[0] > 0 else float("nan")}
+
+
+def baselines(prior: LightPrior, photo: np.ndarray) -> dict[str, np.ndarray]:
+    """The two baselines' SH (9,) for a photo (module docstring)."""
+    c0 = C0_PER_MEAN * float(np.mean(photo[..., :3] @ RGB_TO_LUMA))
+    ambient = np.zeros(SH_COUNT)
+    ambient[0] = c0
+    mean_sh = prior.mean_sh().copy()
+    for i in (1, 3, 4, 5, 7, 8):          # symmetric in azimuth: only the m = 0 terms stay
+        mean_sh[i] = 0.0
+    return {"ambient": ambient, "mean_sh": window_lighting(mean_sh * (c0 / C0_PER_MEAN))[0]}
+
+
+def summarise(rows: Sequence[dict]) -> dict:
+    """Medians and shares over photo rows (each with ``<method>`` figure dicts)."""
+    out = {"photos": len(rows)}
+    for m in METHODS:
+        si = np.array([r[m]["si_rmse"] for r in rows])
+        ang = np.array([r[m]["angle_deg"] for r in rows])
+        c0 = np.array([r[m]["c0_ratio"] for r in rows])
+        within = np.abs(np.log(c0)) <= math.log(TARGET_C0_FACTOR)
+        out[m] = {"median_si_rmse": float(np.median(si)) if len(rows) else float("nan"),
+                  "median_angle_deg": float(np.median(ang)) if len(rows) else float("nan"),
+                  "median_c0_ratio": float(np.median(c0)) if len(rows) else float("nan"),
+                  "c0_within_1_5": float(np.mean(within)) if len(rows) else float("nan")}
+    if rows:
+        e, a, s = out["estimate"], out["ambient"], out["mean_sh"]
+        out["targets"] = {
+            "si_rmse_30pct_below_both": bool(e["median_si_rmse"] <= (1 - TARGET_SI_GAIN) * min(
+                a["median_si_rmse"], s["median_si_rmse"])),
+            "angle_at_most_25": bool(e["median_angle_deg"] <= TARGET_ANGLE_DEG),
+            "angle_30pct_below_mean_sh": bool(e["median_angle_deg"] <= (1 - TARGET_ANGLE_GAIN) *
+                                              s["median_angle_deg"]),
+            "c0_within_1_5_for_80pct": bool(e["c0_within_1_5"] >= TARGET_C0_SHARE)}
+    return out
+
+
+def evaluate_panorama(prior: LightPrior, pano: np.ndarray, name: str, specs: Sequence[PhotoSpec],
+                      pano_sh_rgb: np.ndarray | None = None) -> list[dict]:
+    """Figure rows for the photos ``specs`` of one panorama under ``prior``."""
+    from renderer.sh import project_equirect
+    sh_rgb = project_equirect(pano[..., :3]) if pano_sh_rgb is None else pano_sh_rgb
+    rows = []
+    for spec in specs:
+        photo, exposure = make_photo(pano, spec)
+        truth = true_lighting(sh_rgb, spec, exposure)
+        est = window_lighting(estimate_lighting(prior, photo, fov_y_deg=spec.fov_y_deg,
+                                                pitch_deg=spec.pitch_deg).sh)[0]
+        base = baselines(prior, photo)
+        rows.append({"panorama": name, "spec": spec.as_dict(), "truth": truth.tolist(),
+                     "estimate": photo_figures(est, truth), "estimate_sh": est.tolist(),
+                     "ambient": photo_figures(base["ambient"], truth),
+                     "mean_sh": photo_figures(base["mean_sh"], truth)})
+    return rows
+
+
+def leave_one_out(samples: Sequence[PanoramaSample], panoramas: dict[str, np.ndarray],
+                  evaluate: Sequence[str], *, views: int = 16, seed: int = 0, hyper: Hyper | None = None,
+                  progress: bool = False) -> list[dict]:
+    """Leave-panorama-out rows: each panorama of ``evaluate`` is photographed
+    ``views`` times and estimated by a prior fit on every other sample.
+
+    Parameters
+    ----------
+    samples : the reduced panoramas (training material), names unique
+    panoramas : name → (H, W, 3) float32 panorama, for every name in ``evaluate``
+    evaluate : names of the panoramas to photograph
+    """
+    from renderer.sh import project_equirect
+    it = list(evaluate)
+    if progress:
+        from tqdm import tqdm
+        it = tqdm(it, desc="leave-panorama-out", unit="pano", leave=False)
+    rows = []
+    for k, name in enumerate(it):
+        prior = fit_prior([s for s in samples if s.name != name], hyper=hyper)
+        rng = np.random.default_rng([seed, k])
+        specs = [random_spec(rng) for _ in range(views)]
+        pano = panoramas[name]
+        rows += evaluate_panorama(prior, pano, name, specs, project_equirect(pano[..., :3]))
+    return rows
+
+
+def report(rows: Sequence[dict]) -> dict:
+    """The JSON report: totals, ground-only and horizon views, per panorama."""
+    names = sorted({r["panorama"] for r in rows})
+    return {"all": summarise(rows),
+            "ground_only": summarise([r for r in rows if r["spec"]["ground_only"]]),
+            "horizon": summarise([r for r in rows if not r["spec"]["ground_only"]]),
+            "per_panorama": {n: summarise([r for r in rows if r["panorama"] == n]) for n in names}}
+
+
+def format_markdown(result: dict) -> str:
+    """A Markdown table of :func:`report`'s result."""
+    lines = ["| photos | method | median si-RMSE | median angle ° | median c0 ratio | c0 within ×1.5 |",
+             "|---|---|---|---|---|---|"]
+    for key, title in (("all", "all"), ("ground_only", "ground only"), ("horizon", "with horizon")):
+        s = result[key]
+        for m in METHODS:
+            f = s[m]
+            lines.append(f"| {title} ({s['photos']}) | {m} | {f['median_si_rmse']:.3f} | "
+                         f"{f['median_angle_deg']:.1f} | {f['median_c0_ratio']:.2f} | "
+                         f"{100 * f['c0_within_1_5']:.0f} % |")
+    return "\n".join(lines)
