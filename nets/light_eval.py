@@ -104,7 +104,7 @@ def make_photo(pano: np.ndarray, spec: PhotoSpec) -> tuple[np.ndarray, float]:
     from renderer.panorama import crop_perspective
     raw = crop_perspective(pano, yaw_deg=spec.yaw_deg, pitch_deg=spec.pitch_deg, fov_y_deg=spec.fov_y_deg,
                            width=2 * spec.width, height=2 * spec.height)
-    raw = resize(raw, spec.height, spec.width)
+    raw = resize(raw, spec.width, spec.height)
     mean = float(np.mean(raw[..., :3] @ RGB_TO_LUMA))
     exposure = spec.exposure_grey / max(mean, 1e-12)
     img = np.clip(raw[..., :3] * exposure * np.asarray(spec.wb_gains, np.float32), 0.0, 1.0)

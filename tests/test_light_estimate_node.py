@@ -1,0 +1,66 @@
+"""SH Lighting's mode 'estimate' in the bundled default graph: the lighting
+comes from the photo that is loaded, re-estimated when it changes."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nodes.errors import NodeError
+from nodes.evaluate import Evaluator
+from nodes.graph_file import load_graph
+from renderer.image_io import read_image, write_image
+from resources import RESOURCES_DIR
+
+DEFAULT = Path(RESOURCES_DIR) / "graphs" / "default.json"
+DEMO = Path(RESOURCES_DIR) / "demo"
+
+
+def _sh(graph) -> np.ndarray:
+    return np.asarray(Evaluator(graph).evaluate([("light", "sh")])[("light", "sh")], dtype=np.float64)
+
+
+def test_default_graph_estimates_the_lighting_of_the_photo_it_loads(tmp_path):
+    graph = load_graph(DEFAULT)
+    light = graph.node("light")
+    assert light.params["mode"] == "estimate"
+    assert graph.inputs_of("light") == {"background": ("photo", "image"), "camera": ("camera", "camera")}
+    # the public parameters of the bundled graph stay
+    for name in ("coefficients", "panorama", "yaw_deg", "intensity", "window"):
+        assert name in light.params
+    demo = _sh(graph)
+    truth = np.asarray(json.loads((DEMO / "demo.json").read_text())["lighting"]["coefficients"])
+    assert 0.5 < demo[0] / truth[0] < 2.0          # the demo's own brightness, not a fixed lighting
+    assert demo[2] > 0                              # light from above
+    # another photo (the demo, linear, twice as bright, as an EXR: nothing clips) → its own lighting
+    brighter = tmp_path / "brighter.exr"
+    write_image(brighter, 2.0 * read_image(DEMO / "photo.exr").rgb)
+    graph.set_param("photo", "path", str(brighter))
+    np.testing.assert_allclose(_sh(graph)[0], 2.0 * _sh(_linear_demo())[0], rtol=1e-4)
+
+
+def _linear_demo():
+    graph = load_graph(DEFAULT)
+    graph.set_param("photo", "path", str(DEMO / "photo.exr"))
+    return graph
+
+
+def test_estimate_follows_the_camera_and_names_a_missing_input():
+    graph = load_graph(DEFAULT)
+    a = _sh(graph)
+    graph.set_param("camera", "pitch_deg", 40.0)
+    assert not np.allclose(_sh(graph), a)
+    graph.disconnect("light", "camera")
+    with pytest.raises(NodeError) as err:
+        _sh(graph)
+    assert "light" in str(err.value) and "camera" in str(err.value)
+
+
+def test_coefficient_mode_still_overrides_the_estimate():
+    graph = load_graph(DEFAULT)
+    c = [2.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0]
+    graph.set_param("light", "mode", "coefficients")
+    graph.set_param("light", "coefficients", c)
+    np.testing.assert_allclose(_sh(graph), c)
