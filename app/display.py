@@ -220,6 +220,28 @@ def sh_probe(coefficients, size: int = 96) -> np.ndarray:
     return rgb
 
 
+def sh_latlong(coefficients, height: int = 48) -> np.ndarray:
+    """The radiance of monochrome SH lighting as a lat-long panorama
+    (``(height, 2·height, 3)`` uint8, renderer.sh's equirect convention: row 0
+    the zenith, the centre column +X).  Normalised by the maximum radiance;
+    negative radiance (an unwindowed lighting) shows in false colour's blue."""
+    from renderer.sh import eval_radiance, equirect_directions
+    c = np.asarray(coefficients, dtype=np.float64).reshape(9)
+    dirs = equirect_directions(height, 2 * height).reshape(-1, 3)
+    r = eval_radiance(c, dirs).reshape(height, 2 * height)
+    peak = float(np.abs(r).max())
+    v = (r / peak if peak > 0 else r).astype(np.float32)[..., None]
+    return to_rgb8(v, channel="c0", false_colour=bool((v < 0).any()))
+
+
+def sh_preview(coefficients, size: int = 96) -> np.ndarray:
+    """:func:`sh_probe` beside :func:`sh_latlong` of the same lighting:
+    ``(size, 3·size, 3)`` uint8 (the panorama is size × 2·size)."""
+    sphere = sh_probe(coefficients, size)
+    pano = sh_latlong(coefficients, size)
+    return np.concatenate([sphere, pano], axis=1)
+
+
 def describe(value: Any) -> str:
     """One line saying what a port value is (for tooltips and text tiles)."""
     if isinstance(value, np.ndarray):
@@ -255,7 +277,7 @@ def thumbnail_for(value: Any, max_side: int = 112) -> np.ndarray | None:
     """Thumbnail of any port value that has a picture (arrays, stacks, SH
     lighting); None for the others (camera, object, ...)."""
     if isinstance(value, np.ndarray) and value.shape == (9,):
-        return sh_probe(value, max(32, max_side * 3 // 4))
+        return sh_preview(value, max(16, max_side // 3))
     a = layer_array(value)
     if a is None or a.size == 0:
         return None

@@ -45,6 +45,8 @@ class PropertiesPanel(QWidget):
     ``constant``, ``paint`` or ``clear`` (the window runs the dialogs)."""
 
     override_requested = Signal(str, str, str)
+    #: ``pin_requested(node)``: freeze an SH Lighting node's estimate into its coefficients
+    pin_requested = Signal(str)
 
     def __init__(self, doc: Document, parent=None) -> None:
         super().__init__(parent)
@@ -115,6 +117,12 @@ class PropertiesPanel(QWidget):
                 form.addRow(label, editor)
                 self.editors[p.name] = (p, editor)
             layout.addWidget(box)
+        if schema.type_id == "sh_light":
+            pin = QPushButton("Pin lighting as coefficients")
+            pin.setToolTip("Freeze the lighting this node gives now (an estimate from the photo, a panorama, "
+                           "with yaw and intensity) into mode 'coefficients', so it no longer follows the photo")
+            pin.clicked.connect(lambda _=False, n=node_id: self.pin_requested.emit(n))
+            layout.addWidget(pin)
         if schema.outputs:
             box = QGroupBox("Outputs and overrides")
             grid = QGridLayout(box)

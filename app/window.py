@@ -114,6 +114,7 @@ class MainWindow(QMainWindow):
         self.layers.view_requested.connect(self.view_port)
         self.layers.override_requested.connect(self.override_action)
         self.props.override_requested.connect(self.override_action)
+        self.props.pin_requested.connect(self.pin_lighting)
         self.props.path_check = self.check_path_param
         self.viewer.back_to_composite.connect(self.view_default)
         self.viewer.files_dropped.connect(self.open_files)
@@ -619,6 +620,23 @@ class MainWindow(QMainWindow):
             default = "composite"
         write_layer_stack(path, layers, {"generator": "neucomp gui", "graph": graph_to_dict(graph)},
                           default_layer=default)
+
+    def pin_lighting(self, node_id: str) -> None:
+        """Freeze what an SH Lighting node gives now into its coefficients
+        (mode 'coefficients', yaw 0, intensity 1): one undoable edit."""
+        target = (node_id, "sh")
+
+        def done(values, error):
+            if error:
+                show_error(self, "Cannot pin the lighting", error)
+                return
+            c = [float(x) for x in np.asarray(values[target], dtype=np.float64).reshape(-1)]
+            self.doc.execute(SetParamsCommand(self.doc.graph, node_id, {
+                "mode": "coefficients", "coefficients": c, "yaw_deg": 0.0, "intensity": 1.0},
+                f"Pin {node_id} lighting"))
+            self.statusBar().showMessage(f"{node_id}: lighting pinned as coefficients", 6000)
+
+        self.service.run_task([target], self.doc.copy_graph(), done)
 
     # ================================================================ overrides
     def override_action(self, node_id: str, port: str, kind: str) -> None:

@@ -60,3 +60,16 @@ def test_thumbnails():
     # light from above: the top of the probe sphere is brighter than its bottom
     probe = sh_probe([1.0, 0.0, 0.8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 64)
     assert probe[10, 32].mean() > probe[54, 32].mean()
+
+
+def test_sh_preview_shows_a_sphere_and_a_latlong_panorama():
+    from app.display import sh_latlong, sh_preview
+    # light from +X (c_3 > 0): the centre column of the panorama looks along +X
+    c = [1.0, 0.0, 0.0, 0.8, 0.0, 0.0, 0.0, 0.0, 0.0]
+    pano = sh_latlong(c, 32)
+    assert pano.shape == (32, 64, 3) and pano.dtype == np.uint8
+    assert pano[16, 32].mean() > pano[16, 1].mean()          # +X brighter than −X (the edges)
+    up = sh_latlong([1.0, 0.0, 0.8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 32)
+    assert up[1, 32].mean() > up[30, 32].mean()              # row 0 is the zenith
+    assert sh_preview(c, 32).shape == (32, 96, 3)
+    assert thumbnail_for(np.asarray(c)).shape == (37, 111, 3)

@@ -196,3 +196,24 @@ def test_unexpected_errors_reach_a_dialog_not_the_user(qtbot, boxes, monkeypatch
     except ValueError:
         sys.excepthook(*sys.exc_info())
     qtbot.waitUntil(lambda: any("boom" in t for t in boxes.texts("critical")), timeout=3000)
+
+
+def test_pin_freezes_what_the_lighting_node_gives_in_one_undo_step(window):
+    g = window.doc.graph
+    window.doc.graph.set_param("light", "intensity", 2.0)
+    window.doc.graph.set_param("light", "yaw_deg", 90.0)
+    from nodes.evaluate import Evaluator
+    given = Evaluator(g).evaluate([("light", "sh")])[("light", "sh")]
+    window.editor.select(["light"])
+    from PySide6.QtWidgets import QPushButton
+    pin = next(b for b in window.props.findChildren(QPushButton) if b.text().startswith("Pin lighting"))
+    steps = window.doc.undo_stack.count()
+    pin.click()
+    wait(window)
+    frozen = g.nodes["light"].params
+    assert window.doc.undo_stack.count() == steps + 1
+    assert frozen["mode"] == "coefficients" and frozen["intensity"] == 1.0 and frozen["yaw_deg"] == 0.0
+    np.testing.assert_allclose(frozen["coefficients"], given, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(Evaluator(g).evaluate([("light", "sh")])[("light", "sh")], given, atol=1e-9)
+    window.doc.undo_stack.undo()
+    assert g.nodes["light"].params["intensity"] == 2.0
