@@ -1,6 +1,7 @@
 """PRT precomputation (paper 3.3, Eq. 7-12): per-vertex shadowed diffuse
-transfer and the floor's diffuse-shadow numerator field, both in the object's
-own frame.
+transfer, the floor's diffuse-shadow numerator field and the per-vertex
+transfer of the light the floor bounces back to the object, all in the
+object's own frame.
 
 Frames and units: the object frame is right-handed, Z up, millimetres, the
 floor is the infinite plane z = 0 and the object stands on it (lowest point at
@@ -17,9 +18,28 @@ Integrals (``Y_i`` the real SH basis of :mod:`renderer.sh`):
 - floor numerator ``N_i(x) = ∫_{z>0} Y_i(ω) cosθ/π S_F(x, ω) dω`` with
   ``S_F = 1`` where the ray from floor point ``x`` hits the object; the raw
   diffuse shadow is ``S_diff = Σ c_i N_i / Σ c_i d_i`` (Eq. 11) with ``d`` =
-  :data:`renderer.sh.FLOOR_DENOMINATOR`.
+  :data:`renderer.sh.FLOOR_DENOMINATOR`;
+- floor-bounce transfer (unit floor albedo)
+  ``T^b_i(v) = ∫_{ω_z<0} (d_i − N_i(p(v, ω))) max(0, n·ω)/π V(v, ω) dω``,
+  ``p`` the point where the ray from ``v`` meets the floor: a Lambertian
+  floor of albedo ρ under lighting ``c`` sends ``ρ Σ c_i (d_i − N_i(p))``
+  (its irradiance / π times ρ, the object's shadow on it included), so a
+  white Lambertian vertex leaves with ``Σ c_i (T_i + ρ T^b_i)``, still
+  linear in ``c``.  Only this first bounce is kept: the floor's radiance is
+  its direct lighting, without the light the object sends down to it and
+  back (object → floor → object: one more bounce off the object, a factor
+  of its albedo and of the small solid angle the lit floor under it
+  subtends, where the object's own shadow already darkens the floor); the
+  object's own inter-reflection is not in ``T`` either.  Against Mitsuba 3
+  (``tools/mitsuba_object_check.py``: the bundled sphere and teapot, albedo
+  0.8, on a Lambertian floor of albedo 0.5 under a soft sky) the paths
+  beyond one bounce add 0.6 % (sphere) and 2.2 % (teapot, half of it its
+  own inter-reflection) to the object's mean brightness, while the first
+  bounce adds 25 % and 19 %; with it the colour layer is within 0.2 % and
+  2.1 % of Mitsuba's first-bounce rendering (19.5 % and 18 % too dark
+  without it).
 
-Both are estimated with open3d's Embree ray casting (``test_occlusions``) on
+All three are estimated with open3d's Embree ray casting (``test_occlusions``) on
 a rank-1 (golden-ratio) lattice of directions with a random Cranley-Patterson
 shift per vertex / floor point, so neighbouring points do not share one
 direction set (no banding) and each estimate is stratified.  A floor point
@@ -27,7 +47,10 @@ samples only the box in (azimuth, elevation) that can hold the object (its
 footprint's azimuth range, elevations up to ``atan(z_max / distance)``),
 cosine-weighted: all samples go where the object can be, which keeps the
 relative error of faint, far shadows small; points that can only hold faint
-shadows get fewer samples.
+shadows get fewer samples.  The floor bounce reuses the vertex rays: those
+pointing below the horizon that miss the mesh look ``N`` up in the floor
+field (:class:`ShadowField`) where they meet the floor, so the field is
+computed first.
 
 The floor field (:class:`ShadowField`) is a coarse grid over the whole extent
 refined where the shadow changes fast (next to the object, at its contact
@@ -53,7 +76,7 @@ from .errors import InputError
 from .sh import COSINE_LOBE, FLOOR_DENOMINATOR, SH_BAND, SH_COUNT, sh_basis, sh_rotation_matrix
 
 #: Version of the precomputation; bump it whenever results would change.
-PRT_VERSION = 2
+PRT_VERSION = 3
 
 #: Default sample counts and floor-grid settings.
 DEFAULT_VERTEX_SAMPLES = 256
@@ -219,12 +242,15 @@ def _directions(axis, spin, cos_t, sin_t, cphi, sphi):
     return tuple(lx * t[:, k, None] + ly * b[:, k, None] + cos_t * axis[:, k, None] for k in range(3))
 
 
-def _occluded(scene, origins: np.ndarray, d, below_z: float) -> np.ndarray:
+def _occluded(scene, origins: np.ndarray, d, below_z: float, downward: bool = False) -> np.ndarray:
     """(P, S) bool: does the ray from origin (P, 3) along d hit the mesh.
 
-    Rays pointing below the horizon (d_z <= 0) are moved below the whole
-    scene (origin z = ``below_z``) so Embree rejects them at once; their
-    answer is never used.
+    Rays pointing below the horizon (d_z < 0, or d_z <= 0 unless
+    ``downward``) are moved below the whole scene (origin z = ``below_z``)
+    so Embree rejects them at once; their answer is never used.  With
+    ``downward`` the rays with d_z < 0 are cast from their origin too: the
+    mesh lies above the floor, so such a ray hits it, if at all, before it
+    reaches the floor.
     """
     import open3d as o3d
 
@@ -232,7 +258,8 @@ def _occluded(scene, origins: np.ndarray, d, below_z: float) -> np.ndarray:
     rays = np.empty((p, s, 6), dtype=np.float32)
     rays[..., 0] = origins[:, 0, None]
     rays[..., 1] = origins[:, 1, None]
-    rays[..., 2] = np.where(d[2] > 0, np.float32(origins[:, 2, None]), np.float32(below_z))
+    cast = (d[2] != 0) if downward else (d[2] > 0)
+    rays[..., 2] = np.where(cast, np.float32(origins[:, 2, None]), np.float32(below_z))
     for k in range(3):
         rays[..., 3 + k] = d[k]
     return scene.test_occlusions(o3d.core.Tensor.from_numpy(rays.reshape(-1, 6))).numpy().reshape(p, s)
@@ -269,20 +296,60 @@ def _below_scene(v: np.ndarray) -> float:
 
 # ------------------------------------------------------- vertex transfer ----
 
-def _vertex_transfer(scene, v, n, samples, rng, eps) -> np.ndarray:
+def _vertex_transfer(scene, v, n, samples, rng, eps, field: ShadowField | None = None,
+                     stats: dict | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """Vertex transfer (N, 9) float32 and, given the floor ``field``, the floor bounce (N, 9) float32.
+
+    Both from the same cosine-weighted rays (the transfer does not depend
+    on whether the bounce is computed).  ``stats`` gets ``bounce_s``: the
+    seconds spent on the floor lookups and sums.
+    """
     out = np.empty((len(v), SH_COUNT), dtype=np.float32)
+    bounce = None if field is None else np.empty((len(v), SH_COUNT), dtype=np.float32)
     u1, u2 = _lattice(samples)
     phi = 2.0 * np.pi * u2.astype(np.float64)
     cphi, sphi = np.cos(phi).astype(np.float32), np.sin(phi).astype(np.float32)
     s1, spin = _shifts(len(v), rng)
     below = _below_scene(v)
+    lookup_s = 0.0
     for sl in _batches(len(v), samples):
         u = _wrapped_shift(u1, s1[sl])
         # Cosine-weighted hemisphere (pdf cosθ/π): the estimator is a plain mean.
         d = _directions(n[sl], spin[sl], np.sqrt(1.0 - u), np.sqrt(u), cphi, sphi)
-        hit = _occluded(scene, v[sl] + eps * n[sl], d, below)
+        hit = _occluded(scene, v[sl] + eps * n[sl], d, below, downward=field is not None)
         vis = ((d[2] > 0) & ~hit).astype(np.float32)
         out[sl] = _weighted_basis(vis, d) / samples
+        if field is not None:
+            t = time.perf_counter()
+            bounce[sl] = _bounce_sums(field, v[sl], d, (d[2] < 0) & ~hit) / samples
+            lookup_s += time.perf_counter() - t
+    if stats is not None:
+        stats["bounce_s"] = lookup_s
+    return out, bounce
+
+
+def _bounce_sums(field: ShadowField, v: np.ndarray, d, floor_ray: np.ndarray) -> np.ndarray:
+    """``Σ_s [floor_ray] (d − N(p_s))`` per vertex: (P, 9) float64.
+
+    ``v`` (P, 3) vertices (mm, object frame), ``d`` the three (P, S)
+    direction components, ``floor_ray`` (P, S) bool: the rays that reach
+    the floor, at ``p_s = v + (v_z / −d_z) d`` (``v_z`` clamped at 0).
+    """
+    count = floor_ray.sum(axis=1)
+    out = count[:, None].astype(np.float64) * FLOOR_DENOMINATOR[None, :]
+    if not count.any():
+        return out
+    # Boolean selection is row-major: the rays come grouped by vertex, in order.
+    dx, dy, dz = (dk[floor_ray] for dk in d)
+    vx, vy, vz = (np.repeat(v[:, k], count) for k in range(3))
+    t = np.maximum(vz, np.float32(0.0)) / -dz
+    pts = np.empty((len(t), 2))
+    pts[:, 0] = vx + t * dx
+    pts[:, 1] = vy + t * dy
+    numer = field.sample(pts)                      # (K, 9) float32, 0 beyond the field
+    have = count > 0
+    starts = (np.cumsum(count) - count)[have]
+    out[have] -= np.add.reduceat(numer, starts, axis=0, dtype=np.float64)
     return out
 
 
@@ -318,7 +385,49 @@ def vertex_transfer(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray
     v, f = _check_mesh(vertices, faces)
     samples = _check_samples(samples, "samples")
     n = vertex_normals(v, f) if normals is None else _unit_normals(normals, len(v))
-    return _vertex_transfer(_make_scene(v, f), v, n, samples, np.random.default_rng(seed), _epsilon(v))
+    return _vertex_transfer(_make_scene(v, f), v, n, samples, np.random.default_rng(seed), _epsilon(v))[0]
+
+
+def floor_bounce_transfer(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None = None, *,
+                          field: ShadowField | None = None, samples: int = DEFAULT_VERTEX_SAMPLES,
+                          seed: int = 0) -> np.ndarray:
+    """Floor-bounce transfer of every vertex, for a floor of unit albedo.
+
+    ``T^b_i(v) = ∫_{ω_z<0} (d_i − N_i(p)) max(0, n·ω)/π V(v, ω) dω``: the
+    rays from ``v`` that go below the horizon without hitting the mesh meet
+    the floor at ``p``; a Lambertian floor of albedo ρ lit by ``c`` sends
+    ``ρ Σ c_i (d_i − N_i(p))`` back (``d`` =
+    :data:`renderer.sh.FLOOR_DENOMINATOR`, ``N`` the object's shadow
+    numerator, so the object's shadow darkens the bounce).  A white
+    Lambertian vertex on a floor of albedo ρ leaves with
+    ``Σ c_i (T_i + ρ T^b_i)``.  First bounce only (see the module notes).
+
+    Parameters
+    ----------
+    vertices, faces, normals : as in :func:`vertex_transfer`
+    field : ShadowField, optional
+        The object's floor shadow-numerator field (object frame);
+        :func:`shadow_field` with its defaults when omitted.
+    samples, seed : as in :func:`vertex_transfer`
+        The same ``samples`` and ``seed`` give the same rays as
+        :func:`vertex_transfer`.
+
+    Returns
+    -------
+    (N, 9) float32
+        Coefficients in the object-frame SH basis, index ``i = l(l+1)+m``;
+        dimensionless (radiance per unit lighting coefficient per unit floor
+        albedo).
+    """
+    v, f = _check_mesh(vertices, faces)
+    samples = _check_samples(samples, "samples")
+    n = vertex_normals(v, f) if normals is None else _unit_normals(normals, len(v))
+    if field is None:
+        field = shadow_field(v, f)
+    elif not isinstance(field, ShadowField):
+        raise InputError(f"field: expected a ShadowField, got {type(field).__name__}")
+    return _vertex_transfer(_make_scene(v, f), v, n, samples, np.random.default_rng(seed), _epsilon(v),
+                            field)[1]
 
 
 def _unit_normals(normals, count: int) -> np.ndarray:
@@ -991,29 +1100,38 @@ def compute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None 
             vertex_samples: int = DEFAULT_VERTEX_SAMPLES, floor_samples: int = DEFAULT_FLOOR_SAMPLES,
             grid_size: int = DEFAULT_GRID_SIZE, grid_margin: float = DEFAULT_GRID_MARGIN,
             refine_tol: float = DEFAULT_REFINE_TOL, refine_levels: int = DEFAULT_REFINE_LEVELS,
-            seed: int = 0, stats: dict | None = None) -> tuple[np.ndarray, np.ndarray, ShadowField]:
-    """Vertex transfer and floor shadow field of one object, sharing one ray-casting scene.
+            seed: int = 0, stats: dict | None = None
+            ) -> tuple[np.ndarray, np.ndarray, ShadowField, np.ndarray]:
+    """Vertex transfer, floor shadow field and floor bounce of one object, sharing one ray-casting scene.
 
     Uncached; :func:`renderer.prt_cache.precompute` caches this on disk.
+    The floor field is computed first: the bounce looks it up.
 
     Parameters
     ----------
     vertices, faces, normals : as in :func:`vertex_transfer`
     vertex_samples : int
-        Hemisphere directions per vertex.
+        Hemisphere directions per vertex (the transfer and the bounce share them).
     floor_samples, grid_size, grid_margin, refine_tol, refine_levels : as in :func:`shadow_field`
     seed : int
         Seed of the lattice shifts (transfer and floor use separate streams).
     stats : dict, optional
-        Filled with ``normals_s``, ``scene_s``, ``transfer_s``, ``shadow_s``
-        (seconds), ``vertex_rays``, ``floor_rays`` (directions sampled) and
+        Filled with ``normals_s``, ``scene_s``, ``shadow_s``, ``transfer_s``
+        (the vertex rays, transfer and bounce), ``bounce_s`` (the part of
+        ``transfer_s`` spent looking the floor up for the bounce) (seconds),
+        ``vertex_rays``, ``floor_rays`` (directions sampled) and
         ``floor_nodes`` (list: coarse nodes, then nodes ray cast per level).
 
     Returns
     -------
     transfer : (N, 9) float32
-    normals : (N, 3) float32, the unit normals used (object frame)
+        :func:`vertex_transfer`, object-frame SH basis.
+    normals : (N, 3) float32
+        The unit normals used (object frame).
     field : ShadowField
+        :func:`shadow_field`.
+    bounce : (N, 9) float32
+        :func:`floor_bounce_transfer` for unit floor albedo, object-frame SH basis.
     """
     v, f = _check_mesh(vertices, faces)
     vertex_samples = _check_samples(vertex_samples, "vertex_samples")
@@ -1026,15 +1144,18 @@ def compute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None 
     t2 = time.perf_counter()
     seq_transfer, seq_floor = np.random.SeedSequence(seed).spawn(2)
     eps = _epsilon(v)
-    transfer = _vertex_transfer(scene, v, n, vertex_samples, np.random.default_rng(seq_transfer), eps)
-    t3 = time.perf_counter()
     field, floor_rays, nodes = _shadow_field(scene, v, grid_size, grid_margin, floor_samples,
                                              np.random.default_rng(seq_floor), eps, refine_tol, refine_levels)
+    t3 = time.perf_counter()
+    inner: dict = {}
+    transfer, bounce = _vertex_transfer(scene, v, n, vertex_samples, np.random.default_rng(seq_transfer), eps,
+                                        field, inner)
     t4 = time.perf_counter()
     if stats is not None:
-        stats.update(normals_s=t1 - t0, scene_s=t2 - t1, transfer_s=t3 - t2, shadow_s=t4 - t3,
-                     vertex_rays=len(v) * vertex_samples, floor_rays=floor_rays, floor_nodes=nodes)
-    return transfer, n, field
+        stats.update(normals_s=t1 - t0, scene_s=t2 - t1, shadow_s=t3 - t2, transfer_s=t4 - t3,
+                     bounce_s=inner["bounce_s"], vertex_rays=len(v) * vertex_samples, floor_rays=floor_rays,
+                     floor_nodes=nodes)
+    return transfer, n, field, bounce
 
 
 # ------------------------------------------------------------------ yaw ----

@@ -4,7 +4,11 @@ One ``.npz`` file per (mesh, parameters, PRT version), named by the sha256 of
 the vertex bytes, face bytes, normals, parameters and
 :data:`renderer.prt.PRT_VERSION`.  Files are written atomically
 (:mod:`renderer.atomic`); a file that cannot be read or does not match its
-key is ignored, recomputed and replaced, never an error.
+key is ignored, recomputed and replaced, never an error.  A file holds the
+arrays ``transfer``, ``bounce`` (N, 9), ``normals`` (N, 3), the shadow
+field's ``shadow_coeffs``, ``shadow_origin``, ``shadow_cell``,
+``shadow_levels`` and ``level<i>_coeffs/_origin/_cell`` per refinement
+level, and ``params``, ``version``, ``key``.
 
 The folder is ``$NEUCOMP_CACHE_DIR/prt`` when that variable is set,
 ``~/.cache/neucomp/prt`` otherwise (``NEUCOMP_CACHE_DIR`` names the root of
@@ -20,6 +24,7 @@ import os
 import tempfile
 import time
 from dataclasses import dataclass
+from dataclasses import field as _field
 from pathlib import Path
 
 import numpy as np
@@ -33,15 +38,22 @@ _log = logging.getLogger(__name__)
 
 @dataclass(frozen=True, eq=False)
 class PRTData:
-    """Precomputed transfer of one object, object frame (Z up, mm, on z = 0)."""
+    """Precomputed transfer of one object, object frame (Z up, mm, on z = 0).
 
-    transfer: np.ndarray        #: (N, 9) float32, per-vertex shadowed diffuse transfer
+    A white Lambertian vertex on a Lambertian floor of albedo ρ under
+    object-frame lighting ``c`` leaves with ``Σ c_i (transfer_i + ρ bounce_i)``.
+    """
+
+    transfer: np.ndarray        #: (N, 9) float32, per-vertex shadowed diffuse transfer (direct light)
     normals: np.ndarray         #: (N, 3) float32, unit vertex normals used
     shadow: prt.ShadowField     #: floor diffuse-shadow numerator field
     params: dict                #: the precomputation parameters (JSON-able)
     version: int                #: :data:`renderer.prt.PRT_VERSION` that made it
     key: str                    #: cache key (hex sha256)
     from_cache: bool = False    #: True when read back from the disk cache
+    #: (N, 9) float32, per-vertex floor-bounce transfer for a floor of unit
+    #: albedo (:func:`renderer.prt.floor_bounce_transfer`); keyword only
+    bounce: np.ndarray = _field(kw_only=True)
 
 
 def default_cache_dir() -> Path:
@@ -78,7 +90,7 @@ def precompute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | No
                grid_size: int = prt.DEFAULT_GRID_SIZE, grid_margin: float = prt.DEFAULT_GRID_MARGIN,
                refine_tol: float = prt.DEFAULT_REFINE_TOL, refine_levels: int = prt.DEFAULT_REFINE_LEVELS,
                seed: int = 0, stats: dict | None = None) -> PRTData:
-    """Vertex transfer and floor shadow field, from the disk cache when there.
+    """Vertex transfer, floor shadow field and floor-bounce transfer, from the disk cache when there.
 
     Parameters
     ----------
@@ -114,11 +126,11 @@ def precompute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | No
         if cached is not None:
             stats.update(cache_hit=True, total_s=time.perf_counter() - t0)
             return cached
-    transfer, used_normals, field = prt.compute(
+    transfer, used_normals, shadow, bounce = prt.compute(
         vertices, faces, normals, vertex_samples=vertex_samples, floor_samples=floor_samples,
         grid_size=grid_size, grid_margin=grid_margin, refine_tol=refine_tol, refine_levels=refine_levels,
         seed=seed, stats=stats)
-    data = PRTData(transfer, used_normals, field, params, prt.PRT_VERSION, key)
+    data = PRTData(transfer, used_normals, shadow, params, prt.PRT_VERSION, key, bounce=bounce)
     if use_cache:
         _save(path, data)
     stats.update(cache_hit=False, total_s=time.perf_counter() - t0)
@@ -135,7 +147,7 @@ def _save(path: Path, data: PRTData) -> None:
                 levels[f"level{i}_origin"] = level.origin_xy
                 levels[f"level{i}_cell"] = np.float64(level.cell_mm)
             with open(tmp, "wb") as fh:
-                np.savez(fh, transfer=data.transfer, normals=data.normals,
+                np.savez(fh, transfer=data.transfer, bounce=data.bounce, normals=data.normals,
                          shadow_coeffs=data.shadow.coeffs, shadow_origin=data.shadow.origin_xy,
                          shadow_cell=np.float64(data.shadow.cell_mm),
                          shadow_levels=np.int64(len(data.shadow.levels)),
@@ -152,7 +164,7 @@ def _load(path: Path, key: str, vertex_count: int, params: dict) -> PRTData | No
         return None
     try:
         with np.load(path, allow_pickle=False) as z:
-            stored = {name: z[name] for name in ("transfer", "normals", "shadow_coeffs", "shadow_origin",
+            stored = {name: z[name] for name in ("transfer", "bounce", "normals", "shadow_coeffs", "shadow_origin",
                                                   "shadow_cell", "shadow_levels", "params", "version", "key")}
             count = int(stored["shadow_levels"])
             if not 0 <= count <= params["refine_levels"]:
@@ -162,6 +174,7 @@ def _load(path: Path, key: str, vertex_count: int, params: dict) -> PRTData | No
                       for i in range(count)]
         size = params["grid_size"]
         transfer = stored["transfer"].astype(np.float32, copy=False)
+        bounce = stored["bounce"].astype(np.float32, copy=False)
         normals = stored["normals"].astype(np.float32, copy=False)
         coeffs = stored["shadow_coeffs"].astype(np.float32, copy=False)
         origin = stored["shadow_origin"].astype(np.float64, copy=False)
@@ -171,11 +184,12 @@ def _load(path: Path, key: str, vertex_count: int, params: dict) -> PRTData | No
             int(stored["version"]) != prt.PRT_VERSION and "version",
             json.loads(str(stored["params"])) != params and "params",
             transfer.shape != (vertex_count, SH_COUNT) and "transfer shape",
+            bounce.shape != (vertex_count, SH_COUNT) and "bounce shape",
             normals.shape != (vertex_count, 3) and "normals shape",
             coeffs.shape != (size, size, SH_COUNT) and "shadow shape",
             origin.shape != (2,) and "origin shape",
             not (math.isfinite(cell) and cell > 0) and "cell size",
-            not (np.all(np.isfinite(transfer)) and np.all(np.isfinite(coeffs))
+            not (np.all(np.isfinite(transfer)) and np.all(np.isfinite(bounce)) and np.all(np.isfinite(coeffs))
                  and np.all(np.isfinite(origin))) and "non-finite values",
         ]
         for i, (lc, lo, lcell) in enumerate(levels):
@@ -192,7 +206,7 @@ def _load(path: Path, key: str, vertex_count: int, params: dict) -> PRTData | No
         _log.warning("PRT cache: ignoring %s (%s: %s); recomputing", path, type(exc).__name__, exc)
         return None
     field = prt.ShadowField(coeffs, origin, cell, tuple(prt.ShadowLevel(*level) for level in levels))
-    return PRTData(transfer, normals, field, params, prt.PRT_VERSION, key, from_cache=True)
+    return PRTData(transfer, normals, field, params, prt.PRT_VERSION, key, from_cache=True, bounce=bounce)
 
 
 def bench_mesh(faces: int = 20000) -> tuple[np.ndarray, np.ndarray]:
@@ -226,7 +240,7 @@ def bench_precompute(faces: int = 20000) -> dict:
     dict
         ``faces``, ``vertices``, ``import_s`` (open3d import, 0 when already
         imported), the stage figures of :func:`renderer.prt.compute`
-        (``normals_s``, ``scene_s``, ``transfer_s``, ``shadow_s``,
+        (``normals_s``, ``scene_s``, ``transfer_s``, ``bounce_s``, ``shadow_s``,
         ``vertex_rays``, ``floor_rays``, ``floor_nodes``), ``cold_s`` (whole cold
         :func:`precompute`), ``hit_s`` (cache hit) and ``mrays_per_s``.
     """

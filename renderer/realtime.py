@@ -5,8 +5,12 @@ placement (:mod:`renderer.placement`), the photo's camera and the world
 lighting ``c`` (9 SH coefficients, SPEC section 1):
 
 * full resolution (W x H): the colour ``C`` (straight, not premultiplied)
-  ``albedo ∘ Σ_i c_obj,i T_i`` per vertex, ``c_obj`` the lighting in the
-  object frame, and the anti-aliased alpha ``A``.  Only the object's screen
+  ``albedo ∘ Σ_i c_obj,i (T_i + ρ T^b_i)`` per vertex, ``c_obj`` the
+  lighting in the object frame, ``T^b`` the floor-bounce transfer
+  (:func:`renderer.prt.floor_bounce_transfer`: light the floor sends back
+  up to the object, its shadow included) and ρ the floor's albedo
+  (``bounce_albedo``, by default the reference floor's 0.5; 0 gives the
+  direct light alone), and the anti-aliased alpha ``A``.  Only the object's screen
   rectangle is rasterised (its placed bounding box projected, padded by 2 px)
   with an off-centre pinhole, then pasted into zero layers.
 * network resolution (w x h, :func:`net_size`), see
@@ -24,7 +28,11 @@ lighting ``c`` (9 SH coefficients, SPEC section 1):
     with numpy's to ~1e-5); ``per_basis`` keeps numpy's lookup
     (:meth:`renderer.prt.ShadowField.sample`).
   - specular reference floor (albedo 0.5): the mirror image of the object
-    (z -> -z, faces re-wound) is rasterised with the vertex colour times 0.5;
+    (z -> -z, faces re-wound) is rasterised with the vertex colour times 0.5
+    (the vertex colour of the direct light ``albedo ∘ Σ c_obj,i T_i``,
+    without the diffuse floor bounce: the mirror floor sends no diffuse
+    light, and the dataset's foreground pass, whose reflection layers the
+    reflection net is trained on, has none either);
     its coverage is ``m``.  The real object hides it where it is in front: in
     the image the real object can only ever be in front of the mirror image
     (it is above the floor, the mirror image below), so its hiding is the
@@ -78,7 +86,12 @@ from .realtime_object import PreparedObject, _Geometry, prepare_object
 from .realtime_view import NET_SHORT_SIDE, View, make_view, net_size, screen_rect
 from .sh import FLOOR_DENOMINATOR, SH_COUNT
 
+#: Default albedo of the Lambertian floor whose bounce lights the colour
+#: layer (the reference floor's, SPEC section 1).
+BOUNCE_ALBEDO = FLOOR_ALBEDO
+
 __all__ = [
+    "BOUNCE_ALBEDO",
     "FLOOR_ALBEDO",
     "SUPERSAMPLING",
     "LayerRenderer",
@@ -107,6 +120,22 @@ def _check_lighting(c) -> np.ndarray:
     if a.shape != (SH_COUNT,) or not np.all(np.isfinite(a)):
         raise InputError(f"lighting: expected 9 finite SH coefficients, got shape {a.shape}")
     return a
+
+
+def _vertex_values(albedo: np.ndarray, transfer: np.ndarray) -> np.ndarray:
+    """Per-vertex colours (N, 3B) float32 from albedo (N, 3) and lit transfer (N, B), basis-major."""
+    n, nb = transfer.shape
+    return (albedo[:, None, :] * transfer[:, :, None]).reshape(n, 3 * nb).astype(np.float32)
+
+
+def _check_bounce_albedo(rho) -> float:
+    try:
+        r = float(rho)
+    except (TypeError, ValueError):
+        r = float("nan")
+    if isinstance(rho, bool) or not 0.0 <= r <= 1.0:
+        raise InputError(f"bounce_albedo: expected a floor albedo in [0, 1], got {rho!r}")
+    return r
 
 
 def _box_rect(view: View, corners_world: np.ndarray, net: bool):
@@ -155,7 +184,7 @@ class LayerRenderer(GLOwner):
 
     def render(self, obj: PreparedObject, placement: Placement, camera: PhotoCamera, c,
                width: int, height: int, *, short_side: int = NET_SHORT_SIDE,
-               per_basis: bool = False) -> RenderedLayers:
+               per_basis: bool = False, bounce_albedo: float = BOUNCE_ALBEDO) -> RenderedLayers:
         """Render every real-time layer of ``obj`` placed in a photo.
 
         Parameters
@@ -173,6 +202,11 @@ class LayerRenderer(GLOwner):
             Short side of the network grid, px.
         per_basis : bool
             Also return the per-basis layers (``RenderedLayers.basis``).
+        bounce_albedo : float
+            Albedo ρ in [0, 1] of the Lambertian floor whose bounce lights the
+            colour layer: ``C = albedo ∘ Σ c_obj,i (T_i + ρ T^b_i)``; 0 leaves
+            the direct light alone.  The mirror and glossy layers are not
+            affected.
 
         Returns
         -------
@@ -183,11 +217,13 @@ class LayerRenderer(GLOwner):
         InputError
             Bad lighting, placement, camera or size; the floor not visible;
             the object behind the camera or entirely outside the photo; a
-            lighting that gives the floor no light (``Σ c·d <= 0``).
+            lighting that gives the floor no light (``Σ c·d <= 0``); a
+            ``bounce_albedo`` outside [0, 1].
         """
         t_start = time.perf_counter()
         timings: dict[str, float] = {}
         c = _check_lighting(c)
+        rho = _check_bounce_albedo(bounce_albedo)
         placement.validate()
         camera.validate()
         den = float(FLOOR_DENOMINATOR @ c)
@@ -209,9 +245,10 @@ class LayerRenderer(GLOwner):
         m_rot = prt.object_frame_lighting(np.eye(SH_COUNT), placement.yaw_deg).T  # c_obj = M c
         light = np.eye(SH_COUNT) if per_basis else c[:, None]                      # (9, B)
         nb = light.shape[1]
-        transfer = obj.prt.transfer.astype(np.float64) @ (m_rot @ light)           # (N, B)
-        values = (obj.mesh.albedo[:, None, :] * transfer[:, :, None]).reshape(len(transfer), 3 * nb)
-        values = values.astype(np.float32)
+        direct = obj.prt.transfer.astype(np.float64) @ (m_rot @ light)             # (N, B)
+        # The floor bounce: one more vector per vertex.
+        lit = direct + rho * (obj.prt.bounce @ (m_rot @ light)) if rho > 0.0 else direct
+        values = _vertex_values(obj.mesh.albedo, lit)                               # (N, 3B)
         obj_light = (m_rot @ light).astype(np.float32)                              # (9, B)
         timings["setup"] = _ms(t_start)
 
@@ -221,7 +258,8 @@ class LayerRenderer(GLOwner):
         if mrect is not None:
             lod = obj.net
             if lod.mirror_geometry is obj.mirror_geometry:
-                net_values = values
+                # The direct light alone (see the module notes).
+                net_values = values if rho == 0.0 else _vertex_values(obj.mesh.albedo, direct)
             else:
                 net_transfer = lod.transfer @ obj_light                               # (M, B)
                 net_values = (lod.albedo[:, None, :] * net_transfer[:, :, None]).reshape(len(net_transfer), 3 * nb)
@@ -302,7 +340,8 @@ class LayerRenderer(GLOwner):
             rspec, rglossy, sspec, sglossy = rspec_b, rglossy_b, sspec_b, sglossy_b
         out = RenderedLayers(
             width=view.width, height=view.height, net_width=w, net_height=h, lighting=c.copy(),
-            camera=camera, placement=placement, colour=colour.astype(np.float32, copy=False), alpha=alpha,
+            camera=camera, placement=placement, bounce_albedo=rho,
+            colour=colour.astype(np.float32, copy=False), alpha=alpha,
             shadow_inputs=shadow_inputs, raw_shadow=raw_shadow,
             sdiffn=(n_world @ c.astype(np.float32))[..., None].astype(np.float32) if sdiffn is None else sdiffn,
             sdiffd=np.full((h, w, 1), den, np.float32),

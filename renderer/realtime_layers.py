@@ -36,7 +36,8 @@ class RenderedLayers:
     arrays in the world SH basis.  ``timings``: milliseconds per group
     (``glossy`` and ``colour_layers`` ran on the renderer's helper thread
     beside the GL draws, ``helper_wait`` is the GL thread waiting for them;
-    ``total`` is the wall clock).
+    ``total`` is the wall clock).  ``bounce_albedo``: the albedo of the
+    Lambertian floor whose bounce lit ``colour`` (0: none).
     """
 
     width: int
@@ -46,6 +47,7 @@ class RenderedLayers:
     lighting: np.ndarray
     camera: PhotoCamera
     placement: Placement
+    bounce_albedo: float
     colour: np.ndarray
     alpha: np.ndarray
     shadow_inputs: np.ndarray
@@ -121,6 +123,7 @@ class RenderedLayers:
         """JSON-ready description for a layer-stack header."""
         return {"lighting": [float(x) for x in self.lighting], "camera": self.camera.to_dict(),
                 "placement": self.placement.to_dict(), "floor_albedo": FLOOR_ALBEDO,
+                "bounce_albedo": float(self.bounce_albedo),
                 "glossy_alpha": glossy.GLOSSY_ALPHA, "net_size": [self.net_width, self.net_height],
                 "size": [self.width, self.height]}
 

@@ -64,7 +64,8 @@ class PreparedObject:
     mesh : Mesh
         The object (object frame, mm, standing on z = 0).
     prt : PRTData
-        Its precomputed transfer (N, 9) and floor shadow field.
+        Its precomputed transfer (N, 9), floor-bounce transfer (N, 9) and
+        floor shadow field.
     trimesh : trimesh.Trimesh
         The same triangles (object frame, ``process=False``).
     closed : bool
@@ -91,9 +92,11 @@ class PreparedObject:
     @classmethod
     def from_parts(cls, mesh: Mesh, prt_data: PRTData) -> PreparedObject:
         """Assemble from a mesh and its PRT data (which must match its vertices)."""
-        if prt_data.transfer.shape != (len(mesh.vertices), SH_COUNT):
-            raise InputError(f"object {mesh.name!r}: PRT transfer of shape {prt_data.transfer.shape} "
-                             f"does not match its {len(mesh.vertices)} vertices")
+        for name in ("transfer", "bounce"):
+            shape = np.shape(getattr(prt_data, name))
+            if shape != (len(mesh.vertices), SH_COUNT):
+                raise InputError(f"object {mesh.name!r}: PRT {name} of shape {shape} "
+                                 f"does not match its {len(mesh.vertices)} vertices")
         v = np.ascontiguousarray(mesh.vertices, np.float32)
         f = np.ascontiguousarray(mesh.faces, np.int32)
         tm = trimesh.Trimesh(v, f, process=False)
@@ -119,7 +122,8 @@ class NetworkLOD:
     mirror_geometry : _Geometry
         Mirror image (z -> -z, faces re-wound), object frame, mm; N vertices.
     transfer : (N, 9) float32
-        Diffuse transfer per vertex (object-frame SH basis).
+        Diffuse transfer per vertex (object-frame SH basis), direct light
+        only: the mirror image carries no floor bounce (:mod:`renderer.realtime`).
     albedo : (N, 3) float32
         Linear albedo per vertex.
     closed : bool

@@ -57,8 +57,9 @@ def both(tmp_path_factory):
     except Exception as exc:  # noqa: BLE001  (no EGL here: any failure to make a context)
         pytest.skip(f"real-time renderer unavailable: {exc}")
     with renderer as r:
+        # bounce_albedo=0: the FG pass's placeholder floor sends no light back to the object.
         rt = r.render(obj, Placement(x_mm=OFFSET[0], y_mm=OFFSET[1]), cam, LIGHT, W, W, short_side=W,
-                      per_basis=True)
+                      per_basis=True, bounce_albedo=0.0)
     placed = make_object(v, f, SurfaceMaterial(0.5, f0=0.0, albedo=ALBEDO), bake=False)
     placed.vertices = (mesh.vertices + OFFSET).astype(np.float32)   # exactly where the placement puts it
     placed.normals = vertex_normals(placed.vertices, placed.faces)

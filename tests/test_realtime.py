@@ -186,7 +186,8 @@ def test_sub_rectangle_equals_a_full_frame_render(placed_layers, star):
     render of the world-space mesh with a pyrender PerspectiveCamera."""
     v, f = _world_mesh(star, PLACED)
     c_obj = prt.object_frame_lighting(LIGHT, PLACED.yaw_deg)
-    values = star.mesh.albedo * (star.prt.transfer @ c_obj)[:, None]
+    transfer = star.prt.transfer + realtime.BOUNCE_ALBEDO * star.prt.bounce     # direct light + floor bounce
+    values = star.mesh.albedo * (transfer @ c_obj)[:, None]
     mesh = trimesh.Trimesh(v, f, process=False)
     cam = pyrender.PerspectiveCamera(yfov=math.radians(CAM.fov_y_deg), znear=10.0, zfar=1e5)
     if realtime.SUPERSAMPLING == "ordered":
@@ -359,7 +360,7 @@ def test_colour_at_the_top_of_a_sphere(gl, sphere):
     # The MC transfer of the unoccluded top vertex is the floor's.
     np.testing.assert_allclose(sphere.prt.transfer[top], FLOOR_DENOMINATOR, atol=0.03)
     zonal = np.array([8.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.3, 0.0, 0.0])
-    L = gl.render(smooth, Placement(), CAM, zonal, W, H)
+    L = gl.render(smooth, Placement(), CAM, zonal, W, H, bounce_albedo=0.0)   # the direct light alone
     (col, row), = CAM.world_to_pixel(v[top:top + 1].astype(float), W, H)[0]
     got = L.colour[int(row), int(col)]
     want = sphere.mesh.albedo[top] * (analytic[top] @ zonal)
@@ -367,7 +368,7 @@ def test_colour_at_the_top_of_a_sphere(gl, sphere):
     assert got.min() > 1.0                       # over 1: float, not clamped
     # A negative lobe towards +x drives the +x side below 0.
     side = np.array([2.0, 0.0, 0.5, -4.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-    L = gl.render(smooth, Placement(), CAM, side, W, H)
+    L = gl.render(smooth, Placement(), CAM, side, W, H, bounce_albedo=0.0)
     inside = L.alpha[..., 0] == 1
     assert L.colour[inside].min() < -0.3
     right = int(np.argmax(v[:, 0]))
