@@ -55,6 +55,9 @@ def _parser() -> argparse.ArgumentParser:
     for name, what in NOT_BUILT.items():
         if not _add_part_arguments(name, sub):
             sub.add_parser(name, help=f"[not built yet: {what}]")
+    for name in PART_COMMANDS:
+        if name not in NOT_BUILT:
+            _add_part_arguments(name, sub)
     return p
 
 
@@ -64,6 +67,7 @@ PART_COMMANDS = {
     "train": ("nets.cli", "add_train_arguments", "run_train"),
     "eval": ("nets.cli", "add_eval_arguments", "run_eval"),
     "export": ("nets.cli", "add_export_arguments", "run_export"),
+    "lighting": ("app.cli_lighting", "add_arguments", "run"),
 }
 
 
