@@ -5,6 +5,10 @@
   1024 x 512 float32 EXR panoramas and render the synthetic skies.
 - ``neucomp lighting list [--cache DIR] [--json]``: the panoramas of a fetched cache.
 - ``neucomp lighting sheet OUTPUT.png [--cache DIR]``: a contact sheet of them.
+- ``neucomp lighting fit [--out FILE]``: learn the lighting estimate's prior
+  from them (:mod:`nets.light_cli`).
+- ``neucomp lighting eval [--views N] [--out STEM]``: the leave-panorama-out
+  evaluation of the lighting estimate against its baselines.
 
 With ``--json`` stdout holds exactly one JSON document; progress and messages
 go to stderr.  Bad input: one line on stderr, exit status 2 (``app.cli``).
@@ -28,19 +32,29 @@ def add_arguments(subparsers):
     -------
     argparse.ArgumentParser of the subcommand.
     """
+    from nets.light_cli import add_eval_arguments, add_fit_arguments
     p = subparsers.add_parser(
-        "lighting", help="HDR environment panoramas for lighting estimation (fetch, list, sheet)",
+        "lighting", help="HDR panoramas and the lighting estimate (fetch, list, sheet, fit, eval)",
         description="The verified library of HDR environment panoramas (resources/lighting/manifest.json): "
                     "'fetch' downloads the packages with pip/npm/apt-get, checks every file's sha256 and converts "
                     "them to 1024x512 float32 equirect EXRs (Blender's convention) in the cache, with the "
                     "synthetic Mitsuba sun-sky panoramas; 'list' shows what a fetched cache holds; 'sheet' writes "
-                    "a contact sheet PNG.")
-    p.add_argument("action", choices=["fetch", "list", "sheet"])
-    p.add_argument("output", nargs="?", metavar="OUTPUT.png", help="the contact sheet (for 'sheet')")
-    p.add_argument("--cache", metavar="DIR", help="cache folder (default $NEUCOMP_CACHE_DIR/lighting or "
-                   "~/.cache/neucomp/lighting)")
-    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
-    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+                    "a contact sheet PNG; 'fit' learns the lighting estimate's prior from the library; 'eval' "
+                    "measures the estimate on photos of panoramas its prior never saw.")
+    actions = p.add_subparsers(dest="action", metavar="ACTION")
+    actions.required = True
+    for name, text in (("fetch", "download, verify and convert every panorama of the manifest"),
+                       ("list", "the panoramas of a fetched cache"),
+                       ("sheet", "a contact sheet PNG of the fetched panoramas")):
+        a = actions.add_parser(name, help=text, description=text[0].upper() + text[1:] + ".")
+        if name == "sheet":
+            a.add_argument("output", metavar="OUTPUT.png", help="the contact sheet to write")
+        a.add_argument("--cache", metavar="DIR", help="cache folder (default $NEUCOMP_CACHE_DIR/lighting or "
+                       "~/.cache/neucomp/lighting)")
+        a.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+        a.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    add_fit_arguments(actions)
+    add_eval_arguments(actions)
     return p
 
 
@@ -72,8 +86,9 @@ def run(args) -> int:
     from datagen import light_library as lib
     from renderer.errors import InputError
 
-    if args.action != "sheet" and args.output is not None:
-        raise InputError(f"lighting {args.action}: unexpected argument {args.output!r}")
+    if args.action in ("fit", "eval"):
+        from nets import light_cli
+        return (light_cli.run_fit if args.action == "fit" else light_cli.run_eval)(args)
     cache = lib.resolve_cache_dir(args.cache)
     if args.action == "fetch":
         start = time.perf_counter()
@@ -94,8 +109,6 @@ def run(args) -> int:
         else:
             print(_table(entries))
         return 0
-    if args.output is None:
-        raise InputError("lighting sheet: give the PNG to write (neucomp lighting sheet OUTPUT.png)")
     if not str(args.output).lower().endswith(".png"):
         raise InputError(f"lighting sheet: {args.output} must be a .png file")
     path = lib.contact_sheet(entries, args.output)

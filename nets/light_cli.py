@@ -110,7 +110,13 @@ def run_eval(args) -> int:
     samples = _samples(entries, SkyGrid(), not args.quiet)
     panos = {e.name: read_image(e.path, max_pixels=64_000_000).rgb for e in entries if e.name in names}
     t0 = time.time()
-    rows = leave_one_out(samples, panos, names, views=args.views, seed=args.seed, progress=not args.quiet)
+    groups = {e.name: e.duplicate_of or e.name for e in entries}
+    for e in entries:
+        if e.duplicate_of:
+            groups[e.duplicate_of] = e.duplicate_of
+    names = [n for n in names if not next(e for e in entries if e.name == n).duplicate_of]
+    rows = leave_one_out(samples, panos, names, views=args.views, seed=args.seed, groups=groups,
+                         progress=not args.quiet)
     result = report(rows)
     result["protocol"] = {"views_per_panorama": args.views, "seed": args.seed, "evaluated": names,
                           "training_pool": [s.name for s in samples], "seconds": round(time.time() - t0, 1),

@@ -199,7 +199,7 @@ def evaluate_panorama(prior: LightPrior, pano: np.ndarray, name: str, specs: Seq
 
 def leave_one_out(samples: Sequence[PanoramaSample], panoramas: dict[str, np.ndarray],
                   evaluate: Sequence[str], *, views: int = 16, seed: int = 0, hyper: Hyper | None = None,
-                  progress: bool = False) -> list[dict]:
+                  groups: dict[str, str] | None = None, progress: bool = False) -> list[dict]:
     """Leave-panorama-out rows: each panorama of ``evaluate`` is photographed
     ``views`` times and estimated by a prior fit on every other sample.
 
@@ -208,7 +208,11 @@ def leave_one_out(samples: Sequence[PanoramaSample], panoramas: dict[str, np.nda
     samples : the reduced panoramas (training material), names unique
     panoramas : name → (H, W, 3) float32 panorama, for every name in ``evaluate``
     evaluate : names of the panoramas to photograph
+    groups : name → scene; samples of the evaluated panorama's scene (the
+        same place in two packages) are left out of its prior too
     """
+    groups = groups or {}
+    scene = lambda n: groups.get(n, n)   # noqa: E731
     from renderer.sh import project_equirect
     it = list(evaluate)
     if progress:
@@ -216,7 +220,7 @@ def leave_one_out(samples: Sequence[PanoramaSample], panoramas: dict[str, np.nda
         it = tqdm(it, desc="leave-panorama-out", unit="pano", leave=False)
     rows = []
     for k, name in enumerate(it):
-        prior = fit_prior([s for s in samples if s.name != name], hyper=hyper)
+        prior = fit_prior([s for s in samples if scene(s.name) != scene(name)], hyper=hyper)
         rng = np.random.default_rng([seed, k])
         specs = [random_spec(rng) for _ in range(views)]
         pano = panoramas[name]

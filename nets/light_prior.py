@@ -31,6 +31,7 @@ as seen with its clipped value (it is bright there) but with more noise.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from dataclasses import dataclass, field
@@ -66,7 +67,7 @@ class Hyper:
     delta: float = 1e-3        # floor of the normalised radiance before the log
     shrink: float = 0.05       # share of the covariance moved to its diagonal
     noise: float = 0.15        # std of a fully seen cell's log radiance (JPEG, tone curve, blur)
-    clip_noise: float = 1.0    # extra std of a fully clipped cell (its value is a lower bound)
+    censor_share: float = 0.2  # cells with at least this share of clipped pixels are lower bounds
     min_coverage: float = 0.02  # cells seen over less of their solid angle are ignored
 
     def as_dict(self) -> dict:
@@ -229,7 +230,9 @@ def load_prior(path: str | os.PathLike | None = None) -> LightPrior:
     grid = SkyGrid(*meta["grid"])
     if mean.shape != (grid.size + SH_COUNT - 1,) or cov.shape != (mean.size, mean.size):
         raise InputError(f"light prior {p}: arrays do not match its {grid.rows}×{grid.cols} grid")
-    return LightPrior(grid, mean, cov, Hyper(**meta["hyper"]), meta.get("info", {}))
+    known = {f.name for f in dataclasses.fields(Hyper)}
+    hyper = Hyper(**{k: v for k, v in meta.get("hyper", {}).items() if k in known})
+    return LightPrior(grid, mean, cov, hyper, meta.get("info", {}))
 
 
 @dataclass(frozen=True)
@@ -256,6 +259,15 @@ class Estimate:
                 "clipped_share": self.clipped_share, "log_offset": self.log_offset}
 
 
+def _truncated_mean(mu: np.ndarray, sd: np.ndarray, lower: np.ndarray) -> np.ndarray:
+    """E[y | y ≥ lower] for y ~ N(mu, sd²), elementwise (float64 arrays)."""
+    from scipy.special import erfcx
+    alpha = (lower - mu) / sd
+    # φ(α) / (1 − Φ(α)) = sqrt(2/π) / erfcx(α/√2), stable for large α
+    hazard = np.sqrt(2.0 / np.pi) / erfcx(alpha / np.sqrt(2.0))
+    return np.maximum(mu + sd * hazard, lower)
+
+
 def estimate_from_cells(prior: LightPrior, seen: PhotoCells) -> Estimate:
     """:func:`estimate_lighting` from a photo already binned on the prior's grid."""
     h = prior.hyper
@@ -266,7 +278,8 @@ def estimate_from_cells(prior: LightPrior, seen: PhotoCells) -> Estimate:
     if obs.size == 0:
         raise InputError("lighting estimate: the photo shows no part of the sphere (check the camera)")
     x_o = np.maximum(lum[obs], 0.0)
-    var = h.noise ** 2 / np.maximum(seen.coverage[obs], 1e-6) + (h.clip_noise * seen.clipped[obs]) ** 2
+    censored = seen.clipped[obs] >= h.censor_share
+    var = h.noise ** 2 / np.maximum(seen.coverage[obs], 1e-6)
     mu_o, mu_c = prior.mean[obs], prior.mean[n:]
     k_oo = prior.cov[np.ix_(obs, obs)] + np.diag(var)
     s_co = prior.cov[np.ix_(np.arange(n, prior.mean.size), obs)]
@@ -276,11 +289,24 @@ def estimate_from_cells(prior: LightPrior, seen: PhotoCells) -> Estimate:
         return np.linalg.solve(chol.T, np.linalg.solve(chol, b))
 
     ones_k = solve(np.ones(obs.size))
+    k_inv_diag = np.diag(solve(np.eye(obs.size))) if censored.any() else None
     scale = max(float(np.sum(x_o * seen.coverage[obs]) / max(np.sum(seen.coverage[obs]), 1e-12)), 1e-12)
     m = np.log(scale)
-    for _ in range(3):   # δ is relative to the unknown mean radiance e^m
-        y_o = np.log(x_o + h.delta * np.exp(m))
+    y_o = np.log(x_o + h.delta * scale)
+    lower = y_o.copy()
+    for _ in range(4):
+        # δ is relative to the unknown mean radiance e^m
+        lower = np.log(x_o + h.delta * np.exp(m))
+        y_o = np.where(censored, np.maximum(y_o, lower), lower)
         m = float(ones_k @ (y_o - mu_o) / ones_k.sum())
+        if k_inv_diag is not None:
+            # A mostly clipped cell only says "at least this bright": its value
+            # becomes the mean of its leave-one-out prediction truncated below
+            # at what it shows (a Tobit step).
+            a = solve(y_o - mu_o - m)
+            loo_mu = y_o - a / k_inv_diag
+            loo_sd = 1.0 / np.sqrt(k_inv_diag)
+            y_o = np.where(censored, _truncated_mean(loo_mu, loo_sd, lower), y_o)
     resid = y_o - mu_o - m
     cn = mu_c + s_co @ solve(resid)
     sh = np.exp(m) * np.concatenate([[C0_PER_MEAN], cn])

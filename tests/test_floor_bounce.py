@@ -260,3 +260,22 @@ def test_colour_matches_mitsuba_on_a_diffuse_floor(tmp_path):
         assert abs(row["ours"] / row["mitsuba"] - 1) < 0.10, (name, row)
         # Before the bounce the colour was clearly too dark.
         assert row["ours_direct"] / row["mitsuba"] < 0.9, (name, row)
+
+
+def test_prt_render_node_floor_albedo_scales_the_bounce():
+    """The PRT Render node's ``floor_albedo``: 0 removes the bounce, and the
+    colour layer is linear in it (the default graph's teapot on the demo)."""
+    from pathlib import Path
+    from nodes.evaluate import Evaluator
+    from nodes.graph_file import load_graph
+    from resources import RESOURCES_DIR
+    graph = load_graph(Path(RESOURCES_DIR) / "graphs" / "default.json")
+    assert graph.node("render").params["floor_albedo"] == 0.5
+    means = []
+    for rho in (0.0, 0.25, 0.5):
+        graph.set_param("render", "floor_albedo", rho)
+        out = Evaluator(graph).evaluate([("render", "colour"), ("render", "alpha")])
+        a = out[("render", "alpha")][..., 0] > 0.99
+        means.append(float(out[("render", "colour")][a].mean()))
+    assert means[2] > 1.05 * means[0]
+    assert means[1] - means[0] == pytest.approx(0.5 * (means[2] - means[0]), rel=0.02)

@@ -120,7 +120,8 @@ def _prt_render(ctx, inputs, params):
     h, w = b.shape[:2]
     layers = layer_renderer().render(inputs["object"], inputs["placement"], inputs["camera"],
                                      np.asarray(inputs["sh"], np.float64), w, h,
-                                     short_side=params["net_short_side"], per_basis=params["per_basis"])
+                                     short_side=params["net_short_side"], per_basis=params["per_basis"],
+                                     bounce_albedo=params["floor_albedo"])
     for name, ms in layers.timings.items():
         ctx.notes.append(f"{name} {ms:.1f} ms")
     return {
@@ -149,7 +150,9 @@ register(NodeSchema(
              Port("refl_glossy", PortType.IMAGE, "R_glossy − S_glossy∘B (network resolution)"),
              Port("rendered", PortType.LAYERS, "every rendered layer (to the PRT Layer Stack node for export)")),
     params=(Param("net_short_side", "int", 128, "network resolution: short side in pixels (aspect kept)", 16, 1024),
-            Param("per_basis", "bool", False, "also produce every per-basis layer (for export; slower)")),
+            Param("per_basis", "bool", False, "also produce every per-basis layer (for export; slower)"),
+            Param("floor_albedo", "float", 0.5, "albedo of the Lambertian floor whose bounced light reaches the "
+                  "object in the colour layer (0: no floor bounce; the paper's reference floor is 0.5)", 0.0, 1.0)),
     thread_bound=True,      # its OpenGL context belongs to the thread that made it
 ))
 
