@@ -19,7 +19,10 @@ from pathlib import Path
 DEFAULT_PRIOR_OUT = os.path.join("out", "light_prior.npz")
 DEFAULT_EVAL_OUT = os.path.join("out", "eval-light")
 #: Weight of a synthetic panorama in the prior, against 1 for a real capture.
-SYNTHETIC_WEIGHT = 0.5
+#: 0: leave-panorama-out on the 30 real scenes gave the same shape figures
+#: with the synthetic skies and rooms at weight 0.25 or 0.5, and a brightness
+#: biased low (median c0 ratio 0.86 and 0.78 against 1.05 without them).
+SYNTHETIC_WEIGHT = 0.0
 
 
 def add_fit_arguments(sub) -> argparse.ArgumentParser:
@@ -33,6 +36,7 @@ def add_fit_arguments(sub) -> argparse.ArgumentParser:
                         "resources/models/light_prior.npz)")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    _add_weight(p)
     return p
 
 
@@ -52,30 +56,44 @@ def add_eval_arguments(sub) -> argparse.ArgumentParser:
                    help=f"write STEM.json and STEM.md (default {DEFAULT_EVAL_OUT})")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    _add_weight(p)
     return p
 
 
 def _library(cache):
+    """Commercially usable panoramas, one per scene (a scene shipped by two
+    packages, ``duplicate_of``, counts once)."""
     from datagen.light_library import library_entries
-    return [e for e in library_entries(cache) if e.commercial_ok]
+    return [e for e in library_entries(cache) if e.commercial_ok and not e.duplicate_of]
 
 
-def _samples(entries, grid, progress):
+def _samples(entries, grid, progress, synthetic_weight):
     from .light_prior import samples_from_files
-    weights = {e.name: (1.0 if e.real else SYNTHETIC_WEIGHT) for e in entries}
-    return samples_from_files([(e.name, str(e.path)) for e in entries], grid, weights, progress=progress)
+    weights = {e.name: (1.0 if e.real else synthetic_weight) for e in entries}
+    used = [e for e in entries if weights[e.name] > 0]
+    return samples_from_files([(e.name, str(e.path)) for e in used], grid, weights, progress=progress)
+
+
+def _add_weight(p) -> None:
+    p.add_argument("--synthetic-weight", type=float, default=SYNTHETIC_WEIGHT, metavar="W",
+                   help=f"weight of a synthetic panorama in the prior, 1 for a real one (default {SYNTHETIC_WEIGHT:g})")
 
 
 def run_fit(args) -> int:
     """Run ``neucomp lighting fit``."""
+    from renderer.errors import InputError
     from renderer.sky_grid import SkyGrid
     from .light_prior import fit_prior, save_prior
     entries = _library(args.cache)
-    samples = _samples(entries, SkyGrid(), not args.quiet)
+    if args.synthetic_weight < 0:
+        raise InputError(f"--synthetic-weight: expected a weight >= 0, got {args.synthetic_weight}")
+    samples = _samples(entries, SkyGrid(), not args.quiet, args.synthetic_weight)
+    used = {s.name for s in samples}
+    entries = [e for e in entries if e.name in used]
     info = {"command": "neucomp lighting fit " + " ".join(sys.argv[3:]) if len(sys.argv) > 3 else
             "neucomp lighting fit",
             "made": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "synthetic_weight": SYNTHETIC_WEIGHT,
+            "synthetic_weight": args.synthetic_weight,
             "panoramas": [{"name": e.name, "real": e.real, "indoor": e.indoor, "licence": e.licence,
                            "package": e.package, "version": e.version, "weight": s.weight}
                           for e, s in zip(entries, samples)]}
@@ -98,6 +116,7 @@ def run_eval(args) -> int:
     from renderer.image_io import read_image
     from renderer.sky_grid import SkyGrid
     from .light_eval import format_markdown, leave_one_out, report
+    from .light_prior import Hyper
     if args.views < 1:
         raise InputError(f"--views: expected a positive number, got {args.views}")
     entries = _library(args.cache)
@@ -107,18 +126,15 @@ def run_eval(args) -> int:
         if unknown:
             raise InputError(f"--only: not a real panorama of the library: {', '.join(unknown)}")
         names = [n for n in names if n in args.only]
-    samples = _samples(entries, SkyGrid(), not args.quiet)
+    if args.synthetic_weight < 0:
+        raise InputError(f"--synthetic-weight: expected a weight >= 0, got {args.synthetic_weight}")
+    samples = _samples(entries, SkyGrid(), not args.quiet, args.synthetic_weight)
     panos = {e.name: read_image(e.path, max_pixels=64_000_000).rgb for e in entries if e.name in names}
     t0 = time.time()
-    groups = {e.name: e.duplicate_of or e.name for e in entries}
-    for e in entries:
-        if e.duplicate_of:
-            groups[e.duplicate_of] = e.duplicate_of
-    names = [n for n in names if not next(e for e in entries if e.name == n).duplicate_of]
-    rows = leave_one_out(samples, panos, names, views=args.views, seed=args.seed, groups=groups,
-                         progress=not args.quiet)
+    rows = leave_one_out(samples, panos, names, views=args.views, seed=args.seed, progress=not args.quiet)
     result = report(rows)
     result["protocol"] = {"views_per_panorama": args.views, "seed": args.seed, "evaluated": names,
+                          "synthetic_weight": args.synthetic_weight, "hyper": Hyper().as_dict(),
                           "training_pool": [s.name for s in samples], "seconds": round(time.time() - t0, 1),
                           "command": "neucomp lighting eval " + " ".join(sys.argv[3:])}
     result["rows"] = rows

@@ -65,8 +65,8 @@ class Hyper:
     validation on the training panoramas, :mod:`nets.light_eval`)."""
 
     delta: float = 1e-3        # floor of the normalised radiance before the log
-    shrink: float = 0.05       # share of the covariance moved to its diagonal
-    noise: float = 0.15        # std of a fully seen cell's log radiance (JPEG, tone curve, blur)
+    shrink: float = 0.2        # share of the covariance moved to its diagonal
+    noise: float = 0.4         # std of a fully seen cell's log radiance (JPEG, tone curve, blur)
     censor_share: float = 0.2  # cells with at least this share of clipped pixels are lower bounds
     min_coverage: float = 0.02  # cells seen over less of their solid angle are ignored
 
