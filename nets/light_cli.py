@@ -52,6 +52,8 @@ def add_eval_arguments(sub) -> argparse.ArgumentParser:
     p.add_argument("--views", type=int, default=16, metavar="N", help="photos per panorama (default 16)")
     p.add_argument("--seed", type=int, default=0, help="seed of the photos (default 0)")
     p.add_argument("--only", nargs="+", metavar="NAME", help="evaluate only these panoramas")
+    p.add_argument("--light-net", metavar="ONNX", default=None,
+                   help="also report this light network (e.g. resources/models/light.onnx, the paper's)")
     p.add_argument("--out", default=DEFAULT_EVAL_OUT, metavar="STEM",
                    help=f"write STEM.json and STEM.md (default {DEFAULT_EVAL_OUT})")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
@@ -131,7 +133,12 @@ def run_eval(args) -> int:
     samples = _samples(entries, SkyGrid(), not args.quiet, args.synthetic_weight)
     panos = {e.name: read_image(e.path, max_pixels=64_000_000).rgb for e in entries if e.name in names}
     t0 = time.time()
-    rows = leave_one_out(samples, panos, names, views=args.views, seed=args.seed, progress=not args.quiet)
+    net = None
+    if args.light_net:
+        from .inference import load_model
+        net = load_model(args.light_net, "light")
+    rows = leave_one_out(samples, panos, names, views=args.views, seed=args.seed, light_net=net,
+                         progress=not args.quiet)
     result = report(rows)
     result["protocol"] = {"views_per_panorama": args.views, "seed": args.seed, "evaluated": names,
                           "synthetic_weight": args.synthetic_weight, "hyper": Hyper().as_dict(),

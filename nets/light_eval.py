@@ -46,6 +46,8 @@ TARGET_ANGLE_GAIN = 0.30      # ... and 30 % below the mean-SH baseline's
 TARGET_C0_FACTOR = 1.5        # c_0 within × 1.5 ...
 TARGET_C0_SHARE = 0.80        # ... for at least 80 % of the photos
 METHODS = ("estimate", "ambient", "mean_sh")
+#: An extra method reported when the shipped light net is given (the paper's, for comparison).
+LIGHT_NET = "light_net"
 _NORMALS = fibonacci_sphere(2048)
 
 
@@ -157,7 +159,8 @@ def baselines(prior: LightPrior, photo: np.ndarray) -> dict[str, np.ndarray]:
 def summarise(rows: Sequence[dict]) -> dict:
     """Medians and shares over photo rows (each with ``<method>`` figure dicts)."""
     out = {"photos": len(rows)}
-    for m in METHODS:
+    methods = METHODS + ((LIGHT_NET,) if rows and LIGHT_NET in rows[0] else ())
+    for m in methods:
         si = np.array([r[m]["si_rmse"] for r in rows])
         ang = np.array([r[m]["angle_deg"] for r in rows])
         c0 = np.array([r[m]["c0_ratio"] for r in rows])
@@ -179,8 +182,9 @@ def summarise(rows: Sequence[dict]) -> dict:
 
 
 def evaluate_panorama(prior: LightPrior, pano: np.ndarray, name: str, specs: Sequence[PhotoSpec],
-                      pano_sh_rgb: np.ndarray | None = None) -> list[dict]:
-    """Figure rows for the photos ``specs`` of one panorama under ``prior``."""
+                      pano_sh_rgb: np.ndarray | None = None, light_net=None) -> list[dict]:
+    """Figure rows for the photos ``specs`` of one panorama under ``prior``
+    (and of the light net, a :class:`nets.inference.NetModel`, when given)."""
     from renderer.sh import project_equirect
     sh_rgb = project_equirect(pano[..., :3]) if pano_sh_rgb is None else pano_sh_rgb
     rows = []
@@ -194,12 +198,16 @@ def evaluate_panorama(prior: LightPrior, pano: np.ndarray, name: str, specs: Seq
                      "estimate": photo_figures(est, truth), "estimate_sh": est.tolist(),
                      "ambient": photo_figures(base["ambient"], truth),
                      "mean_sh": photo_figures(base["mean_sh"], truth)})
+        if light_net is not None:
+            from .inference import estimate_light
+            net = window_lighting(estimate_light(light_net, photo))[0]
+            rows[-1][LIGHT_NET] = photo_figures(net, truth)
     return rows
 
 
 def leave_one_out(samples: Sequence[PanoramaSample], panoramas: dict[str, np.ndarray],
                   evaluate: Sequence[str], *, views: int = 16, seed: int = 0, hyper: Hyper | None = None,
-                  groups: dict[str, str] | None = None, progress: bool = False) -> list[dict]:
+                  groups: dict[str, str] | None = None, light_net=None, progress: bool = False) -> list[dict]:
     """Leave-panorama-out rows: each panorama of ``evaluate`` is photographed
     ``views`` times and estimated by a prior fit on every other sample.
 
@@ -224,7 +232,7 @@ def leave_one_out(samples: Sequence[PanoramaSample], panoramas: dict[str, np.nda
         rng = np.random.default_rng([seed, k])
         specs = [random_spec(rng) for _ in range(views)]
         pano = panoramas[name]
-        rows += evaluate_panorama(prior, pano, name, specs, project_equirect(pano[..., :3]))
+        rows += evaluate_panorama(prior, pano, name, specs, project_equirect(pano[..., :3]), light_net)
     return rows
 
 
@@ -243,7 +251,7 @@ def format_markdown(result: dict) -> str:
              "|---|---|---|---|---|---|"]
     for key, title in (("all", "all"), ("ground_only", "ground only"), ("horizon", "with horizon")):
         s = result[key]
-        for m in METHODS:
+        for m in METHODS + ((LIGHT_NET,) if LIGHT_NET in s else ()):
             f = s[m]
             lines.append(f"| {title} ({s['photos']}) | {m} | {f['median_si_rmse']:.3f} | "
                          f"{f['median_angle_deg']:.1f} | {f['median_c0_ratio']:.2f} | "
