@@ -38,13 +38,23 @@ def _sqrt_srgb_lut() -> np.ndarray:
 SQRT_SRGB_LUT = _sqrt_srgb_lut()
 
 
+def is_sh(value: Any) -> bool:
+    """Whether a port value is SH lighting: monochrome ``(9,)`` or RGB ``(9, 3)``
+    float64 (layers are float32, SPEC section 1)."""
+    return isinstance(value, np.ndarray) and (value.shape == (9,) or (value.shape == (9, 3)
+                                                                        and value.dtype == np.float64))
+
+
 def layer_array(value: Any, layer: str | None = None) -> np.ndarray | None:
     """The ``(H, W, C)`` float array a port value shows, or None.
 
     Arrays are returned as they are; a layer stack (a dict of arrays) gives
     ``layer`` when named and present, else its ``composite``, ``I`` or ``B``
-    layer, else the first layer by name.
+    layer, else the first layer by name.  SH lighting (:func:`is_sh`) is no
+    layer: None.
     """
+    if is_sh(value) and value.ndim == 2:
+        return None
     if isinstance(value, np.ndarray) and value.ndim == 3:
         return value
     if isinstance(value, np.ndarray) and value.ndim == 2:
@@ -197,21 +207,43 @@ def thumbnail(array: np.ndarray, max_side: int = 112) -> np.ndarray:
     return to_rgb8(a, channel="RGB" if a.shape[2] == 3 else "c0", false_colour=signed)
 
 
-def sh_probe(coefficients, size: int = 96) -> np.ndarray:
-    """A diffuse sphere lit by monochrome SH lighting, seen from the photo's
-    camera side (looking along +Y, Z up): ``(size, size, 3)`` uint8.
+def _sh_coefficients(coefficients) -> np.ndarray:
+    """(9,) or (9, 3) float64 from a monochrome or RGB SH lighting (9, 27 or (9, 3) numbers)."""
+    c = np.asarray(coefficients, dtype=np.float64)
+    return c.reshape(9, 3) if c.size == 27 else c.reshape(9)
 
-    The irradiance is normalised by its maximum over the sphere, so the
-    picture shows the direction of the light, not its strength.
+
+def sh_probe(coefficients, size: int = 96) -> np.ndarray:
+    """A diffuse white sphere lit by SH lighting, seen from the photo's
+    camera side (looking along +Y, Z up): ``(size, size, 3)`` uint8, sRGB.
+
+    Parameters
+    ----------
+    coefficients : (9,) or (9, 3) float
+        Monochrome lighting (a grey sphere) or RGB lighting (row i =
+        l(l+1)+m, columns R, G, B: a coloured sphere), world frame.
+    size : int
+        Side of the picture, px.
+
+    The irradiance is normalised by its maximum over the sphere (over the
+    three channels for RGB, so the hue stays), so the picture shows the
+    direction and colour of the light, not its strength.
     """
     from renderer.sh import eval_irradiance
-    c = np.asarray(coefficients, dtype=np.float64).reshape(9)
+    c = _sh_coefficients(coefficients)
     u = (np.arange(size) + 0.5) / size * 2.0 - 1.0
     x, z = np.meshgrid(u, -u)
     r2 = x * x + z * z
     inside = r2 < 1.0
     y = -np.sqrt(np.clip(1.0 - r2, 0.0, 1.0))
     normals = np.stack([x, y, z], axis=-1)
+    if c.ndim == 2:
+        e = eval_irradiance(c, normals.reshape(-1, 3)).reshape(size, size, 3)
+        peak = float(e[inside].max()) if inside.any() else 0.0
+        v = np.where(inside[..., None], e / peak if peak > 0 else 0.0, 0.0).astype(np.float32)
+        rgb = to_rgb8(np.clip(v, 0.0, 1.0), channel="RGB")
+        rgb[~inside] = (38, 38, 38)
+        return rgb
     e = eval_irradiance(c, normals.reshape(-1, 3)).reshape(size, size)
     peak = float(e[inside].max()) if inside.any() else 0.0
     v = np.where(inside, e / peak if peak > 0 else 0.0, 0.0).astype(np.float32)
@@ -221,13 +253,30 @@ def sh_probe(coefficients, size: int = 96) -> np.ndarray:
 
 
 def sh_latlong(coefficients, height: int = 48) -> np.ndarray:
-    """The radiance of monochrome SH lighting as a lat-long panorama
-    (``(height, 2·height, 3)`` uint8, renderer.sh's equirect convention: row 0
-    the zenith, the centre column +X).  Normalised by the maximum radiance;
-    negative radiance (an unwindowed lighting) shows in false colour's blue."""
+    """The radiance of SH lighting as a lat-long panorama (``(height,
+    2·height, 3)`` uint8, renderer.sh's equirect convention: row 0 the
+    zenith, the centre column +X).
+
+    Monochrome (9,) coefficients: grey, normalised by the maximum |radiance|;
+    negative radiance (an unwindowed lighting) shows in false colour (blue
+    below zero, orange above).  RGB (9, 3) coefficients: sRGB colour,
+    normalised by the maximum over the three channels; directions where a
+    channel is negative show false colour's blue, as bright as the most
+    negative channel."""
     from renderer.sh import eval_radiance, equirect_directions
-    c = np.asarray(coefficients, dtype=np.float64).reshape(9)
+    c = _sh_coefficients(coefficients)
     dirs = equirect_directions(height, 2 * height).reshape(-1, 3)
+    if c.ndim == 2:
+        r = eval_radiance(c, dirs).reshape(height, 2 * height, 3)
+        peak = float(np.abs(r).max())
+        v = (r / peak if peak > 0 else r).astype(np.float32)
+        out = to_rgb8(np.clip(v, 0.0, 1.0), channel="RGB")
+        low = v.min(axis=-1)
+        neg = low < 0
+        if neg.any():
+            t = np.sqrt(np.clip(-low[neg], 0.0, 1.0))[:, None]
+            out[neg] = np.rint(t * np.sqrt(np.array([0.15, 0.45, 1.0])) * 255.0).astype(np.uint8)
+        return out
     r = eval_radiance(c, dirs).reshape(height, 2 * height)
     peak = float(np.abs(r).max())
     v = (r / peak if peak > 0 else r).astype(np.float32)[..., None]
@@ -235,8 +284,9 @@ def sh_latlong(coefficients, height: int = 48) -> np.ndarray:
 
 
 def sh_preview(coefficients, size: int = 96) -> np.ndarray:
-    """:func:`sh_probe` beside :func:`sh_latlong` of the same lighting:
-    ``(size, 3·size, 3)`` uint8 (the panorama is size × 2·size)."""
+    """:func:`sh_probe` beside :func:`sh_latlong` of the same lighting,
+    monochrome (9,) or RGB (9, 3): ``(size, 3·size, 3)`` uint8 (the panorama
+    is size × 2·size)."""
     sphere = sh_probe(coefficients, size)
     pano = sh_latlong(coefficients, size)
     return np.concatenate([sphere, pano], axis=1)
@@ -250,6 +300,11 @@ def describe(value: Any) -> str:
             return f"{value.shape[1]}×{value.shape[0]}, {value.shape[2]} ch, {value.dtype}, range [{lo:.4g}, {hi:.4g}]"
         if value.shape == (9,):
             return "SH lighting: " + ", ".join(f"{v:.3g}" for v in value)
+        if is_sh(value):
+            from renderer.sh import luminance
+            r, g, b = value[0]
+            return (f"RGB SH lighting, c0 (R, G, B) = ({r:.3g}, {g:.3g}, {b:.3g}); luminance: "
+                    + ", ".join(f"{v:.3g}" for v in luminance(value)))
         return f"array {value.shape} {value.dtype}"
     if isinstance(value, dict):
         names = stack_layers(value)
@@ -275,8 +330,8 @@ def describe(value: Any) -> str:
 
 def thumbnail_for(value: Any, max_side: int = 112) -> np.ndarray | None:
     """Thumbnail of any port value that has a picture (arrays, stacks, SH
-    lighting); None for the others (camera, object, ...)."""
-    if isinstance(value, np.ndarray) and value.shape == (9,):
+    lighting, monochrome or RGB); None for the others (camera, object, ...)."""
+    if is_sh(value):
         return sh_preview(value, max(16, max_side // 3))
     a = layer_array(value)
     if a is None or a.size == 0:

@@ -40,7 +40,8 @@ from .display import thumbnail_for
 from .settings import logger
 
 #: port types whose values the layer inspector shows
-PICTURE_TYPES = (PortType.IMAGE, PortType.MASK, PortType.FEATURES, PortType.STACK, PortType.SH, PortType.LAYERS)
+PICTURE_TYPES = (PortType.IMAGE, PortType.MASK, PortType.FEATURES, PortType.STACK, PortType.SH, PortType.SH_RGB,
+                 PortType.LAYERS)
 CACHE_BYTES = 3 << 30
 
 

@@ -166,7 +166,7 @@ class LayersPanel(QWidget):
         menu.addSeparator()
         if ptype in (PortType.IMAGE, PortType.MASK, PortType.STACK):
             menu.addAction("Override from file…", lambda: self.override_requested.emit(node_id, port, "file"))
-        if ptype in (PortType.IMAGE, PortType.MASK, PortType.SH):
+        if ptype in (PortType.IMAGE, PortType.MASK, PortType.SH, PortType.SH_RGB):
             menu.addAction("Override with a constant…", lambda: self.override_requested.emit(node_id, port, "constant"))
         if ptype == PortType.MASK:
             menu.addAction("Paint a mask…", lambda: self.override_requested.emit(node_id, port, "paint"))

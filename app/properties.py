@@ -136,18 +136,19 @@ class PropertiesPanel(QWidget):
                 grid.addWidget(name, 2 * k, 0)
                 grid.addWidget(state, 2 * k, 1, 1, 4)
                 kinds = [("file", "File…")]
-                if port.type in (PortType.IMAGE, PortType.MASK, PortType.SH):
+                if port.type in (PortType.IMAGE, PortType.MASK, PortType.SH, PortType.SH_RGB):
                     kinds.append(("constant", "Constant…"))
                 if port.type == PortType.MASK:
                     kinds.append(("paint", "Paint…"))
-                if port.type in (PortType.IMAGE, PortType.MASK, PortType.STACK, PortType.SH):
+                if port.type in (PortType.IMAGE, PortType.MASK, PortType.STACK, PortType.SH, PortType.SH_RGB):
                     for j, (kind, text) in enumerate(kinds + [("clear", "Clear")]):
                         b = QToolButton()
                         b.setText(text)
                         b.setEnabled(kind != "clear" or port.name in node.overrides)
-                        if kind == "file" and port.type == PortType.SH:
+                        if kind == "file" and port.type in (PortType.SH, PortType.SH_RGB):
                             b.setEnabled(False)
-                            b.setToolTip("SH lighting is overridden by a constant of 9 numbers")
+                            b.setToolTip("SH lighting is overridden by a constant of 9 numbers (RGB: 27, "
+                                         "c0.R, c0.G, c0.B, c1.R, …)")
                         b.clicked.connect(lambda _=False, n=node_id, pn=port.name, kd=kind:
                                           self.override_requested.emit(n, pn, kd))
                         grid.addWidget(b, 2 * k + 1, 1 + j)

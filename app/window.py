@@ -623,20 +623,24 @@ class MainWindow(QMainWindow):
 
     def pin_lighting(self, node_id: str) -> None:
         """Freeze what an SH Lighting node gives now into its coefficients
-        (mode 'coefficients', yaw 0, intensity 1): one undoable edit."""
-        target = (node_id, "sh")
+        (mode 'coefficients', yaw 0, intensity 1): one undoable edit.  Its
+        colour goes to ``coefficients_rgb`` (emptied for a grey lighting)."""
+        target, target_rgb = (node_id, "sh"), (node_id, "sh_rgb")
 
         def done(values, error):
             if error:
                 show_error(self, "Cannot pin the lighting", error)
                 return
-            c = [float(x) for x in np.asarray(values[target], dtype=np.float64).reshape(-1)]
+            sh = np.asarray(values[target], dtype=np.float64).reshape(-1)
+            rgb = np.asarray(values[target_rgb], dtype=np.float64).reshape(9, 3)
+            grey = np.array_equal(rgb, sh[:, None] * np.ones(3))
             self.doc.execute(SetParamsCommand(self.doc.graph, node_id, {
-                "mode": "coefficients", "coefficients": c, "yaw_deg": 0.0, "intensity": 1.0},
-                f"Pin {node_id} lighting"))
+                "mode": "coefficients", "coefficients": [float(x) for x in sh],
+                "coefficients_rgb": [] if grey else [float(x) for x in rgb.reshape(-1)],
+                "yaw_deg": 0.0, "intensity": 1.0}, f"Pin {node_id} lighting"))
             self.statusBar().showMessage(f"{node_id}: lighting pinned as coefficients", 6000)
 
-        self.service.run_task([target], self.doc.copy_graph(), done)
+        self.service.run_task([target, target_rgb], self.doc.copy_graph(), done)
 
     # ================================================================ overrides
     def override_action(self, node_id: str, port: str, kind: str) -> None:
@@ -659,7 +663,8 @@ class MainWindow(QMainWindow):
         ptype = self._port_type(node_id, port)
         if values is None:
             hint = {PortType.IMAGE: "1 or 3 numbers (grey or R, G, B)", PortType.MASK: "1 number",
-                    PortType.SH: "9 SH coefficients"}.get(ptype, "numbers")
+                    PortType.SH: "9 SH coefficients",
+                    PortType.SH_RGB: "27 RGB SH coefficients (c0.R, c0.G, c0.B, c1.R, …)"}.get(ptype, "numbers")
             text, ok = QInputDialog.getText(self, f"Override {node_id}.{port}", f"Constant value: {hint}, linear")
             if not ok:
                 return False

@@ -15,7 +15,8 @@ def load_override(ov, port_type: PortType, base_dir: str | None):
     Files: an image or mask port reads the image (a mask takes the file's
     alpha when it has one, else its first channel); a stack port reads an EXR
     layer stack.  Constants: 1 or 3 numbers give a 1×1 image that broadcasts;
-    1 number gives a 1×1 mask; 9 numbers give SH lighting.
+    1 number gives a 1×1 mask; 9 numbers give SH lighting; 27 numbers give
+    RGB SH lighting (9, 3), coefficient-major: c0.R, c0.G, c0.B, c1.R, ….
 
     Raises
     ------
@@ -42,5 +43,7 @@ def load_override(ov, port_type: PortType, base_dir: str | None):
         return values.astype(np.float32).reshape(1, 1, 1)
     if port_type == PortType.SH and values.size == 9:
         return values
+    if port_type == PortType.SH_RGB and values.size == 27:
+        return values.reshape(9, 3)
     raise InputError(f"a constant of {values.size} number(s) does not fit a {port_type.value} output "
-                     "(image: 1 or 3, mask: 1, sh: 9)")
+                     "(image: 1 or 3, mask: 1, sh: 9, sh_rgb: 27, coefficient-major c0.R, c0.G, c0.B, c1.R, …)")

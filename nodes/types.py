@@ -17,6 +17,7 @@ class PortType(str, Enum):
     MASK = "mask"            #: (H, W, 1) float32 (alpha, shadow, reflection mask)
     FEATURES = "features"    #: (H, W, K) float32 latent features
     SH = "sh"                #: (9,) float64 monochrome SH lighting
+    SH_RGB = "sh_rgb"        #: (9, 3) float64 RGB SH lighting: row i = l(l+1)+m, column = R, G, B
     STACK = "stack"          #: dict name -> (H, W, C) float32 layers (a layer stack)
     CAMERA = "camera"        #: renderer.camera.PhotoCamera
     OBJECT = "object"        #: renderer.objects.Mesh
@@ -28,7 +29,7 @@ class PortType(str, Enum):
 #: colour of each type in the node editor (R, G, B): a Nuke-like palette.
 TYPE_COLOURS = {
     PortType.IMAGE: (230, 200, 60), PortType.MASK: (170, 170, 170),
-    PortType.FEATURES: (160, 90, 200), PortType.SH: (80, 180, 230),
+    PortType.FEATURES: (160, 90, 200), PortType.SH: (80, 180, 230), PortType.SH_RGB: (110, 215, 205),
     PortType.STACK: (230, 120, 60), PortType.CAMERA: (90, 200, 120),
     PortType.OBJECT: (220, 90, 90), PortType.PLACEMENT: (220, 150, 150),
     PortType.LAYERS: (240, 160, 200), PortType.ANY: (255, 255, 255),
@@ -61,6 +62,13 @@ def check_value(port_type: PortType, value: Any) -> str | None:
             return f"expected 9 SH coefficients, got shape {arr.shape}"
         if not np.all(np.isfinite(arr)):
             return "SH coefficients are not finite"
+        return None
+    if port_type == PortType.SH_RGB:
+        arr = np.asarray(value)
+        if arr.shape != (9, 3):
+            return f"expected 9 × 3 RGB SH coefficients, got shape {arr.shape}"
+        if not np.all(np.isfinite(arr)):
+            return "RGB SH coefficients are not finite"
         return None
     if port_type == PortType.STACK:
         if not isinstance(value, dict):

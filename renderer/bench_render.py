@@ -12,7 +12,10 @@ photo camera (the paper's training camera, object about 1.2 m away):
   after warm-up, the object moving every frame (position and yaw change);
 * ``per_frame_ms``: median of the whole ``render`` call for those frames:
   everything that changes when the object moves (colour and alpha, shadow,
-  specular and glossy layers, reflection-net inputs), nothing precomputed.
+  specular and glossy layers, reflection-net inputs), nothing precomputed;
+  ``per_frame_rgb_ms``: the same frames again with the colour layer lit by
+  an RGB lighting (:data:`BENCH_LIGHTING_RGB`, ``c_rgb``), as the default
+  graph renders.
   The camera stays, so its per-pixel floor geometry (``view_ms``, measured
   once) is reused, as while a user drags an object.
 
@@ -42,6 +45,9 @@ _LABELS = {"helper_wait": "wait", "colour_layers": "col.layers"}
 BENCH_SIZE = (1280, 720)
 #: A bright sky with a key light from the right, behind the camera.
 BENCH_LIGHTING = np.array([3.4, -0.54, 2.5, 1.5, -0.3, -0.5, 0.8, 1.3, 0.35])
+#: The same lighting, warm (its luminance is :data:`BENCH_LIGHTING`).
+BENCH_LIGHTING_RGB = BENCH_LIGHTING[:, None] * (np.array([1.2, 0.98, 0.7]) / (np.array([1.2, 0.98, 0.7])
+                                                                              @ np.array([0.2126, 0.7152, 0.0722])))
 _BUNDLED = ("teapot", "mug", "sphere", "star")
 
 
@@ -66,8 +72,11 @@ def _bench_object(renderer: LayerRenderer, mesh: Mesh, camera: PhotoCamera, fram
         for name, ms in layers.timings.items():
             if name != "total":
                 groups.setdefault(name, []).append(ms)
+    rgb = [renderer.render(obj, _path(i, frames), camera, BENCH_LIGHTING, w, h,
+                           c_rgb=BENCH_LIGHTING_RGB).timings["total"] for i in range(frames)]
     return {"faces": len(mesh.faces), "vertices": len(mesh.vertices),
             "precompute_s": precompute_s, "per_frame_ms": statistics.median(totals),
+            "per_frame_rgb_ms": statistics.median(rgb),
             "layers_ms": {k: statistics.median(v) for k, v in groups.items()}, "_obj": obj}
 
 
@@ -87,10 +96,11 @@ def bench_render(frames: int = 20, warmup: int = 3) -> dict:
         ``size``, ``net_size``, ``frames``, ``supersampling``, ``cpus``,
         ``load_1min``; ``view_ms`` (camera-dependent setup, once per camera);
         ``objects``: per object ``faces``, ``vertices``, ``precompute_s``,
-        ``per_frame_ms``, ``layers_ms`` (group -> ms); and for the 20k-face
-        object (key ``"bench20k"``) at top level ``per_frame_ms``,
-        ``precompute_s``, ``layers_ms`` and ``per_basis_frame_ms`` (one
-        frame with all 9 basis slices of every layer, median of 5).
+        ``per_frame_ms``, ``per_frame_rgb_ms``, ``layers_ms`` (group -> ms);
+        and for the 20k-face object (key ``"bench20k"``) at top level
+        ``per_frame_ms``, ``per_frame_rgb_ms``, ``precompute_s``,
+        ``layers_ms`` and ``per_basis_frame_ms`` (one frame with all 9 basis
+        slices of every layer, median of 5).
     """
     camera = PhotoCamera()
     w, h = BENCH_SIZE
@@ -114,7 +124,8 @@ def bench_render(frames: int = 20, warmup: int = 3) -> dict:
     for entry in out["objects"].values():
         entry.pop("_obj")
     big = out["objects"]["bench20k"]
-    out.update(per_frame_ms=big["per_frame_ms"], precompute_s=big["precompute_s"],
+    out.update(per_frame_ms=big["per_frame_ms"], per_frame_rgb_ms=big["per_frame_rgb_ms"],
+               precompute_s=big["precompute_s"],
                layers_ms=big["layers_ms"], per_basis_frame_ms=statistics.median(basis))
     out["load_1min_after"] = os.getloadavg()[0]
     return out
@@ -126,7 +137,7 @@ def format_bench(result: dict) -> str:
     groups = [g for g in present if g not in HELPER_TIMINGS] + [g for g in present if g in HELPER_TIMINGS]
     head = (f"{'object':<10}{'faces':>7}{'precomp s':>10}"
             + "".join(f"{_LABELS.get(g, g) + ('*' if g in HELPER_TIMINGS else ''):>12}" for g in groups)
-            + f"{'frame ms':>10}")
+            + f"{'frame ms':>10}{'rgb ms':>8}")
     title = (f"real-time layers at {result['size'][0]}x{result['size'][1]} (network grid "
              f"{result['net_size'][0]}x{result['net_size'][1]}), median of {result['frames']} moving frames, "
              f"{result['supersampling']} supersampling, {result['cpus']} CPUs, load "
@@ -135,11 +146,11 @@ def format_bench(result: dict) -> str:
     for name, e in result["objects"].items():
         lines.append(f"{name:<10}{e['faces']:>7}{e['precompute_s']:>10.2f}"
                      + "".join(f"{e['layers_ms'].get(g, float('nan')):>12.2f}" for g in groups)
-                     + f"{e['per_frame_ms']:>10.2f}")
+                     + f"{e['per_frame_ms']:>10.2f}{e.get('per_frame_rgb_ms', float('nan')):>8.2f}")
     if any(g in HELPER_TIMINGS for g in groups):
         lines.append("* on the renderer's helper thread, beside the GL draws of colour and shadow: "
                      "they overlap the other columns (wait: the GL thread waiting for them); frame ms is the "
-                     "wall clock")
+                     "wall clock; rgb ms: the frame with the colour layer lit in RGB")
     lines.append(f"20k faces: {result['per_frame_ms']:.1f} ms per frame, "
                  f"{result['per_basis_frame_ms']:.1f} ms with all 9 basis slices, PRT precomputation "
                  f"{result['precompute_s']:.2f} s; camera setup {result['view_ms']:.1f} ms once per camera")

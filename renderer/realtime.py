@@ -10,7 +10,14 @@ lighting ``c`` (9 SH coefficients, SPEC section 1):
   (:func:`renderer.prt.floor_bounce_transfer`: light the floor sends back
   up to the object, its shadow included) and ρ the floor's albedo
   (``bounce_albedo``, by default the reference floor's 0.5; 0 gives the
-  direct light alone), and the anti-aliased alpha ``A``.  Only the object's screen
+  direct light alone), and the anti-aliased alpha ``A``.  With an RGB
+  lighting ``c_rgb`` (9 x 3, column k = channel R, G, B) the colour layer
+  alone is lit per channel, ``C_k = albedo_k Σ_i c_rgb,obj,ik (T_i + ρ T^b_i)``;
+  every other layer (alpha, shadow, mirror and glossy layers, the network
+  inputs) keeps the monochrome ``c``, which should be the RGB lighting's
+  Rec. 709 luminance (:func:`renderer.sh.luminance`; the networks were
+  trained on monochrome lighting).  Without ``c_rgb`` the layers are those
+  of ``c`` bit for bit, as before RGB lighting existed.  Only the object's screen
   rectangle is rasterised (its placed bounding box projected, padded by 2 px)
   with an off-centre pinhole, then pasted into zero layers.
 * network resolution (w x h, :func:`net_size`), see
@@ -122,6 +129,49 @@ def _check_lighting(c) -> np.ndarray:
     return a
 
 
+def _check_lighting_rgb(c_rgb) -> np.ndarray | None:
+    if c_rgb is None:
+        return None
+    a = np.asarray(c_rgb, dtype=np.float64)
+    if a.shape != (SH_COUNT, 3) or not np.all(np.isfinite(a)):
+        raise InputError(f"RGB lighting: expected 9 x 3 finite SH coefficients, got shape {a.shape}")
+    return a
+
+
+def _rgb_vertex_values(albedo: np.ndarray, transfer: np.ndarray, bounce: np.ndarray, m_rot: np.ndarray,
+                       c_rgb: np.ndarray, rho: float) -> np.ndarray:
+    """Per-vertex colours (N, 3) float32 under an RGB lighting:
+    ``albedo[:, k] (T + ρ T^b) M c_rgb[:, k]``.
+
+    Parameters
+    ----------
+    albedo : (N, 3) float
+        Linear albedo per vertex.
+    transfer, bounce : (N, 9) float
+        Direct (float64) and floor-bounce transfer per vertex, object-frame basis.
+    m_rot : (9, 9) float64
+        World to object frame SH rotation (``c_obj = M c``).
+    c_rgb : (9, 3) float64
+        World-frame RGB lighting, columns R, G, B.
+    rho : float
+        Floor albedo of the bounce (0: none).
+
+    One matrix product per channel, the very operations of the monochrome
+    path (``transfer @ (M @ c[:, None])``, the bounce alike, then the albedo
+    product), so that a grey lighting (three equal columns ``c``) gives that
+    path's floats exactly.
+    """
+    n = len(transfer)
+    lit = np.empty((n, 3))
+    b64 = np.asarray(bounce, np.float64) if rho > 0.0 else None   # what ``bounce @ float64`` casts to anyway
+    for k in range(3):
+        light = np.ascontiguousarray(c_rgb[:, k])[:, None]        # (9, 1), laid out as the monochrome c[:, None]
+        obj_light = m_rot @ light
+        direct = transfer @ obj_light
+        lit[:, k] = (direct + rho * (b64 @ obj_light) if b64 is not None else direct)[:, 0]
+    return (np.asarray(albedo, np.float64) * lit).astype(np.float32)
+
+
 def _vertex_values(albedo: np.ndarray, transfer: np.ndarray) -> np.ndarray:
     """Per-vertex colours (N, 3B) float32 from albedo (N, 3) and lit transfer (N, B), basis-major."""
     n, nb = transfer.shape
@@ -184,7 +234,8 @@ class LayerRenderer(GLOwner):
 
     def render(self, obj: PreparedObject, placement: Placement, camera: PhotoCamera, c,
                width: int, height: int, *, short_side: int = NET_SHORT_SIDE,
-               per_basis: bool = False, bounce_albedo: float = BOUNCE_ALBEDO) -> RenderedLayers:
+               per_basis: bool = False, bounce_albedo: float = BOUNCE_ALBEDO,
+               c_rgb=None) -> RenderedLayers:
         """Render every real-time layer of ``obj`` placed in a photo.
 
         Parameters
@@ -195,7 +246,8 @@ class LayerRenderer(GLOwner):
         camera : PhotoCamera
             The photo's camera.
         c : (9,) float
-            World-frame monochrome SH lighting (not clamped).
+            World-frame monochrome SH lighting (not clamped): every layer but
+            the colour layer when ``c_rgb`` is given, all of them otherwise.
         width, height : int
             Photo size in pixels.
         short_side : int
@@ -207,10 +259,20 @@ class LayerRenderer(GLOwner):
             colour layer: ``C = albedo ∘ Σ c_obj,i (T_i + ρ T^b_i)``; 0 leaves
             the direct light alone.  The mirror and glossy layers are not
             affected.
+        c_rgb : (9, 3) float, optional
+            World-frame RGB SH lighting of the colour layer ``C`` (row i =
+            l(l+1)+m, column k = linear R, G, B; not clamped):
+            ``C_k = albedo_k Σ_i c_rgb,obj,ik (T_i + ρ T^b_i)``.  The other
+            layers keep ``c`` (pass the luminance of ``c_rgb``, SPEC section
+            1).  None (default): ``C`` is lit by ``c``, bit for bit the
+            monochrome render; three equal columns ``c`` give the same floats.
+            The per-basis ``C`` slices do not depend on the lighting; with
+            ``per_basis`` the combined ``C`` is ``Σ_i C^i ∘ c_rgb,i``.
 
         Returns
         -------
         RenderedLayers
+            ``lighting`` is ``c``, ``lighting_rgb`` ``c_rgb`` (or None).
 
         Raises
         ------
@@ -218,11 +280,13 @@ class LayerRenderer(GLOwner):
             Bad lighting, placement, camera or size; the floor not visible;
             the object behind the camera or entirely outside the photo; a
             lighting that gives the floor no light (``Σ c·d <= 0``); a
-            ``bounce_albedo`` outside [0, 1].
+            ``bounce_albedo`` outside [0, 1]; ``c_rgb`` not 9 x 3 finite
+            numbers.
         """
         t_start = time.perf_counter()
         timings: dict[str, float] = {}
         c = _check_lighting(c)
+        c_rgb = _check_lighting_rgb(c_rgb)
         rho = _check_bounce_albedo(bounce_albedo)
         placement.validate()
         camera.validate()
@@ -245,10 +309,17 @@ class LayerRenderer(GLOwner):
         m_rot = prt.object_frame_lighting(np.eye(SH_COUNT), placement.yaw_deg).T  # c_obj = M c
         light = np.eye(SH_COUNT) if per_basis else c[:, None]                      # (9, B)
         nb = light.shape[1]
-        direct = obj.prt.transfer.astype(np.float64) @ (m_rot @ light)             # (N, B)
-        # The floor bounce: one more vector per vertex.
-        lit = direct + rho * (obj.prt.bounce @ (m_rot @ light)) if rho > 0.0 else direct
-        values = _vertex_values(obj.mesh.albedo, lit)                               # (N, 3B)
+        transfer = obj.prt.transfer.astype(np.float64)
+        if c_rgb is not None and not per_basis:
+            # The colour layer per channel; the mirror image, if it draws this
+            # mesh, gets the monochrome direct light below.
+            values = _rgb_vertex_values(obj.mesh.albedo, transfer, obj.prt.bounce, m_rot, c_rgb, rho)  # (N, 3)
+            direct = mono_values = None
+        else:
+            direct = transfer @ (m_rot @ light)                                     # (N, B)
+            # The floor bounce: one more vector per vertex.
+            lit = direct + rho * (obj.prt.bounce @ (m_rot @ light)) if rho > 0.0 else direct
+            values = mono_values = _vertex_values(obj.mesh.albedo, lit)              # (N, 3B)
         obj_light = (m_rot @ light).astype(np.float32)                              # (9, B)
         timings["setup"] = _ms(t_start)
 
@@ -258,8 +329,13 @@ class LayerRenderer(GLOwner):
         if mrect is not None:
             lod = obj.net
             if lod.mirror_geometry is obj.mirror_geometry:
-                # The direct light alone (see the module notes).
-                net_values = values if rho == 0.0 else _vertex_values(obj.mesh.albedo, direct)
+                # The direct monochrome light alone (see the module notes).
+                if rho == 0.0 and mono_values is not None:
+                    net_values = mono_values
+                else:
+                    if direct is None:
+                        direct = transfer @ (m_rot @ light)
+                    net_values = _vertex_values(obj.mesh.albedo, direct)
             else:
                 net_transfer = lod.transfer @ obj_light                               # (M, B)
                 net_values = (lod.albedo[:, None, :] * net_transfer[:, :, None]).reshape(len(net_transfer), 3 * nb)
@@ -283,7 +359,8 @@ class LayerRenderer(GLOwner):
             t = time.perf_counter()
             prem, cov = self._draw("full", obj.geometry, pose, view.intrinsics, rect, values, near, far,
                                    obj.closed)
-            colour_job = self._helper().submit(_colour_layers, prem, cov, rect, view, c, nb, per_basis)
+            colour_job = self._helper().submit(_colour_layers, prem, cov, rect, view,
+                                               c if c_rgb is None else c_rgb, nb, per_basis)
             timings["colour"] = _ms(t)
 
             # ---- diffuse shadow
@@ -340,6 +417,7 @@ class LayerRenderer(GLOwner):
             rspec, rglossy, sspec, sglossy = rspec_b, rglossy_b, sspec_b, sglossy_b
         out = RenderedLayers(
             width=view.width, height=view.height, net_width=w, net_height=h, lighting=c.copy(),
+            lighting_rgb=None if c_rgb is None else c_rgb.copy(),
             camera=camera, placement=placement, bounce_albedo=rho,
             colour=colour.astype(np.float32, copy=False), alpha=alpha,
             shadow_inputs=shadow_inputs, raw_shadow=raw_shadow,
@@ -453,8 +531,9 @@ def _colour_layers(prem: np.ndarray, cov: np.ndarray, rect, view: View, c: np.nd
     """The full-size colour layers from the rectangle's draw (premultiplied (rh, rw, 3B) and
     coverage (rh, rw)): straight colour (H, W, 3), its basis slices (B, H, W, 3) with
     ``per_basis`` (else the colour itself), alpha (H, W, 1), the network-grid visibility
-    ``1 - A`` (h, w, 1) of the mirror image, and the milliseconds it took.  Pure numpy: runs on
-    the renderer's helper thread."""
+    ``1 - A`` (h, w, 1) of the mirror image, and the milliseconds it took.  ``c`` is the
+    colour layer's lighting, (9,) or (9, 3) (it relights the basis slices with ``per_basis``).
+    Pure numpy: runs on the renderer's helper thread."""
     t = time.perf_counter()
     x0, y0, x1, y1 = rect
     if per_basis:   # relight only the rectangle; the rest is 0

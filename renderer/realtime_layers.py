@@ -37,7 +37,10 @@ class RenderedLayers:
     (``glossy`` and ``colour_layers`` ran on the renderer's helper thread
     beside the GL draws, ``helper_wait`` is the GL thread waiting for them;
     ``total`` is the wall clock).  ``bounce_albedo``: the albedo of the
-    Lambertian floor whose bounce lit ``colour`` (0: none).
+    Lambertian floor whose bounce lit ``colour`` (0: none).  ``lighting``:
+    the monochrome SH lighting (9,) float64 of every layer but ``colour``
+    when ``lighting_rgb`` (9, 3) float64, world frame, columns R, G, B, is
+    set, else of every layer (``lighting_rgb`` None).
     """
 
     width: int
@@ -63,6 +66,7 @@ class RenderedLayers:
     refl_glossy_input: np.ndarray
     basis: dict | None = None
     timings: dict = field(default_factory=dict)
+    lighting_rgb: np.ndarray | None = None
 
     _NET = ("Rspec", "Rglossy", "SspecB", "SglossyB", "Sdiffn", "Sdiffd")
 
@@ -120,12 +124,20 @@ class RenderedLayers:
         return np.where(a > 0, c / np.where(a > 0, a, 1.0), 0.0)
 
     def metadata(self) -> dict:
-        """JSON-ready description for a layer-stack header."""
-        return {"lighting": [float(x) for x in self.lighting], "camera": self.camera.to_dict(),
+        """JSON-ready description for a layer-stack header.
+
+        ``lighting``: the 9 monochrome coefficients; ``lighting_rgb`` (only
+        when the colour layer was lit in RGB): 27 floats, coefficient-major
+        (c0.R, c0.G, c0.B, c1.R, …).
+        """
+        meta = {"lighting": [float(x) for x in self.lighting], "camera": self.camera.to_dict(),
                 "placement": self.placement.to_dict(), "floor_albedo": FLOOR_ALBEDO,
                 "bounce_albedo": float(self.bounce_albedo),
                 "glossy_alpha": glossy.GLOSSY_ALPHA, "net_size": [self.net_width, self.net_height],
                 "size": [self.width, self.height]}
+        if self.lighting_rgb is not None:
+            meta["lighting_rgb"] = [float(x) for x in np.asarray(self.lighting_rgb).reshape(-1)]
+        return meta
 
 
 def upsample(layer: np.ndarray, width: int, height: int) -> np.ndarray:

@@ -80,6 +80,41 @@ EXPORT_LAYERS = (("composite", "composite"), ("background", "B"), ("shadow", "S"
                  ("colour", "C"), ("alpha", "A"), ("mask", "M"))
 
 
+def sh_metadata(sh, sh_rgb, notes: list[str] | None = None) -> dict:
+    """The lighting keys of an exported stack's header.
+
+    Parameters
+    ----------
+    sh : (9,) float or None
+        Monochrome lighting (luminance), world frame.
+    sh_rgb : (9, 3) float or None
+        RGB lighting of the colour layer, world frame, columns R, G, B.
+    notes : list of str, optional
+        Receives a note when ``sh`` is not the luminance of ``sh_rgb``.
+
+    Returns
+    -------
+    dict
+        ``sh_coefficients``: the 9 luminance coefficients (``sh``, or the
+        luminance of ``sh_rgb`` when only it is given); ``sh_rgb``: 27 floats,
+        coefficient-major (c0.R, c0.G, c0.B, c1.R, …), when ``sh_rgb`` is
+        given.  Empty when neither is.
+    """
+    from renderer.sh import luminance
+    out: dict = {}
+    rgb = None if sh_rgb is None else np.asarray(sh_rgb, dtype=np.float64).reshape(9, 3)
+    if sh is not None:
+        out["sh_coefficients"] = [float(v) for v in np.asarray(sh, dtype=np.float64).reshape(9)]
+    elif rgb is not None:
+        out["sh_coefficients"] = [float(v) for v in luminance(rgb)]
+    if rgb is not None:
+        out["sh_rgb"] = [float(v) for v in rgb.reshape(-1)]
+        gap = float(np.max(np.abs(luminance(rgb) - np.asarray(out["sh_coefficients"]))))
+        if notes is not None and gap > 1e-6 * max(1.0, max(abs(v) for v in out["sh_coefficients"])):
+            notes.append(f"sh is not the luminance of sh_rgb (they differ by up to {gap:.3g})")
+    return out
+
+
 def _export_stack(ctx, inputs, params):
     from renderer.layer_stack import write_layer_stack
     if not params["path"]:
@@ -105,8 +140,7 @@ def _export_stack(ctx, inputs, params):
             from renderer.realtime import upsample
             layers[name] = np.ascontiguousarray(upsample(a, full[1], full[0]), dtype=np.float32)
     metadata = {"generator": "neucomp export_stack", "node": ctx.node_id}
-    if inputs.get("sh") is not None:
-        metadata["sh_coefficients"] = [float(v) for v in inputs["sh"]]
+    metadata.update(sh_metadata(inputs.get("sh"), inputs.get("sh_rgb"), ctx.notes))
     if ctx.graph_document is not None:
         metadata["graph"] = ctx.graph_document()
     write_layer_stack(ctx.resolve(params["path"]), layers, metadata,
@@ -117,7 +151,9 @@ def _export_stack(ctx, inputs, params):
 
 register(NodeSchema(
     type_id="export_stack", title="Export Layer Stack", category="Output",
-    description="Writes every connected layer into one multi-layer EXR that Nuke, Natron and Blender read.",
+    description="Writes every connected layer into one multi-layer EXR that Nuke, Natron and Blender read; "
+                "the header records the lighting (sh_coefficients, and sh_rgb when connected), the graph and "
+                "the node (keys of neucomp_metadata, each also as its own neucomp_<key> attribute).",
     execute=_export_stack, output_node=True, cacheable=False,
     inputs=(Port("composite", PortType.IMAGE, "final image (also the file's default RGB)", optional=True),
             Port("background", PortType.IMAGE, "B", optional=True),
@@ -127,7 +163,9 @@ register(NodeSchema(
             Port("alpha", PortType.MASK, "A", optional=True),
             Port("mask", PortType.MASK, "M", optional=True),
             Port("stack", PortType.STACK, "further layers (e.g. the PRT per-basis layers)", optional=True),
-            Port("sh", PortType.SH, "lighting recorded in the header", optional=True)),
+            Port("sh", PortType.SH, "lighting recorded in the header (sh_coefficients, 9 floats)", optional=True),
+            Port("sh_rgb", PortType.SH_RGB, "RGB lighting of the colour layer recorded in the header (sh_rgb, "
+                 "27 floats, coefficient-major: c0.R, c0.G, c0.B, c1.R, …)", optional=True)),
     params=(Param("path", "path", "out/layers.exr", "output EXR file"),
             Param("half", "bool", False, "store per-basis layers as half floats"),
             Param("resample", "bool", True, "resample network-resolution layers bilinearly to the composite's size")),

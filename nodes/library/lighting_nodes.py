@@ -1,5 +1,5 @@
-"""Lighting nodes: SH lighting (estimated from the photo, entered, or projected
-from a panorama) and relight."""
+"""Lighting nodes: SH lighting (estimated from the photo, entered, converted
+from ARCore, or projected from a panorama; monochrome and RGB) and relight."""
 from __future__ import annotations
 
 import functools
@@ -24,7 +24,7 @@ def _prior(path: str, fingerprint):
     return load_prior(path or None)
 
 
-def _estimate(ctx, inputs, params) -> np.ndarray:
+def _estimate(ctx, inputs, params) -> tuple[np.ndarray, np.ndarray]:
     from nets.light_prior import estimate_lighting
     for port in ("background", "camera"):
         if inputs.get(port) is None:
@@ -36,15 +36,54 @@ def _estimate(ctx, inputs, params) -> np.ndarray:
                             roll_deg=cam.roll_deg)
     ctx.notes.append(f"estimated from {est.seen_cells} sky-grid cells the photo shows"
                      + (f" ({100 * est.clipped_share:.0f} % clipped)" if est.clipped_share >= 0.01 else ""))
-    return est.sh
+    return est.sh, np.asarray(est.sh_rgb, dtype=np.float64)
+
+
+def rgb_coefficients(values, mode: str) -> np.ndarray | None:
+    """The ``coefficients_rgb`` parameter as RGB SH, or None when it is empty.
+
+    Parameters
+    ----------
+    values : list of float
+        Empty, or 27 numbers, coefficient-major: c0.R, c0.G, c0.B, c1.R, …,
+        c8.B (index i = l(l+1)+m, SPEC section 1; ARCore's layout too).
+    mode : str
+        The node's mode (for the message).
+
+    Returns
+    -------
+    (9, 3) float64 (row i = coefficient, column = R, G, B), or None.
+
+    Raises
+    ------
+    InputError
+        Neither 0 nor 27 numbers, or none in mode 'arcore'.
+    """
+    if not values:
+        if mode == "arcore":
+            raise InputError("parameter 'coefficients_rgb' is empty: mode 'arcore' reads the 27 numbers of "
+                             "ARCore's getEnvironmentalHdrAmbientSphericalHarmonics there")
+        return None
+    if len(values) != 27:
+        raise InputError(f"parameter 'coefficients_rgb' has {len(values)} numbers; give 27 (c0.R, c0.G, c0.B, "
+                         f"c1.R, …, c8.B) or none")
+    return np.asarray(values, dtype=np.float64).reshape(9, 3)
 
 
 def _sh_light(ctx, inputs, params):
     from renderer import sh
-    if params["mode"] == "coefficients":
-        c = np.asarray(params["coefficients"], dtype=np.float64)
-    elif params["mode"] == "estimate":
-        c = _estimate(ctx, inputs, params)
+    mode = params["mode"]
+    rgb = None          # None: a grey lighting, sh times white
+    if mode == "coefficients":
+        rgb = rgb_coefficients(params["coefficients_rgb"], mode)
+        c = np.asarray(params["coefficients"], dtype=np.float64) if rgb is None else sh.luminance(rgb)
+    elif mode == "arcore":
+        from renderer.arcore import from_arcore
+        rgb = from_arcore(rgb_coefficients(params["coefficients_rgb"], mode), params["arcore_main_light_direction"],
+                          params["arcore_main_light_intensity"])
+        c = sh.luminance(rgb)
+    elif mode == "estimate":
+        c, rgb = _estimate(ctx, inputs, params)
     else:
         from renderer.image_io import read_image
         if not params["panorama"]:
@@ -52,35 +91,63 @@ def _sh_light(ctx, inputs, params):
         pano = read_image(ctx.resolve(params["panorama"]), max_pixels=64_000_000).rgb
         if pano.shape[1] != 2 * pano.shape[0]:
             ctx.notes.append(f"panorama is {pano.shape[1]}×{pano.shape[0]}, not 2:1; taken as equirectangular anyway")
-        c = sh.luminance(sh.project_equirect(pano))
+        rgb = sh.project_equirect(pano)                     # (9, 3): one projection per channel
+        c = sh.luminance(rgb)
     if params["yaw_deg"]:
         c = sh.rotate_about_z(c, params["yaw_deg"])
+        rgb = None if rgb is None else sh.rotate_about_z(rgb, params["yaw_deg"])
     c = c * params["intensity"]
+    rgb = None if rgb is None else rgb * params["intensity"]
     if params["window"]:
+        # The window is found on the luminance; the same band factors go to every
+        # channel, so the RGB lighting's luminance stays the monochrome one.
         c, info = sh.window_lighting(c)
         if info.strength > 0:
-            ctx.notes.append(f"windowed (band factors {np.round(info.factors, 4).tolist()}) to remove negative radiance")
-    return {"sh": c}
+            rgb = None if rgb is None else sh.apply_window(rgb, info.factors)
+            ctx.notes.append(f"windowed (band factors {np.round(info.factors, 4).tolist()}) "
+                             f"to remove negative radiance")
+    if rgb is None:
+        rgb = c[:, None] * np.ones(3)
+    return {"sh": c, "sh_rgb": rgb}
 
 
 register(NodeSchema(
     type_id="sh_light", title="SH Lighting", category="Lighting",
-    description="Monochrome order-3 SH lighting: estimated from the photo (its pixels completed by a prior "
-                "learnt from real panoramas, nets/light_prior.py), entered as 9 coefficients, or projected "
-                "from an HDR panorama.",
+    description="Order-3 SH lighting, monochrome (sh, for the shadow and reflection layers and networks) and "
+                "RGB (sh_rgb, the colour layer's; its Rec. 709 luminance is sh): estimated from the photo (its "
+                "pixels completed by a prior learnt from real panoramas, nets/light_prior.py; the colour is the "
+                "photo's grey-world tint), entered as 9 coefficients (grey) or 27 RGB ones, converted from "
+                "ARCore's Environmental HDR estimate (renderer/arcore.py), or projected per channel from an "
+                "HDR panorama. Yaw, intensity and the window act on both alike.",
     execute=_sh_light,
     inputs=(Port("background", PortType.IMAGE, "the photo (mode estimate)", optional=True),
             Port("camera", PortType.CAMERA, "the photo's camera (mode estimate)", optional=True)),
-    outputs=(Port("sh", PortType.SH, "9 SH coefficients, world frame (Z up)"),),
+    outputs=(Port("sh", PortType.SH, "9 SH coefficients (luminance), world frame (Z up)"),
+             Port("sh_rgb", PortType.SH_RGB, "9 × 3 RGB SH coefficients (row i = l(l+1)+m, columns R, G, B), "
+                  "world frame; their luminance is sh")),
     params=(Param("mode", "choice", "coefficients", "where the lighting comes from: estimate (from the photo "
-                  "and its camera), coefficients, panorama", choices=("coefficients", "panorama", "estimate")),
-            Param("coefficients", "floats", DEFAULT_COEFFICIENTS, "c[0..8], i = l(l+1)+m (mode coefficients)", length=9),
+                  "and its camera), coefficients, panorama, arcore (ARCore's Environmental HDR spherical "
+                  "harmonics in coefficients_rgb)", choices=("coefficients", "panorama", "estimate", "arcore")),
+            Param("coefficients", "floats", DEFAULT_COEFFICIENTS, "c[0..8], i = l(l+1)+m (mode coefficients, "
+                  "a grey light; ignored when coefficients_rgb is given)", length=9),
             Param("panorama", "path", "", "equirectangular HDR panorama, Blender's orientation (mode panorama)"),
             Param("yaw_deg", "float", 0.0, "rotate the lighting about +Z (degrees, counter-clockwise from above)", -360.0, 360.0),
             Param("intensity", "float", 1.0, "multiplies the lighting", 0.0, 1e6),
-            Param("window", "bool", True, "window the SH so the radiance is nowhere negative (SPEC §1)"),
+            Param("window", "bool", True, "window the SH so the radiance is nowhere negative (SPEC §1; the window "
+                  "is found on the luminance and applied to every channel)"),
             Param("prior", "path", "", "lighting prior file for mode estimate (empty: the shipped "
-                  "resources/models/light_prior.npz)")),
+                  "resources/models/light_prior.npz)"),
+            Param("coefficients_rgb", "floats", [], "RGB SH, 27 numbers coefficient-major: c0.R, c0.G, c0.B, "
+                  "c1.R, …, c8.B (mode coefficients: empty means the grey coefficients above; mode arcore: "
+                  "ARCore's getEnvironmentalHdrAmbientSphericalHarmonics in its basis and frame, converted as "
+                  "renderer/arcore.py documents: ARCore's up becomes +Z, its −Z +Y; a camera that faced "
+                  "elsewhere needs yaw_deg)"),
+            Param("arcore_main_light_direction", "floats", [0.0, 1.0, 0.0], "mode arcore: "
+                  "getEnvironmentalHdrMainLightDirection, towards the light, ARCore's world frame (+Y up)",
+                  length=3),
+            Param("arcore_main_light_intensity", "floats", [0.0, 0.0, 0.0], "mode arcore: "
+                  "getEnvironmentalHdrMainLightIntensity (linear R, G, B); added to the ambient SH as a distant "
+                  "light (0: the ambient light alone)", 0.0, 1e9, length=3)),
     file_params=("panorama", "prior"),
 ))
 

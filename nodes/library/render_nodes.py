@@ -118,10 +118,18 @@ def layer_renderer():
 def _prt_render(ctx, inputs, params):
     b = inputs["background"]
     h, w = b.shape[:2]
-    layers = layer_renderer().render(inputs["object"], inputs["placement"], inputs["camera"],
-                                     np.asarray(inputs["sh"], np.float64), w, h,
+    c = np.asarray(inputs["sh"], np.float64)
+    c_rgb = inputs.get("sh_rgb")
+    if c_rgb is not None:
+        from renderer.sh import luminance
+        c_rgb = np.asarray(c_rgb, np.float64)
+        gap = float(np.max(np.abs(luminance(c_rgb) - c)))
+        if gap > 1e-6 * max(1.0, float(np.max(np.abs(c)))):
+            ctx.notes.append(f"sh is not the luminance of sh_rgb (they differ by up to {gap:.3g}): the colour "
+                             f"layer and the shadow/reflection layers are lit differently")
+    layers = layer_renderer().render(inputs["object"], inputs["placement"], inputs["camera"], c, w, h,
                                      short_side=params["net_short_side"], per_basis=params["per_basis"],
-                                     bounce_albedo=params["floor_albedo"])
+                                     bounce_albedo=params["floor_albedo"], c_rgb=c_rgb)
     for name, ms in layers.timings.items():
         ctx.notes.append(f"{name} {ms:.1f} ms")
     return {
@@ -134,13 +142,18 @@ def _prt_render(ctx, inputs, params):
 
 register(NodeSchema(
     type_id="prt_render", title="PRT Render", category="Render",
-    description="Colour, alpha, shadow and reflection layers of the object under the SH lighting (paper §3.3).",
+    description="Colour, alpha, shadow and reflection layers of the object under the SH lighting (paper §3.3). "
+                "With sh_rgb connected the colour layer is lit per channel by the RGB lighting; alpha, shadow "
+                "and reflection layers (and so the networks' inputs) keep the monochrome sh.",
     execute=_prt_render,
     inputs=(Port("background", PortType.IMAGE, "the photo (gives the image size)"),
             Port("camera", PortType.CAMERA, "photo camera"),
             Port("object", PortType.OBJECT, "object with PRT data"),
             Port("placement", PortType.PLACEMENT, "object placement"),
-            Port("sh", PortType.SH, "lighting c (world frame)")),
+            Port("sh", PortType.SH, "lighting c (world frame): every layer but the colour layer when sh_rgb "
+                 "is connected"),
+            Port("sh_rgb", PortType.SH_RGB, "RGB lighting of the colour layer C (world frame, its luminance "
+                 "should be sh); unconnected: C is lit by sh", optional=True)),
     outputs=(Port("colour", PortType.IMAGE, "C at full resolution"),
              Port("alpha", PortType.MASK, "A at full resolution"),
              Port("shadow_inputs", PortType.FEATURES, "c_i·S_diff,n^i / Σ c·S_diff,d (9 ch, network resolution)"),
