@@ -145,6 +145,14 @@ def photo_figures(est: np.ndarray, truth: np.ndarray) -> dict[str, float]:
             "c0_ratio": float(est[0] / truth[0]) if truth[0] > 0 else float("nan")}
 
 
+def colour_error(est_rgb0: np.ndarray, truth_rgb0: np.ndarray) -> float:
+    """RMS over R, G, B of the log ratio of the chromaticities (each colour
+    divided by its luminance) of two light colours (3,), e.g. the c_0 terms."""
+    e = np.maximum(np.asarray(est_rgb0, np.float64), 1e-9)
+    t = np.maximum(np.asarray(truth_rgb0, np.float64), 1e-9)
+    return float(np.sqrt(np.mean(np.log((e / (e @ RGB_TO_LUMA)) / (t / (t @ RGB_TO_LUMA))) ** 2)))
+
+
 def baselines(prior: LightPrior, photo: np.ndarray) -> dict[str, np.ndarray]:
     """The two baselines' SH (9,) for a photo (module docstring)."""
     c0 = C0_PER_MEAN * float(np.mean(photo[..., :3] @ RGB_TO_LUMA))
@@ -169,6 +177,9 @@ def summarise(rows: Sequence[dict]) -> dict:
                   "median_angle_deg": float(np.median(ang)) if len(rows) else float("nan"),
                   "median_c0_ratio": float(np.median(c0)) if len(rows) else float("nan"),
                   "c0_within_1_5": float(np.mean(within)) if len(rows) else float("nan")}
+    if rows and "colour_err" in rows[0]["estimate"]:
+        out["estimate"]["median_colour_err"] = float(np.median([r["estimate"]["colour_err"] for r in rows]))
+        out["white_median_colour_err"] = float(np.median([r["white_colour_err"] for r in rows]))
     if rows:
         e, a, s = out["estimate"], out["ambient"], out["mean_sh"]
         out["targets"] = {
@@ -191,11 +202,14 @@ def evaluate_panorama(prior: LightPrior, pano: np.ndarray, name: str, specs: Seq
     for spec in specs:
         photo, exposure = make_photo(pano, spec)
         truth = true_lighting(sh_rgb, spec, exposure)
-        est = window_lighting(estimate_lighting(prior, photo, fov_y_deg=spec.fov_y_deg,
-                                                pitch_deg=spec.pitch_deg).sh)[0]
+        estimate = estimate_lighting(prior, photo, fov_y_deg=spec.fov_y_deg, pitch_deg=spec.pitch_deg)
+        est = window_lighting(estimate.sh)[0]
         base = baselines(prior, photo)
+        truth_rgb0 = sh_rgb[0] * np.asarray(spec.wb_gains)
         rows.append({"panorama": name, "spec": spec.as_dict(), "truth": truth.tolist(),
-                     "estimate": photo_figures(est, truth), "estimate_sh": est.tolist(),
+                     "estimate": photo_figures(est, truth) | {
+                         "colour_err": colour_error(estimate.sh_rgb[0], truth_rgb0)},
+                     "white_colour_err": colour_error(np.ones(3), truth_rgb0), "estimate_sh": est.tolist(),
                      "ambient": photo_figures(base["ambient"], truth),
                      "mean_sh": photo_figures(base["mean_sh"], truth)})
         if light_net is not None:
@@ -256,4 +270,8 @@ def format_markdown(result: dict) -> str:
             lines.append(f"| {title} ({s['photos']}) | {m} | {f['median_si_rmse']:.3f} | "
                          f"{f['median_angle_deg']:.1f} | {f['median_c0_ratio']:.2f} | "
                          f"{100 * f['c0_within_1_5']:.0f} % |")
+    if "white_median_colour_err" in result["all"]:
+        a = result["all"]
+        lines += ["", f"Colour of the light (c_0's chromaticity, RMS log error over R, G, B): estimate "
+                      f"{a['estimate']['median_colour_err']:.3f}, white {a['white_median_colour_err']:.3f} (medians)."]
     return "\n".join(lines)

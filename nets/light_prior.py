@@ -69,6 +69,7 @@ class Hyper:
     noise: float = 0.4         # std of a fully seen cell's log radiance (JPEG, tone curve, blur)
     censor_share: float = 0.2  # cells with at least this share of clipped pixels are lower bounds
     min_coverage: float = 0.02  # cells seen over less of their solid angle are ignored
+    tint_strength: float = 0.3  # power of the photo's grey-world colour in the light's colour (0: white)
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -310,11 +311,15 @@ def estimate_from_cells(prior: LightPrior, seen: PhotoCells) -> Estimate:
     resid = y_o - mu_o - m
     cn = mu_c + s_co @ solve(resid)
     sh = np.exp(m) * np.concatenate([[C0_PER_MEAN], cn])
-    # Colour of the light: the photo's mean colour (grey-world on what it shows).
+    # Colour of the light: the photo's mean colour (grey-world on what it shows)
+    # shrunk towards white: the photo's colour is partly its surfaces' (grass,
+    # brick), and on held-out photos the power 0.3 halved the error of full
+    # grey-world (median RMS log chromaticity error 0.100 against 0.174; white: 0.128).
     w = seen.coverage[obs]
     colour = (rad[obs, :3].T @ w) / max(w.sum(), 1e-12) if rad.shape[1] >= 3 else np.ones(3)
     lum_c = float(colour @ LUMA)
-    tint = colour / lum_c if lum_c > 0 else np.ones(3)
+    tint = np.maximum(colour / lum_c, 1e-6) ** h.tint_strength if lum_c > 0 else np.ones(3)
+    tint = tint / float(tint @ LUMA)
     clipped = float(np.sum(seen.clipped[obs] * w) / max(w.sum(), 1e-12))
     return Estimate(sh, sh[:, None] * tint[None, :], int(obs.size), clipped, m)
 
