@@ -11,8 +11,10 @@ Protocol (issue 15, item 2):
   × e^N(0, 0.08), luminance kept), clipping at 1, the sRGB curve, 8 bits and
   JPEG at quality 60–95; the estimator reads it back to linear as the app's
   Load Image does.  The truth is the panorama's SH (exposure and white
-  balance applied), rotated into the photo's world frame and windowed
-  (:func:`renderer.panorama.crop_lighting`).
+  balance applied) rotated into the photo's world frame, unwindowed (the
+  best order-3 fit of the panorama's irradiance); estimates and baselines
+  are windowed as the SH Lighting node renders them (the weakest window
+  that keeps the irradiance non-negative, :func:`renderer.sh.window_for`).
 - **Leave-panorama-out.** The prior that estimates a panorama's photos is
   learnt from every *other* panorama; no photo is ever a crop of a panorama
   its prior saw.
@@ -35,7 +37,7 @@ from typing import Sequence
 
 import numpy as np
 
-from renderer.sh import RGB_TO_LUMA, SH_COUNT, eval_irradiance, fibonacci_sphere, rotate_sh, window_lighting
+from renderer.sh import RGB_TO_LUMA, SH_COUNT, eval_irradiance, fibonacci_sphere, rotate_sh, window_for
 
 from .light_prior import C0_PER_MEAN, Hyper, LightPrior, PanoramaSample, estimate_lighting, fit_prior
 
@@ -117,11 +119,15 @@ def make_photo(pano: np.ndarray, spec: PhotoSpec) -> tuple[np.ndarray, float]:
 
 
 def true_lighting(pano_sh_rgb: np.ndarray, spec: PhotoSpec, exposure: float) -> np.ndarray:
-    """The windowed luminance SH (9,) of a photo's world: panorama SH (9, 3) in its frame."""
+    """The luminance SH (9,) of a photo's world (unwindowed): panorama SH (9, 3) in its frame."""
     from renderer.panorama import photo_frame_rotation
     c = pano_sh_rgb * exposure * np.asarray(spec.wb_gains)[None, :]
-    c = rotate_sh(c @ RGB_TO_LUMA, photo_frame_rotation(spec.yaw_deg))
-    return window_lighting(c)[0]
+    return rotate_sh(c @ RGB_TO_LUMA, photo_frame_rotation(spec.yaw_deg))
+
+
+def rendered(c: np.ndarray) -> np.ndarray:
+    """``c`` windowed as the SH Lighting node renders it (for irradiance)."""
+    return window_for(c, "irradiance")[0]
 
 
 def dominant_direction(c: np.ndarray) -> np.ndarray:
@@ -161,7 +167,7 @@ def baselines(prior: LightPrior, photo: np.ndarray) -> dict[str, np.ndarray]:
     mean_sh = prior.mean_sh().copy()
     for i in (1, 3, 4, 5, 7, 8):          # symmetric in azimuth: only the m = 0 terms stay
         mean_sh[i] = 0.0
-    return {"ambient": ambient, "mean_sh": window_lighting(mean_sh * (c0 / C0_PER_MEAN))[0]}
+    return {"ambient": ambient, "mean_sh": rendered(mean_sh * (c0 / C0_PER_MEAN))}
 
 
 def summarise(rows: Sequence[dict]) -> dict:
@@ -203,7 +209,7 @@ def evaluate_panorama(prior: LightPrior, pano: np.ndarray, name: str, specs: Seq
         photo, exposure = make_photo(pano, spec)
         truth = true_lighting(sh_rgb, spec, exposure)
         estimate = estimate_lighting(prior, photo, fov_y_deg=spec.fov_y_deg, pitch_deg=spec.pitch_deg)
-        est = window_lighting(estimate.sh)[0]
+        est = rendered(estimate.sh)
         base = baselines(prior, photo)
         truth_rgb0 = sh_rgb[0] * np.asarray(spec.wb_gains)
         rows.append({"panorama": name, "spec": spec.as_dict(), "truth": truth.tolist(),
@@ -214,7 +220,7 @@ def evaluate_panorama(prior: LightPrior, pano: np.ndarray, name: str, specs: Seq
                      "mean_sh": photo_figures(base["mean_sh"], truth)})
         if light_net is not None:
             from .inference import estimate_light
-            net = window_lighting(estimate_light(light_net, photo))[0]
+            net = rendered(estimate_light(light_net, photo))
             rows[-1][LIGHT_NET] = photo_figures(net, truth)
     return rows
 

@@ -752,3 +752,40 @@ def window_lighting(c: np.ndarray, grid: np.ndarray | None = None) -> tuple[np.n
     factors = window_factors(hi)
     info = WindowInfo(factors, float(hi), min_before, float(min_radiance(hi)))
     return apply_window(c, factors), info
+
+
+#: What a run-time window keeps non-negative (:func:`window_for`).
+WINDOW_TARGETS = ("irradiance", "radiance")
+
+
+def window_for(c: np.ndarray, target: str = "irradiance") -> tuple[np.ndarray, WindowInfo]:
+    """Window a lighting so that the quantity ``target`` is non-negative.
+
+    ``"radiance"`` is :func:`window_lighting` (what the dataset's path tracer
+    needs: its environment *is* the SH radiance).  ``"irradiance"`` finds the
+    weakest window of the same family for which the cosine-convolved lighting
+    (:func:`convolve_cosine`: the irradiance / π of a Lambertian surface of
+    every normal) is non-negative, and applies it to ``c``.  Every layer the
+    real-time renderer draws is a cosine-weighted integral of the radiance,
+    and the irradiance of an order-3 projection of a real panorama is
+    accurate where its radiance rings below zero: on the library's 30 real
+    scenes the radiance window changed the irradiance by 16 % (median RMS,
+    up to 56 % with a sun), while 24 of them need no irradiance window at
+    all (docs/spec.md §1).
+
+    Parameters
+    ----------
+    c : (9,) float array, monochrome SH lighting
+    target : "irradiance" or "radiance"
+
+    Returns
+    -------
+    c_windowed : (9,) float64 array
+    info : WindowInfo (``min_before`` / ``min_after`` of the target quantity)
+    """
+    if target == "radiance":
+        return window_lighting(c)
+    if target != "irradiance":
+        raise ValueError(f"window target must be one of {WINDOW_TARGETS}, got {target!r}")
+    _, info = window_lighting(convolve_cosine(np.asarray(c, dtype=np.float64)))
+    return apply_window(c, info.factors), info

@@ -161,11 +161,11 @@ def test_estimate_uses_the_photos_colour_with_the_same_window(tmp_path):
     # the estimate's own RGB, rotated and scaled as sh is, with sh's window
     from nets.light_prior import estimate_lighting, load_prior
     from renderer.image_io import read_image
-    from renderer.sh import apply_window, window_lighting
+    from renderer.sh import apply_window, window_for
     cam = g.node("camera").params
     est = estimate_lighting(load_prior(None), read_image(DEMO / "photo.png").rgb, fov_y_deg=cam["fov_y_deg"],
                             pitch_deg=cam["pitch_deg"], roll_deg=cam["roll_deg"])
-    windowed, info = window_lighting(1.5 * rotate_about_z(est.sh, 20.0))
+    windowed, info = window_for(1.5 * rotate_about_z(est.sh, 20.0), g.node("light").params["window_for"])
     np.testing.assert_allclose(sh, windowed, rtol=1e-12, atol=1e-12)
     expected = apply_window(1.5 * rotate_about_z(est.sh_rgb, 20.0), info.factors)
     np.testing.assert_allclose(rgb, expected, rtol=1e-9, atol=1e-9)
@@ -186,8 +186,27 @@ def test_the_window_is_found_on_the_luminance_and_applied_to_every_channel(tmp_p
         rows = (SH_BAND == band) & np.all(np.abs(raw_rgb) > 1e-6, axis=1)
         np.testing.assert_allclose(rgb[rows] / raw_rgb[rows], f[0], rtol=1e-9)   # the same for R, G, B
     assert band_factors[0] == pytest.approx(1.0) and band_factors[2] < band_factors[1] < 1.0
-    # the luminance is nowhere negative (as before); channels share its factors
-    assert eval_radiance(sh, fibonacci_sphere(2000)).min() > -1e-3 * sh[0]
+    # the luminance's irradiance (window_for's default) is nowhere negative; channels share its factors
+    from renderer.sh import eval_irradiance
+    assert eval_irradiance(sh, fibonacci_sphere(2000)).min() > -1e-3 * sh[0]
+    assert eval_irradiance(raw_sh, fibonacci_sphere(2000)).min() < 0.0       # it had to be windowed
+
+
+def test_version_1_graphs_keep_the_radiance_window(tmp_path):
+    import json
+    from renderer.sh import eval_radiance as radiance
+    params = dict(_every_mode(tmp_path))["panorama"]
+    g = _light_graph(window=True, **params)
+    g.set_param("light", "window_for", "radiance")
+    sh_r, _ = _light(g)
+    assert radiance(sh_r, fibonacci_sphere(2000)).min() > -1e-3 * sh_r[0]
+    from nodes.graph_file import dumps_graph, loads_graph
+    doc = json.loads(dumps_graph(g))
+    doc["nodes"]["light"]["version"] = 1
+    del doc["nodes"]["light"]["params"]["window_for"]
+    old = loads_graph(json.dumps(doc), base_dir=str(tmp_path))
+    assert old.node("light").params["window_for"] == "radiance"
+    np.testing.assert_allclose(_light(old)[0], sh_r)
 
 
 def test_yaw_rotates_every_channel_alike(tmp_path):

@@ -70,6 +70,18 @@ def rgb_coefficients(values, mode: str) -> np.ndarray | None:
     return np.asarray(values, dtype=np.float64).reshape(9, 3)
 
 
+def sh_window_targets() -> tuple[str, ...]:
+    from renderer.sh import WINDOW_TARGETS
+    return WINDOW_TARGETS
+
+
+def _migrate_sh_light(version: int, params: dict) -> dict:
+    """Version 1 windowed the radiance (the only rule then): keep its look."""
+    if version < 2:
+        params.setdefault("window_for", "radiance")
+    return params
+
+
 def _sh_light(ctx, inputs, params):
     from renderer import sh
     mode = params["mode"]
@@ -101,11 +113,11 @@ def _sh_light(ctx, inputs, params):
     if params["window"]:
         # The window is found on the luminance; the same band factors go to every
         # channel, so the RGB lighting's luminance stays the monochrome one.
-        c, info = sh.window_lighting(c)
+        c, info = sh.window_for(c, params["window_for"])
         if info.strength > 0:
             rgb = None if rgb is None else sh.apply_window(rgb, info.factors)
             ctx.notes.append(f"windowed (band factors {np.round(info.factors, 4).tolist()}) "
-                             f"to remove negative radiance")
+                             f"to remove negative {params['window_for']}")
     if rgb is None:
         rgb = c[:, None] * np.ones(3)
     return {"sh": c, "sh_rgb": rgb}
@@ -133,8 +145,11 @@ register(NodeSchema(
             Param("panorama", "path", "", "equirectangular HDR panorama, Blender's orientation (mode panorama)"),
             Param("yaw_deg", "float", 0.0, "rotate the lighting about +Z (degrees, counter-clockwise from above)", -360.0, 360.0),
             Param("intensity", "float", 1.0, "multiplies the lighting", 0.0, 1e6),
-            Param("window", "bool", True, "window the SH so the radiance is nowhere negative (SPEC §1; the window "
-                  "is found on the luminance and applied to every channel)"),
+            Param("window", "bool", True, "window the SH so that window_for is nowhere negative (SPEC §1; the "
+                  "window is found on the luminance and applied to every channel)"),
+            Param("window_for", "choice", "irradiance", "what the window keeps non-negative: irradiance (what "
+                  "every rendered layer integrates; the weakest window, usually none for a real scene) or "
+                  "radiance (the dataset's rule, and version-1 graphs')", choices=sh_window_targets()),
             Param("prior", "path", "", "lighting prior file for mode estimate (empty: the shipped "
                   "resources/models/light_prior.npz)"),
             Param("coefficients_rgb", "floats", [], "RGB SH, 27 numbers coefficient-major: c0.R, c0.G, c0.B, "
@@ -149,6 +164,8 @@ register(NodeSchema(
                   "getEnvironmentalHdrMainLightIntensity (linear R, G, B); added to the ambient SH as a distant "
                   "light (0: the ambient light alone)", 0.0, 1e9, length=3)),
     file_params=("panorama", "prior"),
+    version=2,
+    migrate=_migrate_sh_light,
 ))
 
 
