@@ -93,12 +93,23 @@ def test_sh_light_from_a_panorama_recovers_known_coefficients(tmp_path):
 
 def test_sh_light_windows_negative_lighting():
     g = Graph()
-    g.add_node("sh_light", "light", {"coefficients": [1.0, 0, 0, 1.5, 0, 0, 0, 0, 0]})
+    # a lobe so strong that even its irradiance goes negative (the default window_for)
+    g.add_node("sh_light", "light", {"coefficients": [1.0, 0, 0, 3.0, 0, 0, 0, 0, 0]})
     ev = Evaluator(g)
     c = ev.value("light", "sh")
-    radiance = sh.sh_basis(sh.fibonacci_sphere(20000)) @ c
-    assert radiance.min() >= -1e-3 * c[0] * 0.282095   # the window is found on a 4096-point grid
+    irradiance = sh.eval_irradiance(c, sh.fibonacci_sphere(20000))
+    assert irradiance.min() >= -1e-3 * c[0] * 0.282095   # the window is found on a 4096-point grid
+    assert sh.eval_irradiance(np.array([1.0, 0, 0, 3.0, 0, 0, 0, 0, 0]), sh.fibonacci_sphere(2000)).min() < 0
     assert any("windowed" in n for n in ev.last_report.runs["light"].notes)
+    # window_for radiance (the dataset's rule, version-1 graphs) keeps the radiance non-negative
+    g.set_param("light", "coefficients", [1.0, 0, 0, 0.8, 0, 0, 0, 0, 0])
+    g.set_param("light", "window_for", "radiance")
+    c = ev.value("light", "sh")
+    radiance = sh.sh_basis(sh.fibonacci_sphere(20000)) @ c
+    assert radiance.min() >= -1e-3 * c[0] * 0.282095
+    # the same lighting windowed for irradiance is left as it is: its irradiance is non-negative
+    g.set_param("light", "window_for", "irradiance")
+    np.testing.assert_allclose(ev.value("light", "sh"), [1.0, 0, 0, 0.8, 0, 0, 0, 0, 0])
 
 
 def test_export_stack_is_read_by_other_readers(tmp_path):
