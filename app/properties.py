@@ -10,7 +10,9 @@ import json
 import math
 from typing import Any
 
+import numpy as np
 from PySide6.QtCore import Qt, Signal
+from PySide6.QtGui import QImage, QPixmap
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFileDialog, QFormLayout, QGridLayout,
                                QGroupBox, QHBoxLayout, QLabel, QLineEdit, QPushButton, QScrollArea, QSpinBox,
                                QToolButton, QVBoxLayout, QWidget)
@@ -59,6 +61,7 @@ class PropertiesPanel(QWidget):
         self._sessions = itertools.count(1)
         self._session: dict[str, int] = {}
         self.run: NodeRun | None = None
+        self._preview_value = None
         self.error: str | None = None
         outer = QVBoxLayout(self)
         outer.setContentsMargins(0, 0, 0, 0)
@@ -117,6 +120,15 @@ class PropertiesPanel(QWidget):
                 form.addRow(label, editor)
                 self.editors[p.name] = (p, editor)
             layout.addWidget(box)
+        self.preview = None
+        if any(p.type in (PortType.SH, PortType.SH_RGB) for p in schema.outputs):
+            # the lighting the node gives, as a lit sphere and a lat-long panorama
+            self.preview = QLabel("")
+            self.preview.setObjectName("shPreview")
+            self.preview.setToolTip("the node's lighting: a diffuse sphere seen from the camera, and the "
+                                    "radiance as a lat-long panorama (Z up, +X at the centre)")
+            layout.addWidget(self.preview)
+            self.set_preview(None)
         if schema.type_id == "sh_light":
             pin = QPushButton("Pin lighting as coefficients")
             pin.setToolTip("Freeze the lighting this node gives now (an estimate from the photo, a panorama, "
@@ -332,6 +344,25 @@ class PropertiesPanel(QWidget):
             finally:
                 for x in widgets:
                     x.blockSignals(False)
+
+    def set_preview(self, value) -> None:
+        """Show SH lighting (9,) or (9, 3) of the selected node (None: nothing yet)."""
+        self._preview_value = value
+        label = getattr(self, "preview", None)
+        if label is None:
+            return
+        try:
+            label.text()
+        except RuntimeError:
+            return
+        if value is None:
+            label.setText("(lighting not evaluated yet)")
+            label.setPixmap(QPixmap())
+            return
+        from .display import sh_preview
+        rgb = np.ascontiguousarray(sh_preview(value, 96))
+        h, w = rgb.shape[:2]
+        label.setPixmap(QPixmap.fromImage(QImage(rgb.data, w, h, 3 * w, QImage.Format.Format_RGB888).copy()))
 
     def set_run(self, run: NodeRun | None, error: str | None) -> None:
         """The selected node's last run (time, cache, notes, error)."""

@@ -836,6 +836,7 @@ class MainWindow(QMainWindow):
         self.props.show_node(node_id)
         if node_id and self.last_result:
             self.props.set_run(self.last_result.runs.get(node_id), self.last_result.failed.get(node_id))
+            self.props.set_preview(self._lighting_value(node_id))
 
     def _show_result(self, res: EvalResult) -> None:
         now = time.perf_counter()
@@ -866,7 +867,21 @@ class MainWindow(QMainWindow):
         sel = self.props.node_id
         if sel:
             self.props.set_run(res.runs.get(sel), res.failed.get(sel))
+            self.props.set_preview(self._lighting_value(sel))
         self._status(res)
+
+    def _lighting_value(self, node_id: str):
+        """The SH lighting a node gave in the last evaluation (RGB when it has it), or None."""
+        if self.last_result is None or node_id not in self.doc.graph.nodes:
+            return None
+        schema = self.doc.graph.nodes[node_id].schema
+        for ptype in (PortType.SH_RGB, PortType.SH):
+            for port in schema.outputs:
+                if port.type == ptype:
+                    v = self.last_result.values.get((node_id, port.name))
+                    if v is not None:
+                        return v
+        return None
 
     def _status(self, res: EvalResult) -> None:
         runs = res.report.runs

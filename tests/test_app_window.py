@@ -217,3 +217,14 @@ def test_pin_freezes_what_the_lighting_node_gives_in_one_undo_step(window):
     np.testing.assert_allclose(Evaluator(g).evaluate([("light", "sh")])[("light", "sh")], given, atol=1e-9)
     window.doc.undo_stack.undo()
     assert g.nodes["light"].params["intensity"] == 2.0
+
+
+def test_properties_show_the_lighting_as_a_sphere_and_a_panorama(window):
+    window.editor.select(["light"])
+    wait(window)
+    window._selection_changed(["light"])
+    label = window.props.preview
+    assert label is not None and not label.pixmap().isNull()
+    assert label.pixmap().width() == 3 * label.pixmap().height()          # sphere + 2:1 panorama
+    window.editor.select(["blend"])
+    assert window.props.preview is None                                   # no lighting output there
