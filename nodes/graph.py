@@ -212,7 +212,7 @@ class Graph:
         if node.schema.output(port) is None:
             raise GraphError(f"node '{node_id}' has no output '{port}' to override", field=f"nodes.{node_id}.overrides.{port}")
         if override is not None:
-            _check_override(override, f"node '{node_id}' override of '{port}'")
+            _check_override(override, f"node '{node_id}' override of '{port}'", field=f"nodes.{node_id}.overrides.{port}")
         old = node.overrides.pop(port, None)
         if override is not None:
             node.overrides[port] = override
@@ -254,13 +254,46 @@ class Graph:
             raise GraphError(str(exc), field=f"nodes.{node_id}.params.{name}") from None
 
 
-def _check_override(ov: Override, where: str) -> None:
+#: the most numbers a constant override holds (27: RGB SH lighting) and the
+#: longest path a file override names.
+MAX_CONSTANT_LENGTH = 27
+MAX_OVERRIDE_PATH = 4096
+
+
+def _check_override(ov: Override, where: str, field: str | None = None) -> None:
+    """Refuse an override that no port could use: a file override without a
+    usable path, a constant that is not 1 to 27 finite numbers, an unknown kind.
+
+    Parameters
+    ----------
+    ov : Override
+        The override.
+    where : str
+        What it is, for the message.
+    field : str, optional
+        The dotted field the error names (``nodes.blend.overrides.composite``).
+
+    Raises
+    ------
+    GraphError
+    """
+    from .schema import _short, finite_number
     if ov.kind == "file":
         if not isinstance(ov.path, str) or not ov.path:
-            raise GraphError(f"{where}: a file override needs a path")
+            raise GraphError(f"{where}: a file override needs a path", field=field)
+        if len(ov.path) > MAX_OVERRIDE_PATH or "\x00" in ov.path:
+            raise GraphError(f"{where}: the path is not usable ({len(ov.path)} characters"
+                             f"{', with a NUL character' if chr(0) in ov.path else ''})", field=field)
     elif ov.kind == "constant":
-        if not isinstance(ov.value, (list, tuple)) or not ov.value or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) for v in ov.value):
-            raise GraphError(f"{where}: a constant override needs a list of numbers")
+        if not isinstance(ov.value, (list, tuple)) or not ov.value:
+            raise GraphError(f"{where}: a constant override needs a list of numbers, got {_short(ov.value)}",
+                             field=field)
+        if len(ov.value) > MAX_CONSTANT_LENGTH:
+            raise GraphError(f"{where}: a constant override holds at most {MAX_CONSTANT_LENGTH} numbers, "
+                             f"got {len(ov.value)}", field=field)
+        try:
+            ov.value = [finite_number(v, f"{where}, number {k}") for k, v in enumerate(ov.value)]
+        except GraphError as exc:
+            raise GraphError(str(exc), field=field) from None
     else:
-        raise GraphError(f"{where}: override kind must be 'file' or 'constant', got {ov.kind!r}")
+        raise GraphError(f"{where}: override kind must be 'file' or 'constant', got {_short(ov.kind)}", field=field)

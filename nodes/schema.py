@@ -13,6 +13,65 @@ from .types import PortType
 
 PARAM_KINDS = ("float", "int", "bool", "str", "choice", "path", "floats")
 
+#: bounds every parameter value meets whatever its declared range: integers
+#: (and whole floats given for them) at most this large in size, strings and
+#: paths at most this many characters, ``floats`` lists at most this long.
+MAX_INT = 2 ** 53
+MAX_STRING = 4096
+MAX_LIST = 4096
+#: the most characters of an offending value that a message quotes.
+_QUOTE = 60
+
+
+def _short(value: Any) -> str:
+    """``repr(value)``, cut to a few dozen characters (a message stays one short line).
+
+    Never fails: a huge integer is described by its digit count, not
+    converted to text (Python refuses integers of more than 4,300 digits).
+    """
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 200:
+        return f"an integer of about {int(value.bit_length() * 0.30103) + 1} digits"
+    if isinstance(value, (list, tuple, dict)) and len(value) > 8:
+        return f"a {type(value).__name__} of {len(value)} items"
+    try:
+        text = repr(value)
+    except (ValueError, RecursionError):
+        return f"a {type(value).__name__}"
+    return text if len(text) <= _QUOTE else text[:_QUOTE - 1] + "…"
+
+
+def finite_number(value: Any, where: str) -> float:
+    """``value`` as a finite float, or a :class:`GraphError` naming ``where``.
+
+    Parameters
+    ----------
+    value : Any
+        A value from a graph file or an edit (JSON numbers arrive as int or float).
+    where : str
+        What the value is, for the message (``node 'light' parameter 'yaw_deg'``).
+
+    Returns
+    -------
+    float
+        The value; ints as large as a float can hold are converted.
+
+    Raises
+    ------
+    GraphError
+        For a bool, a non-number, NaN, ±Inf or an integer too large for a float.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise GraphError(f"{where}: expected a number, got {_short(value)}")
+    if isinstance(value, int) and value.bit_length() > 1000:
+        raise GraphError(f"{where}: expected a finite number, got {_short(value)}")
+    try:
+        out = float(value)
+    except OverflowError:
+        raise GraphError(f"{where}: expected a finite number, got {_short(value)}") from None
+    if not math.isfinite(out):
+        raise GraphError(f"{where}: expected a finite number, got {out!r}")
+    return out
+
 
 @dataclass(frozen=True)
 class Param:
@@ -49,17 +108,27 @@ class Param:
         if k == "bool":
             if isinstance(value, bool):
                 return value
-            raise GraphError(f"{where}: expected true or false, got {value!r}")
+            raise GraphError(f"{where}: expected true or false, got {_short(value)}")
         if k in ("str", "path"):
-            if isinstance(value, str):
-                return value
-            raise GraphError(f"{where}: expected a string, got {value!r}")
+            if not isinstance(value, str):
+                raise GraphError(f"{where}: expected a string, got {_short(value)}")
+            if len(value) > MAX_STRING:
+                raise GraphError(f"{where}: the string is too long ({len(value)} characters, at most {MAX_STRING})")
+            if "\x00" in value:
+                raise GraphError(f"{where}: the string holds a NUL character")
+            return value
         if k == "choice":
             if isinstance(value, str) and value in self.choices:
                 return value
-            raise GraphError(f"{where}: expected one of {', '.join(self.choices)}, got {value!r}")
+            raise GraphError(f"{where}: expected one of {', '.join(self.choices)}, got {_short(value)}")
         if k == "int":
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or float(value) != int(value):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise GraphError(f"{where}: expected an integer, got {_short(value)}")
+            if isinstance(value, float) and not math.isfinite(value):
+                raise GraphError(f"{where}: expected a finite integer, got {value!r}")
+            if isinstance(value, int) and abs(value) > MAX_INT:
+                raise GraphError(f"{where}: the integer is too large (at most 2**53 in size)")
+            if isinstance(value, float) and (abs(value) > MAX_INT or not value.is_integer()):
                 raise GraphError(f"{where}: expected an integer, got {value!r}")
             value = int(value)
             self._check_range(value, where)
@@ -70,9 +139,11 @@ class Param:
             return value
         # floats
         if not isinstance(value, (list, tuple)):
-            raise GraphError(f"{where}: expected a list of numbers, got {value!r}")
+            raise GraphError(f"{where}: expected a list of numbers, got {_short(value)}")
         if self.length is not None and len(value) != self.length:
             raise GraphError(f"{where}: expected {self.length} numbers, got {len(value)}")
+        if len(value) > MAX_LIST:
+            raise GraphError(f"{where}: expected at most {MAX_LIST} numbers, got {len(value)}")
         out = [self._number(v, where) for v in value]
         for v in out:
             self._check_range(v, where)
@@ -80,14 +151,11 @@ class Param:
 
     @staticmethod
     def _number(value: Any, where: str) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise GraphError(f"{where}: expected a number, got {value!r}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise GraphError(f"{where}: expected a finite number, got {value!r}")
-        return value
+        return finite_number(value, where)
 
     def _check_range(self, value: float, where: str) -> None:
+        if isinstance(value, float) and not math.isfinite(value):
+            raise GraphError(f"{where}: expected a finite number, got {value!r}")
         if self.minimum is not None and value < self.minimum:
             raise GraphError(f"{where}: {value} is below the minimum {self.minimum}")
         if self.maximum is not None and value > self.maximum:
@@ -178,15 +246,19 @@ class NodeSchema:
     thread_bound: bool = False
 
     def input(self, name: str) -> Port | None:
+        """The input port called ``name``, or None."""
         return next((p for p in self.inputs if p.name == name), None)
 
     def output(self, name: str) -> Port | None:
+        """The output port called ``name``, or None."""
         return next((p for p in self.outputs if p.name == name), None)
 
     def param(self, name: str) -> Param | None:
+        """The parameter called ``name``, or None."""
         return next((p for p in self.params if p.name == name), None)
 
     def default_params(self) -> dict[str, Any]:
+        """A fresh ``{name: default}`` of every parameter (lists copied)."""
         return {p.name: (list(p.default) if isinstance(p.default, (list, tuple)) else p.default)
                 for p in self.params}
 
@@ -208,5 +280,6 @@ class ExecContext:
     threads: int | None = None
 
     def resolve(self, path: str) -> str:
+        """``path`` resolved against the graph's folder (or ``$RESOURCES``)."""
         from .paths import resolve_path
         return resolve_path(path, self.base_dir)
