@@ -29,6 +29,11 @@ Resuming: the same command on the same folder skips the scene files that
 exist (temporary files of a killed run are removed); a folder holding the
 manifest of a dataset with other settings is refused unless ``resume=True``,
 which continues that dataset with the settings its manifest records.
+
+One run per folder: :func:`generate` holds the folder's lock
+(:mod:`renderer.folder_lock`, ``DIR/.neucomp.lock``) for the whole run, so a
+second ``neucomp datagen`` on the same folder is refused with a message; the
+kernel releases the lock of a killed run, which never blocks the next one.
 """
 from __future__ import annotations
 
@@ -47,8 +52,9 @@ from pathlib import Path
 
 import numpy as np
 
-from renderer.atomic import atomic_write_text
+from renderer.atomic import atomic_write_text, remove_stale_temporaries
 from renderer.errors import InputError, NeucompError
+from renderer.folder_lock import folder_lock
 from renderer.layer_stack import split_basis, write_layer_stack
 
 from .ctrl_c import watching
@@ -406,13 +412,10 @@ def finished_scenes(out_dir: str | os.PathLike, count: int) -> set[int]:
 
 
 def _remove_temporaries(out_dir: Path) -> None:
-    folder = out_dir / SCENES_DIR
-    if folder.is_dir():
-        for p in folder.glob(".scene_*"):
-            try:
-                p.unlink()
-            except OSError:
-                pass
+    """Remove what killed writers left: scene temporaries (``.scene_*`` in
+    ``scenes/``, unless a live writer holds one) and the manifest's."""
+    remove_stale_temporaries(out_dir / SCENES_DIR, pattern=r"\.scene_.*")
+    remove_stale_temporaries(out_dir)
 
 
 @contextlib.contextmanager
@@ -508,7 +511,16 @@ def generate(plan: DatasetPlan, *, workers: int = 1, indices=None, quiet: bool =
         are stopped, the scenes being rendered are dropped, no temporary
         file is left; finished scenes are kept, and the same run again
         renders the rest.
+    renderer.folder_lock.FolderLockedError
+        (an InputError) another run is writing into the same folder: the
+        folder's lock (:func:`renderer.folder_lock.folder_lock`) is held for
+        the whole run.
     """
+    with folder_lock(plan.out_dir, "neucomp datagen"):
+        return _generate_locked(plan, workers=workers, indices=indices, quiet=quiet, log=log)
+
+
+def _generate_locked(plan: DatasetPlan, *, workers: int, indices, quiet: bool, log) -> RunResult:
     if log is None:
         log = (lambda msg: None) if quiet else (lambda msg: print(msg, file=sys.stderr))
     out = Path(plan.out_dir)

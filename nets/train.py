@@ -53,7 +53,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from renderer.atomic import atomic_path, atomic_write_text
+from renderer.atomic import atomic_path, atomic_write_text, remove_stale_temporaries
 from renderer.errors import InputError
 
 from .dataset import Dataset, manifest_summary, open_split
@@ -342,6 +342,9 @@ def train(settings: TrainSettings, *, on_step: Callable[[str, int, float], None]
     folder = Path(s.out)
     folder.mkdir(parents=True, exist_ok=True)
     ckpt_path = folder / CHECKPOINT_NAME
+    # A run killed while writing a checkpoint left its (possibly 0-byte)
+    # temporary; only unlocked ones of atomic_path's naming are removed.
+    remove_stale_temporaries(folder)
 
     ckpt = load_checkpoint(ckpt_path) if ckpt_path.exists() else None
     result = TrainResult(run=str(folder))

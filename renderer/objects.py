@@ -24,18 +24,30 @@ gives its ``Kd`` (taken as linear).  Otherwise, or when ``albedo`` is given,
 the albedo is constant (default 0.8 grey, linear).  Albedo is clamped to
 [0, 1].  Colours live on vertices only, so texture detail between vertices is
 lost.
+
+Hostile or huge files: a mesh of more than ``max_faces`` faces (default
+:data:`DEFAULT_MAX_FACES`) is refused before the heavy work, from the file's
+header where it states the count (PLY, OFF, binary STL; OBJ by a quick count
+of its face lines) or right after parsing.  Material libraries, textures and
+external buffers are read only from inside the mesh's own folder
+(:class:`ConfinedResolver`): an absolute path, a URL, ``..`` or a symbolic
+link leading out is refused without being opened, with a warning, and the
+mesh loads with a plain albedo.
 """
 from __future__ import annotations
 
 import hashlib
 import logging
+import os
 import re
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import trimesh
+import trimesh.resolvers
 
 from renderer.colour import srgb_to_linear
 from renderer.errors import InputError
@@ -45,6 +57,9 @@ DEFAULT_ALBEDO = (0.8, 0.8, 0.8)
 #: File suffixes :func:`load_object` reads, and trimesh's name for each.
 SUPPORTED_SUFFIXES = {".obj": "obj", ".ply": "ply", ".stl": "stl", ".off": "off",
                       ".gltf": "gltf", ".glb": "glb"}
+#: Faces :func:`load_object` reads at most by default (a 5-million-face mesh
+#: takes minutes and gigabytes to import).
+DEFAULT_MAX_FACES = 2_000_000
 #: Warning text for geometry whose shadowing/occlusion may be wrong.
 OPEN_MESH_WARNING = "open or non-manifold: shadowing transfer may be unreliable"
 
@@ -58,6 +73,116 @@ _GLTF_TO_WORLD = np.array([[1.0, 0.0, 0.0, 0.0],
 #: its debug log (trimesh.util); these are its messages in 5.2.
 _TEXTURE_PROBLEM = re.compile(r"(failed to load image|unable to load image|unable to load materials"
                               r"|specified material .* not loaded)", re.IGNORECASE)
+_log = logging.getLogger(__name__)
+
+
+class ConfinedResolver(trimesh.resolvers.FilePathResolver):
+    """A trimesh resolver that reads referenced files only inside one folder.
+
+    OBJ ``mtllib`` and ``map_Kd`` and glTF external buffers and images are
+    fetched through it.  A reference is refused, without the file being
+    opened, when it is an absolute path (POSIX, ``C:``, UNC) or a URL, when a
+    path component is ``..``, or when, symbolic links resolved, it leads out
+    of the folder.  Refusals are recorded in :attr:`refused` and raise
+    ``PermissionError`` to trimesh, which then goes on without that asset.
+
+    Parameters
+    ----------
+    source : str or Path
+        The mesh file (its folder is the root) or a folder.
+    refused : list of str, optional
+        List to append refusals to (shared with namespaced resolvers).
+
+    Attributes
+    ----------
+    root : Path
+        The folder, resolved.
+    refused : list of str
+        ``"'<reference>' (<reason>)"`` per refused reference.
+    """
+
+    def __init__(self, source, refused: list | None = None):
+        super().__init__(str(source))
+        self.root = Path(self.parent).resolve()
+        self.refused = [] if refused is None else refused
+
+    def namespaced(self, namespace: str) -> "ConfinedResolver":
+        """A resolver for a sub-folder, still confined to this root.
+
+        Parameters
+        ----------
+        namespace : str
+            Sub-folder, relative to this resolver's folder.
+
+        Returns
+        -------
+        ConfinedResolver
+        """
+        self.target(namespace)   # refuses a namespace leading out
+        sub = ConfinedResolver(self.root / namespace, self.refused)
+        sub.root = self.root
+        return sub
+
+    def target(self, name: str) -> Path:
+        """The file a reference names, if it is inside the folder.
+
+        Parameters
+        ----------
+        name : str
+            The reference as the mesh file writes it.
+
+        Returns
+        -------
+        Path
+            Resolved path inside :attr:`root` (it may not exist).
+
+        Raises
+        ------
+        PermissionError
+            The reference leads out of the folder (recorded in :attr:`refused`).
+        """
+        raw = str(name).strip()
+        norm = raw.replace("\\", "/")
+        reason = None
+        if norm.startswith("/") or os.path.isabs(raw):
+            reason = "an absolute path"
+        elif re.match(r"[A-Za-z][A-Za-z0-9+.-]*:", norm):
+            reason = "an absolute path or URL"
+        elif ".." in norm.split("/"):
+            reason = "'..' leads out of the mesh's folder"
+        else:
+            path = (Path(self.parent) / norm).resolve()   # resolves symlinks; opens nothing
+            if not path.is_relative_to(self.root):
+                reason = "a symbolic link out of the mesh's folder"
+        if reason is not None:
+            self.refused.append(f"{raw!r} ({reason})")
+            raise PermissionError(f"{raw!r}: {reason}; only files inside {self.root} are read")
+        return path
+
+    def get(self, name: str) -> bytes:
+        """The bytes of a referenced file inside the folder.
+
+        Parameters
+        ----------
+        name : str
+            The reference as the mesh file writes it.
+
+        Returns
+        -------
+        bytes
+
+        Raises
+        ------
+        PermissionError
+            The reference leads out of the folder (nothing is opened).
+        FileNotFoundError
+            No such file inside the folder.
+        """
+        path = self.target(name)
+        if not path.is_file():
+            raise FileNotFoundError(str(name).strip())
+        with open(path, "rb") as fh:
+            return fh.read()
 
 
 @dataclass
@@ -113,7 +238,8 @@ class Mesh:
 
 
 def load_object(path, *, size_mm: float | None = None, albedo=None,
-                face_budget: int | None = None) -> Mesh:
+                face_budget: int | None = None, max_faces: int | None = DEFAULT_MAX_FACES,
+                progress: Callable[[str, float], None] | None = None) -> Mesh:
     """Read a mesh file into a normalised :class:`Mesh`.
 
     Parameters
@@ -129,6 +255,16 @@ def load_object(path, *, size_mm: float | None = None, albedo=None,
         Constant linear albedo in [0, 1], overriding the file's colours.
     face_budget : int, optional
         If the mesh has more faces, it is simplified (:func:`simplify`).
+    max_faces : int or None
+        Refuse files of more faces than this (default
+        :data:`DEFAULT_MAX_FACES`), checked from the header where the
+        format states it and again right after parsing, before the colour,
+        welding and simplification work.  None: no cap.
+    progress : callable(stage, fraction), optional
+        Called at each stage of the import (``"reading"``, ``"colours"``,
+        ``"welding"``, ``"checking"``, ``"simplifying"``, ``"done"``) with
+        the fraction of the work done before it (0 to 1), e.g. to drive a
+        progress bar for large files.
 
     Returns
     -------
@@ -140,14 +276,17 @@ def load_object(path, *, size_mm: float | None = None, albedo=None,
     ------
     InputError
         Naming the file: missing, unsupported, unreadable or corrupt, without
-        a triangle mesh (empty, or a point cloud), with NaN/inf vertices or
-        of degenerate size; or naming the bad argument.
+        a triangle mesh (empty, or a point cloud), with NaN/inf vertices,
+        of degenerate size or with more than ``max_faces`` faces (the message
+        offers decimation); or naming the bad argument.
 
     Notes
     -----
     Not failures but entries in ``Mesh.warnings``: a texture or material
-    library that cannot be read (the albedo then falls back to constant),
-    and open or non-manifold geometry (:data:`OPEN_MESH_WARNING`).
+    library that cannot be read (the albedo then falls back to constant), a
+    material, texture or buffer reference outside the mesh's folder (refused
+    unopened, :class:`ConfinedResolver`), and open or non-manifold geometry
+    (:data:`OPEN_MESH_WARNING`).
     """
     path = Path(path)
     label = str(path)
@@ -161,19 +300,43 @@ def load_object(path, *, size_mm: float | None = None, albedo=None,
     if suffix not in SUPPORTED_SUFFIXES:
         raise InputError(f"{label}: unsupported object format {path.suffix!r} "
                          f"(supported: {', '.join(sorted(SUPPORTED_SUFFIXES))})")
+    if max_faces is not None and not (isinstance(max_faces, (int, np.integer))
+                                      and not isinstance(max_faces, bool) and max_faces >= 1):
+        raise InputError(f"{label}: max_faces must be a positive integer or None, got {max_faces!r}")
     if not path.is_file():
         raise InputError(f"{label}: file not found")
+    report = progress if progress is not None else (lambda stage, fraction: None)
 
+    report("reading", 0.0)
+    if max_faces is not None:
+        stated = _stated_face_count(path, suffix, max_faces)
+        if stated is not None and stated > max_faces:
+            raise InputError(_too_many_faces(label, stated, max_faces, face_budget, "its header states"))
     warnings: list[str] = []
+    resolver = ConfinedResolver(path)
     with _collect_trimesh_problems() as problems:
         try:
             scene = trimesh.load(str(path), file_type=SUPPORTED_SUFFIXES[suffix],
-                                 force="scene", process=False)
+                                 force="scene", process=False, resolver=resolver)
         except Exception as exc:  # trimesh raises many types on bad data
-            raise InputError(f"{label}: cannot read {suffix[1:].upper()} file ({type(exc).__name__}: {exc})") from exc
-    if problems and constant is None:
+            refused = f"; refused references: {', '.join(resolver.refused)}" if resolver.refused else ""
+            raise InputError(f"{label}: cannot read {suffix[1:].upper()} file "
+                             f"({type(exc).__name__}: {exc}){refused}") from exc
+    for ref in resolver.refused:
+        note = (f"{label}: material/texture reference {ref} refused, only files inside the mesh's folder "
+                f"are read; plain albedo used instead")
+        _log.warning(note)
+        warnings.append(note)
+    if problems and constant is None and not resolver.refused:
         warnings.append(f"texture or material could not be read ({problems[0]}): "
                         f"constant albedo used instead")
+    if max_faces is not None:
+        parsed = sum(len(scene.geometry[g].faces) for _, g in
+                     (scene.graph[n] for n in scene.graph.nodes_geometry)
+                     if isinstance(scene.geometry[g], trimesh.Trimesh))
+        if parsed > max_faces:
+            raise InputError(_too_many_faces(label, parsed, max_faces, face_budget, "it has"))
+    report("colours", 0.4)
 
     parts_v, parts_f, parts_c = [], [], []
     point_clouds = 0
@@ -221,6 +384,7 @@ def load_object(path, *, size_mm: float | None = None, albedo=None,
                                   for v, c in zip(parts_v, parts_c)])
     colours = np.clip(colours, 0.0, 1.0)
 
+    report("welding", 0.5)
     # Only the referenced vertices define the object's extent.
     used = np.unique(faces)
     extent = np.ptp(verts[used], axis=0)
@@ -231,11 +395,14 @@ def load_object(path, *, size_mm: float | None = None, albedo=None,
     verts, colours, faces = _weld_exact(verts[used], colours[used], remap[faces])
 
     verts = normalise_vertices(verts, size_mm)
+    report("checking", 0.6)
     if not _closed_and_consistent(verts, faces):
         warnings.append(OPEN_MESH_WARNING)
     mesh = Mesh(verts, faces, colours, name=path.stem, source=label, warnings=warnings)
     if face_budget is not None and len(mesh.faces) > face_budget:
+        report("simplifying", 0.7)
         mesh = simplify(mesh, face_budget)
+    report("done", 1.0)
     return mesh
 
 
@@ -314,6 +481,71 @@ def simplify(mesh: Mesh, face_budget: int) -> Mesh:
 
 
 # --------------------------------------------------------------------- helpers
+def _too_many_faces(label: str, count: int, cap: int, face_budget, how: str) -> str:
+    budget = f" (now {face_budget:,})" if face_budget is not None else ""
+    return (f"{label}: {how} {count:,} faces, more than the {cap:,} an import reads (max_faces); "
+            f"a mesh this large takes minutes and gigabytes to load. Decimate the file first, or raise "
+            f"max_faces and let the object node's face_budget{budget} simplify it to that many faces on import")
+
+
+def _stated_face_count(path: Path, suffix: str, cap: int) -> int | None:
+    """The face count a file states before its data (PLY, OFF, binary STL;
+    OBJ: its face lines, counted, a lower bound), or None when it states
+    none or cannot hold more than ``cap`` faces by its size.  Best effort:
+    anything unexpected is left to the parser."""
+    try:
+        size = path.stat().st_size
+        if suffix == ".stl":
+            if size < 84:
+                return None
+            with open(path, "rb") as fh:
+                head = fh.read(84)
+            n = int.from_bytes(head[80:84], "little")
+            if size == 84 + 50 * n:            # binary STL
+                return n
+            return None if size < cap * 60 else _count_lines(path, b"endfacet")   # ASCII: ~ 200 bytes a facet
+        if suffix == ".ply":
+            with open(path, "rb") as fh:
+                head = fh.read(65536)
+            end = head.find(b"end_header")
+            m = re.search(rb"^element\s+face\s+(\d+)", head[:end if end >= 0 else None], re.MULTILINE)
+            return int(m.group(1)) if m else None
+        if suffix == ".off":
+            with open(path, "rb") as fh:
+                head = fh.read(4096).decode("ascii", "replace")
+            tokens = []
+            for line in head.splitlines():
+                line = line.split("#", 1)[0].strip()
+                if line:
+                    tokens.extend(line.split())
+                if len(tokens) >= 4:
+                    break
+            if tokens and tokens[0].upper().endswith("OFF"):
+                tokens = tokens[1:]
+            return int(tokens[1]) if len(tokens) >= 2 and tokens[1].isdigit() else None
+        if suffix == ".obj":
+            # a face line is at least 8 bytes ("f 1 2 3\n")
+            return None if size <= cap * 8 else _count_lines(path, b"f ", b"f\t")
+    except (OSError, ValueError):
+        return None
+    return None
+
+
+def _count_lines(path: Path, *starts: bytes) -> int:
+    """Lines of a file that start with one of ``starts`` (read in chunks)."""
+    count = 0
+    previous = b"\n"
+    with open(path, "rb") as fh:
+        while True:
+            chunk = fh.read(1 << 24)
+            if not chunk:
+                return count
+            data = previous + chunk
+            count += sum(data.count(b"\n" + s) for s in starts)
+            # a line start split over two chunks: keep too few bytes to hold a whole one
+            previous = data[-max(len(s) for s in starts):]
+
+
 def _positive_finite(x) -> bool:
     try:
         return bool(np.isfinite(x) and x > 0)

@@ -171,6 +171,22 @@ def test_resume_after_a_kill_continues_from_the_checkpoint(tiny, tmp_path):
     assert "nothing to resume" in train(_settings(folder, killed, "shadow", resume=True, **kw)).message
 
 
+def test_resume_removes_the_temporary_of_a_checkpoint_write_killed_by_sigkill(tiny, tmp_path):
+    from renderer.atomic import temporary_name
+
+    folder, _ = tiny
+    run = tmp_path / "run"
+    kw = dict(max_steps=2, checkpoint_every=1, log_every=1, val_every=100, lr=1e-3)
+    train(_settings(folder, run, "shadow", max_steps=1, checkpoint_every=1, log_every=1, val_every=100))
+    stale = run / temporary_name(CHECKPOINT_NAME)
+    stale.write_bytes(b"")                  # a SIGKILL during torch.save leaves this
+    legacy = run / f".{CHECKPOINT_NAME}.k3j4h5g6{os.path.splitext(CHECKPOINT_NAME)[1]}"
+    legacy.write_bytes(b"")                 # the same, named by the earlier mkstemp version
+    train(_settings(folder, run, "shadow", resume=True, **kw))
+    assert not stale.exists() and not legacy.exists()
+    assert not [p.name for p in run.iterdir() if p.name.startswith(".")]
+
+
 def test_resume_of_another_stage_is_refused(tiny, tmp_path):
     folder, _ = tiny
     run = tmp_path / "run"
