@@ -13,13 +13,47 @@ import sys
 EXIT_OK, EXIT_DISK_FULL, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
+#: upper bounds of the counts (a typo such as ``--count 1000000000`` is refused
+#: at once instead of planning a billion scenes).
+MAX_COUNT = 1_000_000
+MAX_RES = 4096
+MAX_SPP = 1_000_000
+MAX_WORKERS = 1024
+MAX_BOUNCES = 1000
+MAX_PREVIEW = 1000
+MAX_SEED = 2 ** 63 - 1
+
+
+def _bounded_int(largest: int):
+    """An argparse ``type``: a positive integer of at most ``largest``.
+
+    Parameters
+    ----------
+    largest : int
+        The largest value accepted.
+
+    Returns
+    -------
+    callable
+        ``text -> int``, raising :class:`argparse.ArgumentTypeError` with a
+        one-line reason (argparse then exits with status 2).
+    """
+    def parse(text: str) -> int:
+        value = _positive_int(text)
+        if value > largest:
+            raise argparse.ArgumentTypeError(f"{value} is more than the largest accepted, {largest:,}")
+        return value
+    parse.__name__ = "positive integer"
+    return parse
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
     except (TypeError, ValueError):
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text[:40]!r}") from None
     if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text[:40]!r}")
     return value
 
 
@@ -27,9 +61,36 @@ def _seed(text: str) -> int:
     try:
         value = int(text)
     except (TypeError, ValueError):
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text[:40]!r}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"must be an integer from 0 to 2**63 - 1, got {text[:40]!r}")
+    return value
+
+
+def _fraction(text: str) -> float:
+    """An argparse ``type``: a finite number from 0 to 1 (a split fraction).
+
+    Parameters
+    ----------
+    text : str
+        The argument.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+        For NaN, ±Inf, a number outside [0, 1] or text that is no number.
+    """
+    import math
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number from 0 to 1, got {text[:40]!r}") from None
+    if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+        raise argparse.ArgumentTypeError(f"must be a number from 0 to 1, got {text[:40]!r}")
     return value
 
 
@@ -53,27 +114,27 @@ def add_arguments(subparsers) -> argparse.ArgumentParser:
                     "a contact sheet of backgrounds and final images.")
     p.add_argument("action", nargs="?", choices=["preview"], help="'preview': write the contact sheet of DIR")
     p.add_argument("dir", nargs="?", metavar="DIR", help="dataset folder (for preview)")
-    p.add_argument("--count", type=_positive_int, metavar="N", help="number of scenes")
-    p.add_argument("--res", type=_positive_int, default=128, metavar="PX", help="image size (default 128)")
-    p.add_argument("--spp", type=_positive_int, default=512, metavar="N",
+    p.add_argument("--count", type=_bounded_int(MAX_COUNT), metavar="N", help="number of scenes")
+    p.add_argument("--res", type=_bounded_int(MAX_RES), default=128, metavar="PX", help="image size (default 128)")
+    p.add_argument("--spp", type=_bounded_int(MAX_SPP), default=512, metavar="N",
                    help="paths per pixel per pass (default 512, as the paper)")
     p.add_argument("--seed", type=_seed, default=0, help="dataset seed (default 0)")
     p.add_argument("--out", "-o", metavar="DIR", help="output folder (created if missing)")
-    p.add_argument("--workers", type=_positive_int, default=None, metavar="K",
+    p.add_argument("--workers", type=_bounded_int(MAX_WORKERS), default=None, metavar="K",
                    help=f"worker processes (default: the CPUs available, here {default_workers()})")
     p.add_argument("--hdri", action="extend", nargs="+", default=[], metavar="DIR",
                    help="folders of extra equirectangular .exr/.hdr panoramas")
     p.add_argument("--holdout", nargs="*", default=None, metavar="SOURCE",
                    help=f"light sources kept out of training (default: {' '.join(DEFAULT_HOLDOUT)})")
-    p.add_argument("--bounces", type=_positive_int, default=DEFAULT_MAX_BOUNCES, metavar="N",
+    p.add_argument("--bounces", type=_bounded_int(MAX_BOUNCES), default=DEFAULT_MAX_BOUNCES, metavar="N",
                    help=f"scattering events per path (default {DEFAULT_MAX_BOUNCES})")
-    p.add_argument("--split", nargs=3, type=float, default=list(DEFAULT_SPLIT), metavar=("TRAIN", "VAL", "TEST"),
+    p.add_argument("--split", nargs=3, type=_fraction, default=list(DEFAULT_SPLIT), metavar=("TRAIN", "VAL", "TEST"),
                    help="split fractions (default 0.9 0.05 0.05)")
     p.add_argument("--no-builtin-maps", dest="builtin", action="store_false",
                    help="do not use the installed blender-data and open3d maps (only --hdri and procedural)")
     p.add_argument("--resume", action="store_true",
                    help="continue the dataset in --out with the settings its manifest records")
-    p.add_argument("--preview-count", type=_positive_int, default=8, metavar="N",
+    p.add_argument("--preview-count", type=_bounded_int(MAX_PREVIEW), default=8, metavar="N",
                    help="scenes on the contact sheet (default 8)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     return p

@@ -10,21 +10,144 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+import re
 
 from .layout import NET_NAMES
 
 STAGE_CHOICES = ("light", "shadow", "reflection", "mask", "e2e", "all")
 
 
+#: the largest count any option takes (epochs, steps, batch size, scenes ...).
+MAX_COUNT = 10_000_000
+#: the largest learning rate accepted (Adam's useful range is far below).
+MAX_LR = 10.0
+
+
 def _positive(text: str) -> int:
+    """A positive integer of at most :data:`MAX_COUNT` (argparse ``type``).
+
+    Parameters
+    ----------
+    text : str
+        The argument.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+        For anything else; argparse prints one line and exits with status 2.
+    """
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text[:40]!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    if value > MAX_COUNT:
+        raise argparse.ArgumentTypeError(f"{value} is more than the largest accepted, {MAX_COUNT:,}")
     return value
+
+
+def _non_negative(text: str) -> int:
+    """An integer from 0 to :data:`MAX_COUNT` (argparse ``type``, e.g. ``--real-crops``).
+
+    Parameters
+    ----------
+    text : str
+        The argument.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+    """
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 0 or a positive integer, got {text[:40]!r}") from None
+    if not 0 <= value <= MAX_COUNT:
+        raise argparse.ArgumentTypeError(f"expected an integer from 0 to {MAX_COUNT:,}, got {value}")
+    return value
+
+
+def _seed(text: str) -> int:
+    """A seed: an integer from 0 to 2**32 - 1 (argparse ``type``).
+
+    Parameters
+    ----------
+    text : str
+        The argument.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+    """
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer from 0 to 2**32 - 1, got {text[:40]!r}") from None
+    if not 0 <= value < 2 ** 32:
+        raise argparse.ArgumentTypeError(f"expected an integer from 0 to 2**32 - 1, got {text[:40]}")
+    return value
+
+
+def _learning_rate(text: str) -> float:
+    """A learning rate: a finite number above 0 and at most :data:`MAX_LR` (argparse ``type``).
+
+    Parameters
+    ----------
+    text : str
+        The argument.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+        For NaN, ±Inf, zero, a negative number or text that is no number.
+    """
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text[:40]!r}") from None
+    if not math.isfinite(value) or not 0 < value <= MAX_LR:
+        raise argparse.ArgumentTypeError(f"expected a finite number above 0 and at most {MAX_LR:g}, got {text[:40]}")
+    return value
+
+
+def _device(text: str) -> str:
+    """A torch device name: ``cpu``, ``cuda`` or ``cuda:N`` (argparse ``type``).
+
+    Parameters
+    ----------
+    text : str
+        The argument.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+    """
+    if not re.fullmatch(r"cpu|cuda(:\d{1,3})?", text):
+        raise argparse.ArgumentTypeError(f"choose cpu or cuda (or cuda:N), got {text[:40]!r}")
+    return text
 
 
 def _default_models() -> str:
@@ -42,13 +165,13 @@ def add_train_arguments(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, metavar="DIR", help="dataset folder (neucomp datagen)")
     p.add_argument("--stage", required=True, choices=STAGE_CHOICES, help="what to train")
     p.add_argument("--out", required=True, metavar="RUN", help="run folder (created if missing)")
-    p.add_argument("--device", default="cpu", help="torch device: cpu or cuda (default cpu)")
+    p.add_argument("--device", type=_device, default="cpu", help="torch device: cpu or cuda (default cpu)")
     p.add_argument("--resume", action="store_true", help="continue the run's checkpoint where it stopped")
     p.add_argument("--epochs", type=_positive, metavar="N", help="epochs per stage (default: each stage's own)")
     p.add_argument("--max-steps", type=_positive, metavar="N", help="at most N optimiser steps per stage")
     p.add_argument("--batch-size", type=_positive, default=16, metavar="N", help="scenes per batch (default 16)")
-    p.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate (default 1e-4)")
-    p.add_argument("--seed", type=int, default=0, help="initial weights and data order (default 0)")
+    p.add_argument("--lr", type=_learning_rate, default=1e-4, help="Adam learning rate (default 1e-4)")
+    p.add_argument("--seed", type=_seed, default=0, help="initial weights and data order (default 0)")
     p.add_argument("--val-every", type=_positive, metavar="STEPS", help="validate every STEPS (default: each epoch)")
     p.add_argument("--val-batches", type=_positive, metavar="N", help="validate on at most N batches (default all)")
     p.add_argument("--checkpoint-every", type=_positive, default=50, metavar="STEPS",
@@ -58,7 +181,7 @@ def add_train_arguments(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--freeze", nargs="+", default=(), choices=NET_NAMES, metavar="NET",
                    help="networks to keep fixed in every stage, e.g. '--stage e2e --freeze light' "
                         f"({', '.join(NET_NAMES)})")
-    p.add_argument("--real-crops", type=int, default=0, metavar="N",
+    p.add_argument("--real-crops", type=_non_negative, default=0, metavar="N",
                    help="add N crops of the dataset's real training panoramas to every light-stage batch "
                         "(default 0)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")

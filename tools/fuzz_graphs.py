@@ -79,6 +79,41 @@ def _evil(rng: random.Random) -> Any:
     return copy.deepcopy(value)
 
 
+def _number_in(param, rng: random.Random) -> float:
+    lo = param.minimum if param.minimum is not None else -1e6
+    hi = param.maximum if param.maximum is not None else 1e6
+    value = rng.choice([lo, hi, 0.0, 1.0, -1.0, rng.uniform(lo, hi), rng.uniform(lo, hi)])
+    return min(max(value, lo), hi)
+
+
+def _valid_value(type_id: Any, rng: random.Random) -> tuple[str, Any] | None:
+    """A parameter of node type ``type_id`` and a value its schema accepts
+    (edges of the range included), or None for an unknown type."""
+    from nodes.registry import get_schema
+    from renderer.errors import NeucompError
+    if not isinstance(type_id, str):
+        return None
+    try:
+        schema = get_schema(type_id)
+    except NeucompError:
+        return None
+    if not schema.params:
+        return None
+    param = rng.choice(schema.params)
+    if param.kind == "bool":
+        return param.name, rng.random() < 0.5
+    if param.kind == "choice":
+        return param.name, rng.choice(param.choices)
+    if param.kind in ("str", "path"):
+        return param.name, rng.choice(["", "x", "$RESOURCES/demo/photo.png", "missing.exr", "/", "C", "B_sh0"])
+    if param.kind == "int":
+        return param.name, int(_number_in(param, rng))
+    if param.kind == "float":
+        return param.name, _number_in(param, rng)
+    n = param.length if param.length is not None else rng.choice([0, 1, 3, 9, 27])
+    return param.name, [_number_in(param, rng) for _ in range(n)]
+
+
 def mutate(doc: dict, rng: random.Random) -> dict:
     """One to four random mutations of a graph document (a changed copy).
 
@@ -101,7 +136,7 @@ def mutate(doc: dict, rng: random.Random) -> dict:
     doc = copy.deepcopy(doc)
     for _ in range(rng.choice([1, 1, 1, 2, 2, 3, 4])):
         op = rng.choice(["delete", "replace", "replace", "param", "param", "version", "link", "override",
-                         "rename", "ui", "schema", "add_key"])
+                         "rename", "ui", "schema", "add_key"] + ["valid_param"] * 8)
         nodes = doc.get("nodes") if isinstance(doc, dict) else None
         node_ids = list(nodes) if isinstance(nodes, dict) else []
         node = nodes[rng.choice(node_ids)] if node_ids else None
@@ -127,6 +162,10 @@ def mutate(doc: dict, rng: random.Random) -> dict:
             params = node["params"]
             name = rng.choice(list(params) + ["unknown_param"]) if params else "unknown_param"
             params[name] = _evil(rng)
+        elif op == "valid_param" and isinstance(node, dict) and isinstance(node.get("params"), dict):
+            value = _valid_value(node.get("type"), rng)
+            if value is not None:
+                node["params"][value[0]] = value[1]
         elif op == "version" and isinstance(node, dict):
             node["version"] = rng.choice(VERSIONS)
         elif op == "link" and isinstance(node, dict):
