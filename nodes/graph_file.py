@@ -317,7 +317,21 @@ def loads_graph(text: str, *, source: str = "<string>", base_dir: str | None = N
 def load_graph(path: str | os.PathLike) -> Graph:
     """Load a graph file; relative paths inside it resolve against its folder.
 
-    Raises GraphFileError naming the file (and field) for every problem.
+    Parameters
+    ----------
+    path : str or PathLike
+        The graph file (at most :data:`MAX_GRAPH_BYTES`, UTF-8 JSON).
+
+    Returns
+    -------
+    Graph
+
+    Raises
+    ------
+    GraphFileError
+        Naming the file (and field) for every problem: missing, a folder,
+        unreadable, too large, not UTF-8, nested too deeply, not valid JSON,
+        or a graph the engine refuses.
     """
     p = Path(path)
     try:
