@@ -52,6 +52,9 @@ def add_eval_arguments(sub) -> argparse.ArgumentParser:
     p.add_argument("--views", type=int, default=16, metavar="N", help="photos per panorama (default 16)")
     p.add_argument("--seed", type=int, default=0, help="seed of the photos (default 0)")
     p.add_argument("--only", nargs="+", metavar="NAME", help="evaluate only these panoramas")
+    p.add_argument("--assume-camera", nargs=2, type=float, metavar=("FOV", "PITCH"),
+                   help="estimate every photo as if its camera had this vertical FOV and pitch (degrees), as "
+                        "when the camera node is left at its defaults (e.g. 47 28.44)")
     p.add_argument("--light-net", metavar="ONNX", default=None,
                    help="also report this light network (e.g. resources/models/light.onnx, the paper's)")
     p.add_argument("--out", default=DEFAULT_EVAL_OUT, metavar="STEM",
@@ -137,11 +140,15 @@ def run_eval(args) -> int:
     if args.light_net:
         from .inference import load_model
         net = load_model(args.light_net, "light")
+    assumed = tuple(args.assume_camera) if args.assume_camera else None
+    if assumed is not None and not (1.0 < assumed[0] < 170.0 and -89.0 < assumed[1] < 89.0):
+        raise InputError(f"--assume-camera: FOV must be in (1, 170) and pitch in (-89, 89) degrees, got {assumed}")
     rows = leave_one_out(samples, panos, names, views=args.views, seed=args.seed, light_net=net,
-                         progress=not args.quiet)
+                         assumed_camera=assumed, progress=not args.quiet)
     result = report(rows)
     result["protocol"] = {"views_per_panorama": args.views, "seed": args.seed, "evaluated": names,
                           "synthetic_weight": args.synthetic_weight, "hyper": Hyper().as_dict(),
+                          "assumed_camera": list(assumed) if assumed else None,
                           "training_pool": [s.name for s in samples], "seconds": round(time.time() - t0, 1),
                           "command": "neucomp lighting eval " + " ".join(sys.argv[3:])}
     result["rows"] = rows

@@ -199,16 +199,20 @@ def summarise(rows: Sequence[dict]) -> dict:
 
 
 def evaluate_panorama(prior: LightPrior, pano: np.ndarray, name: str, specs: Sequence[PhotoSpec],
-                      pano_sh_rgb: np.ndarray | None = None, light_net=None) -> list[dict]:
+                      pano_sh_rgb: np.ndarray | None = None, light_net=None,
+                      assumed_camera: tuple[float, float] | None = None) -> list[dict]:
     """Figure rows for the photos ``specs`` of one panorama under ``prior``
-    (and of the light net, a :class:`nets.inference.NetModel`, when given)."""
+    (and of the light net, a :class:`nets.inference.NetModel`, when given).
+    ``assumed_camera`` (vertical FOV, pitch in degrees) replaces each photo's
+    true camera in the estimate, as when a user leaves the camera node alone."""
     from renderer.sh import project_equirect
     sh_rgb = project_equirect(pano[..., :3]) if pano_sh_rgb is None else pano_sh_rgb
     rows = []
     for spec in specs:
         photo, exposure = make_photo(pano, spec)
         truth = true_lighting(sh_rgb, spec, exposure)
-        estimate = estimate_lighting(prior, photo, fov_y_deg=spec.fov_y_deg, pitch_deg=spec.pitch_deg)
+        fov, pitch = assumed_camera or (spec.fov_y_deg, spec.pitch_deg)
+        estimate = estimate_lighting(prior, photo, fov_y_deg=fov, pitch_deg=pitch)
         est = rendered(estimate.sh)
         base = baselines(prior, photo)
         truth_rgb0 = sh_rgb[0] * np.asarray(spec.wb_gains)
@@ -227,7 +231,8 @@ def evaluate_panorama(prior: LightPrior, pano: np.ndarray, name: str, specs: Seq
 
 def leave_one_out(samples: Sequence[PanoramaSample], panoramas: dict[str, np.ndarray],
                   evaluate: Sequence[str], *, views: int = 16, seed: int = 0, hyper: Hyper | None = None,
-                  groups: dict[str, str] | None = None, light_net=None, progress: bool = False) -> list[dict]:
+                  groups: dict[str, str] | None = None, light_net=None,
+                  assumed_camera: tuple[float, float] | None = None, progress: bool = False) -> list[dict]:
     """Leave-panorama-out rows: each panorama of ``evaluate`` is photographed
     ``views`` times and estimated by a prior fit on every other sample.
 
@@ -252,7 +257,8 @@ def leave_one_out(samples: Sequence[PanoramaSample], panoramas: dict[str, np.nda
         rng = np.random.default_rng([seed, k])
         specs = [random_spec(rng) for _ in range(views)]
         pano = panoramas[name]
-        rows += evaluate_panorama(prior, pano, name, specs, project_equirect(pano[..., :3]), light_net)
+        rows += evaluate_panorama(prior, pano, name, specs, project_equirect(pano[..., :3]), light_net,
+                                  assumed_camera)
     return rows
 
 
