@@ -90,8 +90,8 @@ def run_fit(args) -> int:
     from renderer.sky_grid import SkyGrid
     from .light_prior import fit_prior, save_prior
     entries = _library(args.cache)
-    if args.synthetic_weight < 0:
-        raise InputError(f"--synthetic-weight: expected a weight >= 0, got {args.synthetic_weight}")
+    if not (0.0 <= args.synthetic_weight < float("inf")):
+        raise InputError(f"--synthetic-weight: expected a finite weight >= 0, got {args.synthetic_weight}")
     samples = _samples(entries, SkyGrid(), not args.quiet, args.synthetic_weight)
     used = {s.name for s in samples}
     entries = [e for e in entries if e.name in used]
@@ -122,8 +122,8 @@ def run_eval(args) -> int:
     from renderer.sky_grid import SkyGrid
     from .light_eval import format_markdown, leave_one_out, report
     from .light_prior import Hyper
-    if args.views < 1:
-        raise InputError(f"--views: expected a positive number, got {args.views}")
+    if not 1 <= args.views <= 10_000:
+        raise InputError(f"--views: expected a number of photos from 1 to 10000, got {args.views}")
     entries = _library(args.cache)
     names = [e.name for e in entries if e.real]
     if args.only:
@@ -131,8 +131,8 @@ def run_eval(args) -> int:
         if unknown:
             raise InputError(f"--only: not a real panorama of the library: {', '.join(unknown)}")
         names = [n for n in names if n in args.only]
-    if args.synthetic_weight < 0:
-        raise InputError(f"--synthetic-weight: expected a weight >= 0, got {args.synthetic_weight}")
+    if not (0.0 <= args.synthetic_weight < float("inf")):
+        raise InputError(f"--synthetic-weight: expected a finite weight >= 0, got {args.synthetic_weight}")
     samples = _samples(entries, SkyGrid(), not args.quiet, args.synthetic_weight)
     panos = {e.name: read_image(e.path, max_pixels=64_000_000).rgb for e in entries if e.name in names}
     t0 = time.time()
