@@ -4,6 +4,8 @@ from __future__ import annotations
 import glob
 import json
 import os
+import re
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
@@ -19,6 +21,11 @@ from .types import PortType
 
 OUTPUT_FORMATS = ("png", "jpg", "tif", "exr")
 
+#: Temporary names of renderer.atomic.atomic_path for the files a batch writes:
+#: ``.<final>.tmp-<8 characters>.<ext>`` and the earlier ``tempfile.mkstemp``
+#: naming ``.<final>.<8 characters>.<ext>``.
+_TEMPORARY = re.compile(r"\.(?P<final>.+\.(?P<ext>png|jpg|tif|exr))\.(tmp-)?[a-z0-9_]{8}\.(?P=ext)")
+
 
 @dataclass
 class BatchResult:
@@ -29,14 +36,26 @@ class BatchResult:
 
     @property
     def ok(self) -> bool:
+        """True when no photo failed."""
         return not self.failures
 
 
 def expand_inputs(patterns: Iterable[str]) -> tuple[list[Path], list[tuple[str, str]]]:
     """Photos named by paths and glob patterns, in the given order, each once.
 
-    Returns ``(photos, problems)``: a pattern that matches nothing and a path
-    that does not exist are problems (reported as failures), not exceptions.
+    Parameters
+    ----------
+    patterns : iterable of str
+        Paths and glob patterns (``~`` expanded, ``**`` recursive).
+
+    Returns
+    -------
+    photos : list of Path
+        Each file once (by resolved path), in the order given; a plain path
+        is kept even if it does not exist (the batch reports it).
+    problems : list of (str, str)
+        Patterns that match no file, with the reason (reported as failures,
+        not raised).
     """
     photos: list[Path] = []
     problems: list[tuple[str, str]] = []
@@ -58,8 +77,24 @@ def expand_inputs(patterns: Iterable[str]) -> tuple[list[Path], list[tuple[str, 
 
 
 def parse_assignment(text: str) -> tuple[str, str, Any]:
-    """``NODE.PARAM=VALUE`` → (node, param, value); the value is JSON when it
-    parses as JSON (numbers, lists, true/false), otherwise a plain string."""
+    """Split a ``--set`` assignment.
+
+    Parameters
+    ----------
+    text : str
+        ``NODE.PARAM=VALUE``.
+
+    Returns
+    -------
+    (node, param, value) : (str, str, object)
+        The value is JSON when it parses as JSON (numbers, lists,
+        true/false), otherwise the plain string.
+
+    Raises
+    ------
+    GraphError
+        ``text`` is not of that form.
+    """
     if "=" not in text or "." not in text.split("=", 1)[0]:
         raise GraphError(f"--set {text!r}: expected NODE.PARAM=VALUE")
     target, raw = text.split("=", 1)
@@ -72,8 +107,21 @@ def parse_assignment(text: str) -> tuple[str, str, Any]:
 
 
 def apply_assignments(graph: Graph, assignments: Iterable[str]) -> None:
-    """Apply ``--set`` assignments; an unknown node or parameter, or a value
-    out of range, raises GraphError naming it."""
+    """Apply ``--set`` assignments to ``graph``.
+
+    Parameters
+    ----------
+    graph : Graph
+        Changed in place.
+    assignments : iterable of str
+        ``NODE.PARAM=VALUE`` each (:func:`parse_assignment`).
+
+    Raises
+    ------
+    GraphError
+        An unknown node or parameter, or a value out of range; the message
+        names the assignment.
+    """
     for text in assignments:
         node, param, value = parse_assignment(text)
         if node not in graph.nodes:
@@ -85,8 +133,26 @@ def apply_assignments(graph: Graph, assignments: Iterable[str]) -> None:
 
 
 def find_input_node(graph: Graph, node_id: str | None = None) -> str:
-    """The load-image node whose path each photo replaces: ``node_id`` when
-    given, else the node ``photo``, else the only ``load_image`` node."""
+    """The load-image node whose path each photo replaces.
+
+    Parameters
+    ----------
+    graph : Graph
+    node_id : str, optional
+        The node asked for (``--input-node``).
+
+    Returns
+    -------
+    str
+        ``node_id`` when given, else the node ``photo``, else the only
+        ``load_image`` node.
+
+    Raises
+    ------
+    GraphError
+        ``node_id`` is not a load_image node, or there is none or several
+        without one named ``photo``.
+    """
     if node_id is not None:
         if node_id not in graph.nodes or graph.nodes[node_id].type != "load_image":
             raise GraphError(f"--input-node '{node_id}' is not a load_image node of the graph")
@@ -102,8 +168,22 @@ def find_input_node(graph: Graph, node_id: str | None = None) -> str:
 
 
 def find_result(graph: Graph) -> tuple[str, str]:
-    """The port whose image is the graph's result: the input of the first
-    viewer node (by id)."""
+    """The port whose image is the graph's result.
+
+    Parameters
+    ----------
+    graph : Graph
+
+    Returns
+    -------
+    (node, port) : (str, str)
+        The output connected to the first viewer node (by id).
+
+    Raises
+    ------
+    GraphError
+        The graph has no viewer, or it is not connected.
+    """
     viewers = sorted(i for i, n in graph.nodes.items() if n.type == "viewer")
     if not viewers:
         raise GraphError("the graph has no viewer node, so it has no result image to write")
@@ -127,10 +207,51 @@ def replay(graph: Graph, photos: list[Path], output_dir: Path, *, layers: bool =
     """Run ``graph`` once per photo and write ``<stem>.<fmt>`` (and, with
     ``layers``, ``<stem>.exr``) into ``output_dir``.
 
-    A photo that fails is recorded in ``BatchResult.failures`` and skipped;
-    the others finish.  One evaluator serves all photos, so nodes that do not
-    depend on the photo (object loading, PRT precomputation) run once.
-    Save Image nodes of the graph are not run: batch replay names its outputs.
+    A photo that fails, for whatever reason (a bad file, a node error, an
+    exception from a bug, ``MemoryError``), is recorded in
+    ``BatchResult.failures`` with its message and skipped; the others finish.
+    Only ``KeyboardInterrupt`` and ``SystemExit`` stop the batch.  One
+    evaluator serves all photos, so nodes that do not depend on the photo
+    (object loading, PRT precomputation) run once.  Save Image nodes of the
+    graph are not run: batch replay names its outputs.
+
+    The output folder is held under :func:`renderer.folder_lock.folder_lock`
+    for the run (a second run into the same folder is refused), and before
+    the first photo the temporary files that an interrupted earlier run left
+    there (:func:`remove_stale_temporaries`) are removed.
+
+    Parameters
+    ----------
+    graph : Graph
+        The graph; its input node's ``path`` (and export nodes' ``path``) are
+        set per photo.
+    photos : list of Path
+        The photos, in order.
+    output_dir : Path
+        Output folder, created if missing.
+    layers : bool
+        Also write a layer stack per photo.
+    fmt : str
+        Composite format, one of :data:`OUTPUT_FORMATS`.
+    input_node : str, optional
+        The ``load_image`` node the photos go into (:func:`find_input_node`).
+    progress : callable, optional
+        Wraps the photo list (a progress bar).
+    evaluator : Evaluator, optional
+        Evaluator to use (a new one by default).
+
+    Returns
+    -------
+    BatchResult
+
+    Raises
+    ------
+    InputError
+        Unknown format, an output file would be one of the input photos
+        (nothing is written then), or the folder cannot be created or is in
+        use by another run (``FolderLockedError``).
+    GraphError
+        The graph has no input node or no result.
     """
     from renderer.image_io import write_image
 
@@ -140,22 +261,27 @@ def replay(graph: Graph, photos: list[Path], output_dir: Path, *, layers: bool =
     result_port = find_result(graph)
     exporters = sorted(i for i, n in graph.nodes.items() if n.type == "export_stack")
     output_dir = output_dir.resolve()   # node paths resolve against the graph's folder, not the cwd
-    output_dir.mkdir(parents=True, exist_ok=True)
-    evaluator = evaluator or Evaluator(graph)
+    plan = _plan_outputs(photos, output_dir, fmt, layers, exporters)
+    _refuse_overwriting_inputs(photos, plan)
+    from renderer.folder_lock import folder_lock
+    with folder_lock(output_dir, "neucomp run"):
+        remove_stale_temporaries(output_dir)
+        return _replay_photos(graph, photos, plan, input_id, result_port, exporters, layers,
+                              progress, evaluator or Evaluator(graph), write_image)
+
+
+def _replay_photos(graph, photos, plan, input_id, result_port, exporters, layers, progress, evaluator,
+                   write_image) -> BatchResult:
+    """The loop of :func:`replay`: every photo, each failure caught and recorded."""
     result = BatchResult()
-    used: set[str] = set()
     iterator = progress(photos) if progress else photos
-    for photo in iterator:
-        stem = _unique_stem(photo, used)
+    for photo, (out_path, stacks) in zip(iterator, plan):
         try:
             if not photo.exists():
                 raise InputError(f"{photo}: no such file")
             graph.set_param(input_id, "path", str(photo.resolve()))
             written: list[str] = []
-            out_path = output_dir / f"{stem}.{fmt}"
             if layers and exporters:
-                stacks = {ex: output_dir / (f"{stem}.exr" if len(exporters) == 1 else f"{stem}_{ex}.exr")
-                          for ex in exporters}
                 for ex, stack_path in stacks.items():
                     graph.set_param(ex, "path", str(stack_path))
                 values = evaluator.evaluate([result_port, *exporters])
@@ -166,13 +292,104 @@ def replay(graph: Graph, photos: list[Path], output_dir: Path, *, layers: bool =
             write_image(out_path, image)
             written.insert(0, str(out_path))
             if layers and not exporters:
-                stack_path = output_dir / f"{stem}.exr"
+                stack_path = stacks[""]
                 _write_default_stack(evaluator, image, stack_path)
                 written.append(str(stack_path))
             result.written[str(photo)] = written
         except NeucompError as exc:
             result.failures.append((str(photo), str(exc)))
+        except MemoryError:
+            # Drop what this photo left in memory so the next one has a chance.
+            values = image = None
+            evaluator.last_values.clear()
+            evaluator.cache.clear()
+            result.failures.append((str(photo), "out of memory while processing this photo (MemoryError); "
+                                                 "try a smaller photo, or set the load_image node's "
+                                                 "max_megapixels lower or downscale=true"))
+        except Exception as exc:  # a bug somewhere: this photo fails, the batch goes on
+            result.failures.append((str(photo), f"unexpected error ({type(exc).__name__}: {exc})"))
     return result
+
+
+def _plan_outputs(photos: list[Path], output_dir: Path, fmt: str, layers: bool,
+                  exporters: list[str]) -> list[tuple[Path, dict[str, Path]]]:
+    """Per photo, the composite path and the stack paths (by exporter id; ``""``
+    for the default stack), in the order of ``photos``."""
+    used: set[str] = set()
+    plan = []
+    for photo in photos:
+        stem = _unique_stem(photo, used)
+        stacks: dict[str, Path] = {}
+        if layers and exporters:
+            stacks = {ex: output_dir / (f"{stem}.exr" if len(exporters) == 1 else f"{stem}_{ex}.exr")
+                      for ex in exporters}
+        elif layers:
+            stacks = {"": output_dir / f"{stem}.exr"}
+        plan.append((output_dir / f"{stem}.{fmt}", stacks))
+    return plan
+
+
+def _refuse_overwriting_inputs(photos: list[Path], plan: list[tuple[Path, dict[str, Path]]]) -> None:
+    """InputError when an output path is one of the input photos (both resolved)."""
+    inputs = {}
+    for photo in photos:
+        try:
+            inputs[Path(os.path.expanduser(photo)).resolve()] = photo
+        except (OSError, RuntimeError):
+            continue
+    for out_path, stacks in plan:
+        for target in (out_path, *stacks.values()):
+            resolved = target.resolve()
+            if resolved in inputs:
+                raise InputError(f"--output: the result {target} would overwrite the input photo "
+                                 f"{inputs[resolved]}; choose another output folder or --format")
+
+
+def remove_stale_temporaries(folder: Path) -> list[Path]:
+    """Remove temporary files an interrupted batch left in ``folder``.
+
+    Uses :func:`renderer.atomic.remove_stale_temporaries` where it exists
+    (it leaves the temporaries of writes still in flight alone); otherwise
+    removes the regular files named as :func:`renderer.atomic.atomic_path`
+    names the temporaries of the files a batch writes
+    (``.<name>.<ext>.tmp-XXXXXXXX.<ext>`` or ``.<name>.<ext>.XXXXXXXX.<ext>``
+    for ``ext`` in png, jpg, tif, exr).  Nothing else is touched.
+
+    Parameters
+    ----------
+    folder : Path
+        The output folder (a missing folder has nothing to remove).
+
+    Returns
+    -------
+    list of Path
+        The files removed.
+    """
+    try:
+        from renderer.atomic import remove_stale_temporaries as atomic_cleanup
+    except ImportError:
+        atomic_cleanup = None
+    if atomic_cleanup is not None:
+        try:
+            return list(atomic_cleanup(folder))
+        except OSError:
+            return []
+    removed: list[Path] = []
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return removed
+    for entry in entries:
+        if not _TEMPORARY.fullmatch(entry.name):
+            continue
+        try:
+            if not stat.S_ISREG(entry.stat(follow_symlinks=False).st_mode):
+                continue
+            os.unlink(entry.path)
+            removed.append(Path(entry.path))
+        except OSError:
+            continue
+    return removed
 
 
 def _write_default_stack(evaluator: Evaluator, composite: np.ndarray, path: Path) -> None:

@@ -9,11 +9,13 @@ ignored: 8/16-bit files are taken to be sRGB.
 """
 from __future__ import annotations
 
+import contextlib
 import io
 import math
 import os
 import re
 import struct
+import threading
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -26,10 +28,19 @@ import OpenEXR
 from .atomic import atomic_path
 from .colour import linear_to_srgb, srgb_to_linear
 from .errors import InputError
-from .user_files import read_user_bytes
+from .user_files import open_user_file
 
 #: Largest image read without downscaling: 64 Mi pixels (8192 x 8192 fits).
 DEFAULT_MAX_PIXELS = 64 * 1024 * 1024
+#: With downscaling, images up to this many pixels (or the pixel limit, if
+#: larger) are decoded and then reduced; larger ones are refused before decoding.
+DOWNSCALE_MAX_PIXELS = 4 * DEFAULT_MAX_PIXELS
+#: Decoding an OpenEXR file reads all its channels: at most this many bytes
+#: per allowed pixel (RGBA float32 twice over) are decoded.
+EXR_BYTES_PER_PIXEL = 32
+#: Bytes a file may hold besides its pixels (EXIF, ICC profiles, text) before
+#: it is refused as too large for its dimensions.
+METADATA_BYTES = 64 * 1024 * 1024
 
 #: Extensions :func:`read_image` accepts (lower case) and the format each names.
 READ_EXTENSIONS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".tif": "TIFF", ".tiff": "TIFF",
@@ -86,7 +97,7 @@ class Image:
 # --------------------------------------------------------------------------- reading
 
 def read_image(path: str | os.PathLike, *, max_pixels: int = DEFAULT_MAX_PIXELS,
-               downscale: bool = False) -> Image:
+               downscale: bool = False, max_aspect: float | None = None) -> Image:
     """Read a PNG, JPEG, TIFF, OpenEXR or Radiance HDR file as linear float32.
 
     The format is taken from the file's content (a JPEG named ``.png`` reads
@@ -105,18 +116,28 @@ def read_image(path: str | os.PathLike, *, max_pixels: int = DEFAULT_MAX_PIXELS,
       the display window is ignored.
     - Radiance HDR: linear.
 
+    Only a regular file is opened (a named pipe or a device is refused before
+    it is opened).  The header is read first, alone: the format, the width and
+    height and (EXR) the channels come from it, and the size limits, the
+    aspect ratio and the file size are checked before the rest of the file is
+    read or anything is decoded.  The whole file is then checked for
+    truncation (PNG chunks up to IEND, the JPEG end-of-image marker, the TIFF
+    directory, OpenEXR's own reader) before decoding.
+
     Parameters
     ----------
     path : str or PathLike
         The file.
     max_pixels : int
-        Largest width x height accepted.  Where the format allows (PNG, JPEG,
-        TIFF, OpenEXR, HDR headers) the size is checked before decoding.
+        Largest width x height accepted.
     downscale : bool
-        If True, an image over ``max_pixels`` is decoded and then reduced
+        If True, an image over ``max_pixels`` (up to
+        :data:`DOWNSCALE_MAX_PIXELS`) is decoded and then reduced
         (area averaging in linear light, colour premultiplied by alpha while
         averaging) to the largest size with the same aspect ratio that fits;
         if False it is refused.
+    max_aspect : float, optional
+        Largest ratio of the long side to the short side accepted (None: any).
 
     Returns
     -------
@@ -125,28 +146,34 @@ def read_image(path: str | os.PathLike, *, max_pixels: int = DEFAULT_MAX_PIXELS,
     Raises
     ------
     InputError
-        The file does not exist, is a folder, is empty, has an unsupported
-        extension or content, is truncated or corrupt, has zero width or
-        height, is over ``max_pixels`` (and ``downscale`` is False), or (float
-        formats) holds NaN or infinite values.  The message names the file.
+        The file does not exist, is a folder, a named pipe or a device, is
+        empty, has an unsupported extension or content, is truncated or
+        corrupt, has zero width or height, is over ``max_pixels`` (and
+        ``downscale`` is False, or it is over the downscaling limit), is more
+        elongated than ``max_aspect``, is much larger in bytes than its
+        dimensions allow, (OpenEXR) has channels that would take more than
+        :data:`EXR_BYTES_PER_PIXEL` bytes per allowed pixel to decode, or
+        (float formats) holds NaN or infinite values.  The message names the
+        file.
     """
     name = os.fspath(path)
     if isinstance(max_pixels, bool) or not isinstance(max_pixels, (int, np.integer)) or max_pixels < 1:
         raise InputError(f"cannot read {name}: max_pixels must be a positive whole number, not {max_pixels!r}")
-    data = _read_file_bytes(Path(name), name, READ_EXTENSIONS)
-    kind = _sniff(data)
-    if kind is None:
-        expected = READ_EXTENSIONS[Path(name).suffix.lower()]
-        raise InputError(f"{name} is not a valid {expected} file: its content is not a PNG, JPEG, TIFF, "
-                         f"OpenEXR or Radiance HDR image (the file is corrupt or has the wrong extension)")
-    size = _HEADER_SIZE[kind](data, name)
-    if size is not None:
-        _check_size(name, size[0], size[1], max_pixels, downscale)
+    info, data = _read_checked(name, max_pixels, downscale, max_aspect)
+    kind = info.kind
+    size = _HEADER_SIZE[kind](data, name)   # the structure of the whole file: truncation
+    if size is not None and tuple(size) != (info.width, info.height):
+        raise _corrupt(name, f"its header says {info.width} x {info.height} pixels, its frame {size[0]} x {size[1]}")
 
-    if kind == "exr":
-        rgb, alpha, bits = _decode_exr(data, name)
-    else:
-        rgb, alpha, bits = _decode_cv2(data, kind, name)
+    try:
+        if kind == "exr":
+            rgb, alpha, bits = _decode_exr(data, name)
+        else:
+            rgb, alpha, bits = _decode_cv2(data, kind, name)
+    except MemoryError:
+        raise InputError(f"{name} ({info.width} x {info.height} pixels) could not be decoded: out of memory") \
+            from None
+    del data
     if bits == 32 or kind == "exr":
         _check_finite(name, rgb, alpha)
 
@@ -157,13 +184,332 @@ def read_image(path: str | os.PathLike, *, max_pixels: int = DEFAULT_MAX_PIXELS,
     return Image(rgb=rgb, alpha=alpha, path=name, source_bits=bits)
 
 
-def _read_file_bytes(p: Path, name: str, extensions: dict[str, str]) -> bytes:
-    """The whole file, after the checks every reader shares (exists, not a
-    folder, known extension, not empty)."""
-    if p.exists() and not p.is_dir() and p.suffix.lower() not in extensions:
-        known = ", ".join(sorted(extensions))
+@dataclass
+class ImageInfo:
+    """What the header of an image file says, read without decoding it.
+
+    Attributes
+    ----------
+    kind : str
+        ``png``, ``jpeg``, ``tiff``, ``exr`` or ``hdr``.
+    width, height : int
+        Pixels (the data window for OpenEXR; as stored, before any EXIF
+        rotation, for JPEG).
+    file_size : int
+        Bytes.
+    max_file_size : int
+        The largest size in bytes a genuine file of these dimensions (and
+        channels) can have; a larger file is refused.
+    decoded_bytes : int
+        Bytes per pixel of the decoded samples the reader holds at once
+        (every channel of an OpenEXR file).
+    """
+
+    kind: str
+    width: int
+    height: int
+    file_size: int
+    max_file_size: int
+    decoded_bytes: int
+
+
+def probe_image(path: str | os.PathLike) -> ImageInfo:
+    """Format, dimensions and size of an image file from its header alone.
+
+    Reads at most a few kilobytes (the header) of a regular file; nothing is
+    decoded, so a file that claims huge dimensions costs nothing.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        The file.
+
+    Returns
+    -------
+    ImageInfo
+
+    Raises
+    ------
+    InputError
+        Naming the file: it is missing, not a regular file, empty, has an
+        unsupported extension or content, or its header is broken.
+    """
+    name = os.fspath(path)
+    handle, file_size = _open_image_file(name)
+    with handle:
+        return _probe(handle, file_size, name)
+
+
+def _open_image_file(name: str):
+    p = Path(name)
+    if p.suffix.lower() not in READ_EXTENSIONS and p.exists() and not p.is_dir():
+        known = ", ".join(sorted(READ_EXTENSIONS))
         raise InputError(f"{name} has an unsupported extension '{p.suffix}' (supported: {known})")
-    return read_user_bytes(name, "an image file")
+    return open_user_file(name, "an image file")
+
+
+def _read_checked(name: str, max_pixels: int, downscale: bool,
+                  max_aspect: float | None) -> tuple[ImageInfo, bytes]:
+    """The header's facts and the whole file, after every check that the
+    header allows (size, aspect ratio, file size, EXR decoding memory)."""
+    handle, file_size = _open_image_file(name)
+    with handle:
+        info = _probe(handle, file_size, name)
+        _check_size(name, info.width, info.height, max_pixels, downscale)
+        decode_limit = max(max_pixels, DOWNSCALE_MAX_PIXELS) if downscale else max_pixels
+        if info.width * info.height > decode_limit:
+            raise InputError(f"{name} is {info.width} x {info.height} = {info.width * info.height:,} pixels, more "
+                             f"than {decode_limit:,} pixels, too large to decode and downscale; it was not loaded")
+        if max_aspect is not None:
+            check_aspect(name, info.width, info.height, max_aspect)
+        if info.file_size > info.max_file_size:
+            raise InputError(f"{name} is {info.file_size:,} bytes, more than any {info.width} x {info.height} "
+                             f"{_FORMAT_NAMES[info.kind]} image can be ({info.max_file_size:,} bytes at most); "
+                             f"it was not loaded (the file is corrupt)")
+        if info.kind == "exr":
+            need = info.decoded_bytes * info.width * info.height
+            budget = EXR_BYTES_PER_PIXEL * max(max_pixels, min(info.width * info.height, decode_limit))
+            if need > budget:
+                raise InputError(f"{name} has {info.decoded_bytes} bytes of channels per pixel; decoding its "
+                                 f"{info.width} x {info.height} pixels would take {need / 2**30:.1f} GiB, more "
+                                 f"than the limit of {budget / 2**30:.1f} GiB; it was not loaded")
+        try:
+            handle.seek(0)
+            data = handle.read()
+        except OSError as exc:
+            raise InputError(f"{name} cannot be read: {exc.strerror or exc}") from None
+        except MemoryError:
+            raise InputError(f"{name} ({info.file_size:,} bytes) could not be read: out of memory") from None
+    if len(data) != info.file_size:
+        raise InputError(f"{name} changed while it was read ({info.file_size:,} bytes, then {len(data):,})")
+    return info, data
+
+
+def check_aspect(name: str, width: int, height: int, max_aspect: float) -> None:
+    """Refuse an image more elongated than ``max_aspect`` : 1.
+
+    Parameters
+    ----------
+    name : str
+        The file, for the message.
+    width, height : int
+        Its pixels (positive).
+    max_aspect : float
+        Largest ratio of the long side to the short side.
+
+    Raises
+    ------
+    InputError
+        Naming the file, its size and the limit.
+    """
+    long_side, short_side = max(width, height), min(width, height)
+    if long_side > max_aspect * short_side:
+        ratio = f"{long_side / short_side:,.1f}".rstrip("0").rstrip(".")
+        raise InputError(f"{name} is {width} x {height} pixels, an aspect ratio of "
+                         f"{ratio}:1, more elongated than the limit of {max_aspect:g}:1; "
+                         f"it was not loaded (crop it first)")
+
+
+class _Head:
+    """Random access to a few bytes of an open file (reads never past its end)."""
+
+    def __init__(self, handle, size: int):
+        self.handle, self.size = handle, size
+
+    def read(self, offset: int, count: int) -> bytes:
+        if offset >= self.size or count <= 0:
+            return b""
+        self.handle.seek(offset)
+        return self.handle.read(min(count, self.size - offset))
+
+
+def _probe(handle, file_size: int, name: str) -> ImageInfo:
+    head = _Head(handle, file_size)
+    try:
+        start = head.read(0, 16)
+        kind = _sniff(start)
+        if kind is None:
+            expected = READ_EXTENSIONS.get(Path(name).suffix.lower(), "image")
+            raise InputError(f"{name} is not a valid {expected} file: its content is not a PNG, JPEG, TIFF, "
+                             f"OpenEXR or Radiance HDR image (the file is corrupt or has the wrong extension)")
+        width, height, sample_bytes, decoded = _HEADER_PROBE[kind](head, name)
+    except OSError as exc:
+        raise InputError(f"{name} cannot be read: {exc.strerror or exc}") from None
+    if width <= 0 or height <= 0:
+        raise InputError(f"{name} has zero width or height ({width} x {height} pixels)")
+    # A genuine file holds at most its raw samples twice over (no compression
+    # at all, with every format's framing), plus metadata (EXIF, ICC, text).
+    limit = 2 * width * height * sample_bytes + 2 * height * 8 + METADATA_BYTES
+    return ImageInfo(kind=kind, width=width, height=height, file_size=file_size,
+                     max_file_size=limit, decoded_bytes=decoded)
+
+
+def _probe_png(head: _Head, name: str) -> tuple[int, int, int, int]:
+    data = head.read(0, 33)
+    if len(data) < 33 or data[12:16] != b"IHDR":
+        raise _corrupt(name, "the PNG header chunk IHDR is missing")
+    width, height, depth, colour = struct.unpack(">IIBB", data[16:26])
+    channels = {0: 1, 2: 3, 3: 1, 4: 2, 6: 4}.get(colour)
+    if channels is None or depth not in (1, 2, 4, 8, 16):
+        raise _corrupt(name, f"the PNG header has colour type {colour} with bit depth {depth}")
+    return width, height, max(1, channels * depth // 8) + 1, 16
+
+
+def _probe_jpeg(head: _Head, name: str) -> tuple[int, int, int, int]:
+    pos = 2
+    while True:
+        chunk = head.read(pos, 2)
+        while len(chunk) == 2 and chunk[0] == 0xFF and chunk[1] == 0xFF:   # fill bytes
+            pos += 1
+            chunk = head.read(pos, 2)
+        if len(chunk) < 2:
+            raise _corrupt(name, "the JPEG data ends before its frame header")
+        if chunk[0] != 0xFF:
+            raise _corrupt(name, f"no JPEG marker at byte {pos}")
+        marker = chunk[1]
+        pos += 2
+        if marker == 0x01 or 0xD0 <= marker <= 0xD7:
+            continue
+        if marker in (0xD9, 0xDA):
+            raise _corrupt(name, "the JPEG file has no frame header")
+        seg = head.read(pos, 8)
+        if len(seg) < 2:
+            raise _corrupt(name, "the JPEG data ends inside a segment header")
+        seglen = struct.unpack(">H", seg[:2])[0]
+        if seglen < 2 or pos + seglen > head.size:
+            raise _corrupt(name, "a JPEG segment runs past the end of the file")
+        if marker in _JPEG_SOF:
+            if seglen < 8 or len(seg) < 8:
+                raise _corrupt(name, "the JPEG frame header is too short")
+            precision = seg[2]
+            height, width = struct.unpack(">HH", seg[3:7])
+            components = max(1, seg[7])
+            return width, height, components * (2 if precision > 8 else 1) * 2, 16
+        pos += seglen
+
+
+def _probe_tiff(head: _Head, name: str) -> tuple[int, int, int, int]:
+    """Size and sample bytes from the first image directory (classic or
+    BigTIFF); refuses a file whose strips or tiles run past its end (a
+    truncated file)."""
+    start = head.read(0, 16)
+    order = "<" if start[:2] == b"II" else ">"
+    if len(start) < 8:
+        raise _corrupt(name, "the TIFF header is incomplete")
+    big = struct.unpack(order + "H", start[2:4])[0] == 43
+    if big:
+        if len(start) < 16:
+            raise _corrupt(name, "the BigTIFF header is incomplete")
+        ifd = struct.unpack(order + "Q", start[8:16])[0]
+        count_fmt, count_size, entry_size, value_size, offset_fmt = "Q", 8, 20, 8, "Q"
+    else:
+        ifd = struct.unpack(order + "I", start[4:8])[0]
+        count_fmt, count_size, entry_size, value_size, offset_fmt = "H", 2, 12, 4, "I"
+    raw = head.read(ifd, count_size)
+    if len(raw) < count_size:
+        raise _corrupt(name, "the TIFF image directory lies past the end of the file")
+    count = struct.unpack(order + count_fmt, raw)[0]
+    if count > 4096:
+        raise _corrupt(name, f"the TIFF image directory claims {count} entries")
+    entries = head.read(ifd + count_size, entry_size * count)
+    if len(entries) < entry_size * count:
+        raise _corrupt(name, "the TIFF image directory runs past the end of the file")
+    scalar = {3: ("H", 2), 4: ("I", 4), 16: ("Q", 8)}
+    values: dict[int, list[int]] = {}
+    for k in range(count):
+        entry = entries[entry_size * k:entry_size * (k + 1)]
+        tag, typ = struct.unpack(order + "HH", entry[:4])
+        if tag not in (256, 257, 258, 273, 277, 279, 324, 325) or typ not in scalar:
+            continue
+        fmt, size = scalar[typ]
+        n = struct.unpack(order + offset_fmt, entry[4:4 + value_size])[0]
+        if n < 1 or n > 1 << 24:
+            raise _corrupt(name, f"the TIFF tag {tag} has {n} values")
+        blob = entry[4 + value_size:4 + 2 * value_size]
+        if n * size > value_size:      # stored elsewhere
+            where = struct.unpack(order + offset_fmt, blob)[0]
+            blob = head.read(where, n * size)
+            if len(blob) < n * size:
+                raise _corrupt(name, f"the values of TIFF tag {tag} lie past the end of the file")
+        values[tag] = list(struct.unpack(order + fmt * n, blob[:n * size]))
+    if 256 not in values or 257 not in values:
+        raise _corrupt(name, "the TIFF image directory has no image width or length")
+    for offsets_tag, counts_tag in ((273, 279), (324, 325)):
+        offsets, counts = values.get(offsets_tag), values.get(counts_tag)
+        if offsets and counts:
+            end = max(o + c for o, c in zip(offsets, counts))
+            if end > head.size:
+                raise _corrupt(name, f"the TIFF image data runs to byte {end:,}, past the end of the file "
+                                     f"({head.size:,} bytes)")
+    samples = max(1, values.get(277, [1])[0])
+    bits = max(1, values.get(258, [8])[0])
+    return values[256][0], values[257][0], max(1, samples * -(-bits // 8)), 16
+
+
+def _probe_hdr(head: _Head, name: str) -> tuple[int, int, int, int]:
+    width, height = _hdr_size(head.read(0, 65536 + 64), name)
+    return width, height, 5, 16
+
+
+def _probe_exr(head: _Head, name: str) -> tuple[int, int, int, int]:
+    """The data window and channel list of the first part, parsed from the
+    attribute list (OpenEXR file layout), reading only the header."""
+    version = head.read(4, 4)
+    if len(version) < 4:
+        raise _corrupt(name, "the OpenEXR header is incomplete")
+    flags = struct.unpack("<I", version)[0]
+    if flags & 0xFF != 2:
+        raise _corrupt(name, f"OpenEXR version {flags & 0xFF} is not supported")
+    pos, window, sample_bytes = 8, None, None
+    for _ in range(10000):
+        block = head.read(pos, 1024)
+        if not block:
+            raise _corrupt(name, "the OpenEXR header ends early")
+        if block[0] == 0:
+            break
+        end_name = block.find(b"\0")
+        end_type = block.find(b"\0", end_name + 1)
+        if end_name < 0 or end_type < 0 or end_type + 5 > len(block):
+            raise _corrupt(name, "an OpenEXR header attribute is malformed")
+        attr, typ = block[:end_name], block[end_name + 1:end_type]
+        size = struct.unpack("<i", block[end_type + 1:end_type + 5])[0]
+        value_at = pos + end_type + 5
+        if size < 0 or value_at + size > head.size:
+            raise _corrupt(name, f"the OpenEXR header attribute {attr.decode('latin-1')!r} runs past the end")
+        if attr == b"dataWindow" and typ == b"box2i" and size == 16:
+            window = struct.unpack("<4i", head.read(value_at, 16))
+        elif attr == b"channels" and typ == b"chlist":
+            if size > 1 << 20:
+                raise _corrupt(name, "the OpenEXR channel list is too long")
+            sample_bytes = _exr_channel_bytes(head.read(value_at, size), name)
+        pos = value_at + size
+    else:
+        raise _corrupt(name, "the OpenEXR header has too many attributes")
+    if window is None or sample_bytes is None:
+        raise _corrupt(name, "the OpenEXR header has no data window or channel list")
+    xmin, ymin, xmax, ymax = window
+    width, height = xmax - xmin + 1, ymax - ymin + 1
+    # Tiled files with mip or rip maps hold up to four times the pixels.
+    stored = sample_bytes * (4 if flags & 0x200 else 1)
+    return width, height, max(1, stored), max(1, sample_bytes)
+
+
+def _exr_channel_bytes(blob: bytes, name: str) -> int:
+    """Bytes per pixel of all channels of an OpenEXR ``chlist`` value."""
+    total, pos = 0, 0
+    while pos < len(blob) and blob[pos] != 0:
+        end = blob.find(b"\0", pos)
+        if end < 0 or end + 17 > len(blob):
+            raise _corrupt(name, "the OpenEXR channel list is malformed")
+        pixel_type = struct.unpack("<i", blob[end + 1:end + 5])[0]
+        total += 2 if pixel_type == 1 else 4
+        pos = end + 17
+    return total
+
+
+_HEADER_PROBE = {"png": _probe_png, "jpeg": _probe_jpeg, "tiff": _probe_tiff, "hdr": _probe_hdr,
+                 "exr": _probe_exr}
+_FORMAT_NAMES = {"png": "PNG", "jpeg": "JPEG", "tiff": "TIFF", "exr": "OpenEXR", "hdr": "Radiance HDR"}
 
 
 def _sniff(data: bytes) -> str | None:
@@ -405,12 +751,39 @@ def _to_unit(samples: np.ndarray) -> np.ndarray:
     return samples.astype(np.float32)
 
 
+_QUIET_LOCK = threading.Lock()
+_quiet_state = {"depth": 0, "level": None}
+
+
+@contextlib.contextmanager
+def _quiet_opencv():
+    """OpenCV's log silenced for the block (where this build allows it);
+    safe when several threads decode at once."""
+    log = getattr(getattr(cv2, "utils", None), "logging", None)
+    if log is None or not hasattr(log, "setLogLevel"):
+        yield
+        return
+    with _QUIET_LOCK:
+        if _quiet_state["depth"] == 0:
+            _quiet_state["level"] = log.getLogLevel()
+            log.setLogLevel(log.LOG_LEVEL_SILENT)
+        _quiet_state["depth"] += 1
+    try:
+        yield
+    finally:
+        with _QUIET_LOCK:
+            _quiet_state["depth"] -= 1
+            if _quiet_state["depth"] == 0:
+                log.setLogLevel(_quiet_state["level"])
+
+
 def _decode_cv2(data: bytes, kind: str, name: str) -> tuple[np.ndarray, np.ndarray | None, int]:
     # JPEG is read as colour so that OpenCV applies the EXIF orientation
     # (IMREAD_UNCHANGED skips it); greyscale and CMYK JPEGs become BGR.
     flags = cv2.IMREAD_COLOR if kind == "jpeg" else cv2.IMREAD_UNCHANGED
     try:
-        arr = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
+        with _quiet_opencv():   # its decoders log to stderr; the InputError says it once
+            arr = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
     except cv2.error as exc:
         raise _corrupt(name, f"OpenCV cannot decode it: {str(exc).strip().splitlines()[-1]}") from None
     if arr is None or arr.size == 0:
@@ -548,6 +921,13 @@ def write_image(path: str | os.PathLike, rgb: np.ndarray, alpha: np.ndarray | No
 
 def check_output_path(p: Path, name: str) -> None:
     """Refuse an output path whose folder is missing or that is a folder.
+
+    Parameters
+    ----------
+    p : Path
+        The output path.
+    name : str
+        How to name it in the message.
 
     Raises
     ------

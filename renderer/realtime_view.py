@@ -28,6 +28,8 @@ from .sh import sh_basis
 
 #: Short side of the network grid in pixels (paper 3.4).
 NET_SHORT_SIDE = 128
+#: Longest network side, in short sides (:func:`net_size`).
+MAX_NET_ASPECT = 16
 
 
 def net_size(width: int, height: int, short_side: int = NET_SHORT_SIDE) -> tuple[int, int]:
@@ -36,18 +38,38 @@ def net_size(width: int, height: int, short_side: int = NET_SHORT_SIDE) -> tuple
     The short side becomes ``short_side`` pixels and the long side keeps the
     aspect ratio, rounded to the nearest integer (halves round up), at least
     1: 1280 x 720 -> 228 x 128 (227.56 rounded), 720 x 1280 -> 128 x 228,
-    128 x 128 -> 128 x 128.
+    128 x 128 -> 128 x 128.  The long side is at most
+    :data:`MAX_NET_ASPECT` x ``short_side``: a more elongated image keeps its
+    aspect ratio with a shorter short side (4000 x 2 -> 2048 x 1, not
+    256000 x 128), so the grid never has more than
+    ``MAX_NET_ASPECT * short_side ** 2`` pixels whatever the aspect ratio.
+
+    Parameters
+    ----------
+    width, height : int
+        The image's size in pixels (positive).
+    short_side : int
+        Network short side in pixels (positive).
 
     Returns
     -------
     (net_width, net_height) : ints
+
+    Raises
+    ------
+    InputError
+        A size that is not a positive integer.
     """
     for name, v in (("width", width), ("height", height), ("short_side", short_side)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
             raise InputError(f"image {name}: expected a positive integer, got {v!r}")
-    if width >= height:
-        return max(1, math.floor(width * short_side / height + 0.5)), int(short_side)
-    return int(short_side), max(1, math.floor(height * short_side / width + 0.5))
+    long_in, short_in = max(int(width), int(height)), min(int(width), int(height))
+    cap = MAX_NET_ASPECT * int(short_side)
+    long_out, short_out = max(1, math.floor(long_in * short_side / short_in + 0.5)), int(short_side)
+    if long_out > cap:
+        long_out = cap
+        short_out = max(1, math.floor(short_in * cap / long_in + 0.5))
+    return (long_out, short_out) if width >= height else (short_out, long_out)
 
 
 def area_weights(n_out: int, n_in: int) -> np.ndarray:

@@ -11,21 +11,35 @@ from ..schema import NodeSchema, Param, Port
 from ..types import PortType
 
 MEGAPIXEL = 1_000_000
+#: Photos more elongated than this (long side : short side) are refused: the
+#: network grid keeps the aspect ratio, and a 4000 x 2 strip is no photo.
+MAX_PHOTO_ASPECT = 16.0
 
 
 def _load_image(ctx, inputs, params):
-    from renderer.image_io import read_image
+    from renderer.image_io import probe_image, read_image
     if not params["path"]:
         raise InputError("parameter 'path' is empty: choose a photo")
-    img = read_image(ctx.resolve(params["path"]), max_pixels=int(params["max_megapixels"] * MEGAPIXEL),
-                     downscale=params["downscale"])
+    path = ctx.resolve(params["path"])
+    max_pixels = int(params["max_megapixels"] * MEGAPIXEL)
+    info = probe_image(path)   # the header alone: nothing is decoded before the limits are checked
+    pixels = info.width * info.height
+    if pixels > max_pixels and not params["downscale"] and info.width > 0 and info.height > 0:
+        node = getattr(ctx, "node_id", None) or "photo"
+        raise InputError(f"{path} is {info.width} x {info.height} pixels ({pixels / MEGAPIXEL:.1f} megapixels), "
+                         f"more than the limit of {params['max_megapixels']:g} megapixels of Load Image "
+                         f"'{node}'; it was not loaded (raise max_megapixels or switch on downscale: "
+                         f"neucomp run ... --set {node}.max_megapixels=N or --set {node}.downscale=true)")
+    img = read_image(path, max_pixels=max_pixels, downscale=params["downscale"], max_aspect=MAX_PHOTO_ASPECT)
     alpha = img.alpha if img.alpha is not None else np.ones(img.rgb.shape[:2], np.float32)
     return {"image": img.rgb, "alpha": np.ascontiguousarray(alpha[..., None], dtype=np.float32)}
 
 
 LOAD_IMAGE = register(NodeSchema(
     type_id="load_image", title="Load Image", category="Input",
-    description="Reads a photo (PNG, JPEG, TIFF, EXR, HDR) into linear float RGB; 8/16-bit files are sRGB-decoded.",
+    description="Reads a photo (PNG, JPEG, TIFF, EXR, HDR) into linear float RGB; 8/16-bit files are sRGB-decoded. "
+                "Only regular files are read; the size and aspect ratio (at most 16:1) are checked from the "
+                "header before decoding.",
     execute=_load_image,
     outputs=(Port("image", PortType.IMAGE, "the photo, linear RGB"),
              Port("alpha", PortType.MASK, "the file's alpha, or 1 where it has none")),
