@@ -103,6 +103,9 @@ def parse_assignment(text: str) -> tuple[str, str, Any]:
         value = json.loads(raw)
     except json.JSONDecodeError:
         value = raw
+    except (ValueError, RecursionError):
+        # json's own limits: integers of more than 4,300 digits, deep nesting
+        raise GraphError(f"--set {text[:80]!r}…: the value is too large or too deeply nested") from None
     return node.strip(), param.strip(), value
 
 

@@ -173,9 +173,8 @@ def test_huge_integer_in_set_is_not_an_internal_error(place, capsys):
     """``--set`` parses its value with ``json.loads`` in :mod:`nodes.batch`."""
     code = cli.main(place(RUN + ["--set", "render.net_short_side=" + "1" * 5000]))
     err = capsys.readouterr().err
-    assert "Traceback" not in err and code in (INPUT, INTERNAL)
-    if code == INTERNAL:
-        pytest.xfail("nodes.batch.apply_assignments lets json.loads's ValueError (over 4,300 digits) through")
+    assert "Traceback" not in err and code == INPUT
+    assert "too large" in err
 
 
 # ----- errors that are not the project's own --------------------------------------------------------------
