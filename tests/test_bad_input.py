@@ -38,6 +38,16 @@ PASS_THROUGH = {
     },
 }
 
+#: A function for a subprocess: its own peak resident memory in kB.
+PEAK_KB_CODE = """def peak_kb():
+    # VmHWM: this process's own peak (ru_maxrss keeps the forking parent's across exec on Linux)
+    try:
+        with open('/proc/self/status') as fh:
+            return next(int(l.split()[1]) for l in fh if l.startswith('VmHWM:'))
+    except (OSError, StopIteration, ValueError):
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+"""
+
 
 def png_chunk(ctype: bytes, data: bytes) -> bytes:
     return struct.pack(">I", len(data)) + ctype + data + struct.pack(">I", zlib.crc32(ctype + data))
@@ -265,19 +275,28 @@ def test_a_7_gb_sparse_file_is_not_read_whole(tmp_path):
     if not all([_sparse(png, tiny_png_claiming(4000, 3000), size), _sparse(jpg, jpeg[:len(jpeg) // 2], size),
                 _sparse(junk, b"", size)]):
         pytest.skip("this file system has no sparse files")
-    code = (
+    code = (   # bytes read (/proc/self/io rchar: every read() of the process) and peak memory, not seconds
         "import resource, sys, time\n"
         "from renderer.image_io import read_image\n"
         "from renderer.errors import InputError\n"
-        "t = time.perf_counter()\n"
+        "def rchar():\n"
+        "    try:\n"
+        "        with open('/proc/self/io') as fh:\n"
+        "            return next(int(l.split()[1]) for l in fh if l.startswith('rchar:'))\n"
+        "    except (OSError, StopIteration, ValueError):\n"
+        "        return None\n"
+        "t, r = time.perf_counter(), rchar()\n"
         "for p in sys.argv[1:]:\n"
         "    try:\n"
         "        read_image(p)\n"
         "        print('READ', p)\n"
         "    except InputError as exc:\n"
         "        print('REFUSED', exc)\n"
+        "after = rchar()\n"
+        "print('READ_BYTES', -1 if r is None or after is None else after - r)\n"
         "print('SECONDS', time.perf_counter() - t)\n"
-        "print('PEAK_KB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n")
+        + "".join(l + "\n" for l in PEAK_KB_CODE.splitlines()) +
+        "print('PEAK_KB', peak_kb())\n")
     out = subprocess.run([sys.executable, "-c", code, str(png), str(jpg), str(junk)], capture_output=True,
                          text=True, cwd=ROOT, timeout=120, check=True).stdout
     lines = out.splitlines()
@@ -286,9 +305,11 @@ def test_a_7_gb_sparse_file_is_not_read_whole(tmp_path):
     assert "sparse.png is 7,516,192,768 bytes, more than any 4000 x 3000 PNG image can be" in refused[0]
     assert "sparse.jpg" in refused[1] and "bytes, more than any" in refused[1]
     assert "sparse_junk.png is not a valid PNG" in refused[2]
-    seconds = float(next(line for line in lines if line.startswith("SECONDS")).split()[1])
+    read_bytes = int(next(line for line in lines if line.startswith("READ_BYTES")).split()[1])
     peak_kb = int(next(line for line in lines if line.startswith("PEAK_KB")).split()[1])
-    assert seconds < 5 and peak_kb < 600 * 1024, out
+    print(next(line for line in lines if line.startswith("SECONDS")))       # a figure, not a check
+    assert peak_kb < 600 * 1024, out
+    assert read_bytes < 64 << 20, out       # -1 where /proc/self/io is missing: peak memory alone then
 
 
 def test_dimensions_are_checked_from_the_header_before_the_file_is_read(tmp_path, monkeypatch):

@@ -241,7 +241,9 @@ def test_exit_status_end_to_end(args, status):
 
 
 _WAIT = textwrap.dedent("""
-    import sys, time
+    import signal, sys, time
+    # as in a foreground shell: a test run started in the background inherits SIGINT ignored
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     from app import cli
     def wait(args, extra):
         print("ready", flush=True)

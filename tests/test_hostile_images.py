@@ -33,6 +33,8 @@ RNG = np.random.default_rng(20)
 SHAPE = (48, 64)
 REFUSE = "refuse"
 
+from test_bad_input import PEAK_KB_CODE  # noqa: E402  (the subprocess peak-memory probe)
+
 
 # --------------------------------------------------------------------------- encoders
 
@@ -309,7 +311,8 @@ def test_huge_declared_dimensions_cost_no_memory(corpus):
     code = ("import resource, sys\n"
             "from renderer.image_io import read_image\n"
             "from renderer.errors import InputError\n"
-            "base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+            + "".join(l + "\n" for l in PEAK_KB_CODE.splitlines()) +
+            "base = peak_kb()\n"
             "for p in sys.argv[1:]:\n"
             "    try:\n"
             "        read_image(p)\n"
@@ -321,7 +324,7 @@ def test_huge_declared_dimensions_cost_no_memory(corpus):
             "        print('READ', p)\n"
             "    except InputError as exc:\n"
             "        print('REFUSED', exc)\n"
-            "print('PEAK_KB', base, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n")
+            "print('PEAK_KB', base, peak_kb())\n")
     paths = [str(corpus[n][0]) for n in HUGE]
     out = subprocess.run([sys.executable, "-c", code, *paths], capture_output=True, text=True, cwd=ROOT,
                          timeout=120, check=True).stdout
