@@ -2,7 +2,10 @@
 
 Exit status: 0 done; 1 stopped because the disk is full (finished scenes are
 kept: free space and run the same command again); 2 bad input; 130
-interrupted (finished scenes are kept; the same command resumes).
+interrupted (finished scenes are kept; the same command resumes); 143
+(through :func:`app.cli.main`) terminated by SIGTERM, which stops a run as
+Ctrl-C does.  Worker processes die with ``neucomp datagen`` even when it is
+killed outright (:mod:`datagen.parent_death`).
 """
 from __future__ import annotations
 
@@ -165,8 +168,36 @@ def run(args) -> int:
     except KeyboardInterrupt as exc:
         done = f"{exc.done} of {exc.total} scenes are done and kept" if hasattr(exc, "done") else \
             "finished scenes are kept"
-        print(f"neucomp datagen: interrupted; {done}; run the same command again to resume", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        how = "terminated (SIGTERM)" if was_terminated(exc) else "interrupted"
+        print(f"neucomp datagen: {how}; {done}; run the same command again to resume", file=sys.stderr)
+        return EXIT_INTERRUPTED     # app.cli.main says 143 for a SIGTERM
+
+
+def was_terminated(exc: BaseException) -> bool:
+    """Whether a KeyboardInterrupt stands for a SIGTERM rather than a Ctrl-C.
+
+    Parameters
+    ----------
+    exc : BaseException
+        What stopped the run: :class:`app.cli.Terminated` (raised by the
+        SIGTERM handler of :func:`app.cli.main`), or an exception raised
+        while handling one (:class:`datagen.dataset.Interrupted` keeps it as
+        its context).
+
+    Returns
+    -------
+    bool
+    """
+    terminated = getattr(sys.modules.get("app.cli"), "Terminated", None)
+    if terminated is None:
+        return False
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, terminated):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 def _preview(args) -> int:

@@ -29,6 +29,10 @@ Resuming: the same command on the same folder skips the scene files that
 exist (temporary files of a killed run are removed); a folder holding the
 manifest of a dataset with other settings is refused unless ``resume=True``,
 which continues that dataset with the settings its manifest records.
+Ctrl-C and SIGTERM stop a run within seconds (the workers are stopped, the
+scenes in flight dropped, their temporaries removed); a parent killed
+outright takes its workers with it (:mod:`datagen.parent_death`), so no
+orphan goes on rendering into the folder.
 
 One run per folder: :func:`generate` holds the folder's lock
 (:mod:`renderer.folder_lock`, ``DIR/.neucomp.lock``) for the whole run, so a
@@ -61,6 +65,7 @@ from .ctrl_c import watching
 from .defaults import DEFAULT_SPLIT
 from .heap import keep_freed_memory
 from .lighting import DEFAULT_HOLDOUT, LightSource, builtin_sources, load_sources
+from .parent_death import die_with_parent
 from .scene import random_scene
 from .tracer import DEFAULT_MAX_BOUNCES, PER_BASIS_FG, PathTracer, RenderSettings
 
@@ -260,8 +265,11 @@ def write_scene(plan: DatasetPlan, index: int) -> str:
 _WORKER_PLAN: DatasetPlan | None = None
 
 
-def _init_worker(plan: DatasetPlan) -> None:
+def _init_worker(plan: DatasetPlan, parent_pid: int | None = None) -> None:
     global _WORKER_PLAN
+    # First of all: a parent killed outright (SIGKILL) takes its workers with
+    # it, instead of leaving them rendering into the folder (Linux).
+    die_with_parent(parent_pid)
     _WORKER_PLAN = plan
     keep_freed_memory()
     # The parent handles Ctrl-C and stops the workers.  They were started with
@@ -507,7 +515,9 @@ def generate(plan: DatasetPlan, *, workers: int = 1, indices=None, quiet: bool =
     Raises
     ------
     Interrupted
-        (a KeyboardInterrupt) on Ctrl-C, within a few seconds: the workers
+        (a KeyboardInterrupt) on Ctrl-C, or on SIGTERM under
+        :func:`app.cli.main` (whose handler raises a KeyboardInterrupt, kept
+        as the context), within a few seconds: the workers
         are stopped, the scenes being rendered are dropped, no temporary
         file is left; finished scenes are kept, and the same run again
         renders the rest.
@@ -563,7 +573,7 @@ def _generate_locked(plan: DatasetPlan, *, workers: int, indices, quiet: bool, l
                 import multiprocessing as mp
                 ctx = mp.get_context("spawn")
                 pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
-                                           initargs=(plan,), max_tasks_per_child=TASKS_PER_WORKER)
+                                           initargs=(plan, os.getpid()), max_tasks_per_child=TASKS_PER_WORKER)
                 try:
                     with _sigint_blocked():     # the workers start here
                         pending = {pool.submit(_worker_scene, k) for k in todo}

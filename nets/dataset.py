@@ -23,10 +23,12 @@ into ``<dataset>/.neucomp-cache/<split>.npy``: a float16 array
 ``(N, CHANNELS, H, W)`` (channel layout :data:`CHANNELS`), memory-mapped on
 later runs, with ``<split>.json`` beside it (scene names, SH, and a
 fingerprint of the scene files: a changed, added or removed scene rebuilds
-the cache).  Both are written to temporary names and renamed.
+the cache).  Both are written to temporary names and renamed; the temporary
+of a decoding killed outright is removed by the next open_split.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from dataclasses import dataclass, field
@@ -35,7 +37,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from renderer.atomic import atomic_path, atomic_write_text
+from renderer.atomic import atomic_path, atomic_write_text, remove_stale_temporaries
 from renderer.errors import InputError
 from renderer.layers import LAYERS, basis_layer_name
 from renderer.sh import SH_COUNT
@@ -286,6 +288,10 @@ def open_split(data_dir: str | os.PathLike, split: str, *, progress: bool = True
     cache = cache_folder(folder)
     stem = split if not limit else f"{split}-first{limit}"
     npy, index = cache / f"{stem}.npy", cache / f"{stem}.json"
+    # What a decoding killed by SIGKILL left (a split's worth of pixels);
+    # one that a live decoding holds stays (and a read-only dataset keeps its own).
+    with contextlib.suppress(OSError):
+        remove_stale_temporaries(cache)
     fingerprint = _fingerprint(folder, names)
     info = _read_index(index)
     if (info is not None and info.get("version") == CACHE_VERSION and info.get("fingerprint") == fingerprint

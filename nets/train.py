@@ -33,9 +33,14 @@ atomically every ``checkpoint_every`` steps, at each validation and at the
 end of each stage), ``log.csv`` (training and validation losses) and
 ``loss.png``.  Data order is a function of the seed, the stage and the
 epoch, so a run killed at any moment and resumed with ``resume=True``
-continues exactly where its last checkpoint stood.  Without ``resume`` a run
-folder with a checkpoint starts the requested stages from that checkpoint's
-weights (this is how the stages are chained one command at a time).
+continues exactly where its last checkpoint stood (Ctrl-C and SIGTERM stop
+it at once: the last checkpoint stays, no temporary is left; the log is
+written before each checkpoint, so a kill between the two loses no row).  A
+run holds the folder's lock (:mod:`renderer.folder_lock`,
+``RUN/.neucomp.lock``) throughout, so a second run on it is refused.
+Without ``resume`` a run folder with a checkpoint starts the requested
+stages from that checkpoint's weights (this is how the stages are chained
+one command at a time).
 """
 from __future__ import annotations
 
@@ -55,6 +60,7 @@ import torch
 
 from renderer.atomic import atomic_path, atomic_write_text, remove_stale_temporaries
 from renderer.errors import InputError
+from renderer.folder_lock import folder_lock
 
 from .dataset import Dataset, manifest_summary, open_split
 from .layout import NET_NAMES, default_arch
@@ -322,6 +328,14 @@ def train(settings: TrainSettings, *, on_step: Callable[[str, int, float], None]
     ------
     InputError
         Bad dataset, bad run folder or checkpoint, or options out of range.
+    renderer.folder_lock.FolderLockedError
+        (an InputError) another run is training into the same folder: the
+        folder's lock (:func:`renderer.folder_lock.folder_lock`) is held for
+        the whole run.
+    KeyboardInterrupt
+        Ctrl-C (or :class:`app.cli.Terminated`, SIGTERM) stops training at
+        once; the last checkpoint stays, no temporary file is left, and the
+        same command with ``resume=True`` continues from it.
     """
     s = settings
     plan = stage_plan(s.stage)
@@ -341,6 +355,13 @@ def train(settings: TrainSettings, *, on_step: Callable[[str, int, float], None]
         torch.set_num_threads(s.threads)
     folder = Path(s.out)
     folder.mkdir(parents=True, exist_ok=True)
+    # One run per folder: a second 'neucomp train' on it (a resume started
+    # while the stopped run still writes its checkpoint) is refused.
+    with folder_lock(folder, "neucomp train"):
+        return _train_locked(s, plan, folder, on_step)
+
+
+def _train_locked(s: TrainSettings, plan: list[str], folder: Path, on_step) -> TrainResult:
     ckpt_path = folder / CHECKPOINT_NAME
     # A run killed while writing a checkpoint left its (possibly 0-byte)
     # temporary; only unlocked ones of atomic_path's naming are removed.
@@ -488,8 +509,11 @@ def _train_stage(nets, name: str, datasets: dict[str, Dataset], s: TrainSettings
                     bar.set_postfix(loss=f"{value:.4g}", val=f"{last_val:.4g}")
                 nets.train()
             if validate or step % s.checkpoint_every == 0 or step == total:
-                checkpoint()
+                # The log first: a kill between the two leaves rows past the
+                # checkpoint, which a resume drops and logs again (the other
+                # way round, the rows up to the checkpoint would be lost).
                 log.flush()
+                checkpoint()
     finally:
         if bar is not None:
             bar.close()
