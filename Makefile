@@ -1,5 +1,6 @@
 # Neucomp: two commands.  `make run` sets up on first use and runs the demo;
-# `make test` sets up the same way and runs the whole suite.
+# `make test` sets up the same way and runs the whole suite (`make test-fast`: the
+# tests marked neither slow, gl nor gui, in under a minute).
 SHELL := /bin/bash
 PYTHON ?= python3.11
 VENV := .venv
@@ -17,7 +18,7 @@ DEB_PACKAGES := libglib2.0-0 libdbus-1-3 libfontconfig1 libxkbcommon0 libgl1 lib
 export PYOPENGL_PLATFORM := egl
 export OPENCV_IO_ENABLE_OPENEXR := 1
 
-.PHONY: run test setup sysdeps clean
+.PHONY: run test test-fast setup sysdeps constraints clean
 
 # With a display the app opens on the demo; without one the default graph runs
 # headless and writes out/demo (the app itself: xvfb-run -a .venv/bin/neucomp gui --demo).
@@ -28,6 +29,9 @@ run: setup
 
 test: setup
 	QT_QPA_PLATFORM=offscreen $(PY) -m pytest
+
+test-fast: setup
+	QT_QPA_PLATFORM=offscreen $(PY) -m pytest -m "not slow and not gl and not gui"
 
 setup: $(STAMP)
 
@@ -43,11 +47,16 @@ $(SYSSTAMP):
 	fi
 	@mkdir -p $(VENV) && touch $@
 
-$(STAMP): pyproject.toml $(SYSSTAMP)
+# constraints.txt: the exact versions tested (pyproject.toml has the compatible ranges).
+$(STAMP): pyproject.toml constraints.txt $(SYSSTAMP)
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -c constraints.txt -e '.[test]'
 	touch $@
+
+# After a change of pyproject.toml is installed and tested: rewrite constraints.txt from .venv.
+constraints: setup
+	$(PY) tools/freeze_constraints.py
 
 clean:
 	rm -rf $(VENV) out

@@ -7,6 +7,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from test_app_support import boxes, make_window, state_dir, wait, window, generic_graph  # noqa: F401
 
 from PySide6.QtWidgets import QMessageBox
@@ -14,6 +16,8 @@ from PySide6.QtWidgets import QMessageBox
 from app.autosave import autosave_dir, find_recoverable
 from app.commands import SetParamsCommand
 from nodes.graph_file import dumps_graph, graph_from_dict
+
+pytestmark = [pytest.mark.gui]
 
 
 def _dead_pid() -> int:

@@ -27,6 +27,8 @@ def test_loss_log_csv(tmp_path):
     assert read_loss_log(tmp_path / "missing") == []
 
 
+@pytest.mark.gui
+@pytest.mark.slow
 def test_dataset_job_starts_and_cancels(window, qtbot, tmp_path):
     tab = window.dataset_tab
     window.dataset_dock.raise_()
@@ -60,6 +62,7 @@ def test_dataset_job_starts_and_cancels(window, qtbot, tmp_path):
     assert tab.grid.item(0).icon().availableSizes()
 
 
+@pytest.mark.gui
 def test_training_tab_reports_not_built_or_runs(window, qtbot, tmp_path):
     tab = window.training_tab
     tab.data.setText(str(tmp_path / "no-dataset"))
@@ -77,6 +80,7 @@ def test_training_tab_reports_not_built_or_runs(window, qtbot, tmp_path):
         assert "not built" in tab.banner.text()
 
 
+@pytest.mark.gui
 def test_training_tab_arguments_parse_as_the_cli_does(window):
     from app.cli import _parser as build_parser
     tab = window.training_tab
@@ -96,6 +100,7 @@ def test_training_tab_arguments_parse_as_the_cli_does(window):
     assert (list(args.freeze), args.real_crops) == ([], 0)
 
 
+@pytest.mark.gui
 def test_loss_curve_follows_the_output(window):
     tab = window.training_tab
     for v in (1.0, 0.5, 0.25):
@@ -105,12 +110,14 @@ def test_loss_curve_follows_the_output(window):
     assert shot.width() > 0
 
 
+@pytest.mark.gui
 def test_swap_models_needs_onnx_files(window, boxes, tmp_path):
     assert not window.swap_models(str(tmp_path))
     assert any("no .onnx files" in t for t in boxes.texts("critical"))
     assert window.doc.undo_stack.count() == 0
 
 
+@pytest.mark.gui
 def test_swap_models_refuses_a_corrupt_model_and_uses_a_good_one(make_window, boxes, tmp_path):
     import onnx
     from onnx import TensorProto, helper

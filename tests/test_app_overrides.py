@@ -6,6 +6,7 @@ import json
 
 import cv2
 import numpy as np
+import pytest
 
 from test_app_support import boxes, make_window, state_dir, wait, window, generic_graph  # noqa: F401
 
@@ -16,6 +17,8 @@ from app.gestures import drag
 from app.mask_painter import MaskPainter, stamp
 from renderer.image_io import read_image, write_image
 from resources import RESOURCES_DIR
+
+pytestmark = [pytest.mark.gui]
 
 PHOTO = read_image(RESOURCES_DIR / "demo" / "photo.png").rgb
 
@@ -39,6 +42,7 @@ def test_constant_override_and_clear(window, boxes):
     assert window.doc.undo_stack.count() == 2
 
 
+@pytest.mark.slow
 def test_file_override(window, tmp_path, boxes):
     grey = np.full((720, 1280, 3), 0.18, np.float32)
     path = tmp_path / "grey.exr"

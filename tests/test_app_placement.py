@@ -22,6 +22,8 @@ from nodes.graph_file import dumps_graph, load_graph
 from renderer.image_io import read_image
 from resources import RESOURCES_DIR
 
+pytestmark = [pytest.mark.gui]
+
 PHOTO = read_image(RESOURCES_DIR / "demo" / "photo.png").rgb
 
 
@@ -43,6 +45,7 @@ def _pixel_of_object(w):
     return scene.floor_to_pixel(scene.photo_camera(w.doc.graph), x, y, 1280, 720)
 
 
+@pytest.mark.slow
 def test_click_places_and_drag_slides_the_object(scene_window):
     w = scene_window
     canvas = w.viewer.canvas
@@ -69,6 +72,7 @@ def test_click_places_and_drag_slides_the_object(scene_window):
     assert dumps_graph(w.doc.graph) == loaded
 
 
+@pytest.mark.slow
 def test_modifier_drags_rotate_and_scale(scene_window):
     w = scene_window
     canvas = w.viewer.canvas
@@ -89,6 +93,7 @@ def test_modifier_drags_rotate_and_scale(scene_window):
     assert w.viewer.canvas.array[probe][0] > 0.9
 
 
+@pytest.mark.slow
 def test_dragging_the_horizon_sets_the_pitch(scene_window):
     w = scene_window
     cam = scene.photo_camera(w.doc.graph)
@@ -105,6 +110,7 @@ def test_dragging_the_horizon_sets_the_pitch(scene_window):
     assert w.doc.graph.nodes["object"].params["x"] == 0.0
 
 
+@pytest.mark.slow
 def test_fast_drags_are_coalesced_and_the_newest_position_wins(scene_window):
     w = scene_window
     canvas = w.viewer.canvas
@@ -144,6 +150,7 @@ def _drag_recording(w, points):
     return shown
 
 
+@pytest.mark.slow
 def test_drag_frames_are_half_resolution_proxies_and_the_release_is_full(scene_window):
     from app.settings import setting_bool
     from nodes.evaluate import Evaluator, proxy_picture
@@ -175,6 +182,7 @@ def test_placement_is_inactive_without_an_object_node(window):
     assert window.doc.undo_stack.count() == 0
 
 
+@pytest.mark.slow
 def test_a_corrupt_object_file_is_reported(scene_window, boxes, tmp_path):
     bad = tmp_path / "broken.obj"
     bad.write_text("v 0 0 0\nf 1 2 3\n")
@@ -242,6 +250,8 @@ print("RESULT " + json.dumps(out))
 """
 
 
+@pytest.mark.gl
+@pytest.mark.slow
 def test_real_renderer_object_follows_the_mouse(tmp_path):
     import json
     import os

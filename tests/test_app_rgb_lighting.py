@@ -4,11 +4,14 @@ lighting into the node's coefficients."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from test_app_support import boxes, make_window, state_dir, wait, window, generic_graph  # noqa: F401  (fixtures)
 
 from nodes.evaluate import Evaluator
 from renderer.sh import RGB_TO_LUMA, luminance
+
+pytestmark = [pytest.mark.gui]
 
 TINT = np.array([[1.3, 0.95, 0.6]] * 9)
 LIGHT = np.array([3.0, 0.0, 1.5, 0.0, 0.0, 0.0, 0.3, 0.0, 0.0])
@@ -38,6 +41,7 @@ def test_a_constant_of_27_numbers_overrides_rgb_lighting(window, boxes):
     assert "sh_rgb: 27" in boxes.texts("critical")[-1]
 
 
+@pytest.mark.slow
 def test_pin_keeps_the_colour_of_the_lighting(window):
     g = window.doc.graph
     g.set_param("light", "coefficients_rgb", LIGHT_RGB.reshape(-1).tolist())

@@ -19,6 +19,8 @@ from renderer.colour import linear_to_srgb
 from renderer.image_io import read_image
 from resources import RESOURCES_DIR
 
+pytestmark = [pytest.mark.gui]
+
 PHOTO = read_image(RESOURCES_DIR / "demo" / "photo.png").rgb
 
 
@@ -112,6 +114,7 @@ def _drop(widget, paths, pos):
     QApplication.sendEvent(widget, event)
 
 
+@pytest.mark.slow
 def test_dropping_an_object_on_the_photo_places_it_there(make_window):
     w = make_window(demo=False)
     w.doc.replace(scene_graph(), None)
@@ -126,6 +129,7 @@ def test_dropping_an_object_on_the_photo_places_it_there(make_window):
     assert w.doc.undo_stack.count() == 1
 
 
+@pytest.mark.slow
 def test_export_composite_and_layer_stack(window, qtbot, tmp_path):
     png = tmp_path / "comp.png"
     window.export_composite(png)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from test_app_support import boxes, make_window, state_dir, wait, window, generic_graph  # noqa: F401  (fixtures)
 
@@ -14,6 +15,8 @@ from PySide6.QtCore import QPointF
 from nodes.graph_file import dumps_graph, load_graph
 from renderer.image_io import read_image
 from resources import RESOURCES_DIR
+
+pytestmark = [pytest.mark.gui]
 
 PHOTO = RESOURCES_DIR / "demo" / "photo.png"
 

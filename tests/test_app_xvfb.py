@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = [pytest.mark.gui, pytest.mark.gl, pytest.mark.slow]
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

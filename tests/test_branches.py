@@ -9,6 +9,7 @@ import threading
 import numpy as np
 import pytest
 
+from nodes import branches
 from nodes.errors import GraphError, NodeError
 from nodes.evaluate import Evaluator
 from nodes.graph import Graph
@@ -154,6 +155,7 @@ def test_nested_branches_finish_with_a_busy_pool():
     assert sorted(r[0] for r in RUNS) == sorted(["src", "a", "b", "c", "d", "jl", "jr", "top"])
 
 
+@pytest.mark.gl
 def test_the_network_branches_of_the_default_graph_run_side_by_side_with_the_same_result():
     """Shadow and reflection nets in parallel (1-thread onnxruntime sessions)
     give the composite of an evaluation that runs them in turn (2 threads)."""
@@ -178,14 +180,16 @@ def test_the_network_branches_of_the_default_graph_run_side_by_side_with_the_sam
         assert 1 in model.narrow, f"the {node} net did not run on one thread"
 
 
-def test_cheap_branches_run_in_turn_on_this_thread():
+def test_cheap_branches_run_in_turn_on_this_thread(monkeypatch):
     """Once a and b are known to take well under CHEAP_BRANCH_MS, a change that
     re-runs both runs them one after the other with all the threads."""
+    # Any recorded run counts as cheap here: what is checked is the scheduling, not this machine's clock.
+    monkeypatch.setattr(branches, "CHEAP_BRANCH_MS", float("inf"))
     g = _diamond(barrier="")
     first = Evaluator(g, threads=2)
     first.value("join", "image")
     ev = Evaluator(g, cache=first.cache, threads=2)      # a new evaluator on the same cache, as the app makes
-    assert ev.recent_run_ms("a") < 2.0 and ev.recent_run_ms("b") < 2.0
+    assert ev.recent_run_ms("a") is not None and ev.recent_run_ms("b") is not None
     RUNS.clear()
     g.set_param("src", "value", 2.0)
     assert np.allclose(ev.value("join", "image"), 10.0)

@@ -117,12 +117,14 @@ def test_unbuilt_parts_say_so_and_fail(capsys):
         assert "not built yet" in capsys.readouterr().err
 
 
+@pytest.mark.gl
 def test_demo_writes_what_exists(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)          # a relative --output is relative to the working folder
     assert main(["demo", "--output", "demo"]) == 0
     assert (tmp_path / "demo" / "photo.png").exists() and (tmp_path / "demo" / "photo.exr").exists()
 
 
+@pytest.mark.gl
 def test_raw_graph_replays_with_documented_sets(tmp_path):
     """The README's example: move the object and change the lighting from the
     command line; the composite differs from the photo only around the object,

@@ -155,7 +155,13 @@ def test_there_are_enough_cases():
     assert {"run", "demo", "nodes", "bench", "datagen", "train", "eval", "export", "lighting"} <= commands
 
 
-@pytest.mark.parametrize("argv, status", CASES, ids=[" ".join(a)[:60] or "(nothing)" for a, _ in CASES])
+# Cases that run for more than a few seconds before they fail (make test-fast leaves them out).
+SLOW_CASES = [["datagen", "--count", "1", "--out", "{file}/sub", "--quiet"]]
+
+
+@pytest.mark.parametrize("argv, status", [pytest.param(a, s, marks=pytest.mark.slow) if a in SLOW_CASES else (a, s)
+                                          for a, s in CASES],
+                         ids=[" ".join(a)[:60] or "(nothing)" for a, _ in CASES])
 def test_malformed_invocation(argv, status, place, capsys):
     code = cli.main(place(argv))
     out, err = capsys.readouterr()

@@ -36,6 +36,7 @@ def files(out):
     return {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
 
 
+# 2-3 s to render: the tests that use it are marked slow (make test-fast leaves them out).
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     out = tmp_path_factory.mktemp("ref") / "ds"
@@ -44,6 +45,7 @@ def reference(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_scene_files_hold_every_layer_and_the_header(reference):
     manifest = json.loads((reference / "manifest.json").read_text())
     assert manifest["complete"] is True and manifest["generator_version"] == dataset.GENERATOR_VERSION
@@ -72,12 +74,14 @@ def test_scene_files_hold_every_layer_and_the_header(reference):
     assert abs(floor_mean - c @ d) < 0.15 * abs(c @ d)
 
 
+@pytest.mark.slow
 def test_same_seed_same_bytes(reference, tmp_path):
     out = tmp_path / "again"
     make(out)
     assert files(out) == {k: v for k, v in files(reference).items() if k != "preview.png"}
 
 
+@pytest.mark.slow
 def test_kill_and_resume_equals_an_uninterrupted_run(reference, tmp_path):
     out = tmp_path / "resumed"
     first = make(out, indices=[2])          # "killed" after scene 2 only
@@ -88,6 +92,7 @@ def test_kill_and_resume_equals_an_uninterrupted_run(reference, tmp_path):
     assert files(out) == {k: v for k, v in files(reference).items() if k != "preview.png"}
 
 
+@pytest.mark.slow
 def test_worker_count_does_not_change_the_files(reference, tmp_path):
     out = tmp_path / "two_workers"
     result = generate(plan_dataset(SETTINGS, out, workers=2), workers=2, quiet=True)
@@ -95,6 +100,7 @@ def test_worker_count_does_not_change_the_files(reference, tmp_path):
     assert files(out) == {k: v for k, v in files(reference).items() if k != "preview.png"}
 
 
+@pytest.mark.slow
 def test_other_settings_are_refused_unless_resume(reference, tmp_path):
     out = tmp_path / "other"
     shutil.copytree(reference, out)
@@ -190,6 +196,7 @@ def test_interrupt_keeps_finished_scenes(tmp_path, monkeypatch, capsys):
     assert [p.name for p in (out / "scenes").iterdir()] == ["scene_000000.exr"]
 
 
+@pytest.mark.slow
 def test_preview_contact_sheet(reference, capsys):
     assert cli.run(_parser().parse_args(["datagen", "preview", str(reference)])) == 0
     from renderer.image_io import read_image

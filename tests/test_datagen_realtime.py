@@ -35,6 +35,8 @@ from renderer.placement import Placement
 from renderer.prt import vertex_normals
 from renderer.star_shape import star_shape_mesh
 
+pytestmark = [pytest.mark.gl]
+
 W = 96
 LIGHT = np.array([1.0, 0.25, 0.5, 0.15, 0.05, 0.05, 0.1, 0.05, 0.02]) / 0.282095
 ALBEDO = (0.7, 0.5, 0.3)

@@ -139,6 +139,7 @@ def _brute_bounce(v, f, vertex, normal, rng, rays=60000, floor_rays=32):
     return contrib.mean(0), contrib.std(0) / math.sqrt(rays)
 
 
+@pytest.mark.slow
 def test_bounce_matches_brute_force_on_the_teapot():
     """Three vertices of the bundled teapot that see the floor next to the
     teapot's shadow (the belly's lower sides, facing down and out, and the
@@ -195,6 +196,7 @@ def test_bad_bounce_inputs():
 
 # --------------------------------------------------------------- realtime ----
 
+@pytest.mark.gl
 def test_colour_layer_adds_the_bounce_linearly(tmp_path):
     """C = albedo (T + ρ T^b)·c: ρ = 0 is the direct light, and the layers
     at two albedos are linear in ρ; the mirror layers do not change."""
@@ -247,6 +249,8 @@ def test_envmap_orientation_in_mitsuba():
     np.testing.assert_allclose(got, want, rtol=0.01, atol=0.01 * c[0] * Y0)
 
 
+@pytest.mark.gl
+@pytest.mark.slow
 def test_colour_matches_mitsuba_on_a_diffuse_floor(tmp_path):
     """Mean luminance of the object's pixels: our colour layer against Mitsuba's
     path tracing (max depth 3: direct light and one bounce) of the sphere and
@@ -262,6 +266,7 @@ def test_colour_matches_mitsuba_on_a_diffuse_floor(tmp_path):
         assert row["ours_direct"] / row["mitsuba"] < 0.9, (name, row)
 
 
+@pytest.mark.gl
 def test_prt_render_node_floor_albedo_scales_the_bounce():
     """The PRT Render node's ``floor_albedo``: 0 removes the bounce, and the
     colour layer is linear in it (the default graph's teapot on the demo)."""

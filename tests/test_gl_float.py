@@ -17,6 +17,8 @@ from pyrender.constants import RenderFlags
 from renderer import gl_float
 from renderer.errors import InputError
 
+pytestmark = [pytest.mark.gl]
+
 YFOV = np.radians(40.0)
 
 

@@ -19,6 +19,8 @@ from renderer.realtime_view import make_view
 from renderer.sh import FLOOR_DENOMINATOR, SH_COUNT
 from resources import RESOURCES_DIR
 
+pytestmark = [pytest.mark.gl]
+
 LIGHT = np.array([2.0, -0.6, 1.5, 0.9, 0.35, -0.3, 0.4, 0.5, 0.25])
 PRT_FAST = {"vertex_samples": 32, "floor_samples": 256, "grid_size": 48}
 

@@ -180,6 +180,7 @@ def mutated_graphs(draw):
 
 @settings(max_examples=2000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(mutated_graphs())
+@pytest.mark.slow
 def test_fuzzed_graphs_load_or_raise_our_error(doc):
     try:
         text = json.dumps(doc)

@@ -311,6 +311,7 @@ def test_cli_list_json_and_errors(tmp_path, hdr_bytes, capsys):
 
 # -------------------------------------------------------- the real library ----
 
+@pytest.mark.slow
 def test_the_fetched_library():
     try:
         entries = lib.library_entries()

@@ -158,6 +158,7 @@ def test_phone_photo_truth_follows_exposure_and_white_balance():
                                                                                              0.0722]))))
 
 
+@pytest.mark.slow
 def test_leave_one_out_beats_the_baselines_on_skies_it_never_saw():
     rng = np.random.default_rng(11)
     panos = {f"sky{k}": analytic_sky(rng) for k in range(14)}

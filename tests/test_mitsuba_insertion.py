@@ -134,6 +134,7 @@ def diffuse_sphere(ins, tmp_path_factory):
                          variants=("raw",), return_images=True)
 
 
+@pytest.mark.gl
 def test_diffuse_floor_insertion_against_path_tracing(diffuse_sphere):
     r = diffuse_sphere
     assert r["mask_iou"] > 0.95                            # same object, same size, same place (measured 0.98)
@@ -152,6 +153,7 @@ def test_diffuse_floor_insertion_against_path_tracing(diffuse_sphere):
     assert Path(r["sheet"]).stat().st_size > 10_000
 
 
+@pytest.mark.gl
 def test_the_comparison_catches_a_lighting_error(ins, diffuse_sphere, tmp_path):
     """The same scene with the lighting 30 % too bright fails the object target."""
     from renderer.image_io import write_image
@@ -164,6 +166,7 @@ def test_the_comparison_catches_a_lighting_error(ins, diffuse_sphere, tmp_path):
     assert abs(f["ratio"] - 1) > 0.2, f
 
 
+@pytest.mark.gl
 def test_table_and_targets(ins, diffuse_sphere):
     r = dict(diffuse_sphere)
     r["nets"] = r["raw"]

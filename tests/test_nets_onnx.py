@@ -282,6 +282,7 @@ def test_evaluation_writes_table2_figures(exported, tiny, tmp_path):
     assert "| L1 |" in Path(md).read_text()
 
 
+@pytest.mark.slow
 def test_cli_export_and_eval_with_embedding(tiny, tmp_path):
     from nets.cli import add_eval_arguments, add_export_arguments, add_train_arguments, run_eval, run_export, run_train
     import argparse
@@ -332,6 +333,7 @@ def test_holdout_panoramas_come_from_the_manifest(tmp_path):
     assert holdout_panoramas({}) == []
 
 
+@pytest.mark.gl
 def test_bench_pipeline_times_the_per_frame_path(exported):
     from nodes.bench_pipeline import bench_pipeline
     _, folder = exported

@@ -81,6 +81,7 @@ def test_bank_lighting_is_crop_lighting_and_draws_mirror_both(tmp_path):
         build_bank([])
 
 
+@pytest.mark.slow
 def test_light_stage_with_real_crops(tmp_path):
     data = tmp_path / "data"
     make_tiny_dataset(data)

@@ -19,6 +19,8 @@ from test_nets_support import make_tiny_dataset
 torch.set_num_threads(1)
 
 
+# The tests that train are marked slow: 0.3-4 s each, and the first training of a process
+# pays about 3 s of torch warm-up (make test-fast leaves them out).
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     folder = tmp_path_factory.mktemp("tiny")
@@ -106,6 +108,7 @@ def _settings(folder, run, stage, **kw):
     return TrainSettings(data=str(folder), stage=stage, out=str(run), progress=False, **kw)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stage", ["light", "shadow", "e2e"])
 def test_a_few_steps_lower_the_loss(tiny, tmp_path, stage):
     folder, _ = tiny
@@ -121,6 +124,7 @@ def test_a_few_steps_lower_the_loss(tiny, tmp_path, stage):
     assert after < before
 
 
+@pytest.mark.slow
 def test_run_files(tiny, tmp_path):
     folder, _ = tiny
     run = tmp_path / "run"
@@ -139,6 +143,7 @@ def test_run_files(tiny, tmp_path):
     assert ckpt["done"] == ["shadow"] and ckpt["current"] is None
 
 
+@pytest.mark.slow
 def test_resume_after_a_kill_continues_from_the_checkpoint(tiny, tmp_path):
     folder, _ = tiny
     full, killed = tmp_path / "full", tmp_path / "killed"
@@ -171,6 +176,7 @@ def test_resume_after_a_kill_continues_from_the_checkpoint(tiny, tmp_path):
     assert "nothing to resume" in train(_settings(folder, killed, "shadow", resume=True, **kw)).message
 
 
+@pytest.mark.slow
 def test_resume_removes_the_temporary_of_a_checkpoint_write_killed_by_sigkill(tiny, tmp_path):
     from renderer.atomic import temporary_name
 
@@ -187,6 +193,7 @@ def test_resume_removes_the_temporary_of_a_checkpoint_write_killed_by_sigkill(ti
     assert not [p.name for p in run.iterdir() if p.name.startswith(".")]
 
 
+@pytest.mark.slow
 def test_resume_of_another_stage_is_refused(tiny, tmp_path):
     folder, _ = tiny
     run = tmp_path / "run"
@@ -205,12 +212,14 @@ def _weights_changed_by(folder, run, stage, **kw) -> set[str]:
     return {k for k in before if not torch.equal(before[k], after[k])}
 
 
+@pytest.mark.slow
 def test_mask_stage_trains_only_the_mask_head(tiny, tmp_path):
     folder, _ = tiny
     changed = _weights_changed_by(folder, tmp_path / "run", "mask")
     assert changed and all(k.startswith("roughness.mask_head.") for k in changed)
 
 
+@pytest.mark.slow
 def test_a_frozen_network_keeps_its_weights_end_to_end(tiny, tmp_path):
     folder, _ = tiny
     run = tmp_path / "run"

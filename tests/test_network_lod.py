@@ -51,6 +51,7 @@ def gl_star(tmp_path_factory):
                                    cache_dir=tmp_path_factory.mktemp("prt"), **PRT_FAST)
 
 
+@pytest.mark.gl
 def test_mirror_layers_of_the_copy_match_the_full_mesh(mug, tmp_path):
     obj = realtime.prepare_object(mug, cache_dir=tmp_path, **PRT_FAST)
     assert obj.net.mirror_geometry is not obj.mirror_geometry

@@ -20,6 +20,8 @@ from renderer.objects import load_object
 from renderer.placement import Placement
 from resources import RESOURCES_DIR
 
+pytestmark = [pytest.mark.gl]
+
 OUT = Path(__file__).resolve().parents[1] / "out" / "test-renders"
 
 

@@ -129,6 +129,7 @@ def placed_layers(gl, star):
     return gl.render(star, PLACED, CAM, LIGHT, W, H)
 
 
+@pytest.mark.gl
 def test_alpha_silhouette_matches_ray_casting(placed_layers, star):
     eye, d = _rays(CAM, W, H, W, H)
     t = _hits(_scene(*_world_mesh(star, PLACED)), eye, d)
@@ -149,6 +150,7 @@ def _mirror_hits(scene, eye, d):
     return floor_first & np.isfinite(t_refl), np.isfinite(t_obj) & ~floor_first
 
 
+@pytest.mark.gl
 def test_mirror_silhouette_and_occlusion_match_reflected_rays(placed_layers, star):
     """Mirror coverage > 0.5 against the fraction > 0.5 of 4 x 4 camera rays per
     network pixel that hit the floor first and, reflected, the object."""
@@ -181,6 +183,7 @@ def test_mirror_silhouette_and_occlusion_match_reflected_rays(placed_layers, sta
     assert np.any(got & np.roll(inner, 2, 0))
 
 
+@pytest.mark.gl
 def test_sub_rectangle_equals_a_full_frame_render(placed_layers, star):
     """The colour and alpha of the screen-rectangle path equal a whole-frame
     render of the world-space mesh with a pyrender PerspectiveCamera."""
@@ -217,6 +220,7 @@ class _InlineHelper:
         pass
 
 
+@pytest.mark.gl
 def test_the_helper_thread_changes_no_number(gl, star, placed_layers, monkeypatch):
     """The glossy blur and the full-size colour layers run beside the GL draws;
     the same frame made on one thread is the same to the bit."""
@@ -228,6 +232,7 @@ def test_the_helper_thread_changes_no_number(gl, star, placed_layers, monkeypatc
     assert placed_layers.timings["glossy"] > 0 and "helper_wait" in placed_layers.timings
 
 
+@pytest.mark.gl
 def test_a_failed_frame_leaves_the_renderer_working(star, monkeypatch):
     """An error in a GL draw while the helper works: the error comes through, the
     helper finishes, and the next frame renders as before."""
@@ -260,6 +265,7 @@ def _tol(a):
     return 3e-5 * float(np.abs(a).max()) + 1e-7
 
 
+@pytest.mark.gl
 def test_combined_layers_are_sums_over_the_basis(placed_layers, basis_layers):
     direct, b = placed_layers, basis_layers.basis
     for name in LAYERS:
@@ -281,6 +287,7 @@ def test_combined_layers_are_sums_over_the_basis(placed_layers, basis_layers):
 
 
 @pytest.mark.parametrize("i", range(SH_COUNT))
+@pytest.mark.gl
 def test_basis_slice_is_the_render_under_that_basis_lighting(gl, star, basis_layers, i):
     """render(Y_0 + Y_i) − render(Y_0) is slice i (Y_0 alone for i = 0): a
     lighting of one basis function gives the floor no light unless i ∈ {0, 2, 6}."""
@@ -295,6 +302,7 @@ def test_basis_slice_is_the_render_under_that_basis_lighting(gl, star, basis_lay
 
 # ------------------------------------------------------------ shadow ----
 
+@pytest.mark.gl
 def test_raw_shadow_equals_the_shadow_field_at_the_floor_points(placed_layers, star):
     L = placed_layers
     eye, d = _rays(CAM, W, H, L.net_width, L.net_height)
@@ -312,6 +320,7 @@ def test_raw_shadow_equals_the_shadow_field_at_the_floor_points(placed_layers, s
     np.testing.assert_allclose(L.raw_shadow[rows, cols, 0], want, atol=2e-5)
 
 
+@pytest.mark.gl
 def test_yawed_object_matches_a_precomputed_rotated_mesh(gl, star, cache):
     """Shadow and colour of the star placed with a yaw equal those of the star
     rotated in its own frame and precomputed again (different floor grid and
@@ -347,6 +356,7 @@ def sphere(cache):
                                    **PRT_FAST)
 
 
+@pytest.mark.gl
 def test_colour_at_the_top_of_a_sphere(gl, sphere):
     """With the smooth analytic transfer of an unshadowed Lambertian sphere,
     ``T_i(n) = A_l Y_i(n)``, the pixel showing the top vertex has that
@@ -468,6 +478,7 @@ def test_lobe_scales_analytic():
     assert kx2[0, 0] == 0 and ky2[0, 0] == 0
 
 
+@pytest.mark.gl
 def test_glossy_layers_spread_the_mirror_energy(placed_layers):
     L = placed_layers
     rs, rg = L.rspec.sum(), L.rglossy.sum()
@@ -487,6 +498,7 @@ def test_glossy_layers_spread_the_mirror_energy(placed_layers):
     (CAM, Placement(scale=0.0), LIGHT, "placement.scale"),
     (PhotoCamera(fov_y_deg=0.0), Placement(), LIGHT, "camera.fov_y_deg"),
 ])
+@pytest.mark.gl
 def test_bad_input_raises_input_error(gl, star, camera, placement, c, message):
     with pytest.raises(InputError, match=message):
         gl.render(star, placement, camera, c, W, H)
@@ -494,6 +506,7 @@ def test_bad_input_raises_input_error(gl, star, camera, placement, c, message):
 
 # ------------------------------------------------------------ export ----
 
+@pytest.mark.gl
 def test_layer_dict_names_sizes_and_round_trip(basis_layers, tmp_path):
     L = basis_layers
     full = L.to_layer_dict("full")
@@ -514,6 +527,7 @@ def test_layer_dict_names_sizes_and_round_trip(basis_layers, tmp_path):
     assert back.metadata["placement"] == PLACED.to_dict()
 
 
+@pytest.mark.gl
 def test_raw_composite_blends_upsampled_layers(placed_layers):
     L = placed_layers
     bg = np.full((H, W, 3), 0.3, np.float32)

@@ -298,6 +298,7 @@ _LAYERS = ("alpha", "shadow_inputs", "raw_shadow", "sdiffn", "sdiffd", "rspec", 
 
 @pytest.mark.parametrize("per_basis", [False, True])
 @pytest.mark.parametrize("rho", [0.0, 0.5])
+@pytest.mark.gl
 def test_white_rgb_lighting_renders_the_monochrome_layers_exactly(gl, teapot, per_basis, rho):
     mono = gl.render(teapot, PLACED, CAM, LIGHT, 320, 180, per_basis=per_basis, bounce_albedo=rho)
     white = gl.render(teapot, PLACED, CAM, LIGHT, 320, 180, per_basis=per_basis, bounce_albedo=rho,
@@ -313,6 +314,7 @@ def test_white_rgb_lighting_renders_the_monochrome_layers_exactly(gl, teapot, pe
 
 
 @pytest.mark.parametrize("per_basis", [False, True])
+@pytest.mark.gl
 def test_pure_red_lighting_lights_only_the_red_channel(gl, teapot, per_basis):
     mono = gl.render(teapot, PLACED, CAM, LIGHT, 320, 180, per_basis=per_basis)
     red = np.zeros((9, 3))
@@ -326,6 +328,7 @@ def test_pure_red_lighting_lights_only_the_red_channel(gl, teapot, per_basis):
         np.testing.assert_array_equal(getattr(lit, name), getattr(mono, name), err_msg=name)
 
 
+@pytest.mark.gl
 def test_rgb_colour_layer_is_the_sum_of_the_per_channel_lightings(gl, teapot):
     """C is linear in each channel's lighting: the RGB render is channel k of the grey render of column k."""
     rgb = gl.render(teapot, PLACED, CAM, LIGHT, 320, 180, c_rgb=LIGHT_RGB)
@@ -360,6 +363,7 @@ def _header(path: Path) -> dict:
         return dict(f.header())
 
 
+@pytest.mark.gl
 def test_export_header_records_the_rgb_lighting_that_was_rendered(tmp_path):
     g = load_graph(GRAPHS / "raw.json")
     g.set_param("light", "mode", "coefficients")
@@ -387,6 +391,7 @@ def test_export_header_records_the_rgb_lighting_that_was_rendered(tmp_path):
     np.testing.assert_allclose(c, rendered.colour, atol=1e-6)
 
 
+@pytest.mark.gl
 def test_prt_render_without_sh_rgb_is_the_monochrome_render(gl):
     g = load_graph(GRAPHS / "raw.json")
     g.set_param("light", "mode", "coefficients")
@@ -420,6 +425,7 @@ def test_export_records_the_luminance_when_only_sh_rgb_is_connected(tmp_path):
 
 
 # ------------------------------------------------------------------ the app's pictures (no Qt)
+@pytest.mark.gl
 def test_previews_of_rgb_lighting_are_coloured():
     from app.display import describe, is_sh, layer_array, sh_latlong, sh_preview, sh_probe, thumbnail_for
     red = np.zeros((9, 3))
