@@ -13,6 +13,8 @@ import argparse
 import os
 import sys
 
+from renderer.arg_types import float_range, int_range
+
 EXIT_OK, EXIT_DISK_FULL, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
@@ -26,75 +28,15 @@ MAX_BOUNCES = 1000
 MAX_PREVIEW = 1000
 MAX_SEED = 2 ** 63 - 1
 
+_seed = int_range(0, MAX_SEED)
+_fraction = float_range(0.0, 1.0)
+
 
 def _bounded_int(largest: int):
-    """An argparse ``type``: a positive integer of at most ``largest``.
-
-    Parameters
-    ----------
-    largest : int
-        The largest value accepted.
-
-    Returns
-    -------
-    callable
-        ``text -> int``, raising :class:`argparse.ArgumentTypeError` with a
-        one-line reason (argparse then exits with status 2).
-    """
-    def parse(text: str) -> int:
-        value = _positive_int(text)
-        if value > largest:
-            raise argparse.ArgumentTypeError(f"{value} is more than the largest accepted, {largest:,}")
-        return value
-    parse.__name__ = "positive integer"
-    return parse
+    """An argparse ``type``: a positive integer of at most ``largest`` (:func:`renderer.arg_types.int_range`)."""
+    return int_range(1, largest)
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except (TypeError, ValueError):
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text[:40]!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text[:40]!r}")
-    return value
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except (TypeError, ValueError):
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text[:40]!r}") from None
-    if not 0 <= value <= MAX_SEED:
-        raise argparse.ArgumentTypeError(f"must be an integer from 0 to 2**63 - 1, got {text[:40]!r}")
-    return value
-
-
-def _fraction(text: str) -> float:
-    """An argparse ``type``: a finite number from 0 to 1 (a split fraction).
-
-    Parameters
-    ----------
-    text : str
-        The argument.
-
-    Returns
-    -------
-    float
-
-    Raises
-    ------
-    argparse.ArgumentTypeError
-        For NaN, ±Inf, a number outside [0, 1] or text that is no number.
-    """
-    import math
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number from 0 to 1, got {text[:40]!r}") from None
-    if not (math.isfinite(value) and 0.0 <= value <= 1.0):
-        raise argparse.ArgumentTypeError(f"must be a number from 0 to 1, got {text[:40]!r}")
-    return value
 
 
 def default_workers() -> int:

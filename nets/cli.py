@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import re
+
+from renderer.arg_types import float_range, int_range
 
 from .layout import NET_NAMES
 
@@ -24,109 +25,10 @@ MAX_COUNT = 10_000_000
 #: the largest learning rate accepted (Adam's useful range is far below).
 MAX_LR = 10.0
 
-
-def _positive(text: str) -> int:
-    """A positive integer of at most :data:`MAX_COUNT` (argparse ``type``).
-
-    Parameters
-    ----------
-    text : str
-        The argument.
-
-    Returns
-    -------
-    int
-
-    Raises
-    ------
-    argparse.ArgumentTypeError
-        For anything else; argparse prints one line and exits with status 2.
-    """
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text[:40]!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    if value > MAX_COUNT:
-        raise argparse.ArgumentTypeError(f"{value} is more than the largest accepted, {MAX_COUNT:,}")
-    return value
-
-
-def _non_negative(text: str) -> int:
-    """An integer from 0 to :data:`MAX_COUNT` (argparse ``type``, e.g. ``--real-crops``).
-
-    Parameters
-    ----------
-    text : str
-        The argument.
-
-    Returns
-    -------
-    int
-
-    Raises
-    ------
-    argparse.ArgumentTypeError
-    """
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected 0 or a positive integer, got {text[:40]!r}") from None
-    if not 0 <= value <= MAX_COUNT:
-        raise argparse.ArgumentTypeError(f"expected an integer from 0 to {MAX_COUNT:,}, got {value}")
-    return value
-
-
-def _seed(text: str) -> int:
-    """A seed: an integer from 0 to 2**32 - 1 (argparse ``type``).
-
-    Parameters
-    ----------
-    text : str
-        The argument.
-
-    Returns
-    -------
-    int
-
-    Raises
-    ------
-    argparse.ArgumentTypeError
-    """
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer from 0 to 2**32 - 1, got {text[:40]!r}") from None
-    if not 0 <= value < 2 ** 32:
-        raise argparse.ArgumentTypeError(f"expected an integer from 0 to 2**32 - 1, got {text[:40]}")
-    return value
-
-
-def _learning_rate(text: str) -> float:
-    """A learning rate: a finite number above 0 and at most :data:`MAX_LR` (argparse ``type``).
-
-    Parameters
-    ----------
-    text : str
-        The argument.
-
-    Returns
-    -------
-    float
-
-    Raises
-    ------
-    argparse.ArgumentTypeError
-        For NaN, ±Inf, zero, a negative number or text that is no number.
-    """
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text[:40]!r}") from None
-    if not math.isfinite(value) or not 0 < value <= MAX_LR:
-        raise argparse.ArgumentTypeError(f"expected a finite number above 0 and at most {MAX_LR:g}, got {text[:40]}")
-    return value
+_positive = int_range(1, MAX_COUNT)
+_non_negative = int_range(0, MAX_COUNT)
+_seed = int_range(0, 2 ** 32 - 1)
+_learning_rate = float_range(0.0, MAX_LR, lo_open=True)
 
 
 def _device(text: str) -> str:
