@@ -175,7 +175,9 @@ def _false_colour(v: np.ndarray, gain: float) -> np.ndarray:
     scale = float(np.percentile(a, 99.5)) if a.size else 0.0
     if scale <= 0.0:
         scale = float(a.max()) if a.size else 0.0
-    t = np.clip(v * np.float32(gain / scale), -1.0, 1.0) if scale > 0 else np.zeros_like(v)
+    # divide first: gain / scale overflows float32 for a subnormal scale, and inf * 0 is NaN
+    with np.errstate(over="ignore"):
+        t = np.clip(v / np.float32(scale) * np.float32(gain), -1.0, 1.0) if scale > 0 else np.zeros_like(v)
     pos, neg = np.clip(t, 0, 1), np.clip(-t, 0, 1)
     # orange (1, 0.55, 0.1) for positive, blue (0.15, 0.45, 1) for negative, in display space
     r = pos * 1.0 + neg * 0.15
