@@ -72,11 +72,24 @@ def _library(cache):
     return [e for e in library_entries(cache) if e.commercial_ok and not e.duplicate_of]
 
 
-def _samples(entries, grid, progress, synthetic_weight):
-    from .light_prior import samples_from_files
+def _samples(entries, grid, progress, synthetic_weight, panoramas=None):
+    """The prior's reduced panoramas: every entry of positive weight, read
+    from ``panoramas`` (name → image) when given, else from its file."""
+    from .light_prior import panorama_sample, samples_from_files
     weights = {e.name: (1.0 if e.real else synthetic_weight) for e in entries}
     used = [e for e in entries if weights[e.name] > 0]
+    if panoramas is not None:
+        return [panorama_sample(e.name, panoramas[e.name], grid, weights[e.name]) for e in used]
     return samples_from_files([(e.name, str(e.path)) for e in used], grid, weights, progress=progress)
+
+
+def _synthetic_weight(args) -> float:
+    """``--synthetic-weight``, checked: finite and >= 0 (NaN refused)."""
+    from renderer.errors import InputError
+    w = args.synthetic_weight
+    if not 0.0 <= w < float("inf"):
+        raise InputError(f"--synthetic-weight: expected a finite weight >= 0, got {w}")
+    return w
 
 
 def _add_weight(p) -> None:
@@ -86,19 +99,17 @@ def _add_weight(p) -> None:
 
 def run_fit(args) -> int:
     """Run ``neucomp lighting fit``."""
-    from renderer.errors import InputError
     from renderer.sky_grid import SkyGrid
     from .light_prior import fit_prior, save_prior
+    weight = _synthetic_weight(args)
     entries = _library(args.cache)
-    if not (0.0 <= args.synthetic_weight < float("inf")):
-        raise InputError(f"--synthetic-weight: expected a finite weight >= 0, got {args.synthetic_weight}")
-    samples = _samples(entries, SkyGrid(), not args.quiet, args.synthetic_weight)
+    samples = _samples(entries, SkyGrid(), not args.quiet, weight)
     used = {s.name for s in samples}
     entries = [e for e in entries if e.name in used]
     info = {"command": "neucomp lighting fit " + " ".join(sys.argv[3:]) if len(sys.argv) > 3 else
             "neucomp lighting fit",
             "made": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "synthetic_weight": args.synthetic_weight,
+            "synthetic_weight": weight,
             "panoramas": [{"name": e.name, "real": e.real, "indoor": e.indoor, "licence": e.licence,
                            "package": e.package, "version": e.version, "weight": s.weight}
                           for e, s in zip(entries, samples)]}
@@ -122,6 +133,7 @@ def run_eval(args) -> int:
     from renderer.sky_grid import SkyGrid
     from .light_eval import format_markdown, leave_one_out, report
     from .light_prior import Hyper
+    weight = _synthetic_weight(args)
     if not 1 <= args.views <= 10_000:
         raise InputError(f"--views: expected a number of photos from 1 to 10000, got {args.views}")
     entries = _library(args.cache)
@@ -131,10 +143,9 @@ def run_eval(args) -> int:
         if unknown:
             raise InputError(f"--only: not a real panorama of the library: {', '.join(unknown)}")
         names = [n for n in names if n in args.only]
-    if not (0.0 <= args.synthetic_weight < float("inf")):
-        raise InputError(f"--synthetic-weight: expected a finite weight >= 0, got {args.synthetic_weight}")
-    samples = _samples(entries, SkyGrid(), not args.quiet, args.synthetic_weight)
-    panos = {e.name: read_image(e.path, max_pixels=64_000_000).rgb for e in entries if e.name in names}
+    # each panorama is read once: for the prior's samples and, when evaluated, for its photos
+    panos = {e.name: read_image(e.path, max_pixels=64_000_000).rgb for e in entries if e.real or weight > 0}
+    samples = _samples(entries, SkyGrid(), not args.quiet, weight, panos)
     t0 = time.time()
     net = None
     if args.light_net:
@@ -147,7 +158,7 @@ def run_eval(args) -> int:
                          assumed_camera=assumed, progress=not args.quiet)
     result = report(rows)
     result["protocol"] = {"views_per_panorama": args.views, "seed": args.seed, "evaluated": names,
-                          "synthetic_weight": args.synthetic_weight, "hyper": Hyper().as_dict(),
+                          "synthetic_weight": weight, "hyper": Hyper().as_dict(),
                           "assumed_camera": list(assumed) if assumed else None,
                           "training_pool": [s.name for s in samples], "seconds": round(time.time() - t0, 1),
                           "command": "neucomp lighting eval " + " ".join(sys.argv[3:])}

@@ -359,20 +359,17 @@ def estimate_lighting(prior: LightPrior, photo: np.ndarray, *, fov_y_deg: float,
     if clip_level is None and float(img.max()) <= 1.0 + 1e-6:
         clip_level = 0.995
     h, w = img.shape[:2]
-    clip = None
-    if clip_level is not None:
-        clip = (img[..., :3] >= clip_level).any(axis=2).astype(np.float32)
+    # The clip mask rides along as a fourth channel: one resize and one binning
+    # give the radiance and the clipped share of every cell.
+    clip = (img[..., :3] >= clip_level).any(axis=2) if clip_level is not None else np.zeros((h, w), bool)
+    both = np.concatenate([img[..., :3], clip[..., None].astype(np.float32)], axis=2)
     f = min(1.0, max_side / max(h, w))
     if f < 1.0:
         size = (max(1, round(w * f)), max(1, round(h * f)))
-        img = cv2.resize(img[..., :3], size, interpolation=cv2.INTER_AREA)
-        clip = cv2.resize(clip, size, interpolation=cv2.INTER_AREA) if clip is not None else None
-    seen = photo_cells(img[..., :3], prior.grid, fov_y_deg=fov_y_deg, pitch_deg=pitch_deg, roll_deg=roll_deg,
+        both = cv2.resize(both, size, interpolation=cv2.INTER_AREA)
+    seen = photo_cells(both, prior.grid, fov_y_deg=fov_y_deg, pitch_deg=pitch_deg, roll_deg=roll_deg,
                        clip_level=None)
-    if clip is not None:
-        c = photo_cells(clip[..., None], prior.grid, fov_y_deg=fov_y_deg, pitch_deg=pitch_deg,
-                        roll_deg=roll_deg, clip_level=None)
-        seen = PhotoCells(seen.radiance, seen.coverage, np.clip(c.radiance[:, 0], 0.0, 1.0))
+    seen = PhotoCells(seen.radiance[:, :3], seen.coverage, np.clip(seen.radiance[:, 3], 0.0, 1.0))
     return estimate_from_cells(prior, seen)
 
 
