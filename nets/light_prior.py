@@ -42,7 +42,7 @@ import numpy as np
 
 from renderer.errors import InputError
 from renderer.sh import RGB_TO_LUMA, SH_COUNT, project_equirect, rotate_about_z
-from renderer.sky_grid import PhotoCells, SkyGrid, panorama_cells, photo_cells
+from renderer.sky_grid import CLIP_LEVEL, PhotoCells, SkyGrid, panorama_cells, photo_cells
 
 __all__ = ["LightPrior", "PanoramaSample", "panorama_sample", "fit_prior", "load_prior", "save_prior",
            "estimate_lighting", "PRIOR_FILE", "PRIOR_VERSION"]
@@ -337,7 +337,7 @@ def estimate_lighting(prior: LightPrior, photo: np.ndarray, *, fov_y_deg: float,
     fov_y_deg, pitch_deg, roll_deg : float
         The photo's camera (SPEC §1), degrees.
     clip_level : float or None
-        Linear value at which the photo clips; default: 0.995 for a photo
+        Linear value at which the photo clips; default: renderer.sky_grid.CLIP_LEVEL (0.995) for a photo
         whose maximum is at most 1 (an 8-bit photo), none for an HDR one.
     max_side : int
         The photo is area-averaged to at most this many pixels on its long side first.
@@ -357,7 +357,7 @@ def estimate_lighting(prior: LightPrior, photo: np.ndarray, *, fov_y_deg: float,
     if not np.all(np.isfinite(img)):
         raise InputError("lighting estimate: the photo holds non-finite values")
     if clip_level is None and float(img.max()) <= 1.0 + 1e-6:
-        clip_level = 0.995
+        clip_level = CLIP_LEVEL
     h, w = img.shape[:2]
     # The clip mask rides along as a fourth channel: one resize and one binning
     # give the radiance and the clipped share of every cell.
