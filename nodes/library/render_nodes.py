@@ -1,4 +1,4 @@
-"""Renderer nodes (issue 3): camera, object placement, PRT render, and the
+"""Renderer nodes (issue 3): object placement, PRT render, and the
 raw shadow / raw reflection that stand in for the networks (the bypass rows of
 SPEC §2, paper Table 2)."""
 from __future__ import annotations
@@ -15,24 +15,6 @@ from ..registry import register
 from ..schema import NodeSchema, Param, Port
 from ..types import PortType
 
-
-def _camera(ctx, inputs, params):
-    from renderer.camera import PhotoCamera
-    cam = PhotoCamera(params["fov_y_deg"], params["height_mm"], params["pitch_deg"], params["roll_deg"]).validate()
-    return {"camera": cam}
-
-
-register(NodeSchema(
-    type_id="camera", title="Camera", category="Scene",
-    description="The photo's camera: vertical FOV, height above the floor, pitch down from horizontal, roll (SPEC §1).",
-    execute=_camera,
-    outputs=(Port("camera", PortType.CAMERA, "pinhole camera looking at the floor origin"),),
-    params=(Param("fov_y_deg", "float", 47.0, "vertical field of view (degrees)", 1.0, 170.0),
-            Param("height_mm", "float", 650.0, "camera height above the floor (mm)", 1.0, 1e6),
-            Param("pitch_deg", "float", 28.44, "pitch down from horizontal (degrees)", -89.0, 89.0),
-            Param("roll_deg", "float", 0.0, "roll about the optical axis (degrees; + turns the horizon anticlockwise)",
-                  -180.0, 180.0)),
-))
 
 # Prepared objects (mesh + PRT) by content: moving an object re-runs this node
 # with new x/y, and must not reload the file or its precomputation.
