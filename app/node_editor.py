@@ -212,6 +212,12 @@ class NodeEditor(QGraphicsView):
             if n in self.nodes:
                 self.nodes[n].setSelected(True)
 
+    def follow(self, node_id: str) -> None:
+        """Select only ``node_id`` (an object grabbed in the viewer), so the
+        properties panel follows it; nothing happens when it already is."""
+        if node_id in self.nodes and self.selected_ids() != [node_id]:
+            self.select([node_id])
+
     def select_all(self) -> None:
         self.select(list(self.nodes))
 

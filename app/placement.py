@@ -3,7 +3,9 @@
 Gestures in the viewer (pixel positions are in the photo's pixels):
 
 - click on the floor: the object jumps there; drag: it slides along the
-  floor (grabbing it near its base keeps the offset, so it does not jump);
+  floor (grabbing it inside the drawn gizmo ring keeps the offset, so it
+  does not jump: :meth:`PlacementController.gizmo_hit` tests the same
+  projected polygon the viewer draws);
 - Ctrl-drag: rotate (yaw, half a degree per pixel to the right);
   Shift-drag: scale (doubles every 150 pixels upwards);
 - drag the horizon line: the camera pitch follows it
@@ -19,13 +21,16 @@ import itertools
 import math
 from typing import Callable
 
+import numpy as np
+
 from .commands import SetParamsCommand
 from .document import Document
 from . import scene
 
 DEG_PER_PX = 0.5
 SCALE_DOUBLING_PX = 150.0
-GRAB_RADIUS_PX = 40.0
+#: radius of the placement gizmo's ring on the floor (times the object's scale)
+GIZMO_RADIUS_MM = 120.0
 
 
 class PlacementController:
@@ -78,6 +83,26 @@ class PlacementController:
         p = self.doc.graph.nodes[node_id].params
         return (float(p.get("x", 0.0)), float(p.get("y", 0.0)), float(p.get("yaw", 0.0)), float(p.get("scale", 1.0)))
 
+    def gizmo_ring(self, width: int, height: int):
+        """The gizmo ring the viewer draws: photo pixels ``(N, 2)`` of the floor
+        circle of ``GIZMO_RADIUS_MM * scale`` around the object, or None when
+        there is no object or part of the circle is behind the camera (then
+        nothing is drawn and nothing can be grabbed)."""
+        pos, cam = self.object_position(), self.camera()
+        if pos is None or cam is None:
+            return None
+        x, y, _, s = pos
+        ring = scene.floor_ellipse(cam, x, y, GIZMO_RADIUS_MM * max(s, 1e-3), width, height)
+        return ring if np.all(np.isfinite(ring)) else None
+
+    def gizmo_hit(self, col: float, row: float, width: int, height: int, tolerance_px: float = 0.0) -> bool:
+        """Whether photo pixel ``(col, row)`` is inside the drawn gizmo ring (the
+        projected polygon, even-odd rule) or within ``tolerance_px`` of its line."""
+        ring = self.gizmo_ring(width, height)
+        if ring is None:
+            return False
+        return point_in_ring(ring, col, row, tolerance_px)
+
     def horizon_hit(self, col: float, row: float, width: int, height: int, tolerance_px: float) -> bool:
         """Whether photo pixel ``(col, row)`` is on the drawn horizon line."""
         cam = self.camera()
@@ -96,9 +121,10 @@ class PlacementController:
 
     # ------------------------------------------------------------- gestures
     def press(self, col: float, row: float, width: int, height: int, *, rotate: bool = False,
-              scale: bool = False, horizon_tolerance_px: float = 0.0) -> bool:
+              scale: bool = False, horizon_tolerance_px: float = 0.0, ring_tolerance_px: float = 0.0) -> bool:
         """Start a gesture at photo pixel ``(col, row)`` of a ``width`` × ``height``
-        photo; returns whether one started."""
+        photo; returns whether one started.  ``ring_tolerance_px``: how far
+        outside the gizmo ring's line a press still grabs the object."""
         self.size = (width, height)
         self._session = next(self._sessions)
         if horizon_tolerance_px > 0 and self.horizon_hit(col, row, width, height, horizon_tolerance_px) \
@@ -119,8 +145,7 @@ class PlacementController:
         point = scene.floor_point(self.camera(), col, row, width, height)
         if point is None:
             return False  # above the horizon: nothing to stand on
-        here = scene.floor_to_pixel(self.camera(), x, y, width, height)
-        near = here is not None and math.hypot(here[0] - col, here[1] - row) <= GRAB_RADIUS_PX * max(width, height) / 1280
+        near = self.gizmo_hit(col, row, width, height, ring_tolerance_px)
         self._offset = (x - point[0], y - point[1]) if near else (0.0, 0.0)
         self.mode = "slide"
         self.on_drag(True)
@@ -211,3 +236,23 @@ class PlacementController:
                 pitch = min(pitch, p.maximum)
         self.doc.execute(SetParamsCommand(self.doc.graph, cam_id, {"pitch_deg": round(pitch, 4)}, "Camera pitch",
                                           merge_key=("horizon", self._session)))
+
+
+def point_in_ring(ring, col: float, row: float, tolerance_px: float = 0.0) -> bool:
+    """Whether ``(col, row)`` is inside the closed polygon ``ring`` ``(N, 2)``
+    (even-odd rule) or within ``tolerance_px`` of one of its edges."""
+    pts = np.asarray(ring, dtype=np.float64)
+    a, b = pts, np.roll(pts, -1, axis=0)
+    ya, yb = a[:, 1], b[:, 1]
+    crosses = (ya > row) != (yb > row)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x_at = a[:, 0] + (row - ya) * (b[:, 0] - a[:, 0]) / (yb - ya)
+    if int(np.count_nonzero(crosses & (col < x_at))) % 2 == 1:
+        return True
+    if tolerance_px <= 0:
+        return False
+    d = b - a
+    length2 = np.maximum((d ** 2).sum(axis=1), 1e-12)
+    t = np.clip(((col - a[:, 0]) * d[:, 0] + (row - a[:, 1]) * d[:, 1]) / length2, 0.0, 1.0)
+    dist = np.hypot(a[:, 0] + t * d[:, 0] - col, a[:, 1] + t * d[:, 1] - row)
+    return bool(dist.min() <= tolerance_px)

@@ -4,7 +4,9 @@ line and the object's placement gizmo drawn over the photo, and the mouse
 gestures of :mod:`app.placement`.
 
 Navigation as in Nuke and Natron: wheel zooms about the cursor, middle-drag
-or Alt-drag pans, F fits, H shows 1:1.
+or Alt-drag pans, F fits, H shows 1:1.  While the pointer is over the
+picture the gestures are listed in a small overlay, in the status bar
+(:attr:`ViewerCanvas.status_hint`) and in the tooltip (:func:`gesture_lines`).
 """
 from __future__ import annotations
 
@@ -18,10 +20,28 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QHBoxLayout
 
 from . import scene, theme
 from .display import channel_choices, describe, layer_array, stack_layers, to_rgb8
-from .placement import PlacementController
+from .placement import GIZMO_RADIUS_MM, PlacementController
 
 HORIZON_TOLERANCE_PX = 7.0
-GIZMO_RADIUS_MM = 120.0
+#: a press this many screen pixels outside the gizmo ring's line still grabs it
+RING_TOLERANCE_PX = 2.0
+
+#: the viewer's mouse gestures (what app/placement.py does), for the hint overlay,
+#: the status bar and the tooltip: (gesture, what it does, needs an object / a camera)
+GESTURES = (("click / drag", "move the object on the floor", "object"),
+            ("Ctrl-drag", "rotate it", "object"),
+            ("Shift-drag", "scale it", "object"),
+            ("drag the horizon", "camera pitch", "camera"),
+            ("wheel · middle-drag", "zoom · pan  (F fit, H 1:1)", ""))
+
+
+def gesture_lines(placement: PlacementController | None = None) -> list[str]:
+    """The gestures as ``"Ctrl-drag = rotate it"`` lines; with a placement
+    controller, only those that do something in its graph."""
+    has = {"": True, "object": True, "camera": True}
+    if placement is not None:
+        has = {"": True, "object": placement.active(), "camera": placement.camera() is not None}
+    return [f"{g} = {what}" for g, what, need in GESTURES if has[need]]
 
 
 class ViewerCanvas(QWidget):
@@ -32,6 +52,10 @@ class ViewerCanvas(QWidget):
     files_dropped = Signal(list, object)
     hover = Signal(str)
     zoom_changed = Signal(float)
+    #: ``object_grabbed(node_id)``: a gesture started on the object (the window selects its node)
+    object_grabbed = Signal(str)
+    #: ``status_hint(text)``: the gesture hint when the pointer enters, ``""`` when it leaves
+    status_hint = Signal(str)
 
     def __init__(self, placement: PlacementController, parent=None) -> None:
         super().__init__(parent)
@@ -63,6 +87,24 @@ class ViewerCanvas(QWidget):
         self._overlay_timer.setInterval(25)
         self._overlay_timer.timeout.connect(self.update)
         self.setCursor(Qt.CursorShape.CrossCursor)
+        self.pointer_inside = False
+        self.setToolTip("<b>Viewer gestures</b><br>" + "<br>".join(gesture_lines()))
+
+    def gesture_hint(self) -> str:
+        """One line for the status bar: the gestures that work on this graph."""
+        return "Viewer: " + " · ".join(gesture_lines(self.placement))
+
+    def enterEvent(self, event) -> None:  # noqa: N802
+        self.pointer_inside = True
+        self.status_hint.emit(self.gesture_hint())
+        self.update()
+        super().enterEvent(event)
+
+    def leaveEvent(self, event) -> None:  # noqa: N802
+        self.pointer_inside = False
+        self.status_hint.emit("")
+        self.update()
+        super().leaveEvent(event)
 
     # ------------------------------------------------------------- picture
     def set_picture(self, rgb8: np.ndarray | None, array: np.ndarray | None, proxy: int = 1) -> None:
@@ -222,8 +264,8 @@ class ViewerCanvas(QWidget):
         if pos is None or cam is None or geo is None:
             return
         x, y, yaw, s = pos
-        ring = scene.floor_ellipse(cam, x, y, GIZMO_RADIUS_MM * max(s, 1e-3), *geo)
-        if not np.all(np.isfinite(ring)):
+        ring = self.placement.gizmo_ring(*geo)    # the polygon the press hit test uses
+        if ring is None:
             return
         poly = QPolygonF([self.photo_to_widget(float(c), float(r)) for c, r in ring])
         active = self.placement.mode is not None
@@ -251,6 +293,9 @@ class ViewerCanvas(QWidget):
         font = QFont(p.font())
         font.setPointSizeF(8.0)
         p.setFont(font)
+        if self.pointer_inside and self.show_overlays and self.qimage is not None \
+                and self.placement.mode is None:
+            self._draw_gestures(p)
         if self.caption:
             p.setPen(QColor(0, 0, 0, 160))
             p.drawText(QPointF(11, 19), self.caption)
@@ -264,6 +309,27 @@ class ViewerCanvas(QWidget):
             p.setPen(QColor(255, 190, 180))
             p.drawText(box.adjusted(10, 4, -10, -4), Qt.TextFlag.TextWordWrap | Qt.AlignmentFlag.AlignVCenter,
                        "⚠ " + self.error)
+
+    def gesture_box(self) -> QRectF:
+        """Where the gesture overlay goes: bottom left, above the error box."""
+        lines = gesture_lines(self.placement)
+        fm = self.fontMetrics()
+        w = max(fm.horizontalAdvance(t) for t in lines) + 16
+        h = fm.height() * len(lines) + 10
+        bottom = self.height() - (66 if self.error else 10)
+        return QRectF(10, bottom - h, w, h)
+
+    def _draw_gestures(self, p: QPainter) -> None:
+        lines = gesture_lines(self.placement)
+        box = self.gesture_box()
+        p.setPen(Qt.PenStyle.NoPen)
+        p.setBrush(QColor(0, 0, 0, 140))
+        p.drawRoundedRect(box, 4, 4)
+        p.setPen(QColor(215, 215, 215))
+        lh = p.fontMetrics().height()
+        for k, text in enumerate(lines):
+            p.drawText(QRectF(box.left() + 8, box.top() + 5 + k * lh, box.width() - 8, lh),
+                       Qt.AlignmentFlag.AlignVCenter | Qt.AlignmentFlag.AlignLeft, text)
 
     # ------------------------------------------------------------- mouse
     def mousePressEvent(self, event) -> None:  # noqa: N802
@@ -282,7 +348,10 @@ class ViewerCanvas(QWidget):
             self.placement.press(col, row, *geo,
                                  rotate=bool(mods & Qt.KeyboardModifier.ControlModifier),
                                  scale=bool(mods & Qt.KeyboardModifier.ShiftModifier),
-                                 horizon_tolerance_px=HORIZON_TOLERANCE_PX * sx / self.zoom)
+                                 horizon_tolerance_px=HORIZON_TOLERANCE_PX * sx / self.zoom,
+                                 ring_tolerance_px=RING_TOLERANCE_PX * sx / self.zoom)
+            if self.placement.mode in ("slide", "rotate", "scale") and self.placement.object_id():
+                self.object_grabbed.emit(self.placement.object_id())
             self.update()
 
     def mouseMoveEvent(self, event) -> None:  # noqa: N802
@@ -303,7 +372,9 @@ class ViewerCanvas(QWidget):
             col, row = self.widget_to_photo(pos)
             sx, _ = self._photo_scale()
             on_line = self.placement.horizon_hit(col, row, *geo, HORIZON_TOLERANCE_PX * sx / self.zoom)
-            self.setCursor(Qt.CursorShape.SizeVerCursor if on_line else Qt.CursorShape.CrossCursor)
+            on_object = not on_line and self.placement.gizmo_hit(col, row, *geo, RING_TOLERANCE_PX * sx / self.zoom)
+            self.setCursor(Qt.CursorShape.SizeVerCursor if on_line else
+                           Qt.CursorShape.OpenHandCursor if on_object else Qt.CursorShape.CrossCursor)
 
     def mouseReleaseEvent(self, event) -> None:  # noqa: N802
         if self._pan_from is not None:

@@ -119,6 +119,8 @@ class MainWindow(QMainWindow):
         self.viewer.back_to_composite.connect(self.view_default)
         self.viewer.files_dropped.connect(self.open_files)
         self.viewer.canvas.hover.connect(self.pixel_label.setText)
+        self.viewer.canvas.object_grabbed.connect(self.editor.follow)
+        self.viewer.canvas.status_hint.connect(self._viewer_hint)
         self.library.object_chosen.connect(lambda p: self.import_object(p))
         self.dataset_tab.about_to_start.connect(lambda: self.autosave_now("dataset job"))
         self.training_tab.about_to_start.connect(lambda: self.autosave_now("training job"))
@@ -141,7 +143,13 @@ class MainWindow(QMainWindow):
         return dock
 
     def _build_docks(self) -> None:
-        self.setCentralWidget(None)
+        # A central widget of no height, not none: with no central widget each
+        # relayout of the window (a result, a status text, restoreState) moved
+        # the right dock column's separator by its width, so the Properties
+        # column grew every time the layout was rebuilt.
+        centre = QWidget()
+        centre.setMaximumHeight(0)
+        self.setCentralWidget(centre)
         self.setTabPosition(Qt.DockWidgetArea.AllDockWidgetAreas, QTabWidget.TabPosition.North)
         top, bottom, right = (Qt.DockWidgetArea.TopDockWidgetArea, Qt.DockWidgetArea.BottomDockWidgetArea,
                               Qt.DockWidgetArea.RightDockWidgetArea)
@@ -830,6 +838,14 @@ class MainWindow(QMainWindow):
         target = scene.viewer_target(self.doc.graph)
         if target is not None:
             self.view_port(*target)
+
+    def _viewer_hint(self, text: str) -> None:
+        """The viewer's gesture hint while the pointer is over it ('' : it left)."""
+        sb = self.statusBar()
+        if text:
+            sb.showMessage(text)
+        elif sb.currentMessage() == self.viewer.canvas.gesture_hint():
+            sb.clearMessage()
 
     def _selection_changed(self, ids: list[str]) -> None:
         node_id = ids[0] if len(ids) == 1 else None

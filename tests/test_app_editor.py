@@ -1,0 +1,195 @@
+"""The editor's rough edges (issue 16, item 5), on the real window offscreen:
+the properties panel follows the selection (a node clicked in the node
+graph, the object grabbed in the viewer) and its column keeps its width when
+the window's layout is redone; the gizmo's hit test is the drawn ring; the
+viewer lists its gestures; new nodes land on a free spot; a node whose
+needed input is unconnected wears a warning badge naming the port."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from test_app_support import (boxes, generic_graph, make_window, scene_graph, state_dir, wait,  # noqa: F401
+                              window)
+
+from PySide6.QtCore import QEvent, QPointF, Qt
+from PySide6.QtGui import QEnterEvent
+from PySide6.QtWidgets import QApplication
+
+from app import scene
+from app.gestures import send_mouse
+from app.placement import point_in_ring
+
+pytestmark = [pytest.mark.gui]
+
+
+@pytest.fixture
+def scene_window(make_window):
+    w = make_window(demo=False)
+    w.doc.replace(scene_graph(), None)
+    wait(w)
+    assert w.viewer.canvas.photo_size == (1280, 720)
+    return w
+
+
+def _settle():
+    for _ in range(3):
+        QApplication.processEvents()
+
+
+def _click_node(editor, node_id):
+    item = editor.nodes[node_id]
+    # the header, away from the ports
+    at = QPointF(editor.mapFromScene(item.scenePos() + QPointF(60, 10)))
+    send_mouse(editor.viewport(), "press", at)
+    send_mouse(editor.viewport(), "release", at)
+
+
+# ----------------------------------------------------------------- properties
+def test_properties_follow_the_node_clicked_in_the_node_graph(window):
+    window.editor_dock.raise_()
+    _settle()
+    for node_id in ("photo", "blend", "light"):
+        _click_node(window.editor, node_id)
+        assert window.editor.selected_ids() == [node_id]
+        assert window.props.node_id == node_id
+        params = {p.name for p in window.doc.graph.nodes[node_id].schema.params}
+        assert set(window.props.editors) == params
+
+
+def test_properties_follow_the_object_grabbed_in_the_viewer(scene_window):
+    w = scene_window
+    w.editor.select(["photo"])
+    assert w.props.node_id == "photo"
+    col, row = scene.floor_to_pixel(scene.photo_camera(w.doc.graph), 0.0, 300.0, 1280, 720)
+    at = w.viewer.canvas.photo_to_widget(col, row)
+    send_mouse(w.viewer.canvas, "press", at, modifiers=Qt.KeyboardModifier.ControlModifier)
+    send_mouse(w.viewer.canvas, "move", at + QPointF(20, 0), modifiers=Qt.KeyboardModifier.ControlModifier)
+    send_mouse(w.viewer.canvas, "release", at + QPointF(20, 0), modifiers=Qt.KeyboardModifier.ControlModifier)
+    assert w.editor.selected_ids() == ["object"]
+    assert w.props.node_id == "object"
+    # the panel shows the value the gesture set
+    yaw = w.doc.graph.nodes["object"].params["yaw"]
+    assert yaw != 0.0 and w.props.editors["yaw"][1].value() == pytest.approx(yaw, abs=1e-3)
+    # selecting is not an edit: one undo step, the rotation
+    assert w.doc.undo_stack.count() == 1
+    # a drag on the horizon is not a gesture on the object: the selection stays
+    w.editor.select(["photo"])
+    h = scene.photo_camera(w.doc.graph).horizon_row(1280, 720)
+    a = w.viewer.canvas.photo_to_widget(200, h)
+    send_mouse(w.viewer.canvas, "press", a)
+    send_mouse(w.viewer.canvas, "release", a)
+    assert w.placement.mode is None and w.editor.selected_ids() == ["photo"]
+
+
+def test_properties_column_keeps_its_width_when_the_layout_is_redone(window, generic_graph):
+    window.editor.select(["blend"])
+    _settle()
+    widths = [window.props_dock.width()]
+    for k in range(4):
+        window.layout().invalidate()          # what every new status text or result does
+        _settle()
+        window.restoreState(window.saveState())
+        _settle()
+        window.load_template(generic_graph, demo=True)
+        wait(window)
+        _settle()
+        widths.append(window.props_dock.width())
+    assert len(set(widths)) == 1, widths
+    assert window.viewer_dock.width() > window.viewer_dock.minimumSizeHint().width()
+
+
+# ----------------------------------------------------------------- gizmo
+def _ring(w):
+    ring = w.placement.gizmo_ring(1280, 720)
+    assert ring is not None
+    centre = np.asarray(scene.floor_to_pixel(w.placement.camera(), *w.placement.object_position()[:2], 1280, 720))
+    return ring, centre
+
+
+def test_gizmo_hit_test_is_the_drawn_ring(scene_window):
+    w = scene_window
+    ring, centre = _ring(w)
+    for p in ring:
+        inside, outside = centre + 0.9 * (p - centre), centre + 1.1 * (p - centre)
+        assert w.placement.gizmo_hit(*inside, 1280, 720)
+        assert not w.placement.gizmo_hit(*outside, 1280, 720)
+    # the viewer draws that very polygon: the ring's vertices are painted in the gizmo's orange
+    canvas = w.viewer.canvas
+    image = canvas.grab().toImage()
+    dpr = image.devicePixelRatio()
+    orange = 0
+    for c, r in ring:
+        q = canvas.photo_to_widget(float(c), float(r))
+        colour = image.pixelColor(int(q.x() * dpr), int(q.y() * dpr))
+        orange += colour.red() > 150 and 60 < colour.green() < 190 and colour.blue() < 110
+    assert orange >= 0.8 * len(ring)
+
+
+def test_point_in_ring_on_a_square():
+    square = np.array([[0, 0], [10, 0], [10, 10], [0, 10]], float)
+    assert point_in_ring(square, 5, 5) and point_in_ring(square, 0.1, 9.9)
+    assert not point_in_ring(square, 10.5, 5) and not point_in_ring(square, -3, -3)
+    assert point_in_ring(square, 10.5, 5, tolerance_px=1.0) and not point_in_ring(square, 12, 5, tolerance_px=1.0)
+
+
+def test_a_press_inside_the_ring_grabs_and_one_outside_moves_the_object_there(scene_window):
+    w = scene_window
+    canvas = w.viewer.canvas
+    ring, centre = _ring(w)
+    x0, y0, _, _ = w.placement.object_position()
+    bottom = ring[np.argmax(ring[:, 1])]
+    inside = centre + 0.5 * (bottom - centre)
+    at = canvas.photo_to_widget(*inside)
+    send_mouse(canvas, "press", at)
+    send_mouse(canvas, "release", at)
+    x, y, _, _ = w.placement.object_position()
+    assert (x, y) == pytest.approx((x0, y0), abs=0.01)      # grabbed: it did not jump
+    # 12 photo pixels below the drawn ring (well within the old 40-pixel grab circle)
+    outside = bottom + np.array([0.0, 12.0])
+    assert not w.placement.gizmo_hit(*outside, 1280, 720, tolerance_px=4.0)
+    at = canvas.photo_to_widget(*outside)
+    send_mouse(canvas, "press", at)
+    send_mouse(canvas, "release", at)
+    x, y, _, _ = w.placement.object_position()
+    col, row = scene.floor_to_pixel(w.placement.camera(), x, y, 1280, 720)
+    assert (col, row) == pytest.approx(tuple(outside), abs=0.6)   # jumped to the press
+
+
+# ----------------------------------------------------------------- gestures
+def _enter(widget, at):
+    QApplication.sendEvent(widget, QEnterEvent(QPointF(at), QPointF(at), QPointF(widget.mapToGlobal(at.toPoint()))))
+
+
+def test_the_viewer_lists_its_gestures_where_the_pointer_is(scene_window):
+    w = scene_window
+    canvas = w.viewer.canvas
+    plain = canvas.grab().toImage()
+    _enter(canvas, QPointF(canvas.width() / 2, canvas.height() / 2))
+    assert canvas.pointer_inside
+    message = w.statusBar().currentMessage()
+    for words in ("drag = move the object", "Ctrl-drag = rotate", "Shift-drag = scale",
+                  "drag the horizon = camera pitch"):
+        assert words in message
+        assert words in canvas.toolTip()
+    # the overlay: drawn in its box while the pointer is over the picture
+    hinted = canvas.grab().toImage()
+    box = canvas.gesture_box()
+    dpr = hinted.devicePixelRatio()
+    differ = sum(plain.pixelColor(int(x * dpr), int(y * dpr)) != hinted.pixelColor(int(x * dpr), int(y * dpr))
+                 for x in np.linspace(box.left() + 2, box.right() - 2, 20)
+                 for y in np.linspace(box.top() + 2, box.bottom() - 2, 6))
+    assert differ > 60
+    QApplication.sendEvent(canvas, QEvent(QEvent.Type.Leave))
+    assert not canvas.pointer_inside and w.statusBar().currentMessage() == ""
+
+
+def test_without_an_object_the_hint_lists_only_what_works(window):
+    canvas = window.viewer.canvas
+    _enter(canvas, QPointF(canvas.width() / 2, canvas.height() / 2))
+    message = window.statusBar().currentMessage()
+    assert "rotate" not in message and "zoom" in message
+    # another message is not cleared by leaving
+    window.statusBar().showMessage("Saved x")
+    QApplication.sendEvent(canvas, QEvent(QEvent.Type.Leave))
+    assert window.statusBar().currentMessage() == "Saved x"
