@@ -22,6 +22,7 @@ class PortType(str, Enum):
     CAMERA = "camera"        #: renderer.camera.PhotoCamera
     OBJECT = "object"        #: renderer.objects.Mesh
     PLACEMENT = "placement"  #: object placement on the floor
+    SCENE = "scene"          #: tuple of renderer.multi_object.PlacedObject (several objects)
     LAYERS = "layers"        #: PRT render result (per-basis layers)
     ANY = "any"              #: accepts every type (viewer)
 
@@ -31,7 +32,7 @@ TYPE_COLOURS = {
     PortType.IMAGE: (230, 200, 60), PortType.MASK: (170, 170, 170),
     PortType.FEATURES: (160, 90, 200), PortType.SH: (80, 180, 230), PortType.SH_RGB: (110, 215, 205),
     PortType.STACK: (230, 120, 60), PortType.CAMERA: (90, 200, 120),
-    PortType.OBJECT: (220, 90, 90), PortType.PLACEMENT: (220, 150, 150),
+    PortType.OBJECT: (220, 90, 90), PortType.PLACEMENT: (220, 150, 150), PortType.SCENE: (235, 110, 70),
     PortType.LAYERS: (240, 160, 200), PortType.ANY: (255, 255, 255),
 }
 
@@ -69,6 +70,10 @@ def check_value(port_type: PortType, value: Any) -> str | None:
             return f"expected 9 × 3 RGB SH coefficients, got shape {arr.shape}"
         if not np.all(np.isfinite(arr)):
             return "RGB SH coefficients are not finite"
+        return None
+    if port_type == PortType.SCENE:
+        if not isinstance(value, tuple):
+            return f"expected a tuple of placed objects, got {type(value).__name__}"
         return None
     if port_type == PortType.STACK:
         if not isinstance(value, dict):

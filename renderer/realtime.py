@@ -76,6 +76,7 @@ from __future__ import annotations
 import time
 from concurrent import futures
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -87,6 +88,7 @@ from .compositing import relight
 from .errors import InputError
 from .gl_float import BUFFER_QUANTUM, GLOwner, VertexDataRenderer, buffer_size
 from .gl_shadow import ShadowFieldRenderer
+from .multi_object import PlacedObject, check_scene, occlusion_transfer
 from .placement import Placement
 from .realtime_layers import FLOOR_ALBEDO, RenderedLayers, raw_composite, upsample
 from .realtime_object import PreparedObject, _Geometry, prepare_object
@@ -139,7 +141,7 @@ def _check_lighting_rgb(c_rgb) -> np.ndarray | None:
 
 
 def _rgb_vertex_values(albedo: np.ndarray, transfer: np.ndarray, bounce: np.ndarray, m_rot: np.ndarray,
-                       c_rgb: np.ndarray, rho: float) -> np.ndarray:
+                       c_rgb: np.ndarray, rho: float, blocked: np.ndarray | None = None) -> np.ndarray:
     """Per-vertex colours (N, 3) float32 under an RGB lighting:
     ``albedo[:, k] (T + ρ T^b) M c_rgb[:, k]``.
 
@@ -155,6 +157,10 @@ def _rgb_vertex_values(albedo: np.ndarray, transfer: np.ndarray, bounce: np.ndar
         World-frame RGB lighting, columns R, G, B.
     rho : float
         Floor albedo of the bounce (0: none).
+    blocked : (N, 9) float, optional
+        World-basis transfer the other objects block
+        (:func:`renderer.multi_object.occlusion_transfer`), subtracted from
+        the direct light.
 
     One matrix product per channel, the very operations of the monochrome
     path (``transfer @ (M @ c[:, None])``, the bounce alike, then the albedo
@@ -168,6 +174,8 @@ def _rgb_vertex_values(albedo: np.ndarray, transfer: np.ndarray, bounce: np.ndar
         light = np.ascontiguousarray(c_rgb[:, k])[:, None]        # (9, 1), laid out as the monochrome c[:, None]
         obj_light = m_rot @ light
         direct = transfer @ obj_light
+        if blocked is not None:
+            direct = direct - np.asarray(blocked, np.float64) @ light
         lit[:, k] = (direct + rho * (b64 @ obj_light) if b64 is not None else direct)[:, 0]
     return (np.asarray(albedo, np.float64) * lit).astype(np.float32)
 
@@ -176,6 +184,77 @@ def _vertex_values(albedo: np.ndarray, transfer: np.ndarray) -> np.ndarray:
     """Per-vertex colours (N, 3B) float32 from albedo (N, 3) and lit transfer (N, B), basis-major."""
     n, nb = transfer.shape
     return (albedo[:, None, :] * transfer[:, :, None]).reshape(n, 3 * nb).astype(np.float32)
+
+
+@dataclass
+class _ObjectPart:
+    """One object's share of a frame: its SH rotation, vertex values and mirror image."""
+
+    m_rot: np.ndarray                 #: (9, 9) world to object frame SH rotation
+    values: np.ndarray                #: (N, 3B) float32 colour-layer vertex values
+    geometry: _Geometry | None        #: world-frame triangles (several objects), else None
+    mirror_geometry: _Geometry        #: its mirror image (object frame for one object)
+    mirror_values: np.ndarray         #: (M, 3B) direct-light vertex values of the mirror image
+    mirror_closed: bool
+
+
+def _object_values(placed: PlacedObject, objects, index: int, light: np.ndarray, c_rgb, rho: float,
+                   per_basis: bool, several: bool) -> _ObjectPart:
+    """Vertex values of ``objects[index]`` under ``light`` (9, B) (and ``c_rgb`` for the colour
+    layer): direct light ``T M light`` less what the other objects block (world basis ``ΔT``),
+    plus ``ρ`` times the floor bounce; and the mirror image's direct light.  With ``several``
+    the triangles are moved into the world frame."""
+    obj, placement = placed.object, placed.placement
+    m_rot = prt.object_frame_lighting(np.eye(SH_COUNT), placement.yaw_deg).T  # c_obj = M c
+    nb = light.shape[1]
+    transfer = obj.prt.transfer.astype(np.float64)
+    blocked = occlusion_transfer(objects, index) if several else None        # (N, 9) world basis
+    if c_rgb is not None and not per_basis:
+        # The colour layer per channel; the mirror image, if it draws this
+        # mesh, gets the monochrome direct light below.
+        values = _rgb_vertex_values(obj.mesh.albedo, transfer, obj.prt.bounce, m_rot, c_rgb, rho, blocked)
+        direct = mono_values = None
+    else:
+        direct = transfer @ (m_rot @ light)                                     # (N, B)
+        if blocked is not None:
+            direct = direct - blocked.astype(np.float64) @ light
+        # The floor bounce: one more vector per vertex.
+        lit = direct + rho * (obj.prt.bounce @ (m_rot @ light)) if rho > 0.0 else direct
+        values = mono_values = _vertex_values(obj.mesh.albedo, lit)              # (N, 3B)
+    lod = obj.net
+    if lod.mirror_geometry is obj.mirror_geometry:
+        # The direct monochrome light alone (see the module notes).
+        if rho == 0.0 and mono_values is not None:
+            mirror_values = mono_values
+        else:
+            if direct is None:
+                direct = transfer @ (m_rot @ light)
+                if blocked is not None:
+                    direct = direct - blocked.astype(np.float64) @ light
+            mirror_values = _vertex_values(obj.mesh.albedo, direct)
+    else:   # the decimated copy: without the other objects' shadows on it
+        obj_light = (m_rot @ light).astype(np.float32)                          # (9, B)
+        net_transfer = lod.transfer @ obj_light                                 # (M, B)
+        mirror_values = (lod.albedo[:, None, :] * net_transfer[:, :, None]).reshape(len(net_transfer), 3 * nb)
+    geometry, mirror = None, lod.mirror_geometry
+    if several:
+        geometry = _placed_geometry(obj.geometry, placement)
+        mirror = _placed_geometry(lod.mirror_geometry, placement)
+    return _ObjectPart(m_rot, values, geometry, mirror, mirror_values, lod.closed)
+
+
+def _placed_geometry(geometry: _Geometry, placement: Placement) -> _Geometry:
+    """Object-frame triangles (or their mirror image: z -> -z commutes with the placement)
+    moved into the world frame, float32 mm."""
+    v = placement.object_to_world_points(np.asarray(geometry.vertices, np.float64)).astype(np.float32)
+    return _Geometry(v, geometry.faces)
+
+
+def _scaled(values, factor: float):
+    """``factor`` times an (N, K) array or each array of a list (one per mesh)."""
+    if isinstance(values, list):
+        return [factor * v for v in values]
+    return factor * values
 
 
 def _check_bounce_albedo(rho) -> float:
@@ -233,16 +312,29 @@ class LayerRenderer(GLOwner):
         return self._view
 
     def render(self, obj: PreparedObject, placement: Placement, camera: PhotoCamera, c,
-               width: int, height: int, *, short_side: int = NET_SHORT_SIDE,
-               per_basis: bool = False, bounce_albedo: float = BOUNCE_ALBEDO,
-               c_rgb=None) -> RenderedLayers:
-        """Render every real-time layer of ``obj`` placed in a photo.
+               width: int, height: int, **options) -> RenderedLayers:
+        """Render every real-time layer of ``obj`` placed in a photo: :meth:`render_scene`
+        of the one object, named ``"object"``."""
+        return self.render_scene((PlacedObject("object", obj, placement),), camera, c, width, height, **options)
+
+    def render_scene(self, objects, camera: PhotoCamera, c,
+                     width: int, height: int, *, short_side: int = NET_SHORT_SIDE,
+                     per_basis: bool = False, bounce_albedo: float = BOUNCE_ALBEDO,
+                     c_rgb=None) -> RenderedLayers:
+        """Render every real-time layer of several objects placed in a photo.
+
+        One object renders in its own frame; several are drawn together in the
+        world frame (they hide each other and each other's reflections by the
+        depth test), each one's vertex light loses what the others block
+        (:func:`renderer.multi_object.occlusion_transfer`) and their floor
+        shadows add (see :mod:`renderer.multi_object`).
 
         Parameters
         ----------
-        obj : PreparedObject
-        placement : Placement
-            Position (mm), yaw (degrees) and scale on the floor.
+        objects : sequence of PlacedObject
+            The objects (1 to :data:`renderer.multi_object.MAX_OBJECTS`), each
+            with its name (its mask layer is ``mask_<name>``), prepared object
+            and placement (position (mm), yaw (degrees), scale on the floor).
         camera : PhotoCamera
             The photo's camera.
         c : (9,) float
@@ -272,7 +364,10 @@ class LayerRenderer(GLOwner):
         Returns
         -------
         RenderedLayers
-            ``lighting`` is ``c``, ``lighting_rgb`` ``c_rgb`` (or None).
+            ``lighting`` is ``c``, ``lighting_rgb`` ``c_rgb`` (or None);
+            ``object_names`` the objects' names, ``object_masks`` (H, W, K)
+            their coverage when there are several (None for one: its mask is
+            ``alpha``).
 
         Raises
         ------
@@ -281,66 +376,58 @@ class LayerRenderer(GLOwner):
             the object behind the camera or entirely outside the photo; a
             lighting that gives the floor no light (``Σ c·d <= 0``); a
             ``bounce_albedo`` outside [0, 1]; ``c_rgb`` not 9 x 3 finite
-            numbers.
+            numbers; no object, too many, or two of one name.
         """
         t_start = time.perf_counter()
         timings: dict[str, float] = {}
         c = _check_lighting(c)
         c_rgb = _check_lighting_rgb(c_rgb)
         rho = _check_bounce_albedo(bounce_albedo)
-        placement.validate()
+        objects = check_scene(objects)
         camera.validate()
         den = float(FLOOR_DENOMINATOR @ c)
         if not den > 0.0:
             raise InputError(f"the lighting gives the floor no light (Σ c·d = {den:.6g} <= 0)")
         view = self.view(camera, width, height, short_side)
-        corners = placement.object_to_world_points(obj.box_corners)
+        several = len(objects) > 1
+        corners = np.concatenate([o.placement.object_to_world_points(o.object.box_corners) for o in objects])
         mirror_corners = corners * np.array([1.0, 1.0, -1.0])
         rect, depth = _box_rect(view, corners, net=False)
         if rect is None:
+            what = "the object is" if not several else "every object is"
             if np.all(depth <= 0):
-                raise InputError("the object is behind the camera")
-            raise InputError("the object is entirely outside the photo")
+                raise InputError(f"{what} behind the camera")
+            raise InputError(f"{what} entirely outside the photo")
         mrect, mdepth = _box_rect(view, mirror_corners, net=True)
         all_depth = np.concatenate([depth, mdepth])
         near = max(1.0, 0.5 * float(all_depth[all_depth > 0].min()))
         far = 2.0 * float(all_depth.max()) + 10.0
-        pose = placement.world_to_object() @ view.pose      # object-frame "camera pose"
-        m_rot = prt.object_frame_lighting(np.eye(SH_COUNT), placement.yaw_deg).T  # c_obj = M c
         light = np.eye(SH_COUNT) if per_basis else c[:, None]                      # (9, B)
         nb = light.shape[1]
-        transfer = obj.prt.transfer.astype(np.float64)
-        if c_rgb is not None and not per_basis:
-            # The colour layer per channel; the mirror image, if it draws this
-            # mesh, gets the monochrome direct light below.
-            values = _rgb_vertex_values(obj.mesh.albedo, transfer, obj.prt.bounce, m_rot, c_rgb, rho)  # (N, 3)
-            direct = mono_values = None
+        parts = [_object_values(o, objects, k, light, c_rgb, rho, per_basis, several)
+                 for k, o in enumerate(objects)]
+        if several:     # world-frame geometry, drawn together; one-hot mask channels
+            pose = view.pose
+            geometry = [p.geometry for p in parts]
+            cull = all(o.object.closed for o in objects)
+            eye = np.eye(len(objects), dtype=np.float32)
+            values = [np.concatenate([p.values, np.broadcast_to(eye[k], (len(p.values), len(objects)))], axis=1)
+                      for k, p in enumerate(parts)]
         else:
-            direct = transfer @ (m_rot @ light)                                     # (N, B)
-            # The floor bounce: one more vector per vertex.
-            lit = direct + rho * (obj.prt.bounce @ (m_rot @ light)) if rho > 0.0 else direct
-            values = mono_values = _vertex_values(obj.mesh.albedo, lit)              # (N, 3B)
-        obj_light = (m_rot @ light).astype(np.float32)                              # (9, B)
+            obj, placement = objects[0].object, objects[0].placement
+            pose = placement.world_to_object() @ view.pose      # object-frame "camera pose"
+            geometry, cull, values = obj.geometry, obj.closed, parts[0].values
         timings["setup"] = _ms(t_start)
 
         h, w = view.net_height, view.net_width
         # ---- specular reference floor, unoccluded (the glossy blur needs it first)
         t = time.perf_counter()
         if mrect is not None:
-            lod = obj.net
-            if lod.mirror_geometry is obj.mirror_geometry:
-                # The direct monochrome light alone (see the module notes).
-                if rho == 0.0 and mono_values is not None:
-                    net_values = mono_values
-                else:
-                    if direct is None:
-                        direct = transfer @ (m_rot @ light)
-                    net_values = _vertex_values(obj.mesh.albedo, direct)
-            else:
-                net_transfer = lod.transfer @ obj_light                               # (M, B)
-                net_values = (lod.albedo[:, None, :] * net_transfer[:, :, None]).reshape(len(net_transfer), 3 * nb)
-            mprem, mcov = self._draw("net", lod.mirror_geometry, pose, view.net_intrinsics, mrect,
-                                     FLOOR_ALBEDO * net_values, near, far, lod.closed)
+            mirror = [p.mirror_geometry for p in parts] if several else parts[0].mirror_geometry
+            mirror_values = [p.mirror_values for p in parts] if several else parts[0].mirror_values
+            mirror_cull = all(p.mirror_closed for p in parts)
+            mprem, mcov = self._draw("net", mirror, pose, view.net_intrinsics, mrect,
+                                     _scaled(mirror_values, FLOOR_ALBEDO), near, far, mirror_cull)
         else:
             mprem, mcov = None, None
         rspec_open = _paste((h, w, 3 * nb), mrect, mprem)
@@ -355,24 +442,37 @@ class LayerRenderer(GLOwner):
             glossy_job = self._helper().submit(_glossy_open, np.concatenate([rspec_open, sspec_open], axis=-1),
                                                self._lobe, mrect, centre)
         try:
-            # ---- full resolution: colour and alpha
+            # ---- full resolution: colour and alpha (and the objects' masks)
             t = time.perf_counter()
-            prem, cov = self._draw("full", obj.geometry, pose, view.intrinsics, rect, values, near, far,
-                                   obj.closed)
+            prem, cov = self._draw("full", geometry, pose, view.intrinsics, rect, values, near, far, cull)
+            masks_prem = None
+            if several:
+                masks_prem = np.ascontiguousarray(prem[..., 3 * nb:])
+                prem = np.ascontiguousarray(prem[..., :3 * nb])
             colour_job = self._helper().submit(_colour_layers, prem, cov, rect, view,
                                                c if c_rgb is None else c_rgb, nb, per_basis)
             timings["colour"] = _ms(t)
 
-            # ---- diffuse shadow
+            # ---- diffuse shadow: the objects' numerators add
             t = time.perf_counter()
             n_world = sdiffn = None
-            if per_basis or not ShadowFieldRenderer.supports(obj.prt.shadow):
-                n_world = self._shadow_numerator(obj, placement, view, m_rot)      # (h, w, 9)
+            if per_basis or not all(ShadowFieldRenderer.supports(o.object.prt.shadow) for o in objects):
+                n_world = sum(self._shadow_numerator(o.object, o.placement, view, part.m_rot)
+                              for o, part in zip(objects, parts))                  # (h, w, 9)
                 shadow_inputs = n_world * (c / den).astype(np.float32)
                 raw_shadow = (n_world @ (c / den).astype(np.float32))[..., None]
             else:
-                shadow_inputs, raw_shadow, sdiffn = self._shadow_on_gl(obj, placement, view, pose, m_rot, c,
-                                                                       den)
+                for o, part in zip(objects, parts):
+                    opose = o.placement.world_to_object() @ view.pose
+                    si_k, raw_k, num_k = self._shadow_on_gl(o.object, o.placement, view, opose, part.m_rot, c, den)
+                    if sdiffn is None:
+                        shadow_inputs, raw_shadow, sdiffn = si_k, raw_k, num_k
+                    else:
+                        shadow_inputs += si_k
+                        raw_shadow += raw_k
+                        sdiffn += num_k
+            if several:     # overlapping shadows over-count: never darker than no light at all
+                np.minimum(raw_shadow, np.float32(1.0), out=raw_shadow)
             timings["shadow"] = _ms(t)
         except BaseException:   # let the helper finish with this frame's arrays first
             futures.wait([job for job in (glossy_job, colour_job) if job is not None])
@@ -380,9 +480,12 @@ class LayerRenderer(GLOwner):
         t = time.perf_counter()
         blurred, glossy_ms = glossy_job.result() if glossy_job is not None else (None, 0.0)
         colour, colour_b, alpha, visible, colour_ms = colour_job.result()
+        object_masks = None
+        if several:
+            object_masks = _paste((view.height, view.width, len(objects)), rect, np.clip(masks_prem, 0.0, 1.0))
         timings["helper_wait"] = _ms(t)
 
-        # ---- occlusion by the object
+        # ---- occlusion by the objects
         t = time.perf_counter()
         rspec_b = rspec_open * visible
         sspec_b = sspec_open * visible
@@ -418,7 +521,7 @@ class LayerRenderer(GLOwner):
         out = RenderedLayers(
             width=view.width, height=view.height, net_width=w, net_height=h, lighting=c.copy(),
             lighting_rgb=None if c_rgb is None else c_rgb.copy(),
-            camera=camera, placement=placement, bounce_albedo=rho,
+            camera=camera, placement=objects[0].placement, bounce_albedo=rho,
             colour=colour.astype(np.float32, copy=False), alpha=alpha,
             shadow_inputs=shadow_inputs, raw_shadow=raw_shadow,
             sdiffn=(n_world @ c.astype(np.float32))[..., None].astype(np.float32) if sdiffn is None else sdiffn,
@@ -426,7 +529,9 @@ class LayerRenderer(GLOwner):
             rspec=_contiguous32(rspec), mirror_coverage=mirror_coverage,
             sspecB=_contiguous32(sspec), rglossy=_contiguous32(rglossy), sglossyB=_contiguous32(sglossy),
             refl_spec_input=_minus_mono(rspec, sspec), refl_glossy_input=_minus_mono(rglossy, sglossy),
-            basis=basis, timings=timings)
+            basis=basis, timings=timings,
+            object_names=tuple(o.name for o in objects),
+            placements=tuple(o.placement for o in objects), object_masks=object_masks)
         timings["assemble"] = _ms(t)
         timings["total"] = _ms(t_start)
         return out

@@ -6,6 +6,7 @@ row 0 at the top.
 """
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 
 import cv2
@@ -40,7 +41,10 @@ class RenderedLayers:
     Lambertian floor whose bounce lit ``colour`` (0: none).  ``lighting``:
     the monochrome SH lighting (9,) float64 of every layer but ``colour``
     when ``lighting_rgb`` (9, 3) float64, world frame, columns R, G, B, is
-    set, else of every layer (``lighting_rgb`` None).
+    set, else of every layer (``lighting_rgb`` None).  ``object_names``:
+    the objects' names in drawing order, ``placements`` their placements
+    (``placement`` is the first one's); ``object_masks`` (H, W, K): each
+    object's coverage when there are several (None for one: ``alpha``).
     """
 
     width: int
@@ -67,6 +71,9 @@ class RenderedLayers:
     basis: dict | None = None
     timings: dict = field(default_factory=dict)
     lighting_rgb: np.ndarray | None = None
+    object_names: tuple = ("object",)
+    placements: tuple = ()
+    object_masks: np.ndarray | None = None
 
     _NET = ("Rspec", "Rglossy", "SspecB", "SglossyB", "Sdiffn", "Sdiffd")
 
@@ -81,7 +88,8 @@ class RenderedLayers:
 
         ``A``, ``C``, ``Rspec``, ``Rglossy``, ``SspecB``, ``SglossyB``,
         ``Sdiffn``, ``Sdiffd`` (combined under ``c``) and, when rendered per
-        basis, ``<name>_sh<i>`` for i = 0..8.
+        basis, ``<name>_sh<i>`` for i = 0..8 (the mattes are
+        :meth:`mask_layers`, at full resolution).
 
         Parameters
         ----------
@@ -111,8 +119,34 @@ class RenderedLayers:
                 arr = upsample(arr, self.width, self.height)
             elif size == "net" and base in ("A", "C"):
                 arr = self._area_to_net(arr, premultiply=base == "C")
+
             out[name] = np.ascontiguousarray(arr, np.float32)
         return out
+
+    def masks(self) -> np.ndarray:
+        """Each object's coverage (H, W, K) float32 in [0, 1], in ``object_names`` order."""
+        return self.alpha if self.object_masks is None else self.object_masks
+
+    def mask_layers(self) -> "MaskLayers":
+        """The mattes at full resolution: ``mask_<name>`` (H, W, 1) per object, its
+        anti-aliased coverage (they sum to ``A``), and ``id`` (H, W, 1): the 1-based
+        index in ``object_names`` of the object covering most of each pixel, 0 where
+        none does (an object-index pass, like Blender's IndexOB).  Its ``objects``
+        list says which id and layer each object has."""
+        masks = self.masks()
+        out = MaskLayers({f"mask_{layer_safe(name)}": np.ascontiguousarray(masks[..., k:k + 1], np.float32)
+                          for k, name in enumerate(self.object_names)})
+        out.objects = self.objects_metadata()
+        ids = (np.argmax(masks, axis=-1) + 1).astype(np.float32)
+        ids[masks.max(axis=-1) <= 0.0] = 0.0
+        out["id"] = ids[..., None]
+        return out
+
+    def objects_metadata(self) -> list[dict]:
+        """Per object: ``name``, ``id`` (its value in the ``id`` layer), mask ``layer``, ``placement``."""
+        places = self.placements or (self.placement,)
+        return [{"name": name, "id": k + 1, "layer": f"mask_{layer_safe(name)}", "placement": p.to_dict()}
+                for k, (name, p) in enumerate(zip(self.object_names, places))]
 
     def _area_to_net(self, arr: np.ndarray, premultiply: bool) -> np.ndarray:
         size = (self.net_width, self.net_height)
@@ -126,7 +160,9 @@ class RenderedLayers:
     def metadata(self) -> dict:
         """JSON-ready description for a layer-stack header.
 
-        ``lighting``: the 9 monochrome coefficients; ``lighting_rgb`` (only
+        ``lighting``: the 9 monochrome coefficients; ``objects``: per object
+        its ``name``, ``id`` (its value in the ``id`` layer), mask ``layer``
+        and ``placement``; ``lighting_rgb`` (only
         when the colour layer was lit in RGB): 27 floats, coefficient-major
         (c0.R, c0.G, c0.B, c1.R, …).
         """
@@ -135,9 +171,23 @@ class RenderedLayers:
                 "bounce_albedo": float(self.bounce_albedo),
                 "glossy_alpha": glossy.GLOSSY_ALPHA, "net_size": [self.net_width, self.net_height],
                 "size": [self.width, self.height]}
+        meta["objects"] = self.objects_metadata()
         if self.lighting_rgb is not None:
             meta["lighting_rgb"] = [float(x) for x in np.asarray(self.lighting_rgb).reshape(-1)]
         return meta
+
+
+class MaskLayers(dict):
+    """The mattes by layer name (:meth:`RenderedLayers.mask_layers`), with ``objects``: the
+    objects' names, ids, mask layers and placements for the stack's header."""
+
+    objects: list
+
+
+def layer_safe(name: str) -> str:
+    """``name`` with every character an EXR layer name should not hold (anything but
+    letters, digits, ``-`` and ``_``; ``.`` separates layer and channel) made ``_``."""
+    return re.sub(r"[^A-Za-z0-9_-]", "_", str(name)) or "_"
 
 
 def upsample(layer: np.ndarray, width: int, height: int) -> np.ndarray:

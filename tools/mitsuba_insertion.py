@@ -451,7 +451,7 @@ def place_object(spec: SceneSpec) -> PlacedObject:
     """
     from scipy.spatial import ConvexHull
 
-    from nodes.library.render_nodes import prepared_object
+    from nodes.library.object_nodes import prepared_object
     from renderer.placement import Placement
     from resources import RESOURCES_DIR
     path = str(Path(RESOURCES_DIR) / "objects" / f"{spec.object}.ply")

@@ -134,8 +134,9 @@ def _export_stack(ctx, inputs, params):
     if not params["path"]:
         raise InputError("parameter 'path' is empty: choose where to export")
     layers: dict[str, np.ndarray] = {}
-    if inputs.get("stack"):
-        layers.update(inputs["stack"])
+    for port in ("stack", "masks"):
+        if inputs.get(port):
+            layers.update(inputs[port])
     for port, name in EXPORT_LAYERS:
         if inputs.get(port) is not None:
             layers[name] = inputs[port]
@@ -155,6 +156,9 @@ def _export_stack(ctx, inputs, params):
             layers[name] = np.ascontiguousarray(upsample(a, full[1], full[0]), dtype=np.float32)
     metadata = {"generator": "neucomp export_stack", "node": ctx.node_id}
     metadata.update(sh_metadata(inputs.get("sh"), inputs.get("sh_rgb"), ctx.notes))
+    objects = getattr(inputs.get("masks"), "objects", None)
+    if objects:
+        metadata["objects"] = objects
     if ctx.graph_document is not None:
         metadata["graph"] = ctx.graph_document()
     write_layer_stack(ctx.resolve(params["path"]), layers, metadata,
@@ -166,7 +170,8 @@ def _export_stack(ctx, inputs, params):
 register(NodeSchema(
     type_id="export_stack", title="Export Layer Stack", category="Output",
     description="Writes every connected layer into one multi-layer EXR that Nuke, Natron and Blender read; "
-                "the header records the lighting (sh_coefficients, and sh_rgb when connected), the graph and "
+                "the header records the lighting (sh_coefficients, and sh_rgb when connected), the objects "
+                "(name, id, mask layer and placement of each, with masks connected), the graph and "
                 "the node (keys of neucomp_metadata, each also as its own neucomp_<key> attribute).",
     execute=_export_stack, output_node=True, cacheable=False,
     inputs=(Port("composite", PortType.IMAGE, "final image (also the file's default RGB)", optional=True),
@@ -177,6 +182,8 @@ register(NodeSchema(
             Port("alpha", PortType.MASK, "A", optional=True),
             Port("mask", PortType.MASK, "M", optional=True),
             Port("stack", PortType.STACK, "further layers (e.g. the PRT per-basis layers)", optional=True),
+            Port("masks", PortType.STACK, "the objects' mattes: mask_<object> per object and the id layer "
+                 "(the PRT Render node's masks)", optional=True),
             Port("sh", PortType.SH, "lighting recorded in the header (sh_coefficients, 9 floats)", optional=True),
             Port("sh_rgb", PortType.SH_RGB, "RGB lighting of the colour layer recorded in the header (sh_rgb, "
                  "27 floats, coefficient-major: c0.R, c0.G, c0.B, c1.R, …)", optional=True)),

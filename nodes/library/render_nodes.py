@@ -1,78 +1,18 @@
-"""Renderer nodes (issue 3): object placement, PRT render, and the
+"""Renderer nodes (issue 3): the PRT render of one object or a scene of several, and the
 raw shadow / raw reflection that stand in for the networks (the bypass rows of
 SPEC §2, paper Table 2)."""
 from __future__ import annotations
 
 import threading
-from collections import OrderedDict
 
 import numpy as np
 
 from renderer.errors import InputError
 
-from ..fingerprint import file_fingerprint
 from ..registry import register
 from ..schema import NodeSchema, Param, Port
 from ..types import PortType
 
-
-# Prepared objects (mesh + PRT) by content: moving an object re-runs this node
-# with new x/y, and must not reload the file or its precomputation.
-_PREPARED: OrderedDict[tuple, object] = OrderedDict()
-_PREPARED_LOCK = threading.Lock()
-_PREPARED_MAX = 8
-
-
-def prepared_object(path: str, size_mm: float, face_budget: int, albedo: list[float] | None):
-    """Load an object file and its PRT precomputation, memoised by file content
-    and settings (the PRT itself is also cached on disk by mesh content)."""
-    from renderer.objects import load_object
-    from renderer.realtime import prepare_object
-    key = (path, file_fingerprint(path), size_mm, face_budget, None if albedo is None else tuple(albedo))
-    with _PREPARED_LOCK:
-        if key in _PREPARED:
-            _PREPARED.move_to_end(key)
-            return _PREPARED[key]
-    mesh = load_object(path, size_mm=size_mm or None, albedo=albedo, face_budget=face_budget)
-    obj = prepare_object(mesh)
-    with _PREPARED_LOCK:
-        _PREPARED[key] = obj
-        while len(_PREPARED) > _PREPARED_MAX:
-            _PREPARED.popitem(last=False)
-    return obj
-
-
-def _object(ctx, inputs, params):
-    from renderer.placement import Placement
-    if not params["path"]:
-        raise InputError("parameter 'path' is empty: choose an object file (OBJ, PLY, STL, OFF, GLB)")
-    albedo = params["albedo"] if params["colour"] == "constant" else None
-    obj = prepared_object(ctx.resolve(params["path"]), params["size_mm"], params["face_budget"], albedo)
-    for w in getattr(obj, "mesh", obj).warnings:
-        ctx.notes.append(w)
-    placement = Placement(params["x"], params["y"], params["yaw"], params["scale"]).validate()
-    return {"object": obj, "placement": placement}
-
-
-register(NodeSchema(
-    type_id="object", title="Object", category="Scene",
-    description="A virtual object standing on the floor: its file, position, yaw, scale and albedo.",
-    execute=_object,
-    outputs=(Port("object", PortType.OBJECT, "mesh with its PRT precomputation (object frame)"),
-             Port("placement", PortType.PLACEMENT, "position, yaw and scale on the floor")),
-    params=(Param("path", "path", "$RESOURCES/objects/teapot.ply", "OBJ, PLY, STL, OFF, glTF or GLB file"),
-            Param("x", "float", 0.0, "position on the floor, +X to the right (mm)", -1e6, 1e6),
-            Param("y", "float", 0.0, "position on the floor, +Y away from the camera (mm)", -1e6, 1e6),
-            Param("yaw", "float", 0.0, "rotation about the vertical, anticlockwise from above (degrees)", -360.0, 360.0),
-            Param("scale", "float", 1.0, "uniform scale", 0.001, 1000.0),
-            Param("size_mm", "float", 0.0, "rescale so the largest extent is this size (0 keeps the file's size)",
-                  0.0, 1e6),
-            Param("colour", "choice", "file", "albedo from the file's colours/texture, or the constant below",
-                  choices=("file", "constant")),
-            Param("albedo", "floats", [0.8, 0.8, 0.8], "constant linear albedo (colour 'constant')", 0.0, 1.0, length=3),
-            Param("face_budget", "int", 20000, "meshes with more faces are simplified for real time", 100, 10_000_000)),
-    file_params=("path",),
-))
 
 # One layer renderer per OS thread (its OpenGL context is thread-bound).
 # Keyed by threading.get_ident(), not a threading.local: in the app's QThread
@@ -97,6 +37,21 @@ def layer_renderer():
     return r
 
 
+def _scene(ctx, inputs) -> tuple:
+    """The objects to draw: the ``scene`` input, or the one ``object`` + ``placement``."""
+    from renderer.multi_object import PlacedObject
+    scene, obj, placement = inputs.get("scene"), inputs.get("object"), inputs.get("placement")
+    if scene is not None:
+        if obj is not None or placement is not None:
+            raise InputError("connect either 'scene' (several objects) or 'object' and 'placement', not both")
+        return tuple(scene)
+    if obj is None or placement is None:
+        missing = " and ".join(p for p, v in (("object", obj), ("placement", placement)) if v is None)
+        raise InputError(f"input {missing} not connected: connect an object node's object and placement, "
+                         f"or its scene to 'scene'")
+    return (PlacedObject("object", obj, placement),)
+
+
 def _prt_render(ctx, inputs, params):
     b = inputs["background"]
     h, w = b.shape[:2]
@@ -109,29 +64,33 @@ def _prt_render(ctx, inputs, params):
         if gap > 1e-6 * max(1.0, float(np.max(np.abs(c)))):
             ctx.notes.append(f"sh is not the luminance of sh_rgb (they differ by up to {gap:.3g}): the colour "
                              f"layer and the shadow/reflection layers are lit differently")
-    layers = layer_renderer().render(inputs["object"], inputs["placement"], inputs["camera"], c, w, h,
-                                     short_side=params["net_short_side"], per_basis=params["per_basis"],
-                                     bounce_albedo=params["floor_albedo"], c_rgb=c_rgb)
+    layers = layer_renderer().render_scene(_scene(ctx, inputs), inputs["camera"], c, w, h,
+                                           short_side=params["net_short_side"], per_basis=params["per_basis"],
+                                           bounce_albedo=params["floor_albedo"], c_rgb=c_rgb)
     for name, ms in layers.timings.items():
         ctx.notes.append(f"{name} {ms:.1f} ms")
     return {
         "colour": layers.colour, "alpha": layers.alpha,
         "shadow_inputs": layers.shadow_inputs, "raw_shadow": layers.raw_shadow,
         "rspec": layers.rspec, "refl_spec": layers.refl_spec_input, "refl_glossy": layers.refl_glossy_input,
-        "rendered": layers,
+        "rendered": layers, "masks": layers.mask_layers(),
     }
 
 
 register(NodeSchema(
     type_id="prt_render", title="PRT Render", category="Render",
-    description="Colour, alpha, shadow and reflection layers of the object under the SH lighting (paper §3.3). "
+    description="Colour, alpha, shadow and reflection layers of the object, or of every object of a scene, "
+                "under the SH lighting (paper §3.3); several objects shadow, hide and reflect in each other. "
                 "With sh_rgb connected the colour layer is lit per channel by the RGB lighting; alpha, shadow "
                 "and reflection layers (and so the networks' inputs) keep the monochrome sh.",
     execute=_prt_render,
     inputs=(Port("background", PortType.IMAGE, "the photo (gives the image size)"),
             Port("camera", PortType.CAMERA, "photo camera"),
-            Port("object", PortType.OBJECT, "object with PRT data"),
-            Port("placement", PortType.PLACEMENT, "object placement"),
+            Port("object", PortType.OBJECT, "object with PRT data (one object; or connect scene)",
+                 optional=True),
+            Port("placement", PortType.PLACEMENT, "object placement (with object)", optional=True),
+            Port("scene", PortType.SCENE, "several objects: the last object node's scene (instead of "
+                 "object and placement)", optional=True),
             Port("sh", PortType.SH, "lighting c (world frame): every layer but the colour layer when sh_rgb "
                  "is connected"),
             Port("sh_rgb", PortType.SH_RGB, "RGB lighting of the colour layer C (world frame, its luminance "
@@ -143,7 +102,9 @@ register(NodeSchema(
              Port("rspec", PortType.IMAGE, "R_spec: mirror reflection (network resolution)"),
              Port("refl_spec", PortType.IMAGE, "R_spec − S_spec∘B (network resolution)"),
              Port("refl_glossy", PortType.IMAGE, "R_glossy − S_glossy∘B (network resolution)"),
-             Port("rendered", PortType.LAYERS, "every rendered layer (to the PRT Layer Stack node for export)")),
+             Port("rendered", PortType.LAYERS, "every rendered layer (to the PRT Layer Stack node for export)"),
+             Port("masks", PortType.STACK, "full-resolution mattes: mask_<object node id> per object (they sum "
+                  "to alpha) and id (1-based object index, 0 for none), to the export's masks input")),
     params=(Param("net_short_side", "int", 128, "network resolution: short side in pixels (aspect kept)", 16, 1024),
             Param("per_basis", "bool", False, "also produce every per-basis layer (for export; slower)"),
             Param("floor_albedo", "float", 0.5, "albedo of the Lambertian floor whose bounced light reaches the "

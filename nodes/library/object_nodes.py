@@ -1,0 +1,81 @@
+"""The object node: a virtual object on the floor, alone or one of several
+(issue 16): object nodes chain through their ``scene`` ports, each adding
+itself to the objects before it, and the PRT Render node draws the scene."""
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+
+from renderer.errors import InputError
+
+from ..fingerprint import file_fingerprint
+from ..registry import register
+from ..schema import NodeSchema, Param, Port
+from ..types import PortType
+
+# Prepared objects (mesh + PRT) by content: moving an object re-runs this node
+# with new x/y, and must not reload the file or its precomputation.
+_PREPARED: OrderedDict[tuple, object] = OrderedDict()
+_PREPARED_LOCK = threading.Lock()
+_PREPARED_MAX = 8
+
+
+def prepared_object(path: str, size_mm: float, face_budget: int, albedo: list[float] | None):
+    """Load an object file and its PRT precomputation, memoised by file content
+    and settings (the PRT itself is also cached on disk by mesh content)."""
+    from renderer.objects import load_object
+    from renderer.realtime import prepare_object
+    key = (path, file_fingerprint(path), size_mm, face_budget, None if albedo is None else tuple(albedo))
+    with _PREPARED_LOCK:
+        if key in _PREPARED:
+            _PREPARED.move_to_end(key)
+            return _PREPARED[key]
+    mesh = load_object(path, size_mm=size_mm or None, albedo=albedo, face_budget=face_budget)
+    obj = prepare_object(mesh)
+    with _PREPARED_LOCK:
+        _PREPARED[key] = obj
+        while len(_PREPARED) > _PREPARED_MAX:
+            _PREPARED.popitem(last=False)
+    return obj
+
+
+def _object(ctx, inputs, params):
+    from renderer.multi_object import PlacedObject
+    from renderer.placement import Placement
+    if not params["path"]:
+        raise InputError("parameter 'path' is empty: choose an object file (OBJ, PLY, STL, OFF, GLB)")
+    albedo = params["albedo"] if params["colour"] == "constant" else None
+    obj = prepared_object(ctx.resolve(params["path"]), params["size_mm"], params["face_budget"], albedo)
+    for w in getattr(obj, "mesh", obj).warnings:
+        ctx.notes.append(w)
+    placement = Placement(params["x"], params["y"], params["yaw"], params["scale"]).validate()
+    before = tuple(inputs.get("scene") or ())
+    if any(p.name == ctx.node_id for p in before):
+        raise InputError(f"object node {ctx.node_id!r} is already in the scene it is given (a cycle of scene links)")
+    return {"object": obj, "placement": placement, "scene": before + (PlacedObject(ctx.node_id, obj, placement),)}
+
+
+register(NodeSchema(
+    type_id="object", title="Object", category="Scene",
+    description="A virtual object standing on the floor: its file, position, yaw, scale and albedo. "
+                "For several objects chain object nodes by their scene ports and connect the last "
+                "scene to the PRT Render node's scene input.",
+    execute=_object,
+    inputs=(Port("scene", PortType.SCENE, "the objects placed before this one (chain object nodes)",
+                 optional=True),),
+    outputs=(Port("object", PortType.OBJECT, "mesh with its PRT precomputation (object frame)"),
+             Port("placement", PortType.PLACEMENT, "position, yaw and scale on the floor"),
+             Port("scene", PortType.SCENE, "the objects before this one and this one, named by node id")),
+    params=(Param("path", "path", "$RESOURCES/objects/teapot.ply", "OBJ, PLY, STL, OFF, glTF or GLB file"),
+            Param("x", "float", 0.0, "position on the floor, +X to the right (mm)", -1e6, 1e6),
+            Param("y", "float", 0.0, "position on the floor, +Y away from the camera (mm)", -1e6, 1e6),
+            Param("yaw", "float", 0.0, "rotation about the vertical, anticlockwise from above (degrees)", -360.0, 360.0),
+            Param("scale", "float", 1.0, "uniform scale", 0.001, 1000.0),
+            Param("size_mm", "float", 0.0, "rescale so the largest extent is this size (0 keeps the file's size)",
+                  0.0, 1e6),
+            Param("colour", "choice", "file", "albedo from the file's colours/texture, or the constant below",
+                  choices=("file", "constant")),
+            Param("albedo", "floats", [0.8, 0.8, 0.8], "constant linear albedo (colour 'constant')", 0.0, 1.0, length=3),
+            Param("face_budget", "int", 20000, "meshes with more faces are simplified for real time", 100, 10_000_000)),
+    file_params=("path",),
+))

@@ -1,0 +1,281 @@
+"""Several objects in one photo (issue 16): the placed objects of a scene and
+the light each one takes from the others.
+
+A scene is a sequence of :class:`PlacedObject` (a name, a
+:class:`renderer.realtime_object.PreparedObject` and its
+:class:`renderer.placement.Placement`).  Each object's PRT data holds its own
+self-shadowing, its own floor shadow and its own floor bounce; what one
+object does to another is added at render time:
+
+- **the floor shadow** of several objects is the sum of their numerators,
+  ``N = Σ_k N_k`` (``N_k`` the light object k blocks from a floor point,
+  :mod:`renderer.prt`): exact wherever no two objects block the same
+  directions of a floor point; where they do, the sum over-counts, and the
+  raw shadow is clamped to 1;
+- **shadows on each other**: object k's vertex transfer loses the light the
+  other objects block, ``ΔT_i(v) = ∫ Y_i(ω) max(0, n·ω)/π B(v, ω) dω`` with
+  ``B = 1`` where the ray from ``v`` hits another object but not ``k``
+  itself (self-occlusion is already in ``T``).  :func:`occlusion_transfer`
+  estimates it in the world frame by casting rays with open3d's Embree
+  (``RaycastingScene``) only into the cone each other object's bounding
+  sphere subtends, uniformly in solid angle, so every ray goes where an
+  occluder can be; a vertex inside a sphere samples its whole hemisphere.
+  The directions are a fixed stratified set per vertex (seeded), so a still
+  scene gives the same layers frame after frame, and ``ΔT`` is averaged over
+  each vertex's 1-ring twice (:data:`SMOOTHING_PASSES`) against the speckle
+  of independent per-vertex estimates;
+- occlusion in the image and in the floor's reflections is the rasteriser's
+  depth test over all objects drawn together (:mod:`renderer.realtime`).
+
+Not modelled: light bounced from one object onto another, and the other
+objects' floor shadows in an object's floor bounce.
+"""
+from __future__ import annotations
+
+import threading
+import weakref
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from .errors import InputError
+from .placement import Placement
+from .sh import SH_COUNT, sh_basis
+
+#: Rays per vertex and occluder cone of :func:`occlusion_transfer`.
+CONE_SAMPLES = 25
+#: Passes of 1-ring averaging over the receiver's mesh that take the Monte
+#: Carlo speckle out of ``ΔT`` (each vertex's rays are independent).
+SMOOTHING_PASSES = 2
+#: Seed of the per-vertex direction sets.
+CONE_SEED = 16
+#: Largest number of objects one render takes.
+MAX_OBJECTS = 64
+
+# Object-frame vertex normals by prepared object (computed once per object).
+_NORMALS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+# Memoised pair shadows (receiver, placement, occluder, placement) -> ΔT.
+_PAIRS: OrderedDict = OrderedDict()
+_PAIRS_MAX = 256
+_PAIR_LOCK = threading.Lock()
+# Their 1-ring averaging matrices.
+_RINGS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+# Their ray-casting scenes (object frame).
+_SCENES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+@dataclass(frozen=True, eq=False)
+class PlacedObject:
+    """One object of a scene.
+
+    Attributes
+    ----------
+    name : str
+        Its name in the layer stack (the object node's id): masks are
+        ``mask_<name>``.
+    object : PreparedObject
+        Mesh and PRT data (object frame).
+    placement : Placement
+        Where it stands on the floor.
+    """
+
+    name: str
+    object: object
+    placement: Placement
+
+
+def check_scene(objects: Sequence[PlacedObject]) -> tuple[PlacedObject, ...]:
+    """The scene as a tuple, or :class:`InputError` for an empty one, too many
+    objects, or two with one name."""
+    objs = tuple(objects)
+    if not objs:
+        raise InputError("the scene has no object: connect an object node")
+    if len(objs) > MAX_OBJECTS:
+        raise InputError(f"the scene has {len(objs)} objects; at most {MAX_OBJECTS} render together")
+    names = [o.name for o in objs]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(f"the scene holds object {dup[0]!r} twice: each object node may feed it once")
+    for o in objs:
+        o.placement.validate()
+    return objs
+
+
+def world_vertices(obj, placement: Placement) -> np.ndarray:
+    """The object's vertices (N, 3) float64 in the world frame, mm."""
+    return placement.object_to_world_points(np.asarray(obj.mesh.vertices, np.float64))
+
+
+def world_normals(obj, placement: Placement) -> np.ndarray:
+    """The object's unit vertex normals (N, 3) float64 in the world frame."""
+    n = _NORMALS.get(obj)
+    if n is None:
+        from .prt import vertex_normals
+        n = _NORMALS[obj] = vertex_normals(np.asarray(obj.mesh.vertices, np.float64), np.asarray(obj.mesh.faces))
+    return n @ placement.rotation().T
+
+
+def bounding_sphere(obj, placement: Placement) -> tuple[np.ndarray, float]:
+    """Centre (3,) and radius (mm) of a sphere holding the placed object (its box's)."""
+    corners = placement.object_to_world_points(np.asarray(obj.box_corners, np.float64))
+    centre = 0.5 * (corners.min(axis=0) + corners.max(axis=0))
+    return centre, float(np.linalg.norm(corners - centre, axis=1).max())
+
+
+def _raycaster(obj):
+    """open3d's ``RaycastingScene`` of the object's triangles in its own frame, built once."""
+    scene = _SCENES.get(obj)
+    if scene is None:
+        import open3d as o3d
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(o3d.core.Tensor(np.ascontiguousarray(obj.mesh.vertices, np.float32)),
+                            o3d.core.Tensor(np.ascontiguousarray(obj.mesh.faces, np.uint32)))
+        _SCENES[obj] = scene
+    return scene
+
+
+def _ring_average(obj):
+    """Sparse (N, N) matrix averaging each vertex with its 1-ring neighbours (built once)."""
+    ring = _RINGS.get(obj)
+    if ring is None:
+        import scipy.sparse as sp
+        f = np.asarray(obj.mesh.faces, np.int64)
+        n = len(obj.mesh.vertices)
+        rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0], np.arange(n)])
+        cols = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2], np.arange(n)])
+        a = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+        a.data[:] = 1.0                       # duplicates (shared edges) count once
+        ring = _RINGS[obj] = sp.diags(1.0 / np.asarray(a.sum(axis=1)).ravel()) @ a
+    return ring
+
+
+def _hits(obj, placement: Placement, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """(P,) bool: does the ray from world ``origins`` (P, 3) along ``dirs`` (P, 3) hit the
+    placed object (cast in its object frame, where its scene is built once)."""
+    import open3d as o3d
+    o = placement.world_to_object_points(origins)
+    d = dirs @ placement.rotation()          # world to object: R^T d, row vectors
+    rays = np.concatenate([o, d], axis=1).astype(np.float32)
+    return _raycaster(obj).test_occlusions(o3d.core.Tensor(rays)).numpy().astype(bool)
+
+
+def _cone_directions(axis: np.ndarray, cos_max: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Unit directions (P, S, 3) uniform in solid angle in the cones about ``axis`` (P, 3)
+    of half-angle ``acos(cos_max)`` (P,), from stratified numbers ``u, v`` (P, S) in [0, 1)."""
+    cos_t = 1.0 - u * (1.0 - cos_max[:, None])
+    sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t ** 2))
+    phi = 2.0 * np.pi * v
+    helper = np.where(np.abs(axis[:, 2:3]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
+    t1 = np.cross(axis, helper)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(axis, t1)
+    return (cos_t[..., None] * axis[:, None, :] + (sin_t * np.cos(phi))[..., None] * t1[:, None, :]
+            + (sin_t * np.sin(phi))[..., None] * t2[:, None, :])
+
+
+def _stratified(count: int, samples: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(count, samples) pairs: a jittered sqrt(S) x sqrt(S) grid per point (S rounded to a square)."""
+    side = max(1, int(round(np.sqrt(samples))))
+    rng = np.random.default_rng(seed)
+    i, j = np.meshgrid(np.arange(side), np.arange(side), indexing="ij")
+    i, j = i.ravel(), j.ravel()
+    u = (i[None, :] + rng.random((count, side * side))) / side
+    v = (j[None, :] + rng.random((count, side * side))) / side
+    return u, v
+
+
+def occlusion_transfer(objects: Sequence[PlacedObject], index: int, *, samples: int = CONE_SAMPLES,
+                       seed: int = CONE_SEED) -> np.ndarray | None:
+    """The light the other objects take from each vertex of ``objects[index]``.
+
+    Parameters
+    ----------
+    objects : sequence of PlacedObject
+        The scene.
+    index : int
+        The object whose vertices receive the shadow.
+    samples : int
+        Rays per vertex and occluder (rounded to a square number).
+    seed : int
+        Seed of the per-vertex direction sets.
+
+    Returns
+    -------
+    (N, 9) float32 or None
+        ``ΔT`` in the **world** SH basis (``ΔT @ c`` is the radiance a white
+        Lambertian vertex loses under world lighting ``c``; subtract it from
+        ``T @ c_obj``), or None when no other object can shadow it.
+    """
+    me = objects[index]
+    total = None
+    for k, other in enumerate(objects):
+        if k == index:
+            continue
+        part = _pair_blocked(me.object, me.placement, other.object, other.placement, samples, seed)
+        if part is not None:
+            total = part.copy() if total is None else total + part
+    return total
+
+
+def _pair_blocked(obj, placement: Placement, other, other_placement: Placement, samples: int,
+                  seed: int) -> np.ndarray | None:
+    """``ΔT`` (N, 9) float32 of ``obj``'s vertices from the one occluder ``other``, or None
+    (memoised on the two objects and placements: dragging one object of three re-casts
+    only the pairs it is in)."""
+    key = (id(obj), placement, id(other), other_placement, samples, seed)
+    with _PAIR_LOCK:
+        hit = _PAIRS.get(key)
+        if hit is not None and hit[0] is obj and hit[1] is other:
+            _PAIRS.move_to_end(key)
+            return hit[2]
+    out = _cast_pair(obj, placement, other, other_placement, samples, seed)
+    with _PAIR_LOCK:
+        _PAIRS[key] = (obj, other, out)
+        while len(_PAIRS) > _PAIRS_MAX:
+            _PAIRS.popitem(last=False)
+    return out
+
+
+def _cast_pair(obj, placement: Placement, other, other_placement: Placement, samples: int,
+               seed: int) -> np.ndarray | None:
+    p = world_vertices(obj, placement)
+    n = world_normals(obj, placement)
+    eps = 1e-4 * max(1.0, float(np.abs(p).max()))
+    centre, radius = bounding_sphere(other, other_placement)
+    to_c = centre - p
+    dist = np.linalg.norm(to_c, axis=1)
+    inside = dist <= radius * 1.0001
+    axis = np.where(inside[:, None], n, to_c / np.maximum(dist, 1e-9)[:, None])
+    sin_max = np.where(inside, 1.0, np.clip(radius / np.maximum(dist, 1e-9), 0.0, 1.0))
+    cos_max = np.where(inside, 0.0, np.sqrt(1.0 - sin_max ** 2))
+    # The cone must reach above the vertex's tangent plane: n·axis > -sin(half-angle).
+    live = np.flatnonzero(np.einsum("ij,ij->i", n, axis) > -sin_max)
+    if not len(live):
+        return None
+    u, v = _stratified(len(p), samples, seed)
+    d = _cone_directions(axis[live], cos_max[live], u[live], v[live])               # (P, S, 3)
+    s = d.shape[1]
+    cosine = np.einsum("psk,pk->ps", d, n[live])
+    weight = np.where(cosine > 0.0, cosine, 0.0) * (2.0 * (1.0 - cos_max[live]) / s)[:, None]   # Ω/(π S)
+    pi, si = np.nonzero(weight > 0.0)
+    if not len(pi):
+        return None
+    origins = p[live][pi] + eps * n[live][pi]
+    dirs = d[pi, si]
+    hit = _hits(other, other_placement, origins, dirs)
+    if not np.any(hit):
+        return None
+    self_blocked = _hits(obj, placement, origins[hit], dirs[hit])
+    blocked = np.flatnonzero(hit)[~self_blocked]
+    if not len(blocked):
+        return None
+    out = np.zeros((len(p), SH_COUNT), np.float64)
+    np.add.at(out, live[pi[blocked]], sh_basis(dirs[blocked]) * weight[pi[blocked], si[blocked]][:, None])
+    ring = _ring_average(obj)
+    for _ in range(SMOOTHING_PASSES):
+        out = ring @ out
+    out = out.astype(np.float32)
+    out.setflags(write=False)
+    return out
