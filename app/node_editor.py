@@ -22,7 +22,10 @@ from .add_node_popup import AddNodePopup
 from .commands import (AddNodesCommand, ConnectCommand, DisconnectCommand, NodeSpec, RemoveNodesCommand,
                        SetBypassCommand, SetUiCommand, duplicate_specs)
 from .document import Document
-from .node_items import NODE_WIDTH, LinkItem, NodeItem, PortItem, link_path, type_colour
+from .node_items import NODE_WIDTH, LinkItem, NodeItem, PortItem, link_path, node_height, type_colour
+
+#: the gap kept around a new node (scene units)
+NODE_GAP = 20.0
 
 
 class NodeScene(QGraphicsScene):
@@ -310,11 +313,28 @@ class NodeEditor(QGraphicsView):
             if links:
                 p = self.nodes[sel[0]].pos()
                 at = QPointF(p.x() + NODE_WIDTH + 80, p.y())
+        at = self.free_spot(at, node_height(schema))
         spec = NodeSpec(node_id, schema.type_id, schema.default_params())
         if self.doc.execute(AddNodesCommand(g, [spec], links, {node_id: [at.x(), at.y()]}, f"Add {node_id}")):
             self.select([node_id])
             return node_id
         return None
+
+    def free_spot(self, at: QPointF, height: float) -> QPointF:
+        """The top-left corner nearest ``at``, going down (then to the next
+        column on the right), where a node ``height`` high overlaps no other
+        node (with :data:`NODE_GAP` around it)."""
+        rects = [i.mapRectToScene(QRectF(0, 0, NODE_WIDTH, i.height)) for i in self.nodes.values()]
+        x, y = at.x(), at.y()
+        for _ in range(4 * len(rects) + 4):
+            want = QRectF(x, y, NODE_WIDTH, height).adjusted(-NODE_GAP, -NODE_GAP, NODE_GAP, NODE_GAP)
+            hits = [r for r in rects if r.intersects(want)]
+            if not hits:
+                break
+            y = max(r.bottom() for r in hits) + NODE_GAP + 1.0
+            if y - at.y() > 2000.0:           # a tall column: try the next one on the right
+                x, y = x + NODE_WIDTH + 2 * NODE_GAP, at.y()
+        return QPointF(round(x, 1), round(y, 1))
 
     # ------------------------------------------------------------- events
     def event(self, event) -> bool:

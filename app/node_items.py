@@ -23,6 +23,12 @@ FOOTER_H = 18.0
 PORT_R = 5.5
 
 
+def node_height(schema: NodeSchema) -> float:
+    """The height of a node of this type (its rows of ports, header and footer)."""
+    rows = max(len(schema.inputs), len(schema.outputs), 1)
+    return HEADER_H + rows * ROW_H + 6 + FOOTER_H
+
+
 def type_colour(t: PortType) -> QColor:
     r, g, b = TYPE_COLOURS.get(t, (255, 255, 255))
     return QColor(r, g, b)
@@ -90,8 +96,7 @@ class NodeItem(QGraphicsItem):
                       | QGraphicsItem.GraphicsItemFlag.ItemSendsGeometryChanges)
         self.setZValue(1)
         self.setAcceptHoverEvents(True)
-        rows = max(len(schema.inputs), len(schema.outputs), 1)
-        self.height = HEADER_H + rows * ROW_H + 6 + FOOTER_H
+        self.height = node_height(schema)
         self.inputs: dict[str, PortItem] = {}
         self.outputs: dict[str, PortItem] = {}
         for k, p in enumerate(schema.inputs):

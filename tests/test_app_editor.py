@@ -193,3 +193,52 @@ def test_without_an_object_the_hint_lists_only_what_works(window):
     window.statusBar().showMessage("Saved x")
     QApplication.sendEvent(canvas, QEvent(QEvent.Type.Leave))
     assert window.statusBar().currentMessage() == "Saved x"
+
+
+# ----------------------------------------------------------------- adding nodes
+def _rects(editor):
+    return {n: i.sceneBoundingRect().adjusted(4, 4, -4, -4) for n, i in editor.nodes.items()}
+
+
+def _assert_no_overlap(editor):
+    rects = _rects(editor)
+    names = sorted(rects)
+    for k, a in enumerate(names):
+        for b in names[k + 1:]:
+            assert not rects[a].intersects(rects[b]), (a, b)
+
+
+def test_new_nodes_land_on_a_free_spot(window):
+    from PySide6.QtTest import QTest
+    ed = window.editor
+    window.editor_dock.raise_()
+    _settle()
+    # on top of an existing node, at the viewport centre, several times, and after a selected node
+    photo = ed.nodes["photo"].pos()
+    added = [ed.add_node("constant", QPointF(photo)) for _ in range(3)]
+    ed.scene_.clearSelection()
+    added += [ed.add_node("constant") for _ in range(3)]
+    for _ in range(2):         # linked after the photo: next to it, where the blend already is
+        ed.select(["photo"])
+        added.append(ed.add_node("blend"))
+        assert window.doc.graph.links[(added[-1], "background")] == ("photo", "image")
+    # and through the Tab menu, as a user does
+    for _ in range(2):
+        ed.scene_.clearSelection()
+        ed.setFocus()
+        QTest.keyClick(ed, Qt.Key.Key_Tab)
+        QTest.keyClicks(ed.popup.search, "constant")
+        QTest.keyClick(ed.popup.search, Qt.Key.Key_Return)
+        added.append(ed.selected_ids()[0])
+    assert len(set(added)) == len(added) == 10 and all(added)
+    _assert_no_overlap(ed)
+    # the first one went just below the node it would have covered
+    first = ed.nodes[added[0]].pos()
+    assert first.x() == photo.x() and first.y() > photo.y()
+    # each add is one undo step, and its position is saved with the graph
+    assert window.doc.undo_stack.count() == 10
+    pos = window.doc.graph.ui["positions"]
+    assert all(pos[n] == [ed.nodes[n].pos().x(), ed.nodes[n].pos().y()] for n in added)
+    for _ in added:
+        window.doc.undo_stack.undo()
+    assert not set(added) & set(window.doc.graph.nodes)
