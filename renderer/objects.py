@@ -320,8 +320,7 @@ def load_object(path, *, size_mm: float | None = None, albedo=None,
                                  force="scene", process=False, resolver=resolver)
         except Exception as exc:  # trimesh raises many types on bad data
             refused = f"; refused references: {', '.join(resolver.refused)}" if resolver.refused else ""
-            raise InputError(f"{label}: cannot read {suffix[1:].upper()} file "
-                             f"({type(exc).__name__}: {exc}){refused}") from exc
+            raise InputError(_unreadable(label, path, suffix, exc) + refused) from exc
     for ref in resolver.refused:
         note = (f"{label}: material/texture reference {ref} refused, only files inside the mesh's folder "
                 f"are read; plain albedo used instead")
@@ -351,6 +350,8 @@ def load_object(path, *, size_mm: float | None = None, albedo=None,
         faces = np.asarray(geom.faces, dtype=np.int64)
         if len(verts) == 0 or len(faces) == 0:
             continue
+        if verts.ndim != 2 or verts.shape[1] != 3:   # e.g. a file cut in the middle of a vertex line
+            raise InputError(_unreadable(label, path, suffix, None))
         if not np.isfinite(verts).all():
             raise InputError(f"{label}: vertex coordinates contain NaN or infinity")
         if faces.min() < 0 or faces.max() >= len(verts):
@@ -481,6 +482,66 @@ def simplify(mesh: Mesh, face_budget: int) -> Mesh:
 
 
 # --------------------------------------------------------------------- helpers
+def _unreadable(label: str, path: Path, suffix: str, exc: Exception | None) -> str:
+    """One line naming the file and what is wrong with it: the first bad line
+    of an OBJ, else what the parser said (never a bare IndexError)."""
+    what = _obj_problem(path) if suffix == ".obj" else None
+    if what is None and (exc is None or isinstance(exc, IndexError)):
+        what = "an index is out of range or the data is cut short (a corrupt or truncated file)"
+    if what is None:
+        what = f"{type(exc).__name__}: {exc}"
+    return f"{label}: cannot read {suffix[1:].upper()} file: {what}"
+
+
+def _obj_problem(path: Path) -> str | None:
+    """The first line of an OBJ file that no parser can make sense of (a face
+    index out of range or 0, a vertex with too few or non-numeric
+    coordinates), or None.  Read only when loading failed."""
+    counts = {"v": 0, "vt": 0, "vn": 0}
+    faces = []
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            for n, line in enumerate(f, 1):
+                parts = line.split("#", 1)[0].split()
+                if not parts:
+                    continue
+                key = parts[0]
+                if key in counts:
+                    need = 3 if key != "vt" else 1
+                    if len(parts) - 1 < need:
+                        return f"line {n}: {key} {' '.join(parts[1:])!r} has {len(parts) - 1} of {need} " \
+                               f"coordinates (a truncated file?)"
+                    try:
+                        [float(x) for x in parts[1:]]
+                    except ValueError:
+                        return f"line {n}: {line.strip()[:60]!r} is not numbers"
+                    counts[key] += 1
+                elif key == "f":
+                    faces.append((n, parts[1:], dict(counts)))
+    except OSError as exc:
+        return f"cannot read it ({exc.strerror or exc})"
+    names = ("v", "vt", "vn")
+    for n, corners, before in faces:
+        if len(corners) < 3:
+            return f"line {n}: a face needs 3 corners, this one has {len(corners)} (a truncated file?)"
+        for corner in corners:
+            for k, tok in enumerate(corner.split("/")[:3]):
+                if tok == "" and k > 0:
+                    continue
+                what = ("vertex", "texture coordinate", "normal")[k]
+                try:
+                    i = int(tok)
+                except ValueError:
+                    return f"line {n}: face corner {corner!r} is not an index"
+                have = counts[names[k]] if i > 0 else before[names[k]]
+                if i == 0 or abs(i) > have:
+                    if i == 0:
+                        return f"line {n}: face refers to {what} 0, but OBJ indices start at 1"
+                    plural = what if have == 1 else ("vertices", "texture coordinates", "normals")[k]
+                    return f"line {n}: face refers to {what} {i}, but the file has {have} {plural}"
+    return None
+
+
 def _too_many_faces(label: str, count: int, cap: int, face_budget, how: str) -> str:
     budget = f" (now {face_budget:,})" if face_budget is not None else ""
     return (f"{label}: {how} {count:,} faces, more than the {cap:,} an import reads (max_faces); "

@@ -242,3 +242,14 @@ def test_new_nodes_land_on_a_free_spot(window):
     for _ in added:
         window.doc.undo_stack.undo()
     assert not set(added) & set(window.doc.graph.nodes)
+
+
+# ----------------------------------------------------------------- a broken OBJ
+def test_a_broken_obj_shows_one_clear_line_naming_the_file(scene_window, boxes, tmp_path):
+    bad = tmp_path / "broken.obj"
+    bad.write_text("v 0 0 0\nv 10 0 0\nv 0 10 0\nf 1 2 99\n")
+    assert not scene_window.import_object(bad)
+    shown = boxes.texts("critical")
+    assert len(shown) == 1
+    assert "broken.obj" in shown[0] and "face refers to vertex 99, but the file has 3 vertices" in shown[0]
+    assert "IndexError" not in shown[0] and "Traceback" not in shown[0]

@@ -262,3 +262,46 @@ def test_nan_vertices_message_names_the_file(tmp_path):
     trimesh.Trimesh(verts, [[0, 1, 2]], process=False).export(path)
     with pytest.raises(InputError, match=r"broken_scan\.ply.*NaN or infinity"):
         load_object(path)
+
+
+# ------------------------------------------------------------- broken OBJ files (issue 16 item 5)
+_TET = "v 0 0 0\nv 10 0 0\nv 0 10 0\nv 0 0 10\n"
+#: name -> (file text, words the one-line message must hold)
+BROKEN_OBJ = {
+    "index_out_of_range": (_TET + "f 1 2 3\nf 1 2 99\n", "line 6: face refers to vertex 99, but the file has 4 vertices"),
+    "negative_index": ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf -1 -2 -9\n", "line 4: face refers to vertex -9"),
+    "cut_in_a_vertex": (_TET + "f 1 2 3\nf 1 2 4\nv 0.5 0.", "line 7: v '0.5 0.' has 2 of 3 coordinates"),
+    "garbage_vertices": ("v a b c\nf x y z\n", "line 1: 'v a b c' is not numbers"),
+    "garbage_bytes": ("\x00\x01 garbage ## \nzzz\n", "contains no triangle mesh"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BROKEN_OBJ))
+def test_a_broken_obj_is_one_line_naming_the_file_and_the_fault(tmp_path, name):
+    text, words = BROKEN_OBJ[name]
+    path = tmp_path / f"{name}.obj"
+    path.write_text(text)
+    with pytest.raises(InputError) as err:
+        load_object(path)
+    message = str(err.value)
+    assert message.startswith(str(path)) and words in message
+    assert "\n" not in message
+    for raw in ("IndexError", "ValueError", "Traceback", "out of bounds for axis"):
+        assert raw not in message
+
+
+def test_neucomp_run_names_the_broken_obj_in_one_line(tmp_path, capsys, monkeypatch):
+    from app import cli
+    root = Path(__file__).resolve().parents[1]
+    bad = tmp_path / "broken.obj"
+    bad.write_text(_TET + "f 1 2 99\n")
+    monkeypatch.setenv("NEUCOMP_CACHE_DIR", str(tmp_path / "cache"))
+    code = cli.main(["run", str(root / "resources" / "graphs" / "raw.json"), "-i",
+                     str(root / "resources" / "demo" / "photo.png"), "-o", str(tmp_path / "out"), "-q",
+                     "--set", f"object.path={json.dumps(str(bad))}"])
+    out, err = capsys.readouterr()
+    assert code == 1
+    failed = [line for line in (out + err).splitlines() if "FAILED" in line]
+    assert len(failed) == 1
+    assert "broken.obj" in failed[0] and "face refers to vertex 99, but the file has 4 vertices" in failed[0]
+    assert "IndexError" not in out + err and "Traceback" not in out + err
