@@ -20,15 +20,24 @@ object does to another is added at render time:
   (``RaycastingScene``) only into the cone each other object's bounding
   sphere subtends, uniformly in solid angle, so every ray goes where an
   occluder can be; a vertex inside a sphere samples its whole hemisphere.
-  The directions are a fixed stratified set per vertex (seeded), so a still
+  Only directions above the horizon count (``T`` has no light from below
+  it).  The directions are a fixed stratified set per vertex (seeded), so a still
   scene gives the same layers frame after frame, and ``ΔT`` is averaged over
   each vertex's 1-ring twice (:data:`SMOOTHING_PASSES`) against the speckle
   of independent per-vertex estimates;
 - occlusion in the image and in the floor's reflections is the rasteriser's
-  depth test over all objects drawn together (:mod:`renderer.realtime`).
+  depth test over all objects drawn together (:mod:`renderer.realtime`);
+- **an object set on top of another** (``Placement.z_mm > 0``) has no valid
+  precomputed floor field (that is for its base on the floor): its floor
+  numerator is ray cast per network-grid floor point by
+  :func:`floor_numerator` (the same cone sampling, towards the object's
+  bounding sphere), then box-filtered 3 x 3.  Its vertex transfer and floor
+  bounce keep their precomputation (the floor under it is farther away than
+  they assume).
 
-Not modelled: light bounced from one object onto another, and the other
-objects' floor shadows in an object's floor bounce.
+Not modelled: light bounced from one object onto another, the other
+objects' floor shadows in an object's floor bounce, and the floor bounce
+another object hides.
 """
 from __future__ import annotations
 
@@ -60,6 +69,8 @@ _NORMALS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _PAIRS: OrderedDict = OrderedDict()
 _PAIRS_MAX = 256
 _PAIR_LOCK = threading.Lock()
+# Memoised ray-cast floor numerators of raised objects (see floor_numerator).
+_FLOORS: OrderedDict = OrderedDict()
 # Their 1-ring averaging matrices.
 _RINGS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 # Their ray-casting scenes (object frame).
@@ -258,7 +269,9 @@ def _cast_pair(obj, placement: Placement, other, other_placement: Placement, sam
     d = _cone_directions(axis[live], cos_max[live], u[live], v[live])               # (P, S, 3)
     s = d.shape[1]
     cosine = np.einsum("psk,pk->ps", d, n[live])
-    weight = np.where(cosine > 0.0, cosine, 0.0) * (2.0 * (1.0 - cos_max[live]) / s)[:, None]   # Ω/(π S)
+    # Only directions above the horizon: T has no light from below it (the floor).
+    weight = (np.where((cosine > 0.0) & (d[..., 2] > 0.0), cosine, 0.0)
+              * (2.0 * (1.0 - cos_max[live]) / s)[:, None])                     # Ω/(π S)
     pi, si = np.nonzero(weight > 0.0)
     if not len(pi):
         return None
@@ -279,3 +292,74 @@ def _cast_pair(obj, placement: Placement, other, other_placement: Placement, sam
     out = out.astype(np.float32)
     out.setflags(write=False)
     return out
+
+
+#: Rays per floor point of :func:`floor_numerator`.
+FLOOR_SAMPLES = 25
+#: Floor points whose cone towards the object holds less cosine-weighted
+#: solid angle than this (of the sky's 1) are left unshadowed.
+FLOOR_MIN_SHARE = 3e-3
+
+
+def floor_numerator(placed: PlacedObject, floor_points: np.ndarray, on_floor: np.ndarray, *,
+                    samples: int = FLOOR_SAMPLES, seed: int = CONE_SEED) -> np.ndarray:
+    """Floor shadow numerators ``N_i(x) = ∫_{z>0} Y_i cosθ/π S_F dω`` of one placed object, ray cast.
+
+    Parameters
+    ----------
+    placed : PlacedObject
+        The object (any height ``z_mm``).
+    floor_points : (h, w, 3) float
+        World floor points (z = 0) of the network grid, mm.
+    on_floor : (h, w) bool
+        Which grid pixels see the floor.
+    samples, seed : int
+        Rays per floor point (rounded to a square) and the seed of their directions.
+
+    Returns
+    -------
+    (h, w, 9) float32
+        World SH basis; 0 off the floor and where the object's cone is negligible.
+    """
+    key = (id(placed.object), placed.placement, id(floor_points), id(on_floor), samples, seed)
+    with _PAIR_LOCK:
+        hit = _FLOORS.get(key)
+        if hit is not None and hit[0] is placed.object and hit[1] is floor_points:
+            _FLOORS.move_to_end(key)
+            return hit[2]
+    out = _cast_floor(placed, floor_points, on_floor, samples, seed)
+    out.setflags(write=False)
+    with _PAIR_LOCK:
+        _FLOORS[key] = (placed.object, floor_points, out)
+        while len(_FLOORS) > 16:
+            _FLOORS.popitem(last=False)
+    return out
+
+
+def _cast_floor(placed: PlacedObject, floor_points: np.ndarray, on_floor: np.ndarray, samples: int,
+                seed: int) -> np.ndarray:
+    h, w = on_floor.shape
+    out = np.zeros((h * w, SH_COUNT), np.float64)
+    pts = np.asarray(floor_points, np.float64).reshape(-1, 3)
+    centre, radius = bounding_sphere(placed.object, placed.placement)
+    to_c = centre - pts
+    dist = np.linalg.norm(to_c, axis=1)
+    sin_max = np.clip(radius / np.maximum(dist, 1e-9), 0.0, 1.0)
+    axis = to_c / np.maximum(dist, 1e-9)[:, None]
+    # Cosine-weighted share of the cone, at most sin² of its half-angle: skip the negligible.
+    live = np.flatnonzero(on_floor.reshape(-1) & (sin_max ** 2 > FLOOR_MIN_SHARE) & (axis[:, 2] > -sin_max))
+    if len(live):
+        inside = dist[live] <= radius
+        ax = np.where(inside[:, None], [[0.0, 0.0, 1.0]], axis[live])
+        cos_max = np.where(inside, 0.0, np.sqrt(1.0 - sin_max[live] ** 2))
+        u, v = _stratified(len(live), samples, seed)
+        d = _cone_directions(ax, cos_max, u, v)
+        weight = np.where(d[..., 2] > 0.0, d[..., 2], 0.0) * (2.0 * (1.0 - cos_max) / d.shape[1])[:, None]
+        origins = np.broadcast_to(pts[live][:, None, :], d.shape).reshape(-1, 3)
+        hit = _hits(placed.object, placed.placement, origins, d.reshape(-1, 3)).reshape(weight.shape)
+        w_hit = np.where(hit, weight, 0.0)
+        out[live] = np.einsum("ps,psk->pk", w_hit, sh_basis(d))
+    import cv2
+    grid = out.reshape(h, w, SH_COUNT).astype(np.float32)
+    blurred = cv2.blur(grid, (3, 3), borderType=cv2.BORDER_REPLICATE).reshape(h, w, SH_COUNT)
+    return blurred * on_floor[..., None]

@@ -6,9 +6,10 @@ world frame of a photo: uniform scale about the object-frame origin, then a
 yaw about +Z (counter-clockwise seen from above, degrees), then a
 translation along the floor::
 
-    p_world = R_z(yaw) (scale * p_object) + (x_mm, y_mm, 0)
+    p_world = R_z(yaw) (scale * p_object) + (x_mm, y_mm, z_mm)
 
-The object's lowest point stays at z = 0.  The yaw sense is the one of
+The object's lowest point is at height ``z_mm`` (0: standing on the floor;
+more: set on top of another object, issue 16).  The yaw sense is the one of
 :func:`renderer.prt.object_frame_lighting` and
 :func:`renderer.prt.world_to_object_xy`: object-frame direction ``ω_o`` is
 world direction ``R_z(yaw) ω_o``.
@@ -22,7 +23,7 @@ import numpy as np
 
 from .errors import InputError
 
-_FIELDS = ("x_mm", "y_mm", "yaw_deg", "scale")
+_FIELDS = ("x_mm", "y_mm", "yaw_deg", "scale", "z_mm")
 
 
 @dataclass(frozen=True)
@@ -37,12 +38,15 @@ class Placement:
         Rotation about +Z in degrees, counter-clockwise seen from above.
     scale : float
         Uniform scale (object-frame mm times ``scale`` = world mm), > 0.
+    z_mm : float
+        Height of the object's base above the floor, mm, >= 0 (0: on the floor).
     """
 
     x_mm: float = 0.0
     y_mm: float = 0.0
     yaw_deg: float = 0.0
     scale: float = 1.0
+    z_mm: float = 0.0
 
     def validate(self) -> Placement:
         """Raise :class:`InputError` naming the first bad field; return self."""
@@ -54,6 +58,8 @@ class Placement:
                 raise InputError(f"placement.{name}: must be finite, got {value!r}")
         if not self.scale > 0.0:
             raise InputError(f"placement.scale: {self.scale} must be > 0")
+        if self.z_mm < 0.0:
+            raise InputError(f"placement.z_mm: {self.z_mm} is below the floor (must be >= 0)")
         return self
 
     def rotation(self) -> np.ndarray:
@@ -66,7 +72,7 @@ class Placement:
         """(4, 4) float64 matrix taking object-frame points (mm) to world points (mm)."""
         m = np.eye(4)
         m[:3, :3] = self.rotation() * float(self.scale)
-        m[:3, 3] = (float(self.x_mm), float(self.y_mm), 0.0)
+        m[:3, 3] = (float(self.x_mm), float(self.y_mm), float(self.z_mm))
         return m
 
     def world_to_object(self) -> np.ndarray:
@@ -74,7 +80,7 @@ class Placement:
         m = np.eye(4)
         rt = self.rotation().T / float(self.scale)
         m[:3, :3] = rt
-        m[:3, 3] = -rt @ np.array([float(self.x_mm), float(self.y_mm), 0.0])
+        m[:3, 3] = -rt @ np.array([float(self.x_mm), float(self.y_mm), float(self.z_mm)])
         return m
 
     def object_to_world_points(self, points) -> np.ndarray:
@@ -86,14 +92,14 @@ class Placement:
     def world_to_object_points(self, points) -> np.ndarray:
         """World points (..., 3) mm to object-frame points (..., 3) float64 mm.
 
-        ``R_z(-yaw) (p - (x, y, 0)) / scale``.
+        ``R_z(-yaw) (p - (x, y, z)) / scale``.
         """
         p = np.asarray(points, dtype=np.float64)
         m = self.world_to_object()
         return p @ m[:3, :3].T + m[:3, 3]
 
     def to_dict(self) -> dict:
-        """JSON-ready dict of the four fields (floats)."""
+        """JSON-ready dict of the fields (floats)."""
         return {name: float(getattr(self, name)) for name in _FIELDS}
 
     @classmethod

@@ -88,7 +88,7 @@ from .compositing import relight
 from .errors import InputError
 from .gl_float import BUFFER_QUANTUM, GLOwner, VertexDataRenderer, buffer_size
 from .gl_shadow import ShadowFieldRenderer
-from .multi_object import PlacedObject, check_scene, occlusion_transfer
+from .multi_object import PlacedObject, check_scene, floor_numerator, occlusion_transfer
 from .placement import Placement
 from .realtime_layers import FLOOR_ALBEDO, RenderedLayers, raw_composite, upsample
 from .realtime_object import PreparedObject, _Geometry, prepare_object
@@ -239,15 +239,18 @@ def _object_values(placed: PlacedObject, objects, index: int, light: np.ndarray,
     geometry, mirror = None, lod.mirror_geometry
     if several:
         geometry = _placed_geometry(obj.geometry, placement)
-        mirror = _placed_geometry(lod.mirror_geometry, placement)
+        mirror = _placed_geometry(lod.mirror_geometry, placement, mirrored=True)
     return _ObjectPart(m_rot, values, geometry, mirror, mirror_values, lod.closed)
 
 
-def _placed_geometry(geometry: _Geometry, placement: Placement) -> _Geometry:
-    """Object-frame triangles (or their mirror image: z -> -z commutes with the placement)
-    moved into the world frame, float32 mm."""
-    v = placement.object_to_world_points(np.asarray(geometry.vertices, np.float64)).astype(np.float32)
-    return _Geometry(v, geometry.faces)
+def _placed_geometry(geometry: _Geometry, placement: Placement, mirrored: bool = False) -> _Geometry:
+    """Object-frame triangles moved into the world frame, float32 mm; with ``mirrored``,
+    an object-frame mirror image (z -> -z, faces re-wound) becomes the placed object's
+    mirror image in the floor (its height ``z_mm`` mirrored too)."""
+    flip = np.array([1.0, 1.0, -1.0])
+    v = np.asarray(geometry.vertices, np.float64)
+    v = placement.object_to_world_points(v * flip) * flip if mirrored else placement.object_to_world_points(v)
+    return _Geometry(v.astype(np.float32), geometry.faces)
 
 
 def _scaled(values, factor: float):
@@ -389,7 +392,8 @@ class LayerRenderer(GLOwner):
         if not den > 0.0:
             raise InputError(f"the lighting gives the floor no light (Σ c·d = {den:.6g} <= 0)")
         view = self.view(camera, width, height, short_side)
-        several = len(objects) > 1
+        # Several objects, or one set on another: drawn in the world frame.
+        several = len(objects) > 1 or any(o.placement.z_mm != 0.0 for o in objects)
         corners = np.concatenate([o.placement.object_to_world_points(o.object.box_corners) for o in objects])
         mirror_corners = corners * np.array([1.0, 1.0, -1.0])
         rect, depth = _box_rect(view, corners, net=False)
@@ -456,15 +460,22 @@ class LayerRenderer(GLOwner):
             # ---- diffuse shadow: the objects' numerators add
             t = time.perf_counter()
             n_world = sdiffn = None
-            if per_basis or not all(ShadowFieldRenderer.supports(o.object.prt.shadow) for o in objects):
-                n_world = sum(self._shadow_numerator(o.object, o.placement, view, part.m_rot)
-                              for o, part in zip(objects, parts))                  # (h, w, 9)
+            grounded = [(o, part) for o, part in zip(objects, parts) if o.placement.z_mm == 0.0]
+            raised = [floor_numerator(o, view.floor_points, view.on_floor) for o in objects
+                      if o.placement.z_mm != 0.0]                                   # (h, w, 9) each
+            if per_basis or not all(ShadowFieldRenderer.supports(o.object.prt.shadow) for o, _ in grounded):
+                n_world = sum((self._shadow_numerator(o.object, o.placement, view, part.m_rot)
+                               for o, part in grounded), np.zeros((h, w, SH_COUNT), np.float32)) + sum(raised)
                 shadow_inputs = n_world * (c / den).astype(np.float32)
                 raw_shadow = (n_world @ (c / den).astype(np.float32))[..., None]
             else:
-                for o, part in zip(objects, parts):
-                    opose = o.placement.world_to_object() @ view.pose
-                    si_k, raw_k, num_k = self._shadow_on_gl(o.object, o.placement, view, opose, part.m_rot, c, den)
+                shadow_inputs = raw_shadow = sdiffn = None
+                cf = c.astype(np.float32)
+                layers_k = [self._shadow_on_gl(o.object, o.placement, view, o.placement.world_to_object() @ view.pose,
+                                               part.m_rot, c, den) for o, part in grounded]
+                layers_k += [(n_k * (cf / np.float32(den)), (n_k @ (cf / np.float32(den)))[..., None],
+                              (n_k @ cf)[..., None]) for n_k in raised]
+                for si_k, raw_k, num_k in layers_k:
                     if sdiffn is None:
                         shadow_inputs, raw_shadow, sdiffn = si_k, raw_k, num_k
                     else:

@@ -70,7 +70,10 @@ def test_validate_names_the_field(kwargs, field):
 
 
 def test_from_dict_refuses_unknown_fields():
-    with pytest.raises(InputError, match="placement.z_mm"):
-        Placement.from_dict({"z_mm": 1.0})
+    with pytest.raises(InputError, match="placement.w_mm"):
+        Placement.from_dict({"w_mm": 1.0})
+    assert Placement.from_dict({"z_mm": 1.0}) == Placement(z_mm=1.0)
+    with pytest.raises(InputError, match="placement.z_mm.*below the floor"):
+        Placement.from_dict({"z_mm": -1.0})
     with pytest.raises(InputError, match="placement"):
         Placement.from_dict([1, 2])

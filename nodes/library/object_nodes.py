@@ -48,7 +48,7 @@ def _object(ctx, inputs, params):
     obj = prepared_object(ctx.resolve(params["path"]), params["size_mm"], params["face_budget"], albedo)
     for w in getattr(obj, "mesh", obj).warnings:
         ctx.notes.append(w)
-    placement = Placement(params["x"], params["y"], params["yaw"], params["scale"]).validate()
+    placement = Placement(params["x"], params["y"], params["yaw"], params["scale"], params["z"]).validate()
     before = tuple(inputs.get("scene") or ())
     if any(p.name == ctx.node_id for p in before):
         raise InputError(f"object node {ctx.node_id!r} is already in the scene it is given (a cycle of scene links)")
@@ -69,6 +69,8 @@ register(NodeSchema(
     params=(Param("path", "path", "$RESOURCES/objects/teapot.ply", "OBJ, PLY, STL, OFF, glTF or GLB file"),
             Param("x", "float", 0.0, "position on the floor, +X to the right (mm)", -1e6, 1e6),
             Param("y", "float", 0.0, "position on the floor, +Y away from the camera (mm)", -1e6, 1e6),
+            Param("z", "float", 0.0, "height of the object's base above the floor (mm): 0 stands on the floor; "
+                  "setting it on top of another object raises it", 0.0, 1e6),
             Param("yaw", "float", 0.0, "rotation about the vertical, anticlockwise from above (degrees)", -360.0, 360.0),
             Param("scale", "float", 1.0, "uniform scale", 0.001, 1000.0),
             Param("size_mm", "float", 0.0, "rescale so the largest extent is this size (0 keeps the file's size)",
