@@ -206,7 +206,7 @@ def _parser() -> argparse.ArgumentParser:
     nodes.add_argument("--json", action="store_true", help="machine-readable output")
 
     bench = sub.add_parser("bench", help="benchmarks (print figures)")
-    bench.add_argument("what", choices=["render", "datagen", "nets", "pipeline", "gui"])
+    bench.add_argument("what", choices=["render", "datagen", "nets", "pipeline", "gui", "camera"])
     bench.add_argument("--json", action="store_true", help="print one JSON object")
 
     for name, what in NOT_BUILT.items():
@@ -225,6 +225,7 @@ PART_COMMANDS = {
     "eval": ("nets.cli", "add_eval_arguments", "run_eval"),
     "export": ("nets.cli", "add_export_arguments", "run_export"),
     "lighting": ("app.cli_lighting", "add_arguments", "run"),
+    "camera": ("app.cli_camera", "add_arguments", "run"),
 }
 
 

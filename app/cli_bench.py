@@ -16,6 +16,7 @@ BENCHES = {
     "nets": ("nets.bench", "bench_nets", "the networks (issue #5)"),
     "pipeline": ("nodes.bench_pipeline", "bench_pipeline", "the full per-frame pipeline (issues #3 and #5)"),
     "gui": ("app.main", "bench_gui", "the desktop compositor (issue #6)"),
+    "camera": ("renderer.bench_camera", "bench_camera", "the camera estimate (issue #16)"),
 }
 
 
