@@ -14,7 +14,7 @@ from PySide6.QtCore import QPoint, QPointF, QRectF, Qt, QTimer, Signal
 from PySide6.QtGui import QAction, QColor, QKeySequence, QPainter, QPen
 from PySide6.QtWidgets import QGraphicsPathItem, QGraphicsScene, QGraphicsView, QMenu, QToolTip
 
-from nodes.evaluate import NodeRun
+from nodes.evaluate import NodeRun, missing_inputs
 from nodes.registry import get_schema
 
 from . import theme
@@ -160,6 +160,7 @@ class NodeEditor(QGraphicsView):
                     pass
             item.set_bypassed(node.bypass)
             item.set_overrides(set(node.overrides))
+            item.set_missing(missing_inputs(g, node_id))
         wanted = {(dst, dport): src for (dst, dport), src in g.links.items()}
         for key in [k for k, link in self.links.items()
                     if k not in wanted or (link.src.node.node_id, link.src.name) != wanted[k]

@@ -2,8 +2,10 @@
 
 Ports are coloured by type (``nodes.types.TYPE_COLOURS``); a node shows its
 last evaluation time or that it came from the cache, its error, its bypass
-state (dimmed, crossed like Nuke's disabled nodes) and its overridden ports
-(an orange diamond and an ``OVR`` badge).
+state (dimmed, crossed like Nuke's disabled nodes), its overridden ports
+(an orange diamond and an ``OVR`` badge) and the inputs it needs that are not
+connected (a yellow ⚠ badge, the port's label in yellow, the tooltip saying
+why: ``nodes.evaluate.missing_inputs``).
 """
 from __future__ import annotations
 
@@ -21,6 +23,8 @@ HEADER_H = 24.0
 ROW_H = 18.0
 FOOTER_H = 18.0
 PORT_R = 5.5
+#: the warning badge of a node with a needed input unconnected
+WARNING = QColor(250, 205, 60)
 
 
 def node_height(schema: NodeSchema) -> float:
@@ -53,7 +57,8 @@ class PortItem(QGraphicsEllipseItem):
         self.setAcceptHoverEvents(True)
         self.setZValue(2)
         direction = "output" if is_output else ("optional input" if optional else "input")
-        self.setToolTip(f"<b>{node.node_id}.{name}</b> — {port_type.value} {direction}<br>{description}")
+        self.base_tip = f"<b>{node.node_id}.{name}</b> — {port_type.value} {direction}<br>{description}"
+        self.setToolTip(self.base_tip)
         self.setCursor(Qt.CursorShape.CrossCursor)
 
     def scene_anchor(self) -> QPointF:
@@ -91,6 +96,7 @@ class NodeItem(QGraphicsItem):
         self.status = ""          # "12.3 ms", "cache", ""
         self.cached = False
         self.notes: list[str] = []
+        self.missing: dict[str, str] = {}   # input port -> why it is needed
         self.links: list[LinkItem] = []
         self.setFlags(QGraphicsItem.GraphicsItemFlag.ItemIsMovable | QGraphicsItem.GraphicsItemFlag.ItemIsSelectable
                       | QGraphicsItem.GraphicsItemFlag.ItemSendsGeometryChanges)
@@ -116,6 +122,23 @@ class NodeItem(QGraphicsItem):
         self._update_tooltip()
         self.update()
 
+    def set_missing(self, missing: dict[str, str]) -> None:
+        """The inputs the node needs that are not connected (port -> why)."""
+        if missing != self.missing:
+            self.missing = dict(missing)
+            for name, port in self.inputs.items():
+                why = self.missing.get(name)
+                port.setToolTip(port.base_tip + (f"<br><span style='color:#facd3c'>⚠ {why}</span>" if why else ""))
+            self._update_tooltip()
+            self.update()
+
+    def warning_rect(self) -> QRectF | None:
+        """Where the ⚠ badge is drawn (node coordinates), None without one."""
+        if not self.missing:
+            return None
+        right = NODE_WIDTH - 4 - (38 if self.overridden_ports() else 0)
+        return QRectF(right - 18, 4, 18, HEADER_H - 8)
+
     def overridden_ports(self) -> list[str]:
         return [n for n, p in self.outputs.items() if p.overridden]
 
@@ -134,6 +157,8 @@ class NodeItem(QGraphicsItem):
         lines = [f"<b>{self.node_id}</b> — {s.title} (<i>{s.type_id}</i> v{s.version})", s.description]
         if self.error:
             lines.append(f"<span style='color:#ff6a5a'>error: {self.error}</span>")
+        for port, why in self.missing.items():
+            lines.append(f"<span style='color:#facd3c'>⚠ input '{port}' {why}</span>")
         if self.status:
             lines.append(f"last run: {self.status}")
         for n in self.notes:
@@ -185,12 +210,13 @@ class NodeItem(QGraphicsItem):
         painter.setFont(title_font)
         painter.setPen(QColor(240, 240, 240) if not self.bypassed else QColor(150, 150, 150))
         fm = QFontMetrics(title_font)
-        badge_w = 34 if self.overridden_ports() else 0
+        ovr_w = 34 if self.overridden_ports() else 0
+        badge_w = ovr_w + (22 if self.missing else 0)
         title = fm.elidedText(self.node_id, Qt.TextElideMode.ElideRight, int(NODE_WIDTH - 16 - badge_w))
         painter.drawText(QRectF(8, 0, NODE_WIDTH - 16 - badge_w, HEADER_H),
                          Qt.AlignmentFlag.AlignVCenter | Qt.AlignmentFlag.AlignLeft, title)
-        if badge_w:
-            b = QRectF(NODE_WIDTH - badge_w - 4, 5, badge_w, HEADER_H - 10)
+        if ovr_w:
+            b = QRectF(NODE_WIDTH - ovr_w - 4, 5, ovr_w, HEADER_H - 10)
             painter.setPen(Qt.PenStyle.NoPen)
             painter.setBrush(theme.OVERRIDE)
             painter.drawRoundedRect(b, 3, 3)
@@ -199,13 +225,25 @@ class NodeItem(QGraphicsItem):
             painter.setFont(small)
             painter.setPen(QColor(30, 20, 0))
             painter.drawText(b, Qt.AlignmentFlag.AlignCenter, "OVR")
+        warn = self.warning_rect()
+        if warn is not None:
+            painter.setPen(QPen(QColor(40, 30, 0), 1))
+            painter.setBrush(WARNING)
+            painter.drawPolygon(QPolygonF([QPointF(warn.center().x(), warn.top()), warn.bottomRight(),
+                                           warn.bottomLeft()]))
+            bang = QFont(title_font)
+            bang.setPointSizeF(7.0)
+            painter.setFont(bang)
+            painter.setPen(QColor(40, 30, 0))
+            painter.drawText(warn.adjusted(0, 3, 0, 1), Qt.AlignmentFlag.AlignCenter, "!")
         # port labels
         label_font = QFont(painter.font())
         label_font.setBold(False)
         label_font.setPointSizeF(7.5)
         painter.setFont(label_font)
         for name, item in self.inputs.items():
-            painter.setPen(QColor(200, 200, 200) if not item.optional else QColor(150, 150, 150))
+            painter.setPen(WARNING if name in self.missing else
+                           QColor(200, 200, 200) if not item.optional else QColor(150, 150, 150))
             y = item.pos().y()
             painter.drawText(QRectF(12, y - ROW_H / 2, NODE_WIDTH / 2, ROW_H),
                              Qt.AlignmentFlag.AlignVCenter | Qt.AlignmentFlag.AlignLeft, name)

@@ -12,7 +12,7 @@ import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 import numpy as np
 
@@ -28,6 +28,47 @@ from .overrides import load_override
 from .paths import resolve_path
 from .schema import ExecContext
 from .types import check_value
+
+
+#: Per node type, ``check(connected input names) -> {input: why}``: the optional
+#: inputs a node needs once some others are connected (the blend's colour and
+#: alpha come as a pair, C∘A).  Node modules fill it (compositing_nodes).
+INPUT_CHECKS: dict[str, Callable[[set[str]], dict[str, str]]] = {}
+
+
+def missing_inputs(graph: Graph, node_id: str) -> dict[str, str]:
+    """The inputs ``node_id`` needs that are not connected: ``{port: why}``.
+
+    A required input (``Port(optional=False)``) the node reads, and an optional
+    one its type's :data:`INPUT_CHECKS` asks for given what is connected.  A
+    bypassed node needs only what its bypass passes through.  The evaluator
+    refuses a missing required input (:meth:`Evaluator.read_links`) and notes
+    the others on the node's run; the node editor shows them as a badge.
+    """
+    node = graph.node(node_id)
+    schema = node.schema
+    links = graph.inputs_of(node_id)
+    passed = set(schema.bypass.values()) if node.bypass else None
+    out: dict[str, str] = {}
+    for port in schema.inputs:
+        skipped = (port.name not in passed) if passed is not None else port.bypass_only
+        if not skipped and not port.optional and port.name not in links:
+            out[port.name] = "is not connected (the node needs it)"
+    check = INPUT_CHECKS.get(schema.type_id)
+    if check is not None and not node.bypass:
+        for port, why in check(set(links)).items():
+            if port not in links:
+                out.setdefault(port, why)
+    return out
+
+
+def input_notes(graph: Graph, node_id: str) -> list[str]:
+    """The evaluator's notes on a node about inputs it needs but that are not
+    connected (the optional ones of :data:`INPUT_CHECKS`; a missing required
+    input is an error, not a note)."""
+    schema = graph.node(node_id).schema
+    return [f"input '{port}' {why}" for port, why in missing_inputs(graph, node_id).items()
+            if schema.input(port) is not None and schema.input(port).optional]
 
 
 @dataclass
@@ -241,7 +282,7 @@ class Evaluator:
         key = self.node_key(node_id, memo)
         hit = self.cache.get(key) if schema.cacheable else None
         if hit is not None:
-            report.runs.setdefault(node_id, NodeRun(cached=True))
+            report.runs.setdefault(node_id, NodeRun(cached=True, notes=input_notes(self.graph, node_id)))
             self.last_values[node_id] = hit
             return hit
         flight, owner = self._branches.flights.claim(node_id)
@@ -295,7 +336,8 @@ class Evaluator:
             self._fail(node_id, report, err)
             raise err from exc
         ms = (time.perf_counter() - t0) * 1000.0
-        report.runs[node_id] = NodeRun(time_ms=ms, cached=False, notes=list(ctx.notes))
+        report.runs[node_id] = NodeRun(time_ms=ms, cached=False,
+                                       notes=list(ctx.notes) + input_notes(self.graph, node_id))
         self.cache.run_ms[self._run_key(node_id)] = ms
         if schema.cacheable:
             self.cache.put(key, outputs)

@@ -12,7 +12,7 @@ import pytest
 from test_app_support import (boxes, generic_graph, make_window, scene_graph, state_dir, wait,  # noqa: F401
                               window)
 
-from PySide6.QtCore import QEvent, QPointF, Qt
+from PySide6.QtCore import QEvent, QPointF, QRectF, Qt
 from PySide6.QtGui import QEnterEvent
 from PySide6.QtWidgets import QApplication
 
@@ -253,3 +253,62 @@ def test_a_broken_obj_shows_one_clear_line_naming_the_file(scene_window, boxes, 
     assert len(shown) == 1
     assert "broken.obj" in shown[0] and "face refers to vertex 99, but the file has 3 vertices" in shown[0]
     assert "IndexError" not in shown[0] and "Traceback" not in shown[0]
+
+
+# ----------------------------------------------------------------- a needed input unconnected
+def _yellow_in(editor, node_id):
+    """Pixels of the ⚠ badge's yellow where the node's badge is (or would be), as drawn."""
+    from app.node_items import HEADER_H, NODE_WIDTH, WARNING
+    item = editor.nodes[node_id]
+    rect = item.warning_rect() or QRectF(NODE_WIDTH - 22, 4, 18, HEADER_H - 8)
+    image = editor.viewport().grab().toImage()
+    dpr = image.devicePixelRatio()
+    box = editor.mapFromScene(item.mapRectToScene(rect)).boundingRect()
+    count = 0
+    for x in range(box.left(), box.right() + 1):
+        for y in range(box.top(), box.bottom() + 1):
+            c = image.pixelColor(int(x * dpr), int(y * dpr))
+            count += abs(c.red() - WARNING.red()) < 30 and abs(c.green() - WARNING.green()) < 30 \
+                and abs(c.blue() - WARNING.blue()) < 40
+    return count
+
+
+def test_disconnecting_the_blend_colour_shows_a_warning_badge_naming_the_port(scene_window):
+    w = scene_window
+    ed = w.editor
+    w.editor_dock.raise_()
+    ed.frame_all()
+    _settle()
+    assert all(not item.missing for item in ed.nodes.values())
+    assert _yellow_in(ed, "blend") == 0
+    # pick the colour link up at its input and drop it on the empty canvas, as a user does
+    port = ed.nodes["blend"].inputs["colour"]
+    at = QPointF(ed.mapFromScene(port.scenePos()))
+    empty = QPointF(ed.mapFromScene(ed.nodes["blend"].sceneBoundingRect().bottomLeft() + QPointF(-40, 120)))
+    send_mouse(ed.viewport(), "press", at)
+    send_mouse(ed.viewport(), "move", (at + empty) / 2)
+    send_mouse(ed.viewport(), "move", empty)
+    send_mouse(ed.viewport(), "release", empty)
+    assert ("blend", "colour") not in w.doc.graph.links
+    item = ed.nodes["blend"]
+    assert list(item.missing) == ["colour"]
+    assert "input 'colour'" in item.toolTip() and "black" in item.toolTip()
+    assert "not connected while 'alpha' is" in item.inputs["colour"].toolTip()
+    _settle()
+    assert _yellow_in(ed, "blend") > 15
+    assert all(not i.missing for n, i in ed.nodes.items() if n != "blend")
+    # the engine says so on the node's run: in the properties panel and the node's tooltip
+    wait(w)
+    ed.select(["blend"])
+    note = "input 'colour' is not connected while 'alpha' is"
+    assert any(note in n for n in w.last_result.runs["blend"].notes)
+    assert note in w.props.run_label.text() and note in item.toolTip()
+    # undo reconnects it: the badge goes
+    w.doc.undo_stack.undo()
+    assert ("blend", "colour") in w.doc.graph.links and not ed.nodes["blend"].missing
+    _settle()
+    assert _yellow_in(ed, "blend") == 0
+
+
+def test_the_demo_graph_has_no_warning_badge(window):
+    assert all(not item.missing for item in window.editor.nodes.values())

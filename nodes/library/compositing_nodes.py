@@ -6,6 +6,7 @@ import numpy as np
 from renderer.errors import InputError
 
 from ..errors import PortValueError
+from ..evaluate import INPUT_CHECKS
 from ..registry import register
 from ..schema import NodeSchema, Param, Port
 from ..types import PortType
@@ -34,14 +35,26 @@ def _blend(ctx, inputs, params):
     return {"composite": blend_frame(b, s, a, c, r)}
 
 
+def _blend_needs(connected: set[str]) -> dict[str, str]:
+    """C∘A: the object's colour and alpha come as a pair; with one of them
+    unconnected the other draws black (A without C) or nothing (C without A)."""
+    if "alpha" in connected and "colour" not in connected:
+        return {"colour": "is not connected while 'alpha' is: the object is drawn black (C = 0)"}
+    if "colour" in connected and "alpha" not in connected:
+        return {"alpha": "is not connected while 'colour' is: the object's colour is not drawn (A = 0)"}
+    return {}
+
+
+INPUT_CHECKS["blend"] = _blend_needs
+
 register(NodeSchema(
     type_id="blend", title="Blend (Eq. 1)", category="Compositing",
     description="I = B∘(1−S)∘(1−A) + C∘A + R: the fixed composite of the paper.",
     execute=_blend,
     inputs=(Port("background", PortType.IMAGE, "B, the photo"),
             Port("shadow", PortType.MASK, "S (0 when unconnected)", optional=True),
-            Port("alpha", PortType.MASK, "A (0 when unconnected)", optional=True),
-            Port("colour", PortType.IMAGE, "C (0 when unconnected)", optional=True),
+            Port("alpha", PortType.MASK, "A (0 when unconnected; needed with C)", optional=True),
+            Port("colour", PortType.IMAGE, "C (0 when unconnected; needed with A)", optional=True),
             Port("reflection", PortType.IMAGE, "R (0 when unconnected)", optional=True)),
     outputs=(Port("composite", PortType.IMAGE, "I"),),
     params=(Param("shadow_gain", "float", 1.0, "multiplies S (an artist's density control; 1 = Eq. 1)", 0.0, 4.0),
