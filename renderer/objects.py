@@ -12,9 +12,23 @@ glTF/GLB.  Units and axes:
   1000 to millimetres and turned +Y up -> +Z up by a +90 degree rotation about
   X, ``(x, y, z) -> (x, -z, y)``, which also turns the asset's front (+Z in
   glTF) to face -Y, towards the camera of a photo.
-* All other formats carry no units or axes: the file's numbers are taken as
-  millimetres in the world frame (Z up).  ``size_mm`` rescales any file to a
-  known size instead.
+* OBJ, PLY, STL and OFF carry no units or axes: their numbers are in the
+  unit ``units`` names (:data:`UNITS_MM`: ``"mm"``, ``"cm"``, ``"m"``,
+  ``"inch"``; mm when None, the default, as before units existed) and Z is up.
+  ``units="auto"`` infers the unit from the largest extent ``e`` of the
+  file's numbers (:func:`infer_units`): the metric unit that puts ``e``
+  closest, as a ratio, to :data:`TYPICAL_MM` (300 mm, a tabletop or room
+  object), i.e. ``e >= 300/sqrt(10) ~ 94.9`` is mm, ``3 <= e < 94.9`` is
+  cm, ``e < 3`` is m; inches are never inferred (they would take
+  1.9 <= e < 18.8 from cm and m).  glTF/GLB are metres whatever ``units``
+  says.
+* An implausible size (largest extent under 10 mm or over 20 m,
+  :data:`PLAUSIBLE_MM`) with ``units="auto"`` is scaled to
+  :data:`SENSIBLE_MM` (300 mm) with a note in ``Mesh.warnings`` saying so
+  and how to undo it (set ``units`` to use the file's numbers as they are,
+  or ``size_mm``); with a named unit the size is kept and the note only
+  names the likely cause.  ``size_mm`` rescales any file to a known size
+  instead (no inference, no note).
 
 Colour: per-vertex colours are decoded to linear albedo (8-bit sRGB in OBJ,
 PLY and OFF; glTF's COLOR_0 is linear by its specification and is only
@@ -62,6 +76,18 @@ SUPPORTED_SUFFIXES = {".obj": "obj", ".ply": "ply", ".stl": "stl", ".off": "off"
 DEFAULT_MAX_FACES = 2_000_000
 #: Warning text for geometry whose shadowing/occlusion may be wrong.
 OPEN_MESH_WARNING = "open or non-manifold: shadowing transfer may be unreliable"
+#: Millimetres per unit of the units an OBJ, PLY, STL or OFF file may be in.
+UNITS_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "inch": 25.4}
+#: The ``units`` a load accepts: ``"auto"`` (:func:`infer_units`) or a key of :data:`UNITS_MM`.
+UNIT_CHOICES = ("auto", "mm", "cm", "m", "inch")
+#: The units ``"auto"`` chooses between (inches are never inferred).
+INFERRED_UNITS = ("mm", "cm", "m")
+#: Largest extent (mm) :func:`infer_units` aims at: a tabletop or room object.
+TYPICAL_MM = 300.0
+#: Plausible largest extent of an object, mm: 10 mm to 20 m.
+PLAUSIBLE_MM = (10.0, 20000.0)
+#: Largest extent (mm) an implausibly sized object is scaled to under ``units="auto"``.
+SENSIBLE_MM = 300.0
 
 _GLTF_SUFFIXES = (".gltf", ".glb")
 #: glTF (metres, +Y up) -> object frame (millimetres, +Z up).
@@ -203,6 +229,11 @@ class Mesh:
         Where it came from (a path, or a description for generated meshes).
     warnings : list of str
         Problems a user should know about that did not prevent loading.
+    units : str
+        The unit the file's numbers were read in (``"m"`` for glTF; ``""``
+        for generated meshes and for ``size_mm`` loads).
+    rescaled : bool
+        True when an implausible size was scaled to :data:`SENSIBLE_MM`.
     """
 
     vertices: np.ndarray
@@ -211,6 +242,8 @@ class Mesh:
     name: str = ""
     source: str = ""
     warnings: list[str] = field(default_factory=list)
+    units: str = ""
+    rescaled: bool = False
 
     def __post_init__(self):
         self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float32).reshape(-1, 3)
@@ -237,9 +270,31 @@ class Mesh:
         return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
 
 
+def infer_units(extent: float) -> str:
+    """The unit ``units="auto"`` reads a file's numbers in, from its largest extent.
+
+    The unit of :data:`INFERRED_UNITS` (mm, cm, m) whose size for ``extent``
+    is closest, as a ratio (``|log(extent * mm_per_unit / TYPICAL_MM)|``),
+    to :data:`TYPICAL_MM`; a tie goes to the smaller unit.  So ``extent``
+    >= 94.87 is mm, 3 <= ``extent`` < 94.87 is cm, below 3 is m.
+
+    Parameters
+    ----------
+    extent : float
+        Largest bounding-box extent in the file's own numbers (> 0).
+
+    Returns
+    -------
+    str
+        A key of :data:`UNITS_MM`.
+    """
+    e = float(extent)
+    return min(INFERRED_UNITS, key=lambda u: abs(np.log(e * UNITS_MM[u] / TYPICAL_MM)))
+
+
 def load_object(path, *, size_mm: float | None = None, albedo=None,
                 face_budget: int | None = None, max_faces: int | None = DEFAULT_MAX_FACES,
-                progress: Callable[[str, float], None] | None = None) -> Mesh:
+                progress: Callable[[str, float], None] | None = None, units: str | None = None) -> Mesh:
     """Read a mesh file into a normalised :class:`Mesh`.
 
     Parameters
@@ -249,7 +304,7 @@ def load_object(path, *, size_mm: float | None = None, albedo=None,
         merged into one, each placed by its node transform.
     size_mm : float, optional
         Scale uniformly so the largest bounding-box extent is this many
-        millimetres.  None keeps the file's size (millimetres; glTF metres
+        millimetres.  None keeps the file's size (in ``units``; glTF metres
         converted).
     albedo : (3,) float, optional
         Constant linear albedo in [0, 1], overriding the file's colours.
@@ -265,12 +320,20 @@ def load_object(path, *, size_mm: float | None = None, albedo=None,
         ``"welding"``, ``"checking"``, ``"simplifying"``, ``"done"``) with
         the fraction of the work done before it (0 to 1), e.g. to drive a
         progress bar for large files.
+    units : str, optional
+        One of :data:`UNIT_CHOICES`: the unit of an OBJ, PLY, STL or OFF
+        file's numbers (None, the default: mm, and glTF metres, as before
+        units existed), or ``"auto"`` to infer it
+        (:func:`infer_units`) and scale an implausible size to
+        :data:`SENSIBLE_MM` (see the module notes).  glTF/GLB are metres
+        whatever it says.  Ignored when ``size_mm`` is given.
 
     Returns
     -------
     Mesh
         Centred in x, y (bounding-box centre at the origin), lowest point at
-        z = 0; ``source`` is the path, ``name`` its stem.
+        z = 0; ``source`` is the path, ``name`` its stem; ``units`` the unit
+        read, ``rescaled`` whether an implausible size was corrected.
 
     Raises
     ------
@@ -293,6 +356,8 @@ def load_object(path, *, size_mm: float | None = None, albedo=None,
     constant = None if albedo is None else _check_albedo(albedo)
     if size_mm is not None and not _positive_finite(size_mm):
         raise InputError(f"{label}: size_mm must be a positive number of millimetres, got {size_mm!r}")
+    if units is not None and units not in UNIT_CHOICES:
+        raise InputError(f"{label}: units must be one of {', '.join(UNIT_CHOICES)}, got {units!r}")
     if face_budget is not None and not (isinstance(face_budget, (int, np.integer))
                                         and not isinstance(face_budget, bool) and face_budget >= 1):
         raise InputError(f"{label}: face_budget must be a positive integer, got {face_budget!r}")
@@ -395,11 +460,18 @@ def load_object(path, *, size_mm: float | None = None, albedo=None,
     remap[used] = np.arange(len(used))
     verts, colours, faces = _weld_exact(verts[used], colours[used], remap[faces])
 
+    read_units, rescaled = "", False
+    if size_mm is None:
+        verts, read_units, size_mm, note = _apply_units(verts, path, units)
+        rescaled = size_mm is not None
+        if note:
+            warnings.append(note)
     verts = normalise_vertices(verts, size_mm)
     report("checking", 0.6)
     if not _closed_and_consistent(verts, faces):
         warnings.append(OPEN_MESH_WARNING)
-    mesh = Mesh(verts, faces, colours, name=path.stem, source=label, warnings=warnings)
+    mesh = Mesh(verts, faces, colours, name=path.stem, source=label, warnings=warnings,
+                units=read_units, rescaled=rescaled)
     if face_budget is not None and len(mesh.faces) > face_budget:
         report("simplifying", 0.7)
         mesh = simplify(mesh, face_budget)
@@ -478,10 +550,57 @@ def simplify(mesh: Mesh, face_budget: int) -> Mesh:
     if OPEN_MESH_WARNING not in warnings and not _closed_and_consistent(out_verts, out_faces):
         warnings.append(OPEN_MESH_WARNING)
     return Mesh(out_verts, out_faces, out_colours, name=mesh.name, source=mesh.source,
-                warnings=warnings)
+                warnings=warnings, units=mesh.units, rescaled=mesh.rescaled)
 
 
 # --------------------------------------------------------------------- helpers
+def _apply_units(verts: np.ndarray, path: Path, units: str):
+    """Vertices in millimetres from the file's numbers, the unit read, the
+    size to rescale to (None: keep) and a note for the user (or None).
+
+    glTF vertices come already in millimetres (metres by the specification,
+    :data:`_GLTF_TO_WORLD`).  See the module notes for the rule."""
+    name = path.name
+    extent = float(np.ptp(verts, axis=0).max())
+    gltf = path.suffix.lower() in _GLTF_SUFFIXES
+    note = None
+    if gltf:
+        unit, mm = "m", verts
+        if units not in (None, "auto", "m"):
+            note = (f"{name}: glTF/GLB files are in metres by their specification; units '{units}' applies to "
+                    f"OBJ, PLY, STL and OFF only (set size_mm for another size)")
+        size = extent
+    else:
+        unit = infer_units(extent) if units == "auto" else (units or "mm")
+        mm = verts * UNITS_MM[unit]
+        size = extent * UNITS_MM[unit]
+        if units == "auto" and unit != "mm":
+            note = (f"{name}: units inferred as {unit} (largest extent {extent:.4g} in the file, "
+                    f"so {_mm_text(size)}); set units to read it in another unit")
+    lo, hi = PLAUSIBLE_MM
+    if lo <= size <= hi:
+        return mm, unit, None, note
+    what = "under 10 mm" if size < lo else "over 20 m"
+    read = f"in {unit}" if not gltf else "in metres (glTF)"
+    if units == "auto":
+        return mm, unit, SENSIBLE_MM, (
+            f"{name}: its largest extent is {_mm_text(size)} read {read}, {what}, an implausible size for an "
+            f"object: scaled to {SENSIBLE_MM:g} mm. To undo, set units to the file's unit "
+            f"(mm, cm, m or inch) to take its numbers as they are, or size_mm to the size you want")
+    return mm, unit, None, (
+        f"{name}: its largest extent is {_mm_text(size)} read {read}, {what}: probably not the file's unit. "
+        f"Set units to auto (infers the unit), cm, m or inch, or size_mm to the size you want")
+
+
+def _mm_text(mm: float) -> str:
+    """A size for a note: '0.8 mm', '250 mm', '3.2 m', '2e+03 km'."""
+    if mm >= 1e6:
+        return f"{mm / 1e6:.3g} km"
+    if mm >= 1000:
+        return f"{mm / 1000:.3g} m"
+    return f"{mm:.3g} mm"
+
+
 def _unreadable(label: str, path: Path, suffix: str, exc: Exception | None) -> str:
     """One line naming the file and what is wrong with it: the first bad line
     of an OBJ, else what the parser said (never a bare IndexError)."""

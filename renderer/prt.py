@@ -61,6 +61,17 @@ their new nodes ray cast.  Floor inside the object's solid base (every
 direction blocked: no camera sees it) takes the field of the visible floor
 next to it, extrapolated, so that it does not blur the contact shadow.
 
+Progress and cancellation: :func:`compute` takes ``progress(fraction,
+stage)``, called before the work and between ray-casting batches (about a
+million rays, a fraction of a second each) with a fraction that never goes
+down and ends at 1.0 (``"done"``).  The callback may raise, e.g.
+:class:`renderer.cancel.Cancelled`, to stop the precomputation there: the
+exception leaves :func:`compute` unchanged and nothing is returned (so
+nothing is cached).  The fractions follow the work roughly: the floor field
+takes 0 to 0.9 (its coarse grid to 0.25, its refinement levels after it,
+each weighing twice the one before, as the refined levels usually grow),
+the vertex transfer and bounce 0.9 to 1.
+
 The disk cache (:func:`renderer.prt_cache.precompute`) and the benchmark
 are in :mod:`renderer.prt_cache`.
 """
@@ -69,6 +80,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -88,6 +100,35 @@ DEFAULT_GRID_MARGIN = 3.0
 # the arrays of one batch stay around 60 MB.
 _RAYS_PER_BATCH = 1 << 20
 _GOLDEN = 0.5 * (math.sqrt(5.0) - 1.0)
+
+
+#: ``progress(fraction, stage)`` of :func:`compute`.
+ProgressFn = Callable[[float, str], None]
+#: Where each part of :func:`compute` ends on the progress scale.
+_COARSE_END, _FIELD_END = 0.25, 0.9
+
+
+class _Progress:
+    """Maps the parts of the work onto [0, 1] and calls the user's callback
+    with a fraction that never decreases.  ``tick(done, total)`` reports
+    within the current span."""
+
+    def __init__(self, callback: ProgressFn | None) -> None:
+        self.callback = callback
+        self.last = 0.0
+        self.lo, self.hi, self.stage = 0.0, 0.0, ""
+
+    def span(self, lo: float, hi: float, stage: str) -> None:
+        self.lo, self.hi, self.stage = lo, hi, stage
+        self.report(lo, stage)
+
+    def tick(self, done: int, total: int) -> None:
+        self.report(self.lo + (self.hi - self.lo) * (done / max(total, 1)), self.stage)
+
+    def report(self, fraction: float, stage: str) -> None:
+        self.last = max(self.last, min(1.0, float(fraction)))
+        if self.callback is not None:
+            self.callback(self.last, stage)
 
 
 # ---------------------------------------------------------------- inputs ----
@@ -297,7 +338,8 @@ def _below_scene(v: np.ndarray) -> float:
 # ------------------------------------------------------- vertex transfer ----
 
 def _vertex_transfer(scene, v, n, samples, rng, eps, field: ShadowField | None = None,
-                     stats: dict | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+                     stats: dict | None = None, tick: Callable[[int, int], None] | None = None
+                     ) -> tuple[np.ndarray, np.ndarray | None]:
     """Vertex transfer (N, 9) float32 and, given the floor ``field``, the floor bounce (N, 9) float32.
 
     Both from the same cosine-weighted rays (the transfer does not depend
@@ -323,6 +365,8 @@ def _vertex_transfer(scene, v, n, samples, rng, eps, field: ShadowField | None =
             t = time.perf_counter()
             bounce[sl] = _bounce_sums(field, v[sl], d, (d[2] < 0) & ~hit) / samples
             lookup_s += time.perf_counter() - t
+        if tick is not None:
+            tick(sl.stop, len(v))
     if stats is not None:
         stats["bounce_s"] = lookup_s
     return out, bounce
@@ -497,7 +541,8 @@ _FLOOR_TIERS = ((0.1, 1.0), (0.03, 0.5), (0.01, 0.125), (0.0, 0.03125))
 _MIN_FLOOR_SAMPLES = 32
 
 
-def _floor_coefficients(scene, v, points_xy, samples, rng, eps) -> tuple[np.ndarray, np.ndarray, int]:
+def _floor_coefficients(scene, v, points_xy, samples, rng, eps, tick: Callable[[int, int], None] | None = None
+                        ) -> tuple[np.ndarray, np.ndarray, int]:
     """Numerators at floor points (P, 2): (P, 9) float32, ``enclosed`` (P,) bool and the directions sampled.
 
     ``enclosed`` marks points where every sampled direction of the whole
@@ -521,6 +566,7 @@ def _floor_coefficients(scene, v, points_xy, samples, rng, eps) -> tuple[np.ndar
     enclosed = np.zeros(len(pts), dtype=bool)
     shift = rng.random((len(pts), 2)).astype(np.float32)
     below = _below_scene(v)
+    total, done = int(per_point.sum()), 0
     for count in np.unique(per_point):
         group = np.nonzero(per_point == count)[0]
         u1, u2 = _lattice(int(count))
@@ -536,6 +582,9 @@ def _floor_coefficients(scene, v, points_xy, samples, rng, eps) -> tuple[np.ndar
             hit = _occluded(scene, origins[idx], d, below)
             enclosed[idx] = hit.all(axis=1) & (box_weight[idx] > 1.0 - 1e-9)   # whole hemisphere sampled
             out[idx] = _weighted_basis(hit.astype(np.float32), d) * (box_weight[idx, None] / count)
+            done += len(idx) * int(count)
+            if tick is not None:
+                tick(done, total)
     return out, enclosed, int(per_point.sum())
 
 
@@ -960,7 +1009,7 @@ def _fill_enclosed(values: np.ndarray, enclosed: np.ndarray) -> np.ndarray:
 
 
 def _refine(scene, v, field: ShadowField, enclosed0: np.ndarray, samples: int, rng, eps,
-            tol: float, max_levels: int) -> tuple[ShadowField, list[int], int]:
+            tol: float, max_levels: int, progress: _Progress | None = None) -> tuple[ShadowField, list[int], int]:
     """Add refinement levels to a coarse field: the field, new nodes per level and directions sampled.
 
     Level by level, every cell whose estimated error (:func:`_cell_errors`)
@@ -981,7 +1030,9 @@ def _refine(scene, v, field: ShadowField, enclosed0: np.ndarray, samples: int, r
     counts: list[int] = []
     rays = 0
     budget = _MAX_REFINED_NODES
-    for _ in range(int(max_levels)):
+    weights = 2.0 ** np.arange(int(max_levels))
+    ends = _COARSE_END + (_FIELD_END - _COARSE_END) * np.cumsum(weights) / max(weights.sum(), 1.0)
+    for level in range(int(max_levels)):
         err = _cell_errors(values, enc)
         corners = enc[:-1, :-1].astype(np.int8) + enc[:-1, 1:] + enc[1:, :-1] + enc[1:, 1:]
         straddles = (corners > 0) & (corners < 4)
@@ -1018,7 +1069,12 @@ def _refine(scene, v, field: ShadowField, enclosed0: np.ndarray, samples: int, r
         level_cast[jj, kk] = True
         level_values[jj[reuse], kk[reuse]] = values[pj[reuse], pk[reuse]]
         level_enc[jj[reuse], kk[reuse]] = enc[pj[reuse], pk[reuse]]
-        new_values, new_enc, r = _floor_coefficients(scene, v, nodes[jj[fresh], kk[fresh]], samples, rng, eps)
+        tick = None
+        if progress is not None:
+            progress.span(progress.last, float(ends[level]), f"floor shadow, refinement level {level + 1}")
+            tick = progress.tick
+        new_values, new_enc, r = _floor_coefficients(scene, v, nodes[jj[fresh], kk[fresh]], samples, rng, eps,
+                                                     tick)
         level_values[jj[fresh], kk[fresh]] = new_values
         level_enc[jj[fresh], kk[fresh]] = new_enc
         level_values = _fill_enclosed(level_values, level_enc)
@@ -1032,17 +1088,23 @@ def _refine(scene, v, field: ShadowField, enclosed0: np.ndarray, samples: int, r
 
 
 def _shadow_field(scene, v, size, margin, samples, rng, eps, refine_tol=DEFAULT_REFINE_TOL,
-                  refine_levels=DEFAULT_REFINE_LEVELS) -> tuple[ShadowField, int, list[int]]:
+                  refine_levels=DEFAULT_REFINE_LEVELS, progress: _Progress | None = None
+                  ) -> tuple[ShadowField, int, list[int]]:
     """The field, the directions sampled and the nodes ray cast per level (coarse first)."""
     origin, cell = floor_grid(v, size=size, margin=margin)
     idx = np.arange(int(size), dtype=np.float64) * cell
     grid = np.stack(np.meshgrid(origin[0] + idx, origin[1] + idx, indexing="xy"), axis=-1)
-    coeffs, enclosed, rays = _floor_coefficients(scene, v, grid.reshape(-1, 2), samples, rng, eps)
+    tick = None
+    if progress is not None:
+        progress.span(progress.last, _COARSE_END, "floor shadow, coarse grid")
+        tick = progress.tick
+    coeffs, enclosed, rays = _floor_coefficients(scene, v, grid.reshape(-1, 2), samples, rng, eps, tick)
     shape = (int(size), int(size))
     enclosed = enclosed.reshape(shape)
     coeffs = _fill_enclosed(coeffs.reshape(shape + (SH_COUNT,)), enclosed)
     field = ShadowField(coeffs, origin.astype(np.float64), float(cell))
-    field, counts, more = _refine(scene, v, field, enclosed, samples, rng, eps, refine_tol, refine_levels)
+    field, counts, more = _refine(scene, v, field, enclosed, samples, rng, eps, refine_tol, refine_levels,
+                                  progress)
     return field, rays + more, [shape[0] * shape[1]] + counts
 
 
@@ -1100,7 +1162,7 @@ def compute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None 
             vertex_samples: int = DEFAULT_VERTEX_SAMPLES, floor_samples: int = DEFAULT_FLOOR_SAMPLES,
             grid_size: int = DEFAULT_GRID_SIZE, grid_margin: float = DEFAULT_GRID_MARGIN,
             refine_tol: float = DEFAULT_REFINE_TOL, refine_levels: int = DEFAULT_REFINE_LEVELS,
-            seed: int = 0, stats: dict | None = None
+            seed: int = 0, stats: dict | None = None, progress: ProgressFn | None = None
             ) -> tuple[np.ndarray, np.ndarray, ShadowField, np.ndarray]:
     """Vertex transfer, floor shadow field and floor bounce of one object, sharing one ray-casting scene.
 
@@ -1121,6 +1183,11 @@ def compute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None 
         ``transfer_s`` spent looking the floor up for the bounce) (seconds),
         ``vertex_rays``, ``floor_rays`` (directions sampled) and
         ``floor_nodes`` (list: coarse nodes, then nodes ray cast per level).
+    progress : callable(fraction, stage), optional
+        Called before the work, between ray-casting batches and at the end
+        (``1.0, "done"``) with a non-decreasing fraction in [0, 1] and a
+        short stage name (see the module notes).  It may raise to cancel
+        (:class:`renderer.cancel.Cancelled`): the exception propagates.
 
     Returns
     -------
@@ -1137,6 +1204,8 @@ def compute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None 
     vertex_samples = _check_samples(vertex_samples, "vertex_samples")
     floor_samples = _check_samples(floor_samples, "floor_samples")
     refine_tol, refine_levels = _check_refinement(refine_tol, refine_levels)
+    track = _Progress(progress)
+    track.report(0.0, "preparing the ray casting")
     t0 = time.perf_counter()
     n = vertex_normals(v, f) if normals is None else _unit_normals(normals, len(v))
     t1 = time.perf_counter()
@@ -1145,12 +1214,15 @@ def compute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None 
     seq_transfer, seq_floor = np.random.SeedSequence(seed).spawn(2)
     eps = _epsilon(v)
     field, floor_rays, nodes = _shadow_field(scene, v, grid_size, grid_margin, floor_samples,
-                                             np.random.default_rng(seq_floor), eps, refine_tol, refine_levels)
+                                             np.random.default_rng(seq_floor), eps, refine_tol, refine_levels,
+                                             track)
     t3 = time.perf_counter()
     inner: dict = {}
+    track.span(_FIELD_END, 1.0, "vertex transfer and floor bounce")
     transfer, bounce = _vertex_transfer(scene, v, n, vertex_samples, np.random.default_rng(seq_transfer), eps,
-                                        field, inner)
+                                        field, inner, track.tick)
     t4 = time.perf_counter()
+    track.report(1.0, "done")
     if stats is not None:
         stats.update(normals_s=t1 - t0, scene_s=t2 - t1, shadow_s=t3 - t2, transfer_s=t4 - t3,
                      bounce_s=inner["bounce_s"], vertex_rays=len(v) * vertex_samples, floor_rays=floor_rays,

@@ -89,7 +89,7 @@ def precompute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | No
                floor_samples: int = prt.DEFAULT_FLOOR_SAMPLES,
                grid_size: int = prt.DEFAULT_GRID_SIZE, grid_margin: float = prt.DEFAULT_GRID_MARGIN,
                refine_tol: float = prt.DEFAULT_REFINE_TOL, refine_levels: int = prt.DEFAULT_REFINE_LEVELS,
-               seed: int = 0, stats: dict | None = None) -> PRTData:
+               seed: int = 0, stats: dict | None = None, progress: prt.ProgressFn | None = None) -> PRTData:
     """Vertex transfer, floor shadow field and floor-bounce transfer, from the disk cache when there.
 
     Parameters
@@ -109,6 +109,10 @@ def precompute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | No
     stats : dict, optional
         Filled with ``cache_hit`` (bool), ``total_s`` and, when computed, the
         per-stage figures of :func:`renderer.prt.compute`.
+    progress : callable(fraction, stage), optional
+        Passed to :func:`renderer.prt.compute` (not called on a cache hit).
+        It may raise to cancel (:class:`renderer.cancel.Cancelled`): the
+        exception propagates and no cache file is written.
 
     Returns
     -------
@@ -129,7 +133,7 @@ def precompute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | No
     transfer, used_normals, shadow, bounce = prt.compute(
         vertices, faces, normals, vertex_samples=vertex_samples, floor_samples=floor_samples,
         grid_size=grid_size, grid_margin=grid_margin, refine_tol=refine_tol, refine_levels=refine_levels,
-        seed=seed, stats=stats)
+        seed=seed, stats=stats, progress=progress)
     data = PRTData(transfer, used_normals, shadow, params, prt.PRT_VERSION, key, bounce=bounce)
     if use_cache:
         _save(path, data)

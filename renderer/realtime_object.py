@@ -202,7 +202,8 @@ def _cullable(tm: trimesh.Trimesh) -> bool:
     return bool(tm.is_watertight and tm.is_winding_consistent and tm.volume > 0)
 
 
-def prepare_object(mesh: Mesh, *, cache_dir=None, use_cache: bool = True, **prt_params) -> PreparedObject:
+def prepare_object(mesh: Mesh, *, cache_dir=None, use_cache: bool = True, progress=None,
+                   **prt_params) -> PreparedObject:
     """Run (or load from the disk cache) the PRT precomputation of ``mesh``.
 
     Parameters
@@ -213,6 +214,11 @@ def prepare_object(mesh: Mesh, *, cache_dir=None, use_cache: bool = True, **prt_
         PRT cache folder (:func:`renderer.prt_cache.default_cache_dir` if None).
     use_cache : bool
         False computes without reading or writing the cache.
+    progress : callable(fraction, stage), optional
+        Reports a precomputation (not a cache hit) as
+        :func:`renderer.prt.compute` does; it may raise
+        (:class:`renderer.cancel.Cancelled`) to cancel it, leaving no cache
+        file.
     **prt_params
         ``vertex_samples``, ``floor_samples``, ``grid_size``, ``grid_margin``,
         ``seed`` of :func:`renderer.prt_cache.precompute`.
@@ -221,5 +227,6 @@ def prepare_object(mesh: Mesh, *, cache_dir=None, use_cache: bool = True, **prt_
     -------
     PreparedObject
     """
-    data = precompute(mesh.vertices, mesh.faces, cache_dir=cache_dir, use_cache=use_cache, **prt_params)
+    data = precompute(mesh.vertices, mesh.faces, cache_dir=cache_dir, use_cache=use_cache, progress=progress,
+                      **prt_params)
     return PreparedObject.from_parts(mesh, data)
