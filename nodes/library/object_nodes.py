@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
+from pathlib import Path
 
 from renderer.errors import InputError
 
+from ..events import NodeProgress
 from ..fingerprint import file_fingerprint
 from ..registry import register
 from ..schema import NodeSchema, Param, Port
@@ -20,18 +22,24 @@ _PREPARED_LOCK = threading.Lock()
 _PREPARED_MAX = 8
 
 
-def prepared_object(path: str, size_mm: float, face_budget: int, albedo: list[float] | None):
+def prepared_object(path: str, size_mm: float, face_budget: int, albedo: list[float] | None,
+                    units: str = "mm", progress=None):
     """Load an object file and its PRT precomputation, memoised by file content
-    and settings (the PRT itself is also cached on disk by mesh content)."""
+    and settings (the PRT itself is also cached on disk by mesh content).
+
+    ``units`` as :func:`renderer.objects.load_object`'s; ``progress(fraction,
+    stage)`` is called during a PRT precomputation (not on a cache hit) and
+    may raise to cancel it (:class:`renderer.cancel.Cancelled`): nothing is
+    memoised or cached then."""
     from renderer.objects import load_object
     from renderer.realtime import prepare_object
-    key = (path, file_fingerprint(path), size_mm, face_budget, None if albedo is None else tuple(albedo))
+    key = (path, file_fingerprint(path), size_mm, face_budget, None if albedo is None else tuple(albedo), units)
     with _PREPARED_LOCK:
         if key in _PREPARED:
             _PREPARED.move_to_end(key)
             return _PREPARED[key]
-    mesh = load_object(path, size_mm=size_mm or None, albedo=albedo, face_budget=face_budget)
-    obj = prepare_object(mesh)
+    mesh = load_object(path, size_mm=size_mm or None, albedo=albedo, face_budget=face_budget, units=units)
+    obj = prepare_object(mesh, progress=progress)
     with _PREPARED_LOCK:
         _PREPARED[key] = obj
         while len(_PREPARED) > _PREPARED_MAX:
@@ -45,7 +53,9 @@ def _object(ctx, inputs, params):
     if not params["path"]:
         raise InputError("parameter 'path' is empty: choose an object file (OBJ, PLY, STL, OFF, GLB)")
     albedo = params["albedo"] if params["colour"] == "constant" else None
-    obj = prepared_object(ctx.resolve(params["path"]), params["size_mm"], params["face_budget"], albedo)
+    path = ctx.resolve(params["path"])
+    with NodeProgress(ctx.node_id, f"PRT precomputation of {Path(path).name}") as progress:
+        obj = prepared_object(path, params["size_mm"], params["face_budget"], albedo, params["units"], progress)
     for w in getattr(obj, "mesh", obj).warnings:
         ctx.notes.append(w)
     placement = Placement(params["x"], params["y"], params["yaw"], params["scale"], params["z"]).validate()
@@ -53,6 +63,17 @@ def _object(ctx, inputs, params):
     if any(p.name == ctx.node_id for p in before):
         raise InputError(f"object node {ctx.node_id!r} is already in the scene it is given (a cycle of scene links)")
     return {"object": obj, "placement": placement, "scene": before + (PlacedObject(ctx.node_id, obj, placement),)}
+
+
+def _migrate_object(version: int, params: dict) -> dict:
+    """Version 1 had no ``units``: OBJ, PLY, STL and OFF numbers were
+    millimetres, glTF/GLB metres, and no size was corrected.  Keep that:
+    ``units`` "m" for a glTF/GLB path, "mm" for any other (a named unit
+    takes the file's numbers as they are)."""
+    if version < 2:
+        path = str(params.get("path", "")).lower()
+        params.setdefault("units", "m" if path.endswith((".gltf", ".glb")) else "mm")
+    return params
 
 
 register(NodeSchema(
@@ -73,6 +94,11 @@ register(NodeSchema(
                   "setting it on top of another object raises it", 0.0, 1e6),
             Param("yaw", "float", 0.0, "rotation about the vertical, anticlockwise from above (degrees)", -360.0, 360.0),
             Param("scale", "float", 1.0, "uniform scale", 0.001, 1000.0),
+            Param("units", "choice", "auto",
+                  "unit of an OBJ, PLY, STL or OFF file's numbers (glTF/GLB are metres): auto infers it from the "
+                  "largest extent e (e >= 95: mm, 3 <= e < 95: cm, below 3: m) and scales an implausible size "
+                  "(under 10 mm or over 20 m) to 300 mm with a note; a named unit takes the numbers as they are",
+                  choices=("auto", "mm", "cm", "m", "inch")),
             Param("size_mm", "float", 0.0, "rescale so the largest extent is this size (0 keeps the file's size)",
                   0.0, 1e6),
             Param("colour", "choice", "file", "albedo from the file's colours/texture, or the constant below",
@@ -80,4 +106,6 @@ register(NodeSchema(
             Param("albedo", "floats", [0.8, 0.8, 0.8], "constant linear albedo (colour 'constant')", 0.0, 1.0, length=3),
             Param("face_budget", "int", 20000, "meshes with more faces are simplified for real time", 100, 10_000_000)),
     file_params=("path",),
+    version=2,
+    migrate=_migrate_object,
 ))
