@@ -22,6 +22,63 @@ def _progress(quiet: bool):
     return lambda photos: tqdm(photos, desc="photos", unit="photo", file=sys.stderr, dynamic_ncols=True)
 
 
+class _NodeMessages:
+    """While a replay runs: each object node's notes (its units and size notes,
+    an open mesh) printed once to stderr as ``note: <node>: <text>``, and a
+    progress bar for long work in a node run (an object's PRT precomputation,
+    :data:`nodes.events.progress_events`) unless ``quiet``."""
+
+    def __init__(self, graph, evaluator, quiet: bool) -> None:
+        from nodes.events import progress_events
+        self.graph = graph
+        self.evaluator = evaluator
+        self.quiet = quiet
+        self.seen: set[tuple[str, str]] = set()
+        self.bars: dict[int, object] = {}
+        self._unsubscribe = [graph.events.subscribe(self._on_output), progress_events.subscribe(self._on_progress)]
+
+    def close(self) -> None:
+        for off in self._unsubscribe:
+            off()
+        for bar in self.bars.values():
+            bar.close()
+        self.bars.clear()
+
+    def _write(self, text: str) -> None:
+        from tqdm import tqdm
+        tqdm.write(text, file=sys.stderr)
+
+    def _on_output(self, event) -> None:
+        node = self.graph.nodes.get(event.node_id)
+        if event.kind != "output_changed" or node is None or node.type != "object":
+            return
+        run = self.evaluator.last_report.runs.get(event.node_id)
+        for note in (run.notes if run is not None else ()):
+            if (event.node_id, note) not in self.seen:
+                self.seen.add((event.node_id, note))
+                self._write(f"note: {event.node_id}: {note}")
+
+    def _on_progress(self, event) -> None:
+        if event.kind != "node_progress" or self.quiet:
+            return
+        from tqdm import tqdm
+        d = event.detail
+        key = id(d["cancel"].__self__) if hasattr(d["cancel"], "__self__") else event.node_id
+        bar = self.bars.get(key)
+        if bar is None:
+            if d["done"]:
+                return
+            bar = self.bars[key] = tqdm(total=100, desc=f"{event.node_id}: {d['what']}", file=sys.stderr,
+                                        dynamic_ncols=True, leave=False,
+                                        bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining}{postfix}")
+        bar.n = round(100.0 * d["fraction"], 1)
+        bar.set_postfix_str(d["stage"], refresh=False)
+        bar.refresh()
+        if d["done"]:
+            bar.close()
+            del self.bars[key]
+
+
 def _report(result, output_dir: Path) -> int:
     for photo, files in result.written.items():
         print(f"{photo} → {', '.join(files)}")
@@ -40,8 +97,14 @@ def cmd_run(args) -> int:
     if output_dir.exists() and not output_dir.is_dir():
         from renderer.errors import InputError
         raise InputError(f"--output {output_dir}: exists and is not a folder")
-    result = replay(graph, photos, output_dir, layers=args.layers, fmt=args.format,
-                    input_node=args.input_node, progress=_progress(args.quiet))
+    from nodes.evaluate import Evaluator
+    evaluator = Evaluator(graph)
+    messages = _NodeMessages(graph, evaluator, args.quiet)
+    try:
+        result = replay(graph, photos, output_dir, layers=args.layers, fmt=args.format,
+                        input_node=args.input_node, progress=_progress(args.quiet), evaluator=evaluator)
+    finally:
+        messages.close()
     result.failures[:0] = problems
     return _report(result, output_dir)
 
