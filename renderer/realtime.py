@@ -199,7 +199,7 @@ class _ObjectPart:
 
 
 def _object_values(placed: PlacedObject, objects, index: int, light: np.ndarray, c_rgb, rho: float,
-                   per_basis: bool, several: bool) -> _ObjectPart:
+                   per_basis: bool, several: bool, mutual: bool = True) -> _ObjectPart:
     """Vertex values of ``objects[index]`` under ``light`` (9, B) (and ``c_rgb`` for the colour
     layer): direct light ``T M light`` less what the other objects block (world basis ``ΔT``),
     plus ``ρ`` times the floor bounce; and the mirror image's direct light.  With ``several``
@@ -208,7 +208,7 @@ def _object_values(placed: PlacedObject, objects, index: int, light: np.ndarray,
     m_rot = prt.object_frame_lighting(np.eye(SH_COUNT), placement.yaw_deg).T  # c_obj = M c
     nb = light.shape[1]
     transfer = obj.prt.transfer.astype(np.float64)
-    blocked = occlusion_transfer(objects, index) if several else None        # (N, 9) world basis
+    blocked = occlusion_transfer(objects, index) if several and mutual else None   # (N, 9) world basis
     if c_rgb is not None and not per_basis:
         # The colour layer per channel; the mirror image, if it draws this
         # mesh, gets the monochrome direct light below.
@@ -323,7 +323,7 @@ class LayerRenderer(GLOwner):
     def render_scene(self, objects, camera: PhotoCamera, c,
                      width: int, height: int, *, short_side: int = NET_SHORT_SIDE,
                      per_basis: bool = False, bounce_albedo: float = BOUNCE_ALBEDO,
-                     c_rgb=None) -> RenderedLayers:
+                     c_rgb=None, mutual_shadows: bool = True) -> RenderedLayers:
         """Render every real-time layer of several objects placed in a photo.
 
         One object renders in its own frame; several are drawn together in the
@@ -363,6 +363,10 @@ class LayerRenderer(GLOwner):
             monochrome render; three equal columns ``c`` give the same floats.
             The per-basis ``C`` slices do not depend on the lighting; with
             ``per_basis`` the combined ``C`` is ``Σ_i C^i ∘ c_rgb,i``.
+        mutual_shadows : bool
+            Several objects: each object's vertex light loses what the others
+            block (default); False leaves every object lit as if alone (their
+            floor shadows still add, and they still hide each other).
 
         Returns
         -------
@@ -408,7 +412,7 @@ class LayerRenderer(GLOwner):
         far = 2.0 * float(all_depth.max()) + 10.0
         light = np.eye(SH_COUNT) if per_basis else c[:, None]                      # (9, B)
         nb = light.shape[1]
-        parts = [_object_values(o, objects, k, light, c_rgb, rho, per_basis, several)
+        parts = [_object_values(o, objects, k, light, c_rgb, rho, per_basis, several, mutual_shadows)
                  for k, o in enumerate(objects)]
         if several:     # world-frame geometry, drawn together; one-hot mask channels
             pose = view.pose
