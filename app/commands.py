@@ -80,6 +80,24 @@ def set_ui_value(graph: Graph, key: str, value: Any) -> None:
         graph.set_ui(key, copy.deepcopy(value))
 
 
+def camera_edit_values(graph: Graph, node_id: str, values: dict[str, Any]) -> dict[str, Any]:
+    """The values an edit sets: an edit of an *auto* camera's FOV, height, pitch
+    or roll also sets ``mode`` to ``manual`` (in the same command, so one undo
+    brings auto back), and keeps the FOV, pitch and roll the auto camera last
+    used (``nodes.library.camera_nodes.LAST_AUTO``) for the values not edited,
+    so the camera does not jump to stale manual values."""
+    node = graph.nodes.get(node_id)
+    if node is None or node.type != "camera" or "mode" in values or node.params.get("mode") != "auto":
+        return values
+    from nodes.library.camera_nodes import LAST_AUTO, MANUAL_PARAMS
+    if not any(name in MANUAL_PARAMS for name in values):
+        return values
+    out = {k: v for k, v in LAST_AUTO.get(node_id, {}).items() if k in MANUAL_PARAMS and k not in values}
+    out.update(values)
+    out["mode"] = "manual"
+    return out
+
+
 class SetParamsCommand(GraphCommand):
     """Set one or more parameters of one node."""
 
@@ -88,7 +106,7 @@ class SetParamsCommand(GraphCommand):
         names = ", ".join(values)
         super().__init__(graph, text or f"Set {node_id}.{names}")
         self.node_id = node_id
-        self.new = dict(values)
+        self.new = camera_edit_values(graph, node_id, dict(values))
         self.old: dict[str, Any] = {}
         self.merge_key = merge_key
 

@@ -24,6 +24,8 @@ class PortType(str, Enum):
     PLACEMENT = "placement"  #: object placement on the floor
     SCENE = "scene"          #: tuple of renderer.multi_object.PlacedObject (several objects)
     LAYERS = "layers"        #: PRT render result (per-basis layers)
+    PHOTO_INFO = "photo_info"    #: dict: path, rgb (the decoded photo, never proxied), exif (renderer.exif_camera.ExifFov)
+    CAMERA_INFO = "camera_info"  #: dict: the camera used (PhotoCamera.to_dict), mode, per-value sources, estimate
     ANY = "any"              #: accepts every type (viewer)
 
 
@@ -33,7 +35,8 @@ TYPE_COLOURS = {
     PortType.FEATURES: (160, 90, 200), PortType.SH: (80, 180, 230), PortType.SH_RGB: (110, 215, 205),
     PortType.STACK: (230, 120, 60), PortType.CAMERA: (90, 200, 120),
     PortType.OBJECT: (220, 90, 90), PortType.PLACEMENT: (220, 150, 150), PortType.SCENE: (235, 110, 70),
-    PortType.LAYERS: (240, 160, 200), PortType.ANY: (255, 255, 255),
+    PortType.LAYERS: (240, 160, 200), PortType.PHOTO_INFO: (200, 170, 90), PortType.CAMERA_INFO: (60, 150, 90),
+    PortType.ANY: (255, 255, 255),
 }
 
 

@@ -45,7 +45,8 @@ def detect_segments(rgb: np.ndarray, *, max_side: int = 1024, min_length: float 
     Parameters
     ----------
     rgb : (H, W, 3) or (H, W) float32
-        Linear light (SPEC section 1); encoded to 8-bit sRGB for the detector.
+        Linear light (SPEC section 1), any exposure: scaled so that its 99th
+        percentile is 1, then encoded to 8-bit sRGB for the detector.
     max_side : int
         The photo is area-downscaled so that its long side is at most this
         before detection (LSD's results then hardly depend on the photo's size).
@@ -65,7 +66,12 @@ def detect_segments(rgb: np.ndarray, *, max_side: int = 1024, min_length: float 
     scale = min(1.0, max_side / max(h, w))
     if scale < 1.0:
         img = cv2.resize(img, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
-    gray = cv2.cvtColor(to_srgb8(np.clip(img[..., :3], 0.0, None)), cv2.COLOR_RGB2GRAY)
+    # exposure does not matter: the 99th percentile is put at 1 before the sRGB encoding
+    img = np.clip(img[..., :3], 0.0, None)
+    top = float(np.percentile(img, 99.0)) if img.size else 0.0
+    if top > 0.0 and np.isfinite(top):
+        img = img / np.float32(top)
+    gray = cv2.cvtColor(to_srgb8(img), cv2.COLOR_RGB2GRAY)
     lsd = cv2.createLineSegmentDetector(cv2.LSD_REFINE_STD)
     lines = lsd.detect(gray)[0]
     if lines is None:

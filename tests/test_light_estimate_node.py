@@ -49,6 +49,8 @@ def _linear_demo():
 
 def test_estimate_follows_the_camera_and_names_a_missing_input():
     graph = load_graph(DEFAULT)
+    # the bundled camera is auto (its pitch comes from the photo): hold it manual to move it
+    graph.set_param("camera", "mode", "manual")
     a = _sh(graph)
     graph.set_param("camera", "pitch_deg", 40.0)
     assert not np.allclose(_sh(graph), a)

@@ -32,7 +32,10 @@ def _load_image(ctx, inputs, params):
                          f"neucomp run ... --set {node}.max_megapixels=N or --set {node}.downscale=true)")
     img = read_image(path, max_pixels=max_pixels, downscale=params["downscale"], max_aspect=MAX_PHOTO_ASPECT)
     alpha = img.alpha if img.alpha is not None else np.ones(img.rgb.shape[:2], np.float32)
-    return {"image": img.rgb, "alpha": np.ascontiguousarray(alpha[..., None], dtype=np.float32)}
+    from renderer.exif_camera import read_exif_fov
+    photo_info = {"path": str(path), "rgb": img.rgb, "exif": read_exif_fov(path),
+            "size": (int(info.width), int(info.height))}
+    return {"image": img.rgb, "alpha": np.ascontiguousarray(alpha[..., None], dtype=np.float32), "info": photo_info}
 
 
 LOAD_IMAGE = register(NodeSchema(
@@ -42,7 +45,9 @@ LOAD_IMAGE = register(NodeSchema(
                 "header before decoding.",
     execute=_load_image,
     outputs=(Port("image", PortType.IMAGE, "the photo, linear RGB"),
-             Port("alpha", PortType.MASK, "the file's alpha, or 1 where it has none")),
+             Port("alpha", PortType.MASK, "the file's alpha, or 1 where it has none"),
+             Port("info", PortType.PHOTO_INFO, "the file's path, its EXIF field of view and the decoded photo at "
+                  "full resolution (never proxied), for the camera node's auto mode")),
     params=(Param("path", "path", "", "image file (relative to the graph file, or $RESOURCES/...)"),
             Param("max_megapixels", "float", 64.0, "refuse (or downscale) images larger than this", 0.01, 1000.0),
             Param("downscale", "bool", False, "downscale images over the limit instead of refusing them")),
@@ -129,6 +134,26 @@ def sh_metadata(sh, sh_rgb, notes: list[str] | None = None) -> dict:
     return out
 
 
+def camera_metadata(info: dict) -> dict:
+    """The ``camera`` key of an exported stack's header, from the camera node's ``info`` output.
+
+    Returns
+    -------
+    dict
+        ``fov_y_deg``, ``height_mm``, ``pitch_deg``, ``roll_deg`` (the camera
+        used, :class:`~renderer.camera.PhotoCamera`'s conventions), ``mode``
+        (``auto`` or ``manual``) and ``sources`` (value -> ``exif``, ``lines``
+        or ``manual``); with ``estimate`` (the ``neucomp camera`` JSON of the
+        photo) in auto mode.
+    """
+    out = {k: float(v) for k, v in info["camera"].items()}
+    out["mode"] = info["mode"]
+    out["sources"] = dict(info["sources"])
+    if info.get("estimate") is not None:
+        out["estimate"] = info["estimate"]
+    return out
+
+
 def _export_stack(ctx, inputs, params):
     from renderer.layer_stack import write_layer_stack
     if not params["path"]:
@@ -156,6 +181,8 @@ def _export_stack(ctx, inputs, params):
             layers[name] = np.ascontiguousarray(upsample(a, full[1], full[0]), dtype=np.float32)
     metadata = {"generator": "neucomp export_stack", "node": ctx.node_id}
     metadata.update(sh_metadata(inputs.get("sh"), inputs.get("sh_rgb"), ctx.notes))
+    if inputs.get("camera_info") is not None:
+        metadata["camera"] = camera_metadata(inputs["camera_info"])
     objects = getattr(inputs.get("masks"), "objects", None)
     if objects:
         metadata["objects"] = objects
@@ -186,7 +213,9 @@ register(NodeSchema(
                  "(the PRT Render node's masks)", optional=True),
             Port("sh", PortType.SH, "lighting recorded in the header (sh_coefficients, 9 floats)", optional=True),
             Port("sh_rgb", PortType.SH_RGB, "RGB lighting of the colour layer recorded in the header (sh_rgb, "
-                 "27 floats, coefficient-major: c0.R, c0.G, c0.B, c1.R, …)", optional=True)),
+                 "27 floats, coefficient-major: c0.R, c0.G, c0.B, c1.R, …)", optional=True),
+            Port("camera_info", PortType.CAMERA_INFO, "the camera used, recorded in the header (camera: its four "
+                 "values, mode, and where each value came from)", optional=True)),
     params=(Param("path", "path", "out/layers.exr", "output EXR file"),
             Param("half", "bool", False, "store per-basis layers as half floats"),
             Param("resample", "bool", True, "resample network-resolution layers bilinearly to the composite's size")),
