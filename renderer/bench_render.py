@@ -19,6 +19,12 @@ photo camera (the paper's training camera, object about 1.2 m away):
   The camera stays, so its per-pixel floor geometry (``view_ms``, measured
   once) is reused, as while a user drags an object.
 
+* ``scene``: three bundled objects (teapot, mug, sphere) side by side, the
+  teapot moving every frame as while it is dragged among the others:
+  ``first_frame_ms`` (every pair's mutual shadows cast) and ``per_frame_ms``
+  (median: the pairs with the moving object cast again), against
+  ``alone_ms``, the teapot alone on the same path.
+
 Timings are wall-clock on whatever machine runs it (Mesa llvmpipe renders
 on the CPU); ``load_1min`` and ``cpus`` record the conditions.
 """
@@ -80,6 +86,25 @@ def _bench_object(renderer: LayerRenderer, mesh: Mesh, camera: PhotoCamera, fram
             "layers_ms": {k: statistics.median(v) for k, v in groups.items()}, "_obj": obj}
 
 
+def _bench_scene(renderer: LayerRenderer, objects: dict, camera: PhotoCamera, frames: int) -> dict:
+    from .multi_object import PlacedObject
+    w, h = BENCH_SIZE
+    still = (PlacedObject("mug", objects["mug"]["_obj"], Placement(x_mm=-230.0, y_mm=40.0, scale=1.5)),
+             PlacedObject("sphere", objects["sphere"]["_obj"], Placement(x_mm=230.0, y_mm=-30.0, scale=1.2)))
+
+    def scene(i):
+        return (PlacedObject("teapot", objects["teapot"]["_obj"], _path(i, frames)),) + still
+
+    t = time.perf_counter()
+    renderer.render_scene(scene(-1), camera, BENCH_LIGHTING, w, h)
+    first = (time.perf_counter() - t) * 1e3
+    moving = [renderer.render_scene(scene(i), camera, BENCH_LIGHTING, w, h).timings["total"] for i in range(frames)]
+    alone = [renderer.render_scene(scene(i)[:1], camera, BENCH_LIGHTING, w, h).timings["total"]
+             for i in range(frames)]
+    return {"objects": 3, "first_frame_ms": first, "per_frame_ms": statistics.median(moving),
+            "alone_ms": statistics.median(alone)}
+
+
 def bench_render(frames: int = 20, warmup: int = 3) -> dict:
     """Time the real-time layers of the bundled objects and a 20k-face object.
 
@@ -121,6 +146,7 @@ def bench_render(frames: int = 20, warmup: int = 3) -> dict:
         for i in range(5):
             layers = renderer.render(big["_obj"], _path(i, 5), camera, BENCH_LIGHTING, w, h, per_basis=True)
             basis.append(layers.timings["total"])
+        out["scene"] = _bench_scene(renderer, out["objects"], camera, frames)
     for entry in out["objects"].values():
         entry.pop("_obj")
     big = out["objects"]["bench20k"]
@@ -154,6 +180,10 @@ def format_bench(result: dict) -> str:
     lines.append(f"20k faces: {result['per_frame_ms']:.1f} ms per frame, "
                  f"{result['per_basis_frame_ms']:.1f} ms with all 9 basis slices, PRT precomputation "
                  f"{result['precompute_s']:.2f} s; camera setup {result['view_ms']:.1f} ms once per camera")
+    sc = result.get("scene")
+    if sc:
+        lines.append(f"3 objects, the teapot dragged among the others: {sc['per_frame_ms']:.1f} ms per frame "
+                     f"(first frame {sc['first_frame_ms']:.1f} ms; the teapot alone {sc['alone_ms']:.1f} ms)")
     return "\n".join(lines)
 
 

@@ -30,6 +30,7 @@ the field's node tables live in three ``GL_RGBA32F`` textures (channels
 from __future__ import annotations
 
 import ctypes
+from collections import OrderedDict
 
 import numpy as np
 
@@ -43,6 +44,8 @@ from OpenGL import GL as gl
 
 #: Levels the shader handles (the coarse grid included); finer ones fall back to numpy.
 MAX_LEVELS = 8
+#: Floor fields kept uploaded at once (a scene's objects), least recently used dropped.
+RESIDENT_FIELDS = 16
 
 _VERTEX = """#version 330 core
 layout(location = 0) in vec3 position;
@@ -139,7 +142,9 @@ class ShadowFieldRenderer(GLOwner):
         shared_context()
         self._program = None
         self._fbo = None          # ((w, h), fb, renderbuffers)
-        self._field = None        # (field, textures, uniforms)
+        # Uploaded fields, most recent last: id(field) -> (field, textures, uniforms).  Several
+        # objects' fields stay resident, so a scene does not upload every field every frame.
+        self._fields: OrderedDict = OrderedDict()
         self._triangles = TriangleBuffers()
         self._deleted = False
 
@@ -252,8 +257,14 @@ class ShadowFieldRenderer(GLOwner):
         return self._fbo[1]
 
     def _bind_field(self, field: ShadowField, program: int) -> None:
-        if self._field is None or self._field[0] is not field:
-            self._release_field()
+        entry = self._fields.get(id(field))
+        if entry is not None and entry[0] is field:
+            self._fields.move_to_end(id(field))
+        else:
+            if entry is not None:           # a dead field's id reused
+                gl.glDeleteTextures(self._fields.pop(id(field))[1])
+            while len(self._fields) >= RESIDENT_FIELDS:
+                gl.glDeleteTextures(self._fields.popitem(last=False)[1][1])
             tables = _tables(field)
             width = sum(t[0].shape[1] for t in tables)
             height = max(t[0].shape[0] for t in tables)
@@ -282,8 +293,8 @@ class ShadowFieldRenderer(GLOwner):
                                 np.float32).reshape(-1),
                 "n": n,
             }
-            self._field = (field, textures, uniforms)
-        _, textures, u = self._field
+            entry = self._fields[id(field)] = (field, textures, uniforms)
+        _, textures, u = entry
         loc = gl.glGetUniformLocation
         for i, tex in enumerate(textures):
             gl.glActiveTexture(gl.GL_TEXTURE0 + i)
@@ -299,6 +310,5 @@ class ShadowFieldRenderer(GLOwner):
         gl.glUniform4fv(loc(program, "box"), n, u["box"])
 
     def _release_field(self) -> None:
-        if self._field is not None:
-            gl.glDeleteTextures(self._field[1])
-            self._field = None
+        while self._fields:
+            gl.glDeleteTextures(self._fields.popitem()[1][1])

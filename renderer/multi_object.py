@@ -71,6 +71,8 @@ _PAIRS_MAX = 256
 _PAIR_LOCK = threading.Lock()
 # Memoised ray-cast floor numerators of raised objects (see floor_numerator).
 _FLOORS: OrderedDict = OrderedDict()
+# Stratified sample sets by (count, samples, seed).
+_SAMPLES: OrderedDict = OrderedDict()
 # Their 1-ring averaging matrices.
 _RINGS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 # Their ray-casting scenes (object frame).
@@ -172,18 +174,41 @@ def _hits(obj, placement: Placement, origins: np.ndarray, dirs: np.ndarray) -> n
     return _raycaster(obj).test_occlusions(o3d.core.Tensor(rays)).numpy().astype(bool)
 
 
-def _cone_directions(axis: np.ndarray, cos_max: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Unit directions (P, S, 3) uniform in solid angle in the cones about ``axis`` (P, 3)
-    of half-angle ``acos(cos_max)`` (P,), from stratified numbers ``u, v`` (P, S) in [0, 1)."""
-    cos_t = 1.0 - u * (1.0 - cos_max[:, None])
-    sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t ** 2))
-    phi = 2.0 * np.pi * v
-    helper = np.where(np.abs(axis[:, 2:3]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
+def _cone_directions(axis: np.ndarray, cos_max: np.ndarray, u: np.ndarray, cphi: np.ndarray,
+                     sphi: np.ndarray) -> np.ndarray:
+    """Unit directions (P, S, 3) float32 uniform in solid angle in the cones about ``axis`` (P, 3)
+    of half-angle ``acos(cos_max)`` (P,), from stratified ``u`` (P, S) in [0, 1) and the cosine
+    and sine of the azimuths (P, S) (see :func:`_samples`)."""
+    axis = np.asarray(axis, np.float32)
+    cos_t = (1.0 - u * (1.0 - cos_max[:, None])).astype(np.float32)
+    sin_t = np.sqrt(np.maximum(np.float32(0.0), 1.0 - cos_t * cos_t))
+    helper = np.zeros_like(axis)
+    tilted = np.abs(axis[:, 2]) < 0.9
+    helper[tilted, 2] = 1.0
+    helper[~tilted, 0] = 1.0
     t1 = np.cross(axis, helper)
     t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
     t2 = np.cross(axis, t1)
-    return (cos_t[..., None] * axis[:, None, :] + (sin_t * np.cos(phi))[..., None] * t1[:, None, :]
-            + (sin_t * np.sin(phi))[..., None] * t2[:, None, :])
+    local = np.empty(u.shape + (3,), np.float32)
+    local[..., 0] = sin_t * cphi
+    local[..., 1] = sin_t * sphi
+    local[..., 2] = cos_t
+    return np.matmul(local, np.stack([t1, t2, axis], axis=1))     # rows of the frame: t1, t2, axis
+
+
+def _samples(count: int, samples: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``u``, ``cos 2πv``, ``sin 2πv`` (count, S) float32 of :func:`_stratified` (memoised)."""
+    key = (count, samples, seed)
+    hit = _SAMPLES.get(key)
+    if hit is None:
+        u, v = _stratified(count, samples, seed)
+        hit = (u.astype(np.float32), np.cos(2.0 * np.pi * v).astype(np.float32),
+               np.sin(2.0 * np.pi * v).astype(np.float32))
+        with _PAIR_LOCK:
+            _SAMPLES[key] = hit
+            while len(_SAMPLES) > 16:
+                _SAMPLES.popitem(last=False)
+    return hit
 
 
 def _stratified(count: int, samples: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -265,8 +290,8 @@ def _cast_pair(obj, placement: Placement, other, other_placement: Placement, sam
     live = np.flatnonzero(np.einsum("ij,ij->i", n, axis) > -sin_max)
     if not len(live):
         return None
-    u, v = _stratified(len(p), samples, seed)
-    d = _cone_directions(axis[live], cos_max[live], u[live], v[live])               # (P, S, 3)
+    u, cphi, sphi = _samples(len(p), samples, seed)
+    d = _cone_directions(axis[live], cos_max[live], u[live], cphi[live], sphi[live])   # (P, S, 3)
     s = d.shape[1]
     cosine = np.einsum("psk,pk->ps", d, n[live])
     # Only directions above the horizon: T has no light from below it (the floor).
@@ -352,8 +377,8 @@ def _cast_floor(placed: PlacedObject, floor_points: np.ndarray, on_floor: np.nda
         inside = dist[live] <= radius
         ax = np.where(inside[:, None], [[0.0, 0.0, 1.0]], axis[live])
         cos_max = np.where(inside, 0.0, np.sqrt(1.0 - sin_max[live] ** 2))
-        u, v = _stratified(len(live), samples, seed)
-        d = _cone_directions(ax, cos_max, u, v)
+        u, cphi, sphi = _samples(h * w, samples, seed)
+        d = _cone_directions(ax, cos_max, u[live], cphi[live], sphi[live])
         weight = np.where(d[..., 2] > 0.0, d[..., 2], 0.0) * (2.0 * (1.0 - cos_max) / d.shape[1])[:, None]
         origins = np.broadcast_to(pts[live][:, None, :], d.shape).reshape(-1, 3)
         hit = _hits(placed.object, placed.placement, origins, d.reshape(-1, 3)).reshape(weight.shape)

@@ -137,8 +137,11 @@ class RenderedLayers:
         out = MaskLayers({f"mask_{layer_safe(name)}": np.ascontiguousarray(masks[..., k:k + 1], np.float32)
                           for k, name in enumerate(self.object_names)})
         out.objects = self.objects_metadata()
-        ids = (np.argmax(masks, axis=-1) + 1).astype(np.float32)
-        ids[masks.max(axis=-1) <= 0.0] = 0.0
+        if masks.shape[-1] == 1:
+            ids = (masks[..., 0] > 0.0).astype(np.float32)
+        else:
+            ids = (np.argmax(masks, axis=-1) + 1).astype(np.float32)
+            ids[masks.max(axis=-1) <= 0.0] = 0.0
         out["id"] = ids[..., None]
         return out
 
