@@ -1,19 +1,32 @@
-"""Placing the object and setting the camera pitch with the mouse.
+"""Selecting and placing objects and setting the camera pitch with the mouse.
 
 Gestures in the viewer (pixel positions are in the photo's pixels):
 
-- click on the floor: the object jumps there; drag: it slides along the
-  floor (grabbing it inside the drawn gizmo ring keeps the offset, so it
-  does not jump: :meth:`PlacementController.gizmo_hit` tests the same
-  projected polygon the viewer draws);
-- Ctrl-drag: rotate (yaw, half a degree per pixel to the right);
-  Shift-drag: scale (doubles every 150 pixels upwards);
+- click an object: it is selected (the ray through the pixel against the
+  floor and every placed object, :func:`renderer.picking.pick`); the gizmo
+  ring is drawn around the selected one at the height of its base;
+- drag it: it follows the point under the cursor (the ray against the floor
+  and the *other* objects) keeping the offset it was grabbed at, and is kept
+  out of the others (:func:`renderer.picking.slide_to_contact`): it slides
+  to contact, steps down off an edge, and climbs onto another object when the
+  cursor is on that object (set down from above,
+  :func:`renderer.picking.rest_height`); grabbing inside the selected one's
+  gizmo ring grabs it too (:meth:`PlacementController.gizmo_hit` tests the
+  polygon the viewer draws);
+- click on empty floor: the selected object jumps there (set down from
+  above: onto what is under its footprint, else the floor), and a drag goes
+  on sliding it;
+- Ctrl-drag: rotate the object under the cursor, else the selected one (yaw,
+  half a degree per pixel to the right); Shift-drag: scale it (doubles every
+  150 pixels upwards);
 - drag the horizon line: the camera pitch follows it
   (``PhotoCamera.with_pitch_from_horizon``).
 
 Each drag is one undo step: every move pushes a :class:`SetParamsCommand`
-with the same merge key, which merges into the first.  Everything is
-inactive when the graph has no object (or no camera) node.
+(``x``, ``y`` and ``z``) with the same merge key, which merges into the
+first.  Objects whose node has no prepared mesh (a test node type, a missing
+file) are placed on the floor as before: the click point, no contact.
+Everything is inactive when the graph has no object (or no camera) node.
 """
 from __future__ import annotations
 
@@ -38,7 +51,9 @@ class PlacementController:
 
     ``on_drag(active)`` is called when a drag starts (True) and ends
     (False): the window evaluates only the viewed port while dragging and
-    everything (thumbnails) when the drag ends.
+    everything (thumbnails) when the drag ends.  ``selected`` is the object
+    node the gestures move (:meth:`object_id`: the selected one while it is
+    an object of the graph, else the last object).
     """
 
     _sessions = itertools.count(1)
@@ -47,13 +62,18 @@ class PlacementController:
         self.doc = doc
         self.on_drag = on_drag or (lambda active: None)
         self.mode: str | None = None     # "slide", "rotate", "scale", "horizon"
+        self.selected: str | None = None
         self._session = 0
         self._start = (0.0, 0.0)
         self._offset = (0.0, 0.0)
+        self._surface_offset = (0.0, 0.0)
         self._start_values: dict[str, float] = {}
         self.size = (0, 0)
         self._camera_key = None
         self._camera = None
+        self._objects_key = None
+        self._objects: list = []
+        self.last_move = None            # the last renderer.picking.Move of a drag (None: on the floor, no contact)
 
     # ------------------------------------------------------------- queries
     def camera(self):
@@ -69,11 +89,34 @@ class PlacementController:
         return self._camera
 
     def object_id(self) -> str | None:
-        return scene.object_node(self.doc.graph)
+        """The object node the gestures move: the selected one, else the last."""
+        return scene.selected_object(self.doc.graph, self.selected)
+
+    def select(self, node_id: str | None) -> bool:
+        """Select object node ``node_id`` (ignored unless it is one); returns whether it is selected."""
+        if node_id is not None and node_id in scene.object_nodes(self.doc.graph):
+            self.selected = node_id
+            return True
+        return False
 
     def active(self) -> bool:
         """Placement needs an object node and a valid camera."""
         return self.object_id() is not None and self.camera() is not None
+
+    def objects(self) -> list:
+        """The placed objects of the graph (:func:`app.scene.placed_objects`),
+        memoised on the object nodes' parameters."""
+        g = self.doc.graph
+        ids = scene.object_nodes(g)
+        key = (g.base_dir, tuple((n, repr(sorted(g.nodes[n].params.items()))) for n in ids))
+        if key != self._objects_key:
+            self._objects_key, self._objects = key, scene.placed_objects(g)
+        return self._objects
+
+    def _placeable(self) -> bool:
+        """Whether the selected object is one of :meth:`objects` (contact applies)."""
+        node_id = self.object_id()
+        return node_id is not None and any(o.name == node_id for o in self.objects())
 
     def object_position(self) -> tuple[float, float, float, float] | None:
         """``(x, y, yaw, scale)`` of the object node (mm, mm, degrees, factor)."""
@@ -83,16 +126,24 @@ class PlacementController:
         p = self.doc.graph.nodes[node_id].params
         return (float(p.get("x", 0.0)), float(p.get("y", 0.0)), float(p.get("yaw", 0.0)), float(p.get("scale", 1.0)))
 
+    def object_height(self) -> float:
+        """``z`` of the selected object (mm above the floor; 0 for nodes without one)."""
+        node_id = self.object_id()
+        return float(self.doc.graph.nodes[node_id].params.get("z", 0.0)) if node_id is not None else 0.0
+
     def gizmo_ring(self, width: int, height: int):
-        """The gizmo ring the viewer draws: photo pixels ``(N, 2)`` of the floor
-        circle of ``GIZMO_RADIUS_MM * scale`` around the object, or None when
-        there is no object or part of the circle is behind the camera (then
-        nothing is drawn and nothing can be grabbed)."""
+        """The gizmo ring the viewer draws: photo pixels ``(N, 2)`` of the
+        circle of ``GIZMO_RADIUS_MM * scale`` around the selected object at the
+        height of its base, or None when there is no object or part of the
+        circle is behind the camera (then nothing is drawn and nothing can be grabbed)."""
         pos, cam = self.object_position(), self.camera()
         if pos is None or cam is None:
             return None
         x, y, _, s = pos
-        ring = scene.floor_ellipse(cam, x, y, GIZMO_RADIUS_MM * max(s, 1e-3), width, height)
+        r = GIZMO_RADIUS_MM * max(s, 1e-3)
+        t = np.linspace(0.0, 2.0 * math.pi, 48, endpoint=False)
+        pts = np.stack([x + r * np.cos(t), y + r * np.sin(t), np.full_like(t, self.object_height())], axis=-1)
+        ring, _ = cam.world_to_pixel(pts, width, height)
         return ring if np.all(np.isfinite(ring)) else None
 
     def gizmo_hit(self, col: float, row: float, width: int, height: int, tolerance_px: float = 0.0) -> bool:
@@ -102,6 +153,20 @@ class PlacementController:
         if ring is None:
             return False
         return point_in_ring(ring, col, row, tolerance_px)
+
+    def pick(self, col: float, row: float, width: int, height: int, exclude=()):
+        """:func:`renderer.picking.pick` at photo pixel ``(col, row)`` against the
+        floor and the graph's placed objects (None above the horizon, or without a camera)."""
+        cam = self.camera()
+        if cam is None:
+            return None
+        from renderer.picking import pick
+        return pick(cam, width, height, (col, row), self.objects(), exclude=exclude)
+
+    def object_at(self, col: float, row: float, width: int, height: int) -> str | None:
+        """The object node drawn at photo pixel ``(col, row)``, or None."""
+        hit = self.pick(col, row, width, height)
+        return hit.name if hit is not None and hit.kind == "object" else None
 
     def horizon_hit(self, col: float, row: float, width: int, height: int, tolerance_px: float) -> bool:
         """Whether photo pixel ``(col, row)`` is on the drawn horizon line."""
@@ -127,6 +192,7 @@ class PlacementController:
         outside the gizmo ring's line a press still grabs the object."""
         self.size = (width, height)
         self._session = next(self._sessions)
+        self.last_move = None
         if horizon_tolerance_px > 0 and self.horizon_hit(col, row, width, height, horizon_tolerance_px) \
                 and scene.camera_node(self.doc.graph) is not None:
             self.mode = "horizon"
@@ -135,6 +201,11 @@ class PlacementController:
             return True
         if not self.active():
             return False
+        hit = self.pick(col, row, width, height) if self.objects() else None
+        under = hit.name if hit is not None and hit.kind == "object" else None
+        near = self.gizmo_hit(col, row, width, height, ring_tolerance_px)
+        self.selected = under if under is not None else self.object_id()
+        grabbed = under is not None or near
         x, y, yaw, s = self.object_position()
         self._start = (col, row)
         self._start_values = {"yaw": yaw, "scale": s}
@@ -142,14 +213,21 @@ class PlacementController:
             self.mode = "rotate" if rotate else "scale"
             self.on_drag(True)
             return True
-        point = scene.floor_point(self.camera(), col, row, width, height)
-        if point is None:
-            return False  # above the horizon: nothing to stand on
-        near = self.gizmo_hit(col, row, width, height, ring_tolerance_px)
-        self._offset = (x - point[0], y - point[1]) if near else (0.0, 0.0)
+        target = self._target(col, row)
+        if target is None:
+            if not grabbed:
+                return False  # above the horizon: nothing to stand on
+            self._offset = (0.0, 0.0)
+        else:
+            point, _ = target
+            self._offset = (x - point[0], y - point[1]) if grabbed else (0.0, 0.0)
+        # onto another object, the object keeps the offset of the point it was grabbed at
+        self._surface_offset = ((x - float(hit.point_world[0]), y - float(hit.point_world[1]))
+                                if under is not None else self._offset)
         self.mode = "slide"
         self.on_drag(True)
-        self._move_to(point)
+        if not grabbed:
+            self._drop_at(target[0])
         return True
 
     def move(self, col: float, row: float) -> None:
@@ -160,9 +238,11 @@ class PlacementController:
         if self.mode == "horizon":
             self._set_pitch(row)
         elif self.mode == "slide":
-            point = scene.floor_point(self.camera(), col, row, width, height)
-            if point is not None:
-                self._move_to(point)
+            target = self._target(col, row)
+            if target is not None:
+                point, on_object = target
+                off = self._surface_offset if on_object else self._offset
+                self._slide_to((point[0] + off[0], point[1] + off[1]), on_object)
         elif self.mode == "rotate":
             yaw = self._start_values["yaw"] + (col - self._start[0]) * DEG_PER_PX * 1280 / max(width, 1)
             yaw = (yaw + 180.0) % 360.0 - 180.0
@@ -192,8 +272,42 @@ class PlacementController:
         return self.doc.execute(SetParamsCommand(self.doc.graph, node_id, values, "Place object"))
 
     # ------------------------------------------------------------- edits
-    def _move_to(self, point: tuple[float, float]) -> None:
-        self._set({"x": point[0] + self._offset[0], "y": point[1] + self._offset[1]}, "Move object")
+    def _target(self, col: float, row: float):
+        """``((x, y), on_object)``: where the cursor ray meets the floor or an
+        object other than the selected one, or None (nothing: above the horizon)."""
+        width, height = self.size
+        if self._placeable():
+            hit = self.pick(col, row, width, height, exclude=(self.object_id(),))
+            if hit is None:
+                return None
+            return (float(hit.point_world[0]), float(hit.point_world[1])), hit.kind == "object"
+        point = scene.floor_point(self.camera(), col, row, width, height)
+        return None if point is None else (point, False)
+
+    def _drop_at(self, point: tuple[float, float]) -> None:
+        """The selected object set down at ``point`` from above (a click on the floor)."""
+        values = {"x": point[0], "y": point[1]}
+        if self._placeable():
+            from renderer.picking import rest_height
+            values["z"] = rest_height(self.objects(), self.object_id(), point[0], point[1])
+        self._set(values, "Move object")
+
+    def _slide_to(self, target: tuple[float, float], on_object: bool) -> None:
+        """Move the selected object towards ``target`` with the contact rules
+        (climb when the cursor is on another object, else slide to contact)."""
+        if not self._placeable():
+            self._set({"x": target[0], "y": target[1]}, "Move object")
+            return
+        from renderer import picking
+        objs, node_id = self.objects(), self.object_id()
+        x, y, _, _ = self.object_position()
+        if on_object:
+            z = picking.rest_height(objs, node_id, target[0], target[1])
+            move = picking.Move(target[0], target[1], z, climbed=True)
+        else:
+            move = picking.slide_to_contact(objs, node_id, (x, y), target, start_z=self.object_height())
+        self.last_move = move
+        self._set({"x": move.x, "y": move.y, "z": move.z}, "Move object")
 
     def _clamped(self, values: dict[str, float]) -> dict[str, float]:
         node_id = self.object_id()

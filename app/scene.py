@@ -13,7 +13,10 @@ is none, the features that need it (placement, horizon) are inactive.
 """
 from __future__ import annotations
 
+import copy
 import math
+import re
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -125,3 +128,180 @@ def pitch_for_horizon(camera, row: float, width: int, height: int) -> float:
     """The camera pitch (degrees) that puts the horizon at ``row`` of the
     centre column (what dragging the horizon line sets)."""
     return float(camera.with_pitch_from_horizon(row, width, height).pitch_deg)
+
+
+# ------------------------------------------------------------- several objects (issue 16)
+RENDER_TYPE = "prt_render"
+OBJECT_TYPE = "object"
+#: how far below the previous object node a new one is drawn in the node editor
+NODE_SPACING = 140.0
+
+
+def render_node(graph: Graph) -> str | None:
+    """Id of the PRT Render node the objects feed: ``render``, else the only one."""
+    node = graph.nodes.get("render")
+    if node is not None and node.type == RENDER_TYPE:
+        return "render"
+    renders = [i for i, n in graph.nodes.items() if n.type == RENDER_TYPE]
+    return renders[0] if len(renders) == 1 else None
+
+
+def _scene_source(graph: Graph, node_id: str) -> str | None:
+    """The node whose ``scene`` output feeds ``node_id``'s ``scene`` input."""
+    src = graph.links.get((node_id, "scene"))
+    return src[0] if src is not None and src[1] == "scene" else None
+
+
+def object_nodes(graph: Graph) -> list[str]:
+    """The graph's object nodes in scene order: the chain of object nodes
+    feeding the render node's ``scene`` input (first placed first), or the
+    one object node wired to its ``object`` input, or the single object node
+    of :func:`object_node`; [] when there is none."""
+    render = render_node(graph)
+    if render is not None:
+        chain: list[str] = []
+        node = _scene_source(graph, render)
+        while node is not None and node not in chain and graph.nodes[node].type == OBJECT_TYPE:
+            chain.append(node)
+            node = _scene_source(graph, node)
+        if chain:
+            return chain[::-1]
+        src = graph.links.get((render, "object"))
+        if src is not None and graph.nodes[src[0]].type == OBJECT_TYPE:
+            return [src[0]]
+    single = object_node(graph)
+    return [single] if single is not None else []
+
+
+def selected_object(graph: Graph, selected: str | None) -> str | None:
+    """``selected`` when it is one of :func:`object_nodes`, else the last one (or None)."""
+    nodes = object_nodes(graph)
+    if selected in nodes:
+        return selected
+    return nodes[-1] if nodes else None
+
+
+@dataclass
+class ChainEdit:
+    """An edit of the object chain as engine operations, applied in this
+    order (the app makes each an undo command of one macro):
+    ``remove`` nodes, ``unlink`` inputs ``(node, port)``, ``add`` nodes
+    ``(id, type, params)``, then make ``links`` ``(src, src_port, dst,
+    dst_port)`` (replacing what an input had); ``positions`` of the new nodes
+    in the node editor; ``select`` is the object to select afterwards."""
+
+    text: str
+    remove: list[str] = field(default_factory=list)
+    unlink: list[tuple[str, str]] = field(default_factory=list)
+    add: list[tuple[str, str, dict]] = field(default_factory=list)
+    links: list[tuple[str, str, str, str]] = field(default_factory=list)
+    positions: dict[str, list[float]] = field(default_factory=dict)
+    select: str | None = None
+
+
+def new_node_id(graph: Graph, base: str) -> str:
+    """A free node id from ``base`` (a file stem, a node id): letters,
+    digits, ``_`` and ``-``, not starting with a digit; ``base_2``, ``base_3``
+    … when taken."""
+    stem = re.sub(r"[^A-Za-z0-9_-]+", "_", base).strip("_-") or OBJECT_TYPE
+    if not re.match(r"[A-Za-z_]", stem):
+        stem = f"{OBJECT_TYPE}_{stem}"
+    if stem not in graph.nodes:
+        return stem
+    root = re.sub(r"_\d+$", "", stem) or stem
+    k = 2
+    while f"{root}_{k}" in graph.nodes:
+        k += 1
+    return f"{root}_{k}"
+
+
+def _position_after(graph: Graph, node_id: str | None) -> dict[str, list[float]] | None:
+    positions = graph.ui.get("positions")
+    if node_id is None or not isinstance(positions, dict) or node_id not in positions:
+        return None
+    x, y = positions[node_id]
+    return [float(x), float(y) + NODE_SPACING]
+
+
+def add_object(graph: Graph, params: dict, base: str, text: str | None = None) -> ChainEdit:
+    """Add an object node with ``params`` at the end of the scene: linked
+    after the last object of the chain into the render node's ``scene``
+    input.  A render node fed by ``object`` + ``placement`` becomes a scene
+    chain (its object first, then the new one); a render node with no object
+    gets the new one on ``scene``; a graph with no render node gets the node
+    unlinked."""
+    new = new_node_id(graph, base)
+    edit = ChainEdit(text or f"Add object {new}", add=[(new, OBJECT_TYPE, dict(params))], select=new)
+    render = render_node(graph)
+    chain = object_nodes(graph)
+    last = chain[-1] if chain else None
+    if render is not None:
+        if (render, "scene") in graph.links and last is not None:
+            edit.links += [(last, "scene", new, "scene"), (new, "scene", render, "scene")]
+        elif (render, "object") in graph.links and last is not None and graph.nodes[last].type == OBJECT_TYPE:
+            edit.unlink += [(render, p) for p in ("object", "placement") if (render, p) in graph.links]
+            edit.links += [(last, "scene", new, "scene"), (new, "scene", render, "scene")]
+        elif (render, "object") not in graph.links and (render, "placement") not in graph.links:
+            edit.links.append((new, "scene", render, "scene"))
+    pos = _position_after(graph, last)
+    if pos is not None:
+        edit.positions[new] = pos
+    return edit
+
+
+def duplicate_object(graph: Graph, node_id: str, changes: dict | None = None) -> ChainEdit:
+    """A copy of object node ``node_id`` (its parameters updated by
+    ``changes``, e.g. a new position) added at the end of the scene."""
+    params = copy.deepcopy(graph.nodes[node_id].params)
+    params.update(changes or {})
+    edit = add_object(graph, params, node_id, f"Duplicate object {node_id}")
+    return edit
+
+
+def delete_object(graph: Graph, node_id: str) -> ChainEdit:
+    """Remove object node ``node_id``; what its ``scene`` output fed takes
+    the scene before it instead (the chain stays linked), or loses its scene
+    input when it was the first.  The object before it is selected next (the
+    one after it when it was the first)."""
+    chain = object_nodes(graph)
+    before = _scene_source(graph, node_id)
+    edit = ChainEdit(f"Delete object {node_id}", remove=[node_id])
+    if before is not None:
+        for (dst, dport), (src, sport) in sorted(graph.links.items()):
+            if src == node_id and sport == "scene":
+                edit.links.append((before, "scene", dst, dport))
+    rest = [n for n in chain if n != node_id]
+    if rest:
+        k = chain.index(node_id) if node_id in chain else len(rest)
+        edit.select = rest[max(0, k - 1)]
+    return edit
+
+
+def placed_objects(graph: Graph) -> list:
+    """The :class:`renderer.multi_object.PlacedObject` of each object node of
+    :func:`object_nodes` whose file and parameters make one (scene order;
+    the others are left out): what picking and contact work on.  The
+    prepared objects are the object node's memoised ones
+    (:func:`nodes.library.object_nodes.prepared_object`), shared with the
+    evaluation, so this loads nothing the render has already loaded."""
+    from nodes.library.object_nodes import prepared_object
+    from nodes.paths import resolve_path
+    from renderer.multi_object import PlacedObject
+    from renderer.placement import Placement
+    out = []
+    for node_id in object_nodes(graph):
+        node = graph.nodes[node_id]
+        if node.type != OBJECT_TYPE:
+            continue
+        p = node.params
+        try:
+            if not p["path"]:
+                continue
+            albedo = p["albedo"] if p["colour"] == "constant" else None
+            obj = prepared_object(resolve_path(p["path"], graph.base_dir or ""), p["size_mm"], p["face_budget"],
+                                  albedo)
+            placement = Placement(p["x"], p["y"], p["yaw"], p["scale"], p.get("z", 0.0)).validate()
+        except Exception:  # noqa: BLE001 - a node the render would refuse is not pickable either
+            continue
+        out.append(PlacedObject(node_id, obj, placement))
+    return out

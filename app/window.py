@@ -40,6 +40,7 @@ from .layers_panel import LayersPanel
 from .library_panel import LibraryPanel
 from .mask_painter import MaskPainter
 from .node_editor import NodeEditor
+from .object_actions import ObjectActions
 from .placement import PlacementController
 from .properties import PropertiesPanel
 from .settings import add_recent_file, logger, recent_files, setting_bool, settings
@@ -233,6 +234,8 @@ class MainWindow(QMainWindow):
         e.addSeparator()
         for key in ("add", "duplicate", "bypass", "delete", "select_all", "frame"):
             e.addAction(self.editor.actions_[key])
+        self.object_actions = ObjectActions(self)
+        self.object_actions.build(bar.addMenu("&Object"))
         v = bar.addMenu("&View")
         self._action(v, "Show &Composite", self.view_default, "Ctrl+1")
         self._action(v, "&Fit Viewer", self.viewer.canvas.fit)
@@ -303,10 +306,14 @@ class MainWindow(QMainWindow):
             "Node graph: Tab / Shift+A add node · F frame all · D disable (bypass) · Delete remove · "
             "Ctrl+D duplicate · drag from a port to link · drag a connected input to move its link · "
             "click an output port to view it · middle-drag / Alt-drag pan · wheel zoom\n\n"
-            "Viewer: click the floor to place the object · drag to slide · Ctrl-drag rotate · Shift-drag scale · "
-            "drag the horizon to set the pitch · wheel zoom · middle-drag pan · F fit · H 1:1\n\n"
+            "Viewer: click an object to select it · click the floor to move the selected object there · "
+            "drag to slide (it stops against other objects, and climbs onto one the cursor is on) · "
+            "Ctrl-drag rotate · Shift-drag scale · "
+            "drag the horizon to set the pitch · wheel zoom · middle-drag pan · F fit · H 1:1 · "
+            "Ctrl+D duplicate object · Delete delete object · drop a mesh file to add an object\n\n"
             "Ctrl+Z undo · Ctrl+Shift+Z redo · Ctrl+S save · Ctrl+O open graph · Ctrl+Shift+O open photo · "
-            "Ctrl+I import object · Ctrl+E export composite · Ctrl+Shift+E export layer stack · Ctrl+1 composite · "
+            "Ctrl+I import object · Ctrl+Shift+A add object · Ctrl+E export composite · "
+            "Ctrl+Shift+E export layer stack · Ctrl+1 composite · "
             "Ctrl+P proxy (half resolution) while dragging"))
 
     def _about(self) -> None:
@@ -531,6 +538,8 @@ class MainWindow(QMainWindow):
                 self.open_graph(path)
             elif kind == "photo":
                 self.open_photo(path)
+            elif kind == "object" and at is not None and self.object_actions.can_add():
+                self.object_actions.add(path, at)      # dropped on the viewer: a new object
             elif kind == "object":
                 self.import_object(path, at)
             else:
@@ -849,6 +858,8 @@ class MainWindow(QMainWindow):
 
     def _selection_changed(self, ids: list[str]) -> None:
         node_id = ids[0] if len(ids) == 1 else None
+        if self.placement.select(node_id):
+            self.viewer.canvas.request_overlay_update()
         self.props.show_node(node_id)
         if node_id and self.last_result:
             self.props.set_run(self.last_result.runs.get(node_id), self.last_result.failed.get(node_id))

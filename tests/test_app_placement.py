@@ -219,11 +219,11 @@ from app.gestures import drag
 from app.window import MainWindow
 from renderer.realtime import LayerRenderer
 used = []          # which LayerRenderer served each render (a spy, the real render runs)
-_render = LayerRenderer.render
+_render = LayerRenderer.render_scene       # the PRT Render node draws every graph as a scene
 def _spy(self, *a, **k):
     used.append(id(self))
     return _render(self, *a, **k)
-LayerRenderer.render = _spy
+LayerRenderer.render_scene = _spy
 app = _application()
 w = MainWindow(autosave=False)
 w.resize(1400, 900)

@@ -1,0 +1,274 @@
+"""Several objects in the app (issue 16): the chain edits of app/scene.py, and
+the real window on resources/graphs/several_objects.json: clicking each
+object selects its node, Duplicate / Delete change the render's mask layers,
+undo and redo give the graph bytes back, and dragging one object into
+another stops at contact or sets it on top."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import pytest
+
+from app import scene
+from nodes.graph_file import dumps_graph, load_graph
+from resources import RESOURCES_DIR
+
+SEVERAL = RESOURCES_DIR / "graphs" / "several_objects.json"
+DEFAULT = RESOURCES_DIR / "graphs" / "default.json"
+
+
+def _apply(graph, edit: scene.ChainEdit) -> None:
+    """The chain edit with the engine's calls (what the app's commands call)."""
+    for n in edit.remove:
+        graph.remove_node(n)
+    for dst, port in edit.unlink:
+        graph.disconnect(dst, port)
+    for n, t, p in edit.add:
+        graph.add_node(t, n, p)
+    for link in edit.links:
+        graph.connect(*link)
+
+
+def test_object_nodes_in_scene_order():
+    g = load_graph(SEVERAL)
+    assert scene.render_node(g) == "render"
+    assert scene.object_nodes(g) == ["teapot", "sphere", "mug"]
+    assert scene.selected_object(g, None) == "mug"
+    assert scene.selected_object(g, "teapot") == "teapot"
+    assert scene.selected_object(g, "camera") == "mug"
+    d = load_graph(DEFAULT)
+    assert scene.object_nodes(d) == ["object"]
+
+
+def test_add_to_a_chain_and_to_object_placement_wiring():
+    g = load_graph(SEVERAL)
+    edit = scene.add_object(g, {"path": "$RESOURCES/objects/mug.ply", "x": 300.0}, "mug")
+    assert edit.select == "mug_2"
+    _apply(g, edit)
+    assert scene.object_nodes(g) == ["teapot", "sphere", "mug", "mug_2"]
+    assert g.nodes["mug_2"].params["x"] == 300.0
+    # object + placement wiring becomes a scene chain in the same edit
+    d = load_graph(DEFAULT)
+    edit = scene.add_object(d, {"path": "$RESOURCES/objects/sphere.ply"}, "sphere.ply")
+    assert ("render", "object") in edit.unlink and ("render", "placement") in edit.unlink
+    _apply(d, edit)
+    assert ("render", "object") not in d.links and ("render", "placement") not in d.links
+    assert scene.object_nodes(d) == ["object", "sphere_ply"]
+    assert d.links[("render", "scene")] == ("sphere_ply", "scene")
+
+
+def test_delete_relinks_the_neighbours_and_duplicate_copies():
+    for gone, rest, select in (("sphere", ["teapot", "mug"], "teapot"), ("teapot", ["sphere", "mug"], "sphere"),
+                               ("mug", ["teapot", "sphere"], "sphere")):
+        g = load_graph(SEVERAL)
+        edit = scene.delete_object(g, gone)
+        assert edit.select == select
+        _apply(g, edit)
+        assert scene.object_nodes(g) == rest, gone
+    g = load_graph(SEVERAL)
+    edit = scene.duplicate_object(g, "teapot", {"x": 10.0})
+    _apply(g, edit)
+    assert scene.object_nodes(g)[-1] == "teapot_2"
+    copy = dict(g.nodes["teapot_2"].params)
+    assert copy.pop("x") == 10.0
+    assert copy == {k: v for k, v in g.nodes["teapot"].params.items() if k != "x"}
+
+
+def test_new_node_ids():
+    g = load_graph(SEVERAL)
+    assert scene.new_node_id(g, "teapot") == "teapot_2"
+    assert scene.new_node_id(g, "my mug (1)") == "my_mug_1"
+    assert scene.new_node_id(g, "3d") == "object_3d"
+    assert scene.new_node_id(g, "...") == "object"
+
+
+#: Run in a subprocess, like tests/test_app_placement.py's real renderer test:
+#: the renderer's EGL context belongs to the evaluation worker thread.
+_REAL = r"""
+import json, sys
+import cv2
+import numpy as np
+from PySide6.QtWidgets import QApplication
+from app.main import _application
+from app import scene
+from app.gestures import drag, send_mouse
+from app.window import MainWindow
+from nodes.graph_file import dumps_graph
+from renderer import picking
+app = _application()
+w = MainWindow(autosave=False)
+w.resize(1400, 900)
+w.show()
+assert w.open_graph(sys.argv[1], ask=False)
+assert w.service.wait_idle(600)
+out = {"error": w.last_result.error}
+canvas = w.viewer.canvas
+
+def idle():
+    QApplication.processEvents()
+    assert w.service.wait_idle(600)
+    QApplication.processEvents()
+
+def masks():
+    got = {}
+    w.service.run_task([("render", "masks")], w.doc.copy_graph(), lambda v, e: got.update(v=v, e=e))
+    while "v" not in got:
+        QApplication.processEvents()
+        w.service.wait_idle(1)
+    assert got["e"] is None, got["e"]
+    return next(iter(got["v"].values()))
+
+def inside(mask):
+    # the pixel deepest inside the object's matte (farthest from its edge)
+    m = (mask[..., 0] > 0.5).astype(np.uint8)
+    d = cv2.distanceTransform(m, cv2.DIST_L2, 5)
+    r, c = np.unravel_index(int(np.argmax(d)), d.shape)
+    return float(c) + 0.5, float(r) + 0.5
+
+def widget(c, r):
+    return canvas.photo_to_widget(c, r)
+
+def click(c, r):
+    send_mouse(canvas, "press", widget(c, r))
+    send_mouse(canvas, "release", widget(c, r))
+    QApplication.processEvents()
+
+first = masks()
+out["layers"] = sorted(k for k in first if k.startswith("mask_"))
+loaded = w.doc.loaded_text
+sel = {}
+for name in ("teapot", "sphere", "mug"):
+    click(*inside(first[f"mask_{name}"]))
+    sel[name] = [w.placement.object_id(), w.editor.selected_ids(), w.props.node_id]
+out["selected"] = sel
+out["click_steps"] = w.doc.undo_stack.count()
+out["click_bytes"] = dumps_graph(w.doc.graph) == loaded
+# duplicate the mug (selected last), then delete the copy
+canvas.setFocus()
+w.object_actions.actions["duplicate"].trigger()
+idle()
+out["dup_selected"] = w.placement.object_id()
+out["dup_layers"] = sorted(k for k in masks() if k.startswith("mask_"))
+out["dup_objects"] = scene.object_nodes(w.doc.graph)
+after_dup = dumps_graph(w.doc.graph)
+names = [o.name for o in w.placement.objects()]
+out["dup_free"] = picking.interpenetrates(w.placement.objects(), out["dup_selected"])
+w.object_actions.actions["delete"].trigger()
+idle()
+out["del_layers"] = sorted(k for k in masks() if k.startswith("mask_"))
+after_del = dumps_graph(w.doc.graph)
+out["steps"] = w.doc.undo_stack.count()
+w.doc.undo_stack.undo()
+out["undo1"] = dumps_graph(w.doc.graph) == after_dup
+w.doc.undo_stack.undo()
+out["undo2"] = dumps_graph(w.doc.graph) == loaded
+w.doc.undo_stack.redo(); w.doc.undo_stack.redo()
+out["redo"] = dumps_graph(w.doc.graph) == after_del
+w.doc.undo_stack.undo(); w.doc.undo_stack.undo()
+idle()
+
+# drop the mug on the sphere: grab the mug, let go over the sphere
+m = masks()
+start, onto = inside(m["mask_mug"]), inside(m["mask_sphere"])
+path = [lambda t=t: widget(start[0] + (onto[0] - start[0]) * t, start[1] + (onto[1] - start[1]) * t)
+        for t in np.linspace(0.0, 1.0, 10)]
+drag(canvas, path, between=QApplication.processEvents)
+idle()
+objs = w.placement.objects()
+p = w.doc.graph.nodes["mug"].params
+out["climb"] = {"z": p["z"], "rest": picking.rest_height(objs, "mug", p["x"], p["y"]),
+                "free": picking.interpenetrates(objs, "mug"), "steps": w.doc.undo_stack.count(),
+                "on": picking.on_footprint(objs, "mug", p["x"], p["y"]),
+                "move": None if w.placement.last_move is None else w.placement.last_move.climbed}
+w.doc.undo_stack.undo()
+out["climb_undo"] = dumps_graph(w.doc.graph) == loaded
+idle()
+
+# slide the sphere along the floor: out of the mug it overlaps as loaded
+# (400 mm to the right), then back towards it; the cursor moves through floor
+# points it sees, to one where the sphere would pass into the mug
+objs = w.placement.objects()
+W, H = canvas.geometry_size()
+cam = w.placement.camera()
+start = inside(masks()["mask_sphere"])
+send_mouse(canvas, "press", widget(*start))
+QApplication.processEvents()
+off = w.placement._offset
+sp, tp = (w.doc.graph.nodes[n].params for n in ("sphere", "mug"))
+a, b = np.array([sp["x"], sp["y"]]), np.array([tp["x"], tp["y"]])
+end_px, target, cursor = None, None, []
+away = a + np.array([400.0, 0.0])
+out["overlap_at_start"] = picking.interpenetrates(objs, "sphere")
+for t in [a + f * (away - a) for f in np.linspace(0.0, 1.0, 9)] + [away + f * (b - away) for f in np.linspace(0.0, 1.0, 201)]:
+    px = scene.floor_to_pixel(cam, t[0] - off[0], t[1] - off[1], W, H)
+    if px is None:
+        continue
+    hit = picking.pick(cam, W, H, px, objs, exclude=["sphere"])
+    if hit is None or hit.kind != "floor" or picking.on_footprint(objs, "sphere", *t) is not None:
+        continue
+    cursor.append(px)
+    if len(cursor) > 9 and picking.interpenetrates(objs, "sphere", t[0], t[1], 0.0):
+        end_px, target = px, t
+        break
+out["slide_target"] = None if target is None else [float(v) for v in target]
+if end_px is not None:
+    for px in cursor[:9] + cursor[9::max(1, (len(cursor) - 9) // 12)] + [end_px]:
+        send_mouse(canvas, "move", widget(*px))
+        QApplication.processEvents()
+send_mouse(canvas, "release", widget(*(end_px if end_px is not None else start)))
+idle()
+objs = w.placement.objects()
+p = w.doc.graph.nodes["sphere"].params
+mv = w.placement.last_move
+out["slide"] = {"x": p["x"], "y": p["y"], "z": p["z"], "free": picking.interpenetrates(objs, "sphere"),
+                "contact": None if mv is None else mv.contact, "steps": w.doc.undo_stack.count(),
+                "away": [float(v) for v in away]}
+w.doc.undo_stack.setClean()
+print("RESULT " + json.dumps(out))
+"""
+
+
+@pytest.mark.gl
+@pytest.mark.slow
+@pytest.mark.gui
+def test_several_objects_in_the_window(tmp_path):
+    env = dict(os.environ, QT_QPA_PLATFORM="offscreen", NEUCOMP_STATE_DIR=str(tmp_path / "state"))
+    env.setdefault("PYOPENGL_PLATFORM", "egl")
+    proc = subprocess.run([sys.executable, "-c", _REAL, str(SEVERAL)], cwd=RESOURCES_DIR.parent, env=env,
+                          capture_output=True, text=True, timeout=900)
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("RESULT ")]
+    assert proc.returncode == 0 and lines, proc.stdout[-2000:] + proc.stderr[-3000:]
+    out = json.loads(lines[-1][7:])
+    assert out["error"] is None, out["error"]
+    assert out["layers"] == ["mask_mug", "mask_sphere", "mask_teapot"]
+    # a click on each object (inside its own matte) selects its node: viewer, node editor, properties
+    for name, (selected, editor, props) in out["selected"].items():
+        assert selected == name and editor == [name] and props == name, (name, out["selected"])
+    assert out["click_steps"] == 0 and out["click_bytes"]
+    # duplicate: a fourth object, selected, beside the mug and not in it; delete: three again
+    assert out["dup_selected"] == "mug_2"
+    assert out["dup_objects"] == ["teapot", "sphere", "mug", "mug_2"]
+    assert out["dup_layers"] == ["mask_mug", "mask_mug_2", "mask_sphere", "mask_teapot"]
+    assert out["dup_free"] == []
+    assert out["del_layers"] == ["mask_mug", "mask_sphere", "mask_teapot"]
+    assert out["steps"] == 2 and out["undo1"] and out["undo2"] and out["redo"]
+    # dropped on the sphere, the mug sits on it: raised, resting, not inside it; one undo step
+    climb = out["climb"]
+    assert climb["z"] > 0 and climb["move"] is True, climb
+    assert abs(climb["z"] - climb["rest"]) < 0.01 and climb["free"] == [] and climb["steps"] == 1
+    assert out["climb_undo"]
+    # slid into the mug, the sphere stops short of the target, touching, on the floor
+    assert out["slide_target"] is not None, "no floor target where the sphere would pass into the mug"
+    assert out["overlap_at_start"] == ["mug"]        # as several_objects.json has them
+    slide = out["slide"]
+    assert slide["contact"] is True and slide["free"] == [] and slide["z"] == 0.0, slide
+    tx, ty = out["slide_target"]
+    ax, ay = slide["away"]
+    # it stopped before the target (where it would be in the mug), on the way from where it was pulled out to
+    assert math.hypot(slide["x"] - ax, slide["y"] - ay) < math.hypot(tx - ax, ty - ay)
+    assert math.hypot(slide["x"] - ax, slide["y"] - ay) > 100.0
+    assert slide["steps"] == 1
