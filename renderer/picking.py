@@ -154,8 +154,8 @@ def _sphere(placed: PlacedObject) -> tuple[np.ndarray, float]:
     return bounding_sphere(placed.object, placed.placement)
 
 
-def _floor_radius(placed: PlacedObject) -> float:
-    """Radius (mm) of a vertical cylinder about the object's origin holding it."""
+def footprint_radius(placed: PlacedObject) -> float:
+    """Radius (mm) of a vertical cylinder about the placed object's origin holding it."""
     c = np.asarray(placed.object.box_corners, np.float64)[:, :2]
     return float(np.hypot(c[:, 0], c[:, 1]).max()) * float(placed.placement.scale)
 
@@ -238,10 +238,10 @@ def _split(objects: Sequence[PlacedObject], moving_name: str) -> tuple[PlacedObj
 
 def _near(moving: PlacedObject, others: Sequence[PlacedObject], x: float, y: float) -> list[PlacedObject]:
     """The others whose floor circles reach the moving object's at ``(x, y)``."""
-    r = _floor_radius(moving)
+    r = footprint_radius(moving)
     out = []
     for o in others:
-        if math.hypot(float(o.placement.x_mm) - x, float(o.placement.y_mm) - y) <= r + _floor_radius(o) + 1.0:
+        if math.hypot(float(o.placement.x_mm) - x, float(o.placement.y_mm) - y) <= r + footprint_radius(o) + 1.0:
             out.append(o)
     return out
 
@@ -332,7 +332,7 @@ def slide_to_contact(objects: Sequence[PlacedObject], moving_name: str, start_xy
         (_, b, u), ext = _extents(moving, others, x0, y0)
         zs, _ = _settle(b, u, ext, z)
         return Move(x0, y0, zs)
-    step = max(SLIDE_STEP_FRACTION * _floor_radius(moving), length / MAX_SLIDE_STEPS, 1e-3)
+    step = max(SLIDE_STEP_FRACTION * footprint_radius(moving), length / MAX_SLIDE_STEPS, 1e-3)
     n = max(1, int(math.ceil(length / step)))
 
     def at(f: float, z_from: float) -> tuple[float, bool]:
