@@ -5,6 +5,11 @@ A :class:`CliJob` runs ``python -m app.cli <subcommand> ...`` in a
 down.  Its output is parsed for a tqdm-style ``done/total`` counter and for
 ``loss`` values.  Exit status 3 is the CLI's "not built yet": the job then
 reports the CLI's own message rather than failing.
+
+Long work inside a node run in the app's own evaluation (an object's PRT
+precomputation, :class:`nodes.events.NodeProgress`) shows in the status bar
+instead: :class:`NodeProgressRelay` brings its events to the GUI thread and
+:class:`NodeProgressStrip` shows them with a Cancel button.
 """
 from __future__ import annotations
 
@@ -15,6 +20,7 @@ import time
 from pathlib import Path
 
 from PySide6.QtCore import QObject, QProcess, QProcessEnvironment, QTimer, Signal
+from PySide6.QtWidgets import QWidget
 
 EXIT_NOT_BUILT = 3
 ROOT = Path(__file__).resolve().parents[1]
@@ -160,3 +166,100 @@ class CliJob(QObject):
         done, total = self.done_total
         elapsed = time.monotonic() - self.started_at
         return elapsed * (total - done) / done
+
+
+# ------------------------------------------------------- work inside a node run
+class NodeProgressRelay(QObject):
+    """Hands :data:`nodes.events.progress_events` (sent from the evaluation
+    thread) to the GUI thread: ``progress(GraphEvent)`` is emitted for each
+    ``node_progress`` event and delivered, queued, to receivers living on the
+    GUI thread.  :meth:`close` stops listening."""
+
+    progress = Signal(object)
+
+    def __init__(self, parent=None) -> None:
+        super().__init__(parent)
+        from nodes.events import progress_events
+        self._off = progress_events.subscribe(self._on_event)
+
+    def _on_event(self, event) -> None:
+        if event.kind == "node_progress":
+            self.progress.emit(event)
+
+    def close(self) -> None:
+        if self._off is not None:
+            self._off()
+            self._off = None
+
+
+class NodeProgressStrip(QWidget):
+    """Status bar strip for long work inside a node run (an object's PRT
+    precomputation): what, a percentage bar with the time left, and Cancel.
+
+    Hidden until a ``node_progress`` event arrives, hidden again on the
+    work's ``done`` event.  Cancel calls the event's ``cancel``: the work
+    stops at its next progress report and the evaluation ends with one
+    "... cancelled" line (shown by the window's status bar, no dialog).
+    """
+
+    def __init__(self, parent=None) -> None:
+        super().__init__(parent)
+        from PySide6.QtWidgets import QHBoxLayout, QLabel, QProgressBar, QPushButton
+        self.setObjectName("nodeProgress")
+        lay = QHBoxLayout(self)
+        lay.setContentsMargins(0, 0, 0, 0)
+        self.label = QLabel("")
+        self.bar = QProgressBar()
+        self.bar.setRange(0, 1000)
+        self.bar.setMaximumWidth(180)
+        self.bar.setTextVisible(True)
+        self.cancel_button = QPushButton("Cancel")
+        self.cancel_button.setToolTip("stop this precomputation (it runs again on the next evaluation)")
+        self.cancel_button.clicked.connect(self.cancel)
+        for w in (self.label, self.bar, self.cancel_button):
+            lay.addWidget(w)
+        self.node_id: str | None = None
+        self._cancel = None
+        self._started = 0.0
+        self._first_fraction = 0.0
+        self.hide()
+
+    def show_event(self, event) -> None:
+        """Show one ``node_progress`` event (a slot for :class:`NodeProgressRelay`)."""
+        d = event.detail
+        if d.get("done"):
+            if self._cancel is None or d.get("cancel") == self._cancel:
+                self.finish()
+            return
+        if d.get("cancel") != self._cancel:          # new work
+            self._cancel = d.get("cancel")
+            self._started = time.monotonic()
+            self._first_fraction = float(d.get("fraction", 0.0))
+            self.cancel_button.setEnabled(True)
+            self.cancel_button.setText("Cancel")
+        self.node_id = event.node_id
+        fraction = float(d.get("fraction", 0.0))
+        self.bar.setValue(int(round(1000 * fraction)))
+        self.bar.setFormat(f"{100 * fraction:.0f} %  {format_eta(self.eta_seconds(fraction))} left")
+        self.label.setText(f"{event.node_id}: {d.get('what', '')}")
+        self.label.setToolTip(d.get("stage", ""))
+        self.bar.setToolTip(d.get("stage", ""))
+        self.show()
+
+    def eta_seconds(self, fraction: float) -> float | None:
+        done = fraction - self._first_fraction
+        if done <= 0.02:
+            return None
+        return (time.monotonic() - self._started) * (1.0 - fraction) / done
+
+    def cancel(self) -> None:
+        """Ask the running work to stop."""
+        if self._cancel is not None:
+            self._cancel()
+            self.cancel_button.setEnabled(False)
+            self.cancel_button.setText("Cancelling…")
+
+    def finish(self) -> None:
+        self._cancel = None
+        self.node_id = None
+        self.hide()

@@ -36,6 +36,7 @@ from .display import layer_array, to_rgb8
 from .document import Document
 from .errors_ui import report, show_error
 from .evaluation import EvalResult, EvalService
+from .jobs import NodeProgressRelay, NodeProgressStrip
 from .layers_panel import LayersPanel
 from .library_panel import LibraryPanel
 from .mask_painter import MaskPainter
@@ -104,6 +105,8 @@ class MainWindow(QMainWindow):
         self._build_docks()
         self._build_menus()
         self._build_status()
+        self.progress_relay = NodeProgressRelay(self)
+        self.progress_relay.progress.connect(self.node_progress.show_event)
         self.doc.graph_event.connect(self._graph_event)
         self.doc.graph_replaced.connect(self._graph_replaced)
         self.doc.modified_changed.connect(self._update_title)
@@ -269,6 +272,9 @@ class MainWindow(QMainWindow):
         self.size_label = QLabel("")
         self.pixel_label = QLabel("")
         self.pixel_label.setObjectName("dim")
+        # an object's PRT precomputation: progress and Cancel (app/jobs.py)
+        self.node_progress = NodeProgressStrip()
+        sb.addPermanentWidget(self.node_progress)
         sb.addPermanentWidget(self.pixel_label)
         sb.addPermanentWidget(self.stage_label)
         sb.addPermanentWidget(self.size_label)
@@ -525,6 +531,8 @@ class MainWindow(QMainWindow):
             report(self, "Cannot import the object", exc)
             return False
         values = {"path": str(Path(path).resolve())}
+        if self.doc.graph.nodes[node_id].schema.param("units") is not None:
+            values["units"] = "auto"     # a new file: its unit is inferred, not the last file's
         size = self.viewer.canvas.geometry_size()
         if at is not None and size is not None and self.placement.place_at(at[0], at[1], *size, extra=values):
             return True
@@ -969,6 +977,7 @@ class MainWindow(QMainWindow):
         if not self.maybe_save():
             event.ignore()
             return
+        self.progress_relay.close()
         for job in (self.dataset_tab.job, self.training_tab.job, self.training_tab.export_job):
             if job.running():
                 logger().info("stopping a running job at exit")
