@@ -299,7 +299,7 @@ def placed_objects(graph: Graph) -> list:
                 continue
             albedo = p["albedo"] if p["colour"] == "constant" else None
             obj = prepared_object(resolve_path(p["path"], graph.base_dir or ""), p["size_mm"], p["face_budget"],
-                                  albedo)
+                                  albedo, *([p["units"]] if "units" in p else []))
             placement = Placement(p["x"], p["y"], p["yaw"], p["scale"], p.get("z", 0.0)).validate()
         except Exception:  # noqa: BLE001 - a node the render would refuse is not pickable either
             continue

@@ -99,6 +99,7 @@ from app.gestures import drag, send_mouse
 from app.window import MainWindow
 from nodes.graph_file import dumps_graph
 from renderer import picking
+from resources import RESOURCES_DIR
 app = _application()
 w = MainWindow(autosave=False)
 w.resize(1400, 900)
@@ -227,6 +228,37 @@ mv = w.placement.last_move
 out["slide"] = {"x": p["x"], "y": p["y"], "z": p["z"], "free": picking.interpenetrates(objs, "sphere"),
                 "contact": None if mv is None else mv.contact, "steps": w.doc.undo_stack.count(),
                 "away": [float(v) for v in away]}
+w.doc.undo_stack.undo()
+idle()
+
+# a mesh file dropped on the viewer adds an object where it was dropped
+loaded = w.doc.loaded_text
+teapot = str(RESOURCES_DIR / "objects" / "teapot.ply")
+w.open_files([teapot], (900.0, 640.0))
+idle()
+nodes = scene.object_nodes(w.doc.graph)
+new = w.doc.graph.nodes[nodes[-1]].params
+cam = w.placement.camera()
+out["dropped"] = {"objects": nodes, "layers": sorted(k for k in masks() if k.startswith("mask_")),
+                  "pixel": list(scene.floor_to_pixel(cam, new["x"], new["y"], *canvas.geometry_size())),
+                  "steps": w.doc.undo_stack.count(), "selected": w.placement.object_id()}
+w.doc.undo_stack.undo()
+out["dropped"]["undo"] = dumps_graph(w.doc.graph) == loaded
+
+# the default graph: one object on object + placement; adding one makes a scene chain in one step
+assert w.open_graph(sys.argv[2], ask=False)
+idle()
+loaded = w.doc.loaded_text
+out["default"] = {"layers": sorted(k for k in masks() if k.startswith("mask_")), "objects": scene.object_nodes(w.doc.graph)}
+w.object_actions.add(str(RESOURCES_DIR / "objects" / "sphere.ply"))
+idle()
+g = w.doc.graph
+out["default"].update(after=scene.object_nodes(g), steps=w.doc.undo_stack.count(),
+                      wiring=[("render", "object") in g.links, ("render", "placement") in g.links,
+                              list(g.links.get(("render", "scene"), ()))],
+                      after_layers=sorted(k for k in masks() if k.startswith("mask_")), error=w.last_result.error)
+w.doc.undo_stack.undo()
+out["default"]["undo"] = dumps_graph(w.doc.graph) == loaded
 w.doc.undo_stack.setClean()
 print("RESULT " + json.dumps(out))
 """
@@ -238,7 +270,7 @@ print("RESULT " + json.dumps(out))
 def test_several_objects_in_the_window(tmp_path):
     env = dict(os.environ, QT_QPA_PLATFORM="offscreen", NEUCOMP_STATE_DIR=str(tmp_path / "state"))
     env.setdefault("PYOPENGL_PLATFORM", "egl")
-    proc = subprocess.run([sys.executable, "-c", _REAL, str(SEVERAL)], cwd=RESOURCES_DIR.parent, env=env,
+    proc = subprocess.run([sys.executable, "-c", _REAL, str(SEVERAL), str(DEFAULT)], cwd=RESOURCES_DIR.parent, env=env,
                           capture_output=True, text=True, timeout=900)
     lines = [line for line in proc.stdout.splitlines() if line.startswith("RESULT ")]
     assert proc.returncode == 0 and lines, proc.stdout[-2000:] + proc.stderr[-3000:]
@@ -272,3 +304,16 @@ def test_several_objects_in_the_window(tmp_path):
     assert math.hypot(slide["x"] - ax, slide["y"] - ay) < math.hypot(tx - ax, ty - ay)
     assert math.hypot(slide["x"] - ax, slide["y"] - ay) > 100.0
     assert slide["steps"] == 1
+    # a dropped mesh: a fourth object where it was dropped, selected; undo gives the bytes back
+    dropped = out["dropped"]
+    assert dropped["objects"] == ["teapot", "sphere", "mug", "teapot_2"] and dropped["selected"] == "teapot_2"
+    assert dropped["layers"] == ["mask_mug", "mask_sphere", "mask_teapot", "mask_teapot_2"]
+    assert abs(dropped["pixel"][0] - 900.0) < 0.5 and abs(dropped["pixel"][1] - 640.0) < 0.5
+    assert dropped["steps"] == 1 and dropped["undo"]
+    # the default graph renders its one object; Add Object makes it a chain of two in one undo step
+    default = out["default"]
+    assert default["objects"] == ["object"] and default["layers"] == ["mask_object"]
+    assert default["after"] == ["object", "sphere"] and default["steps"] == 1
+    assert default["wiring"] == [False, False, ["sphere", "scene"]]
+    assert default["after_layers"] == ["mask_object", "mask_sphere"] and default["error"] is None
+    assert default["undo"]
