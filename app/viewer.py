@@ -28,7 +28,8 @@ RING_TOLERANCE_PX = 2.0
 
 #: the viewer's mouse gestures (what app/placement.py does), for the hint overlay,
 #: the status bar and the tooltip: (gesture, what it does, needs an object / a camera)
-GESTURES = (("click / drag", "move the object on the floor", "object"),
+GESTURES = (("click", "select the object under the cursor", "object"),
+            ("drag", "move the object (it stops at the others, climbs onto one)", "object"),
             ("Ctrl-drag", "rotate it", "object"),
             ("Shift-drag", "scale it", "object"),
             ("drag the horizon", "camera pitch", "camera"),
@@ -42,6 +43,12 @@ def gesture_lines(placement: PlacementController | None = None) -> list[str]:
     if placement is not None:
         has = {"": True, "object": placement.active(), "camera": placement.camera() is not None}
     return [f"{g} = {what}" for g, what, need in GESTURES if has[need]]
+
+
+def _pixel(camera, x: float, y: float, z: float, width: int, height: int) -> tuple[float, float] | None:
+    """Pixel of world point ``(x, y, z)``, or None behind the camera."""
+    px, depth = camera.world_to_pixel(np.array([x, y, z]), width, height)
+    return (float(px[0]), float(px[1])) if float(depth) > 0.0 else None
 
 
 class ViewerCanvas(QWidget):
@@ -274,9 +281,10 @@ class ViewerCanvas(QWidget):
         p.drawPolygon(poly)
         p.setPen(QPen(colour, 1.6))
         p.drawPolygon(poly)
-        centre = scene.floor_to_pixel(cam, x, y, *geo)
         t = math.radians(yaw)
-        tip = scene.floor_to_pixel(cam, x + GIZMO_RADIUS_MM * s * math.sin(t), y - GIZMO_RADIUS_MM * s * math.cos(t), *geo)
+        z = self.placement.object_height()     # the ring, its centre and its tip at the object's base
+        centre, tip = (_pixel(cam, px, py, z, *geo) for px, py in
+                       ((x, y), (x + GIZMO_RADIUS_MM * s * math.sin(t), y - GIZMO_RADIUS_MM * s * math.cos(t))))
         if centre is None:
             return
         c = self.photo_to_widget(*centre)
@@ -287,7 +295,8 @@ class ViewerCanvas(QWidget):
             p.drawLine(c, self.photo_to_widget(*tip))
         if active:
             p.setPen(QColor(255, 220, 170))
-            p.drawText(c + QPointF(10, 18), f"x {x:.0f}  y {y:.0f} mm  yaw {yaw:.0f}°  ×{s:.2f}")
+            height = f"  z {z:.0f}" if z else ""
+            p.drawText(c + QPointF(10, 18), f"x {x:.0f}  y {y:.0f}{height} mm  yaw {yaw:.0f}°  ×{s:.2f}")
 
     def _draw_hud(self, p: QPainter) -> None:
         font = QFont(p.font())
