@@ -6,13 +6,16 @@ Gestures in the viewer (pixel positions are in the photo's pixels):
   floor and every placed object, :func:`renderer.picking.pick`); the gizmo
   ring is drawn around the selected one at the height of its base;
 - drag it: it follows the point under the cursor (the ray against the floor
-  and the *other* objects) keeping the offset it was grabbed at, and is kept
-  out of the others (:func:`renderer.picking.slide_to_contact`): it slides
-  to contact, steps down off an edge, and climbs onto another object when the
-  cursor is on that object (set down from above,
-  :func:`renderer.picking.rest_height`); grabbing inside the selected one's
-  gizmo ring grabs it too (:meth:`PlacementController.gizmo_hit` tests the
-  polygon the viewer draws);
+  and the *other* objects) and is kept out of the others
+  (:func:`renderer.picking.slide_to_contact`): it slides to contact, steps
+  down off an edge, and climbs onto another object when the cursor is on
+  that object (set down there from above,
+  :func:`renderer.picking.rest_height`).  On the floor it keeps the offset
+  between its origin and the floor point under the press (no jump when it is
+  grabbed); onto another object, the offset between its origin and the point
+  of its surface that was pressed.  Grabbing inside the selected one's gizmo
+  ring grabs it too (:meth:`PlacementController.gizmo_hit` tests the polygon
+  the viewer draws);
 - click on empty floor: the selected object jumps there (set down from
   above: onto what is under its footprint, else the floor), and a drag goes
   on sliding it;
