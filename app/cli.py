@@ -226,6 +226,8 @@ PART_COMMANDS = {
     "export": ("nets.cli", "add_export_arguments", "run_export"),
     "lighting": ("app.cli_lighting", "add_arguments", "run"),
     "camera": ("app.cli_camera", "add_arguments", "run"),
+    "export-nuke": ("app.cli_handoff", "add_nuke_arguments", "run_nuke"),
+    "export-blender": ("app.cli_handoff", "add_blender_arguments", "run_blender"),
 }
 
 
