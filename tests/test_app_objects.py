@@ -92,6 +92,8 @@ _REAL = r"""
 import json, sys
 import cv2
 import numpy as np
+from PySide6.QtCore import Qt
+from PySide6.QtTest import QTest
 from PySide6.QtWidgets import QApplication
 from app.main import _application
 from app import scene
@@ -104,6 +106,7 @@ app = _application()
 w = MainWindow(autosave=False)
 w.resize(1400, 900)
 w.show()
+w.activateWindow()
 assert w.open_graph(sys.argv[1], ask=False)
 assert w.service.wait_idle(600)
 out = {"error": w.last_result.error}
@@ -148,9 +151,12 @@ for name in ("teapot", "sphere", "mug"):
 out["selected"] = sel
 out["click_steps"] = w.doc.undo_stack.count()
 out["click_bytes"] = dumps_graph(w.doc.graph) == loaded
-# duplicate the mug (selected last), then delete the copy
+# duplicate the mug (selected last), then delete the copy: the viewer's Ctrl+D and Delete
+# (the node graph's Ctrl+D and Delete, for nodes, do not fire with the focus in the viewer)
 canvas.setFocus()
-w.object_actions.actions["duplicate"].trigger()
+QApplication.processEvents()
+n_nodes = len(w.doc.graph.nodes)
+QTest.keyClick(canvas, Qt.Key.Key_D, Qt.KeyboardModifier.ControlModifier)
 idle()
 out["dup_selected"] = w.placement.object_id()
 out["dup_layers"] = sorted(k for k in masks() if k.startswith("mask_"))
@@ -158,8 +164,9 @@ out["dup_objects"] = scene.object_nodes(w.doc.graph)
 after_dup = dumps_graph(w.doc.graph)
 names = [o.name for o in w.placement.objects()]
 out["dup_free"] = picking.interpenetrates(w.placement.objects(), out["dup_selected"])
-w.object_actions.actions["delete"].trigger()
+QTest.keyClick(canvas, Qt.Key.Key_Delete)
 idle()
+out["del_nodes"] = len(w.doc.graph.nodes) - n_nodes
 out["del_layers"] = sorted(k for k in masks() if k.startswith("mask_"))
 after_del = dumps_graph(w.doc.graph)
 out["steps"] = w.doc.undo_stack.count()
@@ -286,7 +293,7 @@ def test_several_objects_in_the_window(tmp_path):
     assert out["dup_objects"] == ["teapot", "sphere", "mug", "mug_2"]
     assert out["dup_layers"] == ["mask_mug", "mask_mug_2", "mask_sphere", "mask_teapot"]
     assert out["dup_free"] == []
-    assert out["del_layers"] == ["mask_mug", "mask_sphere", "mask_teapot"]
+    assert out["del_layers"] == ["mask_mug", "mask_sphere", "mask_teapot"] and out["del_nodes"] == 0
     assert out["steps"] == 2 and out["undo1"] and out["undo2"] and out["redo"]
     # dropped on the sphere, the mug sits on it: raised, resting, not inside it; one undo step
     climb = out["climb"]
