@@ -68,9 +68,11 @@ down and ends at 1.0 (``"done"``).  The callback may raise, e.g.
 :class:`renderer.cancel.Cancelled`, to stop the precomputation there: the
 exception leaves :func:`compute` unchanged and nothing is returned (so
 nothing is cached).  The fractions follow the work roughly: the floor field
-takes 0 to 0.9 (its coarse grid to 0.25, its refinement levels after it,
-each weighing twice the one before, as the refined levels usually grow),
-the vertex transfer and bounce 0.9 to 1.
+takes 0 to 0.9 (its coarse grid to 0.25, then each refinement level its
+share of what is left, as if the levels still to come, within the node
+budget, cast as many nodes as it does), the vertex transfer and bounce 0.9
+to 1.  On the bundled teapot the fraction is within about 0.15 of the share
+of the time spent.
 
 The disk cache (:func:`renderer.prt_cache.precompute`) and the benchmark
 are in :mod:`renderer.prt_cache`.
@@ -1030,8 +1032,6 @@ def _refine(scene, v, field: ShadowField, enclosed0: np.ndarray, samples: int, r
     counts: list[int] = []
     rays = 0
     budget = _MAX_REFINED_NODES
-    weights = 2.0 ** np.arange(int(max_levels))
-    ends = _COARSE_END + (_FIELD_END - _COARSE_END) * np.cumsum(weights) / max(weights.sum(), 1.0)
     for level in range(int(max_levels)):
         err = _cell_errors(values, enc)
         corners = enc[:-1, :-1].astype(np.int8) + enc[:-1, 1:] + enc[1:, :-1] + enc[1:, 1:]
@@ -1071,7 +1071,10 @@ def _refine(scene, v, field: ShadowField, enclosed0: np.ndarray, samples: int, r
         level_enc[jj[reuse], kk[reuse]] = enc[pj[reuse], pk[reuse]]
         tick = None
         if progress is not None:
-            progress.span(progress.last, float(ends[level]), f"floor shadow, refinement level {level + 1}")
+            count = int(fresh.sum())
+            rest = min(count * (int(max_levels) - level - 1), max(budget - count, 0))
+            end = progress.last + (_FIELD_END - progress.last) * count / max(count + rest, 1)
+            progress.span(progress.last, end, f"floor shadow, refinement level {level + 1}")
             tick = progress.tick
         new_values, new_enc, r = _floor_coefficients(scene, v, nodes[jj[fresh], kk[fresh]], samples, rng, eps,
                                                      tick)
