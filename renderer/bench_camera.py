@@ -4,7 +4,8 @@ Groups (every photo generated on the fly, none stored; seeds fixed):
 
 - ``render indoor`` / ``render outdoor``: :mod:`renderer.camera_scenes` rooms
   and streets, 640 px long side, cameras uniform in FOV 35-75, pitch 5-45,
-  roll +-10 degrees (:func:`renderer.camera_scenes.random_camera`).
+  roll +-10 degrees (:func:`renderer.camera_scenes.random_camera`), the
+  scene turned by a yaw uniform in +-45 degrees.
 - ``render 256 px``, ``render 1024 px``, ``render 4K``: the same at those
   long sides (4K: 3840 x 2160), indoor and outdoor alternately.
 - ``render + EXIF fov``: the indoor renders with their true FOV given, as a
@@ -63,7 +64,7 @@ def _groups(quick: bool):
         for i in range(n):
             cam = random_camera(rng)
             w, h = aspect_size(640, rng)
-            img = render_scene(kind, cam, w, h, seed=1000 + i)
+            img = render_scene(kind, cam, w, h, seed=1000 + i, yaw_deg=float(rng.uniform(-45, 45)))
             if kind == "indoor":
                 indoor.append((img, cam))
             yield f"render {kind}", img, cam, None, f"{kind} seed {1000 + i}"
@@ -75,7 +76,8 @@ def _groups(quick: bool):
             w, h = (3840, 2160) if side == 3840 else aspect_size(side, rng)
             kind = ("indoor", "outdoor")[i % 2]
             name = "4K" if side == 3840 else f"{side} px"
-            yield f"render {name}", render_scene(kind, cam, w, h, seed=2000 + i), cam, None, f"{kind} {w}x{h}"
+            img = render_scene(kind, cam, w, h, seed=2000 + i, yaw_deg=float(rng.uniform(-45, 45)))
+            yield f"render {name}", img, cam, None, f"{kind} {w}x{h}"
     from datagen.light_library import library_entries
     from renderer.image_io import read_image
     from renderer.panorama import crop_perspective

@@ -30,7 +30,7 @@ from .exif_camera import ExifFov
 #: a line value is given only when its standard deviation (from the fit's
 #: covariance, inflated by SIGMA_INFLATION) is at most this: degrees, and
 #: the horizon in fractions of the photo's height
-SIGMA_LIMITS = {"pitch": 1.0, "roll": 1.0, "fov_y": 3.0, "horizon_row": 0.01}
+SIGMA_LIMITS = {"pitch": 2.0, "roll": 2.0, "fov_y": 3.0, "horizon_row": 0.02}
 #: the covariance of a line fit treats segments as independent; several
 #: segments along one edge are not, so its deviations are scaled by this
 SIGMA_INFLATION = 3.0

@@ -87,7 +87,8 @@ def _shade(points, axis, sign, rgb, tile):
     return (light * _tiles(u, v, tile))[:, None] * rgb[None, :]
 
 
-def render_scene(kind: str, camera: PhotoCamera, width: int, height: int, seed: int = 0) -> np.ndarray:
+def render_scene(kind: str, camera: PhotoCamera, width: int, height: int, seed: int = 0,
+                 yaw_deg: float = 0.0) -> np.ndarray:
     """Render an indoor or outdoor scene through ``camera``.
 
     Parameters
@@ -96,6 +97,9 @@ def render_scene(kind: str, camera: PhotoCamera, width: int, height: int, seed: 
     camera : the known camera (its pose, FOV and roll).
     width, height : image size in pixels.
     seed : picks the scene (:func:`scene_boxes`).
+    yaw_deg : the scene is turned by this about the vertical through the
+        camera (0: its walls face the camera squarely); pitch and roll, the
+        truth, do not change.
 
     Returns
     -------
@@ -105,13 +109,16 @@ def render_scene(kind: str, camera: PhotoCamera, width: int, height: int, seed: 
     ss = 2 if max(width, height) <= 1024 else 1
     W, H = width * ss, height * ss
     eye = camera.position()
+    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    # rays turned about the vertical through the eye: the scene turns the other way
+    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     out = np.empty((H, W, 3), np.float32)
     cols = (np.arange(W) + 0.5) / ss
     step = max(1, 400_000 // W)
     for r0 in range(0, H, step):
         rows = (np.arange(r0, min(H, r0 + step)) + 0.5) / ss
         px = np.stack(np.meshgrid(cols, rows), axis=-1).reshape(-1, 2)
-        d = camera.pixel_rays(px, width, height)
+        d = camera.pixel_rays(px, width, height) @ turn.T
         n = len(d)
         best = np.full(n, np.inf)
         colour = np.zeros((n, 3))
@@ -159,4 +166,3 @@ def aspect_size(long_side: int, rng: np.random.Generator) -> tuple[int, int]:
 
 
 __all__ = ["render_scene", "scene_boxes", "random_camera", "aspect_size"]
-_ = math

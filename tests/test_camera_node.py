@@ -108,3 +108,14 @@ def test_exr_header_records_the_camera_and_its_sources(tmp_path):
     assert cam["mode"] == "auto" and cam["sources"]["height_mm"] == "manual"
     assert cam["sources"]["roll_deg"] in ("lines", "manual") and "estimate" in cam
     assert math.isclose(cam["pitch_deg"], 15.0, abs_tol=1.0)
+
+
+def test_values_in_use_are_the_auto_cameras(tmp_path):
+    from nodes.library.camera_nodes import values_in_use
+    photo = tmp_path / "room.png"
+    write_image(photo, render_scene("indoor", PhotoCamera(50.0, 1500.0, 22.0, 5.0), 320, 240, seed=4))
+    g = _auto_graph(photo)
+    used = _camera(g)
+    assert values_in_use("camera", g.node("camera").params) == pytest.approx(used.to_dict())
+    g.set_param("camera", "mode", "manual")
+    assert values_in_use("camera", g.node("camera").params) == PhotoCamera(47.0, 1234.0, 30.0, 0.0).to_dict()

@@ -162,7 +162,9 @@ def test_estimate_uses_the_photos_colour_with_the_same_window(tmp_path):
     from nets.light_prior import estimate_lighting, load_prior
     from renderer.image_io import read_image
     from renderer.sh import apply_window, window_for
-    cam = g.node("camera").params
+    # the camera the graph used (the bundled camera is auto: the photo's, not its parameters)
+    from nodes.evaluate import Evaluator
+    cam = Evaluator(g).evaluate([("camera", "camera")])[("camera", "camera")].to_dict()
     est = estimate_lighting(load_prior(None), read_image(DEMO / "photo.png").rgb, fov_y_deg=cam["fov_y_deg"],
                             pitch_deg=cam["pitch_deg"], roll_deg=cam["roll_deg"])
     windowed, info = window_for(1.5 * rotate_about_z(est.sh, 20.0), g.node("light").params["window_for"])

@@ -24,6 +24,17 @@ MANUAL_PARAMS = CAMERA_PARAMS
 LAST_AUTO: dict[str, dict[str, float]] = {}
 
 
+def values_in_use(node_id: str, params: dict) -> dict[str, float]:
+    """The four camera values a camera node uses: its parameters in manual mode;
+    in auto mode those its last evaluation took from the photo (:data:`LAST_AUTO`),
+    or its parameters before any evaluation.  For code that draws with the
+    camera outside an evaluation (the app's horizon overlay and placement)."""
+    values = {k: float(params[k]) for k in CAMERA_PARAMS}
+    if params.get("mode") == "auto":
+        values.update(LAST_AUTO.get(node_id, {}))
+    return values
+
+
 def _migrate_camera(version: int, params: dict) -> dict:
     """Version 1 had no mode: its four values were the camera."""
     if version < 2:
