@@ -487,8 +487,8 @@ class MainWindow(QMainWindow):
         """Before a path parameter is set from the properties panel: the file
         a reading node names must exist and, for photos and objects, load."""
         node = self.doc.graph.nodes[node_id]
-        if node.schema.output_node or name not in node.schema.file_params and not (
-                node_id == scene.object_node(self.doc.graph) and name == "path"):
+        is_object = node.type == scene.OBJECT_TYPE or node_id in scene.object_nodes(self.doc.graph)
+        if node.schema.output_node or name not in node.schema.file_params and not (is_object and name == "path"):
             return True
         path = resolve_path(value, self.doc.graph.base_dir)
         try:
@@ -499,7 +499,7 @@ class MainWindow(QMainWindow):
                     from renderer.image_io import read_image
                     read_image(path, max_pixels=int(node.params.get("max_megapixels", 64.0) * 1_000_000),
                                downscale=bool(node.params.get("downscale", False)))
-                elif node_id == scene.object_node(self.doc.graph):
+                elif is_object:
                     from renderer.objects import load_object
                     load_object(path)
         except Exception as exc:  # noqa: BLE001
@@ -514,9 +514,10 @@ class MainWindow(QMainWindow):
             self.import_object(path)
 
     def import_object(self, path: str | Path, at: tuple[float, float] | None = None) -> bool:
-        """Put an object file into the object node (placed at photo pixel
-        ``at`` when dropped on the viewer); the file is read first."""
-        node_id = scene.object_node(self.doc.graph)
+        """Put an object file into the object node, the selected one of
+        several (placed at photo pixel ``at`` when dropped on the viewer);
+        the file is read first."""
+        node_id = self.placement.object_id()
         if node_id is None:
             show_error(self, "Cannot import the object",
                        f"{path}: the graph has no object node (a node 'object' with parameters path, x, y) to "

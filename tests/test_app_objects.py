@@ -252,6 +252,16 @@ out["dropped"] = {"objects": nodes, "layers": sorted(k for k in masks() if k.sta
 w.doc.undo_stack.undo()
 out["dropped"]["undo"] = dumps_graph(w.doc.graph) == loaded
 
+# File > Import Object puts the file into the selected object of several
+w.editor.select(["sphere"])
+QApplication.processEvents()
+mug = str(RESOURCES_DIR / "objects" / "mug.ply")
+out["import"] = {"ok": w.import_object(mug), "paths": {n: w.doc.graph.nodes[n].params["path"]
+                                                       for n in scene.object_nodes(w.doc.graph)}}
+w.doc.undo_stack.undo()
+out["import"]["undo"] = dumps_graph(w.doc.graph) == loaded
+idle()
+
 # the default graph: one object on object + placement; adding one makes a scene chain in one step
 assert w.open_graph(sys.argv[2], ask=False)
 idle()
@@ -324,3 +334,9 @@ def test_several_objects_in_the_window(tmp_path):
     assert default["wiring"] == [False, False, ["sphere", "scene"]]
     assert default["after_layers"] == ["mask_object", "mask_sphere"] and default["error"] is None
     assert default["undo"]
+    # Import Object: the selected object's file
+    imported = out["import"]
+    assert imported["ok"] and imported["undo"]
+    assert imported["paths"]["sphere"].endswith("mug.ply")
+    assert imported["paths"]["teapot"] == "$RESOURCES/objects/teapot.ply"
+    assert imported["paths"]["mug"] == "$RESOURCES/objects/mug.ply"
