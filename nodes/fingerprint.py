@@ -13,7 +13,8 @@ _lock = threading.Lock()
 
 
 def file_fingerprint(path: str) -> str:
-    """sha256 of a file's content (memoised by path, size and mtime).
+    """sha256 of a file's content (memoised by path, size and mtime); of a folder,
+    a digest of its files' names and fingerprints (not recursive).
 
     A missing or unreadable file gets a fingerprint that says so, so the node
     that reads it runs (and reports the real error) instead of hitting a
@@ -23,6 +24,12 @@ def file_fingerprint(path: str) -> str:
         st = os.stat(path)
     except OSError:
         return f"missing:{path}"
+    if os.path.isdir(path):     # a folder of files (a cube map's six faces): its files' fingerprints
+        try:
+            names = sorted(n for n in os.listdir(path) if os.path.isfile(os.path.join(path, n)))
+        except OSError:
+            return f"unreadable:{path}"
+        return "folder:" + _digest_parts(*(f"{n}:{file_fingerprint(os.path.join(path, n))}" for n in names))
     if not os.path.isfile(path):
         return f"not-a-file:{path}"
     key = (path, st.st_size, st.st_mtime_ns)
@@ -40,6 +47,10 @@ def file_fingerprint(path: str) -> str:
     with _lock:
         _memo[key] = digest
     return digest
+
+
+def _digest_parts(*parts: str) -> str:
+    return digest(*parts)
 
 
 def canonical_json(value: Any) -> str:

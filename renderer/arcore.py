@@ -137,3 +137,31 @@ def from_arcore(coefficients, main_light_direction=None, main_light_intensity=No
             y = sh_basis(arcore_direction_to_world(main_light_direction)[None, :])[0]     # (9,)
             c = c + y[:, None] * i[None, :]
     return c
+
+
+def to_arcore(c_rgb) -> np.ndarray:
+    """Our RGB SH lighting in ARCore's layout: the inverse of :func:`from_arcore` (no main light).
+
+    Parameters
+    ----------
+    c_rgb : (9, 3) float
+        Radiance SH coefficients, our basis and world frame (Z up), columns R, G, B.
+
+    Returns
+    -------
+    (27,) float64
+        Coefficient-major (r0, g0, b0, r1, …), ARCore's basis (Condon–Shortley
+        signs) and world frame (+Y up, our +Y as its −Z): what
+        ``getEnvironmentalHdrAmbientSphericalHarmonics`` would give for this
+        light, the directional part included in the harmonics.
+
+    Raises
+    ------
+    InputError
+        Not 9 x 3 finite numbers.
+    """
+    c = np.asarray(c_rgb, dtype=np.float64)
+    if c.shape != (SH_COUNT, 3) or not np.all(np.isfinite(c)):
+        raise InputError(f"RGB SH lighting: expected 9 x 3 finite numbers, got shape {c.shape}")
+    a = ARCORE_SIGNS[:, None] * rotate_sh(c, ARCORE_TO_WORLD.T)
+    return a.reshape(-1)

@@ -116,8 +116,10 @@ def sh_metadata(sh, sh_rgb, notes: list[str] | None = None) -> dict:
     dict
         ``sh_coefficients``: the 9 luminance coefficients (``sh``, or the
         luminance of ``sh_rgb`` when only it is given); ``sh_rgb``: 27 floats,
-        coefficient-major (c0.R, c0.G, c0.B, c1.R, …), when ``sh_rgb`` is
-        given.  Empty when neither is.
+        coefficient-major (c0.R, c0.G, c0.B, c1.R, …), and ``sh_arcore``: the
+        same lighting in ARCore's basis and frame (:func:`renderer.arcore.to_arcore`,
+        the layout of ``getEnvironmentalHdrAmbientSphericalHarmonics``), when
+        ``sh_rgb`` is given.  Empty when neither is.
     """
     from renderer.sh import luminance
     out: dict = {}
@@ -127,7 +129,9 @@ def sh_metadata(sh, sh_rgb, notes: list[str] | None = None) -> dict:
     elif rgb is not None:
         out["sh_coefficients"] = [float(v) for v in luminance(rgb)]
     if rgb is not None:
+        from renderer.arcore import to_arcore
         out["sh_rgb"] = [float(v) for v in rgb.reshape(-1)]
+        out["sh_arcore"] = [float(v) for v in to_arcore(rgb)]
         gap = float(np.max(np.abs(luminance(rgb) - np.asarray(out["sh_coefficients"]))))
         if notes is not None and gap > 1e-6 * max(1.0, max(abs(v) for v in out["sh_coefficients"])):
             notes.append(f"sh is not the luminance of sh_rgb (they differ by up to {gap:.3g})")

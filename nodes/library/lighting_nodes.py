@@ -97,13 +97,22 @@ def _sh_light(ctx, inputs, params):
     elif mode == "estimate":
         c, rgb = _estimate(ctx, inputs, params)
     else:
+        from pathlib import Path
+
         from renderer.image_io import read_image
         if not params["panorama"]:
-            raise InputError("parameter 'panorama' is empty: choose an equirectangular HDR panorama")
-        pano = read_image(ctx.resolve(params["panorama"]), max_pixels=64_000_000).rgb
-        if pano.shape[1] != 2 * pano.shape[0]:
-            ctx.notes.append(f"panorama is {pano.shape[1]}×{pano.shape[0]}, not 2:1; taken as equirectangular anyway")
-        rgb = sh.project_equirect(pano)                     # (9, 3): one projection per channel
+            raise InputError("parameter 'panorama' is empty: choose an equirectangular HDR panorama "
+                             "or a folder of six cube-map faces")
+        path = ctx.resolve(params["panorama"])
+        if Path(path).is_dir():                             # px nx py ny pz nz faces (ARKit's frame)
+            from renderer.cube_faces import cube_lighting
+            rgb = cube_lighting(path)
+        else:
+            pano = read_image(path, max_pixels=64_000_000).rgb
+            if pano.shape[1] != 2 * pano.shape[0]:
+                ctx.notes.append(f"panorama is {pano.shape[1]}×{pano.shape[0]}, not 2:1; taken as "
+                                 f"equirectangular anyway")
+            rgb = sh.project_equirect(pano)                 # (9, 3): one projection per channel
         c = sh.luminance(rgb)
     if params["yaw_deg"]:
         c = sh.rotate_about_z(c, params["yaw_deg"])
@@ -142,7 +151,8 @@ register(NodeSchema(
                   "harmonics in coefficients_rgb)", choices=("coefficients", "panorama", "estimate", "arcore")),
             Param("coefficients", "floats", DEFAULT_COEFFICIENTS, "c[0..8], i = l(l+1)+m (mode coefficients, "
                   "a grey light; ignored when coefficients_rgb is given)", length=9),
-            Param("panorama", "path", "", "equirectangular HDR panorama, Blender's orientation (mode panorama)"),
+            Param("panorama", "path", "", "equirectangular HDR panorama, Blender's orientation, or a folder of six "
+                  "cube-map faces px nx py ny pz nz (ARKit's / OpenGL's frame, +Y up) (mode panorama)"),
             Param("yaw_deg", "float", 0.0, "rotate the lighting about +Z (degrees, counter-clockwise from above)", -360.0, 360.0),
             Param("intensity", "float", 1.0, "multiplies the lighting", 0.0, 1e6),
             Param("window", "bool", True, "window the SH so that window_for is nowhere negative (SPEC §1; the "
