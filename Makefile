@@ -18,7 +18,7 @@ DEB_PACKAGES := libglib2.0-0 libdbus-1-3 libfontconfig1 libxkbcommon0 libgl1 lib
 export PYOPENGL_PLATFORM := egl
 export OPENCV_IO_ENABLE_OPENEXR := 1
 
-.PHONY: run test test-fast setup sysdeps constraints clean
+.PHONY: run test test-fast bench setup sysdeps constraints clean
 
 # With a display the app opens on the demo; without one the default graph runs
 # headless and writes out/demo (the app itself: xvfb-run -a .venv/bin/neucomp gui --demo).
@@ -32,6 +32,11 @@ test: setup
 
 test-fast: setup
 	QT_QPA_PLATFORM=offscreen $(PY) -m pytest -m "not slow and not gl and not gui"
+
+# The benchmarks (3 runs each, medians) against benchmarks/baseline.json: prints what got
+# slower or faster past a noise-aware threshold; never fails (tools/bench_compare.py).
+bench: setup
+	$(PY) tools/bench_compare.py
 
 setup: $(STAMP)
 

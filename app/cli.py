@@ -208,6 +208,10 @@ def _parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="benchmarks (print figures)")
     bench.add_argument("what", choices=["render", "datagen", "nets", "pipeline", "gui", "camera"])
     bench.add_argument("--json", action="store_true", help="print one JSON object")
+    bench.add_argument("--size", metavar="WxH", help="pipeline: the photo's size (the demo photo resized; "
+                       "default its own 1280x720)")
+    bench.add_argument("--graph", metavar="GRAPH", help="pipeline: a bundled graph's name (default, "
+                       "several_objects) or a graph file (default: default)")
 
     for name, what in NOT_BUILT.items():
         if not _add_part_arguments(name, sub):

@@ -31,6 +31,31 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
 
 
+def _options(func, args) -> dict:
+    """The command's --size / --graph for a benchmark function that takes them
+    (an error naming the option for one that does not)."""
+    import inspect
+    from renderer.errors import InputError
+    accepted = inspect.signature(func).parameters
+    options = {}
+    for name in ("size", "graph"):
+        value = getattr(args, name, None)
+        if value is None:
+            continue
+        if name not in accepted:
+            raise InputError(f"--{name}: 'bench {args.what}' does not take it (only 'bench pipeline' does)")
+        if name == "size":
+            try:
+                w, h = (int(v) for v in value.lower().split("x"))
+            except ValueError:
+                raise InputError(f"--size {value!r}: expected WIDTHxHEIGHT, e.g. 1920x1080") from None
+            if not (16 <= w <= 16384 and 16 <= h <= 16384):
+                raise InputError(f"--size {value!r}: each side must be 16 to 16384 pixels")
+            value = (w, h)
+        options[name] = value
+    return options
+
+
 def cmd_bench(args) -> int:
     module_name, func_name, part = BENCHES[args.what]
     if importlib.util.find_spec(module_name) is None:
@@ -39,7 +64,7 @@ def cmd_bench(args) -> int:
     func = getattr(module, func_name, None)
     if func is None:
         raise NotBuiltError(f"'bench {args.what}' measures {part}, which is not built yet")
-    figures = func()
+    figures = func(**_options(func, args))
     figures.setdefault("machine", machine())
     if args.json:
         print(json.dumps(figures, default=float))

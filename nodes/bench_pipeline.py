@@ -1,5 +1,6 @@
-"""``neucomp bench pipeline``: the whole per-frame path of the default graph
-at 1280×720, evaluated by the engine (:func:`bench_pipeline`).
+"""``neucomp bench pipeline [--size WxH] [--graph NAME]``: the whole per-frame path
+of the default graph (or another) at 1280×720 (or another size), evaluated by the
+engine (:func:`bench_pipeline`).
 
 Timings are wall-clock; the 1-minute load average before and after is
 reported, since other work on the two cores inflates them.
@@ -20,9 +21,47 @@ from .frame_cache import FrameCache
 from .graph_file import load_graph
 
 
+def _graph_path(graph: str | None) -> Path:
+    from resources import RESOURCES_DIR
+    if graph is None:
+        return Path(RESOURCES_DIR) / "graphs" / "default.json"
+    p = Path(graph)
+    if p.suffix != ".json" and not p.exists():
+        p = Path(RESOURCES_DIR) / "graphs" / f"{graph}.json"
+    return p
+
+
+def _moving_object(graph) -> str:
+    """The object node a frame moves: ``object``, else the graph's first object node."""
+    if "object" in graph.nodes and graph.nodes["object"].type == "object":
+        return "object"
+    ids = [i for i, n in graph.nodes.items() if n.type == "object"]
+    if not ids:
+        from renderer.errors import InputError
+        raise InputError("the benchmark graph has no object node to move")
+    return ids[0]
+
+
+def _resized_photo(path: str, size: tuple[int, int], folder: str) -> str:
+    """The photo resized to ``size`` (W, H) as a PNG in ``folder`` (bilinear)."""
+    import cv2
+    img = cv2.imread(path, cv2.IMREAD_UNCHANGED)
+    out = os.path.join(folder, f"photo_{size[0]}x{size[1]}.png")
+    cv2.imwrite(out, cv2.resize(img, size, interpolation=cv2.INTER_AREA if size[0] < img.shape[1]
+                                else cv2.INTER_LINEAR))
+    return out
+
+
 def bench_pipeline(models_dir: str | None = None, frames: int = 30, warmup: int = 3,
-                   object_name: str = "teapot") -> dict:
+                   object_name: str | None = "teapot", size: tuple[int, int] | None = None,
+                   graph: str | None = None) -> dict:
     """The per-frame path of the default graph at 1280×720, median milliseconds.
+
+    ``size`` (W, H): the demo photo resized to it first (the photo, camera
+    and lighting nodes then run on that size).  ``graph``: a bundled graph's
+    name (``several_objects``) or a graph file instead of the default graph;
+    its ``object`` node (else its first object node) moves, and
+    ``object_name`` (None: keep the graph's) sets that node's mesh.
 
     ``resources/graphs/default.json`` is evaluated by the engine
     (:class:`nodes.evaluate.Evaluator`) while the object moves and turns each
@@ -40,10 +79,19 @@ def bench_pipeline(models_dir: str | None = None, frames: int = 30, warmup: int 
     Render node), ``nets_ms`` (the network nodes' wall time, side by side,
     upsampling included), ``blend_ms`` (Blend node), and what was timed.
     """
+    import tempfile
+
     from resources import RESOURCES_DIR
-    graph = load_graph(Path(RESOURCES_DIR) / "graphs" / "default.json")
-    graph.set_param("object", "path", f"$RESOURCES/objects/{object_name}.ply")
-    x0, y0, yaw0 = (graph.node("object").params[k] for k in ("x", "y", "yaw"))
+    graph_file = _graph_path(graph)
+    graph = load_graph(graph_file)
+    mover = _moving_object(graph)
+    if object_name is not None and graph_file.name == "default.json":
+        graph.set_param(mover, "path", f"$RESOURCES/objects/{object_name}.ply")
+    tmp = tempfile.TemporaryDirectory(prefix="neucomp-bench-")
+    if size is not None and "photo" in graph.nodes:
+        photo = str(Path(RESOURCES_DIR) / "demo" / "photo.png")
+        graph.set_param("photo", "path", _resized_photo(photo, size, tmp.name))
+    x0, y0, yaw0 = (graph.node(mover).params[k] for k in ("x", "y", "yaw"))
     parts = {"render_ms": [], "nets_ms": [], "blend_ms": [], "per_frame_ms": []}
     load = os.getloadavg()[0]
     with BenchModels(models_dir) as m:
@@ -57,9 +105,9 @@ def bench_pipeline(models_dir: str | None = None, frames: int = 30, warmup: int 
         count = warmup + frames
         for i in range(count):                   # no two frames alike: each one renders
             a = 2.0 * np.pi * i / count
-            graph.set_param("object", "x", x0 + 80.0 * np.cos(a))
-            graph.set_param("object", "y", y0 + 60.0 * np.sin(a))
-            graph.set_param("object", "yaw", (yaw0 + 360.0 * i / count + 180.0) % 360.0 - 180.0)
+            graph.set_param(mover, "x", x0 + 80.0 * np.cos(a))
+            graph.set_param(mover, "y", y0 + 60.0 * np.sin(a))
+            graph.set_param(mover, "yaw", (yaw0 + 360.0 * i / count + 180.0) % 360.0 - 180.0)
             cache.begin(transient=True)                  # a drag frame, as the app evaluates it
             t0 = time.perf_counter()
             composite = ev.evaluate(target)[target[0]]
@@ -72,10 +120,13 @@ def bench_pipeline(models_dir: str | None = None, frames: int = 30, warmup: int 
                     parts[key].append(ms)
         source, random_weights = m.source, m.random_weights
         layers = ev.value("render", "shadow_inputs")
+    tmp.cleanup()
     h, w = composite.shape[:2]
+    objects = sum(1 for n in graph.nodes.values() if n.type == "object")
     return {**{k: statistics.median(v) for k, v in parts.items()}, "photo": f"{w}x{h}",
             "network_resolution": f"{layers.shape[1]}x{layers.shape[0]}",
-            "object": object_name, "frames": frames,
+            "object": graph.node(mover).params["path"].rsplit("/", 1)[-1].rsplit(".", 1)[0],
+            "graph": graph_file.stem, "objects": objects, "frames": frames,
             "bypassed": [n for n in ("shadow", "reflection") if graph.node(n).bypass],
             "models": source, "random_weights": random_weights, "target_ms": 40.0,
             "load_1min": [load, os.getloadavg()[0]]}
@@ -84,7 +135,9 @@ def bench_pipeline(models_dir: str | None = None, frames: int = 30, warmup: int 
 def print_bench_pipeline(f: dict) -> None:
     """Human-readable output of :func:`bench_pipeline`."""
     skipped = f", {' and '.join(f['bypassed'])} net bypassed by the graph" if f["bypassed"] else ""
-    print(f"per-frame path of the default graph at {f['photo']} ({f['object']}; {f['models']}{skipped})")
+    what = f"{f.get('objects', 1)} objects, {f['object']} moving" if f.get("objects", 1) > 1 else f["object"]
+    print(f"per-frame path of the {f.get('graph', 'default')} graph at {f['photo']} ({what}; "
+          f"{f['models']}{skipped})")
     print(f"  {f['per_frame_ms']:.1f} ms per frame (target <= {f['target_ms']:g}): render {f['render_ms']:.1f}, "
           f"shadow + reflection net nodes at {f['network_resolution']} side by side, with their "
           f"upsampling, {f['nets_ms']:.1f}, blend {f['blend_ms']:.1f} (medians of {f['frames']} moving frames)")
