@@ -61,9 +61,11 @@ class PlacementController:
 
     _sessions = itertools.count(1)
 
-    def __init__(self, doc: Document, on_drag: Callable[[bool], None] | None = None) -> None:
+    def __init__(self, doc: Document, on_drag: Callable[[bool], None] | None = None,
+                 prepared: Callable[[str], object] | None = None) -> None:
         self.doc = doc
         self.on_drag = on_drag or (lambda active: None)
+        self.prepared = prepared         # node id -> its prepared object (None: not evaluated yet)
         self.mode: str | None = None     # "slide", "rotate", "scale", "horizon"
         self.selected: str | None = None
         self._session = 0
@@ -107,13 +109,17 @@ class PlacementController:
         return self.object_id() is not None and self.camera() is not None
 
     def objects(self) -> list:
-        """The placed objects of the graph (:func:`app.scene.placed_objects`),
-        memoised on the object nodes' parameters."""
+        """The placed objects of the graph (:func:`app.scene.placed_objects`,
+        with ``prepared`` when given: in the app, the prepared objects of the
+        last evaluation, so a graph still being evaluated has none yet and
+        clicks work on the floor), memoised on the object nodes' parameters."""
         g = self.doc.graph
         ids = scene.object_nodes(g)
-        key = (g.base_dir, tuple((n, repr(sorted(g.nodes[n].params.items()))) for n in ids))
+        got = {n: self.prepared(n) for n in ids} if self.prepared is not None else None
+        key = (g.base_dir, tuple((n, repr(sorted(g.nodes[n].params.items())), id(got[n]) if got else 0) for n in ids))
         if key != self._objects_key:
-            self._objects_key, self._objects = key, scene.placed_objects(g)
+            self._objects_key = key
+            self._objects = scene.placed_objects(g, None if got is None else got.get)
         return self._objects
 
     def _placeable(self) -> bool:

@@ -277,13 +277,17 @@ def delete_object(graph: Graph, node_id: str) -> ChainEdit:
     return edit
 
 
-def placed_objects(graph: Graph) -> list:
+def placed_objects(graph: Graph, prepared=None) -> list:
     """The :class:`renderer.multi_object.PlacedObject` of each object node of
     :func:`object_nodes` whose file and parameters make one (scene order;
-    the others are left out): what picking and contact work on.  The
-    prepared objects are the object node's memoised ones
-    (:func:`nodes.library.object_nodes.prepared_object`), shared with the
-    evaluation, so this loads nothing the render has already loaded."""
+    the others are left out): what picking and contact work on.
+
+    ``prepared(node_id)`` gives a node's prepared object, or None to leave
+    the node out (the app passes what the last evaluation gave, so the GUI
+    thread never loads a mesh or runs a PRT precomputation); by default it is
+    the object node's memoised one
+    (:func:`nodes.library.object_nodes.prepared_object`, loaded when it is not
+    memoised yet)."""
     from nodes.library.object_nodes import prepared_object
     from nodes.paths import resolve_path
     from renderer.multi_object import PlacedObject
@@ -297,9 +301,14 @@ def placed_objects(graph: Graph) -> list:
         try:
             if not p["path"]:
                 continue
-            albedo = p["albedo"] if p["colour"] == "constant" else None
-            obj = prepared_object(resolve_path(p["path"], graph.base_dir or ""), p["size_mm"], p["face_budget"],
-                                  albedo, *([p["units"]] if "units" in p else []))
+            if prepared is not None:
+                obj = prepared(node_id)
+                if obj is None:
+                    continue
+            else:
+                albedo = p["albedo"] if p["colour"] == "constant" else None
+                obj = prepared_object(resolve_path(p["path"], graph.base_dir or ""), p["size_mm"],
+                                      p["face_budget"], albedo, *([p["units"]] if "units" in p else []))
             placement = Placement(p["x"], p["y"], p["yaw"], p["scale"], p.get("z", 0.0)).validate()
         except Exception:  # noqa: BLE001 - a node the render would refuse is not pickable either
             continue

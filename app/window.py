@@ -90,7 +90,7 @@ class MainWindow(QMainWindow):
         self._badges_at = 0.0
         self.last_result: EvalResult | None = None
         self.exported: str | None = None   # the last file an export wrote
-        self.placement = PlacementController(self.doc, self._drag_state)
+        self.placement = PlacementController(self.doc, self._drag_state, self._evaluated_object)
         self.service = EvalService(self.doc.copy_graph, self)
         self.service.result_ready.connect(self._show_result)
         self.editor = NodeEditor(self.doc)
@@ -826,6 +826,13 @@ class MainWindow(QMainWindow):
         else:
             self.service.schedule(full=True)
         self.viewer.canvas.request_overlay_update()
+
+    def _evaluated_object(self, node_id: str):
+        """The prepared object (mesh and PRT) object node ``node_id`` gave in the
+        last evaluation, or None: picking never loads a mesh on the GUI thread."""
+        res = self.last_result
+        value = None if res is None else res.values.get((node_id, "object"))
+        return value if hasattr(value, "mesh") else None
 
     def _drag_state(self, active: bool) -> None:
         self.dragging = active
