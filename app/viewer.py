@@ -381,7 +381,8 @@ class ViewerCanvas(QWidget):
             col, row = self.widget_to_photo(pos)
             sx, _ = self._photo_scale()
             on_line = self.placement.horizon_hit(col, row, *geo, HORIZON_TOLERANCE_PX * sx / self.zoom)
-            on_object = not on_line and self.placement.gizmo_hit(col, row, *geo, RING_TOLERANCE_PX * sx / self.zoom)
+            on_object = not on_line and (self.placement.gizmo_hit(col, row, *geo, RING_TOLERANCE_PX * sx / self.zoom)
+                                         or self.placement.object_at(col, row, *geo) is not None)
             self.setCursor(Qt.CursorShape.SizeVerCursor if on_line else
                            Qt.CursorShape.OpenHandCursor if on_object else Qt.CursorShape.CrossCursor)
 
