@@ -21,7 +21,9 @@ object does to another is added at render time:
   sphere subtends, uniformly in solid angle, so every ray goes where an
   occluder can be; a vertex inside a sphere samples its whole hemisphere.
   Only directions above the horizon count (``T`` has no light from below
-  it).  The directions are a fixed stratified set per vertex (seeded), so a still
+  it).  Rays start from at most :data:`MAX_CAST_VERTICES` vertices of each
+  receiver (a fixed random subset; the other vertices take their nearest
+  one's value).  The directions are a fixed stratified set per vertex (seeded), so a still
   scene gives the same layers frame after frame, and ``ΔT`` is averaged over
   each vertex's 1-ring twice (:data:`SMOOTHING_PASSES`) against the speckle
   of independent per-vertex estimates;
@@ -55,6 +57,9 @@ from .sh import SH_COUNT, sh_basis
 
 #: Rays per vertex and occluder cone of :func:`occlusion_transfer`.
 CONE_SAMPLES = 25
+#: Vertices of a receiver the mutual-shadow rays start from, at most (a seeded random
+#: subset; the others take their nearest one's before the smoothing below).
+MAX_CAST_VERTICES = 1500
 #: Passes of 1-ring averaging over the receiver's mesh that take the Monte
 #: Carlo speckle out of ``ΔT`` (each vertex's rays are independent).
 SMOOTHING_PASSES = 2
@@ -73,6 +78,9 @@ _PAIR_LOCK = threading.Lock()
 _FLOORS: OrderedDict = OrderedDict()
 # Stratified sample sets by (count, samples, seed).
 _SAMPLES: OrderedDict = OrderedDict()
+# Their bounding spheres (object frame) and cast subsets.
+_SPHERES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+_SUBSETS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 # Their 1-ring averaging matrices.
 _RINGS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 # Their ray-casting scenes (object frame).
@@ -131,10 +139,31 @@ def world_normals(obj, placement: Placement) -> np.ndarray:
 
 
 def bounding_sphere(obj, placement: Placement) -> tuple[np.ndarray, float]:
-    """Centre (3,) and radius (mm) of a sphere holding the placed object (its box's)."""
-    corners = placement.object_to_world_points(np.asarray(obj.box_corners, np.float64))
-    centre = 0.5 * (corners.min(axis=0) + corners.max(axis=0))
-    return centre, float(np.linalg.norm(corners - centre, axis=1).max())
+    """Centre (3,) and radius (mm) of a sphere holding the placed object: about its box's
+    centre, through its farthest vertex (tighter than the box's own sphere)."""
+    hit = _SPHERES.get(obj)
+    if hit is None:
+        v = np.asarray(obj.mesh.vertices, np.float64)
+        c = 0.5 * (v.min(axis=0) + v.max(axis=0))
+        hit = _SPHERES[obj] = (c, float(np.linalg.norm(v - c, axis=1).max()) * (1.0 + 1e-6))
+    centre, radius = hit
+    return placement.object_to_world_points(centre), radius * float(placement.scale)
+
+
+def _cast_subset(obj) -> tuple[np.ndarray, np.ndarray]:
+    """The vertices the mutual-shadow rays start from (at most :data:`MAX_CAST_VERTICES`,
+    a seeded random subset) and, for every vertex, the nearest of them (built once)."""
+    hit = _SUBSETS.get(obj)
+    if hit is None:
+        v = np.asarray(obj.mesh.vertices, np.float64)
+        if len(v) <= MAX_CAST_VERTICES:
+            hit = (np.arange(len(v)), np.arange(len(v)))
+        else:
+            from scipy.spatial import cKDTree
+            subset = np.sort(np.random.default_rng(CONE_SEED).choice(len(v), MAX_CAST_VERTICES, replace=False))
+            hit = (subset, cKDTree(v[subset]).query(v)[1])
+        _SUBSETS[obj] = hit
+    return hit
 
 
 def _raycaster(obj):
@@ -276,8 +305,9 @@ def _pair_blocked(obj, placement: Placement, other, other_placement: Placement, 
 
 def _cast_pair(obj, placement: Placement, other, other_placement: Placement, samples: int,
                seed: int) -> np.ndarray | None:
-    p = world_vertices(obj, placement)
-    n = world_normals(obj, placement)
+    subset, nearest = _cast_subset(obj)
+    p = world_vertices(obj, placement)[subset]
+    n = world_normals(obj, placement)[subset]
     eps = 1e-4 * max(1.0, float(np.abs(p).max()))
     centre, radius = bounding_sphere(other, other_placement)
     to_c = centre - p
@@ -309,8 +339,9 @@ def _cast_pair(obj, placement: Placement, other, other_placement: Placement, sam
     blocked = np.flatnonzero(hit)[~self_blocked]
     if not len(blocked):
         return None
-    out = np.zeros((len(p), SH_COUNT), np.float64)
-    np.add.at(out, live[pi[blocked]], sh_basis(dirs[blocked]) * weight[pi[blocked], si[blocked]][:, None])
+    cast = np.zeros((len(p), SH_COUNT), np.float64)
+    np.add.at(cast, live[pi[blocked]], sh_basis(dirs[blocked]) * weight[pi[blocked], si[blocked]][:, None])
+    out = cast[nearest]                 # every vertex takes its nearest cast vertex's, then is smoothed
     ring = _ring_average(obj)
     for _ in range(SMOOTHING_PASSES):
         out = ring @ out
