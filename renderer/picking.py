@@ -46,7 +46,9 @@ vertices' floor positions, moved 0.5 % towards the box centre.
   vertical line meets that object), the object is set on top instead:
   ``(target, rest_height(target))``.  Objects that already interpenetrate the
   moving one at the start are ignored for that move, so two objects loaded
-  overlapping can be pulled apart.
+  overlapping can be pulled apart.  Objects resting on the moving one stay
+  where they are (they neither ride along nor fall), and rotating or scaling
+  is not checked.
 """
 from __future__ import annotations
 

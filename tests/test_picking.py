@@ -71,6 +71,10 @@ def test_pick_object_floor_and_nearest(shapes):
     front = _at("front", box, 0.0, 1200.0, scale=3.0)
     hit = picking.pick(CAM, W, H, _pixel_of([0.0, 1500.0, 100.0]), [a, front])
     assert hit.name == "front"
+    # a raised box (set on another): its top at z + 100, picked in its own frame
+    raised = _at("r", box, -300.0, 1500.0, z=100.0, yaw=30.0)
+    hit = picking.pick(CAM, W, H, _pixel_of([-300.0, 1500.0, 200.0]), [a, raised])
+    assert hit.name == "r" and abs(hit.point_world[2] - 200.0) < 0.5 and hit.normal[2] > 0.999
     # above the horizon, nothing
     level = PhotoCamera(fov_y_deg=50.0, height_mm=1000.0, pitch_deg=0.0, roll_deg=0.0)
     assert picking.pick(level, W, H, (320.0, 0.0), [a, b]) is None
@@ -138,6 +142,16 @@ def test_slide_climbs_and_steps_down(shapes):
     assert picking.interpenetrates([a, inside], "b") == ["a"]
     move = picking.slide_to_contact([a, inside], "b", (40.0, 0.0), (400.0, 0.0))
     assert not move.contact and move.x == 400.0
+
+
+def test_the_object_under_another_slides_out_from_under_it(shapes):
+    # b rests on a; moving a, the two only touch (b's interval starts where a's ends)
+    box = shapes["box"]
+    a = _at("a", box, 0.0, 0.0)
+    b = _at("b", box, 0.0, 0.0, z=100.0)
+    assert picking.interpenetrates([a, b], "a") == []
+    move = picking.slide_to_contact([a, b], "a", (0.0, 0.0), (300.0, 0.0))
+    assert not move.contact and move.x == 300.0 and move.z == 0.0
 
 
 def test_unknown_moving_name(shapes):
