@@ -994,6 +994,11 @@ def _encode_cv2(ext: str, colour: np.ndarray, alpha: np.ndarray | None, depth: i
     return buf.tobytes()
 
 
+#: Primaries and white point of the working space (linear Rec. 709 / sRGB, D65) as the EXR
+#: ``chromaticities`` attribute: red x, y, green x, y, blue x, y, white x, y.
+REC709_CHROMATICITIES = (0.64, 0.33, 0.30, 0.60, 0.15, 0.06, 0.3127, 0.3290)
+
+
 def _write_exr(tmp: Path, colour: np.ndarray, alpha: np.ndarray | None, depth: int, name: str) -> None:
     dtype = np.float16 if depth == 16 else np.float32
     planes = {"Y": colour[:, :, 0]} if colour.shape[2] == 1 else {c: colour[:, :, k] for k, c in enumerate("RGB")}
@@ -1005,7 +1010,8 @@ def _write_exr(tmp: Path, colour: np.ndarray, alpha: np.ndarray | None, depth: i
             raise InputError(f"cannot write {name} as half float: it has values up to {peak:g}, "
                              f"over the half-float limit {HALF_MAX:g}")
     channels = {c: np.ascontiguousarray(v, dtype=dtype) for c, v in planes.items()}
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
+              "chromaticities": REC709_CHROMATICITIES}
     OpenEXR.File(header, channels).write(str(tmp))
 
 

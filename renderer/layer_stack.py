@@ -23,7 +23,8 @@ import OpenEXR
 from .atomic import atomic_write_bytes
 from .errors import InputError
 from .user_files import read_user_bytes
-from .image_io import DEFAULT_MAX_PIXELS, HALF_MAX, check_output_path, exr_header, read_exr_channels
+from .image_io import (DEFAULT_MAX_PIXELS, HALF_MAX, REC709_CHROMATICITIES, check_output_path, exr_header,
+                       read_exr_channels)
 from .layers import basis_layer_name, channel_names
 from .sh import SH_COUNT
 
@@ -150,7 +151,8 @@ def write_layer_stack(path: str | os.PathLike, layers: Mapping[str, np.ndarray],
         raise InputError(f"cannot write {name}: unknown compression {compression!r} "
                          f"(choose from {', '.join(COMPRESSIONS)})")
 
-    header: dict[str, Any] = {"compression": COMPRESSIONS[compression], "type": OpenEXR.scanlineimage}
+    header: dict[str, Any] = {"compression": COMPRESSIONS[compression], "type": OpenEXR.scanlineimage,
+                              "chromaticities": REC709_CHROMATICITIES}
     header.update(_metadata_attributes(name, metadata))
     if default_layer is not None:
         if default_layer not in prepared:

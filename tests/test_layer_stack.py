@@ -379,3 +379,22 @@ def test_caller_arrays_are_not_modified(tmp_path):
     write_layer_stack(tmp_path / "s.exr", layers, default_layer="I")
     assert isinstance(layers["I"], np.ndarray)
     np.testing.assert_array_equal(layers["I"], before)
+
+
+def test_stacks_and_images_declare_their_primaries(tmp_path):
+    """SPEC section 4: every EXR written says its primaries (linear Rec. 709, D65), read back
+    by OpenEXR and by a second reader, the openexr package's exrheader."""
+    import shutil
+    import subprocess
+
+    import OpenEXR
+
+    from renderer.image_io import write_image
+    write_layer_stack(tmp_path / "s.exr", {"B": np.zeros((4, 4, 3), np.float32)}, {})
+    write_image(tmp_path / "i.exr", np.zeros((4, 4, 3), np.float32))
+    for name in ("s.exr", "i.exr"):
+        got = OpenEXR.File(str(tmp_path / name)).header()["chromaticities"]
+        np.testing.assert_allclose(got, (0.64, 0.33, 0.30, 0.60, 0.15, 0.06, 0.3127, 0.3290), atol=1e-6)
+        if shutil.which("exrheader"):
+            text = subprocess.run(["exrheader", str(tmp_path / name)], capture_output=True, text=True).stdout
+            assert "red   (0.64 0.33)" in text and "white (0.3127 0.329)" in text
