@@ -1,14 +1,11 @@
-"""Exact float32 read-back from OpenGL: pyrender scenes and per-vertex data.
+"""Exact float32 read-back from OpenGL: per-vertex data.
 
-Two paths share one headless EGL context per process:
+Two paths share one headless EGL context per process
+(:mod:`renderer.gl_context`, which has the GL helpers both use):
 
-* :class:`FloatOffscreenRenderer` renders a ``pyrender.Scene`` like
-  ``pyrender.OffscreenRenderer``, but into ``GL_RGBA32F`` colour targets read
-  back as ``GL_FLOAT`` (pyrender itself allocates 8-bit targets); 4x
-  multisampling as in pyrender.  pyrender's shaders still end in
-  ``clamp(..., 0, 1)``, so this path is for colours in [0, 1] (shaded
-  previews, masks) at float precision instead of 1/255.
-* :func:`render_vertex_data` rasterises arbitrary float vertex attributes
+* :class:`renderer.gl_pyrender.FloatOffscreenRenderer` renders a
+  ``pyrender.Scene`` into float targets (importable from here too);
+* :func:`render_vertex_data` (this module) rasterises arbitrary float vertex attributes
   (any sign, any range, any channel count) with a shader program of this
   module that passes them through unclamped, and does not use pyrender's
   shaders at all.  Why not pyrender's ``flat.frag`` with each channel mapped
@@ -44,17 +41,7 @@ Two paths share one headless EGL context per process:
   gradient: ~1e-6 of the value for smooth data, up to ~2e-5 of the data's
   magnitude for per-vertex noise on 3-pixel triangles.
 
-Thread affinity: the EGL context is created on the first call and bound to
-the thread that made that call; every GL call (rendering, resizing, deleting)
-must happen on that thread, and calls from any other thread raise
-``RuntimeError``.  The context lives until the process ends.  Do not use
-``pyrender.OffscreenRenderer`` in the same process: its ``delete()`` calls
-``eglTerminate`` on the EGL display that all contexts of the process share,
-after which this module's context is dead (``eglMakeCurrent`` fails with
-``EGL_BAD_DISPLAY``; measured).  A pyrender ``Mesh`` can be in one
-renderer's GL state at a time (pyrender raises otherwise): give each renderer
-its own ``Mesh`` objects.  pyrender reads integer colour lists as 0..255:
-write ``baseColorFactor=[1.0, 1.0, 1.0, 1.0]``, not ``[1, 1, 1, 1]``.
+Thread affinity: see :mod:`renderer.gl_context`.
 
 Frames: camera pose is a 4x4 camera-to-world matrix, OpenGL camera frame
 (looks down -Z, +Y up); meshes are given in world coordinates (millimetres);
@@ -63,9 +50,6 @@ images have row 0 at the top.
 from __future__ import annotations
 
 import ctypes
-import math
-import os
-import threading
 from contextlib import contextmanager
 
 import cv2
@@ -74,8 +58,14 @@ import numpy as np
 from .errors import InputError
 
 import pyrender  # noqa: E402  (PYOPENGL_PLATFORM is set by renderer/__init__)
-from pyrender.constants import RenderFlags
 from OpenGL import GL as gl
+
+# The context, its helpers and the pyrender path live in their own modules; their
+# names stay importable from here.
+from .gl_context import (BUFFER_HEADROOM, BUFFER_QUANTUM, GLOwner, _attach, _check_size,  # noqa: F401
+                         _linear_depth, _read_pixels, _read_pixels_into, _set_draw_state, _view_projection,
+                         buffer_size, compile_program, delete_framebuffer, float_framebuffer, shared_context)
+from .gl_pyrender import FloatOffscreenRenderer, FloatRenderer  # noqa: F401
 
 __all__ = [
     "shared_context",
@@ -88,7 +78,6 @@ __all__ = [
     "DEFAULT_MAX_TARGET_BYTES",
 ]
 
-_SAMPLES = 4   # multisampling of the pyrender path (pyrender's own choice)
 #: Default cap on the colour attachment memory of one data pass (bytes).
 DEFAULT_MAX_TARGET_BYTES = 128 * 1024 * 1024
 
@@ -108,212 +97,6 @@ SAMPLE_PATTERNS: dict[int, tuple[tuple[float, float], ...]] = {
                (3, -5), (-2, 6), (0, -7), (-4, -6), (-6, 4), (-8, 0),
                (7, -4), (6, 7), (-7, -8))),
 }
-
-_context_lock = threading.Lock()
-_context = None          # pyrender EGLPlatform
-_context_thread = None   # threading.get_ident() of the creating thread
-
-
-def shared_context():
-    """Create (once) and make current the process's headless EGL context.
-
-    Returns
-    -------
-    platform : pyrender.platforms.egl.EGLPlatform
-        The context wrapper; it is current on the calling thread on return.
-
-    Raises
-    ------
-    RuntimeError
-        If called from a thread other than the one that created the context.
-    """
-    global _context, _context_thread
-    with _context_lock:
-        if _context is None:
-            if os.environ.get("PYOPENGL_PLATFORM") != "egl":
-                raise RuntimeError(
-                    "gl_float needs PYOPENGL_PLATFORM=egl before pyrender is "
-                    "imported (renderer/__init__.py sets it)")
-            from pyrender.platforms import egl
-            device = egl.get_device_by_index(
-                int(os.environ.get("EGL_DEVICE_ID", "0")))
-            platform = egl.EGLPlatform(1, 1, device=device)
-            platform.init_context()
-            _context, _context_thread = platform, threading.get_ident()
-        elif threading.get_ident() != _context_thread:
-            raise RuntimeError(
-                "OpenGL calls must happen on the thread that created the EGL "
-                f"context (thread id {_context_thread}); this is thread "
-                f"{threading.get_ident()}")
-    try:
-        _context.make_current()
-    except Exception as e:
-        raise RuntimeError(
-            "the shared EGL context is lost (was eglTerminate called, e.g. by "
-            "pyrender.OffscreenRenderer.delete()?)") from e
-    return _context
-
-
-# ---------------------------------------------------------------------------
-# pyrender scenes into float targets
-# ---------------------------------------------------------------------------
-
-class GLOwner:
-    """Owners of GL objects: leaving a ``with`` block calls :meth:`delete`
-    (garbage collection may run on another thread, so it never frees them)."""
-
-    def delete(self) -> None:  # pragma: no cover - every owner defines it
-        raise NotImplementedError
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.delete()
-        return False
-
-
-class FloatRenderer(pyrender.renderer.Renderer):
-    """pyrender's renderer with ``GL_RGBA32F`` colour targets and float read-back.
-
-    Only the main (offscreen) framebuffer differs from pyrender 0.1.45: both the
-    plain and the 4x multisampled colour renderbuffers are ``GL_RGBA32F`` and
-    the colour buffer is read as ``GL_FLOAT``.  Needs a current GL context.
-    """
-
-    def _configure_main_framebuffer(self):
-        w, h = self.viewport_width, self.viewport_height
-        if self._main_fb is not None and self._main_fb_dims != (w, h):
-            self._delete_main_framebuffer()
-        if self._main_fb is not None:
-            return
-        self._main_cb, self._main_db = gl.glGenRenderbuffers(2)
-        gl.glBindRenderbuffer(gl.GL_RENDERBUFFER, self._main_cb)
-        gl.glRenderbufferStorage(gl.GL_RENDERBUFFER, gl.GL_RGBA32F, w, h)
-        gl.glBindRenderbuffer(gl.GL_RENDERBUFFER, self._main_db)
-        gl.glRenderbufferStorage(gl.GL_RENDERBUFFER, gl.GL_DEPTH_COMPONENT24,
-                                 w, h)
-        self._main_fb = gl.glGenFramebuffers(1)
-        _attach(self._main_fb, [self._main_cb], self._main_db)
-
-        self._main_cb_ms, self._main_db_ms = gl.glGenRenderbuffers(2)
-        gl.glBindRenderbuffer(gl.GL_RENDERBUFFER, self._main_cb_ms)
-        gl.glRenderbufferStorageMultisample(gl.GL_RENDERBUFFER, _SAMPLES,
-                                            gl.GL_RGBA32F, w, h)
-        gl.glBindRenderbuffer(gl.GL_RENDERBUFFER, self._main_db_ms)
-        gl.glRenderbufferStorageMultisample(gl.GL_RENDERBUFFER, _SAMPLES,
-                                            gl.GL_DEPTH_COMPONENT24, w, h)
-        self._main_fb_ms = gl.glGenFramebuffers(1)
-        _attach(self._main_fb_ms, [self._main_cb_ms], self._main_db_ms)
-        self._main_fb_dims = (w, h)
-
-    def _read_main_framebuffer(self, scene, flags):
-        w, h = self._main_fb_dims
-        gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, self._main_fb_ms)
-        gl.glBindFramebuffer(gl.GL_DRAW_FRAMEBUFFER, self._main_fb)
-        gl.glBlitFramebuffer(0, 0, w, h, 0, 0, w, h,
-                             gl.GL_COLOR_BUFFER_BIT, gl.GL_NEAREST)
-        gl.glBlitFramebuffer(0, 0, w, h, 0, 0, w, h,
-                             gl.GL_DEPTH_BUFFER_BIT, gl.GL_NEAREST)
-        gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, self._main_fb)
-
-        depth = _read_pixels(w, h, gl.GL_DEPTH_COMPONENT, 1)[..., 0]
-        cam = scene.main_camera_node.camera
-        depth = _linear_depth(depth, cam.znear, cam.zfar)
-        if flags & RenderFlags.DEPTH_ONLY:
-            return depth
-        gl.glReadBuffer(gl.GL_COLOR_ATTACHMENT0)
-        color = _read_pixels(w, h, gl.GL_RGBA, 4)
-        if not flags & RenderFlags.RGBA:
-            color = color[..., :3]
-        return color, depth
-
-
-class FloatOffscreenRenderer(GLOwner):
-    """Offscreen renderer of pyrender scenes with float32 colour read-back.
-
-    Like ``pyrender.OffscreenRenderer`` (EGL), but colour comes back as
-    float32 instead of uint8, and the EGL context is the process's shared one
-    (see :func:`shared_context` for thread affinity).  Usable as a context
-    manager; :meth:`delete` frees this renderer's GL objects.
-
-    Parameters
-    ----------
-    width, height : int
-        Viewport size in pixels (>= 1).
-    point_size : float, optional
-        Size of rendered points in pixels.
-    """
-
-    def __init__(self, width: int, height: int, point_size: float = 1.0):
-        self._width, self._height = _check_size(width, height)
-        self._point_size = float(point_size)
-        shared_context()
-        self._renderer = FloatRenderer(self._width, self._height,
-                                       self._point_size)
-
-    @property
-    def width(self) -> int:
-        """Viewport width in pixels."""
-        return self._width
-
-    @property
-    def height(self) -> int:
-        """Viewport height in pixels."""
-        return self._height
-
-    def resize(self, width: int, height: int) -> None:
-        """Change the viewport size; the framebuffers follow on the next render.
-
-        Parameters
-        ----------
-        width, height : int
-            New viewport size in pixels (>= 1).
-        """
-        self._width, self._height = _check_size(width, height)
-
-    def render_float(self, scene, flags=RenderFlags.NONE):
-        """Render a pyrender scene and read colour back as float32.
-
-        Parameters
-        ----------
-        scene : pyrender.Scene
-            The scene, with a main camera node (pose camera-to-world, OpenGL
-            frame).
-        flags : int, optional
-            ``pyrender.RenderFlags``; ``OFFSCREEN`` and ``RGBA`` are added.
-            ``DEPTH_ONLY`` is not accepted (use the depth this returns).
-
-        Returns
-        -------
-        color : (H, W, 4) float32
-            Colour and alpha as the shaders wrote them, after the 4x
-            multisample resolve (so edges are coverage-weighted blends with
-            ``scene.bg_color``); row 0 at the top.  pyrender's shaders clamp
-            to [0, 1].
-        depth : (H, W) float32
-            Linear depth along the optical axis (scene units, millimetres),
-            0 where nothing was drawn; at partially covered pixels it is one
-            sample's depth (the resolve does not average depth).
-        """
-        if self._renderer is None:
-            raise RuntimeError("FloatOffscreenRenderer used after delete()")
-        if flags & RenderFlags.DEPTH_ONLY:
-            raise ValueError("render_float does not take DEPTH_ONLY")
-        shared_context()
-        r = self._renderer
-        r.viewport_width, r.viewport_height = self._width, self._height
-        r.point_size = self._point_size
-        flags = flags | RenderFlags.OFFSCREEN | RenderFlags.RGBA
-        color, depth = r.render(scene, flags)
-        return color, depth
-
-    def delete(self) -> None:
-        """Free this renderer's GL objects (the shared context stays)."""
-        if self._renderer is not None:
-            shared_context()
-            self._renderer.delete()
-            self._renderer = None
 
 
 # ---------------------------------------------------------------------------
@@ -643,17 +426,6 @@ def render_coverage(meshes, pose, camera, width: int, height: int, *,
         meshes, pose, camera, None, cull_back_faces=cull_back_faces)[1]
 
 
-# ---------------------------------------------------------------------------
-# helpers
-# ---------------------------------------------------------------------------
-
-def _check_size(width, height) -> tuple[int, int]:
-    w, h = int(width), int(height)
-    if w < 1 or h < 1 or w > 16384 or h > 16384:
-        raise InputError(f"image size {width}x{height}: must be 1..16384 px")
-    return w, h
-
-
 def _jitter(pv, dx, dy, width, height) -> np.ndarray:
     """``pv`` with the image shifted by (-dx, -dy) px, so that the rasteriser's
     pixel-centre sample lands at centre + (dx, dy) (x right, y up)."""
@@ -661,75 +433,6 @@ def _jitter(pv, dx, dy, width, height) -> np.ndarray:
     out[0] -= (2.0 * dx / width) * out[3]
     out[1] -= (2.0 * dy / height) * out[3]
     return out.astype(np.float32)
-
-
-def _set_draw_state(width, height, cull_back_faces):
-    gl.glViewport(0, 0, width, height)
-    gl.glEnable(gl.GL_DEPTH_TEST)
-    gl.glDepthMask(gl.GL_TRUE)
-    gl.glDepthFunc(gl.GL_LESS)
-    gl.glDepthRange(0.0, 1.0)
-    gl.glDisable(gl.GL_BLEND)
-    gl.glDisable(gl.GL_MULTISAMPLE)
-    gl.glPolygonMode(gl.GL_FRONT_AND_BACK, gl.GL_FILL)
-    gl.glClearColor(0.0, 0.0, 0.0, 0.0)
-    gl.glClearDepth(1.0)
-    if cull_back_faces:
-        gl.glEnable(gl.GL_CULL_FACE)
-        gl.glCullFace(gl.GL_BACK)
-    else:
-        gl.glDisable(gl.GL_CULL_FACE)
-
-
-#: Framebuffer sizes are rounded up to this many pixels (see :func:`buffer_size`).
-BUFFER_QUANTUM = 32
-#: A framebuffer that must grow (or shrink) is made this much larger than the draw needs.
-BUFFER_HEADROOM = 1.25
-
-
-def buffer_size(width: int, height: int, current: tuple[int, int]) -> tuple[int, int]:
-    """The framebuffer size for a ``width`` x ``height`` draw, given the ``current`` one.
-
-    A side keeps its current size while that is between the need (rounded up
-    to :data:`BUFFER_QUANTUM`) and twice it; otherwise it becomes
-    :data:`BUFFER_HEADROOM` times the need, rounded up, so that an object
-    that grows a little from frame to frame (turning, coming closer) does not
-    reallocate every frame: a new framebuffer costs as much as several draws.
-    """
-    def rounded(n: float) -> int:
-        return -(-int(math.ceil(n)) // BUFFER_QUANTUM) * BUFFER_QUANTUM
-
-    out = []
-    for n, cur in zip((width, height), current):
-        need = rounded(n)
-        out.append(cur if need <= cur <= 2 * need else rounded(BUFFER_HEADROOM * n))
-    return out[0], out[1]
-
-
-def compile_program(vertex: str, fragment: str) -> int:
-    """Compile and link a GLSL program from vertex and fragment sources."""
-    from OpenGL.GL import shaders
-    return shaders.compileProgram(shaders.compileShader(vertex, gl.GL_VERTEX_SHADER),
-                                  shaders.compileShader(fragment, gl.GL_FRAGMENT_SHADER), validate=False)
-
-
-def float_framebuffer(width: int, height: int, n_targets: int, depth: bool) -> tuple[int, list[int]]:
-    """A complete framebuffer of ``n_targets`` ``GL_RGBA32F`` renderbuffers, plus a
-    ``GL_DEPTH_COMPONENT32F`` one (last in the list) when ``depth``: (fb, renderbuffers)."""
-    rbs = [int(rb) for rb in np.atleast_1d(gl.glGenRenderbuffers(n_targets + int(depth)))]
-    for i, rb in enumerate(rbs):
-        fmt = gl.GL_DEPTH_COMPONENT32F if depth and i == n_targets else gl.GL_RGBA32F
-        gl.glBindRenderbuffer(gl.GL_RENDERBUFFER, rb)
-        gl.glRenderbufferStorage(gl.GL_RENDERBUFFER, fmt, width, height)
-    fb = gl.glGenFramebuffers(1)
-    _attach(fb, rbs[:n_targets], rbs[n_targets] if depth else None)
-    return fb, rbs
-
-
-def delete_framebuffer(fb: int, rbs: list[int]) -> None:
-    """Free a framebuffer of :func:`float_framebuffer` and its renderbuffers."""
-    gl.glDeleteFramebuffers(1, [fb])
-    gl.glDeleteRenderbuffers(len(rbs), rbs)
 
 
 def _frozen(meshes) -> bool:
@@ -810,58 +513,6 @@ class TriangleBuffers:
             gl.glDeleteBuffers(3, self._buffers)
             gl.glDeleteVertexArrays(1, [self._vao])
         self._vao, self._buffers, self._source = None, None, None
-
-
-def _attach(fb, color_rbs, depth_rb):
-    gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, fb)
-    for i, rb in enumerate(color_rbs):
-        gl.glFramebufferRenderbuffer(gl.GL_FRAMEBUFFER,
-                                     gl.GL_COLOR_ATTACHMENT0 + i,
-                                     gl.GL_RENDERBUFFER, rb)
-    if depth_rb is not None:
-        gl.glFramebufferRenderbuffer(gl.GL_FRAMEBUFFER, gl.GL_DEPTH_ATTACHMENT,
-                                     gl.GL_RENDERBUFFER, depth_rb)
-    status = gl.glCheckFramebufferStatus(gl.GL_FRAMEBUFFER)
-    gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, 0)
-    if status != gl.GL_FRAMEBUFFER_COMPLETE:
-        raise RuntimeError(f"float framebuffer incomplete (status {status:#x})")
-
-
-def _read_pixels_into(buf: np.ndarray, fmt, y0: int = 0) -> None:
-    """Read the bound read buffer as float32 into contiguous (H, W, C) ``buf``,
-    from GL row ``y0`` up, in GL's row order (row 0 at the bottom)."""
-    h, w = buf.shape[:2]
-    gl.glPixelStorei(gl.GL_PACK_ALIGNMENT, 1)
-    gl.glReadPixels(0, y0, w, h, fmt, gl.GL_FLOAT, buf)
-
-
-def _read_pixels(w: int, h: int, fmt, channels: int) -> np.ndarray:
-    """Read the bound read buffer as float32 (H, W, C), row 0 at the top."""
-    buf = np.empty((h, w, channels), np.float32)
-    _read_pixels_into(buf, fmt)
-    return np.ascontiguousarray(buf[::-1])
-
-
-def _linear_depth(z_buffer, znear, zfar) -> np.ndarray:
-    """pyrender's conversion of window depth in [0, 1] to linear depth."""
-    depth = np.zeros_like(z_buffer)
-    hit = z_buffer < 1.0
-    ndc = 2.0 * z_buffer[hit] - 1.0
-    if zfar is None:
-        depth[hit] = 2.0 * znear / (1.0 - ndc)
-    else:
-        depth[hit] = 2.0 * znear * zfar / (zfar + znear - ndc * (zfar - znear))
-    return depth
-
-
-def _view_projection(pose, camera, width, height) -> np.ndarray:
-    pose = np.asarray(pose, np.float64)
-    if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
-        raise InputError(f"camera pose: need a finite 4x4 matrix, got shape "
-                         f"{pose.shape}")
-    proj = np.asarray(camera.get_projection_matrix(width=width, height=height),
-                      np.float64)
-    return (proj @ np.linalg.inv(pose)).astype(np.float32)
 
 
 def _mesh_list(meshes) -> list:
