@@ -96,7 +96,7 @@ register(NodeSchema(
             Param("scale", "float", 1.0, "uniform scale", 0.001, 1000.0),
             Param("units", "choice", "auto",
                   "unit of an OBJ, PLY, STL or OFF file's numbers (glTF/GLB are metres): auto infers it from the "
-                  "largest extent e (e >= 95: mm, 3 <= e < 95: cm, below 3: m) and scales an implausible size "
+                  "largest extent e (e >= 94.9: mm, 3 <= e < 94.9: cm, below 3: m) and scales an implausible size "
                   "(under 10 mm or over 20 m) to 300 mm with a note; a named unit takes the numbers as they are",
                   choices=("auto", "mm", "cm", "m", "inch")),
             Param("size_mm", "float", 0.0, "rescale so the largest extent is this size (0 keeps the file's size)",
