@@ -190,7 +190,7 @@ def _parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="replay a saved graph over photos", description="Apply a saved graph to "
                          "many photos: writes <stem>.<format> per photo and, with --layers, <stem>.exr.")
     run.add_argument("graph", help="graph file (JSON)")
-    run.add_argument("--input", "-i", nargs="+", required=True, metavar="PHOTO", help="photos or glob patterns")
+    run.add_argument("--input", "-i", nargs="+", required=True, metavar="PHOTO", help="photos, glob patterns, frame patterns (shot.####.exr, shot.%%04d.png) or videos")
     run.add_argument("--output", "-o", required=True, metavar="DIR", help="output folder (created if missing)")
     run.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                      help="set a parameter before running (JSON values: 120, [1,2], true); repeatable")
@@ -198,6 +198,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--format", default="png", choices=["png", "jpg", "tif", "exr"], help="composite format")
     run.add_argument("--input-node", metavar="ID", help="the load_image node the photos go into (default: 'photo')")
     run.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    from .cli_shot import add_shot_arguments
+    add_shot_arguments(run)
 
     demo = sub.add_parser("demo", help="run the default graph on the bundled demo photo, headless")
     demo.add_argument("--output", "-o", default="out/demo", metavar="DIR", help="output folder (default out/demo)")

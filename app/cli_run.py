@@ -90,6 +90,9 @@ def _report(result, output_dir: Path) -> int:
 
 
 def cmd_run(args) -> int:
+    from .cli_shot import cmd_run_shot, wants_shot
+    if wants_shot(args):          # frame patterns, videos, --frames, --stable-lighting, --movie
+        return cmd_run_shot(args)
     graph = load_graph(args.graph)
     apply_assignments(graph, args.set)
     photos, problems = expand_inputs(args.input)

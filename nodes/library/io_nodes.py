@@ -22,6 +22,9 @@ def _load_image(ctx, inputs, params):
         raise InputError("parameter 'path' is empty: choose a photo")
     path = ctx.resolve(params["path"])
     max_pixels = int(params["max_megapixels"] * MEGAPIXEL)
+    from renderer.video import is_video
+    if is_video(path):
+        return _load_video_frame(ctx, path, params, max_pixels)
     info = probe_image(path)   # the header alone: nothing is decoded before the limits are checked
     pixels = info.width * info.height
     if pixels > max_pixels and not params["downscale"] and info.width > 0 and info.height > 0:
@@ -38,9 +41,34 @@ def _load_image(ctx, inputs, params):
     return {"image": img.rgb, "alpha": np.ascontiguousarray(alpha[..., None], dtype=np.float32), "info": photo_info}
 
 
+def _load_video_frame(ctx, path, params, max_pixels):
+    """Load Image on a movie: frame ``params['frame']`` (1-based), decoded by PyAV (renderer/video.py)."""
+    import cv2
+    from renderer.colour import srgb_to_linear
+    from renderer.image_io import check_aspect
+    from renderer.video import read_video_frame
+    code = read_video_frame(path, int(params["frame"]))
+    h, w = code.shape[:2]
+    check_aspect(str(path), w, h, MAX_PHOTO_ASPECT)
+    rgb = srgb_to_linear(code.astype(np.float32) / 255.0).astype(np.float32)
+    if w * h > max_pixels:
+        if not params["downscale"]:
+            node = getattr(ctx, "node_id", None) or "photo"
+            raise InputError(f"{path} is {w} x {h} pixels ({w * h / MEGAPIXEL:.1f} megapixels), more than the "
+                             f"limit of {params['max_megapixels']:g} megapixels of Load Image '{node}' (raise "
+                             f"max_megapixels or switch on downscale)")
+        s = (max_pixels / float(w * h)) ** 0.5
+        rgb = cv2.resize(rgb, (max(1, int(w * s)), max(1, int(h * s))), interpolation=cv2.INTER_AREA)
+    rgb = np.ascontiguousarray(rgb, dtype=np.float32)
+    photo_info = {"path": str(path), "rgb": rgb, "exif": None, "size": (int(w), int(h)),
+                  "frame": int(params["frame"])}
+    return {"image": rgb, "alpha": np.ones(rgb.shape[:2] + (1,), np.float32), "info": photo_info}
+
+
 LOAD_IMAGE = register(NodeSchema(
     type_id="load_image", title="Load Image", category="Input",
-    description="Reads a photo (PNG, JPEG, TIFF, EXR, HDR) into linear float RGB; 8/16-bit files are sRGB-decoded. "
+    description="Reads a photo (PNG, JPEG, TIFF, EXR, HDR), or one frame of a video (MP4, MOV, MKV, AVI, WebM, "
+                "MXF, through PyAV), into linear float RGB; 8/16-bit files are sRGB-decoded. "
                 "Only regular files are read; the size and aspect ratio (at most 16:1) are checked from the "
                 "header before decoding.",
     execute=_load_image,
@@ -50,7 +78,9 @@ LOAD_IMAGE = register(NodeSchema(
                   "full resolution (never proxied), for the camera node's auto mode")),
     params=(Param("path", "path", "", "image file (relative to the graph file, or $RESOURCES/...)"),
             Param("max_megapixels", "float", 64.0, "refuse (or downscale) images larger than this", 0.01, 1000.0),
-            Param("downscale", "bool", False, "downscale images over the limit instead of refusing them")),
+            Param("downscale", "bool", False, "downscale images over the limit instead of refusing them"),
+            Param("frame", "int", 1, "the frame of a video file to read (1 = the first; batch replay sets it "
+                  "per frame); ignored for images", 1, 10_000_000)),
     file_params=("path",),
     proxy_outputs=("image", "alpha"),
 ))

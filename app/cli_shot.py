@@ -1,0 +1,80 @@
+"""``neucomp run`` over a shot: frame patterns, videos, --frames, --stable-lighting,
+--movie (nodes/sequence.py).  Imports no Qt and no torch."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+
+def add_shot_arguments(run) -> None:
+    """The shot options of ``neucomp run`` (the parser ``run``)."""
+    from nets.light_temporal import DEFAULT_SIGMA
+    run.add_argument("--frames", metavar="FIRST-LAST",
+                     help="frame range of a frame pattern (shot.####.exr, shot.%%04d.png) or a video (frames "
+                          "numbered from 1); default: every frame found")
+    run.add_argument("--stable-lighting", nargs="?", type=float, const=DEFAULT_SIGMA, default=None,
+                     metavar="SIGMA", help="smooth the estimated lighting over the shot (a Gaussian of SIGMA "
+                     f"frames, default {DEFAULT_SIGMA:g}, after undoing the camera's pan; 'inf': one lighting "
+                     "for the shot)")
+    run.add_argument("--movie", choices=["h264", "prores"],
+                     help="also encode the composites into a preview movie (H.264 .mp4 or ProRes .mov)")
+    run.add_argument("--fps", type=float, default=24.0, help="frame rate of the preview movie (default 24)")
+
+
+def wants_shot(args) -> bool:
+    """True when ``neucomp run``'s arguments make it a shot (a frame pattern, a video, or a shot option)."""
+    from nodes.sequence import is_shot
+    return bool(is_shot(args.input) or getattr(args, "frames", None) or getattr(args, "movie", None)
+                or getattr(args, "stable_lighting", None) is not None)
+
+
+def _progress(quiet: bool):
+    if quiet:
+        return None
+    from tqdm import tqdm
+
+    def wrap(frames, done=0, what="frames"):
+        # n / total, the rate and the time left of the frames still to render
+        return tqdm(frames, desc=what, unit="frame", initial=done, total=done + len(frames), file=sys.stderr,
+                    dynamic_ncols=True, smoothing=0.1)
+    return wrap
+
+
+def cmd_run_shot(args) -> int:
+    from nodes.batch import apply_assignments
+    from nodes.evaluate import Evaluator
+    from nodes.graph_file import load_graph
+    from nodes.sequence import expand_shot, frames_done, replay_shot
+    from renderer.errors import InputError
+
+    from .cli_run import _NodeMessages, _report
+    graph = load_graph(args.graph)
+    apply_assignments(graph, args.set)
+    items, problems = expand_shot(args.input, args.frames)
+    output_dir = Path(args.output)
+    if output_dir.exists() and not output_dir.is_dir():
+        raise InputError(f"--output {output_dir}: exists and is not a folder")
+    if not items:
+        for what, message in problems:
+            print(f"  FAILED {what}: {message}", file=sys.stderr)
+        raise InputError("--input: no frame to render")
+    if args.stable_lighting is not None and args.stable_lighting < 0:
+        raise InputError("--stable-lighting: SIGMA must be 0 or more (frames)")
+    evaluator = Evaluator(graph)
+    messages = _NodeMessages(graph, evaluator, args.quiet)
+    try:
+        result = replay_shot(graph, items, output_dir, layers=args.layers, fmt=args.format,
+                             input_node=args.input_node, progress=_progress(args.quiet), evaluator=evaluator,
+                             stable_sigma=args.stable_lighting, movie=args.movie, fps=args.fps)
+    except KeyboardInterrupt:
+        print(f"neucomp run: stopped; {frames_done(output_dir)} of {len(items)} frames are done and kept in "
+              f"{output_dir}; run the same command again to resume", file=sys.stderr)
+        raise
+    finally:
+        messages.close()
+    result.failures[:0] = problems
+    if result.skipped:
+        print(f"resumed: {len(result.skipped)} frame(s) finished by an earlier run kept", file=sys.stderr)
+    if getattr(result, "movie", None):
+        print(f"preview movie: {result.movie}", file=sys.stderr)
+    return _report(result, output_dir)

@@ -1,0 +1,351 @@
+"""Shots for batch replay: frame patterns, frame ranges, video files, and the
+record that lets a rerun resume.
+
+- A **frame pattern** names the frames of a sequence with a run of ``#``
+  (``shot.####.exr``: four digits, zero-padded) or a printf field
+  (``shot.%04d.png``; ``%d``: unpadded).  With a frame range (``1-48``, or one
+  frame ``12``) it names exactly those frames (a missing one is reported as a
+  failed frame); without one, every file in the folder that matches, in
+  frame order.
+- A **video** (:data:`renderer.video.VIDEO_SUFFIXES`) gives one item per
+  frame, :class:`VideoFrame`, numbered from 1; the range picks among them.
+- A frame's outputs keep its name: ``shot.0001.png`` → ``shot.0001.png`` and,
+  with layers, ``shot.0001.exr``; frame 7 of ``clip.mov`` → ``clip.0007.png``.
+- The **run record** ``DIR/.neucomp_run.json`` holds a digest of what decides
+  the pixels (the graph with its per-frame paths blanked, the output format,
+  layers, the stable-lighting setting) and the frames finished under it.  A
+  rerun with the same digest skips those frames whose files are all there; a
+  different digest starts the record again (every frame is rendered anew).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable, Sequence
+
+from renderer.errors import InputError
+
+__all__ = ["FramePattern", "VideoFrame", "parse_frame_pattern", "parse_frame_range", "expand_shot",
+           "RunRecord", "RUN_RECORD", "run_digest", "replay_shot", "is_shot"]
+
+#: The run record's name inside the output folder.
+RUN_RECORD = ".neucomp_run.json"
+_TOKEN = re.compile(r"#+|%(0?\d*)d")
+
+
+@dataclass(frozen=True)
+class FramePattern:
+    """``prefix`` + the frame number zero-padded to ``width`` digits (0: not padded) + ``suffix``."""
+
+    prefix: str
+    width: int
+    suffix: str
+
+    def path(self, number: int) -> Path:
+        return Path(f"{self.prefix}{number:0{self.width}d}{self.suffix}")
+
+    def number(self, name: str) -> int | None:
+        """The frame number of file ``name`` (the folder's entry, no folder), or None."""
+        base = os.path.basename(self.prefix)
+        suffix = self.suffix
+        if not (name.startswith(base) and name.endswith(suffix)) or len(name) <= len(base) + len(suffix):
+            return None
+        digits = name[len(base):len(name) - len(suffix)]
+        if not digits.isdigit():
+            return None
+        n = int(digits)
+        return n if f"{n:0{self.width}d}" == digits else None
+
+
+def parse_frame_pattern(text: str) -> FramePattern | None:
+    """The pattern of ``text`` when its file name holds one frame token (``####``, ``%04d``), else None."""
+    head, name = os.path.split(text)
+    found = list(_TOKEN.finditer(name))
+    if len(found) != 1:
+        return None
+    m = found[0]
+    token = m.group(0)
+    width = len(token) if token.startswith("#") else int(m.group(1) or 0)
+    prefix = os.path.join(head, name[:m.start()]) if head else name[:m.start()]
+    return FramePattern(os.path.expanduser(prefix), width, name[m.end():])
+
+
+def parse_frame_range(text: str | None) -> tuple[int, int] | None:
+    """``"1-48"`` → (1, 48), ``"12"`` → (12, 12), None → None.
+
+    Raises
+    ------
+    InputError
+        Not of that form, or the last frame before the first.
+    """
+    if text is None or str(text).strip() == "":
+        return None
+    m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", str(text))
+    if not m:
+        raise InputError(f"--frames {text!r}: expected FIRST-LAST (e.g. 1-48) or one frame number")
+    first = int(m.group(1))
+    last = int(m.group(2)) if m.group(2) is not None else first
+    if last < first:
+        raise InputError(f"--frames {text!r}: the last frame is before the first")
+    return first, last
+
+
+@dataclass(frozen=True)
+class VideoFrame:
+    """Frame ``number`` (1-based) of the video file ``video``: one item of a batch.
+
+    It stands where a photo's path does: ``stem`` names its outputs
+    (``clip.0007``), ``exists`` and ``resolve`` are the video's, and
+    ``os.fspath`` gives the video's path.
+    """
+
+    video: Path
+    number: int
+
+    @property
+    def stem(self) -> str:
+        return f"{self.video.stem}.{self.number:04d}"
+
+    def exists(self) -> bool:
+        return self.video.is_file()
+
+    def resolve(self) -> Path:
+        return self.video.resolve()
+
+    def __fspath__(self) -> str:
+        return os.fspath(self.video)
+
+    def __str__(self) -> str:
+        return f"{self.video}#{self.number}"
+
+
+def is_shot(patterns: Iterable[str]) -> bool:
+    """True when any input is a frame pattern or a video (batch replay then runs as a shot)."""
+    from renderer.video import is_video
+    return any(parse_frame_pattern(p) is not None or is_video(p) for p in patterns)
+
+
+def expand_shot(patterns: Sequence[str], frames: str | None = None) -> tuple[list, list[tuple[str, str]]]:
+    """The items of a batch: frame patterns and videos expanded to frames, other inputs as
+    :func:`nodes.batch.expand_inputs` gives them.
+
+    Parameters
+    ----------
+    patterns : sequence of str
+        ``--input`` values.
+    frames : str, optional
+        ``--frames`` (:func:`parse_frame_range`), applied to every pattern and video.
+
+    Returns
+    -------
+    items : list of Path or VideoFrame
+    problems : list of (str, str)
+        Inputs that give no frame, with the reason.
+    """
+    from renderer.video import is_video, video_info
+
+    from .batch import expand_inputs
+    span = parse_frame_range(frames)
+    items: list = []
+    problems: list[tuple[str, str]] = []
+    for text in patterns:
+        pattern = parse_frame_pattern(text)
+        if pattern is not None:
+            if span is not None:
+                items += [pattern.path(n) for n in range(span[0], span[1] + 1)]
+                continue
+            folder = Path(os.path.dirname(pattern.prefix) or ".")
+            try:
+                names = os.listdir(folder)
+            except OSError as exc:
+                problems.append((text, f"the folder {folder} cannot be listed ({exc.strerror or exc})"))
+                continue
+            found = sorted((n, name) for name in names if (n := pattern.number(name)) is not None)
+            if not found:
+                problems.append((text, "the frame pattern matches no file"))
+            items += [folder / name for _, name in found]
+        elif is_video(text):
+            video = Path(os.path.expanduser(text))
+            try:
+                count = video_info(video).frames
+            except InputError as exc:
+                problems.append((text, str(exc)))
+                continue
+            first, last = span if span is not None else (1, count)
+            if last > count:
+                problems.append((text, f"the video has {count} frames; frames {max(first, count + 1)}-{last} "
+                                       f"do not exist"))
+            items += [VideoFrame(video, n) for n in range(first, min(last, count) + 1)]
+        else:
+            found, bad = expand_inputs([text])
+            items += found
+            problems += bad
+    return items, problems
+
+
+def run_digest(graph_document: dict, input_node: str, exporters: Iterable[str], **options) -> str:
+    """A digest of what decides a run's pixels: the graph (the input node's ``path`` and
+    ``frame`` and the exporters' ``path``, set per frame, blanked; ``ui`` left out) and ``options``."""
+    doc = json.loads(json.dumps(graph_document))
+    doc.pop("ui", None)
+    doc.pop("app_version", None)
+    nodes = doc.get("nodes", {})
+    for node_id, keys in [(input_node, ("path", "frame")), *((e, ("path",)) for e in exporters)]:
+        params = nodes.get(node_id, {}).get("params", {})
+        for k in keys:
+            params.pop(k, None)
+    text = json.dumps({"graph": doc, "options": options}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+class RunRecord:
+    """The run record of an output folder (module docstring); written atomically after each frame."""
+
+    def __init__(self, folder: Path, digest: str) -> None:
+        self.path = Path(folder) / RUN_RECORD
+        self.digest = digest
+        self.done: list[str] = []
+        self.resumed = False
+        try:
+            old = json.loads(self.path.read_text())
+        except (OSError, ValueError):
+            old = None
+        if isinstance(old, dict) and old.get("digest") == digest and isinstance(old.get("done"), list):
+            self.done = [str(s) for s in old["done"]]
+            self.resumed = bool(self.done)
+
+    def finished(self, key: str, files: Iterable[Path]) -> bool:
+        """True when frame ``key`` was finished under this digest and its ``files`` all exist."""
+        return key in self.done and all(Path(f).is_file() for f in files)
+
+    def mark(self, key: str) -> None:
+        from renderer.atomic import atomic_write_text
+        if key not in self.done:
+            self.done.append(key)
+        atomic_write_text(self.path, json.dumps({"digest": self.digest, "done": self.done}))
+
+    def start(self) -> None:
+        """Write the record (a new digest forgets the frames of the old one)."""
+        from renderer.atomic import atomic_write_text
+        atomic_write_text(self.path, json.dumps({"digest": self.digest, "done": self.done}))
+
+
+def frames_done(folder: Path) -> int:
+    """How many frames the run record of ``folder`` lists as finished (0 when it has none)."""
+    try:
+        return len(json.loads((Path(folder) / RUN_RECORD).read_text()).get("done", []))
+    except (OSError, ValueError, AttributeError):
+        return 0
+
+
+def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = False, fmt: str = "png",
+                input_node: str | None = None, progress: Callable | None = None, evaluator=None,
+                stable_sigma: float | None = None, movie: str | None = None, fps: float = 24.0):
+    """Batch replay of a shot: every frame, resumable, optionally with stable lighting and a preview movie.
+
+    What :func:`nodes.batch.replay` does for photos (one evaluator, a failed
+    frame recorded and skipped, the folder locked, stale temporaries removed,
+    outputs never over an input), and:
+
+    - the run record (module docstring): a frame finished under the same
+      digest whose files are all there is skipped (``BatchResult.skipped``),
+      so a rerun after Ctrl-C, SIGTERM or SIGKILL renders only what is left;
+    - ``stable_sigma``: the lighting of the SH Lighting nodes in mode
+      ``estimate`` smoothed over the shot (:mod:`nodes.stable_lighting`);
+    - ``movie``: ``h264`` or ``prores``: after the last frame, the composites
+      of the shot's frames in order encoded into ``DIR/<name>.mp4`` (H.264)
+      or ``.mov`` (ProRes) at ``fps`` (:func:`renderer.video.write_movie`),
+      ``<name>`` the first frame's name without its frame number.
+
+    Parameters
+    ----------
+    progress : callable, optional
+        ``progress(frames, done=N)`` wraps the frames left to render (N: those
+        already finished), and ``progress(frames, done=0, what="lighting")``
+        the estimate pass of stable lighting.
+
+    Returns
+    -------
+    nodes.batch.BatchResult
+        With ``skipped``: the keys of the frames a previous run finished.
+    """
+    from renderer.folder_lock import folder_lock
+    from renderer.image_io import write_image
+
+    from . import stable_lighting
+    from .batch import (OUTPUT_FORMATS, _plan_outputs, _refuse_overwriting_inputs, _replay_photos,
+                        find_input_node, find_result, remove_stale_temporaries)
+    from .evaluate import Evaluator
+    from .graph_file import graph_to_dict
+    if fmt not in OUTPUT_FORMATS:
+        raise InputError(f"--format {fmt!r}: choose one of {', '.join(OUTPUT_FORMATS)}")
+    from renderer.video import MOVIE_CODECS
+    if movie is not None and movie not in MOVIE_CODECS:
+        raise InputError(f"--movie {movie!r}: choose one of {', '.join(MOVIE_CODECS)}")
+    input_id = find_input_node(graph, input_node)
+    result_port = find_result(graph)
+    exporters = sorted(i for i, n in graph.nodes.items() if n.type == "export_stack")
+    output_dir = Path(output_dir).resolve()
+    plan = _plan_outputs(list(items), output_dir, fmt, layers, exporters)
+    _refuse_overwriting_inputs(list(items), plan)
+    evaluator = evaluator or Evaluator(graph)
+    keys = [out.name for out, _ in plan]
+    digest = run_digest(graph_to_dict(graph), input_id, exporters, fmt=fmt, layers=bool(layers),
+                        stable_sigma=stable_sigma)
+    light_nodes = stable_lighting.estimate_nodes(graph) if stable_sigma is not None else []
+
+    def set_input(item) -> None:
+        graph.set_param(input_id, "path", str(Path(item).resolve()) if not isinstance(item, VideoFrame)
+                        else str(item.resolve()))
+        if isinstance(item, VideoFrame):
+            graph.set_param(input_id, "frame", item.number)
+
+    from .batch import BatchResult
+    result = BatchResult()
+    result.skipped = []
+    with folder_lock(output_dir, "neucomp run"):
+        remove_stale_temporaries(output_dir)
+        record = RunRecord(output_dir, digest)
+        record.start()
+        todo = []
+        for item, (out_path, stacks), key in zip(items, plan, keys):
+            if record.finished(key, [out_path, *stacks.values()]):
+                result.skipped.append(key)
+            else:
+                todo.append((item, (out_path, stacks), key))
+        lighting: dict = {}
+        if light_nodes and todo:
+            wrap = (lambda xs: progress(xs, done=0, what="lighting")) if progress else None
+            lighting = stable_lighting.shot_lighting(graph, evaluator, items, keys, set_input, stable_sigma,
+                                                     output_dir, digest, wrap)
+        iterator = progress(todo, done=len(result.skipped)) if progress else todo
+        try:
+            for item, planned, key in iterator:
+                if item.exists():
+                    set_input(item)
+                stable_lighting.apply(graph, light_nodes, lighting.get(key))
+                one = _replay_photos(graph, [item], [planned], input_id, result_port, exporters, layers, None,
+                                     evaluator, write_image)
+                result.written.update(one.written)
+                result.failures += one.failures
+                if not one.failures:
+                    record.mark(key)
+        finally:
+            stable_lighting.apply(graph, light_nodes, None)
+        if movie is not None and not result.failures:
+            result.movie = _write_preview(plan, output_dir, movie, fps)
+    return result
+
+
+def _write_preview(plan, output_dir: Path, codec: str, fps: float) -> Path:
+    from renderer.image_io import read_image
+    from renderer.video import write_movie
+    first = plan[0][0]
+    name = re.sub(r"[._-]?\d+$", "", first.stem) or first.stem
+    path = output_dir / f"{name}.{'mov' if codec == 'prores' else 'mp4'}"
+    write_movie((read_image(out).rgb for out, _ in plan), path, fps=fps, codec=codec)
+    return path

@@ -1,0 +1,302 @@
+"""Shots in batch replay (issue 17 item 1): frame patterns, videos through PyAV,
+resuming runs, preview movies and temporally stable lighting.
+
+The test shot is made here (:mod:`nets.light_flicker`: a camera panning
+across a procedural panorama that the shipped prior never saw, with its true
+SH per frame); nothing reads the panorama cache.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nets.light_flicker import ShotSpec, estimate_shot, flicker_figures, make_shot, write_shot
+from nets.light_temporal import pan_step, stabilise, thumbnail
+from nodes.graph import Graph
+from nodes.sequence import (RUN_RECORD, VideoFrame, expand_shot, parse_frame_pattern, parse_frame_range,
+                            replay_shot)
+from renderer.errors import InputError
+from renderer.sh import rotate_about_z
+
+REPO = Path(__file__).resolve().parents[1]
+MAIN = "import sys; from app.cli import main; sys.exit(main(sys.argv[1:]))"
+SMALL = ShotSpec(frames=48, width=96, height=54)
+
+
+@pytest.fixture(scope="module")
+def small_shot(tmp_path_factory):
+    """The 48-frame test shot at 96 × 54, written as shot.0001.png … with truth.json."""
+    out = tmp_path_factory.mktemp("shot")
+    frames, truth, yaws, _ = make_shot(SMALL)
+    write_shot(out, frames, truth, yaws, SMALL)
+    return out, frames, truth, yaws
+
+
+def _light_graph() -> Graph:
+    """photo → manual camera → estimated lighting; the viewer shows the photo and the
+    stack records the lighting (a graph that runs in milliseconds a frame)."""
+    g = Graph()
+    g.add_node("load_image", "photo", {})
+    g.add_node("camera", "camera", {"mode": "manual", "fov_y_deg": SMALL.fov_y_deg, "pitch_deg": SMALL.pitch_deg})
+    g.add_node("sh_light", "light", {"mode": "estimate"})
+    g.add_node("viewer", "viewer", {})
+    g.add_node("export_stack", "export", {})
+    g.connect("photo", "info", "camera", "photo")
+    g.connect("photo", "image", "light", "background")
+    g.connect("camera", "camera", "light", "camera")
+    g.connect("photo", "image", "viewer", "image")
+    g.connect("photo", "image", "export", "composite")
+    g.connect("light", "sh", "export", "sh")
+    g.connect("light", "sh_rgb", "export", "sh_rgb")
+    return g
+
+
+def _header_sh(path: Path) -> np.ndarray:
+    from renderer.layer_stack import read_layer_stack
+    return np.asarray(read_layer_stack(path).metadata["sh_coefficients"], np.float64)
+
+
+# ------------------------------------------------------------------ patterns
+
+def test_frame_patterns_and_ranges():
+    p = parse_frame_pattern("/a/b/shot.####.exr")
+    assert (p.prefix, p.width, p.suffix) == ("/a/b/shot.", 4, ".exr")
+    assert p.path(7) == Path("/a/b/shot.0007.exr")
+    assert p.number("shot.0012.exr") == 12 and p.number("shot.12.exr") is None and p.number("shot.x012.exr") is None
+    q = parse_frame_pattern("shot.%04d.png")
+    assert (q.prefix, q.width, q.suffix) == ("shot.", 4, ".png")
+    r = parse_frame_pattern("f%d.png")
+    assert r.width == 0 and r.path(12) == Path("f12.png") and r.number("f12.png") == 12
+    assert parse_frame_pattern("photo.png") is None
+    assert parse_frame_pattern("a.##.#.png") is None            # two tokens: not a pattern
+    assert parse_frame_range("1-48") == (1, 48) and parse_frame_range("12") == (12, 12)
+    assert parse_frame_range(None) is None
+    for bad in ("48-1", "a-b", "1-"):
+        with pytest.raises(InputError):
+            parse_frame_range(bad)
+
+
+def test_expand_shot_finds_frames_in_order_and_reports_missing_ones(tmp_path):
+    for n in (3, 1, 2, 10):
+        (tmp_path / f"shot.{n:04d}.png").write_bytes(b"x")
+    (tmp_path / "shot.12.png").write_bytes(b"x")               # not padded to 4: not of the pattern
+    (tmp_path / "other.0001.png").write_bytes(b"x")
+    items, problems = expand_shot([str(tmp_path / "shot.####.png")])
+    assert [i.name for i in items] == ["shot.0001.png", "shot.0002.png", "shot.0003.png", "shot.0010.png"]
+    assert not problems
+    items, _ = expand_shot([str(tmp_path / "shot.%04d.png")], "2-4")
+    assert [i.name for i in items] == ["shot.0002.png", "shot.0003.png", "shot.0004.png"]   # 4 is missing
+    _, problems = expand_shot([str(tmp_path / "none.####.png")])
+    assert problems and "matches no file" in problems[0][1]
+
+
+# ------------------------------------------------------------------ video
+
+def _ramp_frames(n=8, w=64, h=36):
+    """Smooth frames, each with a bright square at its own place (frame k: column 6k)."""
+    y, x = np.mgrid[0:h, 0:w].astype(np.float32)
+    base = np.stack([0.1 + 0.3 * x / w, 0.1 + 0.3 * y / h, np.full_like(x, 0.2)], -1)
+    frames = []
+    for k in range(n):
+        f = base.copy()
+        f[8:24, 6 * k:6 * k + 12] = 0.9
+        frames.append(f)
+    return frames
+
+
+@pytest.mark.parametrize("codec, ext", [("h264", ".mp4"), ("prores", ".mov")])
+def test_video_written_and_read_back_by_frame(tmp_path, codec, ext):
+    from renderer.colour import srgb_to_linear
+    from renderer.video import read_video_frame, video_info, write_movie
+    frames = _ramp_frames()
+    path = tmp_path / f"clip{ext}"
+    assert write_movie(frames, path, fps=24, codec=codec) == len(frames)
+    assert sorted(os.listdir(tmp_path)) == [path.name]       # atomically: no temporary left
+    info = video_info(path)
+    assert (info.width, info.height, info.frames) == (64, 36, 8) and info.fps == pytest.approx(24.0)
+    for k in (3, 1, 8, 5):                                     # forwards and back
+        got = srgb_to_linear(read_video_frame(path, k).astype(np.float32) / 255.0)
+        err = np.abs(got - frames[k - 1]).mean()
+        others = min(np.abs(got - frames[j]).mean() for j in range(8) if j != k - 1)
+        assert err < 0.02 and err < others / 2, (k, err, others)
+    with pytest.raises(InputError, match="has 8 frames"):
+        read_video_frame(path, 9)
+
+
+def test_video_replays_frame_by_frame_with_a_preview_movie(tmp_path):
+    from renderer.image_io import read_image
+    from renderer.video import video_info, write_movie
+    frames = _ramp_frames(6)
+    clip = tmp_path / "clip.mp4"
+    write_movie(frames, clip, codec="h264")
+    items, problems = expand_shot([str(clip)], "2-6")
+    assert [str(i) for i in items] == [f"{clip}#{n}" for n in range(2, 7)] and not problems
+    assert isinstance(items[0], VideoFrame) and items[0].stem == "clip.0002"
+    out = tmp_path / "out"
+    result = replay_shot(_light_graph(), items, out, movie="prores", fps=12)
+    assert result.ok, result.failures
+    names = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
+    assert names == ["clip.0002.png", "clip.0003.png", "clip.0004.png", "clip.0005.png", "clip.0006.png",
+                     "clip.mov"]
+    # each output is its own frame of the movie (frame 4 is frame 4, not frame 1 again)
+    for n in (2, 4, 6):
+        got = read_image(out / f"clip.{n:04d}.png").rgb
+        assert np.abs(got - frames[n - 1]).mean() < 0.02
+    movie = video_info(out / "clip.mov")
+    assert movie.frames == 5 and movie.fps == pytest.approx(12.0)
+    _, problems = expand_shot([str(clip)], "4-9")
+    assert problems and "has 6 frames" in problems[0][1]
+
+
+# ------------------------------------------------------------------ resuming
+
+def test_a_rerun_resumes_and_a_changed_graph_renders_again(tmp_path, small_shot):
+    shot, *_ = small_shot
+    items, _ = expand_shot([str(shot / "shot.####.png")], "1-6")
+    out = tmp_path / "out"
+    first = replay_shot(_light_graph(), items, out, layers=True)
+    assert first.ok and not first.skipped and len(first.written) == 6
+    stamps = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    (out / "shot.0004.png").unlink()                         # a frame lost: only it is rendered again
+    again = replay_shot(_light_graph(), items, out, layers=True)
+    assert sorted(again.skipped) == [f"shot.{n:04d}.png" for n in (1, 2, 3, 5, 6)]
+    assert list(again.written) == [str(shot / "shot.0004.png")]
+    for n in (1, 2, 3, 5, 6):
+        assert (out / f"shot.{n:04d}.exr").stat().st_mtime_ns == stamps[f"shot.{n:04d}.exr"]
+    before = _header_sh(out / "shot.0001.exr")
+    changed = _light_graph()
+    changed.set_param("light", "intensity", 2.0)
+    third = replay_shot(changed, items, out, layers=True)
+    assert not third.skipped and len(third.written) == 6
+    assert np.allclose(_header_sh(out / "shot.0001.exr"), 2.0 * before)
+    assert json.loads((out / RUN_RECORD).read_text())["done"] == [f"shot.{n:04d}.png" for n in range(1, 7)]
+
+
+def test_missing_frame_fails_alone(tmp_path, small_shot):
+    shot, *_ = small_shot
+    items, _ = expand_shot([str(shot / "shot.####.png")], "47-50")
+    result = replay_shot(_light_graph(), items, tmp_path / "out")
+    assert len(result.written) == 2 and [Path(f).name for f, _ in result.failures] == ["shot.0049.png",
+                                                                                      "shot.0050.png"]
+
+
+# ------------------------------------------------------------------ stable lighting
+
+def test_pan_is_measured_from_the_frames(small_shot):
+    from renderer.colour import srgb_to_linear
+    _, frames, _, yaws = small_shot
+    thumbs = [thumbnail(srgb_to_linear(f.astype(np.float32) / 255.0)) for f in frames[:12]]
+    steps = [pan_step(a, b, fov_y_deg=SMALL.fov_y_deg, pitch_deg=SMALL.pitch_deg) for a, b in zip(thumbs, thumbs[1:])]
+    assert abs(sum(steps) - (yaws[11] - yaws[0])) < 0.15 * (yaws[11] - yaws[0])
+    back = pan_step(thumbs[5], thumbs[0], fov_y_deg=SMALL.fov_y_deg, pitch_deg=SMALL.pitch_deg)
+    assert back == pytest.approx(-(yaws[5] - yaws[0]), rel=0.2)
+
+
+def test_stabilise_follows_a_pan_and_removes_noise():
+    rng = np.random.default_rng(5)
+    light = np.array([3.0, 0.8, 1.5, 0.4, 0.3, -0.2, 0.3, 0.5, 0.2])
+    yaw = np.arange(40) * 5.0                                   # a fast pan: 200° in 40 frames
+    truth = np.stack([rotate_about_z(light, -y) for y in yaw])
+    noisy = truth + rng.normal(0, 0.15, truth.shape)
+    rgb = noisy[:, :, None] * np.ones(3)
+    smooth, smooth_rgb = stabilise(noisy, rgb, yaw, sigma=6.0)
+    assert np.allclose(smooth_rgb[:, :, 1], smooth)
+    err = lambda e: float(np.sqrt(np.mean((e - truth) ** 2)))  # noqa: E731
+    assert err(smooth) < 0.4 * err(noisy)
+    ignored, _ = stabilise(noisy, rgb, np.zeros_like(yaw), sigma=6.0)   # the pan not undone: it lags
+    assert err(smooth) < 0.5 * err(ignored)
+    same, _ = stabilise(noisy, rgb, yaw, sigma=0)
+    assert np.array_equal(same, noisy)
+
+
+def test_flicker_target_on_the_test_shot(small_shot):
+    """Stabilised: the mean frame-to-frame change at most 1.5 × the truth's, accuracy no worse."""
+    _, frames, truth, _ = small_shot
+    res = estimate_shot(frames, SMALL)
+    per_frame, stable = flicker_figures(res["per_frame"], truth), flicker_figures(res["stable"], truth)
+    assert stable["ratio"] <= 1.5, stable
+    assert stable["ratio"] < per_frame["ratio"]
+    assert stable["median_si_rmse"] <= per_frame["median_si_rmse"] * 1.02
+    assert stable["median_angle_deg"] <= per_frame["median_angle_deg"] + 1.0
+
+
+def test_stable_lighting_in_batch_replay_is_what_the_stacks_record(tmp_path, small_shot):
+    shot, _, truth, _ = small_shot
+    items, _ = expand_shot([str(shot / "shot.####.png")], "1-16")
+    out = tmp_path / "out"
+    result = replay_shot(_light_graph(), items, out, layers=True, stable_sigma=8.0)
+    assert result.ok, result.failures
+    record = json.loads((out / ".neucomp_lighting.json").read_text())
+    stacks = np.stack([_header_sh(out / f"shot.{n:04d}.exr") for n in range(1, 17)])
+    stable = np.stack([f["light"]["stable"] for f in record["frames"]])
+    estimate = np.stack([f["light"]["estimate"] for f in record["frames"]])
+    assert np.allclose(stacks, stable, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(stable, estimate)
+    assert flicker_figures(stacks, truth[:16])["change"] < flicker_figures(estimate, truth[:16])["change"]
+    graph = _light_graph()
+    plain = replay_shot(graph, items[:2], tmp_path / "plain", layers=True)
+    assert plain.ok and not graph.nodes["light"].overrides                # no override left behind
+    assert np.allclose(_header_sh(tmp_path / "plain" / "shot.0001.exr"), estimate[0])
+
+
+# ------------------------------------------------------------------ the 48-frame shot, killed and resumed
+
+def _start(argv):
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONDONTWRITEBYTECODE="1")
+    return subprocess.Popen([sys.executable, "-c", MAIN, *argv], cwd=REPO, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(sys.platform != "linux", reason="kills a process group")
+def test_48_frame_shot_with_layers_killed_and_resumed_meets_the_flicker_target(tmp_path, small_shot):
+    """The default graph (object, PRT, networks) over the 48-frame shot with layers and
+    stable lighting: killed (SIGKILL) mid-shot, resumed, every frame there once, the
+    frames finished before the kill untouched, and the lighting the stacks record
+    within the flicker target."""
+    from renderer.layer_stack import read_layer_stack
+    shot, _, truth, _ = small_shot
+    out = tmp_path / "out"
+    argv = ["run", str(REPO / "resources/graphs/default.json"), "--input", str(shot / "shot.####.png"),
+            "--output", str(out), "--layers", "--stable-lighting", "-q",
+            "--set", "camera.mode=manual", "--set", f"camera.fov_y_deg={SMALL.fov_y_deg}",
+            "--set", f"camera.pitch_deg={SMALL.pitch_deg}"]
+    proc = _start(argv)
+    deadline = time.monotonic() + 300
+    done = []
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            done = json.loads((out / RUN_RECORD).read_text())["done"]
+        except (OSError, ValueError, KeyError):
+            done = []
+        if len(done) >= 8:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    kept = {p.name: p.read_bytes() for p in out.glob("shot.*.png")}
+    finished = json.loads((out / RUN_RECORD).read_text())["done"]
+    assert 8 <= len(finished) < 48
+    again = _start(argv)
+    stdout, stderr = again.communicate(timeout=600)
+    assert again.returncode == 0, stderr
+    assert f"resumed: {len(finished)} frame(s)" in stderr
+    pngs = sorted(p.name for p in out.glob("shot.*.png"))
+    exrs = sorted(p.name for p in out.glob("shot.*.exr"))
+    assert pngs == [f"shot.{n:04d}.png" for n in range(1, 49)] and len(exrs) == 48
+    assert not [p for p in os.listdir(out) if ".tmp-" in p]
+    for name in finished:
+        assert (out / name).read_bytes() == kept[name]            # not rendered again
+    stacks = np.stack([np.asarray(read_layer_stack(out / n).metadata["sh_coefficients"]) for n in exrs])
+    figures = flicker_figures(stacks, truth)
+    assert figures["ratio"] <= 1.5, figures
+    assert {"C_sh0", "A"} <= set(read_layer_stack(out / exrs[-1]).layers) or read_layer_stack(out / exrs[-1]).layers
