@@ -208,13 +208,41 @@ def write_shot(out: Path, frames, truth: np.ndarray, yaws: np.ndarray, spec: Sho
     return paths
 
 
+def stack_figures(folder: Path, truth_path: Path) -> dict:
+    """Figures of a rendered shot: the lighting its stacks record (``rendered``) and, when
+    the run had stable lighting, its per-frame estimates, against the truth."""
+    from renderer.layer_stack import read_layer_stack
+    if truth_path is None:
+        raise SystemExit("--stacks needs --truth (the shot's truth.json)")
+    truth = np.asarray(json.loads(Path(truth_path).read_text())["truth"], np.float64)
+    stacks = sorted(Path(folder).glob("*.exr"))
+    if len(stacks) != len(truth):
+        raise SystemExit(f"{folder}: {len(stacks)} stacks for {len(truth)} frames of truth")
+    rendered_sh = np.stack([np.asarray(read_layer_stack(p).metadata["sh_coefficients"], np.float64) for p in stacks])
+    out = {"frames": len(stacks), "rendered": flicker_figures(rendered_sh, truth)}
+    record = Path(folder) / ".neucomp_lighting.json"
+    if record.is_file():
+        doc = json.loads(record.read_text())
+        node = doc["nodes"][0]
+        out["per_frame_estimate"] = flicker_figures(np.stack([f[node]["estimate"] for f in doc["frames"]]), truth)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m nets.light_flicker", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, help="also write the frames and truth.json here")
     ap.add_argument("--frames", type=int, default=ShotSpec.frames)
     ap.add_argument("--step", type=float, default=ShotSpec.step_deg, help="pan per frame, degrees")
     ap.add_argument("--sigma", type=float, default=None, help="smoothing width in frames (default: the shipped)")
+    ap.add_argument("--stacks", type=Path, metavar="DIR",
+                    help="instead: the figures of a rendered shot, from the sh_coefficients of DIR/*.exr "
+                         "and DIR/.neucomp_lighting.json (neucomp run --layers [--stable-lighting]) "
+                         "against --truth")
+    ap.add_argument("--truth", type=Path, help="with --stacks: the shot's truth.json (written by --out)")
     args = ap.parse_args(argv)
+    if args.stacks is not None:
+        print(json.dumps(stack_figures(args.stacks, args.truth), indent=2))
+        return 0
     spec = ShotSpec(frames=args.frames, step_deg=args.step)
     frames, truth, yaws, _ = make_shot(spec)
     if args.out:

@@ -299,4 +299,4 @@ def test_48_frame_shot_with_layers_killed_and_resumed_meets_the_flicker_target(t
     stacks = np.stack([np.asarray(read_layer_stack(out / n).metadata["sh_coefficients"]) for n in exrs])
     figures = flicker_figures(stacks, truth)
     assert figures["ratio"] <= 1.5, figures
-    assert {"C_sh0", "A"} <= set(read_layer_stack(out / exrs[-1]).layers) or read_layer_stack(out / exrs[-1]).layers
+    assert {"composite", "B", "A", "C", "S", "R"} <= set(read_layer_stack(out / exrs[-1]).layers)
