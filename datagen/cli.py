@@ -1,7 +1,10 @@
 """``neucomp datagen``: generate a training dataset; ``neucomp datagen preview DIR``: its contact sheet.
 
 Exit status: 0 done; 1 stopped because the disk is full (finished scenes are
-kept: free space and run the same command again); 2 bad input; 130
+kept: free space and run the same command again); 2 bad input (a second run
+on a folder in use is refused so, naming its lock file); 1 also when a Ray
+task failed for good (its worker or node died more often than ``--retries``;
+finished scenes are kept, the same command resumes); 130
 interrupted (finished scenes are kept; the same command resumes); 143
 (through :func:`app.cli.main`) terminated by SIGTERM, which stops a run as
 Ctrl-C does.  Worker processes die with ``neucomp datagen`` even when it is
@@ -16,6 +19,8 @@ import sys
 from renderer.arg_types import float_range, int_range
 
 EXIT_OK, EXIT_DISK_FULL, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: A Ray task failed for good: stopped like a full disk (finished scenes kept, the same command resumes).
+EXIT_TASK_FAILED = 1
 
 
 #: upper bounds of the counts (a typo such as ``--count 1000000000`` is refused
@@ -57,8 +62,10 @@ def add_arguments(subparsers) -> argparse.ArgumentParser:
                     "(every layer of paper Table 1) plus a manifest with the train/val/test split. Kill it at "
                     "any time: the same command resumes. 'neucomp datagen preview DIR' writes DIR/preview.png, "
                     "a contact sheet of backgrounds and final images.")
-    p.add_argument("action", nargs="?", choices=["preview"], help="'preview': write the contact sheet of DIR")
-    p.add_argument("dir", nargs="?", metavar="DIR", help="dataset folder (for preview)")
+    p.add_argument("action", nargs="?", choices=["preview", "merge"],
+                   help="'preview': write the contact sheet of DIR; 'merge': join the folders of --shard runs "
+                        "(DIR...) into --out")
+    p.add_argument("dir", nargs="*", metavar="DIR", help="dataset folder (preview), shard folders (merge)")
     p.add_argument("--count", type=_bounded_int(MAX_COUNT), metavar="N", help="number of scenes")
     p.add_argument("--res", type=_bounded_int(MAX_RES), default=128, metavar="PX", help="image size (default 128)")
     p.add_argument("--spp", type=_bounded_int(MAX_SPP), default=512, metavar="N",
@@ -82,6 +89,8 @@ def add_arguments(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--preview-count", type=_bounded_int(MAX_PREVIEW), default=8, metavar="N",
                    help="scenes on the contact sheet (default 8)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    from .executor import add_executor_arguments
+    add_executor_arguments(p, "scene")
     return p
 
 
@@ -95,15 +104,22 @@ def run(args) -> int:
         with watching() as ctrl_c:
             # The import loads trimesh, which may swallow a Ctrl-C.
             from .dataset import DiskFullError
+            from .executor import TaskFailedError
             ctrl_c.check()
             try:
                 if args.action == "preview":
                     return _preview(args)
+                if args.action == "merge":
+                    return _merge(args)
                 return _generate(args, ctrl_c)
             except DiskFullError as exc:
                 print(f"neucomp datagen: {exc}; finished scenes are kept, free some space and run the same "
                       "command to resume", file=sys.stderr)
                 return EXIT_DISK_FULL
+            except TaskFailedError as exc:
+                print(f"neucomp datagen: {exc}; finished scenes are kept, run the same command to resume",
+                      file=sys.stderr)
+                return EXIT_TASK_FAILED
     except InputError as exc:
         print(f"neucomp datagen: {exc}", file=sys.stderr)
         return EXIT_INPUT
@@ -147,7 +163,9 @@ def _preview(args) -> int:
 
     from .preview import contact_sheet
 
-    folder = args.dir or args.out
+    if len(args.dir) > 1:
+        raise InputError(f"datagen preview: one dataset folder, got {len(args.dir)}")
+    folder = (args.dir[0] if args.dir else None) or args.out
     if not folder:
         raise InputError("datagen preview: give the dataset folder (neucomp datagen preview DIR)")
     path = contact_sheet(folder, count=args.preview_count)
@@ -161,8 +179,9 @@ def _generate(args, ctrl_c) -> int:
     from .dataset import DatasetSettings, generate, plan_dataset
     from .defaults import DEFAULT_HOLDOUT
 
-    if args.dir is not None:
-        raise InputError(f"unexpected argument {args.dir!r} (did you mean 'neucomp datagen preview {args.dir}'?)")
+    if args.dir:
+        raise InputError(f"unexpected argument {args.dir[0]!r} (did you mean 'neucomp datagen preview "
+                         f"{args.dir[0]}'?)")
     if not args.out:
         raise InputError("--out: give the output folder")
     from .dataset import read_manifest
@@ -172,19 +191,40 @@ def _generate(args, ctrl_c) -> int:
     settings = DatasetSettings(count=args.count or 1, res=args.res, spp=args.spp, seed=args.seed,
                                max_bounces=args.bounces, hdri=tuple(args.hdri), holdout=holdout,
                                split=tuple(args.split), builtin=args.builtin)
+    from .executor import spec_from_args
     workers = args.workers or default_workers()
+    spec = spec_from_args(args, workers=workers)
     plan = plan_dataset(settings, args.out, resume=args.resume, workers=workers)
     ctrl_c.check()      # a Ctrl-C while trimesh was imported
     s = plan.settings
     if not args.quiet:
-        print(f"neucomp datagen: {s.count} scenes, {s.res} px, {s.spp} spp, seed {s.seed}, {workers} worker(s), "
+        where = f"{workers} worker(s)" if spec.kind == "local" else \
+            f"Ray at {spec.address or 'a local instance'}, {spec.num_cpus:g} CPU(s) per scene"
+        shard = f", shard {spec.shard}" if spec.shard else ""
+        print(f"neucomp datagen: {s.count} scenes{shard}, {s.res} px, {s.spp} spp, seed {s.seed}, {where}, "
               f"{len(plan.sources)} training light sources + procedural -> {args.out}", file=sys.stderr)
-    result = generate(plan, workers=min(workers, s.count), quiet=args.quiet)
+    result = generate(plan, workers=min(workers, s.count), quiet=args.quiet, executor=spec)
     if result.disk_full:
         print(f"neucomp datagen: stopped, the disk is full; {result.done} of {result.total} scenes are finished "
               f"and kept. Free some space and run the same command to resume.", file=sys.stderr)
         return EXIT_DISK_FULL
     rate = f", {result.scenes_per_minute:.2f} scenes/min" if result.rendered else ""
+    if spec.kind == "ray":
+        rate += f", {result.retries} task(s) rerun by Ray"
     print(f"{result.done} of {result.total} scenes in {args.out} ({result.rendered} rendered in "
           f"{result.seconds:.1f} s{rate})")
+    return EXIT_OK
+
+
+def _merge(args) -> int:
+    from renderer.errors import InputError
+
+    from .dataset import merge_shards
+
+    if not args.out:
+        raise InputError("datagen merge: give the merged folder with --out")
+    result = merge_shards(args.out, args.dir)
+    state = "complete" if not result.missing else f"{len(result.missing)} missing (first: {result.missing[0]})"
+    print(f"{result.done} of {result.total} scenes in {args.out} ({result.copied} added from "
+          f"{len(args.dir)} shard folder(s)); {state}")
     return EXIT_OK

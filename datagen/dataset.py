@@ -38,6 +38,17 @@ One run per folder: :func:`generate` holds the folder's lock
 (:mod:`renderer.folder_lock`, ``DIR/.neucomp.lock``) for the whole run, so a
 second ``neucomp datagen`` on the same folder is refused with a message; the
 kernel releases the lock of a killed run, which never blocks the next one.
+
+Where the scenes are rendered (:mod:`datagen.executor`): this host's process
+pool (the default), or a Ray cluster, one task per scene: the task returns
+the scene's bytes (:func:`scene_bytes`) and this process, which holds the
+lock, writes them atomically, so the workers need no shared storage and
+nothing a lost worker did can reach the folder; a lost task is rerun by Ray.
+``--shard I/N`` renders the scenes ``k % N == I`` only (the manifest says
+which shard), and :func:`merge_shards` joins shard folders.  The manifest's
+``rendered_on`` lists, per host, the scenes it rendered (saved every
+:data:`MANIFEST_SAVE_SECONDS`, on Ctrl-C and at the end: the scenes of a run
+killed outright since its last save are not listed).
 """
 from __future__ import annotations
 
@@ -48,6 +59,7 @@ import json
 import math
 import os
 import signal
+import socket
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -56,9 +68,9 @@ from pathlib import Path
 
 import numpy as np
 
-from renderer.atomic import atomic_write_text, remove_stale_temporaries
+from renderer.atomic import atomic_write_bytes, atomic_write_text, remove_stale_temporaries
 from renderer.errors import InputError, NeucompError
-from renderer.folder_lock import folder_lock
+from renderer.folder_lock import LOCK_NAME, FolderLockedError, acquire_folder_lock, folder_lock
 from renderer.layer_stack import split_basis, write_layer_stack
 
 from .ctrl_c import watching
@@ -80,6 +92,8 @@ SPLIT_NAMES = ("train", "val", "test")
 # retire after N tasks deadlocks when they exit (seen here: the run stopped at
 # exactly 2 x 100 scenes, twice).  Memory per worker is flat, so none is needed.
 TASKS_PER_WORKER = None
+#: The manifest (with the hosts that rendered what) is rewritten at most this often during a run.
+MANIFEST_SAVE_SECONDS = 30.0
 
 
 class DiskFullError(NeucompError):
@@ -262,6 +276,33 @@ def write_scene(plan: DatasetPlan, index: int) -> str:
     return path
 
 
+def scene_bytes(plan: DatasetPlan, index: int) -> bytes:
+    """Render scene ``index`` and return its file's bytes (what :func:`write_scene` writes).
+
+    The task of a Ray worker (:mod:`datagen.executor`): it writes the scene
+    under its own name into a private temporary folder and reads it back, so
+    the bytes are those of the local path; the driver writes them into the
+    dataset folder.
+    """
+    import tempfile
+    keep_freed_memory()
+    layers, meta = scene_layers(plan, index)
+    with tempfile.TemporaryDirectory(prefix="neucomp-scene-") as tmp:
+        path = Path(tmp) / Path(scene_file(index)).name
+        write_layer_stack(path, layers, meta, default_layer="I", half=True)
+        return path.read_bytes()
+
+
+def _write_scene_bytes(out_dir: Path, index: int, data: bytes) -> None:
+    path = out_dir / scene_file(index)
+    try:
+        atomic_write_bytes(path, data)
+    except OSError as exc:
+        if _is_disk_full(exc):
+            raise DiskFullError(f"the disk is full: could not write {path}") from None
+        raise InputError(f"could not write {path}: {exc}") from None
+
+
 _WORKER_PLAN: DatasetPlan | None = None
 
 
@@ -395,6 +436,7 @@ class RunResult:
     total: int
     seconds: float
     disk_full: bool = False
+    retries: int = 0     #: tasks Ray reran (their worker or node died)
 
     @property
     def scenes_per_minute(self) -> float:
@@ -492,7 +534,7 @@ def _progress(total: int, initial: int, quiet: bool):
 
 
 def generate(plan: DatasetPlan, *, workers: int = 1, indices=None, quiet: bool = True,
-             log=None) -> RunResult:
+             log=None, executor=None) -> RunResult:
     """Render the missing scenes of a planned dataset.
 
     Parameters
@@ -507,6 +549,11 @@ def generate(plan: DatasetPlan, *, workers: int = 1, indices=None, quiet: bool =
         No progress bar.
     log : callable(str), optional
         Receives one-line messages (defaults to stderr unless quiet).
+    executor : datagen.executor.ExecutorSpec, optional
+        Where the scenes are rendered: ``kind`` ``local`` (the default: this
+        host, ``workers`` processes) or ``ray`` (one Ray task per scene; the
+        tasks return the scene's bytes and this process writes them); its
+        ``shard`` keeps only the scenes of one shard.
 
     Returns
     -------
@@ -526,40 +573,103 @@ def generate(plan: DatasetPlan, *, workers: int = 1, indices=None, quiet: bool =
         folder's lock (:func:`renderer.folder_lock.folder_lock`) is held for
         the whole run.
     """
-    with folder_lock(plan.out_dir, "neucomp datagen"):
-        return _generate_locked(plan, workers=workers, indices=indices, quiet=quiet, log=log)
+    from .executor import ExecutorSpec
+    spec = (executor or ExecutorSpec()).validate()
+    try:
+        lock = acquire_folder_lock(plan.out_dir, f"neucomp datagen --executor {spec.kind}")
+    except FolderLockedError as exc:
+        path = Path(plan.out_dir) / LOCK_NAME
+        raise FolderLockedError(f"{exc} [lock: {path}]", exc.folder, exc.holder) from None
+    try:
+        return _generate_locked(plan, workers=workers, indices=indices, quiet=quiet, log=log, spec=spec)
+    finally:
+        lock.release()
 
 
-def _generate_locked(plan: DatasetPlan, *, workers: int, indices, quiet: bool, log) -> RunResult:
+def _rendered_on(previous: dict | None, done: set[int]) -> dict[str, set[int]]:
+    """The hosts that rendered the scenes present, as a previous run's manifest records them."""
+    record: dict[str, set[int]] = {}
+    if previous:
+        for host, items in (previous.get("rendered_on") or {}).items():
+            with contextlib.suppress(TypeError, ValueError):
+                kept = {int(k) for k in items} & done
+                if kept:
+                    record[str(host)] = kept
+    return record
+
+
+def _generate_locked(plan: DatasetPlan, *, workers: int, indices, quiet: bool, log, spec) -> RunResult:
     if log is None:
         log = (lambda msg: None) if quiet else (lambda msg: print(msg, file=sys.stderr))
     out = Path(plan.out_dir)
     count = plan.settings.count
     (out / SCENES_DIR).mkdir(parents=True, exist_ok=True)
     _remove_temporaries(out)
-    manifest = plan.manifest()
-    _write_manifest(out, manifest)
+    previous = None
+    with contextlib.suppress(InputError):
+        previous = read_manifest(out)
     done = finished_scenes(out, count)
+    hosts = _rendered_on(previous, done)
+    manifest = plan.manifest()
+    if spec.shard is not None:
+        manifest["shard"] = {"index": spec.shard.index, "count": spec.shard.count}
+
+    this_host = socket.gethostname()
+    run_todo: set[int] = set()
+
+    def save_manifest(final: bool = False) -> None:
+        present = finished_scenes(out, count) if final else None
+        if present is not None:
+            manifest["complete"] = len(present) == count
+            if spec.shard is not None:
+                manifest["shard"]["complete"] = all(k in present for k in spec.shard.select(range(count)))
+            if spec.kind == "local":
+                # Scenes this run's workers wrote whose completion it never heard of (a Ctrl-C
+                # in between): rendered here all the same.
+                recorded = set().union(*hosts.values()) if hosts else set()
+                extra = (present & run_todo) - recorded
+                if extra:
+                    hosts.setdefault(this_host, set()).update(extra)
+        manifest["rendered_on"] = {h: sorted(v) for h, v in sorted(hosts.items())}
+        _write_manifest(out, manifest)
+
+    save_manifest()
     wanted = range(count) if indices is None else sorted({int(k) for k in indices if 0 <= int(k) < count})
+    if spec.shard is not None:
+        wanted = spec.shard.select(wanted)
     todo = [k for k in wanted if k not in done]
+    run_todo.update(todo)
     if done:
         log(f"resuming: {len(done)} of {count} scenes already in {out / SCENES_DIR}")
     t0 = time.perf_counter()
     rendered = 0
     disk_full = False
     bar = _progress(count, len(done), quiet)
+    saved_at = time.monotonic()
+    ray_figures: dict = {}
 
-    def tick():
-        nonlocal rendered
-        rendered += 1
-        bar.update(1)
+    def tick(k: int | None = None, host: str | None = None, stats: dict | None = None):
+        nonlocal rendered, saved_at
+        if k is not None:
+            rendered += 1
+            hosts.setdefault(host or this_host, set()).add(int(k))
+            bar.update(1)
         dt = time.perf_counter() - t0
         if dt > 0:
-            bar.set_postfix_str(f"{60.0 * rendered / dt:.2f} scenes/min", refresh=False)
+            note = f"{60.0 * rendered / dt:.2f} scenes/min"
+            if stats is not None:
+                note += (f", {stats['nodes']} node(s) {stats['cpus']:g} CPUs alive, "
+                         f"{stats['running']} in flight, {stats['retries']} retries")
+            bar.set_postfix_str(note, refresh=k is None)
+        if k is not None and time.monotonic() - saved_at > MANIFEST_SAVE_SECONDS:
+            saved_at = time.monotonic()
+            save_manifest()
 
     with watching() as ctrl_c:
         try:
-            if workers <= 1 or len(todo) <= 1:
+            if spec.kind == "ray":
+                disk_full = _render_on_ray(plan, todo, spec, out, tick, ctrl_c, log, ray_figures)
+            elif workers <= 1 or len(todo) <= 1:
                 for k in todo:
                     ctrl_c.check()
                     try:
@@ -568,7 +678,7 @@ def _generate_locked(plan: DatasetPlan, *, workers: int, indices, quiet: bool, l
                         log(str(exc))
                         disk_full = True
                         break
-                    tick()
+                    tick(k)
             else:
                 import multiprocessing as mp
                 ctx = mp.get_context("spawn")
@@ -583,7 +693,7 @@ def _generate_locked(plan: DatasetPlan, *, workers: int, indices, quiet: bool, l
                         for fut in finished:
                             exc = fut.exception()
                             if exc is None:
-                                tick()
+                                tick(fut.result())
                             elif isinstance(exc, DiskFullError):
                                 if not disk_full:
                                     log(str(exc))
@@ -595,7 +705,7 @@ def _generate_locked(plan: DatasetPlan, *, workers: int, indices, quiet: bool, l
                         _stop_workers(pool, out)
                         for f in pending:
                             if f.done() and not f.cancelled() and f.exception() is None:
-                                tick()
+                                tick(f.result())
                     else:
                         pool.shutdown(wait=True)
                 except BaseException:
@@ -603,14 +713,158 @@ def _generate_locked(plan: DatasetPlan, *, workers: int, indices, quiet: bool, l
                         _stop_workers(pool, out)
                     raise
         except KeyboardInterrupt:
+            with _sigint_ignored(), contextlib.suppress(NeucompError, OSError):
+                save_manifest(final=True)        # the hosts of the scenes kept
             raise Interrupted(len(finished_scenes(out, count)), count) from None
         finally:
             bar.close()
     done = finished_scenes(out, count)
-    manifest["complete"] = len(done) == count
     try:
-        _write_manifest(out, manifest)
+        save_manifest(final=True)
     except DiskFullError as exc:
         log(str(exc))
         disk_full = True
-    return RunResult(len(done), rendered, count, time.perf_counter() - t0, disk_full)
+    return RunResult(len(done), rendered, count, time.perf_counter() - t0, disk_full,
+                     retries=int(ray_figures.get("retries", 0)))
+
+
+def _render_on_ray(plan: DatasetPlan, todo: list[int], spec, out: Path, tick, ctrl_c, log, figures: dict) -> bool:
+    """Render ``todo`` as Ray tasks (:func:`scene_bytes`) and write each result here; returns disk_full.
+
+    Ray reruns a task whose worker or node died (``spec.retries``); a
+    result is written once, atomically, by this process alone.
+    """
+    from dataclasses import replace
+
+    from .executor import RayTasks
+    if not todo:
+        return False
+    shared = replace(plan, nthreads=max(1, int(spec.num_cpus)))
+    with RayTasks(spec, scene_bytes, shared, log=log) as tasks:
+        try:
+            return _ray_loop(tasks, todo, spec, out, tick, ctrl_c, log)
+        finally:
+            figures.update(tasks.stats())
+
+
+def _ray_loop(tasks, todo, spec, out, tick, ctrl_c, log) -> bool:
+    s = tasks.stats()
+    log(f"Ray: {s['nodes']} node(s), {s['cpus']:g} CPUs; {len(todo)} scenes to render, "
+        f"{spec.num_cpus:g} CPU(s) per scene")
+    for item in tasks.run(todo):
+        ctrl_c.check()
+        if item is None:
+            tick(stats=tasks.stats())
+            continue
+        try:
+            _write_scene_bytes(out, item.key, item.value)
+        except DiskFullError as exc:
+            log(str(exc))
+            return True
+        tick(item.key, item.host, tasks.stats())
+    return False
+
+
+# ----------------------------------------------------------------- merge ----
+
+@dataclass
+class MergeResult:
+    """What :func:`merge_shards` did."""
+
+    done: int            #: scenes in the merged folder
+    copied: int          #: scene files this merge added
+    total: int
+    missing: list        #: indices of no shard (empty when complete)
+
+
+def _link_or_copy(src: Path, dst: Path) -> None:
+    """Put ``src``'s bytes under ``dst`` (new), whole or not at all: a hard link, else an atomic copy."""
+    try:
+        os.link(src, dst)
+        return
+    except FileExistsError:
+        raise
+    except OSError:
+        pass                        # another filesystem, or no hard links: copy
+    data = src.read_bytes()
+    try:
+        atomic_write_bytes(dst, data)
+    except OSError as exc:
+        if _is_disk_full(exc):
+            raise DiskFullError(f"the disk is full: could not write {dst}") from None
+        raise InputError(f"could not write {dst}: {exc}") from None
+
+
+def merge_shards(out_dir: str | os.PathLike, shard_dirs, *, log=None) -> MergeResult:
+    """Join the folders of ``neucomp datagen --shard I/N`` runs into one dataset folder.
+
+    Every shard must hold the same dataset (generator version, settings,
+    light sources, as :func:`plan_dataset` compares them); ``out_dir`` may be
+    new, hold that dataset already, or be one of the shards.  Each scene file
+    is hard-linked (or copied, atomically) into ``out_dir``; a scene present
+    in two places must have the same bytes.  The merged manifest lists the
+    hosts of every shard and says whether the dataset is complete.  Every
+    folder involved is locked for the merge (:mod:`renderer.folder_lock`),
+    so a shard still being written is refused.
+
+    Raises
+    ------
+    InputError
+        No shard, a folder without a manifest, shards of different datasets,
+        a scene whose copies differ, a folder in use.
+    """
+    log = log or (lambda msg: None)
+    out = Path(out_dir)
+    shards = [Path(d) for d in shard_dirs]
+    if not shards:
+        raise InputError("datagen merge: give the shard folders (neucomp datagen merge DIR... --out OUT)")
+    manifests = []
+    for d in shards:
+        m = read_manifest(d) if d.is_dir() else None
+        if m is None:
+            raise InputError(f"datagen merge: {d} holds no dataset manifest ({MANIFEST_NAME})")
+        manifests.append(m)
+    first = _identity(manifests[0])
+    for d, m in zip(shards, manifests):
+        if _identity(m) != first:
+            raise InputError(f"datagen merge: {d} holds another dataset than {shards[0]} (its manifest differs "
+                             f"in generator version, settings or light sources)")
+    existing = read_manifest(out) if out.is_dir() else None
+    if existing is not None and _identity(existing) != first:
+        raise InputError(f"datagen merge: --out {out} holds another dataset than the shards")
+    count = int(manifests[0]["settings"]["count"])
+    with contextlib.ExitStack() as locks:
+        for d in dict.fromkeys([out.resolve(), *(s.resolve() for s in shards)]):
+            try:
+                locks.enter_context(folder_lock(d, "neucomp datagen merge"))
+            except FolderLockedError as exc:
+                raise FolderLockedError(f"{exc} [lock: {d / LOCK_NAME}]", exc.folder, exc.holder) from None
+        (out / SCENES_DIR).mkdir(parents=True, exist_ok=True)
+        _remove_temporaries(out)
+        have = finished_scenes(out, count)
+        hosts = _rendered_on(existing, have)
+        copied = 0
+        for d, m in zip(shards, manifests):
+            present = finished_scenes(d, count)
+            for host, items in _rendered_on(m, present).items():
+                hosts.setdefault(host, set()).update(items)
+            if d.resolve() == out.resolve():
+                continue
+            for k in sorted(present):
+                src, dst = d / scene_file(k), out / scene_file(k)
+                if k in have:
+                    if src.read_bytes() != dst.read_bytes():
+                        raise InputError(f"datagen merge: {src} and {dst} differ: two renders of scene {k} "
+                                         f"with other bytes (the shards are not of one dataset)")
+                    continue
+                _link_or_copy(src, dst)
+                have.add(k)
+                copied += 1
+        manifest = {k: v for k, v in manifests[0].items() if k not in ("shard", "rendered_on", "complete")}
+        manifest["complete"] = len(have) == count
+        manifest["rendered_on"] = {h: sorted(v & have) for h, v in sorted(hosts.items()) if v & have}
+        manifest["merged_from"] = [str(d.resolve()) for d in shards]
+        _write_manifest(out, manifest)
+    missing = [k for k in range(count) if k not in have]
+    log(f"merged {len(shards)} shard(s) into {out}: {len(have)} of {count} scenes ({copied} added)")
+    return MergeResult(len(have), copied, count, missing)

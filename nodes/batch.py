@@ -206,7 +206,7 @@ def _unique_stem(path: Path, used: set[str]) -> str:
 
 def replay(graph: Graph, photos: list[Path], output_dir: Path, *, layers: bool = False, fmt: str = "png",
            input_node: str | None = None, progress: Callable[[Iterable], Iterable] | None = None,
-           evaluator: Evaluator | None = None) -> BatchResult:
+           evaluator: Evaluator | None = None, executor=None) -> BatchResult:
     """Run ``graph`` once per photo and write ``<stem>.<fmt>`` (and, with
     ``layers``, ``<stem>.exr``) into ``output_dir``.
 
@@ -242,6 +242,14 @@ def replay(graph: Graph, photos: list[Path], output_dir: Path, *, layers: bool =
         Wraps the photo list (a progress bar).
     evaluator : Evaluator, optional
         Evaluator to use (a new one by default).
+    executor : datagen.executor.ExecutorSpec, optional
+        ``kind`` ``ray``: one Ray task per photo (:func:`replay_task`), each
+        worker with an evaluator of its own, writing its files into
+        ``output_dir`` as this process would (atomically: temporary name and
+        rename), so the photos and ``output_dir`` must be on storage every
+        node sees at the same paths; this process holds the folder's lock.
+        ``shard``: only the photos ``k`` (in order) with ``k % N == I``.
+        Default: every photo here, in this process.
 
     Returns
     -------
@@ -267,10 +275,82 @@ def replay(graph: Graph, photos: list[Path], output_dir: Path, *, layers: bool =
     plan = _plan_outputs(photos, output_dir, fmt, layers, exporters)
     _refuse_overwriting_inputs(photos, plan)
     from renderer.folder_lock import folder_lock
+    if executor is not None and executor.shard is not None:
+        keep = set(executor.shard.select(range(len(photos))))
+        photos = [p for k, p in enumerate(photos) if k in keep]
+        plan = [x for k, x in enumerate(plan) if k in keep]
     with folder_lock(output_dir, "neucomp run"):
         remove_stale_temporaries(output_dir)
+        if executor is not None and executor.kind == "ray":
+            try:
+                return _replay_on_ray(graph, photos, plan, input_id, result_port, exporters, layers, executor,
+                                      progress)
+            finally:
+                remove_stale_temporaries(output_dir)     # what killed workers left
         return _replay_photos(graph, photos, plan, input_id, result_port, exporters, layers,
                               progress, evaluator or Evaluator(graph), write_image)
+
+
+_TASK_STATE: dict = {}
+
+
+def replay_task(shared: dict, key: tuple) -> tuple[list[str] | None, str | None]:
+    """One photo of a batch on a Ray worker: (written files, None) or (None, failure message).
+
+    ``shared``: the graph document and what :func:`replay` planned; ``key``:
+    (index, photo, composite path, {exporter: stack path}).  The worker keeps
+    one graph and evaluator per batch, so what does not depend on the photo
+    (object loading, PRT) runs once per worker.
+    """
+    from renderer.image_io import write_image
+
+    from .graph_file import graph_from_dict
+    ident = id(shared)
+    state = _TASK_STATE.get("batch")
+    if state is None or state[0] != ident:
+        graph = graph_from_dict(shared["graph"], base_dir=shared["base_dir"])
+        state = (ident, graph, Evaluator(graph))
+        _TASK_STATE["batch"] = state
+    _, graph, evaluator = state
+    _, photo, out_path, stacks = key
+    one = _replay_photos(graph, [Path(photo)], [(Path(out_path), {k: Path(v) for k, v in stacks.items()})],
+                         shared["input_id"], shared["result_port"], shared["exporters"], shared["layers"],
+                         None, evaluator, write_image)
+    if one.failures:
+        return None, one.failures[0][1]
+    return one.written[str(Path(photo))], None
+
+
+def _replay_on_ray(graph, photos, plan, input_id, result_port, exporters, layers, spec, progress) -> BatchResult:
+    """:func:`replay`'s loop as Ray tasks, one per photo; the result in the photos' order."""
+    from datagen.executor import RayTasks
+
+    from .graph_file import graph_to_dict
+    shared = {"graph": graph_to_dict(graph), "base_dir": graph.base_dir, "input_id": input_id,
+              "result_port": tuple(result_port), "exporters": list(exporters), "layers": bool(layers)}
+    keys = [(k, str(photo), str(out_path), {ex: str(p) for ex, p in stacks.items()})
+            for k, (photo, (out_path, stacks)) in enumerate(zip(photos, plan))]
+    outcome: dict[int, tuple] = {}
+    bar = progress(range(len(keys))) if progress else None
+    ticks = iter(bar) if bar is not None else None
+    with RayTasks(spec, replay_task, shared) as tasks:
+        for item in tasks.run(keys):
+            if item is None:
+                continue
+            outcome[item.key[0]] = item.value
+            if ticks is not None:
+                next(ticks, None)
+    if ticks is not None:
+        for _ in ticks:
+            pass
+    result = BatchResult()
+    for k, photo in enumerate(photos):
+        written, failure = outcome[k]
+        if failure is None:
+            result.written[str(photo)] = written
+        else:
+            result.failures.append((str(photo), failure))
+    return result
 
 
 def _replay_photos(graph, photos, plan, input_id, result_port, exporters, layers, progress, evaluator,
