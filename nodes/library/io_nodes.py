@@ -34,11 +34,26 @@ def _load_image(ctx, inputs, params):
                          f"'{node}'; it was not loaded (raise max_megapixels or switch on downscale: "
                          f"neucomp run ... --set {node}.max_megapixels=N or --set {node}.downscale=true)")
     img = read_image(path, max_pixels=max_pixels, downscale=params["downscale"], max_aspect=MAX_PHOTO_ASPECT)
+    if params["colourspace"] != "auto":
+        img.rgb = _input_space(img, path, params["colourspace"])
     alpha = img.alpha if img.alpha is not None else np.ones(img.rgb.shape[:2], np.float32)
     from renderer.exif_camera import read_exif_fov
     photo_info = {"path": str(path), "rgb": img.rgb, "exif": read_exif_fov(path),
             "size": (int(info.width), int(info.height))}
     return {"image": img.rgb, "alpha": np.ascontiguousarray(alpha[..., None], dtype=np.float32), "info": photo_info}
+
+
+def _input_space(img, path, space: str) -> np.ndarray:
+    """The photo's values read as ``space`` and converted to the working space
+    (renderer/colour_management.py): an integer file's encoded values (the sRGB
+    decoding of read_image undone), a float file's values as stored."""
+    from pathlib import Path
+
+    from renderer.colour import linear_to_srgb
+    from renderer.colour_management import to_working
+    is_float = Path(str(path)).suffix.lower() in (".exr", ".hdr") or img.source_bits == 32
+    stored = img.rgb if is_float else linear_to_srgb(img.rgb)
+    return to_working(stored, space)
 
 
 def _load_video_frame(ctx, path, params, max_pixels):
@@ -50,7 +65,11 @@ def _load_video_frame(ctx, path, params, max_pixels):
     code = read_video_frame(path, int(params["frame"]))
     h, w = code.shape[:2]
     check_aspect(str(path), w, h, MAX_PHOTO_ASPECT)
-    rgb = srgb_to_linear(code.astype(np.float32) / 255.0).astype(np.float32)
+    if params["colourspace"] != "auto":
+        from renderer.colour_management import to_working
+        rgb = to_working(code.astype(np.float32) / 255.0, params["colourspace"])
+    else:
+        rgb = srgb_to_linear(code.astype(np.float32) / 255.0).astype(np.float32)
     if w * h > max_pixels:
         if not params["downscale"]:
             node = getattr(ctx, "node_id", None) or "photo"
@@ -79,6 +98,9 @@ LOAD_IMAGE = register(NodeSchema(
     params=(Param("path", "path", "", "image file (relative to the graph file, or $RESOURCES/...)"),
             Param("max_megapixels", "float", 64.0, "refuse (or downscale) images larger than this", 0.01, 1000.0),
             Param("downscale", "bool", False, "downscale images over the limit instead of refusing them"),
+            Param("colourspace", "str", "auto", "what the file's values are (an OpenColorIO studio-config colour "
+                  "space: 'sRGB Encoded Rec.709 (sRGB)', 'ACEScg', 'ARRI LogC3 (EI800)', …); converted to the "
+                  "working space, linear Rec.709. auto: 8/16-bit files are sRGB, float files linear Rec.709"),
             Param("frame", "int", 1, "the frame of a video file to read (1 = the first; batch replay sets it "
                   "per frame); ignored for images", 1, 10_000_000)),
     file_params=("path",),
