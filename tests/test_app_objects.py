@@ -162,7 +162,6 @@ out["dup_selected"] = w.placement.object_id()
 out["dup_layers"] = sorted(k for k in masks() if k.startswith("mask_"))
 out["dup_objects"] = scene.object_nodes(w.doc.graph)
 after_dup = dumps_graph(w.doc.graph)
-names = [o.name for o in w.placement.objects()]
 out["dup_free"] = picking.interpenetrates(w.placement.objects(), out["dup_selected"])
 QTest.keyClick(canvas, Qt.Key.Key_Delete)
 idle()
@@ -211,7 +210,9 @@ a, b = np.array([sp["x"], sp["y"]]), np.array([tp["x"], tp["y"]])
 end_px, target, cursor = None, None, []
 away = a + np.array([400.0, 0.0])
 out["overlap_at_start"] = picking.interpenetrates(objs, "sphere")
-for t in [a + f * (away - a) for f in np.linspace(0.0, 1.0, 9)] + [away + f * (b - away) for f in np.linspace(0.0, 1.0, 201)]:
+targets = [a + f * (away - a) for f in np.linspace(0.0, 1.0, 9)]
+targets += [away + f * (b - away) for f in np.linspace(0.0, 1.0, 201)]
+for t in targets:
     px = scene.floor_to_pixel(cam, t[0] - off[0], t[1] - off[1], W, H)
     if px is None:
         continue
@@ -266,7 +267,8 @@ idle()
 assert w.open_graph(sys.argv[2], ask=False)
 idle()
 loaded = w.doc.loaded_text
-out["default"] = {"layers": sorted(k for k in masks() if k.startswith("mask_")), "objects": scene.object_nodes(w.doc.graph)}
+out["default"] = {"layers": sorted(k for k in masks() if k.startswith("mask_")),
+                  "objects": scene.object_nodes(w.doc.graph)}
 w.object_actions.add(str(RESOURCES_DIR / "objects" / "sphere.ply"))
 idle()
 g = w.doc.graph
