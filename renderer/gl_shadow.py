@@ -8,7 +8,7 @@ hierarchical bilinear lookup of ~10,000 points, 2.5-3 ms a frame on the
 project's 2-core CPU.  Here the floor square that the field covers is drawn
 as one quad through the object-frame camera, and a fragment shader does the
 lookup at each pixel centre with the same arithmetic as numpy's
-(:func:`renderer.prt._lerp`: the finest level whose node rectangle holds the
+(:func:`renderer.prt_field._lerp`: the finest level whose node rectangle holds the
 point, ``texelFetch`` of the 4 nodes, the same lerp order; the coarse grid
 padded with one ring of zero nodes and zero beyond it), then
 ``n_world = Mᵀ N_obj`` and the three outputs of a frame:
