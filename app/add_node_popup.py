@@ -7,7 +7,7 @@ from typing import Callable
 from PySide6.QtCore import QEvent, QPoint, Qt
 from PySide6.QtWidgets import QFrame, QLabel, QLineEdit, QListWidget, QListWidgetItem, QVBoxLayout
 
-from nodes.registry import all_schemas
+from nodes.registry import all_schemas, origin
 
 
 def matches(query: str, schema) -> bool:
@@ -48,7 +48,9 @@ class AddNodePopup(QFrame):
             if matches(text, schema):
                 item = QListWidgetItem(f"{schema.title}    ·  {schema.category}")
                 item.setData(Qt.ItemDataRole.UserRole, schema.type_id)
-                item.setToolTip(f"{schema.type_id}: {schema.description}")
+                where = origin(schema.type_id)
+                plugin = f" (plugin: {where})" if where not in ("builtin", "") else ""
+                item.setToolTip(f"{schema.type_id}{plugin}: {schema.description}")
                 self.list.addItem(item)
         if self.list.count():
             self.list.setCurrentRow(0)

@@ -204,8 +204,8 @@ def _parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="run the default graph on the bundled demo photo, headless")
     demo.add_argument("--output", "-o", default="out/demo", metavar="DIR", help="output folder (default out/demo)")
 
-    nodes = sub.add_parser("nodes", help="list the node types with their ports and parameters")
-    nodes.add_argument("--json", action="store_true", help="machine-readable output")
+    from .cli_nodes import add_arguments as add_nodes_arguments
+    add_nodes_arguments(sub)
 
     bench = sub.add_parser("bench", help="benchmarks (print figures)")
     bench.add_argument("what", choices=["render", "datagen", "nets", "pipeline", "gui", "camera"])
@@ -403,8 +403,8 @@ def _dispatch(args, extra: list[str]) -> int | None:
         from .cli_run import cmd_demo
         return cmd_demo(args)
     if args.command == "nodes":
-        from .cli_run import cmd_nodes
-        return cmd_nodes(args)
+        from .cli_nodes import run as run_nodes
+        return run_nodes(args)
     if args.command == "bench":
         from .cli_bench import cmd_bench
         return cmd_bench(args)

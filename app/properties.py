@@ -189,6 +189,8 @@ class PropertiesPanel(QWidget):
             w = QSpinBox()
             w.setRange(int(max(p.minimum if p.minimum is not None else -2**31, -2**31)),
                        int(min(p.maximum if p.maximum is not None else 2**31 - 1, 2**31 - 1)))
+            if p.unit:
+                w.setSuffix(f" {p.unit}")
             w.setValue(int(value))
             w.setKeyboardTracking(False)
             w.valueChanged.connect(lambda v, n=name: self._set(n, int(v)))
@@ -238,6 +240,8 @@ class PropertiesPanel(QWidget):
         s.setDecimals(6 if p.kind == "floats" else 4)
         s.setRange(p.minimum if p.minimum is not None else -FLOAT_LIMIT, p.maximum if p.maximum is not None else FLOAT_LIMIT)
         s.setSingleStep(_spin_step(p))
+        if p.unit:
+            s.setSuffix(f" {p.unit}")
         s.setKeyboardTracking(False)
         return s
 

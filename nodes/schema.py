@@ -73,27 +73,101 @@ def finite_number(value: Any, where: str) -> float:
     return out
 
 
-@dataclass(frozen=True)
+#: a Python type given as a parameter's kind, and the kind it stands for.
+_TYPE_KINDS = {float: "float", int: "int", bool: "bool", str: "str"}
+_MISSING = object()
+
+
+def _kind_name(kind: Any, choices: tuple) -> str:
+    """The kind string of ``kind``: a kind string, or ``float``/``int``/``bool``/``str``
+    (``str`` with ``choices`` is ``choice``), or ``pathlib.Path`` (``path``)."""
+    if isinstance(kind, str):
+        return kind
+    if kind is str and choices:
+        return "choice"
+    if kind in _TYPE_KINDS:
+        return _TYPE_KINDS[kind]
+    import pathlib
+    if kind in (pathlib.Path, pathlib.PurePath):
+        return "path"
+    raise ValueError(f"unknown parameter kind {kind!r} (give one of {', '.join(PARAM_KINDS)}, "
+                     "or float, int, bool, str, pathlib.Path)")
+
+
+@dataclass(frozen=True, init=False)
 class Param:
     """A node parameter.
 
-    ``kind`` is one of ``float int bool str choice path floats``.  ``floats``
-    is a list of numbers of length ``length`` (or any length when None).
-    ``minimum`` / ``maximum`` bound numbers (and every element of ``floats``).
+    ``kind`` is one of ``float int bool str choice path floats`` (the
+    Python types ``float``, ``int``, ``bool``, ``str`` and ``pathlib.Path``
+    are accepted for the scalar kinds; ``str`` with ``choices`` is a
+    ``choice``).  ``floats`` is a list of numbers of length ``length`` (or any
+    length when None).  ``minimum`` / ``maximum`` bound numbers (and every
+    element of ``floats``); ``unit`` is shown after the value (``"mm"``,
+    ``"°"``, ``"×"``) by ``neucomp nodes``, the Properties panel and
+    ``docs/nodes.md``.
+
+    Both spellings declare the same parameter::
+
+        Param("gain", "float", 1.0, "multiplies S", 0.0, 4.0)          # positional (older nodes)
+        Param("gain", float, default=1.0, min=0.0, max=4.0, unit="×",
+              description="multiplies S")                             # keywords (the house style)
     """
 
     name: str
     kind: str
     default: Any
     description: str
-    minimum: float | None = None
-    maximum: float | None = None
-    choices: tuple[str, ...] = ()
-    length: int | None = None
+    minimum: float | None
+    maximum: float | None
+    choices: tuple[str, ...]
+    length: int | None
+    unit: str
+
+    def __init__(self, name: str, kind: Any, default: Any = _MISSING, description: str = "",
+                 lo: float | None = None, hi: float | None = None, choices: tuple[str, ...] | list = (),
+                 length: int | None = None, *, min: float | None = None, max: float | None = None,  # noqa: A002
+                 unit: str = "", minimum: float | None = None, maximum: float | None = None) -> None:
+        choices = tuple(choices)
+        kind = _kind_name(kind, choices)
+        bounds = {"lo/min/minimum": (lo, min, minimum), "hi/max/maximum": (hi, max, maximum)}
+        low, high = (self._one_bound(what, values, name) for what, values in bounds.items())
+        if default is _MISSING:
+            if not choices:
+                raise ValueError(f"parameter {name!r}: no default given")
+            default = choices[0]
+        for key, value in (("name", name), ("kind", kind), ("default", default), ("description", description),
+                           ("minimum", low), ("maximum", high), ("choices", choices), ("length", length),
+                           ("unit", unit)):
+            object.__setattr__(self, key, value)
+        self.__post_init__()
+
+    @staticmethod
+    def _one_bound(what: str, values: tuple, name: str) -> float | None:
+        given = [v for v in values if v is not None]
+        if len(given) > 1:
+            raise ValueError(f"parameter {name!r}: give its bound once ({what})")
+        return given[0] if given else None
 
     def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name.isidentifier():
+            raise ValueError(f"parameter {self.name!r}: a name must be an identifier")
         if self.kind not in PARAM_KINDS:
             raise ValueError(f"parameter {self.name}: unknown kind {self.kind!r}")
+        if not isinstance(self.unit, str) or len(self.unit) > 16 or "\n" in self.unit:
+            raise ValueError(f"parameter {self.name}: a unit is a short string, got {self.unit!r}")
+        if self.kind == "choice" and not self.choices:
+            raise ValueError(f"parameter {self.name}: a choice needs choices")
+        if self.minimum is not None and self.maximum is not None and self.minimum > self.maximum:
+            raise ValueError(f"parameter {self.name}: minimum {self.minimum} is above maximum {self.maximum}")
+
+    def check_default(self) -> None:
+        """Raise ValueError when the default is not a value the parameter accepts
+        (checked for every registered node type, built-in or plugin)."""
+        try:
+            self.coerce(self.default, f"parameter {self.name!r} default")
+        except GraphError as exc:
+            raise ValueError(str(exc)) from None
 
     def coerce(self, value: Any, where: str) -> Any:
         """Check ``value`` and return it in canonical form.
@@ -170,7 +244,17 @@ class Param:
                 d[key] = getattr(self, key)
         if self.choices:
             d["choices"] = list(self.choices)
+        if self.unit:
+            d["unit"] = self.unit
         return d
+
+    def range_text(self) -> str:
+        """The range and unit in words, as ``neucomp nodes`` and docs/nodes.md show them:
+        ``[0.0, 4.0] ×``, ``≥ 1``, ``mm`` or ``""``."""
+        lo, hi = self.minimum, self.maximum
+        rng = (f"[{lo}, {hi}]" if lo is not None and hi is not None else f"≥ {lo}" if lo is not None
+               else f"≤ {hi}" if hi is not None else "")
+        return " ".join(t for t in (rng, self.unit) if t)
 
 
 @dataclass(frozen=True)

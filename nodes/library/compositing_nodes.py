@@ -7,7 +7,7 @@ from renderer.errors import InputError
 
 from ..errors import PortValueError
 from ..evaluate import INPUT_CHECKS
-from ..registry import register
+from ..registry import node, register
 from ..schema import NodeSchema, Param, Port
 from ..types import PortType
 
@@ -15,6 +15,34 @@ _ZERO3 = np.zeros((1, 1, 3), np.float32)
 _ZERO1 = np.zeros((1, 1, 1), np.float32)
 
 
+def _blend_needs(connected: set[str]) -> dict[str, str]:
+    """C∘A: the object's colour and alpha come as a pair; with one of them
+    unconnected the other draws black (A without C) or nothing (C without A)."""
+    if "alpha" in connected and "colour" not in connected:
+        return {"colour": "is not connected while 'alpha' is: the object is drawn black (C = 0)"}
+    if "colour" in connected and "alpha" not in connected:
+        return {"alpha": "is not connected while 'colour' is: the object's colour is not drawn (A = 0)"}
+    return {}
+
+
+INPUT_CHECKS["blend"] = _blend_needs
+
+
+# The house style: the declaration (ports, parameters with keyword ranges and
+# units) sits beside the execute function it describes (nodes.registry.node).
+@node("blend", title="Blend (Eq. 1)", category="Compositing",
+      description="I = B∘(1−S)∘(1−A) + C∘A + R: the fixed composite of the paper.",
+      inputs=(Port("background", PortType.IMAGE, "B, the photo"),
+              Port("shadow", PortType.MASK, "S (0 when unconnected)", optional=True),
+              Port("alpha", PortType.MASK, "A (0 when unconnected; needed with C)", optional=True),
+              Port("colour", PortType.IMAGE, "C (0 when unconnected; needed with A)", optional=True),
+              Port("reflection", PortType.IMAGE, "R (0 when unconnected)", optional=True)),
+      outputs=(Port("composite", PortType.IMAGE, "I"),),
+      params=(Param("shadow_gain", float, default=1.0, min=0.0, max=4.0, unit="×",
+                    description="multiplies S (an artist's density control; 1 = Eq. 1)"),
+              Param("reflection_gain", float, default=1.0, min=0.0, max=4.0, unit="×",
+                    description="multiplies R (1 = Eq. 1)")),
+      bypass={"composite": "background"})
 def _blend(ctx, inputs, params):
     from renderer.fast_blend import blend_frame
     b = inputs["background"]
@@ -35,35 +63,15 @@ def _blend(ctx, inputs, params):
     return {"composite": blend_frame(b, s, a, c, r)}
 
 
-def _blend_needs(connected: set[str]) -> dict[str, str]:
-    """C∘A: the object's colour and alpha come as a pair; with one of them
-    unconnected the other draws black (A without C) or nothing (C without A)."""
-    if "alpha" in connected and "colour" not in connected:
-        return {"colour": "is not connected while 'alpha' is: the object is drawn black (C = 0)"}
-    if "colour" in connected and "alpha" not in connected:
-        return {"alpha": "is not connected while 'colour' is: the object's colour is not drawn (A = 0)"}
-    return {}
-
-
-INPUT_CHECKS["blend"] = _blend_needs
-
-register(NodeSchema(
-    type_id="blend", title="Blend (Eq. 1)", category="Compositing",
-    description="I = B∘(1−S)∘(1−A) + C∘A + R: the fixed composite of the paper.",
-    execute=_blend,
-    inputs=(Port("background", PortType.IMAGE, "B, the photo"),
-            Port("shadow", PortType.MASK, "S (0 when unconnected)", optional=True),
-            Port("alpha", PortType.MASK, "A (0 when unconnected; needed with C)", optional=True),
-            Port("colour", PortType.IMAGE, "C (0 when unconnected; needed with A)", optional=True),
-            Port("reflection", PortType.IMAGE, "R (0 when unconnected)", optional=True)),
-    outputs=(Port("composite", PortType.IMAGE, "I"),),
-    params=(Param("shadow_gain", "float", 1.0, "multiplies S (an artist's density control; 1 = Eq. 1)", 0.0, 4.0),
-            Param("reflection_gain", "float", 1.0, "multiplies R (1 = Eq. 1)", 0.0, 4.0)),
-    bypass={"composite": "background"},
-))
-
-
+@node("constant", title="Constant", category="Compositing",
+      outputs=(Port("image", PortType.IMAGE, "RGB from the first 3 values (or 1 value repeated)"),
+               Port("mask", PortType.MASK, "the first value"),
+               Port("sh", PortType.SH, "the 9 values as SH lighting (only with 9 values)")),
+      params=(Param("value", "floats", default=[0.5], description="1, 3 or 9 numbers"),
+              Param("width", int, default=1280, min=1, max=16384, unit="px", description="width in pixels"),
+              Param("height", int, default=720, min=1, max=16384, unit="px", description="height in pixels")))
 def _constant(ctx, inputs, params):
+    """A constant image and mask of a given size (and SH lighting when 9 values are given)."""
     v = params["value"]
     if len(v) not in (1, 3, 9):
         raise InputError(f"parameter 'value' has {len(v)} numbers; give 1, 3 or 9")
@@ -73,19 +81,6 @@ def _constant(ctx, inputs, params):
     if len(v) == 9:
         out["sh"] = np.asarray(v, np.float64)
     return out
-
-
-register(NodeSchema(
-    type_id="constant", title="Constant", category="Compositing",
-    description="A constant image and mask of a given size (and SH lighting when 9 values are given).",
-    execute=_constant,
-    outputs=(Port("image", PortType.IMAGE, "RGB from the first 3 values (or 1 value repeated)"),
-             Port("mask", PortType.MASK, "the first value"),
-             Port("sh", PortType.SH, "the 9 values as SH lighting (only with 9 values)")),
-    params=(Param("value", "floats", [0.5], "1, 3 or 9 numbers"),
-            Param("width", "int", 1280, "width in pixels", 1, 16384),
-            Param("height", "int", 720, "height in pixels", 1, 16384)),
-))
 
 
 def _extract_layer(ctx, inputs, params):
