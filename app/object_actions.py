@@ -12,9 +12,11 @@ graph back byte for byte.
   viewer): a new object node for the file, at the end of the scene chain
   (a graph whose render node takes ``object`` + ``placement`` becomes a
   scene chain in the same step); dropped, it stands where the drop's ray
-  meets the floor (or another object: at that point, on the floor);
-  otherwise where the ray through the photo's centre column, three quarters
-  down, meets the floor.
+  meets the floor, or, dropped on another object, with its base at that
+  object's top above the point dropped on (:func:`renderer.picking.top_at`:
+  the new file's own shape is not known before it is evaluated, so a base
+  that is not flat may sink into the top a little); otherwise where the ray
+  through the photo's centre column, three quarters down, meets the floor.
 - **Duplicate Object** (Ctrl+D in the viewer): a copy of the selected object
   beside it, one footprint width (plus 20 mm) to its right (+X), set down
   there from above (:func:`renderer.picking.rest_height`).
@@ -25,6 +27,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 from PySide6.QtCore import QPointF, Qt
 from PySide6.QtGui import QAction, QKeySequence
 
@@ -144,8 +147,8 @@ class ObjectActions:
         return self._apply(edit)
 
     def _floor_position(self, at) -> dict:
-        """``{"x", "y"}`` of photo pixel ``at`` (default :data:`ADD_AT`) on the floor or on
-        an object it shows, or {} (no camera, no photo, above the horizon)."""
+        """``{"x", "y"}`` of photo pixel ``at`` (default :data:`ADD_AT`) on the floor, with
+        ``"z"`` on an object it shows, or {} (no camera, no photo, above the horizon)."""
         size = self.w.viewer.canvas.geometry_size()
         pl = self.w.placement
         if size is None or pl.camera() is None:
@@ -156,7 +159,16 @@ class ObjectActions:
         hit = pl.pick(at[0], at[1], *size)
         if hit is None:
             return {}
-        return {"x": round(float(hit.point_world[0]), 3), "y": round(float(hit.point_world[1]), 3)}
+        x, y = float(hit.point_world[0]), float(hit.point_world[1])
+        out = {"x": round(x, 3), "y": round(y, 3)}
+        if hit.kind == "object":
+            from renderer.picking import top_at
+            # the vertical line 1 mm inside the face that was hit (a side face's line grazes it)
+            n = np.asarray(hit.normal[:2], np.float64)
+            inward = -n / max(float(np.hypot(*n)), 1e-9) if np.hypot(*n) > 1e-6 else np.zeros(2)
+            _, z = top_at(pl.objects(), x + inward[0], y + inward[1])
+            out["z"] = round(max(z, float(hit.point_world[2])), 3)
+        return out
 
     def duplicate(self) -> bool:
         """Copy the selected object beside it (see the module notes)."""

@@ -302,15 +302,24 @@ def interpenetrates(objects: Sequence[PlacedObject], moving_name: str, x: float 
     return [o.name for o in _near(moving, others, x, y) if _overlaps(b, u, [_vertical_extent(o, xy)], z)]
 
 
+def top_at(objects: Sequence[PlacedObject], x: float, y: float, exclude: Sequence[str] = ()) -> tuple[str | None, float]:
+    """``(name, height)`` of the highest top among the objects (but those in
+    ``exclude``) that the vertical line at ``(x, y)`` meets; ``(None, 0.0)``
+    where it meets none (the floor)."""
+    best, best_top = None, 0.0
+    for o in objects:
+        if o.name in exclude:
+            continue
+        _, top = _vertical_extent(o, np.array([[x, y]], np.float64))
+        if np.isfinite(top[0]) and (best is None or top[0] > best_top):
+            best, best_top = o.name, float(top[0])
+    return best, best_top
+
+
 def on_footprint(objects: Sequence[PlacedObject], moving_name: str, x: float, y: float) -> str | None:
     """The other object whose vertical line at ``(x, y)`` meets it (the highest), or None."""
-    _, others = _split(objects, moving_name)
-    best, best_top = None, -np.inf
-    for o in others:
-        _, top = _vertical_extent(o, np.array([[x, y]], np.float64))
-        if np.isfinite(top[0]) and top[0] > best_top:
-            best, best_top = o.name, float(top[0])
-    return best
+    _split(objects, moving_name)
+    return top_at(objects, x, y, exclude=(moving_name,))[0]
 
 
 def slide_to_contact(objects: Sequence[PlacedObject], moving_name: str, start_xy, target_xy,

@@ -252,6 +252,17 @@ out["dropped"] = {"objects": nodes, "layers": sorted(k for k in masks() if k.sta
                   "steps": w.doc.undo_stack.count(), "selected": w.placement.object_id()}
 w.doc.undo_stack.undo()
 out["dropped"]["undo"] = dumps_graph(w.doc.graph) == loaded
+idle()
+# dropped on the sphere: its base at the sphere's top there
+onto = inside(masks()["mask_sphere"])
+w.open_files([teapot], onto)
+idle()
+new = w.doc.graph.nodes[scene.object_nodes(w.doc.graph)[-1]].params
+objs = w.placement.objects()
+out["dropped_on"] = {"z": new["z"], "top": picking.top_at(objs, new["x"], new["y"], exclude=["teapot_2"]),
+                     "names": [o.name for o in objs]}
+w.doc.undo_stack.undo()
+out["dropped_on"]["undo"] = dumps_graph(w.doc.graph) == loaded
 
 # File > Import Object puts the file into the selected object of several
 w.editor.select(["sphere"])
@@ -342,3 +353,8 @@ def test_several_objects_in_the_window(tmp_path):
     assert imported["paths"]["sphere"].endswith("mug.ply")
     assert imported["paths"]["teapot"] == "$RESOURCES/objects/teapot.ply"
     assert imported["paths"]["mug"] == "$RESOURCES/objects/mug.ply"
+    # a mesh dropped on the sphere stands on its top
+    on = out["dropped_on"]
+    assert on["undo"] and "teapot_2" in on["names"]
+    # (the top 1 mm inside the face dropped on: on the sphere's slope, a little above the top at its origin)
+    assert on["top"][0] == "sphere" and on["z"] > 100.0 and -0.01 < on["z"] - on["top"][1] < 5.0, on

@@ -154,6 +154,16 @@ def test_the_object_under_another_slides_out_from_under_it(shapes):
     assert not move.contact and move.x == 300.0 and move.z == 0.0
 
 
+def test_top_at(shapes):
+    box, sph = shapes["box"], shapes["sphere"]
+    objs = [_at("a", box, 0.0, 0.0), _at("b", box, 0.0, 0.0, z=100.0), _at("s", sph, 300.0, 0.0)]
+    assert picking.top_at(objs, 10.0, 10.0) == ("b", pytest.approx(200.0, abs=0.01))
+    assert picking.top_at(objs, 10.0, 10.0, exclude=["b"]) == ("a", pytest.approx(100.0, abs=0.01))
+    assert picking.top_at(objs, 300.0, 0.0)[1] == pytest.approx(100.0, abs=0.1)
+    assert picking.top_at(objs, 300.0, 30.0)[1] == pytest.approx(50.0 + math.sqrt(50.0 ** 2 - 30.0 ** 2), abs=1.0)
+    assert picking.top_at(objs, 150.0, 0.0) == (None, 0.0)
+
+
 def test_unknown_moving_name(shapes):
     with pytest.raises(KeyError):
         picking.rest_height([_at("a", shapes["box"], 0.0, 0.0)], "nope", 0.0, 0.0)
