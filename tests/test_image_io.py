@@ -13,7 +13,7 @@ import numpy as np
 import OpenEXR
 import pytest
 
-from renderer import image_io
+from renderer import image_io, image_write
 from renderer.colour import linear_to_srgb, srgb_to_linear
 from renderer.image_io import DEFAULT_MAX_PIXELS, read_image, to_srgb8, write_image
 from file_checks import raises_naming, read_only_folder
@@ -535,7 +535,7 @@ def test_failed_exr_write_leaves_no_partial_file(tmp_path, monkeypatch):
         def write(self, name):
             Path(name).write_bytes(b"\x76\x2f\x31\x01 partial")
             raise RuntimeError("disk full")
-    monkeypatch.setattr(image_io.OpenEXR, "File", HalfWriter)
+    monkeypatch.setattr(image_write.OpenEXR, "File", HalfWriter)
     message = raises_naming(final, write_image, final, smooth_image())
     assert "disk full" in message
     assert_failed_write_leaves_no_trace(tmp_path, final, None)

@@ -34,7 +34,7 @@ def _load_image(ctx, inputs, params):
                          f"'{node}'; it was not loaded (raise max_megapixels or switch on downscale: "
                          f"neucomp run ... --set {node}.max_megapixels=N or --set {node}.downscale=true)")
     img = read_image(path, max_pixels=max_pixels, downscale=params["downscale"], max_aspect=MAX_PHOTO_ASPECT)
-    if params["colourspace"] != "auto":
+    if params.get("colourspace", "auto") != "auto":
         img.rgb = _input_space(img, path, params["colourspace"])
     alpha = img.alpha if img.alpha is not None else np.ones(img.rgb.shape[:2], np.float32)
     from renderer.exif_camera import read_exif_fov
@@ -65,7 +65,7 @@ def _load_video_frame(ctx, path, params, max_pixels):
     code = read_video_frame(path, int(params["frame"]))
     h, w = code.shape[:2]
     check_aspect(str(path), w, h, MAX_PHOTO_ASPECT)
-    if params["colourspace"] != "auto":
+    if params.get("colourspace", "auto") != "auto":
         from renderer.colour_management import to_working
         rgb = to_working(code.astype(np.float32) / 255.0, params["colourspace"])
     else:
