@@ -18,7 +18,7 @@ DEB_PACKAGES := libglib2.0-0 libdbus-1-3 libfontconfig1 libxkbcommon0 libgl1 lib
 export PYOPENGL_PLATFORM := egl
 export OPENCV_IO_ENABLE_OPENEXR := 1
 
-.PHONY: run test test-fast bench setup sysdeps constraints clean
+.PHONY: run test test-fast bench setup sysdeps constraints clean docs
 
 # With a display the app opens on the demo; without one the default graph runs
 # headless and writes out/demo (the app itself: xvfb-run -a .venv/bin/neucomp gui --demo).
@@ -37,6 +37,10 @@ test-fast: setup
 # slower or faster past a noise-aware threshold; never fails (tools/bench_compare.py).
 bench: setup
 	$(PY) tools/bench_compare.py
+
+# docs/nodes.md from the node schemas (tests/test_nodes_doc.py fails when it is out of date).
+docs: setup
+	NEUCOMP_NO_PLUGINS=1 $(VENV)/bin/neucomp nodes --markdown --builtin > docs/nodes.md
 
 setup: $(STAMP)
 

@@ -262,9 +262,10 @@ def test_plugin_node_in_the_app_node_menu(plugin_env):
 def test_example_package_installs_with_pip_and_is_listed(tmp_path):
     """The shipped example is a real installable package: pip puts it and its
     entry point in a target folder, and neucomp finds it there."""
-    target = tmp_path / "target"
+    target, source = tmp_path / "target", tmp_path / "source"
+    shutil.copytree(EXAMPLE_PACKAGE, source)          # the build's leftovers stay out of the checkout
     pip = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-build-isolation", "--no-index",
-                          "--quiet", "--target", str(target), str(EXAMPLE_PACKAGE)],
+                          "--quiet", "--target", str(target), str(source)],
                          cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert pip.returncode == 0, pip.stderr[-2000:]
     assert list(target.glob("neucomp_example_nodes-*.dist-info/entry_points.txt"))
