@@ -12,7 +12,8 @@ Groups (every photo generated on the fly, none stored; seeds fixed):
   photo's EXIF would (pitch and roll from the lines at a known focal length).
 - ``panorama crops``: pinhole crops (same camera range, random yaw) of the
   line-rich panoramas of the lighting library (:data:`LINE_RICH`) at 320 x 240,
-  about the panoramas' own resolution (1024 x 512).
+  about the panoramas' own resolution (1024 x 512); ``crops + EXIF fov``:
+  the same crops with their true FOV given.
 - ``line-free``: crops of the sky and foliage panoramas (:data:`LINE_FREE`)
   and uniform noise; here the answer should be ``none``.
 
@@ -83,6 +84,7 @@ def _groups(quick: bool):
     from renderer.panorama import crop_perspective
     entries = {os.path.splitext(os.path.basename(e.path))[0]: e for e in library_entries()}
     per = 1 if quick else 3
+    crops = []
     for group, names in (("panorama crops", LINE_RICH), ("line-free", LINE_FREE)):
         for name in names:
             if name not in entries:
@@ -94,6 +96,11 @@ def _groups(quick: bool):
                 img = crop_perspective(pano, yaw_deg=yaw, pitch_deg=cam.pitch_deg, fov_y_deg=cam.fov_y_deg,
                                        width=320, height=240, roll_deg=cam.roll_deg)
                 yield group, img, cam, None, f"{name} yaw {yaw:.0f}"
+                if group == "panorama crops":
+                    crops.append((img, cam, name))
+        if group == "panorama crops":
+            for img, cam, name in crops:
+                yield "crops + EXIF fov", img, cam, cam.fov_y_deg, name
     for i in range(2 if quick else 4):
         yield "line-free", np.random.default_rng(i).uniform(0, 1, (480, 640, 3)).astype(np.float32), None, None, \
             "noise"

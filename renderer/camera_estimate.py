@@ -34,8 +34,11 @@ SIGMA_LIMITS = {"pitch": 2.0, "roll": 2.0, "fov_y": 3.0, "horizon_row": 0.02}
 #: the covariance of a line fit treats segments as independent; several
 #: segments along one edge are not, so its deviations are scaled by this
 SIGMA_INFLATION = 3.0
-#: a line answer needs this many segments explained by the camera
+#: a line answer needs this many segments explained by the camera ...
 MIN_INLIERS = 12
+#: ... and this fraction of all segments found (branches, roots and rocks give
+#: many segments, a few of which meet by chance; measured on forest crops: 16-25 %)
+MIN_INLIER_FRACTION = 0.3
 #: confidence of an EXIF field of view (a crop after capture would make it wrong)
 EXIF_CONFIDENCE = 0.9
 
@@ -128,9 +131,9 @@ def estimate_camera(rgb: np.ndarray, exif: ExifFov | None = None, *, seed: int =
     seg = detect_segments(rgb)
     fit = fit_camera(seg, (w, h), focal=focal, seed=seed) if len(seg) else None
     inliers = 0 if fit is None else fit.inliers
-    if fit is None or inliers < MIN_INLIERS:
-        why = (f"too few consistent line segments ({len(seg)} found, "
-               f"{inliers} on vanishing points; at least {MIN_INLIERS} needed)")
+    if fit is None or inliers < MIN_INLIERS or inliers < MIN_INLIER_FRACTION * len(seg):
+        why = (f"too few consistent line segments ({len(seg)} found, {inliers} on vanishing points; at least "
+               f"{MIN_INLIERS} and {MIN_INLIER_FRACTION:.0%} needed)")
         for k in FIELDS:
             if values[k] is None:
                 reasons[k] = why if k != "fov_y_deg" else f"{exif_reason}; {why}"

@@ -203,6 +203,15 @@ class _Model:
         length = np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1])
         self.weight = np.sqrt(length / math.hypot(*size))
         self.n_alpha = 1 + max([k[1] for k in kinds if k[0] == "h"], default=-1)
+        # the segments of every family, flattened once for the residuals
+        idx = np.concatenate([np.asarray(m, dtype=np.int64) for m in families]) if families else np.zeros(0, int)
+        self._which = np.concatenate([np.full(len(m), k) for k, m in enumerate(families)]) if families \
+            else np.zeros(0, int)
+        s = seg[idx]
+        self._p1 = s[:, :2]
+        self._mid = 0.5 * (s[:, :2] + s[:, 2:])
+        self._half = 0.5 * np.hypot(s[:, 2] - s[:, 0], s[:, 3] - s[:, 1])
+        self._w = self.weight[idx]
 
     def unpack(self, x):
         pitch, roll = x[0], x[1]
@@ -223,12 +232,19 @@ class _Model:
         return project_direction(d_cam, f, self.cx, self.cy)
 
     def residuals(self, x):
-        v = self.vps(x)
-        out = [segment_residuals(self.seg[m], v[k:k + 1])[:, 0] * self.weight[m]
-               for k, m in enumerate(self.families)]
+        """:func:`segment_residuals` of each family's segments to its point, weighted, flat."""
+        v = self.vps(x)[self._which]                        # (M, 3)
+        mx, my = self._mid[:, 0], self._mid[:, 1]
+        l0 = my * v[:, 2] - v[:, 1]                          # the line through the midpoint and the point
+        l1 = v[:, 0] - mx * v[:, 2]
+        l2 = mx * v[:, 1] - my * v[:, 0]
+        norm = np.hypot(l0, l1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.abs(l0 * self._p1[:, 0] + l1 * self._p1[:, 1] + l2) / (norm * self._half)
+        r = np.where(norm > 1e-12 * (1.0 + np.abs(l2)), np.minimum(r, 1.0), 1.0) * self._w
         if not self.focal_fixed:   # a faint pull keeps an undetermined focal length finite
-            out.append(np.array([1e-3 * x[2]]))
-        return np.concatenate(out)
+            return np.concatenate([r, [1e-3 * x[2]]])
+        return r
 
 
 def _init_angles(model: _Model, f: float) -> np.ndarray | None:
@@ -318,7 +334,9 @@ def fit_camera(seg: np.ndarray, size: tuple[int, int], *, focal: float | None = 
             for f0 in starts:
                 model = _Model(seg, size, families, kinds, focal)
                 x0 = _init_angles(model, f0)
-                if x0 is None:
+                # a start far outside the upright-camera range does not fit into it: skip it
+                if x0 is None or abs(x0[1]) > ROLL_LIMIT + math.radians(15.0) or not (
+                        PITCH_RANGE[0] - math.radians(15.0) <= x0[0] <= PITCH_RANGE[1] + math.radians(15.0)):
                     continue
                 res = least_squares(model.residuals, x0, loss="soft_l1", f_scale=0.01, method="trf",
                                     x_scale="jac", max_nfev=200)

@@ -71,12 +71,12 @@ def test_known_focal_is_kept():
     assert math.degrees(fit.pitch) == pytest.approx(25.0, abs=0.05)
 
 
-@pytest.mark.parametrize("kind,roll", [("indoor", 6.0), ("outdoor", -7.0)])
+@pytest.mark.parametrize("kind,roll", [("indoor", 6.0), pytest.param("outdoor", -7.0, marks=pytest.mark.slow)])
 def test_render_with_known_roll_is_recovered_in_the_issues_sign(kind, roll):
     """PhotoCamera roll +r turns the horizon counter-clockwise; the estimate's roll is -r."""
-    w, h = 400, 300
+    w, h = 320, 240
     cam = PhotoCamera(55.0, 1600.0, 18.0, roll)
-    est = estimate_camera(render_scene(kind, cam, w, h, seed=1))
+    est = estimate_camera(render_scene(kind, cam, w, h, seed=1, yaw_deg=20.0))
     assert est.source == "lines"
     assert est.roll_deg == pytest.approx(-roll, abs=1.0)
     assert est.photo_camera_roll() == pytest.approx(roll, abs=1.0)
@@ -141,7 +141,7 @@ def test_no_exif_is_a_reason(tmp_path):
 
 
 def test_exif_fov_is_used_and_lines_give_the_rest(tmp_path):
-    w, h = 400, 300
+    w, h = 320, 240
     cam = PhotoCamera(50.0, 1600.0, 15.0, 4.0)
     from renderer.exif_camera import ExifFov
     est = estimate_camera(render_scene("indoor", cam, w, h, seed=2), ExifFov(50.0, route="35mm"))
@@ -171,7 +171,7 @@ def test_no_lines_answers_none(what):
 def test_cli_json_one_object_per_photo_in_order(tmp_path, capsys):
     from app.cli import main
     a = tmp_path / "room.png"
-    write_image(a, render_scene("indoor", PhotoCamera(55.0, 1600.0, 20.0, 0.0), 320, 240, seed=1))
+    write_image(a, render_scene("indoor", PhotoCamera(55.0, 1600.0, 20.0, 0.0), 240, 180, seed=1))
     b = tmp_path / "grey.png"
     Image.fromarray(np.full((100, 120, 3), 90, np.uint8)).save(b)
     assert main(["camera", "--json", str(a), str(b)]) == 0

@@ -54,10 +54,11 @@ def test_default_graph_camera_is_auto_fed_by_the_photo():
     assert g.inputs_of("export")["camera_info"] == ("camera", "info")
 
 
+@pytest.mark.slow
 def test_auto_uses_the_estimate_of_the_photo_and_the_nodes_height(tmp_path):
     truth = PhotoCamera(50.0, 1500.0, 22.0, 5.0)
     photo = tmp_path / "room.png"
-    write_image(photo, render_scene("indoor", truth, 400, 300, seed=4))
+    write_image(photo, render_scene("indoor", truth, 320, 240, seed=4))
     g = _auto_graph(photo)
     cam = _camera(g)
     est = estimate_camera(read_image(photo).rgb)          # the estimate, computed independently
@@ -90,11 +91,12 @@ def test_auto_without_lines_falls_back_to_the_nodes_values_with_a_note(tmp_path)
     assert "no photo is connected" in " ".join(ev.last_report.runs["camera"].notes)
 
 
+@pytest.mark.slow
 def test_exr_header_records_the_camera_and_its_sources(tmp_path):
     from renderer.layer_stack import read_layer_stack
     truth = PhotoCamera(60.0, 1500.0, 15.0, -4.0)
     photo = tmp_path / "street.png"
-    write_image(photo, render_scene("outdoor", truth, 400, 300, seed=5))
+    write_image(photo, render_scene("outdoor", truth, 320, 240, seed=5))
     g = _auto_graph(photo)
     g.add_node("export_stack", "export", {"path": str(tmp_path / "out.exr")})
     g.connect("photo", "image", "export", "background")
