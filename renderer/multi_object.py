@@ -166,7 +166,7 @@ def _cast_subset(obj) -> tuple[np.ndarray, np.ndarray]:
     return hit
 
 
-def _raycaster(obj):
+def raycaster(obj):
     """open3d's ``RaycastingScene`` of the object's triangles in its own frame, built once."""
     scene = _SCENES.get(obj)
     if scene is None:
@@ -193,6 +193,9 @@ def _ring_average(obj):
     return ring
 
 
+_raycaster = raycaster     # the old private name
+
+
 def _hits(obj, placement: Placement, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
     """(P,) bool: does the ray from world ``origins`` (P, 3) along ``dirs`` (P, 3) hit the
     placed object (cast in its object frame, where its scene is built once)."""
@@ -200,7 +203,7 @@ def _hits(obj, placement: Placement, origins: np.ndarray, dirs: np.ndarray) -> n
     o = placement.world_to_object_points(origins)
     d = dirs @ placement.rotation()          # world to object: R^T d, row vectors
     rays = np.concatenate([o, d], axis=1).astype(np.float32)
-    return _raycaster(obj).test_occlusions(o3d.core.Tensor(rays)).numpy().astype(bool)
+    return raycaster(obj).test_occlusions(o3d.core.Tensor(rays)).numpy().astype(bool)
 
 
 def _cone_directions(axis: np.ndarray, cos_max: np.ndarray, u: np.ndarray, cphi: np.ndarray,

@@ -4,7 +4,7 @@ the others.
 
 Everything is cast with open3d's Embree (``RaycastingScene``) against each
 prepared object's triangles in its own frame, built once per object
-(:func:`renderer.multi_object._raycaster`); world rays are taken into the
+(:func:`renderer.multi_object.raycaster`); world rays are taken into the
 object frame with ``Placement.world_to_object``, so no scene is rebuilt while
 an object moves.
 
@@ -60,7 +60,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .multi_object import PlacedObject, _raycaster
+from .multi_object import PlacedObject, raycaster
 
 #: Interval overlap (mm) that still counts as touching, not interpenetrating.
 TOUCH_MM = 0.5
@@ -128,7 +128,7 @@ def _cast(placed: PlacedObject, origins: np.ndarray, dirs: np.ndarray):
     o = pl.world_to_object_points(origins)
     d = (np.asarray(dirs, np.float64) @ pl.rotation()) / float(pl.scale)   # R^T d / s: the same t
     rays = np.concatenate([o, d], axis=1).astype(np.float32)
-    ans = _raycaster(placed.object).cast_rays(o3d.core.Tensor(rays))
+    ans = raycaster(placed.object).cast_rays(o3d.core.Tensor(rays))
     t = ans["t_hit"].numpy().astype(np.float64)
     n = ans["primitive_normals"].numpy().astype(np.float64) @ pl.rotation().T
     return t, n
