@@ -19,13 +19,19 @@ def add_shot_arguments(run) -> None:
     run.add_argument("--movie", choices=["h264", "prores"],
                      help="also encode the composites into a preview movie (H.264 .mp4 or ProRes .mov)")
     run.add_argument("--fps", type=float, default=24.0, help="frame rate of the preview movie (default 24)")
+    run.add_argument("--camera-chan", metavar="FILE.chan",
+                     help="the camera per frame from a Nuke .chan file (frame tx ty tz rx ry rz vfov): keys of the "
+                          "camera node's height, pitch, roll and FOV (its mode set to manual); its yaw is the pan "
+                          "--stable-lighting undoes")
+    run.add_argument("--chan-units-mm", type=float, default=1000.0, metavar="MM",
+                     help="millimetres of one .chan unit (default 1000: metres)")
 
 
 def wants_shot(args) -> bool:
     """True when ``neucomp run``'s arguments make it a shot (a frame pattern, a video, or a shot option)."""
     from nodes.sequence import is_shot
     return bool(is_shot(args.input) or getattr(args, "frames", None) or getattr(args, "movie", None)
-                or getattr(args, "stable_lighting", None) is not None)
+                or getattr(args, "stable_lighting", None) is not None or getattr(args, "camera_chan", None))
 
 
 def _progress(quiet: bool):
@@ -38,6 +44,23 @@ def _progress(quiet: bool):
         return tqdm(frames, desc=what, unit="frame", initial=done, total=done + len(frames), file=sys.stderr,
                     dynamic_ncols=True, smoothing=0.1)
     return wrap
+
+
+def _import_chan(graph, path: str, units_mm: float):
+    """Key the graph's camera node from a .chan file; returns the yaw keys."""
+    from nodes.animation import chan_keys
+    from nodes.errors import GraphError
+    cameras = sorted(i for i, n in graph.nodes.items() if n.type == "camera")
+    camera = "camera" if "camera" in cameras else (cameras[0] if len(cameras) == 1 else None)
+    if camera is None:
+        raise GraphError(f"--camera-chan: the graph has {'no' if not cameras else 'several'} camera nodes "
+                         f"({', '.join(cameras) or 'none'}); it keys the one named 'camera' or the only one")
+    if units_mm <= 0:
+        raise GraphError("--chan-units-mm must be positive")
+    keys = chan_keys(path, units_mm=units_mm)
+    graph.set_param(camera, "mode", "manual")
+    graph.animation.setdefault(camera, {}).update({k: v for k, v in keys.items() if k != "yaw_deg"})
+    return keys["yaw_deg"]
 
 
 def cmd_run_shot(args) -> int:
@@ -60,12 +83,14 @@ def cmd_run_shot(args) -> int:
         raise InputError("--input: no frame to render")
     if args.stable_lighting is not None and args.stable_lighting < 0:
         raise InputError("--stable-lighting: SIGMA must be 0 or more (frames)")
+    camera_yaw = _import_chan(graph, args.camera_chan, args.chan_units_mm) if args.camera_chan else None
     evaluator = Evaluator(graph)
     messages = _NodeMessages(graph, evaluator, args.quiet)
     try:
         result = replay_shot(graph, items, output_dir, layers=args.layers, fmt=args.format,
                              input_node=args.input_node, progress=_progress(args.quiet), evaluator=evaluator,
-                             stable_sigma=args.stable_lighting, movie=args.movie, fps=args.fps)
+                             stable_sigma=args.stable_lighting, movie=args.movie, fps=args.fps,
+                             camera_yaw=camera_yaw)
     except KeyboardInterrupt:
         print(f"neucomp run: stopped; {frames_done(output_dir)} of {len(items)} frames are done and kept in "
               f"{output_dir}; run the same command again to resume", file=sys.stderr)

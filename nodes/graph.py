@@ -59,6 +59,8 @@ class Graph:
         self.nodes: dict[str, Node] = {}
         self.links: dict[tuple[str, str], tuple[str, str]] = {}
         self.ui: dict[str, Any] = {}
+        #: keyframed parameters, node id -> parameter -> keys (nodes/animation.py)
+        self.animation: dict[str, dict[str, list]] = {}
         self.base_dir = base_dir
         self.events = EventEmitter()
 
@@ -154,6 +156,7 @@ class Graph:
             if key[0] == node_id or src[0] == node_id:
                 self.disconnect(*key)
         del self.nodes[node_id]
+        self.animation.pop(node_id, None)
         self.events.emit(GraphEvent("node_removed", node_id))
 
     def check_link(self, src_id: str, src_port: str, dst_id: str, dst_port: str) -> str | None:
@@ -239,6 +242,7 @@ class Graph:
         g.nodes = copy.deepcopy(self.nodes)
         g.links = dict(self.links)
         g.ui = copy.deepcopy(self.ui)
+        g.animation = copy.deepcopy(self.animation)
         return g
 
     @staticmethod

@@ -120,7 +120,11 @@ def graph_to_dict(graph: Graph) -> dict[str, Any]:
         if node.overrides:
             entry["overrides"] = {p: ov.to_dict() for p, ov in sorted(node.overrides.items())}
         nodes[node_id] = entry
-    return {"schema": SCHEMA_VERSION, "app_version": APP_VERSION, "nodes": nodes, "ui": graph.ui}
+    doc = {"schema": SCHEMA_VERSION, "app_version": APP_VERSION, "nodes": nodes, "ui": graph.ui}
+    if getattr(graph, "animation", None):
+        from .animation import animation_to_dict
+        doc["animation"] = animation_to_dict(graph.animation)
+    return doc
 
 
 def graph_from_dict(data: Any, *, base_dir: str | None = None) -> Graph:
@@ -213,6 +217,9 @@ def graph_from_dict(data: Any, *, base_dir: str | None = None) -> Graph:
             pending_links.append((src[0], src[1], node_id, port))
     for src, sport, dst, dport in pending_links:
         graph.connect(src, sport, dst, dport)
+    if "animation" in data:
+        from .animation import parse_animation
+        graph.animation = parse_animation(data["animation"], graph)
     graph.ui = ui
     return graph
 

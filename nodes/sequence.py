@@ -27,9 +27,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
-from renderer.errors import InputError
+from renderer.errors import InputError, NeucompError
 
-__all__ = ["FramePattern", "VideoFrame", "parse_frame_pattern", "parse_frame_range", "expand_shot",
+__all__ = ["FramePattern", "FrameFile", "VideoFrame", "frame_number", "parse_frame_pattern", "parse_frame_range", "expand_shot",
            "RunRecord", "RUN_RECORD", "run_digest", "replay_shot", "is_shot"]
 
 #: The run record's name inside the output folder.
@@ -123,6 +123,40 @@ class VideoFrame:
         return f"{self.video}#{self.number}"
 
 
+@dataclass(frozen=True)
+class FrameFile:
+    """Frame ``number`` of a frame pattern: the file ``path`` (a photo's path would do, but
+    the number drives the animation, :mod:`nodes.animation`)."""
+
+    path: Path
+    number: int
+
+    @property
+    def stem(self) -> str:
+        return self.path.stem
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    def exists(self) -> bool:
+        return self.path.exists()
+
+    def resolve(self) -> Path:
+        return self.path.resolve()
+
+    def __fspath__(self) -> str:
+        return os.fspath(self.path)
+
+    def __str__(self) -> str:
+        return str(self.path)
+
+
+def frame_number(item, index: int) -> int:
+    """The frame number of a batch item: a pattern's or video's own, else its place (1-based)."""
+    return item.number if isinstance(item, (FrameFile, VideoFrame)) else index + 1
+
+
 def is_shot(patterns: Iterable[str]) -> bool:
     """True when any input is a frame pattern or a video (batch replay then runs as a shot)."""
     from renderer.video import is_video
@@ -142,7 +176,7 @@ def expand_shot(patterns: Sequence[str], frames: str | None = None) -> tuple[lis
 
     Returns
     -------
-    items : list of Path or VideoFrame
+    items : list of FrameFile, VideoFrame or Path
     problems : list of (str, str)
         Inputs that give no frame, with the reason.
     """
@@ -156,7 +190,7 @@ def expand_shot(patterns: Sequence[str], frames: str | None = None) -> tuple[lis
         pattern = parse_frame_pattern(text)
         if pattern is not None:
             if span is not None:
-                items += [pattern.path(n) for n in range(span[0], span[1] + 1)]
+                items += [FrameFile(pattern.path(n), n) for n in range(span[0], span[1] + 1)]
                 continue
             folder = Path(os.path.dirname(pattern.prefix) or ".")
             try:
@@ -167,7 +201,7 @@ def expand_shot(patterns: Sequence[str], frames: str | None = None) -> tuple[lis
             found = sorted((n, name) for name in names if (n := pattern.number(name)) is not None)
             if not found:
                 problems.append((text, "the frame pattern matches no file"))
-            items += [folder / name for _, name in found]
+            items += [FrameFile(folder / name, n) for n, name in found]
         elif is_video(text):
             video = Path(os.path.expanduser(text))
             try:
@@ -189,12 +223,14 @@ def expand_shot(patterns: Sequence[str], frames: str | None = None) -> tuple[lis
 
 def run_digest(graph_document: dict, input_node: str, exporters: Iterable[str], **options) -> str:
     """A digest of what decides a run's pixels: the graph (the input node's ``path`` and
-    ``frame`` and the exporters' ``path``, set per frame, blanked; ``ui`` left out) and ``options``."""
+    ``frame``, the exporters' ``path`` and the animated parameters, set per frame, blanked;
+    ``ui`` left out) and ``options``."""
     doc = json.loads(json.dumps(graph_document))
     doc.pop("ui", None)
     doc.pop("app_version", None)
     nodes = doc.get("nodes", {})
-    for node_id, keys in [(input_node, ("path", "frame")), *((e, ("path",)) for e in exporters)]:
+    animated = [(n, tuple(params)) for n, params in doc.get("animation", {}).items()]   # set from the keys
+    for node_id, keys in [(input_node, ("path", "frame")), *((e, ("path",)) for e in exporters), *animated]:
         params = nodes.get(node_id, {}).get("params", {})
         for k in keys:
             params.pop(k, None)
@@ -244,7 +280,8 @@ def frames_done(folder: Path) -> int:
 
 def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = False, fmt: str = "png",
                 input_node: str | None = None, progress: Callable | None = None, evaluator=None,
-                stable_sigma: float | None = None, movie: str | None = None, fps: float = 24.0):
+                stable_sigma: float | None = None, movie: str | None = None, fps: float = 24.0,
+                camera_yaw: list | None = None):
     """Batch replay of a shot: every frame, resumable, optionally with stable lighting and a preview movie.
 
     What :func:`nodes.batch.replay` does for photos (one evaluator, a failed
@@ -259,7 +296,12 @@ def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = Fals
     - ``movie``: ``h264`` or ``prores``: after the last frame, the composites
       of the shot's frames in order encoded into ``DIR/<name>.mp4`` (H.264)
       or ``.mov`` (ProRes) at ``fps`` (:func:`renderer.video.write_movie`),
-      ``<name>`` the first frame's name without its frame number.
+      ``<name>`` the first frame's name without its frame number;
+    - the graph's keyframed parameters (:mod:`nodes.animation`) set at each
+      frame's number before it is evaluated;
+    - ``camera_yaw``: keys of the camera's yaw (an imported ``.chan`` camera's,
+      :func:`nodes.animation.chan_keys`), the pan stable lighting undoes
+      instead of the one it measures from the frames.
 
     Parameters
     ----------
@@ -277,6 +319,7 @@ def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = Fals
     from renderer.image_io import write_image
 
     from . import stable_lighting
+    from .animation import apply_frame
     from .batch import (OUTPUT_FORMATS, _plan_outputs, _refuse_overwriting_inputs, _replay_photos,
                         find_input_node, find_result, remove_stale_temporaries)
     from .evaluate import Evaluator
@@ -294,15 +337,24 @@ def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = Fals
     _refuse_overwriting_inputs(list(items), plan)
     evaluator = evaluator or Evaluator(graph)
     keys = [out.name for out, _ in plan]
+    from .animation import value_at
     digest = run_digest(graph_to_dict(graph), input_id, exporters, fmt=fmt, layers=bool(layers),
-                        stable_sigma=stable_sigma)
+                        stable_sigma=stable_sigma,
+                        camera_yaw=[k.to_dict() for k in camera_yaw] if camera_yaw else None)
+    pans = None if not camera_yaw else {
+        key: float(value_at(camera_yaw, frame_number(item, k))) for k, (item, key) in enumerate(zip(items, keys))}
     light_nodes = stable_lighting.estimate_nodes(graph) if stable_sigma is not None else []
 
+    numbers = {id(item): frame_number(item, k) for k, item in enumerate(items)}
+    static = {(n, p): graph.nodes[n].params.get(p) for n, ps in graph.animation.items() if n in graph.nodes
+              for p in ps}
+
     def set_input(item) -> None:
-        graph.set_param(input_id, "path", str(Path(item).resolve()) if not isinstance(item, VideoFrame)
-                        else str(item.resolve()))
+        graph.set_param(input_id, "path", str(item.resolve()) if hasattr(item, "resolve")
+                        else str(Path(item).resolve()))
         if isinstance(item, VideoFrame):
             graph.set_param(input_id, "frame", item.number)
+        apply_frame(graph, numbers[id(item)])       # keyframed parameters at this frame
 
     from .batch import BatchResult
     result = BatchResult()
@@ -321,12 +373,16 @@ def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = Fals
         if light_nodes and todo:
             wrap = (lambda xs: progress(xs, done=0, what="lighting")) if progress else None
             lighting = stable_lighting.shot_lighting(graph, evaluator, items, keys, set_input, stable_sigma,
-                                                     output_dir, digest, wrap)
+                                                     output_dir, digest, wrap, pans)
         iterator = progress(todo, done=len(result.skipped)) if progress else todo
         try:
             for item, planned, key in iterator:
-                if item.exists():
-                    set_input(item)
+                try:
+                    if item.exists():
+                        set_input(item)
+                except NeucompError as exc:            # an animated value out of range at this frame
+                    result.failures.append((str(item), str(exc)))
+                    continue
                 stable_lighting.apply(graph, light_nodes, lighting.get(key))
                 one = _replay_photos(graph, [item], [planned], input_id, result_port, exporters, layers, None,
                                      evaluator, write_image)
@@ -336,6 +392,8 @@ def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = Fals
                     record.mark(key)
         finally:
             stable_lighting.apply(graph, light_nodes, None)
+            for (node_id, name), value in static.items():      # the animated parameters as they were
+                graph.nodes[node_id].params[name] = value
         if movie is not None and not result.failures:
             result.movie = _write_preview(plan, output_dir, movie, fps)
     return result

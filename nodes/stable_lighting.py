@@ -38,7 +38,8 @@ def estimate_nodes(graph: Graph) -> list[str]:
 
 
 def shot_lighting(graph: Graph, evaluator, items: Sequence, keys: Sequence[str], set_input: Callable,
-                  sigma: float, folder: Path, digest: str, progress: Callable | None = None) -> dict:
+                  sigma: float, folder: Path, digest: str, progress: Callable | None = None,
+                  pans: dict[str, float] | None = None) -> dict:
     """The stabilised lighting of every frame: ``{key: {node: (sh (9,), sh_rgb (9, 3))}}``.
 
     Parameters
@@ -59,6 +60,10 @@ def shot_lighting(graph: Graph, evaluator, items: Sequence, keys: Sequence[str],
         The run's digest: the record is reused only under the same one.
     progress : callable, optional
         Wraps the frame list (a progress bar).
+    pans : dict, optional
+        The camera's yaw per frame key (degrees about +Z, positive left: an
+        imported camera's, :func:`nodes.animation.chan_keys`); without it the
+        pan is measured from the frames.
 
     Returns
     -------
@@ -96,10 +101,13 @@ def shot_lighting(graph: Graph, evaluator, items: Sequence, keys: Sequence[str],
             cam = values[links["camera"]]
             thumb = thumbnail(values[links["background"]])
             r = raw[n]
-            step = 0.0 if n not in prev else pan_step(prev[n], thumb, fov_y_deg=cam.fov_y_deg,
-                                                       pitch_deg=cam.pitch_deg)
+            if pans is not None and key in pans:
+                r["pan"].append(float(pans[key]))
+            else:
+                step = 0.0 if n not in prev else pan_step(prev[n], thumb, fov_y_deg=cam.fov_y_deg,
+                                                           pitch_deg=cam.pitch_deg)
+                r["pan"].append((r["pan"][-1] if r["pan"] else 0.0) + step)
             prev[n] = thumb
-            r["pan"].append((r["pan"][-1] if r["pan"] else 0.0) + step)
             r["sh"].append(np.asarray(values[(n, "sh")], np.float64))
             r["rgb"].append(np.asarray(values[(n, "sh_rgb")], np.float64).reshape(9, 3))
             r["keys"].append(key)

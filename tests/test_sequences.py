@@ -300,3 +300,93 @@ def test_48_frame_shot_with_layers_killed_and_resumed_meets_the_flicker_target(t
     figures = flicker_figures(stacks, truth)
     assert figures["ratio"] <= 1.5, figures
     assert {"composite", "B", "A", "C", "S", "R"} <= set(read_layer_stack(out / exrs[-1]).layers)
+
+
+# ------------------------------------------------------------------ keyframes and cameras
+
+def test_keyframe_interpolation():
+    from nodes.animation import Key, value_at
+    lin = [Key(1, 0.0, "linear"), Key(11, 10.0, "linear"), Key(21, 0.0, "linear")]
+    assert value_at(lin, 6) == pytest.approx(5.0) and value_at(lin, 16) == pytest.approx(5.0)
+    assert value_at(lin, -3) == 0.0 and value_at(lin, 40) == 0.0          # held outside the keys
+    smooth = [Key(1, 0.0), Key(11, 10.0), Key(21, 30.0)]
+    for k in smooth:
+        assert value_at(smooth, k.frame) == pytest.approx(k.value)
+    eps = 1e-3                                                               # eases in: no slope at the first key
+    assert abs(value_at(smooth, 1 + eps) - 0.0) < 1e-4
+    left = (value_at(smooth, 11) - value_at(smooth, 11 - eps)) / eps        # one slope through a middle key
+    right = (value_at(smooth, 11 + eps) - value_at(smooth, 11)) / eps
+    assert left == pytest.approx(1.5, rel=1e-2) and right == pytest.approx(1.5, rel=1e-2)
+    assert value_at([Key(1, 2.0, "constant"), Key(5, 7.0)], 4.9) == 2.0
+    pos = value_at([Key(0, [0.0, 10.0], "linear"), Key(10, [10.0, 0.0])], 2.5)
+    assert pos == pytest.approx([2.5, 7.5])
+
+
+def test_animation_in_the_graph_file_round_trips_and_bad_keys_are_named(tmp_path):
+    from nodes.errors import GraphError
+    from nodes.graph_file import graph_from_dict, graph_to_dict
+    doc = graph_to_dict(_light_graph())
+    doc["animation"] = {"light": {"intensity": [{"frame": 5, "value": 2.0, "interp": "linear"},
+                                                {"frame": 1, "value": 1.0}]}}
+    g = graph_from_dict(doc)
+    assert [k.frame for k in g.animation["light"]["intensity"]] == [1, 5]       # sorted
+    assert graph_to_dict(graph_from_dict(graph_to_dict(g)))["animation"] == graph_to_dict(g)["animation"]
+    for bad, where in [({"nobody": {"x": [{"frame": 1, "value": 1}]}}, "animation.nobody"),
+                       ({"light": {"mode": [{"frame": 1, "value": 1}]}}, "animation.light.mode"),
+                       ({"light": {"intensity": [{"frame": 1, "value": 1}, {"frame": 1, "value": 2}]}},
+                        "animation.light.intensity"),
+                       ({"light": {"intensity": [{"frame": 1, "value": 1, "interp": "bezier"}]}},
+                        "animation.light.intensity[0]"),
+                       ({"light": {"intensity": [{"frame": float("nan"), "value": 1}]}},
+                        "animation.light.intensity[0]")]:
+        with pytest.raises(GraphError) as err:
+            graph_from_dict(dict(doc, animation=bad))
+        assert err.value.field == where, (bad, err.value.field)
+
+
+def test_keyframed_parameter_is_set_per_frame_in_a_shot(tmp_path, small_shot):
+    from nodes.animation import Key
+    shot, *_ = small_shot
+    items, _ = expand_shot([str(shot / "shot.####.png")], "1-5")
+    plain = replay_shot(_light_graph(), items, tmp_path / "plain", layers=True)
+    graph = _light_graph()
+    graph.animation = {"light": {"intensity": [Key(1, 1.0, "linear"), Key(5, 3.0)]}}
+    keyed = replay_shot(graph, items, tmp_path / "keyed", layers=True)
+    assert plain.ok and keyed.ok
+    for n in range(1, 6):
+        ratio = _header_sh(tmp_path / "keyed" / f"shot.{n:04d}.exr") / _header_sh(tmp_path / "plain" / f"shot.{n:04d}.exr")
+        assert ratio == pytest.approx(np.full(9, 1.0 + 0.5 * (n - 1)), rel=1e-6)
+    graph.animation = {"light": {"intensity": [Key(1, 1.0, "linear"), Key(5, 3.0)]}}
+    again = replay_shot(graph, items, tmp_path / "keyed", layers=True)
+    assert len(again.skipped) == 5                      # the same keys: the same digest
+    graph.animation = {"light": {"intensity": [Key(1, 1.0, "linear"), Key(5, 4.0)]}}
+    assert not replay_shot(graph, items, tmp_path / "keyed", layers=True).skipped
+
+
+def test_a_nuke_chan_camera_keys_the_camera_and_gives_stable_lighting_its_pan(tmp_path, small_shot):
+    from app.cli import main
+    from nodes.graph_file import graph_to_dict
+    from renderer.layer_stack import read_layer_stack
+    shot, *_ = small_shot
+    graph = _light_graph()
+    graph.set_param("camera", "mode", "auto")
+    graph.connect("camera", "info", "export", "camera_info")
+    path = tmp_path / "g.json"
+    path.write_text(json.dumps(graph_to_dict(graph)))
+    chan = tmp_path / "cam.chan"
+    # frame tx ty tz rx ry rz vfov (Nuke: metres, Y up, degrees)
+    chan.write_text("\n".join(f"{f} 0 1.5 0 {-12 - f} {0.5 * (f - 1)} {2.0 * f} {50 + f}" for f in range(1, 5)) + "\n")
+    out = tmp_path / "out"
+    code = main(["run", str(path), "--input", str(shot / "shot.####.png"), "--frames", "1-4", "--output", str(out),
+                 "--layers", "--stable-lighting", "--camera-chan", str(chan), "-q"])
+    assert code == 0
+    for f in range(1, 5):
+        cam = read_layer_stack(out / f"shot.{f:04d}.exr").metadata["camera"]
+        assert cam["mode"] == "manual"
+        assert cam["pitch_deg"] == pytest.approx(12 + f) and cam["roll_deg"] == pytest.approx(-2.0 * f)
+        assert cam["fov_y_deg"] == pytest.approx(50 + f) and cam["height_mm"] == pytest.approx(1500.0)
+    record = json.loads((out / ".neucomp_lighting.json").read_text())
+    assert [fr["light"]["pan_deg"] for fr in record["frames"]] == pytest.approx([0.0, 0.5, 1.0, 1.5])
+    chan.write_text("1 0 1.5 0 -12 0 0\n")                  # 7 numbers: no field of view
+    assert main(["run", str(path), "--input", str(shot / "shot.####.png"), "--frames", "1-2", "--output",
+                 str(tmp_path / "bad"), "--camera-chan", str(chan), "-q"]) == 2
