@@ -76,19 +76,18 @@ from __future__ import annotations
 import time
 from concurrent import futures
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
 import pyrender
 
-from . import glossy, prt
+from . import glossy
 from .camera import PhotoCamera
 from .compositing import relight
 from .errors import InputError
 from .gl_float import BUFFER_QUANTUM, GLOwner, VertexDataRenderer, buffer_size
 from .gl_shadow import ShadowFieldRenderer
-from .multi_object import PlacedObject, check_scene, floor_numerator, occlusion_transfer
+from .multi_object import PlacedObject, check_scene, floor_numerator
 from .placement import Placement
 from .realtime_layers import FLOOR_ALBEDO, RenderedLayers, raw_composite, upsample
 from .realtime_object import PreparedObject, _Geometry, prepare_object
@@ -123,151 +122,8 @@ HELPER_TIMINGS = ("glossy", "colour_layers")
 #: Margin of the rasterised rectangles, px.
 RECT_PAD = 2
 
-
-def _check_lighting(c) -> np.ndarray:
-    a = np.asarray(c, dtype=np.float64)
-    if a.shape != (SH_COUNT,) or not np.all(np.isfinite(a)):
-        raise InputError(f"lighting: expected 9 finite SH coefficients, got shape {a.shape}")
-    return a
-
-
-def _check_lighting_rgb(c_rgb) -> np.ndarray | None:
-    if c_rgb is None:
-        return None
-    a = np.asarray(c_rgb, dtype=np.float64)
-    if a.shape != (SH_COUNT, 3) or not np.all(np.isfinite(a)):
-        raise InputError(f"RGB lighting: expected 9 x 3 finite SH coefficients, got shape {a.shape}")
-    return a
-
-
-def _rgb_vertex_values(albedo: np.ndarray, transfer: np.ndarray, bounce: np.ndarray, m_rot: np.ndarray,
-                       c_rgb: np.ndarray, rho: float, blocked: np.ndarray | None = None) -> np.ndarray:
-    """Per-vertex colours (N, 3) float32 under an RGB lighting:
-    ``albedo[:, k] (T + ρ T^b) M c_rgb[:, k]``.
-
-    Parameters
-    ----------
-    albedo : (N, 3) float
-        Linear albedo per vertex.
-    transfer, bounce : (N, 9) float
-        Direct (float64) and floor-bounce transfer per vertex, object-frame basis.
-    m_rot : (9, 9) float64
-        World to object frame SH rotation (``c_obj = M c``).
-    c_rgb : (9, 3) float64
-        World-frame RGB lighting, columns R, G, B.
-    rho : float
-        Floor albedo of the bounce (0: none).
-    blocked : (N, 9) float, optional
-        World-basis transfer the other objects block
-        (:func:`renderer.multi_object.occlusion_transfer`), subtracted from
-        the direct light.
-
-    One matrix product per channel, the very operations of the monochrome
-    path (``transfer @ (M @ c[:, None])``, the bounce alike, then the albedo
-    product), so that a grey lighting (three equal columns ``c``) gives that
-    path's floats exactly.
-    """
-    n = len(transfer)
-    lit = np.empty((n, 3))
-    b64 = np.asarray(bounce, np.float64) if rho > 0.0 else None   # what ``bounce @ float64`` casts to anyway
-    for k in range(3):
-        light = np.ascontiguousarray(c_rgb[:, k])[:, None]        # (9, 1), laid out as the monochrome c[:, None]
-        obj_light = m_rot @ light
-        direct = transfer @ obj_light
-        if blocked is not None:
-            direct = direct - np.asarray(blocked, np.float64) @ light
-        lit[:, k] = (direct + rho * (b64 @ obj_light) if b64 is not None else direct)[:, 0]
-    return (np.asarray(albedo, np.float64) * lit).astype(np.float32)
-
-
-def _vertex_values(albedo: np.ndarray, transfer: np.ndarray) -> np.ndarray:
-    """Per-vertex colours (N, 3B) float32 from albedo (N, 3) and lit transfer (N, B), basis-major."""
-    n, nb = transfer.shape
-    return (albedo[:, None, :] * transfer[:, :, None]).reshape(n, 3 * nb).astype(np.float32)
-
-
-@dataclass
-class _ObjectPart:
-    """One object's share of a frame: its SH rotation, vertex values and mirror image."""
-
-    m_rot: np.ndarray                 #: (9, 9) world to object frame SH rotation
-    values: np.ndarray                #: (N, 3B) float32 colour-layer vertex values
-    geometry: _Geometry | None        #: world-frame triangles (several objects), else None
-    mirror_geometry: _Geometry        #: its mirror image (object frame for one object)
-    mirror_values: np.ndarray         #: (M, 3B) direct-light vertex values of the mirror image
-    mirror_closed: bool
-
-
-def _object_values(placed: PlacedObject, objects, index: int, light: np.ndarray, c_rgb, rho: float,
-                   per_basis: bool, several: bool, mutual: bool = True) -> _ObjectPart:
-    """Vertex values of ``objects[index]`` under ``light`` (9, B) (and ``c_rgb`` for the colour
-    layer): direct light ``T M light`` less what the other objects block (world basis ``ΔT``),
-    plus ``ρ`` times the floor bounce; and the mirror image's direct light.  With ``several``
-    the triangles are moved into the world frame."""
-    obj, placement = placed.object, placed.placement
-    m_rot = prt.object_frame_lighting(np.eye(SH_COUNT), placement.yaw_deg).T  # c_obj = M c
-    nb = light.shape[1]
-    transfer = obj.prt.transfer.astype(np.float64)
-    blocked = occlusion_transfer(objects, index) if several and mutual else None   # (N, 9) world basis
-    if c_rgb is not None and not per_basis:
-        # The colour layer per channel; the mirror image, if it draws this
-        # mesh, gets the monochrome direct light below.
-        values = _rgb_vertex_values(obj.mesh.albedo, transfer, obj.prt.bounce, m_rot, c_rgb, rho, blocked)
-        direct = mono_values = None
-    else:
-        direct = transfer @ (m_rot @ light)                                     # (N, B)
-        if blocked is not None:
-            direct = direct - blocked.astype(np.float64) @ light
-        # The floor bounce: one more vector per vertex.
-        lit = direct + rho * (obj.prt.bounce @ (m_rot @ light)) if rho > 0.0 else direct
-        values = mono_values = _vertex_values(obj.mesh.albedo, lit)              # (N, 3B)
-    lod = obj.net
-    if lod.mirror_geometry is obj.mirror_geometry:
-        # The direct monochrome light alone (see the module notes).
-        if rho == 0.0 and mono_values is not None:
-            mirror_values = mono_values
-        else:
-            if direct is None:
-                direct = transfer @ (m_rot @ light)
-                if blocked is not None:
-                    direct = direct - blocked.astype(np.float64) @ light
-            mirror_values = _vertex_values(obj.mesh.albedo, direct)
-    else:   # the decimated copy: without the other objects' shadows on it
-        obj_light = (m_rot @ light).astype(np.float32)                          # (9, B)
-        net_transfer = lod.transfer @ obj_light                                 # (M, B)
-        mirror_values = (lod.albedo[:, None, :] * net_transfer[:, :, None]).reshape(len(net_transfer), 3 * nb)
-    geometry, mirror = None, lod.mirror_geometry
-    if several:
-        geometry = _placed_geometry(obj.geometry, placement)
-        mirror = _placed_geometry(lod.mirror_geometry, placement, mirrored=True)
-    return _ObjectPart(m_rot, values, geometry, mirror, mirror_values, lod.closed)
-
-
-def _placed_geometry(geometry: _Geometry, placement: Placement, mirrored: bool = False) -> _Geometry:
-    """Object-frame triangles moved into the world frame, float32 mm; with ``mirrored``,
-    an object-frame mirror image (z -> -z, faces re-wound) becomes the placed object's
-    mirror image in the floor (its height ``z_mm`` mirrored too)."""
-    flip = np.array([1.0, 1.0, -1.0])
-    v = np.asarray(geometry.vertices, np.float64)
-    v = placement.object_to_world_points(v * flip) * flip if mirrored else placement.object_to_world_points(v)
-    return _Geometry(v.astype(np.float32), geometry.faces)
-
-
-def _scaled(values, factor: float):
-    """``factor`` times an (N, K) array or each array of a list (one per mesh)."""
-    if isinstance(values, list):
-        return [factor * v for v in values]
-    return factor * values
-
-
-def _check_bounce_albedo(rho) -> float:
-    try:
-        r = float(rho)
-    except (TypeError, ValueError):
-        r = float("nan")
-    if isinstance(rho, bool) or not 0.0 <= r <= 1.0:
-        raise InputError(f"bounce_albedo: expected a floor albedo in [0, 1], got {rho!r}")
-    return r
+from .realtime_values import (_ObjectPart, _check_bounce_albedo, _check_lighting, _check_lighting_rgb,  # noqa: E402,F401
+                              _object_values, _placed_geometry, _rgb_vertex_values, _scaled, _vertex_values)
 
 
 def _box_rect(view: View, corners_world: np.ndarray, net: bool):
