@@ -21,8 +21,9 @@ def add_shot_arguments(run) -> None:
     run.add_argument("--fps", type=float, default=24.0, help="frame rate of the preview movie (default 24)")
     run.add_argument("--camera-chan", metavar="FILE.chan",
                      help="the camera per frame from a Nuke .chan file (frame tx ty tz rx ry rz vfov): keys of the "
-                          "camera node's height, pitch, roll and FOV (its mode set to manual); its yaw is the pan "
-                          "--stable-lighting undoes")
+                          "camera node's height, pitch, roll and FOV (its mode set to manual), and of the objects' "
+                          "x, y and yaw so that they stay still in the world as the camera turns and moves; its "
+                          "yaw is the pan --stable-lighting undoes")
     run.add_argument("--chan-units-mm", type=float, default=1000.0, metavar="MM",
                      help="millimetres of one .chan unit (default 1000: metres)")
 
@@ -57,9 +58,12 @@ def _import_chan(graph, path: str, units_mm: float):
                          f"({', '.join(cameras) or 'none'}); it keys the one named 'camera' or the only one")
     if units_mm <= 0:
         raise GraphError("--chan-units-mm must be positive")
+    from nodes.animation import place_objects
     keys = chan_keys(path, units_mm=units_mm)
     graph.set_param(camera, "mode", "manual")
-    graph.animation.setdefault(camera, {}).update({k: v for k, v in keys.items() if k != "yaw_deg"})
+    graph.animation.setdefault(camera, {}).update(
+        {k: v for k, v in keys.items() if k in ("height_mm", "pitch_deg", "roll_deg", "fov_y_deg")})
+    place_objects(graph, keys, sorted(i for i, n in graph.nodes.items() if n.type == "object"))
     return keys["yaw_deg"]
 
 

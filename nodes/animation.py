@@ -36,7 +36,7 @@ from typing import Any, Mapping
 from .errors import GraphError
 
 __all__ = ["Key", "INTERPOLATIONS", "ANIMATABLE_KINDS", "value_at", "parse_animation", "animation_to_dict",
-           "apply_frame", "chan_keys"]
+           "apply_frame", "chan_keys", "place_objects"]
 
 INTERPOLATIONS = ("smooth", "linear", "constant")
 ANIMATABLE_KINDS = ("float", "int", "floats")
@@ -201,8 +201,9 @@ def chan_keys(path: str | Path, *, units_mm: float = 1000.0) -> dict[str, list[K
     clockwise in the image; the camera node's positive roll turns the horizon
     counter-clockwise), ``fov_y_deg`` the
     file's field of view, and ``yaw_deg`` rotate y: not a camera-node parameter; it
-    is returned for the shot's pan (stable lighting) and for placing objects.
-    Translate x and z (a dolly over the floor) are not used.
+    is returned for the shot's pan (stable lighting) and for placing objects
+    (:func:`place_objects`), as are ``x_mm`` and ``y_mm``, the camera's place on the
+    floor in the Z-up world (translate x and −translate z, × ``units_mm``).
 
     Raises
     ------
@@ -214,7 +215,8 @@ def chan_keys(path: str | Path, *, units_mm: float = 1000.0) -> dict[str, list[K
         text = p.read_text()
     except (OSError, UnicodeDecodeError) as exc:
         raise GraphError(f"{p}: cannot read the .chan file ({exc})") from None
-    out: dict[str, list[Key]] = {"height_mm": [], "pitch_deg": [], "roll_deg": [], "fov_y_deg": [], "yaw_deg": []}
+    out: dict[str, list[Key]] = {"height_mm": [], "pitch_deg": [], "roll_deg": [], "fov_y_deg": [], "yaw_deg": [],
+                                 "x_mm": [], "y_mm": []}
     for n, line in enumerate(text.splitlines(), start=1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
@@ -224,10 +226,60 @@ def chan_keys(path: str | Path, *, units_mm: float = 1000.0) -> dict[str, list[K
             nums = []
         if len(nums) != 8 or not all(math.isfinite(x) for x in nums):
             raise GraphError(f"{p} line {n}: expected 8 numbers (frame tx ty tz rx ry rz vfov), got {line.strip()[:60]!r}")
-        frame, _tx, ty, _tz, rx, ry, rz, vfov = nums
+        frame, tx, ty, tz, rx, ry, rz, vfov = nums
         for name, value in (("height_mm", ty * units_mm), ("pitch_deg", -rx), ("roll_deg", -rz),
-                            ("fov_y_deg", vfov), ("yaw_deg", ry)):
+                            ("fov_y_deg", vfov), ("yaw_deg", ry), ("x_mm", tx * units_mm), ("y_mm", -tz * units_mm)):
             out[name].append(Key(frame, value, "linear"))
     if not out["fov_y_deg"]:
         raise GraphError(f"{p}: holds no frame")
     return out
+
+
+def place_objects(graph, camera: Mapping[str, list[Key]], objects: list[str]) -> None:
+    """Keep ``objects`` still in the world while an imported camera moves: keys of their
+    ``x``, ``y`` and ``yaw`` at every frame of ``camera`` (:func:`chan_keys`).
+
+    A photo's frame (SPEC §1) has the camera at ``(0, −d, h)`` with ``d = h / tan θ``,
+    looking along +Y; an object's placement is in that frame.  The placement an
+    object has at the camera's first frame (its parameters, or its own keys there)
+    fixes it in the world; at frame k its placement is that world position seen from
+    camera k: ``q_k = R(−ψ_k)(P − C_k) + (0, −d_k)``, yaw minus ``ψ_k`` (ψ the camera's
+    yaw, C its place on the floor).  An object's own keys move it in the world (they
+    are read in the first frame's photo frame).
+
+    Raises
+    ------
+    GraphError
+        A frame whose camera does not look down (pitch ≤ 1°): its photo frame has no
+        floor origin.
+    """
+    frames = [k.frame for k in camera["yaw_deg"]]
+
+    def cam(f):
+        h, pitch = float(value_at(camera["height_mm"], f)), float(value_at(camera["pitch_deg"], f))
+        if pitch <= 1.0:
+            raise GraphError(f"--camera-chan: at frame {f:g} the camera looks {'up' if pitch < 0 else 'level'} "
+                             f"(pitch {pitch:.3g}°): objects on the floor need a camera looking down")
+        d = h / math.tan(math.radians(pitch))
+        return (float(value_at(camera["x_mm"], f)), float(value_at(camera["y_mm"], f)),
+                math.radians(float(value_at(camera["yaw_deg"], f))), d)
+
+    cx0, cy0, psi0, d0 = cam(frames[0])
+    for node_id in objects:
+        params = graph.nodes[node_id].params
+        own = graph.animation.get(node_id, {})
+        keys: dict[str, list[Key]] = {"x": [], "y": [], "yaw": []}
+        for f in frames:
+            qx, qy, yaw = (float(value_at(own[n], f)) if n in own else float(params[n]) for n in ("x", "y", "yaw"))
+            # the placement, read in the first frame's photo frame, to the world ...
+            ux, uy = qx, qy + d0
+            wx = cx0 + math.cos(psi0) * ux - math.sin(psi0) * uy
+            wy = cy0 + math.sin(psi0) * ux + math.cos(psi0) * uy
+            world_yaw = yaw + math.degrees(psi0)
+            # ... and back into frame f's
+            cx, cy, psi, d = cam(f)
+            vx, vy = wx - cx, wy - cy
+            keys["x"].append(Key(f, math.cos(-psi) * vx - math.sin(-psi) * vy, "linear"))
+            keys["y"].append(Key(f, math.sin(-psi) * vx + math.cos(-psi) * vy - d, "linear"))
+            keys["yaw"].append(Key(f, (world_yaw - math.degrees(psi) + 180.0) % 360.0 - 180.0, "linear"))
+        graph.animation.setdefault(node_id, {}).update(keys)

@@ -390,3 +390,52 @@ def test_a_nuke_chan_camera_keys_the_camera_and_gives_stable_lighting_its_pan(tm
     chan.write_text("1 0 1.5 0 -12 0 0\n")                  # 7 numbers: no field of view
     assert main(["run", str(path), "--input", str(shot / "shot.####.png"), "--frames", "1-2", "--output",
                  str(tmp_path / "bad"), "--camera-chan", str(chan), "-q"]) == 2
+
+
+def _nuke_pose(tx, ty, tz, rx, ry, rz) -> np.ndarray:
+    """A Nuke camera's camera-to-world matrix (Y up, looking down −Z; rotation order ZXY:
+    R = Ry · Rx · Rz), in Nuke's units."""
+    def rot(axis, deg):
+        a = np.radians(deg)
+        c, s = np.cos(a), np.sin(a)
+        m = np.eye(3)
+        i, j = [(1, 2), (2, 0), (0, 1)][axis]
+        m[i, i], m[i, j], m[j, i], m[j, j] = c, -s, s, c
+        return m
+    pose = np.eye(4)
+    pose[:3, :3] = rot(1, ry) @ rot(0, rx) @ rot(2, rz)
+    pose[:3, 3] = [tx, ty, tz]
+    return pose
+
+
+def test_objects_stay_still_in_the_world_under_a_chan_camera(tmp_path):
+    """Where an object's base appears in each frame, placed by the keys the .chan camera
+    gives it, is where a Nuke camera of the same numbers sees that point of the floor."""
+    from nodes.animation import apply_frame, chan_keys, place_objects
+    from renderer.camera import PhotoCamera, project_points
+    lines = [(1, 0.0, 1.6, 0.0, -20.0, 0.0, 0.0, 45.0), (12, 0.3, 1.5, -0.4, -25.0, 15.0, 3.0, 40.0),
+             (24, -0.5, 1.7, -1.0, -18.0, -10.0, -4.0, 50.0)]
+    chan = tmp_path / "cam.chan"
+    chan.write_text("\n".join(" ".join(f"{v:g}" for v in line) for line in lines) + "\n")
+    keys = chan_keys(chan)                                        # metres
+    graph = Graph()
+    graph.add_node("object", "object", {"x": 150.0, "y": 400.0, "yaw": 30.0})
+    place_objects(graph, keys, ["object"])
+    w, h = 320, 240
+    cam1 = PhotoCamera(fov_y_deg=45.0, height_mm=1600.0, pitch_deg=20.0, roll_deg=0.0)
+    px1, _ = cam1.world_to_pixel(np.array([150.0, 400.0, 0.0]), w, h)
+    # that pixel's ray through Nuke's first camera, to Nuke's floor (y = 0), in millimetres
+    pose1 = _nuke_pose(*(v * 1000.0 for v in lines[0][1:4]), *lines[0][4:7])
+    fx, fy, cx, cy = cam1.intrinsics(w, h)
+    ray = pose1[:3, :3] @ np.array([(px1[0] - cx) / fx, -(px1[1] - cy) / fy, -1.0])
+    floor = pose1[:3, 3] + ray * (-pose1[1, 3] / ray[1])
+    for frame, *nums in lines:
+        values = apply_frame(graph, frame)
+        tx, ty, tz, rx, ry, rz, vfov = nums
+        cam = PhotoCamera(fov_y_deg=vfov, height_mm=ty * 1000.0, pitch_deg=-rx, roll_deg=-rz)
+        mine, _ = cam.world_to_pixel(np.array([values[("object", "x")], values[("object", "y")], 0.0]), w, h)
+        nuke, _ = project_points(floor, _nuke_pose(tx * 1000, ty * 1000, tz * 1000, rx, ry, rz),
+                                 cam.intrinsics(w, h))
+        assert np.allclose(mine, nuke, atol=1e-6), (frame, mine, nuke)
+    yaws = [k.value for k in graph.animation["object"]["yaw"]]
+    assert yaws == pytest.approx([30.0, 15.0, 40.0])              # turned against the camera's yaw
