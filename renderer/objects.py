@@ -47,12 +47,16 @@ external buffers are read only from inside the mesh's own folder
 (:class:`ConfinedResolver`): an absolute path, a URL, ``..`` or a symbolic
 link leading out is refused without being opened, with a warning, and the
 mesh loads with a plain albedo.
+
+Modules: the loader, units and simplification are here; the companion-file
+resolver is :mod:`renderer.mesh_resolver`, the diagnostics of unreadable
+files :mod:`renderer.mesh_checks`, and the per-vertex albedo
+:mod:`renderer.mesh_albedo` (their names are importable from here).
 """
 from __future__ import annotations
 
 import hashlib
 import logging
-import os
 import re
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -63,7 +67,6 @@ import numpy as np
 import trimesh
 import trimesh.resolvers
 
-from renderer.colour import srgb_to_linear
 from renderer.errors import InputError
 
 #: Albedo (linear RGB) of objects whose file has no colour.
@@ -100,115 +103,6 @@ _GLTF_TO_WORLD = np.array([[1.0, 0.0, 0.0, 0.0],
 _TEXTURE_PROBLEM = re.compile(r"(failed to load image|unable to load image|unable to load materials"
                               r"|specified material .* not loaded)", re.IGNORECASE)
 _log = logging.getLogger(__name__)
-
-
-class ConfinedResolver(trimesh.resolvers.FilePathResolver):
-    """A trimesh resolver that reads referenced files only inside one folder.
-
-    OBJ ``mtllib`` and ``map_Kd`` and glTF external buffers and images are
-    fetched through it.  A reference is refused, without the file being
-    opened, when it is an absolute path (POSIX, ``C:``, UNC) or a URL, when a
-    path component is ``..``, or when, symbolic links resolved, it leads out
-    of the folder.  Refusals are recorded in :attr:`refused` and raise
-    ``PermissionError`` to trimesh, which then goes on without that asset.
-
-    Parameters
-    ----------
-    source : str or Path
-        The mesh file (its folder is the root) or a folder.
-    refused : list of str, optional
-        List to append refusals to (shared with namespaced resolvers).
-
-    Attributes
-    ----------
-    root : Path
-        The folder, resolved.
-    refused : list of str
-        ``"'<reference>' (<reason>)"`` per refused reference.
-    """
-
-    def __init__(self, source, refused: list | None = None):
-        super().__init__(str(source))
-        self.root = Path(self.parent).resolve()
-        self.refused = [] if refused is None else refused
-
-    def namespaced(self, namespace: str) -> "ConfinedResolver":
-        """A resolver for a sub-folder, still confined to this root.
-
-        Parameters
-        ----------
-        namespace : str
-            Sub-folder, relative to this resolver's folder.
-
-        Returns
-        -------
-        ConfinedResolver
-        """
-        self.target(namespace)   # refuses a namespace leading out
-        sub = ConfinedResolver(self.root / namespace, self.refused)
-        sub.root = self.root
-        return sub
-
-    def target(self, name: str) -> Path:
-        """The file a reference names, if it is inside the folder.
-
-        Parameters
-        ----------
-        name : str
-            The reference as the mesh file writes it.
-
-        Returns
-        -------
-        Path
-            Resolved path inside :attr:`root` (it may not exist).
-
-        Raises
-        ------
-        PermissionError
-            The reference leads out of the folder (recorded in :attr:`refused`).
-        """
-        raw = str(name).strip()
-        norm = raw.replace("\\", "/")
-        reason = None
-        if norm.startswith("/") or os.path.isabs(raw):
-            reason = "an absolute path"
-        elif re.match(r"[A-Za-z][A-Za-z0-9+.-]*:", norm):
-            reason = "an absolute path or URL"
-        elif ".." in norm.split("/"):
-            reason = "'..' leads out of the mesh's folder"
-        else:
-            path = (Path(self.parent) / norm).resolve()   # resolves symlinks; opens nothing
-            if not path.is_relative_to(self.root):
-                reason = "a symbolic link out of the mesh's folder"
-        if reason is not None:
-            self.refused.append(f"{raw!r} ({reason})")
-            raise PermissionError(f"{raw!r}: {reason}; only files inside {self.root} are read")
-        return path
-
-    def get(self, name: str) -> bytes:
-        """The bytes of a referenced file inside the folder.
-
-        Parameters
-        ----------
-        name : str
-            The reference as the mesh file writes it.
-
-        Returns
-        -------
-        bytes
-
-        Raises
-        ------
-        PermissionError
-            The reference leads out of the folder (nothing is opened).
-        FileNotFoundError
-            No such file inside the folder.
-        """
-        path = self.target(name)
-        if not path.is_file():
-            raise FileNotFoundError(str(name).strip())
-        with open(path, "rb") as fh:
-            return fh.read()
 
 
 @dataclass
@@ -601,131 +495,6 @@ def _mm_text(mm: float) -> str:
     return f"{mm:.3g} mm"
 
 
-def _unreadable(label: str, path: Path, suffix: str, exc: Exception | None) -> str:
-    """One line naming the file and what is wrong with it: the first bad line
-    of an OBJ, else what the parser said (never a bare IndexError)."""
-    what = _obj_problem(path) if suffix == ".obj" else None
-    if what is None and (exc is None or isinstance(exc, IndexError)):
-        what = "an index is out of range or the data is cut short (a corrupt or truncated file)"
-    if what is None:
-        what = f"{type(exc).__name__}: {exc}"
-    return f"{label}: cannot read {suffix[1:].upper()} file: {what}"
-
-
-def _obj_problem(path: Path) -> str | None:
-    """The first line of an OBJ file that no parser can make sense of (a face
-    index out of range or 0, a vertex with too few or non-numeric
-    coordinates), or None.  Read only when loading failed."""
-    counts = {"v": 0, "vt": 0, "vn": 0}
-    faces = []
-    try:
-        with open(path, encoding="utf-8", errors="replace") as f:
-            for n, line in enumerate(f, 1):
-                parts = line.split("#", 1)[0].split()
-                if not parts:
-                    continue
-                key = parts[0]
-                if key in counts:
-                    need = 3 if key != "vt" else 1
-                    if len(parts) - 1 < need:
-                        return f"line {n}: {key} {' '.join(parts[1:])!r} has {len(parts) - 1} of {need} " \
-                               f"coordinates (a truncated file?)"
-                    try:
-                        [float(x) for x in parts[1:]]
-                    except ValueError:
-                        return f"line {n}: {line.strip()[:60]!r} is not numbers"
-                    counts[key] += 1
-                elif key == "f":
-                    faces.append((n, parts[1:], dict(counts)))
-    except OSError as exc:
-        return f"cannot read it ({exc.strerror or exc})"
-    names = ("v", "vt", "vn")
-    for n, corners, before in faces:
-        if len(corners) < 3:
-            return f"line {n}: a face needs 3 corners, this one has {len(corners)} (a truncated file?)"
-        for corner in corners:
-            for k, tok in enumerate(corner.split("/")[:3]):
-                if tok == "" and k > 0:
-                    continue
-                what = ("vertex", "texture coordinate", "normal")[k]
-                try:
-                    i = int(tok)
-                except ValueError:
-                    return f"line {n}: face corner {corner!r} is not an index"
-                have = counts[names[k]] if i > 0 else before[names[k]]
-                if i == 0 or abs(i) > have:
-                    if i == 0:
-                        return f"line {n}: face refers to {what} 0, but OBJ indices start at 1"
-                    plural = what if have == 1 else ("vertices", "texture coordinates", "normals")[k]
-                    return f"line {n}: face refers to {what} {i}, but the file has {have} {plural}"
-    return None
-
-
-def _too_many_faces(label: str, count: int, cap: int, face_budget, how: str) -> str:
-    budget = f" (now {face_budget:,})" if face_budget is not None else ""
-    return (f"{label}: {how} {count:,} faces, more than the {cap:,} an import reads (max_faces); "
-            f"a mesh this large takes minutes and gigabytes to load. Decimate the file first, or raise "
-            f"max_faces and let the object node's face_budget{budget} simplify it to that many faces on import")
-
-
-def _stated_face_count(path: Path, suffix: str, cap: int) -> int | None:
-    """The face count a file states before its data (PLY, OFF, binary STL;
-    OBJ: its face lines, counted, a lower bound), or None when it states
-    none or cannot hold more than ``cap`` faces by its size.  Best effort:
-    anything unexpected is left to the parser."""
-    try:
-        size = path.stat().st_size
-        if suffix == ".stl":
-            if size < 84:
-                return None
-            with open(path, "rb") as fh:
-                head = fh.read(84)
-            n = int.from_bytes(head[80:84], "little")
-            if size == 84 + 50 * n:            # binary STL
-                return n
-            return None if size < cap * 60 else _count_lines(path, b"endfacet")   # ASCII: ~ 200 bytes a facet
-        if suffix == ".ply":
-            with open(path, "rb") as fh:
-                head = fh.read(65536)
-            end = head.find(b"end_header")
-            m = re.search(rb"^element\s+face\s+(\d+)", head[:end if end >= 0 else None], re.MULTILINE)
-            return int(m.group(1)) if m else None
-        if suffix == ".off":
-            with open(path, "rb") as fh:
-                head = fh.read(4096).decode("ascii", "replace")
-            tokens = []
-            for line in head.splitlines():
-                line = line.split("#", 1)[0].strip()
-                if line:
-                    tokens.extend(line.split())
-                if len(tokens) >= 4:
-                    break
-            if tokens and tokens[0].upper().endswith("OFF"):
-                tokens = tokens[1:]
-            return int(tokens[1]) if len(tokens) >= 2 and tokens[1].isdigit() else None
-        if suffix == ".obj":
-            # a face line is at least 8 bytes ("f 1 2 3\n")
-            return None if size <= cap * 8 else _count_lines(path, b"f ", b"f\t")
-    except (OSError, ValueError):
-        return None
-    return None
-
-
-def _count_lines(path: Path, *starts: bytes) -> int:
-    """Lines of a file that start with one of ``starts`` (read in chunks)."""
-    count = 0
-    previous = b"\n"
-    with open(path, "rb") as fh:
-        while True:
-            chunk = fh.read(1 << 24)
-            if not chunk:
-                return count
-            data = previous + chunk
-            count += sum(data.count(b"\n" + s) for s in starts)
-            # a line start split over two chunks: keep too few bytes to hold a whole one
-            previous = data[-max(len(s) for s in starts):]
-
-
 def _positive_finite(x) -> bool:
     try:
         return bool(np.isfinite(x) and x > 0)
@@ -766,104 +535,9 @@ def _collect_trimesh_problems():
         logger.removeFilter(_filter)
 
 
-def _vertex_albedo(geom: trimesh.Trimesh, label: str, *,
-                   linear_vertex_colours: bool = False) -> tuple[np.ndarray | None, str | None]:
-    """Linear per-vertex albedo of one trimesh geometry, or None if it has no
-    colour; plus a warning if a texture was there but unusable."""
-    visual = geom.visual
-    n = len(geom.vertices)
-    if isinstance(visual, trimesh.visual.ColorVisuals):
-        if visual.kind is None:
-            return None, None
-        rgb = np.asarray(visual.vertex_colors, dtype=np.float64)[:, :3] / 255.0
-        return (rgb if linear_vertex_colours else srgb_to_linear(rgb)), None
-    if not isinstance(visual, trimesh.visual.TextureVisuals):
-        return None, None
-    material = visual.material
-    factor = np.ones(3)
-    image = None
-    if isinstance(material, trimesh.visual.material.PBRMaterial):
-        image = material.baseColorTexture
-        if material.baseColorFactor is not None:
-            factor = np.asarray(material.baseColorFactor, dtype=np.float64)[:3] / 255.0
-    elif isinstance(material, trimesh.visual.material.SimpleMaterial):
-        image = material.image
-        if image is None and material.diffuse is not None:
-            # an OBJ material without a texture: its Kd (linear) is the albedo
-            factor = np.asarray(material.diffuse, dtype=np.float64)[:3] / 255.0
-    uv = visual.uv
-    if _is_placeholder(image):
-        # trimesh's stand-in for "UVs but no material": the file has no colour
-        return None, None
-    if image is None:
-        if isinstance(material, (trimesh.visual.material.PBRMaterial,
-                                 trimesh.visual.material.SimpleMaterial)):
-            return np.broadcast_to(factor, (n, 3)).copy(), None
-        return None, None
-    if uv is None or len(uv) != n:
-        return None, f"texture without per-vertex UVs in {label}: constant albedo used"
-    try:
-        texels = np.asarray(image.convert("RGB"), dtype=np.float64) / 255.0
-    except Exception as exc:  # PIL decodes lazily; a corrupt image fails here
-        return None, f"texture could not be read ({type(exc).__name__}: {exc}): constant albedo used"
-    return srgb_to_linear(_sample_bilinear(texels, np.asarray(uv, dtype=np.float64))) * factor, None
-
-
-def _is_placeholder(image) -> bool:
-    """True for the one-colour 2x2 image trimesh makes up (empty_material) when
-    a file has UVs but no material; images read from files have a format."""
-    if image is None or getattr(image, "format", None) is not None:
-        return False
-    if image.size != (2, 2):
-        return False
-    pixels = np.asarray(image.convert("RGBA")).reshape(-1, 4)
-    return bool((pixels == pixels[0]).all())
-
-
-def _sample_bilinear(texels: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Bilinear lookup with wrap-around; ``uv`` in OpenGL convention (v = 0 is
-    the image's bottom row, as trimesh stores UVs), texel centres at +0.5."""
-    h, w = texels.shape[:2]
-    x = uv[:, 0] * w - 0.5
-    y = (1.0 - uv[:, 1]) * h - 0.5
-    x0, y0 = np.floor(x), np.floor(y)
-    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
-    x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
-    x1, y1 = (x0 + 1) % w, (y0 + 1) % h
-    x0, y0 = x0 % w, y0 % h
-    top = texels[y0, x0] * (1 - fx) + texels[y0, x1] * fx
-    bottom = texels[y1, x0] * (1 - fx) + texels[y1, x1] * fx
-    return top * (1 - fy) + bottom * fy
-
-
-def _weld_exact(verts: np.ndarray, colours: np.ndarray, faces: np.ndarray):
-    """Merge vertices equal in position and albedo (an STL's per-face copies,
-    say); vertices split by a colour seam stay apart.  Faces that become
-    degenerate are kept: they are the file's."""
-    key = np.concatenate([verts, colours], axis=1)
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    order = np.argsort(first)  # keep the file's vertex order
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    keep = first[order]
-    return verts[keep], colours[keep], rank[inverse.reshape(-1)][faces]
-
-
-def _weld(verts: np.ndarray, faces: np.ndarray, colours: np.ndarray):
-    """Merge vertices at identical positions (albedo averaged); drop faces that
-    become degenerate."""
-    _, first, inverse = np.unique(verts, axis=0, return_index=True, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    sums = np.zeros((len(first), 3))
-    np.add.at(sums, inverse, colours)
-    counts = np.bincount(inverse, minlength=len(first))[:, None]
-    faces = inverse[faces]
-    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
-    return verts[first], faces[keep], sums / counts
-
-
-def _closed_and_consistent(verts: np.ndarray, faces: np.ndarray) -> bool:
-    """Watertight with consistent winding, judged on positions only (seams of
-    UVs or normals split vertices in files without opening the surface)."""
-    welded = trimesh.Trimesh(vertices=verts, faces=faces, process=True)
-    return bool(welded.is_watertight and welded.is_winding_consistent)
+# The resolver, the file diagnostics and the albedo have their own modules (importable from here).
+from .mesh_albedo import (_closed_and_consistent, _is_placeholder, _sample_bilinear, _vertex_albedo,  # noqa: E402,F401
+                          _weld, _weld_exact)
+from .mesh_checks import (_count_lines, _obj_problem, _stated_face_count, _too_many_faces,  # noqa: E402,F401
+                          _unreadable)
+from .mesh_resolver import ConfinedResolver  # noqa: E402,F401
