@@ -439,3 +439,27 @@ def test_objects_stay_still_in_the_world_under_a_chan_camera(tmp_path):
         assert np.allclose(mine, nuke, atol=1e-6), (frame, mine, nuke)
     yaws = [k.value for k in graph.animation["object"]["yaw"]]
     assert yaws == pytest.approx([30.0, 15.0, 40.0])              # turned against the camera's yaw
+
+
+@pytest.mark.slow
+def test_a_keyframed_object_moves_across_the_frames_of_the_default_graph(tmp_path, small_shot):
+    from nodes.animation import Key
+    from nodes.graph_file import load_graph
+    from renderer.layer_stack import read_layer_stack
+    shot, *_ = small_shot
+    graph = load_graph(REPO / "resources/graphs/default.json")
+    for name, value in (("mode", "manual"), ("fov_y_deg", SMALL.fov_y_deg), ("pitch_deg", SMALL.pitch_deg)):
+        graph.set_param("camera", name, value)
+    graph.animation = {"object": {"x": [Key(1, -600.0, "smooth"), Key(3, 600.0)],
+                                  "yaw": [Key(1, 0.0, "linear"), Key(3, 90.0)]}}
+    items, _ = expand_shot([str(shot / "shot.####.png")], "1-3")
+    result = replay_shot(graph, items, tmp_path / "out", layers=True)
+    assert result.ok, result.failures
+    cols = []
+    for n in (1, 2, 3):
+        stack = read_layer_stack(tmp_path / "out" / f"shot.{n:04d}.exr")
+        alpha = stack.layers["A"][..., 0]
+        assert alpha.sum() > 1.0
+        cols.append(float((alpha * np.arange(alpha.shape[1])[None, :]).sum() / alpha.sum()))
+    assert cols[0] < cols[1] - 3 < cols[2] - 6                   # left of centre, centre, right of it
+    assert graph.nodes["object"].params["x"] == 0.0              # the graph as it was after the run
