@@ -104,13 +104,16 @@ _LOCK = threading.Lock()
 _READER: _Reader | None = None
 
 
-def read_video_frame(path: str | os.PathLike, frame: int) -> np.ndarray:
+def read_video_frame(path: str | os.PathLike, frame: int, max_pixels: int | None = None) -> np.ndarray:
     """Frame ``frame`` (1-based) of a video as (H, W, 3) uint8 sRGB.
+
+    ``max_pixels``: refuse a video whose frames are larger, from its header,
+    before anything is decoded.
 
     Raises
     ------
     InputError
-        Not a readable video, or it has fewer frames.
+        Not a readable video, larger than ``max_pixels``, or it has fewer frames.
     """
     global _READER
     av = _av()
@@ -126,6 +129,10 @@ def read_video_frame(path: str | os.PathLike, frame: int) -> np.ndarray:
                 reader.close()
             _READER = reader = None
             reader = _READER = _Reader(p, stamp)
+        ctx = reader.stream.codec_context
+        if max_pixels is not None and int(ctx.width) * int(ctx.height) > max_pixels:
+            raise InputError(f"{p}: its frames are {ctx.width} x {ctx.height} pixels, more than the limit of "
+                             f"{max_pixels / 1e6:g} megapixels; nothing was decoded")
         try:
             while True:
                 try:

@@ -463,3 +463,18 @@ def test_a_keyframed_object_moves_across_the_frames_of_the_default_graph(tmp_pat
         cols.append(float((alpha * np.arange(alpha.shape[1])[None, :]).sum() / alpha.sum()))
     assert cols[0] < cols[1] - 3 < cols[2] - 6                   # left of centre, centre, right of it
     assert graph.nodes["object"].params["x"] == 0.0              # the graph as it was after the run
+
+
+def test_a_video_over_the_pixel_limit_is_refused_before_decoding_or_downscaled(tmp_path):
+    from nodes.evaluate import Evaluator
+    from nodes.errors import NodeError
+    from renderer.video import write_movie
+    clip = tmp_path / "clip.mp4"
+    write_movie(_ramp_frames(3, w=160, h=90), clip, codec="h264")    # 14,400 pixels
+    g = Graph()
+    g.add_node("load_image", "photo", {"path": str(clip), "frame": 2, "max_megapixels": 0.01})
+    with pytest.raises(NodeError, match="160 x 90 pixels.*nothing was decoded"):
+        Evaluator(g).evaluate([("photo", "image")])
+    g.set_param("photo", "downscale", True)
+    image = Evaluator(g).evaluate([("photo", "image")])[("photo", "image")]
+    assert image.shape[0] * image.shape[1] <= 10_000 and image.shape[1] > image.shape[0]

@@ -62,7 +62,12 @@ def _load_video_frame(ctx, path, params, max_pixels):
     from renderer.colour import srgb_to_linear
     from renderer.image_io import check_aspect
     from renderer.video import read_video_frame
-    code = read_video_frame(path, int(params["frame"]))
+    try:   # the size from the header, before decoding
+        code = read_video_frame(path, int(params["frame"]), None if params["downscale"] else max_pixels)
+    except InputError as exc:
+        node = getattr(ctx, "node_id", None) or "photo"
+        raise InputError(f"{exc} (Load Image '{node}': raise max_megapixels or switch on downscale)"
+                         if "megapixels" in str(exc) else str(exc)) from None
     h, w = code.shape[:2]
     check_aspect(str(path), w, h, MAX_PHOTO_ASPECT)
     if params.get("colourspace", "auto") != "auto":
@@ -70,12 +75,7 @@ def _load_video_frame(ctx, path, params, max_pixels):
         rgb = to_working(code.astype(np.float32) / 255.0, params["colourspace"])
     else:
         rgb = srgb_to_linear(code.astype(np.float32) / 255.0).astype(np.float32)
-    if w * h > max_pixels:
-        if not params["downscale"]:
-            node = getattr(ctx, "node_id", None) or "photo"
-            raise InputError(f"{path} is {w} x {h} pixels ({w * h / MEGAPIXEL:.1f} megapixels), more than the "
-                             f"limit of {params['max_megapixels']:g} megapixels of Load Image '{node}' (raise "
-                             f"max_megapixels or switch on downscale)")
+    if w * h > max_pixels:                       # downscale (a larger one was refused above)
         s = (max_pixels / float(w * h)) ** 0.5
         rgb = cv2.resize(rgb, (max(1, int(w * s)), max(1, int(h * s))), interpolation=cv2.INTER_AREA)
     rgb = np.ascontiguousarray(rgb, dtype=np.float32)
