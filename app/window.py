@@ -9,7 +9,6 @@ and checked *before* anything in the graph changes.
 """
 from __future__ import annotations
 
-import json
 import time
 from collections import deque
 from pathlib import Path
@@ -17,62 +16,39 @@ from pathlib import Path
 import numpy as np
 from PySide6.QtCore import Qt, QTimer
 from PySide6.QtGui import QAction, QKeySequence
-from PySide6.QtWidgets import (QApplication, QDockWidget, QFileDialog, QInputDialog, QLabel, QMainWindow, QMenu,
-                               QMessageBox, QTabBar, QTabWidget, QUndoView, QWidget)
+from PySide6.QtWidgets import (QDockWidget, QLabel, QMainWindow, QMenu, QMessageBox, QTabBar, QTabWidget,
+                               QUndoView, QWidget)
 
-from nodes.graph import Override
-from nodes.graph_file import graph_from_dict, load_graph
-from nodes.overrides import load_override
-from nodes.paths import resolve_path
+from nodes.graph_file import graph_from_dict
 from nodes.types import PortType
-from renderer.errors import InputError, NeucompError
-from resources import RESOURCES_DIR
+from renderer.errors import NeucompError
 
 from . import scene
 from .autosave import Autosaver, discard
-from .commands import SetOverrideCommand, SetParamsCommand
 from .dataset_tab import DatasetTab
-from .display import layer_array, to_rgb8
+from .display import layer_array
 from .document import Document
 from .errors_ui import report, show_error
 from .evaluation import EvalResult, EvalService
 from .jobs import NodeProgressRelay, NodeProgressStrip
 from .layers_panel import LayersPanel
 from .library_panel import LibraryPanel
-from .mask_painter import MaskPainter
 from .node_editor import NodeEditor
 from .object_actions import ObjectActions
 from .placement import PlacementController
 from .properties import PropertiesPanel
-from .settings import add_recent_file, logger, recent_files, setting_bool, settings
+from .settings import logger, recent_files, setting_bool, settings
 from .training_tab import TrainingTab
 from .viewer import ViewerPanel
 
-DEFAULT_GRAPH = RESOURCES_DIR / "graphs" / "default.json"
-RAW_GRAPH = RESOURCES_DIR / "graphs" / "raw.json"
-DEMO_DIR = RESOURCES_DIR / "demo"
-#: Drag frames are evaluated at 1/DRAG_PROXY of the photo's resolution when
-#: View > Proxy While Dragging is on (the network grid does not change).
-DRAG_PROXY = 2
-DEMO_OBJECT = "$RESOURCES/objects/teapot.ply"
-PHOTO_FILTER = "Images (*.png *.jpg *.jpeg *.tif *.tiff *.exr *.hdr)"
-OBJECT_FILTER = "Objects (*.obj *.ply *.stl *.off *.glb *.gltf)"
-GRAPH_FILTER = "Neucomp graphs (*.json)"
+from .window_common import (DEFAULT_GRAPH, DEMO_DIR, DEMO_OBJECT, DRAG_PROXY, GRAPH_FILTER,  # noqa: F401
+                            OBJECT_FILTER, PHOTO_FILTER, RAW_GRAPH, _busy, demo_graph)
+from .window_exports import ExportActions  # noqa: E402
+from .window_files import FileActions  # noqa: E402
+from .window_overrides import OverrideActions  # noqa: E402
 
 
-def demo_graph() -> Path:
-    """The bundled graph the demo opens: ``default.json``, or ``raw.json``
-    (the PRT renderer without networks) while the default has no object."""
-    for path in (DEFAULT_GRAPH, RAW_GRAPH):
-        try:
-            if path.exists() and scene.object_node(load_graph(path)) is not None:
-                return path
-        except NeucompError:
-            continue
-    return DEFAULT_GRAPH
-
-
-class MainWindow(QMainWindow):
+class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
     """The compositor.  ``autosave=False`` leaves out the session file (bench)."""
 
     def __init__(self, *, autosave: bool = True) -> None:
@@ -327,475 +303,7 @@ class MainWindow(QMainWindow):
                           "into photographs with PRT shadows and reflections refined by networks.")
 
     # ================================================================ documents
-    def load_template(self, path: str | Path | None = None, *, demo: bool = False) -> bool:
-        """Open a bundled graph as a new, untitled document (its relative
-        paths resolve against the working folder, like any unsaved graph).
-        ``demo`` also sets the demo photo's camera and places an object
-        (with no ``path``: the default graph, or the raw renderer graph while
-        the default one has no object node)."""
-        if path is None:
-            path = demo_graph() if demo else DEFAULT_GRAPH
-        try:
-            graph = load_graph(path)
-        except NeucompError as exc:
-            report(self, "Cannot open the template", exc)
-            return False
-        graph.base_dir = None
-        if demo:
-            self._prepare_demo(graph)
-        self.doc.replace(graph, None)
-        if demo:
-            obj = scene.object_node(graph)
-            if obj is not None:
-                self.editor.select([obj])
-        return True
 
-    @staticmethod
-    def _prepare_demo(graph) -> None:
-        photo = scene.photo_node(graph)
-        if photo is not None:
-            graph.set_param(photo, "path", "$RESOURCES/demo/photo.png")
-        cam = scene.camera_node(graph)
-        demo_json = DEMO_DIR / "demo.json"
-        if cam is not None and demo_json.exists():
-            camera = json.loads(demo_json.read_text()).get("camera", {})
-            for name in scene.CAMERA_PARAMS:
-                if name in camera:
-                    graph.set_param(cam, name, float(camera[name]))
-        obj = scene.object_node(graph)
-        if obj is not None:
-            params = graph.nodes[obj].params
-            if "path" in params and not params["path"]:
-                graph.set_param(obj, "path", DEMO_OBJECT)
-
-    def maybe_save(self) -> bool:
-        """Before the open work is replaced: ask when it has unsaved changes.
-        Returns False when the user cancels."""
-        if not self.doc.is_modified():
-            return True
-        answer = QMessageBox.question(
-            self, "Unsaved changes", f"Save the changes to {self.doc.display_name()}?",
-            QMessageBox.StandardButton.Save | QMessageBox.StandardButton.Discard | QMessageBox.StandardButton.Cancel,
-            QMessageBox.StandardButton.Save)
-        if answer == QMessageBox.StandardButton.Save:
-            return self.save()
-        return answer == QMessageBox.StandardButton.Discard
-
-    def new_graph(self) -> None:
-        if self.maybe_save():
-            self.load_template()
-
-    def open_graph_dialog(self) -> None:
-        path, _ = QFileDialog.getOpenFileName(self, "Open graph", str(self._folder()), GRAPH_FILTER)
-        if path:
-            self.open_graph(path)
-
-    def open_graph(self, path: str | Path, *, ask: bool = True) -> bool:
-        """Open a graph file; a file that cannot be loaded is reported and the
-        open work stays as it was."""
-        if ask and not self.maybe_save():
-            return False
-        try:
-            graph = load_graph(path)
-        except NeucompError as exc:
-            report(self, "Cannot open the graph", exc)
-            return False
-        except Exception as exc:  # noqa: BLE001
-            report(self, "Cannot open the graph", exc)
-            return False
-        self.doc.replace(graph, path)
-        add_recent_file(path)
-        self.statusBar().showMessage(f"Opened {path}", 5000)
-        return True
-
-    def save(self) -> bool:
-        if self.doc.path is None:
-            return self.save_as()
-        return self._save_to(self.doc.path)
-
-    def save_as(self, path: str | Path | None = None) -> bool:
-        if path is None:
-            path, _ = QFileDialog.getSaveFileName(self, "Save graph", str(self._folder() / "graph.json"), GRAPH_FILTER)
-            if not path:
-                return False
-            if not path.lower().endswith(".json"):
-                path += ".json"
-        return self._save_to(Path(path))
-
-    def _save_to(self, path: Path) -> bool:
-        try:
-            self._carry_masks(Path(path).resolve().parent)
-            saved = self.doc.save(path)
-        except NeucompError as exc:
-            report(self, "Cannot save the graph", exc)
-            return False
-        except OSError as exc:
-            report(self, "Cannot save the graph", exc)
-            return False
-        add_recent_file(saved)
-        self.statusBar().showMessage(f"Saved {saved}", 5000)
-        return True
-
-    def _carry_masks(self, folder: Path) -> None:
-        """Painted masks are referenced relative to the graph: saving the
-        graph into another folder copies them there (atomically)."""
-        old = self.doc.graph.base_dir
-        if not old or Path(old).resolve() == folder:
-            return
-        from renderer.atomic import atomic_write_bytes
-        for node in self.doc.graph.nodes.values():
-            for ov in node.overrides.values():
-                if ov.kind == "file" and ov.path and ov.path.endswith(".mask.png") and not Path(ov.path).is_absolute():
-                    src = Path(old) / ov.path
-                    if src.is_file() and not (folder / ov.path).exists():
-                        atomic_write_bytes(folder / ov.path, src.read_bytes())
-
-    def _folder(self) -> Path:
-        return self.doc.path.parent if self.doc.path else Path.cwd()
-
-    # ================================================================ photos, objects
-    def open_photo_dialog(self) -> None:
-        path, _ = QFileDialog.getOpenFileName(self, "Open photo", str(self._folder()), PHOTO_FILTER)
-        if path:
-            self.open_photo(path)
-
-    def open_photo(self, path: str | Path) -> bool:
-        """Load a photo into the graph's photo node (one undo step); the file
-        is read first, so a bad one changes nothing."""
-        node_id = scene.photo_node(self.doc.graph)
-        if node_id is None:
-            show_error(self, "Cannot open the photo", "The graph has no load_image node named 'photo' "
-                       "(or a single load_image node) to load the photo into.")
-            return False
-        self.autosave_now("open photo")
-        params = self.doc.graph.nodes[node_id].params
-        try:
-            from renderer.image_io import read_image
-            with _busy():
-                read_image(path, max_pixels=int(params.get("max_megapixels", 64.0) * 1_000_000),
-                           downscale=bool(params.get("downscale", False)))
-        except Exception as exc:  # noqa: BLE001
-            report(self, "Cannot open the photo", exc)
-            return False
-        ok = self.doc.execute(SetParamsCommand(self.doc.graph, node_id, {"path": str(Path(path).resolve())},
-                                               f"Open photo {Path(path).name}"))
-        if ok:
-            add_recent_file(path)
-        return ok
-
-    def check_path_param(self, node_id: str, name: str, value: str) -> bool:
-        """Before a path parameter is set from the properties panel: the file
-        a reading node names must exist and, for photos and objects, load."""
-        node = self.doc.graph.nodes[node_id]
-        is_object = node.type == scene.OBJECT_TYPE or node_id in scene.object_nodes(self.doc.graph)
-        if node.schema.output_node or name not in node.schema.file_params and not (is_object and name == "path"):
-            return True
-        path = resolve_path(value, self.doc.graph.base_dir)
-        try:
-            if not Path(path).exists():
-                raise InputError(f"{path}: no such file")
-            with _busy():
-                if node.type == "load_image":
-                    from renderer.image_io import read_image
-                    read_image(path, max_pixels=int(node.params.get("max_megapixels", 64.0) * 1_000_000),
-                               downscale=bool(node.params.get("downscale", False)))
-                elif is_object:
-                    from renderer.objects import load_object
-                    load_object(path)
-        except Exception as exc:  # noqa: BLE001
-            report(self, f"Cannot use {node_id}.{name}", exc)
-            return False
-        self.autosave_now(f"set {node_id}.{name}")
-        return True
-
-    def import_object_dialog(self) -> None:
-        path, _ = QFileDialog.getOpenFileName(self, "Import object", str(RESOURCES_DIR / "objects"), OBJECT_FILTER)
-        if path:
-            self.import_object(path)
-
-    def import_object(self, path: str | Path, at: tuple[float, float] | None = None) -> bool:
-        """Put an object file into the object node, the selected one of
-        several (placed at photo pixel ``at`` when dropped on the viewer);
-        the file is read first."""
-        node_id = self.placement.object_id()
-        if node_id is None:
-            show_error(self, "Cannot import the object",
-                       f"{path}: the graph has no object node (a node 'object' with parameters path, x, y) to "
-                       "put it in. Open a graph with the PRT renderer (resources/graphs/raw.json when it exists).")
-            return False
-        self.autosave_now("import object")
-        try:
-            from renderer.objects import load_object
-            with _busy():
-                load_object(path)
-        except Exception as exc:  # noqa: BLE001
-            report(self, "Cannot import the object", exc)
-            return False
-        values = {"path": str(Path(path).resolve())}
-        if self.doc.graph.nodes[node_id].schema.param("units") is not None:
-            values["units"] = "auto"     # a new file: its unit is inferred, not the last file's
-        size = self.viewer.canvas.geometry_size()
-        if at is not None and size is not None and self.placement.place_at(at[0], at[1], *size, extra=values):
-            return True
-        return self.doc.execute(SetParamsCommand(self.doc.graph, node_id, values, f"Import {Path(path).name}"))
-
-    def open_files(self, paths: list[str], at=None) -> None:
-        """Drag and drop, the command line and recent files: each path by kind."""
-        for path in paths:
-            kind = scene.classify_file(path)
-            if kind == "graph":
-                self.open_graph(path)
-            elif kind == "photo":
-                self.open_photo(path)
-            elif kind == "object" and at is not None and self.object_actions.can_add():
-                self.object_actions.add(path, at)      # dropped on the viewer: a new object
-            elif kind == "object":
-                self.import_object(path, at)
-            else:
-                show_error(self, "Cannot open the file", f"{path}: not a photo ({', '.join(scene.PHOTO_SUFFIXES)}), "
-                           f"object ({', '.join(scene.OBJECT_SUFFIXES)}) or graph (.json) file")
-
-    def dragEnterEvent(self, event) -> None:  # noqa: N802
-        if event.mimeData().hasUrls():
-            event.acceptProposedAction()
-
-    def dropEvent(self, event) -> None:  # noqa: N802
-        paths = [u.toLocalFile() for u in event.mimeData().urls() if u.isLocalFile()]
-        event.acceptProposedAction()
-        self.open_files(paths)
-
-    # ================================================================ export
-    def export_composite(self, path: str | Path | None = None) -> None:
-        target = scene.viewer_target(self.doc.graph)
-        if target is None:
-            show_error(self, "Cannot export", "The graph has no viewer node, so it has no composite.")
-            return
-        if path is None:
-            path, _ = QFileDialog.getSaveFileName(self, "Export composite", str(self._folder() / "composite.png"),
-                                                  "Images (*.png *.jpg *.tif *.exr)")
-            if not path:
-                return
-        path = str(path)
-
-        def done(values, error):
-            if error:
-                show_error(self, "Cannot export the composite", error)
-                return
-            try:
-                from renderer.image_io import write_image
-                write_image(path, np.broadcast_to(values[target], values[target].shape))
-            except Exception as exc:  # noqa: BLE001
-                report(self, "Cannot export the composite", exc)
-                return
-            self.statusBar().showMessage(f"Exported {path}", 6000)
-            self.exported = path
-
-        self.service.run_task([target], self.doc.copy_graph(), done)
-
-    def export_stack(self, path: str | Path | None = None) -> None:
-        """The EXR layer stack: through the graph's Export Layer Stack node
-        when it has one (SPEC layer names), else every image-like output."""
-        if path is None:
-            path, _ = QFileDialog.getSaveFileName(self, "Export layer stack", str(self._folder() / "layers.exr"),
-                                                  "OpenEXR (*.exr)")
-            if not path:
-                return
-        path = str(Path(path).resolve())
-        graph = self.doc.copy_graph()
-        exporters = sorted(i for i, n in graph.nodes.items() if n.type == "export_stack")
-        if exporters:
-            graph.set_param(exporters[0], "path", path)
-            targets = [exporters[0]]
-        else:
-            targets = [(n, p.name) for n in graph.topological_order() for p in graph.nodes[n].schema.outputs
-                       if graph.nodes[n].schema.cacheable and p.type in (PortType.IMAGE, PortType.MASK, PortType.FEATURES)]
-        result_port = scene.viewer_target(graph)
-
-        def done(values, error):
-            if error:
-                show_error(self, "Cannot export the layer stack", error)
-                return
-            if not exporters:
-                try:
-                    self._write_stack(path, values, result_port, graph)
-                except Exception as exc:  # noqa: BLE001
-                    report(self, "Cannot export the layer stack", exc)
-                    return
-            self.statusBar().showMessage(f"Exported {path}", 6000)
-            self.exported = path
-
-        self.service.run_task(targets, graph, done)
-
-    @staticmethod
-    def _write_stack(path: str, values: dict, result_port, graph) -> None:
-        from nodes.graph_file import graph_to_dict
-        from renderer.layer_stack import write_layer_stack
-        arrays = {f"{n}_{p}": v for (n, p), v in values.items() if isinstance(v, np.ndarray) and v.ndim == 3}
-        if not arrays:
-            raise InputError("nothing to export: the graph has no image outputs")
-        full = max((a.shape[:2] for a in arrays.values()), key=lambda s: s[0] * s[1])
-        layers = {}
-        for name, a in arrays.items():
-            if a.shape[:2] == full:
-                layers[name] = a
-            elif a.shape[:2] == (1, 1):
-                layers[name] = np.ascontiguousarray(np.broadcast_to(a, full + a.shape[2:]), np.float32)
-        default = None
-        if result_port is not None and result_port in values:
-            layers["composite"] = values[result_port]
-            default = "composite"
-        write_layer_stack(path, layers, {"generator": "neucomp gui", "graph": graph_to_dict(graph)},
-                          default_layer=default)
-
-    def pin_lighting(self, node_id: str) -> None:
-        """Freeze what an SH Lighting node gives now into its coefficients
-        (mode 'coefficients', yaw 0, intensity 1): one undoable edit.  Its
-        colour goes to ``coefficients_rgb`` (emptied for a grey lighting)."""
-        target, target_rgb = (node_id, "sh"), (node_id, "sh_rgb")
-
-        def done(values, error):
-            if error:
-                show_error(self, "Cannot pin the lighting", error)
-                return
-            sh = np.asarray(values[target], dtype=np.float64).reshape(-1)
-            rgb = np.asarray(values[target_rgb], dtype=np.float64).reshape(9, 3)
-            grey = np.array_equal(rgb, sh[:, None] * np.ones(3))
-            self.doc.execute(SetParamsCommand(self.doc.graph, node_id, {
-                "mode": "coefficients", "coefficients": [float(x) for x in sh],
-                "coefficients_rgb": [] if grey else [float(x) for x in rgb.reshape(-1)],
-                "yaw_deg": 0.0, "intensity": 1.0}, f"Pin {node_id} lighting"))
-            self.statusBar().showMessage(f"{node_id}: lighting pinned as coefficients", 6000)
-
-        self.service.run_task([target, target_rgb], self.doc.copy_graph(), done)
-
-    # ================================================================ overrides
-    def override_action(self, node_id: str, port: str, kind: str) -> None:
-        {"file": self.set_override_file, "constant": self.set_override_constant, "paint": self.paint_mask,
-         "clear": self.clear_override}[kind](node_id, port)
-
-    def _port_type(self, node_id: str, port: str) -> PortType:
-        return self.doc.graph.nodes[node_id].schema.output(port).type
-
-    def set_override_file(self, node_id: str, port: str, path: str | None = None) -> bool:
-        if path is None:
-            path, _ = QFileDialog.getOpenFileName(self, f"Override {node_id}.{port}", str(self._folder()),
-                                                  "Images and stacks (*.png *.jpg *.jpeg *.tif *.tiff *.exr *.hdr)")
-            if not path:
-                return False
-        ov = Override("file", path=str(Path(path).resolve()))
-        return self._apply_override(node_id, port, ov)
-
-    def set_override_constant(self, node_id: str, port: str, values: list[float] | None = None) -> bool:
-        ptype = self._port_type(node_id, port)
-        if values is None:
-            hint = {PortType.IMAGE: "1 or 3 numbers (grey or R, G, B)", PortType.MASK: "1 number",
-                    PortType.SH: "9 SH coefficients",
-                    PortType.SH_RGB: "27 RGB SH coefficients (c0.R, c0.G, c0.B, c1.R, …)"}.get(ptype, "numbers")
-            text, ok = QInputDialog.getText(self, f"Override {node_id}.{port}", f"Constant value: {hint}, linear")
-            if not ok:
-                return False
-            try:
-                values = [float(x) for x in text.replace(";", ",").replace(" ", ",").split(",") if x.strip()]
-            except ValueError:
-                show_error(self, "Cannot override", f"{node_id}.{port}: {text!r} is not a list of numbers")
-                return False
-        return self._apply_override(node_id, port, Override("constant", value=[float(v) for v in values]))
-
-    def _apply_override(self, node_id: str, port: str, ov: Override) -> bool:
-        # read the override first: a file that does not fit changes nothing
-        try:
-            with _busy():
-                load_override(ov, self._port_type(node_id, port), self.doc.graph.base_dir)
-        except Exception as exc:  # noqa: BLE001
-            report(self, f"Cannot override {node_id}.{port}", exc)
-            return False
-        return self.doc.execute(SetOverrideCommand(self.doc.graph, node_id, port, ov))
-
-    def clear_override(self, node_id: str, port: str) -> bool:
-        if port not in self.doc.graph.nodes[node_id].overrides:
-            return False
-        return self.doc.execute(SetOverrideCommand(self.doc.graph, node_id, port, None))
-
-    def mask_path(self, node_id: str, port: str) -> Path | None:
-        """Where a painted mask of ``node_id.port`` is saved: beside the graph."""
-        if self.doc.path is None:
-            return None
-        return self.doc.path.parent / f"{self.doc.path.stem}.{node_id}.{port}.mask.png"
-
-    def paint_mask(self, node_id: str, port: str, mask: np.ndarray | None = None) -> bool:
-        """Paint a mask for a mask port, save it as a PNG beside the graph and
-        make it the port's file override.  ``mask`` skips the painter (scripts)."""
-        if self._port_type(node_id, port) != PortType.MASK:
-            show_error(self, "Cannot paint", f"{node_id}.{port} is not a mask port")
-            return False
-        if self.doc.path is None:
-            QMessageBox.information(self, "Save the graph first",
-                                    "A painted mask is saved as a PNG beside the graph file: save the graph first.")
-            if not self.save_as():
-                return False
-        values = self.last_result.values if self.last_result else {}
-        current = layer_array(values.get((node_id, port)))
-        photo_id = scene.photo_node(self.doc.graph)
-        photo = layer_array(values.get((photo_id, "image"))) if photo_id else None
-        size = (photo.shape[:2] if photo is not None else
-                current.shape[:2] if current is not None and current.shape[:2] != (1, 1) else (720, 1280))
-        initial = np.zeros(size, np.float32)
-        if current is not None and current.shape[:2] == size:
-            initial[...] = current[..., 0]
-        elif current is not None and current.shape[:2] == (1, 1):
-            initial[...] = float(current[0, 0, 0])
-        if mask is None:
-            background = to_rgb8(photo) if photo is not None and photo.shape[:2] == size else None
-            painter = MaskPainter(f"Paint {node_id}.{port}", initial, background, self)
-            if painter.exec() != MaskPainter.DialogCode.Accepted:
-                return False
-            mask = painter.mask
-        mask = np.clip(np.asarray(mask, np.float32), 0.0, 1.0)
-        path = self.mask_path(node_id, port)
-        try:
-            from renderer.image_io import write_image
-            write_image(path, mask[..., None], bit_depth=16)
-        except Exception as exc:  # noqa: BLE001
-            report(self, "Cannot save the painted mask", exc)
-            return False
-        return self._apply_override(node_id, port, Override("file", path=path.name))
-
-    # ================================================================ models
-    def swap_models(self, folder: str) -> bool:
-        """Point the graph's network nodes at the ONNX files in ``folder``
-        (one undo step): a node whose id or type names the model's stem and
-        that has a ``model`` path parameter."""
-        files = sorted(Path(folder).glob("*.onnx")) if folder and Path(folder).is_dir() else []
-        if not files:
-            show_error(self, "Cannot use the models", f"{folder}: no .onnx files there (export first)")
-            return False
-        g = self.doc.graph
-        changes: list[tuple[str, str, str]] = []
-        for f in files:
-            stem = f.stem.lower()
-            for node_id, node in g.nodes.items():
-                names = [p.name for p in node.schema.params if p.kind == "path" and "model" in p.name]
-                if names and (stem in node_id.lower() or stem in node.type.lower()
-                              or node_id.lower() in stem or node.type.lower() in stem):
-                    changes.append((node_id, names[0], str(f.resolve())))
-        if not changes:
-            models = [n for n, node in g.nodes.items() if any("model" in p.name for p in node.schema.params)]
-            show_error(self, "Cannot use the models",
-                       f"The graph has no network node matching {', '.join(f.name for f in files)} "
-                       f"(nodes with a model parameter: {', '.join(models) or 'none'})")
-            return False
-        self.autosave_now("swap models")
-        import onnxruntime
-        for _, _, path in changes:
-            try:
-                with _busy():
-                    onnxruntime.InferenceSession(path, providers=["CPUExecutionProvider"])
-            except Exception as exc:  # noqa: BLE001 - onnxruntime raises its own types
-                report(self, "Cannot use the models", InputError(f"{path}: not a usable ONNX model ({exc})"))
-                return False
-        return self.doc.macro("Use new models", [SetParamsCommand(g, n, {p: v}) for n, p, v in changes])
-
-    # ================================================================ graph → views
     def _graph_replaced(self) -> None:
         self.view_target = None
         default = scene.viewer_target(self.doc.graph)
@@ -1001,15 +509,3 @@ class MainWindow(QMainWindow):
         s.setValue("window_state", self.saveState())
         s.sync()
         event.accept()
-
-
-class _busy:
-    """Wait cursor while reading a file on the GUI thread."""
-
-    def __enter__(self):
-        QApplication.setOverrideCursor(Qt.CursorShape.WaitCursor)
-        return self
-
-    def __exit__(self, *exc):
-        QApplication.restoreOverrideCursor()
-        return False

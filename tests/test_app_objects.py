@@ -325,7 +325,7 @@ def test_several_objects_in_the_window(tmp_path):
     assert out["climb_undo"]
     # slid into the mug, the sphere stops short of the target, touching, on the floor
     assert out["slide_target"] is not None, "no floor target where the sphere would pass into the mug"
-    assert out["overlap_at_start"] == ["mug"]        # as several_objects.json has them
+    assert out["overlap_at_start"] == []             # several_objects.json keeps its objects apart
     slide = out["slide"]
     assert slide["contact"] is True and slide["free"] == [] and slide["z"] == 0.0, slide
     tx, ty = out["slide_target"]

@@ -1,0 +1,49 @@
+"""What the main window and its mixins share: the bundled graphs and demo, file
+filters, the drag proxy, and the busy cursor."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from PySide6.QtCore import Qt
+from PySide6.QtWidgets import QApplication
+
+from nodes.graph_file import load_graph
+from renderer.errors import NeucompError
+from resources import RESOURCES_DIR
+
+from . import scene
+
+DEFAULT_GRAPH = RESOURCES_DIR / "graphs" / "default.json"
+RAW_GRAPH = RESOURCES_DIR / "graphs" / "raw.json"
+DEMO_DIR = RESOURCES_DIR / "demo"
+#: Drag frames are evaluated at 1/DRAG_PROXY of the photo's resolution when
+#: View > Proxy While Dragging is on (the network grid does not change).
+DRAG_PROXY = 2
+DEMO_OBJECT = "$RESOURCES/objects/teapot.ply"
+PHOTO_FILTER = "Images (*.png *.jpg *.jpeg *.tif *.tiff *.exr *.hdr)"
+OBJECT_FILTER = "Objects (*.obj *.ply *.stl *.off *.glb *.gltf)"
+GRAPH_FILTER = "Neucomp graphs (*.json)"
+
+
+def demo_graph() -> Path:
+    """The bundled graph the demo opens: ``default.json``, or ``raw.json``
+    (the PRT renderer without networks) while the default has no object."""
+    for path in (DEFAULT_GRAPH, RAW_GRAPH):
+        try:
+            if path.exists() and scene.object_node(load_graph(path)) is not None:
+                return path
+        except NeucompError:
+            continue
+    return DEFAULT_GRAPH
+
+
+class _busy:
+    """Wait cursor while reading a file on the GUI thread."""
+
+    def __enter__(self):
+        QApplication.setOverrideCursor(Qt.CursorShape.WaitCursor)
+        return self
+
+    def __exit__(self, *exc):
+        QApplication.restoreOverrideCursor()
+        return False
