@@ -230,8 +230,14 @@ class FileActions:
             report(self, "Cannot import the object", exc)
             return False
         values = {"path": str(Path(path).resolve())}
-        if self.doc.graph.nodes[node_id].schema.param("units") is not None:
+        schema = self.doc.graph.nodes[node_id].schema
+        if schema.param("units") is not None:
             values["units"] = "auto"     # a new file: its unit is inferred, not the last file's
+        # ... and it stands at its own size, not scaled as the last object was (the demo's
+        # teapot is at 2.5: a chair would come out 2.5 times too big).
+        for name, own in (("scale", 1.0), ("size_mm", 0.0)):
+            if schema.param(name) is not None:
+                values[name] = own
         size = self.viewer.canvas.geometry_size()
         if at is not None and size is not None and self.placement.place_at(at[0], at[1], *size, extra=values):
             return True

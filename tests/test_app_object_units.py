@@ -65,11 +65,16 @@ def test_import_resets_units_to_auto(window, tmp_path, monkeypatch):
     assert window.open_graph(RESOURCES_DIR / "graphs" / "raw.json", ask=False)
     wait(window, 300)
     window.doc.graph.set_param("object", "units", "mm")
+    window.doc.graph.set_param("object", "scale", 2.5)                # as the demo's teapot
     mesh = tmp_path / "chair.obj"
     trimesh.creation.box(extents=(0.5, 0.5, 0.9)).export(mesh)      # metres, as Blender writes
     assert window.import_object(mesh)
     params = window.doc.graph.nodes["object"].params
     assert params["units"] == "auto" and params["path"] == str(mesh.resolve())
+    assert params["scale"] == 1.0 and params["size_mm"] == 0.0      # at its own size
+    window.doc.undo_stack.undo()
+    assert window.doc.graph.nodes["object"].params["scale"] == 2.5  # one undo step
+    window.doc.undo_stack.redo()
     wait(window, 300)
     obj = window.last_result.values.get(("object", "object"))
     assert obj is not None and np.allclose(np.ptp(obj.mesh.vertices, axis=0), (500.0, 500.0, 900.0), rtol=1e-6)
