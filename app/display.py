@@ -117,8 +117,13 @@ def select_channels(array: np.ndarray, channel: str = "RGB") -> np.ndarray:
     raise ValueError(f"unknown channel {channel!r}")
 
 
+#: The viewer's default display and view: sRGB, no tone mapping (the fast path below).
+DEFAULT_DISPLAY, DEFAULT_VIEW = "sRGB - Display", "Un-tone-mapped"
+
+
 def to_rgb8(array: np.ndarray, *, channel: str = "RGB", exposure: float = 0.0,
-            false_colour: bool = False) -> np.ndarray:
+            false_colour: bool = False, display: str = DEFAULT_DISPLAY, view: str = DEFAULT_VIEW,
+            gamma: float = 1.0) -> np.ndarray:
     """An 8-bit RGB picture of a layer.
 
     Parameters
@@ -131,15 +136,28 @@ def to_rgb8(array: np.ndarray, *, channel: str = "RGB", exposure: float = 0.0,
         Stops: the value is multiplied by ``2**exposure``.
     false_colour : bool
         Diverging colours for signed data instead of sRGB encoding.
+    display, view : str
+        OpenColorIO display and view of the studio config
+        (:mod:`renderer.colour_management`): sRGB, Rec.1886, Display P3, …;
+        ``Un-tone-mapped``, the ACES 2.0 views, …  The default pair is the
+        plain sRGB encoding, done here without OpenColorIO (within one level).
+    gamma : float
+        Display gamma after the view (``out ** (1/gamma)``; 1: none).
 
     Returns
     -------
-    (H, W, 3) uint8, C-contiguous, sRGB (or false colour).
+    (H, W, 3) uint8, C-contiguous, display-encoded (or false colour).
     """
     sel = select_channels(array, channel)
     gain = float(2.0 ** exposure)
     if false_colour:
         return _false_colour(sel[..., 0] if sel.shape[2] == 1 else sel[..., :3] @ _REC709, gain)
+    if (display, view, gamma) != (DEFAULT_DISPLAY, DEFAULT_VIEW, 1.0):
+        from renderer.colour_management import to_display
+        rgb = np.repeat(sel, 3, axis=2) if sel.shape[2] == 1 else np.ascontiguousarray(sel[..., :3])
+        rgb = np.nan_to_num(rgb.astype(np.float32), nan=0.0, posinf=3e38, neginf=0.0)
+        out = to_display(rgb, display, view, exposure_stops=exposure, gamma=gamma)
+        return np.ascontiguousarray(np.clip(np.round(out * 255.0), 0, 255).astype(np.uint8))
     out = encode_srgb8(sel, gain)
     if out.shape[2] == 1:
         out = np.repeat(out, 3, axis=2)

@@ -428,8 +428,8 @@ class ViewerCanvas(QWidget):
 
 
 class ViewerPanel(QWidget):
-    """The viewer with its tool bar (what is shown, layer, channel, exposure,
-    false colour, overlays, fit)."""
+    """The viewer with its tool bar (what is shown, layer, channel, exposure, gamma,
+    OpenColorIO display and view, false colour, overlays, fit)."""
 
     back_to_composite = Signal()
     files_dropped = Signal(list, object)
@@ -468,6 +468,18 @@ class ViewerPanel(QWidget):
         self.exposure_slider = QSlider(Qt.Orientation.Horizontal)
         self.exposure_slider.setRange(-160, 160)
         self.exposure_slider.setFixedWidth(120)
+        self.display = QComboBox()
+        self.display.setToolTip("Display (OpenColorIO studio config): how the monitor encodes")
+        self.view = QComboBox()
+        self.view.setToolTip("View transform: Un-tone-mapped, or an ACES 2.0 tone mapping")
+        self.gamma = QDoubleSpinBox()
+        self.gamma.setRange(0.2, 5.0)
+        self.gamma.setSingleStep(0.1)
+        self.gamma.setDecimals(2)
+        self.gamma.setValue(1.0)
+        self.gamma.setPrefix("γ ")
+        self.gamma.setToolTip("Display gamma after the view (display only)")
+        self._fill_displays()
         self.false_colour = QToolButton()
         self.false_colour.setText("± false colour")
         self.false_colour.setCheckable(True)
@@ -487,7 +499,7 @@ class ViewerPanel(QWidget):
         self.zoom_label.setObjectName("dim")
         self.zoom_label.setMinimumWidth(44)
         for w in (self.target_label, self.home, self.layer, self.channel, QLabel("exposure"), self.exposure,
-                  self.exposure_slider, self.false_colour, self.overlays):
+                  self.exposure_slider, self.gamma, self.display, self.view, self.false_colour, self.overlays):
             row.addWidget(w)
         row.addStretch(1)
         for w in (self.zoom_label, fit, one):
@@ -502,6 +514,9 @@ class ViewerPanel(QWidget):
         self.exposure.valueChanged.connect(self._exposure_changed)
         self.exposure_slider.valueChanged.connect(lambda v: self.exposure.setValue(v / 10.0))
         self.false_colour.toggled.connect(lambda _: self.refresh(keep_channels=True))
+        self.display.currentTextChanged.connect(self._display_changed)
+        self.view.currentTextChanged.connect(lambda _: self.refresh(keep_channels=True))
+        self.gamma.valueChanged.connect(lambda _: self.refresh(keep_channels=True))
         self.overlays.toggled.connect(self._overlays)
         self.canvas.zoom_changed.connect(lambda z: self.zoom_label.setText(f"{z * 100:.0f}%"))
         for keys, slot in (("F", self.canvas.fit), ("H", self.canvas.one_to_one)):
@@ -510,6 +525,39 @@ class ViewerPanel(QWidget):
             act.setShortcutContext(Qt.ShortcutContext.WidgetWithChildrenShortcut)
             act.triggered.connect(slot)
             self.addAction(act)
+
+    def _fill_displays(self) -> None:
+        """The studio config's displays and the current one's views; sRGB, un-tone-mapped
+        first.  Without OpenColorIO only that pair is offered."""
+        from .display import DEFAULT_DISPLAY, DEFAULT_VIEW
+        try:
+            from renderer.colour_management import displays
+            names = list(displays())
+        except Exception:  # noqa: BLE001  (no OpenColorIO: the built-in sRGB path only)
+            names = [DEFAULT_DISPLAY]
+        self.display.blockSignals(True)
+        self.display.addItems(names)
+        self.display.setCurrentText(DEFAULT_DISPLAY)
+        self.display.blockSignals(False)
+        self._display_changed(DEFAULT_DISPLAY, refresh=False)
+        self.view.setCurrentText(DEFAULT_VIEW)
+
+    def _display_changed(self, display: str, refresh: bool = True) -> None:
+        from .display import DEFAULT_VIEW
+        try:
+            from renderer.colour_management import views
+            names = list(views(display))
+        except Exception:  # noqa: BLE001
+            names = [DEFAULT_VIEW]
+        current = self.view.currentText()
+        self.view.blockSignals(True)
+        self.view.clear()
+        self.view.addItems(names)
+        self.view.setCurrentText(current if current in names else (DEFAULT_VIEW if DEFAULT_VIEW in names
+                                                                    else names[0]))
+        self.view.blockSignals(False)
+        if refresh:
+            self.refresh(keep_channels=True)
 
     def _exposure_changed(self, v: float) -> None:
         self.exposure_slider.blockSignals(True)
@@ -569,7 +617,8 @@ class ViewerPanel(QWidget):
             self.channel.blockSignals(False)
         channel = self.channel.currentText() or choices[0]
         rgb8 = to_rgb8(array, channel=channel, exposure=self.exposure.value(),
-                       false_colour=self.false_colour.isChecked())
+                       false_colour=self.false_colour.isChecked(), display=self.display.currentText(),
+                       view=self.view.currentText(), gamma=self.gamma.value())
         self.canvas.set_picture(rgb8, array, proxy=self.proxy)
         layer = f" [{self.layer.currentText()}]" if self.layer.isVisible() and self.layer.currentText() else ""
         proxy = f" (proxy 1/{self.proxy})" if self.proxy > 1 else ""

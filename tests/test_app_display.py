@@ -73,3 +73,29 @@ def test_sh_preview_shows_a_sphere_and_a_latlong_panorama():
     assert up[1, 32].mean() > up[30, 32].mean()              # row 0 is the zenith
     assert sh_preview(c, 32).shape == (32, 96, 3)
     assert thumbnail_for(np.asarray(c)).shape == (37, 111, 3)
+
+
+def test_display_and_view_transforms_follow_opencolorio():
+    """The viewer's displays and views are OCIO's: the default pair is the fast sRGB path
+    (within one level of OCIO's sRGB display), others are OCIO's processors, quantised."""
+    ocio = pytest.importorskip("PyOpenColorIO")
+    from renderer.colour_management import CONFIG_URI, WORKING_SPACE
+    rng = np.random.default_rng(3)
+    lin = rng.uniform(0.0, 1.2, (8, 9, 3)).astype(np.float32)
+
+    def ocio_display(display, view):
+        cfg = ocio.Config.CreateFromFile(CONFIG_URI)
+        t = ocio.DisplayViewTransform(src=WORKING_SPACE, display=display, view=view)
+        out = lin.copy()
+        cfg.getProcessor(t).getDefaultCPUProcessor().applyRGB(out)
+        return np.clip(np.round(out * 255), 0, 255)
+
+    fast = to_rgb8(lin).astype(int)
+    assert np.abs(fast - ocio_display("sRGB - Display", "Un-tone-mapped")).max() <= 1
+    for display, view in (("Rec.1886 Rec.709 - Display", "Un-tone-mapped"),
+                          ("sRGB - Display", "ACES 2.0 - SDR 100 nits (Rec.709)")):
+        got = to_rgb8(lin, display=display, view=view).astype(int)
+        assert np.abs(got - ocio_display(display, view)).max() <= 1, (display, view)
+        assert np.abs(got - fast).max() > 3                      # a different picture
+    brighter = to_rgb8(lin, gamma=2.0).astype(int)
+    assert np.all(brighter >= fast - 1) and brighter.mean() > fast.mean() + 5

@@ -178,3 +178,23 @@ def test_zoom_about_the_cursor_pan_and_fit(window):
     assert c.zoom == 1.0
     c.fit()
     assert c.zoom == pytest.approx(fitted)
+
+
+def test_the_viewer_offers_opencolorio_displays_and_views(window):
+    pytest.importorskip("PyOpenColorIO")
+    v = window.viewer
+    displays = [v.display.itemText(i) for i in range(v.display.count())]
+    assert v.display.currentText() == "sRGB - Display" and "Rec.1886 Rec.709 - Display" in displays
+    assert v.view.currentText() == "Un-tone-mapped"
+    plain = v.canvas.rgb8.copy()
+    v.view.setCurrentText("ACES 2.0 - SDR 100 nits (Rec.709)")
+    toned = v.canvas.rgb8.copy()
+    assert np.abs(toned.astype(int) - plain.astype(int)).mean() > 2       # tone mapped
+    v.display.setCurrentText("Rec.1886 Rec.709 - Display")
+    assert v.view.currentText() == "ACES 2.0 - SDR 100 nits (Rec.709)"    # the view is kept
+    v.display.setCurrentText("sRGB - Display")
+    v.view.setCurrentText("Un-tone-mapped")
+    assert np.array_equal(v.canvas.rgb8, plain)                          # back, bit for bit
+    v.gamma.setValue(2.0)
+    assert v.canvas.rgb8.mean() > plain.mean() + 5
+    v.gamma.setValue(1.0)
