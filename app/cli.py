@@ -12,7 +12,8 @@ Exit status
     output folder that cannot be made or written, not enough memory.  One line
     on stderr names the file, node, field or argument and the reason.
 3
-    The part asked for is not built yet.
+    The part asked for is not available in this installation
+    (:class:`renderer.errors.NotBuiltError`).
 70
     Internal error (a bug): one line ``neucomp CMD: internal error: TYPE:
     MESSAGE (details in LOGFILE)``; the traceback is in ``LOGFILE`` under
@@ -25,11 +26,32 @@ Exit status
 No error prints a traceback unless the global ``--debug`` flag is given
 (``neucomp --debug run ...``), which re-raises every error that is not one of
 the project's own (:class:`renderer.errors.NeucompError`).
+
+Commands
+--------
+Each subcommand lives in its own module, named in the plain table
+:data:`COMMANDS` (the module's function that adds its arguments, and the one
+that runs it).  A command's ``--json`` prints exactly one JSON document on
+stdout; everything else (notes, "wrote …", progress bars, warnings) goes to
+stderr, and output written straight to the stdout file descriptor (a C
+library, a child process) is sent to stderr while a ``--json`` command runs.
+
+Logging
+-------
+The project's loggers (``neucomp.*``, ``app``, ``nodes``, ``renderer``,
+``nets``, ``datagen``) print to stderr: informative messages ("wrote …") by
+default, ``-v`` adds debug messages, ``-q`` keeps warnings and errors only
+(``-qq`` errors only).  These are the global flags, before the command
+(``neucomp -q eval ...``); a command's own ``--quiet`` (``neucomp run
+--quiet``) still turns off its progress bars.  Other libraries' messages
+print at warning and above (with ``-vv``, everything).
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
+import logging
 import os
 import signal
 import sys
@@ -167,65 +189,15 @@ def _os_error(exc: OSError) -> str:
         hint = " (no permission to write there)"
     return f"{' → '.join(paths)}: {reason}{hint}"
 
-#: subcommands whose part is not built yet, and the issue that builds it.
-NOT_BUILT = {
-    "gui": "the desktop compositor (issue #6)",
-    "datagen": "the synthetic training data generator (issue #4)",
-    "train": "network training (issue #5)",
-    "eval": "network evaluation (issue #5)",
-    "export": "ONNX export (issue #5)",
-}
-
-
-def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="neucomp", description="Neural compositor: virtual objects in photographs "
-                "with PRT shadows and reflections (node graphs, batch replay, layer stacks).",
-                epilog="Exit status: 0 success, 1 some batch items failed, 2 bad input or usage, 3 not built, "
-                       "70 internal error (traceback in a log file), 130 interrupted, 143 terminated.")
-    p.add_argument("--debug", action="store_true",
-                   help="show the traceback of an internal error instead of writing it to a log file")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND")
-    sub.required = True
-
-    run = sub.add_parser("run", help="replay a saved graph over photos", description="Apply a saved graph to "
-                         "many photos: writes <stem>.<format> per photo and, with --layers, <stem>.exr.")
-    run.add_argument("graph", help="graph file (JSON)")
-    run.add_argument("--input", "-i", nargs="+", required=True, metavar="PHOTO", help="photos, glob patterns, frame patterns (shot.####.exr, shot.%%04d.png) or videos")
-    run.add_argument("--output", "-o", required=True, metavar="DIR", help="output folder (created if missing)")
-    run.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
-                     help="set a parameter before running (JSON values: 120, [1,2], true); repeatable")
-    run.add_argument("--layers", action="store_true", help="also write the EXR layer stack per photo")
-    run.add_argument("--format", default="png", choices=["png", "jpg", "tif", "exr"], help="composite format")
-    run.add_argument("--input-node", metavar="ID", help="the load_image node the photos go into (default: 'photo')")
-    run.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
-    from .cli_shot import add_shot_arguments
-    add_shot_arguments(run)
-
-    demo = sub.add_parser("demo", help="run the default graph on the bundled demo photo, headless")
-    demo.add_argument("--output", "-o", default="out/demo", metavar="DIR", help="output folder (default out/demo)")
-
-    from .cli_nodes import add_arguments as add_nodes_arguments
-    add_nodes_arguments(sub)
-
-    bench = sub.add_parser("bench", help="benchmarks (print figures)")
-    bench.add_argument("what", choices=["render", "datagen", "nets", "pipeline", "gui", "camera"])
-    bench.add_argument("--json", action="store_true", help="print one JSON object")
-    bench.add_argument("--size", metavar="WxH", help="pipeline: the photo's size (the demo photo resized; "
-                       "default its own 1280x720)")
-    bench.add_argument("--graph", metavar="GRAPH", help="pipeline: a bundled graph's name (default, "
-                       "several_objects) or a graph file (default: default)")
-
-    for name, what in NOT_BUILT.items():
-        if not _add_part_arguments(name, sub):
-            sub.add_parser(name, help=f"[not built yet: {what}]")
-    for name in PART_COMMANDS:
-        if name not in NOT_BUILT:
-            _add_part_arguments(name, sub)
-    return p
-
-
-#: subcommand → (module, function adding its arguments, function running it)
-PART_COMMANDS = {
+#: subcommand → (module, function adding its arguments to the subparsers, function
+#: running it with the parsed arguments and returning the exit status), in the
+#: order ``neucomp --help`` lists them.
+COMMANDS: dict[str, tuple[str, str, str]] = {
+    "run": ("app.cli_run", "add_run_arguments", "cmd_run"),
+    "demo": ("app.cli_run", "add_demo_arguments", "cmd_demo"),
+    "nodes": ("app.cli_nodes", "add_arguments", "run"),
+    "bench": ("app.cli_bench", "add_arguments", "cmd_bench"),
+    "gui": ("app.cli_gui", "add_arguments", "run"),
     "datagen": ("datagen.cli", "add_arguments", "run"),
     "train": ("nets.cli", "add_train_arguments", "run_train"),
     "eval": ("nets.cli", "add_eval_arguments", "run_eval"),
@@ -236,38 +208,122 @@ PART_COMMANDS = {
     "export-blender": ("app.cli_handoff", "add_blender_arguments", "run_blender"),
 }
 
+#: the top-level packages whose loggers print at the level -v / -q choose
+_OUR_LOGGERS = ("neucomp", "app", "nodes", "renderer", "nets", "datagen", "resources")
 
-def _part(name: str):
-    """The (module, add, run) of a part's subcommand when that part is built."""
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="neucomp", description="Neural compositor: virtual objects in photographs "
+                "with PRT shadows and reflections (node graphs, batch replay, layer stacks).",
+                epilog="Exit status: 0 success, 1 some batch items failed, 2 bad input or usage, 3 not available, "
+                       "70 internal error (traceback in a log file), 130 interrupted, 143 terminated.")
+    p.add_argument("--debug", action="store_true",
+                   help="show the traceback of an internal error instead of writing it to a log file")
+    p.add_argument("-v", "--verbose", dest="log_verbose", action="count", default=0,
+                   help="more messages on stderr (debug; -vv: other libraries' too)")
+    p.add_argument("-q", "--quiet", dest="log_quiet", action="count", default=0,
+                   help="fewer messages on stderr: warnings and errors only (-qq: errors only)")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name in COMMANDS:
+        _command(name)[0](sub)
+    return p
+
+
+def _command(name: str):
+    """The (add arguments, run) functions of a subcommand (:data:`COMMANDS`)."""
     import importlib
-    import importlib.util
-    entry = PART_COMMANDS.get(name)
-    if entry is None or importlib.util.find_spec(entry[0]) is None:
-        return None
-    module = importlib.import_module(entry[0])
-    add, run = getattr(module, entry[1], None), getattr(module, entry[2], None)
-    return (module, add, run) if add and run else None
+    module_name, add, run = COMMANDS[name]
+    module = importlib.import_module(module_name)
+    return getattr(module, add), getattr(module, run)
 
 
-def _add_part_arguments(name: str, sub) -> bool:
-    if name == "gui":
-        import importlib.util
-        if importlib.util.find_spec("app.main") is None:
-            return False
-        gui = sub.add_parser("gui", help="open the desktop compositor", add_help=False)
-        gui.add_argument("gui_args", nargs=argparse.REMAINDER)
-        return True
-    part = _part(name)
-    if part is None:
+def log_level(verbose: int, quiet: int) -> int:
+    """The level of the project's loggers for ``-v`` / ``-q`` counts (default INFO)."""
+    steps = [logging.DEBUG, logging.INFO, logging.WARNING, logging.ERROR]
+    return steps[max(0, min(len(steps) - 1, 1 - verbose + quiet))]
+
+
+class _StderrHandler(logging.Handler):
+    """Writes each record as one line to the current ``sys.stderr`` (so a test's
+    capture sees it): ``message`` for INFO, ``neucomp CMD: warning: message``
+    for the others; other libraries' records below WARNING only with ``-vv``."""
+
+    def __init__(self, command: str, level: int, everything: bool) -> None:
+        super().__init__(logging.DEBUG)
+        self.command, self.ours_level, self.everything = command, level, everything
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        ours = record.name.split(".")[0] in _OUR_LOGGERS
+        floor = self.ours_level if ours or self.everything else max(self.ours_level, logging.WARNING)
+        return record.levelno >= floor
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            text = record.getMessage()
+            if record.levelno != logging.INFO:
+                where = f"{record.name}: " if record.levelno < logging.INFO else ""
+                text = f"neucomp {self.command}: {record.levelname.lower()}: {where}{text}"
+            sys.stderr.write(text + "\n")
+            sys.stderr.flush()
+        except Exception:                  # noqa: BLE001 - logging must never end a command
+            self.handleError(record)
+
+
+@contextlib.contextmanager
+def _logging(command: str, verbose: int, quiet: int):
+    """Route the loggers to stderr at the level -v / -q choose, for one command."""
+    level = log_level(verbose, quiet)
+    handler = _StderrHandler(command, level, verbose >= 2)
+    root = logging.getLogger()
+    old_level = root.level
+    root.addHandler(handler)
+    root.setLevel(min(level, logging.WARNING) if verbose < 2 else logging.DEBUG)
+    try:
+        yield
+    finally:
+        root.removeHandler(handler)
+        root.setLevel(old_level)
+
+
+@contextlib.contextmanager
+def _json_stdout():
+    """While a ``--json`` command runs: what is written to file descriptor 1 by
+    anything but Python's ``sys.stdout`` (a C library, a child process that
+    inherits it) goes to stderr; ``sys.stdout`` keeps the real stdout."""
+    try:
+        sys.stdout.flush()
+        real = os.dup(1)
+    except (OSError, ValueError, AttributeError):
+        yield
+        return
+    saved = sys.stdout
+    try:
+        os.dup2(2, 1)
+        stream = open(real, "w", encoding=getattr(saved, "encoding", None) or "utf-8", closefd=False)
+    except OSError:
+        os.close(real)
+        yield
+        return
+    try:
+        if _is_fd1(saved):              # (under a test's capture sys.stdout is not fd 1: kept)
+            sys.stdout = stream
+        yield
+    finally:
+        try:
+            sys.stdout.flush()
+        finally:
+            sys.stdout = saved
+            stream.close()
+            os.dup2(real, 1)
+            os.close(real)
+
+
+def _is_fd1(stream) -> bool:
+    try:
+        return stream.fileno() == 1
+    except (OSError, ValueError, AttributeError):
         return False
-    part[1](sub)
-    return True
-
-
-def _not_built(command: str) -> int:
-    print(f"neucomp {command}: not built yet — {NOT_BUILT.get(command, 'this part')} does not exist in this "
-          "version. Nothing was done.", file=sys.stderr)
-    return EXIT_NOT_BUILT
 
 
 def _exit_code(code) -> int:
@@ -330,14 +386,14 @@ def _main(argv: list[str]) -> int:
         parser = _parser()
         args, extra = parser.parse_known_args(argv)
         command = args.command
-        unbuilt = args.command in NOT_BUILT and not hasattr(args, "gui_args") and _part(args.command) is None
-        if extra and not unbuilt and args.command != "gui":
+        if extra and command != "gui":
             name = " ".join(["neucomp", args.command] + ([args.action] if getattr(args, "action", None) else []))
             print(f"{name}: error: unrecognized arguments: {one_line(' '.join(extra), 200)} "
                   f"(see '{name} --help')", file=sys.stderr)
             return EXIT_INPUT
         debug = args.debug
-        code = _dispatch(args, extra)
+        with _logging(command, args.log_verbose, args.log_quiet):
+            code = _dispatch(args, extra)
         return EXIT_INPUT if code is None else code
     except SystemExit as exc:
         return _exit_code(exc.code)
@@ -360,7 +416,7 @@ def _report(exc: BaseException, command: str, argv: list[str], debug: bool) -> i
     from renderer.errors import NeucompError, NotBuiltError
     name = f"neucomp {command}" if command and command != "?" else "neucomp"
     if isinstance(exc, NotBuiltError):
-        print(f"{name}: not built yet — {one_line(exc)}", file=sys.stderr)
+        print(f"{name}: not available — {one_line(exc)}", file=sys.stderr)
         return EXIT_NOT_BUILT
     if isinstance(exc, NeucompError):
         print(f"{name}: error: {one_line(exc)}", file=sys.stderr)
@@ -387,28 +443,15 @@ def _report(exc: BaseException, command: str, argv: list[str], debug: bool) -> i
 
 
 def _dispatch(args, extra: list[str]) -> int | None:
-    """Run the parsed command; errors propagate to :func:`_report`."""
-    if args.command == "gui" and hasattr(args, "gui_args"):
-        from .main import run_gui
-        return run_gui(list(args.gui_args) + extra)
-    part = _part(args.command)
-    if part is not None:
-        return part[2](args)
-    if args.command in NOT_BUILT:
-        return _not_built(args.command)
-    if args.command == "run":
-        from .cli_run import cmd_run
-        return cmd_run(args)
-    if args.command == "demo":
-        from .cli_run import cmd_demo
-        return cmd_demo(args)
-    if args.command == "nodes":
-        from .cli_nodes import run as run_nodes
-        return run_nodes(args)
-    if args.command == "bench":
-        from .cli_bench import cmd_bench
-        return cmd_bench(args)
-    return EXIT_INPUT
+    """Run the parsed command (``gui`` gets the arguments the parser left);
+    errors propagate to :func:`_report`."""
+    if args.command == "gui":
+        args.gui_args = list(args.gui_args) + list(extra)
+    run = _command(args.command)[1]
+    if getattr(args, "json", False):
+        with _json_stdout():
+            return run(args)
+    return run(args)
 
 
 if __name__ == "__main__":

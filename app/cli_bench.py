@@ -2,21 +2,19 @@
 from __future__ import annotations
 
 import importlib
-import importlib.util
 import json
-import platform
 import os
+import platform
+import sys
 
-from renderer.errors import NotBuiltError
-
-#: what → (module, function returning a dict, part that builds it)
+#: what → (module, function returning a dict of figures)
 BENCHES = {
-    "render": ("renderer.bench_render", "bench_render", "the PRT layer renderer (issue #3)"),
-    "datagen": ("datagen.bench", "bench_datagen", "the dataset generator (issue #4)"),
-    "nets": ("nets.bench", "bench_nets", "the networks (issue #5)"),
-    "pipeline": ("nodes.bench_pipeline", "bench_pipeline", "the full per-frame pipeline (issues #3 and #5)"),
-    "gui": ("app.main", "bench_gui", "the desktop compositor (issue #6)"),
-    "camera": ("renderer.bench_camera", "bench_camera", "the camera estimate (issue #16)"),
+    "render": ("renderer.bench_render", "bench_render"),
+    "datagen": ("datagen.bench", "bench_datagen"),
+    "nets": ("nets.bench", "bench_nets"),
+    "pipeline": ("nodes.bench_pipeline", "bench_pipeline"),
+    "gui": ("app.main", "bench_gui"),
+    "camera": ("renderer.bench_camera", "bench_camera"),
 }
 
 
@@ -56,14 +54,22 @@ def _options(func, args) -> dict:
     return options
 
 
+def add_arguments(subparsers):
+    """Add the ``bench`` subcommand; return its parser."""
+    bench = subparsers.add_parser("bench", help="benchmarks (print figures)")
+    bench.add_argument("what", choices=list(BENCHES))
+    bench.add_argument("--json", action="store_true", help="print one JSON object")
+    bench.add_argument("--size", metavar="WxH", help="pipeline: the photo's size (the demo photo resized; "
+                       "default its own 1280x720)")
+    bench.add_argument("--graph", metavar="GRAPH", help="pipeline: a bundled graph's name (default, "
+                       "several_objects) or a graph file (default: default)")
+    return bench
+
+
 def cmd_bench(args) -> int:
-    module_name, func_name, part = BENCHES[args.what]
-    if importlib.util.find_spec(module_name) is None:
-        raise NotBuiltError(f"'bench {args.what}' measures {part}, which is not built yet")
-    module = importlib.import_module(module_name)
-    func = getattr(module, func_name, None)
-    if func is None:
-        raise NotBuiltError(f"'bench {args.what}' measures {part}, which is not built yet")
+    module_name, func_name = BENCHES[args.what]
+    func = getattr(importlib.import_module(module_name), func_name)
+    module = sys.modules[module_name]
     figures = func(**_options(func, args))
     figures.setdefault("machine", machine())
     if args.json:

@@ -49,6 +49,9 @@ def add_arguments(subparsers):
         a = actions.add_parser(name, help=text, description=text[0].upper() + text[1:] + ".")
         if name == "sheet":
             a.add_argument("output", metavar="OUTPUT.png", help="the contact sheet to write")
+        if name == "fetch":
+            a.add_argument("--manifest", metavar="FILE", help="fetch the panoramas of this manifest instead of "
+                           "the shipped resources/lighting/manifest.json (same format)")
         a.add_argument("--cache", metavar="DIR", help="cache folder (default $NEUCOMP_CACHE_DIR/lighting or "
                        "~/.cache/neucomp/lighting)")
         a.add_argument("--json", action="store_true", help="print one JSON document on stdout")
@@ -92,7 +95,7 @@ def run(args) -> int:
     cache = lib.resolve_cache_dir(args.cache)
     if args.action == "fetch":
         start = time.perf_counter()
-        entries = lib.fetch(args.cache, progress=not args.quiet)
+        entries = lib.fetch(args.cache, progress=not args.quiet, manifest=args.manifest)
         seconds = time.perf_counter() - start
         if args.json:
             print(json.dumps({"cache": str(cache), "seconds": round(seconds, 2), "count": len(entries),

@@ -1,14 +1,12 @@
-"""``neucomp run``, ``neucomp demo`` and ``neucomp nodes``: batch replay from the
-command line.  Imports no Qt and no torch."""
+"""``neucomp run`` and ``neucomp demo``: batch replay from the command line
+(``neucomp nodes`` is :mod:`app.cli_nodes`).  Imports no Qt and no torch."""
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 from nodes.batch import apply_assignments, expand_inputs, replay
 from nodes.graph_file import load_graph
-from nodes.registry import all_schemas
 from resources import RESOURCES_DIR
 
 DEFAULT_GRAPH = RESOURCES_DIR / "graphs" / "default.json"
@@ -89,6 +87,32 @@ def _report(result, output_dir: Path) -> int:
     return 0 if n_bad == 0 else 1
 
 
+def add_run_arguments(subparsers):
+    """Add the ``run`` subcommand; return its parser."""
+    run = subparsers.add_parser("run", help="replay a saved graph over photos", description="Apply a saved graph "
+                                "to many photos: writes <stem>.<format> per photo and, with --layers, <stem>.exr.")
+    run.add_argument("graph", help="graph file (JSON)")
+    run.add_argument("--input", "-i", nargs="+", required=True, metavar="PHOTO",
+                     help="photos, glob patterns, frame patterns (shot.####.exr, shot.%%04d.png) or videos")
+    run.add_argument("--output", "-o", required=True, metavar="DIR", help="output folder (created if missing)")
+    run.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                     help="set a parameter before running (JSON values: 120, [1,2], true); repeatable")
+    run.add_argument("--layers", action="store_true", help="also write the EXR layer stack per photo")
+    run.add_argument("--format", default="png", choices=["png", "jpg", "tif", "exr"], help="composite format")
+    run.add_argument("--input-node", metavar="ID", help="the load_image node the photos go into (default: 'photo')")
+    run.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    from .cli_shot import add_shot_arguments
+    add_shot_arguments(run)
+    return run
+
+
+def add_demo_arguments(subparsers):
+    """Add the ``demo`` subcommand; return its parser."""
+    demo = subparsers.add_parser("demo", help="run the default graph on the bundled demo photo, headless")
+    demo.add_argument("--output", "-o", default="out/demo", metavar="DIR", help="output folder (default out/demo)")
+    return demo
+
+
 def cmd_run(args) -> int:
     from .cli_shot import cmd_run_shot, wants_shot
     if wants_shot(args):          # frame patterns, videos, --frames, --stable-lighting, --movie
@@ -113,45 +137,14 @@ def cmd_run(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    """The main job of ``make run`` until the desktop app exists: the default
-    graph on the demo photo, composite and layer stack written to --output."""
+    """``make run`` without a display: the default graph on the demo photo,
+    composite and layer stack written to --output."""
     graph = load_graph(DEFAULT_GRAPH)
-    types = {n.type for n in graph.nodes.values()}
-    waiting = [what for node_type, what in (("prt_render", "the PRT renderer (issue #3)"),
-                                            ("shadow_net", "the trained networks (issue #5)"))
-               if node_type not in types]
     bypassed = sorted(i for i, n in graph.nodes.items() if n.bypass)
     output_dir = Path(args.output)
     result = replay(graph, [DEMO_PHOTO], output_dir, layers=True, progress=None)
     code = _report(result, output_dir)
-    if waiting:
-        print("note: the default graph runs without " + " and ".join(waiting)
-              + " (raw shadow and raw reflection instead, paper Table 2); what exists ran.", file=sys.stderr)
     if bypassed:
         print(f"note: bypassed in the default graph: {', '.join(bypassed)} (see resources/models/README.md)",
               file=sys.stderr)
     return code
-
-
-def cmd_nodes(args) -> int:
-    schemas = all_schemas()
-    if args.json:
-        print(json.dumps([{
-            "type": s.type_id, "title": s.title, "category": s.category, "version": s.version,
-            "description": s.description,
-            "inputs": [{"name": p.name, "type": p.type.value, "optional": p.optional, "description": p.description}
-                       for p in s.inputs],
-            "outputs": [{"name": p.name, "type": p.type.value, "description": p.description} for p in s.outputs],
-            "params": [p.to_dict() for p in s.params], "bypass": dict(s.bypass)} for s in schemas], indent=2))
-        return 0
-    for s in schemas:
-        print(f"{s.type_id} (v{s.version}, {s.category}): {s.description}")
-        for p in s.inputs:
-            print(f"   in  {p.name}: {p.type.value}{' (optional)' if p.optional else ''} — {p.description}")
-        for p in s.outputs:
-            print(f"   out {p.name}: {p.type.value} — {p.description}")
-        for p in s.params:
-            rng = f" [{p.minimum}, {p.maximum}]" if p.minimum is not None or p.maximum is not None else ""
-            ch = f" {{{', '.join(p.choices)}}}" if p.choices else ""
-            print(f"   param {p.name} ({p.kind}{rng}{ch}) = {p.default!r} — {p.description}")
-    return 0

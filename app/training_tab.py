@@ -13,11 +13,19 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QFormLayout, QGroupBox, QHB
                                QWidget)
 
 from nets.layout import NET_NAMES
-from resources import RESOURCES_DIR
+from resources import is_shipped
 
 from .dataset_tab import _folder_row, start_stop_row
 from .jobs import EXIT_NOT_BUILT, CliJob, format_eta
 from .loss_plot import LossPlot
+
+
+def user_models_dir() -> Path:
+    """The Export box's default folder: ``$NEUCOMP_CACHE_DIR/models`` or
+    ``~/.cache/neucomp/models`` (never the shipped models' folder)."""
+    import os
+    root = os.environ.get("NEUCOMP_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "neucomp")
+    return Path(root) / "models"
 
 STAGES = ("light", "shadow", "reflection", "mask", "e2e", "all")
 
@@ -90,10 +98,14 @@ class TrainingTab(QWidget):
         form.addRow("real crops per light batch (--real-crops)", self.real_crops)
         form.addRow("", self.resume)
         self.start_button, self.stop_button, row = start_stop_row("Start training", self.start, "Stop", self.stop)
-        self.models_dir = QLineEdit(str(RESOURCES_DIR / "models"))
+        self.models_dir = QLineEdit(str(user_models_dir()))
+        self.overwrite_shipped = QCheckBox("replace the shipped models (--overwrite-shipped)")
+        self.overwrite_shipped.setToolTip("Without it, export refuses a folder inside Neucomp's shipped "
+                                          "resources (the bundled networks are never overwritten by mistake)")
         export_box = QGroupBox("Export and use")
         ef = QFormLayout(export_box)
         ef.addRow("ONNX folder (--out)", _folder_row(self.models_dir, "Models folder", self))
+        ef.addRow("", self.overwrite_shipped)
         self.export_button = QPushButton("Export to ONNX")
         self.swap_button = QPushButton("Use these models in the graph")
         self.export_button.clicked.connect(self.export)
@@ -173,7 +185,7 @@ class TrainingTab(QWidget):
         self.banner.hide()
         self.status.setText("exporting…")
         self.export_button.setEnabled(False)
-        self.export_job.start(["export", self.run_dir.text().strip(), "--out", self.models_dir.text().strip()])
+        self.export_job.start(self.export_arguments())
 
     def _line(self, text: str) -> None:
         self.log.appendPlainText(text)
@@ -212,13 +224,17 @@ class TrainingTab(QWidget):
         else:
             self.status.setText(f"finished at {time.strftime('%H:%M:%S')}")
 
+    def export_arguments(self) -> list[str]:
+        """The ``neucomp export`` arguments the Export button runs."""
+        out = self.models_dir.text().strip()
+        args = ["export", self.run_dir.text().strip(), "--out", out]
+        if self.overwrite_shipped.isChecked() and is_shipped(out):
+            args.append("--overwrite-shipped")
+        return args
+
     def _export_finished(self, code: int, message: str) -> None:
         self.export_button.setEnabled(True)
-        if code == EXIT_NOT_BUILT:
-            self.status.setText("export not built")
-            self.banner.setText("ONNX export is not built in this version of Neucomp.\n" + message)
-            self.banner.show()
-        elif code != 0:
+        if code != 0:
             self.status.setText(f"export failed (exit status {code})")
             self.banner.setText(message)
             self.banner.show()

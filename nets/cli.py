@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import re
 
@@ -18,6 +19,12 @@ from renderer.arg_types import float_range, int_range
 from .layout import NET_NAMES
 
 STAGE_CHOICES = ("light", "shadow", "reflection", "mask", "e2e", "all")
+#: where ``neucomp export`` writes by default (never the shipped models' folder)
+DEFAULT_EXPORT_OUT = os.path.join("out", "models")
+#: the stem of ``neucomp eval``'s report by default: out/eval-<split>.json and .md
+DEFAULT_EVAL_OUT = os.path.join("out", "eval-{split}")
+
+log = logging.getLogger("neucomp.nets")
 
 
 #: the largest count any option takes (epochs, steps, batch size, scenes ...).
@@ -53,8 +60,24 @@ def _device(text: str) -> str:
 
 
 def _default_models() -> str:
-    from resources import RESOURCES_DIR
-    return os.path.join(str(RESOURCES_DIR), "models")
+    from resources import SHIPPED_MODELS_DIR
+    return str(SHIPPED_MODELS_DIR)
+
+
+def _refuse_shipped(path: str, option: str, what: str, allowed: bool) -> None:
+    """An InputError when ``path`` is inside the shipped resources and
+    ``--overwrite-shipped`` was not given."""
+    from resources import is_shipped
+    if allowed or not is_shipped(path):
+        return
+    from renderer.errors import InputError
+    raise InputError(f"{option} {path}: is inside Neucomp's shipped resources; {what} would overwrite the shipped "
+                     "files: give another folder, or --overwrite-shipped to replace them on purpose")
+
+
+def _add_overwrite_shipped(p) -> None:
+    p.add_argument("--overwrite-shipped", action="store_true",
+                   help="allow writing into the shipped resources/models (replacing the bundled files)")
 
 
 def add_train_arguments(subparsers) -> argparse.ArgumentParser:
@@ -119,12 +142,14 @@ def add_eval_arguments(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--split", default="test", choices=("test", "val", "train"), help="split (default test)")
     p.add_argument("--models", default=None, metavar="DIR", help="folder of the ONNX files (default resources/models)")
     p.add_argument("--out", default=None, metavar="STEM",
-                   help="write STEM.json and STEM.md (default <models>/eval-<split>)")
+                   help=f"write STEM.json and STEM.md (default {DEFAULT_EVAL_OUT.replace('{split}', '<split>')})")
     p.add_argument("--panoramas", nargs="+", metavar="FILE",
                    help="panoramas for the real-photo check (default: the dataset's held-out ones)")
     p.add_argument("--batch-size", type=_positive, default=8, metavar="N", help="scenes per call (default 8)")
     p.add_argument("--limit", type=_positive, metavar="N", help="only the first N scenes of the split")
-    p.add_argument("--embed", action="store_true", help="also store the figures in each model's metadata")
+    p.add_argument("--embed", action="store_true", help="also store the figures in each model's metadata "
+                   "(the shipped models only with --overwrite-shipped)")
+    _add_overwrite_shipped(p)
     p.add_argument("--json", action="store_true", help="print the JSON instead of the Markdown")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     return p
@@ -134,16 +159,19 @@ def run_eval(args) -> int:
     """Run ``neucomp eval``."""
     from .evaluate import check_finite, embed_figures, evaluate, format_markdown, write_report
     models = args.models or _default_models()
+    stem = args.out or DEFAULT_EVAL_OUT.format(split=args.split)
+    _refuse_shipped(stem, "--out", "the report", args.overwrite_shipped)
+    if args.embed:
+        _refuse_shipped(models, "--models", "--embed", args.overwrite_shipped)
     result = evaluate(args.data, models, split=args.split, batch_size=args.batch_size, panoramas=args.panoramas,
                       limit=args.limit, progress=not args.quiet)
     check_finite(result)
-    stem = args.out or os.path.join(models, f"eval-{args.split}")
     js, md = write_report(result, stem)
     print(json.dumps(result, indent=2, default=float) if args.json else format_markdown(result))
-    print(f"wrote {js} and {md}")
+    log.info("wrote %s and %s", js, md)
     if args.embed:
         for path in embed_figures(result, models):
-            print(f"stored the figures in {path}")
+            log.info("stored the figures in %s", path)
     return 0
 
 
@@ -155,11 +183,14 @@ def add_export_arguments(subparsers) -> argparse.ArgumentParser:
                     "with dynamic height and width where the net allows and SPEC 4 metadata, after checking that "
                     "onnxruntime matches torch to 1e-4.")
     p.add_argument("run", metavar="RUN", help="training run folder")
-    p.add_argument("--out", default=None, metavar="DIR", help="output folder (default resources/models)")
+    p.add_argument("--out", default=DEFAULT_EXPORT_OUT, metavar="DIR",
+                   help=f"output folder (default {DEFAULT_EXPORT_OUT}; the shipped resources/models only with "
+                        "--overwrite-shipped)")
     p.add_argument("--eval", dest="evaluation", metavar="FILE", help="evaluation JSON to store in the metadata")
     p.add_argument("--nets", nargs="+", choices=NET_NAMES,
                    help="export only these networks")
     p.add_argument("--no-real-inputs", action="store_true", help="check parity on random inputs only")
+    _add_overwrite_shipped(p)
     return p
 
 
@@ -167,7 +198,8 @@ def run_export(args) -> int:
     """Run ``neucomp export``."""
     from .export import export_run
     from .layout import NET_NAMES
-    out = args.out or _default_models()
+    out = args.out or DEFAULT_EXPORT_OUT
+    _refuse_shipped(out, "--out", "exporting", args.overwrite_shipped)
     report = export_run(args.run, out, evaluation=args.evaluation, names=args.nets or NET_NAMES,
                         real_inputs=not args.no_real_inputs)
     for kind, r in report.items():

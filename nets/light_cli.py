@@ -114,6 +114,7 @@ def run_fit(args) -> int:
                            "package": e.package, "version": e.version, "weight": s.weight}
                           for e, s in zip(entries, samples)]}
     prior = fit_prior(samples, info=info)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)      # the default out/ may not exist yet
     path = save_prior(prior, args.out)
     summary = {"prior": str(path), "panoramas": len(samples), "real": sum(e.real for e in entries),
                "synthetic": sum(not e.real for e in entries), "grid": [prior.grid.rows, prior.grid.cols],

@@ -105,16 +105,18 @@ def test_bad_graph_file_is_one_message(tmp_path, capsys):
     assert "bad.json" in err and "warp_drive" in err and "Traceback" not in err
 
 
-def test_unbuilt_parts_say_so_and_fail(capsys):
-    import importlib.util
+def test_every_command_is_a_module_in_the_table():
+    """One module per command, in the plain table; no scaffold for parts that are not built."""
+    import importlib
     from app import cli
-    unbuilt = [name for name in cli.NOT_BUILT if cli._part(name) is None
-               and not (name == "gui" and importlib.util.find_spec("app.main"))]
-    if not unbuilt:
-        pytest.skip("every part is built")
-    for name in unbuilt:
-        assert main([name, "--some-option", "3"]) == 3
-        assert "not built yet" in capsys.readouterr().err
+    assert not hasattr(cli, "NOT_BUILT") and not hasattr(cli, "_not_built")
+    for name, (module, add, run) in cli.COMMANDS.items():
+        m = importlib.import_module(module)
+        assert callable(getattr(m, add)) and callable(getattr(m, run)), name
+        assert module != "app.cli"
+    subparsers = next(a for a in cli._parser()._actions if a.dest == "command")
+    assert list(subparsers.choices) == list(cli.COMMANDS)
+    assert "not built" not in cli._parser().format_help()
 
 
 @pytest.mark.gl
