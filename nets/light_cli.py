@@ -37,6 +37,8 @@ def add_fit_arguments(sub) -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     _add_weight(p)
+    from .cli import _add_overwrite_shipped
+    _add_overwrite_shipped(p)
     return p
 
 
@@ -62,6 +64,8 @@ def add_eval_arguments(sub) -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     _add_weight(p)
+    from .cli import _add_overwrite_shipped
+    _add_overwrite_shipped(p)
     return p
 
 
@@ -102,6 +106,8 @@ def run_fit(args) -> int:
     from renderer.sky_grid import SkyGrid
     from .light_prior import fit_prior, save_prior
     weight = _synthetic_weight(args)
+    from .cli import _refuse_shipped
+    _refuse_shipped(args.out, "--out", "the prior", args.overwrite_shipped)
     entries = _library(args.cache)
     samples = _samples(entries, SkyGrid(), not args.quiet, weight)
     used = {s.name for s in samples}
@@ -135,6 +141,8 @@ def run_eval(args) -> int:
     from .light_eval import format_markdown, leave_one_out, report
     from .light_prior import Hyper
     weight = _synthetic_weight(args)
+    from .cli import _refuse_shipped
+    _refuse_shipped(args.out, "--out", "the report", args.overwrite_shipped)
     if not 1 <= args.views <= 10_000:
         raise InputError(f"--views: expected a number of photos from 1 to 10000, got {args.views}")
     entries = _library(args.cache)

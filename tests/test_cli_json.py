@@ -243,6 +243,8 @@ def test_output_defaults_are_outside_the_package():
     (["export", "{tmp}/run", "--out", "{models}/sub"], "--out"),
     (["eval", "--data", "{tmp}/d", "--embed"], "--models"),
     (["eval", "--data", "{tmp}/d", "--out", "{models}/eval-test"], "--out"),
+    (["lighting", "fit", "--cache", "{tmp}/none", "--out", "{models}/light_prior.npz"], "--out"),
+    (["lighting", "eval", "--cache", "{tmp}/none", "--out", "{models}/eval-light"], "--out"),
 ])
 def test_shipped_models_are_never_overwritten_without_the_flag(argv, option, tmp_path):
     before = {p.name: p.stat().st_mtime_ns for p in SHIPPED_MODELS_DIR.iterdir()}
@@ -251,9 +253,9 @@ def test_shipped_models_are_never_overwritten_without_the_flag(argv, option, tmp
     assert r.returncode == 2 and r.stdout == ""
     assert f"{option} " in r.stderr and "--overwrite-shipped" in r.stderr and len(r.stderr.splitlines()) == 1
     assert {p.name: p.stat().st_mtime_ns for p in SHIPPED_MODELS_DIR.iterdir()} == before
-    if argv[0] != "eval":
+    if argv[0] not in ("eval", "lighting"):
         return
-    # with the flag the refusal is gone (the command goes on and fails on the missing dataset instead)
+    # with the flag the refusal is gone (the command goes on and fails on the missing dataset or library)
     r = neucomp(argv + ["--overwrite-shipped"], tmp_path)
     assert r.returncode == 2 and "--overwrite-shipped" not in r.stderr
     assert {p.name: p.stat().st_mtime_ns for p in SHIPPED_MODELS_DIR.iterdir()} == before
