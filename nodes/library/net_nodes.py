@@ -64,10 +64,11 @@ register(NodeSchema(
     inputs=(Port("background", PortType.IMAGE, "the photo B, linear"),),
     outputs=(Port("sh", PortType.SH, "estimated lighting c (world frame, Z up)"),),
     params=(_model_param("light"),
-            Param("yaw_deg", "float", 0.0, "rotate the estimate about +Z (degrees, counter-clockwise from above)",
-                  -360.0, 360.0),
-            Param("intensity", "float", 1.0, "multiplies the estimate (the photo's brightness is ambiguous "
-                  "between light and surfaces)", 0.0, 1e6),
+            Param("yaw_deg", float, default=0.0, min=-360.0, max=360.0, unit="°",
+                  description="rotate the estimate about +Z (degrees, counter-clockwise from above)"),
+            Param("intensity", float, default=1.0, min=0.0, max=1e6, unit="×",
+                  description="multiplies the estimate (the photo's brightness is ambiguous between light and "
+                              "surfaces)"),
             Param("window", "bool", True, "window the estimate so the radiance is nowhere negative (SPEC §1)")),
     file_params=("model",),
 ))
@@ -88,7 +89,8 @@ register(NodeSchema(
     outputs=(Port("mask", PortType.MASK, "M: reflection mask (network resolution)"),
              Port("features", PortType.FEATURES, "F: latent features for the reflection network (network resolution)")),
     params=(_model_param("roughness"),
-            Param("net_short_side", "int", 128, "network resolution: short side in pixels (aspect kept)", 16, 1024)),
+            Param("net_short_side", int, default=128, min=16, max=1024, unit="px",
+                  description="network resolution: short side in pixels (aspect kept)")),
     file_params=("model",),
 ))
 
