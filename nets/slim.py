@@ -6,7 +6,7 @@ time on this CPU (``neucomp bench nets``).  :func:`pointwise_full_res`
 replaces each by a 1×1 convolution whose weights are the sum of the 3×3
 taps: on a locally constant input the two give the same output, so the
 slimmed network starts close to the trained one and is fine-tuned from
-there (``training/train_r9.sh``).
+there (run r9 of ``training/recipes/shipped.json``).
 """
 from __future__ import annotations
 
