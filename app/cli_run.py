@@ -101,6 +101,8 @@ def add_run_arguments(subparsers):
     run.add_argument("--format", default="png", choices=["png", "jpg", "tif", "exr"], help="composite format")
     run.add_argument("--input-node", metavar="ID", help="the load_image node the photos go into (default: 'photo')")
     run.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    from datagen.executor import add_executor_arguments     # light: no Ray until --executor ray runs
+    add_executor_arguments(run, "photo")
     from .cli_shot import add_shot_arguments
     add_shot_arguments(run)
     return run
@@ -128,8 +130,10 @@ def cmd_run(args) -> int:
     evaluator = Evaluator(graph)
     messages = _NodeMessages(graph, evaluator, args.quiet)
     try:
+        from datagen.executor import spec_from_args
         result = replay(graph, photos, output_dir, layers=args.layers, fmt=args.format,
-                        input_node=args.input_node, progress=_progress(args.quiet), evaluator=evaluator)
+                        input_node=args.input_node, progress=_progress(args.quiet), evaluator=evaluator,
+                        executor=spec_from_args(args))
     finally:
         messages.close()
     result.failures[:0] = problems

@@ -10,6 +10,9 @@ figure is the wall time of :func:`datagen.dataset.generate`, pool or driver
 start, worker imports and writing included.  ``rounds`` > 1 alternates the
 two (local, ray, local, ray, ...) so that a change of the machine's load
 falls on both.  The files of the two runs are compared byte for byte.
+Ray starts its workers at nice 15 (``RAY_worker_niceness``); on a machine
+shared with other work that alone slows them against the local processes
+(nice 0): ``--ray-worker-niceness 0`` measures Ray at the same priority.
 
 Command line (what the README's figure comes from)::
 
@@ -40,7 +43,8 @@ def _files(folder: Path) -> dict[str, bytes]:
 
 
 def bench_executor(*, scenes: int = 12, workers: int = 2, res: int = 128, spp: int = 512, bounces: int = 3,
-                   seed: int = 0, builtin_maps: bool = True, rounds: int = 1) -> dict:
+                   seed: int = 0, builtin_maps: bool = True, rounds: int = 1,
+                   worker_niceness: int | None = None) -> dict:
     """Measure both executors on ``scenes`` scenes; returns the figures (see the module docstring)."""
     from .dataset import DatasetSettings, generate, plan_dataset
     from .executor import ExecutorSpec
@@ -53,7 +57,7 @@ def bench_executor(*, scenes: int = 12, workers: int = 2, res: int = 128, spp: i
     loads = [_load()]
     identical = True
     try:
-        with LocalRayHead(num_cpus=workers) as head:
+        with LocalRayHead(num_cpus=workers, worker_niceness=worker_niceness) as head:
             os.environ["RAY_AUTH_TOKEN"] = head.token
             os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
             ray_spec = ExecutorSpec("ray", head.address, 1.0, workers=workers)
@@ -77,6 +81,7 @@ def bench_executor(*, scenes: int = 12, workers: int = 2, res: int = 128, spp: i
         shutil.rmtree(tmp, ignore_errors=True)
     figures = {"scenes": scenes, "workers": workers, "res": res, "spp": spp, "bounces": bounces,
                "builtin_maps": builtin_maps, "rounds": rounds, "seconds": runs,
+               "ray_worker_niceness": "Ray's default (15)" if worker_niceness is None else worker_niceness,
                "load_average_1_5_15": loads, "identical_bytes": identical}
     for kind, secs in runs.items():
         figures[f"scenes_per_min_{kind}"] = 60.0 * scenes * len(secs) / sum(secs)
@@ -89,7 +94,8 @@ def print_bench(f: dict, file=None) -> None:
     """Print the figures of :func:`bench_executor` for a person."""
     out = file or sys.stdout
     print(f"executor benchmark: {f['scenes']} scenes x {f['rounds']} round(s), {f['res']} px, {f['spp']} spp, "
-          f"{f['bounces']} bounces, {f['workers']} CPUs", file=out)
+          f"{f['bounces']} bounces, {f['workers']} CPUs; Ray's worker niceness: {f['ray_worker_niceness']}",
+          file=out)
     for kind in ("local", "ray"):
         secs = ", ".join(f"{s:.1f}" for s in f["seconds"][kind])
         print(f"  {kind:5s}: {f[f'scenes_per_min_{kind}']:6.2f} scenes/min  ({secs} s)", file=out)
@@ -108,10 +114,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("--no-builtin-maps", dest="builtin", action="store_false")
+    ap.add_argument("--ray-worker-niceness", type=int, default=None, metavar="N",
+                    help="nice value of Ray's workers (default: Ray's own, 15; the local processes run at 0)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     f = bench_executor(scenes=a.scenes, workers=a.workers, res=a.res, spp=a.spp, bounces=a.bounces, seed=a.seed,
-                       builtin_maps=a.builtin, rounds=a.rounds)
+                       builtin_maps=a.builtin, rounds=a.rounds, worker_niceness=a.ray_worker_niceness)
     if a.json:
         print(json.dumps(f))
     else:

@@ -123,7 +123,7 @@ def add_executor_arguments(parser: argparse.ArgumentParser, what: str = "item") 
     """Add ``--executor``, ``--address``, ``--num-cpus``, ``--retries`` and ``--shard``."""
     g = parser.add_argument_group("where it runs")
     g.add_argument("--executor", choices=EXECUTORS, default="local",
-                   help=f"local: processes on this host (default); ray: one Ray task per {what} on a Ray cluster")
+                   help=f"local: this host (default); ray: one Ray task per {what} on a Ray cluster")
     g.add_argument("--address", metavar="auto|HOST:PORT", default=None,
                    help="the Ray cluster to use (with --executor ray; default: a Ray instance on this host "
                         "for this run alone)")

@@ -82,8 +82,11 @@ class LocalRayHead:
     pid : int, the ``ray start`` process (the head of its process group).
     """
 
-    def __init__(self, num_cpus: int = 2, *, object_store_mb: int = 256, start_timeout: float = 120.0):
+    def __init__(self, num_cpus: int = 2, *, object_store_mb: int = 256, start_timeout: float = 120.0,
+                 worker_niceness: int | None = None):
         self.num_cpus = int(num_cpus)
+        #: None: Ray's default (its workers run at nice 15); 0: as the local executor's processes.
+        self.worker_niceness = worker_niceness
         self.object_store_mb = int(object_store_mb)
         self.start_timeout = start_timeout
         self.address = ""
@@ -113,8 +116,10 @@ class LocalRayHead:
                f"--object-store-memory={self.object_store_mb << 20}", "--include-dashboard=false",
                "--disable-usage-stats", f"--temp-dir={self._tmp}"]
         log = open(os.path.join(self._tmp, "head.log"), "wb")
-        self.proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=self.env(),
-                                     start_new_session=True)
+        env = self.env()
+        if self.worker_niceness is not None:
+            env["RAY_worker_niceness"] = str(int(self.worker_niceness))
+        self.proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
         log.close()
         self.pid = self.proc.pid
         try:

@@ -152,6 +152,8 @@ def add_eval_arguments(subparsers) -> argparse.ArgumentParser:
     _add_overwrite_shipped(p)
     p.add_argument("--json", action="store_true", help="print the JSON instead of the Markdown")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    from datagen.executor import add_executor_arguments
+    add_executor_arguments(p, "evaluation shard")
     return p
 
 
@@ -163,8 +165,9 @@ def run_eval(args) -> int:
     _refuse_shipped(stem, "--out", "the report", args.overwrite_shipped)
     if args.embed:
         _refuse_shipped(models, "--models", "--embed", args.overwrite_shipped)
+    from datagen.executor import spec_from_args
     result = evaluate(args.data, models, split=args.split, batch_size=args.batch_size, panoramas=args.panoramas,
-                      limit=args.limit, progress=not args.quiet)
+                      limit=args.limit, progress=not args.quiet, executor=spec_from_args(args))
     check_finite(result)
     js, md = write_report(result, stem)
     print(json.dumps(result, indent=2, default=float) if args.json else format_markdown(result))

@@ -145,9 +145,59 @@ def image_errors(predicted: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, 
     return np.abs(d).mean(axis=1), np.sqrt((d * d).mean(axis=1))
 
 
+#: Scenes per evaluation shard (one Ray task each, a multiple of the batch size).
+SHARD_SCENES = 256
+
+
+def shard_spans(n: int, batch_size: int, shard_scenes: int = SHARD_SCENES) -> list[tuple[int, int]]:
+    """[start, stop) ranges of about ``shard_scenes`` scenes, each a whole number of batches."""
+    step = max(1, shard_scenes // batch_size) * batch_size
+    return [(a, min(n, a + step)) for a in range(0, n, step)]
+
+
+def _evaluate_span(models, data, start: int, stop: int, batch_size: int, progress=None) -> dict:
+    """Per-scene figures of scenes [start, stop) of a split, batch by batch from ``start``."""
+    rows = {mode: {row: [] for row, _ in ROWS} for mode in ("net", "gt")}
+    est, gt = [], []
+    for b in range(start, stop, batch_size):
+        idx = np.arange(b, min(stop, b + batch_size))
+        batch = data.batch(idx, _LAYERS)
+        c_est = _light_batch(models["light"], batch["B"])
+        est.append(c_est)
+        gt.append(batch["sh"].astype(np.float64))
+        rough = _roughness(models, batch["B"])
+        for mode, c in (("net", c_est), ("gt", batch["sh"].astype(np.float64))):
+            for row, image in composites(models, batch, c, rough).items():
+                rows[mode][row].append(np.stack(image_errors(image, batch["I"]), axis=1))
+        if progress is not None:
+            progress.update(1)
+    return {"est": np.concatenate(est), "gt": np.concatenate(gt),
+            "rows": {mode: {row: np.concatenate(v) for row, v in r.items()} for mode, r in rows.items()}}
+
+
+_SHARD_STATE: dict = {}
+
+
+def evaluate_shard(shared: dict, span: tuple[int, int]) -> dict:
+    """One evaluation shard on a Ray worker (:mod:`datagen.executor`): :func:`_evaluate_span` of ``span``.
+
+    The worker opens the split's cache (which the driver decoded first) and
+    loads the networks once per evaluation.
+    """
+    key = (shared["data"], shared["models"], shared["split"], shared["limit"])
+    state = _SHARD_STATE.get("eval")
+    if state is None or state[0] != key:
+        state = (key, load_models(shared["models"]),
+                 open_split(shared["data"], shared["split"], progress=False, limit=shared["limit"]))
+        _SHARD_STATE["eval"] = state
+    _, models, data = state
+    return _evaluate_span(models, data, span[0], span[1], shared["batch_size"])
+
+
 def evaluate(data_dir: str | os.PathLike, models_dir: str | os.PathLike, *, split: str = "test",
              batch_size: int = 8, panoramas: Sequence[str] | None = None, limit: int | None = None,
-             crops: int = CROPS_PER_PANORAMA, progress: bool = True) -> dict:
+             crops: int = CROPS_PER_PANORAMA, progress: bool = True, executor=None,
+             shard_scenes: int = SHARD_SCENES) -> dict:
     """The evaluation of the module docstring.
 
     Parameters
@@ -166,27 +216,44 @@ def evaluate(data_dir: str | os.PathLike, models_dir: str | os.PathLike, *, spli
     dict with ``all_effects``, ``raw_shadow``, ``raw_refl`` (each ``l1``, ``l2``),
     ``true_light`` (the same three with the true lighting), ``light`` and
     ``real_photos`` (see the module docstring), and what was evaluated.
+
+    With ``executor`` of kind ``ray`` (:class:`datagen.executor.ExecutorSpec`)
+    the scenes are evaluated in shards of about ``shard_scenes`` (whole
+    batches), one Ray task each, whose per-scene figures come back to this
+    process; the dataset and the models must be at the same paths on every
+    node.  The batches are those of the local path, so are the figures.
     """
+    if executor is not None and executor.shard is not None:
+        raise InputError("eval: --shard is not supported (its partial figures could not be joined); "
+                         "use --executor ray to spread an evaluation over a cluster")
     models = load_models(models_dir)
     data = open_split(data_dir, split, progress=progress, limit=limit)
-    sums = {mode: {row: [] for row, _ in ROWS} for mode in ("net", "gt")}
-    est_all, gt_all = [], []
-    starts = range(0, len(data), batch_size)
+    bar = None
     if progress:
         from tqdm import tqdm
-        starts = tqdm(starts, desc=f"evaluating {split}", unit="batch")
-    for start in starts:
-        idx = np.arange(start, min(len(data), start + batch_size))
-        batch = data.batch(idx, _LAYERS)
-        c_est = _light_batch(models["light"], batch["B"])
-        est_all.append(c_est)
-        gt_all.append(batch["sh"].astype(np.float64))
-        rough = _roughness(models, batch["B"])
-        for mode, c in (("net", c_est), ("gt", batch["sh"].astype(np.float64))):
-            for row, image in composites(models, batch, c, rough).items():
-                sums[mode][row].append(np.stack(image_errors(image, batch["I"]), axis=1))
-    table = {mode: {row: _mean_pair(np.concatenate(v)) for row, v in rows.items()} for mode, rows in sums.items()}
-    light = {k: float(np.mean(v)) for k, v in light_errors(np.concatenate(est_all), np.concatenate(gt_all)).items()}
+        bar = tqdm(total=-(-len(data) // batch_size), desc=f"evaluating {split}", unit="batch")
+    try:
+        if executor is not None and executor.kind == "ray":
+            from datagen.executor import RayTasks
+            shared = {"data": str(Path(data_dir).resolve()), "models": str(Path(models_dir).resolve()),
+                      "split": split, "limit": limit, "batch_size": batch_size}
+            parts = {}
+            with RayTasks(executor, evaluate_shard, shared) as tasks:
+                for item in tasks.run(shard_spans(len(data), batch_size, shard_scenes)):
+                    if item is not None:
+                        parts[item.key[0]] = item.value
+                        if bar is not None:
+                            bar.update(-(-(item.key[1] - item.key[0]) // batch_size))
+            parts = [parts[k] for k in sorted(parts)]
+        else:
+            parts = [_evaluate_span(models, data, 0, len(data), batch_size, bar)]
+    finally:
+        if bar is not None:
+            bar.close()
+    table = {mode: {row: _mean_pair(np.concatenate([p["rows"][mode][row] for p in parts])) for row, _ in ROWS}
+             for mode in ("net", "gt")}
+    light = {k: float(np.mean(v)) for k, v in light_errors(np.concatenate([p["est"] for p in parts]),
+                                                           np.concatenate([p["gt"] for p in parts])).items()}
     result = {
         "split": split, "scenes": len(data), "data": str(Path(data_dir).resolve()),
         "dataset": manifest_summary(data.manifest),

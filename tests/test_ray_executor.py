@@ -17,6 +17,7 @@ import argparse
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -287,8 +288,49 @@ def test_batch_replay_on_ray_writes_the_files_of_the_local_run(cluster, tmp_path
     on_ray = replay(graph(), photos, out, layers=True, executor=ExecutorSpec("ray", cluster.address))
     assert on_ray.written == local.written and on_ray.failures == local.failures
     mine = _folder(out)
+    assert mine == theirs
+    # The command line: neucomp run ... --executor ray --address (exit 1: one photo is missing).
+    shutil.rmtree(out)
+    graph_file = tmp_path / "photos" / "graph.json"
+    graph_file.write_text(json.dumps(BATCH_GRAPH))
+    run = _neucomp(["run", str(graph_file), "--input", *map(str, photos), "--output", str(out), "--layers", "-q",
+                    "--executor", "ray", "--address", cluster.address], env=cluster.env(_env()))
+    assert run.returncode == 1 and f"FAILED {photos[3]}" in run.stderr, run.stderr
+    mine = _folder(out)
     assert sorted(mine) == ["p0.exr", "p0.png", "p1.exr", "p1.png", "p2.exr", "p2.png"]
     assert mine == theirs
     # A shard takes every other photo.
     half = replay(graph(), photos, tmp_path / "shard1", layers=True, executor=ExecutorSpec(shard=Shard(1, 2)))
     assert list(half.written) == [str(photos[1])] and [p for p, _ in half.failures] == [str(photos[3])]
+
+
+# ------------------------------------------------------------- evaluation
+
+@pytest.mark.ray
+@pytest.mark.slow
+def test_evaluation_shards_on_ray_give_the_local_figures(cluster, tmp_path, monkeypatch):
+    import torch
+    from test_nets_support import make_tiny_dataset
+
+    from nets.evaluate import evaluate, shard_spans
+    from nets.layout import NET_NAMES, NET_SPECS
+    from nets.export import export_net, layout_metadata
+    from nets.models import build_nets
+    data, models = tmp_path / "data", tmp_path / "models"
+    make_tiny_dataset(data, count=8, split=(2, 1, 5))
+    models.mkdir()
+    torch.manual_seed(0)
+    nets = build_nets().eval()
+    for kind in NET_NAMES:
+        export_net(nets[kind], kind, models / NET_SPECS[kind].file_name,
+                   {"neucomp_model": kind, "input_layout": layout_metadata(kind)})
+    assert shard_spans(5, 2, 2) == [(0, 2), (2, 4), (4, 5)]
+    local = evaluate(data, models, batch_size=2, panoramas=[], progress=False)
+    for key, value in cluster.env().items():
+        monkeypatch.setenv(key, value)
+    on_ray = evaluate(data, models, batch_size=2, panoramas=[], progress=False, shard_scenes=2,
+                      executor=ExecutorSpec("ray", cluster.address))
+    assert local["scenes"] == on_ray["scenes"] == 5
+    assert json.dumps(on_ray, sort_keys=True, default=float) == json.dumps(local, sort_keys=True, default=float)
+    with pytest.raises(InputError, match="--shard"):
+        evaluate(data, models, batch_size=2, panoramas=[], progress=False, executor=ExecutorSpec(shard=Shard(0, 2)))
