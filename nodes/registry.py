@@ -211,27 +211,31 @@ def plugin_failures() -> list[PluginFailure]:
     return list(_FAILURES)
 
 
-_loaded = False
+_loaded = False      # every module imported
+_loading = False     # the loading thread is inside (a module it imports may ask for a schema)
 
 
 def load_builtin_nodes() -> None:
-    """Import the built-in node modules, then the plugins (once)."""
-    global _loaded, _source
+    """Import the built-in node modules, then the plugins (once).  Another
+    thread asking meanwhile waits until both are loaded."""
+    global _loaded, _loading, _source
     if _loaded:
         return
     with _lock:
-        if _loaded:
+        if _loaded or _loading:
             return
-        _loaded = True
-        _source = "builtin"
+        _loading = True
         try:
-            from .library import builtin  # noqa: F401  (registers on import)
+            _source = "builtin"
+            try:
+                from .library import builtin  # noqa: F401  (registers on import)
+            finally:
+                _source = None
+            if os.environ.get("NEUCOMP_NO_PLUGINS", "").strip() in ("", "0"):
+                for source, load in _plugin_sources():
+                    _load_plugin(source, load)
         finally:
-            _source = None
-        if os.environ.get("NEUCOMP_NO_PLUGINS", "").strip() not in ("", "0"):
-            return
-        for source, load in _plugin_sources():
-            _load_plugin(source, load)
+            _loaded, _loading = True, False
 
 
 def user_node_dirs() -> list[str]:

@@ -272,3 +272,34 @@ def test_example_package_installs_with_pip_and_is_listed(tmp_path):
     r = _neucomp(["nodes", "--json"], _env(str(tmp_path / "none"), [str(target)]))
     assert r.returncode == 0, r.stderr
     assert {"example_gain", "example_tint"} <= {t["type"] for t in json.loads(r.stdout)}
+
+
+def test_a_second_thread_waits_for_the_plugins(tmp_path):
+    """While the first use loads the plugins (here a slow one), another thread's
+    first use waits and then sees them too, never a half-loaded registry."""
+    folder = tmp_path / "nodes"
+    folder.mkdir()
+    (folder / "slow.py").write_text(textwrap.dedent("""
+        import time
+        from nodes.api import NodeSchema, register
+        time.sleep(0.5)
+        register(NodeSchema(type_id="slow_plugin", title="Slow", category="Test", description="d",
+                            execute=lambda ctx, i, p: {}))
+    """))
+    script = textwrap.dedent("""
+        import threading, time
+        from nodes import registry
+        seen = {}
+        def use(name):
+            seen[name] = "slow_plugin" in {s.type_id for s in registry.all_schemas()}
+        first = threading.Thread(target=use, args=("first",))
+        first.start()
+        time.sleep(0.1)
+        use("second")
+        first.join()
+        print(seen["first"], seen["second"])
+    """)
+    r = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=_env(str(folder), []), capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["True", "True"]
