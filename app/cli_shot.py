@@ -85,7 +85,7 @@ def cmd_run_shot(args) -> int:
         for what, message in problems:
             print(f"  FAILED {what}: {message}", file=sys.stderr)
         raise InputError("--input: no frame to render")
-    if args.stable_lighting is not None and args.stable_lighting < 0:
+    if args.stable_lighting is not None and not args.stable_lighting >= 0:     # NaN too
         raise InputError("--stable-lighting: SIGMA must be 0 or more (frames)")
     camera_yaw = _import_chan(graph, args.camera_chan, args.chan_units_mm) if args.camera_chan else None
     evaluator = Evaluator(graph)

@@ -255,13 +255,29 @@ def _start(argv):
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
+def _wait_for_frames(proc, out: Path, count: int, seconds: float = 300.0) -> list[str]:
+    deadline = time.monotonic() + seconds
+    done: list[str] = []
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            done = json.loads((out / RUN_RECORD).read_text())["done"]
+        except (OSError, ValueError, KeyError):
+            done = []
+        if len(done) >= count:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    return done
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(sys.platform != "linux", reason="kills a process group")
-def test_48_frame_shot_with_layers_killed_and_resumed_meets_the_flicker_target(tmp_path, small_shot):
+def test_48_frame_shot_with_layers_stopped_killed_and_resumed_meets_the_flicker_target(tmp_path, small_shot):
     """The default graph (object, PRT, networks) over the 48-frame shot with layers and
-    stable lighting: killed (SIGKILL) mid-shot, resumed, every frame there once, the
-    frames finished before the kill untouched, and the lighting the stacks record
-    within the flicker target."""
+    stable lighting: terminated (SIGTERM, as Ctrl-C unwinds) mid-shot, resumed and
+    killed (SIGKILL), resumed again: every frame there once, the frames finished
+    before each stop untouched, no temporary left, and the lighting the stacks
+    record within the flicker target."""
     from renderer.layer_stack import read_layer_stack
     shot, _, truth, _ = small_shot
     out = tmp_path / "out"
@@ -269,26 +285,23 @@ def test_48_frame_shot_with_layers_killed_and_resumed_meets_the_flicker_target(t
             "--output", str(out), "--layers", "--stable-lighting", "-q",
             "--set", "camera.mode=manual", "--set", f"camera.fov_y_deg={SMALL.fov_y_deg}",
             "--set", f"camera.pitch_deg={SMALL.pitch_deg}"]
-    proc = _start(argv)
-    deadline = time.monotonic() + 300
-    done = []
-    while time.monotonic() < deadline and proc.poll() is None:
-        try:
-            done = json.loads((out / RUN_RECORD).read_text())["done"]
-        except (OSError, ValueError, KeyError):
-            done = []
-        if len(done) >= 8:
-            break
-        time.sleep(0.05)
-    assert proc.poll() is None, proc.communicate()
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
+    first = _start(argv)
+    _wait_for_frames(first, out, 6)
+    os.killpg(first.pid, signal.SIGTERM)
+    _, stderr = first.communicate(timeout=60)
+    assert first.returncode == 143, stderr
+    stopped = json.loads((out / RUN_RECORD).read_text())["done"]
+    assert f"{len(stopped)} of 48 frames are done and kept" in stderr
+    second = _start(argv)
+    _wait_for_frames(second, out, len(stopped) + 6)
+    os.killpg(second.pid, signal.SIGKILL)
+    second.wait()
     kept = {p.name: p.read_bytes() for p in out.glob("shot.*.png")}
     finished = json.loads((out / RUN_RECORD).read_text())["done"]
-    assert 8 <= len(finished) < 48
-    again = _start(argv)
-    stdout, stderr = again.communicate(timeout=600)
-    assert again.returncode == 0, stderr
+    assert finished[:len(stopped)] == stopped and len(stopped) < len(finished) < 48
+    third = _start(argv)
+    _, stderr = third.communicate(timeout=600)
+    assert third.returncode == 0, stderr
     assert f"resumed: {len(finished)} frame(s)" in stderr
     pngs = sorted(p.name for p in out.glob("shot.*.png"))
     exrs = sorted(p.name for p in out.glob("shot.*.exr"))
