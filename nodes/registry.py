@@ -308,7 +308,10 @@ def _load_plugin(source: str, load: Callable[[], Any]) -> None:
     before_schemas, before_aliases = dict(_SCHEMAS), dict(_ALIASES)
     _source = source
     try:
-        load()
+        import contextlib
+        import sys
+        with contextlib.redirect_stdout(sys.stderr):     # a plugin's prints never mix into stdout (--json)
+            load()
     except Exception as exc:             # noqa: BLE001 - a broken plugin is reported and skipped, never a crash
         for tid in set(_SCHEMAS) - set(before_schemas):
             _ORIGINS.pop(tid, None)

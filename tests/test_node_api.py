@@ -135,6 +135,7 @@ BROKEN = {
                             params=(Param("gain", float, default=9.0, min=0.0, max=4.0),)))
     """),
     "_private.py": "raise RuntimeError('never imported: the name starts with _')\n",
+    "e_prints.py": "print('hello from a plugin')\n",
 }
 
 
@@ -188,6 +189,7 @@ def test_example_plugins_listed_and_broken_ones_reported_and_skipped(plugin_env)
     for name in ("a_syntax.py", "b_raises.py", "c_builtin_id.py", "d_half_bad.py"):
         assert name in r.stderr, r.stderr
     assert "_private.py" not in r.stderr
+    assert "hello from a plugin" in r.stderr          # a plugin's print goes to stderr, stdout stays JSON
     assert "built in: a plugin may not replace it" in r.stderr and "broken on purpose" in r.stderr
 
     text = _neucomp(["nodes"], env)
