@@ -129,11 +129,15 @@ def estimate_camera(rgb: np.ndarray, exif: ExifFov | None = None, *, seed: int =
         focal = 0.5 * h / math.tan(math.radians(exif.fov_y_deg) / 2.0)
     exif_reason = exif.reason if exif is not None and exif.reason else "no EXIF focal length"
     seg = detect_segments(rgb)
-    fit = fit_camera(seg, (w, h), focal=focal, seed=seed) if len(seg) else None
+    failed = ""
+    try:
+        fit = fit_camera(seg, (w, h), focal=focal, seed=seed) if len(seg) else None
+    except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:   # a degenerate fit answers nothing
+        fit, failed = None, f"the line fit failed ({type(exc).__name__})"
     inliers = 0 if fit is None else fit.inliers
     if fit is None or inliers < MIN_INLIERS or inliers < MIN_INLIER_FRACTION * len(seg):
-        why = (f"too few consistent line segments ({len(seg)} found, {inliers} on vanishing points; at least "
-               f"{MIN_INLIERS} and {MIN_INLIER_FRACTION:.0%} needed)")
+        why = failed or (f"too few consistent line segments ({len(seg)} found, {inliers} on vanishing points; "
+                         f"at least {MIN_INLIERS} and {MIN_INLIER_FRACTION:.0%} needed)")
         for k in FIELDS:
             if values[k] is None:
                 reasons[k] = why if k != "fov_y_deg" else f"{exif_reason}; {why}"

@@ -9,7 +9,8 @@ yaw 0.  ``pitch`` is the angle of the optical axis below the horizontal and
 horizon counter-clockwise in the image).  Angles are radians inside this
 module; :mod:`renderer.camera_estimate` reports degrees.
 
-The method: LSD segments (:func:`detect_segments`); sequential RANSAC over
+The method: line segments from OpenCV contrib's Fast Line Detector (:func:`detect_segments`;
+LSD on request); sequential RANSAC over
 segment pairs finds the dominant vanishing points in the image without a
 focal length (:func:`find_vanishing_points`); then, for each way of calling one
 of them the vertical one and for a few starting focal lengths, a robust least
@@ -39,8 +40,14 @@ PITCH_RANGE = (math.radians(-40.0), math.radians(85.0))
 FOV_RANGE = (math.radians(10.0), math.radians(130.0))
 
 
-def detect_segments(rgb: np.ndarray, *, max_side: int = 1024, min_length: float = 0.03) -> np.ndarray:
-    """Straight line segments of a photo (OpenCV's LSD).
+#: the line detector: ``"fld"`` (OpenCV contrib's Fast Line Detector: Canny edges
+#: fitted by lines) or ``"lsd"`` (the Line Segment Detector)
+DETECTOR = "fld"
+
+
+def detect_segments(rgb: np.ndarray, *, max_side: int = 1024, min_length: float = 0.03,
+                    detector: str | None = None) -> np.ndarray:
+    """Straight line segments of a photo (OpenCV's FLD or LSD, :data:`DETECTOR`).
 
     Parameters
     ----------
@@ -49,9 +56,10 @@ def detect_segments(rgb: np.ndarray, *, max_side: int = 1024, min_length: float 
         percentile is 1, then encoded to 8-bit sRGB for the detector.
     max_side : int
         The photo is area-downscaled so that its long side is at most this
-        before detection (LSD's results then hardly depend on the photo's size).
+        before detection (the segments then hardly depend on the photo's size).
     min_length : float
         Shorter segments are dropped, as a fraction of the image diagonal.
+    detector : ``"fld"`` or ``"lsd"``; None: :data:`DETECTOR`.
 
     Returns
     -------
@@ -72,13 +80,17 @@ def detect_segments(rgb: np.ndarray, *, max_side: int = 1024, min_length: float 
     if top > 0.0 and np.isfinite(top):
         img = img / np.float32(top)
     gray = cv2.cvtColor(to_srgb8(img), cv2.COLOR_RGB2GRAY)
-    lsd = cv2.createLineSegmentDetector(cv2.LSD_REFINE_STD)
-    lines = lsd.detect(gray)[0]
+    if (detector or DETECTOR) == "lsd":
+        lines = cv2.createLineSegmentDetector(cv2.LSD_REFINE_STD).detect(gray)[0]
+    else:
+        fld = cv2.ximgproc.createFastLineDetector(length_threshold=10, distance_threshold=1.41, canny_th1=20.0,
+                                                  canny_th2=50.0, canny_aperture_size=3, do_merge=True)
+        lines = fld.detect(gray)
     if lines is None:
         return np.zeros((0, 4))
     seg = lines.reshape(-1, 4).astype(np.float64)
     sx, sy = gray.shape[1] / w, gray.shape[0] / h
-    seg = (seg + 0.5) / np.array([sx, sy, sx, sy])   # LSD puts pixel centres at integers
+    seg = (seg + 0.5) / np.array([sx, sy, sx, sy])   # the detectors put pixel centres at integers
     length = np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1])
     return seg[length >= min_length * math.hypot(w, h)]
 
@@ -215,7 +227,9 @@ class _Model:
 
     def unpack(self, x):
         pitch, roll = x[0], x[1]
-        f = self.focal_fixed if self.focal_fixed else self.h * math.exp(x[2])
+        # log focal length kept within e^+-8 of the height (FOV 0.04 to 179.9 degrees): a diverging
+        # fit stays finite and is then refused by the FOV range
+        f = self.focal_fixed if self.focal_fixed else self.h * math.exp(min(max(x[2], -8.0), 8.0))
         alphas = x[2 if self.focal_fixed else 3:]
         return pitch, roll, f, alphas
 

@@ -199,3 +199,12 @@ def test_cli_bad_file_is_one_line_naming_it(tmp_path, capsys):
     assert len(err) == 2 and "broken.jpg" in err[0] and "missing.png" in err[1]
     assert "Traceback" not in out.err
     assert json.loads(out.out.strip())["photo"] == str(good)
+
+
+def test_random_segments_give_a_finite_answer_or_none():
+    rng = np.random.default_rng(5)
+    for seed in range(6):
+        seg = rng.uniform(0, 320, (30, 4)) * np.array([1.0, 0.75, 1.0, 0.75])
+        fit = fit_camera(seg, (320, 240), seed=seed)
+        if fit is not None:
+            assert all(math.isfinite(v) for v in (fit.pitch, fit.roll, fit.fov_y, fit.focal))
