@@ -174,20 +174,17 @@ def estimate_shot(frames, spec: ShotSpec, prior=None, sigma: float | None = None
     """
     from nets.light_eval import rendered
     from nets.light_prior import estimate_lighting, load_prior
-    from nets.light_temporal import DEFAULT_SIGMA, pan_step, stabilise, thumbnail
+    from nets.light_temporal import DEFAULT_SIGMA, PanTracker, stabilise, thumbnail
     from renderer.colour import srgb_to_linear
     prior = load_prior() if prior is None else prior
-    sh, rgb, pan, prev = [], [], [0.0], None
+    sh, rgb, pan, tracker = [], [], [], PanTracker()
     for frame in frames:
         lin = srgb_to_linear(frame.astype(np.float32) / 255.0).astype(np.float32)
         est = estimate_lighting(prior, lin, fov_y_deg=spec.fov_y_deg, pitch_deg=spec.pitch_deg, roll_deg=0.0)
         c = rendered(est.sh)
         sh.append(c)
         rgb.append(c[:, None] * np.ones(3))
-        thumb = thumbnail(lin)
-        if prev is not None:
-            pan.append(pan[-1] + pan_step(prev, thumb, fov_y_deg=spec.fov_y_deg, pitch_deg=spec.pitch_deg))
-        prev = thumb
+        pan.append(tracker.add(thumbnail(lin), fov_y_deg=spec.fov_y_deg, pitch_deg=spec.pitch_deg))
     stable, _ = stabilise(sh, rgb, pan, DEFAULT_SIGMA if sigma is None else sigma)
     return {"per_frame": np.asarray(sh), "stable": stable, "pan": np.asarray(pan)}
 

@@ -12,9 +12,8 @@ camera by ``α`` about +Z turns the lighting in it by ``−α``.
 :func:`stabilise` therefore
 
 1. finds the camera's pan between consecutive frames from the images
-   (:func:`pan_step`: phase correlation of the frames' grey levels; the
-   horizontal shift ``dx`` at the image centre is ``f · α · cos θ`` for a
-   camera of focal length ``f`` pixels pitched down by ``θ``),
+   (:func:`pan_step`: the frames resampled onto world azimuth × elevation,
+   where a pan is a shift along the azimuth, found by phase correlation),
 2. turns every frame's estimate into the first frame's world frame (about +Z
    by the accumulated pan), where the lighting of a static scene is one
    lighting,
@@ -28,6 +27,7 @@ non-negative irradiance (the SH Lighting node's window is not undone).
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import Sequence
 
@@ -35,7 +35,7 @@ import numpy as np
 
 from renderer.sh import RGB_TO_LUMA, rotate_about_z
 
-__all__ = ["pan_step", "stabilise", "DEFAULT_SIGMA", "THUMB_WIDTH"]
+__all__ = ["pan_step", "PanTracker", "stabilise", "DEFAULT_SIGMA", "THUMB_WIDTH"]
 
 #: Default Gaussian width of the smoothing, in frames (a third of a second at 24 fps).
 DEFAULT_SIGMA = 8.0
@@ -57,8 +57,33 @@ def thumbnail(image: np.ndarray, width: int = THUMB_WIDTH) -> np.ndarray:
     return np.log(np.maximum(grey, 0.0) + 1e-3).astype(np.float32)
 
 
+@functools.lru_cache(maxsize=8)
+def _cylinder_maps(height: int, width: int, fov_y_deg: float, pitch_deg: float):
+    """cv2.remap maps from a frame (height × width, pinhole, pitched down) to a grid of
+    world azimuth × elevation about +Z, and the grid's degrees per column."""
+    f = 0.5 * height / math.tan(math.radians(fov_y_deg) / 2.0)
+    half_w = math.degrees(math.atan(0.5 * width / f)) * 0.8
+    half_h = 0.5 * fov_y_deg * 0.8
+    cols, rows = width, height
+    az = np.radians(np.linspace(-half_w, half_w, cols))
+    el = np.radians(-pitch_deg + np.linspace(half_h, -half_h, rows))
+    a, e = np.meshgrid(az, el)
+    d = np.stack([np.cos(e) * np.sin(a), np.cos(e) * np.cos(a), np.sin(e)], -1)   # +Y ahead, +X right
+    t = math.radians(pitch_deg)
+    right, up, ahead = np.array([1.0, 0, 0]), np.array([0, math.sin(t), math.cos(t)]), \
+        np.array([0, math.cos(t), -math.sin(t)])
+    z = np.maximum(d @ ahead, 1e-6)
+    map_x = (0.5 * width - 0.5 + f * (d @ right) / z).astype(np.float32)
+    map_y = (0.5 * height - 0.5 - f * (d @ up) / z).astype(np.float32)
+    return map_x, map_y, 2.0 * half_w / (cols - 1)
+
+
 def pan_step(previous: np.ndarray, current: np.ndarray, *, fov_y_deg: float, pitch_deg: float) -> float:
     """The camera's pan (degrees about +Z, positive: turned left) from one frame to the next.
+
+    Both frames are resampled onto a grid of world azimuth × elevation about the
+    vertical (the camera's field of view and pitch known), where a pan is a plain
+    shift along the azimuth; the shift is found by phase correlation.
 
     Parameters
     ----------
@@ -72,22 +97,51 @@ def pan_step(previous: np.ndarray, current: np.ndarray, *, fov_y_deg: float, pit
     Returns
     -------
     float
-        ``atan(dx / f) / cos θ`` in degrees, with ``dx`` the horizontal shift of
-        ``current`` against ``previous`` (content moving right: the camera
-        turned left) and ``f`` the focal length in thumbnail pixels; 0 when
-        the frames differ in size or the correlation is too weak to trust.
+        The shift of ``current`` against ``previous`` in degrees of azimuth
+        (content moving right: the camera turned left); 0 when the frames differ
+        in size or the correlation is too weak to trust.
     """
     import cv2
     a, b = np.asarray(previous, np.float32), np.asarray(current, np.float32)
     if a.shape != b.shape or a.ndim != 2 or min(a.shape) < 8:
         return 0.0
-    window = cv2.createHanningWindow((a.shape[1], a.shape[0]), cv2.CV_32F)
-    (dx, _dy), response = cv2.phaseCorrelate(a - a.mean(), b - b.mean(), window)
+    map_x, map_y, deg_per_col = _cylinder_maps(a.shape[0], a.shape[1], round(float(fov_y_deg), 4),
+                                               round(float(pitch_deg), 4))
+    wa = cv2.remap(a, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    wb = cv2.remap(b, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    window = cv2.createHanningWindow((wa.shape[1], wa.shape[0]), cv2.CV_32F)
+    (dx, _dy), response = cv2.phaseCorrelate(wa - wa.mean(), wb - wb.mean(), window)
     if not np.isfinite(dx) or response < MIN_RESPONSE:
         return 0.0
-    f = 0.5 * a.shape[0] / math.tan(math.radians(fov_y_deg) / 2.0)
-    cos_pitch = max(math.cos(math.radians(pitch_deg)), 0.2)
-    return math.degrees(math.atan2(dx, f)) / cos_pitch
+    return float(dx) * deg_per_col
+
+
+class PanTracker:
+    """The camera's yaw over a shot, frame by frame (degrees, the first frame at 0).
+
+    Each frame is measured against an anchor frame rather than only against the
+    one before it, so that slow pans (a fraction of a pixel a frame) do not
+    add up sub-pixel errors: the anchor moves on when the shift from it passes
+    ``reanchor`` of the frame's width.
+    """
+
+    def __init__(self, reanchor: float = 0.08) -> None:
+        self.reanchor = reanchor
+        self.anchor: np.ndarray | None = None
+        self.anchor_yaw = 0.0
+        self.yaw = 0.0
+
+    def add(self, thumb: np.ndarray, *, fov_y_deg: float, pitch_deg: float) -> float:
+        """The yaw of the frame whose :func:`thumbnail` is ``thumb``."""
+        if self.anchor is None or self.anchor.shape != thumb.shape:
+            self.anchor, self.anchor_yaw = thumb, self.yaw
+            return self.yaw
+        self.yaw = self.anchor_yaw + pan_step(self.anchor, thumb, fov_y_deg=fov_y_deg, pitch_deg=pitch_deg)
+        f = 0.5 * thumb.shape[0] / math.tan(math.radians(fov_y_deg) / 2.0)
+        width_deg = 2.0 * math.degrees(math.atan(0.5 * thumb.shape[1] / f))
+        if abs(self.yaw - self.anchor_yaw) > self.reanchor * width_deg:
+            self.anchor, self.anchor_yaw = thumb, self.yaw
+        return self.yaw
 
 
 def stabilise(sh: Sequence[np.ndarray], sh_rgb: Sequence[np.ndarray], pan_deg: Sequence[float],

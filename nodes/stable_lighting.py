@@ -70,7 +70,7 @@ def shot_lighting(graph: Graph, evaluator, items: Sequence, keys: Sequence[str],
     dict
         Frames whose estimate failed are left out (their render reports the error).
     """
-    from nets.light_temporal import pan_step, stabilise, thumbnail
+    from nets.light_temporal import PanTracker, stabilise, thumbnail
     from renderer.atomic import atomic_write_text
     nodes = estimate_nodes(graph)
     if not nodes:
@@ -84,7 +84,7 @@ def shot_lighting(graph: Graph, evaluator, items: Sequence, keys: Sequence[str],
             and [f.get("frame") for f in old.get("frames", [])] == list(keys):
         return _from_record(old, nodes)
     raw: dict[str, dict[str, list]] = {n: {"sh": [], "rgb": [], "pan": [], "keys": []} for n in nodes}
-    prev: dict[str, np.ndarray] = {}
+    trackers = {n: PanTracker() for n in nodes}
     iterator = progress(list(zip(items, keys))) if progress else zip(items, keys)
     for item, key in iterator:
         try:
@@ -104,10 +104,7 @@ def shot_lighting(graph: Graph, evaluator, items: Sequence, keys: Sequence[str],
             if pans is not None and key in pans:
                 r["pan"].append(float(pans[key]))
             else:
-                step = 0.0 if n not in prev else pan_step(prev[n], thumb, fov_y_deg=cam.fov_y_deg,
-                                                           pitch_deg=cam.pitch_deg)
-                r["pan"].append((r["pan"][-1] if r["pan"] else 0.0) + step)
-            prev[n] = thumb
+                r["pan"].append(trackers[n].add(thumb, fov_y_deg=cam.fov_y_deg, pitch_deg=cam.pitch_deg))
             r["sh"].append(np.asarray(values[(n, "sh")], np.float64))
             r["rgb"].append(np.asarray(values[(n, "sh_rgb")], np.float64).reshape(9, 3))
             r["keys"].append(key)

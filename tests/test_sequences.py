@@ -191,13 +191,18 @@ def test_missing_frame_fails_alone(tmp_path, small_shot):
 # ------------------------------------------------------------------ stable lighting
 
 def test_pan_is_measured_from_the_frames(small_shot):
+    from nets.light_temporal import PanTracker
     from renderer.colour import srgb_to_linear
     _, frames, _, yaws = small_shot
-    thumbs = [thumbnail(srgb_to_linear(f.astype(np.float32) / 255.0)) for f in frames[:12]]
-    steps = [pan_step(a, b, fov_y_deg=SMALL.fov_y_deg, pitch_deg=SMALL.pitch_deg) for a, b in zip(thumbs, thumbs[1:])]
-    assert abs(sum(steps) - (yaws[11] - yaws[0])) < 0.15 * (yaws[11] - yaws[0])
-    back = pan_step(thumbs[5], thumbs[0], fov_y_deg=SMALL.fov_y_deg, pitch_deg=SMALL.pitch_deg)
-    assert back == pytest.approx(-(yaws[5] - yaws[0]), rel=0.2)
+    thumbs = [thumbnail(srgb_to_linear(f.astype(np.float32) / 255.0)) for f in frames]
+    tracker = PanTracker()
+    pans = np.array([tracker.add(t, fov_y_deg=SMALL.fov_y_deg, pitch_deg=SMALL.pitch_deg) for t in thumbs])
+    assert np.max(np.abs(pans - (yaws - yaws[0]))) < 1.0          # within 1° over a 23.5° pan
+    for a, b in ((0, 8), (20, 10)):                                 # one step, either way
+        step = pan_step(thumbs[a], thumbs[b], fov_y_deg=SMALL.fov_y_deg, pitch_deg=SMALL.pitch_deg)
+        assert step == pytest.approx(yaws[b] - yaws[a], rel=0.1)
+    still = pan_step(thumbs[5], thumbs[5], fov_y_deg=SMALL.fov_y_deg, pitch_deg=SMALL.pitch_deg)
+    assert abs(still) < 0.05
 
 
 def test_stabilise_follows_a_pan_and_removes_noise():
