@@ -496,3 +496,23 @@ def test_a_video_over_the_pixel_limit_is_refused_before_decoding_or_downscaled(t
     g.set_param("photo", "downscale", True)
     image = Evaluator(g).evaluate([("photo", "image")])[("photo", "image")]
     assert image.shape[0] * image.shape[1] <= 10_000 and image.shape[1] > image.shape[0]
+
+
+def test_an_exr_sequence_in_and_out(tmp_path, small_shot):
+    """Linear EXR frames in (``shot.%04d.exr``), EXR composites out, the values kept."""
+    from renderer.colour import srgb_to_linear
+    from renderer.image_io import read_image, write_image
+    _, frames, *_ = small_shot
+    src = tmp_path / "plates"
+    src.mkdir()
+    for n in range(1, 4):
+        write_image(src / f"plate.{n:04d}.exr", srgb_to_linear(frames[n - 1].astype(np.float32) / 255.0) * 4.0)
+    items, problems = expand_shot([str(src / "plate.%04d.exr")])
+    assert len(items) == 3 and not problems
+    out = tmp_path / "out"
+    result = replay_shot(_light_graph(), items, out, fmt="exr")
+    assert result.ok, result.failures
+    for n in range(1, 4):
+        got = read_image(out / f"plate.{n:04d}.exr").rgb
+        assert np.allclose(got, read_image(src / f"plate.{n:04d}.exr").rgb)     # linear, above 1 kept
+        assert got.max() > 1.0
