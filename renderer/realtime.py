@@ -150,6 +150,8 @@ class LayerRenderer(GLOwner):
     """
 
     def __init__(self):
+        from .blas_threads import limit_blas_threads
+        limit_blas_threads()      # numpy's OpenBLAS threads slow a frame down (renderer/__init__.py)
         samples = 1 if SUPERSAMPLING == "ordered" else 4
         self._renderers = {"full": VertexDataRenderer(BUFFER_QUANTUM, BUFFER_QUANTUM, samples),
                            "net": VertexDataRenderer(BUFFER_QUANTUM, BUFFER_QUANTUM, samples)}
