@@ -171,7 +171,10 @@ def test_eval_json(tiny, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("what", ["render", "datagen", "nets", "pipeline", "gui", "camera"])
 def test_bench_json(what, tmp_path):
-    r = neucomp(["bench", what, "--json"], tmp_path, timeout=600, env={"QT_QPA_PLATFORM": "offscreen"})
+    # the user's cache: bench camera reads the fetched panorama library
+    cache = os.environ.get("NEUCOMP_CACHE_DIR") or str(Path.home() / ".cache" / "neucomp")
+    r = neucomp(["bench", what, "--json"], tmp_path, timeout=600,
+                env={"QT_QPA_PLATFORM": "offscreen", "NEUCOMP_CACHE_DIR": cache})
     doc = one_document(r)
     assert isinstance(doc, dict) and doc["machine"]
 
