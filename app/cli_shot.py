@@ -105,5 +105,7 @@ def cmd_run_shot(args) -> int:
     if result.skipped:
         print(f"resumed: {len(result.skipped)} frame(s) finished by an earlier run kept", file=sys.stderr)
     if getattr(result, "movie", None):
-        print(f"preview movie: {result.movie}", file=sys.stderr)
+        missing = getattr(result, "movie_missing", 0)
+        print(f"preview movie: {result.movie}" + (f" (without the {missing} frame(s) that failed)" if missing else ""),
+              file=sys.stderr)
     return _report(result, output_dir)

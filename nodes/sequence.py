@@ -296,7 +296,8 @@ def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = Fals
     - ``movie``: ``h264`` or ``prores``: after the last frame, the composites
       of the shot's frames in order encoded into ``DIR/<name>.mp4`` (H.264)
       or ``.mov`` (ProRes) at ``fps`` (:func:`renderer.video.write_movie`),
-      ``<name>`` the first frame's name without its frame number;
+      ``<name>`` the first frame's name without its frame number (a frame
+      that failed is left out of it, ``BatchResult.movie_missing`` counts them);
     - the graph's keyframed parameters (:mod:`nodes.animation`) set at each
       frame's number before it is evaluated;
     - ``camera_yaw``: keys of the camera's yaw (an imported ``.chan`` camera's,
@@ -394,8 +395,12 @@ def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = Fals
             stable_lighting.apply(graph, light_nodes, None)
             for (node_id, name), value in static.items():      # the animated parameters as they were
                 graph.nodes[node_id].params[name] = value
-        if movie is not None and not result.failures:
-            result.movie = _write_preview(plan, output_dir, movie, fps)
+        result.movie = None
+        if movie is not None:
+            present = [entry for entry in plan if entry[0].is_file()]
+            if present:
+                result.movie = _write_preview(present, output_dir, movie, fps)
+            result.movie_missing = len(plan) - len(present)
     return result
 
 

@@ -151,7 +151,12 @@ def test_video_replays_frame_by_frame_with_a_preview_movie(tmp_path):
         got = read_image(out / f"clip.{n:04d}.png").rgb
         assert np.abs(got - frames[n - 1]).mean() < 0.02
     movie = video_info(out / "clip.mov")
-    assert movie.frames == 5 and movie.fps == pytest.approx(12.0)
+    assert movie.frames == 5 and movie.fps == pytest.approx(12.0) and result.movie_missing == 0
+    # a frame that fails is left out of the movie, the others are in it
+    items[2] = VideoFrame(tmp_path / "gone.mp4", 4)
+    partial = replay_shot(_light_graph(), items, tmp_path / "partial", movie="h264")
+    assert len(partial.failures) == 1 and partial.movie_missing == 1
+    assert video_info(partial.movie).frames == 4
     _, problems = expand_shot([str(clip)], "4-9")
     assert problems and "has 6 frames" in problems[0][1]
 
