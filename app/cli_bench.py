@@ -14,7 +14,7 @@ BENCHES = {
     "nets": ("nets.bench", "bench_nets"),
     "pipeline": ("nodes.bench_pipeline", "bench_pipeline"),
     "gui": ("app.main", "bench_gui"),
-    "camera": ("renderer.bench_camera", "bench_camera"),
+    "camera": ("datagen.bench_camera", "bench_camera"),
 }
 
 

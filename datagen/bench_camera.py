@@ -51,13 +51,13 @@ def _errors(est, cam, fov_given: bool = False) -> dict:
 
 
 def _crop_camera(rng):
-    from .camera_scenes import random_camera
+    from renderer.camera_scenes import random_camera
     return random_camera(rng)
 
 
 def _groups(quick: bool):
     """Yield (group, photo rgb, true PhotoCamera or None, exif fov or None, label)."""
-    from .camera_scenes import aspect_size, random_camera, render_scene
+    from renderer.camera_scenes import aspect_size, random_camera, render_scene
     rng = np.random.default_rng(16)
     n = 4 if quick else 12
     indoor = []
@@ -111,8 +111,8 @@ def bench_camera(quick: bool | None = None) -> dict:
 
     ``quick`` (or ``NEUCOMP_BENCH_QUICK=1``) uses fewer photos per group.
     """
-    from .camera_estimate import estimate_camera
-    from .exif_camera import ExifFov
+    from renderer.camera_estimate import estimate_camera
+    from renderer.exif_camera import ExifFov
     if quick is None:
         quick = os.environ.get("NEUCOMP_BENCH_QUICK", "") not in ("", "0")
     rows: dict[str, list] = {}
