@@ -206,6 +206,21 @@ def ray_or_error():
     return ray
 
 
+def _check_reachable(address: str, timeout: float = 10.0) -> None:
+    """An :class:`InputError` at once when ``HOST:PORT`` takes no connection
+    (``ray.init`` would retry for minutes); ``auto`` and ``ray://`` are left to Ray."""
+    if address == "auto" or "://" in address:
+        return
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit():
+        raise InputError(f"--address: expected auto or HOST:PORT, got {address!r}")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise InputError(f"--address {address}: no Ray head answers there ({exc.strerror or exc}); start one "
+                         f"with 'ray start --head --port={port}', or check the address") from None
+
+
 class RayTasks:
     """Run ``fn(shared, key)`` for many keys, one Ray task each; results in completion order.
 
@@ -246,6 +261,8 @@ class RayTasks:
                           configure_logging=True)
             if self.spec.address is None:
                 kwargs["num_cpus"] = int(self.spec.workers or 1)
+            else:
+                _check_reachable(self.spec.address)
             try:
                 ray.init(address=self.spec.address, **kwargs)
             except (ConnectionError, RuntimeError, ValueError) as exc:

@@ -127,6 +127,20 @@ def test_executor_arguments_and_shards():
         ExecutorSpec("local", "auto").validate()
 
 
+def test_an_address_where_no_ray_head_answers_is_refused_at_once(tmp_path, capsys):
+    import socket
+    with socket.socket() as s:          # a port that takes no connection
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    p = argparse.ArgumentParser(prog="neucomp")
+    cli.add_arguments(p.add_subparsers(dest="command"))
+    args = p.parse_args([*DATAGEN, "--out", str(tmp_path / "ds"), "--executor", "ray",
+                         "--address", f"127.0.0.1:{port}"])
+    assert cli.run(args) == 2
+    assert f"--address 127.0.0.1:{port}: no Ray head answers there" in capsys.readouterr().err
+    assert not (tmp_path / "ds" / "scenes").is_dir() or not any((tmp_path / "ds" / "scenes").iterdir())
+
+
 def test_ray_is_not_imported_by_the_app_or_the_local_path():
     code = ("import sys, app.cli, datagen.cli, datagen.dataset, datagen.executor, nodes.batch; "
             "from app.cli import main; "
