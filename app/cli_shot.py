@@ -19,6 +19,9 @@ def add_shot_arguments(run) -> None:
     run.add_argument("--movie", choices=["h264", "prores"],
                      help="also encode the composites into a preview movie (H.264 .mp4 or ProRes .mov)")
     run.add_argument("--fps", type=float, default=24.0, help="frame rate of the preview movie (default 24)")
+    run.add_argument("--static-camera", action="store_true",
+                     help="one camera for the whole shot: a camera node in auto mode is estimated on every "
+                          "frame first and set to the median of the estimates (FOV, pitch, roll)")
     run.add_argument("--camera-chan", metavar="FILE.chan",
                      help="the camera per frame from a Nuke .chan file (frame tx ty tz rx ry rz vfov): keys of the "
                           "camera node's height, pitch, roll and FOV (its mode set to manual), and of the objects' "
@@ -32,7 +35,8 @@ def wants_shot(args) -> bool:
     """True when ``neucomp run``'s arguments make it a shot (a frame pattern, a video, or a shot option)."""
     from nodes.sequence import is_shot
     return bool(is_shot(args.input) or getattr(args, "frames", None) or getattr(args, "movie", None)
-                or getattr(args, "stable_lighting", None) is not None or getattr(args, "camera_chan", None))
+                or getattr(args, "stable_lighting", None) is not None or getattr(args, "camera_chan", None)
+                or getattr(args, "static_camera", False))
 
 
 def _progress(quiet: bool):
@@ -87,6 +91,8 @@ def cmd_run_shot(args) -> int:
         raise InputError("--input: no frame to render")
     if args.stable_lighting is not None and not args.stable_lighting >= 0:     # NaN too
         raise InputError("--stable-lighting: SIGMA must be 0 or more (frames)")
+    if args.camera_chan and args.static_camera:
+        raise InputError("--camera-chan and --static-camera: choose one (an imported camera moves)")
     camera_yaw = _import_chan(graph, args.camera_chan, args.chan_units_mm) if args.camera_chan else None
     evaluator = Evaluator(graph)
     messages = _NodeMessages(graph, evaluator, args.quiet)
@@ -94,7 +100,7 @@ def cmd_run_shot(args) -> int:
         result = replay_shot(graph, items, output_dir, layers=args.layers, fmt=args.format,
                              input_node=args.input_node, progress=_progress(args.quiet), evaluator=evaluator,
                              stable_sigma=args.stable_lighting, movie=args.movie, fps=args.fps,
-                             camera_yaw=camera_yaw)
+                             camera_yaw=camera_yaw, static=args.static_camera)
     except KeyboardInterrupt:
         print(f"neucomp run: stopped; {frames_done(output_dir)} of {len(items)} frames are done and kept in "
               f"{output_dir}; run the same command again to resume", file=sys.stderr)
@@ -102,6 +108,10 @@ def cmd_run_shot(args) -> int:
     finally:
         messages.close()
     result.failures[:0] = problems
+    if getattr(result, "camera", None):
+        c = result.camera
+        print(f"static camera ({c['node']}): fov_y_deg {c['fov_y_deg']:.2f}, pitch_deg {c['pitch_deg']:.2f}, "
+              f"roll_deg {c['roll_deg']:.2f} (median of {c['frames']} frames' estimates)", file=sys.stderr)
     if result.skipped:
         print(f"resumed: {len(result.skipped)} frame(s) finished by an earlier run kept", file=sys.stderr)
     if getattr(result, "movie", None):

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
+import numpy as np
+
 from renderer.errors import InputError, NeucompError
 
 __all__ = ["FramePattern", "FrameFile", "VideoFrame", "frame_number", "parse_frame_pattern", "parse_frame_range", "expand_shot",
@@ -281,7 +283,7 @@ def frames_done(folder: Path) -> int:
 def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = False, fmt: str = "png",
                 input_node: str | None = None, progress: Callable | None = None, evaluator=None,
                 stable_sigma: float | None = None, movie: str | None = None, fps: float = 24.0,
-                camera_yaw: list | None = None):
+                camera_yaw: list | None = None, static: bool = False):
     """Batch replay of a shot: every frame, resumable, optionally with stable lighting and a preview movie.
 
     What :func:`nodes.batch.replay` does for photos (one evaluator, a failed
@@ -300,6 +302,10 @@ def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = Fals
       that failed is left out of it, ``BatchResult.movie_missing`` counts them);
     - the graph's keyframed parameters (:mod:`nodes.animation`) set at each
       frame's number before it is evaluated;
+    - ``static``: a static camera: the camera node in mode ``auto`` estimated on
+      every frame first and set, for the whole shot, to the median of the
+      estimates (:func:`static_camera`; ``BatchResult.camera``), so that the
+      camera does not flicker from frame to frame either;
     - ``camera_yaw``: keys of the camera's yaw (an imported ``.chan`` camera's,
       :func:`nodes.animation.chan_keys`), the pan stable lighting undoes
       instead of the one it measures from the frames.
@@ -340,15 +346,15 @@ def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = Fals
     keys = [out.name for out, _ in plan]
     from .animation import value_at
     digest = run_digest(graph_to_dict(graph), input_id, exporters, fmt=fmt, layers=bool(layers),
-                        stable_sigma=stable_sigma,
+                        stable_sigma=stable_sigma, static=bool(static),
                         camera_yaw=[k.to_dict() for k in camera_yaw] if camera_yaw else None)
     pans = None if not camera_yaw else {
         key: float(value_at(camera_yaw, frame_number(item, k))) for k, (item, key) in enumerate(zip(items, keys))}
     light_nodes = stable_lighting.estimate_nodes(graph) if stable_sigma is not None else []
 
     numbers = {id(item): frame_number(item, k) for k, item in enumerate(items)}
-    static = {(n, p): graph.nodes[n].params.get(p) for n, ps in graph.animation.items() if n in graph.nodes
-              for p in ps}
+    static_params = {(n, p): graph.nodes[n].params.get(p) for n, ps in graph.animation.items()
+                     if n in graph.nodes for p in ps}
 
     def set_input(item) -> None:
         graph.set_param(input_id, "path", str(item.resolve()) if hasattr(item, "resolve")
@@ -370,6 +376,18 @@ def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = Fals
                 result.skipped.append(key)
             else:
                 todo.append((item, (out_path, stacks), key))
+        result.camera = None
+        cameras = sorted(i for i, n in graph.nodes.items() if n.type == "camera" and n.params.get("mode") == "auto")
+        restore_camera = None
+        if static and cameras and todo:
+            cam_id = "camera" if "camera" in cameras else cameras[0]
+            wrap = (lambda xs: progress(xs, done=0, what="camera")) if progress else None
+            values, counted = static_camera(graph, evaluator, items, set_input, cam_id, wrap)
+            restore_camera = (cam_id, {k: graph.nodes[cam_id].params[k] for k in (*values, "mode")})
+            for name, value in values.items():
+                graph.set_param(cam_id, name, value)
+            graph.set_param(cam_id, "mode", "manual")
+            result.camera = dict(values, node=cam_id, frames=counted)
         lighting: dict = {}
         if light_nodes and todo:
             wrap = (lambda xs: progress(xs, done=0, what="lighting")) if progress else None
@@ -393,8 +411,11 @@ def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = Fals
                     record.mark(key)
         finally:
             stable_lighting.apply(graph, light_nodes, None)
-            for (node_id, name), value in static.items():      # the animated parameters as they were
+            for (node_id, name), value in static_params.items():      # the animated parameters as they were
                 graph.nodes[node_id].params[name] = value
+            if restore_camera is not None:
+                for name, value in restore_camera[1].items():
+                    graph.nodes[restore_camera[0]].params[name] = value
         result.movie = None
         if movie is not None:
             present = [entry for entry in plan if entry[0].is_file()]
@@ -402,6 +423,40 @@ def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = Fals
                 result.movie = _write_preview(present, output_dir, movie, fps)
             result.movie_missing = len(plan) - len(present)
     return result
+
+
+def static_camera(graph, evaluator, items: Sequence, set_input: Callable, camera_id: str,
+                  progress: Callable | None = None) -> tuple[dict[str, float], int]:
+    """One camera for a shot from a camera node in mode ``auto``: per value (FOV, pitch,
+    roll) the median over the frames of what each frame's estimate gives, when more than
+    half of the frames give it (else the node's own value).
+
+    Returns
+    -------
+    values : dict
+        ``fov_y_deg``, ``pitch_deg``, ``roll_deg`` for the node in mode manual.
+    frames : int
+        The frames whose camera was estimated.
+    """
+    got: dict[str, list[float]] = {"fov_y_deg": [], "pitch_deg": [], "roll_deg": []}
+    frames = 0
+    for item in (progress(list(items)) if progress else items):
+        try:
+            if not item.exists():
+                continue
+            set_input(item)
+            info = evaluator.evaluate([(camera_id, "info")])[(camera_id, "info")]
+        except NeucompError:
+            continue
+        frames += 1
+        for name in got:
+            if info["sources"].get(name, "manual") != "manual":
+                got[name].append(float(info["camera"][name]))
+    params = graph.nodes[camera_id].params
+    # a value most frames do not give (their lines do not show it) is the node's own
+    values = {name: (float(np.median(v)) if 2 * len(v) > frames else float(params[name]))
+              for name, v in got.items()}
+    return values, frames
 
 
 def _write_preview(plan, output_dir: Path, codec: str, fps: float) -> Path:

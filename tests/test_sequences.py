@@ -521,3 +521,50 @@ def test_an_exr_sequence_in_and_out(tmp_path, small_shot):
         got = read_image(out / f"plate.{n:04d}.exr").rgb
         assert np.allclose(got, read_image(src / f"plate.{n:04d}.exr").rgb)     # linear, above 1 kept
         assert got.max() > 1.0
+
+
+def test_static_camera_is_the_median_of_the_frames_estimates(tmp_path, small_shot):
+    from renderer.layer_stack import read_layer_stack
+    shot, *_ = small_shot
+    graph = _light_graph()
+    graph.set_param("camera", "mode", "auto")
+    graph.connect("camera", "info", "export", "camera_info")
+    items, _ = expand_shot([str(shot / "shot.####.png")], "1-8")
+    per_frame = replay_shot(graph, items, tmp_path / "auto", layers=True)
+    fixed = replay_shot(graph, items, tmp_path / "static", layers=True, static=True)
+    assert per_frame.ok and fixed.ok and fixed.camera["frames"] == 8
+    auto = [read_layer_stack(tmp_path / "auto" / f"shot.{n:04d}.exr").metadata["camera"] for n in range(1, 9)]
+    static = [read_layer_stack(tmp_path / "static" / f"shot.{n:04d}.exr").metadata["camera"] for n in range(1, 9)]
+    for name in ("fov_y_deg", "pitch_deg", "roll_deg"):
+        estimated = [c[name] for c in auto if c["sources"][name] != "manual"]
+        want = float(np.median(estimated)) if 2 * len(estimated) > 8 else graph.nodes["camera"].params[name]
+        assert all(c[name] == pytest.approx(want) for c in static), name
+    assert all(c["mode"] == "manual" for c in static)
+    assert graph.nodes["camera"].params["mode"] == "auto"          # the graph as it was
+
+
+def test_static_camera_takes_the_median_of_what_most_frames_give(tmp_path):
+    """Five windows sliding across the demo photo: its lines give the roll on every
+    frame (flickering by degrees); the static camera is their median on all of them."""
+    from renderer.image_io import read_image, write_image
+    from renderer.layer_stack import read_layer_stack
+    from resources import RESOURCES_DIR
+    img = read_image(RESOURCES_DIR / "demo" / "photo.png").rgb
+    w = img.shape[1]
+    cw = int(w * 0.85)
+    for k in range(5):
+        x = int(k * (w - cw) / 4)
+        write_image(tmp_path / f"demo.{k + 1:04d}.png", img[:, x:x + cw])
+    graph = _light_graph()
+    graph.set_param("camera", "mode", "auto")
+    graph.connect("camera", "info", "export", "camera_info")
+    items, _ = expand_shot([str(tmp_path / "demo.####.png")])
+    replay_shot(graph, items, tmp_path / "auto", layers=True)
+    fixed = replay_shot(graph, items, tmp_path / "static", layers=True, static=True)
+    auto = [read_layer_stack(tmp_path / "auto" / f"demo.{n:04d}.exr").metadata["camera"] for n in range(1, 6)]
+    rolls = [c["roll_deg"] for c in auto if c["sources"]["roll_deg"] == "lines"]
+    assert len(rolls) >= 3 and max(rolls) - min(rolls) > 1.0          # the per-frame estimate flickers
+    assert fixed.camera["roll_deg"] == pytest.approx(float(np.median(rolls)))
+    for n in range(1, 6):
+        cam = read_layer_stack(tmp_path / "static" / f"demo.{n:04d}.exr").metadata["camera"]
+        assert cam["roll_deg"] == pytest.approx(float(np.median(rolls))) and cam["mode"] == "manual"
