@@ -55,7 +55,7 @@ def _crop_camera(rng):
     return random_camera(rng)
 
 
-def _groups(quick: bool):
+def _groups(quick: bool, notes: list):
     """Yield (group, photo rgb, true PhotoCamera or None, exif fov or None, label)."""
     from renderer.camera_scenes import aspect_size, random_camera, render_scene
     rng = np.random.default_rng(16)
@@ -82,7 +82,12 @@ def _groups(quick: bool):
     from datagen.light_library import library_entries
     from renderer.image_io import read_image
     from renderer.panorama import crop_perspective
-    entries = {os.path.splitext(os.path.basename(e.path))[0]: e for e in library_entries()}
+    from renderer.errors import InputError
+    try:
+        entries = {os.path.splitext(os.path.basename(e.path))[0]: e for e in library_entries()}
+    except InputError as exc:      # no library: the renders and the noise are still measured
+        entries = {}
+        notes.append(f"panorama groups skipped: {exc}")
     per = 1 if quick else 3
     crops = []
     for group, names in (("panorama crops", LINE_RICH), ("line-free", LINE_FREE)):
@@ -117,7 +122,8 @@ def bench_camera(quick: bool | None = None) -> dict:
         quick = os.environ.get("NEUCOMP_BENCH_QUICK", "") not in ("", "0")
     rows: dict[str, list] = {}
     start = time.perf_counter()
-    for group, img, cam, fov, _label in _groups(quick):
+    notes: list[str] = []
+    for group, img, cam, fov, _label in _groups(quick, notes):
         exif = None if fov is None else ExifFov(float(fov), route="35mm")
         est = estimate_camera(img, exif)
         if cam is None:
@@ -134,7 +140,7 @@ def bench_camera(quick: bool | None = None) -> dict:
                       "fov_rate": float(np.mean([r.get("fov_y_deg") is not None for r in rs])),
                       "pitch_err": med("pitch_deg"), "roll_err": med("roll_deg"), "fov_err": med("fov_y_deg"),
                       "none_rate": float(np.mean([r["none"] for r in rs]))})
-    return {"groups": table, "seconds": time.perf_counter() - start, "quick": quick}
+    return {"groups": table, "seconds": time.perf_counter() - start, "quick": quick, "notes": notes}
 
 
 def print_bench_camera(figures: dict) -> None:
@@ -148,6 +154,8 @@ def print_bench_camera(figures: dict) -> None:
               f"{f(g['pitch_err'], '.2f'):>8}° {f(g['roll_err'], '.2f'):>7}° {f(g['fov_err'], '.2f'):>6}° "
               f"{f(g['none_rate'], '.0%'):>6}")
     print(f"({figures['seconds']:.0f} s; errors are medians of |estimate - truth| over the values given)")
+    for note in figures.get("notes", []):
+        print(f"note: {note}")
     if "machine" in figures:
         print(f"machine: {figures['machine']}")
 
