@@ -143,7 +143,9 @@ def cmd_run(args) -> int:
 def cmd_demo(args) -> int:
     """``make run`` without a display: the default graph on the demo photo,
     composite and layer stack written to --output."""
+    from app.scene import use_demo_camera
     graph = load_graph(DEFAULT_GRAPH)
+    use_demo_camera(graph)     # the demo photo's camera is known (resources/demo/demo.json)
     bypassed = sorted(i for i, n in graph.nodes.items() if n.bypass)
     output_dir = Path(args.output)
     result = replay(graph, [DEMO_PHOTO], output_dir, layers=True, progress=None)

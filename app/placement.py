@@ -82,13 +82,13 @@ class PlacementController:
 
     # ------------------------------------------------------------- queries
     def camera(self):
-        """The graph's photo camera (memoised on its parameters: the overlay
-        asks on every repaint)."""
+        """The graph's photo camera, as the render uses it (memoised on its values: the
+        overlay asks on every repaint)."""
         cam_id = scene.camera_node(self.doc.graph)
         if cam_id is None:
             return None
-        p = self.doc.graph.nodes[cam_id].params
-        key = tuple(p.get(k) for k in scene.CAMERA_PARAMS)
+        values = scene.camera_values(self.doc.graph, cam_id)      # auto mode: the values the render used
+        key = tuple(values.get(k) for k in scene.CAMERA_PARAMS)
         if key != self._camera_key:
             self._camera_key, self._camera = key, scene.photo_camera(self.doc.graph)
         return self._camera

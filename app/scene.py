@@ -89,11 +89,41 @@ def photo_camera(graph: Graph):
         return None
     from renderer.camera import PhotoCamera
     from renderer.errors import InputError
-    params = graph.nodes[node_id].params
     try:
-        return PhotoCamera(**{k: float(params[k]) for k in CAMERA_PARAMS}).validate()
+        return PhotoCamera(**camera_values(graph, node_id)).validate()
     except (InputError, TypeError, ValueError):
         return None
+
+
+def camera_values(graph: Graph, node_id: str | None = None) -> dict[str, float] | None:
+    """The four values the graph's camera node renders with: its parameters in manual
+    mode, the ones its last evaluation took from the photo in auto mode
+    (:func:`nodes.library.camera_nodes.values_in_use`); None without a camera node."""
+    node_id = node_id or camera_node(graph)
+    if node_id is None:
+        return None
+    from nodes.library.camera_nodes import values_in_use
+    return values_in_use(node_id, dict(graph.nodes[node_id].params))
+
+
+def use_demo_camera(graph: Graph) -> bool:
+    """Give the graph's camera node the demo photo's known camera (resources/demo/demo.json),
+    in manual mode: the demo photo's camera is known, not to be estimated.  Returns whether
+    there was a camera node to set."""
+    import json
+
+    from resources import RESOURCES_DIR
+    cam = camera_node(graph)
+    demo_json = Path(RESOURCES_DIR) / "demo" / "demo.json"
+    if cam is None or not demo_json.exists():
+        return False
+    camera = json.loads(demo_json.read_text()).get("camera", {})
+    for name in CAMERA_PARAMS:
+        if name in camera:
+            graph.set_param(cam, name, float(camera[name]))
+    if "mode" in graph.nodes[cam].params:
+        graph.set_param(cam, "mode", "manual")
+    return True
 
 
 def floor_point(camera, col: float, row: float, width: int, height: int) -> tuple[float, float] | None:

@@ -4,7 +4,6 @@ objects, drag and drop.  Files are read and checked before anything in the graph
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from PySide6.QtWidgets import QFileDialog, QMessageBox
@@ -18,7 +17,7 @@ from . import scene
 from .commands import SetParamsCommand
 from .errors_ui import report, show_error
 from .settings import add_recent_file
-from .window_common import (DEFAULT_GRAPH, DEMO_DIR, DEMO_OBJECT, GRAPH_FILTER, OBJECT_FILTER, PHOTO_FILTER,
+from .window_common import (DEFAULT_GRAPH, DEMO_OBJECT, GRAPH_FILTER, OBJECT_FILTER, PHOTO_FILTER,
                             _busy, demo_graph)
 
 
@@ -53,13 +52,7 @@ class FileActions:
         photo = scene.photo_node(graph)
         if photo is not None:
             graph.set_param(photo, "path", "$RESOURCES/demo/photo.png")
-        cam = scene.camera_node(graph)
-        demo_json = DEMO_DIR / "demo.json"
-        if cam is not None and demo_json.exists():
-            camera = json.loads(demo_json.read_text()).get("camera", {})
-            for name in scene.CAMERA_PARAMS:
-                if name in camera:
-                    graph.set_param(cam, name, float(camera[name]))
+        scene.use_demo_camera(graph)       # the demo photo's camera is known: manual, not estimated
         obj = scene.object_node(graph)
         if obj is not None:
             params = graph.nodes[obj].params
