@@ -7,6 +7,8 @@ Ctrl+D duplicates, middle-drag or Alt-drag pans, the wheel zooms, dragging
 from a port draws a link (an incompatible or cyclic link is refused with a
 tooltip saying why), dragging a connected input picks its link up, clicking
 an output port shows it in the viewer.
+
+Size: one QGraphicsView of the graph with its mouse gestures, which share the scene's items.
 """
 from __future__ import annotations
 

@@ -7,6 +7,8 @@ Navigation as in Nuke and Natron: wheel zooms about the cursor, middle-drag
 or Alt-drag pans, F fits, H shows 1:1.  While the pointer is over the
 picture the gestures are listed in a small overlay, in the status bar
 (:attr:`ViewerCanvas.status_hint`) and in the tooltip (:func:`gesture_lines`).
+
+Size: the canvas and its tool bar are one widget pair that share the picture, the readout and the overlay state.
 """
 from __future__ import annotations
 

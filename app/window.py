@@ -6,6 +6,8 @@ per second; drag and drop of photos, objects and graph files.
 Every failure the user can cause is shown in a message box naming the file
 or node and the reason, and leaves the open work as it was: files are read
 and checked *before* anything in the graph changes.
+
+Size: the window shell (docks, menus, status, evaluation); its files, exports and overrides are mixins in their own modules.
 """
 from __future__ import annotations
 

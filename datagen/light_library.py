@@ -62,6 +62,8 @@ The formats (equirect resampling, cube maps, DDS) are
 :mod:`datagen.light_skies`; their names are importable from here.
 
 No Qt, no torch.
+
+Size: the library's manifest, cache, conversion, index and fetch, which share the entries; formats, skies and downloads are in their own modules.
 """
 from __future__ import annotations
 

@@ -100,6 +100,8 @@ any of them is a new generator version (:data:`datagen.dataset.GENERATOR_VERSION
 Version 1.1 moved the per-ray work from float32 numpy into the float64
 kernels; ``tests/test_datagen_kernels.py`` compares them with 1.0's numpy
 forms, ``tests/test_datagen_rows.py`` pins the array helpers.
+
+Size: one wavefront tracer of three passes that share their camera rays and first bounces; split, each pass would need the others' shared state passed around.
 """
 from __future__ import annotations
 

@@ -41,6 +41,8 @@ run holds the folder's lock (:mod:`renderer.folder_lock`,
 Without ``resume`` a run folder with a checkpoint starts the requested
 stages from that checkpoint's weights (this is how the stages are chained
 one command at a time).
+
+Size: one training loop with its stages, checkpoints, logs and resume, which read and write the same run state.
 """
 from __future__ import annotations
 

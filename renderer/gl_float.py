@@ -46,6 +46,8 @@ Thread affinity: see :mod:`renderer.gl_context`.
 Frames: camera pose is a 4x4 camera-to-world matrix, OpenGL camera frame
 (looks down -Z, +Y up); meshes are given in world coordinates (millimetres);
 images have row 0 at the top.
+
+Size: one rasteriser of per-vertex data and the buffers it keeps between frames; half of the module is its notes.
 """
 from __future__ import annotations
 

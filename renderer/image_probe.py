@@ -2,6 +2,8 @@
 dimensions, channels and the memory decoding it would take, checked before a byte of
 pixels is decoded; and the OpenEXR header and channel readers (:mod:`renderer.image_io`
 re-exports these names).
+
+Size: one header probe per format (PNG, JPEG, TIFF, HDR, OpenEXR), each short, that share the limits.
 """
 
 import io

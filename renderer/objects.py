@@ -52,6 +52,8 @@ Modules: the loader, units and simplification are here; the companion-file
 resolver is :mod:`renderer.mesh_resolver`, the diagnostics of unreadable
 files :mod:`renderer.mesh_checks`, and the per-vertex albedo
 :mod:`renderer.mesh_albedo` (their names are importable from here).
+
+Size: the loader of every mesh format with its units and limits; the resolver, the diagnostics and the albedo are in their own modules.
 """
 from __future__ import annotations
 

@@ -70,6 +70,8 @@ helper blurs the mirror image into the glossy layers and then makes the
 full-size colour and alpha layers from the colour draw (numpy and OpenCV
 release the GIL in their loops, ctypes around the GL calls).  The numbers
 are the same as in one thread.
+
+Size: the module notes are a third of it; the rest is one frame's renderer, whose parts (values, view, layers) are in their own modules.
 """
 from __future__ import annotations
 
