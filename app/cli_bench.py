@@ -9,12 +9,12 @@ import sys
 
 #: what → (module, function returning a dict of figures)
 BENCHES = {
-    "render": ("renderer.bench_render", "bench_render"),
-    "datagen": ("datagen.bench", "bench_datagen"),
-    "nets": ("nets.bench", "bench_nets"),
-    "pipeline": ("nodes.bench_pipeline", "bench_pipeline"),
+    "render": ("benchmarks.render", "bench_render"),
+    "datagen": ("benchmarks.datagen_speed", "bench_datagen"),
+    "nets": ("benchmarks.networks", "bench_nets"),
+    "pipeline": ("benchmarks.pipeline", "bench_pipeline"),
     "gui": ("app.main", "bench_gui"),
-    "camera": ("datagen.bench_camera", "bench_camera"),
+    "camera": ("benchmarks.camera", "bench_camera"),
 }
 
 

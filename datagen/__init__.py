@@ -7,5 +7,5 @@ light sources and random lightings), :mod:`datagen.ktx` (KTX 1 cube maps),
 Lambertian), :mod:`datagen.geometry` (ray intersection), :mod:`datagen.tracer`
 (the three render passes), :mod:`datagen.dataset` (scene files, manifest,
 workers, resume), :mod:`datagen.preview` (contact sheet), :mod:`datagen.cli`
-(``neucomp datagen``), :mod:`datagen.bench` (``neucomp bench datagen``).
+(``neucomp datagen``).
 """

@@ -1,5 +1,5 @@
 """Line-rich synthetic photos with known cameras, for the camera estimate's
-tests and benchmark (:mod:`datagen.bench_camera`).
+tests and benchmark (:mod:`benchmarks.camera`).
 
 A small ray caster in numpy: every pixel's ray (from
 :meth:`renderer.camera.PhotoCamera.pixel_rays`, so the truth is the camera

@@ -1,6 +1,6 @@
 """The bundled demo: a photo with its camera and its true lighting.
 
-Made by ``python -m renderer.build_demo`` (see resources/README.md).
+Made by ``python tools/build_demo.py`` (see resources/README.md).
 """
 from __future__ import annotations
 

@@ -214,7 +214,7 @@ def test_preview_contact_sheet(reference, capsys):
 def test_benchmark_reports_consistent_figures():
     import io
 
-    from datagen.bench import bench_datagen, print_bench
+    from benchmarks.datagen_speed import bench_datagen, print_bench
     r = bench_datagen(res=16, measure_spp=2, scenes=1, workers=2, builtin_maps=False)
     for key in ("overhead_ratio", "scenes_per_min_128spp", "scenes_per_min_512spp", "tracer_rays_per_s",
                 "embree_rays_per_s", "raw_cast_rays_per_s"):

@@ -307,7 +307,7 @@ def test_cli_export_and_eval_with_embedding(tiny, tmp_path):
 
 
 def test_bench_nets_reports_both_figures(exported):
-    from nets.bench import bench_nets
+    from benchmarks.networks import bench_nets
     _, folder = exported
     f = bench_nets(str(folder), repeats=3)
     assert f["network_resolution"] == "228x128" and f["random_weights"] is False
@@ -315,7 +315,7 @@ def test_bench_nets_reports_both_figures(exported):
 
 
 def test_app_side_never_imports_torch():
-    code = ("import sys; import nodes.library.builtin, nets.inference, nets.evaluate, nets.bench, nets.cli; "
+    code = ("import sys; import nodes.library.builtin, nets.inference, nets.evaluate, benchmarks.networks, nets.cli; "
             "from nodes.registry import get_schema; get_schema('shadow_net'); "
             "assert 'torch' not in sys.modules, sorted(m for m in sys.modules if m.startswith('torch'))")
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
@@ -335,7 +335,7 @@ def test_holdout_panoramas_come_from_the_manifest(tmp_path):
 
 @pytest.mark.gl
 def test_bench_pipeline_times_the_per_frame_path(exported):
-    from nodes.bench_pipeline import bench_pipeline
+    from benchmarks.pipeline import bench_pipeline
     _, folder = exported
     f = bench_pipeline(str(folder), frames=2, warmup=1)
     assert f["photo"] == "1280x720" and f["network_resolution"] == "228x128"

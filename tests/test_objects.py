@@ -294,7 +294,7 @@ def test_mesh_hash_and_bounds():
 
 # ---------------------------------------------------------------------- teapot
 def test_teapot_data_and_symmetry():
-    from renderer.teapot import TEAPOT_PATCHES, TEAPOT_POINTS, evaluate_patch, patch_control_points, teapot_mesh
+    from tools.teapot import TEAPOT_PATCHES, TEAPOT_POINTS, evaluate_patch, patch_control_points, teapot_mesh
 
     assert len(TEAPOT_PATCHES) == 32 and all(len(p) == 16 for p in TEAPOT_PATCHES)
     assert len(TEAPOT_POINTS) == 306

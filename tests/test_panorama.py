@@ -136,7 +136,7 @@ def test_crop_lighting_of_uniform_panorama_is_constant_radiance():
 def _demo_record():
     path = DEMO_DIR / "demo.json"
     if not path.is_file():
-        pytest.fail(f"{path} is missing: run python -m renderer.build_demo")
+        pytest.fail(f"{path} is missing: run python tools/build_demo.py")
     return json.loads(path.read_text())
 
 

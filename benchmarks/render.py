@@ -39,12 +39,12 @@ import numpy as np
 
 from resources import RESOURCES_DIR
 
-from .camera import PhotoCamera
-from .objects import Mesh, load_object
-from .placement import Placement
-from .prt_cache import bench_mesh
-from .realtime import HELPER_TIMINGS, SUPERSAMPLING, LayerRenderer, net_size, prepare_object
-from .realtime_view import make_view
+from renderer.camera import PhotoCamera
+from renderer.objects import Mesh, load_object
+from renderer.placement import Placement
+from renderer.prt_cache import bench_mesh
+from renderer.realtime import HELPER_TIMINGS, SUPERSAMPLING, LayerRenderer, net_size, prepare_object
+from renderer.realtime_view import make_view
 
 _LABELS = {"helper_wait": "wait", "colour_layers": "col.layers"}
 #: Image size of the benchmark.
@@ -87,7 +87,7 @@ def _bench_object(renderer: LayerRenderer, mesh: Mesh, camera: PhotoCamera, fram
 
 
 def _bench_scene(renderer: LayerRenderer, objects: dict, camera: PhotoCamera, frames: int) -> dict:
-    from .multi_object import PlacedObject
+    from renderer.multi_object import PlacedObject
     w, h = BENCH_SIZE
     still = (PlacedObject("mug", objects["mug"]["_obj"], Placement(x_mm=-230.0, y_mm=40.0, scale=1.5)),
              PlacedObject("sphere", objects["sphere"]["_obj"], Placement(x_mm=230.0, y_mm=-30.0, scale=1.2)))

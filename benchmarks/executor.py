@@ -16,7 +16,7 @@ shared with other work that alone slows them against the local processes
 
 Command line (what the README's figure comes from)::
 
-    python -m datagen.bench_executor --scenes 12 --workers 2
+    python -m benchmarks.executor --scenes 12 --workers 2
     neucomp bench executor          # the same with its defaults
 """
 from __future__ import annotations
@@ -46,9 +46,9 @@ def bench_executor(*, scenes: int = 12, workers: int = 2, res: int = 128, spp: i
                    seed: int = 0, builtin_maps: bool = True, rounds: int = 1,
                    worker_niceness: int | None = None) -> dict:
     """Measure both executors on ``scenes`` scenes; returns the figures (see the module docstring)."""
-    from .dataset import DatasetSettings, generate, plan_dataset
-    from .executor import ExecutorSpec
-    from .ray_cluster import LocalRayHead
+    from datagen.dataset import DatasetSettings, generate, plan_dataset
+    from datagen.executor import ExecutorSpec
+    from datagen.ray_cluster import LocalRayHead
 
     settings = DatasetSettings(count=scenes, res=res, spp=spp, seed=seed, max_bounces=bounces,
                                builtin=builtin_maps)
@@ -105,7 +105,7 @@ def print_bench(f: dict, file=None) -> None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m datagen.bench_executor", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.executor", description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", type=int, default=12)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--res", type=int, default=128)

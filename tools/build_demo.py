@@ -1,6 +1,6 @@
 """Regenerate the bundled demo photo and its true lighting (resources/demo/).
 
-Run once as ``python -m renderer.build_demo``.  The demo is a perspective crop
+Run once as ``python tools/build_demo.py``.  The demo is a perspective crop
 of one of the CC0 HDR panoramas that Debian's ``blender-data`` package ships
 (Greg Zaal, HDRI Haven); the whole panorama, scaled by the same exposure as
 the photo, gives the crop's lighting.  The outputs are byte-for-byte
@@ -8,6 +8,13 @@ reproducible on one machine (fixed PNG compression, coefficients rounded to
 10 significant digits, sorted JSON keys).
 """
 from __future__ import annotations
+
+import sys
+from pathlib import Path as _Path
+
+ROOT = _Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:          # run as a script from the checkout
+    sys.path.insert(0, str(ROOT))
 
 import argparse
 import json
@@ -19,11 +26,11 @@ import numpy as np
 
 from resources import RESOURCES_DIR
 
-from .atomic import atomic_write_bytes, atomic_write_text
-from .errors import InputError
-from .image_io import read_image, to_srgb8, write_image
-from .panorama import crop_lighting_unwindowed, crop_perspective
-from .sh import window_lighting
+from renderer.atomic import atomic_write_bytes, atomic_write_text
+from renderer.errors import InputError
+from renderer.image_io import read_image, to_srgb8, write_image
+from renderer.panorama import crop_lighting_unwindowed, crop_perspective
+from renderer.sh import window_lighting
 
 #: The source panorama: a rooftop parking deck under a hazy sun.
 SOURCE = Path("/usr/share/blender/datafiles/studiolights/world/city.exr")
@@ -134,7 +141,7 @@ def build_demo(out_dir: str | os.PathLike = RESOURCES_DIR / "demo",
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Command line: ``python -m renderer.build_demo [--source EXR] [--output DIR]``."""
+    """Command line: ``python tools/build_demo.py [--source EXR] [--output DIR]``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--source", default=str(SOURCE), help="equirect panorama (EXR)")
     parser.add_argument("--output", default=str(RESOURCES_DIR / "demo"), help="output folder")

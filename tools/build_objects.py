@@ -1,12 +1,12 @@
 """Generate the bundled objects in ``resources/objects/``.
 
-Run once (again only to change them) with ``python -m renderer.build_objects``.
+Run once (again only to change them) with ``python tools/build_objects.py``.
 Each object is written as a binary PLY in the object frame (millimetres, Z
 up, centred in x and y, lowest point at z = 0) with per-vertex 8-bit sRGB
 colours encoding its linear albedo.  Provenance is in
 ``resources/objects/README.md``.
 
-* ``teapot.ply``: Newell's teapot (:mod:`renderer.teapot`), 8x8 segments per
+* ``teapot.ply``: Newell's teapot (:mod:`tools.teapot`), 8x8 segments per
   patch, 200 mm from spout to handle, porcelain white.
 * ``mug.ply``: a revolved body with a wall thickness (outer wall, rounded rim,
   inner wall, thick bottom) and a torus-section handle whose capped ends sink
@@ -18,6 +18,13 @@ colours encoding its linear albedo.  Provenance is in
 """
 from __future__ import annotations
 
+import sys
+from pathlib import Path as _Path
+
+ROOT = _Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:          # run as a script from the checkout
+    sys.path.insert(0, str(ROOT))
+
 import math
 from pathlib import Path
 
@@ -28,7 +35,7 @@ from renderer.atomic import atomic_path
 from renderer.colour import linear_to_srgb
 from renderer.objects import normalise_vertices
 from renderer.star_shape import star_shape_mesh
-from renderer.teapot import teapot_mesh
+from tools.teapot import teapot_mesh
 
 OBJECTS_DIR = Path(__file__).resolve().parent.parent / "resources" / "objects"
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from renderer.errors import NeucompError
 
-from .layout import NET_NAMES, NET_SPECS, network_size
+from nets.layout import NET_NAMES, NET_SPECS, network_size
 
 PHOTO_SIZE = (1280, 720)
 REPEATS = 50
@@ -48,9 +48,9 @@ def _times_ms(fn, repeats: int) -> list[float]:
 
 def _random_models(folder: Path) -> None:
     import torch
-    from .export import export_net, layout_metadata
-    from .layout import default_arch
-    from .models import build_nets
+    from nets.export import export_net, layout_metadata
+    from nets.layout import default_arch
+    from nets.models import build_nets
     torch.manual_seed(0)
     nets = build_nets(default_arch()).eval()
     for kind in NET_NAMES:
@@ -64,7 +64,7 @@ class BenchModels:
     exported to a temporary folder (removed on exit)."""
 
     def __init__(self, models_dir: str | None):
-        from .inference import load_model
+        from nets.inference import load_model
         folder = Path(models_dir) if models_dir else _models_dir()
         self.tmp = None
         try:
@@ -112,8 +112,8 @@ def bench_nets(models_dir: str | None = None, repeats: int = REPEATS) -> dict:
     nets' own figures, the resolution, the thread count and which models
     were timed (``random_weights`` True for the stand-ins).
     """
-    from .export import random_inputs
-    from .inference import INTRA_OP_THREADS
+    from nets.export import random_inputs
+    from nets.inference import INTRA_OP_THREADS
     load = os.getloadavg()[0]
     with BenchModels(models_dir) as m:
         w, h = network_size(*PHOTO_SIZE)

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from nets.bench import BenchModels
+from benchmarks.networks import BenchModels
 
-from .evaluate import Evaluator
-from .frame_cache import FrameCache
-from .graph_file import load_graph
+from nodes.evaluate import Evaluator
+from nodes.frame_cache import FrameCache
+from nodes.graph_file import load_graph
 
 
 def _graph_path(graph: str | None) -> Path:

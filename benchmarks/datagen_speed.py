@@ -34,9 +34,9 @@ import time
 
 import numpy as np
 
-from .geometry import origins
-from .heap import keep_freed_memory
-from .tracer import RAYS_PER_BATCH, PathTracer, RenderSettings
+from datagen.geometry import origins
+from datagen.heap import keep_freed_memory
+from datagen.tracer import RAYS_PER_BATCH, PathTracer, RenderSettings
 
 TARGET_SCENES = 5000
 TARGET_HOURS = 6.0
@@ -62,11 +62,11 @@ def bench_datagen(*, res: int = 128, measure_spp: int = 32, scenes: int = 4, wor
     """
     from renderer.layer_stack import split_basis, write_layer_stack
 
-    from .cli import default_workers
-    from .dataset import scene_seed
-    from .lighting import DEFAULT_HOLDOUT, load_sources
-    from .scene import random_scene
-    from .tracer import PER_BASIS_FG
+    from datagen.cli import default_workers
+    from datagen.dataset import scene_seed
+    from datagen.lighting import DEFAULT_HOLDOUT, load_sources
+    from datagen.scene import random_scene
+    from datagen.tracer import PER_BASIS_FG
 
     workers = workers or default_workers()
     keep_freed_memory()       # as a dataset worker does
