@@ -1,11 +1,11 @@
 """The process's one headless EGL context and the small OpenGL helpers its users share
 (framebuffers, programs, read-back, projections).
 
-Thread affinity: the EGL context is created on the first call of
-:func:`shared_context` and bound to the thread that made that call; every GL
-call (rendering, resizing, deleting) must happen on that thread, and calls
-from any other thread raise ``RuntimeError``.  The context lives until the
-process ends.  Do not use ``pyrender.OffscreenRenderer`` in the same process:
+Thread affinity: each thread gets its own EGL context on its first call of
+:func:`shared_context` (the app renders on its evaluation thread, tests and
+batch replay on theirs); a GL owner's calls (rendering, resizing, deleting)
+must happen on the thread that made it, and calls from any other thread raise
+``RuntimeError``.  The contexts live until the process ends.  Do not use ``pyrender.OffscreenRenderer`` in the same process:
 its ``delete()`` calls ``eglTerminate`` on the EGL display that all contexts
 of the process share, after which this module's context is dead
 (``eglMakeCurrent`` fails with ``EGL_BAD_DISPLAY``; measured).
@@ -24,12 +24,15 @@ import pyrender  # noqa: E402,F401  (PYOPENGL_PLATFORM is set by renderer/__init
 from OpenGL import GL as gl
 
 _context_lock = threading.Lock()
-_context = None          # pyrender EGLPlatform
-_context_thread = None   # threading.get_ident() of the creating thread
+_contexts: dict[int, object] = {}   # threading.get_ident() -> pyrender EGLPlatform
 
 
 def shared_context():
-    """Create (once) and make current the process's headless EGL context.
+    """Create (on its first call) and make current the calling thread's headless EGL context.
+
+    Each thread that renders has its own context (the app's evaluation thread, a test's
+    main thread, a batch worker): GL objects belong to the context, so a
+    :class:`GLOwner` must be used on the thread that made it (:meth:`GLOwner._check_thread`).
 
     Returns
     -------
@@ -39,11 +42,12 @@ def shared_context():
     Raises
     ------
     RuntimeError
-        If called from a thread other than the one that created the context.
+        Without ``PYOPENGL_PLATFORM=egl``, or when the context is lost.
     """
-    global _context, _context_thread
+    tid = threading.get_ident()
     with _context_lock:
-        if _context is None:
+        platform = _contexts.get(tid)
+        if platform is None:
             if os.environ.get("PYOPENGL_PLATFORM") != "egl":
                 raise RuntimeError(
                     "gl_float needs PYOPENGL_PLATFORM=egl before pyrender is "
@@ -53,24 +57,32 @@ def shared_context():
                 int(os.environ.get("EGL_DEVICE_ID", "0")))
             platform = egl.EGLPlatform(1, 1, device=device)
             platform.init_context()
-            _context, _context_thread = platform, threading.get_ident()
-        elif threading.get_ident() != _context_thread:
-            raise RuntimeError(
-                "OpenGL calls must happen on the thread that created the EGL "
-                f"context (thread id {_context_thread}); this is thread "
-                f"{threading.get_ident()}")
+            _contexts[tid] = platform
     try:
-        _context.make_current()
+        platform.make_current()
     except Exception as e:
         raise RuntimeError(
-            "the shared EGL context is lost (was eglTerminate called, e.g. by "
+            "the EGL context is lost (was eglTerminate called, e.g. by "
             "pyrender.OffscreenRenderer.delete()?)") from e
-    return _context
+    return platform
 
 
 class GLOwner:
     """Owners of GL objects: leaving a ``with`` block calls :meth:`delete`
     (garbage collection may run on another thread, so it never frees them)."""
+
+    def _bind_thread(self) -> None:
+        """Record the thread whose EGL context holds this owner's GL objects."""
+        self._gl_thread = threading.get_ident()
+
+    def _check_thread(self) -> None:
+        """RuntimeError when called from another thread than the one that made the owner."""
+        made = getattr(self, "_gl_thread", None)
+        if made is not None and made != threading.get_ident():
+            raise RuntimeError(
+                f"OpenGL calls must happen on the thread that made this {type(self).__name__} "
+                f"(thread id {made}); this is thread {threading.get_ident()}: its GL objects live "
+                f"in that thread's EGL context")
 
     def delete(self) -> None:  # pragma: no cover - every owner defines it
         raise NotImplementedError

@@ -157,6 +157,7 @@ class VertexDataRenderer(GLOwner):
         self._samples = int(samples)
         self._max_target_bytes = int(max_target_bytes)
         shared_context()
+        self._bind_thread()
         self._max_targets = min(
             8, int(gl.glGetIntegerv(gl.GL_MAX_DRAW_BUFFERS)),
             int(gl.glGetIntegerv(gl.GL_MAX_VERTEX_ATTRIBS)) - 1)
@@ -255,6 +256,7 @@ class VertexDataRenderer(GLOwner):
             return (np.zeros((rh // downsample, rw // downsample, k), np.float32),
                     np.zeros((rh // downsample, rw // downsample), np.float32))
 
+        self._check_thread()
         shared_context()
         per_pass = min(self.targets_per_pass, n_vec4)
         fb = self._framebuffer(per_pass)
@@ -310,6 +312,7 @@ class VertexDataRenderer(GLOwner):
         """Free this renderer's GL objects (the shared context stays)."""
         if self._deleted:
             return
+        self._check_thread()
         shared_context()
         self._delete_framebuffers()
         self._triangles.delete()
@@ -343,17 +346,19 @@ class VertexDataRenderer(GLOwner):
         self._fbo = None
 
 
-_default_data_renderer: VertexDataRenderer | None = None
+# One default renderer per thread (each thread draws in its own EGL context).
+_default_data_renderers: dict[int, VertexDataRenderer] = {}
 
 
 def _data_renderer(width: int, height: int,
                    samples: int) -> VertexDataRenderer:
-    global _default_data_renderer
-    r = _default_data_renderer
+    import threading
+    tid = threading.get_ident()
+    r = _default_data_renderers.get(tid)
     if r is None or r.samples != samples:
         if r is not None:
             r.delete()
-        r = _default_data_renderer = VertexDataRenderer(width, height, samples)
+        r = _default_data_renderers[tid] = VertexDataRenderer(width, height, samples)
     else:
         r.resize(width, height)
     return r

@@ -98,6 +98,7 @@ class FloatOffscreenRenderer(GLOwner):
         self._width, self._height = _check_size(width, height)
         self._point_size = float(point_size)
         shared_context()
+        self._bind_thread()
         self._renderer = FloatRenderer(self._width, self._height,
                                        self._point_size)
 
@@ -149,6 +150,7 @@ class FloatOffscreenRenderer(GLOwner):
             raise RuntimeError("FloatOffscreenRenderer used after delete()")
         if flags & RenderFlags.DEPTH_ONLY:
             raise ValueError("render_float does not take DEPTH_ONLY")
+        self._check_thread()
         shared_context()
         r = self._renderer
         r.viewport_width, r.viewport_height = self._width, self._height
@@ -160,6 +162,7 @@ class FloatOffscreenRenderer(GLOwner):
     def delete(self) -> None:
         """Free this renderer's GL objects (the shared context stays)."""
         if self._renderer is not None:
+            self._check_thread()
             shared_context()
             self._renderer.delete()
             self._renderer = None

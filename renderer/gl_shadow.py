@@ -140,6 +140,7 @@ class ShadowFieldRenderer(GLOwner):
 
     def __init__(self):
         shared_context()
+        self._bind_thread()
         self._program = None
         self._fbo = None          # ((w, h), fb, renderbuffers)
         # Uploaded fields, most recent last: id(field) -> (field, textures, uniforms).  Several
@@ -187,6 +188,7 @@ class ShadowFieldRenderer(GLOwner):
         """
         if self._deleted:
             raise RuntimeError("ShadowFieldRenderer used after delete()")
+        self._check_thread()
         shared_context()
         x0, y0, x1, y1 = rect
         rw, rh = x1 - x0, y1 - y0
@@ -229,6 +231,7 @@ class ShadowFieldRenderer(GLOwner):
         """Free the GL objects (the shared context stays)."""
         if self._deleted:
             return
+        self._check_thread()
         shared_context()
         self._release_field()
         self._triangles.delete()

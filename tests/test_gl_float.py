@@ -342,21 +342,26 @@ def test_resize_delete_and_bad_input():
         gl_float.FloatOffscreenRenderer(0, 10)
 
 
-def test_gl_calls_from_another_thread_are_refused():
-    gl_float.shared_context()
-    caught = []
+def test_gl_objects_belong_to_the_thread_that_made_them():
+    """Each thread renders in its own EGL context: a renderer made on this thread is
+    refused on another, and the other thread draws the same picture with its own."""
+    here = gl_float.VertexDataRenderer(8, 8, samples=4)
+    mine = gl_float.render_coverage(trimesh.creation.box(), np.eye(4), _camera(), 8, 8)
+    caught, theirs = [], []
 
     def other():
         try:
-            gl_float.render_coverage(trimesh.creation.box(), np.eye(4),
-                                     _camera(), 8, 8)
+            here.render(trimesh.creation.box(), np.eye(4), _camera())
         except RuntimeError as e:
             caught.append(e)
+        theirs.append(gl_float.render_coverage(trimesh.creation.box(), np.eye(4), _camera(), 8, 8))
 
     t = threading.Thread(target=other)
     t.start()
     t.join()
     assert caught and "thread" in str(caught[0])
+    assert theirs and np.array_equal(theirs[0], mine)
+    here.delete()
 
 
 def test_kept_geometry_is_redrawn_right(tilted_triangle):
