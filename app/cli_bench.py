@@ -29,6 +29,18 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
 
 
+#: ``NEUCOMP_BENCH_QUICK=1``: each benchmark's smallest meaningful run (the test suite's
+#: check that ``--json`` prints one document), not figures to report.
+QUICK = {
+    "render": {"frames": 2, "warmup": 1, "bundled": ("sphere",), "big_faces": 2000, "scene": False},
+    "datagen": {"scenes": 1, "measure_spp": 2, "res": 32},
+    "nets": {"repeats": 2},
+    "pipeline": {"frames": 2, "warmup": 1},
+    "gui": {"duration_s": 1.0},
+    "camera": {"quick": True},
+}
+
+
 def _options(func, args) -> dict:
     """The command's --size / --graph for a benchmark function that takes them
     (an error naming the option for one that does not)."""
@@ -70,7 +82,12 @@ def cmd_bench(args) -> int:
     module_name, func_name = BENCHES[args.what]
     func = getattr(importlib.import_module(module_name), func_name)
     module = sys.modules[module_name]
-    figures = func(**_options(func, args))
+    options = _options(func, args)
+    if os.environ.get("NEUCOMP_BENCH_QUICK") == "1":
+        import inspect
+        accepted = inspect.signature(func).parameters
+        options = {**{k: v for k, v in QUICK.get(args.what, {}).items() if k in accepted}, **options}
+    figures = func(**options)
     figures.setdefault("machine", machine())
     if args.json:
         print(json.dumps(figures, default=float))

@@ -105,7 +105,8 @@ def _bench_scene(renderer: LayerRenderer, objects: dict, camera: PhotoCamera, fr
             "alone_ms": statistics.median(alone)}
 
 
-def bench_render(frames: int = 20, warmup: int = 3) -> dict:
+def bench_render(frames: int = 20, warmup: int = 3, bundled: tuple = _BUNDLED, big_faces: int = 20000,
+                 scene: bool = True) -> dict:
     """Time the real-time layers of the bundled objects and a 20k-face object.
 
     Parameters
@@ -114,6 +115,12 @@ def bench_render(frames: int = 20, warmup: int = 3) -> dict:
         Timed frames per object (medians are reported).
     warmup : int
         Untimed frames first (GL programs, buffers).
+    bundled : tuple of str
+        The bundled objects timed (the quick run of the tests: one).
+    big_faces : int
+        Faces of the star-shaped benchmark object (key ``"bench20k"``).
+    scene : bool
+        Also time three objects with one dragged (needs teapot, mug and sphere).
 
     Returns
     -------
@@ -136,8 +143,8 @@ def bench_render(frames: int = 20, warmup: int = 3) -> dict:
                  "supersampling": SUPERSAMPLING, "cpus": os.cpu_count(),
                  "load_1min": os.getloadavg()[0], "view_ms": view_ms, "objects": {}}
     with LayerRenderer() as renderer:
-        meshes = [(name, load_object(RESOURCES_DIR / "objects" / f"{name}.ply")) for name in _BUNDLED]
-        v, f = bench_mesh(20000)
+        meshes = [(name, load_object(RESOURCES_DIR / "objects" / f"{name}.ply")) for name in bundled]
+        v, f = bench_mesh(big_faces)
         meshes.append(("bench20k", Mesh(v, f, np.full((len(v), 3), 0.8, np.float32), name="bench20k")))
         for name, mesh in meshes:
             out["objects"][name] = _bench_object(renderer, mesh, camera, frames, warmup)
@@ -146,7 +153,8 @@ def bench_render(frames: int = 20, warmup: int = 3) -> dict:
         for i in range(5):
             layers = renderer.render(big["_obj"], _path(i, 5), camera, BENCH_LIGHTING, w, h, per_basis=True)
             basis.append(layers.timings["total"])
-        out["scene"] = _bench_scene(renderer, out["objects"], camera, frames)
+        if scene:
+            out["scene"] = _bench_scene(renderer, out["objects"], camera, frames)
     for entry in out["objects"].values():
         entry.pop("_obj")
     big = out["objects"]["bench20k"]

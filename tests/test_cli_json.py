@@ -174,7 +174,7 @@ def test_bench_json(what, tmp_path):
     # the user's cache: bench camera reads the fetched panorama library
     cache = os.environ.get("NEUCOMP_CACHE_DIR") or str(Path.home() / ".cache" / "neucomp")
     r = neucomp(["bench", what, "--json"], tmp_path, timeout=600,
-                env={"QT_QPA_PLATFORM": "offscreen", "NEUCOMP_CACHE_DIR": cache})
+                env={"QT_QPA_PLATFORM": "offscreen", "NEUCOMP_CACHE_DIR": cache, "NEUCOMP_BENCH_QUICK": "1"})
     doc = one_document(r)
     assert isinstance(doc, dict) and doc["machine"]
 
