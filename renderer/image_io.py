@@ -15,6 +15,7 @@ names are importable from here.
 from __future__ import annotations
 
 import contextlib
+import io
 import math
 import os
 import threading
@@ -292,6 +293,24 @@ def _quiet_opencv():
                 log.setLogLevel(_quiet_state["level"])
 
 
+#: The EXIF orientations (tag 0x0112) as the operations that make an (H, W, C) array upright.
+_ORIENTATIONS = {1: lambda a: a, 2: lambda a: a[:, ::-1], 3: lambda a: a[::-1, ::-1], 4: lambda a: a[::-1],
+                 5: lambda a: a.transpose(1, 0, 2), 6: lambda a: np.rot90(a, -1),
+                 7: lambda a: np.rot90(a, -1)[::-1], 8: lambda a: np.rot90(a, 1)}
+
+
+def _exif_orientation(data: bytes) -> int:
+    """The EXIF orientation of a PNG file (its eXIf chunk), read with Pillow; 1 (upright)
+    when there is none or Pillow cannot read the file's tags."""
+    try:
+        from PIL import Image
+        with Image.open(io.BytesIO(data)) as im:
+            value = int(im.getexif().get(0x0112, 1))
+    except Exception:  # noqa: BLE001  (an unreadable tag block leaves the image as stored)
+        return 1
+    return value if value in _ORIENTATIONS else 1
+
+
 def _decode_cv2(data: bytes, kind: str, name: str) -> tuple[np.ndarray, np.ndarray | None, int]:
     # JPEG is read as colour so that OpenCV applies the EXIF orientation
     # (IMREAD_UNCHANGED skips it); greyscale and CMYK JPEGs become BGR.
@@ -305,6 +324,8 @@ def _decode_cv2(data: bytes, kind: str, name: str) -> tuple[np.ndarray, np.ndarr
         raise _corrupt(name, "OpenCV cannot decode it")
     if arr.ndim == 2:
         arr = arr[:, :, None]
+    if kind == "png":     # OpenCV turns JPEGs (IMREAD_COLOR) and TIFFs upright itself, not a PNG's eXIf
+        arr = np.ascontiguousarray(_ORIENTATIONS.get(_exif_orientation(data), _ORIENTATIONS[1])(arr))
     channels = arr.shape[2]
     alpha = None
     if channels == 1:

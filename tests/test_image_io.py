@@ -546,3 +546,22 @@ def test_write_into_read_only_folder(tmp_path):
     with read_only_folder(tmp_path) as folder:
         raises_naming("out.png", write_image, folder / "out.png", smooth_image())
         assert list(folder.iterdir()) == []
+
+
+@pytest.mark.parametrize("fmt, suffix", [("PNG", ".png"), ("TIFF", ".tif")])
+@pytest.mark.parametrize("orientation", [3, 6, 8])
+def test_exif_orientation_is_applied_to_png_and_tiff(tmp_path, fmt, suffix, orientation):
+    """Issue 17: every format that carries an EXIF orientation is turned upright, as Pillow's
+    ImageOps.exif_transpose (the second reader) turns it."""
+    from PIL import Image, ImageOps
+    from renderer.colour import srgb_to_linear
+    code = (np.arange(4 * 6 * 3, dtype=np.uint8).reshape(4, 6, 3) * 3)
+    im = Image.fromarray(code)
+    exif = im.getexif()
+    exif[0x0112] = orientation
+    path = tmp_path / f"turned{suffix}"
+    im.save(path, fmt, exif=exif.tobytes())
+    upright = np.asarray(ImageOps.exif_transpose(Image.open(path)))
+    got = read_image(path).rgb
+    assert got.shape == upright.shape
+    np.testing.assert_allclose(got, srgb_to_linear(upright.astype(np.float32) / 255.0), atol=1e-6)
