@@ -435,6 +435,8 @@ class ViewerPanel(QWidget):
 
     back_to_composite = Signal()
     files_dropped = Signal(list, object)
+    #: the port chosen for the A/B wipe, ``(node, port)`` or None
+    wipe_changed = Signal(object)
 
     def __init__(self, placement: PlacementController, parent=None) -> None:
         super().__init__(parent)
@@ -482,6 +484,16 @@ class ViewerPanel(QWidget):
         self.gamma.setPrefix("γ ")
         self.gamma.setToolTip("Display gamma after the view (display only)")
         self._fill_displays()
+        self.wipe = QComboBox()
+        self.wipe.setToolTip("A/B wipe: show another port's picture right of the wipe line")
+        self.wipe.addItem("no wipe")
+        self.wipe.setMinimumContentsLength(10)
+        self.wipe_at = QSlider(Qt.Orientation.Horizontal)
+        self.wipe_at.setRange(0, 1000)
+        self.wipe_at.setValue(500)
+        self.wipe_at.setFixedWidth(90)
+        self.wipe_at.setToolTip("Where the wipe line is (left: this port, right: the wipe's)")
+        self.wipe_value = None
         self.false_colour = QToolButton()
         self.false_colour.setText("± false colour")
         self.false_colour.setCheckable(True)
@@ -501,7 +513,8 @@ class ViewerPanel(QWidget):
         self.zoom_label.setObjectName("dim")
         self.zoom_label.setMinimumWidth(44)
         for w in (self.target_label, self.home, self.layer, self.channel, QLabel("exposure"), self.exposure,
-                  self.exposure_slider, self.gamma, self.display, self.view, self.false_colour, self.overlays):
+                  self.exposure_slider, self.gamma, self.display, self.view, self.false_colour, self.overlays,
+                  self.wipe, self.wipe_at):
             row.addWidget(w)
         row.addStretch(1)
         for w in (self.zoom_label, fit, one):
@@ -519,6 +532,8 @@ class ViewerPanel(QWidget):
         self.display.currentTextChanged.connect(self._display_changed)
         self.view.currentTextChanged.connect(lambda _: self.refresh(keep_channels=True))
         self.gamma.valueChanged.connect(lambda _: self.refresh(keep_channels=True))
+        self.wipe.currentTextChanged.connect(lambda _: self.wipe_changed.emit(self.wipe_target()))
+        self.wipe_at.valueChanged.connect(lambda _: self.refresh(keep_channels=True))
         self.overlays.toggled.connect(self._overlays)
         self.canvas.zoom_changed.connect(lambda z: self.zoom_label.setText(f"{z * 100:.0f}%"))
         for keys, slot in (("F", self.canvas.fit), ("H", self.canvas.one_to_one)):
@@ -527,6 +542,49 @@ class ViewerPanel(QWidget):
             act.setShortcutContext(Qt.ShortcutContext.WidgetWithChildrenShortcut)
             act.triggered.connect(slot)
             self.addAction(act)
+
+    def set_wipe_choices(self, ports: list[str]) -> None:
+        """The ports offered for the A/B wipe (``node.port``), keeping the current choice."""
+        current = self.wipe.currentText()
+        items = ["no wipe"] + list(ports)
+        if [self.wipe.itemText(i) for i in range(self.wipe.count())] == items:
+            return
+        self.wipe.blockSignals(True)
+        self.wipe.clear()
+        self.wipe.addItems(items)
+        self.wipe.setCurrentText(current if current in items else "no wipe")
+        self.wipe.blockSignals(False)
+
+    def wipe_target(self) -> tuple[str, str] | None:
+        """The wipe's port, or None."""
+        text = self.wipe.currentText()
+        if not text or text == "no wipe" or "." not in text:
+            return None
+        node, port = text.rsplit(".", 1)
+        return (node, port)
+
+    def set_wipe_value(self, value) -> None:
+        """The wipe port's value (shown right of the wipe line with the same display settings)."""
+        self.wipe_value = value
+        self.refresh(keep_channels=True)
+
+    def _wiped(self, rgb8: np.ndarray) -> np.ndarray:
+        """``rgb8`` with the wipe port's picture right of the wipe line (a 1 px line marks it)."""
+        if self.wipe_target() is None or self.wipe_value is None:
+            return rgb8
+        other = layer_array(self.wipe_value, None)
+        if other is None or other.shape[:2] != rgb8.shape[:2]:
+            return rgb8
+        choices = channel_choices(other)
+        channel = self.channel.currentText() if self.channel.currentText() in choices else choices[0]
+        b8 = to_rgb8(other, channel=channel, exposure=self.exposure.value(), false_colour=self.false_colour.isChecked(),
+                     display=self.display.currentText(), view=self.view.currentText(), gamma=self.gamma.value())
+        x = int(round(self.wipe_at.value() / 1000.0 * rgb8.shape[1]))
+        out = rgb8.copy()
+        out[:, x:] = b8[:, x:]
+        if 0 < x < out.shape[1]:
+            out[:, x - 1] = (255, 255, 255)
+        return np.ascontiguousarray(out)
 
     def _fill_displays(self) -> None:
         """The studio config's displays and the current one's views; sRGB, un-tone-mapped
@@ -621,6 +679,8 @@ class ViewerPanel(QWidget):
         rgb8 = to_rgb8(array, channel=channel, exposure=self.exposure.value(),
                        false_colour=self.false_colour.isChecked(), display=self.display.currentText(),
                        view=self.view.currentText(), gamma=self.gamma.value())
+        if self.proxy == 1:
+            rgb8 = self._wiped(rgb8)
         self.canvas.set_picture(rgb8, array, proxy=self.proxy)
         layer = f" [{self.layer.currentText()}]" if self.layer.isVisible() and self.layer.currentText() else ""
         proxy = f" (proxy 1/{self.proxy})" if self.proxy > 1 else ""

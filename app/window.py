@@ -99,6 +99,7 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         self.props.pin_requested.connect(self.pin_lighting)
         self.props.path_check = self.check_path_param
         self.viewer.back_to_composite.connect(self.view_default)
+        self.viewer.wipe_changed.connect(self._wipe_changed)
         self.viewer.files_dropped.connect(self.open_files)
         self.viewer.canvas.hover.connect(self.pixel_label.setText)
         self.viewer.canvas.object_grabbed.connect(self.editor.follow)
@@ -406,6 +407,12 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         pv = res.values.get((photo, "image")) if photo and res.proxy == 1 else None
         if isinstance(pv, np.ndarray) and pv.ndim == 3:
             self.viewer.canvas.photo_size = (pv.shape[1], pv.shape[0])
+        if res.full:        # the A/B wipe: every picture port, and the wipe's value
+            self.viewer.set_wipe_choices(sorted(f"{n}.{p}" for (n, p), v in self.last_result.values.items()
+                                                if layer_array(v) is not None))
+            wipe = self.viewer.wipe_target()
+            if wipe is not None:
+                self.viewer.wipe_value = self.last_result.values.get(wipe)
         if res.primary == self.service.primary:
             self.viewer.set_value(res.primary, res.value, res.error, proxy=res.proxy)
             a = layer_array(res.value)
@@ -422,6 +429,13 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
             self.props.set_run(res.runs.get(sel), res.failed.get(sel))
             self.props.set_preview(self._lighting_value(sel))
         self._status(res)
+
+    def _wipe_changed(self, target) -> None:
+        """The viewer's A/B wipe port changed: show its last value (a full evaluation has them all)."""
+        value = self.last_result.values.get(target) if (target and self.last_result) else None
+        self.viewer.set_wipe_value(value)
+        if target is not None and value is None:
+            self.service.schedule(full=True)
 
     def _lighting_value(self, node_id: str):
         """The SH lighting a node gave in the last evaluation (RGB when it has it), or None."""

@@ -198,3 +198,23 @@ def test_the_viewer_offers_opencolorio_displays_and_views(window):
     v.gamma.setValue(2.0)
     assert v.canvas.rgb8.mean() > plain.mean() + 5
     v.gamma.setValue(1.0)
+
+
+def test_the_ab_wipe_shows_another_port_right_of_the_line(window):
+    """Issue 17: an A/B wipe between any two outputs: left of the line the viewed port, right
+    of it the wipe's port, with the same display settings; 'no wipe' gives the picture back."""
+    v = window.viewer
+    wait(window)
+    items = [v.wipe.itemText(i) for i in range(v.wipe.count())]
+    assert "photo.image" in items and "photo.alpha" in items and items[0] == "no wipe"
+    plain = v.canvas.rgb8.copy()
+    assert plain.min() < 200                                                   # not a white picture
+    v.wipe.setCurrentText("photo.alpha")                                       # all ones: white
+    wait(window)
+    v.wipe_at.setValue(250)
+    wiped = v.canvas.rgb8
+    x = int(round(0.25 * plain.shape[1]))
+    assert np.array_equal(wiped[:, : x - 1], plain[:, : x - 1])               # A: the composite
+    assert np.all(wiped[:, x:] == 255)                                         # B: the photo's alpha, and the line
+    v.wipe.setCurrentText("no wipe")
+    assert np.array_equal(v.canvas.rgb8, plain)
