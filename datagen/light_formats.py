@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from renderer.cube_faces import FACE_STEMS
 from renderer.errors import InputError
 from renderer.panorama import sample_equirect
 from renderer.sh import CUBE_FACES, GL_TO_WORLD, equirect_directions
@@ -17,7 +18,7 @@ from renderer.sh import CUBE_FACES, GL_TO_WORLD, equirect_directions
 #: The library's panorama size (equirect, 2:1).
 PANORAMA_HEIGHT, PANORAMA_WIDTH = 512, 1024
 #: Face-file stems of ``hdr-cube-6`` entries, in GL order (:data:`renderer.sh.CUBE_FACES`).
-CUBE_FILE_STEMS = ("px", "nx", "py", "ny", "pz", "nz")
+CUBE_FILE_STEMS = tuple(FACE_STEMS)          # one list of stems: renderer.cube_faces
 
 
 # -------------------------------------------------------------- resampling ----

@@ -103,15 +103,19 @@ def _object_values(placed: PlacedObject, objects, index: int, light: np.ndarray,
     nb = light.shape[1]
     transfer = obj.prt.transfer.astype(np.float64)
     blocked = occlusion_transfer(objects, index) if several and mutual else None   # (N, 9) world basis
+
+    def direct_light() -> np.ndarray:
+        """``T M light`` less what the other objects block, (N, B) float64."""
+        d = transfer @ (m_rot @ light)
+        return d if blocked is None else d - blocked.astype(np.float64) @ light
+
     if c_rgb is not None and not per_basis:
         # The colour layer per channel; the mirror image, if it draws this
         # mesh, gets the monochrome direct light below.
         values = _rgb_vertex_values(obj.mesh.albedo, transfer, obj.prt.bounce, m_rot, c_rgb, rho, blocked)
         direct = mono_values = None
     else:
-        direct = transfer @ (m_rot @ light)                                     # (N, B)
-        if blocked is not None:
-            direct = direct - blocked.astype(np.float64) @ light
+        direct = direct_light()                                                 # (N, B)
         # The floor bounce: one more vector per vertex.
         lit = direct + rho * (obj.prt.bounce @ (m_rot @ light)) if rho > 0.0 else direct
         values = mono_values = _vertex_values(obj.mesh.albedo, lit)              # (N, 3B)
@@ -122,9 +126,7 @@ def _object_values(placed: PlacedObject, objects, index: int, light: np.ndarray,
             mirror_values = mono_values
         else:
             if direct is None:
-                direct = transfer @ (m_rot @ light)
-                if blocked is not None:
-                    direct = direct - blocked.astype(np.float64) @ light
+                direct = direct_light()
             mirror_values = _vertex_values(obj.mesh.albedo, direct)
     else:   # the decimated copy: without the other objects' shadows on it
         obj_light = (m_rot @ light).astype(np.float32)                          # (9, B)
