@@ -21,6 +21,7 @@ from typing import Any, Callable
 EVENT_KINDS = (
     "node_added", "node_removed", "link_added", "link_removed", "param_changed",
     "override_changed", "bypass_changed", "output_changed", "node_failed", "ui_changed", "node_progress",
+    "keys_changed", "frame_changed",
 )
 
 

@@ -61,6 +61,8 @@ class Graph:
         self.ui: dict[str, Any] = {}
         #: keyframed parameters, node id -> parameter -> keys (nodes/animation.py)
         self.animation: dict[str, dict[str, list]] = {}
+        #: the current frame (None: none set); see :func:`go_to_frame`
+        self.frame: float | None = None
         self.base_dir = base_dir
         self.events = EventEmitter()
 
@@ -232,6 +234,52 @@ class Graph:
         self.events.emit(GraphEvent("bypass_changed", node_id, {"bypass": node.bypass}))
         return old
 
+    # ----- keyframes (nodes/keyframes.py) ----------------------------------------
+    def keys(self, node_id: str, name: str) -> list:
+        """The keys of ``node_id.name`` sorted by frame (a new list; empty: not animated)."""
+        self.node(node_id)
+        return list(self.animation.get(node_id, {}).get(name, []))
+
+    def set_keys(self, node_id: str, name: str, keys) -> list:
+        """Replace every key of one parameter (empty: not animated); returns the old keys.
+        Checked first (:func:`nodes.keyframes.set_keys`); emits ``keys_changed``."""
+        from .keyframes import set_keys
+        return set_keys(self, node_id, name, keys)
+
+    def set_key(self, node_id: str, name: str, frame: float, value: Any, interp: str | None = None) -> list:
+        """Add or replace the key of ``node_id.name`` at ``frame`` (``value`` in the
+        parameter's unit; ``interp`` None keeps the replaced key's, else ``smooth``);
+        returns the old keys."""
+        old = self.keys(node_id, name)
+        at = next((k for k in old if k.frame == frame), None)
+        from .animation import Key
+        key = Key(frame, value, interp or (at.interp if at is not None else "smooth"))
+        self.set_keys(node_id, name, [k for k in old if k.frame != frame] + [key])
+        return old
+
+    def remove_key(self, node_id: str, name: str, frame: float) -> list:
+        """Remove the key of ``node_id.name`` at ``frame``; returns the old keys.
+
+        Raises
+        ------
+        GraphError
+            The parameter has no key at ``frame`` (naming node, parameter and frame).
+        """
+        from .keyframes import animatable
+        animatable(self, node_id, name)
+        old = self.keys(node_id, name)
+        if not any(k.frame == frame for k in old):
+            raise GraphError(f"node '{node_id}' parameter '{name}' has no key at frame {frame!r:.20}",
+                             field=f"animation.{node_id}.{name}")
+        self.set_keys(node_id, name, [k for k in old if k.frame != frame])
+        return old
+
+    def go_to_frame(self, frame: float) -> dict:
+        """Make ``frame`` current: every animated parameter set to its value there
+        (:func:`nodes.keyframes.go_to_frame`); returns what was set."""
+        from .keyframes import go_to_frame
+        return go_to_frame(self, frame)
+
     def set_ui(self, key: str, value: Any) -> None:
         self.ui[key] = value
         self.events.emit(GraphEvent("ui_changed", None, {"key": key}))
@@ -243,6 +291,7 @@ class Graph:
         g.links = dict(self.links)
         g.ui = copy.deepcopy(self.ui)
         g.animation = copy.deepcopy(self.animation)
+        g.frame = self.frame
         return g
 
     @staticmethod
