@@ -71,6 +71,27 @@ def autosave_interval_s() -> int:
         return DEFAULT_AUTOSAVE_S
 
 
+def viewer_roi() -> tuple[bool, tuple[int, int, int, int] | None]:
+    """The viewer's region of interest as last left: (on, ``(x0, y0, x1, y1)``
+    photo pixels, half-open, or None) (settings ``viewer/roi_on``, ``viewer/roi``)."""
+    s = settings()
+    on = str(s.value("viewer/roi_on", "false")).strip().lower() in ("true", "1", "yes")
+    try:
+        box = tuple(int(v) for v in str(s.value("viewer/roi", "")).split())
+    except ValueError:
+        box = ()
+    ok = len(box) == 4 and box[2] > box[0] >= 0 and box[3] > box[1] >= 0
+    return on, (box if ok else None)
+
+
+def set_viewer_roi(on: bool, roi: tuple[int, int, int, int] | None) -> None:
+    """Remember the viewer's region of interest (see :func:`viewer_roi`)."""
+    s = settings()
+    s.setValue("viewer/roi_on", "true" if on else "false")
+    s.setValue("viewer/roi", " ".join(str(int(v)) for v in roi) if roi else "")
+    s.sync()
+
+
 def logger() -> logging.Logger:
     """The app's logger, writing to ``neucomp.log`` in the state folder."""
     global _log_ready

@@ -21,8 +21,10 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QHBoxLayout
                                QVBoxLayout, QWidget)
 
 from . import scene, theme
-from .display import channel_choices, describe, layer_array, stack_layers, to_rgb8
+from .display import channel_choices, describe, layer_array, pick_channel, stack_layers, to_rgb8
 from .placement import GIZMO_RADIUS_MM, PlacementController
+from .settings import set_viewer_roi, viewer_roi
+from .viewer_roi import HANDLE_TOLERANCE_PX, RoiEditor, RoiPicture, paint_roi, roi_readout
 
 HORIZON_TOLERANCE_PX = 7.0
 #: a press this many screen pixels outside the gizmo ring's line still grabs it
@@ -65,6 +67,8 @@ class ViewerCanvas(QWidget):
     object_grabbed = Signal(str)
     #: ``status_hint(text)``: the gesture hint when the pointer enters, ``""`` when it leaves
     status_hint = Signal(str)
+    #: ``roi_changed(done)``: the region of interest moved (``done``: its drag ended)
+    roi_changed = Signal(bool)
 
     def __init__(self, placement: PlacementController, parent=None) -> None:
         super().__init__(parent)
@@ -97,6 +101,7 @@ class ViewerCanvas(QWidget):
         self._overlay_timer.timeout.connect(self.update)
         self.setCursor(Qt.CursorShape.CrossCursor)
         self.pointer_inside = False
+        self.roi = RoiEditor()                   # the region of interest (app/viewer_roi.py)
         self.setToolTip("<b>Viewer gestures</b><br>" + "<br>".join(gesture_lines()))
 
     def gesture_hint(self) -> str:
@@ -242,6 +247,7 @@ class ViewerCanvas(QWidget):
                 p.setRenderHint(QPainter.RenderHint.Antialiasing)
                 self._draw_horizon(p)
                 self._draw_gizmo(p)
+            paint_roi(p, self)
         self._draw_hud(p)
         p.end()
 
@@ -351,6 +357,10 @@ class ViewerCanvas(QWidget):
             self._pan_from = pos
             self.setCursor(Qt.CursorShape.ClosedHandCursor)
             return
+        if event.button() == Qt.MouseButton.LeftButton and self.qimage is not None and self.roi.enabled \
+                and self.roi.press(*self.widget_to_photo(pos), self._roi_tolerance(), self.geometry_size()):
+            self.update()
+            return
         if event.button() == Qt.MouseButton.LeftButton and self.qimage is not None:
             geo = self.geometry_size()
             col, row = self.widget_to_photo(pos)
@@ -373,11 +383,19 @@ class ViewerCanvas(QWidget):
             self.fit_mode = False
             self.update()
             return
+        if self.roi.part is not None:
+            self.roi.move(*self.widget_to_photo(pos))
+            self.roi_changed.emit(False)
+            return
         if self.placement.mode is not None:
             self.placement.move(*self.widget_to_photo(pos))
             self.request_overlay_update()
             return
         self._readout(pos)
+        cursor = self.roi.cursor(*self.widget_to_photo(pos), self._roi_tolerance()) if self.qimage else None
+        if cursor is not None:
+            self.setCursor(cursor)
+            return
         geo = self.geometry_size()
         if geo is not None and self.show_overlays:
             col, row = self.widget_to_photo(pos)
@@ -393,8 +411,17 @@ class ViewerCanvas(QWidget):
             self._pan_from = None
             self.setCursor(Qt.CursorShape.CrossCursor)
             return
+        if self.roi.part is not None:
+            self.roi.release()
+            self.roi_changed.emit(True)
+            self.update()
+            return
         self.placement.release()
         self.update()
+
+    def _roi_tolerance(self) -> float:
+        """:data:`HANDLE_TOLERANCE_PX` screen pixels in photo pixels."""
+        return HANDLE_TOLERANCE_PX * self._photo_scale()[0] / self.zoom
 
     def wheelEvent(self, event) -> None:  # noqa: N802
         self.zoom_about(1.2 ** (event.angleDelta().y() / 120.0), event.position())
@@ -501,6 +528,18 @@ class ViewerPanel(QWidget):
         self.overlays = QCheckBox("overlays")
         self.overlays.setChecked(True)
         self.overlays.setToolTip("Horizon line and object gizmo")
+        self.roi_button = QToolButton()
+        self.roi_button.setText("ROI")
+        self.roi_button.setCheckable(True)
+        self.roi_button.setToolTip("Region of interest (Alt+W): drag a rectangle over the picture; only its pixels "
+                                   "are converted for display, with their min, max and mean below the picture. "
+                                   "Drag its edges, corners or centre to adjust it; off shows the whole picture")
+        self.roi_label = QLabel("")
+        self.roi_label.setObjectName("dim")
+        self.roi_label.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
+        self.roi_label.setContentsMargins(6, 1, 6, 1)
+        self.roi_label.setVisible(False)
+        self.roi_picture = RoiPicture()
         fit = QToolButton()
         fit.setText("Fit")
         fit.setToolTip("Fit the image (F)")
@@ -514,7 +553,7 @@ class ViewerPanel(QWidget):
         self.zoom_label.setMinimumWidth(44)
         for w in (self.target_label, self.home, self.layer, self.channel, QLabel("exposure"), self.exposure,
                   self.exposure_slider, self.gamma, self.display, self.view, self.false_colour, self.overlays,
-                  self.wipe, self.wipe_at):
+                  self.wipe, self.wipe_at, self.roi_button):
             row.addWidget(w)
         row.addStretch(1)
         for w in (self.zoom_label, fit, one):
@@ -524,6 +563,7 @@ class ViewerPanel(QWidget):
         layout.setSpacing(0)
         layout.addWidget(bar)
         layout.addWidget(self.canvas, 1)
+        layout.addWidget(self.roi_label)
         self.layer.currentTextChanged.connect(lambda _: self.refresh())
         self.channel.currentTextChanged.connect(lambda _: self.refresh(keep_channels=True))
         self.exposure.valueChanged.connect(self._exposure_changed)
@@ -536,7 +576,13 @@ class ViewerPanel(QWidget):
         self.wipe_at.valueChanged.connect(lambda _: self.refresh(keep_channels=True))
         self.overlays.toggled.connect(self._overlays)
         self.canvas.zoom_changed.connect(lambda z: self.zoom_label.setText(f"{z * 100:.0f}%"))
-        for keys, slot in (("F", self.canvas.fit), ("H", self.canvas.one_to_one)):
+        self.roi_button.toggled.connect(self._roi_toggled)
+        self.canvas.roi_changed.connect(self._roi_edited)
+        self.canvas.roi.roi = viewer_roi()[1]
+        if viewer_roi()[0]:
+            self.roi_button.setChecked(True)
+            self.canvas.roi.armed = self.canvas.roi.roi is None
+        for keys, slot in (("F", self.canvas.fit), ("H", self.canvas.one_to_one), ("Alt+W", self.roi_button.toggle)):
             act = QAction(self)
             act.setShortcut(QKeySequence(keys))
             act.setShortcutContext(Qt.ShortcutContext.WidgetWithChildrenShortcut)
@@ -568,23 +614,52 @@ class ViewerPanel(QWidget):
         self.wipe_value = value
         self.refresh(keep_channels=True)
 
-    def _wiped(self, rgb8: np.ndarray) -> np.ndarray:
-        """``rgb8`` with the wipe port's picture right of the wipe line (a 1 px line marks it)."""
+    def _wiped(self, rgb8: np.ndarray, box: tuple[int, int, int, int] | None = None) -> np.ndarray:
+        """``rgb8`` with the wipe port's picture right of the wipe line (a 1 px line marks it);
+        with an ROI ``box`` (layer pixels, half-open) only inside it."""
         if self.wipe_target() is None or self.wipe_value is None:
             return rgb8
         other = layer_array(self.wipe_value, None)
         if other is None or other.shape[:2] != rgb8.shape[:2]:
             return rgb8
-        choices = channel_choices(other)
-        channel = self.channel.currentText() if self.channel.currentText() in choices else choices[0]
-        b8 = to_rgb8(other, channel=channel, exposure=self.exposure.value(), false_colour=self.false_colour.isChecked(),
-                     display=self.display.currentText(), view=self.view.currentText(), gamma=self.gamma.value())
-        x = int(round(self.wipe_at.value() / 1000.0 * rgb8.shape[1]))
+        h, w = rgb8.shape[:2]
+        x0, y0, x1, y1 = box or (0, 0, w, h)
+        channel = pick_channel(self.channel.currentText(), channel_choices(other))
+        b8 = to_rgb8(other[y0:y1, x0:x1], channel=channel, exposure=self.exposure.value(),
+                     false_colour=self.false_colour.isChecked(), display=self.display.currentText(),
+                     view=self.view.currentText(), gamma=self.gamma.value())
+        x = int(round(self.wipe_at.value() / 1000.0 * w))
+        lo = max(x, x0)
         out = rgb8.copy()
-        out[:, x:] = b8[:, x:]
-        if 0 < x < out.shape[1]:
-            out[:, x - 1] = (255, 255, 255)
+        out[y0:y1, lo:x1] = b8[:, lo - x0:]
+        if 0 < x < w and x0 <= x - 1 < x1:
+            out[y0:y1, x - 1] = (255, 255, 255)
         return np.ascontiguousarray(out)
+
+    # ------------------------------------------------------------- region of interest
+    def _roi_toggled(self, on: bool) -> None:
+        """The ROI button (Alt+W): on arms a draw and keeps the whole picture, dimmed, around it."""
+        self.canvas.roi.set_enabled(on)
+        self.roi_picture.reset(self.canvas.rgb8 if on else None)
+        self.roi_label.setVisible(on)
+        set_viewer_roi(on, self.canvas.roi.roi)
+        self.refresh(keep_channels=True)
+
+    def _roi_edited(self, done: bool) -> None:
+        """The ROI was dragged (``done``: released, remembered in the settings)."""
+        if done:
+            set_viewer_roi(self.canvas.roi.enabled, self.canvas.roi.roi)
+        self.refresh(keep_channels=True)
+
+    def _roi_photo_size(self, array: np.ndarray) -> tuple[int, int]:
+        """The photo's size for ``array`` (the camera's; else the layer's, times the proxy)."""
+        return self.canvas.photo_size or (array.shape[1] * self.proxy, array.shape[0] * self.proxy)
+
+    def _roi_readout(self, array: np.ndarray | None) -> None:
+        """The ROI's place and its statistics below the picture (:func:`app.viewer_roi.roi_readout`)."""
+        if self.canvas.roi.enabled:
+            size = None if array is None else self._roi_photo_size(array)
+            self.roi_label.setText(roi_readout(self.canvas.roi, array, size))
 
     def _fill_displays(self) -> None:
         """The studio config's displays and the current one's views; sRGB, un-tone-mapped
@@ -664,6 +739,7 @@ class ViewerPanel(QWidget):
                 self.canvas.message = "No image — open a photo (Ctrl+Shift+O) or drop one here"
             else:
                 self.canvas.message = ""
+            self._roi_readout(None)
             self.canvas.update()
             return
         choices = channel_choices(array)
@@ -672,16 +748,23 @@ class ViewerPanel(QWidget):
             self.channel.blockSignals(True)
             self.channel.clear()
             self.channel.addItems(choices)
-            if current in choices:
-                self.channel.setCurrentText(current)
+            if current:
+                self.channel.setCurrentText(pick_channel(current, choices))
             self.channel.blockSignals(False)
         channel = self.channel.currentText() or choices[0]
-        rgb8 = to_rgb8(array, channel=channel, exposure=self.exposure.value(),
-                       false_colour=self.false_colour.isChecked(), display=self.display.currentText(),
-                       view=self.view.currentText(), gamma=self.gamma.value())
-        if self.proxy == 1:
-            rgb8 = self._wiped(rgb8)
+        settings = dict(channel=channel, exposure=self.exposure.value(), false_colour=self.false_colour.isChecked(),
+                        display=self.display.currentText(), view=self.view.currentText(), gamma=self.gamma.value())
+        if not keep_channels:
+            self.roi_picture.reset()       # another port or layer: a new picture around the ROI
+        roi, box = self.canvas.roi.active_roi(), None
+        if roi is None:
+            rgb8 = to_rgb8(array, **settings)
+        else:
+            rgb8, box = self.roi_picture.picture(array, roi, self._roi_photo_size(array), settings)
+        if self.proxy == 1 and (roi is None or box is not None):
+            rgb8 = self._wiped(rgb8, box)
         self.canvas.set_picture(rgb8, array, proxy=self.proxy)
+        self._roi_readout(array)
         layer = f" [{self.layer.currentText()}]" if self.layer.isVisible() and self.layer.currentText() else ""
         proxy = f" (proxy 1/{self.proxy})" if self.proxy > 1 else ""
         self.canvas.caption = f"{name}{layer}  {array.shape[1]}×{array.shape[0]}{proxy}  {channel}"

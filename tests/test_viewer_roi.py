@@ -1,0 +1,188 @@
+"""The viewer's region of interest and alpha view (issue 17): the ROI's
+statistics and ROI-limited display against plain numpy, the ROI's drag
+geometry, and the real viewer panel driven with QTest mouse events."""
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+
+from app.display import (channel_choices, dimmed, format_roi_statistics, pick_channel, roi_box, roi_statistics,
+                         select_channels, to_rgb8, to_rgb8_roi)
+
+RNG = np.random.default_rng(17)
+
+
+def _numbers(text: str, name: str) -> np.ndarray:
+    """The numbers after ``name [`` in a readout line."""
+    return np.array([float(v) for v in re.search(name + r" \[([^\]]*)\]", text).group(1).split()])
+
+
+# ------------------------------------------------------------------ numpy
+def test_roi_statistics_match_numpy_with_nan_and_a_smaller_layer():
+    a = RNG.normal(0.3, 2.0, (45, 80, 4)).astype(np.float32)      # a layer at 1/4 of a 320×180 photo
+    a[12, 20, 1] = np.nan
+    roi = (41, 30, 163, 101)                                         # photo pixels, half-open
+    s = roi_statistics(a, roi, (320, 180))
+    x0, y0, x1, y1 = 41 // 4, 30 // 4, -(-163 // 4), -(-101 // 4)   # every layer pixel the ROI touches
+    assert s.box == (x0, y0, x1, y1) == (10, 7, 41, 26)
+    crop = a[y0:y1, x0:x1].astype(np.float64)
+    assert s.count == crop.shape[0] * crop.shape[1]
+    for got, want in ((s.min, np.nanmin(crop, axis=(0, 1))), (s.max, np.nanmax(crop, axis=(0, 1))),
+                      (s.mean, np.nanmean(crop, axis=(0, 1)))):
+        assert got.shape == (4,) and np.allclose(got, want, rtol=1e-12, atol=0)
+    text = format_roi_statistics(s)
+    assert text.startswith("ROI 31×19 px")
+    assert np.allclose(_numbers(text, "mean"), crop.reshape(-1, 4).mean(0, where=~np.isnan(crop.reshape(-1, 4))),
+                       rtol=1e-3, atol=1e-4)
+    # the photo's own resolution, a constant, and a region off the picture
+    full = roi_statistics(a, (3, 4, 5, 9))
+    assert full.box == (3, 4, 5, 9) and np.allclose(full.max, a[4:9, 3:5].max(axis=(0, 1)))
+    const = np.full((1, 1, 3), 0.25, np.float32)
+    assert roi_box((100, 50, 120, 60), (320, 180), const.shape) == (0, 0, 1, 1)
+    assert roi_statistics(a, (400, 0, 500, 10), (320, 180)) is None
+    assert format_roi_statistics(None) == "ROI: outside the picture"
+    assert roi_box((-10, -5, 7, 3), None, (20, 30)) == (0, 0, 7, 3)
+
+
+def test_only_the_roi_goes_through_the_display_conversion():
+    a = RNG.random((60, 90, 3), dtype=np.float32) * 2.0
+    box = (13, 7, 50, 41)
+    settings = dict(channel="G", exposure=0.5, gamma=1.0)
+    last = to_rgb8(RNG.random((60, 90, 3), dtype=np.float32))   # the last frame
+    outside = dimmed(last)
+    assert np.array_equal(outside, last // 2)
+    out = to_rgb8_roi(a, box, outside, **settings)
+    x0, y0, x1, y1 = box
+    assert out.shape == (60, 90, 3) and out.dtype == np.uint8 and out.flags.c_contiguous
+    assert np.array_equal(out[y0:y1, x0:x1], to_rgb8(a[y0:y1, x0:x1], **settings))
+    mask = np.ones((60, 90), bool)
+    mask[y0:y1, x0:x1] = False
+    assert np.array_equal(out[mask], last[mask] // 2)            # outside: the dimmed last frame
+    assert np.array_equal(to_rgb8_roi(a, box, None, **settings)[mask], np.zeros((mask.sum(), 3), np.uint8))
+
+
+def test_alpha_is_a_channel_choice():
+    rgba = RNG.random((4, 5, 4), dtype=np.float32)
+    mask = RNG.random((4, 5, 1), dtype=np.float32)
+    assert channel_choices(rgba) == ["RGB", "R", "G", "B", "A", "L"]
+    assert channel_choices(mask) == ["c0", "A"]
+    assert np.array_equal(select_channels(rgba, "A"), rgba[..., 3:4])
+    assert np.array_equal(select_channels(rgba, "c3"), rgba[..., 3:4])     # saved settings' name still works
+    assert np.array_equal(select_channels(mask, "A"), mask)
+    with pytest.raises(ValueError):
+        select_channels(rgba[..., :3], "A")
+    grey = to_rgb8(rgba, channel="A")
+    assert np.array_equal(grey[..., 0], grey[..., 2]) and np.array_equal(grey, to_rgb8(rgba[..., 3:], channel="c0"))
+    assert pick_channel("c3", channel_choices(rgba)) == "A"
+    assert pick_channel("A", channel_choices(mask)) == "A"
+    assert pick_channel("A", ["RGB", "R", "G", "B", "L"]) == "RGB"
+
+
+def test_roi_drag_geometry():
+    from app.viewer_roi import RoiEditor
+    e = RoiEditor()
+    assert not e.press(10, 10, 2.0, (200, 100))                 # off: the press is the placement's
+    e.set_enabled(True)
+    assert e.press(150.4, 80.2, 2.0, (200, 100))                # armed: draws
+    e.move(250, 20.6)                                           # dragged past the photo's right edge
+    assert e.active_roi() == (150.4, 20.6, 200.0, 80.2)
+    assert e.release() and e.roi == (150, 21, 200, 80) and not e.armed
+    assert not e.press(175, 70, 2.0, (200, 100))                # inside, off the handles: placement's
+    assert e.press(151, 79, 2.0, (200, 100)) and e.part == "bl"
+    e.move(121, 99)
+    assert e.release() and e.roi == (120, 21, 200, 100)
+    assert e.press(160, 60.5, 2.0, (200, 100)) and e.part == "move"
+    e.move(100, 10)                                             # moved, kept on the photo
+    assert e.release() and e.roi == (60, 0, 140, 79)
+    e.set_enabled(False)
+    e.set_enabled(True)                                         # on again: armed; a click keeps the ROI
+    assert e.press(5, 5, 2.0, (200, 100))
+    assert not e.release() and e.roi == (60, 0, 140, 79) and not e.armed
+
+
+# ------------------------------------------------------------------ the viewer
+@pytest.mark.gui
+def test_the_viewer_roi_is_dragged_shown_measured_and_remembered(qtbot, tmp_path, monkeypatch):
+    pytest.importorskip("pytestqt")
+    monkeypatch.setenv("NEUCOMP_STATE_DIR", str(tmp_path / "state"))
+    from PySide6.QtCore import QPoint, Qt
+    from PySide6.QtTest import QTest
+    from app.document import Document
+    from app.placement import PlacementController
+    from app.settings import viewer_roi
+    from app.viewer import ViewerPanel
+
+    panel = ViewerPanel(PlacementController(Document()))
+    qtbot.addWidget(panel)
+    panel.resize(900, 600)
+    panel.show()
+    qtbot.waitExposed(panel)
+    c = panel.canvas
+    c.photo_size = (320, 180)                                   # the layer is at half the photo's size
+    a = RNG.random((90, 160, 4), dtype=np.float32) * 1.5
+    panel.set_value(("n", "matte"), a)
+    assert [panel.channel.itemText(i) for i in range(panel.channel.count())] == ["RGB", "R", "G", "B", "A", "L"]
+    full = c.rgb8.copy()
+    assert np.array_equal(full, to_rgb8(a))
+
+    panel.activateWindow()
+    QTest.qWaitForWindowActive(panel)
+    c.setFocus()
+    QTest.keyClick(c, Qt.Key.Key_W, Qt.KeyboardModifier.AltModifier)     # Alt+W: ROI on, armed
+    assert panel.roi_button.isChecked() and c.roi.armed
+
+    def at(col, row) -> QPoint:
+        return c.photo_to_widget(col, row).toPoint()
+
+    start, end = at(41, 31), at(203, 141)
+    QTest.mousePress(c, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, start)
+    QTest.mouseMove(c, at(120, 90))
+    QTest.mouseMove(c, end)
+    QTest.mouseRelease(c, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, end)
+    p0, p1 = c.widget_to_photo(start.toPointF()), c.widget_to_photo(end.toPointF())
+    want = (round(p0[0]), round(p0[1]), round(p1[0]), round(p1[1]))
+    assert c.roi.roi == want and abs(want[0] - 41) <= 1 and abs(want[3] - 141) <= 1
+    assert viewer_roi() == (True, want)
+
+    x0, y0 = math.floor(want[0] / 2), math.floor(want[1] / 2)
+    x1, y1 = math.ceil(want[2] / 2), math.ceil(want[3] / 2)
+    rgb = c.rgb8
+    assert np.array_equal(rgb[y0:y1, x0:x1], to_rgb8(a[y0:y1, x0:x1]))
+    mask = np.ones(a.shape[:2], bool)
+    mask[y0:y1, x0:x1] = False
+    assert np.array_equal(rgb[mask], full[mask] // 2)                   # dimmed last frame around it
+
+    crop = a[y0:y1, x0:x1].reshape(-1, 4).astype(np.float64)
+    text = panel.roi_label.text()
+    assert panel.roi_label.isVisibleTo(panel) and f"ROI {x1 - x0}×{y1 - y0} px" in text
+    for name, want_v in (("min", crop.min(0)), ("max", crop.max(0)), ("mean", crop.mean(0))):
+        assert np.allclose(_numbers(text, name), want_v, rtol=1e-3, atol=1e-4)
+
+    # alpha inside the ROI only
+    panel.channel.setCurrentText("A")
+    assert np.array_equal(c.rgb8[y0:y1, x0:x1], to_rgb8(a[y0:y1, x0:x1, 3:]))
+    assert np.array_equal(c.rgb8[mask], full[mask] // 2)
+
+    # the right edge, zoomed in: the ROI stays in photo pixels
+    c.zoom_about(2.0, c.rect().center().toPointF())
+    grab, to = at(want[2], (want[1] + want[3]) / 2), at(want[2] + 30, (want[1] + want[3]) / 2)
+    QTest.mousePress(c, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, grab)
+    QTest.mouseMove(c, to)
+    QTest.mouseRelease(c, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, to)
+    assert c.roi.roi[:2] == want[:2] and c.roi.roi[3] == want[3] and abs(c.roi.roi[2] - want[2] - 30) <= 1
+    # a press inside it, off the handles, is the placement gestures' (no ROI drag)
+    QTest.mousePress(c, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, at(want[0] + 20, want[1] + 10))
+    assert c.roi.part is None
+    QTest.mouseRelease(c, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, at(want[0] + 20, want[1] + 10))
+
+    kept = c.roi.roi
+    panel.roi_button.click()                                            # off: the whole picture again
+    assert np.array_equal(c.rgb8, to_rgb8(a, channel="A"))
+    assert viewer_roi() == (False, kept)
+    panel.roi_button.click()
+    again = ViewerPanel(PlacementController(Document()))                # a new session: remembered
+    qtbot.addWidget(again)
+    assert again.roi_button.isChecked() and again.canvas.roi.roi == kept and not again.canvas.roi.armed
