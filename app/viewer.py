@@ -24,7 +24,7 @@ from . import scene, theme
 from .display import channel_choices, describe, layer_array, pick_channel, stack_layers, to_rgb8
 from .placement import GIZMO_RADIUS_MM, PlacementController
 from .settings import set_viewer_roi, viewer_roi
-from .viewer_roi import HANDLE_TOLERANCE_PX, RoiEditor, RoiPicture, paint_roi, roi_readout
+from .viewer_roi import HANDLE_TOLERANCE_PX, RoiEditor, RoiPicture, paint_roi, roi_gesture_lines, roi_readout
 
 HORIZON_TOLERANCE_PX = 7.0
 #: a press this many screen pixels outside the gizmo ring's line still grabs it
@@ -106,7 +106,11 @@ class ViewerCanvas(QWidget):
 
     def gesture_hint(self) -> str:
         """One line for the status bar: the gestures that work on this graph."""
-        return "Viewer: " + " · ".join(gesture_lines(self.placement))
+        return "Viewer: " + " · ".join(self.gesture_lines())
+
+    def gesture_lines(self) -> list[str]:
+        """:func:`gesture_lines` of this graph, and the ROI's while it is on."""
+        return gesture_lines(self.placement) + roi_gesture_lines(self.roi)
 
     def enterEvent(self, event) -> None:  # noqa: N802
         self.pointer_inside = True
@@ -311,7 +315,7 @@ class ViewerCanvas(QWidget):
         font.setPointSizeF(8.0)
         p.setFont(font)
         if self.pointer_inside and self.show_overlays and self.qimage is not None \
-                and self.placement.mode is None:
+                and self.placement.mode is None and self.roi.part is None:
             self._draw_gestures(p)
         if self.caption:
             p.setPen(QColor(0, 0, 0, 160))
@@ -329,7 +333,7 @@ class ViewerCanvas(QWidget):
 
     def gesture_box(self) -> QRectF:
         """Where the gesture overlay goes: bottom left, above the error box."""
-        lines = gesture_lines(self.placement)
+        lines = self.gesture_lines()
         fm = self.fontMetrics()
         w = max(fm.horizontalAdvance(t) for t in lines) + 16
         h = fm.height() * len(lines) + 10
@@ -337,7 +341,7 @@ class ViewerCanvas(QWidget):
         return QRectF(10, bottom - h, w, h)
 
     def _draw_gestures(self, p: QPainter) -> None:
-        lines = gesture_lines(self.placement)
+        lines = self.gesture_lines()
         box = self.gesture_box()
         p.setPen(Qt.PenStyle.NoPen)
         p.setBrush(QColor(0, 0, 0, 140))
@@ -760,7 +764,7 @@ class ViewerPanel(QWidget):
         if roi is None:
             rgb8 = to_rgb8(array, **settings)
         else:
-            rgb8, box = self.roi_picture.picture(array, roi, self._roi_photo_size(array), settings)
+            rgb8, box = self.roi_picture.picture(array, roi, self._roi_photo_size(array), settings, self.proxy)
         if self.proxy == 1 and (roi is None or box is not None):
             rgb8 = self._wiped(rgb8, box)
         self.canvas.set_picture(rgb8, array, proxy=self.proxy)

@@ -158,10 +158,13 @@ class RoiPicture:
         ROI; None: convert the next layer once, in full."""
         self.base, self._sized = (None if rgb8 is None else dimmed(rgb8)), None
 
-    def outside(self, array: np.ndarray, settings: dict) -> np.ndarray:
-        """The dimmed picture at ``array``'s size (the base scaled to a proxy frame
-        or a layer of another resolution)."""
+    def outside(self, array: np.ndarray, settings: dict, proxy: int = 1) -> np.ndarray:
+        """The dimmed picture at ``array``'s size: the base, scaled to a proxy
+        frame (``proxy`` > 1); a full frame of another size (another photo) is
+        converted once, in full, as the new base."""
         h, w = array.shape[:2]
+        if self.base is not None and self.base.shape[:2] != (h, w) and proxy == 1:
+            self.base = None
         if self.base is None:
             self.base = dimmed(to_rgb8(array, **settings))
         if self.base.shape[:2] == (h, w):
@@ -171,17 +174,26 @@ class RoiPicture:
             self._sized = np.ascontiguousarray(cv2.resize(self.base, (w, h), interpolation=cv2.INTER_AREA))
         return self._sized
 
-    def picture(self, array: np.ndarray, roi, photo_size: tuple[int, int],
-                settings: dict) -> tuple[np.ndarray, tuple[int, int, int, int] | None]:
-        """``(rgb8, box)``: the picture of ``array`` (``(H, W, C)`` float, linear)
-        with only the ROI (photo pixels) converted by :func:`app.display.to_rgb8`
-        with ``settings``, and the ROI's box in ``array``'s pixels (None: the ROI
-        misses it, all dimmed)."""
+    def picture(self, array: np.ndarray, roi, photo_size: tuple[int, int], settings: dict,
+                proxy: int = 1) -> tuple[np.ndarray, tuple[int, int, int, int] | None]:
+        """``(rgb8, box)``: the picture of ``array`` (``(H, W, C)`` float, linear;
+        a frame at 1/``proxy`` resolution) with only the ROI (photo pixels)
+        converted by :func:`app.display.to_rgb8` with ``settings``, and the ROI's
+        box in ``array``'s pixels (None: the ROI misses it, all dimmed)."""
         box = roi_box(roi, photo_size, array.shape)
-        outside = self.outside(array, settings)
+        outside = self.outside(array, settings, proxy)
         if box is None:
             return outside.copy(), None
         return to_rgb8_roi(array, box, outside, **settings), box
+
+
+def roi_gesture_lines(editor: RoiEditor) -> list[str]:
+    """The ROI's gestures for the viewer's hint overlay while it is on."""
+    if not editor.enabled:
+        return []
+    if editor.armed:
+        return ["drag = draw the region of interest (Alt+W off)"]
+    return ["drag the ROI's edges · corners · centre = adjust it (Alt+W off)"]
 
 
 def roi_readout(editor: RoiEditor, array: np.ndarray | None, photo_size: tuple[int, int] | None) -> str:

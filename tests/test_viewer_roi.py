@@ -64,6 +64,21 @@ def test_only_the_roi_goes_through_the_display_conversion():
     assert np.array_equal(to_rgb8_roi(a, box, None, **settings)[mask], np.zeros((mask.sum(), 3), np.uint8))
 
 
+def test_the_picture_around_the_roi_follows_proxy_frames_and_new_photos():
+    from app.viewer_roi import RoiPicture
+    last = to_rgb8(RNG.random((60, 90, 3), dtype=np.float32))
+    pic = RoiPicture()
+    pic.reset(last)
+    half = RNG.random((30, 45, 3), dtype=np.float32)
+    rgb, box = pic.picture(half, (20, 10, 40, 30), (90, 60), {}, proxy=2)      # a drag's proxy frame
+    assert box == (10, 5, 20, 15) and rgb.shape == (30, 45, 3)
+    assert np.array_equal(rgb[box[1]:box[3], box[0]:box[2]], to_rgb8(half[5:15, 10:20]))
+    assert np.array_equal(pic.base, last // 2)                                 # the full frame stays the base
+    other = RNG.random((40, 50, 3), dtype=np.float32)                          # another photo, full resolution
+    rgb, box = pic.picture(other, (100, 0, 120, 10), (50, 40), {})
+    assert box is None and np.array_equal(rgb, to_rgb8(other) // 2)
+
+
 def test_alpha_is_a_channel_choice():
     rgba = RNG.random((4, 5, 4), dtype=np.float32)
     mask = RNG.random((4, 5, 1), dtype=np.float32)
@@ -133,6 +148,7 @@ def test_the_viewer_roi_is_dragged_shown_measured_and_remembered(qtbot, tmp_path
     c.setFocus()
     QTest.keyClick(c, Qt.Key.Key_W, Qt.KeyboardModifier.AltModifier)     # Alt+W: ROI on, armed
     assert panel.roi_button.isChecked() and c.roi.armed
+    assert not c.grab().isNull()                                        # the "drag to draw" line paints
 
     def at(col, row) -> QPoint:
         return c.photo_to_widget(col, row).toPoint()
@@ -146,6 +162,12 @@ def test_the_viewer_roi_is_dragged_shown_measured_and_remembered(qtbot, tmp_path
     want = (round(p0[0]), round(p0[1]), round(p1[0]), round(p1[1]))
     assert c.roi.roi == want and abs(want[0] - 41) <= 1 and abs(want[3] - 141) <= 1
     assert viewer_roi() == (True, want)
+    shot = c.grab().toImage()                                           # the rectangle is drawn where the ROI is
+    left, top = c.photo_to_widget(want[0], want[1]).toPoint().x(), c.photo_to_widget(want[0], want[1]).toPoint().y()
+    bottom = c.photo_to_widget(want[0], want[3]).toPoint().y()
+    yellow = [(shot.pixelColor(left + dx, y).red(), shot.pixelColor(left + dx, y).blue())
+              for dx in (-1, 0, 1) for y in range(top + 8, bottom - 8)]
+    assert sum(r > 200 and b < 160 for r, b in yellow) > (bottom - top) / 4
 
     x0, y0 = math.floor(want[0] / 2), math.floor(want[1] / 2)
     x1, y1 = math.ceil(want[2] / 2), math.ceil(want[3] / 2)
