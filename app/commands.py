@@ -1,7 +1,11 @@
 """Undoable edits: every change the app makes to a graph is one of these
 ``QUndoCommand`` s, and each calls the engine's API (``Graph.add_node``,
 ``remove_node``, ``connect``, ``disconnect``, ``set_param``,
-``set_override``, ``set_bypass``, ``set_ui``).
+``set_override``, ``set_bypass``, ``set_ui``, ``set_keys``, ``set_key``).
+
+An edit of an animated parameter at the current frame keys it there
+(auto-key, :class:`SetParamsCommand`); :class:`SetKeysCommand` is the
+timeline's key edits (app/timeline.py).
 
 A command is applied once by :meth:`GraphCommand.apply` *before* it is
 pushed (so a refused edit raises there, is shown to the user and never
@@ -24,7 +28,23 @@ from nodes.graph import Graph, Override
 from .settings import logger
 
 MERGE_ID = 0x4E43  # any constant: merging is decided by merge_key in mergeWith
-_MISSING = object()
+
+
+class _Missing:
+    """The sentinel of a ``ui`` key that was not there (it survives ``copy.deepcopy``,
+    which the commands apply to old values)."""
+
+    def __copy__(self):
+        return self
+
+    def __deepcopy__(self, memo):
+        return self
+
+    def __repr__(self) -> str:
+        return "<missing>"
+
+
+_MISSING = _Missing()
 
 
 class GraphCommand(QUndoCommand):
@@ -108,7 +128,16 @@ class SetParamsCommand(GraphCommand):
         self.node_id = node_id
         self.new = camera_edit_values(graph, node_id, dict(values))
         self.old: dict[str, Any] = {}
+        #: auto-key: the keys an animated parameter had before this edit
+        self.old_keys: dict[str, list] = {}
+        #: the frame an animated parameter is keyed at (the current frame when first applied)
+        self.frame = graph.frame
         self.merge_key = merge_key
+
+    def _animated(self, name: str) -> bool:
+        if name in self.old_keys:
+            return True
+        return self.frame is not None and bool(self.graph.animation.get(self.node_id, {}).get(name))
 
     def _do(self) -> None:
         node = self.graph.node(self.node_id)
@@ -121,13 +150,22 @@ class SetParamsCommand(GraphCommand):
             param.coerce(value, f"node '{self.node_id}' parameter '{name}'")
         record = not self.old
         for name, value in self.new.items():
-            old = self.graph.set_param(self.node_id, name, value)
             if record:
-                self.old[name] = copy.deepcopy(old)
+                self.old[name] = copy.deepcopy(node.params.get(name))
+            if self._animated(name):
+                # auto-key (as Blender does): an animated parameter edited at a
+                # frame gets (or replaces) its key there
+                old_keys = self.graph.set_key(self.node_id, name, self.frame, value)
+                self.old_keys.setdefault(name, old_keys)
+            else:
+                self.graph.set_param(self.node_id, name, value)
 
     def _undo(self) -> None:
         for name in reversed(list(self.old)):
-            self.graph.set_param(self.node_id, name, self.old[name])
+            if name in self.old_keys:
+                self.graph.set_keys(self.node_id, name, self.old_keys[name])
+            else:
+                self.graph.set_param(self.node_id, name, self.old[name])
 
     def id(self) -> int:  # noqa: A003 - Qt's name
         return MERGE_ID if self.merge_key is not None else -1
@@ -136,12 +174,54 @@ class SetParamsCommand(GraphCommand):
         if not (isinstance(other, SetParamsCommand) and self.merge_key is not None
                 and other.merge_key == self.merge_key and other.node_id == self.node_id):
             return False
+        if other.frame != self.frame and (self.old_keys or other.old_keys):
+            return False            # keys at two frames are two steps
         for name, old in other.old.items():
             self.old.setdefault(name, old)
+        for name, keys in other.old_keys.items():
+            self.old_keys.setdefault(name, keys)
         self.new.update(other.new)
-        if all(self.graph.node(self.node_id).params.get(k) == v for k, v in self.old.items()):
+        if all(self.graph.node(self.node_id).params.get(k) == v for k, v in self.old.items()) and all(
+                self.graph.animation.get(self.node_id, {}).get(k, []) == v for k, v in self.old_keys.items()):
             self.setObsolete(True)
         return True
+
+
+class SetKeysCommand(GraphCommand):
+    """Replace the keys of parameters of one node: ``{param: [Key, ...]}`` (an empty
+    list: not animated any more).  Undo gives back each parameter's keys, and the
+    value of a parameter that was not animated before."""
+
+    def __init__(self, graph: Graph, node_id: str, keys: dict[str, list], text: str | None = None) -> None:
+        super().__init__(graph, text or f"Keys {node_id}.{', '.join(keys)}")
+        self.node_id = node_id
+        self.new = {name: list(k) for name, k in keys.items()}
+        self.old: dict[str, list] = {}
+        self.old_values: dict[str, Any] = {}
+
+    def _do(self) -> None:
+        node = self.graph.node(self.node_id)
+        record = not self.old_values
+        done: list[str] = []
+        try:
+            for name, keys in self.new.items():
+                value = copy.deepcopy(node.params.get(name))
+                old = self.graph.set_keys(self.node_id, name, keys)
+                done.append(name)
+                if record:
+                    self.old[name], self.old_values[name] = old, value
+        except Exception:
+            for name in reversed(done):         # a refused key changes nothing
+                self.graph.set_keys(self.node_id, name, self.old[name])
+                self.graph.set_param(self.node_id, name, self.old_values[name])
+            self.old, self.old_values = {}, {}
+            raise
+
+    def _undo(self) -> None:
+        for name in reversed(list(self.old)):
+            self.graph.set_keys(self.node_id, name, self.old[name])
+            if not self.old[name]:
+                self.graph.set_param(self.node_id, name, self.old_values[name])
 
 
 class SetOverrideCommand(GraphCommand):
@@ -260,13 +340,21 @@ class NodeSpec:
     params: dict[str, Any]
     bypass: bool = False
     overrides: dict[str, Override] = field(default_factory=dict)
+    #: keyframes, parameter -> [Key, ...] (``Graph.animation`` of the node)
+    animation: dict[str, list] = field(default_factory=dict)
+
+
+def _set_animation(graph: Graph, spec: NodeSpec) -> None:
+    for name, keys in spec.animation.items():
+        graph.set_keys(spec.id, name, list(keys))
 
 
 def snapshot(graph: Graph, node_ids) -> tuple[list[NodeSpec], list[tuple[str, str, str, str]]]:
     """Specs of ``node_ids`` and every link touching them ``(src, sport, dst, dport)``."""
     ids = set(node_ids)
     specs = [NodeSpec(n, graph.nodes[n].type, copy.deepcopy(graph.nodes[n].params), graph.nodes[n].bypass,
-                      copy.deepcopy(graph.nodes[n].overrides)) for n in sorted(ids)]
+                      copy.deepcopy(graph.nodes[n].overrides),
+                      {p: list(k) for p, k in graph.animation.get(n, {}).items()}) for n in sorted(ids)]
     links = sorted((s, sp, d, dp) for (d, dp), (s, sp) in graph.links.items() if d in ids or s in ids)
     return specs, links
 
@@ -297,6 +385,7 @@ class AddNodesCommand(GraphCommand):
                     self.graph.set_bypass(s.id, True)
                 for port, ov in s.overrides.items():
                     self.graph.set_override(s.id, port, copy.deepcopy(ov))
+                _set_animation(self.graph, s)
             self.replaced = {}
             for src, sport, dst, dport in self.links:
                 if (dst, dport) in self.graph.links:
@@ -350,6 +439,7 @@ class RemoveNodesCommand(GraphCommand):
                 self.graph.set_bypass(s.id, True)
             for port, ov in s.overrides.items():
                 self.graph.set_override(s.id, port, copy.deepcopy(ov))
+            _set_animation(self.graph, s)
         for src, sport, dst, dport in self.links:
             self.graph.connect(src, sport, dst, dport)
         set_ui_value(self.graph, "positions", self.old_positions)
@@ -371,7 +461,7 @@ def duplicate_specs(graph: Graph, node_ids, positions: dict[str, tuple[float, fl
             k += 1
         mapping[s.id] = f"{base}_{k}"
         taken.add(mapping[s.id])
-    new_specs = [NodeSpec(mapping[s.id], s.type, s.params, s.bypass, s.overrides) for s in specs]
+    new_specs = [NodeSpec(mapping[s.id], s.type, s.params, s.bypass, s.overrides, s.animation) for s in specs]
     new_links = [(mapping.get(src, src), sport, mapping[dst], dport)
                  for src, sport, dst, dport in links if dst in mapping]
     if positions is None:

@@ -2,7 +2,11 @@
 from its schema: kind, range, choices, description), its bypass switch and
 its output overrides.  Every change is an undo command; consecutive changes
 of one field (spin box arrows, wheel) merge into one undo step until the
-field loses focus."""
+field loses focus.
+
+Animated parameters show their value at the timeline's current frame; the
+label of one is marked ◆ (yellow) on a key, ◇ (green) between keys, and an
+edit of it keys it at the current frame (auto-key, app/commands.py)."""
 from __future__ import annotations
 
 import itertools
@@ -25,6 +29,8 @@ from .commands import SetBypassCommand, SetParamsCommand
 from .document import Document
 
 FLOAT_LIMIT = 1e9
+ON_KEY_STYLE = "color: #f2c84b;"       # Blender's colours: keyed at this frame
+ANIMATED_STYLE = "color: #9fd37a;"     # animated, between keys
 
 
 def _spin_step(p: Param) -> float:
@@ -58,6 +64,7 @@ class PropertiesPanel(QWidget):
         self.path_check = None
         self.node_id: str | None = None
         self.editors: dict[str, tuple[Param, Any]] = {}
+        self.labels: dict[str, QLabel] = {}
         self._sessions = itertools.count(1)
         self._session: dict[str, int] = {}
         self.run: NodeRun | None = None
@@ -78,6 +85,7 @@ class PropertiesPanel(QWidget):
             node_id = None
         self.node_id = node_id
         self.editors = {}
+        self.labels = {}
         body = QWidget()
         layout = QVBoxLayout(body)
         layout.setContentsMargins(8, 8, 8, 8)
@@ -119,7 +127,9 @@ class PropertiesPanel(QWidget):
                 editor.setToolTip(p.description)
                 form.addRow(label, editor)
                 self.editors[p.name] = (p, editor)
+                self.labels[p.name] = label
             layout.addWidget(box)
+            self._refresh_keys()
         self.preview = None
         if any(p.type in (PortType.SH, PortType.SH_RGB) for p in schema.outputs):
             # the lighting the node gives, as a lit sphere and a lat-long panorama
@@ -317,6 +327,30 @@ class PropertiesPanel(QWidget):
             self.show_node(self.node_id)
         elif event.node_id == self.node_id and event.kind in ("param_changed", "bypass_changed"):
             self._refresh_values()
+        elif (event.kind == "keys_changed" and event.node_id == self.node_id) or event.kind == "frame_changed":
+            self._refresh_keys()
+
+    def _refresh_keys(self) -> None:
+        """Mark the labels of animated parameters (on a key at the current frame, or between keys)."""
+        graph = self.doc.graph
+        animated = graph.animation.get(self.node_id, {}) if self.node_id else {}
+        for name, label in self.labels.items():
+            try:
+                label.text()
+            except RuntimeError:
+                return
+            keys = animated.get(name)
+            if not keys:
+                label.setText(name)
+                label.setStyleSheet("")
+                label.setToolTip(self.editors[name][0].description)
+                continue
+            on_key = graph.frame is not None and any(k.frame == graph.frame for k in keys)
+            label.setText(("◆ " if on_key else "◇ ") + name)
+            label.setStyleSheet(ON_KEY_STYLE if on_key else ANIMATED_STYLE)
+            label.setToolTip(f"{self.editors[name][0].description}\nanimated: {len(keys)} key"
+                             f"{'s' if len(keys) != 1 else ''}; the value at frame {graph.frame}; "
+                             f"an edit keys it at this frame")
 
     def _refresh_values(self) -> None:
         if self.node_id is None or self.node_id not in self.doc.graph.nodes:

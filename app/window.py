@@ -40,6 +40,7 @@ from .object_actions import ObjectActions
 from .placement import PlacementController
 from .properties import PropertiesPanel
 from .settings import logger, recent_files, setting_bool, settings
+from .timeline import Timeline
 from .training_tab import TrainingTab
 from .viewer import ViewerPanel
 
@@ -74,6 +75,8 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         self.editor = NodeEditor(self.doc)
         self.viewer = ViewerPanel(self.placement)
         self.props = PropertiesPanel(self.doc)
+        self.timeline = Timeline(self.doc)
+        self.timeline.message.connect(lambda m: self.statusBar().showMessage(m, 8000))
         self.layers = LayersPanel(self.doc)
         self.library = LibraryPanel()
         self.history = QUndoView(self.doc.undo_stack)
@@ -145,7 +148,9 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         self.tabifyDockWidget(self.dataset_dock, self.training_dock)
         for dock in (self.viewer_dock, self.dataset_dock, self.training_dock):
             dock.setTitleBarWidget(QWidget())  # the tabs name them, as panes in Nuke
-        self.editor_dock = self._dock("Node Graph", self.editor, "nodeGraphDock", bottom)
+        self.timeline_dock = self._dock("Timeline", self.timeline, "timelineDock", bottom)
+        self.editor_dock = self._dock("Node Graph", self.editor, "nodeGraphDock")
+        self.addDockWidget(bottom, self.editor_dock, Qt.Orientation.Vertical)
         self.props_dock = self._dock("Properties", self.props, "propertiesDock", right)
         self.layers_dock = self._dock("Layers", self.layers, "layersDock")
         self.library_dock = self._dock("Objects", self.library, "libraryDock")
@@ -156,7 +161,8 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         self.layers_dock.raise_()
         self.viewer_dock.raise_()
         QTimer.singleShot(0, self._hide_stale_tab_bars)
-        self.resizeDocks([self.viewer_dock, self.editor_dock], [580, 360], Qt.Orientation.Vertical)
+        self.resizeDocks([self.viewer_dock, self.timeline_dock, self.editor_dock], [580, 40, 320],
+                         Qt.Orientation.Vertical)
         self.resizeDocks([self.props_dock], [400], Qt.Orientation.Horizontal)
         self.resizeDocks([self.props_dock, self.layers_dock], [430, 500], Qt.Orientation.Vertical)
 
@@ -218,6 +224,18 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
             e.addAction(self.editor.actions_[key])
         self.object_actions = ObjectActions(self)
         self.object_actions.build(bar.addMenu("&Object"))
+        a = bar.addMenu("&Animation")
+        t = self.timeline
+        self.timeline_actions = {name: self._action(a, text, slot, keys, tip) for name, text, slot, keys, tip in (
+            ("set_key", "Set &Key", t.set_key, "I", "Key the selected node's parameters at the current frame"),
+            ("delete_key", "&Delete Key", t.delete_key, "Alt+I", "Delete the selected node's keys at this frame"),
+            ("previous_key", "&Previous Key", t.previous_key, "Alt+Left", "Go to the selected node's previous key"),
+            ("next_key", "&Next Key", t.next_key, "Alt+Right", "Go to the selected node's next key"),
+            ("previous_frame", "Previous &Frame", lambda: t.step(-1), "Left", "One frame back"),
+            ("next_frame", "N&ext Frame", lambda: t.step(1), "Right", "One frame on"),
+            ("first_frame", "F&irst Frame", t.go_first, "Shift+Left", "The timeline's first frame"),
+            ("last_frame", "&Last Frame", t.go_last, "Shift+Right", "The timeline's last frame"),
+            ("play", "Play / &Stop", t.toggle_play, "Alt+A", "Play the timeline's frames at 24 fps"))}
         v = bar.addMenu("&View")
         self._action(v, "Show &Composite", self.view_default, "Ctrl+1")
         self._action(v, "&Fit Viewer", self.viewer.canvas.fit)
@@ -234,7 +252,7 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         v.addAction(proxy)
         self.proxy_action = proxy
         v.addSeparator()
-        for dock in (self.viewer_dock, self.editor_dock, self.props_dock, self.layers_dock, self.library_dock,
+        for dock in (self.viewer_dock, self.timeline_dock, self.editor_dock, self.props_dock, self.layers_dock, self.library_dock,
                      self.history_dock, self.dataset_dock, self.training_dock):
             v.addAction(dock.toggleViewAction())
         h = bar.addMenu("&Help")
@@ -299,7 +317,10 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
             "Ctrl+Z undo · Ctrl+Shift+Z redo · Ctrl+S save · Ctrl+O open graph · Ctrl+Shift+O open photo · "
             "Ctrl+I import object · Ctrl+Shift+A add object · Ctrl+E export composite · "
             "Ctrl+Shift+E export layer stack · Ctrl+1 composite · "
-            "Ctrl+P proxy (half resolution) while dragging"))
+            "Ctrl+P proxy (half resolution) while dragging\n\n"
+            "Timeline: I set key · Alt+I delete key · Left / Right one frame · Alt+Left / Alt+Right previous / "
+            "next key · Shift+Left / Shift+Right first / last frame · Alt+A play / stop · an edit of an "
+            "animated parameter (Properties, a drag in the viewer) keys it at the current frame"))
 
     def _about(self) -> None:
         QMessageBox.about(self, "About Neucomp", "Neucomp 0.1.0 — a node compositor that puts virtual objects "
@@ -317,11 +338,12 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         self.service.reset()
         self._update_title()
         self.restore_scene_state(self.doc.graph.ui.get("viewer", {}))
+        self.timeline.set_node(self.placement.object_id())
         self.service.schedule(full=True)
 
     def _graph_event(self, event) -> None:
-        if event.kind == "ui_changed":
-            return
+        if event.kind in ("ui_changed", "keys_changed", "frame_changed"):
+            return      # a key edit or a new frame changes parameters: their events follow
         if event.kind == "node_removed" and self.view_target and self.view_target[0] == event.node_id:
             self.view_target = None
         default = scene.viewer_target(self.doc.graph)
@@ -388,6 +410,7 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         if self.placement.select(node_id):
             self.viewer.canvas.request_overlay_update()
         self.props.show_node(node_id)
+        self.timeline.set_node(node_id or self.placement.object_id())
         if node_id and self.last_result:
             self.props.set_run(self.last_result.runs.get(node_id), self.last_result.failed.get(node_id))
             self.props.set_preview(self._lighting_value(node_id))
