@@ -252,8 +252,8 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         v.addAction(proxy)
         self.proxy_action = proxy
         v.addSeparator()
-        for dock in (self.viewer_dock, self.timeline_dock, self.editor_dock, self.props_dock, self.layers_dock, self.library_dock,
-                     self.history_dock, self.dataset_dock, self.training_dock):
+        for dock in (self.viewer_dock, self.timeline_dock, self.editor_dock, self.props_dock, self.layers_dock,
+                     self.library_dock, self.history_dock, self.dataset_dock, self.training_dock):
             v.addAction(dock.toggleViewAction())
         h = bar.addMenu("&Help")
         self._action(h, "&Shortcuts", self._show_shortcuts, "F1")
