@@ -19,8 +19,8 @@ import math
 
 from PySide6.QtCore import QPointF, Qt, QTimer, Signal
 from PySide6.QtGui import QColor, QPainter, QPolygonF
-from PySide6.QtWidgets import (QComboBox, QHBoxLayout, QLabel, QSlider, QSpinBox, QStyle, QStyleOptionSlider,
-                               QToolButton, QWidget)
+from PySide6.QtWidgets import (QComboBox, QHBoxLayout, QLabel, QSizePolicy, QSlider, QSpinBox, QStyle,
+                               QStyleOptionSlider, QToolButton, QWidget)
 
 from nodes.animation import INTERPOLATIONS, Key
 from nodes.errors import GraphError
@@ -66,7 +66,7 @@ class KeySlider(QSlider):
     def __init__(self, parent=None) -> None:
         super().__init__(Qt.Orientation.Horizontal, parent)
         self.key_frames: list[float] = []
-        self.setMinimumWidth(200)
+        self.setMinimumWidth(120)
 
     def frame_to_x(self, frame: float) -> float:
         """The widget x (pixels) of the slider handle's centre at ``frame``."""
@@ -126,7 +126,7 @@ class Timeline(QWidget):
         self.first = QSpinBox()
         self.last = QSpinBox()
         for spin, tip in ((self.first, "first frame of the timeline"), (self.last, "last frame of the timeline")):
-            spin.setRange(-100000, 100000)
+            spin.setRange(-99999, 99999)
             spin.setToolTip(tip)
             spin.setKeyboardTracking(False)
         row.addWidget(self.first)
@@ -140,7 +140,7 @@ class Timeline(QWidget):
         row.addWidget(self.slider, 1)
         row.addWidget(self.last)
         self.frame_spin = QSpinBox()
-        self.frame_spin.setRange(-100000, 100000)
+        self.frame_spin.setRange(-99999, 99999)
         self.frame_spin.setToolTip("the current frame (Left / Right: one frame back / on)")
         self.frame_spin.setKeyboardTracking(False)
         row.addWidget(QLabel("frame"))
@@ -154,7 +154,9 @@ class Timeline(QWidget):
         row.addWidget(self.interp)
         self.info = QLabel("")
         self.info.setObjectName("dim")
-        row.addWidget(self.info)
+        self.info.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Preferred)
+        self.info.setMinimumWidth(60)
+        row.addWidget(self.info, 1)
         self.slider.valueChanged.connect(self.go_to)
         self.frame_spin.valueChanged.connect(self.go_to)
         self.first.valueChanged.connect(lambda _: self._range_edited())

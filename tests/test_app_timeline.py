@@ -153,6 +153,29 @@ def test_placing_in_the_viewer_delete_key_and_key_navigation(tw):
     assert _keys(w) == with_30
 
 
+def test_the_animation_keys_work_from_the_viewer_and_not_inside_a_field(tw):
+    from PySide6.QtCore import Qt
+    from PySide6.QtTest import QTest
+    w, t = tw, tw.timeline
+    w.activateWindow()
+    w.viewer.canvas.setFocus()
+    QTest.keyClick(w.viewer.canvas, Qt.Key.Key_Right)
+    QTest.keyClick(w.viewer.canvas, Qt.Key.Key_Right)
+    assert t.frame == 3
+    QTest.keyClick(w.viewer.canvas, Qt.Key.Key_I)                   # set key
+    assert all([k.frame for k in keys] == [3] for keys in _keys(w).values()) and "x" in _keys(w)
+    QTest.keyClick(w.viewer.canvas, Qt.Key.Key_Left, Qt.KeyboardModifier.ShiftModifier)
+    assert t.frame == 1
+    QTest.keyClick(w.viewer.canvas, Qt.Key.Key_Right, Qt.KeyboardModifier.AltModifier)    # next key
+    assert t.frame == 3
+    QTest.keyClick(w.viewer.canvas, Qt.Key.Key_I, Qt.KeyboardModifier.AltModifier)       # delete key
+    assert _keys(w) == {}
+    edit = _x_spin(w).lineEdit()
+    edit.setFocus()
+    QTest.keyClick(edit, Qt.Key.Key_Left)         # the field's cursor, not the frame
+    assert t.frame == 3
+
+
 def test_range_edits_are_saved_in_the_ui_and_undone(tw):
     w, t = tw, tw.timeline
     t.last.setValue(96)
