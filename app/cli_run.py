@@ -98,6 +98,9 @@ def add_run_arguments(subparsers):
     run.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                      help="set a parameter before running (JSON values: 120, [1,2], true); repeatable")
     run.add_argument("--layers", action="store_true", help="also write the EXR layer stack per photo")
+    run.add_argument("--float-layers", action="store_true",
+                     help="store every layer of the stacks as 32-bit float (default: 16-bit half where the values "
+                          "fit, the id layer float; sets every Export Layer Stack node's precision to float)")
     run.add_argument("--format", default="png", choices=["png", "jpg", "tif", "exr"], help="composite format")
     run.add_argument("--input-node", metavar="ID", help="the load_image node the photos go into (default: 'photo')")
     run.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
@@ -113,6 +116,22 @@ def add_demo_arguments(subparsers):
     demo = subparsers.add_parser("demo", help="run the default graph on the bundled demo photo, headless")
     demo.add_argument("--output", "-o", default="out/demo", metavar="DIR", help="output folder (default out/demo)")
     return demo
+
+
+def layer_precision(args) -> str | None:
+    """The stacks' precision ``--float-layers`` asks for (None: the default and the nodes' own).
+
+    Raises
+    ------
+    InputError
+        ``--float-layers`` without ``--layers``.
+    """
+    if not getattr(args, "float_layers", False):
+        return None
+    if not args.layers:
+        from renderer.errors import InputError
+        raise InputError("--float-layers: it says how the layer stacks are stored; add --layers to write them")
+    return "float"
 
 
 def cmd_run(args) -> int:
@@ -133,7 +152,7 @@ def cmd_run(args) -> int:
         from datagen.executor import spec_from_args
         result = replay(graph, photos, output_dir, layers=args.layers, fmt=args.format,
                         input_node=args.input_node, progress=_progress(args.quiet), evaluator=evaluator,
-                        executor=spec_from_args(args))
+                        executor=spec_from_args(args), layer_precision=layer_precision(args))
     finally:
         messages.close()
     result.failures[:0] = problems

@@ -1,11 +1,13 @@
 """Batch replay: apply a saved graph to many photos (``neucomp run``)."""
 from __future__ import annotations
 
+import contextlib
 import glob
 import json
 import os
 import re
 import stat
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
@@ -117,7 +119,9 @@ def apply_assignments(graph: Graph, assignments: Iterable[str]) -> None:
     graph : Graph
         Changed in place.
     assignments : iterable of str
-        ``NODE.PARAM=VALUE`` each (:func:`parse_assignment`).
+        ``NODE.PARAM=VALUE`` each (:func:`parse_assignment`).  A parameter
+        an older version of the node had (export_stack's ``half``) is set as
+        its current equivalent, with a note on stderr.
 
     Raises
     ------
@@ -125,10 +129,15 @@ def apply_assignments(graph: Graph, assignments: Iterable[str]) -> None:
         An unknown node or parameter, or a value out of range; the message
         names the assignment.
     """
+    from .library.io_nodes import retired_param
     for text in assignments:
         node, param, value = parse_assignment(text)
         if node not in graph.nodes:
             raise GraphError(f"--set {text!r}: the graph has no node '{node}' (nodes: {', '.join(sorted(graph.nodes))})")
+        retired = None if graph.nodes[node].schema.param(param) else retired_param(graph.nodes[node].type, param, value)
+        if retired is not None:       # an older version's parameter, still meaning what it meant
+            param, value, note = retired
+            print(f"neucomp: --set {text!r}: {note}", file=sys.stderr)
         try:
             graph.set_param(node, param, value)
         except GraphError as exc:
@@ -206,7 +215,7 @@ def _unique_stem(path: Path, used: set[str]) -> str:
 
 def replay(graph: Graph, photos: list[Path], output_dir: Path, *, layers: bool = False, fmt: str = "png",
            input_node: str | None = None, progress: Callable[[Iterable], Iterable] | None = None,
-           evaluator: Evaluator | None = None, executor=None) -> BatchResult:
+           evaluator: Evaluator | None = None, executor=None, layer_precision: str | None = None) -> BatchResult:
     """Run ``graph`` once per photo and write ``<stem>.<fmt>`` (and, with
     ``layers``, ``<stem>.exr``) into ``output_dir``.
 
@@ -250,6 +259,11 @@ def replay(graph: Graph, photos: list[Path], output_dir: Path, *, layers: bool =
         node sees at the same paths; this process holds the folder's lock.
         ``shard``: only the photos ``k`` (in order) with ``k % N == I``.
         Default: every photo here, in this process.
+    layer_precision : str, optional
+        How the stacks store their layers
+        (:data:`renderer.layer_stack.PRECISIONS`): the default stack's
+        precision (``auto`` when None) and, when given, every Export Layer
+        Stack node's ``precision`` for the run (put back after it).
 
     Returns
     -------
@@ -279,16 +293,50 @@ def replay(graph: Graph, photos: list[Path], output_dir: Path, *, layers: bool =
         keep = set(executor.shard.select(range(len(photos))))
         photos = [p for k, p in enumerate(photos) if k in keep]
         plan = [x for k, x in enumerate(plan) if k in keep]
-    with folder_lock(output_dir, "neucomp run"):
+    precision = check_layer_precision(layer_precision)
+    with folder_lock(output_dir, "neucomp run"), exporter_precision(graph, exporters, layer_precision):
         remove_stale_temporaries(output_dir)
         if executor is not None and executor.kind == "ray":
             try:
                 return _replay_on_ray(graph, photos, plan, input_id, result_port, exporters, layers, executor,
-                                      progress)
+                                      progress, precision)
             finally:
                 remove_stale_temporaries(output_dir)     # what killed workers left
         return _replay_photos(graph, photos, plan, input_id, result_port, exporters, layers,
-                              progress, evaluator or Evaluator(graph), write_image)
+                              progress, evaluator or Evaluator(graph), write_image, precision)
+
+
+def check_layer_precision(layer_precision: str | None) -> str:
+    """The default stack's precision for ``layer_precision`` (None: ``auto``).
+
+    Raises
+    ------
+    InputError
+        Not one of :data:`renderer.layer_stack.PRECISIONS`.
+    """
+    from renderer.layer_stack import PRECISIONS
+    if layer_precision is None:
+        return "auto"
+    if layer_precision not in PRECISIONS:
+        raise InputError(f"layer precision {layer_precision!r}: choose one of {', '.join(PRECISIONS)}")
+    return layer_precision
+
+
+@contextlib.contextmanager
+def exporter_precision(graph: Graph, exporters: list[str], layer_precision: str | None):
+    """Every exporter's ``precision`` set to ``layer_precision`` for the block
+    (nothing when None), put back after it."""
+    if layer_precision is None or not exporters:
+        yield
+        return
+    old = {ex: graph.nodes[ex].params["precision"] for ex in exporters}
+    for ex in exporters:
+        graph.set_param(ex, "precision", layer_precision)
+    try:
+        yield
+    finally:
+        for ex, value in old.items():
+            graph.set_param(ex, "precision", value)
 
 
 _TASK_STATE: dict = {}
@@ -315,19 +363,21 @@ def replay_task(shared: dict, key: tuple) -> tuple[list[str] | None, str | None]
     _, photo, out_path, stacks = key
     one = _replay_photos(graph, [Path(photo)], [(Path(out_path), {k: Path(v) for k, v in stacks.items()})],
                          shared["input_id"], shared["result_port"], shared["exporters"], shared["layers"],
-                         None, evaluator, write_image)
+                         None, evaluator, write_image, shared.get("precision", "auto"))
     if one.failures:
         return None, one.failures[0][1]
     return one.written[str(Path(photo))], None
 
 
-def _replay_on_ray(graph, photos, plan, input_id, result_port, exporters, layers, spec, progress) -> BatchResult:
+def _replay_on_ray(graph, photos, plan, input_id, result_port, exporters, layers, spec, progress,
+                   precision="auto") -> BatchResult:
     """:func:`replay`'s loop as Ray tasks, one per photo; the result in the photos' order."""
     from datagen.executor import RayTasks
 
     from .graph_file import graph_to_dict
     shared = {"graph": graph_to_dict(graph), "base_dir": graph.base_dir, "input_id": input_id,
-              "result_port": tuple(result_port), "exporters": list(exporters), "layers": bool(layers)}
+              "result_port": tuple(result_port), "exporters": list(exporters), "layers": bool(layers),
+              "precision": precision}
     keys = [(k, str(photo), str(out_path), {ex: str(p) for ex, p in stacks.items()})
             for k, (photo, (out_path, stacks)) in enumerate(zip(photos, plan))]
     outcome: dict[int, tuple] = {}
@@ -354,7 +404,7 @@ def _replay_on_ray(graph, photos, plan, input_id, result_port, exporters, layers
 
 
 def _replay_photos(graph, photos, plan, input_id, result_port, exporters, layers, progress, evaluator,
-                   write_image) -> BatchResult:
+                   write_image, precision="auto") -> BatchResult:
     """The loop of :func:`replay`: every photo, each failure caught and recorded."""
     result = BatchResult()
     iterator = progress(photos) if progress else photos
@@ -376,7 +426,7 @@ def _replay_photos(graph, photos, plan, input_id, result_port, exporters, layers
             written.insert(0, str(out_path))
             if layers and not exporters:
                 stack_path = stacks[""]
-                _write_default_stack(evaluator, image, stack_path)
+                _write_default_stack(evaluator, image, stack_path, precision)
                 written.append(str(stack_path))
             result.written[str(photo)] = written
         except NeucompError as exc:
@@ -475,9 +525,10 @@ def remove_stale_temporaries(folder: Path) -> list[Path]:
     return removed
 
 
-def _write_default_stack(evaluator: Evaluator, composite: np.ndarray, path: Path) -> None:
+def _write_default_stack(evaluator: Evaluator, composite: np.ndarray, path: Path, precision: str = "auto") -> None:
     """A stack of every image-like output evaluated for this photo, named
-    ``<node>_<port>``, with the composite as the default layer."""
+    ``<node>_<port>``, with the composite as the default layer, its layers
+    stored as ``precision`` says (:func:`renderer.layer_stack.write_layer_stack`)."""
     from renderer.layer_stack import write_layer_stack
     from .graph_file import graph_to_dict
     graph = evaluator.graph
@@ -492,4 +543,4 @@ def _write_default_stack(evaluator: Evaluator, composite: np.ndarray, path: Path
                     and v.shape[:2] == composite.shape[:2]:
                 layers[f"{node_id}_{port.name}"] = v
     write_layer_stack(path, layers, {"generator": "neucomp run", "graph": graph_to_dict(graph)},
-                      default_layer="composite")
+                      default_layer="composite", precision=precision)

@@ -283,7 +283,7 @@ def frames_done(folder: Path) -> int:
 def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = False, fmt: str = "png",
                 input_node: str | None = None, progress: Callable | None = None, evaluator=None,
                 stable_sigma: float | None = None, movie: str | None = None, fps: float = 24.0,
-                camera_yaw: list | None = None, static: bool = False):
+                camera_yaw: list | None = None, static: bool = False, layer_precision: str | None = None):
     """Batch replay of a shot: every frame, resumable, optionally with stable lighting and a preview movie.
 
     What :func:`nodes.batch.replay` does for photos (one evaluator, a failed
@@ -316,19 +316,34 @@ def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = Fals
         ``progress(frames, done=N)`` wraps the frames left to render (N: those
         already finished), and ``progress(frames, done=0, what="lighting")``
         the estimate pass of stable lighting.
+    layer_precision : str, optional
+        As :func:`nodes.batch.replay`'s: the default stacks' precision
+        (``auto`` when None) and, when given, every Export Layer Stack node's
+        for the run; with ``layers`` it is part of the run record's digest.
 
     Returns
     -------
     nodes.batch.BatchResult
         With ``skipped``: the keys of the frames a previous run finished.
     """
+    from .batch import exporter_precision
+    exporters = sorted(i for i, n in graph.nodes.items() if n.type == "export_stack")
+    with exporter_precision(graph, exporters, layer_precision):
+        return _replay_shot(graph, items, output_dir, layers=layers, fmt=fmt, input_node=input_node,
+                            progress=progress, evaluator=evaluator, stable_sigma=stable_sigma, movie=movie,
+                            fps=fps, camera_yaw=camera_yaw, static=static, layer_precision=layer_precision)
+
+
+def _replay_shot(graph, items, output_dir, *, layers, fmt, input_node, progress, evaluator, stable_sigma, movie,
+                 fps, camera_yaw, static, layer_precision):
+    """:func:`replay_shot` with the exporters' precision set."""
     from renderer.folder_lock import folder_lock
     from renderer.image_io import write_image
 
     from . import stable_lighting
     from .animation import apply_frame
     from .batch import (OUTPUT_FORMATS, _plan_outputs, _refuse_overwriting_inputs, _replay_photos,
-                        find_input_node, find_result, remove_stale_temporaries)
+                        check_layer_precision, find_input_node, find_result, remove_stale_temporaries)
     from .evaluate import Evaluator
     from .graph_file import graph_to_dict
     if fmt not in OUTPUT_FORMATS:
@@ -345,8 +360,10 @@ def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = Fals
     evaluator = evaluator or Evaluator(graph)
     keys = [out.name for out, _ in plan]
     from .animation import value_at
+    precision = check_layer_precision(layer_precision)
     digest = run_digest(graph_to_dict(graph), input_id, exporters, fmt=fmt, layers=bool(layers),
                         stable_sigma=stable_sigma, static=bool(static),
+                        **({"layer_precision": precision} if layers else {}),
                         camera_yaw=[k.to_dict() for k in camera_yaw] if camera_yaw else None)
     pans = None if not camera_yaw else {
         key: float(value_at(camera_yaw, frame_number(item, k))) for k, (item, key) in enumerate(zip(items, keys))}
@@ -404,7 +421,7 @@ def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = Fals
                     continue
                 stable_lighting.apply(graph, light_nodes, lighting.get(key))
                 one = _replay_photos(graph, [item], [planned], input_id, result_port, exporters, layers, None,
-                                     evaluator, write_image)
+                                     evaluator, write_image, precision)
                 result.written.update(one.written)
                 result.failures += one.failures
                 if not one.failures:

@@ -5,7 +5,8 @@ with the suffixes of :func:`renderer.layers.channel_names` (``R G B``,
 ``R G B A``, ``Y``, ``A`` for the alpha layer ``A``, ``c0 c1 ...``), so Nuke,
 Blender and OpenImageIO list every layer by name.  Per-basis layers are one
 layer per SH basis, ``<layer>_sh<i>``.  The header holds the caller's
-metadata as JSON.  Files are single-part scanline images.
+metadata as JSON.  Files are single-part scanline images.  Each layer is
+stored as 16-bit half or 32-bit float (``precision``: :data:`PRECISIONS`).
 """
 from __future__ import annotations
 
@@ -48,6 +49,19 @@ COMPRESSIONS = {
 _BASIS_SLICE = re.compile(rf"_sh[0-{SH_COUNT - 1}]$")
 _LAYER_NAME = re.compile(r"[!-~]+")  # printable ASCII, no spaces
 _CHANNEL_RANK = {"R": 0, "G": 1, "B": 2, "Y": 3, "A": 4}
+
+#: What ``precision`` may say (:func:`write_layer_stack`): ``auto``: each layer
+#: half when its values fit the half range, else float; ``half``: every layer
+#: half (refused over the range); ``float``: every layer float;
+#: ``half_basis``: the per-basis slices half, the rest float.
+PRECISIONS = ("auto", "half", "float", "half_basis")
+#: Metadata key recording the ``precision`` a stack was written with.
+PRECISION_KEY = "precision"
+#: Layers of exact whole numbers (the objects' ``id`` layer): 32-bit float in
+#: every precision, since half holds whole numbers exactly only up to 2048.
+EXACT_LAYERS = frozenset({"id"})
+#: Largest whole number up to which every whole number is exact in half.
+HALF_EXACT_INTEGER = 2048.0
 
 
 @dataclass
@@ -98,7 +112,8 @@ class LayerStack:
 
 def write_layer_stack(path: str | os.PathLike, layers: Mapping[str, np.ndarray],
                       metadata: Mapping[str, Any] | None = None, *, default_layer: str | None = None,
-                      half: Iterable[str] | bool = (), compression: str = "zip") -> None:
+                      half: Iterable[str] | bool = (), precision: str | None = None,
+                      compression: str = "zip") -> None:
     """Write layers to one multi-layer OpenEXR file, atomically.
 
     Parameters
@@ -125,6 +140,19 @@ def write_layer_stack(path: str | os.PathLike, layers: Mapping[str, np.ndarray],
         every per-basis slice (every layer whose name ends in ``_sh0`` ..
         ``_sh8``); False or empty: none.  The rest are 32-bit float.  The
         unprefixed copy of the default layer has the default layer's type.
+        Only without ``precision``.
+    precision : str, optional
+        One of :data:`PRECISIONS`, instead of ``half``: ``auto`` stores a
+        layer as half when every value is within the half range
+        (``|v| <= 65504``) and it is not an exact layer (the ``id`` layer,
+        :data:`EXACT_LAYERS`, or a layer of whole numbers over 2048), else
+        as float; ``half`` stores every layer but the exact ones as half;
+        ``float`` stores every layer as float; ``half_basis`` is ``half=True``.
+        It is recorded in the metadata as ``precision`` (so also as the
+        attribute ``neucomp_precision``).  None (default): ``half`` decides
+        and nothing is recorded.  Half keeps 11 significant bits: a stored
+        value is within ``2**-11`` of the value relatively (``2**-25``
+        absolutely below half's smallest normal number, ``6.1e-5``).
     compression : str
         One of :data:`COMPRESSIONS` (``zip`` by default; ``pxr24``, ``b44``,
         ``b44a``, ``dwaa`` and ``dwab`` are lossy).
@@ -132,7 +160,8 @@ def write_layer_stack(path: str | os.PathLike, layers: Mapping[str, np.ndarray],
     Raises
     ------
     InputError
-        Bad path, names, shapes, metadata, half layers, compression, NaN or
+        Bad path, names, shapes, metadata, half layers, precision (or both
+        ``half`` and ``precision`` given), compression, NaN or
         infinite values, values over the half range in a half layer, or the
         write failed.  The message names the file, and for a failed write
         the system's reason (``No space left on device``, ``Permission
@@ -146,7 +175,16 @@ def write_layer_stack(path: str | os.PathLike, layers: Mapping[str, np.ndarray],
         raise InputError(f"cannot write {name}: a layer stack is an OpenEXR file and must end in .exr")
     check_output_path(p, name)
     prepared = _prepare_layers(name, layers)
-    half_layers = _half_layers(name, half, prepared)
+    if precision is None:
+        half_layers = _half_layers(name, half, prepared)
+    else:
+        half_layers = _precision_layers(name, precision, half, prepared)
+        metadata = {} if metadata is None else metadata
+        if isinstance(metadata, Mapping):
+            if PRECISION_KEY in metadata:
+                raise InputError(f"cannot write {name}: the metadata key {PRECISION_KEY!r} is set by "
+                                 f"precision={precision!r}; leave it out of the metadata")
+            metadata = {**metadata, PRECISION_KEY: precision}
     if compression not in COMPRESSIONS:
         raise InputError(f"cannot write {name}: unknown compression {compression!r} "
                          f"(choose from {', '.join(COMPRESSIONS)})")
@@ -384,6 +422,29 @@ def _half_layers(name: str, half: Iterable[str] | bool, layers: Mapping[str, np.
     if unknown:
         raise InputError(f"cannot write {name}: half-float layers {', '.join(map(repr, unknown))} "
                          f"are not among the layers")
+    return chosen
+
+
+def _precision_layers(name: str, precision: str, half: Iterable[str] | bool,
+                      layers: Mapping[str, np.ndarray]) -> set[str]:
+    """The layers stored as half under ``precision`` (:data:`PRECISIONS`)."""
+    if precision not in PRECISIONS:
+        raise InputError(f"cannot write {name}: unknown precision {precision!r} (choose from {', '.join(PRECISIONS)})")
+    if half is True or (half not in (False, None) and (isinstance(half, str) or list(half))):
+        raise InputError(f"cannot write {name}: give either half or precision, not both")
+    if precision == "float":
+        return set()
+    if precision == "half_basis":
+        return _half_layers(name, True, layers)
+    chosen = set()
+    for lname, arr in layers.items():
+        if lname in EXACT_LAYERS:
+            continue
+        peak = float(np.abs(arr).max())
+        if precision == "half":
+            chosen.add(lname)        # over the range: refused by the writer, naming the layer
+        elif peak <= HALF_MAX and not (peak > HALF_EXACT_INTEGER and np.array_equal(arr, np.round(arr))):
+            chosen.add(lname)
     return chosen
 
 

@@ -142,7 +142,7 @@ def test_export_composite_and_layer_stack(window, qtbot, tmp_path):
     from renderer.layer_stack import read_layer_stack
     stack = read_layer_stack(exr)
     assert {"composite", "B"} <= set(stack.layers)
-    assert np.allclose(stack.layers["B"], PHOTO, atol=1e-6)
+    assert np.allclose(stack.layers["B"], PHOTO, rtol=2.0 ** -11, atol=1e-6)   # half: precision auto
 
 
 def test_a_failing_node_shows_its_error_on_the_node_and_in_the_viewer(window):

@@ -132,10 +132,14 @@ def test_export_stack_is_read_by_other_readers(tmp_path):
     with OpenEXR.File(str(path), separate_channels=True) as f:
         ch = f.channels()
         header = f.header()
-        assert np.allclose(ch["B.R"].pixels, b[..., 0]) and np.allclose(ch["B.B"].pixels, b[..., 2])
-        assert np.allclose(ch["S.Y"].pixels, 0.3)
-        assert np.allclose(ch["R"].pixels, b[..., 0] * 0.7, atol=1e-6)   # composite as default RGB
+        # precision auto (the default): every layer here fits half, so it is half; 11 significant bits
+        assert all(c.pixels.dtype == np.float16 for c in ch.values())
+        half = {"rtol": 2.0 ** -11, "atol": 2.0 ** -25}
+        assert np.allclose(ch["B.R"].pixels, b[..., 0], **half) and np.allclose(ch["B.B"].pixels, b[..., 2], **half)
+        assert np.allclose(ch["S.Y"].pixels, 0.3, **half)
+        assert np.allclose(ch["R"].pixels, b[..., 0] * 0.7, **half)   # composite as default RGB
         meta = json.loads(header["neucomp_metadata"])
+        assert meta["precision"] == "auto" and header["neucomp_precision"] == "auto"
     assert len(meta["sh_coefficients"]) == 9 and meta["graph"]["nodes"]["export"]["type"] == "export_stack"
     if shutil.which("exrheader"):
         text = subprocess.run(["exrheader", str(path)], capture_output=True, text=True, check=True).stdout

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import OpenEXR
 import pytest
 
 from app.cli import main
@@ -25,7 +26,22 @@ import nuke_numpy  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _stack(path: Path, shadow_gain=1.3, reflection_gain=0.6, seed=0):
+#: Half's unit roundoff: a half layer holds each value within this relative error.
+U_HALF = 2.0 ** -11
+
+
+def half_tolerance(stack, shadow_gain, reflection_gain):
+    """How far the script's result on half layers may be from the stored (half) composite,
+    per pixel: each of the five layers and the composite is rounded on its own, each by
+    at most ``U_HALF`` relatively; through ``I = B(1 - gS)(1 - A) + CA + R`` that is within
+    ``2**-9 (|B| (1 + g_S) + |C| + g_R |R|)``, four roundoffs of each term (plus float32
+    arithmetic, 1e-6)."""
+    L = stack.layers
+    return 4 * U_HALF * (np.abs(L["B"]) * (1 + shadow_gain) + np.abs(L["C"])
+                         + reflection_gain * np.abs(L["R"])) + 1e-6
+
+
+def _stack(path: Path, shadow_gain=1.3, reflection_gain=0.6, seed=0, precision=None):
     rng = np.random.default_rng(seed)
     h, w = 24, 32
     layers = {"B": rng.uniform(0, 2, (h, w, 3)), "S": rng.uniform(0, 1, (h, w, 1)),
@@ -36,8 +52,40 @@ def _stack(path: Path, shadow_gain=1.3, reflection_gain=0.6, seed=0):
                                 layers["R"] * np.float32(reflection_gain)).astype(np.float32)
     graph = {"nodes": {"blend": {"type": "blend", "params": {"shadow_gain": shadow_gain,
                                                              "reflection_gain": reflection_gain}}}}
-    write_layer_stack(path, layers, {"graph": graph}, default_layer="composite")
+    write_layer_stack(path, layers, {"graph": graph}, default_layer="composite", precision=precision)
     return read_layer_stack(path)
+
+
+def _blend_stored(stack, shadow_gain, reflection_gain):
+    """Neucomp's own composite (renderer.compositing.blend) of the layers as stored."""
+    L = stack.layers
+    return blend(L["B"], L["S"] * np.float32(shadow_gain), L["A"], L["C"], L["R"] * np.float32(reflection_gain))
+
+
+@pytest.mark.parametrize("g", [(1.0, 1.0), (1.3, 0.6)])
+def test_the_scripts_rebuild_the_composite_from_half_layers(tmp_path, g):
+    """With precision auto every layer is half, rounded independently of the composite:
+    the scripts' operations on the stored layers equal Neucomp's blend of the same stored
+    layers within 1e-5, and the stored composite within the half rounding."""
+    stack = _stack(tmp_path / "s.exr", *g, precision="auto")
+    with OpenEXR.File(str(tmp_path / "s.exr"), separate_channels=True) as f:
+        assert {c.pixels.dtype for c in f.channels().values()} == {np.dtype(np.float16)}
+    assert main(["export-nuke", str(tmp_path / "s.exr"), "-o", str(tmp_path / "comp.nk")]) == 0
+    assert main(["export-blender", str(tmp_path / "s.exr"), "-o", str(tmp_path / "comp.py")]) == 0
+    ours = _blend_stored(stack, *g)
+    tol = half_tolerance(stack, *g)
+    shown = nuke_numpy.interpret((tmp_path / "comp.nk").read_text(), stack.layers, stack.channels)
+    tree = ast.parse((tmp_path / "comp.py").read_text())
+    ops = next(ast.literal_eval(n.value) for n in tree.body if isinstance(n, ast.Assign)
+               and isinstance(n.targets[0], ast.Name) and n.targets[0].id == "OPS")
+    for result in (shown, apply_ops([tuple(op) for op in ops], stack.layers)):
+        assert np.abs(result - ours).max() < 1e-5
+        assert np.all(np.abs(result - stack.layers["composite"]) <= tol)
+    # the half rounding is there (the stored composite is not the blend of the stored layers) and the
+    # tolerance is far below what a wrong gain costs
+    assert np.abs(ours - stack.layers["composite"]).max() > 1e-5
+    wrong = _blend_stored(stack, g[0] + 0.05, g[1])
+    assert not np.all(np.abs(wrong - stack.layers["composite"]) <= tol)
 
 
 def test_gains_come_from_the_graph_in_the_header(tmp_path):
@@ -106,6 +154,8 @@ def test_a_stack_from_batch_replay_hands_off(tmp_path):
                            "--set", "blend.shadow_gain=1.4"], capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert proc.returncode == 0, proc.stderr
     stack = read_layer_stack(out / "photo.exr")
+    assert stack.metadata["precision"] == "auto"      # the default graph's export: half where it fits
     assert main(["export-nuke", str(out / "photo.exr"), "-o", str(tmp_path / "comp.nk")]) == 0
     shown = nuke_numpy.interpret((tmp_path / "comp.nk").read_text(), stack.layers, stack.channels)
-    assert np.abs(shown - stack.layers["composite"]).max() < 1e-5
+    assert np.abs(shown - _blend_stored(stack, 1.4, 1.0)).max() < 1e-5
+    assert np.all(np.abs(shown - stack.layers["composite"]) <= half_tolerance(stack, 1.4, 1.0))

@@ -208,7 +208,9 @@ def test_several_objects_graph_runs_in_batch_replay(tmp_path):
         m = stack.layers[f"mask_{name}"][..., 0]
         assert (m > 0.5).sum() > 200
         assert np.all(stack.layers["id"][..., 0][m > 0.99] == k + 1)
+    assert stack.metadata["precision"] == "auto"       # the mattes half, the id layer float (exact indices)
     total = sum(stack.layers[f"mask_{n}"] for n in names)
-    assert np.allclose(total, stack.layers["A"], atol=1e-5)
+    # the mattes and A each within half's 2**-11 of what was rendered (where they summed to 1e-5)
+    assert np.all(np.abs(total - stack.layers["A"]) <= 2.0 ** -11 * (total + stack.layers["A"]) + 1e-5)
     graph = json.loads((ROOT / "resources/graphs/several_objects.json").read_text())
     assert graph["nodes"]["render"]["inputs"]["scene"] == ["mug", "scene"]

@@ -5,7 +5,7 @@ import numpy as np
 
 from renderer.errors import InputError
 
-from ..errors import PortValueError
+from ..errors import GraphError, PortValueError
 from ..registry import register
 from ..schema import NodeSchema, Param, Port
 from ..types import PortType
@@ -246,8 +246,47 @@ def _export_stack(ctx, inputs, params):
         metadata["graph"] = ctx.graph_document()
     write_layer_stack(ctx.resolve(params["path"]), layers, metadata,
                       default_layer="composite" if "composite" in layers else None,
-                      half=params["half"])
+                      precision=params["precision"])
     return {}
+
+
+def _migrate_export_stack(version: int, params: dict) -> dict:
+    """Version 1 had ``half`` (bool, default false: every layer 32-bit float;
+    true: the per-basis layers half, the rest float).  It keeps its meaning:
+    ``precision`` ``float`` for false or absent, ``half_basis`` for true; a
+    graph saved without ``half`` asked for version 1's default, float."""
+    if version < 2:
+        half = params.pop("half", False)
+        if not isinstance(half, bool):
+            raise GraphError(f"an export_stack node of version 1: parameter 'half' must be true or false, "
+                             f"got {half!r}")
+        params.setdefault("precision", "half_basis" if half else "float")
+    return params
+
+
+def retired_param(type_id: str, name: str, value) -> tuple[str, object, str] | None:
+    """A parameter an older version of a node type had, as ``--set`` may still name it.
+
+    Parameters
+    ----------
+    type_id : str
+        The node's type.
+    name : str
+        The parameter named.
+    value : Any
+        The value given (a JSON value).
+
+    Returns
+    -------
+    (str, Any, str) or None
+        The current parameter, its value meaning the same, and a note telling
+        the user so; None when ``name`` is not a retired parameter of ``type_id``.
+    """
+    if type_id == "export_stack" and name == "half" and isinstance(value, bool):
+        new = "half_basis" if value else "float"
+        return "precision", new, (f"'half' is retired (export_stack version 2): {name}={str(value).lower()} "
+                                  f"is precision={new}; set 'precision' instead (auto, half, float, half_basis)")
+    return None
 
 
 register(NodeSchema(
@@ -272,8 +311,14 @@ register(NodeSchema(
                  "27 floats, coefficient-major: c0.R, c0.G, c0.B, c1.R, …)", optional=True),
             Port("camera_info", PortType.CAMERA_INFO, "the camera used, recorded in the header (camera: its four "
                  "values, mode, and where each value came from)", optional=True)),
+    version=2, migrate=_migrate_export_stack,
     params=(Param("path", "path", "out/layers.exr", "output EXR file"),
-            Param("half", "bool", False, "store per-basis layers as half floats"),
+            Param("precision", "choice", "auto",
+                  "how the layers are stored: auto: each layer 16-bit half when its values fit the half range "
+                  "(|v| <= 65504), else 32-bit float; half: every layer half; float: every layer float; "
+                  "half_basis: the per-basis layers half, the rest float (version 1's half: true). The id layer "
+                  "is always float (exact object indices). Recorded in the header as precision",
+                  choices=("auto", "half", "float", "half_basis")),
             Param("resample", "bool", True, "resample network-resolution layers bilinearly to the composite's size")),
 ))
 
