@@ -20,7 +20,7 @@ DEMO_DIR = RESOURCES_DIR / "demo"
 #: View > Proxy While Dragging is on (the network grid does not change).
 DRAG_PROXY = 2
 DEMO_OBJECT = "$RESOURCES/objects/teapot.ply"
-PHOTO_FILTER = "Images (*.png *.jpg *.jpeg *.tif *.tiff *.exr *.hdr)"
+PHOTO_FILTER = "Images (*.png *.jpg *.jpeg *.tif *.tiff *.heic *.heif *.hif *.exr *.hdr)"
 OBJECT_FILTER = "Objects (*.obj *.ply *.stl *.off *.glb *.gltf)"
 GRAPH_FILTER = "Neucomp graphs (*.json)"
 

@@ -82,19 +82,27 @@ def read_exif_fov(path: str | os.PathLike) -> ExifFov:
 
     Parameters
     ----------
-    path : the photo (JPEG, TIFF, PNG with an eXIf chunk, ...).
+    path : the photo (JPEG, TIFF, PNG with an eXIf chunk, HEIF, ...).
 
     Returns
     -------
     ExifFov; never raises for a file Pillow cannot read or one without EXIF
-    (``fov_y_deg`` is None and ``reason`` says why).
+    (``fov_y_deg`` is None and ``reason`` says why).  A HEIF file is read
+    through pillow-heif, which gives the size of the picture as libheif turns
+    it upright (its ``irot`` / ``imir``) and the EXIF orientation as 1, so
+    the FOV is that of the picture :func:`renderer.image_io.read_image`
+    returns, and ``orientation`` is 1.
     """
     from PIL import Image, UnidentifiedImageError
+
+    from .image_probe import is_heif, register_heif_opener
+    if is_heif(path):
+        register_heif_opener()
     try:
         with Image.open(path) as im:
             size = im.size
             exif = im.getexif()
-    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError, RuntimeError) as exc:
         return ExifFov(None, reason=f"no EXIF could be read ({type(exc).__name__})")
     return fov_from_exif(exif, size)
 

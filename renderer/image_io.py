@@ -1,7 +1,7 @@
 """Reading and writing single images (photos, backgrounds, panoramas, results).
 
 In memory an image is linear-light float32 (SPEC section 1): 8/16-bit files
-(PNG, JPEG, TIFF) are decoded from sRGB, OpenEXR, Radiance HDR and float TIFF
+(PNG, JPEG, TIFF, HEIF) are decoded from sRGB, OpenEXR, Radiance HDR and float TIFF
 are taken as linear.  Every failure a user's file can cause is an
 :class:`~renderer.errors.InputError` with one message naming the file; no
 OpenCV or OpenEXR exception reaches the caller.  Colour profiles (ICC) are
@@ -75,7 +75,7 @@ class Image:
 
 def read_image(path: str | os.PathLike, *, max_pixels: int = DEFAULT_MAX_PIXELS,
                downscale: bool = False, max_aspect: float | None = None) -> Image:
-    """Read a PNG, JPEG, TIFF, OpenEXR or Radiance HDR file as linear float32.
+    """Read a PNG, JPEG, TIFF, HEIF, OpenEXR or Radiance HDR file as linear float32.
 
     The format is taken from the file's content (a JPEG named ``.png`` reads
     as JPEG); the extension must be one of :data:`READ_EXTENSIONS`.
@@ -84,7 +84,14 @@ def read_image(path: str | os.PathLike, *, max_pixels: int = DEFAULT_MAX_PIXELS,
       channels; an alpha channel is returned separately and only rescaled to
       [0, 1].  Float TIFF is taken as linear.
     - JPEG: sRGB-decoded, EXIF orientation applied (the image is returned
-      upright), greyscale expanded.
+      upright), greyscale expanded.  PNG (its eXIf chunk) and TIFF: EXIF
+      orientation applied too.
+    - HEIF (``.heic``, ``.heif``, ``.hif``; HEVC-coded, decoded by libheif
+      through pillow-heif): the primary image, cropped and turned upright
+      by the file's own transforms (``clap``, ``irot``, ``imir``, which is
+      how HEIF stores the orientation; its EXIF orientation is not applied
+      again), decoded to 8 bits per sample (a 10- or 12-bit file is
+      reduced) and sRGB-decoded; alpha as for PNG.
     - OpenEXR: the first part only.  Its unprefixed ``R G B`` (and ``A``)
       channels, or unprefixed ``Y`` (greyscale); if there are no unprefixed
       colour channels, the first layer (in the header's alphabetical channel
@@ -145,6 +152,8 @@ def read_image(path: str | os.PathLike, *, max_pixels: int = DEFAULT_MAX_PIXELS,
     try:
         if kind == "exr":
             rgb, alpha, bits = _decode_exr(data, name)
+        elif kind == "heif":
+            rgb, alpha, bits = _decode_heif(data, name)
         else:
             rgb, alpha, bits = _decode_cv2(data, kind, name)
     except MemoryError:
@@ -338,6 +347,36 @@ def _decode_cv2(data: bytes, kind: str, name: str) -> tuple[np.ndarray, np.ndarr
         colour, alpha = arr[:, :, 2::-1], arr[:, :, 3]
     else:
         raise InputError(f"{name} has {channels} channels; only grey, grey+alpha, RGB and RGBA are supported")
+    rgb, bits = _to_linear(np.ascontiguousarray(colour), name)
+    return rgb, (None if alpha is None else _to_unit(alpha)), bits
+
+
+def _decode_heif(data: bytes, name: str) -> tuple[np.ndarray, np.ndarray | None, int]:
+    """A HEIF file's primary image, upright (libheif applies ``irot`` / ``imir``), as linear float32."""
+    from PIL import Image as PILImage
+
+    from .image_probe import register_heif_opener
+    register_heif_opener()
+    try:
+        with PILImage.open(io.BytesIO(data), formats=["HEIF"]) as im:
+            im.load()
+            if im.mode not in ("L", "LA", "RGB", "RGBA"):
+                im = im.convert("RGBA" if "A" in im.getbands() else "RGB")
+            arr = np.array(im)
+    except MemoryError:
+        raise
+    except Exception as exc:  # noqa: BLE001  (libheif's errors come as ValueError, OSError, RuntimeError ...)
+        why = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+        raise _corrupt(name, f"libheif cannot decode it: {why}") from None
+    if arr.ndim == 2:
+        arr = arr[:, :, None]
+    channels = arr.shape[2]
+    alpha = None
+    if channels in (1, 2):
+        colour = np.repeat(arr[:, :, :1], 3, axis=2)
+        alpha = arr[:, :, 1] if channels == 2 else None
+    else:
+        colour, alpha = arr[:, :, :3], (arr[:, :, 3] if channels == 4 else None)
     rgb, bits = _to_linear(np.ascontiguousarray(colour), name)
     return rgb, (None if alpha is None else _to_unit(alpha)), bits
 

@@ -3,7 +3,7 @@ dimensions, channels and the memory decoding it would take, checked before a byt
 pixels is decoded; and the OpenEXR header and channel readers (:mod:`renderer.image_io`
 re-exports these names).
 
-Size: one header probe per format (PNG, JPEG, TIFF, HDR, OpenEXR), each short, that share the limits.
+Size: one header probe per format (PNG, JPEG, TIFF, HEIF, HDR, OpenEXR), each short, that share the limits.
 """
 
 import io
@@ -11,6 +11,7 @@ import os
 import re
 import struct
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +35,11 @@ METADATA_BYTES = 64 * 1024 * 1024
 
 #: Extensions :func:`read_image` accepts (lower case) and the format each names.
 READ_EXTENSIONS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".tif": "TIFF", ".tiff": "TIFF",
-                   ".exr": "OpenEXR", ".hdr": "Radiance HDR"}
+                   ".heic": "HEIF", ".heif": "HEIF", ".hif": "HEIF", ".exr": "OpenEXR", ".hdr": "Radiance HDR"}
+#: Major brands (the ``ftyp`` box) of HEIF still images and sequences, ISO/IEC 23008-12
+#: (HEVC-coded; AV1-coded AVIF is not among them: this pillow-heif build has no AV1 decoder).
+HEIF_BRANDS = frozenset({b"heic", b"heix", b"heim", b"heis", b"hevc", b"hevx", b"hevm", b"hevs",
+                         b"mif1", b"msf1"})
 #: Bit depths :func:`write_image` accepts per extension; the first is the default.
 WRITE_BIT_DEPTHS = {".png": (8, 16), ".jpg": (8,), ".jpeg": (8,), ".tif": (16, 8), ".tiff": (16, 8),
                     ".exr": (32, 16), ".hdr": (32,)}
@@ -62,10 +67,11 @@ class ImageInfo:
     Attributes
     ----------
     kind : str
-        ``png``, ``jpeg``, ``tiff``, ``exr`` or ``hdr``.
+        ``png``, ``jpeg``, ``tiff``, ``heif``, ``exr`` or ``hdr``.
     width, height : int
         Pixels (the data window for OpenEXR; as stored, before any EXIF
-        rotation, for JPEG).
+        rotation, for JPEG; for HEIF the largest image extent, ``ispe``,
+        before the crop and rotation the file asks for).
     file_size : int
         Bytes.
     max_file_size : int
@@ -133,7 +139,7 @@ def _probe(handle, file_size: int, name: str) -> ImageInfo:
         if kind is None:
             expected = READ_EXTENSIONS.get(Path(name).suffix.lower(), "image")
             raise InputError(f"{name} is not a valid {expected} file: its content is not a PNG, JPEG, TIFF, "
-                             f"OpenEXR or Radiance HDR image (the file is corrupt or has the wrong extension)")
+                             f"HEIF, OpenEXR or Radiance HDR image (the file is corrupt or has the wrong extension)")
         width, height, sample_bytes, decoded = _HEADER_PROBE[kind](head, name)
     except OSError as exc:
         raise InputError(f"{name} cannot be read: {exc.strerror or exc}") from None
@@ -248,6 +254,59 @@ def _probe_tiff(head: _Head, name: str) -> tuple[int, int, int, int]:
     return values[256][0], values[257][0], max(1, samples * -(-bits // 8)), 16
 
 
+def _probe_heif(head: _Head, name: str) -> tuple[int, int, int, int]:
+    """The largest image extent (``ispe``) in the ``meta`` box of a HEIF file
+    (ISO base media file format boxes); refuses a file whose top-level boxes
+    run past its end (a truncated file) or that has no ``meta`` box."""
+    pos, meta = 0, None
+    for _ in range(4096):
+        if pos >= head.size:
+            break
+        box = head.read(pos, 16)
+        if len(box) < 8:
+            raise _corrupt(name, f"a HEIF box header at byte {pos:,} is incomplete")
+        size, kind = struct.unpack(">I4s", box[:8])
+        start = 8
+        if size == 1:
+            if len(box) < 16:
+                raise _corrupt(name, f"a HEIF box header at byte {pos:,} is incomplete")
+            size, start = struct.unpack(">Q", box[8:16])[0], 16
+        elif size == 0:                      # to the end of the file
+            size = head.size - pos
+        if size < start or pos + size > head.size:
+            raise _corrupt(name, f"the HEIF box {kind.decode('latin-1')!r} runs past the end of the file "
+                                 f"({head.size:,} bytes)")
+        if kind == b"meta" and meta is None:
+            if size > METADATA_BYTES:
+                raise _corrupt(name, f"its HEIF meta box is {size:,} bytes")
+            meta = head.read(pos + start, size - start)
+        pos += size
+    else:
+        raise _corrupt(name, "the HEIF file has too many boxes")
+    if meta is None:
+        raise _corrupt(name, "the HEIF file has no meta box")
+    extents = list(_heif_extents(meta[4:], name))        # meta is a full box: version and flags first
+    if not extents:
+        raise _corrupt(name, "the HEIF file gives no image size (no ispe property)")
+    width, height = max(extents, key=lambda e: e[0] * e[1])
+    # decoded to 8-bit RGB(A), up to 16-bit samples coded
+    return width, height, 8, 16
+
+
+def _heif_extents(blob: bytes, name: str, depth: int = 0):
+    """Every ``ispe`` (width, height) under the boxes in ``blob`` (``iprp``, ``ipco``)."""
+    pos = 0
+    while pos + 8 <= len(blob):
+        size, kind = struct.unpack(">I4s", blob[pos:pos + 8])
+        if size < 8 or pos + size > len(blob):
+            raise _corrupt(name, f"the HEIF box {kind.decode('latin-1')!r} in its meta box is malformed")
+        if kind == b"ispe" and size >= 20:
+            yield struct.unpack(">II", blob[pos + 12:pos + 20])
+        elif kind in (b"iprp", b"ipco") and depth < 4:
+            yield from _heif_extents(blob[pos + 8:pos + size], name, depth + 1)
+        pos += size
+
+
 def _probe_hdr(head: _Head, name: str) -> tuple[int, int, int, int]:
     width, height = _hdr_size(head.read(0, 65536 + 64), name)
     return width, height, 5, 16
@@ -309,9 +368,10 @@ def _exr_channel_bytes(blob: bytes, name: str) -> int:
     return total
 
 
-_HEADER_PROBE = {"png": _probe_png, "jpeg": _probe_jpeg, "tiff": _probe_tiff, "hdr": _probe_hdr,
-                 "exr": _probe_exr}
-_FORMAT_NAMES = {"png": "PNG", "jpeg": "JPEG", "tiff": "TIFF", "exr": "OpenEXR", "hdr": "Radiance HDR"}
+_HEADER_PROBE = {"png": _probe_png, "jpeg": _probe_jpeg, "tiff": _probe_tiff, "heif": _probe_heif,
+                 "hdr": _probe_hdr, "exr": _probe_exr}
+_FORMAT_NAMES = {"png": "PNG", "jpeg": "JPEG", "tiff": "TIFF", "heif": "HEIF", "exr": "OpenEXR",
+                 "hdr": "Radiance HDR"}
 
 
 def _sniff(data: bytes) -> str | None:
@@ -326,7 +386,33 @@ def _sniff(data: bytes) -> str | None:
         return "exr"
     if data.startswith(b"#?"):
         return "hdr"
+    if data[4:8] == b"ftyp" and data[8:12] in HEIF_BRANDS:
+        return "heif"
     return None
+
+
+def is_heif(path: str | os.PathLike) -> bool:
+    """True when the file's first bytes are a HEIF ``ftyp`` box (:data:`HEIF_BRANDS`); False
+    for any other content or a file that cannot be read."""
+    try:
+        with open(path, "rb") as f:
+            return _sniff(f.read(16)) == "heif"
+    except OSError:
+        return False
+
+
+@lru_cache(maxsize=None)
+def register_heif_opener() -> None:
+    """Let Pillow open HEIF files (pillow-heif's plugin, registered once per process).
+
+    pillow-heif decodes with libheif, which applies the file's crop and its
+    ``irot`` / ``imir`` transforms (the orientation); the plugin then sets the
+    EXIF orientation it hands to Pillow to 1 (the original is in
+    ``info["original_orientation"]``), so an ``ImageOps.exif_transpose``
+    afterwards does not turn the picture twice.
+    """
+    import pillow_heif
+    pillow_heif.register_heif_opener()
 
 
 def _corrupt(name: str, why: str) -> InputError:
@@ -442,7 +528,8 @@ def _exr_size(data: bytes, name: str) -> tuple[int, int]:
     return int(hi[0]) - int(lo[0]) + 1, int(hi[1]) - int(lo[1]) + 1
 
 
-_HEADER_SIZE = {"png": _png_size, "jpeg": _jpeg_size, "tiff": _tiff_size, "hdr": _hdr_size, "exr": _exr_size}
+_HEADER_SIZE = {"png": _png_size, "jpeg": _jpeg_size, "tiff": _tiff_size, "hdr": _hdr_size, "exr": _exr_size,
+                "heif": lambda data, name: None}     # _probe_heif walked the boxes; libheif checks the rest
 
 
 def exr_header(data: bytes, name: str) -> dict:

@@ -86,8 +86,9 @@ def _load_video_frame(ctx, path, params, max_pixels):
 
 LOAD_IMAGE = register(NodeSchema(
     type_id="load_image", title="Load Image", category="Input",
-    description="Reads a photo (PNG, JPEG, TIFF, EXR, HDR), or one frame of a video (MP4, MOV, MKV, AVI, WebM, "
-                "MXF, through PyAV), into linear float RGB; 8/16-bit files are sRGB-decoded. "
+    description="Reads a photo (PNG, JPEG, TIFF, HEIF, EXR, HDR), or one frame of a video (MP4, MOV, MKV, AVI, "
+                "WebM, MXF, through PyAV), into linear float RGB; 8/16-bit files are sRGB-decoded and turned "
+                "upright (EXIF orientation; HEIF's own rotation and mirroring). "
                 "Only regular files are read; the size and aspect ratio (at most 16:1) are checked from the "
                 "header before decoding.",
     execute=_load_image,
