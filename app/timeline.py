@@ -283,8 +283,12 @@ class Timeline(QWidget):
         graph, f = self.doc.graph, self.frame
         params = graph.nodes[self.node_id].params
         interp = self.interp.currentText()
+        names = key_params(graph, self.node_id)
+        if not names:
+            self.message.emit(f"Set Key: {self.node_id} has no parameter to key")
+            return False
         new = {}
-        for name in key_params(graph, self.node_id):
+        for name in names:
             old = graph.keys(self.node_id, name)
             at = next((k for k in old if k.frame == f), None)
             new[name] = [k for k in old if k.frame != f] + [Key(f, params[name], at.interp if at else interp)]

@@ -24,7 +24,9 @@ parameter is rounded.  Batch replay of a shot (:mod:`nodes.sequence`) sets
 every animated parameter to its value at each frame's number before the
 frame is evaluated (:func:`apply_frame`), so the cache re-runs what depends
 on it and nothing else.  Camera moves from Nuke come in as keys too
-(:func:`chan_keys`).
+(:func:`chan_keys`).  Keys are edited, checked, through the graph
+(``Graph.set_keys``, ``set_key``, ``remove_key``, ``go_to_frame``:
+:mod:`nodes.keyframes`), which the app's timeline uses.
 """
 from __future__ import annotations
 

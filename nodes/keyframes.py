@@ -31,7 +31,8 @@ __all__ = ["KEY_PARAMS", "animatable", "check_key", "key_params", "set_keys", "f
 #: parameter), besides those already animated.
 KEY_PARAMS = {"object": ("x", "y", "z", "yaw", "scale"),
               "camera": ("fov_y_deg", "height_mm", "pitch_deg", "roll_deg"),
-              "sh_light": ("yaw_deg", "intensity")}
+              "sh_light": ("yaw_deg", "intensity"),
+              "load_image": ()}     # its size limit is not a picture's parameter
 
 
 def _field(node_id: str, name: str) -> str:
@@ -90,7 +91,9 @@ def key_params(graph, node_id: str) -> list[str]:
     """The parameters a "set key" on ``node_id`` keys: :data:`KEY_PARAMS` of its type
     (else every ``float`` parameter), and every parameter already animated."""
     node = graph.node(node_id)
-    names = KEY_PARAMS.get(node.type) or tuple(p.name for p in node.schema.params if p.kind == "float")
+    names = KEY_PARAMS.get(node.type)
+    if names is None:
+        names = tuple(p.name for p in node.schema.params if p.kind == "float")
     out = [n for n in names if node.schema.param(n) is not None]
     out += [n for n in sorted(graph.animation.get(node_id, {})) if n not in out]
     return out

@@ -64,6 +64,8 @@ def test_int_and_list_parameters(graph):
     assert graph.nodes["object"].params["albedo"] == pytest.approx([0.5, 0.2, 0.2])
     assert key_params(graph, "object")[:5] == ["x", "y", "z", "yaw", "scale"]      # then the animated ones
     assert set(key_params(graph, "object")) >= {"x", "y", "z", "yaw", "scale", "face_budget", "albedo"}
+    assert key_params(graph, "blend") == ["shadow_gain", "reflection_gain"]       # a node's float parameters
+    assert key_params(graph, "photo") == []
 
 
 def test_keys_round_trip_through_the_graph_file(graph):

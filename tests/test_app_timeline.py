@@ -176,6 +176,24 @@ def test_the_animation_keys_work_from_the_viewer_and_not_inside_a_field(tw):
     assert t.frame == 3
 
 
+def test_deleting_an_animated_node_and_undoing_gives_its_keys_back(tw):
+    from app.commands import RemoveNodesCommand
+    w, t = tw, tw.timeline
+    t.set_key()
+    t.go_to(10)
+    _x_spin(w).setValue(700.0)
+    keys = _keys(w)
+    text = dumps_graph(w.doc.graph)
+    assert w.doc.execute(RemoveNodesCommand(w.doc.graph, ["object"]))
+    assert "object" not in w.doc.graph.animation
+    w.doc.undo_stack.undo()
+    assert _keys(w) == keys and dumps_graph(w.doc.graph) == text
+    w.editor.select(["object"])
+    w.editor.duplicate_selected()                 # a copy in the node graph keeps the animation
+    copy = next(n for n in w.doc.graph.nodes if n.startswith("object_"))
+    assert w.doc.graph.animation[copy] == keys
+
+
 def test_range_edits_are_saved_in_the_ui_and_undone(tw):
     w, t = tw, tw.timeline
     t.last.setValue(96)
