@@ -5,7 +5,7 @@
 
 An edit of an animated parameter at the current frame keys it there
 (auto-key, :class:`SetParamsCommand`); :class:`SetKeysCommand` is the
-timeline's key edits (app/timeline.py).
+timeline's key edits (app/timeline_commands.py).
 
 A command is applied once by :meth:`GraphCommand.apply` *before* it is
 pushed (so a refused edit raises there, is shown to the user and never
@@ -185,43 +185,6 @@ class SetParamsCommand(GraphCommand):
                 self.graph.animation.get(self.node_id, {}).get(k, []) == v for k, v in self.old_keys.items()):
             self.setObsolete(True)
         return True
-
-
-class SetKeysCommand(GraphCommand):
-    """Replace the keys of parameters of one node: ``{param: [Key, ...]}`` (an empty
-    list: not animated any more).  Undo gives back each parameter's keys, and the
-    value of a parameter that was not animated before."""
-
-    def __init__(self, graph: Graph, node_id: str, keys: dict[str, list], text: str | None = None) -> None:
-        super().__init__(graph, text or f"Keys {node_id}.{', '.join(keys)}")
-        self.node_id = node_id
-        self.new = {name: list(k) for name, k in keys.items()}
-        self.old: dict[str, list] = {}
-        self.old_values: dict[str, Any] = {}
-
-    def _do(self) -> None:
-        node = self.graph.node(self.node_id)
-        record = not self.old_values
-        done: list[str] = []
-        try:
-            for name, keys in self.new.items():
-                value = copy.deepcopy(node.params.get(name))
-                old = self.graph.set_keys(self.node_id, name, keys)
-                done.append(name)
-                if record:
-                    self.old[name], self.old_values[name] = old, value
-        except Exception:
-            for name in reversed(done):         # a refused key changes nothing
-                self.graph.set_keys(self.node_id, name, self.old[name])
-                self.graph.set_param(self.node_id, name, self.old_values[name])
-            self.old, self.old_values = {}, {}
-            raise
-
-    def _undo(self) -> None:
-        for name in reversed(list(self.old)):
-            self.graph.set_keys(self.node_id, name, self.old[name])
-            if not self.old[name]:
-                self.graph.set_param(self.node_id, name, self.old_values[name])
 
 
 class SetOverrideCommand(GraphCommand):

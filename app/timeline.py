@@ -9,7 +9,7 @@ Set Key, Delete Key and the interpolation of the key at the current frame.
 Moving the frame calls :meth:`nodes.graph.Graph.go_to_frame`: every animated
 parameter takes its value at that frame (so Properties shows the interpolated
 value and the viewer evaluates the frame).  Every key edit is one
-:class:`~app.commands.SetKeysCommand`; an edit of an animated parameter
+:class:`~app.timeline_commands.SetKeysCommand`; an edit of an animated parameter
 anywhere else (Properties, a drag in the viewer) keys it at the current frame
 (:class:`~app.commands.SetParamsCommand`'s auto-key).
 """
@@ -26,38 +26,13 @@ from nodes.animation import INTERPOLATIONS, Key
 from nodes.errors import GraphError
 from nodes.keyframes import key_params
 
-from .commands import SetKeysCommand, SetUiCommand
+from .commands import SetUiCommand
 from .document import Document
+from .timeline_commands import SetKeysCommand, frame_range, keys_at, keys_set_at, node_key_frames
 
-DEFAULT_RANGE = (1, 48)
 FPS = 24.0
 KEY_COLOUR = QColor("#f2c84b")           # Blender's keyframe yellow
 CURRENT_KEY_COLOUR = QColor("#ffffff")
-
-
-def node_key_frames(graph, node_id: str | None) -> list[float]:
-    """Every frame some parameter of ``node_id`` has a key on (sorted; [] for none)."""
-    if node_id is None:
-        return []
-    return sorted({k.frame for keys in graph.animation.get(node_id, {}).values() for k in keys})
-
-
-def frame_range(graph) -> tuple[int, int]:
-    """The timeline's range: ``graph.ui['timeline']`` (first, last), else
-    :data:`DEFAULT_RANGE` widened to cover every key of the graph."""
-    ui = graph.ui.get("timeline")
-    if isinstance(ui, dict):
-        try:
-            first, last = int(ui["first"]), int(ui["last"])
-            if first <= last:
-                return first, last
-        except (KeyError, TypeError, ValueError):
-            pass
-    frames = [k.frame for params in graph.animation.values() for keys in params.values() for k in keys]
-    first, last = DEFAULT_RANGE
-    if frames:
-        first, last = min(first, math.floor(min(frames))), max(last, math.ceil(max(frames)))
-    return first, last
 
 
 class KeySlider(QSlider):
@@ -265,14 +240,7 @@ class Timeline(QWidget):
     # ------------------------------------------------------------- keys
     def keys_here(self) -> dict[str, Key]:
         """The selected node's keys at the current frame, by parameter."""
-        if self.node_id is None:
-            return {}
-        out = {}
-        for name, keys in self.doc.graph.animation.get(self.node_id, {}).items():
-            k = next((k for k in keys if k.frame == self.frame), None)
-            if k is not None:
-                out[name] = k
-        return out
+        return keys_at(self.doc.graph, self.node_id, self.frame)
 
     def set_key(self) -> bool:
         """Key every parameter of :func:`nodes.keyframes.key_params` of the selected node
@@ -281,17 +249,12 @@ class Timeline(QWidget):
             self.message.emit("Set Key: select a node first")
             return False
         graph, f = self.doc.graph, self.frame
-        params = graph.nodes[self.node_id].params
         interp = self.interp.currentText()
         names = key_params(graph, self.node_id)
         if not names:
             self.message.emit(f"Set Key: {self.node_id} has no parameter to key")
             return False
-        new = {}
-        for name in names:
-            old = graph.keys(self.node_id, name)
-            at = next((k for k in old if k.frame == f), None)
-            new[name] = [k for k in old if k.frame != f] + [Key(f, params[name], at.interp if at else interp)]
+        new = keys_set_at(graph, self.node_id, names, f, interp)
         return self.doc.execute(SetKeysCommand(graph, self.node_id, new, f"Set key {self.node_id} at {f}"))
 
     def delete_key(self) -> bool:
@@ -302,7 +265,8 @@ class Timeline(QWidget):
             return False
         graph = self.doc.graph
         new = {name: [k for k in graph.keys(self.node_id, name) if k.frame != self.frame] for name in here}
-        return self.doc.execute(SetKeysCommand(graph, self.node_id, new, f"Delete key {self.node_id} at {self.frame}"))
+        return self.doc.execute(SetKeysCommand(graph, self.node_id, new,
+                                               f"Delete key {self.node_id} at {self.frame}"))
 
     def set_interpolation(self, interp: str) -> bool:
         """The interpolation after the selected node's keys at the current frame (or of new keys)."""
