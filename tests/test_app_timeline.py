@@ -153,6 +153,30 @@ def test_placing_in_the_viewer_delete_key_and_key_navigation(tw):
     assert _keys(w) == with_30
 
 
+def test_a_drag_in_the_viewer_keys_the_frame_in_one_undo_step(tw):
+    from PySide6.QtCore import QPointF
+    from app.gestures import drag
+    w, t = tw, tw.timeline
+    g = w.doc.graph
+    t.set_key()
+    t.go_to(48)
+    _x_spin(w).setValue(400.0)
+    t.go_to(20)
+    before, steps = _keys(w), w.doc.undo_stack.count()
+    x0, y0 = g.nodes["object"].params["x"], g.nodes["object"].params["y"]
+    here = scene.floor_to_pixel(scene.photo_camera(g), x0, y0, W, H)
+    a = w.viewer.canvas.photo_to_widget(*here)
+    drag(w.viewer.canvas, [a, a + QPointF(20, 0), a + QPointF(40, 5)])
+    assert w.doc.undo_stack.count() == steps + 1
+    x, y = g.nodes["object"].params["x"], g.nodes["object"].params["y"]
+    assert x != x0
+    assert Key(20, x, "smooth") in _keys(w)["x"] and Key(20, y, "smooth") in _keys(w)["y"]
+    assert [k.frame for k in _keys(w)["x"]] == [1, 20, 48]
+    w.doc.undo_stack.undo()
+    assert _keys(w) == before
+    assert g.nodes["object"].params["x"] == pytest.approx(x0)
+
+
 def test_the_animation_keys_work_from_the_viewer_and_not_inside_a_field(tw):
     from PySide6.QtCore import Qt
     from PySide6.QtTest import QTest
