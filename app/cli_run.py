@@ -101,6 +101,11 @@ def add_run_arguments(subparsers):
     run.add_argument("--float-layers", action="store_true",
                      help="store every layer of the stacks as 32-bit float (default: 16-bit half where the values "
                           "fit, the id layer float; sets every Export Layer Stack node's precision to float)")
+    run.add_argument("--layer-names", choices=["descriptive", "letters"], default=None,
+                     help="the stacks' layer names: descriptive (background, shadow, reflection, colour, matte, "
+                          "reflection_mask, colour_sh3, ...) or letters (the paper's B, S, R, C, A, M, C_sh3, ...); "
+                          "sets every Export Layer Stack node's layer_names (default: the nodes' own; graphs saved "
+                          "before node version 3 have letters)")
     run.add_argument("--format", default="png", choices=["png", "jpg", "tif", "exr"], help="composite format")
     run.add_argument("--input-node", metavar="ID", help="the load_image node the photos go into (default: 'photo')")
     run.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
@@ -134,6 +139,21 @@ def layer_precision(args) -> str | None:
     return "float"
 
 
+def layer_names(args) -> str | None:
+    """The stacks' layer names ``--layer-names`` asks for (None: the nodes' own).
+
+    Raises
+    ------
+    InputError
+        ``--layer-names`` without ``--layers``.
+    """
+    value = getattr(args, "layer_names", None)
+    if value is not None and not args.layers:
+        from renderer.errors import InputError
+        raise InputError("--layer-names: it says how the layer stacks name their layers; add --layers to write them")
+    return value
+
+
 def cmd_run(args) -> int:
     from .cli_shot import cmd_run_shot, wants_shot
     if wants_shot(args):          # frame patterns, videos, --frames, --stable-lighting, --movie
@@ -152,7 +172,8 @@ def cmd_run(args) -> int:
         from datagen.executor import spec_from_args
         result = replay(graph, photos, output_dir, layers=args.layers, fmt=args.format,
                         input_node=args.input_node, progress=_progress(args.quiet), evaluator=evaluator,
-                        executor=spec_from_args(args), layer_precision=layer_precision(args))
+                        executor=spec_from_args(args), layer_precision=layer_precision(args),
+                        layer_names=layer_names(args))
     finally:
         messages.close()
     result.failures[:0] = problems

@@ -78,7 +78,7 @@ def cmd_run_shot(args) -> int:
     from nodes.sequence import expand_shot, frames_done, replay_shot
     from renderer.errors import InputError
 
-    from .cli_run import _NodeMessages, _report, layer_precision
+    from .cli_run import _NodeMessages, _report, layer_names, layer_precision
     graph = load_graph(args.graph)
     apply_assignments(graph, args.set)
     items, problems = expand_shot(args.input, args.frames)
@@ -101,7 +101,7 @@ def cmd_run_shot(args) -> int:
                              input_node=args.input_node, progress=_progress(args.quiet), evaluator=evaluator,
                              stable_sigma=args.stable_lighting, movie=args.movie, fps=args.fps,
                              camera_yaw=camera_yaw, static=args.static_camera,
-                             layer_precision=layer_precision(args))
+                             layer_precision=layer_precision(args), layer_names=layer_names(args))
     except KeyboardInterrupt:
         print(f"neucomp run: stopped; {frames_done(output_dir)} of {len(items)} frames are done and kept in "
               f"{output_dir}; run the same command again to resume", file=sys.stderr)

@@ -215,7 +215,8 @@ def _unique_stem(path: Path, used: set[str]) -> str:
 
 def replay(graph: Graph, photos: list[Path], output_dir: Path, *, layers: bool = False, fmt: str = "png",
            input_node: str | None = None, progress: Callable[[Iterable], Iterable] | None = None,
-           evaluator: Evaluator | None = None, executor=None, layer_precision: str | None = None) -> BatchResult:
+           evaluator: Evaluator | None = None, executor=None, layer_precision: str | None = None,
+           layer_names: str | None = None) -> BatchResult:
     """Run ``graph`` once per photo and write ``<stem>.<fmt>`` (and, with
     ``layers``, ``<stem>.exr``) into ``output_dir``.
 
@@ -264,6 +265,11 @@ def replay(graph: Graph, photos: list[Path], output_dir: Path, *, layers: bool =
         (:data:`renderer.layer_stack.PRECISIONS`): the default stack's
         precision (``auto`` when None) and, when given, every Export Layer
         Stack node's ``precision`` for the run (put back after it).
+    layer_names : str, optional
+        ``descriptive`` or ``letters`` (:data:`renderer.layer_stack.LAYER_NAME_SCHEMES`):
+        every Export Layer Stack node's ``layer_names`` for the run (put back
+        after it); None: the nodes' own.  The default stack (a graph without an
+        Export Layer Stack node) names its layers ``<node>_<port>`` either way.
 
     Returns
     -------
@@ -294,7 +300,9 @@ def replay(graph: Graph, photos: list[Path], output_dir: Path, *, layers: bool =
         photos = [p for k, p in enumerate(photos) if k in keep]
         plan = [x for k, x in enumerate(plan) if k in keep]
     precision = check_layer_precision(layer_precision)
-    with folder_lock(output_dir, "neucomp run"), exporter_precision(graph, exporters, layer_precision):
+    check_layer_names(layer_names)
+    with folder_lock(output_dir, "neucomp run"), exporter_precision(graph, exporters, layer_precision), \
+            exporter_layer_names(graph, exporters, layer_names):
         remove_stale_temporaries(output_dir)
         if executor is not None and executor.kind == "ray":
             try:
@@ -337,6 +345,37 @@ def exporter_precision(graph: Graph, exporters: list[str], layer_precision: str 
     finally:
         for ex, value in old.items():
             graph.set_param(ex, "precision", value)
+
+
+def check_layer_names(layer_names: str | None) -> str | None:
+    """``layer_names`` (None or one of :data:`renderer.layer_stack.LAYER_NAME_SCHEMES`).
+
+    Raises
+    ------
+    InputError
+        Any other value.
+    """
+    if layer_names is None:
+        return None
+    from renderer.layer_stack import check_layer_names as check
+    return check(layer_names, "--layer-names")
+
+
+@contextlib.contextmanager
+def exporter_layer_names(graph: Graph, exporters: list[str], layer_names: str | None):
+    """Every exporter's ``layer_names`` set to ``layer_names`` for the block
+    (nothing when None), put back after it."""
+    if layer_names is None or not exporters:
+        yield
+        return
+    old = {ex: graph.nodes[ex].params["layer_names"] for ex in exporters}
+    for ex in exporters:
+        graph.set_param(ex, "layer_names", layer_names)
+    try:
+        yield
+    finally:
+        for ex, value in old.items():
+            graph.set_param(ex, "layer_names", value)
 
 
 _TASK_STATE: dict = {}

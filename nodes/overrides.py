@@ -34,7 +34,7 @@ def load_override(ov, port_type: PortType, base_dir: str | None):
             return np.ascontiguousarray(chan[..., None], dtype=np.float32)
         if port_type == PortType.STACK:
             from renderer.layer_stack import read_layer_stack
-            return read_layer_stack(path).layers
+            return read_layer_stack(path).spec_layers()   # SPEC §3 names under either layer-name scheme
         raise InputError(f"a {port_type.value} output cannot be overridden by a file")
     values = np.asarray(ov.value, dtype=np.float64)
     if port_type == PortType.IMAGE and values.size in (1, 3):

@@ -283,7 +283,8 @@ def frames_done(folder: Path) -> int:
 def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = False, fmt: str = "png",
                 input_node: str | None = None, progress: Callable | None = None, evaluator=None,
                 stable_sigma: float | None = None, movie: str | None = None, fps: float = 24.0,
-                camera_yaw: list | None = None, static: bool = False, layer_precision: str | None = None):
+                camera_yaw: list | None = None, static: bool = False, layer_precision: str | None = None,
+                layer_names: str | None = None):
     """Batch replay of a shot: every frame, resumable, optionally with stable lighting and a preview movie.
 
     What :func:`nodes.batch.replay` does for photos (one evaluator, a failed
@@ -320,15 +321,19 @@ def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = Fals
         As :func:`nodes.batch.replay`'s: the default stacks' precision
         (``auto`` when None) and, when given, every Export Layer Stack node's
         for the run; with ``layers`` it is part of the run record's digest.
+    layer_names : str, optional
+        As :func:`nodes.batch.replay`'s: every Export Layer Stack node's
+        ``layer_names`` for the run (part of the digest, as the node's parameter).
 
     Returns
     -------
     nodes.batch.BatchResult
         With ``skipped``: the keys of the frames a previous run finished.
     """
-    from .batch import exporter_precision
+    from .batch import check_layer_names, exporter_layer_names, exporter_precision
     exporters = sorted(i for i, n in graph.nodes.items() if n.type == "export_stack")
-    with exporter_precision(graph, exporters, layer_precision):
+    check_layer_names(layer_names)
+    with exporter_precision(graph, exporters, layer_precision), exporter_layer_names(graph, exporters, layer_names):
         return _replay_shot(graph, items, output_dir, layers=layers, fmt=fmt, input_node=input_node,
                             progress=progress, evaluator=evaluator, stable_sigma=stable_sigma, movie=movie,
                             fps=fps, camera_yaw=camera_yaw, static=static, layer_precision=layer_precision)

@@ -1,7 +1,9 @@
 """Hand-off of a layer stack to Nuke and Blender (issue 17 item 3).
 
 From an exported layer stack (SPEC section 4: layers ``B``, ``S``, ``A``,
-``C``, ``R`` and the graph in the header) this writes a script that rebuilds
+``C``, ``R`` and the graph in the header; stored as ``background``,
+``shadow``, ``matte``, ``colour``, ``reflection`` in a stack whose header
+says ``layer_names: descriptive``) this writes a script that rebuilds
 the composite of paper Eq. 1 with the other program's own nodes, so that a
 compositor can go on there (tweak the gains, grade a layer, swap the plate)::
 
@@ -13,8 +15,10 @@ node (1 when the header has no graph).
 Both scripts are built from one list of operations (:func:`composite_ops`),
 each ``(name, op, inputs, argument)``:
 
-- ``("B", "layer", (), "B")``: a layer of the stack as RGB (one channel
-  copied to all three);
+- ``("B", "layer", (), "background")``: a layer of the stack as RGB (one
+  channel copied to all three), by the name the stack stores it under
+  (``"B"`` in a letters stack); the operation names are the SPEC letters
+  under either scheme;
 - ``("Sg", "gain", ("S",), 1.2)``: times a constant;
 - ``("1-S", "invert", ("Sg",), None)``: one minus;
 - ``("BS", "multiply", ("B", "1-S"), None)`` and ``"plus"``: per pixel.
@@ -36,9 +40,16 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from .errors import InputError
+from .layer_stack import DEFAULT_READ_SCHEME, file_layer_name
 
 #: Layers the composite needs (SPEC section 3 names).
 NEEDED = ("B", "S", "A", "C", "R")
+
+
+def needed_layers(layer_names: str = DEFAULT_READ_SCHEME) -> tuple[str, ...]:
+    """The stored names of :data:`NEEDED` in a stack of scheme ``layer_names``
+    (``descriptive``: ``background``, ``shadow``, ``matte``, ``colour``, ``reflection``)."""
+    return tuple(file_layer_name(n, layer_names) for n in NEEDED)
 
 
 def gains(metadata: Mapping[str, Any]) -> tuple[float, float]:
@@ -56,10 +67,13 @@ def gains(metadata: Mapping[str, Any]) -> tuple[float, float]:
     return float(params.get("shadow_gain", 1.0)), float(params.get("reflection_gain", 1.0))
 
 
-def composite_ops(shadow_gain: float = 1.0, reflection_gain: float = 1.0) -> list[tuple]:
-    """The operations of Eq. 1 with gains (see the module notes); the last one is the result."""
-    ops = [("B", "layer", (), "B"), ("S", "layer", (), "S"), ("A", "layer", (), "A"),
-           ("C", "layer", (), "C"), ("R", "layer", (), "R")]
+def composite_ops(shadow_gain: float = 1.0, reflection_gain: float = 1.0,
+                  layer_names: str = DEFAULT_READ_SCHEME) -> list[tuple]:
+    """The operations of Eq. 1 with gains (see the module notes); the last one is the result.
+
+    ``layer_names`` is the stack's scheme (:attr:`renderer.layer_stack.LayerStack.layer_names`):
+    the ``layer`` operations read the layers under the names it stores them as."""
+    ops = [(n, "layer", (), file_layer_name(n, layer_names)) for n in NEEDED]
     s, r = "S", "R"
     if shadow_gain != 1.0:
         ops.append(("S_gain", "gain", ("S",), float(shadow_gain)))
@@ -76,12 +90,15 @@ def composite_ops(shadow_gain: float = 1.0, reflection_gain: float = 1.0) -> lis
     return ops
 
 
-def check_stack(layers: Mapping[str, Any], path: str) -> None:
-    """:class:`InputError` naming the file and the first layer the composite needs that it lacks."""
-    missing = [name for name in NEEDED if name not in layers]
+def check_stack(layers: Mapping[str, Any], path: str, layer_names: str = DEFAULT_READ_SCHEME) -> None:
+    """:class:`InputError` naming the file and the first layer the composite needs that it lacks
+    (under the stack's scheme ``layer_names``)."""
+    needed = needed_layers(layer_names)
+    missing = [name for name in needed if name not in layers]
     if missing:
-        raise InputError(f"{path}: no layer {missing[0]!r} (a hand-off needs {', '.join(NEEDED)}: export them "
-                         f"with the Export Layer Stack node's background, shadow, alpha, colour and reflection)")
+        raise InputError(f"{path}: no layer {missing[0]!r} (a hand-off needs {', '.join(needed)}, its header "
+                         f"saying layer_names {layer_names}: export them with the Export Layer Stack node's "
+                         f"background, shadow, alpha, colour and reflection)")
 
 
 def apply_ops(ops: list[tuple], layers: Mapping[str, Any]):

@@ -7,6 +7,15 @@ Blender and OpenImageIO list every layer by name.  Per-basis layers are one
 layer per SH basis, ``<layer>_sh<i>``.  The header holds the caller's
 metadata as JSON.  Files are single-part scanline images.  Each layer is
 stored as 16-bit half or 32-bit float (``precision``: :data:`PRECISIONS`).
+
+Layer names (``layer_names``: :data:`LAYER_NAME_SCHEMES`): in memory, in the
+graph and in datasets the layers carry the paper's SPEC section 3 names
+(``B``, ``S``, ``R``, ``C``, ``A``, ``M``, ``C_sh3`` ...).  A stack for users
+may store them under descriptive names (:data:`DESCRIPTIVE_NAMES`:
+``background``, ``shadow``, ``reflection``, ``colour``, ``matte``,
+``reflection_mask``, ``colour_sh3`` ...), so that no layer of a flat channel
+list reads as a colour channel (``B.R``, ``R.G``); the header records which
+(:data:`LAYER_NAMES_KEY`), and a stack without the key has the letters.
 """
 from __future__ import annotations
 
@@ -63,6 +72,33 @@ EXACT_LAYERS = frozenset({"id"})
 #: Largest whole number up to which every whole number is exact in half.
 HALF_EXACT_INTEGER = 2048.0
 
+#: The layer-name schemes of a stack: ``descriptive`` (the SPEC section 3
+#: layers stored under :data:`DESCRIPTIVE_NAMES`) and ``letters`` (the paper's
+#: names as they are).
+LAYER_NAME_SCHEMES = ("descriptive", "letters")
+#: Metadata key recording the scheme (so also the attribute ``neucomp_layer_names``);
+#: a stack without it has the letters.
+LAYER_NAMES_KEY = "layer_names"
+#: The scheme of a stack whose header does not say (every stack before the key).
+DEFAULT_READ_SCHEME = "letters"
+#: SPEC section 3 (paper) layer name -> its name in a ``descriptive`` stack.
+#: A per-basis slice ``<letters>_sh<i>`` is ``<descriptive>_sh<i>``; layers
+#: not listed (``composite``, ``mask_<object>``, ``id``, ...) keep their names.
+DESCRIPTIVE_NAMES: dict[str, str] = {
+    "B": "background", "S": "shadow", "R": "reflection", "C": "colour", "A": "matte",
+    "M": "reflection_mask", "I": "ground_truth",
+    "Rspec": "reflection_specular", "Rglossy": "reflection_glossy",
+    "SspecB": "blocked_specular", "SglossyB": "blocked_glossy",
+    "Sdiffn": "shadow_numerator", "Sdiffd": "shadow_denominator",
+}
+_LETTER_NAMES = {v: k for k, v in DESCRIPTIVE_NAMES.items()}
+#: One-channel layers whose channel is ``A`` (alpha), not ``Y``: the alpha
+#: layer under either scheme.
+ALPHA_LAYERS = frozenset({"A", DESCRIPTIVE_NAMES["A"]})
+#: Names a descriptive layer never has: channel letters and Nuke's built-in layers.
+RESERVED_LAYER_NAMES = frozenset({"R", "G", "B", "A", "Y", "Z", "rgba", "rgb", "alpha", "depth", "motion",
+                                  "forward", "backward", "mask", "deep"})
+
 
 @dataclass
 class LayerStack:
@@ -84,6 +120,11 @@ class LayerStack:
         Each layer's EXR channel suffixes in the order of its last axis.
     default_layer : str or None
         The layer a viewer shows first (the unprefixed channels), if any.
+    layer_names : str
+        The file's layer-name scheme (:data:`LAYER_NAME_SCHEMES`), from its
+        header's ``layer_names``; ``letters`` when the header does not say.
+        :meth:`spec_layer` and :meth:`spec_layers` look layers up by their
+        SPEC section 3 names under either scheme.
     """
 
     path: str
@@ -91,6 +132,35 @@ class LayerStack:
     metadata: dict[str, Any] = field(default_factory=dict)
     channels: dict[str, list[str]] = field(default_factory=dict)
     default_layer: str | None = None
+    layer_names: str = DEFAULT_READ_SCHEME
+
+    def name_for(self, spec_name: str) -> str:
+        """The file's name of the SPEC section 3 layer ``spec_name`` (``"B"`` is
+        ``"background"`` in a descriptive stack, ``"B"`` in a letters one)."""
+        return file_layer_name(spec_name, self.layer_names)
+
+    def spec_layer(self, spec_name: str) -> np.ndarray:
+        """The layer with SPEC section 3 name ``spec_name`` (``B``, ``C_sh3``, ``mask_cup``)
+        under the file's scheme, as (H, W, C) float32.
+
+        Raises
+        ------
+        InputError
+            The stack has no such layer (the message names the file, both names
+            and the scheme).
+        """
+        name = self.name_for(spec_name)
+        if name not in self.layers:
+            also = f" ({spec_name!r} in SPEC names)" if name != spec_name else ""
+            raise InputError(f"{self.path} has no layer {name!r}{also}; its layer names are "
+                             f"{self.layer_names} (layers: {_list_names(self.layers)})")
+        return self.layers[name]
+
+    def spec_layers(self) -> dict[str, np.ndarray]:
+        """Every layer under its SPEC section 3 name (the names nodes and datasets
+        use): a descriptive stack's names turned back into letters, the others
+        as they are."""
+        return {spec_layer_name(name, self.layer_names): arr for name, arr in self.layers.items()}
 
     def channel_names(self, layer: str) -> list[str]:
         """EXR channel suffixes of ``layer`` in array order (e.g. ``['R', 'G', 'B']``)."""
@@ -113,7 +183,7 @@ class LayerStack:
 def write_layer_stack(path: str | os.PathLike, layers: Mapping[str, np.ndarray],
                       metadata: Mapping[str, Any] | None = None, *, default_layer: str | None = None,
                       half: Iterable[str] | bool = (), precision: str | None = None,
-                      compression: str = "zip") -> None:
+                      compression: str = "zip", layer_names: str | None = None) -> None:
     """Write layers to one multi-layer OpenEXR file, atomically.
 
     Parameters
@@ -156,12 +226,22 @@ def write_layer_stack(path: str | os.PathLike, layers: Mapping[str, np.ndarray],
     compression : str
         One of :data:`COMPRESSIONS` (``zip`` by default; ``pxr24``, ``b44``,
         ``b44a``, ``dwaa`` and ``dwab`` are lossy).
+    layer_names : str, optional
+        One of :data:`LAYER_NAME_SCHEMES`; ``layers`` (and ``default_layer``,
+        ``half``) then carry SPEC section 3 names.  ``descriptive``: each is
+        stored under :func:`file_layer_name` (``B`` as ``background``,
+        ``C_sh3`` as ``colour_sh3``; two layers that would get one name, or a
+        layer already named like a descriptive one, are refused);
+        ``letters``: as they are.  Recorded in the metadata as
+        ``layer_names`` (so also as ``neucomp_layer_names``).  None (default):
+        the names as given, nothing recorded (readers take such a stack as
+        ``letters``).
 
     Raises
     ------
     InputError
         Bad path, names, shapes, metadata, half layers, precision (or both
-        ``half`` and ``precision`` given), compression, NaN or
+        ``half`` and ``precision`` given), layer names, compression, NaN or
         infinite values, values over the half range in a half layer, or the
         write failed.  The message names the file, and for a failed write
         the system's reason (``No space left on device``, ``Permission
@@ -174,6 +254,14 @@ def write_layer_stack(path: str | os.PathLike, layers: Mapping[str, np.ndarray],
     if p.suffix.lower() != ".exr":
         raise InputError(f"cannot write {name}: a layer stack is an OpenEXR file and must end in .exr")
     check_output_path(p, name)
+    if layer_names is not None:
+        layers, default_layer, half = _rename_layers(name, layers, layer_names, default_layer, half)
+        metadata = {} if metadata is None else metadata
+        if isinstance(metadata, Mapping):
+            if LAYER_NAMES_KEY in metadata:
+                raise InputError(f"cannot write {name}: the metadata key {LAYER_NAMES_KEY!r} is set by "
+                                 f"layer_names={layer_names!r}; leave it out of the metadata")
+            metadata = {**metadata, LAYER_NAMES_KEY: layer_names}
     prepared = _prepare_layers(name, layers)
     if precision is None:
         half_layers = _half_layers(name, half, prepared)
@@ -211,10 +299,10 @@ def write_layer_stack(path: str | os.PathLike, layers: Mapping[str, np.ndarray],
             if peak > HALF_MAX:
                 raise InputError(f"cannot write {name}: layer {lname!r} has values up to {peak:g}, "
                                  f"over the half-float limit {HALF_MAX:g}")
-        for k, suffix in enumerate(channel_names(lname, arr.shape[2])):
+        for k, suffix in enumerate(_suffixes(lname, arr.shape[2])):
             channels[f"{lname}.{suffix}"] = np.ascontiguousarray(arr[:, :, k], dtype=dtype)
     if default_layer is not None:
-        for suffix in channel_names(default_layer, prepared[default_layer].shape[2]):
+        for suffix in _suffixes(default_layer, prepared[default_layer].shape[2]):
             channels[suffix] = channels[f"{default_layer}.{suffix}"].copy()
 
     # Encoded in memory and written by Python: OpenEXR's own file output
@@ -261,7 +349,8 @@ def read_layer_stack(path: str | os.PathLike, *, max_pixels: int = DEFAULT_MAX_P
         The file does not exist, is a folder, is empty, is not an OpenEXR
         file, is truncated or corrupt, has several parts, subsampled channels
         or a data window over ``max_pixels``, or its metadata is not valid
-        JSON.  The message names the file.
+        JSON, or its ``layer_names`` is not one of :data:`LAYER_NAME_SCHEMES`.
+        The message names the file.
     """
     name = os.fspath(path)
     data = read_user_bytes(name, "a layer stack")
@@ -305,8 +394,59 @@ def read_layer_stack(path: str | os.PathLike, *, max_pixels: int = DEFAULT_MAX_P
             default = UNPREFIXED_LAYER
     elif default not in layers:
         default = None
-    return LayerStack(path=name, layers=layers, metadata=_read_metadata(name, header),
-                      channels=channels, default_layer=default)
+    metadata = _read_metadata(name, header)
+    return LayerStack(path=name, layers=layers, metadata=metadata, channels=channels, default_layer=default,
+                      layer_names=layer_name_scheme(metadata, name))
+
+
+def check_layer_names(layer_names: str, where: str = "layer_names") -> str:
+    """``layer_names`` if it is one of :data:`LAYER_NAME_SCHEMES`, else :class:`InputError` naming ``where``."""
+    if layer_names not in LAYER_NAME_SCHEMES:
+        raise InputError(f"{where}: unknown layer-name scheme {layer_names!r} "
+                         f"(choose from {', '.join(LAYER_NAME_SCHEMES)})")
+    return layer_names
+
+
+def layer_name_scheme(metadata: Mapping[str, Any], path: str = "the stack") -> str:
+    """The layer-name scheme a stack header records (``letters`` when it records none).
+
+    Raises
+    ------
+    InputError
+        The header's ``layer_names`` is not one of :data:`LAYER_NAME_SCHEMES`
+        (the message names ``path``).
+    """
+    value = metadata.get(LAYER_NAMES_KEY, DEFAULT_READ_SCHEME)
+    if value not in LAYER_NAME_SCHEMES:
+        raise InputError(f"{path}: the header's {LAYER_NAMES_KEY} is {value!r}, not one of "
+                         f"{', '.join(LAYER_NAME_SCHEMES)}")
+    return value
+
+
+def _split_slice(name: str) -> tuple[str, str]:
+    """``("C", "_sh3")`` for ``C_sh3``; ``(name, "")`` for a layer that is no per-basis slice."""
+    m = _BASIS_SLICE.search(name)
+    return (name[:m.start()], m.group(0)) if m else (name, "")
+
+
+def file_layer_name(spec_name: str, layer_names: str) -> str:
+    """The name a layer with SPEC section 3 name ``spec_name`` is stored under in a
+    stack of scheme ``layer_names`` (``file_layer_name("C_sh3", "descriptive")`` is
+    ``"colour_sh3"``; any name under ``letters``, and names not in
+    :data:`DESCRIPTIVE_NAMES`, as they are)."""
+    if check_layer_names(layer_names) == "letters":
+        return spec_name
+    base, suffix = _split_slice(spec_name)
+    return DESCRIPTIVE_NAMES.get(base, base) + suffix
+
+
+def spec_layer_name(name: str, layer_names: str) -> str:
+    """The SPEC section 3 name of the layer a stack of scheme ``layer_names`` stores as
+    ``name`` (the inverse of :func:`file_layer_name`)."""
+    if check_layer_names(layer_names) == "letters":
+        return name
+    base, suffix = _split_slice(name)
+    return _LETTER_NAMES.get(base, base) + suffix
 
 
 def stack_basis(layers: Mapping[str, np.ndarray] | LayerStack, name: str) -> np.ndarray:
@@ -372,6 +512,38 @@ def split_basis(name: str, array: np.ndarray) -> dict[str, np.ndarray]:
 def _list_names(names: Iterable[str], limit: int = 12) -> str:
     names = list(names)
     return ", ".join(names[:limit]) + (" ..." if len(names) > limit else "")
+
+
+def _suffixes(layer: str, channels: int) -> list[str]:
+    """EXR channel suffixes of a layer: :func:`renderer.layers.channel_names`, with
+    ``A`` for the one-channel alpha layer under either scheme (``A.A``, ``matte.A``)."""
+    if channels == 1 and layer in ALPHA_LAYERS:
+        return ["A"]
+    return channel_names(layer, channels)
+
+
+def _rename_layers(name: str, layers: Mapping[str, np.ndarray], layer_names: str, default_layer: str | None,
+                   half: Iterable[str] | bool):
+    """``layers``, ``default_layer`` and ``half`` under ``layer_names``'s file names
+    (:func:`write_layer_stack`)."""
+    check_layer_names(layer_names, f"cannot write {name}: layer_names")
+    if layer_names == "letters":
+        return layers, default_layer, half
+    renamed: dict[str, np.ndarray] = {}
+    source: dict[str, str] = {}
+    for lname, arr in layers.items():
+        new = file_layer_name(lname, layer_names) if isinstance(lname, str) else lname
+        if new in source or (new != lname and new in layers):
+            first, second = (source[new], lname) if new in source else (lname, new)
+            raise InputError(f"cannot write {name}: layers {first!r} and {second!r} would both be stored as "
+                             f"{new!r} under layer_names='descriptive'; rename one of them or use 'letters'")
+        source[new] = lname
+        renamed[new] = arr
+    if default_layer is not None:
+        default_layer = file_layer_name(default_layer, layer_names)
+    if not isinstance(half, bool) and half is not None:
+        half = [file_layer_name(h, layer_names) for h in ([half] if isinstance(half, str) else half)]
+    return renamed, default_layer, half
 
 
 def _channel_key(suffix: str) -> tuple:

@@ -141,8 +141,8 @@ def test_export_composite_and_layer_stack(window, qtbot, tmp_path):
     qtbot.waitUntil(lambda: getattr(window, "exported", None) == str(exr.resolve()), timeout=20000)
     from renderer.layer_stack import read_layer_stack
     stack = read_layer_stack(exr)
-    assert {"composite", "B"} <= set(stack.layers)
-    assert np.allclose(stack.layers["B"], PHOTO, rtol=2.0 ** -11, atol=1e-6)   # half: precision auto
+    assert {"composite", "B"} <= set(stack.spec_layers())      # stored as 'background' when descriptive
+    assert np.allclose(stack.spec_layer("B"), PHOTO, rtol=2.0 ** -11, atol=1e-6)   # half: precision auto
 
 
 def test_a_failing_node_shows_its_error_on_the_node_and_in_the_viewer(window):

@@ -68,9 +68,10 @@ def test_run_writes_composites_and_stacks(photos, tmp_path, capsys, graph_file):
         assert (out / f"p{k}.exr").exists()
     if shutil.which("exrheader"):
         header = subprocess.run(["exrheader", str(out / "p0.exr")], capture_output=True, text=True, check=True).stdout
-        for channel in ("R", "G", "B", "B.R", "B.G", "B.B", "composite.R"):
+        # a new Export Layer Stack node names the layers descriptively (node version 3)
+        for channel in ("R", "G", "B", "background.R", "background.G", "background.B", "composite.R"):
             assert f"\n    {channel}," in header or f" {channel}, " in header, channel
-        assert "neucomp_sh_coefficients" in header
+        assert "neucomp_sh_coefficients" in header and 'neucomp_layer_names (type string): "descriptive"' in header
 
 
 def test_a_failing_photo_is_reported_and_the_others_finish(photos, tmp_path, capsys, graph_file):

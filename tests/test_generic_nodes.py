@@ -120,7 +120,7 @@ def test_export_stack_is_read_by_other_readers(tmp_path):
     g.add_node("sh_light", "light")
     g.add_node("blend", "blend")
     g.add_node("constant", "s", {"value": [0.3], "width": 10, "height": 8})
-    g.add_node("export_stack", "export", {"path": "layers.exr"})
+    g.add_node("export_stack", "export", {"path": "layers.exr", "layer_names": "letters"})   # the paper's names
     g.connect("photo", "image", "blend", "background")
     g.connect("s", "mask", "blend", "shadow")
     g.connect("blend", "composite", "export", "composite")

@@ -36,12 +36,12 @@ def half_tolerance(stack, shadow_gain, reflection_gain):
     at most ``U_HALF`` relatively; through ``I = B(1 - gS)(1 - A) + CA + R`` that is within
     ``2**-9 (|B| (1 + g_S) + |C| + g_R |R|)``, four roundoffs of each term (plus float32
     arithmetic, 1e-6)."""
-    L = stack.layers
+    L = stack.spec_layers()
     return 4 * U_HALF * (np.abs(L["B"]) * (1 + shadow_gain) + np.abs(L["C"])
                          + reflection_gain * np.abs(L["R"])) + 1e-6
 
 
-def _stack(path: Path, shadow_gain=1.3, reflection_gain=0.6, seed=0, precision=None):
+def _stack(path: Path, shadow_gain=1.3, reflection_gain=0.6, seed=0, precision=None, layer_names=None):
     rng = np.random.default_rng(seed)
     h, w = 24, 32
     layers = {"B": rng.uniform(0, 2, (h, w, 3)), "S": rng.uniform(0, 1, (h, w, 1)),
@@ -52,22 +52,26 @@ def _stack(path: Path, shadow_gain=1.3, reflection_gain=0.6, seed=0, precision=N
                                 layers["R"] * np.float32(reflection_gain)).astype(np.float32)
     graph = {"nodes": {"blend": {"type": "blend", "params": {"shadow_gain": shadow_gain,
                                                              "reflection_gain": reflection_gain}}}}
-    write_layer_stack(path, layers, {"graph": graph}, default_layer="composite", precision=precision)
+    write_layer_stack(path, layers, {"graph": graph}, default_layer="composite", precision=precision,
+                      layer_names=layer_names)
     return read_layer_stack(path)
 
 
 def _blend_stored(stack, shadow_gain, reflection_gain):
     """Neucomp's own composite (renderer.compositing.blend) of the layers as stored."""
-    L = stack.layers
+    L = stack.spec_layers()
     return blend(L["B"], L["S"] * np.float32(shadow_gain), L["A"], L["C"], L["R"] * np.float32(reflection_gain))
 
 
-@pytest.mark.parametrize("g", [(1.0, 1.0), (1.3, 0.6)])
-def test_the_scripts_rebuild_the_composite_from_half_layers(tmp_path, g):
+@pytest.mark.parametrize("g, layer_names", [((1.0, 1.0), "descriptive"), ((1.3, 0.6), "descriptive"),
+                                            ((1.3, 0.6), "letters"), ((1.3, 0.6), None)])
+def test_the_scripts_rebuild_the_composite_from_half_layers(tmp_path, g, layer_names):
     """With precision auto every layer is half, rounded independently of the composite:
     the scripts' operations on the stored layers equal Neucomp's blend of the same stored
-    layers within 1e-5, and the stored composite within the half rounding."""
-    stack = _stack(tmp_path / "s.exr", *g, precision="auto")
+    layers within 1e-5, and the stored composite within the half rounding; under either
+    layer-name scheme (None: a stack without the header key, read as letters)."""
+    stack = _stack(tmp_path / "s.exr", *g, precision="auto", layer_names=layer_names)
+    assert stack.layer_names == (layer_names or "letters")
     with OpenEXR.File(str(tmp_path / "s.exr"), separate_channels=True) as f:
         assert {c.pixels.dtype for c in f.channels().values()} == {np.dtype(np.float16)}
     assert main(["export-nuke", str(tmp_path / "s.exr"), "-o", str(tmp_path / "comp.nk")]) == 0
@@ -98,6 +102,7 @@ def test_gains_come_from_the_graph_in_the_header(tmp_path):
 @pytest.mark.parametrize("g", [(1.0, 1.0), (1.3, 0.6)])
 def test_the_nuke_script_rebuilds_the_composite(tmp_path, g, capsys):
     stack = _stack(tmp_path / "s.exr", *g)
+    L = stack.spec_layers()
     out = tmp_path / "comp.nk"
     assert main(["export-nuke", str(tmp_path / "s.exr"), "-o", str(out)]) == 0
     text = out.read_text()
@@ -109,9 +114,30 @@ def test_the_nuke_script_rebuilds_the_composite(tmp_path, g, capsys):
     # Changing a gain in the script changes the result as the Blend node would.
     edited = text.replace("multiply 1.3", "multiply 2.0") if g[0] != 1.0 else None
     if edited:
-        want = blend(stack.layers["B"], stack.layers["S"] * np.float32(2.0), stack.layers["A"],
-                     stack.layers["C"], stack.layers["R"] * np.float32(g[1]))
+        want = blend(L["B"], L["S"] * np.float32(2.0), L["A"], L["C"], L["R"] * np.float32(g[1]))
         assert np.abs(nuke_numpy.interpret(edited, stack.layers, stack.channels) - want).max() < 1e-5
+
+
+def test_the_scripts_shuffle_the_names_the_stack_holds(tmp_path):
+    """A descriptive stack is shuffled as background, shadow, matte, colour, reflection (matte's one
+    channel is A, Nuke's alpha); a letters stack as B, S, A, C, R; the operation names are the
+    same under both."""
+    shuffled = {}
+    for layer_names in ("descriptive", "letters"):
+        path = tmp_path / f"{layer_names}.exr"
+        stack = _stack(path, layer_names=layer_names)
+        assert main(["export-nuke", str(path), "-o", str(tmp_path / f"{layer_names}.nk")]) == 0
+        nodes = [c[2] for c in nuke_numpy.parse((tmp_path / f"{layer_names}.nk").read_text())
+                 if c[0] == "node" and c[1] == "Shuffle"]
+        shuffled[layer_names] = [n["in"] for n in nodes]
+        assert all(n["in"] in stack.layers for n in nodes)
+        ops = composite_ops(*gains(stack.metadata), stack.layer_names)
+        assert [op[3] for op in ops if op[1] == "layer"] == shuffled[layer_names]
+        assert [op[0] for op in ops] == [op[0] for op in composite_ops(*gains(stack.metadata))]
+    assert shuffled == {"descriptive": ["background", "shadow", "matte", "colour", "reflection"],
+                        "letters": ["B", "S", "A", "C", "R"]}
+    assert stack.channels["A"] == ["A"] and _stack(tmp_path / "d.exr", layer_names="descriptive").channels[
+        "matte"] == ["A"]
 
 
 def test_the_nuke_reader_refuses_what_is_not_a_script():
@@ -143,6 +169,9 @@ def test_a_stack_without_the_layers_is_refused_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "bare.exr" in err[0] and "'S'" in err[0]
     assert not (tmp_path / "x.nk").exists()
+    write_layer_stack(tmp_path / "bare2.exr", {"B": np.zeros((4, 4, 3), np.float32)}, {}, layer_names="descriptive")
+    assert main(["export-nuke", str(tmp_path / "bare2.exr"), "-o", str(tmp_path / "x.nk")]) == 2
+    assert "'shadow'" in capsys.readouterr().err      # the name the stack would hold
     assert main(["export-blender", str(tmp_path / "missing.exr"), "-o", str(tmp_path / "x.py")]) == 2
 
 
@@ -155,6 +184,7 @@ def test_a_stack_from_batch_replay_hands_off(tmp_path):
     assert proc.returncode == 0, proc.stderr
     stack = read_layer_stack(out / "photo.exr")
     assert stack.metadata["precision"] == "auto"      # the default graph's export: half where it fits
+    assert stack.layer_names == "descriptive" and "background" in stack.layers
     assert main(["export-nuke", str(out / "photo.exr"), "-o", str(tmp_path / "comp.nk")]) == 0
     shown = nuke_numpy.interpret((tmp_path / "comp.nk").read_text(), stack.layers, stack.channels)
     assert np.abs(shown - _blend_stored(stack, 1.4, 1.0)).max() < 1e-5

@@ -150,7 +150,8 @@ def _doc(version, params):
 def test_version_1_half_keeps_its_meaning(params, precision):
     graph = graph_from_dict(_doc(1, params))
     node = graph.nodes["export"]
-    assert node.version == 2 and node.params["precision"] == precision and "half" not in node.params
+    assert node.version == 3 and node.params["precision"] == precision and "half" not in node.params
+    assert node.params["layer_names"] == "letters"        # version 1 wrote the paper's letters
     again = graph_from_dict(graph_to_dict(graph))
     assert again.nodes["export"].params["precision"] == precision
 

@@ -211,6 +211,7 @@ def test_several_objects_graph_runs_in_batch_replay(tmp_path):
     assert stack.metadata["precision"] == "auto"       # the mattes half, the id layer float (exact indices)
     total = sum(stack.layers[f"mask_{n}"] for n in names)
     # the mattes and A each within half's 2**-11 of what was rendered (where they summed to 1e-5)
-    assert np.all(np.abs(total - stack.layers["A"]) <= 2.0 ** -11 * (total + stack.layers["A"]) + 1e-5)
+    alpha = stack.spec_layer("A")                      # 'matte' in the bundled graph's descriptive names
+    assert np.all(np.abs(total - alpha) <= 2.0 ** -11 * (total + alpha) + 1e-5)
     graph = json.loads((ROOT / "resources/graphs/several_objects.json").read_text())
     assert graph["nodes"]["render"]["inputs"]["scene"] == ["mug", "scene"]

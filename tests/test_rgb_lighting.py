@@ -386,10 +386,11 @@ def test_export_header_records_the_rgb_lighting_that_was_rendered(tmp_path):
     assert len(meta["sh_rgb"]) == 27 and len(meta["sh_coefficients"]) == 9
     np.testing.assert_allclose(np.reshape(meta["sh_rgb"], (9, 3)) @ RGB_TO_LUMA, meta["sh_coefficients"],
                                atol=1e-9)
-    # the colour layer in the file is the RGB render (as half: the export's precision auto)
+    # the colour layer in the file is the RGB render (as half: the export's precision auto), under the
+    # bundled graph's descriptive name (C in letters)
     with OpenEXR.File(str(out), separate_channels=True) as f:
         ch = f.channels()
-        c = np.stack([ch[f"C.{k}"].pixels for k in "RGB"], axis=-1)
+        c = np.stack([ch[f"colour.{k}"].pixels for k in "RGB"], axis=-1)
     assert c.dtype == np.float16 and meta["precision"] == "auto"
     np.testing.assert_allclose(c.astype(np.float32), rendered.colour, rtol=2.0 ** -11, atol=2.0 ** -25)
 

@@ -322,7 +322,9 @@ def test_48_frame_shot_with_layers_stopped_killed_and_resumed_meets_the_flicker_
     stacks = np.stack([np.asarray(read_layer_stack(out / n).metadata["sh_coefficients"]) for n in exrs])
     figures = flicker_figures(stacks, truth)
     assert figures["ratio"] <= 1.5, figures
-    assert {"composite", "B", "A", "C", "S", "R"} <= set(read_layer_stack(out / exrs[-1]).layers)
+    last = read_layer_stack(out / exrs[-1])
+    assert last.layer_names == "descriptive" and {"composite", "background", "matte", "colour"} <= set(last.layers)
+    assert {"composite", "B", "A", "C", "S", "R"} <= set(last.spec_layers())
 
 
 # ------------------------------------------------------------------ keyframes and cameras
@@ -481,7 +483,7 @@ def test_a_keyframed_object_moves_across_the_frames_of_the_default_graph(tmp_pat
     cols = []
     for n in (1, 2, 3):
         stack = read_layer_stack(tmp_path / "out" / f"shot.{n:04d}.exr")
-        alpha = stack.layers["A"][..., 0]
+        alpha = stack.spec_layer("A")[..., 0]          # 'matte' in the default graph's descriptive names
         assert alpha.sum() > 1.0
         cols.append(float((alpha * np.arange(alpha.shape[1])[None, :]).sum() / alpha.sum()))
     assert cols[0] < cols[1] - 3 < cols[2] - 6                   # left of centre, centre, right of it

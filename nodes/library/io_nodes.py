@@ -114,12 +114,14 @@ def _load_stack(ctx, inputs, params):
     if not params["path"]:
         raise InputError("parameter 'path' is empty: choose an EXR layer stack")
     stack = read_layer_stack(ctx.resolve(params["path"]))
-    return {"stack": dict(stack.layers)}
+    return {"stack": stack.spec_layers()}
 
 
 register(NodeSchema(
     type_id="load_stack", title="Load Layer Stack", category="Input",
-    description="Reads a multi-layer EXR (SPEC §4 names) into a layer stack.",
+    description="Reads a multi-layer EXR (SPEC §4 names) into a layer stack. The layers come out under their "
+                "SPEC §3 names (B, S, C_sh3, …) whichever layer names the file has (its header's layer_names: "
+                "a descriptive stack's background is B); other layers under their own names.",
     execute=_load_stack,
     outputs=(Port("stack", PortType.STACK, "every layer of the file by name"),),
     params=(Param("path", "path", "", "EXR file"),),
@@ -147,9 +149,12 @@ register(NodeSchema(
             Param("bit_depth", "int", 8, "PNG bit depth (8 or 16)", 8, 16)),
 ))
 
-#: input port → layer name in the exported stack (SPEC §3 names).
+#: input port → layer name in the exported stack (SPEC §3 names; stored under
+#: :data:`renderer.layer_stack.DESCRIPTIVE_NAMES` when ``layer_names`` is descriptive).
 EXPORT_LAYERS = (("composite", "composite"), ("background", "B"), ("shadow", "S"), ("reflection", "R"),
                  ("colour", "C"), ("alpha", "A"), ("mask", "M"))
+#: What Export Layer Stack's ``layer_names`` may say (renderer.layer_stack.LAYER_NAME_SCHEMES).
+LAYER_NAME_CHOICES = ("descriptive", "letters")
 
 
 def sh_metadata(sh, sh_rgb, notes: list[str] | None = None) -> dict:
@@ -245,17 +250,37 @@ def _export_stack(ctx, inputs, params):
         metadata["objects"] = objects
     if ctx.graph_document is not None:
         metadata["graph"] = ctx.graph_document()
+    scheme = params["layer_names"]
+    if scheme == "descriptive" and ctx.notes is not None:
+        _note_letter_like(layers, ctx.notes)
     write_layer_stack(ctx.resolve(params["path"]), layers, metadata,
                       default_layer="composite" if "composite" in layers else None,
-                      precision=params["precision"])
+                      precision=params["precision"], layer_names=scheme)
     return {}
+
+
+def _note_letter_like(layers: dict, notes: list[str]) -> None:
+    """A note for layers (from the ``stack`` / ``masks`` ports) that keep a name a
+    flat channel list confuses with a channel or a Nuke layer under descriptive names."""
+    from renderer.layer_stack import RESERVED_LAYER_NAMES, file_layer_name
+    odd = sorted(n for n in (file_layer_name(k, "descriptive") for k in layers)
+                 if len(n) == 1 or n in RESERVED_LAYER_NAMES)
+    if odd:
+        notes.append(f"layers {', '.join(odd)} keep their names (no descriptive name is known for them); a "
+                     f"one-letter or Nuke built-in layer name may be read as a channel")
 
 
 def _migrate_export_stack(version: int, params: dict) -> dict:
     """Version 1 had ``half`` (bool, default false: every layer 32-bit float;
     true: the per-basis layers half, the rest float).  It keeps its meaning:
     ``precision`` ``float`` for false or absent, ``half_basis`` for true; a
-    graph saved without ``half`` asked for version 1's default, float."""
+    graph saved without ``half`` asked for version 1's default, float.
+    Versions 1 and 2 wrote the paper's letters (``B``, ``S``, ``C_sh3``, …):
+    they load with ``layer_names`` ``letters``, so a saved graph keeps writing
+    the layer names its users' scripts read (version 3's default is
+    ``descriptive``)."""
+    if version < 3:
+        params.setdefault("layer_names", "letters")
     if version < 2:
         half = params.pop("half", False)
         if not isinstance(half, bool):
@@ -298,13 +323,14 @@ register(NodeSchema(
                 "the node (keys of neucomp_metadata, each also as its own neucomp_<key> attribute).",
     execute=_export_stack, output_node=True, cacheable=False,
     inputs=(Port("composite", PortType.IMAGE, "final image (also the file's default RGB)", optional=True),
-            Port("background", PortType.IMAGE, "B", optional=True),
-            Port("shadow", PortType.MASK, "S", optional=True),
-            Port("reflection", PortType.IMAGE, "R", optional=True),
-            Port("colour", PortType.IMAGE, "C", optional=True),
-            Port("alpha", PortType.MASK, "A", optional=True),
-            Port("mask", PortType.MASK, "M", optional=True),
-            Port("stack", PortType.STACK, "further layers (e.g. the PRT per-basis layers)", optional=True),
+            Port("background", PortType.IMAGE, "layer background (letters: B)", optional=True),
+            Port("shadow", PortType.MASK, "layer shadow (letters: S)", optional=True),
+            Port("reflection", PortType.IMAGE, "layer reflection (letters: R)", optional=True),
+            Port("colour", PortType.IMAGE, "layer colour (letters: C)", optional=True),
+            Port("alpha", PortType.MASK, "layer matte, channel A (letters: A)", optional=True),
+            Port("mask", PortType.MASK, "layer reflection_mask (letters: M)", optional=True),
+            Port("stack", PortType.STACK, "further layers (e.g. the PRT per-basis layers, C_sh3 stored as "
+                 "colour_sh3 under descriptive names)", optional=True),
             Port("masks", PortType.STACK, "the objects' mattes: mask_<object> per object and the id layer "
                  "(the PRT Render node's masks)", optional=True),
             Port("sh", PortType.SH, "lighting recorded in the header (sh_coefficients, 9 floats)", optional=True),
@@ -312,7 +338,7 @@ register(NodeSchema(
                  "27 floats, coefficient-major: c0.R, c0.G, c0.B, c1.R, …)", optional=True),
             Port("camera_info", PortType.CAMERA_INFO, "the camera used, recorded in the header (camera: its four "
                  "values, mode, and where each value came from)", optional=True)),
-    version=2, migrate=_migrate_export_stack,
+    version=3, migrate=_migrate_export_stack,
     params=(Param("path", "path", "out/layers.exr", "output EXR file"),
             Param("precision", "choice", "auto",
                   "how the layers are stored: auto: each layer 16-bit half when its values fit the half range "
@@ -320,6 +346,13 @@ register(NodeSchema(
                   "half_basis: the per-basis layers half, the rest float (version 1's half: true). The id layer "
                   "is always float (exact object indices). Recorded in the header as precision",
                   choices=("auto", "half", "float", "half_basis")),
+            Param("layer_names", "choice", "descriptive",
+                  "the stack's layer names: descriptive: background, shadow, reflection, colour, matte, "
+                  "reflection_mask, colour_sh3, shadow_numerator_sh0, … (no layer reads as a channel letter in "
+                  "a flat channel list); letters: the paper's B, S, R, C, A, M, C_sh3, Sdiffn_sh0, … (versions "
+                  "1 and 2, which load as letters). composite, mask_<object> and id are the same in both. "
+                  "Recorded in the header as layer_names",
+                  choices=LAYER_NAME_CHOICES),
             Param("resample", "bool", True, "resample network-resolution layers bilinearly to the composite's size")),
 ))
 
