@@ -48,7 +48,8 @@ class ExportActions:
 
     def export_stack(self, path: str | Path | None = None) -> None:
         """The EXR layer stack: through the graph's Export Layer Stack node
-        when it has one (SPEC layer names), else every image-like output."""
+        when it has one (its ``layer_names``: descriptive or the SPEC letters),
+        else every image-like output as ``<node>_<port>``."""
         if path is None:
             path, _ = QFileDialog.getSaveFileName(self, "Export layer stack", str(self._folder() / "layers.exr"),
                                                   "OpenEXR (*.exr)")

@@ -455,9 +455,10 @@ def stack_basis(layers: Mapping[str, np.ndarray] | LayerStack, name: str) -> np.
     Parameters
     ----------
     layers : mapping of str to np.ndarray, or LayerStack
-        Layers (H, W, C) by name.
+        Layers (H, W, C) by name; a LayerStack's under its layer-name scheme
+        (``C`` is found as ``colour_sh0`` .. ``colour_sh8`` in a descriptive stack).
     name : str
-        Per-basis layer name, e.g. ``"C"``.
+        Per-basis layer name, e.g. ``"C"`` (SPEC section 3).
 
     Returns
     -------
@@ -473,6 +474,8 @@ def stack_basis(layers: Mapping[str, np.ndarray] | LayerStack, name: str) -> np.
     source = layers.path if isinstance(layers, LayerStack) else "the given layers"
     mapping = layers.layers if isinstance(layers, LayerStack) else layers
     keys = [basis_layer_name(name, i) for i in range(SH_COUNT)]
+    if isinstance(layers, LayerStack):       # the file's names under its scheme (colour_sh0 for C_sh0)
+        keys = [layers.name_for(k) for k in keys]
     missing = [k for k in keys if k not in mapping]
     if missing:
         raise InputError(f"per-basis layer {name!r} is incomplete in {source}: "

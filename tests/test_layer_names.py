@@ -17,7 +17,7 @@ from nodes.graph_file import graph_from_dict, graph_to_dict, load_graph
 from renderer.errors import InputError
 from renderer.image_io import write_image
 from renderer.layer_stack import (DESCRIPTIVE_NAMES, RESERVED_LAYER_NAMES, file_layer_name, read_layer_stack,
-                                  spec_layer_name, write_layer_stack)
+                                  spec_layer_name, stack_basis, write_layer_stack)
 
 H, W = 6, 8
 #: The channels a version-2 export of the graph below wrote (the paper's letters).
@@ -72,6 +72,12 @@ def test_a_second_reader_sees_descriptive_names_and_no_letter_layer(tmp_path):
     assert json.loads(header["neucomp_metadata"])["layer_names"] == "descriptive"
     stack = read_layer_stack(tmp_path / "out.exr")
     np.testing.assert_array_equal(stack.spec_layer("C_sh3"), stack.layers["colour_sh3"])
+    np.testing.assert_array_equal(stack_basis(stack, "Sdiffn")[4], stack.layers["shadow_numerator_sh4"])
+    # Load Layer Stack gives the graph's SPEC names back (what Extract Layer and Relight ask for)
+    load = graph_from_dict({"schema": 1, "nodes": {"l": {"type": "load_stack", "params": {"path": "out.exr"}}}},
+                           base_dir=str(tmp_path))
+    loaded = Evaluator(load).value("l", "stack")
+    assert set(loaded) == set(stack.spec_layers()) and {"B", "A", "M", "C_sh8", "Sdiffn_sh0"} <= set(loaded)
     assert stack.name_for("M") == "reflection_mask" and set(stack.spec_layers()) == {
         _to_letters(c).rpartition(".")[0] for c in channels} - {""}
 
@@ -143,6 +149,12 @@ def test_neucomp_run_layer_names(tmp_path, capsys):
         with OpenEXR.File(str(out / "p.exr"), separate_channels=True) as f:
             assert {f"{layer}.R", f"{layer}.G", f"{layer}.B"} <= set(f.channels())
             assert f.header()["neucomp_layer_names"] == ("letters" if layer == "B" else "descriptive")
+    # a shot (frame pattern) too
+    for n in (1, 2):
+        write_image(tmp_path / f"shot.{n:04d}.png", np.random.default_rng(n).random((H, W, 3), dtype=np.float32))
+    assert main(["run", str(tmp_path / "g.json"), "-i", str(tmp_path / "shot.####.png"), "-o", str(tmp_path / "s"),
+                 "-q", "--layers", "--layer-names", "letters"]) == 0
+    assert read_layer_stack(tmp_path / "s" / "shot.0002.exr").channels["B"] == ["R", "G", "B"]
     assert load_graph(str(tmp_path / "g.json")).nodes["export"].params["layer_names"] == "descriptive"
     assert main(["run", str(tmp_path / "g.json"), "-i", str(tmp_path / "p.png"), "-o", str(tmp_path / "y"),
                  "--layer-names", "letters"]) == 2
