@@ -14,6 +14,10 @@ import re
 
 import numpy as np
 
+#: Nuke's built-in layers: a Shuffle ``in`` of one of these names takes Nuke's own
+#: channels, not a layer of the stack so named, so a stack must not use them.
+NUKE_BUILTIN_LAYERS = frozenset({"rgba", "rgb", "alpha", "depth", "motion", "forward", "backward", "mask", "deep"})
+
 _WORD = re.compile(r'\s*("(?:[^"\\]|\\.)*"|\{[^{}]*\}|[^\s{}"]+)')
 
 
@@ -101,6 +105,8 @@ def interpret(text: str, layers: dict, channels: dict) -> np.ndarray:
             elif cls == "Shuffle":
                 _, source = ins[0]
                 layer = knobs["in"]
+                if layer in NUKE_BUILTIN_LAYERS:
+                    raise ValueError(f"Shuffle in {layer}: a Nuke built-in layer, not the stack's layer {layer!r}")
                 data = np.asarray(source[layer], np.float32)
                 slots = _slots(channels[layer])
                 planes = []

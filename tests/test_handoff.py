@@ -145,6 +145,10 @@ def test_the_nuke_reader_refuses_what_is_not_a_script():
         nuke_numpy.parse("print('hello')")
     with pytest.raises(ValueError, match="not closed"):
         nuke_numpy.parse("Read {\n file {x.exr}\n")
+    layers = {"alpha": np.zeros((2, 2, 1), np.float32)}
+    with pytest.raises(ValueError, match="built-in"):     # what a stack with a layer named alpha would do
+        nuke_numpy.interpret("Read {\n inputs 0\n}\nShuffle {\n in alpha\n}\nViewer {\n inputs 1\n}\n",
+                             layers, {"alpha": ["Y"]})
 
 
 def test_the_blender_script_rebuilds_the_composite(tmp_path):
