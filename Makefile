@@ -27,8 +27,11 @@ run: setup
 	else echo "No display: running the demo headless into out/demo (for the app: xvfb-run -a $(VENV)/bin/neucomp gui --demo)"; \
 	$(VENV)/bin/neucomp demo --output out/demo; fi
 
+# Two pytest workers (pytest-xdist; -n auto: one per core), whole files to a worker so a
+# module's fixtures (the Ray head, the window) start once; TEST_WORKERS=0 runs serially.
+TEST_WORKERS ?= auto
 test: setup
-	QT_QPA_PLATFORM=offscreen $(PY) -m pytest
+	QT_QPA_PLATFORM=offscreen $(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile
 
 test-fast: setup
 	QT_QPA_PLATFORM=offscreen $(PY) -m pytest -m "not slow and not gl and not gui"

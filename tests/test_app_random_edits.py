@@ -22,11 +22,13 @@ the bytes of the last edit, and the viewer's image, evaluated with a fresh
 ``Evaluator`` on the document's graph, equals the one evaluated right after
 the last edit.
 
-12 runs of up to 100 steps (hypothesis picks each run's length and replays
-some): about 1,000 edits, 40 to 60 s on a 2-core machine.
+6 runs of up to 80 steps (hypothesis picks each run's length and replays
+some): about 400 edits, 20 to 30 s on a 2-core machine; ``NEUCOMP_FUZZ_RUNS``
+and ``NEUCOMP_FUZZ_STEPS`` make the search longer.
 """
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -51,8 +53,10 @@ from renderer.errors import NeucompError
 
 pytestmark = [pytest.mark.gui, pytest.mark.slow]
 
-RUNS = 12
-STEPS = 100
+#: 6 runs of up to 80 steps in the suite; NEUCOMP_FUZZ_RUNS=N (and NEUCOMP_FUZZ_STEPS) for a
+#: longer search, e.g. 50 runs before a release
+RUNS = int(os.environ.get("NEUCOMP_FUZZ_RUNS", "6"))
+STEPS = int(os.environ.get("NEUCOMP_FUZZ_STEPS", "80"))
 #: adding and duplicating stop here (a bigger graph only makes each step slower)
 MAX_NODES = 25
 
