@@ -480,9 +480,15 @@ class ViewerPanel(QWidget):
         bar = QWidget()
         bar.setObjectName("viewerBar")
         bar.setStyleSheet("#viewerBar { background: #2c2c2c; border-bottom: 1px solid #1a1a1a; }")
-        row = QHBoxLayout(bar)
-        row.setContentsMargins(6, 3, 6, 3)
-        row.setSpacing(6)
+        # Two rows (what is shown; how it is shown), as Nuke's viewer has, so the window
+        # fits a 1366 px laptop screen beside the panels.
+        rows = QVBoxLayout(bar)
+        rows.setContentsMargins(6, 3, 6, 3)
+        rows.setSpacing(3)
+        row, row2 = QHBoxLayout(), QHBoxLayout()
+        for r in (row, row2):
+            r.setSpacing(6)
+            rows.addLayout(r)
         self.target_label = QLabel("—")
         self.target_label.setMinimumWidth(140)
         self.home = QToolButton()
@@ -515,6 +521,9 @@ class ViewerPanel(QWidget):
         self.gamma.setPrefix("γ ")
         self.gamma.setToolTip("Display gamma after the view (display only)")
         self._fill_displays()
+        for combo in (self.display, self.view):   # OCIO's names are long; the full name is in the list
+            combo.setSizeAdjustPolicy(QComboBox.SizeAdjustPolicy.AdjustToMinimumContentsLengthWithIcon)
+            combo.setMinimumContentsLength(12)
         self.wipe = QComboBox()
         self.wipe.setToolTip("A/B wipe: show another port's picture right of the wipe line")
         self.wipe.addItem("no wipe")
@@ -555,13 +564,15 @@ class ViewerPanel(QWidget):
         self.zoom_label = QLabel("100%")
         self.zoom_label.setObjectName("dim")
         self.zoom_label.setMinimumWidth(44)
-        for w in (self.target_label, self.home, self.layer, self.channel, QLabel("exposure"), self.exposure,
-                  self.exposure_slider, self.gamma, self.display, self.view, self.false_colour, self.overlays,
-                  self.wipe, self.wipe_at, self.roi_button):
+        for w in (self.target_label, self.home, self.layer, self.channel, self.wipe, self.wipe_at):
             row.addWidget(w)
         row.addStretch(1)
         for w in (self.zoom_label, fit, one):
             row.addWidget(w)
+        for w in (QLabel("exposure"), self.exposure, self.exposure_slider, self.gamma, self.display, self.view,
+                  self.false_colour, self.overlays, self.roi_button):
+            row2.addWidget(w)
+        row2.addStretch(1)
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.setSpacing(0)
