@@ -9,7 +9,7 @@ it off shows the whole picture again.
 
 The rectangle is kept in photo pixels, ``(x0, y0, x1, y1)`` integers,
 half-open, so it stays put through zoom, pan, proxy frames and layers of
-another resolution (:func:`app.display.roi_box` maps it to a layer's
+another resolution (:func:`app.display_roi.roi_box` maps it to a layer's
 pixels).  :class:`RoiEditor` is the geometry and the drag state (no
 widgets); :func:`paint_roi` draws it over a :class:`app.viewer.ViewerCanvas`.
 """
@@ -19,7 +19,8 @@ import numpy as np
 from PySide6.QtCore import QPointF, QRectF, Qt
 from PySide6.QtGui import QColor, QPainter, QPen
 
-from .display import dimmed, format_roi_statistics, roi_box, roi_statistics, to_rgb8, to_rgb8_roi
+from .display import to_rgb8
+from .display_roi import dimmed, format_roi_statistics, roi_box, roi_statistics, to_rgb8_roi
 
 #: a press this many screen pixels from an edge, a corner or the centre grabs it
 HANDLE_TOLERANCE_PX = 6.0
@@ -198,7 +199,7 @@ def roi_gesture_lines(editor: RoiEditor) -> list[str]:
 
 def roi_readout(editor: RoiEditor, array: np.ndarray | None, photo_size: tuple[int, int] | None) -> str:
     """The viewer's ROI line: where it is (photo pixels) and the min, max and
-    mean of ``array``'s linear values in it (:func:`app.display.roi_statistics`)."""
+    mean of ``array``'s linear values in it (:func:`app.display_roi.roi_statistics`)."""
     roi = editor.active_roi()
     if array is None:
         return "ROI"

@@ -9,8 +9,8 @@ import re
 import numpy as np
 import pytest
 
-from app.display import (channel_choices, dimmed, format_roi_statistics, pick_channel, roi_box, roi_statistics,
-                         select_channels, to_rgb8, to_rgb8_roi)
+from app.display import channel_choices, pick_channel, select_channels, to_rgb8
+from app.display_roi import dimmed, format_roi_statistics, roi_box, roi_statistics, to_rgb8_roi
 
 RNG = np.random.default_rng(17)
 
