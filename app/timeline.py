@@ -131,7 +131,7 @@ class Timeline(QWidget):
         self.info.setObjectName("dim")
         self.info.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Preferred)
         self.info.setMinimumWidth(60)
-        row.addWidget(self.info, 1)
+        row.addWidget(self.info)
         self.slider.valueChanged.connect(self.go_to)
         self.frame_spin.valueChanged.connect(self.go_to)
         self.first.valueChanged.connect(lambda _: self._range_edited())
