@@ -130,7 +130,7 @@ class Timeline(QWidget):
         self.info = QLabel("")
         self.info.setObjectName("dim")
         self.info.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Preferred)
-        self.info.setMinimumWidth(60)
+        self.info.setMinimumWidth(130)
         row.addWidget(self.info)
         self.slider.valueChanged.connect(self.go_to)
         self.frame_spin.valueChanged.connect(self.go_to)
