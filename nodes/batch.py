@@ -301,8 +301,8 @@ def replay(graph: Graph, photos: list[Path], output_dir: Path, *, layers: bool =
         plan = [x for k, x in enumerate(plan) if k in keep]
     precision = check_layer_precision(layer_precision)
     check_layer_names(layer_names)
-    with folder_lock(output_dir, "neucomp run"), exporter_precision(graph, exporters, layer_precision), \
-            exporter_layer_names(graph, exporters, layer_names):
+    with folder_lock(output_dir, "neucomp run"), \
+            exporter_params(graph, exporters, precision=layer_precision, layer_names=layer_names):
         remove_stale_temporaries(output_dir)
         if executor is not None and executor.kind == "ray":
             try:
@@ -331,20 +331,19 @@ def check_layer_precision(layer_precision: str | None) -> str:
 
 
 @contextlib.contextmanager
-def exporter_precision(graph: Graph, exporters: list[str], layer_precision: str | None):
-    """Every exporter's ``precision`` set to ``layer_precision`` for the block
-    (nothing when None), put back after it."""
-    if layer_precision is None or not exporters:
-        yield
-        return
-    old = {ex: graph.nodes[ex].params["precision"] for ex in exporters}
-    for ex in exporters:
-        graph.set_param(ex, "precision", layer_precision)
+def exporter_params(graph: Graph, exporters: list[str], **values):
+    """Every exporter's parameters set to ``values`` for the block (a value of
+    None leaves that parameter alone), put back after it: ``--float-layers``
+    sets ``precision``, ``--layer-names`` sets ``layer_names``."""
+    values = {k: v for k, v in values.items() if v is not None}
+    old = {(ex, k): graph.nodes[ex].params[k] for ex in exporters for k in values}
+    for (ex, k) in old:
+        graph.set_param(ex, k, values[k])
     try:
         yield
     finally:
-        for ex, value in old.items():
-            graph.set_param(ex, "precision", value)
+        for (ex, k), value in old.items():
+            graph.set_param(ex, k, value)
 
 
 def check_layer_names(layer_names: str | None) -> str | None:
@@ -359,23 +358,6 @@ def check_layer_names(layer_names: str | None) -> str | None:
         return None
     from renderer.layer_stack import check_layer_names as check
     return check(layer_names, "--layer-names")
-
-
-@contextlib.contextmanager
-def exporter_layer_names(graph: Graph, exporters: list[str], layer_names: str | None):
-    """Every exporter's ``layer_names`` set to ``layer_names`` for the block
-    (nothing when None), put back after it."""
-    if layer_names is None or not exporters:
-        yield
-        return
-    old = {ex: graph.nodes[ex].params["layer_names"] for ex in exporters}
-    for ex in exporters:
-        graph.set_param(ex, "layer_names", layer_names)
-    try:
-        yield
-    finally:
-        for ex, value in old.items():
-            graph.set_param(ex, "layer_names", value)
 
 
 _TASK_STATE: dict = {}

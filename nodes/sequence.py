@@ -330,10 +330,10 @@ def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = Fals
     nodes.batch.BatchResult
         With ``skipped``: the keys of the frames a previous run finished.
     """
-    from .batch import check_layer_names, exporter_layer_names, exporter_precision
+    from .batch import check_layer_names, exporter_params
     exporters = sorted(i for i, n in graph.nodes.items() if n.type == "export_stack")
     check_layer_names(layer_names)
-    with exporter_precision(graph, exporters, layer_precision), exporter_layer_names(graph, exporters, layer_names):
+    with exporter_params(graph, exporters, precision=layer_precision, layer_names=layer_names):
         return _replay_shot(graph, items, output_dir, layers=layers, fmt=fmt, input_node=input_node,
                             progress=progress, evaluator=evaluator, stable_sigma=stable_sigma, movie=movie,
                             fps=fps, camera_yaw=camera_yaw, static=static, layer_precision=layer_precision)

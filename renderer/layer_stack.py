@@ -256,23 +256,13 @@ def write_layer_stack(path: str | os.PathLike, layers: Mapping[str, np.ndarray],
     check_output_path(p, name)
     if layer_names is not None:
         layers, default_layer, half = _rename_layers(name, layers, layer_names, default_layer, half)
-        metadata = {} if metadata is None else metadata
-        if isinstance(metadata, Mapping):
-            if LAYER_NAMES_KEY in metadata:
-                raise InputError(f"cannot write {name}: the metadata key {LAYER_NAMES_KEY!r} is set by "
-                                 f"layer_names={layer_names!r}; leave it out of the metadata")
-            metadata = {**metadata, LAYER_NAMES_KEY: layer_names}
+        metadata = _with_key(name, metadata, LAYER_NAMES_KEY, "layer_names", layer_names)
     prepared = _prepare_layers(name, layers)
     if precision is None:
         half_layers = _half_layers(name, half, prepared)
     else:
         half_layers = _precision_layers(name, precision, half, prepared)
-        metadata = {} if metadata is None else metadata
-        if isinstance(metadata, Mapping):
-            if PRECISION_KEY in metadata:
-                raise InputError(f"cannot write {name}: the metadata key {PRECISION_KEY!r} is set by "
-                                 f"precision={precision!r}; leave it out of the metadata")
-            metadata = {**metadata, PRECISION_KEY: precision}
+        metadata = _with_key(name, metadata, PRECISION_KEY, "precision", precision)
     if compression not in COMPRESSIONS:
         raise InputError(f"cannot write {name}: unknown compression {compression!r} "
                          f"(choose from {', '.join(COMPRESSIONS)})")
@@ -585,6 +575,18 @@ def _prepare_layers(name: str, layers: Mapping[str, np.ndarray]) -> dict[str, np
             raise InputError(f"cannot write {name}: layer {lname!r} has {bad:,} NaN or infinite values")
         prepared[lname] = arr
     return prepared
+
+
+def _with_key(name: str, metadata, key: str, option: str, value: str):
+    """``metadata`` with ``key`` set to the writer option's ``value`` (a key the
+    caller also set is refused: the option decides it)."""
+    metadata = {} if metadata is None else metadata
+    if not isinstance(metadata, Mapping):
+        return metadata           # refused with its own message when the header is built
+    if key in metadata:
+        raise InputError(f"cannot write {name}: the metadata key {key!r} is set by "
+                         f"{option}={value!r}; leave it out of the metadata")
+    return {**metadata, key: value}
 
 
 def _half_layers(name: str, half: Iterable[str] | bool, layers: Mapping[str, np.ndarray]) -> set[str]:
