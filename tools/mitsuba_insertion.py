@@ -152,8 +152,16 @@ TARGETS = {"object": 0.10, "reflection": 0.25, "box": 0.30}
 #: ratio is not given (a near-zero denominator, e.g. where the object's
 #: reflection is as bright as the background's it hides), nor judged.
 RATIO_FLOOR = 0.01
-#: Graph variants: name -> graph file in resources/graphs.
-GRAPHS = {"raw": "raw.json", "nets": "default.json"}
+#: Graph variants: name -> graph file in resources/graphs.  ``nets_floor``
+#: is the default graph told the scene's floor (the reflection node's
+#: ``floor``, as a user who knows it sets it); ``nets`` lets the roughness
+#: network estimate it.
+GRAPHS = {"raw": "raw.json", "nets": "default.json", "nets_floor": "default.json"}
+#: Parameters a variant sets from its scene: variant -> [(node, parameter, SceneSpec attribute)].
+SCENE_PARAMS = {"nets_floor": [("reflection", "floor", "floor")]}
+#: Parameters set in every variant whose graph has that node and parameter
+#: (``--set NODE.PARAM=JSON``): (node, parameter) -> value.
+GRAPH_PARAMS: dict = {}
 
 
 def log(*args) -> None:
@@ -556,7 +564,8 @@ def render_path_traced(shapes: dict, env: Environment, size=SIZE, spp: int = 64,
 
 # ---------------------------------------------------------------- ours ----
 
-def run_graph(graph_file: str, photo_path: Path, spec: SceneSpec, c: np.ndarray, holdout: bool = False) -> dict:
+def run_graph(graph_file: str, photo_path: Path, spec: SceneSpec, c: np.ndarray, holdout: bool = False,
+              params: dict | None = None) -> dict:
     """Our composite: a graph of resources/graphs through the node engine.
 
     Parameters
@@ -573,6 +582,9 @@ def run_graph(graph_file: str, photo_path: Path, spec: SceneSpec, c: np.ndarray,
         Give the object the constant albedo 0 (the object node's ``colour``
         ``constant``): it still blocks light and the background's
         reflection, but sends none (see :func:`region_figures`).
+    params : dict, optional
+        (node id, parameter) -> value, set after the scene's own settings;
+        a node or parameter the graph does not have is skipped.
 
     Returns
     -------
@@ -596,6 +608,9 @@ def run_graph(graph_file: str, photo_path: Path, spec: SceneSpec, c: np.ndarray,
     g.set_param("light", "coefficients", [float(x) for x in c])
     g.set_param("light", "yaw_deg", 0.0)
     g.set_param("light", "intensity", 1.0)
+    for (node_id, name), value in (params or {}).items():
+        if node_id in g.nodes and g.node(node_id).schema.param(name) is not None:
+            g.set_param(node_id, name, value)
     ports = {"composite": ("blend", "composite"), "colour": ("render", "colour"), "alpha": ("render", "alpha"),
              "shadow": ("shadow", "shadow"), "reflection": ("reflection", "reflection")}
     out = Evaluator(g).evaluate(list(ports.values()))
@@ -933,9 +948,11 @@ def run_scene(spec: SceneSpec, env: Environment, *, size=SIZE, spp: int = 64, ma
         t_mitsuba = time.perf_counter() - t0
         photo_path = Path(tmp) / "photo.exr"
         write_image(photo_path, photo)
-        ours = {v: run_graph(GRAPHS[v], photo_path, spec, env.coefficients) for v in variants}
-        ours_hold = {v: run_graph(GRAPHS[v], photo_path, spec, env.coefficients, holdout=True)["composite"]
-                     if holdout else None for v in variants}
+        params = {v: {**GRAPH_PARAMS, **{(n, k): getattr(spec, a) for n, k, a in SCENE_PARAMS.get(v, ())}}
+                  for v in variants}
+        ours = {v: run_graph(GRAPHS[v], photo_path, spec, env.coefficients, params=params[v]) for v in variants}
+        ours_hold = {v: run_graph(GRAPHS[v], photo_path, spec, env.coefficients, holdout=True,
+                                  params=params[v])["composite"] if holdout else None for v in variants}
     first = ours[variants[0]]
     alpha = first["alpha"]
     masks = region_masks(coverage, alpha, obj, size)
@@ -1089,7 +1106,16 @@ def main(argv=None) -> int:
     p.add_argument("--exr", action="store_true", help="also write the photo, reference and composites as EXR")
     p.add_argument("--library", default=None, help="lighting library cache folder (default: the usual cache)")
     p.add_argument("--json", action="store_true", help="one JSON document on stdout (the table goes to stderr)")
+    p.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=JSON",
+                   help="set a parameter in every variant whose graph has it, e.g. reflection.confine=false "
+                        "(the networks' output unconfined, as before the effects' support)")
     args = p.parse_args(argv)
+    for item in args.set:
+        key, _, value = item.partition("=")
+        node_id, _, name = key.partition(".")
+        if not (node_id and name and value):
+            p.error(f"--set {item!r}: give NODE.PARAM=JSON")
+        GRAPH_PARAMS[(node_id, name)] = json.loads(value)
 
     size = tuple(args.size)
     log(f"camera {CAMERA}, {size[0]}x{size[1]}, Mitsuba {ms.VARIANT} {args.spp} spp max_depth {args.depth}")
@@ -1127,6 +1153,7 @@ def main(argv=None) -> int:
         log(report)
         doc = {"settings": {"camera": CAMERA.to_dict(), "size": list(size), "spp": args.spp,
                             "max_depth": args.depth, "variant": ms.VARIANT, "graphs": GRAPHS,
+                            "set": {f"{n}.{k}": v for (n, k), v in GRAPH_PARAMS.items()},
                             "floor_albedo": ms.FLOOR_ALBEDO, "glossy_alpha": ms.GLOSSY_ALPHA,
                             "ring_radii": RING_RADII, "far_radii": FAR_RADII, "targets": TARGETS},
                "scenes": results, "summary": counts}

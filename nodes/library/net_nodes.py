@@ -95,6 +95,20 @@ register(NodeSchema(
 ))
 
 
+def _migrate_confined(version: int, params: dict) -> dict:
+    """Version 1 left the networks' output unconfined (and the reflection's
+    mask from the roughness network): keep what such graphs rendered."""
+    if version < 2:
+        params.setdefault("confine", False)
+    return params
+
+
+def _confine_param():
+    return Param("confine", "bool", True,
+                 "keep the network's output to where the raw PRT layers say the object affects the floor "
+                 "(SPEC §2, effects' support): outside it the shadow is 0 and the composite the photo")
+
+
 def _shadow_net(ctx, inputs, params):
     from nets.inference import refine_shadow
     x = inputs["shadow_inputs"]
@@ -102,40 +116,60 @@ def _shadow_net(ctx, inputs, params):
         raise PortValueError("shadow_inputs", f"has {x.shape[2]} channels; the shadow network takes the 9 "
                                               f"channels c_i·S_diff,n^i / Σ c·S_diff,d (PRT Render's shadow_inputs)")
     s = refine_shadow(_model(ctx, params, "shadow"), inputs["background"], x, ctx.threads)
+    if params["confine"]:
+        from renderer.effect_support import shadow_support
+        s = s * shadow_support(x)
     return {"shadow": _to_photo(s, inputs["background"])}
 
 
 register(NodeSchema(
     type_id="shadow_net", title="Shadow Network", category="Networks",
-    description="Refines the diffuse shadow from the photo and the 9 shadow channels (paper Eq. 14); "
-                "bypassed, it passes the raw shadow (paper Table 2 'raw shadow').",
-    execute=_shadow_net,
+    description="Refines the diffuse shadow from the photo and the 9 shadow channels (paper Eq. 14), confined "
+                "to where the raw shadow is; bypassed, it passes the raw shadow (paper Table 2 'raw shadow').",
+    execute=_shadow_net, version=2, migrate=_migrate_confined,
     inputs=(Port("background", PortType.IMAGE, "the photo B (gives the output size)"),
             Port("shadow_inputs", PortType.FEATURES, "c_i·S_diff,n^i / Σ c·S_diff,d, 9 channels (network resolution)"),
             Port("raw_shadow", PortType.MASK, "S_diff at photo size (Raw Shadow node): passed through when bypassed",
                  optional=True, bypass_only=True)),
     outputs=(Port("shadow", PortType.MASK, "S at photo size"),),
-    params=(_model_param("shadow"),),
+    params=(_model_param("shadow"), _confine_param()),
     bypass={"shadow": "raw_shadow"},
     file_params=("model",),
 ))
 
 
+#: The reflection node's ``floor`` choices: the roughness network's estimate, or one of SPEC §3's reference floors.
+FLOORS = ("estimate", "diffuse", "glossy", "mirror")
+
+
 def _reflection_net(ctx, inputs, params):
     from nets.inference import refine_reflection, resize
     glossy, spec = inputs["refl_glossy"], inputs["refl_spec"]
-    features = inputs["features"]
-    r_prime = refine_reflection(_model(ctx, params, "reflection"), features, glossy, spec, ctx.threads)
-    h, w = r_prime.shape[:2]
-    mask = resize(inputs["mask"], w, h)
-    return {"reflection": _to_photo(mask * r_prime, inputs["background"]), "r_prime": r_prime}
+    floor = params["floor"]
+    if floor == "estimate":
+        r_prime = refine_reflection(_model(ctx, params, "reflection"), inputs["features"], glossy, spec, ctx.threads)
+        h, w = r_prime.shape[:2]
+        r = resize(inputs["mask"], w, h) * r_prime
+        if params["confine"]:
+            from renderer.effect_support import reflection_support
+            r = r * reflection_support(glossy, spec)
+    else:
+        # A known reference floor (SPEC §3): its own PRT layer, the object's
+        # reflection less the background's that it hides (Eq. 12), is the
+        # floor's change; the network (trained on dielectric floors, 4 %
+        # reflectance) is not run.  Zero outside the layers' support.
+        r_prime = np.zeros_like(glossy) if floor == "diffuse" else (glossy if floor == "glossy" else spec)
+        r = r_prime
+    return {"reflection": _to_photo(r, inputs["background"]), "r_prime": np.ascontiguousarray(r_prime, np.float32)}
 
 
 register(NodeSchema(
     type_id="reflection_net", title="Reflection Network", category="Networks",
     description="Refines the floor reflection from the roughness features and the glossy and specular layers "
-                "(paper Eq. 16), R = M∘R'; bypassed, it passes the raw specular reflection (Table 2 'raw refl.').",
-    execute=_reflection_net,
+                "(paper Eq. 16), R = M∘R', confined to where the raw reflection layers are; with a known "
+                "reference floor, that floor's PRT layer R_floor − S_floor∘B instead; bypassed, it passes the raw "
+                "specular reflection (Table 2 'raw refl.').",
+    execute=_reflection_net, version=2, migrate=_migrate_confined,
     inputs=(Port("background", PortType.IMAGE, "the photo B (gives the output size)"),
             Port("mask", PortType.MASK, "M from the roughness network"),
             Port("features", PortType.FEATURES, "F from the roughness network"),
@@ -144,8 +178,12 @@ register(NodeSchema(
             Port("raw_reflection", PortType.IMAGE, "R_spec at photo size (Raw Reflection node): passed through "
                                                    "when bypassed", optional=True, bypass_only=True)),
     outputs=(Port("reflection", PortType.IMAGE, "R = M∘R' at photo size"),
-             Port("r_prime", PortType.IMAGE, "R' at network resolution")),
-    params=(_model_param("reflection"),),
+             Port("r_prime", PortType.IMAGE, "R' at network resolution (a reference floor: its layer)")),
+    params=(_model_param("reflection"), _confine_param(),
+            Param("floor", "choice", "estimate",
+                  "the floor: 'estimate' (the network, R = M∘R', M from the roughness network), or a reference "
+                  "floor of SPEC §3 the user knows (albedo 0.5): 'diffuse' (R = 0), 'glossy' (GGX α 0.25: "
+                  "R_glossy − S_glossy∘B), 'mirror' (R_spec − S_spec∘B)", choices=FLOORS)),
     bypass={"reflection": "raw_reflection"},
     file_params=("model",),
 ))

@@ -1,0 +1,128 @@
+"""The effects' support (SPEC §2): the shadow and reflection networks act only
+where the raw PRT layers say the object affects the floor, so far from the
+object the default graph's composite is the photo exactly; ``confine`` off
+(and version-1 graphs) give the unconfined networks bit for bit; a known
+reference floor gives that floor's PRT layer (issue 15 item 5)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import renderer  # noqa: F401  (EGL before pyrender)
+from renderer.effect_support import MARGIN_PX, reflection_support, shadow_support, support_weight
+from resources import RESOURCES_DIR
+
+pytestmark = [pytest.mark.gl]
+
+W, H = 240, 180
+
+
+def test_support_weight_ramp_and_margin():
+    a = np.zeros((20, 20, 1), np.float32)
+    a[10, 10] = 0.005
+    a[10, 11] = 0.02
+    w = support_weight(a, 0.01, margin_px=0)
+    assert w[10, 10, 0] == pytest.approx(0.5) and w[10, 11, 0] == 1.0 and w.sum() == pytest.approx(1.5)
+    w = support_weight(a, 0.01, margin_px=2)
+    assert w[8, 13, 0] == 1.0 and w[7, 10, 0] == 0.0 and w[10, 14, 0] == 0.0
+    assert support_weight(np.zeros((4, 4, 3), np.float32), 0.01, relative=True).max() == 0.0
+
+
+def _photo(tmp_path):
+    from renderer.image_io import write_image
+    rng = np.random.default_rng(3)
+    y = np.linspace(0.2, 0.6, H, dtype=np.float32)[:, None, None]
+    img = (np.broadcast_to(y, (H, W, 3)) * np.array([1.0, 0.95, 0.85], np.float32)
+           + 0.05 * rng.random((H, W, 3), np.float32)).astype(np.float32)
+    path = tmp_path / "photo.exr"
+    write_image(path, img)
+    return path, img
+
+
+def _graph(photo_path, text=None):
+    from nodes.graph_file import load_graph, loads_graph
+    from renderer.camera import PhotoCamera
+    g = load_graph(RESOURCES_DIR / "graphs" / "default.json") if text is None else loads_graph(text)
+    g.set_param("photo", "path", str(photo_path))
+    g.set_param("camera", "mode", "manual")
+    for k, v in PhotoCamera().to_dict().items():
+        g.set_param("camera", k, v)
+    g.set_param("object", "path", "$RESOURCES/objects/sphere.ply")
+    for k, v in {"x": 0.0, "y": 0.0, "yaw": 0.0, "scale": 3.0}.items():
+        g.set_param("object", k, v)
+    g.set_param("light", "mode", "coefficients")
+    g.set_param("light", "coefficients", [2.255, -1.668, 1.375, 1.988, -2.471, -1.665, -0.876, 2.013, 0.454])
+    return g
+
+
+PORTS = [("blend", "composite"), ("shadow", "shadow"), ("reflection", "reflection"), ("render", "alpha"),
+         ("render", "shadow_inputs"), ("render", "refl_glossy"), ("render", "refl_spec"), ("render", "colour"),
+         ("roughness", "mask"), ("roughness", "features")]
+
+
+def _run(g):
+    from nodes.evaluate import Evaluator
+    out = Evaluator(g).evaluate(PORTS)
+    return {f"{n}.{p}": np.asarray(out[(n, p)]) for n, p in PORTS}
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    path, img = _photo(tmp_path_factory.mktemp("support"))
+    confined = _run(_graph(path))
+    g = _graph(path)
+    g.set_param("shadow", "confine", False)
+    g.set_param("reflection", "confine", False)
+    free = _run(g)
+    # a version-1 graph (no confine, no floor): migrates to the unconfined networks
+    doc = json.loads((RESOURCES_DIR / "graphs" / "default.json").read_text())
+    for node in ("shadow", "reflection"):
+        doc["nodes"][node]["version"] = 1
+        doc["nodes"][node]["params"] = {}
+    v1 = _run(_graph(path, json.dumps(doc)))
+    return img, confined, free, v1
+
+
+def test_far_from_the_object_the_composite_is_the_photo(runs):
+    from nets.inference import resize
+    img, out, _, _ = runs
+    support = np.maximum(shadow_support(out["render.shadow_inputs"]),
+                         reflection_support(out["render.refl_glossy"], out["render.refl_spec"]))
+    # one more network pixel for the bilinear upsampling
+    import cv2
+    grown = cv2.dilate(support[..., 0], np.ones((3, 3), np.uint8))
+    outside = resize(grown[..., None], W, H)[..., 0] == 0
+    outside &= out["render.alpha"][..., 0] == 0
+    assert outside.mean() > 0.1, "the support covers the whole frame: the test shows nothing"
+    assert np.array_equal(out["blend.composite"][outside], img[outside])
+    assert np.all(out["shadow.shadow"][outside] == 0) and np.all(out["reflection.reflection"][outside] == 0)
+
+
+def test_confine_off_and_version_1_graphs_give_the_unconfined_networks_bit_for_bit(runs):
+    from nets.inference import load_model, refine_reflection, refine_shadow, resize
+    from renderer.fast_blend import blend_frame
+    img, confined, free, v1 = runs
+    s = refine_shadow(load_model(RESOURCES_DIR / "models" / "shadow.onnx", "shadow"), img,
+                      free["render.shadow_inputs"])
+    rp = refine_reflection(load_model(RESOURCES_DIR / "models" / "reflection.onnx", "reflection"),
+                           free["roughness.features"], free["render.refl_glossy"], free["render.refl_spec"])
+    r = resize(resize(free["roughness.mask"], rp.shape[1], rp.shape[0]) * rp, W, H)
+    s = resize(s, W, H)
+    old = blend_frame(img, s, free["render.alpha"], free["render.colour"], np.ascontiguousarray(r, np.float32))
+    for run in (free, v1):
+        assert np.array_equal(run["shadow.shadow"], s)
+        assert np.array_equal(run["blend.composite"], old)
+    assert not np.array_equal(confined["blend.composite"], old)
+
+
+def test_a_known_reference_floor_gives_its_prt_layer(tmp_path):
+    from nets.inference import resize
+    path, img = _photo(tmp_path)
+    for floor, port in (("diffuse", None), ("glossy", "render.refl_glossy"), ("mirror", "render.refl_spec")):
+        g = _graph(path)
+        g.set_param("reflection", "floor", floor)
+        out = _run(g)
+        want = np.zeros((H, W, 3), np.float32) if port is None else resize(out[port], W, H)
+        assert np.array_equal(out["reflection.reflection"], want), floor
