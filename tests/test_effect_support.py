@@ -126,3 +126,25 @@ def test_a_known_reference_floor_gives_its_prt_layer(tmp_path):
         out = _run(g)
         want = np.zeros((H, W, 3), np.float32) if port is None else resize(out[port], W, H)
         assert np.array_equal(out["reflection.reflection"], want), floor
+
+
+def test_raw_reflection_floor(tmp_path):
+    from nets.inference import resize
+    from nodes.evaluate import Evaluator
+    from nodes.graph_file import load_graph
+    path, img = _photo(tmp_path)
+    outs = {}
+    for floor in ("mirror", "glossy", "diffuse"):
+        g = load_graph(RESOURCES_DIR / "graphs" / "raw.json")
+        g.set_param("photo", "path", str(path))
+        g.set_param("object", "path", "$RESOURCES/objects/sphere.ply")
+        for k, v in {"x": 0.0, "y": 0.0, "yaw": 0.0, "scale": 3.0}.items():
+            g.set_param("object", k, v)
+        g.set_param("reflection", "floor", floor)
+        ports = [("reflection", "reflection"), ("render", "rspec"), ("render", "rglossy"), ("blend", "composite")]
+        out = Evaluator(g).evaluate(ports)
+        outs[floor] = {f"{n}.{p}": np.asarray(out[(n, p)]) for n, p in ports}
+    m, gl, d = outs["mirror"], outs["glossy"], outs["diffuse"]
+    assert np.array_equal(m["reflection.reflection"], resize(m["render.rspec"], W, H))    # as before: Table 2
+    assert np.array_equal(gl["reflection.reflection"], resize(gl["render.rglossy"], W, H))
+    assert np.all(d["reflection.reflection"] == 0) and np.abs(m["render.rspec"]).max() > 0

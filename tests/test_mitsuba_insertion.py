@@ -169,11 +169,12 @@ def test_the_comparison_catches_a_lighting_error(ins, diffuse_sphere, tmp_path):
 @pytest.mark.gl
 def test_table_and_targets(ins, diffuse_sphere):
     r = dict(diffuse_sphere)
-    r["nets"] = r["raw"]
+    for v in ins.GRAPHS:
+        r.setdefault(v, r["raw"])
     spec = ins.SceneSpec("sphere", "diffuse", "sh", *ins.OBJECTS["sphere"])
     r["targets"] = ins.judge(spec, r)
     assert set(r["targets"]["raw"]) == {"object", "floor"}
     assert r["targets"]["raw"]["object"] is True
     text = ins.table([r])
-    assert text.count("\n") == 3 and "sh-diffuse-sphere" in text
+    assert text.count("\n") == 1 + len(ins.GRAPHS) and "sh-diffuse-sphere" in text
     assert ins.summary([r])["raw"]["object"] == {"ok": 1, "fail": 0, "n/a": 0}

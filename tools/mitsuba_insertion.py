@@ -152,13 +152,14 @@ TARGETS = {"object": 0.10, "reflection": 0.25, "box": 0.30}
 #: ratio is not given (a near-zero denominator, e.g. where the object's
 #: reflection is as bright as the background's it hides), nor judged.
 RATIO_FLOOR = 0.01
-#: Graph variants: name -> graph file in resources/graphs.  ``nets_floor``
-#: is the default graph told the scene's floor (the reflection node's
-#: ``floor``, as a user who knows it sets it); ``nets`` lets the roughness
-#: network estimate it.
-GRAPHS = {"raw": "raw.json", "nets": "default.json", "nets_floor": "default.json"}
+#: Graph variants: name -> graph file in resources/graphs.  ``raw_floor``
+#: and ``nets_floor`` are the graphs told the scene's floor (the reflection
+#: node's ``floor``, as a user who knows it sets it); ``raw`` adds the
+#: mirror reflection on every floor (paper Table 2), ``nets`` lets the
+#: roughness network estimate the floor.
+GRAPHS = {"raw": "raw.json", "raw_floor": "raw.json", "nets": "default.json", "nets_floor": "default.json"}
 #: Parameters a variant sets from its scene: variant -> [(node, parameter, SceneSpec attribute)].
-SCENE_PARAMS = {"nets_floor": [("reflection", "floor", "floor")]}
+SCENE_PARAMS = {"raw_floor": [("reflection", "floor", "floor")], "nets_floor": [("reflection", "floor", "floor")]}
 #: Parameters set in every variant whose graph has that node and parameter
 #: (``--set NODE.PARAM=JSON``): (node, parameter) -> value.
 GRAPH_PARAMS: dict = {}

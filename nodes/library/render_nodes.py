@@ -72,7 +72,8 @@ def _prt_render(ctx, inputs, params):
     return {
         "colour": layers.colour, "alpha": layers.alpha,
         "shadow_inputs": layers.shadow_inputs, "raw_shadow": layers.raw_shadow,
-        "rspec": layers.rspec, "refl_spec": layers.refl_spec_input, "refl_glossy": layers.refl_glossy_input,
+        "rspec": layers.rspec, "rglossy": layers.rglossy,
+        "refl_spec": layers.refl_spec_input, "refl_glossy": layers.refl_glossy_input,
         "rendered": layers, "masks": layers.mask_layers(),
     }
 
@@ -100,6 +101,7 @@ register(NodeSchema(
              Port("shadow_inputs", PortType.FEATURES, "c_i·S_diff,n^i / Σ c·S_diff,d (9 ch, network resolution)"),
              Port("raw_shadow", PortType.MASK, "S_diff, Eq. 11 (network resolution)"),
              Port("rspec", PortType.IMAGE, "R_spec: mirror reflection (network resolution)"),
+             Port("rglossy", PortType.IMAGE, "R_glossy: glossy (GGX α 0.25) reflection (network resolution)"),
              Port("refl_spec", PortType.IMAGE, "R_spec − S_spec∘B (network resolution)"),
              Port("refl_glossy", PortType.IMAGE, "R_glossy − S_glossy∘B (network resolution)"),
              Port("rendered", PortType.LAYERS, "every rendered layer (to the PRT Layer Stack node for export)"),
@@ -149,15 +151,32 @@ register(NodeSchema(
 ))
 
 
+#: Raw Reflection's ``floor`` choices (SPEC §3's reference floors, albedo 0.5).
+RAW_FLOORS = ("mirror", "glossy", "diffuse")
+
+
 def _raw_reflection(ctx, inputs, params):
+    floor = params["floor"]
+    if floor == "diffuse":
+        # a Lambertian floor shows no reflection: R = 0 (a constant the blend broadcasts)
+        return {"reflection": np.zeros((1, 1, 3), np.float32)}
+    if floor == "glossy":
+        if inputs.get("rglossy") is None:
+            raise InputError("floor 'glossy' needs the rglossy input: connect PRT Render's rglossy")
+        return {"reflection": _upsampled(inputs["rglossy"], inputs["background"])}
     return {"reflection": _upsampled(inputs["rspec"], inputs["background"])}
 
 
 register(NodeSchema(
     type_id="raw_reflection", title="Raw Reflection", category="Render",
-    description="The specular reflection R_spec resampled to the photo: the 'raw refl.' row of paper Table 2.",
+    description="The specular reflection R_spec resampled to the photo: the 'raw refl.' row of paper Table 2; "
+                "for a floor the user knows, that reference floor's reflection (glossy: R_glossy; diffuse: none).",
     execute=_raw_reflection,
     inputs=(Port("rspec", PortType.IMAGE, "R_spec at network resolution"),
-            Port("background", PortType.IMAGE, "the photo (gives the size)")),
+            Port("background", PortType.IMAGE, "the photo (gives the size)"),
+            Port("rglossy", PortType.IMAGE, "R_glossy at network resolution (for floor 'glossy')", optional=True)),
     outputs=(Port("reflection", PortType.IMAGE, "R at full resolution"),),
+    params=(Param("floor", "choice", "mirror", "the reference floor (SPEC §3, albedo 0.5) whose reflection is "
+                  "added: 'mirror' (R_spec, paper Table 2), 'glossy' (R_glossy), 'diffuse' (none)",
+                  choices=RAW_FLOORS),),
 ))
