@@ -15,6 +15,8 @@ BENCHES = {
     "pipeline": ("benchmarks.pipeline", "bench_pipeline"),
     "gui": ("app.main", "bench_gui"),
     "camera": ("benchmarks.camera", "bench_camera"),
+    "photo": ("benchmarks.photo", "bench_photo"),
+    "reference": ("benchmarks.reference", "bench_reference"),
 }
 
 
@@ -38,6 +40,8 @@ QUICK = {
     "pipeline": {"frames": 2, "warmup": 1},
     "gui": {"duration_s": 1.0},
     "camera": {"quick": True},
+    "photo": {"objects": ("star",), "photos": 1, "cases": ("warm",), "user_cache": True},
+    "reference": {"quick": True},
 }
 
 
@@ -53,7 +57,7 @@ def _options(func, args) -> dict:
         if value is None:
             continue
         if name not in accepted:
-            raise InputError(f"--{name}: 'bench {args.what}' does not take it (only 'bench pipeline' does)")
+            raise InputError(f"--{name}: 'bench {args.what}' does not take it")
         if name == "size":
             try:
                 w, h = (int(v) for v in value.lower().split("x"))
@@ -72,7 +76,7 @@ def add_arguments(subparsers):
     bench.add_argument("what", choices=list(BENCHES))
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.add_argument("--size", metavar="WxH", help="pipeline: the photo's size (the demo photo resized; "
-                       "default its own 1280x720)")
+                       "default its own 1280x720); reference: the image size (default 320x240)")
     bench.add_argument("--graph", metavar="GRAPH", help="pipeline: a bundled graph's name (default, "
                        "several_objects) or a graph file (default: default)")
     return bench

@@ -169,7 +169,7 @@ def test_eval_json(tiny, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("what", ["render", "datagen", "nets", "pipeline", "gui", "camera"])
+@pytest.mark.parametrize("what", ["render", "datagen", "nets", "pipeline", "gui", "camera", "photo", "reference"])
 def test_bench_json(what, tmp_path):
     # the user's cache: bench camera reads the fetched panorama library
     cache = os.environ.get("NEUCOMP_CACHE_DIR") or str(Path.home() / ".cache" / "neucomp")
