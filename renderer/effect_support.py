@@ -31,6 +31,31 @@ REFLECTION_EPS = 0.01
 MARGIN_PX = 2
 
 
+def _magnitude(layer: np.ndarray) -> np.ndarray:
+    """``max_c |layer|`` (h, w) float32 of an (h, w, C) or (h, w) layer (per plane: numpy's
+    reductions over an innermost axis of 3 run as slow strided loops)."""
+    import cv2
+    a = np.asarray(layer, np.float32)
+    if a.ndim == 2 or a.shape[2] == 1:
+        return np.abs(a.reshape(a.shape[:2]))
+    planes = cv2.split(np.ascontiguousarray(a))
+    out = np.abs(planes[0])
+    for p in planes[1:]:
+        np.maximum(out, np.abs(p), out=out)
+    return out
+
+
+def _weight(a: np.ndarray, scale: float, margin_px: int) -> np.ndarray:
+    import cv2
+    if scale <= 0.0:
+        return np.zeros(a.shape[:2] + (1,), np.float32)
+    w = np.minimum(a * np.float32(1.0 / scale), np.float32(1.0))
+    if margin_px > 0:
+        k = 2 * int(margin_px) + 1
+        w = cv2.dilate(w, np.ones((k, k), np.uint8))
+    return np.ascontiguousarray(w.reshape(a.shape[:2] + (1,)), dtype=np.float32)
+
+
 def support_weight(layer: np.ndarray, eps: float, margin_px: int = MARGIN_PX,
                    relative: bool = False) -> np.ndarray:
     """A soft support mask of a raw layer.
@@ -55,17 +80,8 @@ def support_weight(layer: np.ndarray, eps: float, margin_px: int = MARGIN_PX,
         ``clip(max_c |layer| / eps', 0, 1)`` dilated, in [0, 1]; exactly 0
         more than ``margin_px`` pixels from where the layer is non-zero.
     """
-    import cv2
-    a = np.abs(np.asarray(layer, np.float32))
-    a = a.max(axis=2) if a.ndim == 3 else a
-    scale = float(eps) * (float(a.max()) if relative else 1.0)
-    if scale <= 0.0:
-        return np.zeros(a.shape[:2] + (1,), np.float32)
-    w = np.minimum(a * np.float32(1.0 / scale), np.float32(1.0))
-    if margin_px > 0:
-        k = 2 * int(margin_px) + 1
-        w = cv2.dilate(w, np.ones((k, k), np.uint8))
-    return np.ascontiguousarray(w.reshape(a.shape[:2] + (1,)), dtype=np.float32)
+    a = _magnitude(layer)
+    return _weight(a, float(eps) * (float(a.max()) if relative else 1.0), margin_px)
 
 
 def shadow_support(shadow_inputs: np.ndarray, eps: float = SHADOW_EPS, margin_px: int = MARGIN_PX) -> np.ndarray:
@@ -74,8 +90,10 @@ def shadow_support(shadow_inputs: np.ndarray, eps: float = SHADOW_EPS, margin_px
     ``shadow_inputs`` (h, w, 9) float32 are ``c_i S_diff,n^i / Σ c·S_diff,d``
     (Eq. 14): their sum over i is the raw shadow ``S_diff`` (Eq. 11).
     """
-    raw = np.asarray(shadow_inputs, np.float32).sum(axis=2, keepdims=True)
-    return support_weight(np.maximum(raw, np.float32(0.0)), eps, margin_px)
+    x = np.ascontiguousarray(shadow_inputs, dtype=np.float32)
+    h, w, n = x.shape
+    raw = (x.reshape(h * w, n) @ np.ones(n, np.float32)).reshape(h, w)      # BLAS, not a strided sum
+    return _weight(np.maximum(raw, np.float32(0.0)), float(eps), margin_px)
 
 
 def reflection_support(refl_glossy: np.ndarray, refl_spec: np.ndarray, eps: float = REFLECTION_EPS,
@@ -86,6 +104,5 @@ def reflection_support(refl_glossy: np.ndarray, refl_spec: np.ndarray, eps: floa
     and ``R_spec − S_spec∘B`` on the network grid (Eq. 16; zero wherever
     the object's mirror image and its glossy blur do not reach).
     """
-    a = np.maximum(np.abs(np.asarray(refl_glossy, np.float32)).max(axis=2),
-                   np.abs(np.asarray(refl_spec, np.float32)).max(axis=2))
-    return support_weight(a[..., None], eps, margin_px, relative=True)
+    a = np.maximum(_magnitude(refl_glossy), _magnitude(refl_spec))
+    return _weight(a, float(eps) * float(a.max()), margin_px)

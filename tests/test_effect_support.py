@@ -75,6 +75,7 @@ def runs(tmp_path_factory):
     g = _graph(path)
     g.set_param("shadow", "confine", False)
     g.set_param("reflection", "confine", False)
+    g.set_param("reflection", "blocked", "sh")
     free = _run(g)
     # a version-1 graph (no confine, no floor): migrates to the unconfined networks
     doc = json.loads((RESOURCES_DIR / "graphs" / "default.json").read_text())
@@ -119,13 +120,30 @@ def test_confine_off_and_version_1_graphs_give_the_unconfined_networks_bit_for_b
 
 def test_a_known_reference_floor_gives_its_prt_layer(tmp_path):
     from nets.inference import resize
+    from nodes.evaluate import Evaluator
     path, img = _photo(tmp_path)
-    for floor, port in (("diffuse", None), ("glossy", "render.refl_glossy"), ("mirror", "render.refl_spec")):
-        g = _graph(path)
-        g.set_param("reflection", "floor", floor)
-        out = _run(g)
-        want = np.zeros((H, W, 3), np.float32) if port is None else resize(out[port], W, H)
-        assert np.array_equal(out["reflection.reflection"], want), floor
+    for blocked in ("sh", "clipped", "photo"):
+        for floor in ("diffuse", "glossy", "mirror"):
+            g = _graph(path)
+            g.set_param("reflection", "floor", floor)
+            g.set_param("reflection", "blocked", blocked)
+            out = Evaluator(g).evaluate([("reflection", "reflection"), ("render", "rendered")])
+            got, L = np.asarray(out[("reflection", "reflection")]), out[("render", "rendered")]
+            if floor == "diffuse":
+                want = np.zeros_like(L.rglossy)
+            elif blocked == "sh":
+                want = L.refl_glossy_input if floor == "glossy" else L.refl_spec_input
+            elif floor == "glossy":
+                want = L.rglossy - np.maximum(L.sglossyB, 0)
+            elif blocked == "clipped":
+                want = L.rspec - np.maximum(L.sspecB, 0)
+            else:       # the photo under the mirror image is the background it hides
+                h, w = L.rspec.shape[:2]
+                want = L.rspec - L.mirror_coverage * resize(img, w, h)
+            np.testing.assert_allclose(got, resize(np.ascontiguousarray(want, np.float32), W, H), atol=1e-6,
+                                       err_msg=f"{floor} {blocked}")
+            if floor != "diffuse":
+                assert np.abs(got).max() > 1e-3, (floor, blocked)
 
 
 def test_raw_reflection_floor(tmp_path):

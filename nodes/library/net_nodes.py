@@ -103,6 +103,14 @@ def _migrate_confined(version: int, params: dict) -> dict:
     return params
 
 
+def _migrate_reflection(version: int, params: dict) -> dict:
+    """Version 1 also took the hidden background from the SH lighting as rendered."""
+    params = _migrate_confined(version, params)
+    if version < 2:
+        params.setdefault("blocked", "sh")
+    return params
+
+
 def _confine_param():
     return Param("confine", "bool", True,
                  "keep the network's output to where the raw PRT layers say the object affects the floor "
@@ -142,9 +150,40 @@ register(NodeSchema(
 FLOORS = ("estimate", "diffuse", "glossy", "mirror")
 
 
+#: The reflection node's ``blocked`` choices: how the background the object hides from the floor is estimated.
+BLOCKED = ("sh", "clipped", "photo")
+
+
+def _minus(rgb: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``rgb − x`` as a new contiguous (h, w, 3) float32, ``x`` (h, w, 1) or (h, w, 3)."""
+    if x.shape[2] == 1:
+        x = np.repeat(x, 3, axis=2)
+    return np.ascontiguousarray(np.subtract(rgb, x), dtype=np.float32)
+
+
+def _reflection_layers(inputs, params) -> tuple[np.ndarray, np.ndarray]:
+    """The glossy and specular floors' ``R − S∘B`` (h, w, 3) float32 on the network grid, with the
+    hidden background ``S∘B`` as ``blocked`` says (SPEC §2, effects' support)."""
+    rendered = inputs.get("rendered")
+    if params["blocked"] == "sh" or rendered is None:
+        return inputs["refl_glossy"], inputs["refl_spec"]
+    from nets.inference import resize
+    zero = np.float32(0.0)
+    # radiance is never negative; an irradiance-windowed SH lighting's can be (SPEC §1)
+    glossy = _minus(rendered.rglossy, np.maximum(rendered.sglossyB, zero))
+    if params["blocked"] == "photo":
+        # on the mirror floor the photo's floor pixel is the reflected background the mirror image hides
+        h, w = rendered.rspec.shape[:2]
+        b = resize(inputs["background"], w, h)
+        spec = _minus(rendered.rspec, rendered.mirror_coverage * b)
+    else:
+        spec = _minus(rendered.rspec, np.maximum(rendered.sspecB, zero))
+    return glossy, spec
+
+
 def _reflection_net(ctx, inputs, params):
     from nets.inference import refine_reflection, resize
-    glossy, spec = inputs["refl_glossy"], inputs["refl_spec"]
+    glossy, spec = _reflection_layers(inputs, params)
     floor = params["floor"]
     if floor == "estimate":
         r_prime = refine_reflection(_model(ctx, params, "reflection"), inputs["features"], glossy, spec, ctx.threads)
@@ -169,21 +208,29 @@ register(NodeSchema(
                 "(paper Eq. 16), R = M∘R', confined to where the raw reflection layers are; with a known "
                 "reference floor, that floor's PRT layer R_floor − S_floor∘B instead; bypassed, it passes the raw "
                 "specular reflection (Table 2 'raw refl.').",
-    execute=_reflection_net, version=2, migrate=_migrate_confined,
+    execute=_reflection_net, version=2, migrate=_migrate_reflection,
     inputs=(Port("background", PortType.IMAGE, "the photo B (gives the output size)"),
             Port("mask", PortType.MASK, "M from the roughness network"),
             Port("features", PortType.FEATURES, "F from the roughness network"),
             Port("refl_glossy", PortType.IMAGE, "R_glossy − S_glossy∘B (network resolution)"),
             Port("refl_spec", PortType.IMAGE, "R_spec − S_spec∘B (network resolution)"),
             Port("raw_reflection", PortType.IMAGE, "R_spec at photo size (Raw Reflection node): passed through "
-                                                   "when bypassed", optional=True, bypass_only=True)),
+                                                   "when bypassed", optional=True, bypass_only=True),
+            Port("rendered", PortType.LAYERS, "PRT Render's layers: the reflections and the hidden background "
+                 "apart, for 'blocked' other than 'sh' (unconnected: refl_glossy and refl_spec as they come)",
+                 optional=True)),
     outputs=(Port("reflection", PortType.IMAGE, "R = M∘R' at photo size"),
              Port("r_prime", PortType.IMAGE, "R' at network resolution (a reference floor: its layer)")),
     params=(_model_param("reflection"), _confine_param(),
             Param("floor", "choice", "estimate",
                   "the floor: 'estimate' (the network, R = M∘R', M from the roughness network), or a reference "
                   "floor of SPEC §3 the user knows (albedo 0.5): 'diffuse' (R = 0), 'glossy' (GGX α 0.25: "
-                  "R_glossy − S_glossy∘B), 'mirror' (R_spec − S_spec∘B)", choices=FLOORS)),
+                  "R_glossy − S_glossy∘B), 'mirror' (R_spec − S_spec∘B)", choices=FLOORS),
+            Param("blocked", "choice", "photo",
+                  "the background the object hides from the floor, S∘B (with 'rendered' connected): 'sh' as "
+                  "rendered from the SH lighting; 'clipped' that, never negative (an irradiance-windowed SH "
+                  "radiance can be); 'photo' the photo itself under the mirror image (on a mirror floor the "
+                  "photo's pixel is that background), clipped for the glossy floor", choices=BLOCKED)),
     bypass={"reflection": "raw_reflection"},
     file_params=("model",),
 ))
