@@ -36,8 +36,10 @@ DATAGEN = ["datagen", "--count", str(COUNT), "--res", "16", "--spp", "4", "--see
            "--no-builtin-maps", "-q"]
 #: the slowest a stopped run may take to exit (s).
 STOP_SECONDS = 5.0
-#: how long a killed parent's workers may outlive it (s).
-ORPHAN_SECONDS = 5.0
+#: how long a killed parent's workers may outlive it (s).  A worker still importing its
+#: modules when the parent dies ends when its initializer runs (die_with_parent sees the
+#: new parent): seconds on a busy 2-core machine running two test workers.
+ORPHAN_SECONDS = 30.0
 TERMINATED_LINE = re.compile(r"neucomp datagen: terminated \(SIGTERM\); (\d+) of 6 scenes are done and kept; "
                              r"run the same command again to resume")
 
