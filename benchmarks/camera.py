@@ -33,7 +33,6 @@ shows in ``fov_rate``.
 """
 from __future__ import annotations
 
-import math
 import os
 import time
 
@@ -141,7 +140,7 @@ def _crops(quick: bool, rng, notes: list):
             half = "crops tuning half" if name in TUNING else "crops evaluation half"
             groups = ("panorama crops", half) + (("crops line-rich", half + " line-rich") if rich else ()) \
                 + (("crops line-rich (FLD)",) if rich_fld else ())
-            info = {"line_rich": rich, "long_side": max(size)}
+            info = {"line_rich": rich, "long_side": max(size), "scene": name}
             yield groups, img, cam, None, info
             crops.append((img, cam, rich, info))
     for img, cam, rich, info in crops[:1] if quick else crops:
@@ -181,7 +180,7 @@ def bench_camera(quick: bool | None = None) -> dict:
     rows: dict[str, list] = {}
     start = time.perf_counter()
     notes: list[str] = []
-    sides = []
+    sides, scenes = [], {}
     for groups, img, cam, fov, info in _groups(quick, notes):
         exif = None if fov is None else ExifFov(float(fov), route="35mm")
         est = estimate_camera(img, exif)
@@ -192,6 +191,12 @@ def bench_camera(quick: bool | None = None) -> dict:
         row["line_rich"] = bool(info.get("line_rich", False))
         if "long_side" in info and fov is None:
             sides.append(info["long_side"])
+            sc = scenes.setdefault(info["scene"], {"crops": 0, "line_rich": 0, "answered": 0,
+                                                   "answered_line_rich": 0})
+            sc["crops"] += 1
+            sc["line_rich"] += int(row["line_rich"])
+            sc["answered"] += int(row["answered"])
+            sc["answered_line_rich"] += int(row["answered"] and row["line_rich"])
         for group in groups:
             rows.setdefault(group, []).append(row)
     table = []
@@ -210,7 +215,7 @@ def bench_camera(quick: bool | None = None) -> dict:
             "line_rich_definition": {"detector": "lsd", "support_deg": SUPPORT_DEG, "min_vertical": LINE_RICH_MIN,
                                      "min_horizontal": LINE_RICH_MIN, "exclusive_deg": AZIMUTH_EXCLUSIVE_DEG},
             "tuning_scenes": list(TUNING), "evaluation_scenes": list(EVALUATION),
-            "crop_long_side": [int(min(sides)), int(max(sides))] if sides else None}
+            "crop_long_side": [int(min(sides)), int(max(sides))] if sides else None, "scenes": scenes}
 
 
 def print_bench_camera(figures: dict) -> None:
@@ -233,6 +238,12 @@ def print_bench_camera(figures: dict) -> None:
               f"the true camera explains >= {figures['line_rich_definition']['min_vertical']} LSD segments "
               f"(within {figures['line_rich_definition']['support_deg']}°) on the vertical and on one horizontal "
               f"direction")
+    if figures.get("scenes"):
+        print("per scene (crops without EXIF): crops, line-rich, answered, answered line-rich")
+        for name, sc in figures["scenes"].items():
+            half = "tuning" if name in TUNING else "evaluation"
+            print(f"  {name:<32} {half:<10} {sc['crops']:>3} {sc['line_rich']:>3} {sc['answered']:>3} "
+                  f"{sc['answered_line_rich']:>3}")
     for note in figures.get("notes", []):
         print(f"note: {note}")
     if "machine" in figures:
