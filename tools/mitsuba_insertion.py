@@ -35,7 +35,10 @@ reflection but sends none), with the same sampler seed, so they agree
 exactly wherever no path meets the object.
 Ours: the graphs ``resources/graphs/raw.json`` (raw shadow and raw
 reflection, no networks) and ``default.json`` (the shadow and reflection
-networks) run through the node engine with ``B`` as the photo (an EXR, so
+networks), each also told the scene's floor (variants ``raw_floor`` and
+``nets_floor``: the reflection node's ``floor``, :data:`GRAPHS`,
+:data:`SCENE_PARAMS`; ``--set NODE.PARAM=JSON`` sets a parameter in every
+variant that has it), run through the node engine with ``B`` as the photo (an EXR, so
 nothing clips), the camera node set to the same camera, the object node to
 the same file, position, yaw and scale (colours from the file, which Mitsuba
 gets as vertex colours), and the lighting node set to ``coefficients``: the
@@ -83,8 +86,8 @@ options: ``--spp``, ``--depth``, ``--size``, ``--objects``, ``--floors``,
 ``--environments``, ``--no-box``, ``--out``, ``--json``, ``--exr``).  The
 table goes to stdout (``--json``: one JSON document on stdout, everything
 else on stderr); one contact sheet PNG per scene goes to ``--out``
-(default ``out/mitsuba``): photo | ours raw | ours with nets | path traced |
-difference raw ×4 | difference nets ×4 (luminance, false colour: red where
+(default ``out/mitsuba``): photo | ours, one panel per variant | path traced |
+difference ×4 per variant (luminance, false colour: red where
 ours is brighter, blue where darker) | regions (object magenta, ring
 yellow, far floor blue, box green), with a second row zoomed on the object.
 All panels share one exposure (the reference's 99.5th percentile at 0.85).
