@@ -166,3 +166,13 @@ def test_raw_reflection_floor(tmp_path):
     assert np.array_equal(m["reflection.reflection"], resize(m["render.rspec"], W, H))    # as before: Table 2
     assert np.array_equal(gl["reflection.reflection"], resize(gl["render.rglossy"], W, H))
     assert np.all(d["reflection.reflection"] == 0) and np.abs(m["render.rspec"]).max() > 0
+
+
+def test_reflective_reference_floors_have_no_diffuse_shadow(tmp_path):
+    from nodes.evaluate import Evaluator
+    path, img = _photo(tmp_path)
+    for floor, none in (("estimate", False), ("diffuse", False), ("glossy", True), ("mirror", True)):
+        g = _graph(path)
+        g.set_param("shadow", "floor", floor)
+        s = np.asarray(Evaluator(g).evaluate([("shadow", "shadow")])[("shadow", "shadow")])
+        assert s.shape == (H, W, 1) and (np.all(s == 0) if none else s.max() > 0.05), floor

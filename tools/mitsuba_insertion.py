@@ -35,8 +35,9 @@ reflection but sends none), with the same sampler seed, so they agree
 exactly wherever no path meets the object.
 Ours: the graphs ``resources/graphs/raw.json`` (raw shadow and raw
 reflection, no networks) and ``default.json`` (the shadow and reflection
-networks), each also told the scene's floor (variants ``raw_floor`` and
-``nets_floor``: the reflection node's ``floor``, :data:`GRAPHS`,
+networks), each also told the scene's floor (variants ``raw_floor``: the
+reflection node's ``floor``; ``nets_floor``: the reflection and shadow
+network nodes' ``floor``; :data:`GRAPHS`,
 :data:`SCENE_PARAMS`; ``--set NODE.PARAM=JSON`` sets a parameter in every
 variant that has it), run through the node engine with ``B`` as the photo (an EXR, so
 nothing clips), the camera node set to the same camera, the object node to
@@ -157,12 +158,13 @@ TARGETS = {"object": 0.10, "reflection": 0.25, "box": 0.30}
 RATIO_FLOOR = 0.01
 #: Graph variants: name -> graph file in resources/graphs.  ``raw_floor``
 #: and ``nets_floor`` are the graphs told the scene's floor (the reflection
-#: node's ``floor``, as a user who knows it sets it); ``raw`` adds the
+#: node's ``floor``, and the shadow network's, as a user who knows it sets them); ``raw`` adds the
 #: mirror reflection on every floor (paper Table 2), ``nets`` lets the
 #: roughness network estimate the floor.
 GRAPHS = {"raw": "raw.json", "raw_floor": "raw.json", "nets": "default.json", "nets_floor": "default.json"}
 #: Parameters a variant sets from its scene: variant -> [(node, parameter, SceneSpec attribute)].
-SCENE_PARAMS = {"raw_floor": [("reflection", "floor", "floor")], "nets_floor": [("reflection", "floor", "floor")]}
+SCENE_PARAMS = {"raw_floor": [("reflection", "floor", "floor")],
+                "nets_floor": [("reflection", "floor", "floor"), ("shadow", "floor", "floor")]}
 #: Parameters set in every variant whose graph has that node and parameter
 #: (``--set NODE.PARAM=JSON``): (node, parameter) -> value.
 GRAPH_PARAMS: dict = {}

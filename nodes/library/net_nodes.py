@@ -117,8 +117,17 @@ def _confine_param():
                  "(SPEC §2, effects' support): outside it the shadow is 0 and the composite the photo")
 
 
+#: The network nodes' ``floor`` choices: the roughness network's estimate, or one of SPEC §3's reference floors.
+FLOORS = ("estimate", "diffuse", "glossy", "mirror")
+
+
 def _shadow_net(ctx, inputs, params):
     from nets.inference import refine_shadow
+    if params["floor"] in ("glossy", "mirror"):
+        # SPEC §3's glossy and mirror floors reflect and nothing else: no diffuse light to shadow; what
+        # the object takes from them is the reflection it hides, the reflection node's −S∘B
+        h, w = inputs["background"].shape[:2]
+        return {"shadow": np.zeros((h, w, 1), np.float32)}
     x = inputs["shadow_inputs"]
     if x.shape[2] != 9:
         raise PortValueError("shadow_inputs", f"has {x.shape[2]} channels; the shadow network takes the 9 "
@@ -140,14 +149,15 @@ register(NodeSchema(
             Port("raw_shadow", PortType.MASK, "S_diff at photo size (Raw Shadow node): passed through when bypassed",
                  optional=True, bypass_only=True)),
     outputs=(Port("shadow", PortType.MASK, "S at photo size"),),
-    params=(_model_param("shadow"), _confine_param()),
+    params=(_model_param("shadow"), _confine_param(),
+            Param("floor", "choice", "estimate",
+                  "the floor: 'estimate' or 'diffuse' (the network's diffuse shadow), or a reference floor of "
+                  "SPEC §3 the user knows that only reflects, 'glossy' or 'mirror' (S = 0: set the Reflection "
+                  "Network's floor alike, whose R − S∘B then holds the darkening)", choices=FLOORS)),
     bypass={"shadow": "raw_shadow"},
     file_params=("model",),
 ))
 
-
-#: The reflection node's ``floor`` choices: the roughness network's estimate, or one of SPEC §3's reference floors.
-FLOORS = ("estimate", "diffuse", "glossy", "mirror")
 
 
 #: The reflection node's ``blocked`` choices: how the background the object hides from the floor is estimated.
