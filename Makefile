@@ -27,9 +27,10 @@ run: setup
 	else echo "No display: running the demo headless into out/demo (for the app: xvfb-run -a $(VENV)/bin/neucomp gui --demo)"; \
 	$(VENV)/bin/neucomp demo --output out/demo; fi
 
-# Two pytest workers (pytest-xdist; -n auto: one per core), whole files to a worker so a
-# module's fixtures (the Ray head, the window) start once; TEST_WORKERS=0 runs serially.
-TEST_WORKERS ?= auto
+# pytest workers (pytest-xdist): one per CPU this process may use (nproc), at most 4 (each
+# loads torch, open3d and Qt); whole files to a worker so a module's fixtures (the Ray head,
+# the window) start once.  TEST_WORKERS=0 runs in this process.
+TEST_WORKERS ?= $(shell n=$$(nproc 2>/dev/null || echo 2); [ $$n -gt 4 ] && n=4; echo $$n)
 test: setup
 	QT_QPA_PLATFORM=offscreen $(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile
 
