@@ -249,7 +249,8 @@ def bench_reference(size: tuple[int, int] = SIZE, reference_spp: int = REFERENCE
     -------
     dict
         ``scene`` (object, floor, environment, yaw_deg, scale), ``size``
-        (WxH), ``region`` (what the errors cover) and ``region_pixels``;
+        (WxH), ``region`` (what the errors cover), ``region_pixels`` and
+        ``region_mean`` (the reference's mean radiance there, RGB);
         ``reference`` (``spp``, ``seconds`` for B and the reference
         together, ``noise_rmse``: σ / sqrt(reference_spp) from the fit);
         ``ours`` (``rmse``, ``l1``, ``rmse_image``, ``per_frame_ms``,
@@ -314,7 +315,7 @@ def bench_reference(size: tuple[int, int] = SIZE, reference_spp: int = REFERENCE
                       "scale": spec.scale},
             "size": f"{size[0]}x{size[1]}",
             "region": "object + ring (mitsuba_insertion.region_masks): RMSE over RGB, linear radiance",
-            "region_pixels": int(region.sum()),
+            "region_pixels": int(region.sum()), "region_mean": float(np.asarray(ref)[region].mean()),
             "reference": {"spp": reference_spp, "seconds": t_truth, "seed": TRUTH_SEED,
                           "noise_rmse": math.sqrt(sigma2 / reference_spp)},
             "ours": {**ours_err, **{k: ours[k] for k in ("per_frame_ms", "render_ms", "nets_ms", "blend_ms")},
@@ -331,8 +332,9 @@ def bench_reference(size: tuple[int, int] = SIZE, reference_spp: int = REFERENCE
 def print_bench_reference(f: dict) -> None:
     """Human-readable output of :func:`bench_reference`."""
     s, o, m = f["scene"], f["ours"], f["mitsuba"]
+    mean = f" mean {f['region_mean']:.3f}" if "region_mean" in f else ""
     print(f"{s['object']} on the {s['floor']} floor under the SH sky, {f['size']}; errors: {f['region']} "
-          f"({f['region_pixels']} px)")
+          f"({f['region_pixels']} px{mean})")
     print(f"  reference: Mitsuba {m['variant']}, path max_depth {m['max_depth']}, {f['reference']['spp']} spp "
           f"(photo B and reference: {f['reference']['seconds']:.0f} s on {m['threads']} threads; its own noise "
           f"~{f['reference']['noise_rmse']:.4f} RMSE)")
