@@ -186,6 +186,24 @@ class _SameArrayMemo:
 _MEMO = _SameArrayMemo()
 
 
+def resize_shared(a: np.ndarray, width: int, height: int) -> np.ndarray:
+    """:func:`resize` of a graph value, remembered by array object: the photo
+    resampled to the network grid once a frame, whichever node asks first.
+
+    Parameters
+    ----------
+    a : (H, W, C) float32
+        A graph value (never modified in place).
+    width, height : int
+        Target size in pixels.
+
+    Returns
+    -------
+    (height, width, C) float32, shared: do not modify it.
+    """
+    return _MEMO.resize(a, width, height)
+
+
 def _nchw(layer: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.moveaxis(np.asarray(layer, np.float32), -1, 0)[None])
 

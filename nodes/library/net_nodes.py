@@ -177,14 +177,14 @@ def _reflection_layers(inputs, params) -> tuple[np.ndarray, np.ndarray]:
     rendered = inputs.get("rendered")
     if params["blocked"] == "sh" or rendered is None:
         return inputs["refl_glossy"], inputs["refl_spec"]
-    from nets.inference import _MEMO    # the photo resampled once a frame, shared with the shadow network
+    from nets.inference import resize_shared    # the photo resampled once a frame, shared with the shadow network
     zero = np.float32(0.0)
     # radiance is never negative; an irradiance-windowed SH lighting's can be (SPEC §1)
     glossy = _minus(rendered.rglossy, np.maximum(rendered.sglossyB, zero))
     if params["blocked"] == "photo":
         # on the mirror floor the photo's floor pixel is the reflected background the mirror image hides
         h, w = rendered.rspec.shape[:2]
-        b = _MEMO.resize(inputs["background"], w, h)
+        b = resize_shared(inputs["background"], w, h)
         spec = _minus(rendered.rspec, rendered.mirror_coverage * b)
     else:
         spec = _minus(rendered.rspec, np.maximum(rendered.sspecB, zero))
