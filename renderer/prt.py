@@ -38,6 +38,15 @@ Integrals (``Y_i`` the real SH basis of :mod:`renderer.sh`):
   bounce adds 25 % and 19 %; with it the colour layer is within 0.2 % and
   2.1 % of Mitsuba's first-bounce rendering (19.5 % and 18 % too dark
   without it).
+- mirror-bounce transfer (unit mirror reflectance)
+  ``T^m_i(v) = ∫_{ω_z<0} Y_i(reflect_z ω) max(0, n·ω)/π V(v, ω) V_r dω``
+  (:func:`mirror_bounce_transfer`): the same floor rays, each reflected at
+  the floor and cast once more against the mesh (``V_r``); one that leaves
+  free brings the sky in the reflected direction, ``Σ c_i Y_i(reflect_z ω)``
+  (``Y_lm(reflect_z ω) = (−1)^(l+m) Y_lm(ω)``).  A reflected ray that meets
+  the mesh brings nothing (first order: the light the object sends there
+  is left out).  The light a vertex gets from a mirror floor of reflectance
+  ρ is ``ρ Σ c_i T^m_i``; the mirror image uses it (:mod:`renderer.realtime`).
 
 All three are estimated with open3d's Embree ray casting (``test_occlusions``) on
 a rank-1 (golden-ratio) lattice of directions with a random Cranley-Patterson
@@ -105,19 +114,21 @@ from .prt_rays import (DEFAULT_FLOOR_SAMPLES, DEFAULT_VERTEX_SAMPLES, _COARSE_EN
                        _sh_quadratic_form, _weighted_basis, _wrapped_shift, vertex_normals)
 
 #: Version of the precomputation; bump it whenever results would change.
-PRT_VERSION = 3
+PRT_VERSION = 4
 
 
 # ------------------------------------------------------- vertex transfer ----
 
 def _vertex_transfer(scene, v, n, samples, rng, eps, field: ShadowField | None = None,
-                     stats: dict | None = None, tick: Callable[[int, int], None] | None = None
-                     ) -> tuple[np.ndarray, np.ndarray | None]:
+                     stats: dict | None = None, tick: Callable[[int, int], None] | None = None,
+                     mirror: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """Vertex transfer (N, 9) float32 and, given the floor ``field``, the floor bounce (N, 9) float32.
 
     Both from the same cosine-weighted rays (the transfer does not depend
     on whether the bounce is computed).  ``stats`` gets ``bounce_s``: the
-    seconds spent on the floor lookups and sums.
+    seconds spent on the floor lookups and sums.  Given ``mirror`` (N, 9)
+    float32, it is filled with :func:`mirror_bounce_transfer`
+    from the same floor rays (``stats`` gets ``mirror_s``).
     """
     out = np.empty((len(v), SH_COUNT), dtype=np.float32)
     bounce = None if field is None else np.empty((len(v), SH_COUNT), dtype=np.float32)
@@ -126,22 +137,29 @@ def _vertex_transfer(scene, v, n, samples, rng, eps, field: ShadowField | None =
     cphi, sphi = np.cos(phi).astype(np.float32), np.sin(phi).astype(np.float32)
     s1, spin = _shifts(len(v), rng)
     below = _below_scene(v)
-    lookup_s = 0.0
+    lookup_s = mirror_s = 0.0
     for sl in _batches(len(v), samples):
         u = _wrapped_shift(u1, s1[sl])
         # Cosine-weighted hemisphere (pdf cosθ/π): the estimator is a plain mean.
         d = _directions(n[sl], spin[sl], np.sqrt(1.0 - u), np.sqrt(u), cphi, sphi)
-        hit = _occluded(scene, v[sl] + eps * n[sl], d, below, downward=field is not None)
+        hit = _occluded(scene, v[sl] + eps * n[sl], d, below, downward=field is not None or mirror is not None)
         vis = ((d[2] > 0) & ~hit).astype(np.float32)
         out[sl] = _weighted_basis(vis, d) / samples
+        floor_ray = (d[2] < 0) & ~hit
         if field is not None:
             t = time.perf_counter()
-            bounce[sl] = _bounce_sums(field, v[sl], d, (d[2] < 0) & ~hit) / samples
+            bounce[sl] = _bounce_sums(field, v[sl], d, floor_ray) / samples
             lookup_s += time.perf_counter() - t
+        if mirror is not None:
+            t = time.perf_counter()
+            mirror[sl] = _mirror_sums(scene, v[sl], d, floor_ray, eps) / samples
+            mirror_s += time.perf_counter() - t
         if tick is not None:
             tick(sl.stop, len(v))
     if stats is not None:
         stats["bounce_s"] = lookup_s
+        if mirror is not None:
+            stats["mirror_s"] = mirror_s
     return out, bounce
 
 
@@ -168,6 +186,30 @@ def _bounce_sums(field: ShadowField, v: np.ndarray, d, floor_ray: np.ndarray) ->
     starts = (np.cumsum(count) - count)[have]
     out[have] -= np.add.reduceat(numer, starts, axis=0, dtype=np.float64)
     return out
+
+
+def _mirror_sums(scene, v: np.ndarray, d, floor_ray: np.ndarray, eps: float) -> np.ndarray:
+    """``Σ_s [floor_ray ∧ reflected ray free] Y(reflect_z d_s)`` per vertex: (P, 9) float64.
+
+    The floor rays (as in :func:`_bounce_sums`) meet the floor at ``p_s``;
+    from there (lifted by ``eps``) the reflected ray ``(d_x, d_y, −d_z)``
+    is cast against the mesh, and only those that leave free bring the sky.
+    """
+    free = floor_ray.copy()
+    count = int(floor_ray.sum())
+    if count:
+        import open3d as o3d
+        dx, dy, dz = (dk[floor_ray] for dk in d)
+        p_idx = np.nonzero(floor_ray)[0]
+        t = np.maximum(v[p_idx, 2], np.float32(0.0)) / -dz
+        rays = np.empty((count, 6), dtype=np.float32)
+        rays[:, 0] = v[p_idx, 0] + t * dx
+        rays[:, 1] = v[p_idx, 1] + t * dy
+        rays[:, 2] = np.float32(eps)
+        rays[:, 3], rays[:, 4], rays[:, 5] = dx, dy, -dz
+        hit = scene.test_occlusions(o3d.core.Tensor.from_numpy(rays)).numpy().astype(bool)
+        free[floor_ray] = ~hit
+    return _weighted_basis(free.astype(np.float32), (d[0], d[1], -d[2]))
 
 
 def vertex_transfer(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None = None, *,
@@ -247,6 +289,43 @@ def floor_bounce_transfer(vertices: np.ndarray, faces: np.ndarray, normals: np.n
                             field)[1]
 
 
+def mirror_bounce_transfer(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None = None, *,
+                           samples: int = DEFAULT_VERTEX_SAMPLES, seed: int = 0) -> np.ndarray:
+    """Mirror-bounce transfer of every vertex, for a mirror floor of unit reflectance.
+
+    ``T^m_i(v) = ∫_{ω_z<0} Y_i(reflect_z ω) max(0, n·ω)/π V(v, ω) V_r(p, reflect_z ω) dω``:
+    a ray from ``v`` below the horizon that misses the mesh meets the floor
+    at ``p`` and, on a mirror floor of reflectance ρ, brings
+    ``ρ L(reflect_z ω)``, the sky in the reflected direction, where the
+    reflected ray leaves ``p`` without meeting the mesh (``V_r``; where it
+    does, the light the object itself sends there is left out: first
+    order).  ``reflect_z (x, y, z) = (x, y, −z)`` and for the real SH of
+    :mod:`renderer.sh` ``Y_lm(reflect_z ω) = (−1)^(l+m) Y_lm(ω)``, so
+    ``T^m = D T^↓`` with ``D`` that diagonal sign and ``T^↓`` the
+    cosine-weighted below-horizon transfer of the rays that reach the floor
+    and come back free.  A white Lambertian vertex on a mirror floor of
+    reflectance ρ leaves with ``Σ c_i (T_i + ρ T^m_i)`` (the mirror image's
+    light with ``mirror_light="floor"``, :mod:`renderer.realtime`).
+
+    Parameters
+    ----------
+    vertices, faces, normals, samples, seed : as in :func:`vertex_transfer`
+        The same rays as :func:`vertex_transfer` and
+        :func:`floor_bounce_transfer`.
+
+    Returns
+    -------
+    (N, 9) float32
+        Object-frame SH basis, index ``i = l(l+1)+m``.
+    """
+    v, f = _check_mesh(vertices, faces)
+    samples = _check_samples(samples, "samples")
+    n = vertex_normals(v, f) if normals is None else _unit_normals(normals, len(v))
+    mirror = np.empty((len(v), SH_COUNT), dtype=np.float32)
+    _vertex_transfer(_make_scene(v, f), v, n, samples, np.random.default_rng(seed), _epsilon(v), mirror=mirror)
+    return mirror
+
+
 def _unit_normals(normals, count: int) -> np.ndarray:
     n = np.asarray(normals, dtype=np.float32)
     if n.shape != (count, 3):
@@ -262,8 +341,9 @@ def compute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None 
             grid_size: int = DEFAULT_GRID_SIZE, grid_margin: float = DEFAULT_GRID_MARGIN,
             refine_tol: float = DEFAULT_REFINE_TOL, refine_levels: int = DEFAULT_REFINE_LEVELS,
             seed: int = 0, stats: dict | None = None, progress: ProgressFn | None = None
-            ) -> tuple[np.ndarray, np.ndarray, ShadowField, np.ndarray]:
-    """Vertex transfer, floor shadow field and floor bounce of one object, sharing one ray-casting scene.
+            ) -> tuple[np.ndarray, np.ndarray, ShadowField, np.ndarray, np.ndarray]:
+    """Vertex transfer, floor shadow field, floor bounce and mirror bounce of one object, sharing one
+    ray-casting scene.
 
     Uncached; :func:`renderer.prt_cache.precompute` caches this on disk.
     The floor field is computed first: the bounce looks it up.
@@ -298,6 +378,9 @@ def compute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None 
         :func:`shadow_field`.
     bounce : (N, 9) float32
         :func:`floor_bounce_transfer` for unit floor albedo, object-frame SH basis.
+    mirror : (N, 9) float32
+        :func:`mirror_bounce_transfer` for unit mirror reflectance, object-frame SH basis
+        (``stats`` also gets ``mirror_s``, the seconds of its reflected rays).
     """
     v, f = _check_mesh(vertices, faces)
     vertex_samples = _check_samples(vertex_samples, "vertex_samples")
@@ -318,15 +401,16 @@ def compute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None 
     t3 = time.perf_counter()
     inner: dict = {}
     track.span(_FIELD_END, 1.0, "vertex transfer and floor bounce")
+    mirror = np.empty((len(v), SH_COUNT), dtype=np.float32)
     transfer, bounce = _vertex_transfer(scene, v, n, vertex_samples, np.random.default_rng(seq_transfer), eps,
-                                        field, inner, track.tick)
+                                        field, inner, track.tick, mirror=mirror)
     t4 = time.perf_counter()
     track.report(1.0, "done")
     if stats is not None:
         stats.update(normals_s=t1 - t0, scene_s=t2 - t1, shadow_s=t3 - t2, transfer_s=t4 - t3,
-                     bounce_s=inner["bounce_s"], vertex_rays=len(v) * vertex_samples, floor_rays=floor_rays,
+                     bounce_s=inner["bounce_s"], mirror_s=inner["mirror_s"], vertex_rays=len(v) * vertex_samples, floor_rays=floor_rays,
                      floor_nodes=nodes)
-    return transfer, n, field, bounce
+    return transfer, n, field, bounce, mirror
 
 
 # ------------------------------------------------------------------ yaw ----

@@ -5,7 +5,7 @@ the vertex bytes, face bytes, normals, parameters and
 :data:`renderer.prt.PRT_VERSION`.  Files are written atomically
 (:mod:`renderer.atomic`); a file that cannot be read or does not match its
 key is ignored, recomputed and replaced, never an error.  A file holds the
-arrays ``transfer``, ``bounce`` (N, 9), ``normals`` (N, 3), the shadow
+arrays ``transfer``, ``bounce``, ``mirror`` (N, 9), ``normals`` (N, 3), the shadow
 field's ``shadow_coeffs``, ``shadow_origin``, ``shadow_cell``,
 ``shadow_levels`` and ``level<i>_coeffs/_origin/_cell`` per refinement
 level, and ``params``, ``version``, ``key``.
@@ -54,6 +54,10 @@ class PRTData:
     #: (N, 9) float32, per-vertex floor-bounce transfer for a floor of unit
     #: albedo (:func:`renderer.prt.floor_bounce_transfer`); keyword only
     bounce: np.ndarray = _field(kw_only=True)
+    #: (N, 9) float32, per-vertex mirror-bounce transfer for a mirror floor of
+    #: unit reflectance (:func:`renderer.prt.mirror_bounce_transfer`); keyword
+    #: only, None where not computed (the mirror image then gets no floor light)
+    mirror: np.ndarray | None = _field(default=None, kw_only=True)
 
 
 def default_cache_dir() -> Path:
@@ -130,11 +134,11 @@ def precompute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | No
         if cached is not None:
             stats.update(cache_hit=True, total_s=time.perf_counter() - t0)
             return cached
-    transfer, used_normals, shadow, bounce = prt.compute(
+    transfer, used_normals, shadow, bounce, mirror = prt.compute(
         vertices, faces, normals, vertex_samples=vertex_samples, floor_samples=floor_samples,
         grid_size=grid_size, grid_margin=grid_margin, refine_tol=refine_tol, refine_levels=refine_levels,
         seed=seed, stats=stats, progress=progress)
-    data = PRTData(transfer, used_normals, shadow, params, prt.PRT_VERSION, key, bounce=bounce)
+    data = PRTData(transfer, used_normals, shadow, params, prt.PRT_VERSION, key, bounce=bounce, mirror=mirror)
     if use_cache:
         _save(path, data)
     stats.update(cache_hit=False, total_s=time.perf_counter() - t0)
@@ -151,7 +155,7 @@ def _save(path: Path, data: PRTData) -> None:
                 levels[f"level{i}_origin"] = level.origin_xy
                 levels[f"level{i}_cell"] = np.float64(level.cell_mm)
             with open(tmp, "wb") as fh:
-                np.savez(fh, transfer=data.transfer, bounce=data.bounce, normals=data.normals,
+                np.savez(fh, transfer=data.transfer, bounce=data.bounce, mirror=data.mirror, normals=data.normals,
                          shadow_coeffs=data.shadow.coeffs, shadow_origin=data.shadow.origin_xy,
                          shadow_cell=np.float64(data.shadow.cell_mm),
                          shadow_levels=np.int64(len(data.shadow.levels)),
@@ -168,7 +172,7 @@ def _load(path: Path, key: str, vertex_count: int, params: dict) -> PRTData | No
         return None
     try:
         with np.load(path, allow_pickle=False) as z:
-            stored = {name: z[name] for name in ("transfer", "bounce", "normals", "shadow_coeffs", "shadow_origin",
+            stored = {name: z[name] for name in ("transfer", "bounce", "mirror", "normals", "shadow_coeffs", "shadow_origin",
                                                   "shadow_cell", "shadow_levels", "params", "version", "key")}
             count = int(stored["shadow_levels"])
             if not 0 <= count <= params["refine_levels"]:
@@ -179,6 +183,7 @@ def _load(path: Path, key: str, vertex_count: int, params: dict) -> PRTData | No
         size = params["grid_size"]
         transfer = stored["transfer"].astype(np.float32, copy=False)
         bounce = stored["bounce"].astype(np.float32, copy=False)
+        mirror = stored["mirror"].astype(np.float32, copy=False)
         normals = stored["normals"].astype(np.float32, copy=False)
         coeffs = stored["shadow_coeffs"].astype(np.float32, copy=False)
         origin = stored["shadow_origin"].astype(np.float64, copy=False)
@@ -189,11 +194,12 @@ def _load(path: Path, key: str, vertex_count: int, params: dict) -> PRTData | No
             json.loads(str(stored["params"])) != params and "params",
             transfer.shape != (vertex_count, SH_COUNT) and "transfer shape",
             bounce.shape != (vertex_count, SH_COUNT) and "bounce shape",
+            mirror.shape != (vertex_count, SH_COUNT) and "mirror shape",
             normals.shape != (vertex_count, 3) and "normals shape",
             coeffs.shape != (size, size, SH_COUNT) and "shadow shape",
             origin.shape != (2,) and "origin shape",
             not (math.isfinite(cell) and cell > 0) and "cell size",
-            not (np.all(np.isfinite(transfer)) and np.all(np.isfinite(bounce)) and np.all(np.isfinite(coeffs))
+            not (np.all(np.isfinite(transfer)) and np.all(np.isfinite(bounce)) and np.all(np.isfinite(mirror)) and np.all(np.isfinite(coeffs))
                  and np.all(np.isfinite(origin))) and "non-finite values",
         ]
         for i, (lc, lo, lcell) in enumerate(levels):
@@ -210,7 +216,8 @@ def _load(path: Path, key: str, vertex_count: int, params: dict) -> PRTData | No
         _log.warning("PRT cache: ignoring %s (%s: %s); recomputing", path, type(exc).__name__, exc)
         return None
     field = prt.ShadowField(coeffs, origin, cell, tuple(prt.ShadowLevel(*level) for level in levels))
-    return PRTData(transfer, normals, field, params, prt.PRT_VERSION, key, from_cache=True, bounce=bounce)
+    return PRTData(transfer, normals, field, params, prt.PRT_VERSION, key, from_cache=True, bounce=bounce,
+                   mirror=mirror)
 
 
 def bench_mesh(faces: int = 20000) -> tuple[np.ndarray, np.ndarray]:

@@ -124,7 +124,8 @@ HELPER_TIMINGS = ("glossy", "colour_layers")
 #: Margin of the rasterised rectangles, px.
 RECT_PAD = 2
 
-from .realtime_values import (_ObjectPart, _check_bounce_albedo, _check_lighting, _check_lighting_rgb,  # noqa: E402,F401
+from .realtime_values import (MIRROR_LIGHTS, _ObjectPart, _check_bounce_albedo, _check_lighting,  # noqa: E402,F401
+                              _check_lighting_rgb, _check_mirror_light,
                               _object_values, _placed_geometry, _rgb_vertex_values, _scaled, _vertex_values)
 
 
@@ -183,7 +184,7 @@ class LayerRenderer(GLOwner):
     def render_scene(self, objects, camera: PhotoCamera, c,
                      width: int, height: int, *, short_side: int = NET_SHORT_SIDE,
                      per_basis: bool = False, bounce_albedo: float = BOUNCE_ALBEDO,
-                     c_rgb=None, mutual_shadows: bool = True) -> RenderedLayers:
+                     c_rgb=None, mutual_shadows: bool = True, mirror_light: str = "direct") -> RenderedLayers:
         """Render every real-time layer of several objects placed in a photo.
 
         One object renders in its own frame; several are drawn together in the
@@ -227,6 +228,14 @@ class LayerRenderer(GLOwner):
             Several objects: each object's vertex light loses what the others
             block (default); False leaves every object lit as if alone (their
             floor shadows still add, and they still hide each other).
+        mirror_light : {"direct", "floor"}
+            The mirror image's vertex light (so ``Rspec``, ``Rglossy`` and the
+            reflection-net inputs): ``"direct"`` (default) the direct light
+            alone, as the dataset's foreground pass; ``"floor"`` adds the light
+            the specular reference floor (reflectance 0.5) sends up to the
+            object, ``0.5 Σ c_obj,i T^m_i``
+            (:func:`renderer.prt.mirror_bounce_transfer`), what lights the
+            underside that the floor shows (see the module notes).
 
         Returns
         -------
@@ -243,13 +252,15 @@ class LayerRenderer(GLOwner):
             the object behind the camera or entirely outside the photo; a
             lighting that gives the floor no light (``Σ c·d <= 0``); a
             ``bounce_albedo`` outside [0, 1]; ``c_rgb`` not 9 x 3 finite
-            numbers; no object, too many, or two of one name.
+            numbers; no object, too many, or two of one name; an unknown
+            ``mirror_light``.
         """
         t_start = time.perf_counter()
         timings: dict[str, float] = {}
         c = _check_lighting(c)
         c_rgb = _check_lighting_rgb(c_rgb)
         rho = _check_bounce_albedo(bounce_albedo)
+        mirror_rho = FLOOR_ALBEDO if _check_mirror_light(mirror_light) == "floor" else 0.0
         objects = check_scene(objects)
         camera.validate()
         den = float(FLOOR_DENOMINATOR @ c)
@@ -272,7 +283,7 @@ class LayerRenderer(GLOwner):
         far = 2.0 * float(all_depth.max()) + 10.0
         light = np.eye(SH_COUNT) if per_basis else c[:, None]                      # (9, B)
         nb = light.shape[1]
-        parts = [_object_values(o, objects, k, light, c_rgb, rho, per_basis, several, mutual_shadows)
+        parts = [_object_values(o, objects, k, light, c_rgb, rho, per_basis, several, mutual_shadows, mirror_rho)
                  for k, o in enumerate(objects)]
         if several:     # world-frame geometry, drawn together; one-hot mask channels
             pose = view.pose

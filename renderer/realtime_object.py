@@ -92,7 +92,9 @@ class PreparedObject:
     @classmethod
     def from_parts(cls, mesh: Mesh, prt_data: PRTData) -> PreparedObject:
         """Assemble from a mesh and its PRT data (which must match its vertices)."""
-        for name in ("transfer", "bounce"):
+        for name in ("transfer", "bounce", "mirror"):
+            if name == "mirror" and prt_data.mirror is None:
+                continue
             shape = np.shape(getattr(prt_data, name))
             if shape != (len(mesh.vertices), SH_COUNT):
                 raise InputError(f"object {mesh.name!r}: PRT {name} of shape {shape} "
@@ -106,10 +108,10 @@ class PreparedObject:
                             for z in (lo[2], hi[2])])
         mirror = _mirror(v, f)
         if len(f) > NET_LOD_MIN_RATIO * NET_FACE_BUDGET:
-            net = network_lod(v, f, prt_data.transfer, mesh.albedo, NET_FACE_BUDGET)
+            net = network_lod(v, f, prt_data.transfer, mesh.albedo, NET_FACE_BUDGET, prt_data.mirror)
         else:
             net = NetworkLOD(mirror, np.asarray(prt_data.transfer, np.float32),
-                             np.asarray(mesh.albedo, np.float32), closed)
+                             np.asarray(mesh.albedo, np.float32), closed, _f32(prt_data.mirror))
         return cls(mesh, prt_data, tm, closed, _Geometry(v, f), mirror, corners, net)
 
 
@@ -123,21 +125,29 @@ class NetworkLOD:
         Mirror image (z -> -z, faces re-wound), object frame, mm; N vertices.
     transfer : (N, 9) float32
         Diffuse transfer per vertex (object-frame SH basis), direct light
-        only: the mirror image carries no floor bounce (:mod:`renderer.realtime`).
+        only: the mirror image carries no Lambertian floor bounce (:mod:`renderer.realtime`).
     albedo : (N, 3) float32
         Linear albedo per vertex.
     closed : bool
         Back faces can be culled.
+    mirror : (N, 9) float32 or None
+        Mirror-bounce transfer per vertex (:func:`renderer.prt.mirror_bounce_transfer`),
+        the floor's light of ``mirror_light="floor"``; None where the PRT data has none.
     """
 
     mirror_geometry: _Geometry
     transfer: np.ndarray
     albedo: np.ndarray
     closed: bool
+    mirror: np.ndarray | None = None
+
+
+def _f32(a):
+    return None if a is None else np.asarray(a, np.float32)
 
 
 def network_lod(vertices: np.ndarray, faces: np.ndarray, transfer: np.ndarray, albedo: np.ndarray,
-                face_budget: int) -> NetworkLOD:
+                face_budget: int, mirror: np.ndarray | None = None) -> NetworkLOD:
     """Decimated mirror image of a mesh for the network grid (see the module notes).
 
     Parameters
@@ -150,6 +160,8 @@ def network_lod(vertices: np.ndarray, faces: np.ndarray, transfer: np.ndarray, a
         Per-vertex linear albedo of the full mesh.
     face_budget : int
         Target face count of the copy (open3d may end a few faces off it).
+    mirror : (N, 9) float, optional
+        Per-vertex mirror-bounce transfer of the full mesh, interpolated like the transfer.
 
     Returns
     -------
@@ -174,7 +186,7 @@ def network_lod(vertices: np.ndarray, faces: np.ndarray, transfer: np.ndarray, a
     lf = np.asarray(out.triangles, np.int64)
     if len(lf) == 0 or len(lf) >= len(f):
         return NetworkLOD(_mirror(v, f), np.asarray(transfer, np.float32), np.asarray(albedo, np.float32),
-                          _cullable(trimesh.Trimesh(v, f, process=False)))
+                          _cullable(trimesh.Trimesh(v, f, process=False)), _f32(mirror))
     # Per-vertex data at the closest point of the full mesh.  (Not the
     # colours open3d carries through the collapses: on flat walls a vertex
     # slides along the surface while its colour averages the whole strip it
@@ -187,8 +199,9 @@ def network_lod(vertices: np.ndarray, faces: np.ndarray, transfer: np.ndarray, a
     bary = np.stack([1.0 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], axis=1)[:, :, None]
     lod_transfer = (np.asarray(transfer, np.float64)[tri] * bary).sum(axis=1)
     lod_albedo = (np.asarray(albedo, np.float64)[tri] * bary).sum(axis=1)
+    lod_mirror = None if mirror is None else (np.asarray(mirror, np.float64)[tri] * bary).sum(axis=1)
     return NetworkLOD(_mirror(lv, lf), lod_transfer.astype(np.float32), lod_albedo.astype(np.float32),
-                      _cullable(trimesh.Trimesh(lv, lf, process=False)))
+                      _cullable(trimesh.Trimesh(lv, lf, process=False)), _f32(lod_mirror))
 
 
 def _mirror(vertices: np.ndarray, faces: np.ndarray) -> _Geometry:

@@ -1,7 +1,7 @@
 """Per-vertex values of the real-time draws (:mod:`renderer.realtime`): each object's
 colour-layer values under the lighting (direct transfer, less what the other objects
 block, plus the floor bounce; per channel under an RGB lighting) and its mirror image's
-direct light; the checks of the lighting and floor albedo; the world-frame triangles of
+direct light (plus, with ``mirror_light="floor"``, the mirror floor's light); the checks of the lighting and floor albedo; the world-frame triangles of
 a scene's objects.
 """
 from __future__ import annotations
@@ -93,11 +93,14 @@ class _ObjectPart:
 
 
 def _object_values(placed: PlacedObject, objects, index: int, light: np.ndarray, c_rgb, rho: float,
-                   per_basis: bool, several: bool, mutual: bool = True) -> _ObjectPart:
+                   per_basis: bool, several: bool, mutual: bool = True, mirror_rho: float = 0.0) -> _ObjectPart:
     """Vertex values of ``objects[index]`` under ``light`` (9, B) (and ``c_rgb`` for the colour
     layer): direct light ``T M light`` less what the other objects block (world basis ``ΔT``),
-    plus ``ρ`` times the floor bounce; and the mirror image's direct light.  With ``several``
-    the triangles are moved into the world frame."""
+    plus ``ρ`` times the floor bounce; and the mirror image's direct light, plus, with
+    ``mirror_rho`` > 0, ``mirror_rho`` times the mirror bounce ``T^m M light`` (the light a
+    mirror floor of that reflectance sends up, :func:`renderer.prt.mirror_bounce_transfer`;
+    nothing where the PRT data has no ``mirror``).  With ``several`` the triangles are moved
+    into the world frame."""
     obj, placement = placed.object, placed.placement
     m_rot = prt.object_frame_lighting(np.eye(SH_COUNT), placement.yaw_deg).T  # c_obj = M c
     nb = light.shape[1]
@@ -120,17 +123,22 @@ def _object_values(placed: PlacedObject, objects, index: int, light: np.ndarray,
         lit = direct + rho * (obj.prt.bounce @ (m_rot @ light)) if rho > 0.0 else direct
         values = mono_values = _vertex_values(obj.mesh.albedo, lit)              # (N, 3B)
     lod = obj.net
+    floor_light = mirror_rho > 0.0 and lod.mirror is not None
     if lod.mirror_geometry is obj.mirror_geometry:
-        # The direct monochrome light alone (see the module notes).
-        if rho == 0.0 and mono_values is not None:
+        # The direct monochrome light (see the module notes), and the mirror floor's light if asked.
+        if rho == 0.0 and mono_values is not None and not floor_light:
             mirror_values = mono_values
         else:
             if direct is None:
                 direct = direct_light()
+            if floor_light:      # one more vector per vertex
+                direct = direct + mirror_rho * (lod.mirror @ (m_rot @ light))
             mirror_values = _vertex_values(obj.mesh.albedo, direct)
     else:   # the decimated copy: without the other objects' shadows on it
         obj_light = (m_rot @ light).astype(np.float32)                          # (9, B)
         net_transfer = lod.transfer @ obj_light                                 # (M, B)
+        if floor_light:
+            net_transfer = net_transfer + np.float32(mirror_rho) * (lod.mirror @ obj_light)
         mirror_values = (lod.albedo[:, None, :] * net_transfer[:, :, None]).reshape(len(net_transfer), 3 * nb)
     geometry, mirror = None, lod.mirror_geometry
     if several:
@@ -154,6 +162,17 @@ def _scaled(values, factor: float):
     if isinstance(values, list):
         return [factor * v for v in values]
     return factor * values
+
+
+#: The mirror image's light (``mirror_light``): the direct light alone, or with the light a
+#: specular reference floor sends up (:func:`renderer.prt.mirror_bounce_transfer`).
+MIRROR_LIGHTS = ("direct", "floor")
+
+
+def _check_mirror_light(mode) -> str:
+    if mode not in MIRROR_LIGHTS:
+        raise InputError(f"mirror_light: expected one of {', '.join(MIRROR_LIGHTS)}, got {mode!r}")
+    return mode
 
 
 def _check_bounce_albedo(rho) -> float:

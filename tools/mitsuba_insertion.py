@@ -37,7 +37,8 @@ Ours: the graphs ``resources/graphs/raw.json`` (raw shadow and raw
 reflection, no networks) and ``default.json`` (the shadow and reflection
 networks), each also told the scene's floor (variants ``raw_floor``: the
 reflection node's ``floor``; ``nets_floor``: the reflection and shadow
-network nodes' ``floor``; :data:`GRAPHS`,
+network nodes' ``floor`` and, on the glossy and mirror floors, PRT Render's
+``mirror_light = "floor"``; :data:`GRAPHS`,
 :data:`SCENE_PARAMS`; ``--set NODE.PARAM=JSON`` sets a parameter in every
 variant that has it), run through the node engine with ``B`` as the photo (an EXR, so
 nothing clips), the camera node set to the same camera, the object node to
@@ -158,13 +159,18 @@ TARGETS = {"object": 0.10, "reflection": 0.25, "box": 0.30}
 RATIO_FLOOR = 0.01
 #: Graph variants: name -> graph file in resources/graphs.  ``raw_floor``
 #: and ``nets_floor`` are the graphs told the scene's floor (the reflection
-#: node's ``floor``, and the shadow network's, as a user who knows it sets them); ``raw`` adds the
+#: node's ``floor``, and the shadow network's, as a user who knows it sets them;
+#: ``nets_floor`` also PRT Render's ``mirror_light``, ``floor`` on a glossy or mirror
+#: floor: measured to help there, while on ``raw_floor``, whose Raw Reflection adds
+#: ``R`` without taking the hidden background off, it brightens an already too
+#: bright floor, docs/lighting.md); ``raw`` adds the
 #: mirror reflection on every floor (paper Table 2), ``nets`` lets the
 #: roughness network estimate the floor.
 GRAPHS = {"raw": "raw.json", "raw_floor": "raw.json", "nets": "default.json", "nets_floor": "default.json"}
 #: Parameters a variant sets from its scene: variant -> [(node, parameter, SceneSpec attribute)].
 SCENE_PARAMS = {"raw_floor": [("reflection", "floor", "floor")],
-                "nets_floor": [("reflection", "floor", "floor"), ("shadow", "floor", "floor")]}
+                "nets_floor": [("reflection", "floor", "floor"), ("shadow", "floor", "floor"),
+                               ("render", "mirror_light", "mirror_light")]}
 #: Parameters set in every variant whose graph has that node and parameter
 #: (``--set NODE.PARAM=JSON``): (node, parameter) -> value.
 GRAPH_PARAMS: dict = {}
@@ -388,6 +394,12 @@ class SceneSpec:
         """File-friendly name: ``<env>-<floor>-<object>[-box]``."""
         env = "sh" if self.environment == "sh" else self.environment.split("/")[-1]
         return f"{env}-{self.floor}-{self.object}" + ("-box" if self.box else "")
+
+    @property
+    def mirror_light(self) -> str:
+        """PRT Render's ``mirror_light`` for a graph told this floor: ``floor`` (the mirror image
+        lit by the light the specular floor sends up too) on the glossy and mirror floors."""
+        return "floor" if self.floor in ("glossy", "mirror") else "direct"
 
 
 def default_scenes(objects=tuple(OBJECTS), floors=FLOORS, environments=("sh",) + DEFAULT_PANORAMAS,

@@ -66,7 +66,8 @@ def _prt_render(ctx, inputs, params):
                              f"layer and the shadow/reflection layers are lit differently")
     layers = layer_renderer().render_scene(_scene(ctx, inputs), inputs["camera"], c, w, h,
                                            short_side=params["net_short_side"], per_basis=params["per_basis"],
-                                           bounce_albedo=params["floor_albedo"], c_rgb=c_rgb)
+                                           bounce_albedo=params["floor_albedo"], c_rgb=c_rgb,
+                                           mirror_light=params["mirror_light"])
     for name, ms in layers.timings.items():
         ctx.notes.append(f"{name} {ms:.1f} ms")
     return {
@@ -76,6 +77,13 @@ def _prt_render(ctx, inputs, params):
         "refl_spec": layers.refl_spec_input, "refl_glossy": layers.refl_glossy_input,
         "rendered": layers, "masks": layers.mask_layers(),
     }
+
+
+def _migrate_prt_render(version: int, params: dict) -> dict:
+    """Version 1 drew the mirror image with the direct light alone: keep what such graphs rendered."""
+    if version < 2:
+        params.setdefault("mirror_light", "direct")
+    return params
 
 
 register(NodeSchema(
@@ -110,7 +118,15 @@ register(NodeSchema(
     params=(Param("net_short_side", "int", 128, "network resolution: short side in pixels (aspect kept)", 16, 1024),
             Param("per_basis", "bool", False, "also produce every per-basis layer (for export; slower)"),
             Param("floor_albedo", "float", 0.5, "albedo of the Lambertian floor whose bounced light reaches the "
-                  "object in the colour layer (0: no floor bounce; the paper's reference floor is 0.5)", 0.0, 1.0)),
+                  "object in the colour layer (0: no floor bounce; the paper's reference floor is 0.5)", 0.0, 1.0),
+            Param("mirror_light", "choice", "direct",
+                  "light of the mirror image (R_spec, R_glossy and the reflection network's inputs): 'direct' "
+                  "the object's direct light alone (as the dataset the reflection network learnt from); "
+                  "'floor' adds the light a specular reference floor (mirror or glossy, reflectance 0.5) sends "
+                  "up to the underside it shows, for a Reflection Network told that floor (docs/lighting.md: it is then "
+                  "within ±25 % of path tracing on most scenes)",
+                  choices=("direct", "floor"))),
+    version=2, migrate=_migrate_prt_render,
     thread_bound=True,      # its OpenGL context belongs to the thread that made it
 ))
 
