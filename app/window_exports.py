@@ -99,8 +99,9 @@ class ExportActions:
         if result_port is not None and result_port in values:
             layers["composite"] = values[result_port]
             default = "composite"
+        # half float where the values allow it, as the Export Layer Stack node's default
         write_layer_stack(path, layers, {"generator": "neucomp gui", "graph": graph_to_dict(graph)},
-                          default_layer=default)
+                          default_layer=default, precision="auto")
 
     def pin_lighting(self, node_id: str) -> None:
         """Freeze what an SH Lighting node gives now into its coefficients

@@ -219,3 +219,21 @@ def test_the_default_stack_of_batch_replay_is_auto(tmp_path):
         assert main(["run", str(tmp_path / "g.json"), "-i", str(tmp_path / "p.png"), "-o", str(out), "-q",
                      "--layers", *flags]) == 0
         assert set(stored(out / "p.exr").values()) == {np.dtype(dtype)}
+
+
+def test_the_apps_export_without_an_export_node_stores_half_where_values_fit(tmp_path):
+    # File > Export Layer Stack on a graph with no Export Layer Stack node writes every image
+    # output as <node>_<port>, with the node's default precision (auto)
+    from app.window_exports import ExportActions
+    from nodes.graph import Graph
+    rng = np.random.default_rng(5)
+    photo = rng.uniform(0, 4, (H, W, 3)).astype(np.float32)
+    big = np.full((H, W, 1), 1e6, np.float32)                    # over the half range: stays float
+    path = tmp_path / "app.exr"
+    ExportActions._write_stack(str(path), {("photo", "image"): photo, ("sum", "value"): big},
+                               ("photo", "image"), Graph(str(tmp_path)))
+    types = layer_types(path)
+    assert types["photo_image"] == {np.dtype(np.float16)} and types["composite"] == {np.dtype(np.float16)}
+    assert types["sum_value"] == {np.dtype(np.float32)}
+    back = read_layer_stack(path)
+    assert np.allclose(back.layers["photo_image"], photo, rtol=U_HALF, atol=SUBNORMAL_HALF)
