@@ -4,6 +4,7 @@ Stack node (version 2, and its migration from version 1's ``half``), ``--set
 export.half=...`` and ``neucomp run --float-layers``.  What is stored is read
 by a second reader, OpenEXR's per-channel API (the channel's numpy dtype comes
 from the file's pixel type), and by Debian's ``exrheader`` where installed."""
+import copy
 import json
 import re
 import shutil
@@ -20,6 +21,7 @@ from nodes.graph_file import graph_from_dict, graph_to_dict, load_graph
 from renderer.errors import InputError
 from renderer.image_io import write_image
 from renderer.layer_stack import HALF_MAX, read_layer_stack, write_layer_stack
+from test_bad_input import PASS_THROUGH as _PHOTO_BLEND_VIEWER
 
 H, W = 12, 16
 #: Half's unit roundoff (11 significant bits) and half the spacing of its subnormals.
@@ -177,16 +179,11 @@ def test_set_half_still_works_with_a_note(capsys):
         apply_assignments(graph, ["export.half=2"])
 
 
-PASS_THROUGH = {
-    "schema": 1,
-    "nodes": {
-        "photo": {"type": "load_image", "params": {"path": "x.png"}},
-        "blend": {"type": "blend", "inputs": {"background": ["photo", "image"]}},
-        "viewer": {"type": "viewer", "inputs": {"image": ["blend", "composite"]}},
-        "export": {"type": "export_stack", "version": 2,
-                   "inputs": {"composite": ["blend", "composite"], "background": ["photo", "image"]}},
-    },
-}
+#: test_bad_input's photo → blend → viewer graph with an Export Layer Stack (version 2) of the
+#: composite and the photo
+PASS_THROUGH = copy.deepcopy(_PHOTO_BLEND_VIEWER)
+PASS_THROUGH["nodes"]["export"] = {"type": "export_stack", "version": 2,
+                                   "inputs": {"composite": ["blend", "composite"], "background": ["photo", "image"]}}
 
 
 def test_neucomp_run_float_layers(tmp_path, capsys):
