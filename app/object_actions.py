@@ -52,7 +52,7 @@ def chain_commands(graph, edit: scene.ChainEdit, editor=None) -> list[GraphComma
     if edit.unlink:
         commands.append(DisconnectCommand(graph, edit.unlink))
     if edit.add:
-        specs = [NodeSpec(n, t, dict(p)) for n, t, p in edit.add]
+        specs = [NodeSpec(n, t, dict(p), animation=dict(edit.animation.get(n, {}))) for n, t, p in edit.add]
         positions = {}
         for n, t, _ in edit.add:
             pos = edit.positions.get(n)

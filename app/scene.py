@@ -227,6 +227,8 @@ class ChainEdit:
     links: list[tuple[str, str, str, str]] = field(default_factory=list)
     positions: dict[str, list[float]] = field(default_factory=dict)
     select: str | None = None
+    #: keyframes of the new nodes, node -> parameter -> [Key, ...] (``Graph.animation``)
+    animation: dict[str, dict[str, list]] = field(default_factory=dict)
 
 
 def new_node_id(graph: Graph, base: str) -> str:
@@ -281,10 +283,28 @@ def add_object(graph: Graph, params: dict, base: str, text: str | None = None) -
 
 def duplicate_object(graph: Graph, node_id: str, changes: dict | None = None) -> ChainEdit:
     """A copy of object node ``node_id`` (its parameters updated by
-    ``changes``, e.g. a new position) added at the end of the scene."""
-    params = copy.deepcopy(graph.nodes[node_id].params)
+    ``changes``, e.g. a new position) added at the end of the scene.
+
+    The copy gets the original's keyframes too.  A changed numeric parameter
+    that is animated has its keys moved by the change (``changes[p] −
+    params[p]``, the values at the current frame), so a copy set beside the
+    original follows the same path beside it rather than snapping back onto
+    it at the keys."""
+    from nodes.animation import Key
+    old = graph.nodes[node_id].params
+    params = copy.deepcopy(old)
     params.update(changes or {})
     edit = add_object(graph, params, node_id, f"Duplicate object {node_id}")
+    keys = graph.animation.get(node_id, {})
+    if keys:
+        new = edit.add[0][0]
+        moved = {}
+        for name, ks in keys.items():
+            shift = 0.0
+            if name in (changes or {}) and isinstance(old.get(name), (int, float)):
+                shift = float(params[name]) - float(old[name])
+            moved[name] = [Key(k.frame, k.value + shift, k.interp) if shift else k for k in ks]
+        edit.animation[new] = moved
     return edit
 
 

@@ -230,3 +230,28 @@ def test_range_edits_are_saved_in_the_ui_and_undone(tw):
     assert (t.slider.maximum(), t.frame) == (90, 90)       # the bar keeps the current frame
     w.doc.undo_stack.redo()
     assert w.doc.graph.ui["timeline"]["last"] == 96
+
+
+def test_duplicate_object_copies_the_keys_moved_beside_the_original(tmp_path):
+    # Object > Duplicate sets the copy 2r + gap to the right: its x keys move by the same
+    # shift, the other keys are copied as they are; one undo removes the copy and its keys
+    from app.document import Document
+    from app.object_actions import chain_commands
+    from nodes.graph import Graph
+    g = Graph(str(tmp_path))
+    g.add_node("object", "teapot", {"x": 0.0, "y": 500.0})
+    g.set_keys("teapot", "x", [Key(1, 0.0, "linear"), Key(48, 940.0)])
+    g.set_keys("teapot", "yaw", [Key(1, 0.0), Key(48, 90.0)])
+    g.go_to_frame(24)
+    x24 = g.nodes["teapot"].params["x"]
+    doc = Document(g)
+    edit = scene.duplicate_object(g, "teapot", {"x": x24 + 300.0})
+    assert doc.macro(edit.text, chain_commands(g, edit))
+    copy_id = edit.add[0][0]
+    assert g.keys(copy_id, "x") == [Key(1, 300.0, "linear"), Key(48, 1240.0)]
+    assert g.keys(copy_id, "yaw") == g.keys("teapot", "yaw")
+    assert g.nodes[copy_id].params["x"] == pytest.approx(x24 + 300.0)
+    g.go_to_frame(48)
+    assert g.nodes[copy_id].params["x"] - g.nodes["teapot"].params["x"] == pytest.approx(300.0)
+    doc.undo_stack.undo()
+    assert copy_id not in g.nodes and copy_id not in g.animation
