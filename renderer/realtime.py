@@ -10,7 +10,10 @@ lighting ``c`` (9 SH coefficients, SPEC section 1):
   (:func:`renderer.prt.floor_bounce_transfer`: light the floor sends back
   up to the object, its shadow included) and ρ the floor's albedo
   (``bounce_albedo``, by default the reference floor's 0.5; 0 gives the
-  direct light alone), and the anti-aliased alpha ``A``.  With an RGB
+  direct light alone); with ``floor_bounce="mirror"`` (a floor known to be
+  a mirror or glossy) ``T^b`` is replaced by the mirror-bounce transfer
+  ``T^m`` (below), which brings the object's clear-sky brightness on those
+  floors from 0.68–0.84 of Mitsuba's to 0.76–0.94; and the anti-aliased alpha ``A``.  With an RGB
   lighting ``c_rgb`` (9 x 3, column k = channel R, G, B) the colour layer
   alone is lit per channel, ``C_k = albedo_k Σ_i c_rgb,obj,ik (T_i + ρ T^b_i)``;
   every other layer (alpha, shadow, mirror and glossy layers, the network
@@ -40,7 +43,18 @@ lighting ``c`` (9 SH coefficients, SPEC section 1):
     without the diffuse floor bounce: the mirror floor sends no diffuse
     light, and the dataset's foreground pass, whose reflection layers the
     reflection net is trained on, has none either);
-    its coverage is ``m``.  The real object hides it where it is in front: in
+    with ``mirror_light="floor"`` (for a floor known to be specular) the
+    vertex colour is ``albedo ∘ Σ c_obj,i (T_i + 0.5 T^m_i)``, ``T^m`` the
+    mirror-bounce transfer (:func:`renderer.prt.mirror_bounce_transfer`:
+    the rays below the horizon that reach the floor and, reflected, leave
+    free bring ``0.5 L(reflect_z ω)``; a reflected ray that meets the object
+    again brings nothing, first order), the light that the path tracer's
+    mirror and glossy floors send up to the underside and lower sides they
+    show (the glossy floor's blurred sky is taken as the mirror's: the SH
+    sky's order 2 is smooth next to the α 0.25 lobe); one more (N, 9)
+    product per vertex and frame.  It takes the ring's reflection from
+    0.3–0.8 of Mitsuba's to 0.5–1.3 (docs/lighting.md).
+    Its coverage is ``m``.  The real object hides it where it is in front: in
     the image the real object can only ever be in front of the mirror image
     (it is above the floor, the mirror image below), so its hiding is the
     factor ``1 - A`` with ``A`` the full-resolution alpha area-averaged onto
@@ -125,7 +139,7 @@ HELPER_TIMINGS = ("glossy", "colour_layers")
 RECT_PAD = 2
 
 from .realtime_values import (MIRROR_LIGHTS, _ObjectPart, _check_bounce_albedo, _check_lighting,  # noqa: E402,F401
-                              _check_lighting_rgb, _check_mirror_light,
+                              _check_floor_bounce, _check_lighting_rgb, _check_mirror_light,
                               _object_values, _placed_geometry, _rgb_vertex_values, _scaled, _vertex_values)
 
 
@@ -184,7 +198,8 @@ class LayerRenderer(GLOwner):
     def render_scene(self, objects, camera: PhotoCamera, c,
                      width: int, height: int, *, short_side: int = NET_SHORT_SIDE,
                      per_basis: bool = False, bounce_albedo: float = BOUNCE_ALBEDO,
-                     c_rgb=None, mutual_shadows: bool = True, mirror_light: str = "direct") -> RenderedLayers:
+                     c_rgb=None, mutual_shadows: bool = True, mirror_light: str = "direct",
+                     floor_bounce: str = "lambertian") -> RenderedLayers:
         """Render every real-time layer of several objects placed in a photo.
 
         One object renders in its own frame; several are drawn together in the
@@ -236,6 +251,11 @@ class LayerRenderer(GLOwner):
             object, ``0.5 Σ c_obj,i T^m_i``
             (:func:`renderer.prt.mirror_bounce_transfer`), what lights the
             underside that the floor shows (see the module notes).
+        floor_bounce : {"lambertian", "mirror"}
+            The colour layer's floor bounce: ``"lambertian"`` (default)
+            ``ρ T^b``, the Lambertian floor's; ``"mirror"`` ``ρ T^m``, a
+            mirror's (:func:`renderer.prt.mirror_bounce_transfer`; also the
+            better one on the glossy reference floor), ρ = ``bounce_albedo``.
 
         Returns
         -------
@@ -253,7 +273,7 @@ class LayerRenderer(GLOwner):
             lighting that gives the floor no light (``Σ c·d <= 0``); a
             ``bounce_albedo`` outside [0, 1]; ``c_rgb`` not 9 x 3 finite
             numbers; no object, too many, or two of one name; an unknown
-            ``mirror_light``.
+            ``mirror_light`` or ``floor_bounce``.
         """
         t_start = time.perf_counter()
         timings: dict[str, float] = {}
@@ -261,6 +281,7 @@ class LayerRenderer(GLOwner):
         c_rgb = _check_lighting_rgb(c_rgb)
         rho = _check_bounce_albedo(bounce_albedo)
         mirror_rho = FLOOR_ALBEDO if _check_mirror_light(mirror_light) == "floor" else 0.0
+        mirror_bounce = _check_floor_bounce(floor_bounce) == "mirror"
         objects = check_scene(objects)
         camera.validate()
         den = float(FLOOR_DENOMINATOR @ c)
@@ -283,8 +304,8 @@ class LayerRenderer(GLOwner):
         far = 2.0 * float(all_depth.max()) + 10.0
         light = np.eye(SH_COUNT) if per_basis else c[:, None]                      # (9, B)
         nb = light.shape[1]
-        parts = [_object_values(o, objects, k, light, c_rgb, rho, per_basis, several, mutual_shadows, mirror_rho)
-                 for k, o in enumerate(objects)]
+        parts = [_object_values(o, objects, k, light, c_rgb, rho, per_basis, several, mutual_shadows, mirror_rho,
+                                mirror_bounce) for k, o in enumerate(objects)]
         if several:     # world-frame geometry, drawn together; one-hot mask channels
             pose = view.pose
             geometry = [p.geometry for p in parts]

@@ -93,18 +93,22 @@ class _ObjectPart:
 
 
 def _object_values(placed: PlacedObject, objects, index: int, light: np.ndarray, c_rgb, rho: float,
-                   per_basis: bool, several: bool, mutual: bool = True, mirror_rho: float = 0.0) -> _ObjectPart:
+                   per_basis: bool, several: bool, mutual: bool = True, mirror_rho: float = 0.0,
+                   mirror_bounce: bool = False) -> _ObjectPart:
     """Vertex values of ``objects[index]`` under ``light`` (9, B) (and ``c_rgb`` for the colour
     layer): direct light ``T M light`` less what the other objects block (world basis ``ΔT``),
     plus ``ρ`` times the floor bounce; and the mirror image's direct light, plus, with
     ``mirror_rho`` > 0, ``mirror_rho`` times the mirror bounce ``T^m M light`` (the light a
     mirror floor of that reflectance sends up, :func:`renderer.prt.mirror_bounce_transfer`;
-    nothing where the PRT data has no ``mirror``).  With ``several`` the triangles are moved
-    into the world frame."""
+    nothing where the PRT data has no ``mirror``).  With ``mirror_bounce`` the colour layer's
+    floor bounce is the mirror bounce ``ρ T^m`` instead of the Lambertian ``ρ T^b`` (a floor
+    known to be specular; ``T^b`` where the PRT data has no ``mirror``).  With ``several``
+    the triangles are moved into the world frame."""
     obj, placement = placed.object, placed.placement
     m_rot = prt.object_frame_lighting(np.eye(SH_COUNT), placement.yaw_deg).T  # c_obj = M c
     nb = light.shape[1]
     transfer = obj.prt.transfer.astype(np.float64)
+    bounce = obj.prt.mirror if mirror_bounce and obj.prt.mirror is not None else obj.prt.bounce
     blocked = occlusion_transfer(objects, index) if several and mutual else None   # (N, 9) world basis
 
     def direct_light() -> np.ndarray:
@@ -115,12 +119,12 @@ def _object_values(placed: PlacedObject, objects, index: int, light: np.ndarray,
     if c_rgb is not None and not per_basis:
         # The colour layer per channel; the mirror image, if it draws this
         # mesh, gets the monochrome direct light below.
-        values = _rgb_vertex_values(obj.mesh.albedo, transfer, obj.prt.bounce, m_rot, c_rgb, rho, blocked)
+        values = _rgb_vertex_values(obj.mesh.albedo, transfer, bounce, m_rot, c_rgb, rho, blocked)
         direct = mono_values = None
     else:
         direct = direct_light()                                                 # (N, B)
         # The floor bounce: one more vector per vertex.
-        lit = direct + rho * (obj.prt.bounce @ (m_rot @ light)) if rho > 0.0 else direct
+        lit = direct + rho * (bounce @ (m_rot @ light)) if rho > 0.0 else direct
         values = mono_values = _vertex_values(obj.mesh.albedo, lit)              # (N, 3B)
     lod = obj.net
     floor_light = mirror_rho > 0.0 and lod.mirror is not None
@@ -167,11 +171,20 @@ def _scaled(values, factor: float):
 #: The mirror image's light (``mirror_light``): the direct light alone, or with the light a
 #: specular reference floor sends up (:func:`renderer.prt.mirror_bounce_transfer`).
 MIRROR_LIGHTS = ("direct", "floor")
+#: The colour layer's floor bounce (``floor_bounce``): the Lambertian floor's
+#: (:func:`renderer.prt.floor_bounce_transfer`) or a mirror's (:func:`renderer.prt.mirror_bounce_transfer`).
+FLOOR_BOUNCES = ("lambertian", "mirror")
 
 
 def _check_mirror_light(mode) -> str:
     if mode not in MIRROR_LIGHTS:
         raise InputError(f"mirror_light: expected one of {', '.join(MIRROR_LIGHTS)}, got {mode!r}")
+    return mode
+
+
+def _check_floor_bounce(mode) -> str:
+    if mode not in FLOOR_BOUNCES:
+        raise InputError(f"floor_bounce: expected one of {', '.join(FLOOR_BOUNCES)}, got {mode!r}")
     return mode
 
 

@@ -1,5 +1,5 @@
 """The mirror image's floor light (renderer.prt.mirror_bounce_transfer, PRT Render's
-``mirror_light``): the reflection sign rule of the real SH, the mirror-bounce transfer of a
+``mirror_light`` and ``floor_bounce``): the reflection sign rule of the real SH, the mirror-bounce transfer of a
 sphere standing on a mirror against brute-force Monte Carlo (own directions, analytic
 sphere), and old graphs rendering as before."""
 from __future__ import annotations
@@ -93,10 +93,12 @@ def test_prt_data_carries_the_mirror_bounce(tmp_path):
     assert prt.PRT_VERSION >= 4
 
 
-def _render(graph, mode=None):
+def _render(graph, mode=None, bounce=None):
     from nodes.evaluate import Evaluator
     if mode is not None:
         graph.set_param("render", "mirror_light", mode)
+    if bounce is not None:
+        graph.set_param("render", "floor_bounce", bounce)
     out = Evaluator(graph).evaluate([("render", "rspec"), ("render", "rglossy"), ("render", "colour")])
     return [out[("render", k)] for k in ("rspec", "rglossy", "colour")]
 
@@ -109,11 +111,14 @@ def test_old_graphs_render_as_before_and_floor_light_brightens_the_mirror_image(
     doc = json.loads(dumps_graph(load_graph(Path(RESOURCES_DIR) / "graphs" / "raw.json")))
     doc["nodes"]["render"]["version"] = 1
     doc["nodes"]["render"]["params"].pop("mirror_light", None)
+    doc["nodes"]["render"]["params"].pop("floor_bounce", None)
     old = loads_graph(json.dumps(doc))
     assert old.node("render").params["mirror_light"] == "direct"
+    assert old.node("render").params["floor_bounce"] == "lambertian"
     before = _render(old)
-    direct = _render(old, "direct")
+    direct = _render(old, "direct", "lambertian")
     floor = _render(old, "floor")
+    mirror_bounce = _render(old, "direct", "mirror")
     for a, b in zip(before, direct):
         np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(floor[2], before[2])            # the colour layer keeps its light
@@ -121,7 +126,15 @@ def test_old_graphs_render_as_before_and_floor_light_brightens_the_mirror_image(
     assert seen.sum() > 20
     assert floor[0][seen].mean() > 1.1 * before[0][seen].mean()
     assert floor[1].sum() > before[1].sum()
+    # The colour layer's mirror bounce: only C changes, and it stays close to the Lambertian one.
+    for a, b in zip(mirror_bounce[:2], before[:2]):
+        np.testing.assert_array_equal(a, b)
+    lit = before[2].sum(axis=-1) > 0
+    assert not np.array_equal(mirror_bounce[2], before[2])
+    assert mirror_bounce[2][lit].mean() == pytest.approx(before[2][lit].mean(), rel=0.2)
+    from renderer.realtime_values import _check_floor_bounce, _check_mirror_light
     with pytest.raises(InputError, match="mirror_light"):
-        from renderer.realtime_values import _check_mirror_light
         _check_mirror_light("sky")
+    with pytest.raises(InputError, match="floor_bounce"):
+        _check_floor_bounce("glossy")
     assert LayerRenderer is not None

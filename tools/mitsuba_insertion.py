@@ -38,7 +38,8 @@ reflection, no networks) and ``default.json`` (the shadow and reflection
 networks), each also told the scene's floor (variants ``raw_floor``: the
 reflection node's ``floor``; ``nets_floor``: the reflection and shadow
 network nodes' ``floor`` and, on the glossy and mirror floors, PRT Render's
-``mirror_light = "floor"``; :data:`GRAPHS`,
+``mirror_light = "floor"``; both variants on those floors PRT Render's
+``floor_bounce = "mirror"``; :data:`GRAPHS`,
 :data:`SCENE_PARAMS`; ``--set NODE.PARAM=JSON`` sets a parameter in every
 variant that has it), run through the node engine with ``B`` as the photo (an EXR, so
 nothing clips), the camera node set to the same camera, the object node to
@@ -160,17 +161,18 @@ RATIO_FLOOR = 0.01
 #: Graph variants: name -> graph file in resources/graphs.  ``raw_floor``
 #: and ``nets_floor`` are the graphs told the scene's floor (the reflection
 #: node's ``floor``, and the shadow network's, as a user who knows it sets them;
-#: ``nets_floor`` also PRT Render's ``mirror_light``, ``floor`` on a glossy or mirror
-#: floor: measured to help there, while on ``raw_floor``, whose Raw Reflection adds
-#: ``R`` without taking the hidden background off, it brightens an already too
-#: bright floor, docs/lighting.md); ``raw`` adds the
+#: both also PRT Render's ``floor_bounce``, ``mirror`` on a glossy or mirror floor;
+#: ``nets_floor`` also its ``mirror_light``, ``floor`` there: measured to help,
+#: while on ``raw_floor``, whose Raw Reflection adds ``R`` without taking the
+#: hidden background off, it brightens an already too bright floor,
+#: docs/lighting.md); ``raw`` adds the
 #: mirror reflection on every floor (paper Table 2), ``nets`` lets the
 #: roughness network estimate the floor.
 GRAPHS = {"raw": "raw.json", "raw_floor": "raw.json", "nets": "default.json", "nets_floor": "default.json"}
 #: Parameters a variant sets from its scene: variant -> [(node, parameter, SceneSpec attribute)].
-SCENE_PARAMS = {"raw_floor": [("reflection", "floor", "floor")],
+SCENE_PARAMS = {"raw_floor": [("reflection", "floor", "floor"), ("render", "floor_bounce", "floor_bounce")],
                 "nets_floor": [("reflection", "floor", "floor"), ("shadow", "floor", "floor"),
-                               ("render", "mirror_light", "mirror_light")]}
+                               ("render", "mirror_light", "mirror_light"), ("render", "floor_bounce", "floor_bounce")]}
 #: Parameters set in every variant whose graph has that node and parameter
 #: (``--set NODE.PARAM=JSON``): (node, parameter) -> value.
 GRAPH_PARAMS: dict = {}
@@ -400,6 +402,12 @@ class SceneSpec:
         """PRT Render's ``mirror_light`` for a graph told this floor: ``floor`` (the mirror image
         lit by the light the specular floor sends up too) on the glossy and mirror floors."""
         return "floor" if self.floor in ("glossy", "mirror") else "direct"
+
+    @property
+    def floor_bounce(self) -> str:
+        """PRT Render's ``floor_bounce`` for a graph told this floor: ``mirror`` (the colour layer
+        lit by the sky the floor reflects up) on the glossy and mirror floors."""
+        return "mirror" if self.floor in ("glossy", "mirror") else "lambertian"
 
 
 def default_scenes(objects=tuple(OBJECTS), floors=FLOORS, environments=("sh",) + DEFAULT_PANORAMAS,

@@ -67,7 +67,7 @@ def _prt_render(ctx, inputs, params):
     layers = layer_renderer().render_scene(_scene(ctx, inputs), inputs["camera"], c, w, h,
                                            short_side=params["net_short_side"], per_basis=params["per_basis"],
                                            bounce_albedo=params["floor_albedo"], c_rgb=c_rgb,
-                                           mirror_light=params["mirror_light"])
+                                           mirror_light=params["mirror_light"], floor_bounce=params["floor_bounce"])
     for name, ms in layers.timings.items():
         ctx.notes.append(f"{name} {ms:.1f} ms")
     return {
@@ -80,9 +80,11 @@ def _prt_render(ctx, inputs, params):
 
 
 def _migrate_prt_render(version: int, params: dict) -> dict:
-    """Version 1 drew the mirror image with the direct light alone: keep what such graphs rendered."""
+    """Version 1 drew the mirror image with the direct light alone and lit the colour layer with the
+    Lambertian floor bounce: keep what such graphs rendered."""
     if version < 2:
         params.setdefault("mirror_light", "direct")
+        params.setdefault("floor_bounce", "lambertian")
     return params
 
 
@@ -125,7 +127,11 @@ register(NodeSchema(
                   "'floor' adds the light a specular reference floor (mirror or glossy, reflectance 0.5) sends "
                   "up to the underside it shows, for a Reflection Network told that floor (docs/lighting.md: it is then "
                   "within ±25 % of path tracing on most scenes)",
-                  choices=("direct", "floor"))),
+                  choices=("direct", "floor")),
+            Param("floor_bounce", "choice", "lambertian",
+                  "the floor's light on the object in the colour layer (times floor_albedo): 'lambertian' a "
+                  "diffuse floor's; 'mirror' a mirror's (the sky reflected up at the object), for a floor known "
+                  "to be a mirror or glossy", choices=("lambertian", "mirror"))),
     version=2, migrate=_migrate_prt_render,
     thread_bound=True,      # its OpenGL context belongs to the thread that made it
 ))
