@@ -138,3 +138,19 @@ def test_old_graphs_render_as_before_and_floor_light_brightens_the_mirror_image(
     with pytest.raises(InputError, match="floor_bounce"):
         _check_floor_bounce("glossy")
     assert LayerRenderer is not None
+
+
+def test_mirror_rays_leave_the_transfer_and_bounce_unchanged():
+    """Computing T^m casts extra rays but changes neither T nor T^b (PRT version 4 = version 3 there)."""
+    s = trimesh.creation.icosphere(2, radius=30.0)
+    v = np.asarray(s.vertices, np.float64) + [0.0, 0.0, 30.0]
+    f = np.asarray(s.faces)
+    field = prt.shadow_field(v, f, samples=64, grid_size=12, refine_levels=1)
+    n = prt.vertex_normals(v, f)
+    args = (prt._make_scene(v, f), v, n, 64)
+    t1, b1 = prt._vertex_transfer(*args, np.random.default_rng(3), prt._epsilon(v), field)
+    mirror = np.empty((len(v), SH_COUNT), np.float32)
+    t2, b2 = prt._vertex_transfer(*args, np.random.default_rng(3), prt._epsilon(v), field, mirror=mirror)
+    np.testing.assert_array_equal(t1, t2)
+    np.testing.assert_array_equal(b1, b2)
+    assert np.all(np.isfinite(mirror)) and mirror[:, 0].max() > 0.05
