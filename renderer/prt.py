@@ -408,7 +408,8 @@ def compute(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None 
     track.report(1.0, "done")
     if stats is not None:
         stats.update(normals_s=t1 - t0, scene_s=t2 - t1, shadow_s=t3 - t2, transfer_s=t4 - t3,
-                     bounce_s=inner["bounce_s"], mirror_s=inner["mirror_s"], vertex_rays=len(v) * vertex_samples, floor_rays=floor_rays,
+                     bounce_s=inner["bounce_s"], mirror_s=inner["mirror_s"],
+                     vertex_rays=len(v) * vertex_samples, floor_rays=floor_rays,
                      floor_nodes=nodes)
     return transfer, n, field, bounce, mirror
 

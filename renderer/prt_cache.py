@@ -172,8 +172,8 @@ def _load(path: Path, key: str, vertex_count: int, params: dict) -> PRTData | No
         return None
     try:
         with np.load(path, allow_pickle=False) as z:
-            stored = {name: z[name] for name in ("transfer", "bounce", "mirror", "normals", "shadow_coeffs", "shadow_origin",
-                                                  "shadow_cell", "shadow_levels", "params", "version", "key")}
+            stored = {name: z[name] for name in ("transfer", "bounce", "mirror", "normals", "shadow_coeffs",
+                                                  "shadow_origin", "shadow_cell", "shadow_levels", "params", "version", "key")}
             count = int(stored["shadow_levels"])
             if not 0 <= count <= params["refine_levels"]:
                 raise ValueError(f"{count} shadow levels")
@@ -199,7 +199,8 @@ def _load(path: Path, key: str, vertex_count: int, params: dict) -> PRTData | No
             coeffs.shape != (size, size, SH_COUNT) and "shadow shape",
             origin.shape != (2,) and "origin shape",
             not (math.isfinite(cell) and cell > 0) and "cell size",
-            not (np.all(np.isfinite(transfer)) and np.all(np.isfinite(bounce)) and np.all(np.isfinite(mirror)) and np.all(np.isfinite(coeffs))
+            not (np.all(np.isfinite(transfer)) and np.all(np.isfinite(bounce)) and np.all(np.isfinite(mirror))
+                 and np.all(np.isfinite(coeffs))
                  and np.all(np.isfinite(origin))) and "non-finite values",
         ]
         for i, (lc, lo, lcell) in enumerate(levels):

@@ -1,8 +1,9 @@
 """Per-vertex values of the real-time draws (:mod:`renderer.realtime`): each object's
 colour-layer values under the lighting (direct transfer, less what the other objects
 block, plus the floor bounce; per channel under an RGB lighting) and its mirror image's
-direct light (plus, with ``mirror_light="floor"``, the mirror floor's light); the checks of the lighting and floor albedo; the world-frame triangles of
-a scene's objects.
+direct light (plus, with ``mirror_light="floor"``, the mirror floor's light); the checks
+of the lighting, floor albedo, mirror light and floor bounce; the world-frame triangles
+of a scene's objects.
 """
 from __future__ import annotations
 

@@ -125,8 +125,8 @@ register(NodeSchema(
                   "light of the mirror image (R_spec, R_glossy and the reflection network's inputs): 'direct' "
                   "the object's direct light alone (as the dataset the reflection network learnt from); "
                   "'floor' adds the light a specular reference floor (mirror or glossy, reflectance 0.5) sends "
-                  "up to the underside it shows, for a Reflection Network told that floor (docs/lighting.md: it is then "
-                  "within ±25 % of path tracing on most scenes)",
+                  "up to the underside it shows, for a Reflection Network told that floor (docs/lighting.md: "
+                  "it is then within ±25 % of path tracing on most scenes)",
                   choices=("direct", "floor")),
             Param("floor_bounce", "choice", "lambertian",
                   "the floor's light on the object in the colour layer (times floor_albedo): 'lambertian' a "
