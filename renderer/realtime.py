@@ -50,8 +50,8 @@ lighting ``c`` (9 SH coefficients, SPEC section 1):
     free bring ``0.5 L(reflect_z ω)``; a reflected ray that meets the object
     again brings nothing, first order), the light that the path tracer's
     mirror and glossy floors send up to the underside and lower sides they
-    show (the glossy floor's blurred sky is taken as the mirror's: the SH
-    sky's order 2 is smooth next to the α 0.25 lobe); one more (N, 9)
+    show (on the glossy floor the mirror's sky too: its GGX blur of the
+    order-3 SH sky is left out); one more (N, 9)
     product per vertex and frame.  It takes the ring's reflection from
     0.3–0.8 of Mitsuba's to 0.5–1.3 (docs/lighting.md).
     Its coverage is ``m``.  The real object hides it where it is in front: in
