@@ -322,7 +322,7 @@ def check_layer_precision(layer_precision: str | None) -> str:
     InputError
         Not one of :data:`renderer.layer_stack.PRECISIONS`.
     """
-    from renderer.layer_stack import PRECISIONS
+    from renderer.layer_precision import PRECISIONS
     if layer_precision is None:
         return "auto"
     if layer_precision not in PRECISIONS:
@@ -356,7 +356,7 @@ def check_layer_names(layer_names: str | None) -> str | None:
     """
     if layer_names is None:
         return None
-    from renderer.layer_stack import check_layer_names as check
+    from renderer.layer_names import check_layer_names as check
     return check(layer_names, "--layer-names")
 
 

@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from .errors import InputError
-from .layer_stack import DEFAULT_READ_SCHEME, file_layer_name
+from .layer_names import DEFAULT_READ_SCHEME, file_layer_name
 
 #: Layers the composite needs (SPEC section 3 names).
 NEEDED = ("B", "S", "A", "C", "R")

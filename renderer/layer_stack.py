@@ -16,6 +16,8 @@ may store them under descriptive names (:data:`DESCRIPTIVE_NAMES`:
 ``reflection_mask``, ``colour_sh3`` ...), so that no layer of a flat channel
 list reads as a colour channel (``B.R``, ``R.G``); the header records which
 (:data:`LAYER_NAMES_KEY`), and a stack without the key has the letters.
+The schemes are :mod:`renderer.layer_names`, the choice of half layers
+:mod:`renderer.layer_precision` (their names are importable from here too).
 """
 from __future__ import annotations
 
@@ -35,6 +37,11 @@ from .errors import InputError
 from .user_files import read_user_bytes
 from .image_io import (DEFAULT_MAX_PIXELS, HALF_MAX, REC709_CHROMATICITIES, check_output_path, exr_header,
                        read_exr_channels)
+from .layer_names import (ALPHA_LAYERS, BASIS_SLICE, DEFAULT_READ_SCHEME, DESCRIPTIVE_NAMES,  # noqa: F401
+                          LAYER_NAME_SCHEMES, LAYER_NAMES_KEY, RESERVED_LAYER_NAMES, check_layer_names,
+                          file_layer_name, layer_name_scheme, rename_layers, spec_layer_name, split_slice)
+from .layer_precision import (EXACT_LAYERS, HALF_EXACT_INTEGER, PRECISION_KEY, PRECISIONS,  # noqa: F401
+                              half_layers, precision_layers)
 from .layers import basis_layer_name, channel_names
 from .sh import SH_COUNT
 
@@ -55,49 +62,9 @@ COMPRESSIONS = {
     "b44": OpenEXR.B44_COMPRESSION, "b44a": OpenEXR.B44A_COMPRESSION, "dwaa": OpenEXR.DWAA_COMPRESSION,
     "dwab": OpenEXR.DWAB_COMPRESSION,
 }
-_BASIS_SLICE = re.compile(rf"_sh[0-{SH_COUNT - 1}]$")
 _LAYER_NAME = re.compile(r"[!-~]+")  # printable ASCII, no spaces
 _CHANNEL_RANK = {"R": 0, "G": 1, "B": 2, "Y": 3, "A": 4}
 
-#: What ``precision`` may say (:func:`write_layer_stack`): ``auto``: each layer
-#: half when its values fit the half range, else float; ``half``: every layer
-#: half (refused over the range); ``float``: every layer float;
-#: ``half_basis``: the per-basis slices half, the rest float.
-PRECISIONS = ("auto", "half", "float", "half_basis")
-#: Metadata key recording the ``precision`` a stack was written with.
-PRECISION_KEY = "precision"
-#: Layers of exact whole numbers (the objects' ``id`` layer): 32-bit float in
-#: every precision, since half holds whole numbers exactly only up to 2048.
-EXACT_LAYERS = frozenset({"id"})
-#: Largest whole number up to which every whole number is exact in half.
-HALF_EXACT_INTEGER = 2048.0
-
-#: The layer-name schemes of a stack: ``descriptive`` (the SPEC section 3
-#: layers stored under :data:`DESCRIPTIVE_NAMES`) and ``letters`` (the paper's
-#: names as they are).
-LAYER_NAME_SCHEMES = ("descriptive", "letters")
-#: Metadata key recording the scheme (so also the attribute ``neucomp_layer_names``);
-#: a stack without it has the letters.
-LAYER_NAMES_KEY = "layer_names"
-#: The scheme of a stack whose header does not say (every stack before the key).
-DEFAULT_READ_SCHEME = "letters"
-#: SPEC section 3 (paper) layer name -> its name in a ``descriptive`` stack.
-#: A per-basis slice ``<letters>_sh<i>`` is ``<descriptive>_sh<i>``; layers
-#: not listed (``composite``, ``mask_<object>``, ``id``, ...) keep their names.
-DESCRIPTIVE_NAMES: dict[str, str] = {
-    "B": "background", "S": "shadow", "R": "reflection", "C": "colour", "A": "matte",
-    "M": "reflection_mask", "I": "ground_truth",
-    "Rspec": "reflection_specular", "Rglossy": "reflection_glossy",
-    "SspecB": "blocked_specular", "SglossyB": "blocked_glossy",
-    "Sdiffn": "shadow_numerator", "Sdiffd": "shadow_denominator",
-}
-_LETTER_NAMES = {v: k for k, v in DESCRIPTIVE_NAMES.items()}
-#: One-channel layers whose channel is ``A`` (alpha), not ``Y``: the alpha
-#: layer under either scheme.
-ALPHA_LAYERS = frozenset({"A", DESCRIPTIVE_NAMES["A"]})
-#: Names a descriptive layer never has: channel letters and Nuke's built-in layers.
-RESERVED_LAYER_NAMES = frozenset({"R", "G", "B", "A", "Y", "Z", "rgba", "rgb", "alpha", "depth", "motion",
-                                  "forward", "backward", "mask", "deep"})
 
 
 @dataclass
@@ -255,13 +222,13 @@ def write_layer_stack(path: str | os.PathLike, layers: Mapping[str, np.ndarray],
         raise InputError(f"cannot write {name}: a layer stack is an OpenEXR file and must end in .exr")
     check_output_path(p, name)
     if layer_names is not None:
-        layers, default_layer, half = _rename_layers(name, layers, layer_names, default_layer, half)
+        layers, default_layer, half = rename_layers(name, layers, layer_names, default_layer, half)
         metadata = _with_key(name, metadata, LAYER_NAMES_KEY, "layer_names", layer_names)
     prepared = _prepare_layers(name, layers)
     if precision is None:
-        half_layers = _half_layers(name, half, prepared)
+        stored_half = half_layers(name, half, prepared)
     else:
-        half_layers = _precision_layers(name, precision, half, prepared)
+        stored_half = precision_layers(name, precision, half, prepared)
         metadata = _with_key(name, metadata, PRECISION_KEY, "precision", precision)
     if compression not in COMPRESSIONS:
         raise InputError(f"cannot write {name}: unknown compression {compression!r} "
@@ -283,7 +250,7 @@ def write_layer_stack(path: str | os.PathLike, layers: Mapping[str, np.ndarray],
 
     channels: dict[str, np.ndarray] = {}
     for lname, arr in prepared.items():
-        dtype = np.float16 if lname in half_layers else np.float32
+        dtype = np.float16 if lname in stored_half else np.float32
         if dtype == np.float16:
             peak = float(np.abs(arr).max())
             if peak > HALF_MAX:
@@ -389,56 +356,6 @@ def read_layer_stack(path: str | os.PathLike, *, max_pixels: int = DEFAULT_MAX_P
                       layer_names=layer_name_scheme(metadata, name))
 
 
-def check_layer_names(layer_names: str, where: str = "layer_names") -> str:
-    """``layer_names`` if it is one of :data:`LAYER_NAME_SCHEMES`, else :class:`InputError` naming ``where``."""
-    if layer_names not in LAYER_NAME_SCHEMES:
-        raise InputError(f"{where}: unknown layer-name scheme {layer_names!r} "
-                         f"(choose from {', '.join(LAYER_NAME_SCHEMES)})")
-    return layer_names
-
-
-def layer_name_scheme(metadata: Mapping[str, Any], path: str = "the stack") -> str:
-    """The layer-name scheme a stack header records (``letters`` when it records none).
-
-    Raises
-    ------
-    InputError
-        The header's ``layer_names`` is not one of :data:`LAYER_NAME_SCHEMES`
-        (the message names ``path``).
-    """
-    value = metadata.get(LAYER_NAMES_KEY, DEFAULT_READ_SCHEME)
-    if value not in LAYER_NAME_SCHEMES:
-        raise InputError(f"{path}: the header's {LAYER_NAMES_KEY} is {value!r}, not one of "
-                         f"{', '.join(LAYER_NAME_SCHEMES)}")
-    return value
-
-
-def _split_slice(name: str) -> tuple[str, str]:
-    """``("C", "_sh3")`` for ``C_sh3``; ``(name, "")`` for a layer that is no per-basis slice."""
-    m = _BASIS_SLICE.search(name)
-    return (name[:m.start()], m.group(0)) if m else (name, "")
-
-
-def file_layer_name(spec_name: str, layer_names: str) -> str:
-    """The name a layer with SPEC section 3 name ``spec_name`` is stored under in a
-    stack of scheme ``layer_names`` (``file_layer_name("C_sh3", "descriptive")`` is
-    ``"colour_sh3"``; any name under ``letters``, and names not in
-    :data:`DESCRIPTIVE_NAMES`, as they are)."""
-    if check_layer_names(layer_names) == "letters":
-        return spec_name
-    base, suffix = _split_slice(spec_name)
-    return DESCRIPTIVE_NAMES.get(base, base) + suffix
-
-
-def spec_layer_name(name: str, layer_names: str) -> str:
-    """The SPEC section 3 name of the layer a stack of scheme ``layer_names`` stores as
-    ``name`` (the inverse of :func:`file_layer_name`)."""
-    if check_layer_names(layer_names) == "letters":
-        return name
-    base, suffix = _split_slice(name)
-    return _LETTER_NAMES.get(base, base) + suffix
-
-
 def stack_basis(layers: Mapping[str, np.ndarray] | LayerStack, name: str) -> np.ndarray:
     """Gather the per-basis slices ``<name>_sh0`` .. ``<name>_sh8`` into one array.
 
@@ -515,30 +432,6 @@ def _suffixes(layer: str, channels: int) -> list[str]:
     return channel_names(layer, channels)
 
 
-def _rename_layers(name: str, layers: Mapping[str, np.ndarray], layer_names: str, default_layer: str | None,
-                   half: Iterable[str] | bool):
-    """``layers``, ``default_layer`` and ``half`` under ``layer_names``'s file names
-    (:func:`write_layer_stack`)."""
-    check_layer_names(layer_names, f"cannot write {name}: layer_names")
-    if layer_names == "letters":
-        return layers, default_layer, half
-    renamed: dict[str, np.ndarray] = {}
-    source: dict[str, str] = {}
-    for lname, arr in layers.items():
-        new = file_layer_name(lname, layer_names) if isinstance(lname, str) else lname
-        if new in source or (new != lname and new in layers):
-            first, second = (source[new], lname) if new in source else (lname, new)
-            raise InputError(f"cannot write {name}: layers {first!r} and {second!r} would both be stored as "
-                             f"{new!r} under layer_names='descriptive'; rename one of them or use 'letters'")
-        source[new] = lname
-        renamed[new] = arr
-    if default_layer is not None:
-        default_layer = file_layer_name(default_layer, layer_names)
-    if not isinstance(half, bool) and half is not None:
-        half = [file_layer_name(h, layer_names) for h in ([half] if isinstance(half, str) else half)]
-    return renamed, default_layer, half
-
-
 def _channel_key(suffix: str) -> tuple:
     if suffix in _CHANNEL_RANK:
         return (0, _CHANNEL_RANK[suffix], "")
@@ -587,42 +480,6 @@ def _with_key(name: str, metadata, key: str, option: str, value: str):
         raise InputError(f"cannot write {name}: the metadata key {key!r} is set by "
                          f"{option}={value!r}; leave it out of the metadata")
     return {**metadata, key: value}
-
-
-def _half_layers(name: str, half: Iterable[str] | bool, layers: Mapping[str, np.ndarray]) -> set[str]:
-    if half is True:
-        return {lname for lname in layers if _BASIS_SLICE.search(lname)}
-    if half is False or half is None:
-        return set()
-    chosen = {half} if isinstance(half, str) else set(half)
-    unknown = sorted(chosen - set(layers))
-    if unknown:
-        raise InputError(f"cannot write {name}: half-float layers {', '.join(map(repr, unknown))} "
-                         f"are not among the layers")
-    return chosen
-
-
-def _precision_layers(name: str, precision: str, half: Iterable[str] | bool,
-                      layers: Mapping[str, np.ndarray]) -> set[str]:
-    """The layers stored as half under ``precision`` (:data:`PRECISIONS`)."""
-    if precision not in PRECISIONS:
-        raise InputError(f"cannot write {name}: unknown precision {precision!r} (choose from {', '.join(PRECISIONS)})")
-    if half is True or (half not in (False, None) and (isinstance(half, str) or list(half))):
-        raise InputError(f"cannot write {name}: give either half or precision, not both")
-    if precision == "float":
-        return set()
-    if precision == "half_basis":
-        return _half_layers(name, True, layers)
-    chosen = set()
-    for lname, arr in layers.items():
-        if lname in EXACT_LAYERS:
-            continue
-        peak = float(np.abs(arr).max())
-        if precision == "half":
-            chosen.add(lname)        # over the range: refused by the writer, naming the layer
-        elif peak <= HALF_MAX and not (peak > HALF_EXACT_INTEGER and np.array_equal(arr, np.round(arr))):
-            chosen.add(lname)
-    return chosen
 
 
 def _json_default(value: Any) -> Any:

@@ -262,7 +262,7 @@ def _export_stack(ctx, inputs, params):
 def _note_letter_like(layers: dict, notes: list[str]) -> None:
     """A note for layers (from the ``stack`` / ``masks`` ports) that keep a name a
     flat channel list confuses with a channel or a Nuke layer under descriptive names."""
-    from renderer.layer_stack import RESERVED_LAYER_NAMES, file_layer_name
+    from renderer.layer_names import RESERVED_LAYER_NAMES, file_layer_name
     odd = sorted(n for n in (file_layer_name(k, "descriptive") for k in layers)
                  if len(n) == 1 or n in RESERVED_LAYER_NAMES)
     if odd:
