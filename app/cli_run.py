@@ -5,7 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from nodes.batch import apply_assignments, expand_inputs, replay
+from nodes.batch import expand_inputs, replay
+from nodes.run_options import apply_assignments
 from nodes.graph_file import load_graph
 from resources import RESOURCES_DIR
 

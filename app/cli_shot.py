@@ -72,7 +72,7 @@ def _import_chan(graph, path: str, units_mm: float):
 
 
 def cmd_run_shot(args) -> int:
-    from nodes.batch import apply_assignments
+    from nodes.run_options import apply_assignments
     from nodes.evaluate import Evaluator
     from nodes.graph_file import load_graph
     from nodes.sequence import expand_shot, frames_done, replay_shot

@@ -330,7 +330,7 @@ def replay_shot(graph, items: Sequence, output_dir: Path, *, layers: bool = Fals
     nodes.batch.BatchResult
         With ``skipped``: the keys of the frames a previous run finished.
     """
-    from .batch import check_layer_names, exporter_params
+    from .run_options import check_layer_names, exporter_params
     exporters = sorted(i for i, n in graph.nodes.items() if n.type == "export_stack")
     check_layer_names(layer_names)
     with exporter_params(graph, exporters, precision=layer_precision, layer_names=layer_names):
