@@ -290,14 +290,19 @@ def scene_bytes(plan: DatasetPlan, index: int) -> bytes:
         return path.read_bytes()
 
 
-def _write_scene_bytes(out_dir: Path, index: int, data: bytes) -> None:
-    path = out_dir / scene_file(index)
+def _write_bytes(path: Path, data: bytes) -> None:
+    """``data`` under ``path``, atomically; a full disk is :class:`DiskFullError`, any
+    other failure :class:`InputError`, both naming ``path``."""
     try:
         atomic_write_bytes(path, data)
     except OSError as exc:
         if _is_disk_full(exc):
             raise DiskFullError(f"the disk is full: could not write {path}") from None
         raise InputError(f"could not write {path}: {exc}") from None
+
+
+def _write_scene_bytes(out_dir: Path, index: int, data: bytes) -> None:
+    _write_bytes(out_dir / scene_file(index), data)
 
 
 _WORKER_PLAN: DatasetPlan | None = None

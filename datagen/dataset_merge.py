@@ -9,12 +9,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 
-from renderer.atomic import atomic_write_bytes
 from renderer.errors import InputError
 from renderer.folder_lock import LOCK_NAME, FolderLockedError, folder_lock
 
 
-from .dataset import (MANIFEST_NAME, SCENES_DIR, DiskFullError, _identity, _is_disk_full, _write_manifest,
+from .dataset import (MANIFEST_NAME, SCENES_DIR, _identity, _write_bytes, _write_manifest,
                       read_manifest, scene_file)
 from .dataset_run import _remove_temporaries, _rendered_on, finished_scenes
 
@@ -40,13 +39,7 @@ def _link_or_copy(src: Path, dst: Path) -> None:
         raise
     except OSError:
         pass                        # another filesystem, or no hard links: copy
-    data = src.read_bytes()
-    try:
-        atomic_write_bytes(dst, data)
-    except OSError as exc:
-        if _is_disk_full(exc):
-            raise DiskFullError(f"the disk is full: could not write {dst}") from None
-        raise InputError(f"could not write {dst}: {exc}") from None
+    _write_bytes(dst, src.read_bytes())
 
 
 def merge_shards(out_dir: str | os.PathLike, shard_dirs, *, log=None) -> MergeResult:
