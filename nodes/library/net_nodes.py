@@ -159,15 +159,12 @@ register(NodeSchema(
 ))
 
 
-
 #: The reflection node's ``blocked`` choices: how the background the object hides from the floor is estimated.
 BLOCKED = ("sh", "clipped", "photo")
 
 
 def _minus(rgb: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """``rgb − x`` as a new contiguous (h, w, 3) float32, ``x`` (h, w, 1) or (h, w, 3)."""
-    if x.shape[2] == 1:
-        x = np.repeat(x, 3, axis=2)
+    """``rgb − x`` as a new contiguous (h, w, 3) float32, ``x`` (h, w, 1) (broadcast) or (h, w, 3)."""
     return np.ascontiguousarray(np.subtract(rgb, x), dtype=np.float32)
 
 
