@@ -92,44 +92,65 @@ def bench_pipeline(models_dir: str | None = None, frames: int = 30, warmup: int 
         photo = str(Path(RESOURCES_DIR) / "demo" / "photo.png")
         graph.set_param("photo", "path", _resized_photo(photo, size, tmp.name))
     x0, y0, yaw0 = (graph.node(mover).params[k] for k in ("x", "y", "yaw"))
-    parts = {"render_ms": [], "nets_ms": [], "blend_ms": [], "per_frame_ms": []}
     load = os.getloadavg()[0]
+
+    def move(i: int, count: int) -> None:          # no two frames alike: each one renders
+        a = 2.0 * np.pi * i / count
+        graph.set_param(mover, "x", x0 + 80.0 * np.cos(a))
+        graph.set_param(mover, "y", y0 + 60.0 * np.sin(a))
+        graph.set_param(mover, "yaw", (yaw0 + 360.0 * i / count + 180.0) % 360.0 - 180.0)
     with BenchModels(models_dir) as m:
         for node, kind in (("roughness", "roughness"), ("shadow", "shadow"), ("reflection", "reflection")):
             graph.set_param(node, "model", m.models[kind].path)
         cache = FrameCache()
         ev = Evaluator(graph, cache=cache)
-        target = [("blend", "composite")]
         cache.begin(transient=False)
-        ev.evaluate(target)                              # the photo, object and roughness net, once
-        count = warmup + frames
-        for i in range(count):                   # no two frames alike: each one renders
-            a = 2.0 * np.pi * i / count
-            graph.set_param(mover, "x", x0 + 80.0 * np.cos(a))
-            graph.set_param(mover, "y", y0 + 60.0 * np.sin(a))
-            graph.set_param(mover, "yaw", (yaw0 + 360.0 * i / count + 180.0) % 360.0 - 180.0)
-            cache.begin(transient=True)                  # a drag frame, as the app evaluates it
-            t0 = time.perf_counter()
-            composite = ev.evaluate(target)[target[0]]
-            wall = (time.perf_counter() - t0) * 1000.0
-            runs = ev.last_report.runs
-            t_render, t_blend = runs["render"].time_ms, runs["blend"].time_ms
-            if i >= warmup:
-                for key, ms in (("render_ms", t_render), ("blend_ms", t_blend),
-                                ("nets_ms", wall - t_render - t_blend), ("per_frame_ms", wall)):
-                    parts[key].append(ms)
+        ev.evaluate([("blend", "composite")])            # the photo, object and roughness net, once
+        parts, composite = drag_frames(ev, cache, move, frames, warmup)
         source, random_weights = m.source, m.random_weights
         layers = ev.value("render", "shadow_inputs")
     tmp.cleanup()
     h, w = composite.shape[:2]
     objects = sum(1 for n in graph.nodes.values() if n.type == "object")
-    return {**{k: statistics.median(v) for k, v in parts.items()}, "photo": f"{w}x{h}",
+    return {**parts, "photo": f"{w}x{h}",
             "network_resolution": f"{layers.shape[1]}x{layers.shape[0]}",
             "object": graph.node(mover).params["path"].rsplit("/", 1)[-1].rsplit(".", 1)[0],
             "graph": graph_file.stem, "objects": objects, "frames": frames,
             "bypassed": [n for n in ("shadow", "reflection") if graph.node(n).bypass],
             "models": source, "random_weights": random_weights, "target_ms": 40.0,
             "load_1min": [load, os.getloadavg()[0]]}
+
+
+def drag_frames(ev: Evaluator, cache: FrameCache, move, frames: int, warmup: int) -> tuple[dict, np.ndarray]:
+    """Time the default graph's drag path: ``warmup + frames`` frames, each after
+    ``move(i, count)`` changed the object, evaluated as the app evaluates a drag
+    frame (a transient :class:`FrameCache` tier).
+
+    Returns
+    -------
+    (dict, (H, W, 3) float32)
+        The medians over the last ``frames`` frames of ``per_frame_ms`` and its
+        parts ``render_ms`` (PRT Render node), ``blend_ms`` (Blend node) and
+        ``nets_ms`` (the rest: the network nodes side by side, with their
+        upsampling), and the last frame's composite.
+    """
+    parts = {"render_ms": [], "nets_ms": [], "blend_ms": [], "per_frame_ms": []}
+    target = [("blend", "composite")]
+    count = warmup + frames
+    composite = None
+    for i in range(count):
+        move(i, count)
+        cache.begin(transient=True)
+        t0 = time.perf_counter()
+        composite = ev.evaluate(target)[target[0]]
+        wall = (time.perf_counter() - t0) * 1000.0
+        runs = ev.last_report.runs
+        t_render, t_blend = runs["render"].time_ms, runs["blend"].time_ms
+        if i >= warmup:
+            for key, ms in (("render_ms", t_render), ("blend_ms", t_blend),
+                            ("nets_ms", wall - t_render - t_blend), ("per_frame_ms", wall)):
+                parts[key].append(ms)
+    return {k: statistics.median(v) for k, v in parts.items()}, composite
 
 
 def print_bench_pipeline(f: dict) -> None:

@@ -192,6 +192,7 @@ def ours_frames(graph, frames: int, warmup: int, spec) -> dict:
     Returns ``composite``, ``alpha`` (at the placement, before any move) and
     ``per_frame_ms`` (median), ``render_ms``, ``nets_ms``, ``blend_ms`` as
     :func:`benchmarks.pipeline.bench_pipeline` splits them."""
+    from benchmarks.pipeline import drag_frames
     from nodes.evaluate import Evaluator
     from nodes.frame_cache import FrameCache
     cache = FrameCache()
@@ -200,25 +201,15 @@ def ours_frames(graph, frames: int, warmup: int, spec) -> dict:
     out = ev.evaluate([("blend", "composite"), ("render", "alpha")])
     composite = np.array(out[("blend", "composite")], np.float32)
     alpha = np.array(out[("render", "alpha")], np.float32)
-    parts = {"render_ms": [], "nets_ms": [], "blend_ms": [], "per_frame_ms": []}
-    target = [("blend", "composite")]
-    count = warmup + frames
-    for i in range(count):                       # small moves about the placement: every frame renders
+
+    def move(i: int, count: int) -> None:          # small moves about the placement: every frame renders
         a = 2.0 * math.pi * (i + 1) / (count + 1)
         graph.set_param("object", "x", 40.0 * math.cos(a))
         graph.set_param("object", "y", 30.0 * math.sin(a))
         graph.set_param("object", "yaw", float(spec.yaw_deg) + 10.0 * math.sin(a))
-        cache.begin(transient=True)
-        t0 = time.perf_counter()
-        ev.evaluate(target)
-        wall = (time.perf_counter() - t0) * 1000.0
-        runs = ev.last_report.runs
-        t_render, t_blend = runs["render"].time_ms, runs["blend"].time_ms
-        if i >= warmup:
-            for key, ms in (("render_ms", t_render), ("blend_ms", t_blend), ("nets_ms", wall - t_render - t_blend),
-                            ("per_frame_ms", wall)):
-                parts[key].append(ms)
-    return {"composite": composite, "alpha": alpha, **{k: statistics.median(v) for k, v in parts.items()}}
+
+    parts, _ = drag_frames(ev, cache, move, frames, warmup)
+    return {"composite": composite, "alpha": alpha, **parts}
 
 
 # ------------------------------------------------------------------ Mitsuba ----
