@@ -37,7 +37,7 @@ from typing import Any, Mapping
 
 from .errors import GraphError
 
-__all__ = ["Key", "INTERPOLATIONS", "ANIMATABLE_KINDS", "value_at", "parse_animation", "animation_to_dict",
+__all__ = ["Key", "INTERPOLATIONS", "ANIMATABLE_KINDS", "value_at", "kind_value_at", "parse_animation", "animation_to_dict",
            "apply_frame", "chan_keys", "place_objects"]
 
 INTERPOLATIONS = ("smooth", "linear", "constant")
@@ -165,6 +165,13 @@ def animation_to_dict(animation: Mapping[str, Mapping[str, list[Key]]]) -> dict:
             for n, params in sorted(animation.items()) if params}
 
 
+def kind_value_at(kind: str, keys: list[Key], frame: float):
+    """:func:`value_at`, rounded for a parameter of kind ``int``: the value a parameter
+    of ``kind`` is set to at ``frame``."""
+    value = value_at(keys, frame)
+    return int(round(value)) if kind == "int" else value
+
+
 def apply_frame(graph, frame: float) -> dict[tuple[str, str], Any]:
     """Set every animated parameter of ``graph`` to its value at ``frame``; returns what was set.
 
@@ -179,10 +186,8 @@ def apply_frame(graph, frame: float) -> dict[tuple[str, str], Any]:
             continue
         schema = graph.nodes[node_id].schema
         for name, keys in params.items():
-            value = value_at(keys, frame)
             kind = next((p.kind for p in schema.params if p.name == name), "float")
-            if kind == "int":
-                value = int(round(value))
+            value = kind_value_at(kind, keys, frame)
             try:
                 graph.set_param(node_id, name, value)
             except GraphError as exc:

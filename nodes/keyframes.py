@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from typing import Any, Iterable
 
-from .animation import ANIMATABLE_KINDS, INTERPOLATIONS, MAX_KEYS, Key, apply_frame, value_at
+from .animation import ANIMATABLE_KINDS, INTERPOLATIONS, MAX_KEYS, Key, apply_frame, kind_value_at
 from .errors import GraphError
 from .events import GraphEvent
 
@@ -102,10 +102,7 @@ def key_params(graph, node_id: str) -> list[str]:
 def frame_value(graph, node_id: str, name: str, keys: list[Key], frame: float):
     """The value ``keys`` give ``node_id.name`` at ``frame`` (an ``int`` parameter rounded),
     as :func:`nodes.animation.apply_frame` sets it."""
-    value = value_at(keys, frame)
-    if graph.node(node_id).schema.param(name).kind == "int":
-        value = int(round(value))
-    return value
+    return kind_value_at(graph.node(node_id).schema.param(name).kind, keys, frame)
 
 
 def set_keys(graph, node_id: str, name: str, keys: Iterable[Key] | None) -> list[Key]:
