@@ -4,6 +4,8 @@ from __future__ import annotations
 import numpy as np
 
 from renderer.errors import InputError
+from renderer.layer_names import LAYER_NAME_SCHEMES
+from renderer.layer_precision import PRECISIONS
 
 from ..errors import GraphError, PortValueError
 from ..registry import register
@@ -153,8 +155,8 @@ register(NodeSchema(
 #: :data:`renderer.layer_stack.DESCRIPTIVE_NAMES` when ``layer_names`` is descriptive).
 EXPORT_LAYERS = (("composite", "composite"), ("background", "B"), ("shadow", "S"), ("reflection", "R"),
                  ("colour", "C"), ("alpha", "A"), ("mask", "M"))
-#: What Export Layer Stack's ``layer_names`` may say (renderer.layer_stack.LAYER_NAME_SCHEMES).
-LAYER_NAME_CHOICES = ("descriptive", "letters")
+#: What Export Layer Stack's ``layer_names`` may say.
+LAYER_NAME_CHOICES = LAYER_NAME_SCHEMES
 
 
 def sh_metadata(sh, sh_rgb, notes: list[str] | None = None) -> dict:
@@ -345,7 +347,7 @@ register(NodeSchema(
                   "(|v| <= 65504), else 32-bit float; half: every layer half; float: every layer float; "
                   "half_basis: the per-basis layers half, the rest float (version 1's half: true). The id layer "
                   "is always float (exact object indices). Recorded in the header as precision",
-                  choices=("auto", "half", "float", "half_basis")),
+                  choices=PRECISIONS),
             Param("layer_names", "choice", "descriptive",
                   "the stack's layer names: descriptive: background, shadow, reflection, colour, matte, "
                   "reflection_mask, colour_sh3, shadow_numerator_sh0, … (no layer reads as a channel letter in "
