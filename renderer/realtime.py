@@ -103,6 +103,7 @@ from .compositing import relight
 from .errors import InputError
 from .gl_float import BUFFER_QUANTUM, GLOwner, VertexDataRenderer, buffer_size
 from .gl_shadow import ShadowFieldRenderer
+from .layer_support import mark_support
 from .multi_object import PlacedObject, check_scene, floor_numerator
 from .placement import Placement
 from .realtime_layers import FLOOR_ALBEDO, RenderedLayers, raw_composite, upsample
@@ -556,6 +557,9 @@ def _colour_layers(prem: np.ndarray, cov: np.ndarray, rect, view: View, c: np.nd
     else:
         colour = colour_b = _paste((view.height, view.width, 3), rect, _straight(prem, cov))
     alpha = _paste((view.height, view.width, 1), rect, cov[..., None])
+    box = (y0, y1, x0, x1)          # zero outside the drawn rectangle (renderer.layer_support)
+    for layer in (colour, alpha) if colour is colour_b else (colour, alpha, colour_b):
+        mark_support(layer, box)
     hidden = view.downsample_area(cov, rect)           # A on the network grid
     # Float32 area sums miss 0 and 1 by rounding: snap them, so that fully
     # covered network pixels hide the mirror image exactly.

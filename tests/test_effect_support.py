@@ -176,3 +176,16 @@ def test_reflective_reference_floors_have_no_diffuse_shadow(tmp_path):
         g.set_param("shadow", "floor", floor)
         s = np.asarray(Evaluator(g).evaluate([("shadow", "shadow")])[("shadow", "shadow")])
         assert s.shape == (H, W, 1) and (np.all(s == 0) if none else s.max() > 0.05), floor
+
+
+def test_the_default_graph_tells_the_blend_where_its_layers_are_and_blends_as_eq_1(runs):
+    """The confined layers carry their support boxes (renderer.layer_support), and the blend
+    that copies the photo outside them gives Eq. 1 of unmarked copies bit for bit."""
+    from renderer.compositing import blend
+    from renderer.layer_support import EMPTY, known_support
+    img, confined, _, _ = runs
+    keys = ("shadow.shadow", "render.alpha", "render.colour", "reflection.reflection")
+    boxes = {k: known_support(confined[k]) for k in keys}
+    assert all(b is not None and b != EMPTY for b in boxes.values()), boxes
+    s, a, c, r = (confined[k].copy() for k in keys)
+    assert np.array_equal(confined["blend.composite"], blend(img, s, a, c, r))

@@ -45,6 +45,7 @@ INPUT_CHECKS["blend"] = _blend_needs
       bypass={"composite": "background"})
 def _blend(ctx, inputs, params):
     from renderer.fast_blend import blend_frame
+    from renderer.layer_support import known_support, mark_support
     b = inputs["background"]
     layers = {"shadow": inputs.get("shadow"), "alpha": inputs.get("alpha"),
               "colour": inputs.get("colour"), "reflection": inputs.get("reflection")}
@@ -56,10 +57,10 @@ def _blend(ctx, inputs, params):
     a = layers["alpha"] if layers["alpha"] is not None else _ZERO1
     c = layers["colour"] if layers["colour"] is not None else _ZERO3
     r = layers["reflection"] if layers["reflection"] is not None else _ZERO3
-    if params["shadow_gain"] != 1.0:
-        s = s * np.float32(params["shadow_gain"])
+    if params["shadow_gain"] != 1.0:       # a gain keeps zeros zero: the layer's support stays
+        s = mark_support(s * np.float32(params["shadow_gain"]), known_support(s))
     if params["reflection_gain"] != 1.0:
-        r = r * np.float32(params["reflection_gain"])
+        r = mark_support(r * np.float32(params["reflection_gain"]), known_support(r))
     return {"composite": blend_frame(b, s, a, c, r)}
 
 

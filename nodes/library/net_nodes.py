@@ -27,9 +27,11 @@ def _model(ctx, params, kind):
 
 
 def _to_photo(layer, background):
-    from nets.inference import resize
+    """The network-grid output at the photo's size, its support marked (a confined output's
+    enlargement computes only the block around it: renderer.layer_support)."""
+    from renderer.layer_support import upsample_supported
     h, w = background.shape[:2]
-    return np.ascontiguousarray(resize(layer, w, h), dtype=np.float32)
+    return upsample_supported(layer, w, h)
 
 
 def _model_param(kind):
@@ -126,8 +128,9 @@ def _shadow_net(ctx, inputs, params):
     if params["floor"] in ("glossy", "mirror"):
         # SPEC §3's glossy and mirror floors reflect and nothing else: no diffuse light to shadow; what
         # the object takes from them is the reflection it hides, the reflection node's −S∘B
+        from renderer.layer_support import EMPTY, mark_support
         h, w = inputs["background"].shape[:2]
-        return {"shadow": np.zeros((h, w, 1), np.float32)}
+        return {"shadow": mark_support(np.zeros((h, w, 1), np.float32), EMPTY)}
     x = inputs["shadow_inputs"]
     if x.shape[2] != 9:
         raise PortValueError("shadow_inputs", f"has {x.shape[2]} channels; the shadow network takes the 9 "

@@ -154,8 +154,12 @@ register(NodeSchema(
 
 
 def _upsampled(layer, background):
+    """Bilinear to the photo's size; an enlargement marks its support (renderer.layer_support)."""
+    from renderer.layer_support import upsample_supported
     from renderer.realtime import upsample
     h, w = background.shape[:2]
+    if layer.ndim == 3 and layer.shape[0] < h and layer.shape[1] < w:
+        return upsample_supported(layer, w, h)
     return np.ascontiguousarray(upsample(layer, w, h), dtype=np.float32)
 
 

@@ -1,0 +1,165 @@
+"""Where a full-size layer is known to be zero: its *support box*, told by whoever made it.
+
+At 1920×1080 a layer of three float32 channels is 25 MB, and the object's
+layers are zero over most of the frame: the colour and alpha outside the
+object's screen rectangle, the confined shadow and reflection outside their
+support (SPEC §2, *effects' support*).  The node that makes such a layer
+knows where it can be non-zero; :func:`mark_support` records that box for the
+array object, and a later node asks :func:`known_support` (the Blend node
+then copies the photo outside the union of the boxes and computes Eq. 1 only
+inside, :mod:`renderer.fast_blend`).
+
+The record is kept beside the array, by object identity, never in it: graph
+values are never modified in place, so the box of an array object stays true
+for its life, and an array made from it (``1 − S``, a slice, a copy) is not
+marked, so a consumer that does not know falls back to reading the pixels.
+A box is ``(y0, y1, x0, x1)``, end-exclusive, in the layer's own pixels;
+``(0, 0, 0, 0)`` says the layer is zero everywhere.
+
+:func:`upsample_supported` resamples a network-grid layer to the photo as
+``nets.inference.resize`` does (bilinear enlargement, the same floats)
+but computes only a block of the output around the layer's non-zero pixels.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import weakref
+
+import numpy as np
+
+Box = tuple[int, int, int, int]
+#: The box of a layer that is zero everywhere.
+EMPTY: Box = (0, 0, 0, 0)
+
+_BOXES: dict[int, tuple[weakref.ref, Box]] = {}
+_LOCK = threading.Lock()
+
+
+def _forget(key: int, ref: weakref.ref) -> None:
+    with _LOCK:
+        entry = _BOXES.get(key)
+        if entry is not None and entry[0] is ref:
+            del _BOXES[key]
+
+
+def mark_support(layer: np.ndarray, box: Box | None) -> np.ndarray:
+    """Record that ``layer`` (H, W, C) is exactly 0 outside ``box`` and return ``layer``.
+
+    ``box`` is ``(y0, y1, x0, x1)`` end-exclusive pixels, clipped to the
+    layer; :data:`EMPTY` for a layer that is 0 everywhere; None records
+    nothing.  The caller must not write to ``layer`` afterwards.
+    """
+    if box is None:
+        return layer
+    h, w = layer.shape[:2]
+    y0, y1, x0, x1 = (int(v) for v in box)
+    y0, y1, x0, x1 = max(0, y0), min(h, y1), max(0, x0), min(w, x1)
+    clipped = EMPTY if y1 <= y0 or x1 <= x0 else (y0, y1, x0, x1)
+    key = id(layer)
+    ref = weakref.ref(layer, lambda r, k=key: _forget(k, r))
+    with _LOCK:
+        _BOXES[key] = (ref, clipped)
+    return layer
+
+
+def known_support(layer: np.ndarray) -> Box | None:
+    """The box :func:`mark_support` recorded for this very array object, else None."""
+    with _LOCK:
+        entry = _BOXES.get(id(layer))
+    if entry is None or entry[0]() is not layer:
+        return None
+    return entry[1]
+
+
+def union(boxes) -> Box:
+    """The smallest box holding every box of ``boxes`` (:data:`EMPTY` ones add nothing)."""
+    live = [b for b in boxes if b != EMPTY]
+    if not live:
+        return EMPTY
+    return (min(b[0] for b in live), max(b[1] for b in live), min(b[2] for b in live), max(b[3] for b in live))
+
+
+def nonzero_box(layer: np.ndarray) -> Box:
+    """The tight box of ``layer != 0`` (any channel) of an (h, w, C) array, :data:`EMPTY` when all 0.
+
+    Reads every pixel: meant for network-grid layers (a few tens of
+    thousands of pixels), not full-size ones.
+    """
+    a = np.asarray(layer)
+    nz = a.reshape(a.shape[0], a.shape[1], -1).any(axis=2)
+    rows = np.flatnonzero(nz.any(axis=1))
+    if rows.size == 0:
+        return EMPTY
+    cols = np.flatnonzero(nz[rows[0]:rows[-1] + 1].any(axis=0))
+    return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+
+
+def _reach(lo: int, hi: int, src: int, dst: int, d0: int, d1: int) -> tuple[int, int]:
+    """The output pixels ``[a, b)`` within ``[d0, d1)`` whose bilinear samples can touch source
+    pixels ``[lo, hi)``: an output pixel ``x`` samples source ``(x + 0.5)·src/dst − 0.5`` and
+    the pixel after it (one pixel of slack each side for rounding)."""
+    scale = dst / src
+    a = math.floor((lo - 1 + 0.5) * scale - 0.5) - 1
+    b = math.ceil((hi + 0.5) * scale - 0.5) + 2
+    return max(d0, a), min(d1, b)
+
+
+def _aligned_span(lo: int, hi: int, src: int, dst: int) -> tuple[int, int, int, int]:
+    """Source ``[s0, s1)`` and output ``[d0, d1)`` spans of one axis of an enlargement from ``src``
+    to ``dst`` pixels covering every output pixel that a source pixel in ``[lo, hi)`` reaches.
+
+    The spans start and end on the blocks where ``s / src = d / dst`` exactly
+    (``gcd`` blocks), so a resize of the source span to the output span uses
+    the very coordinates and weights of the full resize.  One zero source
+    pixel is kept on each side, so that the span's edge pixels (which a
+    resize clamps) interpolate zeros as the full resize does there.
+    """
+    g = math.gcd(src, dst)
+    sb, db = src // g, dst // g
+    s0 = max(0, (lo - 1) // sb * sb)
+    s1 = min(src, -(-(hi + 1) // sb) * sb)
+    return s0, s1, s0 // sb * db, s1 // sb * db
+
+
+def upsample_supported(layer: np.ndarray, width: int, height: int) -> np.ndarray:
+    """A network-grid layer enlarged to ``width`` × ``height`` and marked with its support box.
+
+    Parameters
+    ----------
+    layer : (h, w, C) float32
+        A network-grid layer (h <= height and w <= width), zero outside
+        some region (a confined shadow or reflection) or not.
+    width, height : int
+        The photo's size, pixels.
+
+    Returns
+    -------
+    (height, width, C) float32, C-contiguous, new
+        Equal to ``nets.inference.resize`` of ``layer`` (bilinear) where
+        the layer is non-zero and its neighbours, exactly 0 elsewhere; marked
+        (:func:`mark_support`) with the output pixels that the non-zero
+        source pixels reach (the computed block is larger: it is aligned so
+        that its resize uses the full resize's coordinates).  A layer of another
+        shape (shrinking, or the same size) is resized whole as that function
+        does (area averaging when both sides shrink; the same size: the layer itself), unmarked.
+    """
+    import cv2
+    a = np.asarray(layer, np.float32)
+    h, w = a.shape[:2]
+    if a.ndim != 3 or (h, w) == (height, width):
+        return np.ascontiguousarray(a, dtype=np.float32)
+    if not (h < height and w < width):      # as nets.inference.resize: area when both sides shrink
+        shrink = width <= w and height <= h
+        out = cv2.resize(a, (int(width), int(height)), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+        return np.ascontiguousarray(out.reshape(int(height), int(width), a.shape[2]), dtype=np.float32)
+    box = nonzero_box(a)
+    out = np.zeros((height, width, a.shape[2]), np.float32)
+    if box == EMPTY:
+        return mark_support(out, EMPTY)
+    sy0, sy1, dy0, dy1 = _aligned_span(box[0], box[1], h, height)
+    sx0, sx1, dx0, dx1 = _aligned_span(box[2], box[3], w, width)
+    crop = np.ascontiguousarray(a[sy0:sy1, sx0:sx1])
+    part = cv2.resize(crop, (dx1 - dx0, dy1 - dy0), interpolation=cv2.INTER_LINEAR)
+    out[dy0:dy1, dx0:dx1] = part.reshape(dy1 - dy0, dx1 - dx0, a.shape[2])
+    return mark_support(out, _reach(box[0], box[1], h, height, dy0, dy1) + _reach(box[2], box[3], w, width, dx0, dx1))
