@@ -71,12 +71,16 @@ def blend_frame(background: np.ndarray, shadow: np.ndarray, alpha: np.ndarray, c
                                                     background.shape), dtype=np.float32)
     box = _effects_box(shadow, alpha, reflection)
     if box is not None and box != (0, h, 0, w):
-        out = background.copy()
-        if box != EMPTY:
-            y0, y1, x0, x1 = box
-            win = (slice(y0, y1), slice(x0, x1))
-            out[win] = _blend_full(background[win], *(x if x.shape[:2] == (1, 1) else x[win]
-                                                      for x in (shadow, alpha, colour, reflection)))
+        if box == EMPTY:
+            return background.copy()
+        y0, y1, x0, x1 = box
+        out = np.empty_like(background)
+        for part in ((slice(0, y0), slice(None)), (slice(y1, h), slice(None)),
+                     (slice(y0, y1), slice(0, x0)), (slice(y0, y1), slice(x1, w))):
+            out[part] = background[part]            # the photo, outside the box
+        win = (slice(y0, y1), slice(x0, x1))
+        out[win] = _blend_full(background[win], *(x if x.shape[:2] == (1, 1) else x[win]
+                                                  for x in (shadow, alpha, colour, reflection)))
         return out
     return _blend_full(background, shadow, alpha, colour, reflection)
 
