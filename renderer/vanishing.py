@@ -234,31 +234,69 @@ class _Model:
         return pitch, roll, f, alphas
 
     def vps(self, x) -> np.ndarray:
-        pitch, roll, f, alphas = self.unpack(x)
-        dirs = []
-        for kind, ai, off in self.kinds:
+        """Homogeneous image points (K, 3) of the families' directions at parameters ``x``."""
+        return self._vps_batch(np.asarray(x, np.float64)[None])[0]
+
+    def _vps_batch(self, xs: np.ndarray) -> np.ndarray:
+        """:meth:`vps` of each row of ``xs`` (k, n): (k, K, 3)."""
+        pitch, roll = xs[:, 0], xs[:, 1]
+        if self.focal_fixed:
+            f, alphas = np.full(len(xs), float(self.focal_fixed)), xs[:, 2:]
+        else:
+            f, alphas = self.h * np.exp(np.clip(xs[:, 2], -8.0, 8.0)), xs[:, 3:]
+        k = len(xs)
+        dirs = np.zeros((k, len(self.kinds), 3))
+        for j, (kind, ai, off) in enumerate(self.kinds):
             if kind == "v":
-                dirs.append((0.0, 0.0, 1.0))
+                dirs[:, j, 2] = 1.0
             else:
-                a = alphas[ai] + off
-                dirs.append((math.cos(a), math.sin(a), 0.0))
-        d_cam = np.asarray(dirs) @ world_to_camera(pitch, roll).T
-        return project_direction(d_cam, f, self.cx, self.cy)
+                a = alphas[:, ai] + off
+                dirs[:, j, 0], dirs[:, j, 1] = np.cos(a), np.sin(a)
+        cp, sp, cr, sr = np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+        m = np.zeros((k, 3, 3))             # world_to_camera(pitch, roll).T for every row of xs
+        m[:, 0, 0], m[:, 0, 1] = cr, sr
+        m[:, 1, 0], m[:, 1, 1], m[:, 1, 2] = -sp * sr, sp * cr, -cp
+        m[:, 2, 0], m[:, 2, 1], m[:, 2, 2] = -cp * sr, cp * cr, sp
+        d = dirs @ m                        # (k, K, 3) camera-frame directions
+        out = np.empty_like(d)
+        fk = f[:, None]
+        out[..., 0] = -self.cx * d[..., 2] + fk * d[..., 0]
+        out[..., 1] = -self.cy * d[..., 2] - fk * d[..., 1]
+        out[..., 2] = -d[..., 2]
+        return out
 
     def residuals(self, x):
         """:func:`segment_residuals` of each family's segments to its point, weighted, flat."""
-        v = self.vps(x)[self._which]                        # (M, 3)
+        return self._residuals_batch(np.asarray(x, np.float64)[None])[0]
+
+    def _residuals_batch(self, xs: np.ndarray) -> np.ndarray:
+        """:meth:`residuals` of each row of ``xs`` (k, n): (k, M [+ 1])."""
+        v = self._vps_batch(xs)[:, self._which]              # (k, M, 3)
         mx, my = self._mid[:, 0], self._mid[:, 1]
-        l0 = my * v[:, 2] - v[:, 1]                          # the line through the midpoint and the point
-        l1 = v[:, 0] - mx * v[:, 2]
-        l2 = mx * v[:, 1] - my * v[:, 0]
+        l0 = my * v[..., 2] - v[..., 1]                      # the line through the midpoint and the point
+        l1 = v[..., 0] - mx * v[..., 2]
+        l2 = mx * v[..., 1] - my * v[..., 0]
         norm = np.hypot(l0, l1)
         with np.errstate(divide="ignore", invalid="ignore"):
             r = np.abs(l0 * self._p1[:, 0] + l1 * self._p1[:, 1] + l2) / (norm * self._half)
         r = np.where(norm > 1e-12 * (1.0 + np.abs(l2)), np.minimum(r, 1.0), 1.0) * self._w
         if not self.focal_fixed:   # a faint pull keeps an undetermined focal length finite
-            return np.concatenate([r, [1e-3 * x[2]]])
+            return np.concatenate([r, 1e-3 * xs[:, 2:3]], axis=1)
         return r
+
+    def jacobian(self, x):
+        """The forward-difference Jacobian (M [+ 1], n) of :meth:`residuals` at ``x``, with
+        scipy's ``'2-point'`` steps (``sqrt(eps)·max(1, |x_i|)``, signed like ``x_i``), every
+        step evaluated in one batch instead of a call each."""
+        x = np.asarray(x, np.float64)
+        n = x.size
+        sign = (x >= 0).astype(float) * 2 - 1
+        h = np.finfo(np.float64).eps ** 0.5 * sign * np.maximum(1.0, np.abs(x))
+        xs = np.repeat(x[None], n + 1, axis=0)
+        xs[np.arange(1, n + 1), np.arange(n)] += h
+        f = self._residuals_batch(xs)
+        dx = xs[np.arange(1, n + 1), np.arange(n)] - x
+        return ((f[1:] - f[0]) / dx[:, None]).T
 
 
 def _init_angles(model: _Model, f: float) -> np.ndarray | None:
@@ -352,8 +390,8 @@ def fit_camera(seg: np.ndarray, size: tuple[int, int], *, focal: float | None = 
                 if x0 is None or abs(x0[1]) > ROLL_LIMIT + math.radians(15.0) or not (
                         PITCH_RANGE[0] - math.radians(15.0) <= x0[0] <= PITCH_RANGE[1] + math.radians(15.0)):
                     continue
-                res = least_squares(model.residuals, x0, loss="soft_l1", f_scale=0.01, method="trf",
-                                    x_scale="jac", max_nfev=200)
+                res = least_squares(model.residuals, x0, jac=model.jacobian, loss="soft_l1", f_scale=0.01,
+                                    method="trf", x_scale="jac", max_nfev=200)
                 pitch, roll, fov, _ = _derived(model, res.x)
                 if not (abs(roll) <= ROLL_LIMIT and PITCH_RANGE[0] <= pitch <= PITCH_RANGE[1]
                         and FOV_RANGE[0] <= fov <= FOV_RANGE[1]):
@@ -376,8 +414,8 @@ def fit_camera(seg: np.ndarray, size: tuple[int, int], *, focal: float | None = 
     model = _Model(seg, size, [families[k] for k in keep], [model.kinds[k] for k in keep], focal)
     if not any(k[0] == "v" for k in model.kinds) and sum(1 for k in model.kinds if k[0] == "h") < 2:
         return None
-    res = least_squares(model.residuals, res.x[:len(res.x)], loss="soft_l1", f_scale=0.01, method="trf",
-                        x_scale="jac", max_nfev=200)
+    res = least_squares(model.residuals, res.x[:len(res.x)], jac=model.jacobian, loss="soft_l1", f_scale=0.01,
+                        method="trf", x_scale="jac", max_nfev=200)
     values = _derived(model, res.x)
     sigma = _sigmas(model, res)
     inliers = int(sum(len(m) for m in model.families))
