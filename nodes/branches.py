@@ -205,6 +205,66 @@ class BranchRunner:
         # (or, with fewer than two heavy branches, the ordinary evaluation in turn).
         return {port: ev._port_value(src, sport, report, memo) for port, (src, sport) in read.items()}
 
+    def prefetch(self, targets: list, report, memo) -> None:
+        """Before an evaluation of ``targets`` (``Evaluator.evaluate``'s), run side by side
+        the heavy chains that no thread-bound node feeds.
+
+        Branches are otherwise handed out where a node reads two pending inputs,
+        and the nodes that a thread-bound node (PRT Render) or several branches
+        need run first, one after the other.  In the default graph with a new
+        photo that put the camera estimate, the light estimate, the object's
+        PRT and the roughness network in a row on one core.  Here the upstream
+        nodes of ``roots`` that will run and have nothing thread-bound above
+        them are found; those that none of the others reads (the light
+        estimate, the roughness network, the object) run side by side, each
+        pulling its own inputs (a node two of them need runs once, the other
+        waits: :class:`FlightTable`).  An error is left in its node's flight,
+        raised when the evaluation reaches that node in its usual order.
+        """
+        if not self.parallel or self.total < 2:
+            return
+        try:
+            heads = self._free_heads(targets, memo)
+        except Exception:                     # noqa: BLE001 - a bad target is reported by the evaluation
+            return
+        if len(heads) >= 2:
+            try:
+                self._run_side_by_side(heads, report, memo)
+            except Exception:                 # noqa: BLE001 - its flight holds it for the node's turn
+                pass
+
+    def _free_heads(self, targets: list, memo) -> list[str]:
+        """The heavy nodes :meth:`prefetch` runs side by side."""
+        graph = self.ev.graph
+        roots = [t if isinstance(t, str) else t[0] for t in targets
+                 if isinstance(t, str) or t[1] not in graph.node(t[0]).overrides]
+        sources: dict[str, list[str]] = {}
+
+        def visit(node_id: str) -> None:
+            if node_id in sources or not self._needs_run(node_id, memo):
+                return
+            try:
+                links = self.ev.read_links(node_id)
+            except NodeError:                 # reported when the node is evaluated, in its turn
+                links = {}
+            sources[node_id] = [src for src, sport in links.values() if sport not in graph.node(src).overrides]
+            for src in sources[node_id]:
+                visit(src)
+
+        for root in roots:
+            visit(root)
+        tied: dict[str, bool] = {}
+
+        def is_tied(node_id: str) -> bool:     # thread-bound, or fed by a thread-bound node that will run
+            if node_id not in tied:
+                tied[node_id] = graph.node(node_id).schema.thread_bound or any(
+                    is_tied(src) for src in sources[node_id] if src in sources)
+            return tied[node_id]
+
+        free = [n for n in sources if not is_tied(n)]
+        read_by_free = {src for n in free for src in sources[n]}
+        return [n for n in free if n not in read_by_free and not self._cheap(n)]
+
     def _cheap(self, node_id: str) -> bool:
         ms = self.ev.recent_run_ms(node_id)
         return ms is not None and ms < CHEAP_BRANCH_MS

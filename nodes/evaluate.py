@@ -238,6 +238,8 @@ class Evaluator:
             memo: dict[str, str] = {}
             t0 = time.perf_counter()
             try:
+                targets = list(targets)
+                self._branches.prefetch(targets, report, memo)
                 out: dict = {}
                 for t in targets:
                     if isinstance(t, str):

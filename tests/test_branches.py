@@ -62,6 +62,11 @@ def _register_once():
                         params=(Param("factor", "float", 2.0, "factor", -10, 10),
                                 Param("barrier", "str", "", "barrier name"),
                                 Param("fail", "bool", False, "raise"))))
+    register(NodeSchema("tb_bound_meet", "Bound meet", "Test", "scale, thread-bound", _meet,
+                        inputs=image, outputs=image, thread_bound=True,
+                        params=(Param("factor", "float", 2.0, "factor", -10, 10),
+                                Param("barrier", "str", "", "barrier name"),
+                                Param("fail", "bool", False, "raise"))))
     register(NodeSchema("tb_join", "Join", "Test", "a + b", _join,
                         inputs=(Port("a", PortType.IMAGE, ""), Port("b", PortType.IMAGE, "")), outputs=image))
 
@@ -226,3 +231,51 @@ def test_a_thread_bound_node_evicted_during_the_evaluation_is_not_run_again():
     RUNS.clear()
     assert np.allclose(ev.value("join", "image"), 9.0)
     assert not _runs("src")
+
+
+def _behind_a_bound_node(fail_b=False):
+    """s1 (1) → a → t (thread-bound) → join.a; s2 (2) → b → join.b: 1·2·3 + 2·5 = 16.
+
+    Without a look ahead, join runs t first (thread-bound), a inside it, and
+    only then b: a and b never overlap, and their barrier breaks."""
+    g = Graph()
+    g.add_node("tb_source", "s1", {"value": 1.0})
+    g.add_node("tb_source", "s2", {"value": 2.0})
+    g.add_node("tb_meet", "a", {"factor": 2.0, "barrier": "ahead"})
+    g.add_node("tb_meet", "b", {"factor": 5.0, "barrier": "ahead", "fail": fail_b})
+    g.add_node("tb_bound_meet", "t", {"factor": 3.0})
+    g.add_node("tb_join", "join")
+    g.connect("s1", "image", "a", "image")
+    g.connect("s2", "image", "b", "image")
+    g.connect("a", "image", "t", "image")
+    g.connect("t", "image", "join", "a")
+    g.connect("b", "image", "join", "b")
+    BARRIER["ahead"] = threading.Barrier(2)
+    RUNS.clear()
+    return g
+
+
+def test_chains_that_feed_a_thread_bound_node_start_side_by_side_with_the_others():
+    """The default graph's camera and light estimates beside the roughness net and the
+    object (nodes.branches.BranchRunner.prefetch): a and b meet at a barrier."""
+    g = _behind_a_bound_node()
+    ev = Evaluator(g, threads=2)
+    assert np.allclose(ev.value("join", "image"), 16.0)
+    assert len({r[1] for r in _runs("a") + _runs("b")}) == 2
+    assert _runs("t")[0][1] == threading.get_ident()
+    assert sorted(r[0] for r in RUNS) == ["a", "b", "join", "s1", "s2", "t"]     # each once
+    for n in ("a", "b"):
+        g.set_param(n, "barrier", "")
+    serial = Evaluator(g, threads=2, parallel=False)
+    assert np.array_equal(serial.value("join", "image"), ev.value("join", "image"))
+
+
+def test_an_error_in_a_chain_started_ahead_is_its_node_s_error():
+    g = _behind_a_bound_node(fail_b=True)
+    g.set_param("a", "barrier", "")
+    g.set_param("b", "barrier", "")
+    ev = Evaluator(g, threads=2)
+    with pytest.raises(NodeError) as err:
+        ev.value("join", "image")
+    assert "'b'" in str(err.value) and "meant to fail" in str(err.value)
+    assert ev.last_report.runs["b"].error and len(_runs("b")) == 1
