@@ -390,7 +390,8 @@ class LayerRenderer(GLOwner):
         colour, colour_b, alpha, visible, colour_ms = colour_job.result()
         object_masks = None
         if several:
-            object_masks = _paste((view.height, view.width, len(objects)), rect, np.clip(masks_prem, 0.0, 1.0))
+            object_masks = mark_support(_paste((view.height, view.width, len(objects)), rect,
+                                               np.clip(masks_prem, 0.0, 1.0)), (rect[1], rect[3], rect[0], rect[2]))
         timings["helper_wait"] = _ms(t)
 
         # ---- occlusion by the objects

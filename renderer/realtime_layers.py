@@ -16,6 +16,7 @@ from . import glossy
 from .camera import PhotoCamera
 from .compositing import blend
 from .errors import InputError
+from .layer_support import EMPTY, known_support, mark_support
 from .placement import Placement
 from .sh import SH_COUNT
 
@@ -134,15 +135,30 @@ class RenderedLayers:
         none does (an object-index pass, like Blender's IndexOB).  Its ``objects``
         list says which id and layer each object has."""
         masks = self.masks()
-        out = MaskLayers({f"mask_{layer_safe(name)}": np.ascontiguousarray(masks[..., k:k + 1], np.float32)
-                          for k, name in enumerate(self.object_names)})
+        h, w, count = masks.shape
+        # Outside the objects' rectangle every matte is 0 (renderer.layer_support): only the
+        # rectangle is read, plane by plane (numpy's reductions over an innermost axis of 3
+        # are strided loops: 37 ms a frame at 1280×720 for the max alone).
+        box = known_support(masks) or (0, h, 0, w)
+        win = (slice(box[0], box[1]), slice(box[2], box[3]))
+        planes = [np.ascontiguousarray(masks[win][..., k], np.float32) for k in range(count)]
+
+        def full(inside: np.ndarray) -> np.ndarray:
+            layer = np.zeros((h, w, 1), np.float32)
+            if box != EMPTY:
+                layer[win] = inside[..., None]
+            return mark_support(layer, box)
+
+        out = MaskLayers({f"mask_{layer_safe(name)}": full(planes[k]) for k, name in enumerate(self.object_names)})
         out.objects = self.objects_metadata()
-        if masks.shape[-1] == 1:
-            ids = (masks[..., 0] > 0.0).astype(np.float32)
-        else:
-            ids = (np.argmax(masks, axis=-1) + 1).astype(np.float32)
-            ids[masks.max(axis=-1) <= 0.0] = 0.0
-        out["id"] = ids[..., None]
+        # the 1-based index of the object covering most of each pixel (the first of equals,
+        # as argmax), 0 where none covers it
+        best, ids = planes[0].copy(), (planes[0] > 0.0).astype(np.float32)
+        for k in range(1, count):
+            more = planes[k] > best
+            np.copyto(best, planes[k], where=more)
+            ids[more] = k + 1
+        out["id"] = full(ids)
         return out
 
     def objects_metadata(self) -> list[dict]:

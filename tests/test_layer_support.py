@@ -133,3 +133,32 @@ def test_other_sizes_resize_as_the_networks_resize():
         a = rng.normal(size=shape).astype(np.float32)
         got = upsample_supported(a, *size)
         assert np.array_equal(got, resize(a, *size)) and known_support(got) is None
+
+
+@pytest.mark.parametrize("marked", [False, True])
+def test_mattes_and_ids_read_inside_the_box_are_argmax_and_the_planes(marked):
+    """RenderedLayers.mask_layers reads only the objects' rectangle: the same mattes and
+    the same id layer as numpy's argmax over the objects (first of equals, 0 where none)."""
+    from renderer.realtime_layers import RenderedLayers
+
+    class Layers:                       # the three attributes mask_layers reads
+        object_names = ("a", "b", "c")
+        masks, mask_layers = RenderedLayers.masks, RenderedLayers.mask_layers
+
+        def __init__(self, m):
+            self.object_masks, self.alpha = m, m[..., :1]
+
+        def objects_metadata(self):
+            return []
+
+    rng = np.random.default_rng(4)
+    m = np.zeros((60, 80, 3), np.float32)
+    m[10:40, 20:70] = rng.random((30, 50, 3)).round(1)         # ties and zeros inside
+    if marked:
+        mark_support(m, (10, 40, 20, 70))
+    out = Layers(m).mask_layers()
+    ids = (np.argmax(m, axis=-1) + 1).astype(np.float32)
+    ids[m.max(axis=-1) <= 0.0] = 0.0
+    assert np.array_equal(out["id"][..., 0], ids) and out["id"].shape == (60, 80, 1)
+    for k, name in enumerate("abc"):
+        assert np.array_equal(out[f"mask_{name}"], m[..., k:k + 1])
