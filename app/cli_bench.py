@@ -75,7 +75,7 @@ def add_arguments(subparsers):
     bench = subparsers.add_parser("bench", help="benchmarks (print figures)")
     bench.add_argument("what", choices=list(BENCHES))
     bench.add_argument("--json", action="store_true", help="print one JSON object")
-    bench.add_argument("--size", metavar="WxH", help="pipeline: the photo's size (the demo photo resized; "
+    bench.add_argument("--size", metavar="WxH", help="pipeline, gui: the photo's size (the demo photo resized; "
                        "default its own 1280x720); reference: the image size (default 320x240)")
     bench.add_argument("--graph", metavar="GRAPH", help="pipeline: a bundled graph's name (default, "
                        "several_objects) or a graph file (default: default)")

@@ -79,6 +79,9 @@ class EvalResult:
     complete: bool = True       # False when a newer request cut the full pass short
     wall_ms: float = 0.0
     proxy: int = 1              # the scale the values were evaluated at (1: full resolution)
+    #: the primary of a full request, sent ahead of the rest of its pass (thumbnails, every other
+    #: output) so that the frame is on screen as soon as it is made; the whole result follows
+    partial: bool = False
 
 
 @dataclass
@@ -199,6 +202,13 @@ class EvalWorker(QObject):
             _merge(res.runs, ev.last_report)
         elif req.primary is not None:
             res.error = f"no node '{req.primary[0]}' to show"
+        if req.full and not self.has_pending(req.owner):
+            # The frame first (after a drag, the full-resolution one the user waits for); the
+            # rest of the pass, every output and its thumbnail, can take several times as long.
+            self.finished.emit(EvalResult(req.owner, req.generation, req.primary, value=res.value, error=res.error,
+                                          failed=dict(res.failed), report=res.report, runs=dict(res.runs),
+                                          values=dict(res.values), proxy=res.proxy, partial=True,
+                                          wall_ms=(time.perf_counter() - t0) * 1000.0))
         if req.full:
             for node_id in graph.topological_order():
                 node = graph.nodes[node_id]
@@ -349,6 +359,10 @@ class EvalService(QObject):
     @Slot(object)
     def _on_finished(self, result: EvalResult) -> None:
         if result.owner != self.owner:
+            return
+        if result.partial:      # the frame ahead of its full pass: shown, the request still runs
+            if result.generation >= self._min_generation:
+                self.result_ready.emit(result)
             return
         if result.generation == self.generation:
             self.busy = False

@@ -124,8 +124,8 @@ def _schedule_screenshot(window, path: str) -> None:
     timer.start(100)
 
 
-def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0) -> dict:
-    """Two scripted drags of the object across the demo photo (1280×720).
+def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, int] | None = None) -> dict:
+    """Two scripted drags of the object across the demo photo (1280×720, or resized to ``size``).
 
     Mouse-move events at ``rate_hz`` go to the viewer for ``duration_s``
     seconds; each moves the object along the floor (one undo step per
@@ -134,13 +134,17 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0) -> dict:
     newest position, plus conversion and display).  The first drag runs as
     the app does by default, with View > Proxy While Dragging on (frames at
     half resolution, :data:`app.window.DRAG_PROXY`); the second at full
-    resolution.
+    resolution.  ``size`` (W, H): the demo photo is resized to it first
+    (bilinear; the demo's camera keeps its field of view), as a change of the
+    photo node's path, one more undo step.
 
     Returns
     -------
     dict with the proxy drag's ``fps``, ``frames``, ``seconds``, ``moves``,
     ``eval_ms_mean``, ``stages_ms`` (mean per node over the frames that ran
-    it), ``stage_runs`` (how many frames ran each node) and ``proxy_frames`` (frames shown at the proxy scale), ``proxy`` (the
+    it), ``stage_runs`` (how many frames ran each node) and ``proxy_frames`` (frames shown at the proxy scale),
+    ``proxy_eval_ms_mean`` (the evaluation of the proxy frames alone), ``settle_ms`` (from the
+    mouse's release to the full-resolution frame on screen; 0 when the last frame was one), ``proxy`` (the
     scale), ``full_resolution`` (the same figures for the full-resolution
     drag) and ``fps_full_resolution``, ``image``, ``graph``, ``undo_steps``
     (2: each drag is one step), ``cpu_count`` and ``load_average_1min``
@@ -180,6 +184,9 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0) -> dict:
         raise NeucompError("bench gui: the first evaluation of the demo did not finish in 300 s")
     if window.last_result is not None and window.last_result.error:
         raise NeucompError(f"bench gui: the demo graph failed: {window.last_result.error}")
+    resized = None
+    if size is not None:
+        resized = _bench_photo_size(window, size)
     canvas = window.viewer.canvas
     app.processEvents()
     w, h = canvas.geometry_size()
@@ -202,9 +209,12 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0) -> dict:
         stages: dict[str, list[float]] = {}
         scales: list[int] = []
 
+        shown: list[tuple[float, int]] = []       # (time, proxy scale) of each frame delivered
+
         def record(res) -> None:
             evals.append(res.report.total_ms)
             scales.append(res.proxy)
+            shown.append((time.perf_counter(), res.proxy))
             for n, r in res.report.runs.items():
                 if not r.cached:
                     stages.setdefault(n, []).append(r.time_ms)
@@ -229,11 +239,18 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0) -> dict:
         timer.stop()
         elapsed = time.perf_counter() - t0
         frames = window.service.delivered - start_frames
+        released = time.perf_counter()
         send_mouse(canvas, "release", point(elapsed))
         window.service.wait_idle(60)
+        app.processEvents()
         window.service.result_ready.disconnect(record)
+        full_after = [t for t, scale in shown if t >= released and scale <= 1]
+        settle = (full_after[0] - released) * 1000.0 if full_after else (0.0 if shown and shown[-1][1] <= 1 else None)
+        proxy_evals = [ms for ms, scale in zip(evals, scales) if scale > 1]
         return {"fps": round(frames / elapsed, 2), "frames": frames, "seconds": round(elapsed, 3), "moves": moves,
                 "eval_ms_mean": round(sum(evals) / len(evals), 2) if evals else None,
+                "proxy_eval_ms_mean": round(sum(proxy_evals) / len(proxy_evals), 2) if proxy_evals else None,
+                "settle_ms": None if settle is None else round(settle, 1),
                 "stages_ms": {n: round(sum(v) / len(v), 2) for n, v in stages.items()},
                 "stage_runs": {n: len(v) for n, v in stages.items()},
                 "proxy_frames": sum(1 for x in scales if x > 1)}
@@ -252,7 +269,29 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0) -> dict:
     window.hide()
     window.deleteLater()
     app.processEvents()
+    if resized is not None:
+        resized.cleanup()
     return result
+
+
+def _bench_photo_size(window, size: tuple[int, int]):
+    """Set the bench graph's photo to the demo photo resized to ``size`` (one undo step) and
+    wait for its evaluation; the temporary folder holding it (clean it up after)."""
+    import tempfile
+    from benchmarks.pipeline import _resized_photo
+    from renderer.errors import NeucompError
+    from resources import RESOURCES_DIR
+    from .commands import SetParamsCommand
+    if "photo" not in window.doc.graph.nodes:
+        raise NeucompError("bench gui --size: the bench graph has no 'photo' node")
+    folder = tempfile.TemporaryDirectory(prefix="neucomp-bench-gui-")
+    path = _resized_photo(str(RESOURCES_DIR / "demo" / "photo.png"), size, folder.name)
+    window.doc.execute(SetParamsCommand(window.doc.graph, "photo", {"path": path}, "Bench photo size"))
+    if not window.service.wait_idle(300):
+        raise NeucompError(f"bench gui: the {size[0]}x{size[1]} photo's first evaluation did not finish in 300 s")
+    if window.last_result is not None and window.last_result.error:
+        raise NeucompError(f"bench gui: the {size[0]}x{size[1]} photo failed: {window.last_result.error}")
+    return folder
 
 
 def print_bench_gui(f: dict) -> None:
@@ -262,6 +301,10 @@ def print_bench_gui(f: dict) -> None:
     print(f"  proxy 1/{f['proxy']} while dragging (the default): {f['fps']:.1f} fps "
           f"({f['frames']} frames in {f['seconds']:.1f} s, {f['proxy_frames']} at the proxy scale)")
     print(f"  full resolution: {full['fps']:.1f} fps ({full['frames']} frames in {full['seconds']:.1f} s)")
+    if f.get("proxy_eval_ms_mean") is not None:
+        settle = f.get("settle_ms")
+        print(f"  proxy frames evaluated in {f['proxy_eval_ms_mean']:.1f} ms on average; the full-resolution "
+              f"frame {'on screen ' + format(settle, '.0f') + ' ms after the release' if settle is not None else 'never came'}")
     for label, d in (("proxy", f), ("full", full)):
         stages = ", ".join(f"{n} {ms:.1f}" for n, ms in d["stages_ms"].items() if ms >= 0.5)
         print(f"  {label} drag, ms per node: {stages}")
