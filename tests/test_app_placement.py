@@ -130,13 +130,16 @@ def test_fast_drags_are_coalesced_and_the_newest_position_wins(scene_window):
 
 
 def _drag_recording(w, points):
-    """Drag through ``points`` (widget coordinates), returning the results shown meanwhile."""
+    """Drag through ``points`` (widget coordinates), returning the results shown meanwhile
+    (proxy scale, shape, canvas image size, caption) and those shown after the release."""
     canvas = w.viewer.canvas
-    shown = []
+    shown, after = [], []
 
     def record(res):
-        shown.append((res.proxy, np.asarray(res.value).shape, canvas.image_size(), canvas.caption))
+        (after if released else shown).append((res.proxy, np.asarray(res.value).shape, canvas.image_size(),
+                                                canvas.caption, res.partial))
 
+    released = False
     w.service.result_ready.connect(record)
     send_mouse(canvas, "press", points[0])
     for p in points[1:]:
@@ -144,10 +147,11 @@ def _drag_recording(w, points):
         for _ in range(20):
             QApplication.processEvents()
         wait(w)
+    released = True
     send_mouse(canvas, "release", points[-1])
     wait(w)
     w.service.result_ready.disconnect(record)
-    return shown
+    return shown, after
 
 
 @pytest.mark.slow
@@ -157,12 +161,13 @@ def test_drag_frames_are_half_resolution_proxies_and_the_release_is_full(scene_w
     w = scene_window
     assert w.proxy_while_dragging and w.proxy_action.isChecked()     # the default
     points = [_widget(w, 420 + 30 * k, 600) for k in range(6)]
-    shown = _drag_recording(w, points)
-    drag_frames, last = shown[:-1], shown[-1]
-    assert drag_frames and all(p == 2 and s == (360, 640, 3) for p, s, _, _ in drag_frames), shown
+    drag_frames, after = _drag_recording(w, points)
+    assert drag_frames and all(p == 2 and s == (360, 640, 3) for p, s, *_ in drag_frames), drag_frames
     # a proxy frame covers the full-resolution rectangle: zoom, pan and overlays stay put
-    assert all(size == (1280, 720) and "proxy 1/2" in cap for _, _, size, cap in drag_frames)
-    assert last[0] == 1 and last[1] == (720, 1280, 3) and "proxy" not in last[3]
+    assert all(size == (1280, 720) and "proxy 1/2" in cap for _, _, size, cap, _ in drag_frames)
+    # on release the full-resolution frame is shown first, ahead of the rest of its full pass
+    assert [a[4] for a in after] == [True, False], after
+    assert all(p == 1 and s == (720, 1280, 3) and "proxy" not in cap for p, s, _, cap, _ in after)
     # the proxy frame of a position is the full frame there, area-averaged (but at the disc's edge)
     full = np.asarray(w.last_result.value)
     half = Evaluator(w.doc.graph.copy(), proxy=2).value("blend", "composite")
@@ -171,8 +176,8 @@ def test_drag_frames_are_half_resolution_proxies_and_the_release_is_full(scene_w
     # off: drag frames at full resolution, and the choice is remembered
     w.set_proxy_while_dragging(False)
     assert not setting_bool("proxy_while_dragging", True) and not w.proxy_action.isChecked()
-    shown = _drag_recording(w, [_widget(w, 500 + 30 * k, 610) for k in range(4)])
-    assert shown and all(p == 1 and s == (720, 1280, 3) for p, s, _, _ in shown)
+    shown, after = _drag_recording(w, [_widget(w, 500 + 30 * k, 610) for k in range(4)])
+    assert shown and all(p == 1 and s == (720, 1280, 3) for p, s, *_ in shown + after)
 
 
 def test_placement_is_inactive_without_an_object_node(window):
