@@ -160,7 +160,7 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
     if not _has_display():
         os.environ["QT_QPA_PLATFORM"] = "offscreen"
     app = _application("neucomp-bench")
-    from PySide6.QtCore import QPointF, QTimer
+    from PySide6.QtCore import QEventLoop, QPointF, QTimer
     from nodes.graph_file import load_graph
     from resources import RESOURCES_DIR
     from . import scene
@@ -233,9 +233,11 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
 
         timer.timeout.connect(tick)
         timer.start(max(1, int(1000 / rate_hz)))
-        while time.perf_counter() - t0 < duration_s:
-            app.processEvents()
-            time.sleep(0.001)
+        # Qt's own event loop, as the app runs (a processEvents/sleep poll here would wake
+        # the GUI thread a thousand times a second and take the GIL from the worker each time)
+        loop = QEventLoop()
+        QTimer.singleShot(max(1, int(duration_s * 1000.0)), loop.quit)
+        loop.exec()
         timer.stop()
         elapsed = time.perf_counter() - t0
         frames = window.service.delivered - start_frames
