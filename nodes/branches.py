@@ -234,14 +234,18 @@ class BranchRunner:
                 pass
 
     def _free_heads(self, targets: list, memo) -> list[str]:
-        """The heavy nodes :meth:`prefetch` runs side by side."""
+        """The heavy nodes :meth:`prefetch` runs side by side.
+
+        The graph's shape is walked first (no cache look-ups: a drag frame, where
+        nothing upstream of PRT Render runs, then costs a few dict reads), and
+        only the few candidate heads are looked up in the cache."""
         graph = self.ev.graph
         roots = [t if isinstance(t, str) else t[0] for t in targets
                  if isinstance(t, str) or t[1] not in graph.node(t[0]).overrides]
         sources: dict[str, list[str]] = {}
 
         def visit(node_id: str) -> None:
-            if node_id in sources or not self._needs_run(node_id, memo):
+            if node_id in sources:
                 return
             try:
                 links = self.ev.read_links(node_id)
@@ -255,15 +259,16 @@ class BranchRunner:
             visit(root)
         tied: dict[str, bool] = {}
 
-        def is_tied(node_id: str) -> bool:     # thread-bound, or fed by a thread-bound node that will run
+        def is_tied(node_id: str) -> bool:     # thread-bound, or fed by a thread-bound node
             if node_id not in tied:
                 tied[node_id] = graph.node(node_id).schema.thread_bound or any(
-                    is_tied(src) for src in sources[node_id] if src in sources)
+                    is_tied(src) for src in sources[node_id])
             return tied[node_id]
 
         free = [n for n in sources if not is_tied(n)]
         read_by_free = {src for n in free for src in sources[n]}
-        return [n for n in free if n not in read_by_free and not self._cheap(n)]
+        heads = [n for n in free if n not in read_by_free and not self._cheap(n)]
+        return [n for n in heads if self._needs_run(n, memo)] if len(heads) >= 2 else []
 
     def _cheap(self, node_id: str) -> bool:
         ms = self.ev.recent_run_ms(node_id)
