@@ -92,11 +92,12 @@ class LayersPanel(QWidget):
         self._thumbs: dict[tuple[str, str], np.ndarray | None] = {}
         self._values: dict[tuple[str, str], object] = {}
         self._failed: dict[str, str] = {}
+        self._said: dict[tuple[str, str], tuple[object, str]] = {}    # port -> (value, its description)
         doc.graph_event.connect(self._on_event)
         doc.graph_replaced.connect(self._clear)
 
     def _clear(self) -> None:
-        self._thumbs, self._values, self._failed = {}, {}, {}
+        self._thumbs, self._values, self._failed, self._said = {}, {}, {}, {}
         self.rebuild()
 
     def _on_event(self, event) -> None:
@@ -111,6 +112,18 @@ class LayersPanel(QWidget):
         self._failed = dict(result.failed)
         self.rebuild()
 
+    def _describe(self, key, value) -> str:
+        """:func:`describe` of a port's value, once per value object (a 1080p layer's range
+        takes milliseconds to find, and every full result rebuilds the whole list)."""
+        if value is None:
+            return ""
+        known = self._said.get(key)
+        if known is not None and known[0] is value:
+            return known[1]
+        text = describe(value)
+        self._said[key] = (value, text)
+        return text
+
     def rebuild(self) -> None:
         g = self.doc.graph
         selected = self.selected()
@@ -123,15 +136,16 @@ class LayersPanel(QWidget):
                 overridden = port.name in node.overrides
                 failed = node_id in self._failed
                 value = self._values.get(key)
+                said = self._describe(key, value)
                 text = self._failed.get(node_id, "") if failed else (
-                    f"{port.type.value}\n{describe(value)}" if value is not None else f"{port.type.value}\n(not evaluated)")
+                    f"{port.type.value}\n{said}" if value is not None else f"{port.type.value}\n(not evaluated)")
                 pm = _tile(self._thumbs.get(key), port.type, text[:140], overridden, failed)
                 label = f"{node_id}.{port.name}" + (" ◆" if overridden else "")
                 item = QListWidgetItem(QIcon(pm), label)
                 item.setData(Qt.ItemDataRole.UserRole, key)
                 tip = f"<b>{node_id}.{port.name}</b> ({port.type.value})<br>{port.description}"
                 if value is not None:
-                    tip += f"<br>{describe(value)}"
+                    tip += f"<br>{said}"
                 if overridden:
                     ov = node.overrides[port.name]
                     tip += f"<br><span style='color:#ffaa28'>overridden by {ov.kind}: {ov.path or ov.value}</span>"
