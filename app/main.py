@@ -133,7 +133,7 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
     second of dragging (evaluation on the worker thread, coalesced to the
     newest position, plus conversion and display).  The first drag runs as
     the app does by default, with View > Proxy While Dragging on (frames at
-    half resolution, :data:`app.window.DRAG_PROXY`); the second at full
+    half resolution or less, :meth:`app.window.MainWindow.drag_proxy`); the second at full
     resolution.  ``size`` (W, H): the demo photo is resized to it first
     (bilinear; the demo's camera keeps its field of view), as a change of the
     photo node's path, one more undo step.
@@ -165,7 +165,7 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
     from resources import RESOURCES_DIR
     from . import scene
     from .gestures import send_mouse
-    from .window import DRAG_PROXY, MainWindow
+    from .window import MainWindow
 
     graph_path = None
     for name in ("default.json", "raw.json"):
@@ -262,7 +262,7 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
     full = drag(False)
     window.proxy_while_dragging = saved
     result = {
-        **with_proxy, "proxy": DRAG_PROXY,
+        **with_proxy, "proxy": window.drag_proxy(),
         "full_resolution": full, "fps_full_resolution": full["fps"],
         "image": f"{w}x{h}", "graph": graph_path.name, "undo_steps": window.doc.undo_stack.count(),
         "cpu_count": os.cpu_count(), "load_average_1min": round(os.getloadavg()[0], 2),

@@ -29,6 +29,9 @@ from .viewer_roi import HANDLE_TOLERANCE_PX, RoiEditor, RoiPicture, paint_roi, r
 HORIZON_TOLERANCE_PX = 7.0
 #: a press this many screen pixels outside the gizmo ring's line still grabs it
 RING_TOLERANCE_PX = 2.0
+#: Pictures of more pixels than this are converted for display at the size they are shown at
+#: when that is at most 2/3 of theirs (ViewerPanel._reduced_for_display): a 4K frame, not 1080p.
+DISPLAY_COPY_MIN_PIXELS = 4_000_000
 
 #: the viewer's mouse gestures (what app/placement.py does), for the hint overlay,
 #: the status bar and the tooltip: (gesture, what it does, needs an object / a camera)
@@ -80,6 +83,9 @@ class ViewerCanvas(QWidget):
         self.array: np.ndarray | None = None     # float (H, W, C) being shown
         self.rgb8: np.ndarray | None = None
         self.proxy = 1                           # the picture is at 1/proxy of image_size()
+        #: the full-resolution layout (W, H) when the picture is a copy reduced to the size it is
+        #: shown at (a large photo in a fitted view, ViewerPanel.refresh); None: ``rgb8`` × proxy
+        self.layout: tuple[int, int] | None = None
         self.qimage: QImage | None = None
         self.zoom = 1.0
         self.offset = QPointF(0, 0)
@@ -125,16 +131,19 @@ class ViewerCanvas(QWidget):
         super().leaveEvent(event)
 
     # ------------------------------------------------------------- picture
-    def set_picture(self, rgb8: np.ndarray | None, array: np.ndarray | None, proxy: int = 1) -> None:
+    def set_picture(self, rgb8: np.ndarray | None, array: np.ndarray | None, proxy: int = 1,
+                    layout: tuple[int, int] | None = None) -> None:
         """Show an ``(H, W, 3)`` uint8 picture of ``array`` (kept for readouts).
 
         ``proxy``: the picture is a frame evaluated at 1/proxy of the photo's
         resolution (a drag's proxy frame): it covers the rectangle of the
         full-resolution picture (:meth:`image_size` is the full size), smoothly
-        scaled, so zoom, pan and overlays do not move.
+        scaled, so zoom, pan and overlays do not move.  ``layout`` (W, H): the
+        picture is a reduced copy of a frame of that full-resolution size.
         """
         old = self.image_size()
         self.array, self.rgb8, self.proxy = array, rgb8, max(1, int(proxy))
+        self.layout = None if rgb8 is None or layout is None else (int(layout[0]), int(layout[1]))
         if rgb8 is None:
             self.qimage = None
         else:
@@ -152,7 +161,18 @@ class ViewerCanvas(QWidget):
 
     def image_size(self) -> tuple[int, int] | None:
         """The picture's size in its full-resolution layout (a proxy frame's times its scale)."""
-        return None if self.rgb8 is None else (self.rgb8.shape[1] * self.proxy, self.rgb8.shape[0] * self.proxy)
+        if self.rgb8 is None:
+            return None
+        return self.layout or (self.rgb8.shape[1] * self.proxy, self.rgb8.shape[0] * self.proxy)
+
+    def shown_size(self, layout: tuple[int, int]) -> tuple[int, int]:
+        """The on-screen size (pixels) of a picture of ``layout`` (W, H): at the fitted zoom in
+        fit mode, else at the current zoom."""
+        w, h = layout
+        zoom = self.zoom
+        if self.fit_mode and self.width() >= 2 and self.height() >= 2:
+            zoom = max(min((self.width() - 20) / w, (self.height() - 20) / h), 1e-3)
+        return max(1, round(w * zoom)), max(1, round(h * zoom))
 
     def geometry_size(self) -> tuple[int, int] | None:
         """The size the camera geometry is computed at (the photo's, else the picture's)."""
@@ -227,7 +247,7 @@ class ViewerCanvas(QWidget):
         else:
             size = self.image_size()
             target = QRectF(self.offset.x(), self.offset.y(), size[0] * self.zoom, size[1] * self.zoom)
-            if self.zoom < 1.0 or self.proxy > 1:
+            if self.zoom < 1.0 or self.proxy > 1 or self.layout is not None:
                 # scale once per picture and zoom: overlay repaints (every
                 # mouse move of a drag) then only blit; a proxy frame is scaled
                 # smoothly (not as pixels) even when it is enlarged
@@ -238,8 +258,10 @@ class ViewerCanvas(QWidget):
                     # Area averaging at non-integer ratios costs 15 ms a frame at
                     # 1280x720 -> 900 px; down to half size bilinear samples every
                     # source pixel and looks the same, at a fifth of the time.
-                    how = cv2.INTER_LINEAR if self.zoom * self.proxy >= 0.5 else cv2.INTER_AREA
-                    self._scaled_rgb = np.ascontiguousarray(cv2.resize(self.rgb8, (tw, th), interpolation=how))
+                    scale = tw / self.rgb8.shape[1]
+                    how = cv2.INTER_LINEAR if scale >= 0.5 else cv2.INTER_AREA
+                    self._scaled_rgb = self.rgb8 if (th, tw) == self.rgb8.shape[:2] else \
+                        np.ascontiguousarray(cv2.resize(self.rgb8, (tw, th), interpolation=how))
                     self._scaled = QImage(self._scaled_rgb.data, tw, th, 3 * tw, QImage.Format.Format_RGB888)
                     self._scaled_key = key
                 p.drawImage(target.topLeft(), self._scaled)
@@ -591,6 +613,7 @@ class ViewerPanel(QWidget):
         self.wipe_at.valueChanged.connect(lambda _: self.refresh(keep_channels=True))
         self.overlays.toggled.connect(self._overlays)
         self.canvas.zoom_changed.connect(lambda z: self.zoom_label.setText(f"{z * 100:.0f}%"))
+        self.canvas.zoom_changed.connect(self._on_zoom)
         self.roi_button.toggled.connect(self._roi_toggled)
         self.canvas.roi_changed.connect(self._roi_edited)
         self.canvas.roi.roi = viewer_roi()[1]
@@ -628,6 +651,34 @@ class ViewerPanel(QWidget):
         """The wipe port's value (shown right of the wipe line with the same display settings)."""
         self.wipe_value = value
         self.refresh(keep_channels=True)
+
+    def _reduced_for_display(self, array: np.ndarray) -> np.ndarray | None:
+        """``array`` reduced to the size it is shown at, when it is large (over
+        :data:`DISPLAY_COPY_MIN_PIXELS`) and shown at most 2/3 of its size with no wipe: an
+        integer area reduction then a bilinear one, in linear light (a 4K frame in a fitted
+        view: 6 ms, and 2 ms to encode, against 47 ms to encode it whole and 23 ms to scale
+        its 8-bit picture).  None: show it as it is."""
+        h, w = array.shape[:2]
+        if h * w < DISPLAY_COPY_MIN_PIXELS or self.wipe_target() is not None:
+            return None
+        tw, th = self.canvas.shown_size((w * self.proxy, h * self.proxy))
+        if tw * 3 > w * 2 or th * 3 > h * 2:
+            return None
+        import cv2
+        a = np.ascontiguousarray(array, np.float32)
+        k = max(1, min(w // tw, h // th))
+        if k > 1:
+            a = cv2.resize(a, (w // k, h // k), interpolation=cv2.INTER_AREA)
+        out = cv2.resize(a, (tw, th), interpolation=cv2.INTER_LINEAR)
+        return out.reshape(th, tw, array.shape[2])
+
+    def _on_zoom(self, _zoom: float) -> None:
+        """A reduced picture shown larger than it is: convert the frame again at the new size."""
+        c = self.canvas
+        if c.layout is not None and c.rgb8 is not None:
+            tw, th = c.shown_size(c.layout)
+            if tw > c.rgb8.shape[1] * 1.05 or th > c.rgb8.shape[0] * 1.05:
+                self.refresh(keep_channels=True)
 
     def _wiped(self, rgb8: np.ndarray, box: tuple[int, int, int, int] | None = None) -> np.ndarray:
         """``rgb8`` with the wipe port's picture right of the wipe line (a 1 px line marks it);
@@ -771,14 +822,17 @@ class ViewerPanel(QWidget):
                         display=self.display.currentText(), view=self.view.currentText(), gamma=self.gamma.value())
         if not keep_channels:
             self.roi_picture.reset()       # another port or layer: a new picture around the ROI
-        roi, box = self.canvas.roi.active_roi(), None
+        roi, box, layout = self.canvas.roi.active_roi(), None, None
         if roi is None:
-            rgb8 = to_rgb8(array, **settings)
+            shown = self._reduced_for_display(array)
+            if shown is not None:
+                layout = (array.shape[1] * self.proxy, array.shape[0] * self.proxy)
+            rgb8 = to_rgb8(array if shown is None else shown, **settings)
         else:
             rgb8, box = self.roi_picture.picture(array, roi, self._roi_photo_size(array), settings, self.proxy)
-        if self.proxy == 1 and (roi is None or box is not None):
+        if self.proxy == 1 and (roi is None or box is not None) and layout is None:
             rgb8 = self._wiped(rgb8, box)
-        self.canvas.set_picture(rgb8, array, proxy=self.proxy)
+        self.canvas.set_picture(rgb8, array, proxy=self.proxy, layout=layout)
         self._roi_readout(array)
         layer = f" [{self.layer.currentText()}]" if self.layer.isVisible() and self.layer.currentText() else ""
         proxy = f" (proxy 1/{self.proxy})" if self.proxy > 1 else ""

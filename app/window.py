@@ -44,7 +44,7 @@ from .timeline import Timeline
 from .training_tab import TrainingTab
 from .viewer import ViewerPanel
 
-from .window_common import (DEFAULT_GRAPH, DEMO_DIR, DEMO_OBJECT, DRAG_PROXY, GRAPH_FILTER,  # noqa: F401
+from .window_common import (DEFAULT_GRAPH, DEMO_DIR, DEMO_OBJECT, DRAG_PROXY, GRAPH_FILTER, drag_proxy,  # noqa: F401
                             OBJECT_FILTER, PHOTO_FILTER, RAW_GRAPH, _busy, demo_graph)
 from .window_exports import ExportActions  # noqa: E402
 from .window_files import FileActions  # noqa: E402
@@ -242,11 +242,12 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         self._action(v, "Actual &Pixels", self.viewer.canvas.one_to_one)
         self._action(v, "Reset &Exposure", lambda: self.viewer.exposure.setValue(0.0), "Ctrl+0")
         self._action(v, "Toggle False &Colour", self.viewer.false_colour.toggle, "Ctrl+Shift+F")
-        proxy = QAction("&Proxy While Dragging (Half Resolution)", self)
+        proxy = QAction("&Proxy While Dragging (Half Resolution or Less)", self)
         proxy.setCheckable(True)
         proxy.setChecked(self.proxy_while_dragging)
         proxy.setToolTip("While an object or the horizon is dragged, evaluate the graph at half the photo's "
-                         "resolution (as Nuke's proxy mode); the full-resolution frame follows on release")
+                         "resolution, or a quarter for a 4K photo (as Nuke's proxy mode); the full-resolution "
+                         "frame follows on release")
         proxy.setShortcut(QKeySequence("Ctrl+P"))           # Nuke's proxy toggle
         proxy.toggled.connect(self.set_proxy_while_dragging)
         v.addAction(proxy)
@@ -355,10 +356,15 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
             first = self._drag_frames == 0
             self._drag_frames += 1
             self.service.schedule(full=False, transient=not first,
-                                  proxy=DRAG_PROXY if self.proxy_while_dragging else 1)
+                                  proxy=self.drag_proxy() if self.proxy_while_dragging else 1)
         else:
             self.service.schedule(full=True)
         self.viewer.canvas.request_overlay_update()
+
+    def drag_proxy(self) -> int:
+        """The proxy scale of drag frames for the photo shown (:func:`app.window_common.drag_proxy`:
+        1/2, or less for photos over 2048 pixels on the long side)."""
+        return drag_proxy(self.viewer.canvas.photo_size or self.viewer.canvas.image_size())
 
     def _evaluated_object(self, node_id: str):
         """The prepared object (mesh and PRT) object node ``node_id`` gave in the
@@ -374,7 +380,8 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
             self.service.schedule(full=True)
 
     def set_proxy_while_dragging(self, on: bool) -> None:
-        """Evaluate drag frames at 1/:data:`DRAG_PROXY` resolution (a View menu toggle, remembered)."""
+        """Evaluate drag frames at a fraction of the resolution, :meth:`drag_proxy` (a View menu
+        toggle, remembered)."""
         self.proxy_while_dragging = bool(on)
         settings().setValue("proxy_while_dragging", self.proxy_while_dragging)
         if self.proxy_action.isChecked() != self.proxy_while_dragging:

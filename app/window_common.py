@@ -17,8 +17,19 @@ DEFAULT_GRAPH = RESOURCES_DIR / "graphs" / "default.json"
 RAW_GRAPH = RESOURCES_DIR / "graphs" / "raw.json"
 DEMO_DIR = RESOURCES_DIR / "demo"
 #: Drag frames are evaluated at 1/DRAG_PROXY of the photo's resolution when
-#: View > Proxy While Dragging is on (the network grid does not change).
+#: View > Proxy While Dragging is on (the network grid does not change) ...
 DRAG_PROXY = 2
+#: ... or at a smaller integer fraction, the first that brings the long side to at most
+#: this: a 4K photo drags at 1/4 (960×540), as a 1080p one at 1/2 (:func:`drag_proxy`).
+DRAG_PROXY_LONG_SIDE = 1024
+
+
+def drag_proxy(photo_size: tuple[int, int] | None) -> int:
+    """The proxy scale of a drag over a photo of ``photo_size`` (W, H) pixels: at least
+    :data:`DRAG_PROXY`, and enough for a long side of at most :data:`DRAG_PROXY_LONG_SIDE`."""
+    if not photo_size:
+        return DRAG_PROXY
+    return max(DRAG_PROXY, -(-max(int(photo_size[0]), int(photo_size[1])) // DRAG_PROXY_LONG_SIDE))
 DEMO_OBJECT = "$RESOURCES/objects/teapot.ply"
 PHOTO_FILTER = "Images (*.png *.jpg *.jpeg *.tif *.tiff *.heic *.heif *.hif *.exr *.hdr)"
 OBJECT_FILTER = "Objects (*.obj *.ply *.stl *.off *.glb *.gltf)"

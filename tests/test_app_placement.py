@@ -154,6 +154,13 @@ def _drag_recording(w, points):
     return shown, after
 
 
+def test_the_drag_proxy_is_half_resolution_or_enough_for_a_1024_pixel_long_side():
+    from app.window_common import drag_proxy
+    assert [drag_proxy(s) for s in ((640, 360), (1280, 720), (1920, 1080), (2048, 1536), (2049, 1000),
+                                    (3840, 2160), (1080, 3840), (7680, 4320))] == [2, 2, 2, 2, 3, 4, 4, 8]
+    assert drag_proxy(None) == 2
+
+
 @pytest.mark.slow
 def test_drag_frames_are_half_resolution_proxies_and_the_release_is_full(scene_window):
     from app.settings import setting_bool

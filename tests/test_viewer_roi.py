@@ -208,3 +208,40 @@ def test_the_viewer_roi_is_dragged_shown_measured_and_remembered(qtbot, tmp_path
     again = ViewerPanel(PlacementController(Document()))                # a new session: remembered
     qtbot.addWidget(again)
     assert again.roi_button.isChecked() and again.canvas.roi.roi == kept and not again.canvas.roi.armed
+
+
+@pytest.mark.gui
+def test_a_large_frame_is_converted_at_the_size_it_is_shown_and_again_when_zoomed(qtbot, tmp_path, monkeypatch):
+    """A 4K-class frame in a fitted view: the picture is the frame reduced in linear light,
+    then encoded (app.viewer.ViewerPanel._reduced_for_display), laid out over the full size;
+    at 1:1 it is the whole frame's picture again, and the readouts read the frame itself."""
+    pytest.importorskip("pytestqt")
+    monkeypatch.setenv("NEUCOMP_STATE_DIR", str(tmp_path / "state"))
+    import cv2
+    from app.document import Document
+    from app.placement import PlacementController
+    from app.viewer import DISPLAY_COPY_MIN_PIXELS, ViewerPanel
+
+    panel = ViewerPanel(PlacementController(Document()))
+    qtbot.addWidget(panel)
+    panel.resize(900, 600)
+    panel.show()
+    qtbot.waitExposed(panel)
+    c = panel.canvas
+    h, w = 1600, 2600
+    assert h * w > DISPLAY_COPY_MIN_PIXELS
+    y, x = np.mgrid[0:h, 0:w].astype(np.float32)
+    a = np.stack([x / w, y / h, 0.25 + 0.0 * x], axis=-1).astype(np.float32)     # smooth ramps
+    panel.set_value(("n", "big"), a)
+    assert c.image_size() == (w, h) and c.layout == (w, h)
+    th, tw = c.rgb8.shape[:2]
+    assert (tw, th) == c.shown_size((w, h)) and tw * 3 <= w * 2
+    want = to_rgb8(cv2.resize(a, (tw, th), interpolation=cv2.INTER_AREA))
+    assert np.abs(c.rgb8.astype(int) - want.astype(int)).max() <= 2
+    assert np.array_equal(c.array, a)                          # readouts read the frame
+    c.one_to_one()                                             # shown at full size: converted whole
+    assert c.layout is None and c.rgb8.shape[:2] == (h, w)
+    assert np.array_equal(c.rgb8, to_rgb8(a))
+    c.fit()
+    panel.refresh(keep_channels=True)
+    assert c.layout == (w, h) and c.rgb8.shape[1] == c.shown_size((w, h))[0]
