@@ -180,6 +180,31 @@ def to_rgb8(array: np.ndarray, *, channel: str = "RGB", exposure: float = 0.0,
     return np.ascontiguousarray(out)
 
 
+def reduce_for_display(array: np.ndarray, width: int, height: int) -> np.ndarray:
+    """A float picture reduced to ``width`` × ``height`` in linear light, for display.
+
+    Parameters
+    ----------
+    array : (H, W, C) float
+        Linear values; ``width <= W`` and ``height <= H``.
+    width, height : int
+        The size it is shown at, pixels.
+
+    Returns
+    -------
+    (height, width, C) float32: an integer area reduction (each k × k block's mean, the
+    fast path of ``cv2.INTER_AREA``), then a bilinear one to the exact size.
+    """
+    import cv2
+    h, w = array.shape[:2]
+    a = np.ascontiguousarray(array, np.float32)
+    k = max(1, min(w // width, h // height))
+    if k > 1:
+        a = cv2.resize(a, (w // k, h // k), interpolation=cv2.INTER_AREA)
+    out = cv2.resize(a, (int(width), int(height)), interpolation=cv2.INTER_LINEAR)
+    return out.reshape(int(height), int(width), array.shape[2])
+
+
 def encode_srgb8(x: np.ndarray, gain: float = 1.0) -> np.ndarray:
     """``x * gain`` (linear, any shape, float) as 8-bit sRGB for display.
 

@@ -21,7 +21,8 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QHBoxLayout
                                QVBoxLayout, QWidget)
 
 from . import scene, theme
-from .display import channel_choices, describe, layer_array, pick_channel, stack_layers, to_rgb8
+from .display import (channel_choices, describe, layer_array, pick_channel, reduce_for_display, stack_layers,
+                      to_rgb8)
 from .placement import GIZMO_RADIUS_MM, PlacementController
 from .settings import set_viewer_roi, viewer_roi
 from .viewer_roi import HANDLE_TOLERANCE_PX, RoiEditor, RoiPicture, paint_roi, roi_gesture_lines, roi_readout
@@ -653,24 +654,17 @@ class ViewerPanel(QWidget):
         self.refresh(keep_channels=True)
 
     def _reduced_for_display(self, array: np.ndarray) -> np.ndarray | None:
-        """``array`` reduced to the size it is shown at, when it is large (over
-        :data:`DISPLAY_COPY_MIN_PIXELS`) and shown at most 2/3 of its size with no wipe: an
-        integer area reduction then a bilinear one, in linear light (a 4K frame in a fitted
-        view: 6 ms, and 2 ms to encode, against 47 ms to encode it whole and 23 ms to scale
-        its 8-bit picture).  None: show it as it is."""
+        """``array`` reduced to the size it is shown at (:func:`app.display.reduce_for_display`),
+        when it is large (over :data:`DISPLAY_COPY_MIN_PIXELS`) and shown at most 2/3 of its
+        size with no wipe (a 4K frame in a fitted view: 8 ms with the encoding, against 47 ms to
+        encode it whole and 23 ms to scale its 8-bit picture).  None: show it as it is."""
         h, w = array.shape[:2]
         if h * w < DISPLAY_COPY_MIN_PIXELS or self.wipe_target() is not None:
             return None
         tw, th = self.canvas.shown_size((w * self.proxy, h * self.proxy))
         if tw * 3 > w * 2 or th * 3 > h * 2:
             return None
-        import cv2
-        a = np.ascontiguousarray(array, np.float32)
-        k = max(1, min(w // tw, h // th))
-        if k > 1:
-            a = cv2.resize(a, (w // k, h // k), interpolation=cv2.INTER_AREA)
-        out = cv2.resize(a, (tw, th), interpolation=cv2.INTER_LINEAR)
-        return out.reshape(th, tw, array.shape[2])
+        return reduce_for_display(array, tw, th)
 
     def _on_zoom(self, _zoom: float) -> None:
         """A reduced picture shown larger than it is: convert the frame again at the new size."""

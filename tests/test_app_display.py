@@ -99,3 +99,19 @@ def test_display_and_view_transforms_follow_opencolorio():
         assert np.abs(got - fast).max() > 3                      # a different picture
     brighter = to_rgb8(lin, gamma=2.0).astype(int)
     assert np.all(brighter >= fast - 1) and brighter.mean() > fast.mean() + 5
+
+
+@pytest.mark.parametrize("channels", [1, 3, 4])
+def test_a_frame_reduced_for_display_is_its_area_mean(channels):
+    """The viewer's reduction of a large frame (app.display.reduce_for_display): the exact
+    size, and on smooth content the area mean of the frame within a hundredth."""
+    import cv2
+    from app.display import reduce_for_display
+    h, w = 900, 1600
+    y, x = np.mgrid[0:h, 0:w].astype(np.float32)
+    a = np.stack([(x / w) ** 2, y / h, 0.5 + 0.2 * np.sin(x / 97.0), 0.25 + 0 * x][:channels], axis=-1)
+    for size in ((700, 394), (400, 225), (1600, 900)):
+        got = reduce_for_display(a, *size)
+        assert got.shape == (size[1], size[0], channels) and got.dtype == np.float32
+        want = cv2.resize(a, size, interpolation=cv2.INTER_AREA).reshape(got.shape)
+        assert np.abs(got - want).max() < 0.01
