@@ -119,10 +119,24 @@ def test_roi_drag_geometry():
 
 
 # ------------------------------------------------------------------ the viewer
-@pytest.mark.gui
-def test_the_viewer_roi_is_dragged_shown_measured_and_remembered(qtbot, tmp_path, monkeypatch):
+@pytest.fixture
+def panel(qtbot, tmp_path, monkeypatch):
+    """A viewer panel of 900 × 600 on screen, its settings in a temporary folder."""
     pytest.importorskip("pytestqt")
     monkeypatch.setenv("NEUCOMP_STATE_DIR", str(tmp_path / "state"))
+    from app.document import Document
+    from app.placement import PlacementController
+    from app.viewer import ViewerPanel
+    panel = ViewerPanel(PlacementController(Document()))
+    qtbot.addWidget(panel)
+    panel.resize(900, 600)
+    panel.show()
+    qtbot.waitExposed(panel)
+    return panel
+
+
+@pytest.mark.gui
+def test_the_viewer_roi_is_dragged_shown_measured_and_remembered(panel, qtbot):
     from PySide6.QtCore import QPoint, Qt
     from PySide6.QtTest import QTest
     from app.document import Document
@@ -130,11 +144,6 @@ def test_the_viewer_roi_is_dragged_shown_measured_and_remembered(qtbot, tmp_path
     from app.settings import viewer_roi
     from app.viewer import ViewerPanel
 
-    panel = ViewerPanel(PlacementController(Document()))
-    qtbot.addWidget(panel)
-    panel.resize(900, 600)
-    panel.show()
-    qtbot.waitExposed(panel)
     c = panel.canvas
     c.photo_size = (320, 180)                                   # the layer is at half the photo's size
     a = RNG.random((90, 160, 4), dtype=np.float32) * 1.5
@@ -211,22 +220,13 @@ def test_the_viewer_roi_is_dragged_shown_measured_and_remembered(qtbot, tmp_path
 
 
 @pytest.mark.gui
-def test_a_large_frame_is_converted_at_the_size_it_is_shown_and_again_when_zoomed(qtbot, tmp_path, monkeypatch):
+def test_a_large_frame_is_converted_at_the_size_it_is_shown_and_again_when_zoomed(panel):
     """A 4K-class frame in a fitted view: the picture is the frame reduced in linear light,
     then encoded (app.viewer.ViewerPanel._reduced_for_display), laid out over the full size;
     at 1:1 it is the whole frame's picture again, and the readouts read the frame itself."""
-    pytest.importorskip("pytestqt")
-    monkeypatch.setenv("NEUCOMP_STATE_DIR", str(tmp_path / "state"))
     import cv2
-    from app.document import Document
-    from app.placement import PlacementController
-    from app.viewer import DISPLAY_COPY_MIN_PIXELS, ViewerPanel
+    from app.viewer import DISPLAY_COPY_MIN_PIXELS
 
-    panel = ViewerPanel(PlacementController(Document()))
-    qtbot.addWidget(panel)
-    panel.resize(900, 600)
-    panel.show()
-    qtbot.waitExposed(panel)
     c = panel.canvas
     h, w = 1600, 2600
     assert h * w > DISPLAY_COPY_MIN_PIXELS
