@@ -558,9 +558,8 @@ def _colour_layers(prem: np.ndarray, cov: np.ndarray, rect, view: View, c: np.nd
     else:
         colour = colour_b = _paste((view.height, view.width, 3), rect, _straight(prem, cov))
     alpha = _paste((view.height, view.width, 1), rect, cov[..., None])
-    box = (y0, y1, x0, x1)          # zero outside the drawn rectangle (renderer.layer_support)
-    for layer in (colour, alpha) if colour is colour_b else (colour, alpha, colour_b):
-        mark_support(layer, box)
+    for layer in (colour, alpha):   # zero outside the drawn rectangle (renderer.layer_support)
+        mark_support(layer, (y0, y1, x0, x1))
     hidden = view.downsample_area(cov, rect)           # A on the network grid
     # Float32 area sums miss 0 and 1 by rounding: snap them, so that fully
     # covered network pixels hide the mirror image exactly.
