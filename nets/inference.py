@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from renderer.errors import InputError
+from renderer.layer_support import resize_layer
 
 from .layout import LIGHT_SIZE, NET_SHORT_SIDE, NET_SPECS, NetSpec, network_size
 
@@ -146,20 +147,9 @@ def _check_signature(name: str, spec: NetSpec, session) -> None:
 
 # ------------------------------------------------------------------ resampling
 
-def resize(layer: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Resample an (H, W, C) float32 layer to ``width``×``height``.
-
-    Area averaging when both sides shrink (what a camera's pixels integrate,
-    as the dataset's path-traced pixels do), bilinear otherwise (SPEC §1).
-    Returns (height, width, C) float32, the input itself when already that size.
-    """
-    import cv2
-    a = np.asarray(layer, dtype=np.float32)
-    if a.shape[:2] == (height, width):
-        return a
-    shrink = width <= a.shape[1] and height <= a.shape[0]
-    out = cv2.resize(a, (int(width), int(height)), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
-    return out.reshape(int(height), int(width), a.shape[2])
+#: Resample an (H, W, C) float32 layer: area averaging when both sides shrink, bilinear
+#: otherwise (SPEC §1), the input itself when already that size.
+resize = resize_layer
 
 
 class _SameArrayMemo:

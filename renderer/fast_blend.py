@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from .compositing import blend
-from .layer_support import EMPTY, known_support, union
+from .layer_support import EMPTY, known_support, nonzero_box, union
 
 _ONE = np.float32(1.0)
 
@@ -36,13 +36,10 @@ def _three_channels(k: np.ndarray) -> np.ndarray:
 
 def alpha_box(alpha: np.ndarray) -> tuple[int, int, int, int] | None:
     """Bounding box ``(y0, y1, x0, x1)`` (end-exclusive) of ``alpha != 0``,
-    ``alpha`` (H, W, 1); ``None`` when alpha is zero everywhere."""
-    rows = np.flatnonzero(alpha.any(axis=(1, 2)))
-    if rows.size == 0:
-        return None
-    y0, y1 = int(rows[0]), int(rows[-1]) + 1
-    cols = np.flatnonzero(alpha[y0:y1].any(axis=(0, 2)))
-    return y0, y1, int(cols[0]), int(cols[-1]) + 1
+    ``alpha`` (H, W, 1); ``None`` when alpha is zero everywhere
+    (:func:`renderer.layer_support.nonzero_box`)."""
+    box = nonzero_box(alpha)
+    return None if box == EMPTY else box
 
 
 def blend_frame(background: np.ndarray, shadow: np.ndarray, alpha: np.ndarray, colour: np.ndarray,
@@ -85,24 +82,22 @@ def blend_frame(background: np.ndarray, shadow: np.ndarray, alpha: np.ndarray, c
     return _blend_full(background, shadow, alpha, colour, reflection)
 
 
-def _support_of(layer: np.ndarray, find=None):
-    """A layer's support box: a constant's (all or nothing), the one its maker recorded, or ``find(layer)``."""
+def _support_of(layer: np.ndarray, read: bool = False):
+    """A layer's support box: a constant's (all or nothing), the one its maker recorded, or
+    with ``read`` the pixels' own (:func:`~renderer.layer_support.nonzero_box`); else None."""
     if layer.shape[:2] == (1, 1):
         return EMPTY if not np.any(layer) else None
     box = known_support(layer)
-    if box is None and find is not None:
-        found = find(layer)
-        box = EMPTY if found is None else found
-    return box
+    return nonzero_box(layer) if box is None and read else box
 
 
 def _effects_box(shadow: np.ndarray, alpha: np.ndarray, reflection: np.ndarray):
     """The box outside which ``S``, ``A`` and ``R`` are all 0 (None: not known without reading
-    the full-size S or R).  A is read when unmarked (:func:`alpha_box`); C matters only where A ≠ 0."""
+    the full-size S or R).  A is read when unmarked (one channel); C matters only where A ≠ 0."""
     boxes = [_support_of(shadow), _support_of(reflection)]
     if None in boxes:
         return None
-    boxes.append(_support_of(alpha, alpha_box))
+    boxes.append(_support_of(alpha, read=True))
     return None if None in boxes else union(boxes)
 
 

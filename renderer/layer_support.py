@@ -17,7 +17,7 @@ A box is ``(y0, y1, x0, x1)``, end-exclusive, in the layer's own pixels;
 ``(0, 0, 0, 0)`` says the layer is zero everywhere.
 
 :func:`upsample_supported` resamples a network-grid layer to the photo as
-``nets.inference.resize`` does (bilinear enlargement, the same floats)
+:func:`resize_layer` does (bilinear enlargement, the same floats)
 but computes only a block of the output around the layer's non-zero pixels.
 """
 from __future__ import annotations
@@ -80,19 +80,36 @@ def union(boxes) -> Box:
     return (min(b[0] for b in live), max(b[1] for b in live), min(b[2] for b in live), max(b[3] for b in live))
 
 
+def resize_layer(layer: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Resample an (H, W, C) float32 layer to ``width``×``height`` (SPEC §1's rule).
+
+    Area averaging when both sides shrink (what a camera's pixels integrate,
+    as the dataset's path-traced pixels do), bilinear otherwise.  Returns
+    (height, width, C) float32, the input itself when already that size
+    (``nets.inference.resize`` is this function).
+    """
+    import cv2
+    a = np.asarray(layer, dtype=np.float32)
+    if a.shape[:2] == (height, width):
+        return a
+    shrink = width <= a.shape[1] and height <= a.shape[0]
+    out = cv2.resize(a, (int(width), int(height)), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+    return out.reshape(int(height), int(width), a.shape[2])
+
+
 def nonzero_box(layer: np.ndarray) -> Box:
     """The tight box of ``layer != 0`` (any channel) of an (h, w, C) array, :data:`EMPTY` when all 0.
 
-    Reads every pixel: meant for network-grid layers (a few tens of
-    thousands of pixels), not full-size ones.
+    Reads every pixel once for the rows, then the columns of the rows found.
     """
     a = np.asarray(layer)
-    nz = a.reshape(a.shape[0], a.shape[1], -1).any(axis=2)
-    rows = np.flatnonzero(nz.any(axis=1))
+    a = a.reshape(a.shape[0], a.shape[1], -1)
+    rows = np.flatnonzero(a.any(axis=(1, 2)))
     if rows.size == 0:
         return EMPTY
-    cols = np.flatnonzero(nz[rows[0]:rows[-1] + 1].any(axis=0))
-    return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+    y0, y1 = int(rows[0]), int(rows[-1]) + 1
+    cols = np.flatnonzero(a[y0:y1].any(axis=(0, 2)))
+    return y0, y1, int(cols[0]), int(cols[-1]) + 1
 
 
 def _reach(lo: int, hi: int, src: int, dst: int, d0: int, d1: int) -> tuple[int, int]:
@@ -136,23 +153,18 @@ def upsample_supported(layer: np.ndarray, width: int, height: int) -> np.ndarray
     Returns
     -------
     (height, width, C) float32, C-contiguous, new
-        Equal to ``nets.inference.resize`` of ``layer`` (bilinear) where
+        Equal to :func:`resize_layer` of ``layer`` (bilinear) where
         the layer is non-zero and its neighbours, exactly 0 elsewhere; marked
         (:func:`mark_support`) with the output pixels that the non-zero
         source pixels reach (the computed block is larger: it is aligned so
         that its resize uses the full resize's coordinates).  A layer of another
-        shape (shrinking, or the same size) is resized whole as that function
-        does (area averaging when both sides shrink; the same size: the layer itself), unmarked.
+        shape (shrinking, or the same size) is :func:`resize_layer`'s, unmarked.
     """
     import cv2
     a = np.asarray(layer, np.float32)
     h, w = a.shape[:2]
-    if a.ndim != 3 or (h, w) == (height, width):
-        return np.ascontiguousarray(a, dtype=np.float32)
-    if not (h < height and w < width):      # as nets.inference.resize: area when both sides shrink
-        shrink = width <= w and height <= h
-        out = cv2.resize(a, (int(width), int(height)), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
-        return np.ascontiguousarray(out.reshape(int(height), int(width), a.shape[2]), dtype=np.float32)
+    if a.ndim != 3 or not (h < height and w < width):
+        return np.ascontiguousarray(resize_layer(a, width, height), dtype=np.float32)
     box = nonzero_box(a)
     out = np.zeros((height, width, a.shape[2]), np.float32)
     if box == EMPTY:
