@@ -280,14 +280,14 @@ def _bench_photo_size(window, size: tuple[int, int]):
     """Set the bench graph's photo to the demo photo resized to ``size`` (one undo step) and
     wait for its evaluation; the temporary folder holding it (clean it up after)."""
     import tempfile
-    from benchmarks.pipeline import _resized_photo
+    from benchmarks.pipeline import resized_photo
     from renderer.errors import NeucompError
     from resources import RESOURCES_DIR
     from .commands import SetParamsCommand
     if "photo" not in window.doc.graph.nodes:
         raise NeucompError("bench gui --size: the bench graph has no 'photo' node")
     folder = tempfile.TemporaryDirectory(prefix="neucomp-bench-gui-")
-    path = _resized_photo(str(RESOURCES_DIR / "demo" / "photo.png"), size, folder.name)
+    path = resized_photo(str(RESOURCES_DIR / "demo" / "photo.png"), size, folder.name)
     window.doc.execute(SetParamsCommand(window.doc.graph, "photo", {"path": path}, "Bench photo size"))
     if not window.service.wait_idle(300):
         raise NeucompError(f"bench gui: the {size[0]}x{size[1]} photo's first evaluation did not finish in 300 s")

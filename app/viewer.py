@@ -824,8 +824,8 @@ class ViewerPanel(QWidget):
             rgb8 = to_rgb8(array if shown is None else shown, **settings)
         else:
             rgb8, box = self.roi_picture.picture(array, roi, self._roi_photo_size(array), settings, self.proxy)
-        if self.proxy == 1 and (roi is None or box is not None) and layout is None:
-            rgb8 = self._wiped(rgb8, box)
+        if self.proxy == 1 and (roi is None or box is not None):
+            rgb8 = self._wiped(rgb8, box)         # a reduced picture has no wipe (_reduced_for_display)
         self.canvas.set_picture(rgb8, array, proxy=self.proxy, layout=layout)
         self._roi_readout(array)
         layer = f" [{self.layer.currentText()}]" if self.layer.isVisible() and self.layer.currentText() else ""

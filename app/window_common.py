@@ -22,6 +22,10 @@ DRAG_PROXY = 2
 #: ... or at a smaller integer fraction, the first that brings the long side to at most
 #: this: a 4K photo drags at 1/4 (960×540), as a 1080p one at 1/2 (:func:`drag_proxy`).
 DRAG_PROXY_LONG_SIDE = 1024
+DEMO_OBJECT = "$RESOURCES/objects/teapot.ply"
+PHOTO_FILTER = "Images (*.png *.jpg *.jpeg *.tif *.tiff *.heic *.heif *.hif *.exr *.hdr)"
+OBJECT_FILTER = "Objects (*.obj *.ply *.stl *.off *.glb *.gltf)"
+GRAPH_FILTER = "Neucomp graphs (*.json)"
 
 
 def drag_proxy(photo_size: tuple[int, int] | None) -> int:
@@ -30,10 +34,6 @@ def drag_proxy(photo_size: tuple[int, int] | None) -> int:
     if not photo_size:
         return DRAG_PROXY
     return max(DRAG_PROXY, -(-max(int(photo_size[0]), int(photo_size[1])) // DRAG_PROXY_LONG_SIDE))
-DEMO_OBJECT = "$RESOURCES/objects/teapot.ply"
-PHOTO_FILTER = "Images (*.png *.jpg *.jpeg *.tif *.tiff *.heic *.heif *.hif *.exr *.hdr)"
-OBJECT_FILTER = "Objects (*.obj *.ply *.stl *.off *.glb *.gltf)"
-GRAPH_FILTER = "Neucomp graphs (*.json)"
 
 
 def demo_graph() -> Path:

@@ -42,7 +42,7 @@ def _moving_object(graph) -> str:
     return ids[0]
 
 
-def _resized_photo(path: str, size: tuple[int, int], folder: str) -> str:
+def resized_photo(path: str, size: tuple[int, int], folder: str) -> str:
     """The photo resized to ``size`` (W, H) as a PNG in ``folder`` (bilinear)."""
     import cv2
     img = cv2.imread(path, cv2.IMREAD_UNCHANGED)
@@ -90,7 +90,7 @@ def bench_pipeline(models_dir: str | None = None, frames: int = 30, warmup: int 
     tmp = tempfile.TemporaryDirectory(prefix="neucomp-bench-")
     if size is not None and "photo" in graph.nodes:
         photo = str(Path(RESOURCES_DIR) / "demo" / "photo.png")
-        graph.set_param("photo", "path", _resized_photo(photo, size, tmp.name))
+        graph.set_param("photo", "path", resized_photo(photo, size, tmp.name))
     x0, y0, yaw0 = (graph.node(mover).params[k] for k in ("x", "y", "yaw"))
     load = os.getloadavg()[0]
 
