@@ -164,33 +164,19 @@ def find_vanishing_points(seg: np.ndarray, size: tuple[int, int], *, max_points:
     return families
 
 
-def world_to_camera(pitch, roll) -> np.ndarray:
+def world_to_camera(pitch: float, roll: float) -> np.ndarray:
     """(3, 3) rotation taking world directions into the camera frame of a
-    camera at yaw 0 (``PhotoCamera(...).pose()[:3, :3].T``); pitch and roll
-    of shape (k,) give (k, 3, 3).
-
-    It is ``(R0 R_z)ᵀ``, with ``R0``'s columns the camera's right, up and back
-    at pitch 0 roll 0 (``[[1, 0, 0], [0, sp, −cp], [0, cp, sp]]``) and ``R_z``
-    the roll, written out element by element so that it broadcasts.
-    """
-    cp, sp, cr, sr = np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
-    m = np.zeros(np.shape(cp) + (3, 3))
-    m[..., 0, 0], m[..., 0, 1], m[..., 0, 2] = cr, -sp * sr, -cp * sr
-    m[..., 1, 0], m[..., 1, 1], m[..., 1, 2] = sr, sp * cr, cp * cr
-    m[..., 2, 1], m[..., 2, 2] = -cp, sp
-    return m
+    camera at yaw 0 (``PhotoCamera(...).pose()[:3, :3].T``)."""
+    cp, sp, cr, sr = math.cos(pitch), math.sin(pitch), math.cos(roll), math.sin(roll)
+    rot0 = np.array([[1.0, 0.0, 0.0], [0.0, sp, -cp], [0.0, cp, sp]])     # columns right, up, back
+    rz = np.array([[cr, sr, 0.0], [-sr, cr, 0.0], [0.0, 0.0, 1.0]])
+    return (rot0 @ rz).T
 
 
-def project_direction(d_cam: np.ndarray, f, cx: float, cy: float) -> np.ndarray:
-    """Homogeneous image points ``(..., K, 3)`` of camera-frame directions ``(..., K, 3)``
-    (``f`` in pixels: a number, or one per leading index, shape ``(...)``)."""
+def project_direction(d_cam: np.ndarray, f: float, cx: float, cy: float) -> np.ndarray:
+    """Homogeneous image point ``(K, 3)`` of camera-frame directions ``(K, 3)`` (f in pixels)."""
     d = np.atleast_2d(d_cam)
-    fk = np.asarray(f, np.float64)[..., None]
-    out = np.empty(d.shape)
-    out[..., 0] = -cx * d[..., 2] + fk * d[..., 0]
-    out[..., 1] = -cy * d[..., 2] - fk * d[..., 1]
-    out[..., 2] = -d[..., 2]
-    return out
+    return np.column_stack([-cx * d[:, 2] + f * d[:, 0], -cy * d[:, 2] - f * d[:, 1], -d[:, 2]])
 
 
 @dataclass
@@ -258,15 +244,26 @@ class _Model:
             f, alphas = np.full(len(xs), float(self.focal_fixed)), xs[:, 2:]
         else:
             f, alphas = self.h * np.exp(np.clip(xs[:, 2], -8.0, 8.0)), xs[:, 3:]
-        dirs = np.zeros((len(xs), len(self.kinds), 3))
+        k = len(xs)
+        dirs = np.zeros((k, len(self.kinds), 3))
         for j, (kind, ai, off) in enumerate(self.kinds):
             if kind == "v":
                 dirs[:, j, 2] = 1.0
             else:
                 a = alphas[:, ai] + off
                 dirs[:, j, 0], dirs[:, j, 1] = np.cos(a), np.sin(a)
-        d = dirs @ np.swapaxes(world_to_camera(pitch, roll), -1, -2)     # (k, K, 3) camera frame
-        return project_direction(d, f, self.cx, self.cy)
+        cp, sp, cr, sr = np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+        m = np.zeros((k, 3, 3))             # world_to_camera(pitch, roll).T for every row of xs
+        m[:, 0, 0], m[:, 0, 1] = cr, sr
+        m[:, 1, 0], m[:, 1, 1], m[:, 1, 2] = -sp * sr, sp * cr, -cp
+        m[:, 2, 0], m[:, 2, 1], m[:, 2, 2] = -cp * sr, cp * cr, sp
+        d = dirs @ m                        # (k, K, 3) camera-frame directions
+        out = np.empty_like(d)
+        fk = f[:, None]
+        out[..., 0] = -self.cx * d[..., 2] + fk * d[..., 0]
+        out[..., 1] = -self.cy * d[..., 2] - fk * d[..., 1]
+        out[..., 2] = -d[..., 2]
+        return out
 
     def residuals(self, x):
         """:func:`segment_residuals` of each family's segments to its point, weighted, flat."""
