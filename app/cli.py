@@ -25,7 +25,10 @@ Exit status
 
 No error prints a traceback unless the global ``--debug`` flag is given
 (``neucomp --debug run ...``), which re-raises every error that is not one of
-the project's own (:class:`renderer.errors.NeucompError`).
+the project's own (:class:`renderer.errors.NeucompError`).  A crash in
+native code (the process killed by SIGSEGV or SIGABRT) prints the Python
+stacks of every thread on stderr (:mod:`faulthandler`), to say which step
+was running.
 
 Commands
 --------
@@ -51,6 +54,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 import datetime
+import faulthandler
+import io
 import logging
 import os
 import signal
@@ -351,6 +356,7 @@ def main(argv: list[str] | None = None) -> int:
         The exit status (the module docstring lists them).
     """
     argv = list(sys.argv[1:] if argv is None else argv)
+    _enable_crash_stacks()
     installed, previous, terminated = False, None, []
     main_pid = os.getpid()
 
@@ -377,6 +383,20 @@ def main(argv: list[str] | None = None) -> int:
         if installed:
             signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
             _OUR_HANDLERS.remove(on_sigterm)
+
+
+def _enable_crash_stacks() -> None:
+    """On a fatal signal in native code (SIGSEGV, SIGABRT, ...), print the Python stacks of every thread to stderr.
+
+    A crash in a C library (Ray's core worker, a GL driver) otherwise ends the
+    process with a bare ``-11`` and nothing said; the stacks name the command's
+    step that was running.  Libraries that install their own handler later
+    (Ray's) pass the signal on to this one.
+    """
+    if faulthandler.is_enabled():
+        return
+    with contextlib.suppress(AttributeError, ValueError, OSError, io.UnsupportedOperation):
+        faulthandler.enable(file=sys.stderr, all_threads=True)
 
 
 def _main(argv: list[str]) -> int:

@@ -31,11 +31,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from renderer.sh import fill_basis
 
-from .jit_cache import use_source_keyed_cache
+from .jit_cache import njit, use_source_keyed_cache
 
 use_source_keyed_cache()       # before the first cached kernel is defined
 

@@ -149,6 +149,17 @@ class LocalRayHead:
         """Live processes of this cluster whose title starts with ``title`` (its task workers)."""
         return [p for p in descendants(self.pid) if _alive(p) and process_title(p).startswith(title)]
 
+    def driver_log(self, pid: int, tail: int = 4000) -> str:
+        """The end of Ray's own log of the driver process ``pid`` on this cluster ('' if none).
+
+        Ray writes a driver's C++ messages, a crash's stack included, to
+        ``session_*/logs/python-core-driver-*_<pid>.log`` below the head's
+        folder, not to the driver's stderr: a driver killed by a signal shows
+        nothing else.
+        """
+        logs = sorted(Path(self._tmp).glob(f"session_*/logs/python-core-driver-*_{int(pid)}.log")) if self._tmp else []
+        return "".join(f"--- {log.name}\n{log.read_text(errors='replace')[-tail:]}" for log in logs)
+
     def stop(self, grace: float = 5.0) -> None:
         """Stop every process of the cluster (idempotent) and remove its temporary folder."""
         if self.proc is None:

@@ -14,8 +14,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from .jit_cache import njit
 from .kernels import _INLINE, _JIT, FLOOR, THR_OF_ROW, THR_ONE
 
 

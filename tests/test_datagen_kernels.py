@@ -272,3 +272,71 @@ def test_compiled_kernels_are_cached_under_the_hash_of_their_sources(monkeypatch
     before = jit_cache.sources_digest()
     copies[2].write_text(copies[2].read_text().replace("0.282095", "0.282096"))
     assert jit_cache.sources_digest() != before
+
+
+def test_every_cached_kernel_reads_and_writes_its_disk_cache_under_the_cross_process_lock():
+    from numba.core.dispatcher import Dispatcher
+
+    from datagen import jit_cache, kernels, surface_kernels
+    cached = [obj for mod in (kernels, surface_kernels) for obj in vars(mod).values()
+              if isinstance(obj, Dispatcher) and obj._cache.__class__.__name__ != "NullCache"]
+    assert len(cached) >= 20
+    assert all(type(d._cache) is jit_cache._locked_cache_class() for d in cached), \
+        [d.py_func.__name__ for d in cached if type(d._cache) is not jit_cache._locked_cache_class()]
+
+
+def test_the_cache_lock_is_exclusive_while_numba_saves_and_shared_while_it_loads(monkeypatch, tmp_path):
+    """numba's index and data files are written under the exclusive lock, read under a shared one."""
+    import fcntl
+    import importlib.util
+    import os
+
+    import numba
+    from numba.core import caching
+
+    from datagen import jit_cache
+    monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path / "cache"))
+    source = tmp_path / "lockprobe_mod.py"
+    source.write_text("from datagen.jit_cache import njit\n\n@njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
+    seen = []
+
+    def lock_state(folder):
+        fd = os.open(os.path.join(folder, jit_cache.LOCK_NAME), os.O_RDWR | os.O_CREAT)
+        try:
+            for name, flag in (("free", fcntl.LOCK_EX), ("shared", fcntl.LOCK_SH)):
+                try:
+                    fcntl.flock(fd, flag | fcntl.LOCK_NB)
+                    fcntl.flock(fd, fcntl.LOCK_UN)
+                    return name
+                except BlockingIOError:
+                    continue
+            return "exclusive"
+        finally:
+            os.close(fd)
+
+    real_save, real_load = caching.IndexDataCacheFile.save, caching.IndexDataCacheFile.load
+
+    def save(self, key, data):
+        seen.append(("save", lock_state(self._cache_path)))
+        return real_save(self, key, data)
+
+    def load(self, key):
+        seen.append(("load", lock_state(self._cache_path)))
+        return real_load(self, key)
+
+    monkeypatch.setattr(caching.IndexDataCacheFile, "save", save)
+    monkeypatch.setattr(caching.IndexDataCacheFile, "load", load)
+
+    def fresh_module():
+        spec = importlib.util.spec_from_file_location("lockprobe_mod", source)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    assert fresh_module().twice(21) == 42          # compiled and saved
+    assert ("save", "exclusive") in seen and ("load", "shared") in seen
+    seen.clear()
+    again = fresh_module().twice
+    assert again(4) == 8 and again.stats.cache_hits      # loaded from the disk cache, under the shared lock
+    assert seen == [("load", "shared")]
+    assert lock_state(again._cache.cache_path) == "free"

@@ -47,8 +47,22 @@ def _env(extra: dict | None = None) -> dict:
 
 
 def _neucomp(argv, env=None, timeout=240) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", MAIN, *argv], cwd=REPO, env=env or _env(), capture_output=True,
-                          text=True, timeout=timeout)
+    """Run neucomp; the result also has the driver's ``pid`` (for :func:`_why`)."""
+    with subprocess.Popen([sys.executable, "-c", MAIN, *argv], cwd=REPO, env=env or _env(), stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True) as proc:
+        try:
+            out, err = proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            raise
+    run = subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+    run.pid = proc.pid
+    return run
+
+
+def _why(run, cluster=None) -> str:
+    """A failed driver's stderr and, on a cluster, the end of Ray's own log of it (a crash's stack is there)."""
+    return f"exit {run.returncode}\nstderr: {run.stderr}\n" + (cluster.driver_log(run.pid) if cluster else "")
 
 
 def _start(argv, env) -> subprocess.Popen:
@@ -189,7 +203,7 @@ def test_shards_and_merge_give_the_files_of_one_run(reference, tmp_path):
 def test_ray_executor_writes_the_bytes_of_the_local_executor(reference, cluster, tmp_path):
     out = tmp_path / "ray"
     run = _neucomp(_ray_argv(cluster, out), env=cluster.env(_env()))
-    assert run.returncode == 0, run.stderr
+    assert run.returncode == 0, _why(run, cluster)
     assert _scenes(out) == _scenes(reference)
     assert re.search(r"4 of 4 scenes .* 0 task\(s\) rerun by Ray", run.stdout), run.stdout
     mine, theirs = (json.loads((d / "manifest.json").read_text()) for d in (out, reference))
@@ -213,7 +227,7 @@ def test_a_killed_ray_worker_s_scene_is_rendered_again(reference, cluster, tmp_p
         out_text, err = proc.communicate(timeout=300)
     finally:
         _stop(proc)
-    assert proc.returncode == 0, err
+    assert proc.returncode == 0, f"{err}\n{cluster.driver_log(proc.pid)}"
     match = re.search(r"(\d+) task\(s\) rerun by Ray", out_text)
     assert match and int(match.group(1)) >= 1, out_text
     assert _scenes(out) == _scenes(reference)       # none missing, doubled or half-written
@@ -232,7 +246,7 @@ def test_a_second_driver_is_refused_and_a_killed_driver_resumes(reference, clust
         _wait_for(lambda: cluster.workers(TASK_TITLE), proc, "the first driver's tasks running")
         # 1. A second driver on the same folder: refused at once, naming the lock.
         second = _neucomp(argv, env=env)
-        assert second.returncode == 2, second.stderr
+        assert second.returncode == 2, _why(second, cluster)
         assert "in use by another run" in second.stderr and str(out / ".neucomp.lock") in second.stderr
         # 2. The first driver killed outright in the middle of the run.
         os.kill(proc.pid, signal.SIGKILL)
@@ -246,7 +260,7 @@ def test_a_second_driver_is_refused_and_a_killed_driver_resumes(reference, clust
     _wait_for(lambda: not cluster.workers(TASK_TITLE), None, "the dead driver's tasks to stop", seconds=60)
     # 3. The same command again: it resumes and finishes with the local executor's files.
     run = _neucomp(argv, env=env)
-    assert run.returncode == 0, run.stderr
+    assert run.returncode == 0, _why(run, cluster)
     assert _scenes(out) == ref
     assert _dot_files(out) == []
     m = json.loads((out / "manifest.json").read_text())
@@ -309,7 +323,7 @@ def test_batch_replay_on_ray_writes_the_files_of_the_local_run(cluster, tmp_path
     graph_file.write_text(json.dumps(BATCH_GRAPH))
     run = _neucomp(["run", str(graph_file), "--input", *map(str, photos), "--output", str(out), "--layers", "-q",
                     "--executor", "ray", "--address", cluster.address], env=cluster.env(_env()))
-    assert run.returncode == 1 and f"FAILED {photos[3]}" in run.stderr, run.stderr
+    assert run.returncode == 1 and f"FAILED {photos[3]}" in run.stderr, _why(run, cluster)
     mine = _folder(out)
     assert sorted(mine) == ["p0.exr", "p0.png", "p1.exr", "p1.png", "p2.exr", "p2.png"]
     assert mine == theirs
