@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 
 from .compositing import blend
+from .frame_buffers import FRAMES
 from .layer_support import EMPTY, known_support, nonzero_box, union
 
 _ONE = np.float32(1.0)
@@ -54,7 +55,8 @@ def blend_frame(background: np.ndarray, shadow: np.ndarray, alpha: np.ndarray, c
 
     Returns
     -------
-    (H, W, 3) float32, C-contiguous, a new array; equal to
+    (H, W, 3) float32, C-contiguous, nobody else's (read-only when the photo was copied
+    outside the effects' box into a recycled frame buffer, renderer.frame_buffers); equal to
     ``renderer.compositing.blend`` of the same inputs (module docstring).
     Inputs of other shapes or dtypes go through that function unchanged.
     """
@@ -71,13 +73,11 @@ def blend_frame(background: np.ndarray, shadow: np.ndarray, alpha: np.ndarray, c
         if box == EMPTY:
             return background.copy()
         y0, y1, x0, x1 = box
-        out = np.empty_like(background)
-        for part in ((slice(0, y0), slice(None)), (slice(y1, h), slice(None)),
-                     (slice(y0, y1), slice(0, x0)), (slice(y0, y1), slice(x1, w))):
-            out[part] = background[part]            # the photo, outside the box
+        out = FRAMES.photo_outside(background, box)     # the photo, outside the box
         win = (slice(y0, y1), slice(x0, x1))
         out[win] = _blend_full(background[win], *(x if x.shape[:2] == (1, 1) else x[win]
                                                   for x in (shadow, alpha, colour, reflection)))
+        out.flags.writeable = False     # a recycled buffer: the pool's record of it must stay true
         return out
     return _blend_full(background, shadow, alpha, colour, reflection)
 

@@ -48,7 +48,9 @@ def mark_support(layer: np.ndarray, box: Box | None) -> np.ndarray:
 
     ``box`` is ``(y0, y1, x0, x1)`` end-exclusive pixels, clipped to the
     layer; :data:`EMPTY` for a layer that is 0 everywhere; None records
-    nothing.  The caller must not write to ``layer`` afterwards.
+    nothing.  The caller must not write to ``layer`` afterwards: it is made
+    read-only (a recycled frame buffer is writeable again for its next maker,
+    :mod:`renderer.frame_buffers`).
     """
     if box is None:
         return layer
@@ -60,6 +62,7 @@ def mark_support(layer: np.ndarray, box: Box | None) -> np.ndarray:
     ref = weakref.ref(layer, lambda r, k=key: _forget(k, r))
     with _LOCK:
         _BOXES[key] = (ref, clipped)
+    layer.flags.writeable = False
     return layer
 
 
@@ -67,6 +70,19 @@ def known_support(layer: np.ndarray) -> Box | None:
     """The box :func:`mark_support` recorded for this very array object, else None."""
     with _LOCK:
         entry = _BOXES.get(id(layer))
+    if entry is None or entry[0]() is not layer:
+        return None
+    return entry[1]
+
+
+def forget_support(layer: np.ndarray) -> Box | None:
+    """Remove the box recorded for this array object and return it (None if none).
+
+    Only for a buffer that is being handed out again (:mod:`renderer.frame_buffers`):
+    the array object then holds a new value, which its new maker marks.
+    """
+    with _LOCK:
+        entry = _BOXES.pop(id(layer), None)
     if entry is None or entry[0]() is not layer:
         return None
     return entry[1]
@@ -152,7 +168,8 @@ def upsample_supported(layer: np.ndarray, width: int, height: int) -> np.ndarray
 
     Returns
     -------
-    (height, width, C) float32, C-contiguous, new
+    (height, width, C) float32, C-contiguous, new (a recycled frame buffer,
+        :mod:`renderer.frame_buffers`)
         Equal to :func:`resize_layer` of ``layer`` (bilinear) where
         the layer is non-zero and its neighbours, exactly 0 elsewhere; marked
         (:func:`mark_support`) with the output pixels that the non-zero
@@ -165,8 +182,9 @@ def upsample_supported(layer: np.ndarray, width: int, height: int) -> np.ndarray
     h, w = a.shape[:2]
     if a.ndim != 3 or not (h < height and w < width):
         return np.ascontiguousarray(resize_layer(a, width, height), dtype=np.float32)
+    from .frame_buffers import FRAMES       # (it imports this module)
     box = nonzero_box(a)
-    out = np.zeros((height, width, a.shape[2]), np.float32)
+    out = FRAMES.zeros((height, width, a.shape[2]))
     if box == EMPTY:
         return mark_support(out, EMPTY)
     sy0, sy1, dy0, dy1 = _aligned_span(box[0], box[1], h, height)

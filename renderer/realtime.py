@@ -101,6 +101,7 @@ from . import glossy
 from .camera import PhotoCamera
 from .compositing import relight
 from .errors import InputError
+from .frame_buffers import FRAMES
 from .gl_float import BUFFER_QUANTUM, GLOwner, VertexDataRenderer, buffer_size
 from .gl_shadow import ShadowFieldRenderer
 from .layer_support import mark_support
@@ -154,7 +155,9 @@ def _box_rect(view: View, corners_world: np.ndarray, net: bool):
 
 
 def _paste(shape, rect, values) -> np.ndarray:
-    out = np.zeros(shape, np.float32)
+    """``values`` in the rectangle ``rect`` (x0, y0, x1, y1) of a float32 array of zeros of ``shape``
+    (a full-frame one from :data:`renderer.frame_buffers.FRAMES`: mark its support once made)."""
+    out = FRAMES.zeros(shape)
     if rect is not None:
         x0, y0, x1, y1 = rect
         out[y0:y1, x0:x1] = values

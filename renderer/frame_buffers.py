@@ -1,0 +1,213 @@
+"""Full-frame buffers handed out again once nothing holds them: a drag's frames write
+over the last frames' memory and clear only what those frames wrote.
+
+At 1920×1080 a frame of the default graph makes five full-size layers that are
+zero, or the photo, almost everywhere: the colour and alpha outside the
+object's rectangle, the confined shadow and reflection outside their support,
+the composite outside the union of those (:mod:`renderer.layer_support`).
+Made fresh, each costs a fill of the whole frame (``np.zeros``: 25 MB for three
+channels, about 3 ms on one core) although the frame's work is in a box of
+about 15 % of it.  :data:`FRAMES` keeps a few buffers of each frame size.  When
+one is asked for and a buffer of that shape is held by nobody else (its
+reference count is the pool's own), it is returned after clearing only where
+it can differ from what is asked:
+
+- :meth:`FrameBuffers.zeros`: the support box its last user recorded with
+  :func:`~renderer.layer_support.mark_support` (the whole frame if none);
+- :meth:`FrameBuffers.photo_outside`: the box its last user was given, when
+  it held the same photo array (graph values are never modified in place, so
+  the same array object has the same pixels).
+
+A buffer that anything still holds (the engine's cache, the app's viewer, a
+view of it) is never handed out.  Graph values are never written after they
+are made, so a buffer is written only by the node that takes it from the pool,
+before the value leaves the node.
+"""
+from __future__ import annotations
+
+import sys
+import threading
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+
+from .layer_support import EMPTY, Box, forget_support
+
+#: Buffers smaller than this (bytes) are not pooled: a fresh one costs less than the bookkeeping.
+MIN_BYTES = 1 << 20
+#: At most this many buffers of one kind and shape (frames held by the viewer and the cache, one being made).
+PER_SHAPE = 8
+#: At most this many bytes pooled in all; the buffers of the least recently asked-for shapes go first.
+MAX_BYTES = 512 << 20
+#: ``sys.getrefcount`` of a buffer only the pool holds (its slot, and the call's argument).
+_POOL_ONLY = 2
+
+
+@dataclass(eq=False)
+class _Slot:
+    array: np.ndarray
+    photo: weakref.ref | None = None    #: the photo this buffer equals outside ``box`` (photo_outside)
+    box: Box = EMPTY                    #: where it differs from that photo
+
+
+def _clear_box(a: np.ndarray, box: Box | None) -> None:
+    if box is None:
+        a.fill(0)
+    elif box != EMPTY:
+        y0, y1, x0, x1 = box
+        a[y0:y1, x0:x1] = 0
+
+
+class FrameBuffers:
+    """A pool of full-frame float32 buffers (thread-safe; :data:`FRAMES` is the engine's)."""
+
+    def __init__(self, per_shape: int = PER_SHAPE, max_bytes: int = MAX_BYTES):
+        self.per_shape, self.max_bytes = int(per_shape), int(max_bytes)
+        #: (kind, shape) -> slots, in order of last use; "zeros" buffers and the Blend's "photo" ones apart
+        self._slots: dict[tuple, list[_Slot]] = {}
+        self._lock = threading.Lock()
+        self.reused = self.made = 0                       #: counts, for tests and benchmarks
+
+    def _free_slot(self, key: tuple) -> tuple[_Claimed | None, bool]:
+        """Claim a buffer of ``key`` (its kind, ``"zeros"`` or ``"photo"``, and shape) that nothing
+        else holds, and say whether a new buffer may join the pool."""
+        with self._lock:
+            slots = self._slots.pop(key, [])
+            self._slots[key] = slots                    # most recently used last
+            for slot in slots:
+                if sys.getrefcount(slot.array) == _POOL_ONLY:
+                    photo_ref, box = slot.photo, slot.box
+                    slot.photo, slot.box = None, EMPTY
+                    slot.array.flags.writeable = True         # its maker or the Blend sealed it
+                    # its next value is marked by its next maker; the last one's box says what to clear
+                    return _Claimed(slot.array, slot, photo_ref, box, forget_support(slot.array)), False
+            room = len(slots) < self.per_shape and self._make_room(int(np.prod(key[1])) * 4)
+            return None, room
+
+    def _make_room(self, incoming: int) -> bool:
+        """Drop free buffers, least recently asked-for kinds and shapes first, until ``incoming``
+        more bytes fit in :attr:`max_bytes`; whether they do (called under the lock)."""
+        total = incoming + sum(s.array.nbytes for slots in self._slots.values() for s in slots)
+        for key in list(self._slots):
+            if total <= self.max_bytes:
+                break
+            slots = self._slots[key]
+            for slot in list(slots):
+                if total > self.max_bytes and sys.getrefcount(slot.array) == _POOL_ONLY:
+                    slots.remove(slot)
+                    total -= slot.array.nbytes
+            if not slots:
+                del self._slots[key]
+        return total <= self.max_bytes
+
+    def _new(self, key: tuple, pooled: bool) -> np.ndarray:
+        kind, shape = key
+        a = np.zeros(shape, np.float32) if kind == "zeros" else np.empty(shape, np.float32)
+        self.made += 1
+        if pooled:
+            with self._lock:
+                self._slots.setdefault(key, []).append(_Slot(a))
+        return a
+
+    def zeros(self, shape: tuple[int, ...]) -> np.ndarray:
+        """An (H, W, C) float32 array of zeros, the caller's to write and then mark.
+
+        Parameters
+        ----------
+        shape : tuple of int
+            (H, W, C).
+
+        Returns
+        -------
+        (H, W, C) float32, C-contiguous, all 0; a pooled buffer when one of
+        that shape is free (cleared in its last user's support box, or wholly
+        when that user recorded none).  Mark it with
+        :func:`~renderer.layer_support.mark_support` once written: its next
+        user clears only that box.
+        """
+        shape = tuple(int(v) for v in shape)
+        if int(np.prod(shape)) * 4 < MIN_BYTES:
+            return np.zeros(shape, np.float32)
+        claimed, room = self._free_slot(("zeros", shape))
+        if claimed is None:
+            return self._new(("zeros", shape), room)
+        a = claimed.array
+        _clear_box(a, claimed.support)
+        self.reused += 1
+        return a
+
+    def photo_outside(self, photo: np.ndarray, box: Box) -> np.ndarray:
+        """An array equal to ``photo`` outside ``box`` (and anything inside it), for the caller to fill there.
+
+        Parameters
+        ----------
+        photo : (H, W, C) float32
+            A graph value (never modified in place).
+        box : (y0, y1, x0, x1)
+            End-exclusive pixels the caller writes next (all of them).
+
+        Returns
+        -------
+        (H, W, C) float32, C-contiguous.  A pooled buffer that last held this
+        same ``photo`` array has the photo copied back only in its last box;
+        another has the photo copied outside ``box``.
+        """
+        shape = tuple(photo.shape)
+        if photo.dtype != np.float32 or photo.nbytes < MIN_BYTES or not photo.flags.c_contiguous:
+            return _copy_outside(np.empty_like(photo), photo, box)
+        claimed, room = self._free_slot(("photo", shape))
+        if claimed is None:
+            out = self._new(("photo", shape), room)
+            _copy_outside(out, photo, box)
+            slot = self._slot_of(out)
+        else:
+            out, slot = claimed.array, claimed.slot
+            if claimed.photo is not None and claimed.photo() is photo:
+                y0, y1, x0, x1 = claimed.box
+                out[y0:y1, x0:x1] = photo[y0:y1, x0:x1]
+            else:
+                _copy_outside(out, photo, box)
+            self.reused += 1
+        if slot is not None:
+            with self._lock:
+                slot.photo, slot.box = weakref.ref(photo), tuple(int(v) for v in box)
+        return out
+
+    def _slot_of(self, a: np.ndarray) -> _Slot | None:
+        with self._lock:
+            for slot in self._slots.get(("photo", a.shape), ()):
+                if slot.array is a:
+                    return slot
+        return None
+
+    def clear(self) -> None:
+        """Drop every pooled buffer (those still in use stay with their holders)."""
+        with self._lock:
+            self._slots.clear()
+
+
+@dataclass(eq=False)
+class _Claimed:
+    array: np.ndarray               #: taken under the lock: no other thread can claim it now
+    slot: _Slot
+    photo: weakref.ref | None       #: the photo it last equalled outside ``box`` (photo_outside), or None
+    box: Box
+    support: Box | None             #: the support box its last maker recorded (zeros), or None
+
+
+def _copy_outside(out: np.ndarray, photo: np.ndarray, box: Box) -> np.ndarray:
+    """``out`` with ``photo``'s pixels outside ``box`` (four bands; the box itself is left)."""
+    h, w = photo.shape[:2]
+    y0, y1, x0, x1 = box
+    if box == EMPTY:
+        out[...] = photo
+        return out
+    for part in ((slice(0, y0), slice(None)), (slice(y1, h), slice(None)),
+                 (slice(y0, y1), slice(0, x0)), (slice(y0, y1), slice(x1, w))):
+        out[part] = photo[part]
+    return out
+
+
+#: The engine's pool (PRT Render's colour and alpha, the networks' enlargements, the Blend's composite).
+FRAMES = FrameBuffers()

@@ -1,0 +1,154 @@
+"""Recycled full-frame buffers (renderer.frame_buffers): what a reused buffer holds is what a
+fresh one would, whatever its last user wrote, and a buffer anything still holds is never reused."""
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from renderer.fast_blend import blend_frame
+from renderer.frame_buffers import FrameBuffers
+from renderer.layer_support import known_support, mark_support
+
+SHAPE = (300, 400, 3)          # 1.4 MB: pooled (MIN_BYTES is 1 MiB)
+
+
+def _box(draw_values, h, w):
+    y0, y1 = sorted(draw_values[:2])
+    x0, x1 = sorted(draw_values[2:])
+    return (y0 * h // 100, max(y1 * h // 100, y0 * h // 100 + 1), x0 * w // 100, max(x1 * w // 100, x0 * w // 100 + 1))
+
+
+boxes = st.lists(st.integers(0, 100), min_size=4, max_size=4).map(lambda v: _box(v, *SHAPE[:2]))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(boxes, st.booleans()), min_size=2, max_size=6))
+def test_a_reused_zeros_buffer_is_all_zero_whatever_its_last_user_wrote(uses):
+    pool = FrameBuffers()
+    rng = np.random.default_rng(1)
+    for box, marked in uses:
+        a = pool.zeros(SHAPE)
+        assert a.flags.writeable and a.flags.c_contiguous and a.dtype == np.float32
+        assert not a.any()
+        assert known_support(a) is None          # the last user's box is not this value's
+        y0, y1, x0, x1 = box
+        a[y0:y1, x0:x1] = rng.random((y1 - y0, x1 - x0, 3), dtype=np.float32) + 0.5
+        if marked:
+            mark_support(a, box)
+            with pytest.raises(ValueError):
+                a[0, 0, 0] = 1.0                  # a marked value is read-only
+        del a                                     # the next use may take it back
+    assert pool.reused == len(uses) - 1 and pool.made == 1
+
+
+def test_a_buffer_that_anything_holds_is_not_handed_out_again():
+    pool = FrameBuffers()
+    kept = pool.zeros(SHAPE)
+    view = pool.zeros(SHAPE)[10:20]               # a view holds its base
+    third = pool.zeros(SHAPE)
+    assert len({id(kept), id(view.base), id(third)}) == 3 and pool.made == 3
+    del third
+    again = pool.zeros(SHAPE)
+    assert again.base is None and id(again) not in (id(kept), id(view.base)) and pool.reused == 1
+
+
+def test_the_pool_keeps_at_most_its_share_and_makes_plain_arrays_beyond():
+    pool = FrameBuffers(per_shape=2)
+    held = [pool.zeros(SHAPE) for _ in range(4)]
+    assert pool.made == 4 and sum(len(v) for v in pool._slots.values()) == 2
+    assert all(not a.any() for a in held)
+    small = pool.zeros((4, 4, 3))                 # under MIN_BYTES: never pooled
+    assert not small.any() and sum(len(v) for v in pool._slots.values()) == 2
+
+
+def test_the_byte_limit_drops_free_buffers_of_other_shapes_first():
+    pool = FrameBuffers(max_bytes=3 * int(np.prod(SHAPE)) * 4)
+    for _ in range(2):
+        pool.zeros(SHAPE)                         # freed at once: one slot, reused
+    other = [pool.zeros((SHAPE[0], SHAPE[1] + 8, 3)) for _ in range(3)]
+    assert ("zeros", SHAPE) not in pool._slots    # the free one went to make room
+    # the third no longer fits beside the two in use: a plain array, not pooled
+    assert [id(s.array) for s in pool._slots[("zeros", other[0].shape)]] == [id(a) for a in other[:2]]
+    assert not other[2].any()
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.tuples(boxes, st.booleans()), min_size=2, max_size=6))
+def test_photo_outside_equals_the_photo_outside_the_box_across_reuses_and_photos(uses):
+    pool = FrameBuffers()
+    rng = np.random.default_rng(2)
+    photos = [rng.random(SHAPE, dtype=np.float32) for _ in range(2)]
+    for box, second in uses:
+        photo = photos[int(second)]
+        out = pool.photo_outside(photo, box)
+        y0, y1, x0, x1 = box
+        outside = np.ones(SHAPE[:2], bool)
+        outside[y0:y1, x0:x1] = False
+        np.testing.assert_array_equal(out[outside], photo[outside])
+        out[y0:y1, x0:x1] = -1.0                  # the caller fills the box
+        out.flags.writeable = False
+        del out
+    assert pool.reused == len(uses) - 1
+
+
+def test_the_blend_of_a_drag_is_bit_identical_to_fresh_buffers_and_reuses_them(monkeypatch):
+    """blend_frame over moving objects: the same floats as with the pool off, and the pool is used."""
+    from renderer import fast_blend, frame_buffers
+    rng = np.random.default_rng(3)
+    h, w = 360, 640
+    photo = rng.random((h, w, 3), dtype=np.float32)
+
+    def frame(k):
+        y0, x0 = 40 + 20 * k, 60 + 37 * k
+        box = (y0, y0 + 90, x0, x0 + 120)
+        layers = []
+        for c in (1, 1, 3, 3):
+            a = np.zeros((h, w, c), np.float32)
+            a[box[0]:box[1], box[2]:box[3]] = rng.random((90, 120, c), dtype=np.float32)
+            layers.append(mark_support(a, box))
+        return layers
+
+    frames = [frame(k) for k in range(6)]
+    pool = FrameBuffers()
+    monkeypatch.setattr(fast_blend, "FRAMES", pool)
+    pooled = []
+    for s, a, c, r in frames:
+        out = blend_frame(photo, s, a, c, r)
+        pooled.append(out.copy())
+        assert not out.flags.writeable
+        del out
+    assert pool.reused == len(frames) - 1
+    monkeypatch.setattr(frame_buffers, "MIN_BYTES", 1 << 60)
+    for (s, a, c, r), got in zip(frames, pooled):
+        np.testing.assert_array_equal(got, blend_frame(photo, s, a, c, r))
+
+
+def test_threads_never_share_a_buffer():
+    pool = FrameBuffers(per_shape=3)
+    seen, errors = [], []
+    barrier = threading.Barrier(3)
+
+    def work(k):
+        try:
+            barrier.wait()
+            for _ in range(30):
+                a = pool.zeros(SHAPE)
+                a[...] = k                         # a shared buffer would show another thread's k
+                assert np.all(a == k)
+                a[...] = 0
+                seen.append(id(a))
+                del a
+        except BaseException as exc:               # noqa: BLE001 - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=work, args=(k + 1,)) for k in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors, errors
+    assert pool.reused > 0
