@@ -38,8 +38,9 @@ from .layer_support import EMPTY, Box, forget_support
 MIN_BYTES = 1 << 20
 #: At most this many buffers of one kind and shape (frames held by the viewer and the cache, one being made).
 PER_SHAPE = 8
-#: At most this many bytes pooled in all; the buffers of the least recently asked-for shapes go first.
-MAX_BYTES = 512 << 20
+#: At most this many bytes pooled in all (two 4K frames' five buffers are 730 MB); the free buffers of the
+#: least recently asked-for kinds and shapes go first, and beyond it a buffer is a plain array.
+MAX_BYTES = 1 << 30
 #: ``sys.getrefcount`` of a buffer only the pool holds (its slot, and the call's argument).
 _POOL_ONLY = 2
 
