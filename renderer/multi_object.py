@@ -21,7 +21,7 @@ object does to another is added at render time:
   sphere subtends, uniformly in solid angle, so every ray goes where an
   occluder can be; a vertex inside a sphere samples its whole hemisphere.
   Only directions above the horizon count (``T`` has no light from below
-  it).  Rays start from at most :data:`MAX_CAST_VERTICES` vertices of each
+  it); the rays are made by a compiled loop (:mod:`renderer.cone_kernels`).  Rays start from at most :data:`MAX_CAST_VERTICES` vertices of each
   receiver (a fixed random subset; the other vertices take their nearest
   one's value).  The directions are a fixed stratified set per vertex (seeded), so a still
   scene gives the same layers frame after frame, and ``ΔT`` is averaged over
@@ -324,17 +324,12 @@ def _cast_pair(obj, placement: Placement, other, other_placement: Placement, sam
     if not len(live):
         return None
     u, cphi, sphi = _samples(len(p), samples, seed)
-    d = _cone_directions(axis[live], cos_max[live], u[live], cphi[live], sphi[live])   # (P, S, 3)
-    s = d.shape[1]
-    cosine = np.einsum("psk,pk->ps", d, n[live])
-    # Only directions above the horizon: T has no light from below it (the floor).
-    weight = (np.where((cosine > 0.0) & (d[..., 2] > 0.0), cosine, 0.0)
-              * (2.0 * (1.0 - cos_max[live]) / s)[:, None])                     # Ω/(π S)
-    pi, si = np.nonzero(weight > 0.0)
-    if not len(pi):
+    # Only directions above the horizon count: T has no light from below it (the floor).
+    from .cone_kernels import cone_rays
+    origins, dirs, weight, ray_vertex = cone_rays(p[live], n[live], axis[live], cos_max[live], u[live], cphi[live],
+                                                  sphi[live], eps)
+    if not len(dirs):
         return None
-    origins = p[live][pi] + eps * n[live][pi]
-    dirs = d[pi, si]
     hit = _hits(other, other_placement, origins, dirs)
     if not np.any(hit):
         return None
@@ -343,7 +338,7 @@ def _cast_pair(obj, placement: Placement, other, other_placement: Placement, sam
     if not len(blocked):
         return None
     cast = np.zeros((len(p), SH_COUNT), np.float64)
-    np.add.at(cast, live[pi[blocked]], sh_basis(dirs[blocked]) * weight[pi[blocked], si[blocked]][:, None])
+    np.add.at(cast, live[ray_vertex[blocked]], sh_basis(dirs[blocked]) * weight[blocked][:, None])
     out = cast[nearest]                 # every vertex takes its nearest cast vertex's, then is smoothed
     ring = _ring_average(obj)
     for _ in range(SMOOTHING_PASSES):

@@ -278,7 +278,8 @@ def test_every_cached_kernel_reads_and_writes_its_disk_cache_under_the_cross_pro
     from numba.core.dispatcher import Dispatcher
 
     from datagen import jit_cache, kernels, surface_kernels
-    cached = [obj for mod in (kernels, surface_kernels) for obj in vars(mod).values()
+    from renderer import cone_kernels
+    cached = [obj for mod in (kernels, surface_kernels, cone_kernels) for obj in vars(mod).values()
               if isinstance(obj, Dispatcher) and obj._cache.__class__.__name__ != "NullCache"]
     assert len(cached) >= 20
     assert all(type(d._cache) is jit_cache._locked_cache_class() for d in cached), \

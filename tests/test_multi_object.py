@@ -215,3 +215,32 @@ def test_several_objects_graph_runs_in_batch_replay(tmp_path):
     assert np.all(np.abs(total - alpha) <= 2.0 ** -11 * (total + alpha) + 1e-5)
     graph = json.loads((ROOT / "resources/graphs/several_objects.json").read_text())
     assert graph["nodes"]["render"]["inputs"]["scene"] == ["mug", "scene"]
+
+
+def test_the_compiled_cone_rays_are_the_numpy_cone_sampling():
+    """renderer.cone_kernels.cone_rays against the numpy directions (_cone_directions), and the cone's
+    properties: unit directions inside the cone, above the floor, weighted by their cosine."""
+    from renderer.cone_kernels import cone_rays
+    from renderer.multi_object import _cone_directions, _samples
+    rng = np.random.default_rng(4)
+    count, samples = 300, 25
+    p = rng.normal(size=(count, 3)) * 100.0
+    n = rng.normal(size=(count, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    axis = rng.normal(size=(count, 3))
+    axis[:40] = [0.0, 0.0, 1.0]                        # the near-vertical branch of the frame
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    cos_max = rng.uniform(0.0, 0.99, count)
+    u, cphi, sphi = _samples(count, samples, 16)
+    origins, dirs, weight, vertex = cone_rays(p, n, axis, cos_max, u, cphi, sphi, 0.01)
+    d = _cone_directions(axis, cos_max, u, cphi, sphi)
+    cosine = np.einsum("psk,pk->ps", d, n)
+    w = np.where((cosine > 0.0) & (d[..., 2] > 0.0), cosine, 0.0) * (2.0 * (1.0 - cos_max) / samples)[:, None]
+    pi, si = np.nonzero(w > 0.0)
+    assert len(pi) > 1000 and np.array_equal(vertex, pi)
+    np.testing.assert_allclose(dirs, d[pi, si], atol=2e-7)
+    np.testing.assert_allclose(weight, w[pi, si], rtol=1e-5, atol=1e-8)     # float32 directions: n·d near 0
+    np.testing.assert_allclose(origins, p[pi] + 0.01 * n[pi], rtol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(dirs, axis=1), 1.0, atol=1e-6)
+    assert np.all(np.einsum("rk,rk->r", dirs, axis[vertex]) >= cos_max[vertex] - 1e-6)
+    assert np.all(dirs[:, 2] > 0) and np.all(np.einsum("rk,rk->r", dirs, n[vertex]) > 0)

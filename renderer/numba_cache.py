@@ -1,0 +1,77 @@
+"""numba's disk cache made safe for several processes at once.
+
+Several processes fill one cache at once (the local executor's spawned
+workers, Ray workers on a node, test workers) and numba's cache is not safe
+for that (numba issues 4807 and 10128): ``save`` writes a function's index
+before its data file, and two processes may give the same data file to two
+signatures, so a third can load one signature's machine code for another and
+crash, again on every later run.  :func:`njit` gives each cached kernel a
+cache that reads under a shared lock and writes under an exclusive one
+(``fcntl.flock`` on ``.neucomp-cache.lock`` in the cache folder).  The path
+tracer's kernels (:mod:`datagen.kernels`, through :mod:`datagen.jit_cache`)
+and the renderer's (:mod:`renderer.cone_kernels`) are compiled with it.
+"""
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import functools
+import os
+
+
+#: The lock file in each numba cache folder (see the module docstring).
+LOCK_NAME = ".neucomp-cache.lock"
+
+
+@contextlib.contextmanager
+def cache_lock(folder: str, *, exclusive: bool):
+    """Hold ``folder/LOCK_NAME`` shared (readers) or exclusive (a writer) across processes.
+
+    An unwritable or missing folder takes no lock: numba then neither reads
+    a shared cache there nor writes one.
+    """
+    try:
+        os.makedirs(folder, exist_ok=True)
+        fd = os.open(os.path.join(folder, LOCK_NAME), os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError:
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        yield
+    finally:
+        os.close(fd)            # releases the lock
+
+
+@functools.cache
+def _locked_cache_class():
+    from numba.core.caching import FunctionCache
+
+    class LockedFunctionCache(FunctionCache):
+        """numba's per-function disk cache, read and written under :func:`cache_lock`."""
+
+        def load_overload(self, sig, target_context):
+            with cache_lock(self.cache_path, exclusive=False):
+                return super().load_overload(sig, target_context)
+
+        def save_overload(self, sig, data):
+            with cache_lock(self.cache_path, exclusive=True):
+                return super().save_overload(sig, data)
+
+    return LockedFunctionCache
+
+
+def njit(**options):
+    """``numba.njit(**options)``, whose disk cache (``cache=True``) is safe for several processes at once.
+
+    Used as ``@njit(cache=True, ...)`` or ``njit(**options)(function)``.
+    """
+    import numba
+
+    def decorate(function):
+        dispatcher = numba.njit(**options)(function)
+        if options.get("cache"):
+            dispatcher._cache = _locked_cache_class()(dispatcher.py_func)
+        return dispatcher
+
+    return decorate
