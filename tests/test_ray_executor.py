@@ -61,7 +61,7 @@ def _neucomp(argv, env=None, timeout=240) -> subprocess.CompletedProcess:
 
 
 def _driver(argv, cluster) -> subprocess.CompletedProcess:
-    """A ``neucomp datagen --executor ray`` driver on ``cluster``; run once more if a signal killed it.
+    """A ``neucomp ... --executor ray`` driver on ``cluster``; run once more if a signal killed it.
 
     A driver killed by a signal is to be run again by the user: it resumes
     from the scenes already written (the killed-driver test below).  Ray's
@@ -340,8 +340,8 @@ def test_batch_replay_on_ray_writes_the_files_of_the_local_run(cluster, tmp_path
     shutil.rmtree(out)
     graph_file = tmp_path / "photos" / "graph.json"
     graph_file.write_text(json.dumps(BATCH_GRAPH))
-    run = _neucomp(["run", str(graph_file), "--input", *map(str, photos), "--output", str(out), "--layers", "-q",
-                    "--executor", "ray", "--address", cluster.address], env=cluster.env(_env()))
+    run = _driver(["run", str(graph_file), "--input", *map(str, photos), "--output", str(out), "--layers", "-q",
+                   "--executor", "ray", "--address", cluster.address], cluster)
     assert run.returncode == 1 and f"FAILED {photos[3]}" in run.stderr, _why(run, cluster)
     mine = _folder(out)
     assert sorted(mine) == ["p0.exr", "p0.png", "p1.exr", "p1.png", "p2.exr", "p2.png"]
