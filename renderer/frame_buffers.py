@@ -72,34 +72,45 @@ class FrameBuffers:
 
     def _free_slot(self, key: tuple) -> tuple[_Claimed | None, bool]:
         """Claim a buffer of ``key`` (its kind, ``"zeros"`` or ``"photo"``, and shape) that nothing
-        else holds, and say whether a new buffer may join the pool."""
+        else holds, and say whether a new buffer may join the pool.
+
+        The pool keeps the buffers claimed or made most recently: when all of
+        a key's are held, the one claimed longest ago (a frame the cache or the
+        viewer keeps) is forgotten, as its holder will free it, to make room
+        for the new one, which a drag's next frame is likely to free.
+        """
         with self._lock:
             slots = self._slots.pop(key, [])
-            self._slots[key] = slots                    # most recently used last
+            self._slots[key] = slots                    # most recently used key last
             for slot in slots:
                 if sys.getrefcount(slot.array) == _POOL_ONLY:
+                    slots.remove(slot)
+                    slots.append(slot)                  # most recently claimed last
                     photo_ref, box = slot.photo, slot.box
                     slot.photo, slot.box = None, EMPTY
                     slot.array.flags.writeable = True         # its maker or the Blend sealed it
                     # its next value is marked by its next maker; the last one's box says what to clear
                     return _Claimed(slot.array, slot, photo_ref, box, forget_support(slot.array)), False
-            room = len(slots) < self.per_shape and self._make_room(int(np.prod(key[1])) * 4)
-            return None, room
+            if len(slots) >= self.per_shape:
+                del slots[0]
+            return None, self._make_room(int(np.prod(key[1])) * 4)
 
     def _make_room(self, incoming: int) -> bool:
-        """Drop free buffers, least recently asked-for kinds and shapes first, until ``incoming``
-        more bytes fit in :attr:`max_bytes`; whether they do (called under the lock)."""
+        """Drop buffers, least recently asked-for kinds and shapes first (free ones, then held
+        ones, which their holders keep), until ``incoming`` more bytes fit in :attr:`max_bytes`;
+        whether they do (called under the lock)."""
         total = incoming + sum(s.array.nbytes for slots in self._slots.values() for s in slots)
-        for key in list(self._slots):
-            if total <= self.max_bytes:
-                break
-            slots = self._slots[key]
-            for slot in list(slots):
-                if total > self.max_bytes and sys.getrefcount(slot.array) == _POOL_ONLY:
-                    slots.remove(slot)
-                    total -= slot.array.nbytes
-            if not slots:
-                del self._slots[key]
+        for held in (False, True):
+            for key in list(self._slots):
+                if total <= self.max_bytes:
+                    return True
+                slots = self._slots[key]
+                for slot in list(slots):
+                    if total > self.max_bytes and (held or sys.getrefcount(slot.array) == _POOL_ONLY):
+                        slots.remove(slot)
+                        total -= slot.array.nbytes
+                if not slots:
+                    del self._slots[key]
         return total <= self.max_bytes
 
     def _new(self, key: tuple, pooled: bool) -> np.ndarray:

@@ -56,11 +56,16 @@ def test_a_buffer_that_anything_holds_is_not_handed_out_again():
     assert again.base is None and id(again) not in (id(kept), id(view.base)) and pool.reused == 1
 
 
-def test_the_pool_keeps_at_most_its_share_and_makes_plain_arrays_beyond():
+def test_the_pool_keeps_its_share_of_the_newest_buffers():
+    """Buffers a cache keeps for long do not crowd out a drag's: the newest ones are kept."""
     pool = FrameBuffers(per_shape=2)
     held = [pool.zeros(SHAPE) for _ in range(4)]
-    assert pool.made == 4 and sum(len(v) for v in pool._slots.values()) == 2
+    assert pool.made == 4 and [id(s.array) for s in pool._slots[("zeros", SHAPE)]] == [id(a) for a in held[2:]]
     assert all(not a.any() for a in held)
+    for _ in range(3):                            # a drag beside the two held: one buffer, over and over
+        frame = pool.zeros(SHAPE)
+        del frame
+    assert pool.made == 5 and pool.reused == 2
     small = pool.zeros((4, 4, 3))                 # under MIN_BYTES: never pooled
     assert not small.any() and sum(len(v) for v in pool._slots.values()) == 2
 
@@ -71,9 +76,9 @@ def test_the_byte_limit_drops_free_buffers_of_other_shapes_first():
         pool.zeros(SHAPE)                         # freed at once: one slot, reused
     other = [pool.zeros((SHAPE[0], SHAPE[1] + 8, 3)) for _ in range(3)]
     assert ("zeros", SHAPE) not in pool._slots    # the free one went to make room
-    # the third no longer fits beside the two in use: a plain array, not pooled
-    assert [id(s.array) for s in pool._slots[("zeros", other[0].shape)]] == [id(a) for a in other[:2]]
-    assert not other[2].any()
+    # the third does not fit beside the two in use: the oldest is forgotten (its holder keeps it)
+    assert [id(s.array) for s in pool._slots[("zeros", other[0].shape)]] == [id(a) for a in other[1:]]
+    assert not any(a.any() for a in other)
 
 
 @settings(max_examples=30, deadline=None)
