@@ -219,8 +219,10 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
                 if not r.cached:
                     stages.setdefault(n, []).append(r.time_ms)
 
+        from benchmarks.process_cost import per_frame, snapshot
         start_frames = window.service.delivered
         window.service.result_ready.connect(record)
+        before = snapshot()
         send_mouse(canvas, "press", point(0.0))
         t0 = time.perf_counter()
         moves = 0
@@ -241,6 +243,7 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
         timer.stop()
         elapsed = time.perf_counter() - t0
         frames = window.service.delivered - start_frames
+        cost = per_frame(before, snapshot(), frames)      # the GUI, the worker and their threads
         released = time.perf_counter()
         send_mouse(canvas, "release", point(elapsed))
         window.service.wait_idle(60)
@@ -255,7 +258,7 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
                 "settle_ms": None if settle is None else round(settle, 1),
                 "stages_ms": {n: round(sum(v) / len(v), 2) for n, v in stages.items()},
                 "stage_runs": {n: len(v) for n, v in stages.items()},
-                "proxy_frames": sum(1 for x in scales if x > 1)}
+                "proxy_frames": sum(1 for x in scales if x > 1), **cost}
 
     saved = window.proxy_while_dragging
     with_proxy = drag(True)
@@ -310,6 +313,9 @@ def print_bench_gui(f: dict) -> None:
     for label, d in (("proxy", f), ("full", full)):
         stages = ", ".join(f"{n} {ms:.1f}" for n, ms in d["stages_ms"].items() if ms >= 0.5)
         print(f"  {label} drag, ms per node: {stages}")
+        if d.get("cpu_ms_per_frame") is not None:
+            print(f"  {label} drag, the process a frame: {d['cpu_ms_per_frame']:.1f} ms of CPU, "
+                  f"{d['minor_faults_per_frame']:.0f} minor page faults")
     print(f"  1-minute load {f['load_average_1min']:.2f} (other work on the cores lowers the figures)")
     if "machine" in f:
         print(f"  machine: {f['machine']}")

@@ -132,13 +132,20 @@ def drag_frames(ev: Evaluator, cache: FrameCache, move, frames: int, warmup: int
         The medians over the last ``frames`` frames of ``per_frame_ms`` and its
         parts ``render_ms`` (PRT Render node), ``blend_ms`` (Blend node) and
         ``nets_ms`` (the rest: the network nodes side by side, with their
-        upsampling), and the last frame's composite.
+        upsampling), the process's cost of those frames
+        (:func:`benchmarks.process_cost.per_frame`: ``cpu_ms_per_frame``,
+        ``minor_faults_per_frame``, ``frame_buffers_reused``), and the last
+        frame's composite.
     """
+    from .process_cost import per_frame, snapshot
     parts = {"render_ms": [], "nets_ms": [], "blend_ms": [], "per_frame_ms": []}
     target = [("blend", "composite")]
     count = warmup + frames
     composite = None
+    before = None
     for i in range(count):
+        if i == warmup:
+            before = snapshot()
         move(i, count)
         cache.begin(transient=True)
         t0 = time.perf_counter()
@@ -150,7 +157,8 @@ def drag_frames(ev: Evaluator, cache: FrameCache, move, frames: int, warmup: int
             for key, ms in (("render_ms", t_render), ("blend_ms", t_blend),
                             ("nets_ms", wall - t_render - t_blend), ("per_frame_ms", wall)):
                 parts[key].append(ms)
-    return {k: statistics.median(v) for k, v in parts.items()}, composite
+    cost = per_frame(before, snapshot(), frames) if before is not None else {}
+    return {**{k: statistics.median(v) for k, v in parts.items()}, **cost}, composite
 
 
 def print_bench_pipeline(f: dict) -> None:
@@ -162,6 +170,11 @@ def print_bench_pipeline(f: dict) -> None:
     print(f"  {f['per_frame_ms']:.1f} ms per frame (target <= {f['target_ms']:g}): render {f['render_ms']:.1f}, "
           f"shadow + reflection net nodes at {f['network_resolution']} side by side, with their "
           f"upsampling, {f['nets_ms']:.1f}, blend {f['blend_ms']:.1f} (medians of {f['frames']} moving frames)")
+    if f.get("cpu_ms_per_frame") is not None:
+        print(f"  the process a frame: {f['cpu_ms_per_frame']:.1f} ms of CPU (all threads), "
+              f"{f['minor_faults_per_frame']:.0f} minor page faults"
+              + (f", {100 * f['frame_buffers_reused']:.0f} % of full-frame buffers recycled"
+                 if f.get("frame_buffers_reused") is not None else ""))
     print(f"  1-minute load before/after: {f['load_1min'][0]:.2f} / {f['load_1min'][1]:.2f} "
           f"(other work on the cores inflates the figures)")
     if "machine" in f:

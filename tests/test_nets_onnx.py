@@ -340,3 +340,5 @@ def test_bench_pipeline_times_the_per_frame_path(exported):
     f = bench_pipeline(str(folder), frames=2, warmup=1)
     assert f["photo"] == "1280x720" and f["network_resolution"] == "228x128"
     assert f["per_frame_ms"] >= f["render_ms"] > 0 and f["nets_ms"] > 0
+    assert f["cpu_ms_per_frame"] > 0 and f["minor_faults_per_frame"] >= 0
+    assert 0.0 <= f["frame_buffers_reused"] <= 1.0
