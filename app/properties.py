@@ -325,7 +325,9 @@ class PropertiesPanel(QWidget):
             self.show_node(None)
         elif event.node_id == self.node_id and event.kind in ("override_changed", "node_added"):
             self.show_node(self.node_id)
-        elif event.node_id == self.node_id and event.kind in ("param_changed", "bypass_changed"):
+        elif event.node_id == self.node_id and event.kind == "param_changed":
+            self._refresh_values(event.detail.get("param"))     # a drag sets x, y, yaw: one editor each
+        elif event.node_id == self.node_id and event.kind == "bypass_changed":
             self._refresh_values()
         elif (event.kind == "keys_changed" and event.node_id == self.node_id) or event.kind == "frame_changed":
             self._refresh_keys()
@@ -352,15 +354,18 @@ class PropertiesPanel(QWidget):
                              f"{'s' if len(keys) != 1 else ''}; the value at frame {graph.frame}; "
                              f"an edit keys it at this frame")
 
-    def _refresh_values(self) -> None:
+    def _refresh_values(self, only: str | None = None) -> None:
+        """Show the node's values in the editors: all of them, or only parameter ``only``'s."""
         if self.node_id is None or self.node_id not in self.doc.graph.nodes:
             return
         node = self.doc.graph.nodes[self.node_id]
-        if self.bypass is not None:
+        if self.bypass is not None and only is None:
             self.bypass.blockSignals(True)
             self.bypass.setChecked(node.bypass)
             self.bypass.blockSignals(False)
         for name, (p, w) in self.editors.items():
+            if only is not None and name != only:
+                continue
             v = node.params.get(name)
             widgets = getattr(w, "spins", None) or [getattr(w, "edit", None) or w]
             for x in widgets:

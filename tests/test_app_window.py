@@ -38,6 +38,26 @@ def test_demo_shows_the_composite_and_timings(window):
     assert window.layers._thumbs[("photo", "image")] is not None
 
 
+def test_the_properties_panel_shows_every_value_of_a_several_parameter_edit_and_its_undo(window):
+    """A drag sets several parameters in one command; the panel refreshes each edited editor
+    (not every editor once per parameter) and shows the graph's values, also after undo."""
+    from app.commands import SetParamsCommand
+    g = window.doc.graph
+    window.editor.select(["blend"])
+    editors = window.props.editors
+
+    def shown():
+        return {name: editors[name][1].value() for name in ("shadow_gain", "reflection_gain")}
+
+    before = {name: g.nodes["blend"].params[name] for name in ("shadow_gain", "reflection_gain")}
+    assert shown() == pytest.approx(before)
+    window.doc.execute(SetParamsCommand(g, "blend", {"shadow_gain": 1.75, "reflection_gain": 0.25}))
+    assert shown() == pytest.approx({"shadow_gain": 1.75, "reflection_gain": 0.25})
+    window.doc.undo_stack.undo()
+    assert shown() == pytest.approx(before)
+    wait(window)
+
+
 def test_parameter_change_reruns_only_downstream(window):
     g = window.doc.graph
     window.editor.select(["blend"])
