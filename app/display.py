@@ -180,6 +180,43 @@ def to_rgb8(array: np.ndarray, *, channel: str = "RGB", exposure: float = 0.0,
     return np.ascontiguousarray(out)
 
 
+class FrameEncoder:
+    """:func:`to_rgb8` for frame after frame of a drag: a composite of the same photo as the last
+    one is encoded again only where either of them differs from the photo.
+
+    The Blend records where its composite can differ from the photo
+    (:func:`renderer.layer_support.mark_photo_box`); outside both frames' boxes
+    the two composites are the photo's own pixels, and the encoding is per
+    pixel, so the last picture's pixels are this one's there.  False colour is
+    scaled by the whole frame, and an unmarked array has no such box: those are
+    encoded whole.  The pictures returned are never written afterwards.
+    """
+
+    def __init__(self) -> None:
+        self._last = None       # (weakref to the photo, box, settings, picture)
+
+    def encode(self, array: np.ndarray, **settings) -> np.ndarray:
+        """``to_rgb8(array, **settings)``: (H, W, 3) uint8, C-contiguous, a new array."""
+        import weakref
+
+        from renderer.layer_support import EMPTY, known_photo_box, union
+        mark = known_photo_box(array)
+        last, self._last = self._last, None
+        if mark is None or settings.get("false_colour"):
+            return to_rgb8(array, **settings)
+        photo, box = mark
+        if last is not None and last[0]() is photo and last[2] == settings and last[3].shape[:2] == array.shape[:2]:
+            out = last[3].copy()
+            changed = union([box, last[1]])
+            if changed != EMPTY:
+                y0, y1, x0, x1 = changed
+                out[y0:y1, x0:x1] = to_rgb8(array[y0:y1, x0:x1], **settings)
+        else:
+            out = to_rgb8(array, **settings)
+        self._last = (weakref.ref(photo), box, dict(settings), out)
+        return out
+
+
 def reduce_for_display(array: np.ndarray, width: int, height: int) -> np.ndarray:
     """A float picture reduced to ``width`` × ``height`` in linear light, for display.
 

@@ -21,8 +21,8 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QHBoxLayout
                                QVBoxLayout, QWidget)
 
 from . import scene, theme
-from .display import (channel_choices, describe, layer_array, pick_channel, reduce_for_display, stack_layers,
-                      to_rgb8)
+from .display import (FrameEncoder, channel_choices, describe, layer_array, pick_channel, reduce_for_display,
+                      stack_layers, to_rgb8)
 from .placement import GIZMO_RADIUS_MM, PlacementController
 from .settings import set_viewer_roi, viewer_roi
 from .viewer_roi import HANDLE_TOLERANCE_PX, RoiEditor, RoiPicture, paint_roi, roi_gesture_lines, roi_readout
@@ -498,6 +498,7 @@ class ViewerPanel(QWidget):
         self.canvas.files_dropped.connect(self.files_dropped)
         self.value = None
         self.proxy = 1
+        self._encoder = FrameEncoder()     # a drag's composites: converted again where they changed
         self.target: tuple[str, str] | None = None
         self.default_target: tuple[str, str] | None = None
         bar = QWidget()
@@ -821,7 +822,7 @@ class ViewerPanel(QWidget):
             shown = self._reduced_for_display(array)
             if shown is not None:
                 layout = (array.shape[1] * self.proxy, array.shape[0] * self.proxy)
-            rgb8 = to_rgb8(array if shown is None else shown, **settings)
+            rgb8 = to_rgb8(shown, **settings) if shown is not None else self._encoder.encode(array, **settings)
         else:
             rgb8, box = self.roi_picture.picture(array, roi, self._roi_photo_size(array), settings, self.proxy)
         if self.proxy == 1 and (roi is None or box is not None):

@@ -24,7 +24,7 @@ import numpy as np
 
 from .compositing import blend
 from .frame_buffers import FRAMES
-from .layer_support import EMPTY, known_support, nonzero_box, union
+from .layer_support import EMPTY, known_support, mark_photo_box, nonzero_box, union
 
 _ONE = np.float32(1.0)
 
@@ -56,7 +56,8 @@ def blend_frame(background: np.ndarray, shadow: np.ndarray, alpha: np.ndarray, c
     Returns
     -------
     (H, W, 3) float32, C-contiguous, nobody else's (read-only when the photo was copied
-    outside the effects' box into a recycled frame buffer, renderer.frame_buffers); equal to
+    outside the effects' box into a recycled frame buffer, renderer.frame_buffers, and then
+    marked with that box, layer_support.mark_photo_box); equal to
     ``renderer.compositing.blend`` of the same inputs (module docstring).
     Inputs of other shapes or dtypes go through that function unchanged.
     """
@@ -71,14 +72,14 @@ def blend_frame(background: np.ndarray, shadow: np.ndarray, alpha: np.ndarray, c
     box = _effects_box(shadow, alpha, reflection)
     if box is not None and box != (0, h, 0, w):
         if box == EMPTY:
-            return background.copy()
+            return mark_photo_box(background.copy(), background, EMPTY)
         y0, y1, x0, x1 = box
         out = FRAMES.photo_outside(background, box)     # the photo, outside the box
         win = (slice(y0, y1), slice(x0, x1))
         out[win] = _blend_full(background[win], *(x if x.shape[:2] == (1, 1) else x[win]
                                                   for x in (shadow, alpha, colour, reflection)))
-        out.flags.writeable = False     # a recycled buffer: the pool's record of it must stay true
-        return out
+        # read-only: a recycled buffer, whose records (the pool's, the photo box) must stay true
+        return mark_photo_box(out, background, box)
     return _blend_full(background, shadow, alpha, colour, reflection)
 
 

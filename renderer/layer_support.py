@@ -76,16 +76,55 @@ def known_support(layer: np.ndarray) -> Box | None:
 
 
 def forget_support(layer: np.ndarray) -> Box | None:
-    """Remove the box recorded for this array object and return it (None if none).
+    """Remove the records of this array object (its support box, its photo box) and return
+    its support box (None if none).
 
     Only for a buffer that is being handed out again (:mod:`renderer.frame_buffers`):
     the array object then holds a new value, which its new maker marks.
     """
     with _LOCK:
         entry = _BOXES.pop(id(layer), None)
+        _PHOTO_BOXES.pop(id(layer), None)
     if entry is None or entry[0]() is not layer:
         return None
     return entry[1]
+
+
+_PHOTO_BOXES: dict[int, tuple[weakref.ref, weakref.ref, Box]] = {}
+
+
+def _forget_photo_box(key: int, ref: weakref.ref) -> None:
+    with _LOCK:
+        entry = _PHOTO_BOXES.get(key)
+        if entry is not None and entry[0] is ref:
+            del _PHOTO_BOXES[key]
+
+
+def mark_photo_box(image: np.ndarray, photo: np.ndarray, box: Box) -> np.ndarray:
+    """Record that ``image`` equals ``photo`` (the same shape) outside ``box``; return ``image``
+    (made read-only).
+
+    The Blend marks its composite so: a viewer that showed the last composite
+    of the same photo converts again only where either composite differs
+    from the photo (:func:`known_photo_box`).
+    """
+    key = id(image)
+    ref = weakref.ref(image, lambda r, k=key: _forget_photo_box(k, r))
+    with _LOCK:
+        _PHOTO_BOXES[key] = (ref, weakref.ref(photo), tuple(int(v) for v in box))
+    image.flags.writeable = False
+    return image
+
+
+def known_photo_box(image: np.ndarray) -> tuple[np.ndarray, Box] | None:
+    """``(photo, box)`` that :func:`mark_photo_box` recorded for this very array, while the photo
+    lives; else None."""
+    with _LOCK:
+        entry = _PHOTO_BOXES.get(id(image))
+    if entry is None or entry[0]() is not image:
+        return None
+    photo = entry[1]()
+    return None if photo is None else (photo, entry[2])
 
 
 def union(boxes) -> Box:

@@ -115,3 +115,61 @@ def test_a_frame_reduced_for_display_is_its_area_mean(channels):
         assert got.shape == (size[1], size[0], channels) and got.dtype == np.float32
         want = cv2.resize(a, size, interpolation=cv2.INTER_AREA).reshape(got.shape)
         assert np.abs(got - want).max() < 0.01
+
+
+def test_a_drag_s_composites_are_encoded_again_only_where_they_changed_and_equal_a_whole_encoding():
+    """FrameEncoder against to_rgb8 of the whole frame, frame after frame: blended composites of
+    one photo with a moving object, then new settings, false colour, another photo, an unmarked
+    array.  The same bytes every time; the encoding is redone only in the boxes."""
+    from app.display import FrameEncoder
+    from renderer.fast_blend import blend_frame
+    from renderer.layer_support import known_photo_box, mark_support
+
+    rng = np.random.default_rng(7)
+    h, w = 240, 320
+    photos = [rng.random((h, w, 3), dtype=np.float32) * 1.5 for _ in range(2)]
+
+    def composite(photo, k):
+        y0, x0 = 20 + 13 * k, 30 + 21 * k
+        box = (y0, y0 + 60, x0, x0 + 80)
+        layers = []
+        for c in (1, 1, 3, 3):
+            a = np.zeros((h, w, c), np.float32)
+            a[box[0]:box[1], box[2]:box[3]] = rng.random((60, 80, c), dtype=np.float32)
+            layers.append(mark_support(a, box))
+        return blend_frame(photo, *layers)
+
+    enc = FrameEncoder()
+    calls = []
+    import app.display as display
+    real = display.to_rgb8
+
+    def counting(array, **kw):
+        calls.append(array.shape[:2])
+        return real(array, **kw)
+
+    display.to_rgb8 = counting
+    try:
+        frames = [(photos[0], k, {}) for k in range(5)]
+        frames += [(photos[0], 5, {"exposure": 1.0}), (photos[0], 6, {"exposure": 1.0, "channel": "L"}),
+                   (photos[0], 7, {"false_colour": True}), (photos[1], 8, {}), (photos[1], 9, {})]
+        for photo, k, settings in frames:
+            c = composite(photo, k)
+            assert known_photo_box(c) is not None and known_photo_box(c)[0] is photo
+            calls.clear()
+            got = enc.encode(c, **settings)
+            assert np.array_equal(got, real(c, **settings)), (k, settings)
+        plain = photos[1] * 0.5                          # no photo box: encoded whole
+        assert np.array_equal(enc.encode(plain), real(plain))
+    finally:
+        display.to_rgb8 = real
+    # the last composite of photo 1 followed photo 1's other one: only their boxes were encoded
+    enc2 = FrameEncoder()
+    display.to_rgb8 = counting
+    try:
+        enc2.encode(composite(photos[1], 0))
+        calls.clear()
+        enc2.encode(composite(photos[1], 1))
+        assert len(calls) == 1 and calls[0][0] * calls[0][1] < h * w / 2, calls
+    finally:
+        display.to_rgb8 = real
