@@ -180,6 +180,13 @@ def to_rgb8(array: np.ndarray, *, channel: str = "RGB", exposure: float = 0.0,
     return np.ascontiguousarray(out)
 
 
+#: :class:`FrameEncoder` converts only the changed box of frames of at least this many pixels
+#: (1080p, not a half-size proxy frame) ...
+INCREMENTAL_MIN_PIXELS = 1_000_000
+#: ... when that box is at most this share of the frame.
+INCREMENTAL_MAX_SHARE = 0.5
+
+
 class FrameEncoder:
     """:func:`to_rgb8` for frame after frame of a drag: a composite of the same photo as the last
     one is encoded again only where either of them differs from the photo.
@@ -189,7 +196,10 @@ class FrameEncoder:
     the two composites are the photo's own pixels, and the encoding is per
     pixel, so the last picture's pixels are this one's there.  False colour is
     scaled by the whole frame, and an unmarked array has no such box: those are
-    encoded whole.  The pictures returned are never written afterwards.
+    encoded whole, and so is a frame under :data:`INCREMENTAL_MIN_PIXELS` or one
+    whose changed box is over :data:`INCREMENTAL_MAX_SHARE` of it (copying the
+    last picture would cost more than it saves).  The pictures returned are
+    never written afterwards.
     """
 
     def __init__(self) -> None:
@@ -205,13 +215,16 @@ class FrameEncoder:
         if mark is None or settings.get("false_colour"):
             return to_rgb8(array, **settings)
         photo, box = mark
-        if last is not None and last[0]() is photo and last[2] == settings and last[3].shape[:2] == array.shape[:2]:
+        h, w = array.shape[:2]
+        changed = union([box, last[1]]) if last is not None else None
+        if (last is not None and last[0]() is photo and last[2] == settings and last[3].shape[:2] == (h, w)
+                and h * w >= INCREMENTAL_MIN_PIXELS
+                and (changed[1] - changed[0]) * (changed[3] - changed[2]) <= INCREMENTAL_MAX_SHARE * h * w):
             out = last[3].copy()
-            changed = union([box, last[1]])
             if changed != EMPTY:
                 y0, y1, x0, x1 = changed
                 out[y0:y1, x0:x1] = to_rgb8(array[y0:y1, x0:x1], **settings)
-        else:
+        else:       # a small frame, or most of it changed: the copy would cost more than it saves
             out = to_rgb8(array, **settings)
         self._last = (weakref.ref(photo), box, dict(settings), out)
         return out

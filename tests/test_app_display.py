@@ -117,7 +117,7 @@ def test_a_frame_reduced_for_display_is_its_area_mean(channels):
         assert np.abs(got - want).max() < 0.01
 
 
-def test_a_drag_s_composites_are_encoded_again_only_where_they_changed_and_equal_a_whole_encoding():
+def test_a_drag_s_composites_are_encoded_again_only_where_they_changed_and_equal_a_whole_encoding(monkeypatch):
     """FrameEncoder against to_rgb8 of the whole frame, frame after frame: blended composites of
     one photo with a moving object, then new settings, false colour, another photo, an unmarked
     array.  The same bytes every time; the encoding is redone only in the boxes."""
@@ -125,8 +125,10 @@ def test_a_drag_s_composites_are_encoded_again_only_where_they_changed_and_equal
     from renderer.fast_blend import blend_frame
     from renderer.layer_support import known_photo_box, mark_support
 
+    import app.display as display
     rng = np.random.default_rng(7)
     h, w = 240, 320
+    monkeypatch.setattr(display, "INCREMENTAL_MIN_PIXELS", h * w)     # this small frame counts as large
     photos = [rng.random((h, w, 3), dtype=np.float32) * 1.5 for _ in range(2)]
 
     def composite(photo, k):
@@ -141,7 +143,6 @@ def test_a_drag_s_composites_are_encoded_again_only_where_they_changed_and_equal
 
     enc = FrameEncoder()
     calls = []
-    import app.display as display
     real = display.to_rgb8
 
     def counting(array, **kw):
@@ -171,5 +172,9 @@ def test_a_drag_s_composites_are_encoded_again_only_where_they_changed_and_equal
         calls.clear()
         enc2.encode(composite(photos[1], 1))
         assert len(calls) == 1 and calls[0][0] * calls[0][1] < h * w / 2, calls
+        monkeypatch.setattr(display, "INCREMENTAL_MIN_PIXELS", h * w + 1)      # a small frame: whole
+        calls.clear()
+        enc2.encode(composite(photos[1], 2))
+        assert calls == [(h, w)]
     finally:
         display.to_rgb8 = real
