@@ -123,7 +123,8 @@ def test_a_drag_s_composites_are_encoded_again_only_where_they_changed_and_equal
     array.  The same bytes every time; the encoding is redone only in the boxes."""
     from app.display import FrameEncoder
     from renderer.fast_blend import blend_frame
-    from renderer.layer_support import known_photo_box, mark_support
+    from renderer.layer_support import known_photo_box
+    from test_frame_buffers import effect_layers
 
     import app.display as display
     rng = np.random.default_rng(7)
@@ -133,13 +134,7 @@ def test_a_drag_s_composites_are_encoded_again_only_where_they_changed_and_equal
 
     def composite(photo, k):
         y0, x0 = 20 + 13 * k, 30 + 21 * k
-        box = (y0, y0 + 60, x0, x0 + 80)
-        layers = []
-        for c in (1, 1, 3, 3):
-            a = np.zeros((h, w, c), np.float32)
-            a[box[0]:box[1], box[2]:box[3]] = rng.random((60, 80, c), dtype=np.float32)
-            layers.append(mark_support(a, box))
-        return blend_frame(photo, *layers)
+        return blend_frame(photo, *effect_layers(rng, h, w, (y0, y0 + 60, x0, x0 + 80)))
 
     enc = FrameEncoder()
     calls = []

@@ -22,6 +22,18 @@ def _box(draw_values, h, w):
     return (y0 * h // 100, max(y1 * h // 100, y0 * h // 100 + 1), x0 * w // 100, max(x1 * w // 100, x0 * w // 100 + 1))
 
 
+def effect_layers(rng, h: int, w: int, box) -> list[np.ndarray]:
+    """S, A (one channel) and C, R (three) of an object in ``box`` (y0, y1, x0, x1): random inside,
+    0 outside, each marked with the box, as the nodes make them (also used by test_app_display)."""
+    y0, y1, x0, x1 = box
+    layers = []
+    for c in (1, 1, 3, 3):
+        a = np.zeros((h, w, c), np.float32)
+        a[y0:y1, x0:x1] = rng.random((y1 - y0, x1 - x0, c), dtype=np.float32)
+        layers.append(mark_support(a, box))
+    return layers
+
+
 boxes = st.lists(st.integers(0, 100), min_size=4, max_size=4).map(lambda v: _box(v, *SHAPE[:2]))
 
 
@@ -107,17 +119,7 @@ def test_the_blend_of_a_drag_is_bit_identical_to_fresh_buffers_and_reuses_them(m
     h, w = 360, 640
     photo = rng.random((h, w, 3), dtype=np.float32)
 
-    def frame(k):
-        y0, x0 = 40 + 20 * k, 60 + 37 * k
-        box = (y0, y0 + 90, x0, x0 + 120)
-        layers = []
-        for c in (1, 1, 3, 3):
-            a = np.zeros((h, w, c), np.float32)
-            a[box[0]:box[1], box[2]:box[3]] = rng.random((90, 120, c), dtype=np.float32)
-            layers.append(mark_support(a, box))
-        return layers
-
-    frames = [frame(k) for k in range(6)]
+    frames = [effect_layers(rng, h, w, (40 + 20 * k, 130 + 20 * k, 60 + 37 * k, 180 + 37 * k)) for k in range(6)]
     pool = FrameBuffers()
     monkeypatch.setattr(fast_blend, "FRAMES", pool)
     pooled = []
