@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import weakref
 from pathlib import Path
 from typing import Any
 
@@ -203,12 +204,10 @@ class FrameEncoder:
     """
 
     def __init__(self) -> None:
-        self._last = None       # (weakref to the photo, box, settings, picture)
+        self._last: _Encoded | None = None
 
     def encode(self, array: np.ndarray, **settings) -> np.ndarray:
         """``to_rgb8(array, **settings)``: (H, W, 3) uint8, C-contiguous, a new array."""
-        import weakref
-
         from renderer.layer_support import EMPTY, known_photo_box, union
         mark = known_photo_box(array)
         last, self._last = self._last, None
@@ -216,18 +215,28 @@ class FrameEncoder:
             return to_rgb8(array, **settings)
         photo, box = mark
         h, w = array.shape[:2]
-        changed = union([box, last[1]]) if last is not None else None
-        if (last is not None and last[0]() is photo and last[2] == settings and last[3].shape[:2] == (h, w)
-                and h * w >= INCREMENTAL_MIN_PIXELS
-                and (changed[1] - changed[0]) * (changed[3] - changed[2]) <= INCREMENTAL_MAX_SHARE * h * w):
-            out = last[3].copy()
-            if changed != EMPTY:
-                y0, y1, x0, x1 = changed
-                out[y0:y1, x0:x1] = to_rgb8(array[y0:y1, x0:x1], **settings)
-        else:       # a small frame, or most of it changed: the copy would cost more than it saves
-            out = to_rgb8(array, **settings)
-        self._last = (weakref.ref(photo), box, dict(settings), out)
+        if (last is not None and last.photo() is photo and last.settings == settings
+                and last.picture.shape[:2] == (h, w) and h * w >= INCREMENTAL_MIN_PIXELS):
+            y0, y1, x0, x1 = changed = union([box, last.box])
+            if (y1 - y0) * (x1 - x0) <= INCREMENTAL_MAX_SHARE * h * w:
+                out = last.picture.copy()
+                if changed != EMPTY:
+                    out[y0:y1, x0:x1] = to_rgb8(array[y0:y1, x0:x1], **settings)
+                self._last = _Encoded(weakref.ref(photo), box, dict(settings), out)
+                return out
+        out = to_rgb8(array, **settings)    # a small frame, or most of it changed: a copy would cost more
+        self._last = _Encoded(weakref.ref(photo), box, dict(settings), out)
         return out
+
+
+@dataclasses.dataclass(frozen=True)
+class _Encoded:
+    """:class:`FrameEncoder`'s last picture: of a composite of ``photo`` that differs from it in ``box``."""
+
+    photo: weakref.ref
+    box: tuple[int, int, int, int]
+    settings: dict
+    picture: np.ndarray
 
 
 def reduce_for_display(array: np.ndarray, width: int, height: int) -> np.ndarray:

@@ -113,14 +113,17 @@ class FrameBuffers:
                     del self._slots[key]
         return total <= self.max_bytes
 
-    def _new(self, key: tuple, pooled: bool) -> np.ndarray:
+    def _new(self, key: tuple, pooled: bool) -> tuple[np.ndarray, _Slot | None]:
+        """A new buffer of ``key`` and, when ``pooled``, the pool's slot for it."""
         kind, shape = key
         a = np.zeros(shape, np.float32) if kind == "zeros" else np.empty(shape, np.float32)
         self.made += 1
+        slot = None
         if pooled:
+            slot = _Slot(a)
             with self._lock:
-                self._slots.setdefault(key, []).append(_Slot(a))
-        return a
+                self._slots.setdefault(key, []).append(slot)
+        return a, slot
 
     def zeros(self, shape: tuple[int, ...]) -> np.ndarray:
         """An (H, W, C) float32 array of zeros, the caller's to write and then mark.
@@ -143,7 +146,7 @@ class FrameBuffers:
             return np.zeros(shape, np.float32)
         claimed, room = self._free_slot(("zeros", shape))
         if claimed is None:
-            return self._new(("zeros", shape), room)
+            return self._new(("zeros", shape), room)[0]
         a = claimed.array
         _clear_box(a, claimed.support)
         self.reused += 1
@@ -170,9 +173,8 @@ class FrameBuffers:
             return _copy_outside(np.empty_like(photo), photo, box)
         claimed, room = self._free_slot(("photo", shape))
         if claimed is None:
-            out = self._new(("photo", shape), room)
+            out, slot = self._new(("photo", shape), room)
             _copy_outside(out, photo, box)
-            slot = self._slot_of(out)
         else:
             out, slot = claimed.array, claimed.slot
             if claimed.photo is not None and claimed.photo() is photo:
@@ -185,13 +187,6 @@ class FrameBuffers:
             with self._lock:
                 slot.photo, slot.box = weakref.ref(photo), tuple(int(v) for v in box)
         return out
-
-    def _slot_of(self, a: np.ndarray) -> _Slot | None:
-        with self._lock:
-            for slot in self._slots.get(("photo", a.shape), ()):
-                if slot.array is a:
-                    return slot
-        return None
 
     def clear(self) -> None:
         """Drop every pooled buffer (those still in use stay with their holders)."""

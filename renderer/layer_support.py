@@ -33,14 +33,17 @@ Box = tuple[int, int, int, int]
 EMPTY: Box = (0, 0, 0, 0)
 
 _BOXES: dict[int, tuple[weakref.ref, Box]] = {}
+#: id -> (the composite, the photo it equals outside the box, the box): mark_photo_box
+_PHOTO_BOXES: dict[int, tuple[weakref.ref, weakref.ref, Box]] = {}
 _LOCK = threading.Lock()
 
 
-def _forget(key: int, ref: weakref.ref) -> None:
+def _forget(table: dict, key: int, ref: weakref.ref) -> None:
+    """Drop ``table[key]`` once its array is gone (unless the id was marked again since)."""
     with _LOCK:
-        entry = _BOXES.get(key)
+        entry = table.get(key)
         if entry is not None and entry[0] is ref:
-            del _BOXES[key]
+            del table[key]
 
 
 def mark_support(layer: np.ndarray, box: Box | None) -> np.ndarray:
@@ -59,7 +62,7 @@ def mark_support(layer: np.ndarray, box: Box | None) -> np.ndarray:
     y0, y1, x0, x1 = max(0, y0), min(h, y1), max(0, x0), min(w, x1)
     clipped = EMPTY if y1 <= y0 or x1 <= x0 else (y0, y1, x0, x1)
     key = id(layer)
-    ref = weakref.ref(layer, lambda r, k=key: _forget(k, r))
+    ref = weakref.ref(layer, lambda r, k=key: _forget(_BOXES, k, r))
     with _LOCK:
         _BOXES[key] = (ref, clipped)
     layer.flags.writeable = False
@@ -90,14 +93,6 @@ def forget_support(layer: np.ndarray) -> Box | None:
     return entry[1]
 
 
-_PHOTO_BOXES: dict[int, tuple[weakref.ref, weakref.ref, Box]] = {}
-
-
-def _forget_photo_box(key: int, ref: weakref.ref) -> None:
-    with _LOCK:
-        entry = _PHOTO_BOXES.get(key)
-        if entry is not None and entry[0] is ref:
-            del _PHOTO_BOXES[key]
 
 
 def mark_photo_box(image: np.ndarray, photo: np.ndarray, box: Box) -> np.ndarray:
@@ -109,7 +104,7 @@ def mark_photo_box(image: np.ndarray, photo: np.ndarray, box: Box) -> np.ndarray
     from the photo (:func:`known_photo_box`).
     """
     key = id(image)
-    ref = weakref.ref(image, lambda r, k=key: _forget_photo_box(k, r))
+    ref = weakref.ref(image, lambda r, k=key: _forget(_PHOTO_BOXES, k, r))
     with _LOCK:
         _PHOTO_BOXES[key] = (ref, weakref.ref(photo), tuple(int(v) for v in box))
     image.flags.writeable = False

@@ -21,7 +21,8 @@ object does to another is added at render time:
   sphere subtends, uniformly in solid angle, so every ray goes where an
   occluder can be; a vertex inside a sphere samples its whole hemisphere.
   Only directions above the horizon count (``T`` has no light from below
-  it); the rays are made by a compiled loop (:mod:`renderer.cone_kernels`).  Rays start from at most :data:`MAX_CAST_VERTICES` vertices of each
+  it); the rays are made by a compiled loop (:mod:`renderer.cone_kernels`).
+  Rays start from at most :data:`MAX_CAST_VERTICES` vertices of each
   receiver (a fixed random subset; the other vertices take their nearest
   one's value).  The directions are a fixed stratified set per vertex (seeded), so a still
   scene gives the same layers frame after frame, and ``ΔT`` is averaged over
