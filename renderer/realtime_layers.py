@@ -16,6 +16,7 @@ from . import glossy
 from .camera import PhotoCamera
 from .compositing import blend
 from .errors import InputError
+from .frame_buffers import FRAMES
 from .layer_support import EMPTY, known_support, mark_support
 from .placement import Placement
 from .sh import SH_COUNT
@@ -144,7 +145,7 @@ class RenderedLayers:
         planes = [np.ascontiguousarray(masks[win][..., k], np.float32) for k in range(count)]
 
         def full(inside: np.ndarray) -> np.ndarray:
-            layer = np.zeros((h, w, 1), np.float32)
+            layer = FRAMES.zeros((h, w, 1))
             if box != EMPTY:
                 layer[win] = inside[..., None]
             return mark_support(layer, box)
