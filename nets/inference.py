@@ -40,6 +40,11 @@ class NetModel:
     metadata: dict = field(default_factory=dict)
     #: sessions with fewer intra-op threads, made on first use (by thread count)
     narrow: dict = field(default_factory=dict)
+    #: the model cut at its frame-wide statistics (nets.region_run), made on first use;
+    #: False: it cannot be cut
+    split: object = None
+    #: (statistics, box) sessions of :attr:`split`, by thread count
+    boxed: dict = field(default_factory=dict)
 
     def session_for(self, threads: int | None):
         """The session with ``threads`` intra-op threads (None or
@@ -52,6 +57,46 @@ class NetModel:
             if threads not in self.narrow:
                 self.narrow[threads] = _open_session(self.path, threads)
             return self.narrow[threads]
+
+    def region_model(self):
+        """This network cut at its frame-wide statistics (:class:`nets.region_run.SplitModel`),
+        or None when it cannot run on a box of its grid."""
+        with _LOCK:
+            if self.split is None:
+                from .region_run import split_model
+                self.split = split_model(Path(self.path).read_bytes()) or False
+            return self.split or None
+
+    def run_in_box(self, box: tuple[int, int, int, int], threads: int | None = None,
+                   **inputs: np.ndarray) -> dict[str, np.ndarray] | None:
+        """Run on the box ``(x0, y0, x1, y1)`` (grid pixels, half-open) of NCHW float32 inputs
+        of the whole grid: the frame-wide statistics from the whole inputs, the rest from
+        the box's crops (:mod:`nets.region_run`).  Outputs by name, (N, C, y1 − y0, x1 − x0);
+        None when the network cannot be cut (:meth:`region_model`)."""
+        split = self.region_model()
+        if split is None:
+            return None
+        key = INTRA_OP_THREADS if threads is None or threads >= INTRA_OP_THREADS else threads
+        with _LOCK:
+            if key not in self.boxed:
+                self.boxed[key] = (_open_session(split.statistics, key), _open_session(split.box, key))
+            stats_session, box_session = self.boxed[key]
+        feeds = {}
+        for t in self.spec.inputs:
+            if t.name not in inputs:
+                raise ValueError(f"{self.spec.name} network: input {t.name!r} missing")
+            feeds[t.name] = np.ascontiguousarray(inputs[t.name], dtype=np.float32)
+        x0, y0, x1, y1 = box
+        names = [t.name for t in self.spec.outputs]
+        try:
+            stats = stats_session.run(list(split.statistic_names), {k: feeds[k] for k in split.statistic_inputs})
+            crops = {k: np.ascontiguousarray(v[:, :, y0:y1, x0:x1]) for k, v in feeds.items()}
+            crops.update(zip(split.statistic_names, stats))
+            wanted = {i.name for i in box_session.get_inputs()}
+            values = box_session.run(names, {k: v for k, v in crops.items() if k in wanted})
+        except Exception as exc:  # onnxruntime raises its own exception types
+            raise InputError(f"{self.path}: running the {self.spec.name} network failed ({exc})") from None
+        return dict(zip(names, values))
 
     def run(self, threads: int | None = None, **inputs: np.ndarray) -> dict[str, np.ndarray]:
         """Run on NCHW float32 inputs named as in the spec; outputs by name.
@@ -111,7 +156,8 @@ def load_model(path: str | os.PathLike, kind: str) -> NetModel:
     return model
 
 
-def _open_session(path: str, threads: int):
+def _open_session(path: str | bytes, threads: int):
+    """An onnxruntime CPU session of an ONNX file (or serialised model) on ``threads`` threads."""
     import onnxruntime as ort
     options = ort.SessionOptions()
     options.intra_op_num_threads = threads
@@ -232,22 +278,49 @@ def estimate_roughness(model: NetModel, photo: np.ndarray,
     return _hwc(out["M"]), _hwc(out["F"])
 
 
+def _run_within(model: NetModel, output: str, within: np.ndarray | None, threads: int | None,
+                **inputs: np.ndarray) -> np.ndarray:
+    """``output`` (h, w, C) of the network on the whole grid, or, with a support weight
+    ``within`` (h, w, 1) and a network that can be cut (nets.region_run), on the box
+    around the support only: zeros outside the box; inside it the whole grid's values
+    to the box margin's rounding."""
+    if within is not None:
+        split = model.region_model()
+        if split is not None:
+            from .region_run import support_box
+            h, w = within.shape[:2]
+            channels = next(t.channels for t in model.spec.outputs if t.name == output)
+            out = np.zeros((h, w, channels), np.float32)
+            box = support_box(within, split.margin, split.multiple)
+            if box is not None:
+                x0, y0, x1, y1 = box
+                out[y0:y1, x0:x1] = _hwc(model.run_in_box(box, threads, **inputs)[output])
+            return out
+    return _hwc(model.run(threads, **inputs)[output])
+
+
 def refine_shadow(model: NetModel, photo: np.ndarray, shadow_inputs: np.ndarray,
-                  threads: int | None = None) -> np.ndarray:
+                  threads: int | None = None, within: np.ndarray | None = None) -> np.ndarray:
     """Eq. 14: ``S`` (h, w, 1) at the size of ``shadow_inputs`` (h, w, 9);
-    the photo is resampled to that size."""
+    the photo is resampled to that size.
+
+    ``within`` (h, w, 1) float32: a support weight (renderer.effect_support) the caller
+    multiplies ``S`` by; the network then runs on the box around it only (zeros outside
+    the box, see :mod:`nets.region_run`)."""
     h, w = shadow_inputs.shape[:2]
-    out = model.run(threads, B=_nchw(_MEMO.resize(photo, w, h)), shadow_inputs=_nchw(shadow_inputs))
-    return _hwc(out["S"])
+    return _run_within(model, "S", within, threads, B=_nchw(_MEMO.resize(photo, w, h)),
+                       shadow_inputs=_nchw(shadow_inputs))
 
 
 def refine_reflection(model: NetModel, features: np.ndarray, refl_glossy: np.ndarray,
-                      refl_spec: np.ndarray, threads: int | None = None) -> np.ndarray:
+                      refl_spec: np.ndarray, threads: int | None = None,
+                      within: np.ndarray | None = None) -> np.ndarray:
     """Eq. 16: ``R'`` (h, w, 3) at the size of the reflection inputs (h, w, 3);
-    the features are resampled to that size if they differ."""
+    the features are resampled to that size if they differ.  ``within``: as for
+    :func:`refine_shadow`."""
     h, w = refl_glossy.shape[:2]
     if refl_spec.shape[:2] != (h, w):
         raise InputError(f"the glossy reflection input is {w}x{h} but the specular one is "
                          f"{refl_spec.shape[1]}x{refl_spec.shape[0]}")
-    out = model.run(threads, F=_nchw(resize(features, w, h)), refl_glossy=_nchw(refl_glossy), refl_spec=_nchw(refl_spec))
-    return _hwc(out["R_prime"])
+    return _run_within(model, "R_prime", within, threads, F=_nchw(resize(features, w, h)),
+                       refl_glossy=_nchw(refl_glossy), refl_spec=_nchw(refl_spec))

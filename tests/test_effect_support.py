@@ -189,3 +189,30 @@ def test_the_default_graph_tells_the_blend_where_its_layers_are_and_blends_as_eq
     assert all(b is not None and b != EMPTY for b in boxes.values()), boxes
     s, a, c, r = (confined[k].copy() for k in keys)
     assert np.array_equal(confined["blend.composite"], blend(img, s, a, c, r))
+
+
+def test_the_networks_on_the_support_box_give_the_whole_grids_output_there(runs, tmp_path):
+    """``extent`` 'support' (the default) runs the confined networks on the box around the support
+    (nets.region_run); 'frame' and version-2 graphs on the whole grid: the same floats to 1e-4 of
+    the layers' peak, and version 2 the frame run bit for bit."""
+    img, boxed, _, _ = runs
+    path, _ = _photo(tmp_path)
+    g = _graph(path)
+    for node in ("shadow", "reflection"):
+        assert g.node(node).params["extent"] == "support"
+        g.set_param(node, "extent", "frame")
+    frame = _run(g)
+    doc = json.loads((RESOURCES_DIR / "graphs" / "default.json").read_text())
+    for node in ("shadow", "reflection"):
+        doc["nodes"][node]["version"] = 2
+        del doc["nodes"][node]["params"]["extent"]
+    v2 = _run(_graph(path, json.dumps(doc)))
+    for port in ("shadow.shadow", "reflection.reflection", "blend.composite"):
+        assert np.array_equal(v2[port], frame[port]), port
+        peak = float(np.abs(frame[port]).max())
+        assert peak > 0.0, port
+        assert np.abs(boxed[port] - frame[port]).max() <= 1e-4 * peak, port
+    # the shadow net's correction is there to be kept: the raw shadow alone is further off
+    raw = boxed["render.shadow_inputs"].sum(axis=-1, keepdims=True)
+    from nets.inference import resize
+    assert np.abs(resize(raw, W, H) * (frame["shadow.shadow"] > 0) - frame["shadow.shadow"]).max() > 1e-3

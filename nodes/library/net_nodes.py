@@ -99,9 +99,12 @@ register(NodeSchema(
 
 def _migrate_confined(version: int, params: dict) -> dict:
     """Version 1 left the networks' output unconfined (and the reflection's
-    mask from the roughness network): keep what such graphs rendered."""
+    mask from the roughness network); version 2 ran the networks on the whole
+    grid: keep what such graphs rendered."""
     if version < 2:
         params.setdefault("confine", False)
+    if version < 3:
+        params.setdefault("extent", "frame")
     return params
 
 
@@ -117,6 +120,23 @@ def _confine_param():
     return Param("confine", "bool", True,
                  "keep the network's output to where the raw PRT layers say the object affects the floor "
                  "(SPEC §2, effects' support): outside it the shadow is 0 and the composite the photo")
+
+
+#: The network nodes' ``extent`` choices: where a confined network runs.
+EXTENTS = ("support", "frame")
+
+
+def _extent_param():
+    return Param("extent", "choice", "support",
+                 "where a confined network runs (SPEC §2, effects' support): 'support' on the box around the "
+                 "support grown by two of the U-Net's deepest cells (3-6x faster; inside the support the same "
+                 "output to about 1e-5), 'frame' on the whole network grid; unconfined, always the frame",
+                 choices=EXTENTS)
+
+
+def _within(params, support):
+    """The support weight to run the network within, or None for the whole grid."""
+    return support if params["extent"] == "support" else None
 
 
 #: The network nodes' ``floor`` choices: the roughness network's estimate, or one of SPEC §3's reference floors.
@@ -135,10 +155,13 @@ def _shadow_net(ctx, inputs, params):
     if x.shape[2] != 9:
         raise PortValueError("shadow_inputs", f"has {x.shape[2]} channels; the shadow network takes the 9 "
                                               f"channels c_i·S_diff,n^i / Σ c·S_diff,d (PRT Render's shadow_inputs)")
-    s = refine_shadow(_model(ctx, params, "shadow"), inputs["background"], x, ctx.threads)
+    model = _model(ctx, params, "shadow")
     if params["confine"]:
         from renderer.effect_support import shadow_support
-        s = s * shadow_support(x)
+        support = shadow_support(x)
+        s = refine_shadow(model, inputs["background"], x, ctx.threads, _within(params, support)) * support
+    else:
+        s = refine_shadow(model, inputs["background"], x, ctx.threads)
     return {"shadow": _to_photo(s, inputs["background"])}
 
 
@@ -146,13 +169,13 @@ register(NodeSchema(
     type_id="shadow_net", title="Shadow Network", category="Networks",
     description="Refines the diffuse shadow from the photo and the 9 shadow channels (paper Eq. 14), confined "
                 "to where the raw shadow is; bypassed, it passes the raw shadow (paper Table 2 'raw shadow').",
-    execute=_shadow_net, version=2, migrate=_migrate_confined,
+    execute=_shadow_net, version=3, migrate=_migrate_confined,
     inputs=(Port("background", PortType.IMAGE, "the photo B (gives the output size)"),
             Port("shadow_inputs", PortType.FEATURES, "c_i·S_diff,n^i / Σ c·S_diff,d, 9 channels (network resolution)"),
             Port("raw_shadow", PortType.MASK, "S_diff at photo size (Raw Shadow node): passed through when bypassed",
                  optional=True, bypass_only=True)),
     outputs=(Port("shadow", PortType.MASK, "S at photo size"),),
-    params=(_model_param("shadow"), _confine_param(),
+    params=(_model_param("shadow"), _confine_param(), _extent_param(),
             Param("floor", "choice", "estimate",
                   "the floor: 'estimate' or 'diffuse' (the network's diffuse shadow), or a reference floor of "
                   "SPEC §3 the user knows that only reflects, 'glossy' or 'mirror' (S = 0: set the Reflection "
@@ -196,12 +219,17 @@ def _reflection_net(ctx, inputs, params):
     glossy, spec = _reflection_layers(inputs, params)
     floor = params["floor"]
     if floor == "estimate":
-        r_prime = refine_reflection(_model(ctx, params, "reflection"), inputs["features"], glossy, spec, ctx.threads)
-        h, w = r_prime.shape[:2]
-        r = resize(inputs["mask"], w, h) * r_prime
+        model = _model(ctx, params, "reflection")
+        support = None
         if params["confine"]:
             from renderer.effect_support import reflection_support
-            r = r * reflection_support(glossy, spec)
+            support = reflection_support(glossy, spec)
+        r_prime = refine_reflection(model, inputs["features"], glossy, spec, ctx.threads,
+                                    None if support is None else _within(params, support))
+        h, w = r_prime.shape[:2]
+        r = resize(inputs["mask"], w, h) * r_prime
+        if support is not None:
+            r = r * support
     else:
         # A known reference floor (SPEC §3): its own PRT layer, the object's
         # reflection less the background's that it hides (Eq. 12), is the
@@ -218,7 +246,7 @@ register(NodeSchema(
                 "(paper Eq. 16), R = M∘R', confined to where the raw reflection layers are; with a known "
                 "reference floor, that floor's PRT layer R_floor − S_floor∘B instead; bypassed, it passes the raw "
                 "specular reflection (Table 2 'raw refl.').",
-    execute=_reflection_net, version=2, migrate=_migrate_reflection,
+    execute=_reflection_net, version=3, migrate=_migrate_reflection,
     inputs=(Port("background", PortType.IMAGE, "the photo B (gives the output size)"),
             Port("mask", PortType.MASK, "M from the roughness network"),
             Port("features", PortType.FEATURES, "F from the roughness network"),
@@ -230,8 +258,9 @@ register(NodeSchema(
                  "apart, for 'blocked' other than 'sh' (unconnected: refl_glossy and refl_spec as they come)",
                  optional=True)),
     outputs=(Port("reflection", PortType.IMAGE, "R = M∘R' at photo size"),
-             Port("r_prime", PortType.IMAGE, "R' at network resolution (a reference floor: its layer)")),
-    params=(_model_param("reflection"), _confine_param(),
+             Port("r_prime", PortType.IMAGE, "R' at network resolution (a reference floor: its layer; extent "
+                                             "'support': 0 outside the box the network ran on)")),
+    params=(_model_param("reflection"), _confine_param(), _extent_param(),
             Param("floor", "choice", "estimate",
                   "the floor: 'estimate' (the network, R = M∘R', M from the roughness network), or a reference "
                   "floor of SPEC §3 the user knows (albedo 0.5): 'diffuse' (R = 0), 'glossy' (GGX α 0.25: "
