@@ -75,7 +75,7 @@ def bench_pipeline(models_dir: str | None = None, frames: int = 30, warmup: int 
 
     Returns
     -------
-    dict with ``per_frame_ms`` (target 40) and its parts ``render_ms`` (PRT
+    dict with ``per_frame_ms`` (``target_ms``: :func:`frame_target_ms`) and its parts ``render_ms`` (PRT
     Render node), ``nets_ms`` (the network nodes' wall time, side by side,
     upsampling included), ``blend_ms`` (Blend node), and what was timed.
     """
@@ -117,8 +117,19 @@ def bench_pipeline(models_dir: str | None = None, frames: int = 30, warmup: int 
             "object": graph.node(mover).params["path"].rsplit("/", 1)[-1].rsplit(".", 1)[0],
             "graph": graph_file.stem, "objects": objects, "frames": frames,
             "bypassed": [n for n in ("shadow", "reflection") if graph.node(n).bypass],
-            "models": source, "random_weights": random_weights, "target_ms": 40.0,
+            "models": source, "random_weights": random_weights, "target_ms": frame_target_ms(w, h, objects),
             "load_1min": [load, os.getloadavg()[0]]}
+
+
+def frame_target_ms(width: int, height: int, objects: int) -> float | None:
+    """Issue #21's per-frame target: 40 ms for several objects at 1920×1080 or less (the paper's
+    25 fps), 25 ms for one at 1920×1080, 20 ms for one at 1280×720 or less; None above 1080p."""
+    pixels = width * height
+    if pixels > 1920 * 1080:
+        return None
+    if objects > 1:
+        return 40.0
+    return 20.0 if pixels <= 1280 * 720 else 25.0
 
 
 def drag_frames(ev: Evaluator, cache: FrameCache, move, frames: int, warmup: int) -> tuple[dict, np.ndarray]:
@@ -167,7 +178,8 @@ def print_bench_pipeline(f: dict) -> None:
     what = f"{f.get('objects', 1)} objects, {f['object']} moving" if f.get("objects", 1) > 1 else f["object"]
     print(f"per-frame path of the {f.get('graph', 'default')} graph at {f['photo']} ({what}; "
           f"{f['models']}{skipped})")
-    print(f"  {f['per_frame_ms']:.1f} ms per frame (target <= {f['target_ms']:g}): render {f['render_ms']:.1f}, "
+    target = f" (target <= {f['target_ms']:g})" if f.get("target_ms") is not None else ""
+    print(f"  {f['per_frame_ms']:.1f} ms per frame{target}: render {f['render_ms']:.1f}, "
           f"shadow + reflection net nodes at {f['network_resolution']} side by side, with their "
           f"upsampling, {f['nets_ms']:.1f}, blend {f['blend_ms']:.1f} (medians of {f['frames']} moving frames)")
     if f.get("cpu_ms_per_frame") is not None:
