@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import os
 import threading
+import weakref
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
@@ -141,6 +142,14 @@ class _Branch:
             return True
 
 
+def _is_tied(node_id: str, graph, sources: dict[str, list[str]], tied: dict[str, bool]) -> bool:
+    """Whether the node is thread-bound or fed by a thread-bound node (memoised in ``tied``)."""
+    if node_id not in tied:
+        tied[node_id] = graph.node(node_id).schema.thread_bound or any(
+            _is_tied(src, graph, sources, tied) for src in sources[node_id])
+    return tied[node_id]
+
+
 class BranchRunner:
     """An evaluator's branch scheduling (see the module docstring).
 
@@ -159,7 +168,11 @@ class BranchRunner:
     def __init__(self, evaluator, threads: int, parallel: bool = True) -> None:
         if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
             raise ValueError(f"threads must be a positive integer, got {threads!r}")
-        self.ev = evaluator
+        # weakly: an evaluator and its runner would otherwise be a reference cycle, which only
+        # the cyclic garbage collector frees; the app makes an evaluator a frame, and each kept
+        # its frame's outputs (flights, last values) until a collection, so a drag's frames could
+        # not hand their memory on (renderer.frame_buffers) and wrote into fresh pages
+        self.ev = weakref.proxy(evaluator)
         self.total = threads
         self.parallel = parallel
         self.flights = FlightTable()
@@ -242,33 +255,29 @@ class BranchRunner:
         graph = self.ev.graph
         roots = [t if isinstance(t, str) else t[0] for t in targets
                  if isinstance(t, str) or t[1] not in graph.node(t[0]).overrides]
+        # Methods, not nested recursive functions: one of those is a reference cycle
+        # (the function and its own cell) holding this runner, and with it the last
+        # frame's outputs in its flights, until the cyclic collector runs.
         sources: dict[str, list[str]] = {}
-
-        def visit(node_id: str) -> None:
-            if node_id in sources:
-                return
-            try:
-                links = self.ev.read_links(node_id)
-            except NodeError:                 # reported when the node is evaluated, in its turn
-                links = {}
-            sources[node_id] = [src for src, sport in links.values() if sport not in graph.node(src).overrides]
-            for src in sources[node_id]:
-                visit(src)
-
         for root in roots:
-            visit(root)
+            self._visit_sources(root, graph, sources)
         tied: dict[str, bool] = {}
-
-        def is_tied(node_id: str) -> bool:     # thread-bound, or fed by a thread-bound node
-            if node_id not in tied:
-                tied[node_id] = graph.node(node_id).schema.thread_bound or any(
-                    is_tied(src) for src in sources[node_id])
-            return tied[node_id]
-
-        free = [n for n in sources if not is_tied(n)]
+        free = [n for n in sources if not _is_tied(n, graph, sources, tied)]
         read_by_free = {src for n in free for src in sources[n]}
         heads = [n for n in free if n not in read_by_free and not self._cheap(n)]
         return [n for n in heads if self._needs_run(n, memo)] if len(heads) >= 2 else []
+
+    def _visit_sources(self, node_id: str, graph, sources: dict[str, list[str]]) -> None:
+        """Record in ``sources`` the nodes ``node_id`` reads from (not through overridden ports), and theirs."""
+        if node_id in sources:
+            return
+        try:
+            links = self.ev.read_links(node_id)
+        except NodeError:                     # reported when the node is evaluated, in its turn
+            links = {}
+        sources[node_id] = [src for src, sport in links.values() if sport not in graph.node(src).overrides]
+        for src in sources[node_id]:
+            self._visit_sources(src, graph, sources)
 
     def _cheap(self, node_id: str) -> bool:
         ms = self.ev.recent_run_ms(node_id)
@@ -306,27 +315,28 @@ class BranchRunner:
         while the others wait)."""
         needed_by: dict[str, int] = {}
         order: list[str] = []
-
-        def visit(node_id: str, seen: set[str]) -> None:
-            if node_id in seen or not self._needs_run(node_id, memo):
-                return
-            seen.add(node_id)
-            try:
-                links = self.ev.read_links(node_id)
-            except NodeError:                 # reported when the node is evaluated, in its turn
-                links = {}
-            for src, sport in links.values():
-                if sport not in self.ev.graph.node(src).overrides:
-                    visit(src, seen)
-            if node_id not in needed_by:
-                order.append(node_id)
-            needed_by[node_id] = needed_by.get(node_id, 0) + 1
-
         for root in roots:
-            visit(root, set())
+            self._visit_first(root, set(), memo, needed_by, order)
         return [n for n in order
                 if n not in roots and (needed_by[n] >= 2 or self.ev.graph.node(n).schema.thread_bound)
                 or n in roots and self.ev.graph.node(n).schema.thread_bound]
+
+    def _visit_first(self, node_id: str, seen: set[str], memo, needed_by: dict[str, int], order: list[str]) -> None:
+        """:meth:`_run_first`'s walk: dependencies first into ``order``, counting in ``needed_by``
+        how many branch walks reach each node."""
+        if node_id in seen or not self._needs_run(node_id, memo):
+            return
+        seen.add(node_id)
+        try:
+            links = self.ev.read_links(node_id)
+        except NodeError:                     # reported when the node is evaluated, in its turn
+            links = {}
+        for src, sport in links.values():
+            if sport not in self.ev.graph.node(src).overrides:
+                self._visit_first(src, seen, memo, needed_by, order)
+        if node_id not in needed_by:
+            order.append(node_id)
+        needed_by[node_id] = needed_by.get(node_id, 0) + 1
 
     def _run_side_by_side(self, nodes: list[str], report, memo) -> None:
         # Every branch counts as running from here until it finishes, so the

@@ -36,8 +36,11 @@ from .layer_support import EMPTY, Box, forget_support
 
 #: Buffers smaller than this (bytes) are not pooled: a fresh one costs less than the bookkeeping.
 MIN_BYTES = 1 << 20
-#: At most this many buffers of one kind and shape (frames held by the viewer and the cache, one being made).
-PER_SHAPE = 8
+#: At most this many buffers of one kind and shape: a frame makes up to five of one shape (alpha, a mask
+#: per object, the shadow's enlargement), and the app holds about four frames at once (the one being made,
+#: the cache's last, the one shown, one delivered to the GUI thread); with 8 the app's 1080p drag made
+#: 1 one-channel buffer in 25 fresh (24: none).  Only buffers in use at once are made.
+PER_SHAPE = 24
 #: At most this many bytes pooled in all (two 4K frames' five buffers are 730 MB); the free buffers of the
 #: least recently asked-for kinds and shapes go first, and beyond it a buffer is a plain array.
 MAX_BYTES = 1 << 30

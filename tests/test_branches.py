@@ -182,7 +182,8 @@ def test_the_network_branches_of_the_default_graph_run_side_by_side_with_the_sam
     assert sorted(side_by_side.last_report.executed()) == ["blend", "object", "reflection", "render", "shadow"]
     for node in ("shadow", "reflection"):
         model = load_model(resolve_path(graph.node(node).params["model"], graph.base_dir), node)
-        assert 1 in model.narrow, f"the {node} net did not run on one thread"
+        # on the box around its support (extent 'support', nets.region_run) or the whole grid
+        assert 1 in model.narrow or 1 in model.boxed, f"the {node} net did not run on one thread"
 
 
 def test_cheap_branches_run_in_turn_on_this_thread(monkeypatch):
@@ -279,3 +280,29 @@ def test_an_error_in_a_chain_started_ahead_is_its_node_s_error():
         ev.value("join", "image")
     assert "'b'" in str(err.value) and "meant to fail" in str(err.value)
     assert ev.last_report.runs["b"].error and len(_runs("b")) == 1
+
+
+def test_an_evaluator_and_its_frames_outputs_are_freed_without_the_cycle_collector():
+    """The app makes an evaluator a frame: once dropped, it and every output it held go at
+    once (no reference cycle waiting for ``gc``), so the next frame can take their memory
+    (renderer.frame_buffers)."""
+    import gc
+    import weakref
+    g = _diamond()
+    gc.collect()
+    gc.disable()
+    try:
+        ev = Evaluator(g, threads=2)
+        out = ev.value("join", "image")
+        assert np.allclose(out, 5.0)
+        gone_ev = weakref.ref(ev)
+        held = [weakref.ref(ev.last_values[n]["image"]) for n in ("src", "a", "b")]
+        del ev
+        assert gone_ev() is None
+        import time
+        deadline = time.monotonic() + 5.0         # a branch thread may still be unwinding its last frame
+        while any(r() is not None for r in held) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert all(r() is None for r in held)     # the cache of that evaluator went with it
+    finally:
+        gc.enable()
