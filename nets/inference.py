@@ -63,8 +63,8 @@ class NetModel:
         or None when it cannot run on a box of its grid."""
         with _LOCK:
             if self.split is None:
-                from .region_run import split_model
-                self.split = split_model(Path(self.path).read_bytes()) or False
+                from .region_run import cached_split
+                self.split = cached_split(Path(self.path).read_bytes()) or False
             return self.split or None
 
     def run_in_box(self, box: tuple[int, int, int, int], threads: int | None = None,

@@ -27,10 +27,19 @@ scale).
 A model with any other operation over the pixels (a global pool, a
 fully-connected layer, a reduction that is not a mean) is not split
 (:func:`split_model` returns None) and runs on the whole frame.
+
+Cutting needs the ``onnx`` package, whose import takes over a second here
+(its ``ml_dtypes`` extension); :func:`cached_split` keeps the two models in
+Neucomp's cache folder (``region-models/``, keyed by the model file's
+SHA-256), so only the first process on a machine pays for it.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -163,6 +172,51 @@ def split_model(data: bytes) -> SplitModel | None:
     multiple = 2 ** strides
     return SplitModel(stats_model.SerializeToString(), box_model.SerializeToString(), tuple(statistics),
                       tuple(i.name for i in sg.input), multiple, MARGIN_CELLS * multiple)
+
+
+#: Version of the cut (bump when :func:`split_model` changes what it makes: older cached cuts are ignored).
+CUT_VERSION = 1
+
+
+def _cache_folder() -> Path:
+    from datagen.lighting import cache_dir
+    return cache_dir() / "region-models"
+
+
+def cached_split(data: bytes) -> SplitModel | None:
+    """:func:`split_model` of a serialised model, read from (or written to) the cache folder.
+
+    A folder that cannot be written is no error: the cut is then made in
+    memory each time.
+    """
+    key = f"{hashlib.sha256(data).hexdigest()}-v{CUT_VERSION}"
+    folder = _cache_folder()
+    record = folder / f"{key}.json"
+    try:
+        meta = json.loads(record.read_text())
+        if meta.get("split") is None:
+            return None
+        fields = meta["split"]
+        return SplitModel(statistics=(folder / f"{key}.statistics.onnx").read_bytes(),
+                          box=(folder / f"{key}.box.onnx").read_bytes(),
+                          statistic_names=tuple(fields["statistic_names"]),
+                          statistic_inputs=tuple(fields["statistic_inputs"]),
+                          multiple=int(fields["multiple"]), margin=int(fields["margin"]))
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    split = split_model(data)
+    try:
+        from renderer.atomic import atomic_write_bytes, atomic_write_text
+        os.makedirs(folder, exist_ok=True)
+        fields = None
+        if split is not None:
+            atomic_write_bytes(folder / f"{key}.statistics.onnx", split.statistics)
+            atomic_write_bytes(folder / f"{key}.box.onnx", split.box)
+            fields = {k: v for k, v in asdict(split).items() if k not in ("statistics", "box")}
+        atomic_write_text(record, json.dumps({"split": fields}))      # last: the models are in place
+    except OSError:
+        pass
+    return split
 
 
 def support_box(weight: np.ndarray, margin: int, multiple: int) -> tuple[int, int, int, int] | None:
