@@ -254,14 +254,34 @@ def reduce_for_display(array: np.ndarray, width: int, height: int) -> np.ndarray
     (height, width, C) float32: an integer area reduction (each k × k block's mean, the
     fast path of ``cv2.INTER_AREA``), then a bilinear one to the exact size.
     """
+    return shrink_picture(np.ascontiguousarray(array, np.float32), width, height)
+
+
+def shrink_picture(array: np.ndarray, width: int, height: int) -> np.ndarray:
+    """:func:`reduce_for_display`'s resampling, in ``array``'s own dtype (float32 or uint8).
+
+    An area average at a non-integer ratio costs 8 ms for a 1920 × 1080 8-bit picture
+    here; the integer reduction and the bilinear step together about 1 ms.  Shown
+    larger or at more than half size, it is the bilinear step alone.
+
+    Parameters
+    ----------
+    array : (H, W, C) float32 or uint8
+    width, height : int
+        The size it is shown at, pixels (>= 1).
+
+    Returns
+    -------
+    (height, width, C), ``array``'s dtype, C-contiguous.
+    """
     import cv2
     h, w = array.shape[:2]
-    a = np.ascontiguousarray(array, np.float32)
-    k = max(1, min(w // width, h // height))
+    a = np.ascontiguousarray(array)
+    k = max(1, min(w // int(width), h // int(height)))
     if k > 1:
         a = cv2.resize(a, (w // k, h // k), interpolation=cv2.INTER_AREA)
     out = cv2.resize(a, (int(width), int(height)), interpolation=cv2.INTER_LINEAR)
-    return out.reshape(int(height), int(width), array.shape[2])
+    return np.ascontiguousarray(out.reshape(int(height), int(width), array.shape[2]))
 
 
 def encode_srgb8(x: np.ndarray, gain: float = 1.0) -> np.ndarray:

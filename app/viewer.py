@@ -22,7 +22,7 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QHBoxLayout
 
 from . import scene, theme
 from .display import (FrameEncoder, channel_choices, describe, layer_array, pick_channel, reduce_for_display,
-                      stack_layers, to_rgb8)
+                      shrink_picture, stack_layers, to_rgb8)
 from .placement import GIZMO_RADIUS_MM, PlacementController
 from .settings import set_viewer_roi, viewer_roi
 from .viewer_roi import HANDLE_TOLERANCE_PX, RoiEditor, RoiPicture, paint_roi, roi_gesture_lines, roi_readout
@@ -254,15 +254,13 @@ class ViewerCanvas(QWidget):
                 # smoothly (not as pixels) even when it is enlarged
                 key = (self._picture_serial, round(self.zoom, 6))
                 if key != self._scaled_key:
-                    import cv2
                     tw, th = max(1, round(target.width())), max(1, round(target.height()))
                     # Area averaging at non-integer ratios costs 15 ms a frame at
                     # 1280x720 -> 900 px; down to half size bilinear samples every
-                    # source pixel and looks the same, at a fifth of the time.
-                    scale = tw / self.rgb8.shape[1]
-                    how = cv2.INTER_LINEAR if scale >= 0.5 else cv2.INTER_AREA
+                    # source pixel and looks the same, at a fifth of the time; below
+                    # half, an integer area step first (8 ms -> 1 ms at 1080p).
                     self._scaled_rgb = self.rgb8 if (th, tw) == self.rgb8.shape[:2] else \
-                        np.ascontiguousarray(cv2.resize(self.rgb8, (tw, th), interpolation=how))
+                        shrink_picture(self.rgb8, tw, th)
                     self._scaled = QImage(self._scaled_rgb.data, tw, th, 3 * tw, QImage.Format.Format_RGB888)
                     self._scaled_key = key
                 p.drawImage(target.topLeft(), self._scaled)

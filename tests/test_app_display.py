@@ -117,6 +117,28 @@ def test_a_frame_reduced_for_display_is_its_area_mean(channels):
         assert np.abs(got - want).max() < 0.01
 
 
+def test_an_8_bit_picture_shrunk_for_the_viewer_is_its_area_mean():
+    """The viewer's scaling of an 8-bit picture (app.display.shrink_picture): its dtype and
+    size; below half size within two levels of the area mean on smooth content; at half size
+    exactly the area mean; above half size the bilinear resampling, as before."""
+    import cv2
+    from app.display import shrink_picture
+    h, w = 1080, 1920
+    y, x = np.mgrid[0:h, 0:w].astype(np.float32)
+    a = np.clip(np.stack([255 * (x / w) ** 2, 255 * y / h, 128 + 60 * np.sin(x / 97.0)], axis=-1), 0, 255)
+    a = a.astype(np.uint8)
+    for size in ((880, 495), (700, 394), (960, 540), (1200, 675), (2400, 1350)):
+        got = shrink_picture(a, *size)
+        assert got.shape == (size[1], size[0], 3) and got.dtype == np.uint8 and got.flags.c_contiguous
+        area = cv2.resize(a, size, interpolation=cv2.INTER_AREA).astype(int)
+        if size[0] * 2 <= w:
+            assert np.abs(got.astype(int) - area).max() <= 2, size
+        if size == (960, 540):
+            assert np.array_equal(got, area)
+        if size[0] * 2 > w:
+            assert np.array_equal(got, cv2.resize(a, size, interpolation=cv2.INTER_LINEAR))
+
+
 def test_a_drag_s_composites_are_encoded_again_only_where_they_changed_and_equal_a_whole_encoding(monkeypatch):
     """FrameEncoder against to_rgb8 of the whole frame, frame after frame: blended composites of
     one photo with a moving object, then new settings, false colour, another photo, an unmarked
