@@ -197,23 +197,27 @@ def cached_split(data: bytes) -> SplitModel | None:
         if meta.get("split") is None:
             return None
         fields = meta["split"]
-        return SplitModel(statistics=(folder / f"{key}.statistics.onnx").read_bytes(),
-                          box=(folder / f"{key}.box.onnx").read_bytes(),
-                          statistic_names=tuple(fields["statistic_names"]),
-                          statistic_inputs=tuple(fields["statistic_inputs"]),
-                          multiple=int(fields["multiple"]), margin=int(fields["margin"]))
-    except (OSError, ValueError, KeyError, TypeError):
-        pass
+        parts = {name: (folder / f"{key}.{name}.onnx").read_bytes() for name in ("statistics", "box")}
+        if all(hashlib.sha256(data).hexdigest() == meta["sha256"][name] for name, data in parts.items()):
+            return SplitModel(statistics=parts["statistics"], box=parts["box"],
+                              statistic_names=tuple(fields["statistic_names"]),
+                              statistic_inputs=tuple(fields["statistic_inputs"]),
+                              multiple=int(fields["multiple"]), margin=int(fields["margin"]))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        pass                          # not cached, or damaged: cut again
     split = split_model(data)
     try:
         from renderer.atomic import atomic_write_bytes, atomic_write_text
         os.makedirs(folder, exist_ok=True)
-        fields = None
+        fields, digests = None, {}
         if split is not None:
-            atomic_write_bytes(folder / f"{key}.statistics.onnx", split.statistics)
-            atomic_write_bytes(folder / f"{key}.box.onnx", split.box)
+            for name in ("statistics", "box"):
+                data = getattr(split, name)
+                atomic_write_bytes(folder / f"{key}.{name}.onnx", data)
+                digests[name] = hashlib.sha256(data).hexdigest()
             fields = {k: v for k, v in asdict(split).items() if k not in ("statistics", "box")}
-        atomic_write_text(record, json.dumps({"split": fields}))      # last: the models are in place
+        # last, once the models are in place; their digests catch a damaged file
+        atomic_write_text(record, json.dumps({"split": fields, "sha256": digests}))
     except OSError:
         pass
     return split

@@ -102,3 +102,23 @@ def test_only_frame_wide_means_are_cut():
     assert np.allclose(y, x[:, :, 1:4, 2:6] / x.mean())
     assert split_model(_tiny_model("ReduceMax")) is None
     assert split_model(_tiny_model("GlobalAveragePool")) is None
+
+
+def test_the_cut_is_cached_and_a_damaged_cache_is_cut_again(tmp_path, monkeypatch):
+    from nets import region_run
+    monkeypatch.setenv("NEUCOMP_CACHE_DIR", str(tmp_path))
+    data = (MODELS / "reflection.onnx").read_bytes()
+    first = region_run.cached_split(data)
+    files = sorted(p.name for p in (tmp_path / "region-models").iterdir())
+    assert len(files) == 3 and any(f.endswith(".box.onnx") for f in files)
+    calls = []
+    monkeypatch.setattr(region_run, "split_model", lambda d: calls.append(1) or first)
+    assert region_run.cached_split(data) == first and not calls          # read back, not cut again
+    box = next((tmp_path / "region-models").glob("*.box.onnx"))
+    box.write_bytes(box.read_bytes()[:100])                              # damaged
+    assert region_run.cached_split(data) == first and calls == [1]       # cut again
+    assert box.read_bytes() == first.box                                 # and the cache mended
+    unwritable = tmp_path / "file"
+    unwritable.write_text("")
+    monkeypatch.setenv("NEUCOMP_CACHE_DIR", str(unwritable))             # a folder that cannot be made
+    assert region_run.cached_split(data) == first
