@@ -77,18 +77,14 @@ class NetModel:
         if split is None:
             return None
         key = INTRA_OP_THREADS if threads is None or threads >= INTRA_OP_THREADS else threads
-        with _LOCK:
-            if key not in self.boxed:
-                self.boxed[key] = (_open_session(split.statistics, key), _open_session(split.box, key))
-            stats_session, box_session = self.boxed[key]
-        feeds = {}
-        for t in self.spec.inputs:
-            if t.name not in inputs:
-                raise ValueError(f"{self.spec.name} network: input {t.name!r} missing")
-            feeds[t.name] = np.ascontiguousarray(inputs[t.name], dtype=np.float32)
+        feeds = self._feeds(inputs)
         x0, y0, x1, y1 = box
         names = [t.name for t in self.spec.outputs]
         try:
+            with _LOCK:
+                if key not in self.boxed:
+                    self.boxed[key] = (_open_session(split.statistics, key), _open_session(split.box, key))
+                stats_session, box_session = self.boxed[key]
             stats = stats_session.run(list(split.statistic_names), {k: feeds[k] for k in split.statistic_inputs})
             crops = {k: np.ascontiguousarray(v[:, :, y0:y1, x0:x1]) for k, v in feeds.items()}
             crops.update(zip(split.statistic_names, stats))
@@ -98,14 +94,19 @@ class NetModel:
             raise InputError(f"{self.path}: running the {self.spec.name} network failed ({exc})") from None
         return dict(zip(names, values))
 
-    def run(self, threads: int | None = None, **inputs: np.ndarray) -> dict[str, np.ndarray]:
-        """Run on NCHW float32 inputs named as in the spec; outputs by name.
-        ``threads``: CPU threads to use (default :data:`INTRA_OP_THREADS`)."""
+    def _feeds(self, inputs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The spec's inputs as contiguous float32 arrays (ValueError naming a missing one)."""
         feeds = {}
         for t in self.spec.inputs:
             if t.name not in inputs:
                 raise ValueError(f"{self.spec.name} network: input {t.name!r} missing")
             feeds[t.name] = np.ascontiguousarray(inputs[t.name], dtype=np.float32)
+        return feeds
+
+    def run(self, threads: int | None = None, **inputs: np.ndarray) -> dict[str, np.ndarray]:
+        """Run on NCHW float32 inputs named as in the spec; outputs by name.
+        ``threads``: CPU threads to use (default :data:`INTRA_OP_THREADS`)."""
+        feeds = self._feeds(inputs)
         names = [t.name for t in self.spec.outputs]
         try:
             values = self.session_for(threads).run(names, feeds)
