@@ -216,3 +216,20 @@ def test_the_networks_on_the_support_box_give_the_whole_grids_output_there(runs,
     raw = boxed["render.shadow_inputs"].sum(axis=-1, keepdims=True)
     from nets.inference import resize
     assert np.abs(resize(raw, W, H) * (frame["shadow.shadow"] > 0) - frame["shadow.shadow"]).max() > 1e-3
+
+
+def test_a_network_that_cannot_be_cut_runs_on_the_whole_grid_and_says_so(runs, tmp_path, monkeypatch):
+    from nets.inference import NetModel
+    from nodes.evaluate import Evaluator
+    path, _ = _photo(tmp_path)
+    g = _graph(path)
+    for node in ("shadow", "reflection"):
+        g.set_param(node, "extent", "frame")
+    frame = Evaluator(g).evaluate([("blend", "composite")])[("blend", "composite")]
+    monkeypatch.setattr(NetModel, "region_model", lambda self: None)
+    g = _graph(path)
+    ev = Evaluator(g)
+    got = ev.evaluate([("blend", "composite")])[("blend", "composite")]
+    assert np.array_equal(got, frame)
+    for node in ("shadow", "reflection"):
+        assert any("ran on the whole grid" in n for n in ev.last_report.runs[node].notes), node

@@ -129,14 +129,21 @@ EXTENTS = ("support", "frame")
 def _extent_param():
     return Param("extent", "choice", "support",
                  "where a confined network runs (SPEC §2, effects' support): 'support' on the box around the "
-                 "support grown by two of the U-Net's deepest cells (3-6x faster; inside the support the same "
+                 "support grown by two of the U-Net's deepest cells (2-5x faster; inside the support the same "
                  "output to about 1e-5), 'frame' on the whole network grid; unconfined, always the frame",
                  choices=EXTENTS)
 
 
-def _within(params, support):
-    """The support weight to run the network within, or None for the whole grid."""
-    return support if params["extent"] == "support" else None
+def _within(ctx, model, params, support):
+    """The support weight to run the network within, or None for the whole grid (with a note
+    when the network cannot run on a box)."""
+    if params["extent"] != "support":
+        return None
+    if model.region_model() is None:
+        ctx.notes.append("extent 'support': this network has a frame-wide operation other than a mean, "
+                         "so it ran on the whole grid")
+        return None
+    return support
 
 
 #: The network nodes' ``floor`` choices: the roughness network's estimate, or one of SPEC §3's reference floors.
@@ -159,7 +166,7 @@ def _shadow_net(ctx, inputs, params):
     if params["confine"]:
         from renderer.effect_support import shadow_support
         support = shadow_support(x)
-        s = refine_shadow(model, inputs["background"], x, ctx.threads, _within(params, support)) * support
+        s = refine_shadow(model, inputs["background"], x, ctx.threads, _within(ctx, model, params, support)) * support
     else:
         s = refine_shadow(model, inputs["background"], x, ctx.threads)
     return {"shadow": _to_photo(s, inputs["background"])}
@@ -225,7 +232,7 @@ def _reflection_net(ctx, inputs, params):
             from renderer.effect_support import reflection_support
             support = reflection_support(glossy, spec)
         r_prime = refine_reflection(model, inputs["features"], glossy, spec, ctx.threads,
-                                    None if support is None else _within(params, support))
+                                    None if support is None else _within(ctx, model, params, support))
         h, w = r_prime.shape[:2]
         r = resize(inputs["mask"], w, h) * r_prime
         if support is not None:
