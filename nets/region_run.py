@@ -87,11 +87,13 @@ def _axes(node, constants: dict) -> list[int] | None:
     return None
 
 
-def _constants(graph) -> dict:
+def _constants(graph, names: set[str]) -> dict:
+    """The values of the initializers and ``Constant`` outputs called ``names`` (the
+    reductions' axes: the weights are not decoded)."""
     from onnx import numpy_helper
-    out = {t.name: numpy_helper.to_array(t) for t in graph.initializer}
+    out = {t.name: numpy_helper.to_array(t) for t in graph.initializer if t.name in names}
     for n in graph.node:
-        if n.op_type == "Constant":
+        if n.op_type == "Constant" and n.output[0] in names:
             for a in n.attribute:
                 if a.name == "value":
                     out[n.output[0]] = numpy_helper.to_array(a.t)
@@ -128,7 +130,7 @@ def split_model(data: bytes) -> SplitModel | None:
 
     model = onnx.load_model_from_string(data)
     graph = model.graph
-    constants = _constants(graph)
+    constants = _constants(graph, {n.input[1] for n in graph.node if n.op_type in REDUCTIONS and len(n.input) > 1})
     statistics, strides = [], 0
     for node in graph.node:
         if node.op_type in REDUCTIONS:

@@ -93,8 +93,6 @@ def forget_support(layer: np.ndarray) -> Box | None:
     return entry[1]
 
 
-
-
 def mark_photo_box(image: np.ndarray, photo: np.ndarray, box: Box) -> np.ndarray:
     """Record that ``image`` equals ``photo`` (the same shape) outside ``box``; return ``image``
     (made read-only).

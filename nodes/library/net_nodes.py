@@ -135,9 +135,9 @@ def _extent_param():
 
 
 def _within(ctx, model, params, support):
-    """The support weight to run the network within, or None for the whole grid (with a note
-    when the network cannot run on a box)."""
-    if params["extent"] != "support":
+    """The support weight to run the network within, or None for the whole grid: unconfined
+    (``support`` None), ``extent`` 'frame', or a network that cannot run on a box (with a note)."""
+    if support is None or params["extent"] != "support":
         return None
     if model.region_model() is None:
         ctx.notes.append("extent 'support': this network has a frame-wide operation other than a mean, "
@@ -163,12 +163,13 @@ def _shadow_net(ctx, inputs, params):
         raise PortValueError("shadow_inputs", f"has {x.shape[2]} channels; the shadow network takes the 9 "
                                               f"channels c_i·S_diff,n^i / Σ c·S_diff,d (PRT Render's shadow_inputs)")
     model = _model(ctx, params, "shadow")
+    support = None
     if params["confine"]:
         from renderer.effect_support import shadow_support
         support = shadow_support(x)
-        s = refine_shadow(model, inputs["background"], x, ctx.threads, _within(ctx, model, params, support)) * support
-    else:
-        s = refine_shadow(model, inputs["background"], x, ctx.threads)
+    s = refine_shadow(model, inputs["background"], x, ctx.threads, _within(ctx, model, params, support))
+    if support is not None:
+        s = s * support
     return {"shadow": _to_photo(s, inputs["background"])}
 
 
@@ -232,7 +233,7 @@ def _reflection_net(ctx, inputs, params):
             from renderer.effect_support import reflection_support
             support = reflection_support(glossy, spec)
         r_prime = refine_reflection(model, inputs["features"], glossy, spec, ctx.threads,
-                                    None if support is None else _within(ctx, model, params, support))
+                                    _within(ctx, model, params, support))
         h, w = r_prime.shape[:2]
         r = resize(inputs["mask"], w, h) * r_prime
         if support is not None:
