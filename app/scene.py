@@ -163,6 +163,7 @@ def pitch_for_horizon(camera, row: float, width: int, height: int) -> float:
 # ------------------------------------------------------------- several objects (issue 16)
 RENDER_TYPE = "prt_render"
 OBJECT_TYPE = "object"
+REAL_BOX_TYPE = "real_box"
 #: how far below the previous object node a new one is drawn in the node editor
 NODE_SPACING = 140.0
 
@@ -190,9 +191,13 @@ def object_nodes(graph: Graph) -> list[str]:
     render = render_node(graph)
     if render is not None:
         chain: list[str] = []
+        seen: set[str] = set()
         node = _scene_source(graph, render)
-        while node is not None and node not in chain and graph.nodes[node].type == OBJECT_TYPE:
-            chain.append(node)
+        # real boxes (shadow catchers) chain through the same scene ports: walk past them
+        while node is not None and node not in seen and graph.nodes[node].type in (OBJECT_TYPE, REAL_BOX_TYPE):
+            seen.add(node)
+            if graph.nodes[node].type == OBJECT_TYPE:
+                chain.append(node)
             node = _scene_source(graph, node)
         if chain:
             return chain[::-1]
@@ -269,7 +274,9 @@ def add_object(graph: Graph, params: dict, base: str, text: str | None = None) -
     last = chain[-1] if chain else None
     if render is not None:
         if (render, "scene") in graph.links and last is not None:
-            edit.links += [(last, "scene", new, "scene"), (new, "scene", render, "scene")]
+            # after whatever feeds the render: the last object, or a real box after it
+            tail = _scene_source(graph, render) or last
+            edit.links += [(tail, "scene", new, "scene"), (new, "scene", render, "scene")]
         elif (render, "object") in graph.links and last is not None and graph.nodes[last].type == OBJECT_TYPE:
             edit.unlink += [(render, p) for p in ("object", "placement") if (render, p) in graph.links]
             edit.links += [(last, "scene", new, "scene"), (new, "scene", render, "scene")]

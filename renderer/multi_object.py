@@ -256,7 +256,7 @@ def _stratified(count: int, samples: int, seed: int) -> tuple[np.ndarray, np.nda
 
 
 def occlusion_transfer(objects: Sequence[PlacedObject], index: int, *, samples: int = CONE_SAMPLES,
-                       seed: int = CONE_SEED) -> np.ndarray | None:
+                       seed: int = CONE_SEED, occluders: Sequence = ()) -> np.ndarray | None:
     """The light the other objects take from each vertex of ``objects[index]``.
 
     Parameters
@@ -269,6 +269,10 @@ def occlusion_transfer(objects: Sequence[PlacedObject], index: int, *, samples: 
         Rays per vertex and occluder (rounded to a square number).
     seed : int
         Seed of the per-vertex direction sets.
+    occluders : sequence
+        More things that block light and receive none here, each with
+        ``object`` (its ``mesh``) and ``placement`` (the real boxes of
+        :mod:`renderer.real_boxes`).
 
     Returns
     -------
@@ -279,9 +283,8 @@ def occlusion_transfer(objects: Sequence[PlacedObject], index: int, *, samples: 
     """
     me = objects[index]
     total = None
-    for k, other in enumerate(objects):
-        if k == index:
-            continue
+    others = [o for k, o in enumerate(objects) if k != index] + list(occluders)
+    for other in others:
         part = _pair_blocked(me.object, me.placement, other.object, other.placement, samples, seed)
         if part is not None:
             total = part.copy() if total is None else total + part
@@ -338,8 +341,10 @@ def _cast_pair(obj, placement: Placement, other, other_placement: Placement, sam
     blocked = np.flatnonzero(hit)[~self_blocked]
     if not len(blocked):
         return None
-    cast = np.zeros((len(p), SH_COUNT), np.float64)
-    np.add.at(cast, live[ray_vertex[blocked]], sh_basis(dirs[blocked]) * weight[blocked][:, None])
+    rows = live[ray_vertex[blocked]]
+    contrib = sh_basis(dirs[blocked]) * weight[blocked][:, None]
+    # bincount sums in the rays' order, as np.add.at did, at a tenth of its cost
+    cast = np.stack([np.bincount(rows, weights=contrib[:, i], minlength=len(p)) for i in range(SH_COUNT)], axis=1)
     out = cast[nearest]                 # every vertex takes its nearest cast vertex's, then is smoothed
     ring = _ring_average(obj)
     for _ in range(SMOOTHING_PASSES):

@@ -110,6 +110,7 @@ from .placement import Placement
 from .realtime_layers import FLOOR_ALBEDO, RenderedLayers, raw_composite, upsample
 from .realtime_object import PreparedObject, _Geometry, prepare_object
 from .realtime_view import NET_SHORT_SIDE, View, make_view, net_size, screen_rect
+from .real_boxes import box_shadow_layers, split_scene
 from .sh import FLOOR_DENOMINATOR, SH_COUNT
 
 #: Default albedo of the Lambertian floor whose bounce lights the colour
@@ -214,10 +215,13 @@ class LayerRenderer(GLOwner):
 
         Parameters
         ----------
-        objects : sequence of PlacedObject
+        objects : sequence of PlacedObject and RealBox
             The objects (1 to :data:`renderer.multi_object.MAX_OBJECTS`), each
             with its name (its mask layer is ``mask_<name>``), prepared object
-            and placement (position (mm), yaw (degrees), scale on the floor).
+            and placement (position (mm), yaw (degrees), scale on the floor);
+            and any real boxes of the photo (:class:`renderer.real_boxes.RealBox`:
+            never drawn; they hide the objects behind them and the floor, take
+            the objects' shadows and shadow the objects).
         camera : PhotoCamera
             The photo's camera.
         c : (9,) float
@@ -286,6 +290,7 @@ class LayerRenderer(GLOwner):
         rho = _check_bounce_albedo(bounce_albedo)
         mirror_rho = FLOOR_ALBEDO if _check_mirror_light(mirror_light) == "floor" else 0.0
         mirror_bounce = _check_floor_bounce(floor_bounce) == "mirror"
+        objects, boxes = split_scene(objects)
         objects = check_scene(objects)
         camera.validate()
         den = float(FLOOR_DENOMINATOR @ c)
@@ -293,7 +298,7 @@ class LayerRenderer(GLOwner):
             raise InputError(f"the lighting gives the floor no light (Σ c·d = {den:.6g} <= 0)")
         view = self.view(camera, width, height, short_side)
         # Several objects, or one set on another: drawn in the world frame.
-        several = len(objects) > 1 or any(o.placement.z_mm != 0.0 for o in objects)
+        several = len(objects) > 1 or any(o.placement.z_mm != 0.0 for o in objects) or bool(boxes)
         corners = np.concatenate([o.placement.object_to_world_points(o.object.box_corners) for o in objects])
         mirror_corners = corners * np.array([1.0, 1.0, -1.0])
         rect, depth = _box_rect(view, corners, net=False)
@@ -309,14 +314,21 @@ class LayerRenderer(GLOwner):
         light = np.eye(SH_COUNT) if per_basis else c[:, None]                      # (9, B)
         nb = light.shape[1]
         parts = [_object_values(o, objects, k, light, c_rgb, rho, per_basis, several, mutual_shadows, mirror_rho,
-                                mirror_bounce) for k, o in enumerate(objects)]
+                                mirror_bounce, occluders=boxes) for k, o in enumerate(objects)]
         if several:     # world-frame geometry, drawn together; one-hot mask channels
             pose = view.pose
             geometry = [p.geometry for p in parts]
             cull = all(o.object.closed for o in objects)
-            eye = np.eye(len(objects), dtype=np.float32)
-            values = [np.concatenate([p.values, np.broadcast_to(eye[k], (len(p.values), len(objects)))], axis=1)
+            # the real boxes: no colour, and one more channel, their coverage (taken off alpha)
+            channels = len(objects) + (1 if boxes else 0)
+            eye = np.eye(channels, dtype=np.float32)
+            values = [np.concatenate([p.values, np.broadcast_to(eye[k], (len(p.values), channels))], axis=1)
                       for k, p in enumerate(parts)]
+            for b in boxes:
+                v, f = b.world_triangles()
+                geometry.append(_Geometry(v, f))
+                values.append(np.concatenate([np.zeros((len(v), parts[0].values.shape[1]), np.float32),
+                                              np.broadcast_to(eye[-1], (len(v), channels))], axis=1))
         else:
             obj, placement = objects[0].object, objects[0].placement
             pose = placement.world_to_object() @ view.pose      # object-frame "camera pose"
@@ -351,7 +363,9 @@ class LayerRenderer(GLOwner):
             prem, cov = self._draw("full", geometry, pose, view.intrinsics, rect, values, near, far, cull)
             masks_prem = None
             if several:
-                masks_prem = np.ascontiguousarray(prem[..., 3 * nb:])
+                masks_prem = np.ascontiguousarray(prem[..., 3 * nb:3 * nb + len(objects)])
+                if boxes:       # what the real boxes hide is not the objects' (multiples of 1/4: exact)
+                    cov = np.maximum(cov - prem[..., 3 * nb + len(objects)], np.float32(0.0))
                 prem = np.ascontiguousarray(prem[..., :3 * nb])
             colour_job = self._helper().submit(_colour_layers, prem, cov, rect, view,
                                                c if c_rgb is None else c_rgb, nb, per_basis)
@@ -382,6 +396,10 @@ class LayerRenderer(GLOwner):
                         shadow_inputs += si_k
                         raw_shadow += raw_k
                         sdiffn += num_k
+            boxed = None
+            if boxes:
+                shadow_inputs, raw_shadow, sdiffn, n_world, boxed = box_shadow_layers(
+                    boxes, objects, view, c, den, shadow_inputs, raw_shadow, sdiffn, n_world)
             if several:     # overlapping shadows over-count: never darker than no light at all
                 np.minimum(raw_shadow, np.float32(1.0), out=raw_shadow)
             timings["shadow"] = _ms(t)
@@ -397,8 +415,10 @@ class LayerRenderer(GLOwner):
                                                np.clip(masks_prem, 0.0, 1.0)), (rect[1], rect[3], rect[0], rect[2]))
         timings["helper_wait"] = _ms(t)
 
-        # ---- occlusion by the objects
+        # ---- occlusion by the objects (and the floor the real boxes hide)
         t = time.perf_counter()
+        if boxed is not None:
+            visible = visible * (1.0 - boxed.coverage)[..., None]
         rspec_b = rspec_open * visible
         sspec_b = sspec_open * visible
         mirror_coverage = (m_open[..., None] * visible).astype(np.float32)
@@ -424,7 +444,8 @@ class LayerRenderer(GLOwner):
                      "SspecB": _split(sspec_b, 1), "SglossyB": _split(sglossy_b, 1),
                      "Sdiffn": _split(n_world, 1),
                      "Sdiffd": np.broadcast_to(FLOOR_DENOMINATOR.astype(np.float32)[:, None, None, None],
-                                               (SH_COUNT, h, w, 1)).copy()}
+                                               (SH_COUNT, h, w, 1)).copy() if boxed is None
+                     else _split(boxed.denominators, 1)}
             cf = c.astype(np.float32)
             rspec, rglossy = relight(basis["Rspec"], cf), relight(basis["Rglossy"], cf)
             sspec, sglossy = relight(basis["SspecB"], cf), relight(basis["SglossyB"], cf)
@@ -437,7 +458,7 @@ class LayerRenderer(GLOwner):
             colour=colour.astype(np.float32, copy=False), alpha=alpha,
             shadow_inputs=shadow_inputs, raw_shadow=raw_shadow,
             sdiffn=(n_world @ c.astype(np.float32))[..., None].astype(np.float32) if sdiffn is None else sdiffn,
-            sdiffd=np.full((h, w, 1), den, np.float32),
+            sdiffd=np.full((h, w, 1), den, np.float32) if boxed is None else boxed.den,
             rspec=_contiguous32(rspec), mirror_coverage=mirror_coverage,
             sspecB=_contiguous32(sspec), rglossy=_contiguous32(rglossy), sglossyB=_contiguous32(sglossy),
             refl_spec_input=_minus_mono(rspec, sspec), refl_glossy_input=_minus_mono(rglossy, sglossy),

@@ -95,7 +95,7 @@ class _ObjectPart:
 
 def _object_values(placed: PlacedObject, objects, index: int, light: np.ndarray, c_rgb, rho: float,
                    per_basis: bool, several: bool, mutual: bool = True, mirror_rho: float = 0.0,
-                   mirror_bounce: bool = False) -> _ObjectPart:
+                   mirror_bounce: bool = False, occluders=()) -> _ObjectPart:
     """Vertex values of ``objects[index]`` under ``light`` (9, B) (and ``c_rgb`` for the colour
     layer): direct light ``T M light`` less what the other objects block (world basis ``ΔT``),
     plus ``ρ`` times the floor bounce; and the mirror image's direct light, plus, with
@@ -104,13 +104,16 @@ def _object_values(placed: PlacedObject, objects, index: int, light: np.ndarray,
     nothing where the PRT data has no ``mirror``).  With ``mirror_bounce`` the colour layer's
     floor bounce is the mirror bounce ``ρ T^m`` instead of the Lambertian ``ρ T^b`` (a floor
     known to be specular; ``T^b`` where the PRT data has no ``mirror``).  With ``several``
-    the triangles are moved into the world frame."""
+    the triangles are moved into the world frame.  ``occluders`` (the real boxes of
+    :mod:`renderer.real_boxes`) block the direct light as the other objects do."""
     obj, placement = placed.object, placed.placement
     m_rot = prt.object_frame_lighting(np.eye(SH_COUNT), placement.yaw_deg).T  # c_obj = M c
     nb = light.shape[1]
     transfer = obj.prt.transfer.astype(np.float64)
     bounce = obj.prt.mirror if mirror_bounce and obj.prt.mirror is not None else obj.prt.bounce
-    blocked = occlusion_transfer(objects, index) if several and mutual else None   # (N, 9) world basis
+    # (N, 9) world basis; real boxes (``occluders``) block light whether or not the objects do
+    blocked = occlusion_transfer(objects if mutual else objects[index:index + 1], index if mutual else 0,
+                                 occluders=occluders) if several and (mutual or occluders) else None
 
     def direct_light() -> np.ndarray:
         """``T M light`` less what the other objects block, (N, B) float64."""

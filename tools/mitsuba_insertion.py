@@ -39,7 +39,8 @@ networks), each also told the scene's floor (variants ``raw_floor``: the
 reflection node's ``floor``; ``nets_floor``: the reflection and shadow
 network nodes' ``floor`` and, on the glossy and mirror floors, PRT Render's
 ``mirror_light = "floor"``; both variants on those floors PRT Render's
-``floor_bounce = "mirror"``; :data:`GRAPHS`,
+``floor_bounce = "mirror"``; in a scene with a real box, both told variants
+also get a Real Box node of that box, :data:`TOLD_BOX`; :data:`GRAPHS`,
 :data:`SCENE_PARAMS`; ``--set NODE.PARAM=JSON`` sets a parameter in every
 variant that has it), run through the node engine with ``B`` as the photo (an EXR, so
 nothing clips), the camera node set to the same camera, the object node to
@@ -176,6 +177,8 @@ SCENE_PARAMS = {"raw_floor": [("reflection", "floor", "floor"), ("render", "floo
 #: Parameters set in every variant whose graph has that node and parameter
 #: (``--set NODE.PARAM=JSON``): (node, parameter) -> value.
 GRAPH_PARAMS: dict = {}
+#: Variants told the scene's real box too (a Real Box node, SPEC §2), as a user who marks it would.
+TOLD_BOX = ("raw_floor", "nets_floor")
 
 
 def log(*args) -> None:
@@ -519,6 +522,14 @@ def box_transform(obj: PlacedObject, env: Environment) -> np.ndarray:
     return m
 
 
+def real_box_params(obj: PlacedObject, env: Environment) -> dict:
+    """The Real Box node's parameters (mm, degrees) of :func:`box_transform`'s box."""
+    m = box_transform(obj, env)
+    side = 2.0 * float(np.linalg.norm(m[:3, 0]))
+    return {"x": float(m[0, 3]), "y": float(m[1, 3]), "yaw": math.degrees(math.atan2(m[1, 0], m[0, 0])),
+            "width_mm": side, "depth_mm": side, "height_mm": side}
+
+
 def mitsuba_shapes(spec: SceneSpec, obj: PlacedObject, env: Environment, mesh_path: Path | None,
                    plain: bool = False, holdout: bool = False) -> dict:
     """Mitsuba shape dicts of a scene.
@@ -591,7 +602,7 @@ def render_path_traced(shapes: dict, env: Environment, size=SIZE, spp: int = 64,
 # ---------------------------------------------------------------- ours ----
 
 def run_graph(graph_file: str, photo_path: Path, spec: SceneSpec, c: np.ndarray, holdout: bool = False,
-              params: dict | None = None) -> dict:
+              params: dict | None = None, real_box: dict | None = None) -> dict:
     """Our composite: a graph of resources/graphs through the node engine.
 
     Parameters
@@ -611,6 +622,9 @@ def run_graph(graph_file: str, photo_path: Path, spec: SceneSpec, c: np.ndarray,
     params : dict, optional
         (node id, parameter) -> value, set after the scene's own settings;
         a node or parameter the graph does not have is skipped.
+    real_box : dict, optional
+        Parameters of a Real Box node (:func:`real_box_params`) chained after
+        the object into the render's scene.
 
     Returns
     -------
@@ -637,6 +651,12 @@ def run_graph(graph_file: str, photo_path: Path, spec: SceneSpec, c: np.ndarray,
     for (node_id, name), value in (params or {}).items():
         if node_id in g.nodes and g.node(node_id).schema.param(name) is not None:
             g.set_param(node_id, name, value)
+    if real_box is not None:
+        g.add_node("real_box", "real_box", real_box)
+        for port in ("object", "placement"):
+            g.disconnect("render", port)
+        g.connect("object", "scene", "real_box", "scene")
+        g.connect("real_box", "scene", "render", "scene")
     ports = {"composite": ("blend", "composite"), "colour": ("render", "colour"), "alpha": ("render", "alpha"),
              "shadow": ("shadow", "shadow"), "reflection": ("reflection", "reflection")}
     out = Evaluator(g).evaluate(list(ports.values()))
@@ -976,9 +996,12 @@ def run_scene(spec: SceneSpec, env: Environment, *, size=SIZE, spp: int = 64, ma
         write_image(photo_path, photo)
         params = {v: {**GRAPH_PARAMS, **{(n, k): getattr(spec, a) for n, k, a in SCENE_PARAMS.get(v, ())}}
                   for v in variants}
-        ours = {v: run_graph(GRAPHS[v], photo_path, spec, env.coefficients, params=params[v]) for v in variants}
+        boxes = {v: real_box_params(obj, env) if spec.box and v in TOLD_BOX else None for v in variants}
+        ours = {v: run_graph(GRAPHS[v], photo_path, spec, env.coefficients, params=params[v], real_box=boxes[v])
+                for v in variants}
         ours_hold = {v: run_graph(GRAPHS[v], photo_path, spec, env.coefficients, holdout=True,
-                                  params=params[v])["composite"] if holdout else None for v in variants}
+                                  params=params[v], real_box=boxes[v])["composite"] if holdout else None
+                     for v in variants}
     first = ours[variants[0]]
     alpha = first["alpha"]
     masks = region_masks(coverage, alpha, obj, size)

@@ -109,3 +109,33 @@ register(NodeSchema(
     version=2,
     migrate=_migrate_object,
 ))
+
+
+def _real_box(ctx, inputs, params):
+    from renderer.real_boxes import RealBox
+    box = RealBox(ctx.node_id, params["x"], params["y"], params["yaw"], params["width_mm"], params["depth_mm"],
+                  params["height_mm"]).validate()
+    before = tuple(inputs.get("scene") or ())
+    if any(getattr(p, "name", None) == ctx.node_id for p in before):
+        raise InputError(f"real box node {ctx.node_id!r} is already in the scene it is given (a cycle of scene links)")
+    return {"scene": before + (box,)}
+
+
+register(NodeSchema(
+    type_id="real_box", title="Real Box", category="Scene",
+    description="A box that stands in the photo (a real box, step or cupboard), marked by its size and place: "
+                "a shadow catcher and holdout. It is never drawn; it takes the virtual objects' shadows, hides "
+                "them and the floor behind it, and shadows them. Chain it into the objects' scene (its scene "
+                "input from an object node, its scene output to the next object or to PRT Render's scene).",
+    execute=_real_box,
+    inputs=(Port("scene", PortType.SCENE, "the objects (and real boxes) before this one", optional=True),),
+    outputs=(Port("scene", PortType.SCENE, "the scene given with this box added"),),
+    params=(Param("x", "float", 400.0, "centre of the box's base on the floor, +X to the right (mm)", -1e6, 1e6),
+            Param("y", "float", 0.0, "centre of the box's base on the floor, +Y away from the camera (mm)", -1e6, 1e6),
+            Param("yaw", "float", 0.0, "rotation about the vertical, anticlockwise from above (degrees)",
+                  -360.0, 360.0),
+            Param("width_mm", "float", 300.0, "extent along the box's own X (mm)", 1.0, 1e6),
+            Param("depth_mm", "float", 300.0, "extent along the box's own Y (mm)", 1.0, 1e6),
+            Param("height_mm", "float", 300.0, "height (mm)", 1.0, 1e6)),
+    version=1,
+))
