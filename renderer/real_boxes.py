@@ -24,7 +24,8 @@ never drawn; the PRT render (:meth:`renderer.realtime.LayerRenderer.render_scene
 
 Left out (first order): the box's own shadow on the floor is in the photo, and
 an object's floor shadow where the box already shadows the floor darkens it a
-second time; the box hides neither the object's reflection nor the floor in it.
+second time; the box's own mirror image (its reflection in a glossy floor) does
+not hide the object's.
 """
 from __future__ import annotations
 
