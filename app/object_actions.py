@@ -22,6 +22,10 @@ graph back byte for byte.
   there from above (:func:`renderer.picking.rest_height`).
 - **Delete Object** (Delete / Backspace in the viewer): the selected object;
   its neighbours in the chain are linked to each other.
+- **Add Real Box** (Object menu): a Real Box node (a real box in the photo that
+  takes the objects' shadows and hides them, :mod:`renderer.real_boxes`) at the end
+  of the scene chain, beside the selected object (to its right) or where an object
+  would be added; the viewer outlines it, and its Properties set its place and size.
 """
 from __future__ import annotations
 
@@ -86,7 +90,10 @@ class ObjectActions:
                 ("duplicate", "&Duplicate Object", ["Ctrl+D"], self.duplicate,
                  "Copy the selected object beside it", True),
                 ("delete", "De&lete Object", [QKeySequence.StandardKey.Delete, "Backspace"], self.delete,
-                 "Remove the selected object from the scene", True)):
+                 "Remove the selected object from the scene", True),
+                ("real_box", "Add &Real Box", [], self.add_real_box,
+                 "Mark a real box in the photo: it takes the objects' shadows and hides what stands behind it",
+                 False)):
             act = QAction(text, self.w)
             act.setShortcuts([QKeySequence(k) for k in keys])
             act.setStatusTip(tip)
@@ -169,6 +176,26 @@ class ObjectActions:
             _, z = top_at(pl.objects(), x + inward[0], y + inward[1])
             out["z"] = round(max(z, float(hit.point_world[2])), 3)
         return out
+
+    def add_real_box(self) -> bool:
+        """Add a Real Box node beside the selected object (see the module notes)."""
+        from nodes.registry import get_schema
+        from renderer import picking
+        from .errors_ui import show_error
+        if not self.can_add():
+            show_error(self.w, "Cannot add a real box", "the graph has no PRT Render node whose shadows a real "
+                       "box could take (open resources/graphs/default.json or several_objects.json).")
+            return False
+        params = {p.name: p.default for p in get_schema(scene.REAL_BOX_TYPE).params}
+        node_id = self.w.placement.object_id()
+        original = next((o for o in self.w.placement.objects() if o.name == node_id), None)
+        if original is not None:
+            p = original.placement
+            gap = picking.footprint_radius(original) + DUPLICATE_GAP_MM + 0.5 * float(params["width_mm"])
+            params.update({"x": round(float(p.x_mm) + gap, 3), "y": round(float(p.y_mm), 3)})
+        else:
+            params.update({k: v for k, v in self._floor_position(None).items() if k in ("x", "y")})
+        return self._apply(scene.add_real_box(self.w.doc.graph, params))
 
     def duplicate(self) -> bool:
         """Copy the selected object beside it (see the module notes)."""

@@ -267,8 +267,36 @@ def add_object(graph: Graph, params: dict, base: str, text: str | None = None) -
     chain (its object first, then the new one); a render node with no object
     gets the new one on ``scene``; a graph with no render node gets the node
     unlinked."""
+    return _append_to_scene(graph, OBJECT_TYPE, params, base, text, "object")
+
+
+def add_real_box(graph: Graph, params: dict, base: str = "box") -> ChainEdit:
+    """Add a Real Box node (a shadow catcher and holdout, :mod:`renderer.real_boxes`) with
+    ``params`` at the end of the scene, as :func:`add_object` adds an object."""
+    return _append_to_scene(graph, REAL_BOX_TYPE, params, base, None, "real box")
+
+
+def real_boxes(graph: Graph) -> list:
+    """The :class:`renderer.real_boxes.RealBox` of every Real Box node in the render's scene chain,
+    from their parameters (for the viewer's outlines; none is evaluated)."""
+    from renderer.real_boxes import RealBox
+    render = render_node(graph)
+    out, seen = [], set()
+    node = _scene_source(graph, render) if render is not None else None
+    while node is not None and node not in seen and graph.nodes[node].type in (OBJECT_TYPE, REAL_BOX_TYPE):
+        seen.add(node)
+        n = graph.nodes[node]
+        if n.type == REAL_BOX_TYPE:
+            p = n.params
+            out.append(RealBox(node, p["x"], p["y"], p["yaw"], p["width_mm"], p["depth_mm"], p["height_mm"]))
+        node = _scene_source(graph, node)
+    return out[::-1]
+
+
+def _append_to_scene(graph: Graph, type_id: str, params: dict, base: str, text: str | None,
+                     label: str) -> ChainEdit:
     new = new_node_id(graph, base)
-    edit = ChainEdit(text or f"Add object {new}", add=[(new, OBJECT_TYPE, dict(params))], select=new)
+    edit = ChainEdit(text or f"Add {label} {new}", add=[(new, type_id, dict(params))], select=new)
     render = render_node(graph)
     chain = object_nodes(graph)
     last = chain[-1] if chain else None

@@ -271,6 +271,7 @@ class ViewerCanvas(QWidget):
             if self.show_overlays:
                 p.setRenderHint(QPainter.RenderHint.Antialiasing)
                 self._draw_horizon(p)
+                self._draw_real_boxes(p)
                 self._draw_gizmo(p)
             paint_roi(p, self)
         self._draw_hud(p)
@@ -296,6 +297,30 @@ class ViewerCanvas(QWidget):
         p.fillRect(box, QColor(0, 0, 0, 150))
         p.setPen(QColor(150, 225, 255))
         p.drawText(at, label)
+
+    def _draw_real_boxes(self, p: QPainter) -> None:
+        """The outline of every Real Box of the scene (they are never drawn in the composite)."""
+        from . import scene
+        cam = self.placement.camera()
+        geo = self.geometry_size()
+        boxes = scene.real_boxes(self.placement.doc.graph) if cam is not None and geo is not None else []
+        for box in boxes:
+            v, faces = box.world_triangles()
+            pts = [_pixel(cam, *map(float, corner), *geo) for corner in v]
+            edges = {tuple(sorted((int(f[i]), int(f[(i + 1) % 3])))) for f in faces for i in range(3)}
+            # a face's diagonal is shared by its two triangles only: keep the box's 12 edges
+            local = np.asarray(box.object.mesh.vertices)          # its own frame: edges along one axis
+            edges = {e for e in edges if np.count_nonzero(np.abs(local[e[0]] - local[e[1]]) > 1e-3) == 1}
+            for pen in (QPen(QColor(0, 0, 0, 140), 3), QPen(QColor(120, 230, 140), 1.2, Qt.PenStyle.DashLine)):
+                p.setPen(pen)
+                for a, b in edges:
+                    if pts[a] is not None and pts[b] is not None:
+                        p.drawLine(self.photo_to_widget(*pts[a]), self.photo_to_widget(*pts[b]))
+            tops = [q for q, corner in zip(pts, v) if q is not None and corner[2] > 0]
+            if tops:
+                at = self.photo_to_widget(*min(tops, key=lambda q: q[1])) + QPointF(4, -6)
+                p.setPen(QColor(150, 240, 165))
+                p.drawText(at, f"real box: {box.name}")
 
     def _draw_gizmo(self, p: QPainter) -> None:
         pos = self.placement.object_position()

@@ -289,6 +289,22 @@ out["default"].update(after=scene.object_nodes(g), steps=w.doc.undo_stack.count(
                       after_layers=sorted(k for k in masks() if k.startswith("mask_")), error=w.last_result.error)
 w.doc.undo_stack.undo()
 out["default"]["undo"] = dumps_graph(w.doc.graph) == loaded
+idle()
+
+# Object > Add Real Box: a Real Box node beside the object, chained into the render's scene, one step
+before = w.doc.undo_stack.index()
+ok = w.object_actions.add_real_box()
+idle()
+g = w.doc.graph
+boxes = scene.real_boxes(g)
+obj = g.nodes["object"].params
+canvas.grab()          # the viewer outlines it (painting must not fail)
+out["real_box"] = {"ok": ok, "steps": w.doc.undo_stack.index() - before, "boxes": [b.name for b in boxes],
+                   "right_of_object": bool(boxes) and boxes[0].x_mm > obj["x"] + 100.0,
+                   "scene": list(g.links.get(("render", "scene"), ())), "objects": scene.object_nodes(g),
+                   "error": w.last_result.error, "editor": w.editor.selected_ids()}
+w.doc.undo_stack.undo()
+out["real_box"]["undo"] = dumps_graph(w.doc.graph) == loaded
 w.doc.undo_stack.setClean()
 print("RESULT " + json.dumps(out))
 """
@@ -347,6 +363,11 @@ def test_several_objects_in_the_window(tmp_path):
     assert default["wiring"] == [False, False, ["sphere", "scene"]]
     assert default["after_layers"] == ["mask_object", "mask_sphere"] and default["error"] is None
     assert default["undo"]
+    # Add Real Box: beside the object, at the end of the chain, rendered without error, one undo step
+    box = out["real_box"]
+    assert box["ok"] and box["steps"] == 1 and box["boxes"] == ["box"] and box["right_of_object"], box
+    assert box["scene"] == ["box", "scene"] and box["objects"] == ["object"] and box["error"] is None, box
+    assert box["editor"] == ["box"] and box["undo"], box
     # Import Object: the selected object's file
     imported = out["import"]
     assert imported["ok"] and imported["undo"]
