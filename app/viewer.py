@@ -30,6 +30,8 @@ from .viewer_roi import HANDLE_TOLERANCE_PX, RoiEditor, RoiPicture, paint_roi, r
 HORIZON_TOLERANCE_PX = 7.0
 #: a press this many screen pixels outside the gizmo ring's line still grabs it
 RING_TOLERANCE_PX = 2.0
+#: Shortest time between two graph edits of a placement drag, ms (30 a second at most).
+MOVE_INTERVAL_MS = 33
 #: Pictures of more pixels than this are converted for display at the size they are shown at
 #: when that is at most 2/3 of theirs (ViewerPanel._reduced_for_display): a 4K frame, not 1080p.
 DISPLAY_COPY_MIN_PIXELS = 4_000_000
@@ -106,6 +108,15 @@ class ViewerCanvas(QWidget):
         self._overlay_timer.setSingleShot(True)
         self._overlay_timer.setInterval(25)
         self._overlay_timer.timeout.connect(self.update)
+        # a placement drag's mouse moves edit the graph at most MOVE_INTERVAL_MS apart: the first
+        # at once, the newest of those in between when the interval ends (each edit picks,
+        # slides, edits the graph and repaints: at 60 moves a second, half a core beside the
+        # worker, whose frames come 15-25 times a second and take only the newest position)
+        self._pending_move: tuple[float, float] | None = None
+        self._move_timer = QTimer(self)
+        self._move_timer.setSingleShot(True)
+        self._move_timer.setInterval(MOVE_INTERVAL_MS)
+        self._move_timer.timeout.connect(self._apply_pending_move)
         self.setCursor(Qt.CursorShape.CrossCursor)
         self.pointer_inside = False
         self.roi = RoiEditor()                   # the region of interest (app/viewer_roi.py)
@@ -438,8 +449,9 @@ class ViewerCanvas(QWidget):
             self.roi_changed.emit(False)
             return
         if self.placement.mode is not None:
-            self.placement.move(*self.widget_to_photo(pos))
-            self.request_overlay_update()
+            self._pending_move = self.widget_to_photo(pos)
+            if not self._move_timer.isActive():
+                self._apply_pending_move()
             return
         self._readout(pos)
         cursor = self.roi.cursor(*self.widget_to_photo(pos), self._roi_tolerance()) if self.qimage else None
@@ -456,7 +468,19 @@ class ViewerCanvas(QWidget):
             self.setCursor(Qt.CursorShape.SizeVerCursor if on_line else
                            Qt.CursorShape.OpenHandCursor if on_object else Qt.CursorShape.CrossCursor)
 
+    def _apply_pending_move(self) -> None:
+        """The newest move of a placement drag, if one is waiting; then no other for an interval."""
+        pending, self._pending_move = self._pending_move, None
+        if pending is None or self.placement.mode is None:
+            return
+        self.placement.move(*pending)
+        self.request_overlay_update()
+        self._move_timer.start()
+
     def mouseReleaseEvent(self, event) -> None:  # noqa: N802
+        self._move_timer.stop()
+        self._apply_pending_move()       # the drag ends where the mouse was last
+        self._move_timer.stop()
         if self._pan_from is not None:
             self._pan_from = None
             self.setCursor(Qt.CursorShape.CrossCursor)
