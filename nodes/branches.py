@@ -292,8 +292,8 @@ class BranchRunner:
         if not node.schema.cacheable:
             return True
         hit = self.ev.cache.get(self.ev.node_key(node_id, memo))
-        if hit is None:
-            return True
+        if hit is None or not self.ev._has_pulled(node.schema, node_id, hit):
+            return True                  # (a cached run that left out a lazy output pulled now: again)
         self.flights.settle(node_id, hit)
         return False
 

@@ -176,6 +176,7 @@ class Evaluator:
         self.last_values: dict[str, dict[str, Any]] = {}
         self._lock = threading.RLock()
         self._branches = BranchRunner(self, machine_threads() if threads is None else threads, parallel)
+        self._pulled: dict[str, set[str]] | None = None     # this evaluation's pulled ports (see evaluate)
 
     # ----- keys ------------------------------------------------------------------
     def node_key(self, node_id: str, _memo: dict[str, str] | None = None) -> str:
@@ -239,6 +240,7 @@ class Evaluator:
             t0 = time.perf_counter()
             try:
                 targets = list(targets)
+                self._pulled = pulled_ports(self.graph, targets)
                 self._branches.prefetch(targets, report, memo)
                 out: dict = {}
                 for t in targets:
@@ -283,6 +285,8 @@ class Evaluator:
         schema = node.schema
         key = self.node_key(node_id, memo)
         hit = self.cache.get(key) if schema.cacheable else None
+        if hit is not None and not self._has_pulled(schema, node_id, hit):
+            hit = None                   # a run that left out a lazy output this evaluation pulls
         if hit is not None:
             report.runs.setdefault(node_id, NodeRun(cached=True, notes=input_notes(self.graph, node_id)))
             self.last_values[node_id] = hit
@@ -310,7 +314,8 @@ class Evaluator:
         values = self._branches.input_values(node_id, self.read_links(node_id), report, memo)
         inputs = {port.name: values.get(port.name) for port in schema.inputs}
         ctx = ExecContext(node_id=node_id, base_dir=self.graph.base_dir or "",
-                          graph_document=lambda: graph_to_dict(self.graph), threads=self._branches.threads())
+                          graph_document=lambda: graph_to_dict(self.graph), threads=self._branches.threads(),
+                          wanted=self._wanted(schema, node_id))
         t0 = time.perf_counter()
         try:
             if node.bypass:
@@ -396,6 +401,19 @@ class Evaluator:
         self.last_values[node_id] = outputs
         return outputs
 
+    def _wanted(self, schema, node_id: str) -> frozenset[str] | None:
+        """The lazy outputs of ``node_id`` this evaluation pulls (None: all, as outside evaluate)."""
+        if self._pulled is None or not any(p.lazy for p in schema.outputs):
+            return None
+        pulled = self._pulled.get(node_id)
+        return None if pulled is None else frozenset(p.name for p in schema.outputs if p.lazy and p.name in pulled)
+
+    def _has_pulled(self, schema, node_id: str, outputs: dict) -> bool:
+        """Whether cached ``outputs`` hold every lazy output this evaluation pulls."""
+        wanted = self._wanted(schema, node_id)
+        lazy = (p.name for p in schema.outputs if p.lazy)
+        return all(name in outputs for name in (lazy if wanted is None else wanted))
+
     def _check_outputs(self, node_id: str, outputs: dict[str, Any]) -> None:
         node = self.graph.node(node_id)
         for name, value in outputs.items():
@@ -409,6 +427,39 @@ class Evaluator:
     def _fail(self, node_id: str, report: EvalReport, err: NodeError) -> None:
         report.runs[node_id] = NodeRun(error=err.reason)
         self.graph.events.emit(GraphEvent("node_failed", node_id, {"error": str(err)}))
+
+
+def pulled_ports(graph, targets) -> dict[str, set[str]]:
+    """Which output ports of which nodes an evaluation of ``targets`` may read: the targets
+    (a bare node id: all its outputs) and, upstream, every output linked into an input of a
+    node it reaches (a bypassed node's bypass inputs only; every other input, the node's
+    ``bypass_only`` ones aside).  Used for the lazy outputs (:class:`nodes.schema.Port`)."""
+    pulled: dict[str, set[str]] = {}
+    todo: list[str] = []
+    for t in targets:
+        node_id, port = (t, None) if isinstance(t, str) else t
+        if node_id not in graph.nodes:
+            continue
+        ports = {p.name for p in graph.nodes[node_id].schema.outputs} if port is None else {port}
+        pulled.setdefault(node_id, set()).update(ports)
+        todo.append(node_id)
+    seen: set[str] = set()
+    while todo:
+        node_id = todo.pop()
+        if node_id in seen:
+            continue
+        seen.add(node_id)
+        node = graph.nodes[node_id]
+        inputs = graph.inputs_of(node_id)
+        if node.bypass:
+            names = set(node.schema.bypass.values())
+        else:
+            names = {p.name for p in node.schema.inputs if not p.bypass_only}
+        for name, (src, sport) in inputs.items():
+            if name in names and src in graph.nodes:
+                pulled.setdefault(src, set()).add(sport)
+                todo.append(src)
+    return pulled
 
 
 def proxy_picture(value: Any, scale: int) -> Any:

@@ -265,6 +265,11 @@ class Port:
     raw pass-through): the engine evaluates it only while the node is
     bypassed, so an active network node does not pay for the raw layer it
     would fall back to.  A bypassed node evaluates only its bypass inputs.
+
+    ``lazy`` marks an output the node may leave out when nothing in the
+    evaluation pulls it (Nuke computes only the channels asked for): the node
+    asks :meth:`ExecContext.wants`; a cached run that left it out is run again
+    when a later evaluation pulls it.
     """
 
     name: str
@@ -272,6 +277,7 @@ class Port:
     description: str
     optional: bool = False
     bypass_only: bool = False
+    lazy: bool = False
 
 
 ExecuteFn = Callable[["ExecContext", Mapping[str, Any], Mapping[str, Any]], dict[str, Any]]
@@ -362,6 +368,12 @@ class ExecContext:
     #: a share when independent branches of the graph run beside it (None: the
     #: node's own default)
     threads: int | None = None
+    #: the node's lazy outputs (``Port.lazy``) this evaluation pulls (None: all of them)
+    wanted: frozenset[str] | None = None
+
+    def wants(self, port: str) -> bool:
+        """Whether output ``port`` is needed (a lazy output nothing pulls is not)."""
+        return self.wanted is None or port in self.wanted
 
     def resolve(self, path: str) -> str:
         """``path`` resolved against the graph's folder (or ``$RESOURCES``)."""

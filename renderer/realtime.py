@@ -204,7 +204,7 @@ class LayerRenderer(GLOwner):
                      width: int, height: int, *, short_side: int = NET_SHORT_SIDE,
                      per_basis: bool = False, bounce_albedo: float = BOUNCE_ALBEDO,
                      c_rgb=None, mutual_shadows: bool = True, mirror_light: str = "direct",
-                     floor_bounce: str = "lambertian") -> RenderedLayers:
+                     floor_bounce: str = "lambertian", object_masks: bool = True) -> RenderedLayers:
         """Render every real-time layer of several objects placed in a photo.
 
         One object renders in its own frame; several are drawn together in the
@@ -259,6 +259,12 @@ class LayerRenderer(GLOwner):
             object, ``0.5 Σ c_obj,i T^m_i``
             (:func:`renderer.prt.mirror_bounce_transfer`), what lights the
             underside that the floor shows (see the module notes).
+        object_masks : bool
+            Several objects: also draw each one's coverage (``object_masks``,
+            :meth:`RenderedLayers.mask_layers`; default).  False leaves them out
+            (None): the colour pass then carries the colour alone (a second
+            colour attachment less: a third of a three-object draw), as a drag
+            frame that shows only the composite wants.
         floor_bounce : {"lambertian", "mirror"}
             The colour layer's floor bounce: ``"lambertian"`` (default)
             ``ρ T^b``, the Lambertian floor's; ``"mirror"`` ``ρ T^m``, a
@@ -320,15 +326,19 @@ class LayerRenderer(GLOwner):
             geometry = [p.geometry for p in parts]
             cull = all(o.object.closed for o in objects)
             # the real boxes: no colour, and one more channel, their coverage (taken off alpha)
-            channels = len(objects) + (1 if boxes else 0)
-            eye = np.eye(channels, dtype=np.float32)
+            mask_channels = len(objects) if object_masks else 0
+            channels = mask_channels + (1 if boxes else 0)
+            eye = np.zeros((len(objects) + 1, channels), np.float32)    # rows: the objects, then the boxes
+            eye[:mask_channels, :mask_channels] = np.eye(mask_channels, dtype=np.float32)
+            if boxes:
+                eye[len(objects), -1] = 1.0
             values = [np.concatenate([p.values, np.broadcast_to(eye[k], (len(p.values), channels))], axis=1)
                       for k, p in enumerate(parts)]
             for b in boxes:
                 v, f = b.world_triangles()
                 geometry.append(_Geometry(v, f))
                 values.append(np.concatenate([np.zeros((len(v), parts[0].values.shape[1]), np.float32),
-                                              np.broadcast_to(eye[-1], (len(v), channels))], axis=1))
+                                              np.broadcast_to(eye[len(objects)], (len(v), channels))], axis=1))
         else:
             obj, placement = objects[0].object, objects[0].placement
             pose = placement.world_to_object() @ view.pose      # object-frame "camera pose"
@@ -363,10 +373,12 @@ class LayerRenderer(GLOwner):
             prem, cov = self._draw("full", geometry, pose, view.intrinsics, rect, values, near, far, cull)
             masks_prem = None
             if several:
-                masks_prem = np.ascontiguousarray(prem[..., 3 * nb:3 * nb + len(objects)])
+                if mask_channels:
+                    masks_prem = np.ascontiguousarray(prem[..., 3 * nb:3 * nb + mask_channels])
                 if boxes:       # what the real boxes hide is not the objects' (multiples of 1/4: exact)
-                    cov = np.maximum(cov - prem[..., 3 * nb + len(objects)], np.float32(0.0))
-                prem = np.ascontiguousarray(prem[..., :3 * nb])
+                    cov = np.maximum(cov - prem[..., 3 * nb + mask_channels], np.float32(0.0))
+                if prem.shape[-1] != 3 * nb:
+                    prem = np.ascontiguousarray(prem[..., :3 * nb])
             colour_job = self._helper().submit(_colour_layers, prem, cov, rect, view,
                                                c if c_rgb is None else c_rgb, nb, per_basis)
             timings["colour"] = _ms(t)
@@ -409,9 +421,9 @@ class LayerRenderer(GLOwner):
         t = time.perf_counter()
         blurred, glossy_ms = glossy_job.result() if glossy_job is not None else (None, 0.0)
         colour, colour_b, alpha, visible, colour_ms = colour_job.result()
-        object_masks = None
-        if several:
-            object_masks = mark_support(_paste((view.height, view.width, len(objects)), rect,
+        masks = None
+        if several and masks_prem is not None:
+            masks = mark_support(_paste((view.height, view.width, len(objects)), rect,
                                                np.clip(masks_prem, 0.0, 1.0)), (rect[1], rect[3], rect[0], rect[2]))
         timings["helper_wait"] = _ms(t)
 
@@ -464,7 +476,7 @@ class LayerRenderer(GLOwner):
             refl_spec_input=_minus_mono(rspec, sspec), refl_glossy_input=_minus_mono(rglossy, sglossy),
             basis=basis, timings=timings,
             object_names=tuple(o.name for o in objects),
-            placements=tuple(o.placement for o in objects), object_masks=object_masks)
+            placements=tuple(o.placement for o in objects), object_masks=masks)
         timings["assemble"] = _ms(t)
         timings["total"] = _ms(t_start)
         return out

@@ -126,8 +126,15 @@ class RenderedLayers:
         return out
 
     def masks(self) -> np.ndarray:
-        """Each object's coverage (H, W, K) float32 in [0, 1], in ``object_names`` order."""
-        return self.alpha if self.object_masks is None else self.object_masks
+        """Each object's coverage (H, W, K) float32 in [0, 1], in ``object_names`` order.
+
+        Raises ``ValueError`` for several objects rendered without their masks
+        (``render_scene(..., object_masks=False)``)."""
+        if self.object_masks is not None:
+            return self.object_masks
+        if len(self.object_names) > 1:
+            raise ValueError("these layers were rendered without the objects' masks (object_masks=False)")
+        return self.alpha
 
     def mask_layers(self) -> "MaskLayers":
         """The mattes at full resolution: ``mask_<name>`` (H, W, 1) per object, its

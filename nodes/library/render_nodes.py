@@ -67,7 +67,8 @@ def _prt_render(ctx, inputs, params):
     layers = layer_renderer().render_scene(_scene(ctx, inputs), inputs["camera"], c, w, h,
                                            short_side=params["net_short_side"], per_basis=params["per_basis"],
                                            bounce_albedo=params["floor_albedo"], c_rgb=c_rgb,
-                                           mirror_light=params["mirror_light"], floor_bounce=params["floor_bounce"])
+                                           mirror_light=params["mirror_light"], floor_bounce=params["floor_bounce"],
+                                           object_masks=ctx.wants("masks"))
     for name, ms in layers.timings.items():
         ctx.notes.append(f"{name} {ms:.1f} ms")
     return {
@@ -75,7 +76,7 @@ def _prt_render(ctx, inputs, params):
         "shadow_inputs": layers.shadow_inputs, "raw_shadow": layers.raw_shadow,
         "rspec": layers.rspec, "rglossy": layers.rglossy,
         "refl_spec": layers.refl_spec_input, "refl_glossy": layers.refl_glossy_input,
-        "rendered": layers, "masks": layers.mask_layers(),
+        "rendered": layers, **({"masks": layers.mask_layers()} if ctx.wants("masks") else {}),
     }
 
 
@@ -116,7 +117,8 @@ register(NodeSchema(
              Port("refl_glossy", PortType.IMAGE, "R_glossy − S_glossy∘B (network resolution)"),
              Port("rendered", PortType.LAYERS, "every rendered layer (to the PRT Layer Stack node for export)"),
              Port("masks", PortType.STACK, "full-resolution mattes: mask_<object node id> per object (they sum "
-                  "to alpha) and id (1-based object index, 0 for none), to the export's masks input")),
+                  "to alpha) and id (1-based object index, 0 for none), to the export's masks input (made only "
+                  "when something pulls it)", lazy=True)),
     params=(Param("net_short_side", "int", 128, "network resolution: short side in pixels (aspect kept)", 16, 1024),
             Param("per_basis", "bool", False, "also produce every per-basis layer (for export; slower)"),
             Param("floor_albedo", "float", 0.5, "albedo of the Lambertian floor whose bounced light reaches the "
