@@ -244,6 +244,12 @@ class ViewerCanvas(QWidget):
         sx, sy = self._photo_scale()
         return self.to_widget(QPointF(col / sx, row / sy))
 
+    def photo_points_to_widget(self, points) -> list[QPointF]:
+        """:meth:`photo_to_widget` of photo pixels ``(N, 2)`` (``[col, row]``), in one pass."""
+        sx, sy = self._photo_scale()
+        kx, ky, ox, oy = self.zoom / sx, self.zoom / sy, self.offset.x(), self.offset.y()
+        return [QPointF(c * kx + ox, r * ky + oy) for c, r in np.asarray(points, np.float64).tolist()]
+
     def resizeEvent(self, event) -> None:  # noqa: N802
         if self.fit_mode:
             self.fit()
@@ -343,7 +349,7 @@ class ViewerCanvas(QWidget):
         ring = self.placement.gizmo_ring(*geo)    # the polygon the press hit test uses
         if ring is None:
             return
-        poly = QPolygonF([self.photo_to_widget(float(c), float(r)) for c, r in ring])
+        poly = QPolygonF(self.photo_points_to_widget(ring))
         active = self.placement.mode is not None
         colour = theme.ACCENT if active else QColor(242, 143, 28, 170)
         p.setPen(QPen(QColor(0, 0, 0, 120), 3))
