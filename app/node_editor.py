@@ -28,6 +28,8 @@ from .node_items import NODE_WIDTH, LinkItem, NodeItem, PortItem, link_path, nod
 
 #: the gap kept around a new node (scene units)
 NODE_GAP = 20.0
+#: Shortest time between two showings of the nodes' run times, ms (a drag's frames come faster).
+RUNS_INTERVAL_MS = 250
 
 
 class NodeScene(QGraphicsScene):
@@ -83,6 +85,13 @@ class NodeEditor(QGraphicsView):
         self.popup = AddNodePopup(self, self._add_chosen)
         self._add_at = QPointF(0, 0)
         self._framed_once = False
+        # nodes' run times shown at most RUNS_INTERVAL_MS apart (a drag's 15-25 frames a second
+        # would repaint every node that ran, each time); failures show at once
+        self._runs_shown_at = 0.0
+        self._runs_pending: tuple | None = None
+        self._runs_timer = QTimer(self)
+        self._runs_timer.setSingleShot(True)
+        self._runs_timer.timeout.connect(self._show_pending_runs)
         self.scene_.selectionChanged.connect(self._selection_changed)
         doc.graph_replaced.connect(self.rebuild)
         doc.graph_event.connect(self._on_event)
@@ -195,7 +204,27 @@ class NodeEditor(QGraphicsView):
 
     # ------------------------------------------------------------- results
     def show_runs(self, runs: dict[str, NodeRun], failed: dict[str, str], evaluated_all: bool) -> None:
-        """Show each node's last run (time or cache) and its error."""
+        """Show each node's last run (time or cache) and its error: at once when a node failed, a
+        failure cleared or the last showing was :data:`RUNS_INTERVAL_MS` ago, else the newest
+        runs when that interval ends."""
+        import time
+        self._runs_pending = (runs, failed, evaluated_all)
+        now = time.monotonic()
+        errors = bool(failed) or any(r.error for r in runs.values()) or any(i.error for i in self.nodes.values())
+        wait_ms = RUNS_INTERVAL_MS - (now - self._runs_shown_at) * 1000.0
+        if errors or wait_ms <= 0.0:
+            self._show_pending_runs()
+        elif not self._runs_timer.isActive():
+            self._runs_timer.start(max(1, int(wait_ms)))
+
+    def _show_pending_runs(self) -> None:
+        import time
+        self._runs_timer.stop()
+        pending, self._runs_pending = self._runs_pending, None
+        if pending is None:
+            return
+        self._runs_shown_at = time.monotonic()
+        runs, failed, evaluated_all = pending
         for node_id, item in self.nodes.items():
             if node_id in failed:
                 item.set_run("", False, failed[node_id])

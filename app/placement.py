@@ -149,11 +149,20 @@ class PlacementController:
         if pos is None or cam is None:
             return None
         x, y, _, s = pos
+        z = self.object_height()
+        key = (x, y, s, z, tuple(cam.to_dict().values()), int(width), int(height))
+        memo = getattr(self, "_ring_memo", None)
+        if memo is not None and memo[0] == key:      # each paint and each press asks again
+            return memo[1]
         r = GIZMO_RADIUS_MM * max(s, 1e-3)
         t = np.linspace(0.0, 2.0 * math.pi, 48, endpoint=False)
-        pts = np.stack([x + r * np.cos(t), y + r * np.sin(t), np.full_like(t, self.object_height())], axis=-1)
+        pts = np.stack([x + r * np.cos(t), y + r * np.sin(t), np.full_like(t, z)], axis=-1)
         ring, _ = cam.world_to_pixel(pts, width, height)
-        return ring if np.all(np.isfinite(ring)) else None
+        ring = ring if np.all(np.isfinite(ring)) else None
+        if ring is not None:
+            ring.setflags(write=False)
+        self._ring_memo = (key, ring)
+        return ring
 
     def gizmo_hit(self, col: float, row: float, width: int, height: int, tolerance_px: float = 0.0) -> bool:
         """Whether photo pixel ``(col, row)`` is inside the drawn gizmo ring (the
