@@ -66,11 +66,12 @@ class PlacementController:
         self.doc = doc
         self.on_drag = on_drag or (lambda active: None)
         self.prepared = prepared         # node id -> its prepared object (None: not evaluated yet)
-        self.mode: str | None = None     # "slide", "rotate", "scale", "horizon"
+        self.mode: str | None = None     # "slide", "rotate", "scale", "horizon", "box"
         self.selected: str | None = None
         self._session = 0
         self._start = (0.0, 0.0)
         self._offset = (0.0, 0.0)
+        self._box: str | None = None     # the Real Box node a "box" gesture slides
         self._surface_offset = (0.0, 0.0)
         self._start_values: dict[str, float] = {}
         self.size = (0, 0)
@@ -218,10 +219,12 @@ class PlacementController:
             self._set_pitch(row)
             return True
         if not self.active():
-            return False
+            return self._press_box(col, row)
         hit = self.pick(col, row, width, height) if self.objects() else None
         under = hit.name if hit is not None and hit.kind == "object" else None
         near = self.gizmo_hit(col, row, width, height, ring_tolerance_px)
+        if under is None and not near and not rotate and not scale and self._press_box(col, row):
+            return True      # a real box's outline, off the objects and the gizmo: slide the box
         self.selected = under if under is not None else self.object_id()
         grabbed = under is not None or near
         x, y, yaw, s = self.object_position()
@@ -255,6 +258,8 @@ class PlacementController:
         width, height = self.size
         if self.mode == "horizon":
             self._set_pitch(row)
+        elif self.mode == "box":
+            self._move_box(col, row)
         elif self.mode == "slide":
             target = self._target(col, row)
             if target is not None:
@@ -268,6 +273,50 @@ class PlacementController:
         elif self.mode == "scale":
             factor = 2.0 ** (-(row - self._start[1]) / SCALE_DOUBLING_PX * 720 / max(height, 1))
             self._set({"scale": self._start_values["scale"] * factor}, "Scale object")
+
+    def real_box_at(self, col: float, row: float, width: int, height: int) -> str | None:
+        """The Real Box node whose outline holds photo pixel ``(col, row)`` (the nearest first), or None."""
+        cam = self.camera()
+        if cam is None:
+            return None
+        import cv2
+        found = []
+        for box in scene.real_boxes(self.doc.graph):
+            v, _ = box.world_triangles()
+            px, depth = cam.world_to_pixel(v.astype(np.float64), width, height)
+            if np.any(depth <= 0) or not np.all(np.isfinite(px)):
+                continue
+            hull = cv2.convexHull(px.astype(np.float32))[:, 0, :]
+            if point_in_ring(hull, col, row):
+                found.append((float(depth.min()), box.name))
+        return min(found)[1] if found else None
+
+    def _press_box(self, col: float, row: float) -> bool:
+        """Start sliding the real box under ``(col, row)`` on the floor (mode ``box``)."""
+        width, height = self.size
+        name = self.real_box_at(col, row, width, height)
+        point = scene.floor_point(self.camera(), col, row, width, height) if name is not None else None
+        if point is None:
+            return False
+        p = self.doc.graph.nodes[name].params
+        self._box = name
+        self._offset = (float(p["x"]) - point[0], float(p["y"]) - point[1])
+        self.mode = "box"
+        self.on_drag(True)
+        return True
+
+    def grabbed_box(self) -> str | None:
+        """The Real Box node a ``box`` gesture slides (None in any other mode)."""
+        return self._box if self.mode == "box" else None
+
+    def _move_box(self, col: float, row: float) -> None:
+        width, height = self.size
+        point = scene.floor_point(self.camera(), col, row, width, height)
+        if point is None or self._box not in self.doc.graph.nodes:
+            return
+        values = {"x": round(point[0] + self._offset[0], 3), "y": round(point[1] + self._offset[1], 3)}
+        self.doc.execute(SetParamsCommand(self.doc.graph, self._box, values, "Move real box",
+                                          merge_key=("place", self._session)))
 
     def release(self) -> None:
         if self.mode is not None:

@@ -43,15 +43,18 @@ GESTURES = (("click", "select the object under the cursor", "object"),
             ("Ctrl-drag", "rotate it", "object"),
             ("Shift-drag", "scale it", "object"),
             ("drag the horizon", "camera pitch", "camera"),
+            ("drag a real box's outline", "slide the box on the floor", "box"),
             ("wheel · middle-drag", "zoom · pan  (F fit, H 1:1)", ""))
 
 
 def gesture_lines(placement: PlacementController | None = None) -> list[str]:
     """The gestures as ``"Ctrl-drag = rotate it"`` lines; with a placement
     controller, only those that do something in its graph."""
-    has = {"": True, "object": True, "camera": True}
+    has = {"": True, "object": True, "camera": True, "box": True}
     if placement is not None:
-        has = {"": True, "object": placement.active(), "camera": placement.camera() is not None}
+        from . import scene
+        has = {"": True, "object": placement.active(), "camera": placement.camera() is not None,
+               "box": placement.camera() is not None and bool(scene.real_boxes(placement.doc.graph))}
     return [f"{g} = {what}" for g, what, need in GESTURES if has[need]]
 
 
@@ -440,6 +443,8 @@ class ViewerCanvas(QWidget):
                                  ring_tolerance_px=RING_TOLERANCE_PX * sx / self.zoom)
             if self.placement.mode in ("slide", "rotate", "scale") and self.placement.object_id():
                 self.object_grabbed.emit(self.placement.object_id())
+            elif self.placement.mode == "box":
+                self.object_grabbed.emit(self.placement.grabbed_box())
             self.update()
 
     def mouseMoveEvent(self, event) -> None:  # noqa: N802

@@ -303,7 +303,24 @@ out["real_box"] = {"ok": ok, "steps": w.doc.undo_stack.index() - before, "boxes"
                    "right_of_object": bool(boxes) and boxes[0].x_mm > obj["x"] + 100.0,
                    "scene": list(g.links.get(("render", "scene"), ())), "objects": scene.object_nodes(g),
                    "error": w.last_result.error, "editor": w.editor.selected_ids()}
-w.doc.undo_stack.undo()
+# dragged by its outline (away from the object and its gizmo), it slides on the floor, one undo step
+from app.commands import SetParamsCommand
+w.doc.execute(SetParamsCommand(g, "box", {"x": obj["x"] + 700.0}, "Box away"))
+idle()
+cam, geo = w.placement.camera(), canvas.geometry_size()
+b0 = scene.real_boxes(g)[0]
+c0 = scene.floor_to_pixel(cam, b0.x_mm, b0.y_mm, *geo)
+at = w.placement.real_box_at(c0[0], c0[1], *geo)
+steps = w.doc.undo_stack.index()
+drag(canvas, [widget(*c0), widget(c0[0] + 40, c0[1]), widget(c0[0] + 80, c0[1])], between=QApplication.processEvents)
+idle()
+b1 = scene.real_boxes(g)[0]
+end = scene.floor_point(cam, c0[0] + 80, c0[1], *geo)
+out["real_box"]["drag"] = {"at": at, "dx": b1.x_mm - b0.x_mm, "to": [b1.x_mm - end[0], b1.y_mm - end[1]],
+                           "object_still": g.nodes["object"].params["x"] == obj["x"],
+                           "steps": w.doc.undo_stack.index() - steps, "editor": w.editor.selected_ids()}
+while w.doc.undo_stack.index() > before:
+    w.doc.undo_stack.undo()
 out["real_box"]["undo"] = dumps_graph(w.doc.graph) == loaded
 w.doc.undo_stack.setClean()
 print("RESULT " + json.dumps(out))
@@ -368,6 +385,11 @@ def test_several_objects_in_the_window(tmp_path):
     assert box["ok"] and box["steps"] == 1 and box["boxes"] == ["box"] and box["right_of_object"], box
     assert box["scene"] == ["box", "scene"] and box["objects"] == ["object"] and box["error"] is None, box
     assert box["editor"] == ["box"] and box["undo"], box
+    moved = box["drag"]
+    assert moved["at"] == "box" and moved["dx"] > 50.0 and moved["object_still"] and moved["steps"] == 1, moved
+    assert moved["editor"] == ["box"], moved
+    # the box's base centre ends where the cursor's floor point is (it was grabbed there)
+    assert abs(moved["to"][0]) < 1.0 and abs(moved["to"][1]) < 1.0, moved
     # Import Object: the selected object's file
     imported = out["import"]
     assert imported["ok"] and imported["undo"]
