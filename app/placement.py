@@ -71,7 +71,8 @@ class PlacementController:
         self._session = 0
         self._start = (0.0, 0.0)
         self._offset = (0.0, 0.0)
-        self._box: str | None = None     # the Real Box node a "box" gesture slides
+        self._box: str | None = None     # the Real Box node a "box" gesture moves
+        self._box_gesture = "slide"      # ... and how: "slide", "rotate" or "scale"
         self._surface_offset = (0.0, 0.0)
         self._start_values: dict[str, float] = {}
         self.size = (0, 0)
@@ -219,12 +220,12 @@ class PlacementController:
             self._set_pitch(row)
             return True
         if not self.active():
-            return self._press_box(col, row)
+            return self._press_box(col, row, rotate, scale)
         hit = self.pick(col, row, width, height) if self.objects() else None
         under = hit.name if hit is not None and hit.kind == "object" else None
         near = self.gizmo_hit(col, row, width, height, ring_tolerance_px)
-        if under is None and not near and not rotate and not scale and self._press_box(col, row):
-            return True      # a real box's outline, off the objects and the gizmo: slide the box
+        if under is None and not near and self._press_box(col, row, rotate, scale):
+            return True      # a real box's outline, off the objects and the gizmo: slide, turn or scale it
         self.selected = under if under is not None else self.object_id()
         grabbed = under is not None or near
         x, y, yaw, s = self.object_position()
@@ -291,8 +292,9 @@ class PlacementController:
                 found.append((float(depth.min()), box.name))
         return min(found)[1] if found else None
 
-    def _press_box(self, col: float, row: float) -> bool:
-        """Start sliding the real box under ``(col, row)`` on the floor (mode ``box``)."""
+    def _press_box(self, col: float, row: float, rotate: bool = False, scale: bool = False) -> bool:
+        """Start a gesture on the real box under ``(col, row)`` (mode ``box``): slide it on the floor,
+        or with ``rotate`` turn it, with ``scale`` scale its three sizes, as the objects' gestures."""
         width, height = self.size
         name = self.real_box_at(col, row, width, height)
         point = scene.floor_point(self.camera(), col, row, width, height) if name is not None else None
@@ -300,22 +302,38 @@ class PlacementController:
             return False
         p = self.doc.graph.nodes[name].params
         self._box = name
+        self._box_gesture = "rotate" if rotate else "scale" if scale else "slide"
         self._offset = (float(p["x"]) - point[0], float(p["y"]) - point[1])
+        self._start = (col, row)
+        self._start_values = {k: float(p[k]) for k in ("yaw", "width_mm", "depth_mm", "height_mm")}
         self.mode = "box"
         self.on_drag(True)
         return True
 
     def grabbed_box(self) -> str | None:
-        """The Real Box node a ``box`` gesture slides (None in any other mode)."""
+        """The Real Box node a ``box`` gesture moves (None in any other mode)."""
         return self._box if self.mode == "box" else None
 
     def _move_box(self, col: float, row: float) -> None:
         width, height = self.size
-        point = scene.floor_point(self.camera(), col, row, width, height)
-        if point is None or self._box not in self.doc.graph.nodes:
+        if self._box not in self.doc.graph.nodes:
             return
-        values = {"x": round(point[0] + self._offset[0], 3), "y": round(point[1] + self._offset[1], 3)}
-        self.doc.execute(SetParamsCommand(self.doc.graph, self._box, values, "Move real box",
+        if self._box_gesture == "rotate":
+            yaw = self._start_values["yaw"] + (col - self._start[0]) * DEG_PER_PX * 1280 / max(width, 1)
+            values, text = {"yaw": round((yaw + 180.0) % 360.0 - 180.0, 3)}, "Rotate real box"
+        elif self._box_gesture == "scale":
+            factor = 2.0 ** (-(row - self._start[1]) / SCALE_DOUBLING_PX * 720 / max(height, 1))
+            schema = self.doc.graph.nodes[self._box].schema
+            values = {k: round(min(max(self._start_values[k] * factor, schema.param(k).minimum),
+                                   schema.param(k).maximum), 3) for k in ("width_mm", "depth_mm", "height_mm")}
+            text = "Scale real box"
+        else:
+            point = scene.floor_point(self.camera(), col, row, width, height)
+            if point is None:
+                return
+            values = {"x": round(point[0] + self._offset[0], 3), "y": round(point[1] + self._offset[1], 3)}
+            text = "Move real box"
+        self.doc.execute(SetParamsCommand(self.doc.graph, self._box, values, text,
                                           merge_key=("place", self._session)))
 
     def release(self) -> None:

@@ -43,7 +43,7 @@ GESTURES = (("click", "select the object under the cursor", "object"),
             ("Ctrl-drag", "rotate it", "object"),
             ("Shift-drag", "scale it", "object"),
             ("drag the horizon", "camera pitch", "camera"),
-            ("drag a real box's outline", "slide the box on the floor", "box"),
+            ("drag a real box's outline", "slide the box (Ctrl turns, Shift scales it)", "box"),
             ("wheel · middle-drag", "zoom · pan  (F fit, H 1:1)", ""))
 
 

@@ -297,7 +297,7 @@ ok = w.object_actions.add_real_box()
 idle()
 g = w.doc.graph
 boxes = scene.real_boxes(g)
-obj = g.nodes["object"].params
+obj = dict(g.nodes["object"].params)          # a copy: the later checks compare against it
 canvas.grab()          # the viewer outlines it (painting must not fail)
 out["real_box"] = {"ok": ok, "steps": w.doc.undo_stack.index() - before, "boxes": [b.name for b in boxes],
                    "right_of_object": bool(boxes) and boxes[0].x_mm > obj["x"] + 100.0,
@@ -319,6 +319,20 @@ end = scene.floor_point(cam, c0[0] + 80, c0[1], *geo)
 out["real_box"]["drag"] = {"at": at, "dx": b1.x_mm - b0.x_mm, "to": [b1.x_mm - end[0], b1.y_mm - end[1]],
                            "object_still": g.nodes["object"].params["x"] == obj["x"],
                            "steps": w.doc.undo_stack.index() - steps, "editor": w.editor.selected_ids()}
+# Ctrl-drag on its outline turns it, Shift-drag (upwards) scales it; the object stays
+c1 = scene.floor_to_pixel(cam, b1.x_mm, b1.y_mm, *geo)
+drag(canvas, [widget(*c1), widget(c1[0] + 60, c1[1])], modifiers=Qt.KeyboardModifier.ControlModifier,
+     between=QApplication.processEvents)
+idle()
+b2 = scene.real_boxes(g)[0]
+drag(canvas, [widget(*c1), widget(c1[0], c1[1] - 60)], modifiers=Qt.KeyboardModifier.ShiftModifier,
+     between=QApplication.processEvents)
+idle()
+b3 = scene.real_boxes(g)[0]
+out["real_box"]["turn"] = {"yaw": b2.yaw_deg - b1.yaw_deg, "scale": b3.width_mm / b2.width_mm,
+                           "same_ratio": abs(b3.height_mm / b3.width_mm - b2.height_mm / b2.width_mm) < 1e-3,
+                           "object": [g.nodes["object"].params[k] for k in ("x", "yaw", "scale")],
+                           "object_before": [obj[k] for k in ("x", "yaw", "scale")]}
 while w.doc.undo_stack.index() > before:
     w.doc.undo_stack.undo()
 out["real_box"]["undo"] = dumps_graph(w.doc.graph) == loaded
@@ -390,6 +404,9 @@ def test_several_objects_in_the_window(tmp_path):
     assert moved["editor"] == ["box"], moved
     # the box's base centre ends where the cursor's floor point is (it was grabbed there)
     assert abs(moved["to"][0]) < 1.0 and abs(moved["to"][1]) < 1.0, moved
+    turn = box["turn"]
+    assert turn["yaw"] > 5.0 and turn["scale"] > 1.1 and turn["same_ratio"], turn
+    assert turn["object"] == turn["object_before"], turn
     # Import Object: the selected object's file
     imported = out["import"]
     assert imported["ok"] and imported["undo"]
