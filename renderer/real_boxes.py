@@ -254,12 +254,14 @@ def box_numerators(pixels: BoxPixels, objects, *, samples: int = BOX_SAMPLES, se
         to_c = centre - origins_all
         dist = np.linalg.norm(to_c, axis=1)
         sin_max = np.clip(radius / np.maximum(dist, 1e-9), 0.0, 1.0)
-        axis = to_c / np.maximum(dist, 1e-9)[:, None]
-        reach = (np.einsum("ij,ij->i", n, axis) > -sin_max) & (axis[:, 2] > -sin_max) & (dist > radius)
+        # a point inside the bounding sphere (a box against the object) samples its whole hemisphere
+        inside = dist <= radius
+        axis = np.where(inside[:, None], n, to_c / np.maximum(dist, 1e-9)[:, None])
+        reach = inside | ((np.einsum("ij,ij->i", n, axis) > -sin_max) & (axis[:, 2] > -sin_max))
         live = np.flatnonzero(reach)
         if not len(live):
             continue
-        cos_max = np.sqrt(1.0 - sin_max[live] ** 2)
+        cos_max = np.where(inside[live], 0.0, np.sqrt(1.0 - sin_max[live] ** 2))
         u, cphi, sphi = _samples(len(p), samples, seed)
         d = _cone_directions(axis[live], cos_max, u[live], cphi[live], sphi[live]).astype(np.float64)
         cos = np.einsum("psk,pk->ps", d, n[live])

@@ -66,7 +66,21 @@ def _scene(sphere, *boxes):
 BESIDE = RealBox("box", -420.0, 120.0, 15.0, 250.0, 250.0, 300.0)
 
 
-def test_box_shadow_numerators_against_brute_force(sphere):
+#: A box 10 mm behind the teapot, its front face towards it and the camera: part of that face is
+#: inside the teapot's bounding sphere (the teapot is 200 mm long), where the whole hemisphere is
+#: sampled.
+AGAINST = RealBox("box", 0.0, 197.0, 0.0, 300.0, 250.0, 300.0)
+
+
+@pytest.fixture(scope="module")
+def teapot():
+    from nodes.library.object_nodes import prepared_object
+    from resources import RESOURCES_DIR
+    return prepared_object(str(RESOURCES_DIR / "objects" / "teapot.ply"), 200.0, 20000, None, "mm")
+
+
+@pytest.mark.parametrize("which", ["beside", "against"])
+def test_box_shadow_numerators_against_brute_force(sphere, teapot, which):
     """The cone-sampled numerators of the box pixels against a brute-force integral over a dense
     sphere of directions cast at the object: their sum within 3 %, each of the larger ones 30 %
     (25 stratified rays a pixel: measured up to 24 %; the network grid's upsampling averages them)."""
@@ -74,9 +88,14 @@ def test_box_shadow_numerators_against_brute_force(sphere):
     from renderer.multi_object import _hits
     from renderer.realtime_view import make_view
     view = make_view(PhotoCamera(fov_y_deg=55.0, height_mm=900.0, pitch_deg=25.0), 320, 240, 96)
-    pixels = box_pixels([BESIDE], view)
+    box, obj = (BESIDE, sphere) if which == "beside" else (AGAINST, teapot)
+    pixels = box_pixels([box], view)
     assert pixels is not None and len(pixels.index) > 50
-    placed = _scene(sphere)[0]
+    placed = _scene(obj)[0]
+    if which == "against":       # the case it is there for: box points inside the bounding sphere
+        from renderer.multi_object import bounding_sphere
+        centre, radius = bounding_sphere(placed.object, placed.placement)
+        assert np.any(np.linalg.norm(pixels.points - centre, axis=1) < radius)
     got = box_numerators(pixels, [placed])
     k = 20000
     i = np.arange(k) + 0.5
@@ -98,7 +117,10 @@ def test_box_shadow_numerators_against_brute_force(sphere):
     assert lit_want.sum() > 0.5          # the box does take a shadow here (measured ~3)
     assert abs(lit_got.sum() / lit_want.sum() - 1) < 0.03
     big = lit_want > 0.5 * lit_want.max()
-    np.testing.assert_allclose(lit_got[big], lit_want[big], rtol=0.30)
+    if which == "beside":    # the whole hemisphere's 25 rays against the cone's: noisier per pixel
+        np.testing.assert_allclose(lit_got[big], lit_want[big], rtol=0.30)
+    else:
+        assert np.median(np.abs(lit_got[big] / lit_want[big] - 1)) < 0.3
     # the denominators: the faces the camera sees are the box's top and sides
     d = box_denominators(pixels)
     assert np.all(d[:, 0] > 0.14) and np.all(d[:, 0] <= FLOOR_DENOMINATOR[0] + 1e-6)
