@@ -124,6 +124,30 @@ class RealBox:
         return v.astype(np.float32), np.asarray(mesh.faces, np.int32)
 
 
+def contains(box: RealBox, points: np.ndarray) -> np.ndarray:
+    """(N,) bool: which world points (N, 3) mm are inside ``box``."""
+    local = box.placement.world_to_object_points(np.asarray(points, np.float64))
+    half = 0.5 * np.array([box.width_mm, box.depth_mm])
+    return np.all(np.abs(local[:, :2]) < half, axis=1) & (local[:, 2] > 0.0) & (local[:, 2] < box.height_mm)
+
+
+def scene_problems(boxes, objects, camera_position: np.ndarray) -> list[str]:
+    """Notes on real boxes that cannot be right: one that stands over an object (a vertex of the
+    object inside it: the object is hidden there and shadows the box from inside). Raises
+    :class:`InputError` for a box around the camera (it would hide the whole photo)."""
+    from .multi_object import world_vertices
+    notes = []
+    for b in boxes:
+        if contains(b, np.asarray(camera_position, np.float64)[None])[0]:
+            raise InputError(f"real box {b.name!r} holds the camera: it would hide the whole photo "
+                             f"(move it, or make it smaller)")
+        for o in objects:
+            if np.any(contains(b, world_vertices(o.object, o.placement))):
+                notes.append(f"real box {b.name!r} overlaps object {o.name!r}: the box hides the part of "
+                             f"it inside, and the shadows there are not meaningful")
+    return notes
+
+
 def split_scene(scene) -> tuple[tuple, tuple]:
     """A scene's virtual objects and its real boxes, each in order."""
     items = tuple(scene)

@@ -110,7 +110,7 @@ from .placement import Placement
 from .realtime_layers import FLOOR_ALBEDO, RenderedLayers, raw_composite, upsample
 from .realtime_object import PreparedObject, _Geometry, prepare_object
 from .realtime_view import NET_SHORT_SIDE, View, make_view, net_size, screen_rect
-from .real_boxes import box_shadow_layers, split_scene
+from .real_boxes import box_shadow_layers, scene_problems, split_scene
 from .sh import FLOOR_DENOMINATOR, SH_COUNT
 
 #: Default albedo of the Lambertian floor whose bounce lights the colour
@@ -303,6 +303,7 @@ class LayerRenderer(GLOwner):
         if not den > 0.0:
             raise InputError(f"the lighting gives the floor no light (Σ c·d = {den:.6g} <= 0)")
         view = self.view(camera, width, height, short_side)
+        box_notes = scene_problems(boxes, objects, view.position) if boxes else []
         # Several objects, or one set on another: drawn in the world frame.
         several = len(objects) > 1 or any(o.placement.z_mm != 0.0 for o in objects) or bool(boxes)
         corners = np.concatenate([o.placement.object_to_world_points(o.object.box_corners) for o in objects])
@@ -474,7 +475,7 @@ class LayerRenderer(GLOwner):
             rspec=_contiguous32(rspec), mirror_coverage=mirror_coverage,
             sspecB=_contiguous32(sspec), rglossy=_contiguous32(rglossy), sglossyB=_contiguous32(sglossy),
             refl_spec_input=_minus_mono(rspec, sspec), refl_glossy_input=_minus_mono(rglossy, sglossy),
-            basis=basis, timings=timings,
+            basis=basis, timings=timings, notes=box_notes,
             object_names=tuple(o.name for o in objects),
             placements=tuple(o.placement for o in objects), object_masks=masks)
         timings["assemble"] = _ms(t)

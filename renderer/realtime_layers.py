@@ -72,6 +72,8 @@ class RenderedLayers:
     refl_glossy_input: np.ndarray
     basis: dict | None = None
     timings: dict = field(default_factory=dict)
+    #: warnings about the scene for the node's report (a real box over an object)
+    notes: list = field(default_factory=list)
     lighting_rgb: np.ndarray | None = None
     object_names: tuple = ("object",)
     placements: tuple = ()

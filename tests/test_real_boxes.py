@@ -225,3 +225,37 @@ def test_a_marked_box_takes_the_path_traced_shadow(tmp_path):
     told, untold = r["raw_floor"]["box"]["darkening_ratio"], r["raw"]["box"]["darkening_ratio"]
     assert abs(told - 1) < 0.30, told
     assert untold < 0.6, untold
+
+
+def test_a_box_over_an_object_is_noted_and_one_around_the_camera_refused(sphere):
+    from renderer.camera import PhotoCamera
+    from renderer.real_boxes import contains, scene_problems
+    cam = PhotoCamera(fov_y_deg=55.0, height_mm=900.0, pitch_deg=25.0)
+    placed = _scene(sphere)
+    assert scene_problems([BESIDE], placed[:1], cam.position()) == []
+    over = RealBox("crate", 100.0, 0.0, 0.0, 200.0, 200.0, 100.0)        # half over the sphere
+    notes = scene_problems([over], placed[:1], cam.position())
+    assert len(notes) == 1 and "'crate' overlaps object 'object'" in notes[0]
+    around = RealBox("room", 0.0, -1000.0, 0.0, 4000.0, 4000.0, 3000.0)
+    assert contains(around, cam.position()[None])[0]
+    with pytest.raises(InputError, match="'room' holds the camera"):
+        scene_problems([around], placed[:1], cam.position())
+
+
+@pytest.mark.gl
+def test_the_render_node_reports_a_box_over_its_object():
+    from nodes.evaluate import Evaluator
+    from nodes.graph_file import load_graph
+    from resources import RESOURCES_DIR
+    g = load_graph(RESOURCES_DIR / "graphs" / "default.json")
+    p = g.nodes["object"].params
+    g.add_node("real_box", "crate", {"x": p["x"], "y": p["y"], "width_mm": 150.0, "depth_mm": 150.0,
+                                     "height_mm": 50.0})
+    g.disconnect("render", "object")
+    g.disconnect("render", "placement")
+    g.connect("object", "scene", "crate", "scene")
+    g.connect("crate", "scene", "render", "scene")
+    ev = Evaluator(g)
+    ev.evaluate([("render", "alpha")])
+    notes = ev.last_report.runs["render"].notes
+    assert any("'crate' overlaps object 'object'" in n for n in notes), notes

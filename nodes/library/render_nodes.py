@@ -69,6 +69,7 @@ def _prt_render(ctx, inputs, params):
                                            bounce_albedo=params["floor_albedo"], c_rgb=c_rgb,
                                            mirror_light=params["mirror_light"], floor_bounce=params["floor_bounce"],
                                            object_masks=ctx.wants("masks"))
+    ctx.notes.extend(layers.notes)
     for name, ms in layers.timings.items():
         ctx.notes.append(f"{name} {ms:.1f} ms")
     return {
