@@ -256,7 +256,6 @@ class PlacementController:
         """Continue the gesture (the newest position wins)."""
         if self.mode is None:
             return
-        width, height = self.size
         if self.mode == "horizon":
             self._set_pitch(row)
         elif self.mode == "box":
@@ -268,12 +267,20 @@ class PlacementController:
                 off = self._surface_offset if on_object else self._offset
                 self._slide_to((point[0] + off[0], point[1] + off[1]), on_object)
         elif self.mode == "rotate":
-            yaw = self._start_values["yaw"] + (col - self._start[0]) * DEG_PER_PX * 1280 / max(width, 1)
-            yaw = (yaw + 180.0) % 360.0 - 180.0
-            self._set({"yaw": yaw}, "Rotate object")
+            self._set({"yaw": self._dragged_yaw(col)}, "Rotate object")
         elif self.mode == "scale":
-            factor = 2.0 ** (-(row - self._start[1]) / SCALE_DOUBLING_PX * 720 / max(height, 1))
-            self._set({"scale": self._start_values["scale"] * factor}, "Scale object")
+            self._set({"scale": self._start_values["scale"] * self._drag_factor(row)}, "Scale object")
+
+    def _dragged_yaw(self, col: float) -> float:
+        """The yaw (degrees, in [-180, 180)) a rotate gesture that started at ``self._start`` gives
+        at column ``col``: :data:`DEG_PER_PX` a pixel of a 1280-wide photo."""
+        yaw = self._start_values["yaw"] + (col - self._start[0]) * DEG_PER_PX * 1280 / max(self.size[0], 1)
+        return (yaw + 180.0) % 360.0 - 180.0
+
+    def _drag_factor(self, row: float) -> float:
+        """The scale factor a scale gesture gives at row ``row``: double per
+        :data:`SCALE_DOUBLING_PX` up on a 720-high photo."""
+        return 2.0 ** (-(row - self._start[1]) / SCALE_DOUBLING_PX * 720 / max(self.size[1], 1))
 
     def real_box_at(self, col: float, row: float, width: int, height: int) -> str | None:
         """The Real Box node whose outline holds photo pixel ``(col, row)`` (the nearest first), or None."""
@@ -319,22 +326,16 @@ class PlacementController:
         if self._box not in self.doc.graph.nodes:
             return
         if self._box_gesture == "rotate":
-            yaw = self._start_values["yaw"] + (col - self._start[0]) * DEG_PER_PX * 1280 / max(width, 1)
-            values, text = {"yaw": round((yaw + 180.0) % 360.0 - 180.0, 3)}, "Rotate real box"
+            self._set({"yaw": self._dragged_yaw(col)}, "Rotate real box", self._box)
         elif self._box_gesture == "scale":
-            factor = 2.0 ** (-(row - self._start[1]) / SCALE_DOUBLING_PX * 720 / max(height, 1))
-            schema = self.doc.graph.nodes[self._box].schema
-            values = {k: round(min(max(self._start_values[k] * factor, schema.param(k).minimum),
-                                   schema.param(k).maximum), 3) for k in ("width_mm", "depth_mm", "height_mm")}
-            text = "Scale real box"
+            factor = self._drag_factor(row)
+            self._set({k: self._start_values[k] * factor for k in ("width_mm", "depth_mm", "height_mm")},
+                      "Scale real box", self._box)
         else:
             point = scene.floor_point(self.camera(), col, row, width, height)
-            if point is None:
-                return
-            values = {"x": round(point[0] + self._offset[0], 3), "y": round(point[1] + self._offset[1], 3)}
-            text = "Move real box"
-        self.doc.execute(SetParamsCommand(self.doc.graph, self._box, values, text,
-                                          merge_key=("place", self._session)))
+            if point is not None:
+                self._set({"x": point[0] + self._offset[0], "y": point[1] + self._offset[1]}, "Move real box",
+                          self._box)
 
     def release(self) -> None:
         if self.mode is not None:
@@ -394,8 +395,10 @@ class PlacementController:
         self.last_move = move
         self._set({"x": move.x, "y": move.y, "z": move.z}, "Move object")
 
-    def _clamped(self, values: dict[str, float]) -> dict[str, float]:
-        node_id = self.object_id()
+    def _clamped(self, values: dict[str, float], node_id: str | None = None) -> dict[str, float]:
+        """``values`` within the parameters' ranges of ``node_id`` (default: the object's), rounded to
+        3 decimals; names the node has not are dropped."""
+        node_id = node_id or self.object_id()
         schema = self.doc.graph.nodes[node_id].schema
         out = {}
         for name, v in values.items():
@@ -409,11 +412,12 @@ class PlacementController:
             out[name] = round(float(v), 3)
         return out
 
-    def _set(self, values: dict[str, float], text: str) -> None:
-        node_id = self.object_id()
+    def _set(self, values: dict[str, float], text: str, node_id: str | None = None) -> None:
+        """One step of the gesture: ``values`` (clamped) on ``node_id`` (default: the object)."""
+        node_id = node_id or self.object_id()
         if node_id is None:
             return
-        values = self._clamped(values)
+        values = self._clamped(values, node_id)
         if values:
             self.doc.execute(SetParamsCommand(self.doc.graph, node_id, values, text, merge_key=("place", self._session)))
 

@@ -190,22 +190,25 @@ def object_nodes(graph: Graph) -> list[str]:
     of :func:`object_node`; [] when there is none."""
     render = render_node(graph)
     if render is not None:
-        chain: list[str] = []
-        seen: set[str] = set()
-        node = _scene_source(graph, render)
-        # real boxes (shadow catchers) chain through the same scene ports: walk past them
-        while node is not None and node not in seen and graph.nodes[node].type in (OBJECT_TYPE, REAL_BOX_TYPE):
-            seen.add(node)
-            if graph.nodes[node].type == OBJECT_TYPE:
-                chain.append(node)
-            node = _scene_source(graph, node)
+        chain = [n for n in _scene_chain(graph, render) if graph.nodes[n].type == OBJECT_TYPE]
         if chain:
-            return chain[::-1]
+            return chain
         src = graph.links.get((render, "object"))
         if src is not None and graph.nodes[src[0]].type == OBJECT_TYPE:
             return [src[0]]
     single = object_node(graph)
     return [single] if single is not None else []
+
+
+def _scene_chain(graph: Graph, render: str) -> list[str]:
+    """The object and Real Box nodes chained into ``render``'s ``scene`` input, in scene order
+    (first placed first; real boxes chain through the same ports as objects)."""
+    chain: list[str] = []
+    node = _scene_source(graph, render)
+    while node is not None and node not in chain and graph.nodes[node].type in (OBJECT_TYPE, REAL_BOX_TYPE):
+        chain.append(node)
+        node = _scene_source(graph, node)
+    return chain[::-1]
 
 
 def selected_object(graph: Graph, selected: str | None) -> str | None:
@@ -281,16 +284,8 @@ def real_boxes(graph: Graph) -> list:
     from their parameters (for the viewer's outlines; none is evaluated)."""
     from renderer.real_boxes import RealBox
     render = render_node(graph)
-    out, seen = [], set()
-    node = _scene_source(graph, render) if render is not None else None
-    while node is not None and node not in seen and graph.nodes[node].type in (OBJECT_TYPE, REAL_BOX_TYPE):
-        seen.add(node)
-        n = graph.nodes[node]
-        if n.type == REAL_BOX_TYPE:
-            p = n.params
-            out.append(RealBox(node, p["x"], p["y"], p["yaw"], p["width_mm"], p["depth_mm"], p["height_mm"]))
-        node = _scene_source(graph, node)
-    return out[::-1]
+    chain = _scene_chain(graph, render) if render is not None else []
+    return [RealBox.from_params(n, graph.nodes[n].params) for n in chain if graph.nodes[n].type == REAL_BOX_TYPE]
 
 
 def _append_to_scene(graph: Graph, type_id: str, params: dict, base: str, text: str | None,

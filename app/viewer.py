@@ -325,12 +325,9 @@ class ViewerCanvas(QWidget):
         geo = self.geometry_size()
         boxes = scene.real_boxes(self.placement.doc.graph) if cam is not None and geo is not None else []
         for box in boxes:
-            v, faces = box.world_triangles()
+            v, _ = box.world_triangles()
             pts = [_pixel(cam, *map(float, corner), *geo) for corner in v]
-            edges = {tuple(sorted((int(f[i]), int(f[(i + 1) % 3])))) for f in faces for i in range(3)}
-            # a face's diagonal is shared by its two triangles only: keep the box's 12 edges
-            local = np.asarray(box.object.mesh.vertices)          # its own frame: edges along one axis
-            edges = {e for e in edges if np.count_nonzero(np.abs(local[e[0]] - local[e[1]]) > 1e-3) == 1}
+            edges = box.object.edges.tolist()
             for pen in (QPen(QColor(0, 0, 0, 140), 3), QPen(QColor(120, 230, 140), 1.2, Qt.PenStyle.DashLine)):
                 p.setPen(pen)
                 for a, b in edges:

@@ -62,6 +62,9 @@ class BoxShape:
         import trimesh
         self.mesh = trimesh.creation.box(extents=(width, depth, height))
         self.mesh.apply_translation((0.0, 0.0, 0.5 * height))
+        #: (12, 2) vertex indices of the box's edges (not the faces' diagonals), for outlines
+        self.edges = np.array([e for e in self.mesh.edges_unique
+                               if np.count_nonzero(np.ptp(self.mesh.vertices[e], axis=0) > 1e-6) == 1])
 
 
 @dataclass(frozen=True)
@@ -87,6 +90,13 @@ class RealBox:
     width_mm: float
     depth_mm: float
     height_mm: float
+
+    @classmethod
+    def from_params(cls, name: str, params) -> "RealBox":
+        """The box of a Real Box node's parameters (``x``, ``y``, ``yaw``, ``width_mm``,
+        ``depth_mm``, ``height_mm``), named by its node id."""
+        return cls(name, params["x"], params["y"], params["yaw"], params["width_mm"], params["depth_mm"],
+                   params["height_mm"])
 
     def validate(self) -> "RealBox":
         """The box itself, or :class:`InputError` naming it and the bad field."""

@@ -423,9 +423,9 @@ class LayerRenderer(GLOwner):
         blurred, glossy_ms = glossy_job.result() if glossy_job is not None else (None, 0.0)
         colour, colour_b, alpha, visible, colour_ms = colour_job.result()
         masks = None
-        if several and masks_prem is not None:
-            masks = mark_support(_paste((view.height, view.width, len(objects)), rect,
-                                               np.clip(masks_prem, 0.0, 1.0)), (rect[1], rect[3], rect[0], rect[2]))
+        if masks_prem is not None:      # several objects, their masks drawn
+            masks = mark_support(_paste((view.height, view.width, len(objects)), rect, np.clip(masks_prem, 0.0, 1.0)),
+                                 (rect[1], rect[3], rect[0], rect[2]))
         timings["helper_wait"] = _ms(t)
 
         # ---- occlusion by the objects (and the floor the real boxes hide)

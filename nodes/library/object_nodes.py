@@ -113,8 +113,7 @@ register(NodeSchema(
 
 def _real_box(ctx, inputs, params):
     from renderer.real_boxes import RealBox
-    box = RealBox(ctx.node_id, params["x"], params["y"], params["yaw"], params["width_mm"], params["depth_mm"],
-                  params["height_mm"]).validate()
+    box = RealBox.from_params(ctx.node_id, params).validate()
     before = tuple(inputs.get("scene") or ())
     if any(getattr(p, "name", None) == ctx.node_id for p in before):
         raise InputError(f"real box node {ctx.node_id!r} is already in the scene it is given (a cycle of scene links)")
