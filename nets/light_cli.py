@@ -59,6 +59,10 @@ def add_eval_arguments(sub) -> argparse.ArgumentParser:
                         "when the camera node is left at its defaults (e.g. 47 28.44)")
     p.add_argument("--light-net", metavar="ONNX", default=None,
                    help="also report this light network (e.g. resources/models/light.onnx, the paper's)")
+    p.add_argument("--ceilings", action="store_true",
+                   help="also report what the estimate could reach at best (nets/light_ceilings.py): the true "
+                        "lighting with the light's azimuth unknown ('yaw_blind') and the estimate from the "
+                        "photo before the phone's processing ('estimate_hdr'); about 1.5x the time")
     p.add_argument("--out", default=DEFAULT_EVAL_OUT, metavar="STEM",
                    help=f"write STEM.json and STEM.md (default {DEFAULT_EVAL_OUT})")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
@@ -164,11 +168,12 @@ def run_eval(args) -> int:
     if assumed is not None and not (1.0 < assumed[0] < 170.0 and -89.0 < assumed[1] < 89.0):
         raise InputError(f"--assume-camera: FOV must be in (1, 170) and pitch in (-89, 89) degrees, got {assumed}")
     rows = leave_one_out(samples, panos, names, views=args.views, seed=args.seed, light_net=net,
-                         assumed_camera=assumed, progress=not args.quiet)
+                         assumed_camera=assumed, ceilings=args.ceilings, progress=not args.quiet)
     result = report(rows)
     result["protocol"] = {"views_per_panorama": args.views, "seed": args.seed, "evaluated": names,
                           "synthetic_weight": weight, "hyper": Hyper().as_dict(),
                           "assumed_camera": list(assumed) if assumed else None,
+                          "ceilings": bool(args.ceilings),
                           "training_pool": [s.name for s in samples], "seconds": round(time.time() - t0, 1),
                           "command": "neucomp lighting eval " + " ".join(sys.argv[3:])}
     result["rows"] = rows

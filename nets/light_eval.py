@@ -50,6 +50,8 @@ TARGET_C0_SHARE = 0.80        # ... for at least 80 % of the photos
 METHODS = ("estimate", "ambient", "mean_sh")
 #: An extra method reported when the shipped light net is given (the paper's, for comparison).
 LIGHT_NET = "light_net"
+#: Methods reported only when asked for, in the order the tables list them (nets.light_ceilings).
+OPTIONAL_METHODS = (LIGHT_NET, "yaw_blind", "estimate_hdr")
 _NORMALS = fibonacci_sphere(2048)
 
 
@@ -170,10 +172,15 @@ def baselines(prior: LightPrior, photo: np.ndarray) -> dict[str, np.ndarray]:
     return {"ambient": ambient, "mean_sh": rendered(mean_sh * (c0 / C0_PER_MEAN))}
 
 
+def reported_methods(rows: Sequence[dict]) -> tuple[str, ...]:
+    """The methods of photo rows: METHODS and those of OPTIONAL_METHODS the rows hold."""
+    return METHODS + tuple(m for m in OPTIONAL_METHODS if rows and m in rows[0])
+
+
 def summarise(rows: Sequence[dict]) -> dict:
     """Medians and shares over photo rows (each with ``<method>`` figure dicts)."""
     out = {"photos": len(rows)}
-    methods = METHODS + ((LIGHT_NET,) if rows and LIGHT_NET in rows[0] else ())
+    methods = reported_methods(rows)
     for m in methods:
         si = np.array([r[m]["si_rmse"] for r in rows])
         ang = np.array([r[m]["angle_deg"] for r in rows])
@@ -200,11 +207,12 @@ def summarise(rows: Sequence[dict]) -> dict:
 
 def evaluate_panorama(prior: LightPrior, pano: np.ndarray, name: str, specs: Sequence[PhotoSpec],
                       pano_sh_rgb: np.ndarray | None = None, light_net=None,
-                      assumed_camera: tuple[float, float] | None = None) -> list[dict]:
+                      assumed_camera: tuple[float, float] | None = None, ceilings: bool = False) -> list[dict]:
     """Figure rows for the photos ``specs`` of one panorama under ``prior``
     (and of the light net, a :class:`nets.inference.NetModel`, when given).
     ``assumed_camera`` (vertical FOV, pitch in degrees) replaces each photo's
-    true camera in the estimate, as when a user leaves the camera node alone."""
+    true camera in the estimate, as when a user leaves the camera node alone.
+    ``ceilings`` adds :mod:`nets.light_ceilings`' methods."""
     from renderer.sh import project_equirect
     sh_rgb = project_equirect(pano[..., :3]) if pano_sh_rgb is None else pano_sh_rgb
     rows = []
@@ -226,13 +234,21 @@ def evaluate_panorama(prior: LightPrior, pano: np.ndarray, name: str, specs: Seq
             from .inference import estimate_light
             net = rendered(estimate_light(light_net, photo))
             rows[-1][LIGHT_NET] = photo_figures(net, truth)
+        if ceilings:
+            from .light_ceilings import azimuthal_average, hdr_photo, yaw_blind_c0_ratio
+            blind = rendered(azimuthal_average(truth) * yaw_blind_c0_ratio(pano, spec))
+            rows[-1]["yaw_blind"] = photo_figures(blind, truth)
+            hdr = estimate_lighting(prior, hdr_photo(pano, spec, exposure), fov_y_deg=fov, pitch_deg=pitch,
+                                    clip_level=math.inf)
+            rows[-1]["estimate_hdr"] = photo_figures(rendered(hdr.sh), truth)
     return rows
 
 
 def leave_one_out(samples: Sequence[PanoramaSample], panoramas: dict[str, np.ndarray],
                   evaluate: Sequence[str], *, views: int = 16, seed: int = 0, hyper: Hyper | None = None,
                   groups: dict[str, str] | None = None, light_net=None,
-                  assumed_camera: tuple[float, float] | None = None, progress: bool = False) -> list[dict]:
+                  assumed_camera: tuple[float, float] | None = None, ceilings: bool = False,
+                  progress: bool = False) -> list[dict]:
     """Leave-panorama-out rows: each panorama of ``evaluate`` is photographed
     ``views`` times and estimated by a prior fit on every other sample.
 
@@ -243,6 +259,7 @@ def leave_one_out(samples: Sequence[PanoramaSample], panoramas: dict[str, np.nda
     evaluate : names of the panoramas to photograph
     groups : name → scene; samples of the evaluated panorama's scene (the
         same place in two packages) are left out of its prior too
+    ceilings : add :mod:`nets.light_ceilings`' methods to every row
     """
     groups = groups or {}
     scene = lambda n: groups.get(n, n)   # noqa: E731
@@ -258,7 +275,7 @@ def leave_one_out(samples: Sequence[PanoramaSample], panoramas: dict[str, np.nda
         specs = [random_spec(rng) for _ in range(views)]
         pano = panoramas[name]
         rows += evaluate_panorama(prior, pano, name, specs, project_equirect(pano[..., :3]), light_net,
-                                  assumed_camera)
+                                  assumed_camera, ceilings)
     return rows
 
 
@@ -277,7 +294,7 @@ def format_markdown(result: dict) -> str:
              "|---|---|---|---|---|---|"]
     for key, title in (("all", "all"), ("ground_only", "ground only"), ("horizon", "with horizon")):
         s = result[key]
-        for m in METHODS + ((LIGHT_NET,) if LIGHT_NET in s else ()):
+        for m in METHODS + tuple(m for m in OPTIONAL_METHODS if m in s):
             f = s[m]
             lines.append(f"| {title} ({s['photos']}) | {m} | {f['median_si_rmse']:.3f} | "
                          f"{f['median_angle_deg']:.1f} | {f['median_c0_ratio']:.2f} | "
