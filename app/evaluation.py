@@ -82,6 +82,8 @@ class EvalResult:
     #: the primary of a full request, sent ahead of the rest of its pass (thumbnails, every other
     #: output) so that the frame is on screen as soon as it is made; the whole result follows
     partial: bool = False
+    #: the copy of the graph that was evaluated (its parameters gave these values)
+    graph: Graph | None = None
 
 
 @dataclass
@@ -179,7 +181,7 @@ class EvalWorker(QObject):
         self.cache.begin(transient=req.transient)
         proxy = req.proxy if not req.full else 1      # a full evaluation is never a proxy
         ev = Evaluator(graph, cache=self.cache, proxy=proxy)
-        res = EvalResult(req.owner, req.generation, req.primary, full=req.full, proxy=proxy)
+        res = EvalResult(req.owner, req.generation, req.primary, full=req.full, proxy=proxy, graph=graph)
         if req.primary is not None and req.primary[0] in graph.nodes:
             try:
                 try:
@@ -207,7 +209,7 @@ class EvalWorker(QObject):
             # rest of the pass, every output and its thumbnail, can take several times as long.
             self.finished.emit(EvalResult(req.owner, req.generation, req.primary, value=res.value, error=res.error,
                                           failed=dict(res.failed), report=res.report, runs=dict(res.runs),
-                                          values=dict(res.values), proxy=res.proxy, partial=True,
+                                          values=dict(res.values), proxy=res.proxy, partial=True, graph=graph,
                                           wall_ms=(time.perf_counter() - t0) * 1000.0))
         if req.full:
             for node_id in graph.topological_order():

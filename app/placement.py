@@ -23,7 +23,13 @@ Gestures in the viewer (pixel positions are in the photo's pixels):
   half a degree per pixel to the right); Shift-drag: scale it (doubles every
   150 pixels upwards);
 - drag the horizon line: the camera pitch follows it
-  (``PhotoCamera.with_pitch_from_horizon``).
+  (``PhotoCamera.with_pitch_from_horizon``);
+- drag the light handle (a sun on the floor beyond the gizmo ring, towards
+  the light's dominant direction, :meth:`PlacementController.light_handle`):
+  the light turns about the vertical with it (the SH Lighting node's
+  ``yaw_deg``), and the shadows turn the other way round the object.  A
+  photo rarely shows where its light is (docs/lighting.md, "ceilings"); its
+  real shadows do, and the user lines the object's up with them.
 
 Each drag is one undo step: every move pushes a :class:`SetParamsCommand`
 (``x``, ``y`` and ``z``) with the same merge key, which merges into the
@@ -47,6 +53,10 @@ DEG_PER_PX = 0.5
 SCALE_DOUBLING_PX = 150.0
 #: radius of the placement gizmo's ring on the floor (times the object's scale)
 GIZMO_RADIUS_MM = 120.0
+#: the light handle's distance from the object, in gizmo radii
+LIGHT_HANDLE_RADII = 1.7
+#: a light whose L1 band's horizontal part is under this share of c_0 has no azimuth to turn
+MIN_AZIMUTH_SHARE = 1e-6
 
 
 class PlacementController:
@@ -62,11 +72,14 @@ class PlacementController:
     _sessions = itertools.count(1)
 
     def __init__(self, doc: Document, on_drag: Callable[[bool], None] | None = None,
-                 prepared: Callable[[str], object] | None = None) -> None:
+                 prepared: Callable[[str], object] | None = None,
+                 lighting: Callable[[], tuple[np.ndarray, float] | None] | None = None) -> None:
         self.doc = doc
         self.on_drag = on_drag or (lambda active: None)
         self.prepared = prepared         # node id -> its prepared object (None: not evaluated yet)
-        self.mode: str | None = None     # "slide", "rotate", "scale", "horizon", "box"
+        #: the light node's last evaluated SH (9,) and the ``yaw_deg`` it was evaluated with, or None
+        self.lighting = lighting or (lambda: None)
+        self.mode: str | None = None     # "slide", "rotate", "scale", "horizon", "box", "light"
         self.selected: str | None = None
         self._session = 0
         self._start = (0.0, 0.0)
@@ -166,6 +179,75 @@ class PlacementController:
         self._ring_memo = (key, ring)
         return ring
 
+    def light_azimuth(self) -> float | None:
+        """Azimuth of the light's dominant direction on the floor, degrees counter-clockwise from
+        +X (world frame), as the light node's ``yaw_deg`` is now: the last evaluated SH turned by
+        the yaw set since.  None without a light node the handle can turn, before the light was
+        evaluated, or for a light without an azimuth (from straight above, or ambient)."""
+        node_id = scene.light_node(self.doc.graph)
+        got = self.lighting() if node_id is not None else None
+        if got is None:
+            return None
+        c, yaw_evaluated = got
+        c = np.asarray(c, dtype=np.float64)
+        if math.hypot(c[3], c[1]) <= MIN_AZIMUTH_SHARE * abs(c[0]):      # (c_3, c_1) = (x, y) of the L1 band
+            return None
+        turned = float(self.doc.graph.nodes[node_id].params.get("yaw_deg", 0.0)) - yaw_evaluated
+        return math.degrees(math.atan2(c[1], c[3])) + turned
+
+    def light_handle(self, width: int, height: int, min_px: float = 0.0) -> tuple[float, float] | None:
+        """Photo pixel ``(col, row)`` of the light handle: on the floor at the height of the
+        selected object's base, :data:`LIGHT_HANDLE_RADII` gizmo radii from it towards
+        :meth:`light_azimuth`, or farther so that it is at least ``min_px`` pixels from the
+        object's centre in the photo; None when there is none or it is behind the camera."""
+        az, pos, cam = self.light_azimuth(), self.object_position(), self.camera()
+        if az is None or pos is None or cam is None:
+            return None
+        x, y, _, s = pos
+        z = self.object_height()
+        r = LIGHT_HANDLE_RADII * GIZMO_RADIUS_MM * max(s, 1e-3)
+        u = np.array([math.cos(math.radians(az)), math.sin(math.radians(az)), 0.0])
+        base = np.array([x, y, z])
+
+        def pixel_at(radius):
+            """(pixel (2,), distance in pixels from the object's centre), or None behind the camera."""
+            px, depth = cam.world_to_pixel(np.stack([base, base + radius * u]), width, height)
+            if not (np.all(depth > 0.0) and np.all(np.isfinite(px))):
+                return None
+            return px[1], float(np.hypot(*(px[1] - px[0])))
+
+        got = pixel_at(r)
+        if got is not None and got[1] < min_px:
+            # farther along its line until min_px from the object (perspective: not linear in r);
+            # a point that would have to go behind the camera stays where it reaches
+            lo, hi = r, None
+            for _ in range(8):
+                trial = pixel_at(2.0 * lo)
+                if trial is None or trial[1] >= min_px:
+                    hi = 2.0 * lo
+                    break
+                lo, got = 2.0 * lo, trial
+            if hi is not None:
+                for _ in range(12):
+                    mid = 0.5 * (lo + hi)
+                    trial = pixel_at(mid)
+                    if trial is not None and trial[1] < min_px:
+                        lo, got = mid, trial
+                    else:
+                        hi = mid
+                trial = pixel_at(hi)
+                got = trial if trial is not None else got
+        if got is None:
+            return None
+        return float(got[0][0]), float(got[0][1])
+
+    def light_hit(self, col: float, row: float, width: int, height: int, tolerance_px: float,
+                  min_px: float = 0.0) -> bool:
+        """Whether photo pixel ``(col, row)`` is within ``tolerance_px`` of the light handle
+        (:meth:`light_handle` with ``min_px``)."""
+        at = self.light_handle(width, height, min_px)
+        return at is not None and math.hypot(col - at[0], row - at[1]) <= tolerance_px
+
     def gizmo_hit(self, col: float, row: float, width: int, height: int, tolerance_px: float = 0.0) -> bool:
         """Whether photo pixel ``(col, row)`` is inside the drawn gizmo ring (the
         projected polygon, even-odd rule) or within ``tolerance_px`` of its line."""
@@ -206,13 +288,23 @@ class PlacementController:
 
     # ------------------------------------------------------------- gestures
     def press(self, col: float, row: float, width: int, height: int, *, rotate: bool = False,
-              scale: bool = False, horizon_tolerance_px: float = 0.0, ring_tolerance_px: float = 0.0) -> bool:
+              scale: bool = False, horizon_tolerance_px: float = 0.0, ring_tolerance_px: float = 0.0,
+              light_tolerance_px: float = 0.0, light_min_px: float = 0.0) -> bool:
         """Start a gesture at photo pixel ``(col, row)`` of a ``width`` × ``height``
         photo; returns whether one started.  ``ring_tolerance_px``: how far
-        outside the gizmo ring's line a press still grabs the object."""
+        outside the gizmo ring's line a press still grabs the object;
+        ``light_tolerance_px``: how far from the light handle a press grabs it
+        (:meth:`light_handle` with ``light_min_px``)."""
         self.size = (width, height)
         self._session = next(self._sessions)
         self.last_move = None
+        if light_tolerance_px > 0 and self.light_hit(col, row, width, height, light_tolerance_px, light_min_px):
+            node_id = scene.light_node(self.doc.graph)
+            self._start_values = {"yaw_deg": float(self.doc.graph.nodes[node_id].params.get("yaw_deg", 0.0)),
+                                  "azimuth": self.light_azimuth()}
+            self.mode = "light"
+            self.on_drag(True)
+            return True
         if horizon_tolerance_px > 0 and self.horizon_hit(col, row, width, height, horizon_tolerance_px) \
                 and scene.camera_node(self.doc.graph) is not None:
             self.mode = "horizon"
@@ -260,6 +352,8 @@ class PlacementController:
             self._set_pitch(row)
         elif self.mode == "box":
             self._move_box(col, row)
+        elif self.mode == "light":
+            self._turn_light(col, row)
         elif self.mode == "slide":
             target = self._target(col, row)
             if target is not None:
@@ -336,6 +430,20 @@ class PlacementController:
             if point is not None:
                 self._set({"x": point[0] + self._offset[0], "y": point[1] + self._offset[1]}, "Move real box",
                           self._box)
+
+    def _turn_light(self, col: float, row: float) -> None:
+        """The light turned so that its handle points at the floor under ``(col, row)``."""
+        width, height = self.size
+        pos, node_id = self.object_position(), scene.light_node(self.doc.graph)
+        point = scene.floor_point(self.camera(), col, row, width, height)
+        if pos is None or node_id is None or point is None:
+            return
+        dx, dy = point[0] - pos[0], point[1] - pos[1]
+        if math.hypot(dx, dy) < 1e-6:
+            return
+        turn = math.degrees(math.atan2(dy, dx)) - self._start_values["azimuth"]
+        yaw = (self._start_values["yaw_deg"] + turn + 180.0) % 360.0 - 180.0
+        self._set({"yaw_deg": yaw}, "Turn light", node_id)
 
     def release(self) -> None:
         if self.mode is not None:

@@ -177,6 +177,20 @@ def render_node(graph: Graph) -> str | None:
     return renders[0] if len(renders) == 1 else None
 
 
+#: the node type whose ``yaw_deg`` the viewer's light handle turns
+LIGHT_TYPE = "sh_light"
+
+
+def light_node(graph: Graph) -> str | None:
+    """Id of the SH Lighting node whose ``sh`` feeds the render node (the light the
+    viewer's handle turns), or None (no render, or its light comes from another node)."""
+    render = render_node(graph)
+    src = graph.links.get((render, "sh")) if render is not None else None
+    if src is None or src[1] != "sh" or graph.nodes[src[0]].type != LIGHT_TYPE:
+        return None
+    return src[0] if "yaw_deg" in graph.nodes[src[0]].params else None
+
+
 def _scene_source(graph: Graph, node_id: str) -> str | None:
     """The node whose ``scene`` output feeds ``node_id``'s ``scene`` input."""
     src = graph.links.get((node_id, "scene"))

@@ -30,6 +30,11 @@ from .viewer_roi import HANDLE_TOLERANCE_PX, RoiEditor, RoiPicture, paint_roi, r
 HORIZON_TOLERANCE_PX = 7.0
 #: a press this many screen pixels outside the gizmo ring's line still grabs it
 RING_TOLERANCE_PX = 2.0
+#: the light handle's drawn radius, and how far from its centre a press grabs it, screen pixels
+LIGHT_HANDLE_PX = 7.0
+LIGHT_TOLERANCE_PX = 10.0
+#: the light handle is drawn at least this far from the object's centre, screen pixels
+LIGHT_MIN_DISTANCE_PX = 60.0
 #: Shortest time between two graph edits of a placement drag, ms (30 a second at most).
 MOVE_INTERVAL_MS = 33
 #: Pictures of more pixels than this are converted for display at the size they are shown at
@@ -43,6 +48,7 @@ GESTURES = (("click", "select the object under the cursor", "object"),
             ("Ctrl-drag", "rotate it", "object"),
             ("Shift-drag", "scale it", "object"),
             ("drag the horizon", "camera pitch", "camera"),
+            ("drag the sun handle", "turn the light (the shadows turn round the object)", "light"),
             ("drag a real box's outline", "slide the box (Ctrl turns, Shift scales it)", "box"),
             ("wheel · middle-drag", "zoom · pan  (F fit, H 1:1)", ""))
 
@@ -50,11 +56,12 @@ GESTURES = (("click", "select the object under the cursor", "object"),
 def gesture_lines(placement: PlacementController | None = None) -> list[str]:
     """The gestures as ``"Ctrl-drag = rotate it"`` lines; with a placement
     controller, only those that do something in its graph."""
-    has = {"": True, "object": True, "camera": True, "box": True}
+    has = {"": True, "object": True, "camera": True, "box": True, "light": True}
     if placement is not None:
         from . import scene
         has = {"": True, "object": placement.active(), "camera": placement.camera() is not None,
-               "box": placement.camera() is not None and bool(scene.real_boxes(placement.doc.graph))}
+               "box": placement.camera() is not None and bool(scene.real_boxes(placement.doc.graph)),
+               "light": placement.active() and placement.light_azimuth() is not None}
     return [f"{g} = {what}" for g, what, need in GESTURES if has[need]]
 
 
@@ -293,6 +300,7 @@ class ViewerCanvas(QWidget):
                 self._draw_horizon(p)
                 self._draw_real_boxes(p)
                 self._draw_gizmo(p)
+                self._draw_light_handle(p)
             paint_roi(p, self)
         self._draw_hud(p)
         p.end()
@@ -373,6 +381,48 @@ class ViewerCanvas(QWidget):
             height = f"  z {z:.0f}" if z else ""
             p.drawText(c + QPointF(10, 18), f"x {x:.0f}  y {y:.0f}{height} mm  yaw {yaw:.0f}°  ×{s:.2f}")
 
+    def _draw_light_handle(self, p: QPainter) -> None:
+        """The sun the light handle is: a dashed line from the object's centre, a disc with rays."""
+        geo = self.geometry_size()
+        pos, cam = self.placement.object_position(), self.placement.camera()
+        at = self.placement.light_handle(*geo, self._light_min_px()) if geo is not None and pos is not None else None
+        centre = _pixel(cam, pos[0], pos[1], self.placement.object_height(), *geo) if at is not None else None
+        if at is None or centre is None:
+            return
+        sun, c = self.photo_to_widget(*at), self.photo_to_widget(*centre)
+        active = self.placement.mode == "light"
+        colour = QColor(255, 214, 64) if active else QColor(255, 206, 84, 200)
+        p.setPen(QPen(QColor(0, 0, 0, 110), 3, Qt.PenStyle.DashLine))
+        p.drawLine(c, sun)
+        p.setPen(QPen(colour, 1.4, Qt.PenStyle.DashLine))
+        p.drawLine(c, sun)
+        r = LIGHT_HANDLE_PX
+        p.setPen(QPen(QColor(0, 0, 0, 140), 1.2))
+        p.setBrush(colour)
+        p.drawEllipse(sun, r * 0.6, r * 0.6)
+        p.setPen(QPen(colour, 1.6))
+        for k in range(8):
+            t = math.pi * k / 4
+            d = QPointF(math.cos(t), math.sin(t))
+            p.drawLine(sun + d * (r * 0.9), sun + d * (r * 1.5))
+        p.setBrush(Qt.BrushStyle.NoBrush)
+        if active:
+            az = self.placement.light_azimuth()
+            yaw = self.doc_light_yaw()
+            p.setPen(QColor(255, 230, 160))
+            p.drawText(sun + QPointF(12, -10), f"light {az:.0f}°" + (f"  (yaw_deg {yaw:.0f}°)" if yaw is not None
+                                                                        else ""))
+
+    def _light_min_px(self) -> float:
+        """:data:`LIGHT_MIN_DISTANCE_PX` in photo pixels."""
+        return LIGHT_MIN_DISTANCE_PX * self._photo_scale()[0] / self.zoom
+
+    def doc_light_yaw(self) -> float | None:
+        """The light node's ``yaw_deg`` (None without a light node the handle turns)."""
+        from . import scene
+        node_id = scene.light_node(self.placement.doc.graph)
+        return None if node_id is None else float(self.placement.doc.graph.nodes[node_id].params["yaw_deg"])
+
     def _draw_hud(self, p: QPainter) -> None:
         font = QFont(p.font())
         font.setPointSizeF(8.0)
@@ -437,11 +487,16 @@ class ViewerCanvas(QWidget):
                                  rotate=bool(mods & Qt.KeyboardModifier.ControlModifier),
                                  scale=bool(mods & Qt.KeyboardModifier.ShiftModifier),
                                  horizon_tolerance_px=HORIZON_TOLERANCE_PX * sx / self.zoom,
-                                 ring_tolerance_px=RING_TOLERANCE_PX * sx / self.zoom)
+                                 ring_tolerance_px=RING_TOLERANCE_PX * sx / self.zoom,
+                                 light_tolerance_px=LIGHT_TOLERANCE_PX * sx / self.zoom,
+                                 light_min_px=self._light_min_px())
             if self.placement.mode in ("slide", "rotate", "scale") and self.placement.object_id():
                 self.object_grabbed.emit(self.placement.object_id())
             elif self.placement.mode == "box":
                 self.object_grabbed.emit(self.placement.grabbed_box())
+            elif self.placement.mode == "light":
+                from . import scene
+                self.object_grabbed.emit(scene.light_node(self.placement.doc.graph))
             self.update()
 
     def mouseMoveEvent(self, event) -> None:  # noqa: N802
@@ -471,6 +526,10 @@ class ViewerCanvas(QWidget):
             col, row = self.widget_to_photo(pos)
             sx, _ = self._photo_scale()
             on_line = self.placement.horizon_hit(col, row, *geo, HORIZON_TOLERANCE_PX * sx / self.zoom)
+            if not on_line and self.placement.light_hit(col, row, *geo, LIGHT_TOLERANCE_PX * sx / self.zoom,
+                                                        self._light_min_px()):
+                self.setCursor(Qt.CursorShape.PointingHandCursor)
+                return
             on_object = not on_line and (self.placement.gizmo_hit(col, row, *geo, RING_TOLERANCE_PX * sx / self.zoom)
                                          or self.placement.object_at(col, row, *geo) is not None)
             self.setCursor(Qt.CursorShape.SizeVerCursor if on_line else

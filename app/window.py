@@ -69,7 +69,9 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         self._badges_at = 0.0
         self.last_result: EvalResult | None = None
         self.exported: str | None = None   # the last file an export wrote
-        self.placement = PlacementController(self.doc, self._drag_state, self._evaluated_object)
+        self._light_evaluated: tuple[np.ndarray, float] | None = None   # see _evaluated_light
+        self.placement = PlacementController(self.doc, self._drag_state, self._evaluated_object,
+                                             self._evaluated_light)
         self.service = EvalService(self.doc.copy_graph, self)
         self.service.result_ready.connect(self._show_result)
         self.editor = NodeEditor(self.doc)
@@ -335,6 +337,7 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         self.viewer.default_target = default
         self.viewer.canvas.photo_size = None
         self.last_result = None
+        self._light_evaluated = None
         self.service.primary = default
         self.service.reset()
         self._update_title()
@@ -372,6 +375,18 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         res = self.last_result
         value = None if res is None else res.values.get((node_id, "object"))
         return value if hasattr(value, "mesh") else None
+
+    def _evaluated_light(self) -> tuple[np.ndarray, float] | None:
+        """The light node's SH (9,) in the last evaluation that gave it, and the ``yaw_deg`` it had
+        there (the light handle turns from it), or None."""
+        return self._light_evaluated
+
+    def _note_light(self, res: EvalResult) -> None:
+        light = scene.light_node(self.doc.graph)
+        value = res.values.get((light, "sh")) if light is not None else None
+        node = res.graph.nodes.get(light) if res.graph is not None and value is not None else None
+        if node is not None:
+            self._light_evaluated = (np.asarray(value, dtype=np.float64), float(node.params.get("yaw_deg", 0.0)))
 
     def _drag_state(self, active: bool) -> None:
         self.dragging = active
@@ -425,6 +440,7 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
     def _show_result(self, res: EvalResult) -> None:
         now = time.perf_counter()
         self._frame_times.append(now)
+        self._note_light(res)
         if res.full:
             self.last_result = res
         elif self.last_result is not None:

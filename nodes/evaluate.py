@@ -315,7 +315,9 @@ class Evaluator:
         inputs = {port.name: values.get(port.name) for port in schema.inputs}
         ctx = ExecContext(node_id=node_id, base_dir=self.graph.base_dir or "",
                           graph_document=lambda: graph_to_dict(self.graph), threads=self._branches.threads(),
-                          wanted=self._wanted(schema, node_id))
+                          wanted=self._wanted(schema, node_id),
+                          input_keys={port: self.port_key(src, sport, memo)
+                                      for port, (src, sport) in self.graph.inputs_of(node_id).items()})
         t0 = time.perf_counter()
         try:
             if node.bypass:

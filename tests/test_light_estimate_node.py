@@ -66,3 +66,50 @@ def test_coefficient_mode_still_overrides_the_estimate():
     graph.set_param("light", "mode", "coefficients")
     graph.set_param("light", "coefficients", c)
     np.testing.assert_allclose(_sh(graph), c)
+
+
+def test_turning_the_estimate_keeps_it_and_turns_it(tmp_path):
+    from nodes.library.lighting_nodes import ESTIMATES
+    from renderer.sh import rotate_about_z
+    graph = load_graph(DEFAULT)
+    base = _sh(graph)
+    misses = ESTIMATES.misses
+    graph.set_param("light", "yaw_deg", 90.0)
+    turned = _sh(graph)          # the node runs again (its parameter changed), the estimate does not
+    assert ESTIMATES.misses == misses
+    graph.set_param("light", "window", False)
+    graph.set_param("light", "yaw_deg", 0.0)
+    raw = _sh(graph)
+    graph.set_param("light", "yaw_deg", 90.0)
+    np.testing.assert_allclose(_sh(graph), rotate_about_z(raw, 90.0), atol=1e-9)
+    assert ESTIMATES.misses == misses
+    # the windowed lighting turns with it (the window acts on bands, which a turn keeps)
+    np.testing.assert_allclose(turned, rotate_about_z(base, 90.0), atol=1e-6 * abs(base[0]))
+    # a new photo is a new estimate
+    dimmer = tmp_path / "dimmer.exr"
+    write_image(dimmer, 0.5 * read_image(DEMO / "photo.exr").rgb)
+    graph.set_param("photo", "path", str(dimmer))
+    _sh(graph)
+    assert ESTIMATES.misses == misses + 1
+
+
+def test_turning_a_panorama_reads_it_once(tmp_path):
+    from nodes.library.lighting_nodes import ESTIMATES
+    from renderer.sh import equirect_directions
+    d = equirect_directions(32, 64)
+    pano = np.repeat((1.0 + d[..., :1]).astype(np.float32), 3, axis=2)       # brighter towards +X
+    path = tmp_path / "pano.exr"
+    write_image(path, pano)
+    graph = load_graph(DEFAULT)
+    graph.set_param("light", "mode", "panorama")
+    graph.set_param("light", "panorama", str(path))
+    a = _sh(graph)
+    misses = ESTIMATES.misses
+    graph.set_param("light", "yaw_deg", 180.0)
+    b = _sh(graph)
+    assert ESTIMATES.misses == misses
+    assert a[3] > 0 > b[3]        # the light's +X side turned to −X
+    write_image(path, 2.0 * pano)   # the file changed: projected again
+    graph.set_param("light", "yaw_deg", 0.0)
+    np.testing.assert_allclose(_sh(graph), 2.0 * a, rtol=1e-5)
+    assert ESTIMATES.misses == misses + 1

@@ -3,6 +3,8 @@ from ARCore, or projected from a panorama; monochrome and RGB) and relight."""
 from __future__ import annotations
 
 import functools
+import threading
+from collections import OrderedDict
 
 import numpy as np
 
@@ -24,19 +26,64 @@ def _prior(path: str, fingerprint):
     return load_prior(path or None)
 
 
+class _EstimateMemo:
+    """The last few estimates, by the cache keys of the photo and the camera and by the prior file.
+
+    Turning the light (``yaw_deg``, the viewer's light handle) or changing its intensity re-runs
+    the node, not the estimate (tens of milliseconds a frame of the drag)."""
+
+    SIZE = 4
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._entries: OrderedDict = OrderedDict()
+        self.hits = 0
+        self.misses = 0
+
+    def get(self, key):
+        with self._lock:
+            got = self._entries.get(key)
+            if got is None:
+                self.misses += 1
+            else:
+                self.hits += 1
+                self._entries.move_to_end(key)
+            return got
+
+    def put(self, key, value) -> None:
+        with self._lock:
+            self._entries[key] = value
+            while len(self._entries) > self.SIZE:
+                self._entries.popitem(last=False)
+
+
+ESTIMATES = _EstimateMemo()
+
+
 def _estimate(ctx, inputs, params) -> tuple[np.ndarray, np.ndarray]:
     from nets.light_prior import estimate_lighting
     for port in ("background", "camera"):
         if inputs.get(port) is None:
             raise PortValueError(port, "is not connected: mode 'estimate' reads the photo and its camera")
     path = ctx.resolve(params["prior"]) if params["prior"] else ""
-    prior = _prior(path, file_fingerprint(path) if path else None)
-    cam = inputs["camera"]
-    est = estimate_lighting(prior, inputs["background"], fov_y_deg=cam.fov_y_deg, pitch_deg=cam.pitch_deg,
-                            roll_deg=cam.roll_deg)
-    ctx.notes.append(f"estimated from {est.seen_cells} sky-grid cells the photo shows"
-                     + (f" ({100 * est.clipped_share:.0f} % clipped)" if est.clipped_share >= 0.01 else ""))
-    return est.sh, np.asarray(est.sh_rgb, dtype=np.float64)
+    fingerprint = file_fingerprint(path) if path else None
+    keys = tuple(ctx.input_keys.get(port) for port in ("background", "camera"))
+    key = (keys, path, fingerprint) if all(keys) else None
+    got = ESTIMATES.get(key) if key is not None else None
+    if got is None:
+        prior = _prior(path, fingerprint)
+        cam = inputs["camera"]
+        est = estimate_lighting(prior, inputs["background"], fov_y_deg=cam.fov_y_deg, pitch_deg=cam.pitch_deg,
+                                roll_deg=cam.roll_deg)
+        note = (f"estimated from {est.seen_cells} sky-grid cells the photo shows"
+                + (f" ({100 * est.clipped_share:.0f} % clipped)" if est.clipped_share >= 0.01 else ""))
+        got = (np.array(est.sh, dtype=np.float64), np.array(est.sh_rgb, dtype=np.float64), note)
+        for a in got[:2]:
+            a.setflags(write=False)
+        if key is not None:
+            ESTIMATES.put(key, got)
+    ctx.notes.append(got[2])
+    return got[0], got[1]
 
 
 def rgb_coefficients(values, mode: str) -> np.ndarray | None:
@@ -104,15 +151,27 @@ def _sh_light(ctx, inputs, params):
             raise InputError("parameter 'panorama' is empty: choose an equirectangular HDR panorama "
                              "or a folder of six cube-map faces")
         path = ctx.resolve(params["panorama"])
-        if Path(path).is_dir():                             # px nx py ny pz nz faces (ARKit's frame)
-            from renderer.cube_faces import cube_lighting
-            rgb = cube_lighting(path)
-        else:
-            pano = read_image(path, max_pixels=64_000_000).rgb
-            if pano.shape[1] != 2 * pano.shape[0]:
-                ctx.notes.append(f"panorama is {pano.shape[1]}×{pano.shape[0]}, not 2:1; taken as "
+        is_dir = Path(path).is_dir()
+        # the projection is kept: a turn of the light (yaw_deg) does not read the panorama again
+        key = None if is_dir else ("panorama", path, file_fingerprint(path))
+        got = ESTIMATES.get(key) if key is not None else None
+        if got is None:
+            notes = []
+            if is_dir:                                      # px nx py ny pz nz faces (ARKit's frame)
+                from renderer.cube_faces import cube_lighting
+                rgb = cube_lighting(path)
+            else:
+                pano = read_image(path, max_pixels=64_000_000).rgb
+                if pano.shape[1] != 2 * pano.shape[0]:
+                    notes.append(f"panorama is {pano.shape[1]}×{pano.shape[0]}, not 2:1; taken as "
                                  f"equirectangular anyway")
-            rgb = sh.project_equirect(pano)                 # (9, 3): one projection per channel
+                rgb = sh.project_equirect(pano)             # (9, 3): one projection per channel
+            rgb.setflags(write=False)
+            got = (rgb, notes)
+            if key is not None:
+                ESTIMATES.put(key, got)
+        rgb = got[0]
+        ctx.notes.extend(got[1])
         c = sh.luminance(rgb)
     if params["yaw_deg"]:
         c = sh.rotate_about_z(c, params["yaw_deg"])

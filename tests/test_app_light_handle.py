@@ -1,0 +1,166 @@
+"""The viewer's light handle (app/placement.py, app/viewer.py) in the real
+window on the default graph: the sun sits towards the estimated light,
+dragging it a quarter turn round the object turns the SH Lighting node's
+``yaw_deg`` and the evaluated lighting by a quarter turn in one undo step,
+and the shadow falls on the side away from the sun before and after."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from resources import RESOURCES_DIR
+
+DEFAULT = RESOURCES_DIR / "graphs" / "default.json"
+
+_REAL = r"""
+import json, math, sys
+import numpy as np
+from PySide6.QtWidgets import QApplication
+from app.main import _application
+from app import scene
+from app.gestures import drag
+from app.placement import GIZMO_RADIUS_MM, LIGHT_HANDLE_RADII
+from app.window import MainWindow
+from nodes.graph_file import dumps_graph
+app = _application()
+w = MainWindow(autosave=False)
+w.resize(1400, 900)
+w.show()
+assert w.open_graph(sys.argv[1], ask=False)
+assert w.service.wait_idle(600)
+canvas = w.viewer.canvas
+out = {"error": w.last_result.error, "light": scene.light_node(w.doc.graph)}
+
+def idle():
+    QApplication.processEvents()
+    assert w.service.wait_idle(600)
+    QApplication.processEvents()
+
+def value(target, graph):
+    got = {}
+    w.service.run_task([target], graph, lambda v, e: got.update(v=v, e=e))
+    while "v" not in got:
+        QApplication.processEvents()
+        w.service.wait_idle(1)
+    assert got["e"] is None, got["e"]
+    return np.asarray(got["v"][target])
+
+geo = canvas.geometry_size()
+cam = w.placement.camera()
+x, y, _, s = w.placement.object_position()
+centre = cam.world_to_pixel(np.array([x, y, 0.0]), *geo)[0]
+
+def centroid(graph):
+    dark = value(("shadow", "shadow"), graph)[..., 0]       # S darkens: I = B(1 - S)...
+    rows, cols = np.nonzero(dark > 0.02)
+    wgt = dark[rows, cols]
+    return np.array([np.sum(cols * wgt), np.sum(rows * wgt)]) / wgt.sum()
+
+def shadow_side():
+    # the shadow's shift when the light turns half round (the soft demo light's shadow is
+    # mostly the contact shadow all round the object), against the sun's side (a cosine)
+    g = w.doc.copy_graph()
+    opposite = w.doc.copy_graph()
+    opposite.set_param("light", "yaw_deg", g.nodes["light"].params["yaw_deg"] + 180.0)
+    shift = centroid(g) - centroid(opposite)
+    sun = np.array(w.placement.light_handle(*geo)) - centre
+    return float(shift @ sun / (np.linalg.norm(shift) * np.linalg.norm(sun)))
+
+loaded = w.doc.loaded_text
+out["handle"] = w.placement.light_handle(*geo, canvas._light_min_px())
+out["hint"] = "drag the sun handle = turn the light (the shadows turn round the object)" in canvas.gesture_lines()
+az0 = w.placement.light_azimuth()
+sh0 = w._light_evaluated[0].copy()
+out["side_before"] = shadow_side()
+steps = w.doc.undo_stack.count()
+hx, hy = w.placement.light_handle(*geo, canvas._light_min_px())      # where the viewer draws it
+fx, fy = scene.floor_point(cam, hx, hy, *geo)
+r = math.hypot(fx - x, fy - y)
+out["radius"] = [r, LIGHT_HANDLE_RADII * GIZMO_RADIUS_MM * s]
+def at(t):
+    a = math.radians(az0 + 90.0 * t)
+    px = cam.world_to_pixel(np.array([x + r * math.cos(a), y + r * math.sin(a), 0.0]), *geo)[0]
+    return lambda: canvas.photo_to_widget(float(px[0]), float(px[1]))
+drag(canvas, [at(t) for t in np.linspace(0.0, 1.0, 8)], between=QApplication.processEvents)
+idle()
+out["yaw"] = w.doc.graph.nodes["light"].params["yaw_deg"]
+out["steps"] = w.doc.undo_stack.count() - steps
+out["turn"] = (w.placement.light_azimuth() - az0 + 180.0) % 360.0 - 180.0
+sh1, yaw1 = w._light_evaluated
+from renderer.sh import rotate_about_z
+out["sh_turned"] = float(np.max(np.abs(sh1 - rotate_about_z(sh0, out["yaw"])))) / abs(sh0[0])
+out["evaluated_yaw"] = yaw1
+out["side_after"] = shadow_side()
+out["selected"] = w.editor.selected_ids()
+w.doc.undo_stack.undo()
+out["undo"] = dumps_graph(w.doc.graph) == loaded
+print("RESULT " + json.dumps(out))
+"""
+
+
+@pytest.mark.gl
+@pytest.mark.slow
+@pytest.mark.gui
+def test_the_light_handle_turns_the_light_and_its_shadow(tmp_path):
+    env = dict(os.environ, QT_QPA_PLATFORM="offscreen", NEUCOMP_STATE_DIR=str(tmp_path / "state"))
+    env.setdefault("PYOPENGL_PLATFORM", "egl")
+    proc = subprocess.run([sys.executable, "-c", _REAL, str(DEFAULT)], cwd=RESOURCES_DIR.parent, env=env,
+                          capture_output=True, text=True, timeout=900)
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("RESULT ")]
+    assert proc.returncode == 0 and lines, proc.stdout[-2000:] + proc.stderr[-3000:]
+    out = json.loads(lines[-1][7:])
+    assert out["error"] is None and out["light"] == "light", out
+    assert out["handle"] is not None and out["hint"], out
+    assert out["radius"][0] >= out["radius"][1] - 1.0, out      # at least its radius from the object
+    # a quarter turn round the object: yaw_deg +90 (to the mouse's floor point), one undo step
+    assert abs(out["yaw"] - 90.0) < 2.0 and out["steps"] == 1, out
+    assert abs(out["turn"] - 90.0) < 2.0, out
+    # the lighting the render got is the estimate turned by that yaw
+    assert out["evaluated_yaw"] == out["yaw"] and out["sh_turned"] < 1e-6, out
+    # the shadow lies on the side away from the sun, before and after the turn
+    assert out["side_before"] < -0.8 and out["side_after"] < -0.8, out
+    assert out["selected"] == ["light"] and out["undo"], out
+
+
+def test_the_handle_follows_the_light_node_and_its_yaw():
+    import math
+
+    import numpy as np
+
+    from app import scene
+    from app.document import Document
+    from app.placement import PlacementController
+    from nodes.evaluate import Evaluator
+    from nodes.graph_file import load_graph
+    g = load_graph(DEFAULT)
+    assert scene.light_node(g) == "light"
+    sh = np.asarray(Evaluator(g).evaluate([("light", "sh")])[("light", "sh")], dtype=np.float64)
+    evaluated = {"v": None}
+    pc = PlacementController(Document(g), lighting=lambda: evaluated["v"])
+    assert pc.light_azimuth() is None                  # not evaluated yet: no handle
+    evaluated["v"] = (sh, 0.0)
+    az = pc.light_azimuth()
+    assert az == pytest.approx(math.degrees(math.atan2(sh[1], sh[3])))
+    g.set_param("light", "yaw_deg", 30.0)              # set since the evaluation: the handle turns at once
+    assert pc.light_azimuth() == pytest.approx(az + 30.0)
+    at = pc.light_handle(1280, 720)
+    assert at is not None and pc.light_hit(at[0] + 3.0, at[1], 1280, 720, 5.0)
+    assert not pc.light_hit(at[0] + 8.0, at[1], 1280, 720, 5.0)
+    x, y, _, _ = pc.object_position()
+    centre = pc.camera().world_to_pixel(np.array([x, y, 0.0]), 1280, 720)[0]
+    near = math.hypot(at[0] - centre[0], at[1] - centre[1])
+    assert pc.light_handle(1280, 720, min_px=0.5 * near) == pytest.approx(at)     # far enough already
+    far = pc.light_handle(1280, 720, min_px=2.0 * near)                          # pushed out along its line
+    assert math.hypot(far[0] - centre[0], far[1] - centre[1]) == pytest.approx(2.0 * near, rel=0.03)
+    cross = (at[0] - centre[0]) * (far[1] - centre[1]) - (at[1] - centre[1]) * (far[0] - centre[0])
+    assert abs(cross) < 1e-3 * near * near
+    ambient = sh.copy()
+    ambient[[1, 3]] = 0.0                              # light from straight above: no azimuth to turn
+    evaluated["v"] = (ambient, 30.0)
+    assert pc.light_azimuth() is None and pc.light_handle(1280, 720) is None
+    g.disconnect("render", "sh")                       # the render's light comes from elsewhere: no handle
+    assert scene.light_node(g) is None
