@@ -104,6 +104,7 @@ class EvalWorker(QObject):
     finished = Signal(object)        # EvalResult
     task_done = Signal(int, object, object)   # token, values, error
     _wake = Signal()
+    _warm = Signal()
 
     def __init__(self) -> None:
         super().__init__()
@@ -115,6 +116,23 @@ class EvalWorker(QObject):
         self.thread_ident: int | None = None
         self.evaluations = 0
         self._wake.connect(self._process, Qt.ConnectionType.QueuedConnection)
+        self._warm.connect(self._warm_up, Qt.ConnectionType.QueuedConnection)
+        self._warmed = False
+
+    def warm_up(self) -> None:
+        """Import what the viewer's first click needs on the worker's thread, once (from any
+        thread): open3d, for picking, takes 1.4 s to import here, which the GUI thread would
+        otherwise spend frozen on the user's first click on the photo."""
+        if not self._warmed:
+            self._warmed = True
+            self._warm.emit()
+
+    @Slot()
+    def _warm_up(self) -> None:
+        try:
+            import open3d  # noqa: F401
+        except Exception:  # noqa: BLE001 - picking reports its own error when it is used
+            logger().exception("warming up open3d")
 
     def submit(self, request: EvalRequest) -> None:
         """Queue ``request``, replacing any older pending one of its owner."""

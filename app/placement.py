@@ -108,6 +108,12 @@ class PlacementController:
             self._camera_key, self._camera = key, scene.photo_camera(self.doc.graph)
         return self._camera
 
+    @property
+    def camera_key(self):
+        """A key that changes whenever :meth:`camera` does (for the viewer's memoised overlays)."""
+        self.camera()
+        return self._camera_key
+
     def object_id(self) -> str | None:
         """The object node the gestures move: the selected one, else the last."""
         return scene.selected_object(self.doc.graph, self.selected)
@@ -203,43 +209,42 @@ class PlacementController:
         az, pos, cam = self.light_azimuth(), self.object_position(), self.camera()
         if az is None or pos is None or cam is None:
             return None
-        x, y, _, s = pos
         z = self.object_height()
+        key = (az, pos, z, self._camera_key, int(width), int(height), float(min_px))
+        memo = getattr(self, "_handle_memo", None)
+        if memo is not None and memo[0] == key:      # each paint, hover and press asks again
+            return memo[1]
+        at = self._light_handle(az, pos, z, cam, width, height, min_px)
+        self._handle_memo = (key, at)
+        return at
+
+    @staticmethod
+    def _light_handle(az, pos, z, cam, width, height, min_px) -> tuple[float, float] | None:
+        x, y, _, s = pos
         r = LIGHT_HANDLE_RADII * GIZMO_RADIUS_MM * max(s, 1e-3)
         u = np.array([math.cos(math.radians(az)), math.sin(math.radians(az)), 0.0])
         base = np.array([x, y, z])
 
-        def pixel_at(radius):
-            """(pixel (2,), distance in pixels from the object's centre), or None behind the camera."""
-            px, depth = cam.world_to_pixel(np.stack([base, base + radius * u]), width, height)
-            if not (np.all(depth > 0.0) and np.all(np.isfinite(px))):
-                return None
-            return px[1], float(np.hypot(*(px[1] - px[0])))
-
-        got = pixel_at(r)
-        if got is not None and got[1] < min_px:
-            # farther along its line until min_px from the object (perspective: not linear in r);
-            # a point that would have to go behind the camera stays where it reaches
-            lo, hi = r, None
-            for _ in range(8):
-                trial = pixel_at(2.0 * lo)
-                if trial is None or trial[1] >= min_px:
-                    hi = 2.0 * lo
-                    break
-                lo, got = 2.0 * lo, trial
-            if hi is not None:
-                for _ in range(12):
-                    mid = 0.5 * (lo + hi)
-                    trial = pixel_at(mid)
-                    if trial is not None and trial[1] < min_px:
-                        lo, got = mid, trial
-                    else:
-                        hi = mid
-                trial = pixel_at(hi)
-                got = trial if trial is not None else got
-        if got is None:
+        # farther along its line until min_px from the object, if it is nearer: the pixel distance
+        # of a ladder of radii in one projection (perspective: not linear in r), then linear
+        # between the two around min_px; a handle that would have to go behind the camera stays
+        # at the last radius in front of it
+        radii = r * np.array([1.0, 1.25, 1.6, 2.0, 2.5, 3.2, 4.0, 5.0, 6.4, 8.0, 12.0, 16.0, 24.0, 32.0])
+        pts = np.concatenate([[base], base + radii[:, None] * u])
+        px, depth = cam.world_to_pixel(pts, width, height)
+        ok = (depth > 0.0) & np.all(np.isfinite(px), axis=1)
+        if not ok[0] or not ok[1]:
             return None
-        return float(got[0][0]), float(got[0][1])
+        dist = np.hypot(*(px[1:] - px[0]).T)
+        k = 0
+        while k + 1 < len(radii) and ok[k + 2] and dist[k] < min_px:
+            k += 1
+        if k > 0 and dist[k] > dist[k - 1] and dist[k] >= min_px:
+            t = (min_px - dist[k - 1]) / (dist[k] - dist[k - 1])
+            at = px[k] + t * (px[k + 1] - px[k])            # px[k + 1] is radii[k]'s point
+        else:
+            at = px[k + 1]
+        return float(at[0]), float(at[1])
 
     def light_hit(self, col: float, row: float, width: int, height: int, tolerance_px: float,
                   min_px: float = 0.0) -> bool:

@@ -37,6 +37,9 @@ LIGHT_TOLERANCE_PX = 10.0
 LIGHT_MIN_DISTANCE_PX = 60.0
 #: Shortest time between two graph edits of a placement drag, ms (30 a second at most).
 MOVE_INTERVAL_MS = 33
+#: Overlay-only repaints (gizmo, horizon, light handle) follow edits at most this often, ms; a
+#: new picture's repaint draws them too and takes the place of a pending one.
+OVERLAY_INTERVAL_MS = 40
 #: Pictures of more pixels than this are converted for display at the size they are shown at
 #: when that is at most 2/3 of theirs (ViewerPanel._reduced_for_display): a 4K frame, not 1080p.
 DISPLAY_COPY_MIN_PIXELS = 4_000_000
@@ -112,11 +115,11 @@ class ViewerCanvas(QWidget):
         self._picture_serial = 0
         self._scaled_key = None
         self._scaled: QImage | None = None
-        # overlay-only repaints (gizmo, horizon) follow edits at most at 40 Hz:
-        # every repaint is Python work that competes with the worker thread
+        # overlay-only repaints (gizmo, horizon) follow edits at most at 25 Hz: every
+        # repaint is Python work on the GUI thread that holds the GIL the worker needs
         self._overlay_timer = QTimer(self)
         self._overlay_timer.setSingleShot(True)
-        self._overlay_timer.setInterval(25)
+        self._overlay_timer.setInterval(OVERLAY_INTERVAL_MS)
         self._overlay_timer.timeout.connect(self.update)
         # a placement drag's mouse moves edit the graph at most MOVE_INTERVAL_MS apart: the first
         # at once, the newest of those in between when the interval ends (each edit picks,
@@ -174,6 +177,7 @@ class ViewerCanvas(QWidget):
         self._picture_serial += 1
         if rgb8 is not None and (self.fit_mode or old is None):
             self.fit()
+        self._overlay_timer.stop()        # this repaint draws the overlays as they are now
         self.update()
 
     def request_overlay_update(self) -> None:
@@ -310,7 +314,10 @@ class ViewerCanvas(QWidget):
         geo = self.geometry_size()
         if cam is None or geo is None:
             return
-        line = cam.horizon_line(*geo)
+        key = (self.placement.camera_key, geo)
+        if getattr(self, "_horizon_memo", (None,))[0] != key:      # every paint of a drag asks
+            self._horizon_memo = (key, cam.horizon_line(*geo))
+        line = self._horizon_memo[1]
         if line is None:
             return
         a, b = self.photo_to_widget(*line[0]), self.photo_to_widget(*line[1])
@@ -366,8 +373,12 @@ class ViewerCanvas(QWidget):
         p.drawPolygon(poly)
         t = math.radians(yaw)
         z = self.placement.object_height()     # the ring, its centre and its tip at the object's base
-        centre, tip = (_pixel(cam, px, py, z, *geo) for px, py in
-                       ((x, y), (x + GIZMO_RADIUS_MM * s * math.sin(t), y - GIZMO_RADIUS_MM * s * math.cos(t))))
+        key = (pos, z, self.placement.camera_key, geo)
+        if getattr(self, "_gizmo_memo", (None,))[0] != key:        # every paint of a drag asks
+            self._gizmo_memo = (key, [_pixel(cam, px, py, z, *geo) for px, py in
+                                      ((x, y), (x + GIZMO_RADIUS_MM * s * math.sin(t),
+                                                y - GIZMO_RADIUS_MM * s * math.cos(t)))])
+        centre, tip = self._gizmo_memo[1]
         if centre is None:
             return
         c = self.photo_to_widget(*centre)

@@ -443,6 +443,7 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         self._note_light(res)
         if res.full:
             self.last_result = res
+            self.service.worker.warm_up()      # the first click's picking, imported while the user looks
         elif self.last_result is not None:
             if res.proxy == 1:      # proxy frames are not the graph's values: not kept
                 self.last_result.values.update(res.values)
