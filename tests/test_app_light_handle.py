@@ -5,14 +5,10 @@ dragging it a quarter turn round the object turns the SH Lighting node's
 and the shadow falls on the side away from the sun before and after."""
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
-
 import pytest
 
 from resources import RESOURCES_DIR
+from test_app_support import run_window_script
 
 DEFAULT = RESOURCES_DIR / "graphs" / "default.json"
 
@@ -106,13 +102,7 @@ print("RESULT " + json.dumps(out))
 @pytest.mark.slow
 @pytest.mark.gui
 def test_the_light_handle_turns_the_light_and_its_shadow(tmp_path):
-    env = dict(os.environ, QT_QPA_PLATFORM="offscreen", NEUCOMP_STATE_DIR=str(tmp_path / "state"))
-    env.setdefault("PYOPENGL_PLATFORM", "egl")
-    proc = subprocess.run([sys.executable, "-c", _REAL, str(DEFAULT)], cwd=RESOURCES_DIR.parent, env=env,
-                          capture_output=True, text=True, timeout=900)
-    lines = [line for line in proc.stdout.splitlines() if line.startswith("RESULT ")]
-    assert proc.returncode == 0 and lines, proc.stdout[-2000:] + proc.stderr[-3000:]
-    out = json.loads(lines[-1][7:])
+    out = run_window_script(_REAL, DEFAULT, tmp_path=tmp_path)
     assert out["error"] is None and out["light"] == "light", out
     assert out["handle"] is not None and out["hint"], out
     assert out["radius"][0] >= out["radius"][1] - 1.0, out      # at least its radius from the object

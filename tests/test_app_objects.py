@@ -5,17 +5,14 @@ undo and redo give the graph bytes back, and dragging one object into
 another stops at contact or sets it on top."""
 from __future__ import annotations
 
-import json
 import math
-import os
-import subprocess
-import sys
 
 import pytest
 
 from app import scene
 from nodes.graph_file import dumps_graph, load_graph
 from resources import RESOURCES_DIR
+from test_app_support import run_window_script
 
 SEVERAL = RESOURCES_DIR / "graphs" / "several_objects.json"
 DEFAULT = RESOURCES_DIR / "graphs" / "default.json"
@@ -345,13 +342,7 @@ print("RESULT " + json.dumps(out))
 @pytest.mark.slow
 @pytest.mark.gui
 def test_several_objects_in_the_window(tmp_path):
-    env = dict(os.environ, QT_QPA_PLATFORM="offscreen", NEUCOMP_STATE_DIR=str(tmp_path / "state"))
-    env.setdefault("PYOPENGL_PLATFORM", "egl")
-    proc = subprocess.run([sys.executable, "-c", _REAL, str(SEVERAL), str(DEFAULT)], cwd=RESOURCES_DIR.parent, env=env,
-                          capture_output=True, text=True, timeout=900)
-    lines = [line for line in proc.stdout.splitlines() if line.startswith("RESULT ")]
-    assert proc.returncode == 0 and lines, proc.stdout[-2000:] + proc.stderr[-3000:]
-    out = json.loads(lines[-1][7:])
+    out = run_window_script(_REAL, SEVERAL, DEFAULT, tmp_path=tmp_path)
     assert out["error"] is None, out["error"]
     assert out["layers"] == ["mask_mug", "mask_sphere", "mask_teapot"]
     # a click on each object (inside its own matte) selects its node: viewer, node editor, properties

@@ -265,20 +265,12 @@ print("RESULT " + json.dumps(out))
 @pytest.mark.gl
 @pytest.mark.slow
 def test_real_renderer_object_follows_the_mouse(tmp_path):
-    import json
-    import os
-    import subprocess
-    import sys
+    from test_app_support import run_window_script
     path = _renderer_graph()
     if path is None:
         pytest.skip("no bundled graph has an 'object' and a 'camera' node yet (the PRT renderer nodes of "
                     "issue #3 are not in resources/graphs); this test runs as soon as one does")
-    env = dict(os.environ, QT_QPA_PLATFORM="offscreen", NEUCOMP_STATE_DIR=str(tmp_path / "state"))
-    proc = subprocess.run([sys.executable, "-c", _REAL_DRAG, str(path)], cwd=RESOURCES_DIR.parent, env=env,
-                          capture_output=True, text=True, timeout=300)
-    lines = [l for l in proc.stdout.splitlines() if l.startswith("RESULT ")]
-    assert proc.returncode == 0 and lines, proc.stdout[-2000:] + proc.stderr[-3000:]
-    out = json.loads(lines[-1][7:])
+    out = run_window_script(_REAL_DRAG, path, tmp_path=tmp_path, timeout=300)
     assert out["error"] is None, out["error"]
     # the object's floor point projects to where the mouse let go; the composite changed there only
     assert abs(out["col"] - 900.0) < 1 and abs(out["row"] - 560.0) < 1

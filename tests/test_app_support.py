@@ -180,3 +180,23 @@ def scene_graph():
     g.connect("object", "colour", "blend", "colour")
     g.connect("blend", "composite", "viewer", "image")
     return g
+
+
+def run_window_script(script: str, *args: str, tmp_path, timeout: float = 900.0) -> dict:
+    """Run ``script`` with ``args`` in a fresh process (the real window and renderer: the
+    renderer's EGL context belongs to the process's evaluation worker thread), offscreen, with
+    its own state folder; returns the JSON of its last ``RESULT `` line (the test fails with
+    the script's output when there is none or it failed)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from resources import RESOURCES_DIR
+    env = dict(os.environ, QT_QPA_PLATFORM="offscreen", NEUCOMP_STATE_DIR=str(tmp_path / "state"))
+    env.setdefault("PYOPENGL_PLATFORM", "egl")
+    proc = subprocess.run([sys.executable, "-c", script, *map(str, args)], cwd=RESOURCES_DIR.parent, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("RESULT ")]
+    assert proc.returncode == 0 and lines, proc.stdout[-2000:] + proc.stderr[-3000:]
+    return json.loads(lines[-1][7:])

@@ -93,3 +93,38 @@ def test_the_render_leaves_the_masks_out_of_a_composite_and_makes_them_when_pull
     np.testing.assert_allclose(total, alpha, atol=1e-6)          # the mattes sum to alpha
     # with the masks drawn, the composite is the same floats
     np.testing.assert_array_equal(ev.value("blend", "composite"), composite)
+
+
+KEYS: list[dict] = []
+
+
+def _keys(ctx, inputs, params):
+    KEYS.append(dict(ctx.input_keys))
+    return {"image": inputs["image"]}
+
+
+def test_a_node_reads_its_inputs_cache_keys(graph):
+    """``ExecContext.input_keys``: the key of each connected input's value, the same for the
+    same value, whatever the node's own parameters (SH Lighting keeps its estimates by them)."""
+    try:
+        get_schema("t_keys")
+    except GraphError:
+        from nodes.schema import Param
+        register(NodeSchema("t_keys", "Keys", "Test", "records its input keys", _keys,
+                            inputs=(Port("image", PortType.MASK, ""),), outputs=(Port("image", PortType.MASK, ""),),
+                            params=(Param("k", "float", 0.0, "a parameter"),)))
+    graph.add_node("t_keys", "keys")
+    graph.connect("a", "image", "keys", "image")
+    KEYS.clear()
+    ev = Evaluator(graph)
+    ev.value("keys", "image")
+    graph.set_param("keys", "k", 1.0)                 # its own parameter: the node runs, its input is the same
+    Evaluator(graph).value("keys", "image")
+    assert len(KEYS) == 2 and KEYS[0] == KEYS[1] == {"image": ev.port_key("a", "image")}
+    graph.disconnect("a", "image")
+    graph.connect("two", "cheap", "a", "image")        # the same link again: the same key
+    Evaluator(graph).value("keys", "image")
+    assert KEYS[2] == KEYS[0]
+    graph.connect("b", "image", "keys", "image")       # another input: another key
+    Evaluator(graph).value("keys", "image")
+    assert KEYS[-1] == {"image": ev.port_key("b", "image")} != KEYS[0]
