@@ -67,6 +67,10 @@ class NodeEditor(QGraphicsView):
         self.setScene(self.scene_)
         self.setRenderHints(QPainter.RenderHint.Antialiasing | QPainter.RenderHint.TextAntialiasing)
         self.setViewportUpdateMode(QGraphicsView.ViewportUpdateMode.FullViewportUpdate)
+        # Every update repaints the whole view (the run badges, 4 times a second while dragging):
+        # the grid, drawn line by line in Python, is kept as a picture and redrawn only when the
+        # view scrolls or zooms, and each node's picture until the node itself changes.
+        self.setCacheMode(QGraphicsView.CacheModeFlag.CacheBackground)
         self.setDragMode(QGraphicsView.DragMode.RubberBandDrag)
         self.setTransformationAnchor(QGraphicsView.ViewportAnchor.AnchorUnderMouse)
         self.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)

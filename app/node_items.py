@@ -102,6 +102,7 @@ class NodeItem(QGraphicsItem):
                       | QGraphicsItem.GraphicsItemFlag.ItemSendsGeometryChanges)
         self.setZValue(1)
         self.setAcceptHoverEvents(True)
+        self.setCacheMode(QGraphicsItem.CacheMode.DeviceCoordinateCache)   # NodeEditor's note
         self.height = node_height(schema)
         self.inputs: dict[str, PortItem] = {}
         self.outputs: dict[str, PortItem] = {}
