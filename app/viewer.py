@@ -499,7 +499,8 @@ class ViewerCanvas(QWidget):
                                  scale=bool(mods & Qt.KeyboardModifier.ShiftModifier),
                                  horizon_tolerance_px=HORIZON_TOLERANCE_PX * sx / self.zoom,
                                  ring_tolerance_px=RING_TOLERANCE_PX * sx / self.zoom,
-                                 light_tolerance_px=LIGHT_TOLERANCE_PX * sx / self.zoom,
+                                 # the sun is an overlay: hidden, it is not there to grab
+                                 light_tolerance_px=LIGHT_TOLERANCE_PX * sx / self.zoom if self.show_overlays else 0.0,
                                  light_min_px=self._light_min_px())
             if self.placement.mode in ("slide", "rotate", "scale") and self.placement.object_id():
                 self.object_grabbed.emit(self.placement.object_id())
