@@ -47,6 +47,7 @@ import numpy as np
 
 from .commands import SetParamsCommand
 from .document import Document
+from .light_handle import handle_point, sh_azimuth
 from . import scene
 
 DEG_PER_PX = 0.5
@@ -55,8 +56,6 @@ SCALE_DOUBLING_PX = 150.0
 GIZMO_RADIUS_MM = 120.0
 #: the light handle's distance from the object, in gizmo radii
 LIGHT_HANDLE_RADII = 1.7
-#: a light whose L1 band's horizontal part is under this share of c_0 has no azimuth to turn
-MIN_AZIMUTH_SHARE = 1e-6
 
 
 class PlacementController:
@@ -195,11 +194,10 @@ class PlacementController:
         if got is None:
             return None
         c, yaw_evaluated = got
-        c = np.asarray(c, dtype=np.float64)
-        if math.hypot(c[3], c[1]) <= MIN_AZIMUTH_SHARE * abs(c[0]):      # (c_3, c_1) = (x, y) of the L1 band
+        az = sh_azimuth(c)
+        if az is None:
             return None
-        turned = float(self.doc.graph.nodes[node_id].params.get("yaw_deg", 0.0)) - yaw_evaluated
-        return math.degrees(math.atan2(c[1], c[3])) + turned
+        return az + float(self.doc.graph.nodes[node_id].params.get("yaw_deg", 0.0)) - yaw_evaluated
 
     def light_handle(self, width: int, height: int, min_px: float = 0.0) -> tuple[float, float] | None:
         """Photo pixel ``(col, row)`` of the light handle: on the floor at the height of the
@@ -214,37 +212,11 @@ class PlacementController:
         memo = getattr(self, "_handle_memo", None)
         if memo is not None and memo[0] == key:      # each paint, hover and press asks again
             return memo[1]
-        at = self._light_handle(az, pos, z, cam, width, height, min_px)
+        x, y, _, scale = pos
+        at = handle_point(cam, (x, y, z), az, LIGHT_HANDLE_RADII * GIZMO_RADIUS_MM * max(scale, 1e-3),
+                          width, height, min_px)
         self._handle_memo = (key, at)
         return at
-
-    @staticmethod
-    def _light_handle(az, pos, z, cam, width, height, min_px) -> tuple[float, float] | None:
-        x, y, _, s = pos
-        r = LIGHT_HANDLE_RADII * GIZMO_RADIUS_MM * max(s, 1e-3)
-        u = np.array([math.cos(math.radians(az)), math.sin(math.radians(az)), 0.0])
-        base = np.array([x, y, z])
-
-        # farther along its line until min_px from the object, if it is nearer: the pixel distance
-        # of a ladder of radii in one projection (perspective: not linear in r), then linear
-        # between the two around min_px; a handle that would have to go behind the camera stays
-        # at the last radius in front of it
-        radii = r * np.array([1.0, 1.25, 1.6, 2.0, 2.5, 3.2, 4.0, 5.0, 6.4, 8.0, 12.0, 16.0, 24.0, 32.0])
-        pts = np.concatenate([[base], base + radii[:, None] * u])
-        px, depth = cam.world_to_pixel(pts, width, height)
-        ok = (depth > 0.0) & np.all(np.isfinite(px), axis=1)
-        if not ok[0] or not ok[1]:
-            return None
-        dist = np.hypot(*(px[1:] - px[0]).T)
-        k = 0
-        while k + 1 < len(radii) and ok[k + 2] and dist[k] < min_px:
-            k += 1
-        if k > 0 and dist[k] > dist[k - 1] and dist[k] >= min_px:
-            t = (min_px - dist[k - 1]) / (dist[k] - dist[k - 1])
-            at = px[k] + t * (px[k + 1] - px[k])            # px[k + 1] is radii[k]'s point
-        else:
-            at = px[k + 1]
-        return float(at[0]), float(at[1])
 
     def light_hit(self, col: float, row: float, width: int, height: int, tolerance_px: float,
                   min_px: float = 0.0) -> bool:
