@@ -29,7 +29,10 @@ Gestures in the viewer (pixel positions are in the photo's pixels):
   the light turns about the vertical with it (the SH Lighting node's
   ``yaw_deg``), and the shadows turn the other way round the object.  A
   photo rarely shows where its light is (docs/lighting.md, "ceilings"); its
-  real shadows do, and the user lines the object's up with them.
+  real shadows do, and the user lines the object's up with them;
+- Ctrl+Shift-drag along a real shadow on the floor, from the foot of what casts
+  it towards its tip: the light turns to come from the other way, so that the
+  object's shadow falls in the direction drawn (the same ``yaw_deg``).
 
 Each drag is one undo step: every move pushes a :class:`SetParamsCommand`
 (``x``, ``y`` and ``z``) with the same merge key, which merges into the
@@ -78,7 +81,9 @@ class PlacementController:
         self.prepared = prepared         # node id -> its prepared object (None: not evaluated yet)
         #: the light node's last evaluated SH (9,) and the ``yaw_deg`` it was evaluated with, or None
         self.lighting = lighting or (lambda: None)
-        self.mode: str | None = None     # "slide", "rotate", "scale", "horizon", "box", "light"
+        self.mode: str | None = None     # "slide", "rotate", "scale", "horizon", "box", "light", "shadow"
+        #: a "shadow" gesture's line, photo pixels ((col, row) pressed, (col, row) now); None otherwise
+        self.shadow_line: tuple[tuple[float, float], tuple[float, float]] | None = None
         self.selected: str | None = None
         self._session = 0
         self._start = (0.0, 0.0)
@@ -266,15 +271,18 @@ class PlacementController:
     # ------------------------------------------------------------- gestures
     def press(self, col: float, row: float, width: int, height: int, *, rotate: bool = False,
               scale: bool = False, horizon_tolerance_px: float = 0.0, ring_tolerance_px: float = 0.0,
-              light_tolerance_px: float = 0.0, light_min_px: float = 0.0) -> bool:
+              light_tolerance_px: float = 0.0, light_min_px: float = 0.0, shadow_line: bool = False) -> bool:
         """Start a gesture at photo pixel ``(col, row)`` of a ``width`` × ``height``
         photo; returns whether one started.  ``ring_tolerance_px``: how far
         outside the gizmo ring's line a press still grabs the object;
         ``light_tolerance_px``: how far from the light handle a press grabs it
-        (:meth:`light_handle` with ``light_min_px``)."""
+        (:meth:`light_handle` with ``light_min_px``); ``shadow_line``: draw a real
+        shadow's direction on the floor for the light to match (module docstring)."""
         self.size = (width, height)
         self._session = next(self._sessions)
         self.last_move = None
+        if shadow_line:
+            return self._press_shadow_line(col, row)
         if light_tolerance_px > 0 and self.light_hit(col, row, width, height, light_tolerance_px, light_min_px):
             node_id = scene.light_node(self.doc.graph)
             self._start_values = {"yaw_deg": float(self.doc.graph.nodes[node_id].params.get("yaw_deg", 0.0)),
@@ -331,6 +339,8 @@ class PlacementController:
             self._move_box(col, row)
         elif self.mode == "light":
             self._turn_light(col, row)
+        elif self.mode == "shadow":
+            self._match_shadow(col, row)
         elif self.mode == "slide":
             target = self._target(col, row)
             if target is not None:
@@ -422,7 +432,40 @@ class PlacementController:
         yaw = (self._start_values["yaw_deg"] + turn + 180.0) % 360.0 - 180.0
         self._set({"yaw_deg": yaw}, "Turn light", node_id)
 
+    def _press_shadow_line(self, col: float, row: float) -> bool:
+        """Start a "shadow" gesture at ``(col, row)``: on the floor, with a light the handle turns."""
+        width, height = self.size
+        node_id = scene.light_node(self.doc.graph)
+        az = self.light_azimuth()
+        start = scene.floor_point(self.camera(), col, row, width, height) if self.camera() is not None else None
+        if node_id is None or az is None or start is None:
+            return False
+        self._start = start
+        self._start_values = {"yaw_deg": float(self.doc.graph.nodes[node_id].params.get("yaw_deg", 0.0)),
+                              "azimuth": az}
+        self.shadow_line = ((col, row), (col, row))
+        self.mode = "shadow"
+        self.on_drag(True)
+        return True
+
+    def _match_shadow(self, col: float, row: float) -> None:
+        """The light turned to come from the far side of the line drawn so far: a shadow falls
+        away from its light, so its direction on the floor is the light's azimuth + 180°."""
+        width, height = self.size
+        node_id = scene.light_node(self.doc.graph)
+        self.shadow_line = (self.shadow_line[0], (col, row)) if self.shadow_line else None
+        point = scene.floor_point(self.camera(), col, row, width, height)
+        if node_id is None or point is None:
+            return
+        dx, dy = point[0] - self._start[0], point[1] - self._start[1]
+        if math.hypot(dx, dy) < 1.0:                       # under a millimetre: no direction yet
+            return
+        light = math.degrees(math.atan2(dy, dx)) + 180.0
+        yaw = (self._start_values["yaw_deg"] + light - self._start_values["azimuth"] + 180.0) % 360.0 - 180.0
+        self._set({"yaw_deg": yaw}, "Match light to shadow", node_id)
+
     def release(self) -> None:
+        self.shadow_line = None
         if self.mode is not None:
             self.mode = None
             self.on_drag(False)

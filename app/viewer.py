@@ -52,6 +52,7 @@ GESTURES = (("click", "select the object under the cursor", "object"),
             ("Shift-drag", "scale it", "object"),
             ("drag the horizon", "camera pitch", "camera"),
             ("drag the sun handle", "turn the light (the shadows turn round the object)", "light"),
+            ("Ctrl+Shift-drag along a real shadow", "turn the light to cast the object's that way", "light"),
             ("drag a real box's outline", "slide the box (Ctrl turns, Shift scales it)", "box"),
             ("wheel · middle-drag", "zoom · pan  (F fit, H 1:1)", ""))
 
@@ -305,6 +306,7 @@ class ViewerCanvas(QWidget):
                 self._draw_real_boxes(p)
                 self._draw_gizmo(p)
                 self._draw_light_handle(p)
+            self._draw_shadow_line(p)
             paint_roi(p, self)
         self._draw_hud(p)
         p.end()
@@ -365,7 +367,7 @@ class ViewerCanvas(QWidget):
         if ring is None:
             return
         poly = QPolygonF(self.photo_points_to_widget(ring))
-        active = self.placement.mode is not None
+        active = self.placement.mode in ("slide", "rotate", "scale")     # the object is being moved
         colour = theme.ACCENT if active else QColor(242, 143, 28, 170)
         p.setPen(QPen(QColor(0, 0, 0, 120), 3))
         p.drawPolygon(poly)
@@ -423,6 +425,26 @@ class ViewerCanvas(QWidget):
             p.setPen(QColor(255, 230, 160))
             p.drawText(sun + QPointF(12, -10), f"light {az:.0f}°" + (f"  (yaw_deg {yaw:.0f}°)" if yaw is not None
                                                                         else ""))
+
+    def _draw_shadow_line(self, p: QPainter) -> None:
+        """A "shadow" gesture's line (drawn even with the overlays off: it is the gesture itself)."""
+        line = self.placement.shadow_line if self.placement.mode == "shadow" else None
+        if line is None:
+            return
+        a, b = (self.photo_to_widget(*q) for q in line)
+        d = b - a
+        length = math.hypot(d.x(), d.y())
+        colour = QColor(255, 214, 64)
+        for pen in (QPen(QColor(0, 0, 0, 140), 3.5), QPen(colour, 1.8)):
+            p.setPen(pen)
+            p.drawLine(a, b)
+            if length > 8.0:                                # an arrowhead at the shadow's tip
+                u = d / length
+                n = QPointF(-u.y(), u.x())
+                p.drawLine(b, b - u * 10.0 + n * 5.0)
+                p.drawLine(b, b - u * 10.0 - n * 5.0)
+        p.setPen(QColor(255, 230, 160))
+        p.drawText(b + QPointF(10, 16), "shadow: the light comes from the other way")
 
     def _light_min_px(self) -> float:
         """:data:`LIGHT_MIN_DISTANCE_PX` in photo pixels."""
@@ -494,9 +516,10 @@ class ViewerCanvas(QWidget):
             col, row = self.widget_to_photo(pos)
             sx, _ = self._photo_scale()
             mods = event.modifiers()
-            self.placement.press(col, row, *geo,
-                                 rotate=bool(mods & Qt.KeyboardModifier.ControlModifier),
-                                 scale=bool(mods & Qt.KeyboardModifier.ShiftModifier),
+            ctrl, shift = (bool(mods & m) for m in (Qt.KeyboardModifier.ControlModifier,
+                                                    Qt.KeyboardModifier.ShiftModifier))
+            self.placement.press(col, row, *geo, rotate=ctrl and not shift, scale=shift and not ctrl,
+                                 shadow_line=ctrl and shift,
                                  horizon_tolerance_px=HORIZON_TOLERANCE_PX * sx / self.zoom,
                                  ring_tolerance_px=RING_TOLERANCE_PX * sx / self.zoom,
                                  # the sun is an overlay: hidden, it is not there to grab
@@ -506,7 +529,7 @@ class ViewerCanvas(QWidget):
                 self.object_grabbed.emit(self.placement.object_id())
             elif self.placement.mode == "box":
                 self.object_grabbed.emit(self.placement.grabbed_box())
-            elif self.placement.mode == "light":
+            elif self.placement.mode in ("light", "shadow"):
                 from . import scene
                 self.object_grabbed.emit(scene.light_node(self.placement.doc.graph))
             self.update()

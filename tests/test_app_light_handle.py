@@ -48,6 +48,7 @@ def value(target, graph):
 geo = canvas.geometry_size()
 cam = w.placement.camera()
 x, y, _, s = w.placement.object_position()
+out["object_start"] = [x, y]
 centre = cam.world_to_pixel(np.array([x, y, 0.0]), *geo)[0]
 
 def centroid(graph):
@@ -94,6 +95,29 @@ out["side_after"] = shadow_side()
 out["selected"] = w.editor.selected_ids()
 w.doc.undo_stack.undo()
 out["undo"] = dumps_graph(w.doc.graph) == loaded
+idle()
+
+# Ctrl+Shift-drag along a "real shadow" on the floor, 1 m long, pointing 30 degrees from +X,
+# beside the object: the light turns to come from 210 degrees, one undo step
+from PySide6.QtCore import Qt
+steps = w.doc.undo_stack.index()          # the handle's step was undone: a new one replaces it
+sx, sy = x + 300.0, y - 200.0
+def floor_at(t):
+    a = math.radians(30.0)
+    px = cam.world_to_pixel(np.array([sx + 1000.0 * t * math.cos(a), sy + 1000.0 * t * math.sin(a), 0.0]), *geo)[0]
+    return lambda: canvas.photo_to_widget(float(px[0]), float(px[1]))
+seen = []
+def between():
+    QApplication.processEvents()
+    seen.append(w.placement.shadow_line is not None and w.placement.mode == "shadow")
+drag(canvas, [floor_at(t) for t in np.linspace(0.0, 1.0, 6)],
+     modifiers=Qt.KeyboardModifier.ControlModifier | Qt.KeyboardModifier.ShiftModifier, between=between)
+idle()
+out["shadow"] = {"azimuth": w.placement.light_azimuth(), "steps": w.doc.undo_stack.index() - steps,
+                 "drawn": all(seen), "after": w.placement.shadow_line, "object": w.placement.object_position(),
+                 "selected": w.editor.selected_ids()}
+w.doc.undo_stack.undo()
+out["shadow_undo"] = dumps_graph(w.doc.graph) == loaded
 print("RESULT " + json.dumps(out))
 """
 
@@ -114,6 +138,12 @@ def test_the_light_handle_turns_the_light_and_its_shadow(tmp_path):
     # the shadow lies on the side away from the sun, before and after the turn
     assert out["side_before"] < -0.8 and out["side_after"] < -0.8, out
     assert out["selected"] == ["light"] and out["undo"], out
+    # drawn along a real shadow: the light comes from the other way (210 degrees), the object stays put
+    shadow = out["shadow"]
+    assert abs((shadow["azimuth"] - 210.0 + 180.0) % 360.0 - 180.0) < 1.0, shadow
+    assert shadow["steps"] == 1 and shadow["drawn"] and shadow["after"] is None, shadow
+    assert shadow["object"][:2] == [out["object_start"][0], out["object_start"][1]], shadow
+    assert shadow["selected"] == ["light"] and out["shadow_undo"], out
 
 
 def test_the_handle_follows_the_light_node_and_its_yaw():
