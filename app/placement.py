@@ -195,6 +195,10 @@ class PlacementController:
         the yaw set since.  None without a light node the handle can turn, before the light was
         evaluated, or for a light without an azimuth (from straight above, or ambient)."""
         node_id = scene.light_node(self.doc.graph)
+        params = self.doc.graph.nodes[node_id].params if node_id is not None else {}
+        if params.get("mode") == "estimate" and params.get("light_azimuth") == "given":
+            # given: the user's azimuth itself (the estimate puts the light there), turned by yaw_deg
+            return float(params["light_azimuth_deg"]) + float(params.get("yaw_deg", 0.0))
         got = self.lighting() if node_id is not None else None
         if got is None:
             return None
@@ -428,9 +432,20 @@ class PlacementController:
         dx, dy = point[0] - pos[0], point[1] - pos[1]
         if math.hypot(dx, dy) < 1e-6:
             return
-        turn = math.degrees(math.atan2(dy, dx)) - self._start_values["azimuth"]
-        yaw = (self._start_values["yaw_deg"] + turn + 180.0) % 360.0 - 180.0
-        self._set({"yaw_deg": yaw}, "Turn light", node_id)
+        self._aim_light(math.degrees(math.atan2(dy, dx)), "Turn light", node_id)
+
+    def _aim_light(self, azimuth_deg: float, text: str, node_id: str) -> None:
+        """The light made to come from ``azimuth_deg`` (world frame, degrees): an estimate is
+        estimated again with that azimuth given (``light_azimuth`` 'given', the prior that knows
+        where the light is: docs/lighting.md); any other lighting is turned (``yaw_deg``)."""
+        params = self.doc.graph.nodes[node_id].params
+        wrap = lambda a: (a + 180.0) % 360.0 - 180.0        # noqa: E731
+        if params.get("mode") == "estimate" and "light_azimuth" in params:
+            self._set({"light_azimuth": "given",
+                       "light_azimuth_deg": wrap(azimuth_deg - float(params.get("yaw_deg", 0.0)))}, text, node_id)
+        else:
+            self._set({"yaw_deg": wrap(self._start_values["yaw_deg"] + azimuth_deg - self._start_values["azimuth"])},
+                      text, node_id)
 
     def _press_shadow_line(self, col: float, row: float) -> bool:
         """Start a "shadow" gesture at ``(col, row)``: on the floor, with a light the handle turns."""
@@ -460,9 +475,7 @@ class PlacementController:
         dx, dy = point[0] - self._start[0], point[1] - self._start[1]
         if math.hypot(dx, dy) < 1.0:                       # under a millimetre: no direction yet
             return
-        light = math.degrees(math.atan2(dy, dx)) + 180.0
-        yaw = (self._start_values["yaw_deg"] + light - self._start_values["azimuth"] + 180.0) % 360.0 - 180.0
-        self._set({"yaw_deg": yaw}, "Match light to shadow", node_id)
+        self._aim_light(math.degrees(math.atan2(dy, dx)) + 180.0, "Match light to shadow", node_id)
 
     def release(self) -> None:
         self.shadow_line = None
@@ -532,6 +545,9 @@ class PlacementController:
         for name, v in values.items():
             p = schema.param(name)
             if p is None:
+                continue
+            if isinstance(v, str):           # a choice: as it is
+                out[name] = v
                 continue
             if p.minimum is not None:
                 v = max(v, p.minimum)

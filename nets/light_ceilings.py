@@ -19,6 +19,15 @@ photos as the estimate:
 - ``estimate_hdr``: the estimate of :mod:`nets.light_prior` fed the crop
   before the phone's processing (no clipping, tone curve, 8 bits or JPEG):
   what the processing costs it.
+- ``estimate_turned``: the estimate turned about the vertical so that its
+  dominant direction has the truth's azimuth (what SH Lighting's ``yaw_deg``
+  alone can do with the azimuth).
+- ``azimuth_given``: the estimate with the light's azimuth given, the truth's
+  (:func:`nets.light_prior.estimate_from_cells` with an aligned prior, learnt
+  without the photo's panorama): what a user who gives it gets (the viewer's
+  sun handle, or a line drawn along a shadow in the photo: SH Lighting's
+  ``light_azimuth``); ``azimuth_given_20`` the same with an error uniform in
+  ±20° on the azimuth given (:data:`USER_AZIMUTH_ERROR_DEG`).
 """
 from __future__ import annotations
 
@@ -26,10 +35,13 @@ import numpy as np
 
 from renderer.sh import RGB_TO_LUMA, rotate_about_z
 
-__all__ = ["azimuthal_average", "yaw_blind_c0_ratio", "hdr_photo", "CEILINGS", "CEILING_YAWS"]
+__all__ = ["azimuthal_average", "yaw_blind_c0_ratio", "hdr_photo", "turned_to", "azimuth_of", "CEILINGS",
+           "CEILING_YAWS", "USER_AZIMUTH_ERROR_DEG"]
 
 #: The methods this module adds to a report (``neucomp lighting eval --ceilings``).
-CEILINGS = ("yaw_blind", "estimate_hdr")
+CEILINGS = ("yaw_blind", "estimate_hdr", "estimate_turned", "azimuth_given", "azimuth_given_20")
+#: The error of a user's azimuth in ``azimuth_given_20``: uniform in ± this, degrees.
+USER_AZIMUTH_ERROR_DEG = 20.0
 #: Yaws the scene's brightness is averaged over for ``yaw_blind``'s c_0.
 CEILING_YAWS = 32
 #: Long side of the small crops whose mean radiance gives ``yaw_blind``'s c_0, pixels.
@@ -45,6 +57,19 @@ def azimuthal_average(c: np.ndarray, turns: int = 8) -> np.ndarray:
     if turns < 5:
         raise ValueError(f"azimuthal_average: {turns} turns cannot cancel the |m| = 2 terms (at least 5)")
     return np.mean([rotate_about_z(c, 360.0 * k / turns) for k in range(turns)], axis=0)
+
+
+def azimuth_of(c: np.ndarray) -> float | None:
+    """Azimuth (degrees) of the L1 band of SH ``c`` (9,), None when it has no horizontal part."""
+    x, y = float(c[3]), float(c[1])
+    return float(np.degrees(np.arctan2(y, x))) if np.hypot(x, y) > 1e-9 * abs(float(c[0])) else None
+
+
+def turned_to(c: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """``c`` (9,) turned about +Z so that its dominant direction has ``truth``'s azimuth
+    (unchanged when either has none); returns float64 (9,)."""
+    a, b = azimuth_of(np.asarray(c)), azimuth_of(np.asarray(truth))
+    return np.asarray(c, np.float64).copy() if a is None or b is None else rotate_about_z(c, b - a)
 
 
 def _crop_mean(pano: np.ndarray, yaw_deg: float, spec) -> float:

@@ -34,6 +34,10 @@ def add_fit_arguments(sub) -> argparse.ArgumentParser:
     p.add_argument("--out", default=DEFAULT_PRIOR_OUT, metavar="FILE",
                    help=f"prior file to write (default {DEFAULT_PRIOR_OUT}; the shipped one is "
                         "resources/models/light_prior.npz)")
+    p.add_argument("--aligned", action="store_true",
+                   help="learn the aligned prior, for a light azimuth the user gives (each panorama turned so "
+                        "that its dominant direction is at azimuth 0; the shipped one is "
+                        "resources/models/light_prior_aligned.npz)")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     _add_weight(p)
@@ -62,7 +66,8 @@ def add_eval_arguments(sub) -> argparse.ArgumentParser:
     p.add_argument("--ceilings", action="store_true",
                    help="also report what the estimate could reach at best (nets/light_ceilings.py): the true "
                         "lighting with the light's azimuth unknown ('yaw_blind') and the estimate from the "
-                        "photo before the phone's processing ('estimate_hdr'); about 1.5x the time")
+                        "photo before the phone's processing ('estimate_hdr') and the estimate turned to the true "
+                        "light's azimuth, as a user gives it ('estimate_turned'); about 1.5x the time")
     p.add_argument("--out", default=DEFAULT_EVAL_OUT, metavar="STEM",
                    help=f"write STEM.json and STEM.md (default {DEFAULT_EVAL_OUT})")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
@@ -123,11 +128,13 @@ def run_fit(args) -> int:
             "panoramas": [{"name": e.name, "real": e.real, "indoor": e.indoor, "licence": e.licence,
                            "package": e.package, "version": e.version, "weight": s.weight}
                           for e, s in zip(entries, samples)]}
-    prior = fit_prior(samples, info=info)
+    info["aligned"] = bool(args.aligned)
+    prior = fit_prior(samples, info=info, aligned=args.aligned)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)      # the default out/ may not exist yet
     path = save_prior(prior, args.out)
     summary = {"prior": str(path), "panoramas": len(samples), "real": sum(e.real for e in entries),
                "synthetic": sum(not e.real for e in entries), "grid": [prior.grid.rows, prior.grid.cols],
+               "aligned": prior.aligned,
                "hyper": prior.hyper.as_dict()}
     if args.json:
         print(json.dumps(summary, indent=2))

@@ -51,7 +51,7 @@ METHODS = ("estimate", "ambient", "mean_sh")
 #: An extra method reported when the shipped light net is given (the paper's, for comparison).
 LIGHT_NET = "light_net"
 #: Methods reported only when asked for, in the order the tables list them (nets.light_ceilings).
-OPTIONAL_METHODS = (LIGHT_NET, "yaw_blind", "estimate_hdr")
+OPTIONAL_METHODS = (LIGHT_NET, "yaw_blind", "estimate_hdr", "estimate_turned", "azimuth_given", "azimuth_given_20")
 _NORMALS = fibonacci_sphere(2048)
 
 
@@ -173,23 +173,28 @@ def baselines(prior: LightPrior, photo: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def reported_methods(rows: Sequence[dict]) -> tuple[str, ...]:
-    """The methods of photo rows: METHODS and those of OPTIONAL_METHODS the rows hold."""
-    return METHODS + tuple(m for m in OPTIONAL_METHODS if rows and m in rows[0])
+    """The methods of photo rows: METHODS and those of OPTIONAL_METHODS any row holds (a
+    panorama's light with no azimuth has no ``azimuth_given`` rows)."""
+    return METHODS + tuple(m for m in OPTIONAL_METHODS if any(m in r for r in rows))
 
 
 def summarise(rows: Sequence[dict]) -> dict:
-    """Medians and shares over photo rows (each with ``<method>`` figure dicts)."""
+    """Medians and shares over photo rows (each with ``<method>`` figure dicts; an optional method
+    over the rows that have it, ``photos`` of its own when they are fewer)."""
     out = {"photos": len(rows)}
     methods = reported_methods(rows)
     for m in methods:
-        si = np.array([r[m]["si_rmse"] for r in rows])
-        ang = np.array([r[m]["angle_deg"] for r in rows])
-        c0 = np.array([r[m]["c0_ratio"] for r in rows])
+        have = [r for r in rows if m in r]
+        si = np.array([r[m]["si_rmse"] for r in have])
+        ang = np.array([r[m]["angle_deg"] for r in have])
+        c0 = np.array([r[m]["c0_ratio"] for r in have])
         within = np.abs(np.log(c0)) <= math.log(TARGET_C0_FACTOR)
-        out[m] = {"median_si_rmse": float(np.median(si)) if len(rows) else float("nan"),
-                  "median_angle_deg": float(np.median(ang)) if len(rows) else float("nan"),
-                  "median_c0_ratio": float(np.median(c0)) if len(rows) else float("nan"),
-                  "c0_within_1_5": float(np.mean(within)) if len(rows) else float("nan")}
+        out[m] = {"median_si_rmse": float(np.median(si)) if len(have) else float("nan"),
+                  "median_angle_deg": float(np.median(ang)) if len(have) else float("nan"),
+                  "median_c0_ratio": float(np.median(c0)) if len(have) else float("nan"),
+                  "c0_within_1_5": float(np.mean(within)) if len(have) else float("nan")}
+        if len(have) != len(rows):
+            out[m]["photos"] = len(have)
     if rows and "colour_err" in rows[0]["estimate"]:
         out["estimate"]["median_colour_err"] = float(np.median([r["estimate"]["colour_err"] for r in rows]))
         out["white_median_colour_err"] = float(np.median([r["white_colour_err"] for r in rows]))
@@ -207,12 +212,14 @@ def summarise(rows: Sequence[dict]) -> dict:
 
 def evaluate_panorama(prior: LightPrior, pano: np.ndarray, name: str, specs: Sequence[PhotoSpec],
                       pano_sh_rgb: np.ndarray | None = None, light_net=None,
-                      assumed_camera: tuple[float, float] | None = None, ceilings: bool = False) -> list[dict]:
+                      assumed_camera: tuple[float, float] | None = None, ceilings: bool = False,
+                      aligned_prior: LightPrior | None = None, seed: int = 0) -> list[dict]:
     """Figure rows for the photos ``specs`` of one panorama under ``prior``
     (and of the light net, a :class:`nets.inference.NetModel`, when given).
     ``assumed_camera`` (vertical FOV, pitch in degrees) replaces each photo's
     true camera in the estimate, as when a user leaves the camera node alone.
-    ``ceilings`` adds :mod:`nets.light_ceilings`' methods."""
+    ``ceilings`` adds :mod:`nets.light_ceilings`' methods (``azimuth_given*`` need
+    ``aligned_prior``, learnt without this panorama; ``seed`` draws their azimuth errors)."""
     from renderer.sh import project_equirect
     sh_rgb = project_equirect(pano[..., :3]) if pano_sh_rgb is None else pano_sh_rgb
     rows = []
@@ -235,12 +242,21 @@ def evaluate_panorama(prior: LightPrior, pano: np.ndarray, name: str, specs: Seq
             net = rendered(estimate_light(light_net, photo))
             rows[-1][LIGHT_NET] = photo_figures(net, truth)
         if ceilings:
-            from .light_ceilings import azimuthal_average, hdr_photo, yaw_blind_c0_ratio
+            from .light_ceilings import azimuth_of, azimuthal_average, hdr_photo, turned_to, yaw_blind_c0_ratio
             blind = rendered(azimuthal_average(truth) * yaw_blind_c0_ratio(pano, spec))
             rows[-1]["yaw_blind"] = photo_figures(blind, truth)
             hdr = estimate_lighting(prior, hdr_photo(pano, spec, exposure), fov_y_deg=fov, pitch_deg=pitch,
                                     clip_level=math.inf)
             rows[-1]["estimate_hdr"] = photo_figures(rendered(hdr.sh), truth)
+            rows[-1]["estimate_turned"] = photo_figures(turned_to(est, truth), truth)
+            phi = azimuth_of(truth)
+            if aligned_prior is not None and phi is not None:
+                from .light_ceilings import USER_AZIMUTH_ERROR_DEG
+                from .light_prior import bin_photo, estimate_from_cells
+                cells = bin_photo(aligned_prior.grid, photo, fov_y_deg=fov, pitch_deg=pitch)
+                error = float(np.random.default_rng([seed, len(rows)]).uniform(-1.0, 1.0)) * USER_AZIMUTH_ERROR_DEG
+                for method, az in (("azimuth_given", phi), ("azimuth_given_20", phi + error)):
+                    rows[-1][method] = photo_figures(rendered(estimate_from_cells(aligned_prior, cells, az).sh), truth)
     return rows
 
 
@@ -270,12 +286,14 @@ def leave_one_out(samples: Sequence[PanoramaSample], panoramas: dict[str, np.nda
         it = tqdm(it, desc="leave-panorama-out", unit="pano", leave=False)
     rows = []
     for k, name in enumerate(it):
-        prior = fit_prior([s for s in samples if scene(s.name) != scene(name)], hyper=hyper)
+        train = [s for s in samples if scene(s.name) != scene(name)]
+        prior = fit_prior(train, hyper=hyper)
+        aligned = fit_prior(train, hyper=hyper, aligned=True) if ceilings else None
         rng = np.random.default_rng([seed, k])
         specs = [random_spec(rng) for _ in range(views)]
         pano = panoramas[name]
         rows += evaluate_panorama(prior, pano, name, specs, project_equirect(pano[..., :3]), light_net,
-                                  assumed_camera, ceilings)
+                                  assumed_camera, ceilings, aligned, seed=seed * 1000 + k)
     return rows
 
 

@@ -24,6 +24,14 @@ kriging on the sphere):
   ``K = Σ_oo + R`` (``R``: per-cell noise, larger for cells the photo only
   grazes), and ``c = e^m · c_n``.
 
+**When the light's azimuth is known** (the user gives it: the viewer's sun
+handle, or a line drawn along a shadow in the photo), an *aligned* prior is
+used instead: the same Gaussian over the panoramas each turned so that its
+dominant direction (the L1 band) is at azimuth 0, not over every yaw.  The
+photo's cells are turned by the given azimuth into that frame, conditioned on,
+and the lighting turned back (:func:`estimate_from_cells` ``azimuth_deg``):
+the prior then knows where the light is, not only how high.
+
 Everything is linear algebra on a few hundred numbers: an estimate takes
 about a millisecond after the photo is binned.  Clipped pixels (an 8-bit
 photo's highlights) are lower bounds; a cell that is mostly clipped counts
@@ -45,10 +53,13 @@ from renderer.sh import RGB_TO_LUMA, SH_COUNT, project_equirect, rotate_about_z
 from renderer.sky_grid import CLIP_LEVEL, PhotoCells, SkyGrid, panorama_cells, photo_cells
 
 __all__ = ["LightPrior", "PanoramaSample", "panorama_sample", "fit_prior", "load_prior", "save_prior",
-           "estimate_lighting", "PRIOR_FILE", "PRIOR_VERSION"]
+           "estimate_lighting", "bin_photo", "estimate_from_cells", "PRIOR_FILE", "ALIGNED_PRIOR_FILE",
+           "PRIOR_VERSION"]
 
 PRIOR_VERSION = 1
 PRIOR_FILE = "light_prior.npz"
+#: The shipped aligned prior (``neucomp lighting fit --aligned``), for a given light azimuth.
+ALIGNED_PRIOR_FILE = "light_prior_aligned.npz"
 #: Y_0 · 4π: c_0 of a lighting whose mean radiance over the sphere is 1.
 C0_PER_MEAN = 0.28209479177387814 * 4.0 * np.pi
 #: SH coefficients that change sign when the world is mirrored y → −y (Y ∝ y, xy, yz).
@@ -104,6 +115,8 @@ class LightPrior:
     cov : (N + 8, N + 8) float64, ``Σ`` (shrunk)
     hyper : Hyper
     info : dict, provenance (panoramas, weights, command)
+    aligned : bool, learnt from panoramas turned so that their dominant direction is at azimuth 0
+        (for a light azimuth that is given); else from every yaw
     """
 
     grid: SkyGrid
@@ -111,6 +124,7 @@ class LightPrior:
     cov: np.ndarray
     hyper: Hyper = field(default_factory=Hyper)
     info: dict = field(default_factory=dict)
+    aligned: bool = False
 
     @property
     def cells(self) -> int:
@@ -154,8 +168,29 @@ def _augmented(sample: PanoramaSample, grid: SkyGrid, delta: float) -> np.ndarra
     return np.asarray(rows)
 
 
+def _aligned(sample: PanoramaSample, grid: SkyGrid, delta: float) -> np.ndarray:
+    """(6, N + 8) rows ``[y, c_n[1:]]`` of the panorama turned by the whole cell that brings its
+    dominant azimuth nearest 0, and by one cell either side, plain and mirrored (y → −y keeps
+    azimuth 0)."""
+    sa = grid.solid_angles()
+    mean = float(np.sum(sample.cells * sa) / (4.0 * np.pi))
+    if not mean > 0.0:
+        raise InputError(f"panorama {sample.name}: is black")
+    y = np.log(sample.cells / mean + delta)
+    cn = sample.sh / mean
+    k = int(round(np.degrees(np.arctan2(cn[1], cn[3])) / (360.0 / grid.cols)))
+    rows = []
+    for kk in (k - 1, k, k + 1):
+        # rolling the columns by kk turns the panorama by −kk cells about +Z (as _augmented)
+        yy, cc = np.roll(y, kk, axis=1), rotate_about_z(cn, -360.0 * kk / grid.cols)
+        for mirrored in (False, True):
+            y2, c2 = (yy[:, ::-1], cc * MIRROR_Y) if mirrored else (yy, cc)
+            rows.append(np.concatenate([y2.ravel(), c2[1:]]))
+    return np.asarray(rows)
+
+
 def fit_prior(samples: Sequence[PanoramaSample], grid: SkyGrid | None = None, hyper: Hyper | None = None,
-              info: dict | None = None) -> LightPrior:
+              info: dict | None = None, aligned: bool = False) -> LightPrior:
     """The prior of :class:`LightPrior` from reduced panoramas.
 
     Parameters
@@ -164,6 +199,9 @@ def fit_prior(samples: Sequence[PanoramaSample], grid: SkyGrid | None = None, hy
     grid : SkyGrid, default the samples' grid (16 × 32)
     hyper : Hyper
     info : dict stored with the prior
+    aligned : bool
+        Learn the aligned prior (each panorama turned to put its dominant direction at azimuth
+        0, :attr:`LightPrior.aligned`) instead of the one over every yaw.
 
     Returns
     -------
@@ -177,7 +215,7 @@ def fit_prior(samples: Sequence[PanoramaSample], grid: SkyGrid | None = None, hy
     for s in samples:
         if s.cells.shape != (grid.rows, grid.cols):
             raise InputError(f"panorama {s.name}: reduced on another grid {s.cells.shape}")
-        a = _augmented(s, grid, hyper.delta)
+        a = (_aligned if aligned else _augmented)(s, grid, hyper.delta)
         rows.append(a)
         weights.append(np.full(len(a), s.weight / len(a)))
     x, w = np.concatenate(rows), np.concatenate(weights)
@@ -188,7 +226,7 @@ def fit_prior(samples: Sequence[PanoramaSample], grid: SkyGrid | None = None, hy
     cov = (1.0 - hyper.shrink) * cov + hyper.shrink * np.diag(np.diag(cov))
     meta = dict(info or {})
     meta.setdefault("panoramas", [{"name": s.name, "weight": s.weight} for s in samples])
-    return LightPrior(grid, mean, cov, hyper, meta)
+    return LightPrior(grid, mean, cov, hyper, meta, aligned)
 
 
 def save_prior(prior: LightPrior, path: str | os.PathLike) -> Path:
@@ -196,7 +234,7 @@ def save_prior(prior: LightPrior, path: str | os.PathLike) -> Path:
     import io
     from renderer.atomic import atomic_write_bytes
     meta = {"version": PRIOR_VERSION, "grid": [prior.grid.rows, prior.grid.cols],
-            "hyper": prior.hyper.as_dict(), "info": prior.info}
+            "hyper": prior.hyper.as_dict(), "info": prior.info, "aligned": prior.aligned}
     buf = io.BytesIO()
     np.savez_compressed(buf, mean=prior.mean.astype(np.float64), cov=prior.cov.astype(np.float32),
                         meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
@@ -233,7 +271,7 @@ def load_prior(path: str | os.PathLike | None = None) -> LightPrior:
         raise InputError(f"light prior {p}: arrays do not match its {grid.rows}×{grid.cols} grid")
     known = {f.name for f in dataclasses.fields(Hyper)}
     hyper = Hyper(**{k: v for k, v in meta.get("hyper", {}).items() if k in known})
-    return LightPrior(grid, mean, cov, hyper, meta.get("info", {}))
+    return LightPrior(grid, mean, cov, hyper, meta.get("info", {}), bool(meta.get("aligned", False)))
 
 
 @dataclass(frozen=True)
@@ -269,8 +307,38 @@ def _truncated_mean(mu: np.ndarray, sd: np.ndarray, lower: np.ndarray) -> np.nda
     return np.maximum(mu + sd * hazard, lower)
 
 
-def estimate_from_cells(prior: LightPrior, seen: PhotoCells) -> Estimate:
-    """:func:`estimate_lighting` from a photo already binned on the prior's grid."""
+def estimate_from_cells(prior: LightPrior, seen: PhotoCells, azimuth_deg: float | None = None) -> Estimate:
+    """:func:`estimate_lighting` from a photo already binned on the prior's grid (:func:`bin_photo`).
+
+    ``azimuth_deg``: the light's azimuth in the photo's world frame (degrees counter-clockwise
+    from +X), when it is given; ``prior`` must then be aligned (:func:`fit_prior` ``aligned``).
+    The cells are turned by the nearest whole cell into the prior's frame and the lighting back.
+    """
+    if azimuth_deg is not None and not prior.aligned:
+        raise InputError(f"lighting estimate: a given light azimuth needs an aligned prior ({ALIGNED_PRIOR_FILE}, "
+                         f"made by neucomp lighting fit --aligned); this one was learnt over every yaw")
+    if azimuth_deg is None and prior.aligned:
+        raise InputError("lighting estimate: this prior is aligned (neucomp lighting fit --aligned): it needs "
+                         "the light's azimuth given")
+    shift = 0
+    if azimuth_deg is not None:
+        if not np.isfinite(azimuth_deg):
+            raise InputError(f"lighting estimate: the light azimuth {azimuth_deg} is not a number")
+        g = prior.grid
+        shift = int(round(float(azimuth_deg) / (360.0 / g.cols)))
+        # rolling the columns by `shift` turns the world by −shift cells: the light to azimuth ≈ 0
+        roll = lambda a: np.roll(np.asarray(a).reshape(g.rows, g.cols, *np.asarray(a).shape[1:]),  # noqa: E731
+                                 shift, axis=1).reshape(np.asarray(a).shape)
+        seen = PhotoCells(roll(seen.radiance), roll(seen.coverage), roll(seen.clipped))
+    est = _conditional(prior, seen)
+    if shift:
+        turn = 360.0 * shift / prior.grid.cols
+        est = dataclasses.replace(est, sh=rotate_about_z(est.sh, turn), sh_rgb=rotate_about_z(est.sh_rgb, turn))
+    return est
+
+
+def _conditional(prior: LightPrior, seen: PhotoCells) -> Estimate:
+    """The Gaussian conditional of the module docstring, in the prior's frame."""
     h = prior.hyper
     n = prior.cells
     rad = np.asarray(seen.radiance, np.float64)
@@ -326,8 +394,8 @@ def estimate_from_cells(prior: LightPrior, seen: PhotoCells) -> Estimate:
 
 def estimate_lighting(prior: LightPrior, photo: np.ndarray, *, fov_y_deg: float, pitch_deg: float,
                       roll_deg: float = 0.0, clip_level: float | None = None,
-                      max_side: int = 256) -> Estimate:
-    """SH lighting of a photo (module docstring).
+                      max_side: int = 256, azimuth_deg: float | None = None) -> Estimate:
+    """SH lighting of a photo (module docstring): :func:`bin_photo`, then :func:`estimate_from_cells`.
 
     Parameters
     ----------
@@ -341,6 +409,8 @@ def estimate_lighting(prior: LightPrior, photo: np.ndarray, *, fov_y_deg: float,
         whose maximum is at most 1 (an 8-bit photo), none for an HDR one.
     max_side : int
         The photo is area-averaged to at most this many pixels on its long side first.
+    azimuth_deg : float or None
+        The light's azimuth when it is given (an aligned prior; :func:`estimate_from_cells`).
 
     Returns
     -------
@@ -350,6 +420,16 @@ def estimate_lighting(prior: LightPrior, photo: np.ndarray, *, fov_y_deg: float,
         shows, normalised to luminance 1 (a grey-world guess of the light's
         colour).
     """
+    seen = bin_photo(prior.grid, photo, fov_y_deg=fov_y_deg, pitch_deg=pitch_deg, roll_deg=roll_deg,
+                     clip_level=clip_level, max_side=max_side)
+    return estimate_from_cells(prior, seen, azimuth_deg)
+
+
+def bin_photo(grid: SkyGrid, photo: np.ndarray, *, fov_y_deg: float, pitch_deg: float, roll_deg: float = 0.0,
+              clip_level: float | None = None, max_side: int = 256) -> PhotoCells:
+    """The photo's mean radiance, coverage and clipped share on ``grid``'s cells (the slow part of an
+    estimate; the conditional after it takes about a millisecond).  Arguments as
+    :func:`estimate_lighting`'s; returns :class:`renderer.sky_grid.PhotoCells`."""
     import cv2
     img = np.asarray(photo, dtype=np.float32)
     if img.ndim != 3 or img.shape[2] < 3:
@@ -367,10 +447,9 @@ def estimate_lighting(prior: LightPrior, photo: np.ndarray, *, fov_y_deg: float,
     if f < 1.0:
         size = (max(1, round(w * f)), max(1, round(h * f)))
         both = cv2.resize(both, size, interpolation=cv2.INTER_AREA)
-    seen = photo_cells(both, prior.grid, fov_y_deg=fov_y_deg, pitch_deg=pitch_deg, roll_deg=roll_deg,
+    seen = photo_cells(both, grid, fov_y_deg=fov_y_deg, pitch_deg=pitch_deg, roll_deg=roll_deg,
                        clip_level=None)
-    seen = PhotoCells(seen.radiance[:, :3], seen.coverage, np.clip(seen.radiance[:, 3], 0.0, 1.0))
-    return estimate_from_cells(prior, seen)
+    return PhotoCells(seen.radiance[:, :3], seen.coverage, np.clip(seen.radiance[:, 3], 0.0, 1.0))
 
 
 def samples_from_files(entries: Iterable[tuple[str, str]], grid: SkyGrid, weights: dict | None = None,

@@ -1,8 +1,9 @@
 """The viewer's light handle (app/placement.py, app/viewer.py) in the real
-window on the default graph: the sun sits towards the estimated light,
-dragging it a quarter turn round the object turns the SH Lighting node's
-``yaw_deg`` and the evaluated lighting by a quarter turn in one undo step,
-and the shadow falls on the side away from the sun before and after."""
+window on the default graph: the sun sits towards the estimated light;
+dragging it a quarter turn round the object gives the estimate that azimuth
+(SH Lighting's ``light_azimuth``) in one undo step, and the evaluated light
+comes from there; the shadow falls on the side away from the sun before and
+after; a line drawn along a "real shadow" puts the light opposite it."""
 from __future__ import annotations
 
 import pytest
@@ -84,13 +85,14 @@ def at(t):
     return lambda: canvas.photo_to_widget(float(px[0]), float(px[1]))
 drag(canvas, [at(t) for t in np.linspace(0.0, 1.0, 8)], between=QApplication.processEvents)
 idle()
-out["yaw"] = w.doc.graph.nodes["light"].params["yaw_deg"]
+lp = w.doc.graph.nodes["light"].params
+out["yaw"], out["given"] = lp["yaw_deg"], [lp["light_azimuth"], lp["light_azimuth_deg"]]
 out["steps"] = w.doc.undo_stack.count() - steps
 out["turn"] = (w.placement.light_azimuth() - az0 + 180.0) % 360.0 - 180.0
 sh1, yaw1 = w._light_evaluated
-from renderer.sh import rotate_about_z
-out["sh_turned"] = float(np.max(np.abs(sh1 - rotate_about_z(sh0, out["yaw"])))) / abs(sh0[0])
-out["evaluated_yaw"] = yaw1
+# the estimate made again with the light's azimuth given: its dominant direction is there
+out["evaluated_turn"] = (math.degrees(math.atan2(sh1[1], sh1[3])) - az0 + 180.0) % 360.0 - 180.0
+out["c0_kept"] = float(sh1[0] / sh0[0])
 out["side_after"] = shadow_side()
 out["selected"] = w.editor.selected_ids()
 w.doc.undo_stack.undo()
@@ -113,7 +115,9 @@ def between():
 drag(canvas, [floor_at(t) for t in np.linspace(0.0, 1.0, 6)],
      modifiers=Qt.KeyboardModifier.ControlModifier | Qt.KeyboardModifier.ShiftModifier, between=between)
 idle()
+sh2 = w._light_evaluated[0]
 out["shadow"] = {"azimuth": w.placement.light_azimuth(), "steps": w.doc.undo_stack.index() - steps,
+                 "evaluated": math.degrees(math.atan2(sh2[1], sh2[3])),
                  "drawn": all(seen), "after": w.placement.shadow_line, "object": w.placement.object_position(),
                  "selected": w.editor.selected_ids()}
 w.doc.undo_stack.undo()
@@ -130,17 +134,19 @@ def test_the_light_handle_turns_the_light_and_its_shadow(tmp_path):
     assert out["error"] is None and out["light"] == "light", out
     assert out["handle"] is not None and out["hint"], out
     assert out["radius"][0] >= out["radius"][1] - 1.0, out      # at least its radius from the object
-    # a quarter turn round the object: yaw_deg +90 (to the mouse's floor point), one undo step
-    assert abs(out["yaw"] - 90.0) < 2.0 and out["steps"] == 1, out
+    # a quarter turn round the object: the estimate's light azimuth given, +90 (to the mouse's floor
+    # point), yaw_deg left alone, one undo step
+    assert out["given"][0] == "given" and out["yaw"] == 0.0 and out["steps"] == 1, out
     assert abs(out["turn"] - 90.0) < 2.0, out
-    # the lighting the render got is the estimate turned by that yaw
-    assert out["evaluated_yaw"] == out["yaw"] and out["sh_turned"] < 1e-6, out
+    # estimated again with that azimuth: the light is there (to the grid's 11.25° cells), as bright
+    assert abs(out["evaluated_turn"] - 90.0) < 12.0 and 0.5 < out["c0_kept"] < 2.0, out
     # the shadow lies on the side away from the sun, before and after the turn
     assert out["side_before"] < -0.8 and out["side_after"] < -0.8, out
     assert out["selected"] == ["light"] and out["undo"], out
     # drawn along a real shadow: the light comes from the other way (210 degrees), the object stays put
     shadow = out["shadow"]
     assert abs((shadow["azimuth"] - 210.0 + 180.0) % 360.0 - 180.0) < 1.0, shadow
+    assert abs((shadow["evaluated"] - 210.0 + 180.0) % 360.0 - 180.0) < 12.0, shadow
     assert shadow["steps"] == 1 and shadow["drawn"] and shadow["after"] is None, shadow
     assert shadow["object"][:2] == [out["object_start"][0], out["object_start"][1]], shadow
     assert shadow["selected"] == ["light"] and out["shadow_undo"], out

@@ -40,6 +40,21 @@ def test_azimuthal_average_keeps_the_m0_terms_and_matches_brute_force():
         azimuthal_average(c, turns=4)
 
 
+def test_turned_to_gives_the_truths_azimuth_and_keeps_the_rest():
+    from nets.light_ceilings import turned_to
+    from nets.light_eval import dominant_direction
+    rng = np.random.default_rng(4)
+    c, truth = rng.normal(size=9), rng.normal(size=9)
+    c[0], truth[0] = 3.0, 2.0
+    t = turned_to(c, truth)
+    d, e = dominant_direction(t), dominant_direction(truth)
+    assert math.atan2(d[1], d[0]) == pytest.approx(math.atan2(e[1], e[0]), abs=1e-9)
+    np.testing.assert_allclose(azimuthal_average(t), azimuthal_average(c), atol=1e-12)   # only turned
+    flat = c.copy()
+    flat[[1, 3]] = 0.0                            # no azimuth to turn
+    np.testing.assert_allclose(turned_to(flat, truth), flat)
+
+
 def _symmetric_sky(h: int = 64) -> np.ndarray:
     """A panorama that depends on elevation only: bright overhead, dim ground."""
     z = equirect_directions(h, 2 * h)[..., 2]
@@ -75,16 +90,64 @@ def test_the_ceilings_join_the_report():
     prior = fit_prior([panorama_sample(n, p, GRID) for n, p in panos.items() if n != "flat"])
     specs = [_spec(yaw=y) for y in (0.0, 140.0)]
     rows = evaluate_panorama(prior, panos["flat"], "flat", specs, project_equirect(panos["flat"]), ceilings=True)
+    given = {"azimuth_given", "azimuth_given_20"}          # these need an aligned prior (below)
     for r in rows:
-        assert set(CEILINGS) <= set(r)
+        assert set(CEILINGS) - given <= set(r)
         # no azimuth to guess: the yaw-blind ceiling is the truth itself
         assert r["yaw_blind"]["si_rmse"] < 1e-3
         assert r["yaw_blind"]["c0_ratio"] == pytest.approx(1.0, rel=1e-3)
+    aligned = fit_prior([panorama_sample(n, p, GRID) for n, p in panos.items() if n != "flat"], aligned=True)
     rows += evaluate_panorama(prior, panos["sky0"], "sky0", specs, project_equirect(panos["sky0"]),
-                              ceilings=True)
+                              ceilings=True, aligned_prior=aligned)
+    assert all(given <= set(r) for r in rows[2:])
     result = report(rows)
     assert set(CEILINGS) <= set(result["all"])
     md = format_markdown(result)
     assert "| yaw_blind |" in md and "| estimate_hdr |" in md
     plain = report(evaluate_panorama(prior, panos["sky1"], "sky1", specs[:1], project_equirect(panos["sky1"])))
     assert "yaw_blind" not in plain["all"] and "| yaw_blind |" not in format_markdown(plain)
+
+
+def test_an_aligned_prior_puts_the_light_where_it_is_given():
+    from nets.light_eval import make_photo
+    from nets.light_prior import bin_photo, estimate_from_cells, estimate_lighting
+    from renderer.errors import InputError
+    rng = np.random.default_rng(21)
+    skies = [analytic_sky(rng, 64) for _ in range(8)]
+    samples = [panorama_sample(f"s{k}", p, GRID) for k, p in enumerate(skies)]
+    aligned = fit_prior(samples, aligned=True)
+    plain = fit_prior(samples)
+    assert aligned.aligned and not plain.aligned
+    mean = aligned.mean_sh()
+    assert mean[3] > 0.1 * mean[0] and abs(mean[1]) < 1e-9 * mean[0]     # towards +X, symmetric in y
+    assert abs(plain.mean_sh()[3]) < 1e-9 * mean[0]                    # every yaw: no azimuth
+    photo, _ = make_photo(skies[0], _spec(yaw=40.0, pitch=25.0, fov=60.0))
+    cells = bin_photo(GRID, photo, fov_y_deg=60.0, pitch_deg=25.0)
+    for az in (-120.0, 10.0, 75.0):
+        sh = estimate_from_cells(aligned, cells, az).sh
+        got = math.degrees(math.atan2(sh[1], sh[3]))
+        assert abs((got - az + 180.0) % 360.0 - 180.0) < 12.0, (az, got)
+    with pytest.raises(InputError, match="aligned prior"):
+        estimate_lighting(plain, photo, fov_y_deg=60.0, pitch_deg=25.0, azimuth_deg=10.0)
+    with pytest.raises(InputError, match="needs the light's azimuth"):
+        estimate_lighting(aligned, photo, fov_y_deg=60.0, pitch_deg=25.0)
+
+
+def test_an_aligned_prior_round_trips(tmp_path):
+    from nets.light_prior import load_prior, save_prior
+    rng = np.random.default_rng(22)
+    aligned = fit_prior([panorama_sample(f"s{k}", analytic_sky(rng, 64), GRID) for k in range(3)], aligned=True)
+    back = load_prior(save_prior(aligned, tmp_path / "a.npz"))
+    assert back.aligned and np.allclose(back.mean, aligned.mean)
+
+
+@pytest.mark.slow
+def test_a_given_azimuth_beats_the_estimate_on_skies_it_never_saw():
+    from nets.light_eval import leave_one_out
+    rng = np.random.default_rng(11)
+    panos = {f"sky{k}": analytic_sky(rng) for k in range(14)}
+    samples = [panorama_sample(n, p, GRID) for n, p in panos.items()]
+    r = report(leave_one_out(samples, panos, list(panos)[:6], views=6, seed=2, ceilings=True))["all"]
+    assert r["azimuth_given"]["median_si_rmse"] < 0.8 * r["estimate"]["median_si_rmse"]
+    assert r["azimuth_given"]["median_angle_deg"] < 0.6 * r["estimate"]["median_angle_deg"]
+    assert r["azimuth_given_20"]["median_si_rmse"] < r["estimate"]["median_si_rmse"]

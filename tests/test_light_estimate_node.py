@@ -113,3 +113,32 @@ def test_turning_a_panorama_reads_it_once(tmp_path):
     graph.set_param("light", "yaw_deg", 0.0)
     np.testing.assert_allclose(_sh(graph), 2.0 * a, rtol=1e-5)
     assert ESTIMATES.misses == misses + 1
+
+
+def test_a_given_light_azimuth_puts_the_estimated_light_there():
+    from nodes.library.lighting_nodes import ESTIMATES
+    graph = load_graph(DEFAULT)
+    assert graph.node("light").params["light_azimuth"] == "estimate"       # the bundled graph: unchanged
+    base = _sh(graph)
+    graph.set_param("light", "light_azimuth", "given")
+    misses = ESTIMATES.misses
+    for az in (-150.0, 0.0, 100.0):
+        graph.set_param("light", "light_azimuth_deg", az)
+        c = _sh(graph)
+        got = np.degrees(np.arctan2(c[1], c[3]))
+        assert abs((got - az + 180.0) % 360.0 - 180.0) < 12.0, (az, got)
+    assert ESTIMATES.misses == misses        # the photo binned once, whatever the azimuth
+    # the demo's own light azimuth (its rendering lighting): closer to that lighting than the
+    # estimate without it, in direction and brightness
+    truth = np.asarray(json.loads((DEMO / "demo.json").read_text())["lighting"]["coefficients"])
+    graph.set_param("light", "light_azimuth_deg", float(np.degrees(np.arctan2(truth[1], truth[3]))))
+    given = _sh(graph)
+
+    def angle(c):
+        return np.degrees(np.arccos(np.dot(c[[3, 1, 2]], truth[[3, 1, 2]])
+                                    / np.linalg.norm(c[[3, 1, 2]]) / np.linalg.norm(truth[[3, 1, 2]])))
+    assert angle(given) < 0.6 * angle(base)
+    assert abs(np.log(given[0] / truth[0])) < np.log(1.25)
+    graph.set_param("light", "aligned_prior", str(Path(RESOURCES_DIR) / "models" / "light_prior.npz"))
+    with pytest.raises(NodeError, match="aligned prior"):
+        _sh(graph)                           # a prior learnt over every yaw cannot take an azimuth

@@ -21,16 +21,21 @@ DEFAULT_COEFFICIENTS = [3.0, 0.0, 1.5, 0.0, 0.0, 0.0, 0.3, 0.0, 0.0]
 
 
 @functools.lru_cache(maxsize=4)
-def _prior(path: str, fingerprint):
-    from nets.light_prior import load_prior
+def _prior(path: str, fingerprint, aligned: bool = False):
+    from nets.light_prior import ALIGNED_PRIOR_FILE, load_prior
+    if not path and aligned:
+        from resources import RESOURCES_DIR
+        path = str(RESOURCES_DIR / "models" / ALIGNED_PRIOR_FILE)
     return load_prior(path or None)
 
 
 class _EstimateMemo:
-    """The last few estimates, by the cache keys of the photo and the camera and by the prior file.
+    """The last few binned photos (by the cache keys of the photo and the camera) and panorama
+    projections (by the file), the slow part of the node.
 
-    Turning the light (``yaw_deg``, the viewer's light handle) or changing its intensity re-runs
-    the node, not the estimate (tens of milliseconds a frame of the drag)."""
+    Turning the light (``yaw_deg``, ``light_azimuth_deg``: the viewer's light handle) or changing
+    its intensity re-runs the node, not the binning (tens of milliseconds a frame of the drag);
+    the estimate from the cells takes about a millisecond."""
 
     SIZE = 4
 
@@ -60,30 +65,33 @@ class _EstimateMemo:
 ESTIMATES = _EstimateMemo()
 
 
+#: SH Lighting's ``light_azimuth`` choices (mode estimate).
+LIGHT_AZIMUTH = ("estimate", "given")
+
+
 def _estimate(ctx, inputs, params) -> tuple[np.ndarray, np.ndarray]:
-    from nets.light_prior import estimate_lighting
+    from nets.light_prior import bin_photo, estimate_from_cells
     for port in ("background", "camera"):
         if inputs.get(port) is None:
             raise PortValueError(port, "is not connected: mode 'estimate' reads the photo and its camera")
-    path = ctx.resolve(params["prior"]) if params["prior"] else ""
-    fingerprint = file_fingerprint(path) if path else None
+    given = params["light_azimuth"] == "given"
+    name = "aligned_prior" if given else "prior"
+    path = ctx.resolve(params[name]) if params[name] else ""
+    prior = _prior(path, file_fingerprint(path) if path else None, given)
     keys = tuple(ctx.input_keys.get(port) for port in ("background", "camera"))
-    key = (keys, path, fingerprint) if all(keys) else None
-    got = ESTIMATES.get(key) if key is not None else None
-    if got is None:
-        prior = _prior(path, fingerprint)
+    key = ("cells", keys, prior.grid.rows, prior.grid.cols) if all(keys) else None
+    cells = ESTIMATES.get(key) if key is not None else None
+    if cells is None:
         cam = inputs["camera"]
-        est = estimate_lighting(prior, inputs["background"], fov_y_deg=cam.fov_y_deg, pitch_deg=cam.pitch_deg,
-                                roll_deg=cam.roll_deg)
-        note = (f"estimated from {est.seen_cells} sky-grid cells the photo shows"
-                + (f" ({100 * est.clipped_share:.0f} % clipped)" if est.clipped_share >= 0.01 else ""))
-        got = (np.array(est.sh, dtype=np.float64), np.array(est.sh_rgb, dtype=np.float64), note)
-        for a in got[:2]:
-            a.setflags(write=False)
+        cells = bin_photo(prior.grid, inputs["background"], fov_y_deg=cam.fov_y_deg, pitch_deg=cam.pitch_deg,
+                          roll_deg=cam.roll_deg)
         if key is not None:
-            ESTIMATES.put(key, got)
-    ctx.notes.append(got[2])
-    return got[0], got[1]
+            ESTIMATES.put(key, cells)
+    est = estimate_from_cells(prior, cells, float(params["light_azimuth_deg"]) if given else None)
+    ctx.notes.append(f"estimated from {est.seen_cells} sky-grid cells the photo shows"
+                     + (f" ({100 * est.clipped_share:.0f} % clipped)" if est.clipped_share >= 0.01 else "")
+                     + (f", the light's azimuth given: {params['light_azimuth_deg']:g}°" if given else ""))
+    return np.asarray(est.sh, dtype=np.float64), np.asarray(est.sh_rgb, dtype=np.float64)
 
 
 def rgb_coefficients(values, mode: str) -> np.ndarray | None:
@@ -221,6 +229,14 @@ register(NodeSchema(
                   "radiance (the dataset's rule, and version-1 graphs')", choices=sh_window_targets()),
             Param("prior", "path", "", "lighting prior file for mode estimate (empty: the shipped "
                   "resources/models/light_prior.npz)"),
+            Param("light_azimuth", "choice", "estimate", "mode estimate: where around the camera the light is: "
+                  "'estimate' (from the photo alone, which seldom shows it: docs/lighting.md) or 'given' "
+                  "(light_azimuth_deg, read off a shadow in the photo: the viewer's sun handle and Ctrl+Shift-drag "
+                  "along a shadow set it)", choices=LIGHT_AZIMUTH),
+            Param("light_azimuth_deg", "float", 0.0, "mode estimate, light_azimuth 'given': the light's azimuth, "
+                  "degrees counter-clockwise from +X seen from above (world frame)", -360.0, 360.0),
+            Param("aligned_prior", "path", "", "the aligned lighting prior for light_azimuth 'given' (empty: the "
+                  "shipped resources/models/light_prior_aligned.npz; neucomp lighting fit --aligned)"),
             Param("coefficients_rgb", "floats", [], "RGB SH, 27 numbers coefficient-major: c0.R, c0.G, c0.B, "
                   "c1.R, …, c8.B (mode coefficients: empty means the grey coefficients above; mode arcore: "
                   "ARCore's getEnvironmentalHdrAmbientSphericalHarmonics in its basis and frame, converted as "
@@ -232,7 +248,7 @@ register(NodeSchema(
             Param("arcore_main_light_intensity", "floats", [0.0, 0.0, 0.0], "mode arcore: "
                   "getEnvironmentalHdrMainLightIntensity (linear R, G, B); added to the ambient SH as a distant "
                   "light (0: the ambient light alone)", 0.0, 1e9, length=3)),
-    file_params=("panorama", "prior"),
+    file_params=("panorama", "prior", "aligned_prior"),
     version=2,
     migrate=_migrate_sh_light,
 ))
