@@ -150,14 +150,18 @@ def panorama_sample(name: str, pano: np.ndarray, grid: SkyGrid, weight: float = 
     return PanoramaSample(name, panorama_cells(p, grid), project_equirect(p), float(weight))
 
 
-def _augmented(sample: PanoramaSample, grid: SkyGrid, delta: float) -> np.ndarray:
-    """(2·cols, N + 8) rows ``[y, c_n[1:]]`` of every whole-cell yaw, plain and mirrored."""
+def _normalised(sample: PanoramaSample, grid: SkyGrid, delta: float) -> tuple[np.ndarray, np.ndarray]:
+    """``y`` (rows, cols), the log cells over the mean radiance, and ``c_n`` (9,), the SH over it."""
     sa = grid.solid_angles()
     mean = float(np.sum(sample.cells * sa) / (4.0 * np.pi))
     if not mean > 0.0:
         raise InputError(f"panorama {sample.name}: is black")
-    y = np.log(sample.cells / mean + delta)
-    cn = sample.sh / mean
+    return np.log(sample.cells / mean + delta), sample.sh / mean
+
+
+def _augmented(sample: PanoramaSample, grid: SkyGrid, delta: float) -> np.ndarray:
+    """(2·cols, N + 8) rows ``[y, c_n[1:]]`` of every whole-cell yaw, plain and mirrored."""
+    y, cn = _normalised(sample, grid, delta)
     rows = []
     for mirrored in (False, True):
         yy, cc = (y[:, ::-1], cn * MIRROR_Y) if mirrored else (y, cn)
@@ -172,12 +176,7 @@ def _aligned(sample: PanoramaSample, grid: SkyGrid, delta: float) -> np.ndarray:
     """(6, N + 8) rows ``[y, c_n[1:]]`` of the panorama turned by the whole cell that brings its
     dominant azimuth nearest 0, and by one cell either side, plain and mirrored (y → −y keeps
     azimuth 0)."""
-    sa = grid.solid_angles()
-    mean = float(np.sum(sample.cells * sa) / (4.0 * np.pi))
-    if not mean > 0.0:
-        raise InputError(f"panorama {sample.name}: is black")
-    y = np.log(sample.cells / mean + delta)
-    cn = sample.sh / mean
+    y, cn = _normalised(sample, grid, delta)
     k = int(round(np.degrees(np.arctan2(cn[1], cn[3])) / (360.0 / grid.cols)))
     rows = []
     for kk in (k - 1, k, k + 1):
