@@ -1,4 +1,4 @@
-"""Where the viewer's light handle goes: the light's azimuth from its SH, and the handle's pixel.
+"""Where the viewer's light handle goes (the light's azimuth: :func:`renderer.sh.l1_azimuth`).
 
 The handle is a sun on the floor beside the selected object, towards the light's dominant
 direction (the L1 band of its SH); dragging it turns the light about the vertical
@@ -11,21 +11,10 @@ import math
 
 import numpy as np
 
-__all__ = ["sh_azimuth", "handle_point", "MIN_AZIMUTH_SHARE", "RADIUS_LADDER"]
+__all__ = ["handle_point", "RADIUS_LADDER"]
 
-#: a light whose L1 band's horizontal part is under this share of c_0 has no azimuth to turn
-MIN_AZIMUTH_SHARE = 1e-6
 #: radii tried, in units of the handle's own, when it must be pushed out from the object
 RADIUS_LADDER = np.array([1.0, 1.25, 1.6, 2.0, 2.5, 3.2, 4.0, 5.0, 6.4, 8.0, 12.0, 16.0, 24.0, 32.0])
-
-
-def sh_azimuth(c) -> float | None:
-    """Azimuth of the dominant direction of SH lighting ``c`` (9,) (world frame, Z up), degrees
-    counter-clockwise from +X; None when its L1 band has (almost) no horizontal part."""
-    c = np.asarray(c, dtype=np.float64)
-    if math.hypot(c[3], c[1]) <= MIN_AZIMUTH_SHARE * abs(c[0]):      # (c_3, c_1) = (x, y) of the L1 band
-        return None
-    return math.degrees(math.atan2(c[1], c[3]))
 
 
 def handle_point(camera, base, azimuth_deg: float, radius_mm: float, width: int, height: int,
@@ -36,7 +25,7 @@ def handle_point(camera, base, azimuth_deg: float, radius_mm: float, width: int,
     ----------
     camera : renderer.camera.PhotoCamera
     base : (x, y, z) mm, world frame: the object's base centre (the handle is at its height)
-    azimuth_deg : float, the light's azimuth (:func:`sh_azimuth`)
+    azimuth_deg : float, the light's azimuth (:func:`renderer.sh.l1_azimuth`)
     radius_mm : float, the handle's distance from ``base`` on the floor
     width, height : int, the photo's size in pixels
     min_px : float

@@ -26,13 +26,15 @@ Gestures in the viewer (pixel positions are in the photo's pixels):
   (``PhotoCamera.with_pitch_from_horizon``);
 - drag the light handle (a sun on the floor beyond the gizmo ring, towards
   the light's dominant direction, :meth:`PlacementController.light_handle`):
-  the light turns about the vertical with it (the SH Lighting node's
-  ``yaw_deg``), and the shadows turn the other way round the object.  A
-  photo rarely shows where its light is (docs/lighting.md, "ceilings"); its
-  real shadows do, and the user lines the object's up with them;
+  the light comes round with it, and the shadows go round the other side of
+  the object.  An estimate (SH Lighting's mode ``estimate``) is given that
+  azimuth (``light_azimuth`` 'given', ``light_azimuth_deg``) and estimated
+  again; any other lighting is turned (``yaw_deg``).  A photo rarely shows
+  where its light is (docs/lighting.md, "ceilings"); its real shadows do, and
+  the user lines the object's up with them;
 - Ctrl+Shift-drag along a real shadow on the floor, from the foot of what casts
-  it towards its tip: the light turns to come from the other way, so that the
-  object's shadow falls in the direction drawn (the same ``yaw_deg``).
+  it towards its tip: the light comes from the other way, so that the
+  object's shadow falls in the direction drawn (set as the handle sets it).
 
 Each drag is one undo step: every move pushes a :class:`SetParamsCommand`
 (``x``, ``y`` and ``z``) with the same merge key, which merges into the
@@ -48,9 +50,11 @@ from typing import Callable
 
 import numpy as np
 
+from renderer.sh import l1_azimuth
+
 from .commands import SetParamsCommand
 from .document import Document
-from .light_handle import handle_point, sh_azimuth
+from .light_handle import handle_point
 from . import scene
 
 DEG_PER_PX = 0.5
@@ -203,7 +207,7 @@ class PlacementController:
         if got is None:
             return None
         c, yaw_evaluated = got
-        az = sh_azimuth(c)
+        az = l1_azimuth(c)           # None: from straight above, or ambient
         if az is None:
             return None
         return az + float(self.doc.graph.nodes[node_id].params.get("yaw_deg", 0.0)) - yaw_evaluated
@@ -288,11 +292,7 @@ class PlacementController:
         if shadow_line:
             return self._press_shadow_line(col, row)
         if light_tolerance_px > 0 and self.light_hit(col, row, width, height, light_tolerance_px, light_min_px):
-            node_id = scene.light_node(self.doc.graph)
-            self._start_values = {"yaw_deg": float(self.doc.graph.nodes[node_id].params.get("yaw_deg", 0.0)),
-                                  "azimuth": self.light_azimuth()}
-            self.mode = "light"
-            self.on_drag(True)
+            self._start_light("light", scene.light_node(self.doc.graph), self.light_azimuth())
             return True
         if horizon_tolerance_px > 0 and self.horizon_hit(col, row, width, height, horizon_tolerance_px) \
                 and scene.camera_node(self.doc.graph) is not None:
@@ -456,12 +456,16 @@ class PlacementController:
         if node_id is None or az is None or start is None:
             return False
         self._start = start
-        self._start_values = {"yaw_deg": float(self.doc.graph.nodes[node_id].params.get("yaw_deg", 0.0)),
-                              "azimuth": az}
         self.shadow_line = ((col, row), (col, row))
-        self.mode = "shadow"
-        self.on_drag(True)
+        self._start_light("shadow", node_id, az)
         return True
+
+    def _start_light(self, mode: str, node_id: str, azimuth_deg: float) -> None:
+        """Start a gesture that aims the light (:meth:`_aim_light` turns ``yaw_deg`` from these)."""
+        self._start_values = {"yaw_deg": float(self.doc.graph.nodes[node_id].params.get("yaw_deg", 0.0)),
+                              "azimuth": azimuth_deg}
+        self.mode = mode
+        self.on_drag(True)
 
     def _match_shadow(self, col: float, row: float) -> None:
         """The light turned to come from the far side of the line drawn so far: a shadow falls

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from renderer.sh import RGB_TO_LUMA, rotate_about_z
+from renderer.sh import RGB_TO_LUMA, l1_azimuth, rotate_about_z
 
 __all__ = ["azimuthal_average", "yaw_blind_c0_ratio", "hdr_photo", "turned_to", "azimuth_of", "CEILINGS",
            "CEILING_YAWS", "USER_AZIMUTH_ERROR_DEG"]
@@ -60,9 +60,9 @@ def azimuthal_average(c: np.ndarray, turns: int = 8) -> np.ndarray:
 
 
 def azimuth_of(c: np.ndarray) -> float | None:
-    """Azimuth (degrees) of the L1 band of SH ``c`` (9,), None when it has no horizontal part."""
-    x, y = float(c[3]), float(c[1])
-    return float(np.degrees(np.arctan2(y, x))) if np.hypot(x, y) > 1e-9 * abs(float(c[0])) else None
+    """Azimuth (degrees) of the L1 band of SH ``c`` (9,), None when it has no horizontal part
+    (:func:`renderer.sh.l1_azimuth`)."""
+    return l1_azimuth(c, 1e-9)
 
 
 def turned_to(c: np.ndarray, truth: np.ndarray) -> np.ndarray:

@@ -64,10 +64,11 @@ def add_eval_arguments(sub) -> argparse.ArgumentParser:
     p.add_argument("--light-net", metavar="ONNX", default=None,
                    help="also report this light network (e.g. resources/models/light.onnx, the paper's)")
     p.add_argument("--ceilings", action="store_true",
-                   help="also report what the estimate could reach at best (nets/light_ceilings.py): the true "
-                        "lighting with the light's azimuth unknown ('yaw_blind') and the estimate from the "
-                        "photo before the phone's processing ('estimate_hdr') and the estimate turned to the true "
-                        "light's azimuth, as a user gives it ('estimate_turned'); about 1.5x the time")
+                   help="also report what each kind of knowledge is worth (nets/light_ceilings.py): the true "
+                        "lighting with the light's azimuth unknown ('yaw_blind'), the estimate from the photo "
+                        "before the phone's processing ('estimate_hdr'), the estimate turned to the true azimuth "
+                        "('estimate_turned'), and the estimate with the azimuth given, exactly and within ±20° "
+                        "('azimuth_given', 'azimuth_given_20', with an aligned prior fit without the panorama)")
     p.add_argument("--out", default=DEFAULT_EVAL_OUT, metavar="STEM",
                    help=f"write STEM.json and STEM.md (default {DEFAULT_EVAL_OUT})")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
@@ -128,7 +129,6 @@ def run_fit(args) -> int:
             "panoramas": [{"name": e.name, "real": e.real, "indoor": e.indoor, "licence": e.licence,
                            "package": e.package, "version": e.version, "weight": s.weight}
                           for e, s in zip(entries, samples)]}
-    info["aligned"] = bool(args.aligned)
     prior = fit_prior(samples, info=info, aligned=args.aligned)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)      # the default out/ may not exist yet
     path = save_prior(prior, args.out)

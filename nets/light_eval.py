@@ -39,7 +39,8 @@ import numpy as np
 
 from renderer.sh import RGB_TO_LUMA, SH_COUNT, eval_irradiance, fibonacci_sphere, rotate_sh, window_for
 
-from .light_prior import C0_PER_MEAN, Hyper, LightPrior, PanoramaSample, estimate_lighting, fit_prior
+from .light_prior import (C0_PER_MEAN, Hyper, LightPrior, PanoramaSample, bin_photo, estimate_from_cells,
+                          estimate_lighting, fit_prior)
 
 #: Targets of issue 15 item 2.
 TARGET_SI_GAIN = 0.30         # median si-RMSE at least 30 % below both baselines
@@ -227,7 +228,8 @@ def evaluate_panorama(prior: LightPrior, pano: np.ndarray, name: str, specs: Seq
         photo, exposure = make_photo(pano, spec)
         truth = true_lighting(sh_rgb, spec, exposure)
         fov, pitch = assumed_camera or (spec.fov_y_deg, spec.pitch_deg)
-        estimate = estimate_lighting(prior, photo, fov_y_deg=fov, pitch_deg=pitch)
+        cells = bin_photo(prior.grid, photo, fov_y_deg=fov, pitch_deg=pitch)    # estimate_lighting's binning,
+        estimate = estimate_from_cells(prior, cells)                            # kept for the aligned prior
         est = rendered(estimate.sh)
         base = baselines(prior, photo)
         truth_rgb0 = sh_rgb[0] * np.asarray(spec.wb_gains)
@@ -252,8 +254,8 @@ def evaluate_panorama(prior: LightPrior, pano: np.ndarray, name: str, specs: Seq
             phi = azimuth_of(truth)
             if aligned_prior is not None and phi is not None:
                 from .light_ceilings import USER_AZIMUTH_ERROR_DEG
-                from .light_prior import bin_photo, estimate_from_cells
-                cells = bin_photo(aligned_prior.grid, photo, fov_y_deg=fov, pitch_deg=pitch)
+                if aligned_prior.grid != prior.grid:
+                    cells = bin_photo(aligned_prior.grid, photo, fov_y_deg=fov, pitch_deg=pitch)
                 error = float(np.random.default_rng([seed, len(rows)]).uniform(-1.0, 1.0)) * USER_AZIMUTH_ERROR_DEG
                 for method, az in (("azimuth_given", phi), ("azimuth_given_20", phi + error)):
                     rows[-1][method] = photo_figures(rendered(estimate_from_cells(aligned_prior, cells, az).sh), truth)

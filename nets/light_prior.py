@@ -325,9 +325,11 @@ def estimate_from_cells(prior: LightPrior, seen: PhotoCells, azimuth_deg: float 
             raise InputError(f"lighting estimate: the light azimuth {azimuth_deg} is not a number")
         g = prior.grid
         shift = int(round(float(azimuth_deg) / (360.0 / g.cols)))
-        # rolling the columns by `shift` turns the world by −shift cells: the light to azimuth ≈ 0
-        roll = lambda a: np.roll(np.asarray(a).reshape(g.rows, g.cols, *np.asarray(a).shape[1:]),  # noqa: E731
-                                 shift, axis=1).reshape(np.asarray(a).shape)
+
+        def roll(a):
+            # rolling the columns by `shift` turns the world by −shift cells: the light to azimuth ≈ 0
+            a = np.asarray(a)
+            return np.roll(a.reshape(g.rows, g.cols, *a.shape[1:]), shift, axis=1).reshape(a.shape)
         seen = PhotoCells(roll(seen.radiance), roll(seen.coverage), roll(seen.clipped))
     est = _conditional(prior, seen)
     if shift:

@@ -311,13 +311,13 @@ class Evaluator:
         if schema.thread_bound and self._branches.on_pool_thread():
             raise NodeError(node_id, node.type, "must run on the thread that evaluates the graph, not on a "
                                                 "branch thread (evaluate it with parallel=False)")
-        values = self._branches.input_values(node_id, self.read_links(node_id), report, memo)
+        links = self.read_links(node_id)
+        values = self._branches.input_values(node_id, links, report, memo)
         inputs = {port.name: values.get(port.name) for port in schema.inputs}
         ctx = ExecContext(node_id=node_id, base_dir=self.graph.base_dir or "",
                           graph_document=lambda: graph_to_dict(self.graph), threads=self._branches.threads(),
                           wanted=self._wanted(schema, node_id),
-                          input_keys={port: self.port_key(src, sport, memo)
-                                      for port, (src, sport) in self.graph.inputs_of(node_id).items()})
+                          input_keys={port: self.port_key(src, sport, memo) for port, (src, sport) in links.items()})
         t0 = time.perf_counter()
         try:
             if node.bypass:

@@ -370,7 +370,7 @@ class ExecContext:
     threads: int | None = None
     #: the node's lazy outputs (``Port.lazy``) this evaluation pulls (None: all of them)
     wanted: frozenset[str] | None = None
-    #: the cache keys of the connected inputs' values (input port → key: equal keys, equal values),
+    #: the cache keys of the inputs' values it reads (input port → key: equal keys, equal values),
     #: for a node that keeps part of its work across changes of its own parameters
     input_keys: dict[str, str] = field(default_factory=dict)
 

@@ -14,6 +14,7 @@ modules; their names are importable from here too.
 """
 from __future__ import annotations
 
+import math
 
 import numpy as np
 
@@ -187,6 +188,16 @@ def rotate_sh(c: np.ndarray, R: np.ndarray) -> np.ndarray:
     float64 array of the shape of ``c``.
     """
     return sh_rotation_matrix(R) @ _check_coeffs(c)
+
+
+def l1_azimuth(c: np.ndarray, min_share: float = 1e-6) -> float | None:
+    """Azimuth of the dominant direction (the L1 band) of SH lighting ``c`` (9,), world frame:
+    degrees counter-clockwise from +X seen from above, in (−180, 180]; None when the band's
+    horizontal part, ``hypot(c_3, c_1)`` (its x and y), is at most ``min_share · |c_0|``."""
+    c = np.asarray(c, dtype=np.float64)
+    if math.hypot(c[3], c[1]) <= min_share * abs(c[0]):
+        return None
+    return math.degrees(math.atan2(c[1], c[3]))
 
 
 def rotate_about_z(c: np.ndarray, yaw_deg: float) -> np.ndarray:

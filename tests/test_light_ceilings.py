@@ -151,3 +151,18 @@ def test_a_given_azimuth_beats_the_estimate_on_skies_it_never_saw():
     assert r["azimuth_given"]["median_si_rmse"] < 0.8 * r["estimate"]["median_si_rmse"]
     assert r["azimuth_given"]["median_angle_deg"] < 0.6 * r["estimate"]["median_angle_deg"]
     assert r["azimuth_given_20"]["median_si_rmse"] < r["estimate"]["median_si_rmse"]
+
+
+def test_l1_azimuth_reads_the_dominant_direction_off_the_sh():
+    from renderer.sh import l1_azimuth
+    from nets.light_ceilings import azimuth_of
+    c = np.zeros(9)
+    c[0] = 1.0
+    assert l1_azimuth(c) is None and azimuth_of(c) is None            # ambient: no azimuth
+    c[2] = 0.8
+    assert l1_azimuth(c) is None                                      # straight above: none either
+    for az in (-170.0, -30.0, 0.0, 95.0):
+        turned = rotate_about_z(np.array([1.0, 0.0, 0.5, 0.6, 0, 0, 0, 0, 0]), az)   # (c_3, c_1) = (x, y)
+        assert l1_azimuth(turned) == pytest.approx(az, abs=1e-9)
+    c[3] = 1e-7                                                       # the threshold is the caller's
+    assert l1_azimuth(c) is None and azimuth_of(c) == pytest.approx(0.0)
