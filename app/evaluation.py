@@ -15,6 +15,16 @@ up.  Each request evaluates a fresh :class:`~nodes.evaluate.Evaluator`
 pointed at that copy with the worker's one shared
 :class:`~nodes.evaluate.OutputCache` (keys are content hashes, so they are
 valid across copies): unchanged nodes are cache hits.
+
+A drag's proxy frames go to the engine's own process
+(:class:`nodes.engine_process.EngineProcess`) once it is up: there they do
+not share the GIL with the GUI thread (a 4K photo's proxy frames 48 -> 40 ms,
+19.8 -> 23.2 fps, ``bench gui``).  Full-resolution drag frames stay here:
+their arrays cost more to copy across than the GIL costs them on two cores
+(1080p 18 fps either way; 4K 8.6 -> 5.5 fps).  The worker starts the process
+at the first drag of proxy frames, primes its cache after every full
+evaluation from then on, and evaluates a frame itself whenever the process
+is not ready, busy priming, or answers with an error.
 """
 from __future__ import annotations
 
@@ -29,6 +39,7 @@ from typing import Any, Callable
 import numpy as np
 from PySide6.QtCore import QCoreApplication, QObject, QThread, QTimer, Qt, Signal, Slot
 
+from nodes.engine_process import EngineProcess, enabled as engine_process_enabled, evaluate_targets
 from nodes.errors import NodeError
 from nodes.evaluate import EvalReport, Evaluator, NodeRun
 from nodes.frame_cache import FrameCache
@@ -57,6 +68,8 @@ class EvalRequest:
     thumb_size: int = 112
     transient: bool = False      # a drag frame: new outputs go to the cache's frame tier
     proxy: int = 1               # evaluate at 1/proxy of the photo's resolution (a drag's proxy frames)
+    drag_proxies: tuple[int, ...] = ()   # a full request: the scales the engine process is primed at
+    drag: bool = False           # a frame of a drag (the engine process evaluates it when it can)
 
 
 @dataclass
@@ -84,6 +97,8 @@ class EvalResult:
     partial: bool = False
     #: the copy of the graph that was evaluated (its parameters gave these values)
     graph: Graph | None = None
+    #: evaluated in the engine's own process (:mod:`nodes.engine_process`)
+    remote: bool = False
 
 
 @dataclass
@@ -118,6 +133,8 @@ class EvalWorker(QObject):
         self._wake.connect(self._process, Qt.ConnectionType.QueuedConnection)
         self._warm.connect(self._warm_up, Qt.ConnectionType.QueuedConnection)
         self._warmed = False
+        self._engine_lock = threading.Lock()
+        self.engine: EngineProcess | None = None
 
     def warm_up(self) -> None:
         """Import what the viewer's first click needs on the worker's thread, once (from any
@@ -133,6 +150,34 @@ class EvalWorker(QObject):
             import open3d  # noqa: F401
         except Exception:  # noqa: BLE001 - picking reports its own error when it is used
             logger().exception("warming up open3d")
+
+    def prepare_engine(self, graph: Graph, primary: tuple[str, str], proxies: list[int]) -> None:
+        """Start the engine process if it is not running (and may be used) and prime it with
+        ``primary`` of ``graph`` (a copy) at the proxy scales ``proxies`` (any thread)."""
+        with self._engine_lock:
+            if self.engine is None and engine_process_enabled():
+                self.engine = EngineProcess()
+                self.engine.start()
+            if self.engine is not None:
+                self.engine.prime(graph, [primary], proxies)
+
+    def wait_engine(self, timeout_s: float = 60.0) -> bool:
+        """Wait (any thread) until the engine process is up and primed; False when it is not
+        used (off, not started, or given up) or not ready in ``timeout_s``."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            with self._engine_lock:
+                if self.engine is None:
+                    return False
+                if self.engine.ready() or not self.engine.alive:
+                    return self.engine.alive
+            time.sleep(0.02)
+        return False
+
+    def close_engine(self) -> None:
+        with self._engine_lock:
+            if self.engine is not None:
+                self.engine.close()
 
     def submit(self, request: EvalRequest) -> None:
         """Queue ``request``, replacing any older pending one of its owner."""
@@ -201,18 +246,13 @@ class EvalWorker(QObject):
         ev = Evaluator(graph, cache=self.cache, proxy=proxy)
         res = EvalResult(req.owner, req.generation, req.primary, full=req.full, proxy=proxy, graph=graph)
         if req.primary is not None and req.primary[0] in graph.nodes:
+            if req.drag and req.proxy > 1 and not req.full and self._evaluate_remote(req, res, t0):
+                return res
             try:
-                try:
-                    res.value = ev.evaluate([req.primary])[req.primary]
-                except NeucompError:
-                    if proxy == 1:
-                        raise
-                    # a graph that cannot run at the proxy size (a layer of a
-                    # fixed size, say): this frame at full resolution
-                    ev = Evaluator(graph, cache=self.cache)
-                    res.proxy = 1
-                    res.value = ev.evaluate([req.primary])[req.primary]
-                res.values[req.primary] = res.value
+                # a graph that cannot run at the proxy size (a layer of a fixed
+                # size, say) runs this frame at full resolution
+                values, ev, res.proxy = evaluate_targets(graph, self.cache, [req.primary], proxy)
+                res.value = res.values[req.primary] = values[req.primary]
             except NodeError as exc:
                 res.error = str(exc)
                 res.failed[exc.node_id] = exc.reason
@@ -258,8 +298,36 @@ class EvalWorker(QObject):
                             res.thumbnails[target] = None
                 if not res.complete:
                     break
+        if req.full and res.complete and req.primary is not None and res.error is None:
+            self._prime(req)
         res.wall_ms = (time.perf_counter() - t0) * 1000.0
         return res
+
+    def _evaluate_remote(self, req: EvalRequest, res: EvalResult, t0: float) -> bool:
+        """A drag's proxy frame in the engine process: True when it answered with the value.
+        The first drag starts the process (primed with this frame's graph), and this thread
+        evaluates the frames until it is ready."""
+        if self.engine is None:
+            self.prepare_engine(req.graph, req.primary, [req.proxy])
+        with self._engine_lock:
+            engine = self.engine
+            outcome = None if engine is None else engine.evaluate(req.graph, [req.primary], req.proxy,
+                                                                  transient=req.transient)
+        if outcome is None or outcome.error is not None:
+            return False        # this thread evaluates it (and gives any error its own way)
+        res.value = res.values[req.primary] = outcome.values[req.primary]
+        res.proxy, res.report, res.remote = outcome.proxy, outcome.report, True
+        _merge(res.runs, outcome.report)
+        res.wall_ms = (time.perf_counter() - t0) * 1000.0
+        return True
+
+    def _prime(self, req: EvalRequest) -> None:
+        """After a full evaluation: the engine process evaluates the primary too, at the drag's
+        proxy scale, so that a drag's frames find everything upstream cached there."""
+        scales = [p for p in req.drag_proxies if p > 1]
+        with self._engine_lock:
+            if self.engine is not None and scales:
+                self.engine.prime(req.graph, [req.primary], scales)
 
 
 def _merge(runs: dict[str, NodeRun], report: EvalReport) -> None:
@@ -293,9 +361,10 @@ def stop_shared_worker() -> None:
     global _shared
     if _shared is None:
         return
-    thread, _ = _shared
+    thread, worker = _shared
     thread.quit()
     thread.wait(10000)
+    worker.close_engine()
     _shared = None
 
 
@@ -316,11 +385,14 @@ class EvalService(QObject):
         self.worker = shared_worker()
         self._copy_graph = copy_graph
         self.primary: tuple[str, str] | None = None
+        #: the proxy scale the window's next drag would use (the engine process is primed at it)
+        self.drag_proxy: Callable[[], int] | None = None
         self.generation = 0
         self.delivered = 0
         self.last: EvalResult | None = None
         self._full = False
         self._transient = True     # AND of the schedule() calls since the last request
+        self._drag = True          # likewise
         self._proxy: int | None = None  # smallest proxy scale asked since the last request
         self._timer = QTimer(self)
         self._timer.setSingleShot(True)
@@ -334,17 +406,20 @@ class EvalService(QObject):
         self._waiting = False
         self._min_generation = 0
 
-    def schedule(self, full: bool = True, transient: bool = False, proxy: int = 1) -> None:
+    def schedule(self, full: bool = True, transient: bool = False, proxy: int = 1, drag: bool = False) -> None:
         """Ask for an evaluation of the current graph soon (coalesced).
 
         ``transient``: a frame of a drag, whose new outputs no later frame
         will reuse (:class:`nodes.frame_cache.FrameCache`); coalesced requests are transient
         only if all of them are.  ``proxy``: evaluate the primary output at
         1/proxy of the photo's resolution (a drag frame; a full request is
-        always full resolution); coalesced requests take the smallest scale.
+        always full resolution); coalesced requests take the smallest scale.  ``drag``: a frame
+        of a drag (coalesced requests are one only if all of them are), which the engine
+        process evaluates when it can (:mod:`nodes.engine_process`).
         """
         self._full = self._full or full
         self._transient = self._transient and transient
+        self._drag = self._drag and drag
         self._proxy = proxy if self._proxy is None else min(self._proxy, proxy)
         if not self._timer.isActive():
             self._timer.start()
@@ -358,9 +433,12 @@ class EvalService(QObject):
         self._waiting = False
         self.generation += 1
         request = EvalRequest(self.owner, self.generation, self._copy_graph(), self.primary, full=self._full,
-                              transient=self._transient and not self._full, proxy=self._proxy or 1)
+                              transient=self._transient and not self._full, proxy=self._proxy or 1,
+                              drag_proxies=(self.drag_proxy(),) if self._full and self.drag_proxy else (),
+                              drag=self._drag and not self._full)
         self._full = False
         self._transient = True     # nothing asked since this request
+        self._drag = True
         self._proxy = None
         self.busy = True
         self.worker.submit(request)

@@ -143,7 +143,9 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
     dict with the proxy drag's ``fps``, ``frames``, ``seconds``, ``moves``,
     ``eval_ms_mean``, ``stages_ms`` (mean per node over the frames that ran
     it), ``stage_runs`` (how many frames ran each node) and ``proxy_frames`` (frames shown at the proxy scale),
-    ``proxy_eval_ms_mean`` (the evaluation of the proxy frames alone), ``settle_ms`` (from the
+    ``proxy_eval_ms_mean`` (the evaluation of the proxy frames alone), ``engine_process_frames``
+    (frames evaluated in the engine's own process, :mod:`nodes.engine_process`; the drag starts
+    once it is primed) and ``engine_process_cpu_ms_per_frame``, ``settle_ms`` (from the
     mouse's release to the full-resolution frame on screen; 0 when the last frame was one), ``proxy`` (the
     scale), ``full_resolution`` (the same figures for the full-resolution
     drag) and ``fps_full_resolution``, ``image``, ``graph``, ``undo_steps``
@@ -211,7 +213,10 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
 
         shown: list[tuple[float, int]] = []       # (time, proxy scale) of each frame delivered
 
+        remote = [0]
+
         def record(res) -> None:
+            remote[0] += bool(res.remote)
             evals.append(res.report.total_ms)
             scales.append(res.proxy)
             shown.append((time.perf_counter(), res.proxy))
@@ -219,10 +224,15 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
                 if not r.cached:
                     stages.setdefault(n, []).append(r.time_ms)
 
-        from benchmarks.process_cost import per_frame, snapshot
+        from benchmarks.process_cost import child_cpu_s, per_frame, snapshot
+        if proxy:       # the engine process, started and primed as a first drag would
+            window.service.worker.prepare_engine(window.doc.copy_graph(), window.service.primary,
+                                                 [window.drag_proxy()])
+        engine = window.service.worker.engine if window.service.worker.wait_engine(120) else None
+        child = engine.pid if engine is not None else None
         start_frames = window.service.delivered
         window.service.result_ready.connect(record)
-        before = snapshot()
+        before, child_before = snapshot(), child_cpu_s(child)
         send_mouse(canvas, "press", point(0.0))
         t0 = time.perf_counter()
         moves = 0
@@ -244,6 +254,9 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
         elapsed = time.perf_counter() - t0
         frames = window.service.delivered - start_frames
         cost = per_frame(before, snapshot(), frames)      # the GUI, the worker and their threads
+        if child is not None:
+            cost["engine_process_cpu_ms_per_frame"] = round((child_cpu_s(child) - child_before) * 1000.0
+                                                            / max(1, frames), 2)
         released = time.perf_counter()
         send_mouse(canvas, "release", point(elapsed))
         window.service.wait_idle(60)
@@ -258,7 +271,7 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
                 "settle_ms": None if settle is None else round(settle, 1),
                 "stages_ms": {n: round(sum(v) / len(v), 2) for n, v in stages.items()},
                 "stage_runs": {n: len(v) for n, v in stages.items()},
-                "proxy_frames": sum(1 for x in scales if x > 1), **cost}
+                "proxy_frames": sum(1 for x in scales if x > 1), "engine_process_frames": remote[0], **cost}
 
     saved = window.proxy_while_dragging
     with_proxy = drag(True)
@@ -316,6 +329,9 @@ def print_bench_gui(f: dict) -> None:
         if d.get("cpu_ms_per_frame") is not None:
             print(f"  {label} drag, the process a frame: {d['cpu_ms_per_frame']:.1f} ms of CPU, "
                   f"{d['minor_faults_per_frame']:.0f} minor page faults")
+        if d.get("engine_process_frames"):
+            print(f"  {label} drag, {d['engine_process_frames']} of {d['frames']} frames in the engine process "
+                  f"({d.get('engine_process_cpu_ms_per_frame', 0.0):.1f} ms of its CPU a frame)")
     print(f"  1-minute load {f['load_average_1min']:.2f} (other work on the cores lowers the figures)")
     if "machine" in f:
         print(f"  machine: {f['machine']}")

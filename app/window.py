@@ -73,6 +73,7 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         self.placement = PlacementController(self.doc, self._drag_state, self._evaluated_object,
                                              self._evaluated_light)
         self.service = EvalService(self.doc.copy_graph, self)
+        self.service.drag_proxy = lambda: self.drag_proxy() if self.proxy_while_dragging else 1
         self.service.result_ready.connect(self._show_result)
         self.editor = NodeEditor(self.doc)
         self.viewer = ViewerPanel(self.placement)
@@ -359,7 +360,7 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
             first = self._drag_frames == 0
             self._drag_frames += 1
             self.service.schedule(full=False, transient=not first,
-                                  proxy=self.drag_proxy() if self.proxy_while_dragging else 1)
+                                  proxy=self.drag_proxy() if self.proxy_while_dragging else 1, drag=True)
         else:
             self.service.schedule(full=True)
         self.viewer.canvas.request_overlay_update()

@@ -8,6 +8,7 @@ and 838 in ``bench pipeline``).
 """
 from __future__ import annotations
 
+import os
 import resource
 from dataclasses import dataclass
 
@@ -44,3 +45,16 @@ def per_frame(before: ProcessCost, after: ProcessCost, frames: int) -> dict:
     return {"cpu_ms_per_frame": round((after.cpu_s - before.cpu_s) * 1000.0 / n, 2),
             "minor_faults_per_frame": round((after.minor_faults - before.minor_faults) / n, 1),
             "frame_buffers_reused": round((after.buffers_reused - before.buffers_reused) / asked, 3) if asked else None}
+
+
+def child_cpu_s(pid: int | None) -> float:
+    """User + system CPU seconds so far of the running process ``pid`` (Linux's
+    ``/proc/PID/stat``; 0.0 for None or where it cannot be read)."""
+    if pid is None:
+        return 0.0
+    try:
+        with open(f"/proc/{int(pid)}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return 0.0

@@ -1,0 +1,89 @@
+"""A drag's proxy frames come from the engine's own process (nodes.engine_process) in the real
+window on the default graph, and are the frames this process makes."""
+from __future__ import annotations
+
+import pytest
+
+from nodes.engine_process import enabled
+from resources import RESOURCES_DIR
+from test_app_support import run_window_script
+
+DEFAULT = RESOURCES_DIR / "graphs" / "default.json"
+
+_SCRIPT = r"""
+import json, sys
+import numpy as np
+from PySide6.QtWidgets import QApplication
+from app.main import _application
+from app import scene
+from app.gestures import drag
+from app.window import MainWindow
+from nodes.evaluate import proxy_picture
+app = _application()
+w = MainWindow(autosave=False)
+w.resize(1400, 900)
+w.show()
+assert w.open_graph(sys.argv[1], ask=False)
+assert w.service.wait_idle(600)
+canvas = w.viewer.canvas
+geo = canvas.geometry_size()
+cam = w.placement.camera()
+x0, y0, _, _ = w.placement.object_position()
+out = {"proxy_on": w.proxy_while_dragging, "drags": []}
+
+def idle():
+    QApplication.processEvents()
+    assert w.service.wait_idle(600)
+    QApplication.processEvents()
+
+def one_drag(dx):
+    frames = []
+    w.service.result_ready.connect(frames.append)
+    x, y, _, _ = w.placement.object_position()
+    def at(t):
+        px = cam.world_to_pixel(np.array([x + dx * t, y, 0.0]), *geo)[0]
+        return lambda: canvas.photo_to_widget(float(px[0]), float(px[1]))
+    steps = w.doc.undo_stack.count()
+    drag(canvas, [at(t) for t in np.linspace(0.0, 1.0, 8)], between=idle)     # a frame a move
+    idle()
+    w.service.result_ready.disconnect(frames.append)
+    return frames, w.doc.undo_stack.count() - steps
+
+frames, steps = one_drag(150.0)          # the first drag starts the engine process
+out["drags"].append({"remote": sum(f.remote for f in frames), "steps": steps})
+out["ready"] = w.service.worker.wait_engine(300)
+frames, steps = one_drag(-150.0)
+remote = [f for f in frames if f.remote and not f.full]
+out["drags"].append({"remote": len(remote), "steps": steps, "frames": len(frames),
+                     "scales": sorted({f.proxy for f in remote}),
+                     "shown_last": bool(frames) and frames[-1].full})
+# a remote proxy frame against the full-resolution frame of its own graph, evaluated here
+f = remote[len(remote) // 2]
+got = {}
+w.service.run_task([f.primary], f.graph, lambda v, e: got.update(v=v, e=e))
+while "v" not in got:
+    QApplication.processEvents()
+    w.service.wait_idle(1)
+assert got["e"] is None, got["e"]
+diff = np.abs(np.asarray(f.value) - proxy_picture(np.asarray(got["v"][f.primary]), 2))
+out["median_diff"], out["mean_diff"] = float(np.median(diff)), float(diff.mean())
+out["moved"] = abs(f.graph.nodes["object"].params["x"] - x0) > 1.0
+out["engine_frames"] = w.service.worker.engine.frames
+print("RESULT " + json.dumps(out))
+"""
+
+
+@pytest.mark.gl
+@pytest.mark.slow
+@pytest.mark.gui
+@pytest.mark.skipif(not enabled(), reason="the engine process is POSIX only")
+def test_proxy_drag_frames_come_from_the_engine_process(tmp_path):
+    out = run_window_script(_SCRIPT, DEFAULT, tmp_path=tmp_path)
+    assert out["proxy_on"] and out["ready"]
+    first, second = out["drags"]
+    assert first["steps"] == second["steps"] == 1
+    assert second["remote"] >= 3 and second["scales"] == [2], out
+    assert second["shown_last"]          # the release's full-resolution pass still comes last
+    assert out["moved"]
+    # the frame the child made is this process's full frame, area-averaged (but at edges)
+    assert out["median_diff"] < 1e-4 and out["mean_diff"] < 0.01, out
