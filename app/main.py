@@ -146,7 +146,8 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
     ``proxy_eval_ms_mean`` (the evaluation of the proxy frames alone), ``engine_process_frames``
     (frames evaluated in the engine's own process, :mod:`nodes.engine_process`; the drag starts
     once it is primed) and ``engine_process_cpu_ms_per_frame``, ``settle_ms`` (from the
-    mouse's release to the full-resolution frame on screen; 0 when the last frame was one), ``proxy`` (the
+    mouse's release to the full-resolution frame on screen; 0 when the last frame was one),
+    ``settle_eval_ms`` and ``settle_stages_ms`` (that frame's evaluation and its nodes that ran), ``proxy`` (the
     scale), ``full_resolution`` (the same figures for the full-resolution
     drag) and ``fps_full_resolution``, ``image``, ``graph``, ``undo_steps``
     (2: each drag is one step), ``cpu_count`` and ``load_average_1min``
@@ -212,6 +213,7 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
         scales: list[int] = []
 
         shown: list[tuple[float, int]] = []       # (time, proxy scale) of each frame delivered
+        reports: list = []                          # and its evaluation's report
 
         remote = [0]
 
@@ -220,6 +222,7 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
             evals.append(res.report.total_ms)
             scales.append(res.proxy)
             shown.append((time.perf_counter(), res.proxy))
+            reports.append(res.report)
             for n, r in res.report.runs.items():
                 if not r.cached:
                     stages.setdefault(n, []).append(r.time_ms)
@@ -262,13 +265,18 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
         window.service.wait_idle(60)
         app.processEvents()
         window.service.result_ready.disconnect(record)
-        full_after = [t for t, scale in shown if t >= released and scale <= 1]
-        settle = (full_after[0] - released) * 1000.0 if full_after else (0.0 if shown and shown[-1][1] <= 1 else None)
+        full_after = [k for k, (t, scale) in enumerate(shown) if t >= released and scale <= 1]
+        settle = (shown[full_after[0]][0] - released) * 1000.0 if full_after else \
+            (0.0 if shown and shown[-1][1] <= 1 else None)
+        settle_stages = {n: round(r.time_ms, 1) for n, r in reports[full_after[0]].runs.items()
+                         if not r.cached} if full_after else {}
         proxy_evals = [ms for ms, scale in zip(evals, scales) if scale > 1]
         return {"fps": round(frames / elapsed, 2), "frames": frames, "seconds": round(elapsed, 3), "moves": moves,
                 "eval_ms_mean": round(sum(evals) / len(evals), 2) if evals else None,
                 "proxy_eval_ms_mean": round(sum(proxy_evals) / len(proxy_evals), 2) if proxy_evals else None,
                 "settle_ms": None if settle is None else round(settle, 1),
+                "settle_stages_ms": settle_stages, "settle_eval_ms": round(reports[full_after[0]].total_ms, 1)
+                if full_after else None,
                 "stages_ms": {n: round(sum(v) / len(v), 2) for n, v in stages.items()},
                 "stage_runs": {n: len(v) for n, v in stages.items()},
                 "proxy_frames": sum(1 for x in scales if x > 1), "engine_process_frames": remote[0], **cost}
