@@ -150,7 +150,8 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
     ``settle_eval_ms`` and ``settle_stages_ms`` (that frame's evaluation and its nodes that ran), ``proxy`` (the
     scale), ``full_resolution`` (the same figures for the full-resolution
     drag) and ``fps_full_resolution``, ``image``, ``graph``, ``undo_steps``
-    (2: each drag is one step), ``cpu_count`` and ``load_average_1min``
+    (2: each drag is one step), ``engine_process_rss_mb`` (its resident memory after the
+    drags, None without it), ``cpu_count`` and ``load_average_1min``
     (other work on the machine lowers the figures).
 
     Raises
@@ -290,6 +291,7 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
         "full_resolution": full, "fps_full_resolution": full["fps"],
         "image": f"{w}x{h}", "graph": graph_path.name, "undo_steps": window.doc.undo_stack.count(),
         "cpu_count": os.cpu_count(), "load_average_1min": round(os.getloadavg()[0], 2),
+        "engine_process_rss_mb": _rss_mb(window.service.worker.engine),
     }
     window.doc.undo_stack.setClean()
     window.hide()
@@ -298,6 +300,18 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
     if resized is not None:
         resized.cleanup()
     return result
+
+
+def _rss_mb(engine) -> float | None:
+    """The engine process's resident memory (MB), None without one (Linux's /proc)."""
+    if engine is None or engine.pid is None:
+        return None
+    try:
+        with open(f"/proc/{engine.pid}/status") as f:
+            kb = next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
+    except (OSError, StopIteration, ValueError):
+        return None
+    return round(kb / 1024.0, 1)
 
 
 def _bench_photo_size(window, size: tuple[int, int]):
