@@ -23,7 +23,8 @@ encoder converts a drag's frames only where they changed.
 The child is an accelerator, never a dependency: the caller evaluates in its
 own process whenever the child is not ready, is busy, or answers with any
 error (so errors always come from the caller's own evaluation), and a child
-that dies or does not answer in time is not used again.  POSIX only (the
+that dies, does not answer in time or cannot read a request (a value of a node
+type it lacks) is not used again.  POSIX only (the
 socket is passed by file descriptor); :func:`enabled` is false elsewhere and
 when ``NEUCOMP_ENGINE_PROCESS=0``.
 """
@@ -246,7 +247,8 @@ class EngineProcess:
             return None
         if kind == "dropped":          # a prime's answer
             return None
-        if kind == "failed":           # a request the child could not read
+        if kind == "failed":           # a request the child could not read: nor will it the next ones
+            self._give_up(f"could not read a request: {message[1]}")
             return RemoteOutcome(error=f"the engine process could not read the request: {message[1]}")
         _, payload = message
         out = RemoteOutcome(report=payload["report"], error=payload["error"], failed=payload["failed"],
@@ -306,6 +308,7 @@ class EngineProcess:
                 self._proc.wait(1.0)
             except (OSError, subprocess.TimeoutExpired):
                 self._proc.kill()
+                self._proc.wait(3.0)
 
 
 class _PhotoTokens:

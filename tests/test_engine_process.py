@@ -83,12 +83,17 @@ def test_an_error_comes_back_named_and_the_child_stays(engine, tmp_path):
     assert engine.ready()           # still there for the next frame
 
 
-def test_a_request_the_child_cannot_read_is_an_error_not_a_crash(engine):
+def test_a_request_the_child_cannot_read_is_an_error_and_the_child_is_given_up():
+    e = EngineProcess()
+    e.start()
+    assert e.wait_ready(60)
     graph = _graph()
     graph.nodes["photo"].params["unpicklable"] = _Unreadable()
-    out = engine.evaluate(graph, [COMPOSITE], proxy=2)
+    out = e.evaluate(graph, [COMPOSITE], proxy=2)
     assert out is not None and "could not read" in out.error
-    assert engine.ready()
+    assert not e.alive and e.evaluate(_graph(), [COMPOSITE], proxy=2) is None
+    assert e._proc.poll() is not None          # stopped, not left running
+    e.close()
 
 
 class _Unreadable:
