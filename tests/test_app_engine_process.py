@@ -6,35 +6,16 @@ import pytest
 
 from nodes.engine_process import enabled
 from resources import RESOURCES_DIR
-from test_app_support import run_window_script
+from test_app_support import WINDOW_SCRIPT_START, run_window_script
 
 DEFAULT = RESOURCES_DIR / "graphs" / "default.json"
 
-_SCRIPT = r"""
-import json, sys
-import numpy as np
-from PySide6.QtWidgets import QApplication
-from app.main import _application
-from app import scene
-from app.gestures import drag
-from app.window import MainWindow
+_SCRIPT = WINDOW_SCRIPT_START + r"""
 from nodes.evaluate import proxy_picture
-app = _application()
-w = MainWindow(autosave=False)
-w.resize(1400, 900)
-w.show()
-assert w.open_graph(sys.argv[1], ask=False)
-assert w.service.wait_idle(600)
-canvas = w.viewer.canvas
 geo = canvas.geometry_size()
 cam = w.placement.camera()
 x0, y0, _, _ = w.placement.object_position()
 out = {"proxy_on": w.proxy_while_dragging, "drags": []}
-
-def idle():
-    QApplication.processEvents()
-    assert w.service.wait_idle(600)
-    QApplication.processEvents()
 
 def one_drag(dx):
     frames = []

@@ -9,33 +9,14 @@ from __future__ import annotations
 import pytest
 
 from resources import RESOURCES_DIR
-from test_app_support import run_window_script
+from test_app_support import WINDOW_SCRIPT_START, run_window_script
 
 DEFAULT = RESOURCES_DIR / "graphs" / "default.json"
 
-_REAL = r"""
-import json, math, sys
-import numpy as np
-from PySide6.QtWidgets import QApplication
-from app.main import _application
-from app import scene
-from app.gestures import drag
+_REAL = WINDOW_SCRIPT_START + r"""
 from app.placement import GIZMO_RADIUS_MM, LIGHT_HANDLE_RADII
-from app.window import MainWindow
 from nodes.graph_file import dumps_graph
-app = _application()
-w = MainWindow(autosave=False)
-w.resize(1400, 900)
-w.show()
-assert w.open_graph(sys.argv[1], ask=False)
-assert w.service.wait_idle(600)
-canvas = w.viewer.canvas
 out = {"error": w.last_result.error, "light": scene.light_node(w.doc.graph)}
-
-def idle():
-    QApplication.processEvents()
-    assert w.service.wait_idle(600)
-    QApplication.processEvents()
 
 def value(target, graph):
     got = {}

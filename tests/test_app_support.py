@@ -182,6 +182,31 @@ def scene_graph():
     return g
 
 
+#: the start of a :func:`run_window_script` script: the real main window on the graph file
+#: ``sys.argv[1]``, evaluated (``w``, ``canvas``; ``idle()`` waits for the evaluations asked)
+WINDOW_SCRIPT_START = r"""
+import json, math, sys
+import numpy as np
+from PySide6.QtWidgets import QApplication
+from app.main import _application
+from app import scene
+from app.gestures import drag
+from app.window import MainWindow
+app = _application()
+w = MainWindow(autosave=False)
+w.resize(1400, 900)
+w.show()
+assert w.open_graph(sys.argv[1], ask=False)
+assert w.service.wait_idle(600)
+canvas = w.viewer.canvas
+
+def idle():
+    QApplication.processEvents()
+    assert w.service.wait_idle(600)
+    QApplication.processEvents()
+"""
+
+
 def run_window_script(script: str, *args: str, tmp_path, timeout: float = 900.0) -> dict:
     """Run ``script`` with ``args`` in a fresh process (the real window and renderer: the
     renderer's EGL context belongs to the process's evaluation worker thread), offscreen, with
