@@ -501,8 +501,10 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
     def _status(self, res: EvalResult) -> None:
         runs = res.report.runs
         parts = [f"{n} {'◌' if r.cached else ('⚠' if r.error else f'{r.time_ms:.1f}')}" for n, r in runs.items()]
-        text = " · ".join(parts) + f"  |  {res.report.total_ms:.1f} ms"
-        self.stage_label.setToolTip("milliseconds per node of the last evaluation (◌ from the cache)\n" + text)
+        text = " · ".join(parts) + f"  |  {res.report.total_ms:.1f} ms" + (" (engine process)" if res.remote else "")
+        self.stage_label.setToolTip("milliseconds per node of the last evaluation (◌ from the cache; "
+                                    "\"engine process\": a drag's proxy frame made in the engine's own "
+                                    "process, its time the round trip)\n" + text)
         metrics = self.stage_label.fontMetrics()
         self.stage_label.setText(metrics.elidedText(text, Qt.TextElideMode.ElideLeft, self.stage_label.maximumWidth() - 12))
         fps = self.fps()

@@ -50,6 +50,8 @@ diff = np.abs(np.asarray(f.value) - proxy_picture(np.asarray(got["v"][f.primary]
 out["median_diff"], out["mean_diff"] = float(np.median(diff)), float(diff.mean())
 out["moved"] = abs(f.graph.nodes["object"].params["x"] - x0) > 1.0
 out["engine_frames"] = w.service.worker.engine.frames
+w._status(f)
+out["status"] = w.stage_label.toolTip()
 print("RESULT " + json.dumps(out))
 """
 
@@ -66,5 +68,6 @@ def test_proxy_drag_frames_come_from_the_engine_process(tmp_path):
     assert second["remote"] >= 3 and second["scales"] == [2], out
     assert second["shown_last"]          # the release's full-resolution pass still comes last
     assert out["moved"]
+    assert "(engine process)" in out["status"]        # the status bar says where the frame was made
     # the frame the child made is this process's full frame, area-averaged (but at edges)
     assert out["median_diff"] < 1e-4 and out["mean_diff"] < 0.01, out
