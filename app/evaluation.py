@@ -22,8 +22,8 @@ not share the GIL with the GUI thread (a 4K photo's proxy frames 48 -> 40 ms,
 19.8 -> 23.2 fps, ``bench gui``).  Full-resolution drag frames stay here:
 their arrays cost more to copy across than the GIL costs them on two cores
 (1080p 18 fps either way; 4K 8.6 -> 5.5 fps).  The worker starts the process
-at the first drag of proxy frames, primes its cache after every full
-evaluation from then on, and evaluates a frame itself whenever the process
+at the first drag of :data:`ENGINE_AFTER_FRAMES` proxy frames or more,
+primes its cache after every full evaluation from then on, and evaluates a frame itself whenever the process
 is not ready, busy priming, or answers with an error.
 """
 from __future__ import annotations
@@ -54,6 +54,8 @@ from .settings import logger
 PICTURE_TYPES = (PortType.IMAGE, PortType.MASK, PortType.FEATURES, PortType.STACK, PortType.SH, PortType.SH_RGB,
                  PortType.LAYERS)
 CACHE_BYTES = 3 << 30
+#: proxy frames of one drag after which the engine process is started (about half a second)
+ENGINE_AFTER_FRAMES = 12
 
 
 @dataclass
@@ -135,6 +137,7 @@ class EvalWorker(QObject):
         self._warmed = False
         self._engine_lock = threading.Lock()
         self.engine: EngineProcess | None = None
+        self._drag_frames = 0          # proxy frames of the drag in progress, before the engine process
 
     def warm_up(self) -> None:
         """Import what the viewer's first click needs on the worker's thread, once (from any
@@ -305,9 +308,13 @@ class EvalWorker(QObject):
 
     def _evaluate_remote(self, req: EvalRequest, res: EvalResult, t0: float) -> bool:
         """A drag's proxy frame in the engine process: True when it answered with the value.
-        The first drag starts the process (primed with this frame's graph), and this thread
-        evaluates the frames until it is ready."""
+        The first drag of :data:`ENGINE_AFTER_FRAMES` proxy frames or more starts the process
+        (primed with that frame's graph: a few clicks' drags do not pay for a second engine),
+        and this thread evaluates the frames until it is ready."""
         if self.engine is None:
+            self._drag_frames = self._drag_frames + 1 if req.transient else 1    # a drag's first frame
+            if self._drag_frames < ENGINE_AFTER_FRAMES:
+                return False
             self.prepare_engine(req.graph, req.primary, [req.proxy])
         with self._engine_lock:
             engine = self.engine

@@ -12,12 +12,13 @@ DEFAULT = RESOURCES_DIR / "graphs" / "default.json"
 
 _SCRIPT = WINDOW_SCRIPT_START + r"""
 from nodes.evaluate import proxy_picture
+from app.evaluation import ENGINE_AFTER_FRAMES
 geo = canvas.geometry_size()
 cam = w.placement.camera()
 x0, y0, _, _ = w.placement.object_position()
 out = {"proxy_on": w.proxy_while_dragging, "drags": []}
 
-def one_drag(dx):
+def one_drag(dx, moves=8):
     frames = []
     w.service.result_ready.connect(frames.append)
     x, y, _, _ = w.placement.object_position()
@@ -25,12 +26,14 @@ def one_drag(dx):
         px = cam.world_to_pixel(np.array([x + dx * t, y, 0.0]), *geo)[0]
         return lambda: canvas.photo_to_widget(float(px[0]), float(px[1]))
     steps = w.doc.undo_stack.count()
-    drag(canvas, [at(t) for t in np.linspace(0.0, 1.0, 8)], between=idle)     # a frame a move
+    drag(canvas, [at(t) for t in np.linspace(0.0, 1.0, moves)], between=idle)     # a frame a move
     idle()
     w.service.result_ready.disconnect(frames.append)
     return frames, w.doc.undo_stack.count() - steps
 
-frames, steps = one_drag(150.0)          # the first drag starts the engine process
+frames, steps = one_drag(60.0, 6)          # a short drag does not start the engine process
+out["short"] = {"remote": sum(f.remote for f in frames), "engine": w.service.worker.engine is not None}
+frames, steps = one_drag(150.0, ENGINE_AFTER_FRAMES + 4)          # a longer one does
 out["drags"].append({"remote": sum(f.remote for f in frames), "steps": steps})
 out["ready"] = w.service.worker.wait_engine(300)
 frames, steps = one_drag(-150.0)
@@ -63,6 +66,7 @@ print("RESULT " + json.dumps(out))
 def test_proxy_drag_frames_come_from_the_engine_process(tmp_path):
     out = run_window_script(_SCRIPT, DEFAULT, tmp_path=tmp_path)
     assert out["proxy_on"] and out["ready"]
+    assert out["short"] == {"remote": 0, "engine": False}
     first, second = out["drags"]
     assert first["steps"] == second["steps"] == 1
     assert second["remote"] >= 3 and second["scales"] == [2], out
