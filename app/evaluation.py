@@ -39,9 +39,9 @@ from typing import Any, Callable
 import numpy as np
 from PySide6.QtCore import QCoreApplication, QObject, QThread, QTimer, Qt, Signal, Slot
 
-from nodes.engine_process import EngineProcess, enabled as engine_process_enabled, evaluate_targets
+from nodes.engine_process import EngineProcess, enabled as engine_process_enabled
 from nodes.errors import NodeError
-from nodes.evaluate import EvalReport, Evaluator, NodeRun
+from nodes.evaluate import EvalReport, Evaluator, NodeRun, evaluate_targets
 from nodes.frame_cache import FrameCache
 from nodes.graph import Graph
 from nodes.types import PortType
@@ -70,7 +70,7 @@ class EvalRequest:
     thumb_size: int = 112
     transient: bool = False      # a drag frame: new outputs go to the cache's frame tier
     proxy: int = 1               # evaluate at 1/proxy of the photo's resolution (a drag's proxy frames)
-    drag_proxies: tuple[int, ...] = ()   # a full request: the scales the engine process is primed at
+    drag_proxy: int = 1          # a full request: the next drag's proxy scale (the engine process is primed at it)
     drag: bool = False           # a frame of a drag (the engine process evaluates it when it can)
 
 
@@ -154,15 +154,15 @@ class EvalWorker(QObject):
         except Exception:  # noqa: BLE001 - picking reports its own error when it is used
             logger().exception("warming up open3d")
 
-    def prepare_engine(self, graph: Graph, primary: tuple[str, str], proxies: list[int]) -> None:
+    def prepare_engine(self, graph: Graph, primary: tuple[str, str], proxy: int) -> None:
         """Start the engine process if it is not running (and may be used) and prime it with
-        ``primary`` of ``graph`` (a copy) at the proxy scales ``proxies`` (any thread)."""
+        ``primary`` of ``graph`` (a copy) at the proxy scale ``proxy`` (any thread)."""
         with self._engine_lock:
             if self.engine is None and engine_process_enabled():
                 self.engine = EngineProcess()
                 self.engine.start()
             if self.engine is not None:
-                self.engine.prime(graph, [primary], proxies)
+                self.engine.prime(graph, [primary], proxy)
 
     def wait_engine(self, timeout_s: float = 60.0) -> bool:
         """Wait (any thread) until the engine process is up and primed; False when it is not
@@ -251,16 +251,19 @@ class EvalWorker(QObject):
         if req.primary is not None and req.primary[0] in graph.nodes:
             if req.drag and req.proxy > 1 and not req.full and self._evaluate_remote(req, res, t0):
                 return res
+            evaluators: list[Evaluator] = []
             try:
                 # a graph that cannot run at the proxy size (a layer of a fixed
                 # size, say) runs this frame at full resolution
-                values, ev, res.proxy = evaluate_targets(graph, self.cache, [req.primary], proxy)
+                values, _, _ = evaluate_targets(graph, self.cache, [req.primary], proxy, evaluators)
                 res.value = res.values[req.primary] = values[req.primary]
             except NodeError as exc:
                 res.error = str(exc)
                 res.failed[exc.node_id] = exc.reason
             except NeucompError as exc:
                 res.error = str(exc)
+            ev = evaluators[-1]         # the one that ran last, failed or not
+            res.proxy = ev.proxy
             res.report = ev.last_report
             _merge(res.runs, ev.last_report)
         elif req.primary is not None:
@@ -315,7 +318,7 @@ class EvalWorker(QObject):
             self._drag_frames = self._drag_frames + 1 if req.transient else 1    # a drag's first frame
             if self._drag_frames < ENGINE_AFTER_FRAMES:
                 return False
-            self.prepare_engine(req.graph, req.primary, [req.proxy])
+            self.prepare_engine(req.graph, req.primary, req.proxy)
         with self._engine_lock:
             engine = self.engine
             outcome = None if engine is None else engine.evaluate(req.graph, [req.primary], req.proxy,
@@ -331,10 +334,9 @@ class EvalWorker(QObject):
     def _prime(self, req: EvalRequest) -> None:
         """After a full evaluation: the engine process evaluates the primary too, at the drag's
         proxy scale, so that a drag's frames find everything upstream cached there."""
-        scales = [p for p in req.drag_proxies if p > 1]
         with self._engine_lock:
-            if self.engine is not None and scales:
-                self.engine.prime(req.graph, [req.primary], scales)
+            if self.engine is not None and req.drag_proxy > 1:
+                self.engine.prime(req.graph, [req.primary], req.drag_proxy)
 
 
 def _merge(runs: dict[str, NodeRun], report: EvalReport) -> None:
@@ -441,7 +443,7 @@ class EvalService(QObject):
         self.generation += 1
         request = EvalRequest(self.owner, self.generation, self._copy_graph(), self.primary, full=self._full,
                               transient=self._transient and not self._full, proxy=self._proxy or 1,
-                              drag_proxies=(self.drag_proxy(),) if self._full and self.drag_proxy else (),
+                              drag_proxy=self.drag_proxy() if self._full and self.drag_proxy else 1,
                               drag=self._drag and not self._full)
         self._full = False
         self._transient = True     # nothing asked since this request

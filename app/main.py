@@ -170,6 +170,7 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
     from . import scene
     from .gestures import send_mouse
     from .window import MainWindow
+    from benchmarks.process_cost import rss_mb
 
     graph_path = None
     for name in ("default.json", "raw.json"):
@@ -209,21 +210,11 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
 
     def drag(proxy: bool) -> dict:
         window.proxy_while_dragging = proxy        # not saved: the user's setting stays
-        evals: list[float] = []
         stages: dict[str, list[float]] = {}
-        scales: list[int] = []
-
-        shown: list[tuple[float, int]] = []       # (time, proxy scale) of each frame delivered
-        reports: list = []                          # and its evaluation's report
-
-        remote = [0]
+        shown: list = []       # (time, result) of each frame delivered
 
         def record(res) -> None:
-            remote[0] += bool(res.remote)
-            evals.append(res.report.total_ms)
-            scales.append(res.proxy)
-            shown.append((time.perf_counter(), res.proxy))
-            reports.append(res.report)
+            shown.append((time.perf_counter(), res))
             for n, r in res.report.runs.items():
                 if not r.cached:
                     stages.setdefault(n, []).append(r.time_ms)
@@ -231,7 +222,7 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
         from benchmarks.process_cost import child_cpu_s, per_frame, snapshot
         if proxy:       # the engine process, started and primed as a first drag would
             window.service.worker.prepare_engine(window.doc.copy_graph(), window.service.primary,
-                                                 [window.drag_proxy()])
+                                                 window.drag_proxy())
         engine = window.service.worker.engine if window.service.worker.wait_engine(120) else None
         child = engine.pid if engine is not None else None
         start_frames = window.service.delivered
@@ -266,21 +257,23 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
         window.service.wait_idle(60)
         app.processEvents()
         window.service.result_ready.disconnect(record)
-        full_after = [k for k, (t, scale) in enumerate(shown) if t >= released and scale <= 1]
-        settle = (shown[full_after[0]][0] - released) * 1000.0 if full_after else \
-            (0.0 if shown and shown[-1][1] <= 1 else None)
-        settle_stages = {n: round(r.time_ms, 1) for n, r in reports[full_after[0]].runs.items()
-                         if not r.cached} if full_after else {}
+        evals = [res.report.total_ms for _, res in shown]
+        scales = [res.proxy for _, res in shown]
+        settled = next(((t, res) for t, res in shown if t >= released and res.proxy <= 1), None)
+        settle = (settled[0] - released) * 1000.0 if settled else (0.0 if shown and scales[-1] <= 1 else None)
+        settle_stages = {n: round(r.time_ms, 1) for n, r in settled[1].report.runs.items()
+                         if not r.cached} if settled else {}
         proxy_evals = [ms for ms, scale in zip(evals, scales) if scale > 1]
         return {"fps": round(frames / elapsed, 2), "frames": frames, "seconds": round(elapsed, 3), "moves": moves,
                 "eval_ms_mean": round(sum(evals) / len(evals), 2) if evals else None,
                 "proxy_eval_ms_mean": round(sum(proxy_evals) / len(proxy_evals), 2) if proxy_evals else None,
                 "settle_ms": None if settle is None else round(settle, 1),
-                "settle_stages_ms": settle_stages, "settle_eval_ms": round(reports[full_after[0]].total_ms, 1)
-                if full_after else None,
+                "settle_stages_ms": settle_stages,
+                "settle_eval_ms": round(settled[1].report.total_ms, 1) if settled else None,
                 "stages_ms": {n: round(sum(v) / len(v), 2) for n, v in stages.items()},
                 "stage_runs": {n: len(v) for n, v in stages.items()},
-                "proxy_frames": sum(1 for x in scales if x > 1), "engine_process_frames": remote[0], **cost}
+                "proxy_frames": sum(1 for x in scales if x > 1),
+                "engine_process_frames": sum(res.remote for _, res in shown), **cost}
 
     saved = window.proxy_while_dragging
     with_proxy = drag(True)
@@ -291,7 +284,8 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
         "full_resolution": full, "fps_full_resolution": full["fps"],
         "image": f"{w}x{h}", "graph": graph_path.name, "undo_steps": window.doc.undo_stack.count(),
         "cpu_count": os.cpu_count(), "load_average_1min": round(os.getloadavg()[0], 2),
-        "engine_process_rss_mb": _rss_mb(window.service.worker.engine),
+        "engine_process_rss_mb": rss_mb(None if window.service.worker.engine is None
+                                        else window.service.worker.engine.pid),
     }
     window.doc.undo_stack.setClean()
     window.hide()
@@ -300,18 +294,6 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
     if resized is not None:
         resized.cleanup()
     return result
-
-
-def _rss_mb(engine) -> float | None:
-    """The engine process's resident memory (MB), None without one (Linux's /proc)."""
-    if engine is None or engine.pid is None:
-        return None
-    try:
-        with open(f"/proc/{engine.pid}/status") as f:
-            kb = next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
-    except (OSError, StopIteration, ValueError):
-        return None
-    return round(kb / 1024.0, 1)
 
 
 def _bench_photo_size(window, size: tuple[int, int]):

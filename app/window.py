@@ -73,7 +73,7 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         self.placement = PlacementController(self.doc, self._drag_state, self._evaluated_object,
                                              self._evaluated_light)
         self.service = EvalService(self.doc.copy_graph, self)
-        self.service.drag_proxy = lambda: self.drag_proxy() if self.proxy_while_dragging else 1
+        self.service.drag_proxy = self._drag_scale
         self.service.result_ready.connect(self._show_result)
         self.editor = NodeEditor(self.doc)
         self.viewer = ViewerPanel(self.placement)
@@ -360,7 +360,7 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
             first = self._drag_frames == 0
             self._drag_frames += 1
             self.service.schedule(full=False, transient=not first,
-                                  proxy=self.drag_proxy() if self.proxy_while_dragging else 1, drag=True)
+                                  proxy=self._drag_scale(), drag=True)
         else:
             self.service.schedule(full=True)
         self.viewer.canvas.request_overlay_update()
@@ -369,6 +369,11 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         """The proxy scale of drag frames for the photo shown (:func:`app.window_common.drag_proxy`:
         1/2, or less for photos over 2048 pixels on the long side)."""
         return drag_proxy(self.viewer.canvas.photo_size or self.viewer.canvas.image_size())
+
+    def _drag_scale(self) -> int:
+        """The proxy scale of this window's drag frames: :meth:`drag_proxy`, or 1 with View >
+        Proxy While Dragging off."""
+        return self.drag_proxy() if self.proxy_while_dragging else 1
 
     def _evaluated_object(self, node_id: str):
         """The prepared object (mesh and PRT) object node ``node_id`` gave in the

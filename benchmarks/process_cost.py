@@ -47,6 +47,19 @@ def per_frame(before: ProcessCost, after: ProcessCost, frames: int) -> dict:
             "frame_buffers_reused": round((after.buffers_reused - before.buffers_reused) / asked, 3) if asked else None}
 
 
+def rss_mb(pid: int | None) -> float | None:
+    """The resident memory (MB) of the running process ``pid`` (Linux's ``/proc/PID/status``;
+    None for None or where it cannot be read)."""
+    if pid is None:
+        return None
+    try:
+        with open(f"/proc/{int(pid)}/status") as f:
+            kb = next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
+    except (OSError, StopIteration, ValueError):
+        return None
+    return round(kb / 1024.0, 1)
+
+
 def child_cpu_s(pid: int | None) -> float:
     """User + system CPU seconds so far of the running process ``pid`` (Linux's
     ``/proc/PID/stat``; 0.0 for None or where it cannot be read)."""

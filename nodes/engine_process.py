@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from .evaluate import EvalReport
+from .evaluate import EvalReport, evaluate_targets
 
 #: the child's output cache (bytes): a drag's frames and what they read upstream
 CHILD_CACHE_BYTES = 1 << 30
@@ -80,24 +80,6 @@ class RemoteOutcome:
     proxy: int = 1
     child_ms: float = 0.0        #: the child's wall time for the request, ms
     transfer_ms: float = 0.0     #: copying the arrays out of the shared segment, ms
-
-
-def evaluate_targets(graph, cache, targets: list, proxy: int = 1):
-    """Evaluate ``targets`` of ``graph`` at 1/``proxy`` of the photo's resolution, at full
-    resolution when the graph cannot run at the proxy size (a layer of a fixed size).
-
-    Returns ``(values, evaluator, proxy used)``; raises what :meth:`Evaluator.evaluate`
-    raises.  The app's worker and the engine process both evaluate through it."""
-    from renderer.errors import NeucompError
-    from .evaluate import Evaluator
-    ev = Evaluator(graph, cache=cache, proxy=proxy)
-    try:
-        return ev.evaluate(targets), ev, proxy
-    except NeucompError:
-        if proxy == 1:
-            raise
-    ev = Evaluator(graph, cache=cache)
-    return ev.evaluate(targets), ev, 1
 
 
 class EngineProcess:
@@ -174,12 +156,12 @@ class EngineProcess:
             self._conn.poll(min(0.05, max(0.0, end - time.monotonic())))
         return self.ready()
 
-    def prime(self, graph, targets: list, proxies=(1,)) -> None:
-        """Evaluate ``targets`` in the child at each scale of ``proxies`` into its cache's
+    def prime(self, graph, targets: list, proxy: int = 1) -> None:
+        """Evaluate ``targets`` in the child at the proxy scale ``proxy`` into its cache's
         lasting tier, answer dropped, so that the next drag's first frame there finds
         everything upstream cached.  Asked before the child is up, it is sent when it is; a
         newer prime that reaches the child first replaces it."""
-        self._pending_prime = ("prime", graph, list(targets), [int(p) for p in proxies])
+        self._pending_prime = ("prime", graph, list(targets), int(proxy))
         self.ready()                    # sent now if the child is up, else once it is
 
     def evaluate(self, graph, targets: list, proxy: int = 1, transient: bool = True) -> RemoteOutcome | None:
@@ -278,8 +260,7 @@ class EngineProcess:
                     self._photo_stand_ins.pop(next(iter(self._photo_stand_ins)))
                 mark_photo_box(values[key], stand_in, box)
 
-    def _copy_out(self, segment: tuple[str, int], offset: int, size: int) -> np.ndarray:
-        name, _ = segment
+    def _copy_out(self, name: str, offset: int, size: int) -> np.ndarray:
         if self._segment is None or self._segment.name != name.lstrip("/"):
             self._close_segment()
             self._segment = SharedMemory(name=name)
@@ -372,14 +353,13 @@ def _serve(fd: int) -> None:
         if message[0] == "stop":
             break
         if message[0] == "prime":
-            _, graph, targets, proxies = message
+            _, graph, targets, proxy = message
             if not conn.poll(0):        # nothing newer waiting: this state is the one to prime
-                for proxy in proxies:
-                    cache.begin(transient=False)
-                    try:
-                        evaluate_targets(graph, cache, targets, proxy)
-                    except Exception:  # noqa: BLE001 - a drag frame then evaluates in the parent
-                        pass
+                cache.begin(transient=False)
+                try:
+                    evaluate_targets(graph, cache, targets, proxy)
+                except Exception:  # noqa: BLE001 - a drag frame then evaluates in the parent
+                    pass
             conn.send_bytes(pickle.dumps(("dropped",)))
             continue
         _, graph, targets, proxy, transient = message
@@ -413,7 +393,7 @@ def _serve(fd: int) -> None:
                 segment = SharedMemory(create=True, size=max(1, int(total * 1.25)))
             for b, (offset, size) in zip(raw, spans):
                 np.frombuffer(segment.buf, np.uint8, size, offset)[:] = np.frombuffer(b.raw(), np.uint8)
-            payload["buffers"], payload["segment"] = spans, (segment.name, segment.size)
+            payload["buffers"], payload["segment"] = spans, segment.name
         payload["child_ms"] = (time.perf_counter() - t0) * 1000.0
         conn.send_bytes(pickle.dumps(("result", payload), protocol=pickle.HIGHEST_PROTOCOL))
     if segment is not None:

@@ -464,6 +464,27 @@ def pulled_ports(graph, targets) -> dict[str, set[str]]:
     return pulled
 
 
+def evaluate_targets(graph: Graph, cache: OutputCache | None, targets: list, proxy: int = 1,
+                     evaluators: list | None = None) -> tuple[dict, "Evaluator", int]:
+    """Evaluate ``targets`` of ``graph`` at 1/``proxy`` of the sources' resolution, and at full
+    resolution when the graph cannot run at the proxy size (a layer of a fixed size).
+
+    Returns ``(values, the evaluator that made them, the proxy scale used)``; raises what
+    :meth:`Evaluator.evaluate` raises.  ``evaluators``: a list each evaluator made is
+    appended to, so that a caller whose evaluation raised still has the last one's
+    :attr:`Evaluator.last_report`.  The app's worker and the engine process
+    (:mod:`nodes.engine_process`) both evaluate through it."""
+    made = evaluators if evaluators is not None else []
+    made.append(Evaluator(graph, cache=cache, proxy=proxy))
+    try:
+        return made[-1].evaluate(targets), made[-1], proxy
+    except NeucompError:
+        if proxy == 1:
+            raise
+    made.append(Evaluator(graph, cache=cache))
+    return made[-1].evaluate(targets), made[-1], 1
+
+
 def proxy_picture(value: Any, scale: int) -> Any:
     """An (H, W, C) float picture area-averaged to ``(ceil(H / scale), ceil(W / scale), C)``.
 

@@ -9,7 +9,8 @@ import signal
 import numpy as np
 import pytest
 
-from nodes.engine_process import EngineProcess, enabled, evaluate_targets
+from nodes.engine_process import EngineProcess, enabled
+from nodes.evaluate import evaluate_targets
 from nodes.frame_cache import FrameCache
 from nodes.graph_file import load_graph
 from renderer.layer_support import known_photo_box, known_support
@@ -37,7 +38,7 @@ def _graph(dx: float = 0.0):
 
 def test_a_primed_child_gives_this_process_s_frames_bit_for_bit_with_their_photo_box(engine):
     from app.display import FrameEncoder, to_rgb8
-    engine.prime(_graph(), [COMPOSITE], [2])
+    engine.prime(_graph(), [COMPOSITE], 2)
     assert engine.wait_ready(300), engine.failures
     encoder = FrameEncoder()
     for k, dx in enumerate((40.0, 80.0)):
@@ -81,6 +82,16 @@ def test_an_error_comes_back_named_and_the_child_stays(engine, tmp_path):
     assert out is not None and out.values == {}
     assert "photo" in out.failed and "missing.png" in out.error
     assert engine.ready()           # still there for the next frame
+
+
+def test_a_failed_evaluation_leaves_its_report_with_the_caller(tmp_path):
+    from nodes.errors import NodeError
+    graph = _graph()
+    graph.set_param("photo", "path", str(tmp_path / "missing.png"))
+    made = []
+    with pytest.raises(NodeError):
+        evaluate_targets(graph, FrameCache(), [COMPOSITE], 2, made)
+    assert made and made[-1].last_report.runs["photo"].error is not None
 
 
 def test_a_request_the_child_cannot_read_is_an_error_and_the_child_is_given_up():
