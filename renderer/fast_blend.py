@@ -16,8 +16,18 @@ When the nodes that made ``S``, ``A`` and ``R`` told where each is non-zero
 (:mod:`renderer.layer_support`), the composite outside the union of those
 boxes is the photo itself (``B·1·1 + 0``): it is copied, and Eq. 1 runs only
 inside the box.  At 1920×1080 that took the blend from 7.6 to about 3 ms.
+
+When every layer is full-size, Eq. 1 inside the box is one compiled pass
+(:func:`_eq1_box`, numba, without the GIL): each pixel's ``B``, ``S``, ``A``,
+``C`` and ``R`` are read once and the composite written once, with the same
+float32 operations in the same order as the numpy passes (``(1 − S)(1 − A)``,
+then ``B·k + C·A``, then ``+ R``).  The numpy passes read and wrote the box's
+arrays six times; at 1920×1080 the one pass took the blend from about 4.3 to
+about 2 ms (docs/performance.md, session 17).
 """
 from __future__ import annotations
+
+import functools
 
 import cv2
 import numpy as np
@@ -75,12 +85,64 @@ def blend_frame(background: np.ndarray, shadow: np.ndarray, alpha: np.ndarray, c
             return mark_photo_box(background.copy(), background, EMPTY)
         y0, y1, x0, x1 = box
         out = FRAMES.photo_outside(background, box)     # the photo, outside the box
-        win = (slice(y0, y1), slice(x0, x1))
-        out[win] = _blend_full(background[win], *(x if x.shape[:2] == (1, 1) else x[win]
-                                                  for x in (shadow, alpha, colour, reflection)))
+        if _full_size(full, shadow, alpha, colour, reflection):
+            _eq1_in_box(background, shadow, alpha, colour, reflection, out, box)
+        else:
+            win = (slice(y0, y1), slice(x0, x1))
+            out[win] = _blend_full(background[win], *(x if x.shape[:2] == (1, 1) else x[win]
+                                                      for x in (shadow, alpha, colour, reflection)))
         # read-only: a recycled buffer, whose records (the pool's, the photo box) must stay true
         return mark_photo_box(out, background, box)
+    if _full_size(full, shadow, alpha, colour, reflection):
+        out = np.empty_like(background)
+        _eq1_in_box(background, shadow, alpha, colour, reflection, out, (0, h, 0, w))
+        return out
     return _blend_full(background, shadow, alpha, colour, reflection)
+
+
+def _full_size(full: tuple[int, int], *layers: np.ndarray) -> bool:
+    """Whether every layer is (H, W, C) and C-contiguous (:func:`_eq1_box` takes them)."""
+    return all(x.shape[:2] == full and x.flags.c_contiguous for x in layers)
+
+
+def _eq1_in_box(background, shadow, alpha, colour, reflection, out: np.ndarray, box) -> None:
+    """Write Eq. 1 of full-size C-contiguous float32 layers into ``out`` inside ``box``
+    ``(y0, y1, x0, x1)`` (:func:`_eq1_box`).  The inputs go in as read-only views, so that
+    one compiled signature serves graph values (sealed) and fresh arrays alike."""
+    def sealed(x):
+        v = x.view()
+        v.flags.writeable = False
+        return v
+    y0, y1, x0, x1 = (int(v) for v in box)
+    _eq1_box_kernel()(*(sealed(x) for x in (background, shadow, alpha, colour, reflection)), out, y0, y1, x0, x1)
+
+
+@functools.cache
+def _eq1_box_kernel():
+    """:func:`_eq1_box` compiled (numba is imported at the first blend, not with this module)."""
+    from .numba_cache import njit
+    return njit(cache=True, nogil=True, error_model="numpy")(_eq1_box)
+
+
+def _eq1_box(b, s, a, c, r, out, y0, y1, x0, x1):  # pragma: no cover - compiled
+    """``out[y0:y1, x0:x1] = B∘(1 − S)∘(1 − A) + C∘A + R`` in float32, in one pass.
+
+    All arrays (H, W, 3) or (H, W, 1) float32, C-contiguous.  Where ``A`` is 0
+    the pixel is ``B·(1 − S) + R`` and ``C`` is not read (as in
+    :func:`_blend_full` outside the box of ``A ≠ 0``).
+    """
+    one = np.float32(1.0)
+    for y in range(y0, y1):
+        for x in range(x0, x1):
+            av = a[y, x, 0]
+            k = one - s[y, x, 0]
+            if av != 0:
+                k = k * (one - av)
+                for ch in range(3):
+                    out[y, x, ch] = b[y, x, ch] * k + c[y, x, ch] * av + r[y, x, ch]
+            else:
+                for ch in range(3):
+                    out[y, x, ch] = b[y, x, ch] * k + r[y, x, ch]
 
 
 def _support_of(layer: np.ndarray, read: bool = False):

@@ -148,15 +148,18 @@ def resize_layer(layer: np.ndarray, width: int, height: int) -> np.ndarray:
 def nonzero_box(layer: np.ndarray) -> Box:
     """The tight box of ``layer != 0`` (any channel) of an (h, w, C) array, :data:`EMPTY` when all 0.
 
-    Reads every pixel once for the rows, then the columns of the rows found.
+    Reads every pixel once for the rows, then the columns of the rows found.  The
+    reductions run over one axis of a 2-D view (a row's pixels and channels side by
+    side): numpy's ``any`` over two axes of a 3-D array took 4 to 6 times as long.
     """
     a = np.asarray(layer)
-    a = a.reshape(a.shape[0], a.shape[1], -1)
-    rows = np.flatnonzero(a.any(axis=(1, 2)))
+    h, w = a.shape[0], a.shape[1]
+    flat = a.reshape(h, -1)
+    rows = np.flatnonzero(flat.any(axis=1))
     if rows.size == 0:
         return EMPTY
     y0, y1 = int(rows[0]), int(rows[-1]) + 1
-    cols = np.flatnonzero(a[y0:y1].any(axis=(0, 2)))
+    cols = np.flatnonzero(flat[y0:y1].any(axis=0).reshape(w, -1).any(axis=1))
     return y0, y1, int(cols[0]), int(cols[-1]) + 1
 
 
@@ -222,6 +225,9 @@ def upsample_supported(layer: np.ndarray, width: int, height: int) -> np.ndarray
     sy0, sy1, dy0, dy1 = _aligned_span(box[0], box[1], h, height)
     sx0, sx1, dx0, dx1 = _aligned_span(box[2], box[3], w, width)
     crop = np.ascontiguousarray(a[sy0:sy1, sx0:sx1])
-    part = cv2.resize(crop, (dx1 - dx0, dy1 - dy0), interpolation=cv2.INTER_LINEAR)
-    out[dy0:dy1, dx0:dx1] = part.reshape(dy1 - dy0, dx1 - dx0, a.shape[2])
+    block = out[dy0:dy1, dx0:dx1]
+    target = block[..., 0] if a.shape[2] == 1 else block     # cv2's one-channel images are 2-D
+    part = cv2.resize(crop, (dx1 - dx0, dy1 - dy0), dst=target, interpolation=cv2.INTER_LINEAR)
+    if not np.shares_memory(part, out):     # written in place as a rule; a copy if cv2 ever declines
+        block[...] = part.reshape(block.shape)
     return mark_support(out, _reach(box[0], box[1], h, height, dy0, dy1) + _reach(box[2], box[3], w, width, dx0, dx1))

@@ -130,13 +130,15 @@ def world_vertices(obj, placement: Placement) -> np.ndarray:
     return placement.object_to_world_points(np.asarray(obj.mesh.vertices, np.float64))
 
 
-def world_normals(obj, placement: Placement) -> np.ndarray:
-    """The object's unit vertex normals (N, 3) float64 in the world frame."""
+def world_normals(obj, placement: Placement | None) -> np.ndarray:
+    """The object's unit vertex normals (N, 3) float64 in the world frame (``placement`` None:
+    in its own frame, the array kept for it: do not write to it)."""
     n = _NORMALS.get(obj)
     if n is None:
         from .prt import vertex_normals
         n = _NORMALS[obj] = vertex_normals(np.asarray(obj.mesh.vertices, np.float64), np.asarray(obj.mesh.faces))
-    return n @ placement.rotation().T
+        n.setflags(write=False)
+    return n if placement is None else n @ placement.rotation().T
 
 
 def bounding_sphere(obj, placement: Placement) -> tuple[np.ndarray, float]:
@@ -313,8 +315,9 @@ def _pair_blocked(obj, placement: Placement, other, other_placement: Placement, 
 def _cast_pair(obj, placement: Placement, other, other_placement: Placement, samples: int,
                seed: int) -> np.ndarray | None:
     subset, nearest = _cast_subset(obj)
-    p = world_vertices(obj, placement)[subset]
-    n = world_normals(obj, placement)[subset]
+    # only the cast vertices are moved (a 10,000-vertex mug casts from 1,500)
+    p = placement.object_to_world_points(np.asarray(obj.mesh.vertices, np.float64)[subset])
+    n = world_normals(obj, None)[subset] @ placement.rotation().T
     eps = 1e-4 * max(1.0, float(np.abs(p).max()))
     centre, radius = bounding_sphere(other, other_placement)
     to_c = centre - p

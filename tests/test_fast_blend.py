@@ -47,3 +47,31 @@ def test_alpha_box_is_the_tight_support():
     a[3, 4] = 0.5
     a[7, 9] = -1e-30
     assert alpha_box(a) == (3, 8, 4, 10)
+
+
+def test_the_boxed_one_pass_blend_is_eq_1_for_sealed_and_writable_layers():
+    """Layers marked with their supports take the box path (the photo copied outside the box
+    into a recycled buffer, Eq. 1 compiled inside it): bit for bit Eq. 1, whether the layers
+    are read-only graph values or fresh arrays, frame after frame."""
+    from renderer.layer_support import mark_support
+    h, w = 600, 1000                    # over the frame pool's 1 MB: its buffers are recycled
+    rng = np.random.default_rng(5)
+    photo = rng.random((h, w, 3), dtype=np.float32)
+    for frame, sealed in enumerate((True, False, True)):
+        y0, x0 = 40 + 7 * frame, 60 + 11 * frame
+        s = np.zeros((h, w, 1), np.float32)
+        a = np.zeros((h, w, 1), np.float32)
+        c = np.full((h, w, 3), np.nan, np.float32)          # not read where A is 0
+        r = np.zeros((h, w, 3), np.float32)
+        s[y0:y0 + 90, x0:x0 + 150] = rng.random((90, 150, 1), dtype=np.float32)
+        a[y0 + 10:y0 + 50, x0 + 20:x0 + 70] = rng.random((40, 50, 1), dtype=np.float32) + np.float32(0.01)
+        c[y0 + 10:y0 + 50, x0 + 20:x0 + 70] = rng.normal(size=(40, 50, 3)).astype(np.float32)
+        r[y0 + 60:y0 + 120, x0:x0 + 100] = rng.normal(size=(60, 100, 3)).astype(np.float32)
+        mark_support(s, (y0, y0 + 90, x0, x0 + 150))
+        mark_support(r, (y0 + 60, y0 + 120, x0, x0 + 100))
+        if sealed:
+            for x in (s, a, c, r):
+                x.setflags(write=False)
+        got = blend_frame(photo, s, a, c, r)
+        want = blend(photo, s, a, np.nan_to_num(c), r)
+        assert np.array_equal(got, want), frame

@@ -85,6 +85,22 @@ def test_union_and_nonzero_box():
     assert nonzero_box(a) == (2, 4, 1, 5)
 
 
+def test_nonzero_box_is_the_box_of_the_nonzero_pixels():
+    """Against np.argwhere over random sparse layers of 1 to 9 channels (NaN, -0.0 and
+    denormals among the values: NaN is non-zero, -0.0 is zero)."""
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        h, w, c = (int(v) for v in rng.integers(1, 30, 3) % np.array([30, 30, 10]) + np.array([0, 0, 1]))
+        h, w = max(h, 1), max(w, 1)
+        a = np.zeros((h, w, c), np.float32)
+        for _ in range(int(rng.integers(0, 5))):
+            a[rng.integers(h), rng.integers(w), rng.integers(c)] = rng.choice([1.0, -0.0, np.nan, -1e-40, 3.5])
+        hits = np.argwhere(a != 0)
+        want = EMPTY if not len(hits) else (int(hits[:, 0].min()), int(hits[:, 0].max()) + 1,
+                                            int(hits[:, 1].min()), int(hits[:, 1].max()) + 1)
+        assert nonzero_box(a) == want
+
+
 def _frame(rng, h=90, w=160):
     b = rng.normal(size=(h, w, 3)).astype(np.float32)
     s = np.zeros((h, w, 1), np.float32)
