@@ -8,6 +8,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
@@ -124,6 +125,13 @@ def _schedule_screenshot(window, path: str) -> None:
     timer.start(100)
 
 
+class _Shown(NamedTuple):
+    """What ``bench gui`` keeps of a delivered frame (its layers go with the frame)."""
+    report: object
+    proxy: int
+    remote: bool
+
+
 def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, int] | None = None) -> dict:
     """Two scripted drags of the object across the demo photo (1280×720, or resized to ``size``).
 
@@ -211,10 +219,13 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
     def drag(proxy: bool) -> dict:
         window.proxy_while_dragging = proxy        # not saved: the user's setting stays
         stages: dict[str, list[float]] = {}
-        shown: list = []       # (time, result) of each frame delivered
+        # (time, report, proxy scale, made in the engine process) of each frame delivered: not the
+        # result itself, whose layers would keep every frame's buffers from being recycled
+        # (renderer.frame_buffers), as no window does
+        shown: list = []
 
         def record(res) -> None:
-            shown.append((time.perf_counter(), res))
+            shown.append((time.perf_counter(), _Shown(res.report, res.proxy, res.remote)))
             for n, r in res.report.runs.items():
                 if not r.cached:
                     stages.setdefault(n, []).append(r.time_ms)
