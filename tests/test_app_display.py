@@ -34,6 +34,31 @@ def test_exposure_nan_inf_and_negative():
         assert abs(int(got[0, 1, 2]) - int(_exact(0.5 * 2 ** stops))) <= 1
 
 
+def test_the_compiled_encoding_gives_the_codes_of_opencv_s_four_passes():
+    """encode_srgb8's one compiled pass against the OpenCV passes it replaced (clip at 0 and
+    1/gain, sqrt, convertScaleAbs with 255·√gain, table): the same 8-bit codes everywhere."""
+    import math
+
+    import cv2
+
+    from app.display import SQRT_SRGB_LUT, encode_srgb8
+
+    def four_passes(x, gain):
+        flat = np.ascontiguousarray(x, dtype=np.float32).reshape(x.shape[0], -1)
+        y = cv2.max(flat, 0.0)
+        cv2.min(y, min(1.0 / gain, 3e38), dst=y)
+        code = cv2.convertScaleAbs(cv2.sqrt(y, dst=y), alpha=255.0 * math.sqrt(gain))
+        return cv2.LUT(code, SQRT_SRGB_LUT).reshape(x.shape)
+
+    rng = np.random.default_rng(4)
+    x = (rng.random((97, 131, 3), dtype=np.float32) * 1.6 - 0.3).astype(np.float32)
+    x[0, :6, 0] = [np.nan, np.inf, -np.inf, 1e30, -1e-30, 1.0]
+    ramp = np.linspace(0.0, 1.0, 65537, dtype=np.float32).reshape(1, -1, 1)
+    for gain in (1.0, 0.125, 2.0 ** 2.5, 1e-3, 1e3):
+        for a in (x, x[:, ::2], ramp):
+            assert np.array_equal(encode_srgb8(a, gain), four_passes(a, gain)), gain
+
+
 def test_channels_and_false_colour():
     a = np.zeros((2, 2, 3), np.float32)
     a[..., 1] = 0.5
