@@ -60,6 +60,7 @@ by up to 0.5 px with the sub-pixel phase).
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -167,26 +168,105 @@ def variable_blur_axis(image: np.ndarray, sigma: np.ndarray, axis: int) -> np.nd
     Returns
     -------
     (H, W, C) float32: each pixel is the mix of the two pyramid levels that
-    bracket its σ², weighted so the kernel's variance is σ².
+    bracket its σ², weighted so the kernel's variance is σ²: the levels of
+    :func:`axis_levels` (the pyramid as deep as the largest σ needs), but built
+    one line at a time in one compiled pass (:func:`_variable_blur_lines`,
+    numba, without the GIL), and each pixel's two levels sampled at that pixel
+    only instead of enlarged whole.  The per-pixel arithmetic is that of
+    :func:`axis_levels`' OpenCV calls (its [1 2 1]/4 filter, its bilinear
+    enlargement) to float rounding.
     """
     img = np.ascontiguousarray(image, np.float32)
-    h, w, c = img.shape
     var = np.clip(np.asarray(sigma, np.float32) ** 2, 0.0, _LEVEL_VARIANCES32[-1])
     if not np.any(var > 0):
         return img.copy()
-    # the level below σ²: how many level variances above 0 it reaches
-    # (searchsorted(..., side="right") - 1, as 6 comparisons: 4x faster here)
-    k = np.zeros(var.shape, np.intp)
-    for level_var in _LEVEL_VARIANCES32[1:PYRAMID_LEVELS]:
-        k += var >= level_var
-    f = (var - _LEVEL_VARIANCES32[k]) / (_LEVEL_VARIANCES32[k + 1] - _LEVEL_VARIANCES32[k])
-    top = int(k.max()) + 1
-    rows = np.empty((top + 1, h, w, c), np.float32)
-    axis_levels(img, axis, top, out=rows)
-    rows = rows.reshape(-1, c)                                      # level-major rows
-    first = k.reshape(-1) * (h * w) + np.arange(h * w)
-    lo = np.take(rows, first, axis=0)
-    return (lo + f.reshape(-1, 1) * (np.take(rows, first + h * w, axis=0) - lo)).reshape(h, w, c)
+    out = np.empty_like(img)
+    _variable_blur_kernel()(img, np.ascontiguousarray(var, np.float32), int(axis), _LEVEL_VARIANCES32, out)
+    return out
+
+
+def _variable_blur_lines(img, var, axis, lv, out):  # pragma: no cover - compiled
+    """:func:`variable_blur_axis` of ``img`` (H, W, C) float32 with variances ``var`` (H, W)
+    float32 (clipped to ``lv[-1]``) into ``out``; ``lv`` the level variances (float32)."""
+    h, w, c = img.shape
+    top_levels = lv.shape[0] - 1
+    # the level below each σ² (how many level variances above 0 it reaches), and the deepest needed
+    deepest = 0
+    for y in range(h):
+        for x in range(w):
+            k = 0
+            for j in range(1, top_levels):
+                if var[y, x] >= lv[j]:
+                    k += 1
+            if k > deepest:
+                deepest = k
+    top = deepest + 1
+    n = h if axis == 0 else w
+    lines = w if axis == 0 else h
+    step = 1 << top
+    padded = -(-n // step) * step
+    sizes = np.empty(top + 1, np.int64)
+    offsets = np.empty(top + 1, np.int64)
+    total = 0
+    for j in range(top + 1):
+        sizes[j] = padded >> j
+        offsets[j] = total
+        total += sizes[j]
+    pyr = np.empty((total, c), np.float32)      # level j of the line: pyr[offsets[j]:offsets[j] + sizes[j]]
+    quarter, half = np.float32(0.25), np.float32(0.5)
+    one = np.float32(1.0)
+    for li in range(lines):
+        for i in range(padded):                 # the line, its end repeated to the padded length
+            src = i if i < n else n - 1
+            for ch in range(c):
+                pyr[i, ch] = img[src, li, ch] if axis == 0 else img[li, src, ch]
+        for j in range(1, top + 1):             # [1 2 1]/4 with the ends repeated, then pair means
+            m, a, b = sizes[j - 1], offsets[j - 1], offsets[j]
+            for i in range(sizes[j]):
+                i0 = 2 * i
+                im = i0 - 1 if i0 > 0 else 0
+                ip = i0 + 2 if i0 + 2 < m else m - 1
+                for ch in range(c):
+                    s0, s1, s2, s3 = pyr[a + im, ch], pyr[a + i0, ch], pyr[a + i0 + 1, ch], pyr[a + ip, ch]
+                    f0 = s0 * quarter + s1 * half + s2 * quarter
+                    f1 = s1 * quarter + s2 * half + s3 * quarter
+                    pyr[b + i, ch] = half * (f0 + f1)
+        for i in range(n):
+            y, x = (i, li) if axis == 0 else (li, i)
+            v = var[y, x]
+            k = 0
+            for j in range(1, top_levels):
+                if v >= lv[j]:
+                    k += 1
+            f = (v - lv[k]) / (lv[k + 1] - lv[k])
+            for ch in range(c):
+                lo = np.float32(0.0)
+                hi = np.float32(0.0)
+                for level in range(k, k + 2):
+                    if level == 0:
+                        value = pyr[i, ch]
+                    else:           # level ``level`` enlarged bilinearly to the padded length, at i
+                        m = sizes[level]
+                        pos = (i + 0.5) / (1 << level) - 0.5
+                        s = int(np.floor(pos))
+                        t = np.float32(pos - s)
+                        if s < 0:
+                            s, t = 0, np.float32(0.0)
+                        s1 = s + 1 if s + 1 < m else m - 1
+                        base = offsets[level]
+                        value = pyr[base + s, ch] * (one - t) + pyr[base + s1, ch] * t
+                    if level == k:
+                        lo = value
+                    else:
+                        hi = value
+                out[y, x, ch] = lo + f * (hi - lo)
+
+
+@functools.cache
+def _variable_blur_kernel():
+    """:func:`_variable_blur_lines` compiled (numba is imported at the first glossy blur)."""
+    from .numba_cache import njit
+    return njit(cache=True, nogil=True, error_model="numpy")(_variable_blur_lines)
 
 
 @dataclass(frozen=True, eq=False)
@@ -287,8 +367,9 @@ def _blur_component(img: np.ndarray, sx: np.ndarray, sy: np.ndarray, half: bool,
     ph, pw = h + h % 2, w + w % 2
 
     def _halved(a):
-        if a.shape[:2] != (ph, pw):
-            a = np.pad(a, ((0, ph - h), (0, pw - w)) + ((0, 0),) * (a.ndim - 2), mode="edge")
+        if a.shape[:2] != (ph, pw):     # the last row and column repeated (np.pad's "edge", faster)
+            a = cv2.copyMakeBorder(np.ascontiguousarray(a), 0, ph - h, 0, pw - w,
+                                   cv2.BORDER_REPLICATE).reshape((ph, pw) + a.shape[2:])
         return cv2.resize(np.ascontiguousarray(a, np.float32), (pw // 2, ph // 2), interpolation=cv2.INTER_AREA)
 
     def _half_sigma(sig):
@@ -335,24 +416,40 @@ def glossy_blur(image: np.ndarray, kx: np.ndarray, ky: np.ndarray, rect=None,
     rect = (0, 0, w, h) if rect is None else rect
     cap = level_sigma(PYRAMID_LEVELS)
     out = np.zeros_like(img)
-    x0, y0, x1, y1 = rect
-    # Distance in pixels from each pixel to the rectangle, per axis.
-    cols, rows = np.arange(w)[None, :], np.arange(h)[:, None]
-    dist_x = np.maximum(np.maximum(x0 - cols, cols - (x1 - 1)), 0)
-    dist_y = np.maximum(np.maximum(y0 - rows, rows - (y1 - 1)), 0)
+    x0, y0, x1, y1 = (int(v) for v in rect)
+    kx64, ky64 = np.ascontiguousarray(kx, np.float64), np.ascontiguousarray(ky, np.float64)
     for weight, s in GGX_GAUSSIAN_MIXTURE:
-        sx, sy = kx * (alpha * s), ky * (alpha * s)
-        # The output pixels whose 3-σ reach meets the rectangle, and their bounding box.
-        reach = (dist_x <= 3.0 * np.minimum(sx, cap)) & (dist_y <= 3.0 * np.minimum(sy, cap))
-        reach[y0:y1, x0:x1] = True
-        used_rows, used_cols = np.nonzero(reach.any(axis=1))[0], np.nonzero(reach.any(axis=0))[0]
-        cx0, cy0, cx1, cy1 = used_cols[0], used_rows[0], used_cols[-1] + 1, used_rows[-1] + 1
-        sxc, syc = sx[cy0:cy1, cx0:cx1], sy[cy0:cy1, cx0:cx1]
+        scale = alpha * s
+        # the bounding box of the output pixels whose 3-σ reach meets the rectangle
+        cx0, cy0, cx1, cy1 = _reach_box_kernel()(kx64, ky64, scale, cap, x0, y0, x1, y1)
+        sxc, syc = kx64[cy0:cy1, cx0:cx1] * scale, ky64[cy0:cy1, cx0:cx1] * scale
         half = s >= HALF_RESOLUTION_WIDTH
         rows_in_box = (max(y0, cy0) - cy0, min(y1, cy1) - cy0)
         out[cy0:cy1, cx0:cx1] += np.float32(weight) * _blur_component(img[cy0:cy1, cx0:cx1], sxc, syc, half,
                                                                       rows_in_box)
     return out
+
+
+def _reach_box(kx, ky, scale, cap, x0, y0, x1, y1):  # pragma: no cover - compiled
+    """``(cx0, cy0, cx1, cy1)``: the box of the pixels whose 3-σ reach (σ = ``k · scale``, capped
+    at ``cap``, per axis) meets the rectangle ``[x0, x1) × [y0, y1)``, the rectangle included."""
+    h, w = kx.shape
+    cx0, cy0, cx1, cy1 = x0, y0, x1, y1
+    for y in range(h):
+        dy = max(max(y0 - y, y - (y1 - 1)), 0)
+        for x in range(w):
+            dx = max(max(x0 - x, x - (x1 - 1)), 0)
+            if dx <= 3.0 * min(kx[y, x] * scale, cap) and dy <= 3.0 * min(ky[y, x] * scale, cap):
+                cx0, cy0 = min(cx0, x), min(cy0, y)
+                cx1, cy1 = max(cx1, x + 1), max(cy1, y + 1)
+    return cx0, cy0, cx1, cy1
+
+
+@functools.cache
+def _reach_box_kernel():
+    """:func:`_reach_box` compiled."""
+    from .numba_cache import njit
+    return njit(cache=True, nogil=True, error_model="numpy")(_reach_box)
 
 
 def level_sigma(level: int) -> float:

@@ -428,6 +428,28 @@ def test_variable_blur_gives_the_wanted_variance(sigma):
     assert abs(v - sigma ** 2) < 0.08 * sigma ** 2 + 0.1
 
 
+@pytest.mark.parametrize("axis", [0, 1])
+def test_the_compiled_variable_blur_mixes_the_pyramid_levels_of_axis_levels(axis):
+    """variable_blur_axis (one compiled pass, each level sampled at the pixel) against the
+    levels of axis_levels (OpenCV's filter and enlargement, whole levels) mixed per pixel:
+    the same numbers to float rounding, odd sizes and σ = 0 pixels included."""
+    rng = np.random.default_rng(8 + axis)
+    for shape in ((37, 53, 3), (128, 228, 4), (1, 40, 1), (40, 1, 2), (9, 70, 1)):
+        img = rng.random(shape, dtype=np.float32)
+        sigma = rng.uniform(0.0, 45.0, shape[:2])
+        sigma[rng.random(shape[:2]) < 0.3] = 0.0
+        var = np.clip(sigma.astype(np.float32) ** 2, 0.0, np.float32(glossy.LEVEL_VARIANCES[-1]))
+        lv = glossy.LEVEL_VARIANCES.astype(np.float32)
+        k = np.searchsorted(lv[1:glossy.PYRAMID_LEVELS], var, side="right")
+        f = ((var - lv[k]) / (lv[k + 1] - lv[k]))[..., None]
+        levels = np.stack(glossy.axis_levels(img, axis, int(k.max()) + 1))
+        rows, cols = np.indices(shape[:2])
+        want = levels[k, rows, cols] + f * (levels[k + 1, rows, cols] - levels[k, rows, cols])
+        got = glossy.variable_blur_axis(img, sigma, axis)
+        assert got.shape == img.shape and got.dtype == np.float32
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
+
+
 def test_variable_blur_at_a_level_sigma_is_that_level():
     img = np.zeros((200, 3, 1), np.float32)
     img[100, 1] = 1.0
