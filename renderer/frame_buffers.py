@@ -18,6 +18,15 @@ it can differ from what is asked:
   it held the same photo array (graph values are never modified in place, so
   the same array object has the same pixels).
 
+A buffer of at least :data:`SPARE_MIN_BYTES` that had to be made new also gets
+one spare of its kind and shape, made on a helper thread and written once, so
+that its pages are in memory before a frame claims it.  A new buffer's pages
+are faulted in by the first frame that writes it: at 3840×2160 a frame's five
+layers are 370 MB, and the first full-resolution frame after a drag at proxy
+resolution (the frame before it still held by the engine's cache) spent most
+of its 335–525 ms there, 2 MB huge pages or not (the kernel may compact memory
+to find them).
+
 A buffer that anything still holds (the engine's cache, the app's viewer, a
 view of it) is never handed out.  Graph values are never written after they
 are made, so a buffer is written only by the node that takes it from the pool,
@@ -32,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .layer_support import EMPTY, Box, forget_support
+from .layer_support import EMPTY, Box, forget_support, mark_support
 
 #: Buffers smaller than this (bytes) are not pooled: a fresh one costs less than the bookkeeping.
 MIN_BYTES = 1 << 20
@@ -46,6 +55,9 @@ PER_SHAPE = 24
 MAX_BYTES = 1 << 30
 #: ``sys.getrefcount`` of a buffer only the pool holds (its slot, and the call's argument).
 _POOL_ONLY = 2
+#: Buffers made new of at least this many bytes get a spare made ahead (module docstring): a
+#: 1920×1080 three-channel layer (25 MB) and larger.
+SPARE_MIN_BYTES = 16 << 20
 
 
 @dataclass(eq=False)
@@ -72,6 +84,8 @@ class FrameBuffers:
         self._slots: dict[tuple, list[_Slot]] = {}
         self._lock = threading.Lock()
         self.reused = self.made = 0                       #: counts, for tests and benchmarks
+        self.spares = 0                                   #: spares made ahead (module docstring)
+        self._making: set[tuple] = set()                  #: keys whose spare a helper thread is making
 
     def _free_slot(self, key: tuple) -> tuple[_Claimed | None, bool]:
         """Claim a buffer of ``key`` (its kind, ``"zeros"`` or ``"photo"``, and shape) that nothing
@@ -126,7 +140,41 @@ class FrameBuffers:
             slot = _Slot(a)
             with self._lock:
                 self._slots.setdefault(key, []).append(slot)
+                spare = a.nbytes >= SPARE_MIN_BYTES and key not in self._making
+                if spare:
+                    self._making.add(key)
+            if spare:
+                threading.Thread(target=self._make_spare, args=(key,), name="neucomp-frame-spare",
+                                 daemon=True).start()
         return a, slot
+
+    def _make_spare(self, key: tuple) -> None:
+        """Make one buffer of ``key``, its pages written (zeros), and pool it as free (a helper thread)."""
+        try:
+            a = np.empty(key[1], np.float32)
+            a.fill(0.0)                     # the page faults, here rather than in a frame
+            mark_support(a, EMPTY)          # all zeros: its first user clears nothing
+            with self._lock:
+                slots = self._slots.get(key)
+                pooled = sum(x.array.nbytes for kind in self._slots.values() for x in kind)
+                # only into room the pool has: a spare never pushes out a buffer in use
+                if slots is not None and len(slots) < self.per_shape and pooled + a.nbytes <= self.max_bytes:
+                    slots.insert(0, _Slot(a))   # claimed before the buffers last used
+                    self.spares += 1
+        finally:
+            with self._lock:
+                self._making.discard(key)
+
+    def wait_for_spares(self, timeout: float = 10.0) -> bool:
+        """Whether the spares being made are done within ``timeout`` seconds (for tests and benchmarks)."""
+        import time
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            with self._lock:
+                if not self._making:
+                    return True
+            time.sleep(0.005)
+        return False
 
     def zeros(self, shape: tuple[int, ...]) -> np.ndarray:
         """An (H, W, C) float32 array of zeros, the caller's to write and then mark.

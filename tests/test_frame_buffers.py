@@ -159,3 +159,29 @@ def test_threads_never_share_a_buffer():
         t.join()
     assert not errors, errors
     assert pool.reused > 0
+
+
+def test_a_large_buffer_made_new_gets_a_spare_written_ahead():
+    """A buffer of SPARE_MIN_BYTES or more made new is followed by one spare of its shape, made
+    on a helper thread: the next frame that needs one while the first is held claims the spare
+    (all zeros, nothing made), and a small buffer gets none."""
+    from renderer.frame_buffers import SPARE_MIN_BYTES, FrameBuffers
+    pool = FrameBuffers()
+    shape = (1080, 1920, 3)
+    assert 4 * np.prod(shape) >= SPARE_MIN_BYTES
+    first = pool.zeros(shape)
+    first[5:9, 7:11] = 3.0
+    assert pool.wait_for_spares() and pool.spares == 1 and pool.made == 1
+    second = pool.zeros(shape)              # the first is still held
+    assert second is not first and pool.made == 1 and pool.reused == 1
+    assert not np.any(second)
+    photo = np.full(shape, 0.25, np.float32)
+    out = pool.photo_outside(photo, (10, 20, 30, 40))
+    assert pool.wait_for_spares() and pool.spares == 2 and pool.made == 2
+    again = pool.photo_outside(photo, (0, 5, 0, 5))     # the spare: the photo copied outside the box
+    assert again is not out and pool.made == 2
+    inside = np.zeros(shape[:2], bool)
+    inside[0:5, 0:5] = True
+    assert np.all(again[~inside] == 0.25)
+    small = pool.zeros((100, 100, 1))
+    assert pool.wait_for_spares() and pool.spares == 2 and small is not None
