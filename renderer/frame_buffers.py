@@ -50,9 +50,11 @@ MIN_BYTES = 1 << 20
 #: the cache's last, the one shown, one delivered to the GUI thread); with 8 the app's 1080p drag made
 #: 1 one-channel buffer in 25 fresh (24: none).  Only buffers in use at once are made.
 PER_SHAPE = 24
-#: At most this many bytes pooled in all (two 4K frames' five buffers are 730 MB); the free buffers of the
+#: At most this many bytes pooled in all, held buffers included (two 4K frames' five buffers are 730 MB,
+#: and a drag at 1/4 proxy pools a few hundred MB of small ones: with 1 GB the drag pushed the 4K
+#: buffers out, and the full-resolution frame after it made all five anew); the free buffers of the
 #: least recently asked-for kinds and shapes go first, and beyond it a buffer is a plain array.
-MAX_BYTES = 1 << 30
+MAX_BYTES = 2 << 30
 #: ``sys.getrefcount`` of a buffer only the pool holds (its slot, and the call's argument).
 _POOL_ONLY = 2
 #: Buffers made new of at least this many bytes get a spare made ahead (module docstring): a
