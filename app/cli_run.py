@@ -156,7 +156,9 @@ def layer_names(args) -> str | None:
 
 
 def cmd_run(args) -> int:
+    from renderer.numba_cache import warm_frame_kernels_in_background
     from .cli_shot import cmd_run_shot, wants_shot
+    warm_frame_kernels_in_background()      # beside reading the graph and the first photo
     if wants_shot(args):          # frame patterns, videos, --frames, --stable-lighting, --movie
         return cmd_run_shot(args)
     graph = load_graph(args.graph)

@@ -80,9 +80,11 @@ def run_gui(argv: list[str]) -> int:
               "under `xvfb-run -a neucomp gui`, or with QT_QPA_PLATFORM=offscreen.", file=sys.stderr)
         return EXIT_USAGE
     app = _application()
+    from renderer.numba_cache import warm_frame_kernels_in_background
     from .errors_ui import install_excepthook
     from .scene import classify_file
     from .window import MainWindow
+    warm_frame_kernels_in_background()      # beside the window's start, not in its first frame
     install_excepthook()
     window = MainWindow()
     window.show()

@@ -339,6 +339,8 @@ def _serve(fd: int) -> None:
     photos = _PhotoTokens()
     cache = FrameCache(CHILD_CACHE_BYTES)
     segment: SharedMemory | None = None
+    from renderer.numba_cache import warm_frame_kernels
+    warm_frame_kernels()                # numba's start and the kernels' loading, before the first frame
     conn.send_bytes(pickle.dumps(("ready",)))
     while True:
         try:

@@ -17,6 +17,7 @@ import contextlib
 import fcntl
 import functools
 import os
+import threading
 
 
 #: The lock file in each numba cache folder (see the module docstring).
@@ -75,3 +76,32 @@ def njit(**options):
         return dispatcher
 
     return decorate
+
+
+def warm_frame_kernels() -> None:
+    """Load the compiled kernels a frame of the default graph runs (compiling them the first time
+    on a machine), so that the first frame does not pay for it: numba's own start is about a second
+    here, a kernel's first compilation a second or two more.  The engine's own process calls it
+    before it says it is ready (:mod:`nodes.engine_process`)."""
+    import numpy as np
+
+    from . import fast_blend, glossy
+    b = np.zeros((4, 4, 3), np.float32)
+    a = np.zeros((4, 4, 1), np.float32)
+    fast_blend.blend_frame(b, a, a, b, b)
+    glossy.glossy_blur(b, np.ones((4, 4)), np.ones((4, 4)), rect=(1, 1, 3, 3))
+
+
+_WARMING: list = []
+_WARM_LOCK = threading.Lock()
+
+
+def warm_frame_kernels_in_background() -> None:
+    """:func:`warm_frame_kernels` on a daemon thread, once a process: beside the first frame's
+    other work (reading the photo, the camera, the networks' sessions) rather than in it."""
+    with _WARM_LOCK:
+        if _WARMING:
+            return
+        thread = threading.Thread(target=warm_frame_kernels, name="neucomp-warm-kernels", daemon=True)
+        _WARMING.append(thread)
+    thread.start()

@@ -75,3 +75,19 @@ def test_the_boxed_one_pass_blend_is_eq_1_for_sealed_and_writable_layers():
         got = blend_frame(photo, s, a, c, r)
         want = blend(photo, s, a, np.nan_to_num(c), r)
         assert np.array_equal(got, want), frame
+
+
+def test_warming_loads_the_frame_kernels_a_frame_runs():
+    """warm_frame_kernels leaves the compiled kernels of the Blend and the glossy blur loaded
+    (each with the signature a frame calls), as the engine's own process needs before it is ready."""
+    from renderer import fast_blend, glossy
+    from renderer.numba_cache import warm_frame_kernels, warm_frame_kernels_in_background
+    warm_frame_kernels()
+    for kernel in (fast_blend._eq1_box_kernel(), glossy._variable_blur_kernel(), glossy._reach_box_kernel()):
+        assert len(kernel.signatures) == 1, kernel
+    warm_frame_kernels_in_background()
+    warm_frame_kernels_in_background()          # once a process
+    from renderer import numba_cache
+    assert len(numba_cache._WARMING) == 1
+    numba_cache._WARMING[0].join(60)
+    assert len(fast_blend._eq1_box_kernel().signatures) == 1
