@@ -3,8 +3,10 @@ worker's last full evaluation), marked when overridden or failed; click to
 show the port full size in the viewer, right-click to override it."""
 from __future__ import annotations
 
+import time
+
 import numpy as np
-from PySide6.QtCore import QRectF, QSize, Qt, Signal
+from PySide6.QtCore import QRectF, QSize, Qt, QTimer, Signal
 from PySide6.QtGui import QColor, QFont, QIcon, QImage, QPainter, QPen, QPixmap
 from PySide6.QtWidgets import QListView, QListWidget, QListWidgetItem, QMenu, QVBoxLayout, QWidget, QLabel
 
@@ -58,6 +60,11 @@ def _tile(thumb: np.ndarray | None, port_type: PortType, text: str, overridden: 
     return pm
 
 
+#: Full results come at most this often into the layer list (seconds): a 1080p drag's frames each
+#: rebuilt it (a tile and a range a port), about 5 % of the GUI thread's time in the drag.
+REBUILD_INTERVAL_S = 0.25
+
+
 class LayersPanel(QWidget):
     """Signals ``view_requested(node, port)`` and
     ``override_requested(node, port, kind)``."""
@@ -93,6 +100,12 @@ class LayersPanel(QWidget):
         self._values: dict[tuple[str, str], object] = {}
         self._failed: dict[str, str] = {}
         self._said: dict[tuple[str, str], tuple[object, str]] = {}    # port -> (value, its description)
+        # a drag at full resolution delivers a result a frame: the list (thumbnails, each layer's
+        # range) is rebuilt at once for the first, then at most REBUILD_INTERVAL_S apart
+        self._rebuilt_at = -1e9
+        self._rebuild_timer = QTimer(self)
+        self._rebuild_timer.setSingleShot(True)
+        self._rebuild_timer.timeout.connect(self.rebuild)
         doc.graph_event.connect(self._on_event)
         doc.graph_replaced.connect(self._clear)
 
@@ -110,7 +123,11 @@ class LayersPanel(QWidget):
         self._thumbs.update(result.thumbnails)
         self._values.update(result.values)
         self._failed = dict(result.failed)
-        self.rebuild()
+        wait = self._rebuilt_at + REBUILD_INTERVAL_S - time.monotonic()
+        if wait <= 0.0:
+            self.rebuild()
+        elif not self._rebuild_timer.isActive():
+            self._rebuild_timer.start(max(1, int(wait * 1000.0)))
 
     def _describe(self, key, value) -> str:
         """:func:`describe` of a port's value, once per value object (a 1080p layer's range
@@ -125,6 +142,8 @@ class LayersPanel(QWidget):
         return text
 
     def rebuild(self) -> None:
+        self._rebuild_timer.stop()
+        self._rebuilt_at = time.monotonic()
         g = self.doc.graph
         selected = self.selected()
         self.list.clear()

@@ -251,3 +251,27 @@ def test_properties_show_the_lighting_as_a_sphere_and_a_panorama(window):
     assert label.pixmap().width() == 3 * label.pixmap().height()          # sphere + 2:1 panorama
     window.editor.select(["blend"])
     assert window.props.preview is None                                   # no lighting output there
+
+
+def test_the_layer_list_takes_a_burst_of_full_results_at_most_four_times_a_second(window, qtbot):
+    """A full-resolution drag delivers a full result a frame: the first is in the list at once,
+    the burst after it once, REBUILD_INTERVAL_S later, with the last result's values."""
+    import time
+
+    from app.display import describe
+    from app.evaluation import EvalResult
+    from app.layers_panel import REBUILD_INTERVAL_S
+    panel = window.layers
+    key = ("photo", "image")
+    values = [np.full((8, 8, 3), k, np.float32) for k in (1.0, 2.0, 3.0, 4.0, 5.0)]
+    assert len({describe(v) for v in values}) == len(values)
+    qtbot.wait(int(REBUILD_INTERVAL_S * 1000) + 50)
+    start = time.monotonic()
+    for v in values:
+        panel.show_result(EvalResult(owner=None, generation=0, primary=("blend", "composite"),
+                                     values={key: v}, full=True))
+    first = panel._rebuilt_at
+    assert first >= start and describe(values[0]) in panel.items[key].toolTip()    # at once
+    assert describe(values[-1]) not in panel.items[key].toolTip()                  # the rest held back
+    qtbot.waitUntil(lambda: describe(values[-1]) in panel.items[key].toolTip(), timeout=3000)
+    assert panel._rebuilt_at - first >= 0.8 * REBUILD_INTERVAL_S
