@@ -23,9 +23,10 @@ one spare of its kind and shape, made on a helper thread and written once, so
 that its pages are in memory before a frame claims it.  A new buffer's pages
 are faulted in by the first frame that writes it: at 3840×2160 a frame's five
 layers are 370 MB, and the first full-resolution frame after a drag at proxy
-resolution (the frame before it still held by the engine's cache) spent most
-of its 335–525 ms there, 2 MB huge pages or not (the kernel may compact memory
-to find them).
+resolution needs a second set (the engine's cache still holds the frame before
+the drag).  It took 318–371 ms in the app, most of it in those faults, 2 MB huge
+pages or not (the kernel may compact memory to find them); with the spares and
+the larger pool of :data:`MAX_BYTES`, 217–234 ms (docs/performance.md, session 17).
 
 A buffer that anything still holds (the engine's cache, the app's viewer, a
 view of it) is never handed out.  Graph values are never written after they
@@ -158,7 +159,7 @@ class FrameBuffers:
             mark_support(a, EMPTY)          # all zeros: its first user clears nothing
             with self._lock:
                 slots = self._slots.get(key)
-                pooled = sum(x.array.nbytes for kind in self._slots.values() for x in kind)
+                pooled = sum(x.array.nbytes for same in self._slots.values() for x in same)
                 # only into room the pool has: a spare never pushes out a buffer in use
                 if slots is not None and len(slots) < self.per_shape and pooled + a.nbytes <= self.max_bytes:
                     slots.insert(0, _Slot(a))   # claimed before the buffers last used
