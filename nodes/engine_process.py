@@ -340,7 +340,10 @@ def _serve(fd: int) -> None:
     cache = FrameCache(CHILD_CACHE_BYTES)
     segment: SharedMemory | None = None
     from renderer.numba_cache import warm_frame_kernels
-    warm_frame_kernels()                # numba's start and the kernels' loading, before the first frame
+    try:
+        warm_frame_kernels()            # numba's start and the kernels' loading, before the first frame
+    except Exception as exc:  # noqa: BLE001 - a frame that needs them reports the error itself
+        _log.warning("engine process: the compiled kernels did not load (%s)", exc)
     conn.send_bytes(pickle.dumps(("ready",)))
     while True:
         try:

@@ -154,8 +154,11 @@ class FrameBuffers:
     def _make_spare(self, key: tuple) -> None:
         """Make one buffer of ``key``, its pages written (zeros), and pool it as free (a helper thread)."""
         try:
-            a = np.empty(key[1], np.float32)
-            a.fill(0.0)                     # the page faults, here rather than in a frame
+            try:
+                a = np.empty(key[1], np.float32)
+                a.fill(0.0)                 # the page faults, here rather than in a frame
+            except MemoryError:
+                return                      # no spare: the frame that needs one makes it
             mark_support(a, EMPTY)          # all zeros: its first user clears nothing
             with self._lock:
                 slots = self._slots.get(key)
