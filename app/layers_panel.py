@@ -60,8 +60,9 @@ def _tile(thumb: np.ndarray | None, port_type: PortType, text: str, overridden: 
     return pm
 
 
-#: Full results come at most this often into the layer list (seconds): a 1080p drag's frames each
-#: rebuilt it (a tile and a range a port), about 5 % of the GUI thread's time in the drag.
+#: Full results come at most this often into the layer list (seconds).  A viewer drag's frames are
+#: not full results, but each step of a parameter held on its spin box's arrow, or of a scrubbed
+#: timeline, is one, and each rebuilt the list (a tile and a range a port: about 20 ms at 1080p).
 REBUILD_INTERVAL_S = 0.25
 
 
@@ -100,8 +101,8 @@ class LayersPanel(QWidget):
         self._values: dict[tuple[str, str], object] = {}
         self._failed: dict[str, str] = {}
         self._said: dict[tuple[str, str], tuple[object, str]] = {}    # port -> (value, its description)
-        # a drag at full resolution delivers a result a frame: the list (thumbnails, each layer's
-        # range) is rebuilt at once for the first, then at most REBUILD_INTERVAL_S apart
+        # a burst of full results (a parameter stepped, a timeline scrubbed): the list (thumbnails,
+        # each layer's range) is rebuilt at once for the first, then at most REBUILD_INTERVAL_S apart
         self._rebuilt_at = -1e9
         self._rebuild_timer = QTimer(self)
         self._rebuild_timer.setSingleShot(True)

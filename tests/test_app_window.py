@@ -254,8 +254,8 @@ def test_properties_show_the_lighting_as_a_sphere_and_a_panorama(window):
 
 
 def test_the_layer_list_takes_a_burst_of_full_results_at_most_four_times_a_second(window, qtbot):
-    """A full-resolution drag delivers a full result a frame: the first is in the list at once,
-    the burst after it once, REBUILD_INTERVAL_S later, with the last result's values."""
+    """A burst of full results (a parameter stepped, a timeline scrubbed): the first is in the list
+    at once, the rest once, REBUILD_INTERVAL_S later, with the last result's values."""
     import time
 
     from app.display import describe
