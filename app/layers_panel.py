@@ -62,7 +62,7 @@ def _tile(thumb: np.ndarray | None, port_type: PortType, text: str, overridden: 
 
 #: Full results come at most this often into the layer list (seconds).  A viewer drag's frames are
 #: not full results, but each step of a parameter held on its spin box's arrow, or of a scrubbed
-#: timeline, is one, and each rebuilt the list (a tile and a range a port: about 20 ms at 1080p).
+#: timeline, is one, and each rebuilt the list (a tile and a range a port: 51–63 ms at 1080p).
 REBUILD_INTERVAL_S = 0.25
 
 
