@@ -36,11 +36,24 @@ out["short"] = {"remote": sum(f.remote for f in frames), "engine": w.service.wor
 frames, steps = one_drag(150.0, ENGINE_AFTER_FRAMES + 4)          # a longer one does
 out["drags"].append({"remote": sum(f.remote for f in frames), "steps": steps})
 out["ready"] = w.service.worker.wait_engine(300)
-frames, steps = one_drag(-150.0)
-remote = [f for f in frames if f.remote and not f.full]
+# The worker evaluates a frame itself whenever the child is busy (priming after a full
+# evaluation, say): on a loaded machine one drag may find it so throughout; try up to three.
+for attempt in range(3):
+    w.service.worker.wait_engine(300)
+    frames, steps = one_drag(-150.0 if attempt % 2 == 0 else 150.0)
+    remote = [f for f in frames if f.remote and not f.full]
+    if len(remote) >= 3:
+        break
+eng = w.service.worker.engine
+out["attempts"] = attempt + 1
+out["engine"] = {"alive": eng is not None and eng.alive, "frames": eng.frames if eng is not None else None,
+                 "errors": [f.error for f in frames if f.error][:3]}
 out["drags"].append({"remote": len(remote), "steps": steps, "frames": len(frames),
                      "scales": sorted({f.proxy for f in remote}),
                      "shown_last": bool(frames) and frames[-1].full})
+if not remote:
+    print("RESULT " + json.dumps(out))
+    sys.exit(0)
 # a remote proxy frame against the full-resolution frame of its own graph, evaluated here
 f = remote[len(remote) // 2]
 got = {}
@@ -69,7 +82,7 @@ def test_proxy_drag_frames_come_from_the_engine_process(tmp_path):
     assert out["short"] == {"remote": 0, "engine": False}
     first, second = out["drags"]
     assert first["steps"] == second["steps"] == 1
-    assert second["remote"] >= 3 and second["scales"] == [2], out
+    assert second["remote"] >= 3 and second["scales"] == [2], out      # out says what the child did
     assert second["shown_last"]          # the release's full-resolution pass still comes last
     assert out["moved"]
     assert "(engine process)" in out["status"]        # the status bar says where the frame was made

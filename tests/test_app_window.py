@@ -265,7 +265,10 @@ def test_the_layer_list_takes_a_burst_of_full_results_at_most_four_times_a_secon
     key = ("photo", "image")
     values = [np.full((8, 8, 3), k, np.float32) for k in (1.0, 2.0, 3.0, 4.0, 5.0)]
     assert len({describe(v) for v in values}) == len(values)
+    assert window.service.wait_idle(60)         # no result of the window's own on the way
     qtbot.wait(int(REBUILD_INTERVAL_S * 1000) + 50)
+    qtbot.waitUntil(lambda: not panel._rebuild_timer.isActive(), timeout=3000)
+    assert time.monotonic() - panel._rebuilt_at > REBUILD_INTERVAL_S
     start = time.monotonic()
     for v in values:
         panel.show_result(EvalResult(owner=None, generation=0, primary=("blend", "composite"),
