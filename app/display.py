@@ -20,13 +20,14 @@ blue, positive orange, zero black, scaled so that the 99.5th percentile of
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import weakref
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from renderer.numba_cache import compiled_at_first_call
 
 _REC709 = np.array([0.2126, 0.7152, 0.0722], np.float32)
 
@@ -303,10 +304,11 @@ def encode_srgb8(x: np.ndarray, gain: float = 1.0) -> np.ndarray:
     flat = np.ascontiguousarray(x, dtype=np.float32).reshape(-1)
     g = max(float(gain), 1e-30)
     code = np.empty(flat.shape, np.uint8)
-    _srgb_codes_kernel()(flat, np.float32(min(1.0 / g, 3e38)), np.float32(255.0 * math.sqrt(g)), code)
+    _srgb_codes(flat, np.float32(min(1.0 / g, 3e38)), np.float32(255.0 * math.sqrt(g)), code)
     return cv2.LUT(code.reshape(x.shape[0], -1), SQRT_SRGB_LUT).reshape(x.shape)
 
 
+@compiled_at_first_call
 def _srgb_codes(flat, top, scale, code):  # pragma: no cover - compiled
     """``code[i] = round(√clip(flat[i], 0, top) · scale)`` (half to even, as OpenCV rounds), NaN to 0:
     the square-root code of :func:`encode_srgb8`.  ``flat`` (N,) float32, ``code`` (N,) uint8."""
@@ -316,13 +318,6 @@ def _srgb_codes(flat, top, scale, code):  # pragma: no cover - compiled
         v = v if v > zero else zero          # NaN and negatives to 0
         v = v if v < top else top            # +inf to the top
         code[i] = np.uint8(np.int32(np.rint(np.sqrt(v) * scale)))
-
-
-@functools.cache
-def _srgb_codes_kernel():
-    """:func:`_srgb_codes` compiled (numba is imported at the first frame shown, not with this module)."""
-    from renderer.numba_cache import njit
-    return njit(cache=True, nogil=True, error_model="numpy")(_srgb_codes)
 
 
 def _false_colour(v: np.ndarray, gain: float) -> np.ndarray:

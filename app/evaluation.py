@@ -246,7 +246,7 @@ class EvalWorker(QObject):
         graph = req.graph
         self.cache.begin(transient=req.transient)
         proxy = req.proxy if not req.full else 1      # a full evaluation is never a proxy
-        ev = Evaluator(graph, cache=self.cache, proxy=proxy)
+        ev: Evaluator | None = None        # the evaluator the primary ran in, if it ran
         res = EvalResult(req.owner, req.generation, req.primary, full=req.full, proxy=proxy, graph=graph)
         if req.primary is not None and req.primary[0] in graph.nodes:
             if req.drag and req.proxy > 1 and not req.full and self._evaluate_remote(req, res, t0):
@@ -276,6 +276,8 @@ class EvalWorker(QObject):
                                           values=dict(res.values), proxy=res.proxy, partial=True, graph=graph,
                                           wall_ms=(time.perf_counter() - t0) * 1000.0))
         if req.full:
+            if ev is None:
+                ev = Evaluator(graph, cache=self.cache, proxy=proxy)
             for node_id in graph.topological_order():
                 node = graph.nodes[node_id]
                 if not node.schema.cacheable:

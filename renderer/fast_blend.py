@@ -27,7 +27,6 @@ about 2 ms (docs/performance.md, session 17).
 """
 from __future__ import annotations
 
-import functools
 
 import cv2
 import numpy as np
@@ -35,6 +34,7 @@ import numpy as np
 from .compositing import blend
 from .frame_buffers import FRAMES
 from .layer_support import EMPTY, known_support, mark_photo_box, nonzero_box, union
+from .numba_cache import compiled_at_first_call
 
 _ONE = np.float32(1.0)
 
@@ -114,16 +114,10 @@ def _eq1_in_box(background, shadow, alpha, colour, reflection, out: np.ndarray, 
         v.flags.writeable = False
         return v
     y0, y1, x0, x1 = (int(v) for v in box)
-    _eq1_box_kernel()(*(sealed(x) for x in (background, shadow, alpha, colour, reflection)), out, y0, y1, x0, x1)
+    _eq1_box(*(sealed(x) for x in (background, shadow, alpha, colour, reflection)), out, y0, y1, x0, x1)
 
 
-@functools.cache
-def _eq1_box_kernel():
-    """:func:`_eq1_box` compiled (numba is imported at the first blend, not with this module)."""
-    from .numba_cache import njit
-    return njit(cache=True, nogil=True, error_model="numpy")(_eq1_box)
-
-
+@compiled_at_first_call
 def _eq1_box(b, s, a, c, r, out, y0, y1, x0, x1):  # pragma: no cover - compiled
     """``out[y0:y1, x0:x1] = B∘(1 − S)∘(1 − A) + C∘A + R`` in float32, in one pass.
 

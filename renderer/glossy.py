@@ -60,12 +60,13 @@ by up to 0.5 px with the sub-pixel phase).
 """
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
+from .numba_cache import compiled_at_first_call
 
 #: GGX α of the glossy reference floor (dimensionless; 0 = mirror).
 GLOSSY_ALPHA = 0.25
@@ -181,16 +182,18 @@ def variable_blur_axis(image: np.ndarray, sigma: np.ndarray, axis: int) -> np.nd
     if not np.any(var > 0):
         return img.copy()
     out = np.empty_like(img)
-    _variable_blur_kernel()(img, np.ascontiguousarray(var, np.float32), int(axis), _LEVEL_VARIANCES32, out)
+    _variable_blur_lines(img, np.ascontiguousarray(var, np.float32), int(axis), _LEVEL_VARIANCES32, out)
     return out
 
 
+@compiled_at_first_call
 def _variable_blur_lines(img, var, axis, lv, out):  # pragma: no cover - compiled
     """:func:`variable_blur_axis` of ``img`` (H, W, C) float32 with variances ``var`` (H, W)
     float32 (clipped to ``lv[-1]``) into ``out``; ``lv`` the level variances (float32)."""
     h, w, c = img.shape
     top_levels = lv.shape[0] - 1
     # the level below each σ² (how many level variances above 0 it reaches), and the deepest needed
+    below = np.zeros((h, w), np.int64)
     deepest = 0
     for y in range(h):
         for x in range(w):
@@ -198,6 +201,7 @@ def _variable_blur_lines(img, var, axis, lv, out):  # pragma: no cover - compile
             for j in range(1, top_levels):
                 if var[y, x] >= lv[j]:
                     k += 1
+            below[y, x] = k
             if k > deepest:
                 deepest = k
     top = deepest + 1
@@ -233,12 +237,8 @@ def _variable_blur_lines(img, var, axis, lv, out):  # pragma: no cover - compile
                     pyr[b + i, ch] = half * (f0 + f1)
         for i in range(n):
             y, x = (i, li) if axis == 0 else (li, i)
-            v = var[y, x]
-            k = 0
-            for j in range(1, top_levels):
-                if v >= lv[j]:
-                    k += 1
-            f = (v - lv[k]) / (lv[k + 1] - lv[k])
+            k = below[y, x]
+            f = (var[y, x] - lv[k]) / (lv[k + 1] - lv[k])
             for ch in range(c):
                 lo = np.float32(0.0)
                 hi = np.float32(0.0)
@@ -260,13 +260,6 @@ def _variable_blur_lines(img, var, axis, lv, out):  # pragma: no cover - compile
                     else:
                         hi = value
                 out[y, x, ch] = lo + f * (hi - lo)
-
-
-@functools.cache
-def _variable_blur_kernel():
-    """:func:`_variable_blur_lines` compiled (numba is imported at the first glossy blur)."""
-    from .numba_cache import njit
-    return njit(cache=True, nogil=True, error_model="numpy")(_variable_blur_lines)
 
 
 @dataclass(frozen=True, eq=False)
@@ -421,7 +414,7 @@ def glossy_blur(image: np.ndarray, kx: np.ndarray, ky: np.ndarray, rect=None,
     for weight, s in GGX_GAUSSIAN_MIXTURE:
         scale = alpha * s
         # the bounding box of the output pixels whose 3-σ reach meets the rectangle
-        cx0, cy0, cx1, cy1 = _reach_box_kernel()(kx64, ky64, scale, cap, x0, y0, x1, y1)
+        cx0, cy0, cx1, cy1 = _reach_box(kx64, ky64, scale, cap, x0, y0, x1, y1)
         sxc, syc = kx64[cy0:cy1, cx0:cx1] * scale, ky64[cy0:cy1, cx0:cx1] * scale
         half = s >= HALF_RESOLUTION_WIDTH
         rows_in_box = (max(y0, cy0) - cy0, min(y1, cy1) - cy0)
@@ -430,6 +423,7 @@ def glossy_blur(image: np.ndarray, kx: np.ndarray, ky: np.ndarray, rect=None,
     return out
 
 
+@compiled_at_first_call
 def _reach_box(kx, ky, scale, cap, x0, y0, x1, y1):  # pragma: no cover - compiled
     """``(cx0, cy0, cx1, cy1)``: the box of the pixels whose 3-σ reach (σ = ``k · scale``, capped
     at ``cap``, per axis) meets the rectangle ``[x0, x1) × [y0, y1)``, the rectangle included."""
@@ -443,13 +437,6 @@ def _reach_box(kx, ky, scale, cap, x0, y0, x1, y1):  # pragma: no cover - compil
                 cx0, cy0 = min(cx0, x), min(cy0, y)
                 cx1, cy1 = max(cx1, x + 1), max(cy1, y + 1)
     return cx0, cy0, cx1, cy1
-
-
-@functools.cache
-def _reach_box_kernel():
-    """:func:`_reach_box` compiled."""
-    from .numba_cache import njit
-    return njit(cache=True, nogil=True, error_model="numpy")(_reach_box)
 
 
 def level_sigma(level: int) -> float:

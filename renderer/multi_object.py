@@ -130,15 +130,14 @@ def world_vertices(obj, placement: Placement) -> np.ndarray:
     return placement.object_to_world_points(np.asarray(obj.mesh.vertices, np.float64))
 
 
-def world_normals(obj, placement: Placement | None) -> np.ndarray:
-    """The object's unit vertex normals (N, 3) float64 in the world frame (``placement`` None:
-    in its own frame, the array kept for it: do not write to it)."""
+def _object_normals(obj) -> np.ndarray:
+    """The object's unit vertex normals (N, 3) float64 in its own frame (built once, read-only)."""
     n = _NORMALS.get(obj)
     if n is None:
         from .prt import vertex_normals
         n = _NORMALS[obj] = vertex_normals(np.asarray(obj.mesh.vertices, np.float64), np.asarray(obj.mesh.faces))
         n.setflags(write=False)
-    return n if placement is None else n @ placement.rotation().T
+    return n
 
 
 def bounding_sphere(obj, placement: Placement) -> tuple[np.ndarray, float]:
@@ -317,7 +316,7 @@ def _cast_pair(obj, placement: Placement, other, other_placement: Placement, sam
     subset, nearest = _cast_subset(obj)
     # only the cast vertices are moved (a 10,000-vertex mug casts from 1,500)
     p = placement.object_to_world_points(np.asarray(obj.mesh.vertices, np.float64)[subset])
-    n = world_normals(obj, None)[subset] @ placement.rotation().T
+    n = _object_normals(obj)[subset] @ placement.rotation().T
     eps = 1e-4 * max(1.0, float(np.abs(p).max()))
     centre, radius = bounding_sphere(other, other_placement)
     to_c = centre - p

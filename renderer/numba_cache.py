@@ -78,6 +78,23 @@ def njit(**options):
     return decorate
 
 
+
+def compiled_at_first_call(function):
+    """``function`` compiled by :func:`njit` (``cache=True, nogil=True, error_model="numpy"``) when it
+    is first called, not when its module is imported: numba's own import takes about a second, and
+    a module whose kernel a process never runs need not pay it.  The compiled dispatcher is the
+    wrapper's ``compiled()`` (its ``signatures``, for tests)."""
+    @functools.cache
+    def compiled():
+        return njit(cache=True, nogil=True, error_model="numpy")(function)
+
+    @functools.wraps(function)
+    def call(*args):
+        return compiled()(*args)
+
+    call.compiled = compiled
+    return call
+
 def warm_frame_kernels() -> None:
     """Load the compiled kernels a frame of the default graph runs (compiling them the first time
     on a machine), so that the first frame does not pay for it: numba's own start is about a second

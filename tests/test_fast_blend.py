@@ -83,11 +83,11 @@ def test_warming_loads_the_frame_kernels_a_frame_runs():
     from renderer import fast_blend, glossy
     from renderer.numba_cache import warm_frame_kernels, warm_frame_kernels_in_background
     warm_frame_kernels()
-    for kernel in (fast_blend._eq1_box_kernel(), glossy._variable_blur_kernel(), glossy._reach_box_kernel()):
+    for kernel in (fast_blend._eq1_box.compiled(), glossy._variable_blur_lines.compiled(), glossy._reach_box.compiled()):
         assert len(kernel.signatures) == 1, kernel
     warm_frame_kernels_in_background()
     warm_frame_kernels_in_background()          # once a process
     from renderer import numba_cache
     assert len(numba_cache._WARMING) == 1
     numba_cache._WARMING[0].join(60)
-    assert len(fast_blend._eq1_box_kernel().signatures) == 1
+    assert len(fast_blend._eq1_box.compiled().signatures) == 1
