@@ -253,22 +253,22 @@ def test_properties_show_the_lighting_as_a_sphere_and_a_panorama(window):
     assert window.props.preview is None                                   # no lighting output there
 
 
-def test_the_layer_list_takes_a_burst_of_full_results_at_most_four_times_a_second(window, qtbot):
+def test_the_layer_list_takes_a_burst_of_full_results_at_most_four_times_a_second(qtbot):
     """A burst of full results (a parameter stepped, a timeline scrubbed): the first is in the list
-    at once, the rest once, REBUILD_INTERVAL_S later, with the last result's values."""
+    at once, the rest once, REBUILD_INTERVAL_S later, with the last result's values.  A panel of
+    its own on the default graph, so that no evaluation of a window's lands in the burst."""
     import time
 
     from app.display import describe
+    from app.document import Document
     from app.evaluation import EvalResult
-    from app.layers_panel import REBUILD_INTERVAL_S
-    panel = window.layers
+    from app.layers_panel import REBUILD_INTERVAL_S, LayersPanel
+    from nodes.graph_file import load_graph
+    panel = LayersPanel(Document(load_graph(RESOURCES_DIR / "graphs" / "default.json")))
+    qtbot.addWidget(panel)
     key = ("photo", "image")
     values = [np.full((8, 8, 3), k, np.float32) for k in (1.0, 2.0, 3.0, 4.0, 5.0)]
     assert len({describe(v) for v in values}) == len(values)
-    assert window.service.wait_idle(60)         # no result of the window's own on the way
-    qtbot.wait(int(REBUILD_INTERVAL_S * 1000) + 50)
-    qtbot.waitUntil(lambda: not panel._rebuild_timer.isActive(), timeout=3000)
-    assert time.monotonic() - panel._rebuilt_at > REBUILD_INTERVAL_S
     start = time.monotonic()
     for v in values:
         panel.show_result(EvalResult(owner=None, generation=0, primary=("blend", "composite"),
