@@ -346,16 +346,19 @@ def thumbnail(array: np.ndarray, max_side: int = 112) -> np.ndarray:
     import cv2
     c = array.shape[2]
     many = c not in (1, 3, 4)
-    a = np.nan_to_num(np.ascontiguousarray(array[..., :3] if c >= 3 else array[..., :1], dtype=np.float32))
+    a = np.ascontiguousarray(array[..., :3] if c >= 3 else array[..., :1], dtype=np.float32)
     h, w = a.shape[:2]
     s = min(1.0, max_side / max(h, w))
     if s < 1.0:
+        # reduced first, then cleaned: NaN and inf are replaced in the thumbnail's pixels, not
+        # in every pixel of the layer (25 ms a 1080p layer, ten of them each full evaluation)
         size = (max(1, round(w * s)), max(1, round(h * s)))
         a = cv2.resize(a, size, interpolation=cv2.INTER_AREA)
         if a.ndim == 2:
             a = a[..., None]
     elif h == 1 and w == 1:  # a constant: show a flat tile
         a = np.broadcast_to(a, (max_side // 2, max_side // 2, a.shape[2])).copy()
+    a = np.nan_to_num(a)
     signed = many or bool((a < 0).any())
     return to_rgb8(a, channel="RGB" if a.shape[2] == 3 else "c0", false_colour=signed)
 

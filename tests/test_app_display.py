@@ -220,3 +220,25 @@ def test_a_drag_s_composites_are_encoded_again_only_where_they_changed_and_equal
         assert calls == [(h, w)]
     finally:
         display.to_rgb8 = real
+
+
+def test_a_thumbnail_reduces_the_layer_before_it_replaces_nan_and_inf():
+    """A 1080p layer's thumbnail (app.display.thumbnail): the area mean of the layer, encoded;
+    a NaN or an infinity changes only the thumbnail pixels whose area holds it (NaN black,
+    +inf white), and the picture is the clean layer's everywhere else."""
+    import cv2
+    from app.display import thumbnail
+    rng = np.random.default_rng(5)
+    a = rng.random((1080, 1920, 3), dtype=np.float32) * 0.8
+    clean = thumbnail(a)
+    assert clean.shape == (63, 112, 3) and clean.dtype == np.uint8
+    assert np.array_equal(clean, to_rgb8(cv2.resize(a, (112, 63), interpolation=cv2.INTER_AREA)))
+    for value, shown in ((np.nan, 0), (np.inf, 255)):
+        b = a.copy()
+        b[500, 1000] = value
+        got = thumbnail(b)
+        differs = np.argwhere(np.any(got != clean, axis=2))
+        assert 1 <= len(differs) <= 4, differs
+        ty, tx = 500 * 63 / 1080, 1000 * 112 / 1920
+        assert np.all(np.abs(differs - [ty, tx]) <= 1.5), differs
+        assert np.all(got[tuple(differs.T)] == shown)
