@@ -182,7 +182,14 @@ class RenderedLayers:
         a = cv2.resize(self.alpha, size, interpolation=cv2.INTER_AREA).reshape(self.net_height, self.net_width, 1)
         if not premultiply:
             return a
-        c = cv2.resize(np.ascontiguousarray(arr * self.alpha), size, interpolation=cv2.INTER_AREA)
+        box = known_support(self.alpha)
+        if box is None:
+            prem = arr * self.alpha
+        else:   # 0 outside the alpha's box: multiplied only inside it (the whole frame is 20x the work)
+            y0, y1, x0, x1 = box
+            prem = np.zeros(np.broadcast_shapes(arr.shape, self.alpha.shape), np.float32)
+            prem[y0:y1, x0:x1] = arr[y0:y1, x0:x1] * self.alpha[y0:y1, x0:x1]
+        c = cv2.resize(np.ascontiguousarray(prem), size, interpolation=cv2.INTER_AREA)
         c = c.reshape(self.net_height, self.net_width, -1)
         return np.where(a > 0, c / np.where(a > 0, a, 1.0), 0.0)
 

@@ -565,3 +565,23 @@ def test_raw_composite_blends_upsampled_layers(placed_layers):
     np.testing.assert_allclose(out[inside], (L.colour + r_up)[inside], rtol=1e-6, atol=1e-7)
     with pytest.raises(InputError, match="background"):
         realtime.raw_composite(bg[:10], L)
+
+
+@pytest.mark.gl
+def test_the_network_grid_colour_is_the_area_mean_of_the_premultiplied_colour_over_that_of_alpha(placed_layers,
+                                                                                              basis_layers):
+    """``to_layer_dict("net")``'s A and C (and a per-basis C slice, whose alpha box is the same) against
+    the definition over the whole frame: A the area mean of alpha, C that of colour × alpha
+    divided by it (0 where it is 0); the product is taken in alpha's box only."""
+    import cv2
+    for layers, names in ((placed_layers, ("C",)), (basis_layers, ("C_sh0", "C_sh3"))):
+        net = layers.to_layer_dict("net")
+        size = (layers.net_width, layers.net_height)
+        a = cv2.resize(layers.alpha, size, interpolation=cv2.INTER_AREA)[..., None]
+        np.testing.assert_array_equal(net["A"], a)
+        for name in names:
+            full = layers.colour if name == "C" else layers.basis["C"][int(name[-1])]
+            c = cv2.resize(np.ascontiguousarray(full * layers.alpha), size, interpolation=cv2.INTER_AREA)
+            want = np.where(a > 0, c / np.where(a > 0, a, 1.0), 0.0)
+            assert np.abs(want).max() > 0
+            np.testing.assert_array_equal(net[name], want.astype(np.float32), err_msg=name)
