@@ -186,6 +186,26 @@ class ShadowFieldRenderer(GLOwner):
         sdiffn : (rh, rw) float32
             Row 0 at the top of ``rect``; 0 off the floor and beyond the field.
         """
+        return self.render_sum([(field, square_obj, pose, m_rot)], intrinsics, rect, c, den)
+
+    def render_sum(self, items, intrinsics, rect, c: np.ndarray, den: float
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The sum of several objects' shadow layers (:meth:`render`) in one pass.
+
+        Parameters
+        ----------
+        items : sequence of (field, square_obj, pose, m_rot)
+            Per object, :meth:`render`'s arguments of that name.
+        intrinsics, rect, c, den
+            As in :meth:`render`; ``rect`` holds every object's square.
+
+        Returns
+        -------
+        As :meth:`render`: the layers summed over the objects.  The squares are drawn in
+        turn with additive blending into one set of attachments (the outputs are linear
+        in the numerators), read back once: float32 sums in the objects' order, as the
+        numpy sum of the objects' layers.
+        """
         if self._deleted:
             raise RuntimeError("ShadowFieldRenderer used after delete()")
         self._check_thread()
@@ -195,31 +215,39 @@ class ShadowFieldRenderer(GLOwner):
         fb = self._framebuffer(rw, rh)
         fx, fy, cx, cy = intrinsics
         cam = pyrender.IntrinsicsCamera(fx, fy, cx - x0, cy - y0, znear=1.0, zfar=1e7)
-        pv = _view_projection(pose, cam, rw, rh)      # the rectangle's, whatever the buffer's size
         program = self._use_program()
-        self._bind_field(field, program)
         loc = gl.glGetUniformLocation
-        gl.glUniformMatrix4fv(loc(program, "PV"), 1, gl.GL_TRUE, pv)
-        gl.glUniform1fv(loc(program, "M"), 81, np.ascontiguousarray(m_rot, np.float32).reshape(-1))
         gl.glUniform1fv(loc(program, "cs"), 9, (np.asarray(c, np.float64) / den).astype(np.float32))
         gl.glUniform1fv(loc(program, "c"), 9, np.asarray(c, np.float32))
-
-        quad = np.ascontiguousarray(square_obj, np.float32)
-        indices = np.array([0, 2, 3, 0, 3, 1], np.uint32)
+        quads = np.concatenate([np.asarray(square, np.float32).reshape(4, 3) for _, square, _, _ in items])
+        indices = np.concatenate([np.array([0, 2, 3, 0, 3, 1]) + 4 * k for k in range(len(items))]).astype(np.uint32)
         planes = np.empty((3, rh, rw, 4), np.float32)
-        with self._triangles.bound(quad, indices):
+        with self._triangles.bound(quads, indices):
             gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, fb)
             gl.glViewport(0, 0, rw, rh)
             gl.glDisable(gl.GL_DEPTH_TEST)
             gl.glDisable(gl.GL_CULL_FACE)
-            gl.glDisable(gl.GL_BLEND)
             gl.glDisable(gl.GL_MULTISAMPLE)
             gl.glEnable(gl.GL_SCISSOR_TEST)
             gl.glScissor(0, 0, rw, rh)
             gl.glDrawBuffers(3, [gl.GL_COLOR_ATTACHMENT0 + i for i in range(3)])
             gl.glClearColor(0.0, 0.0, 0.0, 0.0)
             gl.glClear(gl.GL_COLOR_BUFFER_BIT)
-            gl.glDrawElements(gl.GL_TRIANGLES, 6, gl.GL_UNSIGNED_INT, ctypes.c_void_p(0))
+            if len(items) > 1:      # dst + src: the clear's 0 plus each object's layers in turn
+                gl.glEnable(gl.GL_BLEND)
+                gl.glBlendEquation(gl.GL_FUNC_ADD)
+                gl.glBlendFunc(gl.GL_ONE, gl.GL_ONE)
+            else:
+                gl.glDisable(gl.GL_BLEND)
+            try:
+                for k, (field, _, pose, m_rot) in enumerate(items):
+                    self._bind_field(field, program)
+                    gl.glUniformMatrix4fv(loc(program, "PV"), 1, gl.GL_TRUE,
+                                          _view_projection(pose, cam, rw, rh))  # the rectangle's, whatever the buffer's
+                    gl.glUniform1fv(loc(program, "M"), 81, np.ascontiguousarray(m_rot, np.float32).reshape(-1))
+                    gl.glDrawElements(gl.GL_TRIANGLES, 6, gl.GL_UNSIGNED_INT, ctypes.c_void_p(24 * k))
+            finally:
+                gl.glDisable(gl.GL_BLEND)
             for i in range(3):
                 gl.glReadBuffer(gl.GL_COLOR_ATTACHMENT0 + i)
                 _read_pixels_into(planes[i], gl.GL_RGBA)

@@ -109,7 +109,7 @@ from .multi_object import PlacedObject, check_scene, floor_numerator
 from .placement import Placement
 from .realtime_layers import FLOOR_ALBEDO, RenderedLayers, raw_composite, upsample
 from .realtime_object import PreparedObject, _Geometry, prepare_object
-from .realtime_view import NET_SHORT_SIDE, View, make_view, net_size, screen_rect
+from .realtime_view import NET_SHORT_SIDE, View, disjoint_groups, make_view, net_size, screen_rect
 from .real_boxes import box_shadow_layers, scene_problems, split_scene
 from .sh import FLOOR_DENOMINATOR, SH_COUNT
 
@@ -371,7 +371,10 @@ class LayerRenderer(GLOwner):
         try:
             # ---- full resolution: colour and alpha (and the objects' masks)
             t = time.perf_counter()
-            prem, cov = self._draw("full", geometry, pose, view.intrinsics, rect, values, near, far, cull)
+            if several and not boxes:
+                prem, cov = self._draw_apart(geometry, values, objects, view, pose, rect, near, far)
+            else:
+                prem, cov = self._draw("full", geometry, pose, view.intrinsics, rect, values, near, far, cull)
             masks_prem = None
             if several:
                 if mask_channels:
@@ -398,8 +401,7 @@ class LayerRenderer(GLOwner):
             else:
                 shadow_inputs = raw_shadow = sdiffn = None
                 cf = c.astype(np.float32)
-                layers_k = [self._shadow_on_gl(o.object, o.placement, view, o.placement.world_to_object() @ view.pose,
-                                               part.m_rot, c, den) for o, part in grounded]
+                layers_k = [self._shadows_on_gl(grounded, view, c, den)] if grounded else []
                 layers_k += [(n_k * (cf / np.float32(den)), (n_k @ (cf / np.float32(den)))[..., None],
                               (n_k @ cf)[..., None]) for n_k in raised]
                 for si_k, raw_k, num_k in layers_k:
@@ -508,22 +510,51 @@ class LayerRenderer(GLOwner):
         return self._pool
 
     # ------------------------------------------------------------- helpers
-    def _draw(self, which: str, geometry: _Geometry, pose, intrinsics, rect, values, near, far, cull):
+    def _draw(self, which: str, geometry: _Geometry, pose, intrinsics, rect, values, near, far, cull,
+              capacity: tuple[int, int] | None = None):
         """Rasterise ``values`` in the image rectangle ``rect`` of a camera with ``intrinsics``.
 
-        Returns premultiplied values (rh, rw, K) and coverage (rh, rw) of the rectangle.
+        ``capacity`` (w, h): the largest rectangle of this frame's draws (the buffers are sized
+        for it, not resized between them).  Returns premultiplied values (rh, rw, K) and
+        coverage (rh, rw) of the rectangle.
         """
         fx, fy, cx, cy = intrinsics
         x0, y0, x1, y1 = rect
         rw, rh = x1 - x0, y1 - y0
         f = 2 if SUPERSAMPLING == "ordered" else 1
         r = self._renderers[which]
-        bw, bh = buffer_size(rw * f, rh * f, (r.width, r.height))   # a moving object keeps its buffers
+        cw, ch = capacity or (rw, rh)
+        bw, bh = buffer_size(cw * f, ch * f, (r.width, r.height))   # a moving object keeps its buffers
         if (r.width, r.height) != (bw, bh):
             r.resize(bw, bh)
         cam = pyrender.IntrinsicsCamera(f * fx, f * fy, f * (cx - x0), f * (cy - y0), znear=near, zfar=far)
         return r.render(geometry, pose, cam, values, cull_back_faces=cull, region=(rw * f, rh * f),
                         downsample=f)
+
+    def _draw_apart(self, geometry: list, values: list, objects, view: View, pose, rect, near, far):
+        """The full-resolution draw of several objects in ``rect`` (their union), each group of
+        objects whose screen rectangles overlap drawn in its own rectangle
+        (:func:`renderer.realtime_view.disjoint_groups`): llvmpipe's cost is the rectangle's
+        pixels (three objects apart in a 1080p photo: their union is about three times their
+        rectangles), and objects in rectangles that do not overlap cannot hide each other.
+        Premultiplied values (rh, rw, K) and coverage (rh, rw) of ``rect``, as :meth:`_draw`."""
+        own = [_box_rect(view, o.placement.object_to_world_points(o.object.box_corners), net=False)[0]
+               for o in objects]
+        groups = disjoint_groups(own)
+        if len(groups) <= 1:
+            cull = all(o.object.closed for o in objects)
+            return self._draw("full", geometry, pose, view.intrinsics, rect, values, near, far, cull)
+        x0, y0, x1, y1 = rect
+        prem = np.zeros((y1 - y0, x1 - x0, values[0].shape[1]), np.float32)
+        cov = np.zeros((y1 - y0, x1 - x0), np.float32)
+        capacity = (max(g[2] - g[0] for _, g in groups), max(g[3] - g[1] for _, g in groups))
+        for members, (gx0, gy0, gx1, gy1) in groups:
+            p, c = self._draw("full", [geometry[i] for i in members], pose, view.intrinsics, (gx0, gy0, gx1, gy1),
+                              [values[i] for i in members], near, far,
+                              all(objects[i].object.closed for i in members), capacity=capacity)
+            prem[gy0 - y0:gy1 - y0, gx0 - x0:gx1 - x0] = p
+            cov[gy0 - y0:gy1 - y0, gx0 - x0:gx1 - x0] = c
+        return prem, cov
 
     @staticmethod
     def _field_square(obj: PreparedObject, placement: Placement, view: View):
@@ -536,16 +567,24 @@ class LayerRenderer(GLOwner):
         rect, _ = _box_rect(view, placement.object_to_world_points(square), net=True)
         return square, rect
 
-    def _shadow_on_gl(self, obj: PreparedObject, placement: Placement, view: View, pose, m_rot, c, den):
-        """``shadow_inputs`` (h, w, 9), ``raw_shadow`` and ``sdiffn`` (h, w, 1) by :mod:`renderer.gl_shadow`."""
+    def _shadows_on_gl(self, grounded, view: View, c, den):
+        """The objects' summed ``shadow_inputs`` (h, w, 9), ``raw_shadow`` and ``sdiffn`` (h, w, 1)
+        by :mod:`renderer.gl_shadow`, in one pass over the rectangle holding their fields'
+        squares; ``grounded`` is a sequence of ``(placed object, part)`` (its ``m_rot``)."""
         h, w = view.net_height, view.net_width
-        square, rect = self._field_square(obj, placement, view)
         si = np.zeros((h, w, SH_COUNT), np.float32)
         raw = np.zeros((h, w, 1), np.float32)
         num = np.zeros((h, w, 1), np.float32)
-        if rect is not None:
-            x0, y0, x1, y1 = rect
-            a, b, d = self._shadow_gl.render(obj.prt.shadow, square, pose, view.net_intrinsics, rect, m_rot, c, den)
+        items, rects = [], []
+        for o, part in grounded:
+            square, rect = self._field_square(o.object, o.placement, view)
+            if rect is not None:
+                items.append((o.object.prt.shadow, square, o.placement.world_to_object() @ view.pose, part.m_rot))
+                rects.append(rect)
+        if items:
+            r = np.array(rects)
+            x0, y0, x1, y1 = int(r[:, 0].min()), int(r[:, 1].min()), int(r[:, 2].max()), int(r[:, 3].max())
+            a, b, d = self._shadow_gl.render_sum(items, view.net_intrinsics, (x0, y0, x1, y1), c, den)
             si[y0:y1, x0:x1], raw[y0:y1, x0:x1, 0], num[y0:y1, x0:x1, 0] = a, b, d
         return si, raw, num
 

@@ -220,3 +220,37 @@ def screen_rect(pixels: np.ndarray, depth: np.ndarray, width: int, height: int,
     if x1 <= x0 or y1 <= y0:
         return None
     return x0, y0, x1, y1
+
+
+def disjoint_groups(rects) -> list[tuple[list[int], tuple[int, int, int, int]]]:
+    """The rectangles gathered into groups whose bounding rectangles do not overlap.
+
+    Parameters
+    ----------
+    rects : sequence of (x0, y0, x1, y1) ints or None
+        Half-open pixel rectangles (None: nothing to draw; left out).
+
+    Returns
+    -------
+    list of (indices, (x0, y0, x1, y1))
+        Each group's indices into ``rects`` (ascending) and the rectangle
+        bounding its members; no two groups' rectangles share a pixel, so
+        what is drawn in one cannot hide what is drawn in another.  Ordered by
+        their first index.
+    """
+    groups = [([i], tuple(int(v) for v in r)) for i, r in enumerate(rects) if r is not None]
+    merged = True
+    while merged:           # a merged rectangle may reach a third one: again until none overlap
+        merged = False
+        for a in range(len(groups)):
+            for b in range(a + 1, len(groups)):
+                (ia, ra), (ib, rb) = groups[a], groups[b]
+                if ra[0] < rb[2] and rb[0] < ra[2] and ra[1] < rb[3] and rb[1] < ra[3]:
+                    groups[a] = (sorted(ia + ib), (min(ra[0], rb[0]), min(ra[1], rb[1]),
+                                                   max(ra[2], rb[2]), max(ra[3], rb[3])))
+                    del groups[b]
+                    merged = True
+                    break
+            if merged:
+                break
+    return sorted(groups, key=lambda g: g[0][0])

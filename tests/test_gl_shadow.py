@@ -72,3 +72,33 @@ def test_layer_renderer_uses_it_and_agrees_with_the_per_basis_lookup(tmp_path):
         assert np.abs(y).max() > 0.1
         np.testing.assert_allclose(x, y, atol=2e-4 * np.abs(y).max(), err_msg=name)
     assert a.raw_shadow.min() < 0.7     # the teapot's shadow is in the compared frame
+
+
+def test_several_fields_in_one_pass_are_the_sum_of_their_own_passes():
+    """render_sum: three placed fields drawn in turn with additive blending into one rectangle
+    equal the float32 sum of each one's own render pasted into it (outputs are linear in the
+    numerators); the squares overlap, so the sums are exercised where fields meet."""
+    rng = np.random.default_rng(9)
+    camera = PhotoCamera(fov_y_deg=50.0, height_mm=400.0, pitch_deg=28.0)
+    view = make_view(camera, 640, 360, 96)
+    h, w = view.net_height, view.net_width
+    den = float(FLOOR_DENOMINATOR @ LIGHT)
+    items = []
+    for placement in (Placement(0.0, 0.0, 0.0), Placement(120.0, -40.0, 37.0, 1.2), Placement(-90.0, 60.0, -80.0)):
+        field = _field(rng)
+        gy, gx = field.shape
+        lo, hi = field.origin_xy - field.cell_mm, field.origin_xy + field.cell_mm * np.array([gx, gy])
+        square = np.array([[x, y, 0.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])])
+        m_rot = prt.object_frame_lighting(np.eye(SH_COUNT), placement.yaw_deg).T
+        items.append((field, square, placement.world_to_object() @ view.pose, m_rot))
+    rect = (0, 0, w, h)
+    with ShadowFieldRenderer() as r:
+        own = [r.render(f, sq, pose, view.net_intrinsics, rect, m, LIGHT, den) for f, sq, pose, m in items]
+        together = r.render_sum(items, view.net_intrinsics, rect, LIGHT, den)
+        again = r.render(*items[0][:3], view.net_intrinsics, rect, items[0][3], LIGHT, den)
+    for k, name in enumerate(("shadow_inputs", "raw_shadow", "sdiffn")):
+        want = (own[0][k] + own[1][k]) + own[2][k]
+        overlap = np.sum([np.abs(o[k]).reshape(h, w, -1).sum(axis=-1) > 0 for o in own], axis=0) >= 2
+        assert overlap.sum() > 20, name
+        np.testing.assert_array_equal(together[k], want, err_msg=name)
+        np.testing.assert_array_equal(again[k], own[0][k], err_msg=name)      # the blend state is undone

@@ -241,7 +241,7 @@ def test_a_failed_frame_leaves_the_renderer_working(star, monkeypatch):
         with monkeypatch.context() as m:
             def broken(*args, **kwargs):
                 raise RuntimeError("the shadow draw failed")
-            m.setattr(r, "_shadow_on_gl", broken)
+            m.setattr(r, "_shadows_on_gl", broken)
             with pytest.raises(RuntimeError, match="shadow draw failed"):
                 r.render(star, PLACED, CAM, LIGHT, W, H)
         again = r.render(star, PLACED, CAM, LIGHT, W, H)
