@@ -149,6 +149,58 @@ def test_objects_shadow_each_other(renderer, ball, block):
     assert np.array_equal(with_.alpha, without.alpha)
 
 
+def test_objects_apart_on_screen_are_drawn_in_their_own_rectangles_as_in_one(renderer, ball, block, monkeypatch):
+    """Three objects, two of them overlapping on screen and one apart: the colour draw makes two
+    groups (renderer.realtime_view.disjoint_groups) and the frame equals the one drawn in their
+    union rectangle (disjoint_groups forced to one group): colour, alpha and masks (a sample
+    right on an edge may fall the other way: one supersample in a few pixels at most)."""
+    import renderer.realtime as rt
+    from renderer.realtime_view import disjoint_groups
+    scene = (PlacedObject("ball", ball, Placement(x_mm=-500.0, y_mm=300.0)),
+             PlacedObject("block", block, Placement(x_mm=300.0, y_mm=100.0, yaw_deg=20.0)),
+             PlacedObject("ball2", ball, Placement(x_mm=420.0, y_mm=140.0)))
+    groups = []
+
+    def spy(rects):
+        groups.append(disjoint_groups(rects))
+        return groups[-1]
+    monkeypatch.setattr(rt, "disjoint_groups", spy)
+    apart = renderer.render_scene(scene, CAMERA, LIGHT, W, H, short_side=H)
+    assert [g[0] for g in groups[-1]] == [[0], [1, 2]]
+    monkeypatch.setattr(rt, "disjoint_groups", lambda rects: [([i for i, r in enumerate(rects) if r is not None],
+                                                               (0, 0, W, H))])
+    together = renderer.render_scene(scene, CAMERA, LIGHT, W, H, short_side=H)
+    assert together.alpha.sum() > 500
+    # the same pixels, up to float32 rounding of the projection (its origin is the rectangle's)
+    np.testing.assert_allclose(apart.colour, together.colour, atol=1e-5)
+    for a, b in ((apart.alpha, together.alpha), (apart.object_masks, together.object_masks)):
+        assert np.abs(a - b).max() <= 0.25 and (np.abs(a - b) > 1e-6).sum() <= 4
+
+
+def test_disjoint_groups_never_overlap_and_hold_every_rectangle_once():
+    """disjoint_groups on random rectangles: every non-None index in exactly one group, each
+    group's rectangle the bounds of its members, no two groups' rectangles overlapping, and
+    rectangles that overlap in one group."""
+    from renderer.realtime_view import disjoint_groups
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        rects = []
+        for _ in range(rng.integers(0, 9)):
+            x0, y0 = rng.integers(0, 200, 2)
+            rects.append(None if rng.random() < 0.15 else
+                         (int(x0), int(y0), int(x0 + rng.integers(1, 60)), int(y0 + rng.integers(1, 60))))
+        groups = disjoint_groups(rects)
+        members = sorted(i for g, _ in groups for i in g)
+        assert members == [i for i, r in enumerate(rects) if r is not None]
+        for g, box in groups:
+            rs = np.array([rects[i] for i in g])
+            assert box == (rs[:, 0].min(), rs[:, 1].min(), rs[:, 2].max(), rs[:, 3].max())
+        for a in range(len(groups)):
+            for b in range(a + 1, len(groups)):
+                ra, rb = groups[a][1], groups[b][1]
+                assert not (ra[0] < rb[2] and rb[0] < ra[2] and ra[1] < rb[3] and rb[1] < ra[3])
+
+
 def test_a_raised_object_casts_the_shadow_its_floor_field_gives(renderer, block):
     # Ray cast (z > 0, a hair above the floor) against the precomputed field (z = 0).
     on = renderer.render_scene((PlacedObject("block", block, Placement(y_mm=100.0)),), CAMERA, LIGHT, W, H,
