@@ -24,7 +24,12 @@ their arrays cost more to copy across than the GIL costs them on two cores
 (1080p 18 fps either way; 4K 8.6 -> 5.5 fps).  The worker starts the process
 at the first drag of :data:`ENGINE_AFTER_FRAMES` proxy frames or more,
 primes its cache after every full evaluation from then on, and evaluates a frame itself whenever the process
-is not ready, busy priming, or answers with an error.
+is not ready, busy priming, or answers with an error.  The full-resolution
+frame after such a drag is made here while the cache still holds the frame
+before it, so it needs a second set of frame buffers: at the drag's first frame
+from the process the worker has them made ahead
+(:meth:`renderer.frame_buffers.FrameBuffers.reserve`, with the counts of its
+last full-resolution frame).
 """
 from __future__ import annotations
 
@@ -46,6 +51,7 @@ from nodes.frame_cache import FrameCache
 from nodes.graph import Graph
 from nodes.types import PortType
 from renderer.errors import NeucompError
+from renderer.frame_buffers import FRAMES
 
 from .display import thumbnail_for
 from .settings import logger
@@ -138,6 +144,10 @@ class EvalWorker(QObject):
         self._engine_lock = threading.Lock()
         self.engine: EngineProcess | None = None
         self._drag_frames = 0          # proxy frames of the drag in progress, before the engine process
+        #: the frame buffers the last full-resolution frame here took (renderer.frame_buffers), and
+        #: whether the drag in the engine process has had them made ahead for the frame after it
+        self._full_frame_buffers: dict = {}
+        self._buffers_reserved = True
 
     def warm_up(self) -> None:
         """Import what the viewer's first click needs on the worker's thread, once (from any
@@ -255,7 +265,13 @@ class EvalWorker(QObject):
             try:
                 # a graph that cannot run at the proxy size (a layer of a fixed
                 # size, say) runs this frame at full resolution
-                values, _, _ = evaluate_targets(graph, self.cache, [req.primary], proxy, evaluators)
+                if proxy == 1:
+                    FRAMES.count_from()
+                try:
+                    values, _, _ = evaluate_targets(graph, self.cache, [req.primary], proxy, evaluators)
+                finally:
+                    if proxy == 1:
+                        self._note_full_frame(FRAMES.counted(), evaluators)
                 res.value = res.values[req.primary] = values[req.primary]
             except NodeError as exc:
                 res.error = str(exc)
@@ -329,9 +345,22 @@ class EvalWorker(QObject):
             return False        # this thread evaluates it (and gives any error its own way)
         res.value = res.values[req.primary] = outcome.values[req.primary]
         res.proxy, res.report, res.remote = outcome.proxy, outcome.report, True
+        if not self._buffers_reserved:
+            # The frame after this drag is evaluated here, at full resolution, while the cache
+            # still holds the frame before it: its buffers are made now, not faulted in then
+            # (a 4K frame's are 370 MB; docs/performance.md, session 19).
+            self._buffers_reserved = True
+            FRAMES.reserve(self._full_frame_buffers)
         _merge(res.runs, outcome.report)
         res.wall_ms = (time.perf_counter() - t0) * 1000.0
         return True
+
+    def _note_full_frame(self, buffers: dict, evaluators: list) -> None:
+        """After a primary evaluated here at full resolution: the frame buffers it took, for the
+        drag in the engine process to have made ahead (:meth:`_evaluate_remote`)."""
+        if evaluators and evaluators[-1].proxy == 1 and buffers:
+            self._full_frame_buffers = buffers
+            self._buffers_reserved = False
 
     def _prime(self, req: EvalRequest) -> None:
         """After a full evaluation: the engine process evaluates the primary too, at the drag's

@@ -28,6 +28,13 @@ the drag).  It took 318–371 ms in the app, most of it in those faults, 2 MB hu
 pages or not (the kernel may compact memory to find them); with the spares and
 the larger pool of :data:`MAX_BYTES`, 217–234 ms (docs/performance.md, session 17).
 
+Spares come one a shape, and only once a frame has had to make a buffer.  When the
+frames of a drag are made in the engine's own process, the app's worker knows what
+the frame after the release will take: :meth:`FrameBuffers.count_from` and
+:meth:`FrameBuffers.counted` count what its last full-resolution frame took, and
+:meth:`FrameBuffers.reserve` makes that many free buffers on a helper thread at
+the lowest CPU priority while the drag runs (docs/performance.md, session 19).
+
 A buffer that anything still holds (the engine's cache, the app's viewer, a
 view of it) is never handed out.  Graph values are never written after they
 are made, so a buffer is written only by the node that takes it from the pool,
@@ -35,6 +42,7 @@ before the value leaves the node.
 """
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import weakref
@@ -89,6 +97,65 @@ class FrameBuffers:
         self.reused = self.made = 0                       #: counts, for tests and benchmarks
         self.spares = 0                                   #: spares made ahead (module docstring)
         self._making: set[tuple] = set()                  #: keys whose spare a helper thread is making
+        self._counting: dict[tuple, int] | None = None    #: large buffers handed out since count_from()
+        self.reserved = 0                                 #: buffers made ahead by reserve()
+
+    def _counted(self, key: tuple) -> None:
+        if self._counting is not None:
+            self._counting[key] = self._counting.get(key, 0) + 1
+
+    def count_from(self) -> None:
+        """Start counting the pooled buffers handed out (claimed or made), by kind and shape,
+        until :meth:`counted`: what one frame takes."""
+        with self._lock:
+            self._counting = {}
+
+    def counted(self) -> dict[tuple, int]:
+        """The counts since :meth:`count_from` (``{(kind, shape): buffers}``), and stop counting."""
+        with self._lock:
+            out, self._counting = self._counting or {}, None
+        return out
+
+    def free_count(self, key: tuple) -> int:
+        """How many buffers of ``key`` (kind, shape) nothing but the pool holds."""
+        with self._lock:
+            return sum(1 for s in self._slots.get(key, ()) if sys.getrefcount(s.array) == _POOL_ONLY)
+
+    def reserve(self, counts: dict[tuple, int], wait: bool = False) -> threading.Thread:
+        """Make, on a helper thread, free buffers until the pool holds ``counts[key]`` free
+        buffers of each key, their pages written: the frame that :meth:`counted` said takes
+        them then faults in none (a full-resolution frame after a drag evaluated elsewhere,
+        the engine's process, while the frame before the drag still holds a set of them).
+
+        Only into the pool's room: free buffers of the least recently asked-for keys are
+        dropped for them, never held ones; what does not fit is left to the frame.  ``wait``:
+        return once done.  Returns the helper thread.
+        """
+        thread = threading.Thread(target=self._reserve, args=(dict(counts),), name="neucomp-frame-reserve",
+                                  daemon=True)
+        thread.start()
+        if wait:
+            thread.join()
+        return thread
+
+    def _reserve(self, counts: dict[tuple, int]) -> None:
+        _lowest_priority()
+        for key, n in counts.items():
+            kind, shape = key
+            for _ in range(max(0, int(n) - self.free_count(key))):
+                with self._lock:
+                    slots = self._slots.get(key, [])
+                    if len(slots) >= self.per_shape or not self._make_room(int(np.prod(shape)) * 4, drop_held=False):
+                        return
+                try:
+                    a = np.empty(shape, np.float32)
+                    a.fill(0.0)                 # the page faults, here rather than in a frame
+                except MemoryError:
+                    return
+                mark_support(a, EMPTY)          # all zeros: its first user clears nothing
+                with self._lock:
+                    self._slots.setdefault(key, []).insert(0, _Slot(a))
+                    self.reserved += 1
 
     def _free_slot(self, key: tuple) -> tuple[_Claimed | None, bool]:
         """Claim a buffer of ``key`` (its kind, ``"zeros"`` or ``"photo"``, and shape) that nothing
@@ -100,6 +167,7 @@ class FrameBuffers:
         for the new one, which a drag's next frame is likely to free.
         """
         with self._lock:
+            self._counted(key)
             slots = self._slots.pop(key, [])
             self._slots[key] = slots                    # most recently used key last
             for slot in slots:
@@ -115,12 +183,12 @@ class FrameBuffers:
                 del slots[0]
             return None, self._make_room(int(np.prod(key[1])) * 4)
 
-    def _make_room(self, incoming: int) -> bool:
-        """Drop buffers, least recently asked-for kinds and shapes first (free ones, then held
-        ones, which their holders keep), until ``incoming`` more bytes fit in :attr:`max_bytes`;
-        whether they do (called under the lock)."""
+    def _make_room(self, incoming: int, drop_held: bool = True) -> bool:
+        """Drop buffers, least recently asked-for kinds and shapes first (free ones, then, when
+        ``drop_held``, held ones, which their holders keep), until ``incoming`` more bytes fit in
+        :attr:`max_bytes`; whether they do (called under the lock)."""
         total = incoming + sum(s.array.nbytes for slots in self._slots.values() for s in slots)
-        for held in (False, True):
+        for held in (False, True) if drop_held else (False,):
             for key in list(self._slots):
                 if total <= self.max_bytes:
                     return True
@@ -249,6 +317,17 @@ class FrameBuffers:
         """Drop every pooled buffer (those still in use stay with their holders)."""
         with self._lock:
             self._slots.clear()
+
+
+def _lowest_priority() -> None:
+    """Give the calling thread the lowest CPU priority (Linux: ``setpriority`` of its thread id;
+    elsewhere that call would lower the whole process, so nothing).  Buffers made ahead are
+    faulted in while a drag runs: at nice 19 they take what the drag's threads leave."""
+    if sys.platform.startswith("linux"):
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+        except OSError:
+            pass
 
 
 @dataclass(eq=False)

@@ -45,6 +45,8 @@ for attempt in range(3):
     if len(remote) >= 3:
         break
 eng = w.service.worker.engine
+from renderer.frame_buffers import FRAMES
+out["reserved"] = FRAMES.reserved   # the release's frame's buffers, made during the drag
 out["attempts"] = attempt + 1
 out["engine"] = {"alive": eng is not None and eng.alive, "frames": eng.frames if eng is not None else None,
                  "errors": [f.error for f in frames if f.error][:3]}
@@ -78,12 +80,13 @@ print("RESULT " + json.dumps(out))
 @pytest.mark.skipif(not enabled(), reason="the engine process is POSIX only")
 def test_proxy_drag_frames_come_from_the_engine_process(tmp_path):
     out = run_window_script(_SCRIPT, DEFAULT, tmp_path=tmp_path)
-    assert out["proxy_on"] and out["ready"]
+    assert out["proxy_on"] and out["ready"], out          # out says whether the child started
     assert out["short"] == {"remote": 0, "engine": False}
     first, second = out["drags"]
     assert first["steps"] == second["steps"] == 1
     assert second["remote"] >= 3 and second["scales"] == [2], out      # out says what the child did
     assert second["shown_last"]          # the release's full-resolution pass still comes last
+    assert out["reserved"] > 0           # its frame buffers were made ahead, while the child drew the drag
     assert out["moved"]
     assert "(engine process)" in out["status"]        # the status bar says where the frame was made
     # the frame the child made is this process's full frame, area-averaged (but at edges)

@@ -185,3 +185,51 @@ def test_a_large_buffer_made_new_gets_a_spare_written_ahead():
     assert np.all(again[~inside] == 0.25)
     small = pool.zeros((100, 100, 1))
     assert pool.wait_for_spares() and pool.spares == 2 and small is not None
+
+
+def test_a_frame_counted_and_reserved_is_made_again_from_free_buffers_while_the_first_is_held():
+    """count_from/counted tell what one frame took, by kind and shape; reserve makes free buffers
+    up to those counts (pages written, all zeros): a second frame like it, while everything of the
+    first is still held, makes no buffer and gets what a fresh one holds."""
+    pool = FrameBuffers()
+    big, small = (1080, 1920, 3), (1080, 1920, 1)
+    photo = np.full(big, 0.5, np.float32)
+
+    def frame():
+        layers = [pool.zeros(big), pool.zeros(big), pool.zeros(small)]
+        for a in layers:
+            a[100:200, 300:400] = 7.0
+            mark_support(a, (100, 200, 300, 400))
+        return layers + [pool.photo_outside(photo, (100, 200, 300, 400))]
+
+    pool.count_from()
+    first = frame()
+    counts = pool.counted()
+    assert counts == {("zeros", big): 2, ("zeros", small): 1, ("photo", big): 1}
+    assert pool.counted() == {}                       # counting stopped
+    pool.wait_for_spares()
+    pool.reserve(counts, wait=True)
+    assert {k: pool.free_count(k) for k in counts} == counts
+    made = pool.made
+    second = frame()
+    assert pool.made == made
+    assert all(a is not b for a, b in zip(first, second))
+    outside = np.ones(big[:2], bool)
+    outside[100:200, 300:400] = False
+    assert all(not np.any(a[outside]) for a in second[:3]) and np.all(second[3][outside] == 0.5)
+
+
+def test_reserve_stays_within_the_byte_limit_and_never_drops_a_held_buffer():
+    """reserve only fills the pool's room: free buffers of other shapes go for it, held ones stay."""
+    shape = (512, 512, 3)                             # 3 MiB
+    nbytes = 4 * int(np.prod(shape))
+    pool = FrameBuffers(max_bytes=3 * nbytes)
+    held = [pool.zeros(shape), pool.zeros(shape)]
+    other = pool.zeros((600, 600, 1))                 # 1.4 MB, then freed
+    del other
+    pool.wait_for_spares()
+    pool.reserve({("zeros", shape): 5}, wait=True)
+    pooled = sum(s.array.nbytes for slots in pool._slots.values() for s in slots)
+    assert pooled <= 3 * nbytes
+    assert pool.free_count(("zeros", shape)) == 1 and pool.reserved <= 1
+    assert all(any(s.array is h for s in pool._slots[("zeros", shape)]) for h in held)
