@@ -13,10 +13,20 @@ DEFAULT = RESOURCES_DIR / "graphs" / "default.json"
 _SCRIPT = WINDOW_SCRIPT_START + r"""
 from nodes.evaluate import proxy_picture
 from app.evaluation import ENGINE_AFTER_FRAMES
+from app.viewer import MOVE_INTERVAL_MS
+from PySide6.QtTest import QTest
 geo = canvas.geometry_size()
 cam = w.placement.camera()
 x0, y0, _, _ = w.placement.object_position()
 out = {"proxy_on": w.proxy_while_dragging, "drags": []}
+
+def frame_a_move():
+    # the viewer applies a drag's moves at most MOVE_INTERVAL_MS apart: a move sooner than that
+    # after the last joins the next one, so where frames are quicker than the interval a drag
+    # of N moves made fewer frames (and too few to start the engine process)
+    idle()
+    QTest.qWait(MOVE_INTERVAL_MS + 5)
+    idle()
 
 def one_drag(dx, moves=8):
     frames = []
@@ -26,7 +36,7 @@ def one_drag(dx, moves=8):
         px = cam.world_to_pixel(np.array([x + dx * t, y, 0.0]), *geo)[0]
         return lambda: canvas.photo_to_widget(float(px[0]), float(px[1]))
     steps = w.doc.undo_stack.count()
-    drag(canvas, [at(t) for t in np.linspace(0.0, 1.0, moves)], between=idle)     # a frame a move
+    drag(canvas, [at(t) for t in np.linspace(0.0, 1.0, moves)], between=frame_a_move)
     idle()
     w.service.result_ready.disconnect(frames.append)
     return frames, w.doc.undo_stack.count() - steps
@@ -34,7 +44,7 @@ def one_drag(dx, moves=8):
 frames, steps = one_drag(60.0, 6)          # a short drag does not start the engine process
 out["short"] = {"remote": sum(f.remote for f in frames), "engine": w.service.worker.engine is not None}
 frames, steps = one_drag(150.0, ENGINE_AFTER_FRAMES + 4)          # a longer one does
-out["drags"].append({"remote": sum(f.remote for f in frames), "steps": steps})
+out["drags"].append({"remote": sum(f.remote for f in frames), "steps": steps, "frames": len(frames)})
 out["ready"] = w.service.worker.wait_engine(300)
 # The worker evaluates a frame itself whenever the child is busy (priming after a full
 # evaluation, say): on a loaded machine one drag may find it so throughout; try up to three.
