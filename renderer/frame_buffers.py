@@ -97,7 +97,7 @@ class FrameBuffers:
         self.reused = self.made = 0                       #: counts, for tests and benchmarks
         self.spares = 0                                   #: spares made ahead (module docstring)
         self._making: set[tuple] = set()                  #: keys whose spare a helper thread is making
-        self._counting: dict[tuple, int] | None = None    #: large buffers handed out since count_from()
+        self._counting: dict[tuple, int] | None = None    #: pooled buffers handed out since count_from()
         self.reserved = 0                                 #: buffers made ahead by reserve()
 
     def _counted(self, key: tuple) -> None:
@@ -140,13 +140,15 @@ class FrameBuffers:
 
     def _reserve(self, counts: dict[tuple, int]) -> None:
         _lowest_priority()
+        keep = set(counts)                      # never dropped to make room for each other
         for key, n in counts.items():
-            kind, shape = key
+            shape = key[1]
             for _ in range(max(0, int(n) - self.free_count(key))):
                 with self._lock:
                     slots = self._slots.get(key, [])
-                    if len(slots) >= self.per_shape or not self._make_room(int(np.prod(shape)) * 4, drop_held=False):
-                        return
+                    if len(slots) >= self.per_shape or not self._make_room(int(np.prod(shape)) * 4,
+                                                                           drop_held=False, keep=keep):
+                        break
                 try:
                     a = np.empty(shape, np.float32)
                     a.fill(0.0)                 # the page faults, here rather than in a frame
@@ -183,15 +185,17 @@ class FrameBuffers:
                 del slots[0]
             return None, self._make_room(int(np.prod(key[1])) * 4)
 
-    def _make_room(self, incoming: int, drop_held: bool = True) -> bool:
+    def _make_room(self, incoming: int, drop_held: bool = True, keep=()) -> bool:
         """Drop buffers, least recently asked-for kinds and shapes first (free ones, then, when
-        ``drop_held``, held ones, which their holders keep), until ``incoming`` more bytes fit in
-        :attr:`max_bytes`; whether they do (called under the lock)."""
+        ``drop_held``, held ones, which their holders keep; none of the keys in ``keep``), until
+        ``incoming`` more bytes fit in :attr:`max_bytes`; whether they do (called under the lock)."""
         total = incoming + sum(s.array.nbytes for slots in self._slots.values() for s in slots)
         for held in (False, True) if drop_held else (False,):
             for key in list(self._slots):
                 if total <= self.max_bytes:
                     return True
+                if key in keep:
+                    continue
                 slots = self._slots[key]
                 for slot in list(slots):
                     if total > self.max_bytes and (held or sys.getrefcount(slot.array) == _POOL_ONLY):

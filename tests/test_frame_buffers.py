@@ -233,3 +233,12 @@ def test_reserve_stays_within_the_byte_limit_and_never_drops_a_held_buffer():
     assert pooled <= 3 * nbytes
     assert pool.free_count(("zeros", shape)) == 1 and pool.reserved <= 1
     assert all(any(s.array is h for s in pool._slots[("zeros", shape)]) for h in held)
+
+
+def test_reserve_does_not_drop_what_it_made_for_another_shape():
+    """Where the pool has room for one of two shapes asked for, the first is made and kept: the
+    second does not push it out again."""
+    a, b = ("zeros", (512, 512, 3)), ("zeros", (512, 512, 4))
+    pool = FrameBuffers(max_bytes=5 << 20)            # room for the 3 MiB one, not both
+    pool.reserve({a: 1, b: 1}, wait=True)
+    assert pool.free_count(a) == 1 and pool.free_count(b) == 0 and pool.reserved == 1
