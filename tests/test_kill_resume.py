@@ -283,7 +283,11 @@ def test_train_terminated_and_killed_resumes_to_the_same_weights_and_exports(tin
         _kill(proc)
         proc.stdout.close()
         proc.stderr.close()
-    assert _weights(run)["current"]["step"] > stopped["step"]
+    # The resumed run checkpointed past where the first stopped; on a fast machine (40 steps
+    # take about a second) it may have finished the stage before the kill landed
+    after = _weights(run)
+    assert (after["current"] is None and after["done"] == ["light"]) or after["current"]["step"] > stopped["step"], \
+        after["current"]
     # What SIGKILL leaves when it lands in torch.save and in decoding the dataset's cache.
     (run / f".{CHECKPOINT_NAME}.tmp-k1ll3d00.pt").write_bytes(b"PK\x03\x04 half a checkpoint")
     stale_cache = cache_folder(tiny) / ".train.npy.tmp-k1ll3d00.npy"
