@@ -27,7 +27,6 @@ about 2 ms (docs/performance.md, session 17).
 """
 from __future__ import annotations
 
-
 import cv2
 import numpy as np
 

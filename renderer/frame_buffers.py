@@ -149,12 +149,9 @@ class FrameBuffers:
                     if len(slots) >= self.per_shape or not self._make_room(int(np.prod(shape)) * 4,
                                                                            drop_held=False, keep=keep):
                         break
-                try:
-                    a = np.empty(shape, np.float32)
-                    a.fill(0.0)                 # the page faults, here rather than in a frame
-                except MemoryError:
+                a = _written_zeros(shape)
+                if a is None:
                     return
-                mark_support(a, EMPTY)          # all zeros: its first user clears nothing
                 with self._lock:
                     self._slots.setdefault(key, []).insert(0, _Slot(a))
                     self.reserved += 1
@@ -226,12 +223,9 @@ class FrameBuffers:
     def _make_spare(self, key: tuple) -> None:
         """Make one buffer of ``key``, its pages written (zeros), and pool it as free (a helper thread)."""
         try:
-            try:
-                a = np.empty(key[1], np.float32)
-                a.fill(0.0)                 # the page faults, here rather than in a frame
-            except MemoryError:
+            a = _written_zeros(key[1])
+            if a is None:
                 return                      # no spare: the frame that needs one makes it
-            mark_support(a, EMPTY)          # all zeros: its first user clears nothing
             with self._lock:
                 slots = self._slots.get(key)
                 pooled = sum(x.array.nbytes for same in self._slots.values() for x in same)
@@ -321,6 +315,17 @@ class FrameBuffers:
         """Drop every pooled buffer (those still in use stay with their holders)."""
         with self._lock:
             self._slots.clear()
+
+
+def _written_zeros(shape: tuple[int, ...]) -> np.ndarray | None:
+    """A float32 array of zeros of ``shape`` with its pages written (faulted in here rather than in
+    a frame) and marked all zeros (its first user clears nothing); None when memory is short."""
+    try:
+        a = np.empty(shape, np.float32)
+        a.fill(0.0)
+    except MemoryError:
+        return None
+    return mark_support(a, EMPTY)
 
 
 def _lowest_priority() -> None:

@@ -78,7 +78,6 @@ def njit(**options):
     return decorate
 
 
-
 def compiled_at_first_call(function):
     """``function`` compiled by :func:`njit` (``cache=True, nogil=True, error_model="numpy"``) when it
     is first called, not when its module is imported: numba's own import takes about a second, and
@@ -94,6 +93,7 @@ def compiled_at_first_call(function):
 
     call.compiled = compiled
     return call
+
 
 def warm_frame_kernels() -> None:
     """Load the compiled kernels a frame of the default graph runs (compiling them the first time

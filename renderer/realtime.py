@@ -372,7 +372,7 @@ class LayerRenderer(GLOwner):
             # ---- full resolution: colour and alpha (and the objects' masks)
             t = time.perf_counter()
             if several and not boxes:
-                prem, cov = self._draw_apart(geometry, values, objects, view, pose, rect, near, far)
+                prem, cov = self._draw_apart(geometry, values, objects, view, pose, rect, near, far, cull)
             else:
                 prem, cov = self._draw("full", geometry, pose, view.intrinsics, rect, values, near, far, cull)
             masks_prem = None
@@ -531,18 +531,18 @@ class LayerRenderer(GLOwner):
         return r.render(geometry, pose, cam, values, cull_back_faces=cull, region=(rw * f, rh * f),
                         downsample=f)
 
-    def _draw_apart(self, geometry: list, values: list, objects, view: View, pose, rect, near, far):
+    def _draw_apart(self, geometry: list, values: list, objects, view: View, pose, rect, near, far, cull):
         """The full-resolution draw of several objects in ``rect`` (their union), each group of
         objects whose screen rectangles overlap drawn in its own rectangle
         (:func:`renderer.realtime_view.disjoint_groups`): llvmpipe's cost is the rectangle's
         pixels (three objects apart in a 1080p photo: their union is about three times their
         rectangles), and objects in rectangles that do not overlap cannot hide each other.
-        Premultiplied values (rh, rw, K) and coverage (rh, rw) of ``rect``, as :meth:`_draw`."""
+        ``cull``: whether every object is closed (one group's draw).  Premultiplied values
+        (rh, rw, K) and coverage (rh, rw) of ``rect``, as :meth:`_draw`."""
         own = [_box_rect(view, o.placement.object_to_world_points(o.object.box_corners), net=False)[0]
                for o in objects]
         groups = disjoint_groups(own)
         if len(groups) <= 1:
-            cull = all(o.object.closed for o in objects)
             return self._draw("full", geometry, pose, view.intrinsics, rect, values, near, far, cull)
         x0, y0, x1, y1 = rect
         prem = np.zeros((y1 - y0, x1 - x0, values[0].shape[1]), np.float32)
