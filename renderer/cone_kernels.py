@@ -20,12 +20,12 @@ from .numba_cache import njit
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _cone_rays(p, n, axis, cos_max, u, cphi, sphi, eps, origins, dirs, weight, vertex):  # pragma: no cover - compiled
+def _cone_rays(p, n, axis, cos_max, u, cphi, sphi, eps, rows, origins, dirs, weight, vertex):  # pragma: no cover - compiled
     count = 0
     samples = u.shape[1]
     zero32 = np.float32(0.0)
     one32 = np.float32(1.0)
-    for i in range(p.shape[0]):
+    for i in rows:
         ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
         # t1 = axis × helper, helper z (or x for an axis near the vertical)
         if abs(az) < np.float32(0.9):
@@ -58,7 +58,7 @@ def _cone_rays(p, n, axis, cos_max, u, cphi, sphi, eps, origins, dirs, weight, v
 
 
 def cone_rays(p: np.ndarray, n: np.ndarray, axis: np.ndarray, cos_max: np.ndarray, u: np.ndarray,
-              cphi: np.ndarray, sphi: np.ndarray, eps: float):
+              cphi: np.ndarray, sphi: np.ndarray, eps: float, rows: np.ndarray | None = None):
     """The rays from vertices into the cones about ``axis`` that carry light above the horizon.
 
     Parameters
@@ -74,6 +74,8 @@ def cone_rays(p: np.ndarray, n: np.ndarray, axis: np.ndarray, cos_max: np.ndarra
         (``renderer.multi_object._samples``).
     eps : float
         Offset of the origins along the normal, mm.
+    rows : (L,) int64, optional
+        The vertices (rows of every array above) that cast, ascending; None: all of them.
 
     Returns
     -------
@@ -87,7 +89,8 @@ def cone_rays(p: np.ndarray, n: np.ndarray, axis: np.ndarray, cos_max: np.ndarra
     vertex : (R,) int64
         Each ray's row of ``p``.
     """
-    count_max = u.shape[0] * u.shape[1]
+    rows = np.arange(len(p), dtype=np.int64) if rows is None else np.ascontiguousarray(rows, np.int64)
+    count_max = len(rows) * u.shape[1]
     origins = np.empty((count_max, 3), np.float64)
     dirs = np.empty((count_max, 3), np.float32)
     weight = np.empty(count_max, np.float64)
@@ -95,5 +98,5 @@ def cone_rays(p: np.ndarray, n: np.ndarray, axis: np.ndarray, cos_max: np.ndarra
     count = _cone_rays(np.ascontiguousarray(p, np.float64), np.ascontiguousarray(n, np.float64),
                        np.ascontiguousarray(axis, np.float32), np.ascontiguousarray(cos_max, np.float64),
                        np.ascontiguousarray(u, np.float32), np.ascontiguousarray(cphi, np.float32),
-                       np.ascontiguousarray(sphi, np.float32), float(eps), origins, dirs, weight, vertex)
+                       np.ascontiguousarray(sphi, np.float32), float(eps), rows, origins, dirs, weight, vertex)
     return origins[:count], dirs[:count], weight[:count], vertex[:count]

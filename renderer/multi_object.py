@@ -86,6 +86,8 @@ _SUBSETS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _RINGS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 # Their ray-casting scenes (object frame).
 _SCENES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+# Their cast vertices' heights of the mesh above the tangent plane (see _self_heights).
+_HEIGHTS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 @dataclass(frozen=True, eq=False)
@@ -311,42 +313,64 @@ def _pair_blocked(obj, placement: Placement, other, other_placement: Placement, 
     return out
 
 
+def _self_heights(obj) -> np.ndarray:
+    """(P,) float64: for each cast vertex (:func:`_cast_subset`), the greatest height of the object's
+    mesh above the vertex's tangent plane, ``max_j n·(v_j - p)`` in its own frame, mm (built once).
+
+    A vertex whose mesh lies at most this high cannot see itself along any ray that leaves above
+    the plane from higher up (the mutual-shadow rays start ``eps`` along the normal): its rays need
+    no self test.  The maximum of a linear function over the mesh is at a vertex of its convex hull.
+    """
+    h = _HEIGHTS.get(obj)
+    if h is None:
+        v = np.asarray(obj.mesh.vertices, np.float64)
+        subset, _ = _cast_subset(obj)
+        try:
+            from scipy.spatial import ConvexHull
+            hull = v[ConvexHull(v).vertices]
+        except Exception:       # flat or degenerate (qhull refuses): every vertex counts
+            hull = v
+        n = _object_normals(obj)[subset]
+        h = (n @ hull.T).max(axis=1) - np.einsum("ij,ij->i", n, v[subset])
+        h.setflags(write=False)
+        _HEIGHTS[obj] = h
+    return h
+
+
 def _cast_pair(obj, placement: Placement, other, other_placement: Placement, samples: int,
                seed: int) -> np.ndarray | None:
+    import open3d as o3d
+
+    from . import pair_kernels as pk
+    from .cone_kernels import cone_rays
     subset, nearest = _cast_subset(obj)
     # only the cast vertices are moved (a 10,000-vertex mug casts from 1,500)
     p = placement.object_to_world_points(np.asarray(obj.mesh.vertices, np.float64)[subset])
     n = _object_normals(obj)[subset] @ placement.rotation().T
     eps = 1e-4 * max(1.0, float(np.abs(p).max()))
     centre, radius = bounding_sphere(other, other_placement)
-    to_c = centre - p
-    dist = np.linalg.norm(to_c, axis=1)
-    inside = dist <= radius * 1.0001
-    axis = np.where(inside[:, None], n, to_c / np.maximum(dist, 1e-9)[:, None])
-    sin_max = np.where(inside, 1.0, np.clip(radius / np.maximum(dist, 1e-9), 0.0, 1.0))
-    cos_max = np.where(inside, 0.0, np.sqrt(1.0 - sin_max ** 2))
-    # The cone must reach above the vertex's tangent plane: n·axis > -sin(half-angle).
-    live = np.flatnonzero(np.einsum("ij,ij->i", n, axis) > -sin_max)
+    axis, cos_max, live = pk.cone_setup(p, n, centre, radius)
     if not len(live):
         return None
     u, cphi, sphi = _samples(len(p), samples, seed)
     # Only directions above the horizon count: T has no light from below it (the floor).
-    from .cone_kernels import cone_rays
-    origins, dirs, weight, ray_vertex = cone_rays(p[live], n[live], axis[live], cos_max[live], u[live], cphi[live],
-                                                  sphi[live], eps)
+    origins, dirs, weight, ray_vertex = cone_rays(p, n, axis, cos_max, u, cphi, sphi, eps, rows=live)
     if not len(dirs):
         return None
-    hit = _hits(other, other_placement, origins, dirs)
+    every = np.arange(len(dirs), dtype=np.int64)
+    rays = pk.rays_in_frame(origins, dirs, every, other_placement.world_to_object(), other_placement.rotation())
+    hit = raycaster(other).test_occlusions(o3d.core.Tensor(rays)).numpy().astype(bool)
     if not np.any(hit):
         return None
-    self_blocked = _hits(obj, placement, origins[hit], dirs[hit])
-    blocked = np.flatnonzero(hit)[~self_blocked]
-    if not len(blocked):
+    safe = _self_heights(obj) * float(placement.scale) < 0.5 * eps
+    check = pk.self_candidates(hit, ray_vertex, safe)
+    self_blocked = np.zeros(0, bool)
+    if len(check):
+        own = pk.rays_in_frame(origins, dirs, check, placement.world_to_object(), placement.rotation())
+        self_blocked = raycaster(obj).test_occlusions(o3d.core.Tensor(own)).numpy().astype(bool)
+    cast, blocked = pk.accumulate_blocked(hit, ray_vertex, safe, self_blocked, dirs, weight, len(p))
+    if not blocked:
         return None
-    rows = live[ray_vertex[blocked]]
-    contrib = sh_basis(dirs[blocked]) * weight[blocked][:, None]
-    # bincount sums in the rays' order, as np.add.at did, at a tenth of its cost
-    cast = np.stack([np.bincount(rows, weights=contrib[:, i], minlength=len(p)) for i in range(SH_COUNT)], axis=1)
     out = cast[nearest]                 # every vertex takes its nearest cast vertex's, then is smoothed
     ring = _ring_average(obj)
     for _ in range(SMOOTHING_PASSES):

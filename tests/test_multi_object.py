@@ -296,3 +296,82 @@ def test_the_compiled_cone_rays_are_the_numpy_cone_sampling():
     np.testing.assert_allclose(np.linalg.norm(dirs, axis=1), 1.0, atol=1e-6)
     assert np.all(np.einsum("rk,rk->r", dirs, axis[vertex]) >= cos_max[vertex] - 1e-6)
     assert np.all(dirs[:, 2] > 0) and np.all(np.einsum("rk,rk->r", dirs, n[vertex]) > 0)
+
+
+def _numpy_pair_shadow(obj, placement, other, other_placement, samples=25, seed=16):
+    """The mutual shadow of one pair as numpy computed it before renderer.pair_kernels: the reference."""
+    from renderer.cone_kernels import cone_rays
+    from renderer.multi_object import (_cast_subset, _hits, _object_normals, _ring_average, _samples,
+                                       bounding_sphere)
+    from renderer.sh import sh_basis
+    subset, nearest = _cast_subset(obj)
+    p = placement.object_to_world_points(np.asarray(obj.mesh.vertices, np.float64)[subset])
+    n = _object_normals(obj)[subset] @ placement.rotation().T
+    eps = 1e-4 * max(1.0, float(np.abs(p).max()))
+    centre, radius = bounding_sphere(other, other_placement)
+    to_c = centre - p
+    dist = np.linalg.norm(to_c, axis=1)
+    inside = dist <= radius * 1.0001
+    axis = np.where(inside[:, None], n, to_c / np.maximum(dist, 1e-9)[:, None])
+    sin_max = np.where(inside, 1.0, np.clip(radius / np.maximum(dist, 1e-9), 0.0, 1.0))
+    cos_max = np.where(inside, 0.0, np.sqrt(1.0 - sin_max ** 2))
+    live = np.flatnonzero(np.einsum("ij,ij->i", n, axis) > -sin_max)
+    u, cphi, sphi = _samples(len(p), samples, seed)
+    origins, dirs, weight, ray_vertex = cone_rays(p[live], n[live], axis[live], cos_max[live], u[live],
+                                                  cphi[live], sphi[live], eps)
+    hit = _hits(other, other_placement, origins, dirs)
+    self_blocked = _hits(obj, placement, origins[hit], dirs[hit])
+    blocked = np.flatnonzero(hit)[~self_blocked]
+    if not len(blocked):
+        return None
+    rows = live[ray_vertex[blocked]]
+    contrib = sh_basis(dirs[blocked]) * weight[blocked][:, None]
+    cast = np.stack([np.bincount(rows, weights=contrib[:, i], minlength=len(p)) for i in range(SH_COUNT)], axis=1)
+    out = cast[nearest]
+    for _ in range(2):
+        out = _ring_average(obj) @ out
+    return out.astype(np.float32)
+
+
+def test_the_compiled_pair_shadow_is_the_numpy_one(ball, block, cache):
+    """renderer.multi_object._cast_pair (renderer.pair_kernels) gives the numpy version's ΔT bit for
+    bit: a torus (concave: most of its vertices cast the self test) and a box, near and far, yawed."""
+    from renderer.multi_object import _cast_pair
+    torus = _prepared(trimesh.creation.torus(major_radius=60.0, minor_radius=22.0), "torus", cache)
+    cases = [(torus, Placement(x_mm=-90.0, yaw_deg=30.0), block, Placement(x_mm=40.0, yaw_deg=-15.0)),
+             (block, Placement(x_mm=40.0, yaw_deg=-15.0), torus, Placement(x_mm=-90.0, yaw_deg=30.0)),
+             (ball, Placement(y_mm=130.0, scale=1.5), torus, Placement(x_mm=-20.0, yaw_deg=70.0, scale=0.8)),
+             (torus, Placement(), ball, Placement(x_mm=900.0))]
+    for obj, pl, other, other_pl in cases:
+        want = _numpy_pair_shadow(obj, pl, other, other_pl)
+        got = _cast_pair(obj, pl, other, other_pl, 25, 16)
+        assert want is not None and got is not None
+        assert np.array_equal(got, want)
+
+
+def test_a_vertex_below_its_own_mesh_cannot_see_itself(cache):
+    """renderer.multi_object._self_heights: every vertex it calls safe sees no part of its own mesh
+    along 400 random rays above its tangent plane (Embree, brute force); a torus has both kinds."""
+    import open3d as o3d
+    from renderer.multi_object import _cast_subset, _object_normals, _self_heights, raycaster
+    torus = _prepared(trimesh.creation.torus(major_radius=60.0, minor_radius=22.0), "torus", cache)
+    v = np.asarray(torus.mesh.vertices, np.float64)
+    subset, _ = _cast_subset(torus)
+    h = _self_heights(torus)
+    eps = 1e-4 * max(1.0, float(np.abs(v).max()))
+    safe = np.flatnonzero(h < 0.5 * eps)
+    assert 0.2 * len(subset) < len(safe) < 0.8 * len(subset)       # the outer rim only
+    rng = np.random.default_rng(3)
+    n = _object_normals(torus)[subset[safe]]
+    d = rng.normal(size=(len(safe), 400, 3))
+    d /= np.linalg.norm(d, axis=2, keepdims=True)
+    d = np.where((np.einsum("pk,psk->ps", n, d) < 0.0)[..., None], -d, d)      # above the plane
+    o = np.broadcast_to((v[subset[safe]] + eps * n)[:, None, :], d.shape)
+    rays = np.concatenate([o.reshape(-1, 3), d.reshape(-1, 3)], axis=1).astype(np.float32)
+    assert not raycaster(torus).test_occlusions(o3d.core.Tensor(rays)).numpy().any()
+    unsafe = np.setdiff1d(np.arange(len(subset)), safe)
+    inner = unsafe[np.argsort(h[unsafe])[-20:]]                      # the most enclosed: the hole's side
+    n = _object_normals(torus)[subset[inner]]
+    o = v[subset[inner]] + eps * n
+    rays = np.concatenate([o, n], axis=1).astype(np.float32)       # straight out along the normal
+    assert raycaster(torus).test_occlusions(o3d.core.Tensor(rays)).numpy().all()
