@@ -199,9 +199,13 @@ class VertexDataRenderer(GLOwner):
         self._width, self._height = _check_size(width, height)
 
     def render(self, meshes, pose, camera, values_per_vertex=None, *,
-               cull_back_faces: bool = False, region: tuple[int, int] | None = None,
+               cull_back_faces=False, region: tuple[int, int] | None = None,
                downsample: int = 1):
         """Rasterise per-vertex float data; see :func:`render_vertex_data`.
+
+        ``cull_back_faces`` is one bool for every mesh or one per mesh (a closed
+        mesh's back faces are always hidden by its front ones: culling them draws
+        the same picture with half the triangles, while an open one needs both).
 
         ``region = (rw, rh)`` renders and reads back only the image's top-left
         ``rw × rh`` pixels: the results are (rh, rw, ...), that corner of a
@@ -264,8 +268,9 @@ class VertexDataRenderer(GLOwner):
         # flipped and interleaved in a single copy at the end.
         acc = np.empty((n_vec4, rh, rw, 4), np.float32)
         plane = np.empty((rh, rw, 4), np.float32)
+        runs = _cull_runs(meshes, cull_back_faces, n_indices)
         with tb.bound(positions, indices, slots, source=meshes):
-            _set_draw_state(view_w, view_h, cull_back_faces)
+            _set_draw_state(view_w, view_h, runs[0][0])
             if (rw, rh) != (w, h):
                 gl.glEnable(gl.GL_SCISSOR_TEST)
                 gl.glScissor(0, y_read, rw, rh)
@@ -289,8 +294,13 @@ class VertexDataRenderer(GLOwner):
                 for s, pv_s in enumerate(jittered):
                     gl.glUniformMatrix4fv(pv_location, 1, gl.GL_TRUE, pv_s)
                     gl.glClear(gl.GL_COLOR_BUFFER_BIT | gl.GL_DEPTH_BUFFER_BIT)
-                    gl.glDrawElements(gl.GL_TRIANGLES, n_indices,
-                                      gl.GL_UNSIGNED_INT, ctypes.c_void_p(0))
+                    for run, (cull, start, count) in enumerate(runs):
+                        if run:
+                            (gl.glEnable if cull else gl.glDisable)(gl.GL_CULL_FACE)
+                        gl.glDrawElements(gl.GL_TRIANGLES, count, gl.GL_UNSIGNED_INT,
+                                          ctypes.c_void_p(4 * start))
+                    if len(runs) > 1:       # the next sample's (or pass's) first run
+                        (gl.glEnable if runs[0][0] else gl.glDisable)(gl.GL_CULL_FACE)
                     for i in range(n):
                         gl.glReadBuffer(gl.GL_COLOR_ATTACHMENT0 + i)
                         if s == 0:
@@ -526,6 +536,27 @@ def _mesh_list(meshes) -> list:
     if hasattr(meshes, "vertices") and hasattr(meshes, "faces"):
         return [meshes]
     return list(meshes)
+
+
+def _cull_runs(meshes, cull_back_faces, n_indices: int) -> list[tuple[bool, int, int]]:
+    """The draw calls of one pass: ``(cull, first index, index count)`` for each run of
+    consecutive meshes with the same ``cull_back_faces`` (one bool, or one per mesh), in
+    the meshes' order (the depth test then resolves ties as one draw would)."""
+    if isinstance(cull_back_faces, (bool, np.bool_)):
+        return [(bool(cull_back_faces), 0, n_indices)]
+    flags = [bool(c) for c in cull_back_faces]
+    counts = [3 * int(np.shape(m.faces)[0]) for m in _mesh_list(meshes)]
+    if len(flags) != len(counts):
+        raise InputError(f"cull_back_faces: {len(flags)} flags for {len(counts)} meshes")
+    runs: list[tuple[bool, int, int]] = []
+    first = 0
+    for cull, count in zip(flags, counts):
+        if runs and runs[-1][0] == cull:
+            runs[-1] = (cull, runs[-1][1], runs[-1][2] + count)
+        else:
+            runs.append((cull, first, count))
+        first += count
+    return runs or [(False, 0, n_indices)]
 
 
 def _gather_geometry(meshes):

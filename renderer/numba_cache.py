@@ -9,7 +9,7 @@ crash, again on every later run.  :func:`njit` gives each cached kernel a
 cache that reads under a shared lock and writes under an exclusive one
 (``fcntl.flock`` on ``.neucomp-cache.lock`` in the cache folder).  The path
 tracer's kernels (:mod:`datagen.kernels`, through :mod:`datagen.jit_cache`)
-and the renderer's (:mod:`renderer.cone_kernels`) are compiled with it.
+and the renderer's (:mod:`renderer.cone_kernels`, :mod:`renderer.pair_kernels`) are compiled with it.
 """
 from __future__ import annotations
 

@@ -325,7 +325,9 @@ class LayerRenderer(GLOwner):
         if several:     # world-frame geometry, drawn together; one-hot mask channels
             pose = view.pose
             geometry = [p.geometry for p in parts]
-            cull = all(o.object.closed for o in objects)
+            # per mesh: a closed object's back faces are culled, an open one's drawn (the real
+            # boxes' as before: culled when every object is closed)
+            cull = [o.object.closed for o in objects] + [all(o.object.closed for o in objects)] * len(boxes)
             # the real boxes: no colour, and one more channel, their coverage (taken off alpha)
             mask_channels = len(objects) if object_masks else 0
             channels = mask_channels + (1 if boxes else 0)
@@ -352,7 +354,7 @@ class LayerRenderer(GLOwner):
         if mrect is not None:
             mirror = [p.mirror_geometry for p in parts] if several else parts[0].mirror_geometry
             mirror_values = [p.mirror_values for p in parts] if several else parts[0].mirror_values
-            mirror_cull = all(p.mirror_closed for p in parts)
+            mirror_cull = [p.mirror_closed for p in parts] if several else parts[0].mirror_closed
             mprem, mcov = self._draw("net", mirror, pose, view.net_intrinsics, mrect,
                                      _scaled(mirror_values, FLOOR_ALBEDO), near, far, mirror_cull)
         else:
@@ -537,7 +539,7 @@ class LayerRenderer(GLOwner):
         (:func:`renderer.realtime_view.disjoint_groups`): llvmpipe's cost is the rectangle's
         pixels (three objects apart in a 1080p photo: their union is about three times their
         rectangles), and objects in rectangles that do not overlap cannot hide each other.
-        ``cull``: whether every object is closed (one group's draw).  Premultiplied values
+        ``cull``: each object's back-face culling (whether it is closed).  Premultiplied values
         (rh, rw, K) and coverage (rh, rw) of ``rect``, as :meth:`_draw`."""
         own = [_box_rect(view, o.placement.object_to_world_points(o.object.box_corners), net=False)[0]
                for o in objects]
@@ -551,7 +553,7 @@ class LayerRenderer(GLOwner):
         for members, (gx0, gy0, gx1, gy1) in groups:
             p, c = self._draw("full", [geometry[i] for i in members], pose, view.intrinsics, (gx0, gy0, gx1, gy1),
                               [values[i] for i in members], near, far,
-                              all(objects[i].object.closed for i in members), capacity=capacity)
+                              [cull[i] for i in members], capacity=capacity)
             prem[gy0 - y0:gy1 - y0, gx0 - x0:gx1 - x0] = p
             cov[gy0 - y0:gy1 - y0, gx0 - x0:gx1 - x0] = c
         return prem, cov

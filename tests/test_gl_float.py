@@ -437,3 +437,41 @@ def test_downsampling_averages_2x2_blocks_of_the_region(tilted_triangle):
     np.testing.assert_allclose(half_v, blocks(full_v), rtol=1e-6, atol=1e-6)
     np.testing.assert_array_equal(half_c, blocks(full_c))       # multiples of 1/4, exact
     assert 0.0 < half_c.mean() < 1.0 and set(np.unique(half_c)) <= {0.0, 0.25, 0.5, 0.75, 1.0}
+
+
+def test_back_faces_culled_per_mesh():
+    """``cull_back_faces`` per mesh: culling a closed box's back faces leaves the picture as drawn
+    with every face, while culling an open box (its top taken off, seen from above) shows what
+    its inside hid; per-mesh flags draw each as its own flag says, in one picture."""
+    def box(x, open_top):
+        tm = trimesh.creation.box(extents=(120.0, 120.0, 120.0))
+        tm.apply_translation([x, 0.0, 60.0])
+        if open_top:
+            tm.update_faces(tm.face_normals[:, 2] < 0.5)          # no top
+        return tm
+    closed, open_ = box(-90.0, False), box(90.0, True)
+    pose = _look_at([0.0, -350.0, 600.0], [0.0, 0.0, 40.0])
+    values = [np.asarray(m.vertices)[:, 2:3].astype(np.float32) for m in (closed, open_)]   # height
+    r = gl_float.VertexDataRenderer(160, 120, samples=4)
+    try:
+        draw = {flags: r.render([closed, open_], pose, _camera(), values, cull_back_faces=flags)
+                for flags in (False, True, (True, False), (False, True))}
+    finally:
+        r.delete()
+    none, every = draw[False], draw[True]
+    left = np.arange(160) < 80
+    # the closed box: the same picture culled or not
+    np.testing.assert_array_equal(none[0][:, left], every[0][:, left])
+    np.testing.assert_array_equal(none[1][:, left], every[1][:, left])
+    # the open box: culled, its far inner walls and floor vanish (pixels go to 0 coverage)
+    assert (none[1][:, ~left] > every[1][:, ~left] + 0.5).sum() > 100
+    # per mesh: each half as its flag says, bit for bit
+    for flags, (a, b) in (((True, False), (every, none)), ((False, True), (none, every))):
+        got, cov = draw[flags]
+        np.testing.assert_array_equal(cov[:, left], a[1][:, left])
+        np.testing.assert_array_equal(cov[:, ~left], b[1][:, ~left])
+        np.testing.assert_array_equal(got[:, left], a[0][:, left])
+        np.testing.assert_array_equal(got[:, ~left], b[0][:, ~left])
+    with pytest.raises(InputError, match="cull_back_faces"):
+        gl_float.VertexDataRenderer(16, 16).render([closed, open_], pose, _camera(), values,
+                                                   cull_back_faces=(True,))
