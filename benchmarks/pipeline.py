@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.machine_speed import probe_pair, speed_probe
 from benchmarks.networks import BenchModels
 
 from nodes.evaluate import Evaluator
@@ -77,7 +78,9 @@ def bench_pipeline(models_dir: str | None = None, frames: int = 30, warmup: int 
     -------
     dict with ``per_frame_ms`` (``target_ms``: :func:`frame_target_ms`) and its parts ``render_ms`` (PRT
     Render node), ``nets_ms`` (the network nodes' wall time, side by side,
-    upsampling included), ``blend_ms`` (Blend node), and what was timed.
+    upsampling included), ``blend_ms`` (Blend node), what was timed, the load, and
+    ``speed_probe_ms`` (:func:`benchmarks.machine_speed.probe_pair`: how fast the
+    machine was before and after the frames).
     """
     import tempfile
 
@@ -93,6 +96,7 @@ def bench_pipeline(models_dir: str | None = None, frames: int = 30, warmup: int 
         graph.set_param("photo", "path", resized_photo(photo, size, tmp.name))
     x0, y0, yaw0 = (graph.node(mover).params[k] for k in ("x", "y", "yaw"))
     load = os.getloadavg()[0]
+    probe_before = speed_probe()
 
     def move(i: int, count: int) -> None:          # no two frames alike: each one renders
         a = 2.0 * np.pi * i / count
@@ -118,7 +122,7 @@ def bench_pipeline(models_dir: str | None = None, frames: int = 30, warmup: int 
             "graph": graph_file.stem, "objects": objects, "frames": frames,
             "bypassed": [n for n in ("shadow", "reflection") if graph.node(n).bypass],
             "models": source, "random_weights": random_weights, "target_ms": frame_target_ms(w, h, objects),
-            "load_1min": [load, os.getloadavg()[0]]}
+            "load_1min": [load, os.getloadavg()[0]], **probe_pair(probe_before, speed_probe())}
 
 
 def frame_target_ms(width: int, height: int, objects: int) -> float | None:
@@ -189,5 +193,8 @@ def print_bench_pipeline(f: dict) -> None:
                  if f.get("frame_buffers_reused") is not None else ""))
     print(f"  1-minute load before/after: {f['load_1min'][0]:.2f} / {f['load_1min'][1]:.2f} "
           f"(other work on the cores inflates the figures)")
+    if f.get("speed_probe_ms") is not None:
+        print(f"  machine speed probe before/after: {f['speed_probe_ms_before']:.1f} / {f['speed_probe_ms_after']:.1f} ms "
+              f"(benchmarks/machine_speed.py: larger is a slower machine right now)")
     if "machine" in f:
         print(f"  machine: {f['machine']}")

@@ -28,3 +28,15 @@ def test_verdicts_respect_the_noise():
     assert compare({"p": {"t": {"median": 80.0, "spread": 0.0}}}, base)[0][-1] == "faster"
     assert compare({"p": {"t": {"median": 105.0, "spread": 0.0}}}, base)[0][-1] == "same"
     assert compare({"q": {"t": {"median": 1.0, "spread": 0.0}}}, base)[0][-1] == "new"
+
+
+def test_the_speed_probe_times_each_part_of_a_fixed_workload():
+    """benchmarks/machine_speed.py: three parts, each a median of positive wall times, summed; more
+    repeats of the same workload give the same kind of figure (not a count of repeats)."""
+    from benchmarks.machine_speed import speed_probe
+    p = speed_probe(repeats=3)
+    parts = ("python_ms", "memory_ms", "compute_ms")
+    assert all(p[k] > 0 for k in parts)
+    assert p["probe_ms"] == pytest.approx(sum(p[k] for k in parts), abs=2e-3)
+    q = speed_probe(repeats=7)
+    assert q["probe_ms"] < 10 * p["probe_ms"] and p["probe_ms"] < 10 * q["probe_ms"]

@@ -342,3 +342,7 @@ def test_bench_pipeline_times_the_per_frame_path(exported):
     assert f["per_frame_ms"] >= f["render_ms"] > 0 and f["nets_ms"] > 0
     assert f["cpu_ms_per_frame"] > 0 and f["minor_faults_per_frame"] >= 0
     assert 0.0 <= f["frame_buffers_reused"] <= 1.0
+    # the machine's speed before and after the frames (benchmarks/machine_speed.py)
+    assert f["speed_probe_ms_before"] > 0 and f["speed_probe_ms_after"] > 0
+    assert f["speed_probe_ms"] == pytest.approx(0.5 * (f["speed_probe_ms_before"] + f["speed_probe_ms_after"]),
+                                                abs=1e-3)

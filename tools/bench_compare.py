@@ -10,7 +10,11 @@ busy machine does not cry wolf.  It never fails CI (exit 0 whatever it finds;
 
 The figures compared are wall-clock milliseconds (smaller is better) named in
 :data:`BENCHES`; each run's 1-minute load average is printed beside them,
-since these machines differ and other work on the cores inflates everything.
+since these machines differ and other work on the cores inflates everything,
+and so is the machine speed probe of the benchmarks that take one
+(:mod:`benchmarks.machine_speed`: this VM's speed moves by up to 2x within the
+hour at the same load).  The probe is context, not a correction: a frame
+mixes kinds of work that the machine's slow stretches slow down unequally.
 
 Run: ``make bench`` or ``.venv/bin/python tools/bench_compare.py [--runs 3] [--update]``.
 """
@@ -104,6 +108,9 @@ def main(argv=None) -> int:
             runs.append(run_bench(bench_args))
         current[name] = medians(runs, keys)
         current[name]["_load_1min"] = [float(os.getloadavg()[0])]
+        probes = [r["speed_probe_ms"] for r in runs if isinstance(r.get("speed_probe_ms"), (int, float))]
+        if probes:
+            current[name]["_speed_probe_ms"] = statistics.median(probes)
         current[name]["_machine"] = runs[-1].get("machine", "")
     baseline = json.loads(BASELINE.read_text()) if BASELINE.exists() else {}
     print(f"{'benchmark':<20}{'figure':<22}{'baseline':>10}{'now':>10}{'change':>9}  verdict")
@@ -113,6 +120,11 @@ def main(argv=None) -> int:
         print(f"{bench:<20}{key:<22}{base_s:>10}{now:>10.1f}{change_s:>9}  {verdict}")
     loads = {b: f["_load_1min"][0] for b, f in current.items()}
     print("1-minute load after each: " + ", ".join(f"{b} {v:.2f}" for b, v in loads.items()))
+    probes = [f"{b} {f['_speed_probe_ms']:.1f} ms (baseline "
+              + (f"{baseline[b]['_speed_probe_ms']:.1f})" if "_speed_probe_ms" in baseline.get(b, {}) else "-)")
+              for b, f in current.items() if "_speed_probe_ms" in f]
+    if probes:      # the machine's own speed: a slower probe explains a slower figure
+        print("machine speed probe (benchmarks/machine_speed.py, median of the runs): " + ", ".join(probes))
     if args.update:
         BASELINE.parent.mkdir(exist_ok=True)
         merged = dict(baseline)
