@@ -43,6 +43,8 @@ FOV_RANGE = (math.radians(10.0), math.radians(130.0))
 #: the line detector: ``"fld"`` (OpenCV contrib's Fast Line Detector: Canny edges
 #: fitted by lines) or ``"lsd"`` (the Line Segment Detector)
 DETECTOR = "fld"
+#: FLD's distance threshold (pixels): a point this far from a segment's line ends it
+FLD_DISTANCE = 1.41
 
 
 def detect_segments(rgb: np.ndarray, *, max_side: int = 1024, min_length: float = 0.03,
@@ -83,9 +85,15 @@ def detect_segments(rgb: np.ndarray, *, max_side: int = 1024, min_length: float 
     if (detector or DETECTOR) == "lsd":
         lines = cv2.createLineSegmentDetector(cv2.LSD_REFINE_STD).detect(gray)[0]
     else:
-        fld = cv2.ximgproc.createFastLineDetector(length_threshold=10, distance_threshold=1.41, canny_th1=20.0,
-                                                  canny_th2=50.0, canny_aperture_size=3, do_merge=True)
+        # FLD's own merge (do_merge) is 145 ms of a 1024 px photo's 150: renderer.segment_merge
+        # does the same merge of the same unmerged segments in a few milliseconds
+        from .segment_merge import merge_segments
+        fld = cv2.ximgproc.createFastLineDetector(length_threshold=10, distance_threshold=FLD_DISTANCE,
+                                                  canny_th1=20.0, canny_th2=50.0, canny_aperture_size=3,
+                                                  do_merge=False)
         lines = fld.detect(gray)
+        if lines is not None:
+            lines = merge_segments(lines, gray, FLD_DISTANCE)
     if lines is None:
         return np.zeros((0, 4))
     seg = lines.reshape(-1, 4).astype(np.float64)
