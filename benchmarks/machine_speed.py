@@ -12,10 +12,11 @@ is the same small workload every time, a frame's kinds of work in miniature:
   networks' and the renderer's arithmetic);
 
 each the median of :data:`REPEATS` tries, on the calling thread.  ``probe_ms``
-is their sum: about 30 ms here in a fast stretch.  A benchmark records it
-before and after its frames (:func:`probe_pair`), and ``make bench``
-(:mod:`tools.bench_compare`) scales its comparison by the probe's ratio to the
-baseline's.
+is their sum: about 9 ms here in a fast stretch and 11–16 ms in slower ones.
+``bench pipeline`` records it before and after its frames (:func:`probe_pair`),
+and ``make bench`` (:mod:`tools.bench_compare`) prints its median beside the
+baseline's.  It is context, not a correction: it did not explain every swing
+(two three-object runs of 36 and 58 ms had the same probe).
 """
 from __future__ import annotations
 

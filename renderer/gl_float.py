@@ -541,7 +541,8 @@ def _mesh_list(meshes) -> list:
 def _cull_runs(meshes, cull_back_faces, n_indices: int) -> list[tuple[bool, int, int]]:
     """The draw calls of one pass: ``(cull, first index, index count)`` for each run of
     consecutive meshes with the same ``cull_back_faces`` (one bool, or one per mesh), in
-    the meshes' order (the depth test then resolves ties as one draw would)."""
+    the meshes' order (the depth test then resolves ties as one draw would).  Called only
+    with at least one mesh to draw."""
     if isinstance(cull_back_faces, (bool, np.bool_)):
         return [(bool(cull_back_faces), 0, n_indices)]
     flags = [bool(c) for c in cull_back_faces]
@@ -556,7 +557,7 @@ def _cull_runs(meshes, cull_back_faces, n_indices: int) -> list[tuple[bool, int,
         else:
             runs.append((cull, first, count))
         first += count
-    return runs or [(False, 0, n_indices)]
+    return runs
 
 
 def _gather_geometry(meshes):

@@ -203,10 +203,15 @@ _raycaster = raycaster     # the old private name
 def _hits(obj, placement: Placement, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
     """(P,) bool: does the ray from world ``origins`` (P, 3) along ``dirs`` (P, 3) hit the
     placed object (cast in its object frame, where its scene is built once)."""
-    import open3d as o3d
     o = placement.world_to_object_points(origins)
     d = dirs @ placement.rotation()          # world to object: R^T d, row vectors
-    rays = np.concatenate([o, d], axis=1).astype(np.float32)
+    return _occluded(obj, np.concatenate([o, d], axis=1).astype(np.float32))
+
+
+def _occluded(obj, rays: np.ndarray) -> np.ndarray:
+    """(R,) bool: does each of ``rays`` (R, 6) float32 (origin, direction in ``obj``'s own frame)
+    hit ``obj`` (open3d's ``test_occlusions`` on its scene)."""
+    import open3d as o3d
     return raycaster(obj).test_occlusions(o3d.core.Tensor(rays)).numpy().astype(bool)
 
 
@@ -325,10 +330,10 @@ def _self_heights(obj) -> np.ndarray:
     if h is None:
         v = np.asarray(obj.mesh.vertices, np.float64)
         subset, _ = _cast_subset(obj)
+        from scipy.spatial import ConvexHull, QhullError
         try:
-            from scipy.spatial import ConvexHull
             hull = v[ConvexHull(v).vertices]
-        except Exception:       # flat or degenerate (qhull refuses): every vertex counts
+        except (QhullError, ValueError):      # flat or degenerate (qhull refuses): every vertex counts
             hull = v
         n = _object_normals(obj)[subset]
         h = (n @ hull.T).max(axis=1) - np.einsum("ij,ij->i", n, v[subset])
@@ -339,8 +344,6 @@ def _self_heights(obj) -> np.ndarray:
 
 def _cast_pair(obj, placement: Placement, other, other_placement: Placement, samples: int,
                seed: int) -> np.ndarray | None:
-    import open3d as o3d
-
     from . import pair_kernels as pk
     from .cone_kernels import cone_rays
     subset, nearest = _cast_subset(obj)
@@ -357,17 +360,16 @@ def _cast_pair(obj, placement: Placement, other, other_placement: Placement, sam
     origins, dirs, weight, ray_vertex = cone_rays(p, n, axis, cos_max, u, cphi, sphi, eps, rows=live)
     if not len(dirs):
         return None
-    every = np.arange(len(dirs), dtype=np.int64)
-    rays = pk.rays_in_frame(origins, dirs, every, other_placement.world_to_object(), other_placement.rotation())
-    hit = raycaster(other).test_occlusions(o3d.core.Tensor(rays)).numpy().astype(bool)
+    hit = _occluded(other, pk.rays_in_frame(origins, dirs, other_placement.world_to_object(),
+                                            other_placement.rotation()))
     if not np.any(hit):
         return None
     safe = _self_heights(obj) * float(placement.scale) < 0.5 * eps
     check = pk.self_candidates(hit, ray_vertex, safe)
     self_blocked = np.zeros(0, bool)
     if len(check):
-        own = pk.rays_in_frame(origins, dirs, check, placement.world_to_object(), placement.rotation())
-        self_blocked = raycaster(obj).test_occlusions(o3d.core.Tensor(own)).numpy().astype(bool)
+        self_blocked = _occluded(obj, pk.rays_in_frame(origins, dirs, placement.world_to_object(),
+                                                       placement.rotation(), rows=check))
     cast, blocked = pk.accumulate_blocked(hit, ray_vertex, safe, self_blocked, dirs, weight, len(p))
     if not blocked:
         return None

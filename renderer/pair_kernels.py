@@ -91,17 +91,19 @@ def _rays_in_frame(origins, dirs, rows, m, b, r, out):  # pragma: no cover - com
             out[k, 3 + a] = np.float32(r[0, a] * dx + r[1, a] * dy + r[2, a] * dz)
 
 
-def rays_in_frame(origins: np.ndarray, dirs: np.ndarray, rows: np.ndarray, world_to_object: np.ndarray,
-                  rotation: np.ndarray) -> np.ndarray:
-    """Rays ``rows`` of world ``origins`` (R, 3) float64 and ``dirs`` (R, 3) float32 in an object's frame.
+def rays_in_frame(origins: np.ndarray, dirs: np.ndarray, world_to_object: np.ndarray, rotation: np.ndarray,
+                  rows: np.ndarray | None = None) -> np.ndarray:
+    """Rays of world ``origins`` (R, 3) float64 and ``dirs`` (R, 3) float32 in an object's frame.
 
     ``world_to_object`` (4, 4) and ``rotation`` (3, 3) are the placement's
     (:class:`renderer.placement.Placement`): origins go through the first,
     directions through the rotation's transpose (not rescaled: open3d takes
-    any length).  Returns (len(rows), 6) float32, open3d's ray layout.
+    any length).  ``rows`` (int64): only those rays, in that order; None: all of
+    them.  Returns (len(rows), 6) float32, open3d's ray layout.
     """
+    rows = np.arange(len(origins), dtype=np.int64) if rows is None else np.ascontiguousarray(rows, np.int64)
     out = np.empty((len(rows), 6), np.float32)
-    _rays_in_frame(origins, dirs, np.ascontiguousarray(rows, np.int64),
+    _rays_in_frame(origins, dirs, rows,
                    np.ascontiguousarray(world_to_object[:3, :3], np.float64),
                    np.ascontiguousarray(world_to_object[:3, 3], np.float64),
                    np.ascontiguousarray(rotation, np.float64), out)

@@ -12,7 +12,8 @@ allocations:
 - two segments merge when the second one's midpoint is within twice the
   distance threshold of the first one's line, their midpoints are at most
   half their lengths plus 20 px apart, and their directions differ by at most
-  5 degrees;
+  5 degrees (directed angles, not wrapped: OpenCV 4.14's rule, so opposite
+  segments never merge);
 - the merged segment runs along their length-weighted mean direction through
   their length-weighted centroid, between the extreme projections of the
   four end points;
