@@ -33,10 +33,10 @@ lighting ``c`` (9 SH coefficients, SPEC section 1):
     (:data:`renderer.sh.FLOOR_DENOMINATOR`) everywhere (numerator 0 off the
     floor).  ``shadow_inputs = c_i S_n^i / Σ_j c_j S_d^j`` (the shadow net's
     input, Eq. 14) and ``raw_shadow = Σ c·S_n / Σ c·S_d``.  A frame looks
-    the field up on the rasteriser (:mod:`renderer.gl_shadow`: the field's
-    floor square drawn as a quad, the lookup in a fragment shader, agreeing
-    with numpy's to ~1e-5); ``per_basis`` keeps numpy's lookup
-    (:meth:`renderer.prt.ShadowField.sample`).
+    the fields up in one compiled pass on the helper thread, beside the
+    vertex light and the draws (:mod:`renderer.shadow_kernels`: numpy's
+    arithmetic, agreeing with it to float32 rounding); ``per_basis`` keeps
+    numpy's lookup (:meth:`renderer.prt.ShadowField.sample`).
   - specular reference floor (albedo 0.5): the mirror image of the object
     (z -> -z, faces re-wound) is rasterised with the vertex colour times 0.5
     (the vertex colour of the direct light ``albedo ∘ Σ c_obj,i T_i``,
@@ -103,7 +103,6 @@ from .compositing import relight
 from .errors import InputError
 from .frame_buffers import FRAMES
 from .gl_float import BUFFER_QUANTUM, GLOwner, VertexDataRenderer, buffer_size
-from .gl_shadow import ShadowFieldRenderer
 from .layer_support import mark_support
 from .multi_object import PlacedObject, check_scene, floor_numerator
 from .placement import Placement
@@ -111,6 +110,7 @@ from .realtime_layers import FLOOR_ALBEDO, RenderedLayers, raw_composite, upsamp
 from .realtime_object import PreparedObject, _Geometry, prepare_object
 from .realtime_view import NET_SHORT_SIDE, View, disjoint_groups, make_view, net_size, screen_rect
 from .real_boxes import box_shadow_layers, scene_problems, split_scene
+from .shadow_kernels import floor_shadow_sum
 from .sh import FLOOR_DENOMINATOR, SH_COUNT
 
 #: Default albedo of the Lambertian floor whose bounce lights the colour
@@ -137,13 +137,14 @@ __all__ = [
 SUPERSAMPLING = "ordered"
 #: Timing groups of :meth:`LayerRenderer.render` measured on its helper thread
 #: (they overlap the GL thread's groups).
-HELPER_TIMINGS = ("glossy", "colour_layers")
+HELPER_TIMINGS = ("floor_shadows", "glossy", "colour_layers")
 #: Margin of the rasterised rectangles, px.
 RECT_PAD = 2
 
 from .realtime_values import (MIRROR_LIGHTS, _ObjectPart, _check_bounce_albedo, _check_lighting,  # noqa: E402,F401
                               _check_floor_bounce, _check_lighting_rgb, _check_mirror_light,
-                              _object_values, _placed_geometry, _rgb_vertex_values, _scaled, _vertex_values)
+                              _object_values, _placed_geometry, _rgb_vertex_values, _scaled, _vertex_values,
+                              sh_yaw_rotation)
 
 
 def _box_rect(view: View, corners_world: np.ndarray, net: bool):
@@ -177,7 +178,6 @@ class LayerRenderer(GLOwner):
         samples = 1 if SUPERSAMPLING == "ordered" else 4
         self._renderers = {"full": VertexDataRenderer(BUFFER_QUANTUM, BUFFER_QUANTUM, samples),
                            "net": VertexDataRenderer(BUFFER_QUANTUM, BUFFER_QUANTUM, samples)}
-        self._shadow_gl = ShadowFieldRenderer()
         self._pool = None       # the helper thread (numpy work beside the GL draws)
         self._reflected = None
         self._view: View | None = None
@@ -320,57 +320,64 @@ class LayerRenderer(GLOwner):
         far = 2.0 * float(all_depth.max()) + 10.0
         light = np.eye(SH_COUNT) if per_basis else c[:, None]                      # (9, B)
         nb = light.shape[1]
-        parts = [_object_values(o, objects, k, light, c_rgb, rho, per_basis, several, mutual_shadows, mirror_rho,
-                                mirror_bounce, occluders=boxes) for k, o in enumerate(objects)]
-        if several:     # world-frame geometry, drawn together; one-hot mask channels
-            pose = view.pose
-            geometry = [p.geometry for p in parts]
-            # per mesh: a closed object's back faces are culled, an open one's drawn (the real
-            # boxes' as before: culled when every object is closed)
-            cull = [o.object.closed for o in objects] + [all(o.object.closed for o in objects)] * len(boxes)
-            # the real boxes: no colour, and one more channel, their coverage (taken off alpha)
-            mask_channels = len(objects) if object_masks else 0
-            channels = mask_channels + (1 if boxes else 0)
-            eye = np.zeros((len(objects) + 1, channels), np.float32)    # rows: the objects, then the boxes
-            eye[:mask_channels, :mask_channels] = np.eye(mask_channels, dtype=np.float32)
-            if boxes:
-                eye[len(objects), -1] = 1.0
-            values = [np.concatenate([p.values, np.broadcast_to(eye[k], (len(p.values), channels))], axis=1)
-                      for k, p in enumerate(parts)]
-            for b in boxes:
-                v, f = b.world_triangles()
-                geometry.append(_Geometry(v, f))
-                values.append(np.concatenate([np.zeros((len(v), parts[0].values.shape[1]), np.float32),
-                                              np.broadcast_to(eye[len(objects)], (len(v), channels))], axis=1))
-        else:
-            obj, placement = objects[0].object, objects[0].placement
-            pose = placement.world_to_object() @ view.pose      # object-frame "camera pose"
-            geometry, cull, values = obj.geometry, obj.closed, parts[0].values
-        timings["setup"] = _ms(t_start)
-
-        h, w = view.net_height, view.net_width
-        # ---- specular reference floor, unoccluded (the glossy blur needs it first)
-        t = time.perf_counter()
-        if mrect is not None:
-            mirror = [p.mirror_geometry for p in parts] if several else parts[0].mirror_geometry
-            mirror_values = [p.mirror_values for p in parts] if several else parts[0].mirror_values
-            mirror_cull = [p.mirror_closed for p in parts] if several else parts[0].mirror_closed
-            mprem, mcov = self._draw("net", mirror, pose, view.net_intrinsics, mrect,
-                                     _scaled(mirror_values, FLOOR_ALBEDO), near, far, mirror_cull)
-        else:
-            mprem, mcov = None, None
-        rspec_open = _paste((h, w, 3 * nb), mrect, mprem)
-        m_open = _paste((h, w), mrect, mcov)
-        sspec_open = (self._reflected_light(view, light) * m_open[..., None]).astype(np.float32)  # (h, w, B)
-        timings["specular"] = _ms(t)
-
-        # ---- glossy reference floor: numpy on the helper thread while this one draws
-        glossy_job = colour_job = None
-        if mrect is not None:
-            centre = 0.5 * (corners.min(axis=0) + corners.max(axis=0))
-            glossy_job = self._helper().submit(_glossy_open, np.concatenate([rspec_open, sspec_open], axis=-1),
-                                               self._lobe, mrect, centre)
+        grounded = [o for o in objects if o.placement.z_mm == 0.0]
+        shadow_job = glossy_job = colour_job = None
+        if grounded and not per_basis:  # the floor shadows: on the helper thread, beside all below
+            shadow_job = self._helper().submit(_floor_shadows, [
+                (o.object.prt.shadow, o.placement.world_to_object(), sh_yaw_rotation(o.placement.yaw_deg),
+                 self._field_square(o.object, o.placement, view)[1]) for o in grounded],
+                view.floor_points, view.on_floor, c, den)
         try:
+            parts = [_object_values(o, objects, k, light, c_rgb, rho, per_basis, several, mutual_shadows, mirror_rho,
+                                    mirror_bounce, occluders=boxes) for k, o in enumerate(objects)]
+            if several:     # world-frame geometry, drawn together; one-hot mask channels
+                pose = view.pose
+                geometry = [p.geometry for p in parts]
+                # per mesh: a closed object's back faces are culled, an open one's drawn (the real
+                # boxes' as before: culled when every object is closed)
+                cull = [o.object.closed for o in objects] + [all(o.object.closed for o in objects)] * len(boxes)
+                # the real boxes: no colour, and one more channel, their coverage (taken off alpha)
+                mask_channels = len(objects) if object_masks else 0
+                channels = mask_channels + (1 if boxes else 0)
+                eye = np.zeros((len(objects) + 1, channels), np.float32)    # rows: the objects, then the boxes
+                eye[:mask_channels, :mask_channels] = np.eye(mask_channels, dtype=np.float32)
+                if boxes:
+                    eye[len(objects), -1] = 1.0
+                values = [np.concatenate([p.values, np.broadcast_to(eye[k], (len(p.values), channels))], axis=1)
+                          for k, p in enumerate(parts)]
+                for b in boxes:
+                    v, f = b.world_triangles()
+                    geometry.append(_Geometry(v, f))
+                    values.append(np.concatenate([np.zeros((len(v), parts[0].values.shape[1]), np.float32),
+                                                  np.broadcast_to(eye[len(objects)], (len(v), channels))], axis=1))
+            else:
+                obj, placement = objects[0].object, objects[0].placement
+                pose = placement.world_to_object() @ view.pose      # object-frame "camera pose"
+                geometry, cull, values = obj.geometry, obj.closed, parts[0].values
+            timings["setup"] = _ms(t_start)
+
+            h, w = view.net_height, view.net_width
+            # ---- specular reference floor, unoccluded (the glossy blur needs it first)
+            t = time.perf_counter()
+            if mrect is not None:
+                mirror = [p.mirror_geometry for p in parts] if several else parts[0].mirror_geometry
+                mirror_values = [p.mirror_values for p in parts] if several else parts[0].mirror_values
+                mirror_cull = [p.mirror_closed for p in parts] if several else parts[0].mirror_closed
+                mprem, mcov = self._draw("net", mirror, pose, view.net_intrinsics, mrect,
+                                         _scaled(mirror_values, FLOOR_ALBEDO), near, far, mirror_cull)
+            else:
+                mprem, mcov = None, None
+            rspec_open = _paste((h, w, 3 * nb), mrect, mprem)
+            m_open = _paste((h, w), mrect, mcov)
+            sspec_open = (self._reflected_light(view, light) * m_open[..., None]).astype(np.float32)  # (h, w, B)
+            timings["specular"] = _ms(t)
+
+            # ---- glossy reference floor: numpy on the helper thread while this one draws
+            if mrect is not None:
+                centre = 0.5 * (corners.min(axis=0) + corners.max(axis=0))
+                glossy_job = self._helper().submit(_glossy_open, np.concatenate([rspec_open, sspec_open], axis=-1),
+                                                   self._lobe, mrect, centre)
+
             # ---- full resolution: colour and alpha (and the objects' masks)
             t = time.perf_counter()
             if several and not boxes:
@@ -392,18 +399,20 @@ class LayerRenderer(GLOwner):
             # ---- diffuse shadow: the objects' numerators add
             t = time.perf_counter()
             n_world = sdiffn = None
-            grounded = [(o, part) for o, part in zip(objects, parts) if o.placement.z_mm == 0.0]
             raised = [floor_numerator(o, view.floor_points, view.on_floor) for o in objects
                       if o.placement.z_mm != 0.0]                                   # (h, w, 9) each
-            if per_basis or not all(ShadowFieldRenderer.supports(o.object.prt.shadow) for o, _ in grounded):
-                n_world = sum((self._shadow_numerator(o.object, o.placement, view, part.m_rot)
-                               for o, part in grounded), np.zeros((h, w, SH_COUNT), np.float32)) + sum(raised)
+            if per_basis:
+                n_world = sum((self._shadow_numerator(o.object, o.placement, view, sh_yaw_rotation(o.placement.yaw_deg))
+                               for o in grounded), np.zeros((h, w, SH_COUNT), np.float32)) + sum(raised)
                 shadow_inputs = n_world * (c / den).astype(np.float32)
                 raw_shadow = (n_world @ (c / den).astype(np.float32))[..., None]
             else:
                 shadow_inputs = raw_shadow = sdiffn = None
                 cf = c.astype(np.float32)
-                layers_k = [self._shadows_on_gl(grounded, view, c, den)] if grounded else []
+                layers_k = []
+                if shadow_job is not None:
+                    *grounded_layers, timings["floor_shadows"] = shadow_job.result()
+                    layers_k.append(grounded_layers)
                 layers_k += [(n_k * (cf / np.float32(den)), (n_k @ (cf / np.float32(den)))[..., None],
                               (n_k @ cf)[..., None]) for n_k in raised]
                 for si_k, raw_k, num_k in layers_k:
@@ -421,7 +430,7 @@ class LayerRenderer(GLOwner):
                 np.minimum(raw_shadow, np.float32(1.0), out=raw_shadow)
             timings["shadow"] = _ms(t)
         except BaseException:   # let the helper finish with this frame's arrays first
-            futures.wait([job for job in (glossy_job, colour_job) if job is not None])
+            futures.wait([job for job in (shadow_job, glossy_job, colour_job) if job is not None])
             raise
         t = time.perf_counter()
         blurred, glossy_ms = glossy_job.result() if glossy_job is not None else (None, 0.0)
@@ -498,15 +507,15 @@ class LayerRenderer(GLOwner):
         """Free the GL objects (the shared EGL context stays) and stop the helper thread."""
         for r in self._renderers.values():
             r.delete()
-        self._shadow_gl.delete()
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
 
     def _helper(self) -> ThreadPoolExecutor:
-        """One thread for the numpy work of :data:`HELPER_TIMINGS` (the glossy blur, the colour
-        layers), so that it overlaps the GL draws (GL stays on this thread); numpy and OpenCV
-        release the GIL in their loops, ctypes around the GL calls."""
+        """One thread for the work of :data:`HELPER_TIMINGS` (the floor shadows, the glossy blur,
+        the colour layers), so that it overlaps the vertex light and the GL draws (GL stays on this
+        thread); the compiled kernels, numpy and OpenCV release the GIL in their loops, ctypes
+        around the GL calls."""
         if self._pool is None:
             self._pool = ThreadPoolExecutor(1, thread_name_prefix="neucomp-render-helper")
         return self._pool
@@ -569,27 +578,6 @@ class LayerRenderer(GLOwner):
         rect, _ = _box_rect(view, placement.object_to_world_points(square), net=True)
         return square, rect
 
-    def _shadows_on_gl(self, grounded, view: View, c, den):
-        """The objects' summed ``shadow_inputs`` (h, w, 9), ``raw_shadow`` and ``sdiffn`` (h, w, 1)
-        by :mod:`renderer.gl_shadow`, in one pass over the rectangle holding their fields'
-        squares; ``grounded`` is a sequence of ``(placed object, part)`` (its ``m_rot``)."""
-        h, w = view.net_height, view.net_width
-        si = np.zeros((h, w, SH_COUNT), np.float32)
-        raw = np.zeros((h, w, 1), np.float32)
-        num = np.zeros((h, w, 1), np.float32)
-        items, rects = [], []
-        for o, part in grounded:
-            square, rect = self._field_square(o.object, o.placement, view)
-            if rect is not None:
-                items.append((o.object.prt.shadow, square, o.placement.world_to_object() @ view.pose, part.m_rot))
-                rects.append(rect)
-        if items:
-            r = np.array(rects)
-            x0, y0, x1, y1 = int(r[:, 0].min()), int(r[:, 1].min()), int(r[:, 2].max()), int(r[:, 3].max())
-            a, b, d = self._shadow_gl.render_sum(items, view.net_intrinsics, (x0, y0, x1, y1), c, den)
-            si[y0:y1, x0:x1], raw[y0:y1, x0:x1, 0], num[y0:y1, x0:x1, 0] = a, b, d
-        return si, raw, num
-
     @classmethod
     def _shadow_numerator(cls, obj: PreparedObject, placement: Placement, view: View,
                           m_rot: np.ndarray) -> np.ndarray:
@@ -608,6 +596,12 @@ class LayerRenderer(GLOwner):
         n_obj = field_.sample(pts[..., :2]) * on[..., None]
         out[y0:y1, x0:x1] = n_obj @ m_rot.astype(np.float32)
         return out
+
+
+def _floor_shadows(items, floor_points, on_floor, c, den) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """:func:`renderer.shadow_kernels.floor_shadow_sum` and its milliseconds (on the helper thread)."""
+    t = time.perf_counter()
+    return (*floor_shadow_sum(items, floor_points, on_floor, c, den), _ms(t))
 
 
 def _glossy_open(mirror: np.ndarray, lobe: glossy.LobeGeometry, mrect, centre) -> tuple[np.ndarray, float]:

@@ -7,6 +7,7 @@ of a scene's objects.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,6 +18,16 @@ from .multi_object import PlacedObject, occlusion_transfer
 from .placement import Placement
 from .realtime_object import _Geometry
 from .sh import SH_COUNT
+
+
+@functools.lru_cache(maxsize=64)
+def sh_yaw_rotation(yaw_deg: float) -> np.ndarray:
+    """(9, 9) float64 read-only ``M`` with ``c_obj = M c``: the world lighting seen by an object
+    yawed by ``yaw_deg`` degrees (:func:`renderer.prt.object_frame_lighting`), memoised (a drag
+    frame's other objects keep their yaw, and the floor shadows and vertex values both need it)."""
+    m = prt.object_frame_lighting(np.eye(SH_COUNT), float(yaw_deg)).T.copy()
+    m.setflags(write=False)
+    return m
 
 
 def _check_lighting(c) -> np.ndarray:
@@ -107,7 +118,7 @@ def _object_values(placed: PlacedObject, objects, index: int, light: np.ndarray,
     the triangles are moved into the world frame.  ``occluders`` (the real boxes of
     :mod:`renderer.real_boxes`) block the direct light as the other objects do."""
     obj, placement = placed.object, placed.placement
-    m_rot = prt.object_frame_lighting(np.eye(SH_COUNT), placement.yaw_deg).T  # c_obj = M c
+    m_rot = sh_yaw_rotation(placement.yaw_deg)                                # c_obj = M c
     nb = light.shape[1]
     transfer = obj.prt.transfer.astype(np.float64)
     bounce = obj.prt.mirror if mirror_bounce and obj.prt.mirror is not None else obj.prt.bounce

@@ -234,15 +234,20 @@ def test_the_helper_thread_changes_no_number(gl, star, placed_layers, monkeypatc
 
 @pytest.mark.gl
 def test_a_failed_frame_leaves_the_renderer_working(star, monkeypatch):
-    """An error in a GL draw while the helper works: the error comes through, the
-    helper finishes, and the next frame renders as before."""
+    """An error in a GL draw while the helper works on the floor shadows, and one in the
+    helper's own job: each error comes through, the helper finishes, and the next frame
+    renders as before."""
+    def broken(*args, **kwargs):
+        raise RuntimeError("the draw failed")
     with realtime.LayerRenderer() as r:
         good = r.render(star, PLACED, CAM, LIGHT, W, H)
         with monkeypatch.context() as m:
-            def broken(*args, **kwargs):
-                raise RuntimeError("the shadow draw failed")
-            m.setattr(r, "_shadows_on_gl", broken)
-            with pytest.raises(RuntimeError, match="shadow draw failed"):
+            m.setattr(r, "_draw", broken)
+            with pytest.raises(RuntimeError, match="draw failed"):
+                r.render(star, PLACED, CAM, LIGHT, W, H)
+        with monkeypatch.context() as m:
+            m.setattr(realtime, "floor_shadow_sum", broken)
+            with pytest.raises(RuntimeError, match="draw failed"):
                 r.render(star, PLACED, CAM, LIGHT, W, H)
         again = r.render(star, PLACED, CAM, LIGHT, W, H)
     for name in ("colour", "rglossy", "shadow_inputs"):
@@ -275,8 +280,8 @@ def test_combined_layers_are_sums_over_the_basis(placed_layers, basis_layers):
         np.testing.assert_allclose(got, want, atol=_tol(want), err_msg=name)
     den = float(FLOOR_DENOMINATOR @ LIGHT)
     np.testing.assert_allclose(relight(b["Sdiffd"], LIGHT), den, rtol=1e-6)
-    # The direct frame looks the field up on the rasteriser (float32 shader arithmetic, ~1e-5 of
-    # the range, see test_gl_shadow), the per-basis one with numpy.
+    # The direct frame looks the field up in a compiled loop (renderer.shadow_kernels, float32
+    # products), the per-basis one with numpy.
     want = b["Sdiffn"][..., 0].transpose(1, 2, 0) * LIGHT / den
     np.testing.assert_allclose(direct.shadow_inputs, want, atol=_tol(want))
     np.testing.assert_allclose(direct.raw_shadow, direct.sdiffn / direct.sdiffd, atol=1e-6)
