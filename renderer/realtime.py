@@ -90,6 +90,7 @@ Size: the module notes are a third of it; the rest is one frame's renderer, whos
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 from concurrent import futures
 from concurrent.futures import ThreadPoolExecutor
 
@@ -97,7 +98,7 @@ import cv2
 import numpy as np
 import pyrender
 
-from . import glossy
+from . import glossy, group_raster
 from .camera import PhotoCamera
 from .compositing import relight
 from .errors import InputError
@@ -140,6 +141,8 @@ SUPERSAMPLING = "ordered"
 HELPER_TIMINGS = ("floor_shadows", "glossy", "colour_layers")
 #: Margin of the rasterised rectangles, px.
 RECT_PAD = 2
+#: Still groups' colour draws kept as sparse matrices (:mod:`renderer.group_raster`).
+GROUP_RASTERS = 8
 
 from .realtime_values import (MIRROR_LIGHTS, _ObjectPart, _check_bounce_albedo, _check_lighting,  # noqa: E402,F401
                               _check_floor_bounce, _check_lighting_rgb, _check_mirror_light,
@@ -179,6 +182,8 @@ class LayerRenderer(GLOwner):
         self._renderers = {"full": VertexDataRenderer(BUFFER_QUANTUM, BUFFER_QUANTUM, samples),
                            "net": VertexDataRenderer(BUFFER_QUANTUM, BUFFER_QUANTUM, samples)}
         self._pool = None       # the helper thread (numpy work beside the GL draws)
+        self._rasters: OrderedDict = OrderedDict()      # still groups' colour draws (_group_raster)
+        self._drawn_groups: set = set()                 # the groups the last _draw_apart drew
         self._reflected = None
         self._view: View | None = None
 
@@ -548,24 +553,71 @@ class LayerRenderer(GLOwner):
         (:func:`renderer.realtime_view.disjoint_groups`): llvmpipe's cost is the rectangle's
         pixels (three objects apart in a 1080p photo: their union is about three times their
         rectangles), and objects in rectangles that do not overlap cannot hide each other.
-        ``cull``: each object's back-face culling (whether it is closed).  Premultiplied values
-        (rh, rw, K) and coverage (rh, rw) of ``rect``, as :meth:`_draw`."""
-        own = [_box_rect(view, o.placement.object_to_world_points(o.object.box_corners), net=False)[0]
-               for o in objects]
-        groups = disjoint_groups(own)
+        Each group's depth range is its own.  A group drawn unchanged in the last frame (the same
+        objects, placements and rectangle in the same view: the ones a drag of another object
+        leaves in place) is drawn from its :class:`renderer.group_raster.GroupRaster`, made once
+        and kept (:data:`GROUP_RASTERS` of them), without GL.  ``cull``: each object's back-face
+        culling (whether it is closed).  Premultiplied values (rh, rw, K) and coverage (rh, rw)
+        of ``rect``, as :meth:`_draw`."""
+        boxes = [_box_rect(view, o.placement.object_to_world_points(o.object.box_corners), net=False)
+                 for o in objects]
+        groups = disjoint_groups([r for r, _ in boxes])
         if len(groups) <= 1:
+            self._drawn_groups = set()
             return self._draw("full", geometry, pose, view.intrinsics, rect, values, near, far, cull)
         x0, y0, x1, y1 = rect
         prem = np.zeros((y1 - y0, x1 - x0, values[0].shape[1]), np.float32)
         cov = np.zeros((y1 - y0, x1 - x0), np.float32)
         capacity = (max(g[2] - g[0] for _, g in groups), max(g[3] - g[1] for _, g in groups))
-        for members, (gx0, gy0, gx1, gy1) in groups:
-            p, c = self._draw("full", [geometry[i] for i in members], pose, view.intrinsics, (gx0, gy0, gx1, gy1),
-                              [values[i] for i in members], near, far,
-                              [cull[i] for i in members], capacity=capacity)
+        drawn = set()
+        for members, grect in groups:
+            key = (self._view_key, grect, tuple((id(objects[i].object), objects[i].placement, bool(cull[i]))
+                                                for i in members))
+            depth = np.concatenate([boxes[i][1] for i in members])
+            g_near = max(1.0, 0.5 * float(depth[depth > 0].min()))
+            g_far = 2.0 * float(depth.max()) + 10.0
+            args = ([geometry[i] for i in members], pose, view.intrinsics, grect)
+            raster = self._group_raster(key, [objects[i].object for i in members], args, g_near, g_far,
+                                        [cull[i] for i in members])
+            if raster is not None:
+                p, c = raster.draw([values[i] for i in members])
+            else:
+                p, c = self._draw("full", *args, [values[i] for i in members], g_near, g_far,
+                                  [cull[i] for i in members], capacity=capacity)
+            drawn.add(key)
+            gx0, gy0, gx1, gy1 = grect
             prem[gy0 - y0:gy1 - y0, gx0 - x0:gx1 - x0] = p
             cov[gy0 - y0:gy1 - y0, gx0 - x0:gx1 - x0] = c
+        self._drawn_groups = drawn
         return prem, cov
+
+    def _group_raster(self, key, members: list, args, near: float, far: float, cull: list):
+        """The kept :class:`GroupRaster` of ``key``; made now if the last frame drew that group
+        too; else None (draw it with GL)."""
+        hit = self._rasters.get(key)
+        if hit is not None and all(a is b for a, b in zip(hit[0], members)):
+            self._rasters.move_to_end(key)
+            return hit[1]
+        if key not in self._drawn_groups or SUPERSAMPLING != "ordered":
+            return None
+        meshes, pose, intrinsics, grect = args
+        exploded_meshes, exploded_values, corners = group_raster.exploded(meshes)
+        r = self._renderers["full"]
+        fx, fy, cx, cy = intrinsics
+        gx0, gy0, gx1, gy1 = grect
+        bw, bh = buffer_size(2 * (gx1 - gx0), 2 * (gy1 - gy0), (r.width, r.height))
+        if (r.width, r.height) != (bw, bh):
+            r.resize(bw, bh)
+        cam = pyrender.IntrinsicsCamera(2 * fx, 2 * fy, 2 * (cx - gx0), 2 * (cy - gy0), znear=near, zfar=far)
+        samples, hit_samples = r.render(exploded_meshes, pose, cam, exploded_values, cull_back_faces=cull,
+                                        region=(2 * (gx1 - gx0), 2 * (gy1 - gy0)), downsample=1)
+        vertices = sum(len(m.vertices) for m in meshes)
+        raster = group_raster.GroupRaster(group_raster.raster_weights(samples, hit_samples, corners, vertices, 2),
+                                          group_raster.coverage_from_samples(hit_samples, 2), vertices)
+        self._rasters[key] = (tuple(members), raster)
+        while len(self._rasters) > GROUP_RASTERS:
+            self._rasters.popitem(last=False)
+        return raster
 
     @staticmethod
     def _field_square(obj: PreparedObject, placement: Placement, view: View):
