@@ -183,7 +183,7 @@ class LayerRenderer(GLOwner):
                            "net": VertexDataRenderer(BUFFER_QUANTUM, BUFFER_QUANTUM, samples)}
         self._pool = None       # the helper thread (numpy work beside the GL draws)
         self._rasters: OrderedDict = OrderedDict()      # still groups' colour draws (_group_raster)
-        self._drawn_groups: set = set()                 # the groups the last _draw_apart drew
+        self._drawn_groups: dict = {}                   # per draw, the groups the last _draw_apart drew
         self._reflected = None
         self._view: View | None = None
 
@@ -368,8 +368,12 @@ class LayerRenderer(GLOwner):
                 mirror = [p.mirror_geometry for p in parts] if several else parts[0].mirror_geometry
                 mirror_values = [p.mirror_values for p in parts] if several else parts[0].mirror_values
                 mirror_cull = [p.mirror_closed for p in parts] if several else parts[0].mirror_closed
-                mprem, mcov = self._draw("net", mirror, pose, view.net_intrinsics, mrect,
-                                         _scaled(mirror_values, FLOOR_ALBEDO), near, far, mirror_cull)
+                if several:
+                    mprem, mcov = self._draw_apart("net", mirror, _scaled(mirror_values, FLOOR_ALBEDO), objects,
+                                                   view, pose, mrect, near, far, mirror_cull)
+                else:
+                    mprem, mcov = self._draw("net", mirror, pose, view.net_intrinsics, mrect,
+                                             _scaled(mirror_values, FLOOR_ALBEDO), near, far, mirror_cull)
             else:
                 mprem, mcov = None, None
             rspec_open = _paste((h, w, 3 * nb), mrect, mprem)
@@ -386,7 +390,7 @@ class LayerRenderer(GLOwner):
             # ---- full resolution: colour and alpha (and the objects' masks)
             t = time.perf_counter()
             if several and not boxes:
-                prem, cov = self._draw_apart(geometry, values, objects, view, pose, rect, near, far, cull)
+                prem, cov = self._draw_apart("full", geometry, values, objects, view, pose, rect, near, far, cull)
             else:
                 prem, cov = self._draw("full", geometry, pose, view.intrinsics, rect, values, near, far, cull)
             masks_prem = None
@@ -547,8 +551,10 @@ class LayerRenderer(GLOwner):
         return r.render(geometry, pose, cam, values, cull_back_faces=cull, region=(rw * f, rh * f),
                         downsample=f)
 
-    def _draw_apart(self, geometry: list, values: list, objects, view: View, pose, rect, near, far, cull):
-        """The full-resolution draw of several objects in ``rect`` (their union), each group of
+    def _draw_apart(self, which: str, geometry: list, values: list, objects, view: View, pose, rect, near, far,
+                    cull):
+        """The full-resolution draw (``which`` "full") or the mirror image's on the network grid
+        ("net") of several objects in ``rect`` (their union), each group of
         objects whose screen rectangles overlap drawn in its own rectangle
         (:func:`renderer.realtime_view.disjoint_groups`): llvmpipe's cost is the rectangle's
         pixels (three objects apart in a 1080p photo: their union is about three times their
@@ -558,51 +564,55 @@ class LayerRenderer(GLOwner):
         leaves in place) is drawn from its :class:`renderer.group_raster.GroupRaster`, made once
         and kept (:data:`GROUP_RASTERS` of them), without GL.  ``cull``: each object's back-face
         culling (whether it is closed).  Premultiplied values (rh, rw, K) and coverage (rh, rw)
-        of ``rect``, as :meth:`_draw`."""
-        boxes = [_box_rect(view, o.placement.object_to_world_points(o.object.box_corners), net=False)
+        of ``rect``, as :meth:`_draw`.  (The network grid's draw costs llvmpipe its triangles more
+        than its pixels: there the still groups' rasters save most of it.)"""
+        net = which == "net"
+        flip = np.array([1.0, 1.0, -1.0]) if net else np.ones(3)
+        boxes = [_box_rect(view, o.placement.object_to_world_points(o.object.box_corners) * flip, net=net)
                  for o in objects]
+        intrinsics = view.net_intrinsics if net else view.intrinsics
         groups = disjoint_groups([r for r, _ in boxes])
         if len(groups) <= 1:
-            self._drawn_groups = set()
-            return self._draw("full", geometry, pose, view.intrinsics, rect, values, near, far, cull)
+            self._drawn_groups[which] = set()
+            return self._draw(which, geometry, pose, intrinsics, rect, values, near, far, cull)
         x0, y0, x1, y1 = rect
         prem = np.zeros((y1 - y0, x1 - x0, values[0].shape[1]), np.float32)
         cov = np.zeros((y1 - y0, x1 - x0), np.float32)
         capacity = (max(g[2] - g[0] for _, g in groups), max(g[3] - g[1] for _, g in groups))
         drawn = set()
         for members, grect in groups:
-            key = (self._view_key, grect, tuple((id(objects[i].object), objects[i].placement, bool(cull[i]))
+            key = (which, self._view_key, grect, tuple((id(objects[i].object), objects[i].placement, bool(cull[i]))
                                                 for i in members))
             depth = np.concatenate([boxes[i][1] for i in members])
             g_near = max(1.0, 0.5 * float(depth[depth > 0].min()))
             g_far = 2.0 * float(depth.max()) + 10.0
-            args = ([geometry[i] for i in members], pose, view.intrinsics, grect)
-            raster = self._group_raster(key, [objects[i].object for i in members], args, g_near, g_far,
+            args = ([geometry[i] for i in members], pose, intrinsics, grect)
+            raster = self._group_raster(which, key, [objects[i].object for i in members], args, g_near, g_far,
                                         [cull[i] for i in members])
             if raster is not None:
                 p, c = raster.draw([values[i] for i in members])
             else:
-                p, c = self._draw("full", *args, [values[i] for i in members], g_near, g_far,
+                p, c = self._draw(which, *args, [values[i] for i in members], g_near, g_far,
                                   [cull[i] for i in members], capacity=capacity)
             drawn.add(key)
             gx0, gy0, gx1, gy1 = grect
             prem[gy0 - y0:gy1 - y0, gx0 - x0:gx1 - x0] = p
             cov[gy0 - y0:gy1 - y0, gx0 - x0:gx1 - x0] = c
-        self._drawn_groups = drawn
+        self._drawn_groups[which] = drawn
         return prem, cov
 
-    def _group_raster(self, key, members: list, args, near: float, far: float, cull: list):
+    def _group_raster(self, which: str, key, members: list, args, near: float, far: float, cull: list):
         """The kept :class:`GroupRaster` of ``key``; made now if the last frame drew that group
         too; else None (draw it with GL)."""
         hit = self._rasters.get(key)
         if hit is not None and all(a is b for a, b in zip(hit[0], members)):
             self._rasters.move_to_end(key)
             return hit[1]
-        if key not in self._drawn_groups or SUPERSAMPLING != "ordered":
+        if key not in self._drawn_groups.get(which, ()) or SUPERSAMPLING != "ordered":
             return None
         meshes, pose, intrinsics, grect = args
         exploded_meshes, exploded_values, corners = group_raster.exploded(meshes)
-        r = self._renderers["full"]
+        r = self._renderers[which]
         fx, fy, cx, cy = intrinsics
         gx0, gy0, gx1, gy1 = grect
         bw, bh = buffer_size(2 * (gx1 - gx0), 2 * (gy1 - gy0), (r.width, r.height))

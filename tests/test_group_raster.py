@@ -65,16 +65,22 @@ def test_a_drag_draws_the_still_group_from_its_raster_as_llvmpipe_does(objects, 
             got = dragging.render_scene(scene, CAMERA, LIGHT, W, H, short_side=120)
             with LayerRenderer() as fresh:
                 want = fresh.render_scene(scene, CAMERA, LIGHT, W, H, short_side=120)
-            # frame 0 draws both groups with GL; frame 1 makes the still group's raster; later frames reuse it
-            assert len(made) == min(k, 1), k
+            # frame 0 draws both groups with GL; frame 1 makes the still group's rasters (its colour
+            # and its mirror image); later frames reuse them
+            assert len(made) == 2 * min(k, 1), k
             assert want.colour[..., 0].max() > 0.2 and want.alpha.sum() > 500
             scale = float(np.abs(want.colour).max())
             np.testing.assert_allclose(got.colour, want.colour, atol=4e-5 * scale, err_msg=str(k))
             np.testing.assert_array_equal(got.alpha, want.alpha)
             np.testing.assert_allclose(got.object_masks, want.object_masks, atol=1e-6)
+            # the mirror image on the network grid, and what is made from it
+            assert np.abs(want.rspec).max() > 0.05
+            for name in ("rspec", "mirror_coverage", "rglossy", "refl_spec_input"):
+                a, b = getattr(got, name), getattr(want, name)
+                np.testing.assert_allclose(a, b, atol=4e-5 * float(np.abs(b).max()), err_msg=f"{name} {k}")
         # the still objects' light changed with the mover's shadows, and the raster followed it
         first = dragging.render_scene(_scene(ball, block, -420.0), CAMERA, LIGHT, W, H, short_side=120)
-    assert len(made) == 1     # the mover back at its first place: the still group's raster again, no new one
+    assert len(made) == 2     # the mover back at its first place: the still group's rasters again, no new ones
     assert np.abs(first.colour - got.colour)[:, W // 2:].max() > 1e-4
 
 
@@ -84,7 +90,7 @@ def test_a_moved_member_is_drawn_with_gl_again(objects):
         scene = _scene(ball, block, -420.0)
         r.render_scene(scene, CAMERA, LIGHT, W, H, short_side=120)
         r.render_scene(scene, CAMERA, LIGHT, W, H, short_side=120)
-        assert len(r._rasters) == 2          # nothing moved: both groups were kept
+        assert len(r._rasters) == 4          # nothing moved: both groups' colour and mirror draws were kept
         moved = (scene[0], scene[1], PlacedObject("ball2", ball, Placement(x_mm=335.0, y_mm=60.0)))
         got = r.render_scene(moved, CAMERA, LIGHT, W, H, short_side=120)
         with LayerRenderer() as fresh:
