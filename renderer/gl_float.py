@@ -54,7 +54,6 @@ from __future__ import annotations
 import ctypes
 from contextlib import contextmanager
 
-import cv2
 import numpy as np
 
 from .errors import InputError
@@ -68,6 +67,7 @@ from .gl_context import (BUFFER_HEADROOM, BUFFER_QUANTUM, GLOwner, _attach, _che
                          _linear_depth, _read_pixels, _read_pixels_into, _set_draw_state, _view_projection,
                          buffer_size, compile_program, delete_framebuffer, float_framebuffer, shared_context)
 from .gl_pyrender import FloatOffscreenRenderer, FloatRenderer  # noqa: F401
+from .read_back import arrange
 
 __all__ = [
     "shared_context",
@@ -164,6 +164,7 @@ class VertexDataRenderer(GLOwner):
         self._programs: dict[tuple[int, bool], int] = {}
         self._fbo = None     # (dims, n_targets, fb, renderbuffers)
         self._triangles = TriangleBuffers()
+        self._scratches: dict[str, np.ndarray] = {}   # read-back memory kept from draw to draw
         self._deleted = False
 
     @property
@@ -220,8 +221,8 @@ class VertexDataRenderer(GLOwner):
         ``downsample = 2`` averages 2 x 2 pixel blocks of the result (ordered
         supersampling: render at twice the size): the results are
         (rh / 2, rw / 2, ...), ``rw`` and ``rh`` must be even.  Each block's
-        mean is a sum of 4 floats times 1/4 (``cv2.INTER_AREA``), so the
-        coverage stays an exact multiple of 1/4.
+        mean is a sum of 4 floats times 1/4 (:func:`renderer.read_back.arrange`),
+        so the coverage stays an exact multiple of 1/4.
         """
         if self._deleted:
             raise RuntimeError("VertexDataRenderer used after delete()")
@@ -264,10 +265,11 @@ class VertexDataRenderer(GLOwner):
         shared_context()
         per_pass = min(self.targets_per_pass, n_vec4)
         fb = self._framebuffer(per_pass)
-        # One contiguous plane per attachment, bottom row first as GL reads;
-        # flipped and interleaved in a single copy at the end.
-        acc = np.empty((n_vec4, rh, rw, 4), np.float32)
-        plane = np.empty((rh, rw, 4), np.float32)
+        # One contiguous plane per attachment, bottom row first as GL reads, in memory this
+        # renderer keeps (a fresh array would fault its pages in every frame); flipped,
+        # interleaved and averaged into the results in one pass at the end.
+        acc = self._scratch("planes", (n_vec4, rh, rw, 4))
+        plane = self._scratch("plane", (rh, rw, 4)) if self._samples > 1 else None
         runs = _cull_runs(meshes, cull_back_faces, n_indices)
         with tb.bound(positions, indices, slots, source=meshes):
             _set_draw_state(view_w, view_h, runs[0][0])
@@ -311,12 +313,7 @@ class VertexDataRenderer(GLOwner):
         # 1/samples is a power of two: the mean is exact.
         if self._samples > 1:
             acc *= np.float32(1.0 / self._samples)
-        if downsample == 2:
-            acc = np.stack([cv2.resize(plane, (rw // 2, rh // 2), interpolation=cv2.INTER_AREA)
-                            .reshape(rh // 2, rw // 2, 4) for plane in acc])
-            rh, rw = rh // 2, rw // 2
-        upright = acc[:, ::-1].transpose(1, 2, 0, 3).reshape(rh, rw, -1)
-        return upright[..., 1:k + 1].copy(), acc[0, ::-1, :, 0].copy()
+        return arrange(acc, k, downsample)
 
     def delete(self) -> None:
         """Free this renderer's GL objects (the shared context stays)."""
@@ -332,6 +329,15 @@ class VertexDataRenderer(GLOwner):
         self._deleted = True
 
     # -- GL object management ------------------------------------------------
+
+    def _scratch(self, name: str, shape: tuple) -> np.ndarray:
+        """A float32 array of ``shape`` in memory kept for ``name`` (grown when too small; its
+        contents are whatever was left in it)."""
+        size = int(np.prod(shape))
+        buf = self._scratches.get(name)
+        if buf is None or buf.size < size:
+            buf = self._scratches[name] = np.empty(size, np.float32)
+        return buf[:size].reshape(shape)
 
     def _program(self, n: int, coverage: bool) -> int:
         if (n, coverage) not in self._programs:

@@ -10,7 +10,7 @@ cache that reads under a shared lock and writes under an exclusive one
 (``fcntl.flock`` on ``.neucomp-cache.lock`` in the cache folder).  The path
 tracer's kernels (:mod:`datagen.kernels`, through :mod:`datagen.jit_cache`)
 and the renderer's (:mod:`renderer.cone_kernels`, :mod:`renderer.pair_kernels`,
-:mod:`renderer.shadow_kernels`) are compiled with it.
+:mod:`renderer.shadow_kernels`, :mod:`renderer.read_back`) are compiled with it.
 """
 from __future__ import annotations
 
@@ -103,13 +103,14 @@ def warm_frame_kernels() -> None:
     before it says it is ready (:mod:`nodes.engine_process`)."""
     import numpy as np
 
-    from . import fast_blend, glossy, shadow_kernels
+    from . import fast_blend, glossy, read_back, shadow_kernels
     from .prt_field import ShadowField
     b = np.zeros((4, 4, 3), np.float32)
     a = np.zeros((4, 4, 1), np.float32)
     fast_blend.blend_frame(b, a, a, b, b)
     glossy.glossy_blur(b, np.ones((4, 4)), np.ones((4, 4)), rect=(1, 1, 3, 3))
     field = ShadowField(np.zeros((2, 2, 9), np.float32), np.zeros(2), 1.0)
+    read_back.arrange(np.zeros((1, 4, 4, 4), np.float32), 3, 2)
     shadow_kernels.floor_shadow_sum([(field, np.eye(4), np.eye(9), (0, 0, 4, 4))], np.zeros((4, 4, 3)),
                                     np.ones((4, 4), bool), np.ones(9), 1.0)
 

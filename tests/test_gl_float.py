@@ -439,6 +439,20 @@ def test_downsampling_averages_2x2_blocks_of_the_region(tilted_triangle):
     assert 0.0 < half_c.mean() < 1.0 and set(np.unique(half_c)) <= {0.0, 0.25, 0.5, 0.75, 1.0}
 
 
+def test_results_are_their_own_memory_not_the_read_back_kept_between_draws(tilted_triangle):
+    """The renderer reads back into memory it keeps from draw to draw: what a draw returned
+    stays as it was while later draws (another region, another size) reuse that memory."""
+    mesh, pose, values = tilted_triangle
+    with gl_float.VertexDataRenderer(80, 60, 1) as r:
+        first_v, first_c = r.render(mesh, pose, _camera(), values, region=(50, 36), downsample=2)
+        kept_v, kept_c = first_v.copy(), first_c.copy()
+        r.render(mesh, pose, _camera(), values * 3.0, region=(50, 36), downsample=2)
+        r.render(mesh, pose, _camera(), values[:, :2], region=(80, 60))
+    assert kept_c.any()
+    np.testing.assert_array_equal(first_v, kept_v)
+    np.testing.assert_array_equal(first_c, kept_c)
+
+
 def test_back_faces_culled_per_mesh():
     """``cull_back_faces`` per mesh: culling a closed box's back faces leaves the picture as drawn
     with every face, while culling an open box (its top taken off, seen from above) shows what
