@@ -34,7 +34,7 @@ lighting ``c`` (9 SH coefficients, SPEC section 1):
     floor).  ``shadow_inputs = c_i S_n^i / Σ_j c_j S_d^j`` (the shadow net's
     input, Eq. 14) and ``raw_shadow = Σ c·S_n / Σ c·S_d``.  A frame looks
     the fields up in one compiled pass on the helper thread, beside the
-    vertex light and the draws (:mod:`renderer.shadow_kernels`: numpy's
+    draws (:mod:`renderer.shadow_kernels`: numpy's
     arithmetic, agreeing with it to float32 rounding); ``per_basis`` keeps
     numpy's lookup (:meth:`renderer.prt.ShadowField.sample`).
   - specular reference floor (albedo 0.5): the mirror image of the object
@@ -141,8 +141,11 @@ SUPERSAMPLING = "ordered"
 HELPER_TIMINGS = ("floor_shadows", "glossy", "colour_layers")
 #: Margin of the rasterised rectangles, px.
 RECT_PAD = 2
-#: Still groups' colour draws kept as sparse matrices (:mod:`renderer.group_raster`).
+#: Still groups' colour draws kept as sparse matrices (:mod:`renderer.group_raster`), and the
+#: largest group rectangle given one (px): its matrix holds up to 12 entries a pixel (8 bytes
+#: each), about 30 MB at this size, and is made in a few tenths of a second.
 GROUP_RASTERS = 8
+GROUP_RASTER_MAX_PIXELS = 1 << 18
 
 from .realtime_values import (MIRROR_LIGHTS, _ObjectPart, _check_bounce_albedo, _check_lighting,  # noqa: E402,F401
                               _check_floor_bounce, _check_lighting_rgb, _check_mirror_light,
@@ -327,11 +330,6 @@ class LayerRenderer(GLOwner):
         nb = light.shape[1]
         grounded = [o for o in objects if o.placement.z_mm == 0.0]
         shadow_job = glossy_job = colour_job = None
-        if grounded and not per_basis:  # the floor shadows: on the helper thread, beside all below
-            shadow_job = self._helper().submit(_floor_shadows, [
-                (o.object.prt.shadow, o.placement.world_to_object(), sh_yaw_rotation(o.placement.yaw_deg),
-                 self._field_square(o.object, o.placement, view)[1]) for o in grounded],
-                view.floor_points, view.on_floor, c, den)
         try:
             parts = [_object_values(o, objects, k, light, c_rgb, rho, per_basis, several, mutual_shadows, mirror_rho,
                                     mirror_bounce, occluders=boxes) for k, o in enumerate(objects)]
@@ -381,7 +379,14 @@ class LayerRenderer(GLOwner):
             sspec_open = (self._reflected_light(view, light) * m_open[..., None]).astype(np.float32)  # (h, w, B)
             timings["specular"] = _ms(t)
 
-            # ---- glossy reference floor: numpy on the helper thread while this one draws
+            # ---- the floor shadows, then the glossy reference floor: on the helper thread while
+            # this one draws (the shadows need nothing drawn; submitted now rather than first,
+            # they leave both cores to open3d's casts of the vertex light)
+            if grounded and not per_basis:
+                shadow_job = self._helper().submit(_floor_shadows, [
+                    (o.object.prt.shadow, o.placement.world_to_object(), sh_yaw_rotation(o.placement.yaw_deg),
+                     self._field_square(o.object, o.placement, view)[1]) for o in grounded],
+                    view.floor_points, view.on_floor, c, den)
             if mrect is not None:
                 centre = 0.5 * (corners.min(axis=0) + corners.max(axis=0))
                 glossy_job = self._helper().submit(_glossy_open, np.concatenate([rspec_open, sspec_open], axis=-1),
@@ -603,18 +608,20 @@ class LayerRenderer(GLOwner):
 
     def _group_raster(self, which: str, key, members: list, args, near: float, far: float, cull: list):
         """The kept :class:`GroupRaster` of ``key``; made now if the last frame drew that group
-        too; else None (draw it with GL)."""
+        too and its rectangle has at most :data:`GROUP_RASTER_MAX_PIXELS`; else None (draw it
+        with GL)."""
         hit = self._rasters.get(key)
         if hit is not None and all(a is b for a, b in zip(hit[0], members)):
             self._rasters.move_to_end(key)
             return hit[1]
-        if key not in self._drawn_groups.get(which, ()) or SUPERSAMPLING != "ordered":
-            return None
         meshes, pose, intrinsics, grect = args
+        gx0, gy0, gx1, gy1 = grect
+        if (key not in self._drawn_groups.get(which, ()) or SUPERSAMPLING != "ordered"
+                or (gx1 - gx0) * (gy1 - gy0) > GROUP_RASTER_MAX_PIXELS):
+            return None
         exploded_meshes, exploded_values, corners = group_raster.exploded(meshes)
         r = self._renderers[which]
         fx, fy, cx, cy = intrinsics
-        gx0, gy0, gx1, gy1 = grect
         bw, bh = buffer_size(2 * (gx1 - gx0), 2 * (gy1 - gy0), (r.width, r.height))
         if (r.width, r.height) != (bw, bh):
             r.resize(bw, bh)

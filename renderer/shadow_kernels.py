@@ -11,8 +11,9 @@ the pixel's floor point in that object's frame
 * ``sdiffn = n_world · c``.
 
 :func:`floor_shadow_sum` does that for every object in one loop without the
-GIL, so the render runs it on its helper thread while the GL thread computes
-the vertex light and draws (it needs neither).  Before, a fragment shader did
+GIL, so the render runs it on its helper thread while the GL thread draws (it
+needs no draw; it is submitted after the vertex light, whose open3d casts use
+both cores).  Before, a fragment shader did
 the lookup on the GL thread, on the frame's critical path: 1–2 ms an object at
 1080p on llvmpipe (the fields' squares cover 3,000–7,000 network pixels).
 

@@ -126,3 +126,19 @@ def test_weights_of_one_triangle_interpolate_its_corners():
     raster = group_raster.GroupRaster(w, group_raster.coverage_from_samples(hit, 2), 3)
     with pytest.raises(ValueError, match="4 vertex values for a group of 3"):
         raster.draw([np.zeros((4, 2), np.float32)])
+
+
+def test_a_large_group_is_drawn_with_gl(objects, monkeypatch):
+    """A group whose rectangle has more pixels than GROUP_RASTER_MAX_PIXELS gets no raster (its
+    matrix would be too large to keep), and is drawn as before."""
+    import renderer.realtime as rt
+    ball, block = objects
+    monkeypatch.setattr(rt, "GROUP_RASTER_MAX_PIXELS", 100)
+    with LayerRenderer() as r:
+        scene = _scene(ball, block, -420.0)
+        r.render_scene(scene, CAMERA, LIGHT, W, H, short_side=120)
+        again = r.render_scene(scene, CAMERA, LIGHT, W, H, short_side=120)
+        assert len(r._rasters) == 0
+    with LayerRenderer() as fresh:
+        want = fresh.render_scene(scene, CAMERA, LIGHT, W, H, short_side=120)
+    np.testing.assert_array_equal(again.colour, want.colour)

@@ -241,8 +241,9 @@ def test_a_failed_frame_leaves_the_renderer_working(star, monkeypatch):
         raise RuntimeError("the draw failed")
     with realtime.LayerRenderer() as r:
         good = r.render(star, PLACED, CAM, LIGHT, W, H)
-        with monkeypatch.context() as m:
-            m.setattr(r, "_draw", broken)
+        with monkeypatch.context() as m:      # the colour draw, after the helper got the floor shadows
+            draw = r._draw
+            m.setattr(r, "_draw", lambda which, *a, **k: broken() if which == "full" else draw(which, *a, **k))
             with pytest.raises(RuntimeError, match="draw failed"):
                 r.render(star, PLACED, CAM, LIGHT, W, H)
         with monkeypatch.context() as m:
