@@ -88,6 +88,8 @@ _RINGS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _SCENES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 # Their cast vertices' heights of the mesh above the tangent plane (see _self_heights).
 _HEIGHTS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+# Their cast vertices placed in the world, by placement (see _cast_frame).
+_CAST_FRAMES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 @dataclass(frozen=True, eq=False)
@@ -342,15 +344,35 @@ def _self_heights(obj) -> np.ndarray:
     return h
 
 
+def _cast_frame(obj, placement: Placement) -> tuple[np.ndarray, np.ndarray, float]:
+    """The cast vertices (:func:`_cast_subset`) placed: world positions (P, 3) float64 mm, unit
+    normals (P, 3) float64, and the rays' offset along them, mm.  Only the cast vertices are
+    moved (a 10,000-vertex mug casts from 1,500); kept for the object's last few placements, as
+    dragging another object re-casts this one's pairs where it stands (callers do not write
+    them; they stay writable so the compiled kernels see the arrays they were compiled for)."""
+    with _PAIR_LOCK:
+        kept = _CAST_FRAMES.setdefault(obj, OrderedDict())
+        hit = kept.get(placement)
+        if hit is not None:
+            kept.move_to_end(placement)
+            return hit
+    subset, _ = _cast_subset(obj)
+    p = placement.object_to_world_points(np.asarray(obj.mesh.vertices, np.float64)[subset])
+    n = _object_normals(obj)[subset] @ placement.rotation().T
+    out = (p, n, 1e-4 * max(1.0, float(np.abs(p).max())))
+    with _PAIR_LOCK:
+        kept[placement] = out
+        while len(kept) > 4:
+            kept.popitem(last=False)
+    return out
+
+
 def _cast_pair(obj, placement: Placement, other, other_placement: Placement, samples: int,
                seed: int) -> np.ndarray | None:
     from . import pair_kernels as pk
     from .cone_kernels import cone_rays
     subset, nearest = _cast_subset(obj)
-    # only the cast vertices are moved (a 10,000-vertex mug casts from 1,500)
-    p = placement.object_to_world_points(np.asarray(obj.mesh.vertices, np.float64)[subset])
-    n = _object_normals(obj)[subset] @ placement.rotation().T
-    eps = 1e-4 * max(1.0, float(np.abs(p).max()))
+    p, n, eps = _cast_frame(obj, placement)
     centre, radius = bounding_sphere(other, other_placement)
     axis, cos_max, live = pk.cone_setup(p, n, centre, radius)
     if not len(live):

@@ -8,6 +8,8 @@ of a scene's objects.
 from __future__ import annotations
 
 import functools
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -166,14 +168,34 @@ def _object_values(placed: PlacedObject, objects, index: int, light: np.ndarray,
     return _ObjectPart(m_rot, values, geometry, mirror, mirror_values, lod.closed)
 
 
+#: Placed triangles kept (:func:`_placed_geometry`): a scene's objects, their mirror images, and a
+#: few more for an object dragged back and forth.
+PLACED_KEPT = 16
+_PLACED: OrderedDict = OrderedDict()
+_PLACED_LOCK = threading.Lock()
+
+
 def _placed_geometry(geometry: _Geometry, placement: Placement, mirrored: bool = False) -> _Geometry:
     """Object-frame triangles moved into the world frame, float32 mm; with ``mirrored``,
     an object-frame mirror image (z -> -z, faces re-wound) becomes the placed object's
-    mirror image in the floor (its height ``z_mm`` mirrored too)."""
+    mirror image in the floor (its height ``z_mm`` mirrored too).  Memoised on the geometry and
+    the placement (a drag of one object of several leaves the others' triangles as they were;
+    :class:`_Geometry` is read-only)."""
+    key = (id(geometry), placement, bool(mirrored))
+    with _PLACED_LOCK:
+        hit = _PLACED.get(key)
+        if hit is not None and hit[0] is geometry:
+            _PLACED.move_to_end(key)
+            return hit[1]
     flip = np.array([1.0, 1.0, -1.0])
     v = np.asarray(geometry.vertices, np.float64)
     v = placement.object_to_world_points(v * flip) * flip if mirrored else placement.object_to_world_points(v)
-    return _Geometry(v.astype(np.float32), geometry.faces)
+    out = _Geometry(v.astype(np.float32), geometry.faces)
+    with _PLACED_LOCK:
+        _PLACED[key] = (geometry, out)
+        while len(_PLACED) > PLACED_KEPT:
+            _PLACED.popitem(last=False)
+    return out
 
 
 def _scaled(values, factor: float):
