@@ -105,10 +105,11 @@ SAMPLE_PATTERNS: dict[int, tuple[tuple[float, float], ...]] = {
 # arbitrary per-vertex float data, unclamped
 # ---------------------------------------------------------------------------
 
-def _data_shaders(n: int, coverage: bool) -> tuple[str, str]:
+def _data_shaders(n: int, coverage: bool, depth: bool = False) -> tuple[str, str]:
     """GLSL for a pass-through of ``n`` vec4 attributes into ``n`` targets;
     with ``coverage`` the first channel is the constant 1 instead (an
-    interpolated constant is not exactly 1 under perspective)."""
+    interpolated constant is not exactly 1 under perspective), or with
+    ``depth`` too the sample's window depth ``gl_FragCoord.z``."""
     vs = ["#version 330 core",
           "layout(location = 0) in vec3 position;",
           "uniform mat4 PV;"]
@@ -122,7 +123,7 @@ def _data_shaders(n: int, coverage: bool) -> tuple[str, str]:
     vs += [f"  v{i} = a{i};" for i in range(n)] + ["}"]
     fs += ["void main() {"] + [f"  o{i} = v{i};" for i in range(n)]
     if coverage:
-        fs += ["  o0.x = 1.0;"]
+        fs += ["  o0.x = gl_FragCoord.z;" if depth else "  o0.x = 1.0;"]
     fs += ["}"]
     return "\n".join(vs) + "\n", "\n".join(fs) + "\n"
 
@@ -161,7 +162,7 @@ class VertexDataRenderer(GLOwner):
         self._max_targets = min(
             8, int(gl.glGetIntegerv(gl.GL_MAX_DRAW_BUFFERS)),
             int(gl.glGetIntegerv(gl.GL_MAX_VERTEX_ATTRIBS)) - 1)
-        self._programs: dict[tuple[int, bool], int] = {}
+        self._programs: dict[tuple[int, bool, bool], int] = {}
         self._fbo = None     # (dims, n_targets, fb, renderbuffers)
         self._triangles = TriangleBuffers()
         self._scratches: dict[str, np.ndarray] = {}   # read-back memory kept from draw to draw
@@ -201,7 +202,7 @@ class VertexDataRenderer(GLOwner):
 
     def render(self, meshes, pose, camera, values_per_vertex=None, *,
                cull_back_faces=False, region: tuple[int, int] | None = None,
-               downsample: int = 1):
+               downsample: int = 1, window_depth: bool = False):
         """Rasterise per-vertex float data; see :func:`render_vertex_data`.
 
         ``cull_back_faces`` is one bool for every mesh or one per mesh (a closed
@@ -223,6 +224,10 @@ class VertexDataRenderer(GLOwner):
         (rh / 2, rw / 2, ...), ``rw`` and ``rh`` must be even.  Each block's
         mean is a sum of 4 floats times 1/4 (:func:`renderer.read_back.arrange`),
         so the coverage stays an exact multiple of 1/4.
+
+        ``window_depth``: the coverage result is each drawn sample's window depth
+        in (0, 1] instead of 1 (0 where nothing is drawn), for a caller that
+        resolves depth itself; only with one sample a pixel and no downsampling.
         """
         if self._deleted:
             raise RuntimeError("VertexDataRenderer used after delete()")
@@ -241,6 +246,8 @@ class VertexDataRenderer(GLOwner):
             raise InputError(f"region {rw}x{rh} is not inside the {w}x{h} buffer")
         if downsample not in (1, 2) or rw % downsample or rh % downsample:
             raise InputError(f"downsample {downsample!r}: must be 1, or 2 with an even region (got {rw}x{rh})")
+        if window_depth and (downsample != 1 or self._samples != 1):
+            raise InputError("window_depth needs one sample a pixel and no downsampling")
         if (rw, rh) != (w, h) and isinstance(camera, pyrender.IntrinsicsCamera):
             # A camera in pixels gets the region's own projection and viewport (the
             # same pixels): the frame does not depend on the size earlier frames left.
@@ -280,7 +287,7 @@ class VertexDataRenderer(GLOwner):
 
             for first in range(0, n_vec4, per_pass):
                 n = min(per_pass, n_vec4 - first)
-                program = self._program(n, first == 0)
+                program = self._program(n, first == 0, window_depth)
                 gl.glUseProgram(program)
                 pv_location = gl.glGetUniformLocation(program, "PV")
                 for i in range(self._max_targets):
@@ -339,10 +346,11 @@ class VertexDataRenderer(GLOwner):
             buf = self._scratches[name] = np.empty(size, np.float32)
         return buf[:size].reshape(shape)
 
-    def _program(self, n: int, coverage: bool) -> int:
-        if (n, coverage) not in self._programs:
-            self._programs[n, coverage] = compile_program(*_data_shaders(n, coverage))
-        return self._programs[n, coverage]
+    def _program(self, n: int, coverage: bool, depth: bool = False) -> int:
+        key = (n, coverage, coverage and depth)
+        if key not in self._programs:
+            self._programs[key] = compile_program(*_data_shaders(n, coverage, depth))
+        return self._programs[key]
 
     def _framebuffer(self, n_targets: int):
         """A framebuffer of the current size with at least ``n_targets`` attachments (the

@@ -10,7 +10,8 @@ cache that reads under a shared lock and writes under an exclusive one
 (``fcntl.flock`` on ``.neucomp-cache.lock`` in the cache folder).  The path
 tracer's kernels (:mod:`datagen.kernels`, through :mod:`datagen.jit_cache`)
 and the renderer's (:mod:`renderer.cone_kernels`, :mod:`renderer.pair_kernels`,
-:mod:`renderer.shadow_kernels`, :mod:`renderer.read_back`) are compiled with it.
+:mod:`renderer.shadow_kernels`, :mod:`renderer.read_back`, :mod:`renderer.group_raster`) are
+compiled with it.
 """
 from __future__ import annotations
 
@@ -103,7 +104,7 @@ def warm_frame_kernels() -> None:
     before it says it is ready (:mod:`nodes.engine_process`)."""
     import numpy as np
 
-    from . import fast_blend, glossy, read_back, shadow_kernels
+    from . import fast_blend, glossy, group_raster, read_back, shadow_kernels
     from .prt_field import ShadowField
     b = np.zeros((4, 4, 3), np.float32)
     a = np.zeros((4, 4, 1), np.float32)
@@ -111,6 +112,10 @@ def warm_frame_kernels() -> None:
     glossy.glossy_blur(b, np.ones((4, 4)), np.ones((4, 4)), rect=(1, 1, 3, 3))
     field = ShadowField(np.zeros((2, 2, 9), np.float32), np.zeros(2), 1.0)
     read_back.arrange(np.zeros((1, 4, 4, 4), np.float32), 3, 2)
+    still = group_raster.SampleRaster(np.zeros(17, np.int64), np.zeros(0, np.int64), np.zeros(0, np.float32),
+                                      np.full(16, np.inf, np.float32), (4, 4), 1)
+    group_raster.composite((4, 4), np.zeros((4, 4, 3), np.float32), np.zeros((4, 4), np.float32), (1.0, 10.0),
+                           (0, 0), still, (0, 0), np.zeros((1, 3), np.float32))
     shadow_kernels.floor_shadow_sum([(field, np.eye(4), np.eye(9), (0, 0, 4, 4))], np.zeros((4, 4, 3)),
                                     np.ones((4, 4), bool), np.ones(9), 1.0)
 

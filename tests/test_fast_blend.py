@@ -79,13 +79,14 @@ def test_the_boxed_one_pass_blend_is_eq_1_for_sealed_and_writable_layers():
 
 def test_warming_loads_the_frame_kernels_a_frame_runs():
     """warm_frame_kernels leaves the compiled kernels of the Blend, the glossy blur, the floor
-    shadows and the draws' read-back loaded (each with the signature a frame calls), as the engine's own process needs before
+    shadows, the draws' read-back and the still groups' composite loaded (each with the signature a frame calls), as the engine's own process needs before
     it is ready."""
-    from renderer import fast_blend, glossy, read_back, shadow_kernels
+    from renderer import fast_blend, glossy, group_raster, read_back, shadow_kernels
     from renderer.numba_cache import warm_frame_kernels, warm_frame_kernels_in_background
     warm_frame_kernels()
     for kernel in (fast_blend._eq1_box.compiled(), glossy._variable_blur_lines.compiled(), glossy._reach_box.compiled(),
-                   shadow_kernels._accumulate.compiled(), read_back._arrange.compiled()):
+                   shadow_kernels._accumulate.compiled(), read_back._arrange.compiled(),
+                   group_raster._composite.compiled()):
         assert len(kernel.signatures) == 1, kernel
     warm_frame_kernels_in_background()
     warm_frame_kernels_in_background()          # once a process

@@ -84,15 +84,17 @@ def test_a_drag_draws_the_still_group_from_its_raster_as_llvmpipe_does(objects, 
     assert np.abs(first.colour - got.colour)[:, W // 2:].max() > 1e-4
 
 
-def test_a_moved_member_is_drawn_with_gl_again(objects):
+def test_a_group_whose_members_all_moved_is_drawn_with_gl_again(objects):
     ball, block = objects
     with LayerRenderer() as r:
         scene = _scene(ball, block, -420.0)
         r.render_scene(scene, CAMERA, LIGHT, W, H, short_side=120)
         r.render_scene(scene, CAMERA, LIGHT, W, H, short_side=120)
         assert len(r._rasters) == 4          # nothing moved: both groups' colour and mirror draws were kept
-        moved = (scene[0], scene[1], PlacedObject("ball2", ball, Placement(x_mm=335.0, y_mm=60.0)))
+        moved = (scene[0], PlacedObject("block", block, Placement(x_mm=265.0, y_mm=120.0, yaw_deg=20.0)),
+                 PlacedObject("ball2", ball, Placement(x_mm=335.0, y_mm=60.0)))
         got = r.render_scene(moved, CAMERA, LIGHT, W, H, short_side=120)
+        assert len(r._rasters) == 4          # and no new one
         with LayerRenderer() as fresh:
             want = fresh.render_scene(moved, CAMERA, LIGHT, W, H, short_side=120)
     np.testing.assert_allclose(got.colour, want.colour, atol=4e-5 * float(np.abs(want.colour).max()))
@@ -100,6 +102,37 @@ def test_a_moved_member_is_drawn_with_gl_again(objects):
     right = np.s_[:, W // 2:]       # the moved group, drawn by GL again: bit for bit
     assert got.alpha[right].sum() > 500
     np.testing.assert_array_equal(got.colour[right], want.colour[right])
+
+
+def test_a_moving_object_beside_still_ones_wins_each_sample_by_depth(objects, monkeypatch):
+    """The mover goes through the still pair, in front of and behind them: each frame equals a
+    fresh renderer's joint draw (colour, alpha, masks and the mirror layers), and the still
+    pair's samples come from their SampleRaster, made once for the colour and once for the
+    mirror image."""
+    ball, block = objects
+    made = []
+    real = group_raster.sample_raster
+
+    def spy(*args):
+        made.append(1)
+        return real(*args)
+    monkeypatch.setattr(group_raster, "sample_raster", spy)
+    with LayerRenderer() as dragging:
+        for k, y in enumerate((420.0, 200.0, 120.0, 40.0, -60.0)):      # behind, among, in front of them
+            scene = (PlacedObject("mover", ball, Placement(x_mm=300.0, y_mm=y)),) + _scene(ball, block, 0.0)[1:]
+            got = dragging.render_scene(scene, CAMERA, LIGHT, W, H, short_side=120)
+            with LayerRenderer() as fresh:
+                want = fresh.render_scene(scene, CAMERA, LIGHT, W, H, short_side=120)
+            scale = float(np.abs(want.colour).max())
+            np.testing.assert_allclose(got.colour, want.colour, atol=4e-5 * scale, err_msg=str(k))
+            # a sample on which two surfaces meet at one depth may go either way
+            assert (got.alpha != want.alpha).sum() <= 2, k
+            np.testing.assert_allclose(got.object_masks, want.object_masks, atol=0.25)
+            assert (np.abs(got.object_masks - want.object_masks) > 1e-5).sum() <= 6, k
+            for name in ("rspec", "mirror_coverage", "refl_spec_input"):
+                a, b = getattr(got, name), getattr(want, name)
+                np.testing.assert_allclose(a, b, atol=4e-5 * float(np.abs(b).max()), err_msg=f"{name} {k}")
+        assert len(made) == 2
 
 
 def test_weights_of_one_triangle_interpolate_its_corners():
