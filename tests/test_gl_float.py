@@ -453,6 +453,30 @@ def test_results_are_their_own_memory_not_the_read_back_kept_between_draws(tilte
     np.testing.assert_array_equal(first_c, kept_c)
 
 
+def test_window_depth_in_the_coverage_slot_is_each_samples_depth(tilted_triangle):
+    """``window_depth``: the coverage channel carries gl_FragCoord.z; turned back into camera
+    depth it is the ray-cast distance along the view axis of each drawn sample (a tilted
+    triangle: the depth varies over it); 0 where nothing is drawn; the data as without it."""
+    from renderer.group_raster import vertex_depth
+    mesh, pose, values = tilted_triangle
+    cam = _camera()
+    with gl_float.VertexDataRenderer(96, 72, 1) as r:
+        data, depth = r.render(mesh, pose, cam, values, window_depth=True)
+        plain, cov = r.render(mesh, pose, cam, values)
+        with pytest.raises(InputError, match="window_depth"):
+            r.render(mesh, pose, cam, values, region=(50, 36), downsample=2, window_depth=True)
+    np.testing.assert_array_equal(data, plain)
+    hit = cov > 0
+    assert hit.sum() > 500 and np.all(depth[~hit] == 0.0) and np.all(depth[hit] > 0.0)
+    n, f = cam.znear, cam.zfar
+    z = 2.0 * n * f / (f + n - (2.0 * depth.astype(np.float64) - 1.0) * (f - n))
+    # the camera depth interpolated as data: exact for a quantity linear over the triangle
+    with gl_float.VertexDataRenderer(96, 72, 1) as r:
+        zdata, _ = r.render(mesh, pose, cam, vertex_depth(mesh.vertices, pose)[:, None])
+    np.testing.assert_allclose(z[hit], zdata[hit, 0], rtol=2e-5)
+    assert zdata[hit, 0].max() - zdata[hit, 0].min() > 50.0
+
+
 def test_back_faces_culled_per_mesh():
     """``cull_back_faces`` per mesh: culling a closed box's back faces leaves the picture as drawn
     with every face, while culling an open box (its top taken off, seen from above) shows what
