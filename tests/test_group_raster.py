@@ -50,15 +50,21 @@ def _scene(ball, block, x: float):
             PlacedObject("ball2", ball, Placement(x_mm=330.0, y_mm=60.0)))
 
 
-def test_a_drag_draws_the_still_group_from_its_raster_as_llvmpipe_does(objects, monkeypatch):
-    ball, block = objects
+def _count_calls(monkeypatch, name: str) -> list:
+    """A list that grows by one at each call of ``group_raster.<name>``."""
     made = []
-    real = group_raster.raster_weights
+    real = getattr(group_raster, name)
 
     def spy(*args):
         made.append(1)
         return real(*args)
-    monkeypatch.setattr(group_raster, "raster_weights", spy)
+    monkeypatch.setattr(group_raster, name, spy)
+    return made
+
+
+def test_a_drag_draws_the_still_group_from_its_raster_as_llvmpipe_does(objects, monkeypatch):
+    ball, block = objects
+    made = _count_calls(monkeypatch, "raster_weights")
     with LayerRenderer() as dragging:
         for k, x in enumerate((-420.0, -380.0, -330.0, -290.0)):
             scene = _scene(ball, block, x)
@@ -110,13 +116,7 @@ def test_a_moving_object_beside_still_ones_wins_each_sample_by_depth(objects, mo
     pair's samples come from their SampleRaster, made once for the colour and once for the
     mirror image."""
     ball, block = objects
-    made = []
-    real = group_raster.sample_raster
-
-    def spy(*args):
-        made.append(1)
-        return real(*args)
-    monkeypatch.setattr(group_raster, "sample_raster", spy)
+    made = _count_calls(monkeypatch, "sample_raster")
     with LayerRenderer() as dragging:
         for k, y in enumerate((420.0, 200.0, 120.0, 40.0, -60.0)):      # behind, among, in front of them
             scene = (PlacedObject("mover", ball, Placement(x_mm=300.0, y_mm=y)),) + _scene(ball, block, 0.0)[1:]
