@@ -90,7 +90,6 @@ Size: the module notes are a third of it; the rest is one frame's renderer, whos
 from __future__ import annotations
 
 import time
-from collections import OrderedDict
 from concurrent import futures
 from concurrent.futures import ThreadPoolExecutor
 
@@ -98,18 +97,19 @@ import cv2
 import numpy as np
 import pyrender
 
-from . import glossy, group_raster
+from . import glossy
 from .camera import PhotoCamera
 from .compositing import relight
 from .errors import InputError
 from .frame_buffers import FRAMES
 from .gl_float import BUFFER_QUANTUM, GLOwner, VertexDataRenderer, buffer_size
+from .group_draws import GroupDraws
 from .layer_support import mark_support
 from .multi_object import PlacedObject, check_scene, floor_numerator
 from .placement import Placement
 from .realtime_layers import FLOOR_ALBEDO, RenderedLayers, raw_composite, upsample
 from .realtime_object import PreparedObject, _Geometry, prepare_object
-from .realtime_view import NET_SHORT_SIDE, View, disjoint_groups, make_view, net_size, screen_rect
+from .realtime_view import NET_SHORT_SIDE, View, make_view, net_size, screen_rect
 from .real_boxes import box_shadow_layers, scene_problems, split_scene
 from .shadow_kernels import floor_shadow_sum
 from .sh import FLOOR_DENOMINATOR, SH_COUNT
@@ -141,11 +141,6 @@ SUPERSAMPLING = "ordered"
 HELPER_TIMINGS = ("floor_shadows", "glossy", "colour_layers")
 #: Margin of the rasterised rectangles, px.
 RECT_PAD = 2
-#: Still groups' colour draws kept as sparse matrices (:mod:`renderer.group_raster`), and the
-#: largest group rectangle given one (px): its matrix holds up to 12 entries a pixel (8 bytes
-#: each), about 30 MB at this size, and is made in a few tenths of a second.
-GROUP_RASTERS = 8
-GROUP_RASTER_MAX_PIXELS = 1 << 18
 
 from .realtime_values import (MIRROR_LIGHTS, _ObjectPart, _check_bounce_albedo, _check_lighting,  # noqa: E402,F401
                               _check_floor_bounce, _check_lighting_rgb, _check_mirror_light,
@@ -185,9 +180,7 @@ class LayerRenderer(GLOwner):
         self._renderers = {"full": VertexDataRenderer(BUFFER_QUANTUM, BUFFER_QUANTUM, samples),
                            "net": VertexDataRenderer(BUFFER_QUANTUM, BUFFER_QUANTUM, samples)}
         self._pool = None       # the helper thread (numpy work beside the GL draws)
-        self._rasters: OrderedDict = OrderedDict()      # still groups' colour draws (_group_raster)
-        self._drawn_groups: dict = {}                   # per draw, the groups the last _draw_apart drew
-        self._drawn_objects: dict = {}                  # per draw, the objects (and placements) it drew
+        self._groups = GroupDraws(self._draw, ordered=SUPERSAMPLING == "ordered")   # several objects' draws
         self._reflected = None
         self._view: View | None = None
 
@@ -562,128 +555,15 @@ class LayerRenderer(GLOwner):
     def _draw_apart(self, which: str, geometry: list, values: list, objects, view: View, pose, rect, near, far,
                     cull):
         """The full-resolution draw (``which`` "full") or the mirror image's on the network grid
-        ("net") of several objects in ``rect`` (their union), each group of
-        objects whose screen rectangles overlap drawn in its own rectangle
-        (:func:`renderer.realtime_view.disjoint_groups`): llvmpipe's cost is the rectangle's
-        pixels (three objects apart in a 1080p photo: their union is about three times their
-        rectangles), and objects in rectangles that do not overlap cannot hide each other.
-        Each group's depth range is its own.  A group drawn unchanged in the last frame (the same
-        objects, placements and rectangle in the same view: the ones a drag of another object
-        leaves in place) is drawn from its :class:`renderer.group_raster.GroupRaster`, made once
-        and kept (:data:`GROUP_RASTERS` of them), without GL; a group in which some members are
-        still and others moved draws only the moved ones with GL (:meth:`_draw_beside_still`).
-        One group is drawn in ``rect`` itself.  ``cull``: each object's back-face
-        culling (whether it is closed).  Premultiplied values (rh, rw, K) and coverage (rh, rw)
-        of ``rect``, as :meth:`_draw`.  (The network grid's draw costs llvmpipe its triangles more
-        than its pixels: there the still groups' rasters save most of it.)"""
+        ("net") of several objects in ``rect`` (their union), by groups apart on screen, still
+        ones without GL (:class:`renderer.group_draws.GroupDraws`).  Premultiplied values
+        (rh, rw, K) and coverage (rh, rw) of ``rect``, as :meth:`_draw`."""
         net = which == "net"
         flip = np.array([1.0, 1.0, -1.0]) if net else np.ones(3)
         boxes = [_box_rect(view, o.placement.object_to_world_points(o.object.box_corners) * flip, net=net)
                  for o in objects]
-        intrinsics = view.net_intrinsics if net else view.intrinsics
-        groups = disjoint_groups([r for r, _ in boxes])
-        if len(groups) == 1:        # drawn in the frame's rectangle, which holds it
-            groups = [(groups[0][0], tuple(int(v) for v in rect))]
-        x0, y0, x1, y1 = rect
-        prem = np.zeros((y1 - y0, x1 - x0, values[0].shape[1]), np.float32)
-        cov = np.zeros((y1 - y0, x1 - x0), np.float32)
-        capacity = (max(g[2] - g[0] for _, g in groups), max(g[3] - g[1] for _, g in groups))
-        drawn = set()
-        placed = [(id(o.object), o.placement, bool(c)) for o, c in zip(objects, cull)]
-        last_placed = self._drawn_objects.get(which, frozenset())
-        for members, grect in groups:
-            key = (which, self._view_key, grect, tuple(placed[i] for i in members))
-            depth = np.concatenate([boxes[i][1] for i in members])
-            g_near = max(1.0, 0.5 * float(depth[depth > 0].min()))
-            g_far = 2.0 * float(depth.max()) + 10.0
-            args = ([geometry[i] for i in members], pose, intrinsics, grect)
-            raster = self._group_raster(which, key, [objects[i].object for i in members], args, g_near, g_far,
-                                        [cull[i] for i in members])
-            still = [i for i in members if placed[i] in last_placed]
-            drawn_now = None
-            if raster is not None:
-                drawn_now = raster.draw([values[i] for i in members])
-            elif still and len(still) < len(members):
-                drawn_now = self._draw_beside_still(which, members, still, geometry, values, objects, boxes, pose,
-                                                    intrinsics, grect, g_near, g_far, cull, placed, capacity)
-            if drawn_now is None:
-                drawn_now = self._draw(which, *args, [values[i] for i in members], g_near, g_far,
-                                       [cull[i] for i in members], capacity=capacity)
-            drawn.add(key)
-            gx0, gy0, gx1, gy1 = grect
-            prem[gy0 - y0:gy1 - y0, gx0 - x0:gx1 - x0] = drawn_now[0]
-            cov[gy0 - y0:gy1 - y0, gx0 - x0:gx1 - x0] = drawn_now[1]
-        self._drawn_groups[which] = drawn
-        self._drawn_objects[which] = frozenset(placed)
-        return prem, cov
-
-    def _draw_beside_still(self, which: str, members: list, still: list, geometry, values, objects, boxes,
-                           pose, intrinsics, grect, near: float, far: float, cull, placed, capacity):
-        """The draw of a group in which the ``still`` members (drawn where they are in the last
-        frame too) stand beside moving ones: GL draws the moving members' samples with their
-        depth, and the still ones' samples come from their kept
-        :class:`renderer.group_raster.SampleRaster` (made now if need be), the nearer of the two
-        winning each sample.  None where that does not apply (the still members' rectangle over
-        :data:`GROUP_RASTER_MAX_PIXELS`, or no ordered supersampling): draw them all with GL."""
-        if SUPERSAMPLING != "ordered":
-            return None
-        rects = np.array([boxes[i][0] for i in still])
-        srect = (int(rects[:, 0].min()), int(rects[:, 1].min()), int(rects[:, 2].max()), int(rects[:, 3].max()))
-        if (srect[2] - srect[0]) * (srect[3] - srect[1]) > GROUP_RASTER_MAX_PIXELS:
-            return None
-        key = ("still", which, self._view_key, srect, tuple(placed[i] for i in still))
-        hit = self._rasters.get(key)
-        still_objects = [objects[i].object for i in still]
-        if hit is not None and all(a is b for a, b in zip(hit[0], still_objects)):
-            self._rasters.move_to_end(key)
-            raster = hit[1]
-        else:
-            meshes = [geometry[i] for i in still]
-            exploded_meshes, exploded_values, corners = group_raster.exploded(meshes)
-            exploded_values = [np.concatenate([v, group_raster.vertex_depth(m.vertices, pose)[:, None]], axis=1)
-                               for v, m in zip(exploded_values, exploded_meshes)]
-            samples, hit_samples = self._draw(which, exploded_meshes, pose, intrinsics, srect, exploded_values,
-                                              near, far, [cull[i] for i in still], samples=True)
-            raster = group_raster.sample_raster(samples, hit_samples, corners, sum(len(m.vertices) for m in meshes))
-            self._rasters[key] = (tuple(still_objects), raster)
-            while len(self._rasters) > GROUP_RASTERS:
-                self._rasters.popitem(last=False)
-        moving = [i for i in members if i not in still]
-        rects = np.array([boxes[i][0] for i in moving])        # their own rectangle: llvmpipe's cost is pixels
-        mrect = (int(rects[:, 0].min()), int(rects[:, 1].min()), int(rects[:, 2].max()), int(rects[:, 3].max()))
-        # the window depth in the coverage slot: a depth value of their own would take a second attachment
-        samples, window = self._draw(which, [geometry[i] for i in moving], pose, intrinsics, mrect,
-                                     [values[i] for i in moving], near, far, [cull[i] for i in moving],
-                                     capacity=capacity, samples=True, window_depth=True)
-        gx0, gy0, gx1, gy1 = grect
-        return group_raster.composite((2 * (gx1 - gx0), 2 * (gy1 - gy0)), samples, window, (near, far),
-                                      (2 * (mrect[0] - gx0), 2 * (mrect[1] - gy0)), raster,
-                                      (2 * (srect[0] - gx0), 2 * (srect[1] - gy0)),
-                                      np.concatenate([values[i] for i in still]))
-
-    def _group_raster(self, which: str, key, members: list, args, near: float, far: float, cull: list):
-        """The kept :class:`GroupRaster` of ``key``; made now if the last frame drew that group
-        too and its rectangle has at most :data:`GROUP_RASTER_MAX_PIXELS`; else None (draw it
-        with GL)."""
-        hit = self._rasters.get(key)
-        if hit is not None and all(a is b for a, b in zip(hit[0], members)):
-            self._rasters.move_to_end(key)
-            return hit[1]
-        meshes, pose, intrinsics, grect = args
-        gx0, gy0, gx1, gy1 = grect
-        if (key not in self._drawn_groups.get(which, ()) or SUPERSAMPLING != "ordered"
-                or (gx1 - gx0) * (gy1 - gy0) > GROUP_RASTER_MAX_PIXELS):
-            return None
-        exploded_meshes, exploded_values, corners = group_raster.exploded(meshes)
-        samples, hit_samples = self._draw(which, exploded_meshes, pose, intrinsics, grect, exploded_values,
-                                          near, far, cull, samples=True)
-        vertices = sum(len(m.vertices) for m in meshes)
-        raster = group_raster.GroupRaster(group_raster.raster_weights(samples, hit_samples, corners, vertices, 2),
-                                          group_raster.coverage_from_samples(hit_samples, 2), vertices)
-        self._rasters[key] = (tuple(members), raster)
-        while len(self._rasters) > GROUP_RASTERS:
-            self._rasters.popitem(last=False)
-        return raster
+        return self._groups.draw(which, geometry, values, objects, boxes, self._view_key, pose,
+                                 view.net_intrinsics if net else view.intrinsics, rect, cull)
 
     @staticmethod
     def _field_square(obj: PreparedObject, placement: Placement, view: View):

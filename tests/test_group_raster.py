@@ -1,4 +1,4 @@
-"""Still groups' colour draws kept as sparse matrices (renderer/group_raster.py).
+"""Still groups' draws kept as sparse matrices (renderer/group_raster.py, renderer/group_draws.py).
 
 Reference: llvmpipe's own draw of the same frame by a fresh renderer (which has
 seen no earlier frame, so draws every group with GL), over a drag in which one
@@ -96,11 +96,11 @@ def test_a_group_whose_members_all_moved_is_drawn_with_gl_again(objects):
         scene = _scene(ball, block, -420.0)
         r.render_scene(scene, CAMERA, LIGHT, W, H, short_side=120)
         r.render_scene(scene, CAMERA, LIGHT, W, H, short_side=120)
-        assert len(r._rasters) == 4          # nothing moved: both groups' colour and mirror draws were kept
+        assert len(r._groups.rasters) == 4          # nothing moved: both groups' colour and mirror draws were kept
         moved = (scene[0], PlacedObject("block", block, Placement(x_mm=265.0, y_mm=120.0, yaw_deg=20.0)),
                  PlacedObject("ball2", ball, Placement(x_mm=335.0, y_mm=60.0)))
         got = r.render_scene(moved, CAMERA, LIGHT, W, H, short_side=120)
-        assert len(r._rasters) == 4          # and no new one
+        assert len(r._groups.rasters) == 4          # and no new one
         with LayerRenderer() as fresh:
             want = fresh.render_scene(moved, CAMERA, LIGHT, W, H, short_side=120)
     np.testing.assert_allclose(got.colour, want.colour, atol=4e-5 * float(np.abs(want.colour).max()))
@@ -164,14 +164,14 @@ def test_weights_of_one_triangle_interpolate_its_corners():
 def test_a_large_group_is_drawn_with_gl(objects, monkeypatch):
     """A group whose rectangle has more pixels than GROUP_RASTER_MAX_PIXELS gets no raster (its
     matrix would be too large to keep), and is drawn as before."""
-    import renderer.realtime as rt
+    from renderer import group_draws
     ball, block = objects
-    monkeypatch.setattr(rt, "GROUP_RASTER_MAX_PIXELS", 100)
+    monkeypatch.setattr(group_draws, "GROUP_RASTER_MAX_PIXELS", 100)
     with LayerRenderer() as r:
         scene = _scene(ball, block, -420.0)
         r.render_scene(scene, CAMERA, LIGHT, W, H, short_side=120)
         again = r.render_scene(scene, CAMERA, LIGHT, W, H, short_side=120)
-        assert len(r._rasters) == 0
+        assert len(r._groups.rasters) == 0
     with LayerRenderer() as fresh:
         want = fresh.render_scene(scene, CAMERA, LIGHT, W, H, short_side=120)
     np.testing.assert_array_equal(again.colour, want.colour)

@@ -154,7 +154,7 @@ def test_objects_apart_on_screen_are_drawn_in_their_own_rectangles_as_in_one(ren
     groups (renderer.realtime_view.disjoint_groups) and the frame equals the one drawn in their
     union rectangle (disjoint_groups forced to one group): colour, alpha and masks (a sample
     right on an edge may fall the other way: one supersample in a few pixels at most)."""
-    import renderer.realtime as rt
+    from renderer import group_draws
     from renderer.realtime_view import disjoint_groups
     scene = (PlacedObject("ball", ball, Placement(x_mm=-500.0, y_mm=300.0)),
              PlacedObject("block", block, Placement(x_mm=300.0, y_mm=100.0, yaw_deg=20.0)),
@@ -164,10 +164,10 @@ def test_objects_apart_on_screen_are_drawn_in_their_own_rectangles_as_in_one(ren
     def spy(rects):
         groups.append(disjoint_groups(rects))
         return groups[-1]
-    monkeypatch.setattr(rt, "disjoint_groups", spy)
+    monkeypatch.setattr(group_draws, "disjoint_groups", spy)
     apart = renderer.render_scene(scene, CAMERA, LIGHT, W, H, short_side=H)
     assert [g[0] for g in groups[-1]] == [[0], [1, 2]]
-    monkeypatch.setattr(rt, "disjoint_groups", lambda rects: [([i for i, r in enumerate(rects) if r is not None],
+    monkeypatch.setattr(group_draws, "disjoint_groups", lambda rects: [([i for i, r in enumerate(rects) if r is not None],
                                                                (0, 0, W, H))])
     together = renderer.render_scene(scene, CAMERA, LIGHT, W, H, short_side=H)
     assert together.alpha.sum() > 500
