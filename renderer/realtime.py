@@ -323,56 +323,56 @@ class LayerRenderer(GLOwner):
         light = np.eye(SH_COUNT) if per_basis else c[:, None]                      # (9, B)
         nb = light.shape[1]
         grounded = [o for o in objects if o.placement.z_mm == 0.0]
+        parts = [_object_values(o, objects, k, light, c_rgb, rho, per_basis, several, mutual_shadows, mirror_rho,
+                                mirror_bounce, occluders=boxes) for k, o in enumerate(objects)]
+        if several:     # world-frame geometry, drawn together; one-hot mask channels
+            pose = view.pose
+            geometry = [p.geometry for p in parts]
+            # per mesh: a closed object's back faces are culled, an open one's drawn (the real
+            # boxes' as before: culled when every object is closed)
+            cull = [o.object.closed for o in objects] + [all(o.object.closed for o in objects)] * len(boxes)
+            # the real boxes: no colour, and one more channel, their coverage (taken off alpha)
+            mask_channels = len(objects) if object_masks else 0
+            channels = mask_channels + (1 if boxes else 0)
+            eye = np.zeros((len(objects) + 1, channels), np.float32)    # rows: the objects, then the boxes
+            eye[:mask_channels, :mask_channels] = np.eye(mask_channels, dtype=np.float32)
+            if boxes:
+                eye[len(objects), -1] = 1.0
+            values = [np.concatenate([p.values, np.broadcast_to(eye[k], (len(p.values), channels))], axis=1)
+                      for k, p in enumerate(parts)]
+            for b in boxes:
+                v, f = b.world_triangles()
+                geometry.append(_Geometry(v, f))
+                values.append(np.concatenate([np.zeros((len(v), parts[0].values.shape[1]), np.float32),
+                                              np.broadcast_to(eye[len(objects)], (len(v), channels))], axis=1))
+        else:
+            obj, placement = objects[0].object, objects[0].placement
+            pose = placement.world_to_object() @ view.pose      # object-frame "camera pose"
+            geometry, cull, values = obj.geometry, obj.closed, parts[0].values
+        timings["setup"] = _ms(t_start)
+
+        h, w = view.net_height, view.net_width
+        # ---- specular reference floor, unoccluded (the glossy blur needs it first)
+        t = time.perf_counter()
+        if mrect is not None:
+            mirror = [p.mirror_geometry for p in parts] if several else parts[0].mirror_geometry
+            mirror_values = [p.mirror_values for p in parts] if several else parts[0].mirror_values
+            mirror_cull = [p.mirror_closed for p in parts] if several else parts[0].mirror_closed
+            if several:
+                mprem, mcov = self._draw_apart("net", mirror, _scaled(mirror_values, FLOOR_ALBEDO), objects,
+                                               view, pose, mrect, near, far, mirror_cull)
+            else:
+                mprem, mcov = self._draw("net", mirror, pose, view.net_intrinsics, mrect,
+                                         _scaled(mirror_values, FLOOR_ALBEDO), near, far, mirror_cull)
+        else:
+            mprem, mcov = None, None
+        rspec_open = _paste((h, w, 3 * nb), mrect, mprem)
+        m_open = _paste((h, w), mrect, mcov)
+        sspec_open = (self._reflected_light(view, light) * m_open[..., None]).astype(np.float32)  # (h, w, B)
+        timings["specular"] = _ms(t)
+
         shadow_job = glossy_job = colour_job = None
         try:
-            parts = [_object_values(o, objects, k, light, c_rgb, rho, per_basis, several, mutual_shadows, mirror_rho,
-                                    mirror_bounce, occluders=boxes) for k, o in enumerate(objects)]
-            if several:     # world-frame geometry, drawn together; one-hot mask channels
-                pose = view.pose
-                geometry = [p.geometry for p in parts]
-                # per mesh: a closed object's back faces are culled, an open one's drawn (the real
-                # boxes' as before: culled when every object is closed)
-                cull = [o.object.closed for o in objects] + [all(o.object.closed for o in objects)] * len(boxes)
-                # the real boxes: no colour, and one more channel, their coverage (taken off alpha)
-                mask_channels = len(objects) if object_masks else 0
-                channels = mask_channels + (1 if boxes else 0)
-                eye = np.zeros((len(objects) + 1, channels), np.float32)    # rows: the objects, then the boxes
-                eye[:mask_channels, :mask_channels] = np.eye(mask_channels, dtype=np.float32)
-                if boxes:
-                    eye[len(objects), -1] = 1.0
-                values = [np.concatenate([p.values, np.broadcast_to(eye[k], (len(p.values), channels))], axis=1)
-                          for k, p in enumerate(parts)]
-                for b in boxes:
-                    v, f = b.world_triangles()
-                    geometry.append(_Geometry(v, f))
-                    values.append(np.concatenate([np.zeros((len(v), parts[0].values.shape[1]), np.float32),
-                                                  np.broadcast_to(eye[len(objects)], (len(v), channels))], axis=1))
-            else:
-                obj, placement = objects[0].object, objects[0].placement
-                pose = placement.world_to_object() @ view.pose      # object-frame "camera pose"
-                geometry, cull, values = obj.geometry, obj.closed, parts[0].values
-            timings["setup"] = _ms(t_start)
-
-            h, w = view.net_height, view.net_width
-            # ---- specular reference floor, unoccluded (the glossy blur needs it first)
-            t = time.perf_counter()
-            if mrect is not None:
-                mirror = [p.mirror_geometry for p in parts] if several else parts[0].mirror_geometry
-                mirror_values = [p.mirror_values for p in parts] if several else parts[0].mirror_values
-                mirror_cull = [p.mirror_closed for p in parts] if several else parts[0].mirror_closed
-                if several:
-                    mprem, mcov = self._draw_apart("net", mirror, _scaled(mirror_values, FLOOR_ALBEDO), objects,
-                                                   view, pose, mrect, near, far, mirror_cull)
-                else:
-                    mprem, mcov = self._draw("net", mirror, pose, view.net_intrinsics, mrect,
-                                             _scaled(mirror_values, FLOOR_ALBEDO), near, far, mirror_cull)
-            else:
-                mprem, mcov = None, None
-            rspec_open = _paste((h, w, 3 * nb), mrect, mprem)
-            m_open = _paste((h, w), mrect, mcov)
-            sspec_open = (self._reflected_light(view, light) * m_open[..., None]).astype(np.float32)  # (h, w, B)
-            timings["specular"] = _ms(t)
-
             # ---- the floor shadows, then the glossy reference floor: on the helper thread while
             # this one draws (the shadows need nothing drawn; submitted now rather than first,
             # they leave both cores to open3d's casts of the vertex light)
