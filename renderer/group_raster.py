@@ -101,8 +101,8 @@ def raster_weights(samples: np.ndarray, hit: np.ndarray, corners: np.ndarray, ve
 
     Parameters
     ----------
-    samples : (factor rh, factor rw, 3) float32
-        The exploded draw (:func:`exploded`'s values), row 0 at the top, not downsampled.
+    samples : (factor rh, factor rw, C >= 3) float32
+        The exploded draw (:func:`exploded`'s values first), row 0 at the top, not downsampled.
     hit : (factor rh, factor rw) float32
         Its coverage (0 or 1 per sample).
     corners : (F, 3) int
@@ -163,19 +163,11 @@ def sample_raster(samples: np.ndarray, hit: np.ndarray, corners: np.ndarray, ver
     """A :class:`SampleRaster` from an exploded draw whose fourth value is the camera depth, read
     at the supersampled size (``samples`` (sh, sw, 4), ``hit`` (sh, sw), row 0 at the top)."""
     sh, sw = hit.shape
+    w = raster_weights(samples, hit, corners, vertices, 1)      # one sample a row
     ys, xs = np.nonzero(hit > 0.5)
-    s = samples[ys, xs]
-    face = np.rint(s[:, 0]).astype(np.int64)
-    b0, b1 = s[:, 1].astype(np.float64), s[:, 2].astype(np.float64)
-    data = np.stack([b0, b1, 1.0 - b0 - b1], axis=1)
-    rows = np.repeat(ys * sw + xs, 3)
-    w = scipy.sparse.csr_matrix((data.reshape(-1), (rows, corners[face].reshape(-1))),
-                                shape=(sh * sw, vertices), dtype=np.float64)
-    w.sum_duplicates()
     depth = np.full(sh * sw, np.inf, np.float32)
-    depth[ys * sw + xs] = s[:, 3]
-    return SampleRaster(w.indptr.astype(np.int64), w.indices.astype(np.int64), w.data.astype(np.float32), depth,
-                        (sh, sw), vertices)
+    depth[ys * sw + xs] = samples[ys, xs, 3]
+    return SampleRaster(w.indptr.astype(np.int64), w.indices.astype(np.int64), w.data, depth, (sh, sw), vertices)
 
 
 def composite(size: tuple[int, int], moving: np.ndarray, window: np.ndarray, planes: tuple[float, float],
