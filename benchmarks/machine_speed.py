@@ -39,14 +39,21 @@ def _python_loop() -> int:
     return total
 
 
-def _timed(function, repeats: int) -> float:
-    """Median wall milliseconds of ``repeats`` calls."""
+def times_ms(function, repeats: int, warmup: int = 0) -> list[float]:
+    """Wall milliseconds of each of ``repeats`` calls of ``function``, after ``warmup`` untimed ones."""
+    for _ in range(warmup):
+        function()
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         function()
         times.append((time.perf_counter() - t0) * 1000.0)
-    return statistics.median(times)
+    return times
+
+
+def _timed(function, repeats: int) -> float:
+    """Median wall milliseconds of ``repeats`` calls."""
+    return statistics.median(times_ms(function, repeats))
 
 
 def speed_probe(repeats: int = REPEATS) -> dict:

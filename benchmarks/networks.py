@@ -17,10 +17,10 @@ from __future__ import annotations
 import os
 import statistics
 import tempfile
-import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from benchmarks.machine_speed import times_ms
 from renderer.errors import NeucompError
 
 from nets.layout import NET_NAMES, NET_SPECS, network_size
@@ -36,14 +36,7 @@ def _models_dir() -> Path:
 
 
 def _times_ms(fn, repeats: int) -> list[float]:
-    for _ in range(WARMUP):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - t0) * 1000.0)
-    return times
+    return times_ms(fn, repeats, warmup=WARMUP)
 
 
 def _random_models(folder: Path) -> None:
