@@ -241,26 +241,8 @@ class _Encoded:
     picture: np.ndarray
 
 
-def reduce_for_display(array: np.ndarray, width: int, height: int) -> np.ndarray:
-    """A float picture reduced to ``width`` × ``height`` in linear light, for display.
-
-    Parameters
-    ----------
-    array : (H, W, C) float
-        Linear values; ``width <= W`` and ``height <= H``.
-    width, height : int
-        The size it is shown at, pixels.
-
-    Returns
-    -------
-    (height, width, C) float32: an integer area reduction (each k × k block's mean, the
-    fast path of ``cv2.INTER_AREA``), then a bilinear one to the exact size.
-    """
-    return shrink_picture(np.ascontiguousarray(array, np.float32), width, height)
-
-
 def shrink_picture(array: np.ndarray, width: int, height: int) -> np.ndarray:
-    """:func:`reduce_for_display`'s resampling, in ``array``'s own dtype (float32 or uint8).
+    """An 8-bit (or float32) picture scaled to the size the viewer shows it, in its own dtype.
 
     An area average at a non-integer ratio costs 8 ms for a 1920 × 1080 8-bit picture
     here; the integer reduction and the bilinear step together about 1 ms.  Shown

@@ -21,8 +21,9 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QHBoxLayout
                                QVBoxLayout, QWidget)
 
 from . import scene, theme
-from .display import (FrameEncoder, channel_choices, describe, layer_array, pick_channel, reduce_for_display,
+from .display import (FrameEncoder, channel_choices, describe, layer_array, pick_channel,
                       shrink_picture, stack_layers, to_rgb8)
+from .display_reduce import ReducedFrames
 from .placement import GIZMO_RADIUS_MM, PlacementController
 from .settings import set_viewer_roi, viewer_roi
 from .viewer_roi import HANDLE_TOLERANCE_PX, RoiEditor, RoiPicture, paint_roi, roi_gesture_lines, roi_readout
@@ -41,8 +42,10 @@ MOVE_INTERVAL_MS = 33
 #: new picture's repaint draws them too and takes the place of a pending one.
 OVERLAY_INTERVAL_MS = 40
 #: Pictures of more pixels than this are converted for display at the size they are shown at
-#: when that is at most 2/3 of theirs (ViewerPanel._reduced_for_display): a 4K frame, not 1080p.
-DISPLAY_COPY_MIN_PIXELS = 4_000_000
+#: when that is at most :data:`DISPLAY_REDUCED_MAX_SCALE` of theirs (ViewerPanel._shown_size):
+#: a 1080p or 4K frame in a fitted view, not a drag's proxy frame.
+DISPLAY_COPY_MIN_PIXELS = 1_500_000
+DISPLAY_REDUCED_MAX_SCALE = 0.9
 
 #: the viewer's mouse gestures (what app/placement.py does), for the hint overlay,
 #: the status bar and the tooltip: (gesture, what it does, needs an object / a camera)
@@ -648,6 +651,7 @@ class ViewerPanel(QWidget):
         self.value = None
         self.proxy = 1
         self._encoder = FrameEncoder()     # a drag's composites: converted again where they changed
+        self._reducer = ReducedFrames()    # the same, for large frames reduced to the size shown
         self.target: tuple[str, str] | None = None
         self.default_target: tuple[str, str] | None = None
         bar = QWidget()
@@ -803,18 +807,20 @@ class ViewerPanel(QWidget):
         self.wipe_value = value
         self.refresh(keep_channels=True)
 
-    def _reduced_for_display(self, array: np.ndarray) -> np.ndarray | None:
-        """``array`` reduced to the size it is shown at (:func:`app.display.reduce_for_display`),
-        when it is large (over :data:`DISPLAY_COPY_MIN_PIXELS`) and shown at most 2/3 of its
-        size with no wipe (a 4K frame in a fitted view: 8 ms with the encoding, against 47 ms to
-        encode it whole and 23 ms to scale its 8-bit picture).  None: show it as it is."""
+    def _shown_size(self, array: np.ndarray) -> tuple[int, int] | None:
+        """The size ``array`` is converted at, reduced in linear light first
+        (:class:`app.display_reduce.ReducedFrames`), when it is large (over
+        :data:`DISPLAY_COPY_MIN_PIXELS`) and shown at most :data:`DISPLAY_REDUCED_MAX_SCALE` of
+        its size with no wipe: a 4K frame in a fitted view costs 8 ms against 47 ms to encode
+        it whole and 23 ms to scale its 8-bit picture, and a drag's 1080p frame redoes only the
+        shown pixels around the object.  None: convert it as it is."""
         h, w = array.shape[:2]
         if h * w < DISPLAY_COPY_MIN_PIXELS or self.wipe_target() is not None:
             return None
         tw, th = self.canvas.shown_size((w * self.proxy, h * self.proxy))
-        if tw * 3 > w * 2 or th * 3 > h * 2:
+        if tw > w * DISPLAY_REDUCED_MAX_SCALE or th > h * DISPLAY_REDUCED_MAX_SCALE:
             return None
-        return reduce_for_display(array, tw, th)
+        return tw, th
 
     def _on_zoom(self, _zoom: float) -> None:
         """A reduced picture shown larger than it is: convert the frame again at the new size."""
@@ -968,14 +974,16 @@ class ViewerPanel(QWidget):
             self.roi_picture.reset()       # another port or layer: a new picture around the ROI
         roi, box, layout = self.canvas.roi.active_roi(), None, None
         if roi is None:
-            shown = self._reduced_for_display(array)
+            shown = self._shown_size(array)
             if shown is not None:
                 layout = (array.shape[1] * self.proxy, array.shape[0] * self.proxy)
-            rgb8 = to_rgb8(shown, **settings) if shown is not None else self._encoder.encode(array, **settings)
+                rgb8 = self._reducer.picture(array, *shown, **settings)
+            else:
+                rgb8 = self._encoder.encode(array, **settings)
         else:
             rgb8, box = self.roi_picture.picture(array, roi, self._roi_photo_size(array), settings, self.proxy)
         if self.proxy == 1 and (roi is None or box is not None):
-            rgb8 = self._wiped(rgb8, box)         # a reduced picture has no wipe (_reduced_for_display)
+            rgb8 = self._wiped(rgb8, box)         # a reduced picture has no wipe (_shown_size)
         self.canvas.set_picture(rgb8, array, proxy=self.proxy, layout=layout)
         self._roi_readout(array)
         layer = f" [{self.layer.currentText()}]" if self.layer.isVisible() and self.layer.currentText() else ""

@@ -128,10 +128,10 @@ def test_display_and_view_transforms_follow_opencolorio():
 
 @pytest.mark.parametrize("channels", [1, 3, 4])
 def test_a_frame_reduced_for_display_is_its_area_mean(channels):
-    """The viewer's reduction of a large frame (app.display.reduce_for_display): the exact
+    """The viewer's reduction of a large frame (app.display_reduce.reduce_rect): the exact
     size, and on smooth content the area mean of the frame within a hundredth."""
     import cv2
-    from app.display import reduce_for_display
+    from app.display_reduce import reduce_rect as reduce_for_display
     h, w = 900, 1600
     y, x = np.mgrid[0:h, 0:w].astype(np.float32)
     a = np.stack([(x / w) ** 2, y / h, 0.5 + 0.2 * np.sin(x / 97.0), 0.25 + 0 * x][:channels], axis=-1)
