@@ -13,8 +13,9 @@ from app.display import to_rgb8
 from app.display_reduce import ReducedFrames, affected_rect, area_factor, reduce_rect
 
 
-@pytest.mark.parametrize("size,shown", [((1920, 1080), (1000, 563)), ((3840, 2160), (1100, 619)),
-                                        ((960, 540), (320, 180)), ((640, 480), (601, 451))])
+@pytest.mark.parametrize("size,shown", [((1920, 1080), (1000, 563)), ((1920, 1080), (900, 506)),
+                                        ((3840, 2160), (1100, 619)), ((960, 540), (320, 180)),
+                                        ((640, 480), (601, 451))])
 def test_the_reduction_is_opencv_s_area_then_bilinear_resize(size, shown):
     """An integer area step (cv2.INTER_AREA at an integer ratio), then cv2.INTER_LINEAR: within
     float32 rounding of OpenCV on random values, whatever the ratio."""
