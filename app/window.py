@@ -67,6 +67,7 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         self.proxy_while_dragging = setting_bool("proxy_while_dragging", True)
         self._frame_times: deque[float] = deque(maxlen=60)
         self._badges_at = 0.0
+        self._status_at = 0.0
         self.last_result: EvalResult | None = None
         self.exported: str | None = None   # the last file an export wrote
         self._light_evaluated: tuple[np.ndarray, float] | None = None   # see _evaluated_light
@@ -471,17 +472,20 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
             a = layer_array(res.value)
             size = f"{a.shape[1]}×{a.shape[0]}" if a is not None else ""
             self.size_label.setText(f"{size} (proxy 1/{res.proxy})" if size and res.proxy > 1 else size)
-        # while dragging, the node badges follow at a few hertz (repainting
-        # the graph on every frame would cost the viewer frames)
+        # while dragging, the node badges, the node's run and the status bar's times follow at a
+        # few hertz (repainting and laying them out again on every frame would cost the viewer
+        # frames, and figures changing 25 times a second cannot be read)
         if res.full or now - self._badges_at > 0.25:
             self._badges_at = now
             self.editor.show_runs(res.runs, res.failed, res.full and res.complete)
         self.layers.show_result(res)
-        sel = self.props.node_id
-        if sel:
-            self.props.set_run(res.runs.get(sel), res.failed.get(sel))
-            self.props.set_preview(self._lighting_value(sel))
-        self._status(res)
+        if res.full or res.error or now - self._status_at > 0.25:
+            self._status_at = now
+            sel = self.props.node_id
+            if sel:
+                self.props.set_run(res.runs.get(sel), res.failed.get(sel))
+                self.props.set_preview(self._lighting_value(sel))
+            self._status(res)
 
     def _wipe_changed(self, target) -> None:
         """The viewer's A/B wipe port changed: show its last value (a full evaluation has them all)."""
