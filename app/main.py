@@ -162,7 +162,9 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
     drag) and ``fps_full_resolution``, ``image``, ``graph``, ``undo_steps``
     (2: each drag is one step), ``engine_process_rss_mb`` (its resident memory after the
     drags, None without it), ``cpu_count`` and ``load_average_1min``
-    (other work on the machine lowers the figures).
+    (other work on the machine lowers the figures), and ``speed_probe_ms`` with its
+    ``_before`` and ``_after`` (:func:`benchmarks.machine_speed.probe_pair`, around the two
+    drags: how fast the machine was).
 
     Raises
     ------
@@ -288,15 +290,18 @@ def bench_gui(duration_s: float = 4.0, rate_hz: float = 60.0, size: tuple[int, i
                 "proxy_frames": sum(1 for x in scales if x > 1),
                 "engine_process_frames": sum(res.remote for _, res in shown), **cost}
 
+    from benchmarks.machine_speed import probe_pair, speed_probe
     saved = window.proxy_while_dragging
+    probe_before = speed_probe()
     with_proxy = drag(True)
     full = drag(False)
+    probe = probe_pair(probe_before, speed_probe())
     window.proxy_while_dragging = saved
     result = {
         **with_proxy, "proxy": window.drag_proxy(),
         "full_resolution": full, "fps_full_resolution": full["fps"],
         "image": f"{w}x{h}", "graph": graph_path.name, "undo_steps": window.doc.undo_stack.count(),
-        "cpu_count": os.cpu_count(), "load_average_1min": round(os.getloadavg()[0], 2),
+        "cpu_count": os.cpu_count(), "load_average_1min": round(os.getloadavg()[0], 2), **probe,
         "engine_process_rss_mb": rss_mb(None if window.service.worker.engine is None
                                         else window.service.worker.engine.pid),
     }
@@ -350,6 +355,9 @@ def print_bench_gui(f: dict) -> None:
             print(f"  {label} drag, {d['engine_process_frames']} of {d['frames']} frames in the engine process "
                   f"({d.get('engine_process_cpu_ms_per_frame', 0.0):.1f} ms of its CPU a frame)")
     print(f"  1-minute load {f['load_average_1min']:.2f} (other work on the cores lowers the figures)")
+    if f.get("speed_probe_ms") is not None:
+        print(f"  machine speed probe before/after: {f['speed_probe_ms_before']:.1f} / {f['speed_probe_ms_after']:.1f} ms "
+              f"(benchmarks/machine_speed.py: larger is a slower machine right now)")
     if "machine" in f:
         print(f"  machine: {f['machine']}")
 
