@@ -8,7 +8,6 @@ run on the GUI thread.
 """
 from __future__ import annotations
 
-import copy
 from pathlib import Path
 
 from PySide6.QtCore import QObject, Signal
@@ -140,6 +139,4 @@ class Document(QObject):
     def copy_graph(self) -> Graph:
         """A deep copy of the graph for the evaluation worker, made here on the
         GUI thread (the worker never touches the live graph)."""
-        g = self.graph.copy()
-        g.ui = copy.deepcopy(self.graph.ui)
-        return g
+        return self.graph.copy()

@@ -9,6 +9,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 import tests.test_engine  # noqa: F401  (registers the test node types)
 from nodes.errors import GraphFileError
+from nodes.animation import Key
 from nodes.graph import Graph, Override
 from nodes.graph_file import (SCHEMA_VERSION, dumps_graph, graph_to_dict, load_graph, loads_graph, save_graph)
 from resources import RESOURCES_DIR
@@ -195,3 +196,27 @@ def test_fuzzed_graphs_load_or_raise_our_error(doc):
         assert src in g.nodes and dst in g.nodes
         assert g.check_link(src, sport, dst, port) is None
     assert dumps_graph(loads_graph(dumps_graph(g))) == dumps_graph(g)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.recursive(st.none() | st.booleans() | st.floats(allow_nan=False) | st.text(max_size=4),
+                    lambda kids: st.lists(kids, max_size=3) | st.dictionaries(st.text(max_size=3), kids, max_size=3),
+                    max_leaves=12))
+def test_a_graph_s_copy_is_its_equal_and_shares_nothing_it_could_write(nested):
+    """Graph.copy (what the app hands the worker every frame): the same graph file, and writing
+    into the copy's nested params, UI state, keys or overrides leaves the original as it was."""
+    g = load_graph(RESOURCES_DIR / "graphs" / "several_objects.json")
+    node = next(iter(g.nodes))
+    g.ui["nested"] = {"v": copy.deepcopy(nested), "l": [nested]}
+    g.animation[node] = {"x": [Key(0.0, [1.0, 2.0]), Key(4.0, [3.0, 4.0], "linear")]}
+    g.nodes[node].overrides["out"] = Override("constant", value=[0.5, 0.25])
+    before = dumps_graph(g)
+    h = g.copy()
+    assert dumps_graph(h) == before and h.ui == g.ui
+    h.ui["nested"]["l"].append(1)
+    h.ui["nested"]["v"] = None
+    h.animation[node]["x"][0].value[1] = 9.0
+    h.animation[node]["x"].pop()
+    h.nodes[node].overrides["out"].value.append(1.0)
+    h.nodes[node].params.clear()
+    assert dumps_graph(g) == before and g.ui["nested"] == {"v": nested, "l": [nested]}
