@@ -206,7 +206,7 @@ class FrameEncoder:
     """
 
     def __init__(self) -> None:
-        self._last: _Encoded | None = None
+        self._last: LastPicture | None = None
 
     def encode(self, array: np.ndarray, **settings) -> np.ndarray:
         """``to_rgb8(array, **settings)``: (H, W, 3) uint8, C-contiguous, a new array."""
@@ -217,27 +217,29 @@ class FrameEncoder:
             return to_rgb8(array, **settings)
         photo, box = mark
         h, w = array.shape[:2]
-        if (last is not None and last.photo() is photo and last.settings == settings
+        if (last is not None and last.photo() is photo and last.key == settings
                 and last.picture.shape[:2] == (h, w) and h * w >= INCREMENTAL_MIN_PIXELS):
             y0, y1, x0, x1 = changed = union([box, last.box])
             if (y1 - y0) * (x1 - x0) <= INCREMENTAL_MAX_SHARE * h * w:
                 out = last.picture.copy()
                 if changed != EMPTY:
                     out[y0:y1, x0:x1] = to_rgb8(array[y0:y1, x0:x1], **settings)
-                self._last = _Encoded(weakref.ref(photo), box, dict(settings), out)
+                self._last = LastPicture(weakref.ref(photo), box, dict(settings), out)
                 return out
         out = to_rgb8(array, **settings)    # a small frame, or most of it changed: a copy would cost more
-        self._last = _Encoded(weakref.ref(photo), box, dict(settings), out)
+        self._last = LastPicture(weakref.ref(photo), box, dict(settings), out)
         return out
 
 
 @dataclasses.dataclass(frozen=True)
-class _Encoded:
-    """:class:`FrameEncoder`'s last picture: of a composite of ``photo`` that differs from it in ``box``."""
+class LastPicture:
+    """The last picture of :class:`FrameEncoder` (or :class:`app.display_reduce.ReducedFrames`): of
+    a composite of ``photo`` that differs from it in ``box`` (y0, y1, x0, x1), made with ``key``
+    (the display settings, and the sizes where they matter)."""
 
     photo: weakref.ref
     box: tuple[int, int, int, int]
-    settings: dict
+    key: Any
     picture: np.ndarray
 
 

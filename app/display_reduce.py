@@ -15,14 +15,13 @@ output alone, so that a rectangle is bit for bit the same pixels as the whole re
 """
 from __future__ import annotations
 
-import dataclasses
 import weakref
 
 import numpy as np
 
 from renderer.numba_cache import compiled_at_first_call
 
-from .display import to_rgb8
+from .display import LastPicture, to_rgb8
 
 #: :class:`ReducedFrames` redoes only the changed rectangle when it is at most this share of the
 #: shown picture (else the whole picture: a copy of the last one would cost more than it saves).
@@ -139,16 +138,6 @@ def _bilinear(src, r0, r1, ty, c0, c1, tx, out):  # pragma: no cover - compiled
             o[m] = top * (one - v) + bottom * v
 
 
-@dataclasses.dataclass(frozen=True)
-class _Shown:
-    """:class:`ReducedFrames`' last picture: of a composite of ``photo`` that differs from it in ``box``."""
-
-    photo: weakref.ref
-    box: tuple[int, int, int, int]
-    key: tuple
-    picture: np.ndarray
-
-
 class ReducedFrames:
     """``to_rgb8(reduce_rect(array, width, height), **settings)`` for frame after frame of a drag.
 
@@ -160,7 +149,7 @@ class ReducedFrames:
     """
 
     def __init__(self) -> None:
-        self._last: _Shown | None = None
+        self._last: LastPicture | None = None
 
     def picture(self, array: np.ndarray, width: int, height: int, **settings) -> np.ndarray:
         """The shown picture: ``(height, width, 3)`` uint8, C-contiguous, a new array (or the last
@@ -186,5 +175,5 @@ class ReducedFrames:
                     out[y0:y1, x0:x1] = to_rgb8(reduce_rect(array, width, height, rect), **settings)
         if out is None:
             out = whole()
-        self._last = _Shown(weakref.ref(photo), box, key, out)
+        self._last = LastPicture(weakref.ref(photo), box, key, out)
         return out
