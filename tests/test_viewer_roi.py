@@ -245,3 +245,33 @@ def test_a_large_frame_is_converted_at_the_size_it_is_shown_and_again_when_zoome
     c.fit()
     panel.refresh(keep_channels=True)
     assert c.layout == (w, h) and c.rgb8.shape[1] == c.shown_size((w, h))[0]
+
+
+@pytest.mark.gui
+def test_a_drag_s_1080p_composites_are_shown_reduced_and_redone_only_around_the_object(panel, monkeypatch):
+    """Blended 1080p composites of one photo, the object moving, in a fitted view: each picture
+    is the whole frame reduced in linear light and encoded (app.display_reduce), drawn as it is
+    (no scaling in the paint); the frames after the first reduce only a rectangle of it."""
+    import app.display_reduce as module
+    from app.display_reduce import reduce_rect
+    from renderer.fast_blend import blend_frame
+    from test_frame_buffers import effect_layers
+
+    c = panel.canvas
+    rng = np.random.default_rng(5)
+    h, w = 1080, 1920
+    photo = rng.random((h, w, 3), dtype=np.float32)
+    rects = []
+    real = module.reduce_rect
+    monkeypatch.setattr(module, "reduce_rect", lambda a, tw, th, rect=None: rects.append(rect) or real(a, tw, th, rect))
+    for k in range(4):
+        y0, x0 = 300 + 20 * k, 600 + 45 * k
+        frame = blend_frame(photo, *effect_layers(rng, h, w, (y0, y0 + 200, x0, x0 + 260)))
+        rects.clear()
+        panel.set_value(("blend", "composite"), frame)
+        tw, th = c.shown_size((w, h))
+        assert c.layout == (w, h) and c.rgb8.shape == (th, tw, 3) and tw < 0.9 * w
+        assert np.array_equal(c.rgb8, to_rgb8(reduce_rect(frame, tw, th)))
+        assert (rects[0] is None) == (k == 0), rects
+        c.repaint()
+        assert c._scaled_rgb is c.rgb8                     # shown at its own size: no scaling
