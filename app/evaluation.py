@@ -445,6 +445,12 @@ class EvalService(QObject):
         self.busy = False
         self._waiting = False
         self._min_generation = 0
+        #: called when an answer leaves the worker free with nothing newer to evaluate: the viewer
+        #: applies a drag's newest mouse position there (its edits are otherwise at most
+        #: MOVE_INTERVAL_MS apart), so the worker starts the next frame at once instead of idling
+        #: until the next timed edit (a drag's proxy frames take less than that interval)
+        self.before_next: Callable[[], None] | None = None
+        self._now = False
 
     def schedule(self, full: bool = True, transient: bool = False, proxy: int = 1, drag: bool = False) -> None:
         """Ask for an evaluation of the current graph soon (coalesced).
@@ -461,7 +467,9 @@ class EvalService(QObject):
         self._transient = self._transient and transient
         self._drag = self._drag and drag
         self._proxy = proxy if self._proxy is None else min(self._proxy, proxy)
-        if not self._timer.isActive():
+        if self._now:
+            self._waiting = True
+        elif not self._timer.isActive():
             self._timer.start()
 
     def _submit(self) -> None:
@@ -504,6 +512,12 @@ class EvalService(QObject):
             return
         if result.generation == self.generation:
             self.busy = False
+            if self.before_next is not None and not self._waiting and result.generation >= self._min_generation:
+                self._now = True                # what it schedules goes below, not after a timer
+                try:
+                    self.before_next()
+                finally:
+                    self._now = False
         if result.generation < self._min_generation:
             if self._waiting and not self.busy:
                 self._submit()

@@ -573,14 +573,22 @@ class ViewerCanvas(QWidget):
             self.setCursor(Qt.CursorShape.SizeVerCursor if on_line else
                            Qt.CursorShape.OpenHandCursor if on_object else Qt.CursorShape.CrossCursor)
 
-    def _apply_pending_move(self) -> None:
+    def apply_pending_move(self) -> None:
+        """The newest move of a placement drag now, if one is waiting: the evaluation is free and
+        has nothing newer to evaluate (:attr:`app.evaluation.EvalService.before_next`).  The
+        interval's timer is left as it runs (restarting a running QTimer from that slot made Qt's
+        GLib dispatcher deliver its timer events thousands of times a second)."""
+        self._apply_pending_move(restart=False)
+
+    def _apply_pending_move(self, restart: bool = True) -> None:
         """The newest move of a placement drag, if one is waiting; then no other for an interval."""
         pending, self._pending_move = self._pending_move, None
         if pending is None or self.placement.mode is None:
             return
         self.placement.move(*pending)
         self.request_overlay_update()
-        self._move_timer.start()
+        if restart:
+            self._move_timer.start()
 
     def mouseReleaseEvent(self, event) -> None:  # noqa: N802
         self._move_timer.stop()

@@ -76,6 +76,7 @@ class MainWindow(FileActions, ExportActions, OverrideActions, QMainWindow):
         self.service = EvalService(self.doc.copy_graph, self)
         self.service.drag_proxy = self._drag_scale
         self.service.result_ready.connect(self._show_result)
+        self.service.before_next = lambda: self.viewer.canvas.apply_pending_move()
         self.editor = NodeEditor(self.doc)
         self.viewer = ViewerPanel(self.placement)
         self.props = PropertiesPanel(self.doc)

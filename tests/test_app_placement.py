@@ -280,3 +280,27 @@ def test_real_renderer_object_follows_the_mouse(tmp_path):
     # every frame of the drag reused the worker thread's one renderer (its GL
     # buffers, shaders and view): a new one per frame cost 30 ms and leaked GL objects
     assert out["renders"] >= 2 and out["renderers"] == 1
+
+
+def test_a_drag_s_waiting_move_goes_to_the_worker_as_soon_as_its_frame_is_answered(scene_window):
+    """A move that the 30-a-second throttle holds back (app.viewer.MOVE_INTERVAL_MS) is applied when
+    the worker answers with nothing newer to do (EvalService.before_next), not when the throttle's
+    timer fires: the worker starts the next frame at once.  Here the timer never fires (stopped), yet
+    the object ends where the mouse went and the composite shows it there."""
+    w = scene_window
+    canvas = w.viewer.canvas
+    start = QPointF(*_pixel_of_object(w))
+    first, second = (start.x() + 60.0, start.y() + 10.0), (start.x() + 140.0, start.y() + 25.0)
+    send_mouse(canvas, "press", _widget(w, start.x(), start.y()))
+    send_mouse(canvas, "move", _widget(w, *first))          # applied at once; the throttle starts
+    send_mouse(canvas, "move", _widget(w, *second))         # held back by the throttle
+    canvas._move_timer.stop()                               # ... whose timer now never fires
+    wait(w)
+    col, row = _pixel_of_object(w)
+    assert abs(col - second[0]) < 0.6 and abs(row - second[1]) < 0.6
+    shown = canvas.array
+    k = shown.shape[0] / 720.0                                 # a drag frame may be a proxy one
+    assert shown[int(second[1] * k), int(second[0] * k), 0] > 0.9      # the disc is drawn there
+    send_mouse(canvas, "release", _widget(w, *second))
+    wait(w)
+    assert w.doc.undo_stack.count() == 1
