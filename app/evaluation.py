@@ -516,6 +516,8 @@ class EvalService(QObject):
                 self._now = True                # what it schedules goes below, not after a timer
                 try:
                     self.before_next()
+                except Exception:  # noqa: BLE001 - a failed move must not lose this answer
+                    logger().exception("applying a drag's move when its frame was answered")
                 finally:
                     self._now = False
         if result.generation < self._min_generation:
