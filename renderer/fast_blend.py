@@ -23,9 +23,16 @@ When every layer is full-size, Eq. 1 inside the box is one compiled pass
 float32 operations in the same order as the numpy passes (``(1 − S)(1 − A)``,
 then ``B·k + C·A``, then ``+ R``).  The numpy passes read and wrote the box's
 arrays six times; at 1920×1080 the one pass took the blend from about 4.3 to
-about 2 ms (docs/performance.md, session 17).
+about 2 ms (docs/performance.md, session 17).  With ``threads`` > 1 a box of
+:data:`SPLIT_MIN_PIXELS` or more is split in two bands of rows, one on a helper
+thread: one core does not saturate the memory bus here (three objects' box at
+1080p: 3.3 against 4.3 ms, the median of 40; session 22).  Each pixel's floats
+are the same either way.
 """
 from __future__ import annotations
+
+import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
@@ -36,6 +43,20 @@ from .layer_support import EMPTY, known_support, mark_photo_box, nonzero_box, un
 from .numba_cache import compiled_at_first_call
 
 _ONE = np.float32(1.0)
+
+#: A box of at least this many pixels is blended in two bands of rows when the caller has two
+#: threads (below it the hand-over costs more than the second core gives).
+SPLIT_MIN_PIXELS = 250_000
+_SPLIT_POOL: ThreadPoolExecutor | None = None
+_SPLIT_LOCK = threading.Lock()
+
+
+def _split_pool() -> ThreadPoolExecutor:
+    global _SPLIT_POOL
+    with _SPLIT_LOCK:
+        if _SPLIT_POOL is None:
+            _SPLIT_POOL = ThreadPoolExecutor(1, thread_name_prefix="neucomp-blend")
+        return _SPLIT_POOL
 
 
 def _three_channels(k: np.ndarray) -> np.ndarray:
@@ -53,7 +74,7 @@ def alpha_box(alpha: np.ndarray) -> tuple[int, int, int, int] | None:
 
 
 def blend_frame(background: np.ndarray, shadow: np.ndarray, alpha: np.ndarray, colour: np.ndarray,
-                reflection: np.ndarray) -> np.ndarray:
+                reflection: np.ndarray, threads: int = 1) -> np.ndarray:
     """``I = B∘(1 − S)∘(1 − A) + C∘A + R`` (paper Eq. 1) as float32.
 
     Parameters
@@ -61,6 +82,9 @@ def blend_frame(background: np.ndarray, shadow: np.ndarray, alpha: np.ndarray, c
     background : (H, W, 3) float32, linear
     shadow, alpha : (H, W, 1) float32, or (1, 1, 1) constants
     colour, reflection : (H, W, 3) float32, or (1, 1, 3) constants
+    threads : int
+        CPU threads the blend may use (2 or more: a large box in two bands at once; the
+        result is the same).
 
     Returns
     -------
@@ -85,7 +109,7 @@ def blend_frame(background: np.ndarray, shadow: np.ndarray, alpha: np.ndarray, c
         y0, y1, x0, x1 = box
         out = FRAMES.photo_outside(background, box)     # the photo, outside the box
         if _full_size(full, shadow, alpha, colour, reflection):
-            _eq1_in_box(background, shadow, alpha, colour, reflection, out, box)
+            _eq1_in_box(background, shadow, alpha, colour, reflection, out, box, threads)
         else:
             win = (slice(y0, y1), slice(x0, x1))
             out[win] = _blend_full(background[win], *(x if x.shape[:2] == (1, 1) else x[win]
@@ -94,7 +118,7 @@ def blend_frame(background: np.ndarray, shadow: np.ndarray, alpha: np.ndarray, c
         return mark_photo_box(out, background, box)
     if _full_size(full, shadow, alpha, colour, reflection):
         out = np.empty_like(background)
-        _eq1_in_box(background, shadow, alpha, colour, reflection, out, (0, h, 0, w))
+        _eq1_in_box(background, shadow, alpha, colour, reflection, out, (0, h, 0, w), threads)
         return out
     return _blend_full(background, shadow, alpha, colour, reflection)
 
@@ -104,16 +128,26 @@ def _full_size(full: tuple[int, int], *layers: np.ndarray) -> bool:
     return all(x.shape[:2] == full and x.flags.c_contiguous for x in layers)
 
 
-def _eq1_in_box(background, shadow, alpha, colour, reflection, out: np.ndarray, box) -> None:
+def _eq1_in_box(background, shadow, alpha, colour, reflection, out: np.ndarray, box, threads: int = 1) -> None:
     """Write Eq. 1 of full-size C-contiguous float32 layers into ``out`` inside ``box``
-    ``(y0, y1, x0, x1)`` (:func:`_eq1_box`).  The inputs go in as read-only views, so that
+    ``(y0, y1, x0, x1)`` (:func:`_eq1_box`), in two bands of rows at once with ``threads`` > 1
+    and a box of :data:`SPLIT_MIN_PIXELS` or more.  The inputs go in as read-only views, so that
     one compiled signature serves graph values (sealed) and fresh arrays alike."""
     def sealed(x):
         v = x.view()
         v.flags.writeable = False
         return v
     y0, y1, x0, x1 = (int(v) for v in box)
-    _eq1_box(*(sealed(x) for x in (background, shadow, alpha, colour, reflection)), out, y0, y1, x0, x1)
+    layers = [sealed(x) for x in (background, shadow, alpha, colour, reflection)]
+    if threads < 2 or (y1 - y0) * (x1 - x0) < SPLIT_MIN_PIXELS or y1 - y0 < 2:
+        _eq1_box(*layers, out, y0, y1, x0, x1)
+        return
+    middle = (y0 + y1) // 2
+    band = _split_pool().submit(_eq1_box, *layers, out, y0, middle, x0, x1)
+    try:
+        _eq1_box(*layers, out, middle, y1, x0, x1)
+    finally:
+        band.result()
 
 
 @compiled_at_first_call

@@ -77,6 +77,36 @@ def test_the_boxed_one_pass_blend_is_eq_1_for_sealed_and_writable_layers():
         assert np.array_equal(got, want), frame
 
 
+@pytest.mark.parametrize("rows", [900, 901])
+def test_a_large_box_in_two_bands_is_the_one_band_blend_bit_for_bit(rows, monkeypatch):
+    """With two threads a box of SPLIT_MIN_PIXELS or more is blended in two bands of rows at once
+    (the lower on a helper thread): the same bytes as one band, and as Eq. 1, whether the box is
+    marked (photo outside it) or the whole frame, with an even or odd number of rows."""
+    import renderer.fast_blend as fast_blend
+    from renderer.layer_support import mark_support
+    h, w = rows, 700
+    rng = np.random.default_rng(rows)
+    b = rng.random((h, w, 3), dtype=np.float32)
+    s = np.zeros((h, w, 1), np.float32)
+    a = np.zeros((h, w, 1), np.float32)
+    c = rng.normal(size=(h, w, 3)).astype(np.float32)
+    r = np.zeros((h, w, 3), np.float32)
+    s[50:850] = rng.random((800, w, 1), dtype=np.float32)
+    a[300:600, 100:500] = rng.random((300, 400, 1), dtype=np.float32)
+    r[40:860, 20:680] = rng.normal(size=(820, 660, 3)).astype(np.float32)
+    want = blend(b, s, a, c, r)
+    unmarked = blend_frame(b, s, a, c, r, threads=2)          # the whole frame, in two bands
+    mark_support(s, (50, 850, 0, w))
+    mark_support(r, (40, 860, 20, 680))
+    calls = []
+    real = fast_blend._eq1_box
+    monkeypatch.setattr(fast_blend, "_eq1_box", lambda *args: calls.append(args[-4:]) or real(*args))
+    one = blend_frame(b, s, a, c, r, threads=1)
+    two = blend_frame(b, s, a, c, r, threads=2)
+    assert np.array_equal(unmarked, want) and np.array_equal(one, want) and np.array_equal(two, want)
+    assert calls[0] == (40, 860, 0, w) and sorted(calls[1:]) == [(40, 450, 0, w), (450, 860, 0, w)]
+
+
 def test_warming_loads_the_frame_kernels_a_frame_runs():
     """warm_frame_kernels leaves the compiled kernels of the Blend, the glossy blur, the floor
     shadows, the draws' read-back and the still groups' composite loaded (each with the signature a frame calls), as the engine's own process needs before

@@ -61,7 +61,7 @@ def _blend(ctx, inputs, params):
         s = mark_support(s * np.float32(params["shadow_gain"]), known_support(s))
     if params["reflection_gain"] != 1.0:
         r = mark_support(r * np.float32(params["reflection_gain"]), known_support(r))
-    return {"composite": blend_frame(b, s, a, c, r)}
+    return {"composite": blend_frame(b, s, a, c, r, threads=ctx.threads or 1)}
 
 
 @node("constant", title="Constant", category="Compositing",
