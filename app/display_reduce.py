@@ -15,6 +15,7 @@ output alone, so that a rectangle is bit for bit the same pixels as the whole re
 """
 from __future__ import annotations
 
+import functools
 import weakref
 
 import numpy as np
@@ -35,10 +36,12 @@ def area_factor(size: tuple[int, int], width: int, height: int) -> int:
     return max(1, min(w // max(1, int(width)), h // max(1, int(height))))
 
 
+@functools.lru_cache(maxsize=16)
 def _bilinear_taps(dst: int, src: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each of ``dst`` output pixels along an axis of ``src`` input pixels: the first tap
     ``i0`` (int64), the second ``i1`` and the second's weight ``t`` (float32), as OpenCV's
-    ``INTER_LINEAR`` resize maps them."""
+    ``INTER_LINEAR`` resize maps them; read-only, memoised (a drag's frames all ask for the same
+    sizes, four times each)."""
     scale = src / dst
     f = (np.arange(dst, dtype=np.float64) + 0.5) * scale - 0.5
     i0 = np.floor(f).astype(np.int64)
@@ -46,7 +49,10 @@ def _bilinear_taps(dst: int, src: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
     low, high = i0 < 0, i0 >= src - 1
     i0[low], t[low] = 0, 0.0
     i0[high], t[high] = src - 1, 0.0
-    return i0, np.minimum(i0 + 1, src - 1), t
+    taps = (i0, np.minimum(i0 + 1, src - 1), t)
+    for a in taps:
+        a.setflags(write=False)
+    return taps
 
 
 def affected_rect(box: tuple[int, int, int, int], size: tuple[int, int], width: int,
