@@ -23,11 +23,10 @@ and keeps what a drag leaves unchanged:
 """
 from __future__ import annotations
 
-from collections import OrderedDict
-
 import numpy as np
 
 from . import group_raster
+from .bounded_memo import BoundedMemo
 from .realtime_view import disjoint_groups
 
 #: Rasters kept (:mod:`renderer.group_raster`), and the largest rectangle given one (px): its
@@ -59,7 +58,7 @@ class GroupDraws:
     def __init__(self, draw, *, ordered: bool):
         self._draw = draw
         self._ordered = bool(ordered)
-        self.rasters: OrderedDict = OrderedDict()   # key -> (the objects, for identity; the raster)
+        self.rasters = BoundedMemo(GROUP_RASTERS)   # key -> (the objects, for identity; the raster)
         self._drawn_groups: dict = {}               # per draw, the groups the last frame drew
         self._drawn_objects: dict = {}              # per draw, the objects (and placements) it drew
 
@@ -127,14 +126,11 @@ class GroupDraws:
         """The raster kept for ``key`` if it was made for these very objects, else None."""
         hit = self.rasters.get(key)
         if hit is not None and all(a is b for a, b in zip(hit[0], members)):
-            self.rasters.move_to_end(key)
             return hit[1]
         return None
 
     def _keep(self, key, members: list, raster) -> None:
-        self.rasters[key] = (tuple(members), raster)
-        while len(self.rasters) > GROUP_RASTERS:
-            self.rasters.popitem(last=False)
+        self.rasters.put(key, (tuple(members), raster))
 
     def _group_raster(self, which: str, key, members: list, meshes, pose, intrinsics, grect, near: float,
                       far: float, cull: list):

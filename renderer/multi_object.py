@@ -46,12 +46,12 @@ from __future__ import annotations
 
 import threading
 import weakref
-from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
+from .bounded_memo import BoundedMemo
 from .errors import InputError
 from .placement import Placement
 from .sh import SH_COUNT, sh_basis
@@ -72,13 +72,11 @@ MAX_OBJECTS = 64
 # Object-frame vertex normals by prepared object (computed once per object).
 _NORMALS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 # Memoised pair shadows (receiver, placement, occluder, placement) -> ΔT.
-_PAIRS: OrderedDict = OrderedDict()
-_PAIRS_MAX = 256
-_PAIR_LOCK = threading.Lock()
+_PAIRS = BoundedMemo(256)
 # Memoised ray-cast floor numerators of raised objects (see floor_numerator).
-_FLOORS: OrderedDict = OrderedDict()
+_FLOORS = BoundedMemo(16)
 # Stratified sample sets by (count, samples, seed).
-_SAMPLES: OrderedDict = OrderedDict()
+_SAMPLES = BoundedMemo(16)
 # Their bounding spheres (object frame) and cast subsets.
 _SPHERES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _SUBSETS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
@@ -90,6 +88,7 @@ _SCENES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _HEIGHTS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 # Their cast vertices placed in the world, by placement (see _cast_frame).
 _CAST_FRAMES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+_CAST_FRAMES_LOCK = threading.Lock()
 
 
 @dataclass(frozen=True, eq=False)
@@ -247,10 +246,7 @@ def _samples(count: int, samples: int, seed: int) -> tuple[np.ndarray, np.ndarra
         u, v = _stratified(count, samples, seed)
         hit = (u.astype(np.float32), np.cos(2.0 * np.pi * v).astype(np.float32),
                np.sin(2.0 * np.pi * v).astype(np.float32))
-        with _PAIR_LOCK:
-            _SAMPLES[key] = hit
-            while len(_SAMPLES) > 16:
-                _SAMPLES.popitem(last=False)
+        _SAMPLES.put(key, hit)
     return hit
 
 
@@ -307,16 +303,11 @@ def _pair_blocked(obj, placement: Placement, other, other_placement: Placement, 
     (memoised on the two objects and placements: dragging one object of three re-casts
     only the pairs it is in)."""
     key = (id(obj), placement, id(other), other_placement, samples, seed)
-    with _PAIR_LOCK:
-        hit = _PAIRS.get(key)
-        if hit is not None and hit[0] is obj and hit[1] is other:
-            _PAIRS.move_to_end(key)
-            return hit[2]
+    hit = _PAIRS.get(key)
+    if hit is not None and hit[0] is obj and hit[1] is other:
+        return hit[2]
     out = _cast_pair(obj, placement, other, other_placement, samples, seed)
-    with _PAIR_LOCK:
-        _PAIRS[key] = (obj, other, out)
-        while len(_PAIRS) > _PAIRS_MAX:
-            _PAIRS.popitem(last=False)
+    _PAIRS.put(key, (obj, other, out))
     return out
 
 
@@ -350,20 +341,18 @@ def _cast_frame(obj, placement: Placement) -> tuple[np.ndarray, np.ndarray, floa
     moved (a 10,000-vertex mug casts from 1,500); kept for the object's last few placements, as
     dragging another object re-casts this one's pairs where it stands (callers do not write
     them; they stay writable so the compiled kernels see the arrays they were compiled for)."""
-    with _PAIR_LOCK:
-        kept = _CAST_FRAMES.setdefault(obj, OrderedDict())
-        hit = kept.get(placement)
-        if hit is not None:
-            kept.move_to_end(placement)
-            return hit
+    kept = _CAST_FRAMES.get(obj)
+    if kept is None:
+        with _CAST_FRAMES_LOCK:
+            kept = _CAST_FRAMES.setdefault(obj, BoundedMemo(4))
+    hit = kept.get(placement)
+    if hit is not None:
+        return hit
     subset, _ = _cast_subset(obj)
     p = placement.object_to_world_points(np.asarray(obj.mesh.vertices, np.float64)[subset])
     n = _object_normals(obj)[subset] @ placement.rotation().T
     out = (p, n, 1e-4 * max(1.0, float(np.abs(p).max())))
-    with _PAIR_LOCK:
-        kept[placement] = out
-        while len(kept) > 4:
-            kept.popitem(last=False)
+    kept.put(placement, out)
     return out
 
 
@@ -432,17 +421,12 @@ def floor_numerator(placed: PlacedObject, floor_points: np.ndarray, on_floor: np
         World SH basis; 0 off the floor and where the object's cone is negligible.
     """
     key = (id(placed.object), placed.placement, id(floor_points), id(on_floor), samples, seed)
-    with _PAIR_LOCK:
-        hit = _FLOORS.get(key)
-        if hit is not None and hit[0] is placed.object and hit[1] is floor_points:
-            _FLOORS.move_to_end(key)
-            return hit[2]
+    hit = _FLOORS.get(key)
+    if hit is not None and hit[0] is placed.object and hit[1] is floor_points:
+        return hit[2]
     out = _cast_floor(placed, floor_points, on_floor, samples, seed)
     out.setflags(write=False)
-    with _PAIR_LOCK:
-        _FLOORS[key] = (placed.object, floor_points, out)
-        while len(_FLOORS) > 16:
-            _FLOORS.popitem(last=False)
+    _FLOORS.put(key, (placed.object, floor_points, out))
     return out
 
 

@@ -8,13 +8,12 @@ of a scene's objects.
 from __future__ import annotations
 
 import functools
-import threading
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import prt
+from .bounded_memo import BoundedMemo
 from .errors import InputError
 from .multi_object import PlacedObject, occlusion_transfer
 from .placement import Placement
@@ -171,8 +170,7 @@ def _object_values(placed: PlacedObject, objects, index: int, light: np.ndarray,
 #: Placed triangles kept (:func:`_placed_geometry`): a scene's objects, their mirror images, and a
 #: few more for an object dragged back and forth.
 PLACED_KEPT = 16
-_PLACED: OrderedDict = OrderedDict()
-_PLACED_LOCK = threading.Lock()
+_PLACED = BoundedMemo(PLACED_KEPT)
 
 
 def _placed_geometry(geometry: _Geometry, placement: Placement, mirrored: bool = False) -> _Geometry:
@@ -182,19 +180,14 @@ def _placed_geometry(geometry: _Geometry, placement: Placement, mirrored: bool =
     the placement (a drag of one object of several leaves the others' triangles as they were;
     :class:`_Geometry` is read-only)."""
     key = (id(geometry), placement, bool(mirrored))
-    with _PLACED_LOCK:
-        hit = _PLACED.get(key)
-        if hit is not None and hit[0] is geometry:
-            _PLACED.move_to_end(key)
-            return hit[1]
+    hit = _PLACED.get(key)
+    if hit is not None and hit[0] is geometry:
+        return hit[1]
     flip = np.array([1.0, 1.0, -1.0])
     v = np.asarray(geometry.vertices, np.float64)
     v = placement.object_to_world_points(v * flip) * flip if mirrored else placement.object_to_world_points(v)
     out = _Geometry(v.astype(np.float32), geometry.faces)
-    with _PLACED_LOCK:
-        _PLACED[key] = (geometry, out)
-        while len(_PLACED) > PLACED_KEPT:
-            _PLACED.popitem(last=False)
+    _PLACED.put(key, (geometry, out))
     return out
 
 

@@ -3,11 +3,10 @@ from ARCore, or projected from a panorama; monochrome and RGB) and relight."""
 from __future__ import annotations
 
 import functools
-import threading
-from collections import OrderedDict
 
 import numpy as np
 
+from renderer.bounded_memo import BoundedMemo
 from renderer.errors import InputError
 
 from ..fingerprint import file_fingerprint
@@ -29,40 +28,12 @@ def _prior(path: str, fingerprint, aligned: bool = False):
     return load_prior(path or None)
 
 
-class _EstimateMemo:
-    """The last few binned photos (by the cache keys of the photo and the camera) and panorama
-    projections (by the file), the slow part of the node.
-
-    Turning the light (``yaw_deg``, ``light_azimuth_deg``: the viewer's light handle) or changing
-    its intensity re-runs the node, not the binning (tens of milliseconds a frame of the drag);
-    the estimate from the cells takes about a millisecond."""
-
-    SIZE = 4
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._entries: OrderedDict = OrderedDict()
-        self.hits = 0
-        self.misses = 0
-
-    def get(self, key):
-        with self._lock:
-            got = self._entries.get(key)
-            if got is None:
-                self.misses += 1
-            else:
-                self.hits += 1
-                self._entries.move_to_end(key)
-            return got
-
-    def put(self, key, value) -> None:
-        with self._lock:
-            self._entries[key] = value
-            while len(self._entries) > self.SIZE:
-                self._entries.popitem(last=False)
-
-
-ESTIMATES = _EstimateMemo()
+#: The last few binned photos (by the cache keys of the photo and the camera) and panorama
+#: projections (by the file), the slow part of the node.  Turning the light (``yaw_deg``,
+#: ``light_azimuth_deg``: the viewer's light handle) or changing its intensity re-runs the node,
+#: not the binning (tens of milliseconds a frame of the drag); the estimate from the cells takes
+#: about a millisecond.
+ESTIMATES = BoundedMemo(4)
 
 
 #: SH Lighting's ``light_azimuth`` choices (mode estimate).

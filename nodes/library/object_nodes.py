@@ -3,10 +3,9 @@
 itself to the objects before it, and the PRT Render node draws the scene."""
 from __future__ import annotations
 
-import threading
-from collections import OrderedDict
 from pathlib import Path
 
+from renderer.bounded_memo import BoundedMemo
 from renderer.errors import InputError
 
 from ..events import NodeProgress
@@ -17,9 +16,7 @@ from ..types import PortType
 
 # Prepared objects (mesh + PRT) by content: moving an object re-runs this node
 # with new x/y, and must not reload the file or its precomputation.
-_PREPARED: OrderedDict[tuple, object] = OrderedDict()
-_PREPARED_LOCK = threading.Lock()
-_PREPARED_MAX = 8
+_PREPARED = BoundedMemo(8)
 
 
 def prepared_object(path: str, size_mm: float, face_budget: int, albedo: list[float] | None,
@@ -34,16 +31,12 @@ def prepared_object(path: str, size_mm: float, face_budget: int, albedo: list[fl
     from renderer.objects import load_object
     from renderer.realtime import prepare_object
     key = (path, file_fingerprint(path), size_mm, face_budget, None if albedo is None else tuple(albedo), units)
-    with _PREPARED_LOCK:
-        if key in _PREPARED:
-            _PREPARED.move_to_end(key)
-            return _PREPARED[key]
+    hit = _PREPARED.get(key)
+    if hit is not None:
+        return hit
     mesh = load_object(path, size_mm=size_mm or None, albedo=albedo, face_budget=face_budget, units=units)
     obj = prepare_object(mesh, progress=progress)
-    with _PREPARED_LOCK:
-        _PREPARED[key] = obj
-        while len(_PREPARED) > _PREPARED_MAX:
-            _PREPARED.popitem(last=False)
+    _PREPARED.put(key, obj)
     return obj
 
 
