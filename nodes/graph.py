@@ -7,6 +7,7 @@ these methods; nothing here knows about Qt.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import re
 from dataclasses import dataclass, field
 from typing import Any, Iterable
@@ -305,9 +306,8 @@ class Graph:
         """A deep copy without listeners (the app makes one for every frame of a drag: plain
         containers and scalars are copied directly, in a fifth of ``copy.deepcopy``'s time)."""
         g = Graph(self.base_dir)
-        g.nodes = {k: Node(n.id, n.type, n.version, _plain_copy(n.params), n.bypass,
-                           {port: Override(ov.kind, ov.path, _plain_copy(ov.value))
-                            for port, ov in n.overrides.items()})
+        g.nodes = {k: dataclasses.replace(n, params=_plain_copy(n.params), overrides={
+                       port: dataclasses.replace(ov, value=_plain_copy(ov.value)) for port, ov in n.overrides.items()})
                    for k, n in self.nodes.items()}
         g.links = dict(self.links)
         g.ui = _plain_copy(self.ui)
