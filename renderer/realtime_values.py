@@ -95,9 +95,9 @@ def _vertex_values(albedo: np.ndarray, transfer: np.ndarray) -> np.ndarray:
 
 @dataclass
 class _ObjectPart:
-    """One object's share of a frame: its SH rotation, vertex values and mirror image."""
+    """One object's share of a frame: its vertex values and mirror image (its SH rotation is
+    :func:`sh_yaw_rotation` of its yaw)."""
 
-    m_rot: np.ndarray                 #: (9, 9) world to object frame SH rotation
     values: np.ndarray                #: (N, 3B) float32 colour-layer vertex values
     geometry: _Geometry | None        #: world-frame triangles (several objects), else None
     mirror_geometry: _Geometry        #: its mirror image (object frame for one object)
@@ -164,7 +164,7 @@ def _object_values(placed: PlacedObject, objects, index: int, light: np.ndarray,
     if several:
         geometry = _placed_geometry(obj.geometry, placement)
         mirror = _placed_geometry(lod.mirror_geometry, placement, mirrored=True)
-    return _ObjectPart(m_rot, values, geometry, mirror, mirror_values, lod.closed)
+    return _ObjectPart(values, geometry, mirror, mirror_values, lod.closed)
 
 
 #: Placed triangles kept (:func:`_placed_geometry`): a scene's objects, their mirror images, and a
