@@ -80,8 +80,9 @@ _SAMPLES = BoundedMemo(16)
 # Their bounding spheres (object frame) and cast subsets.
 _SPHERES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _SUBSETS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
-# Their 1-ring averaging matrices.
+# Their 1-ring averaging matrices, and those passes applied to the nearest cast vertex's values.
 _RINGS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+_SPREADS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 # Their ray-casting scenes (object frame).
 _SCENES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 # Their cast vertices' heights of the mesh above the tangent plane (see _self_heights).
@@ -198,6 +199,27 @@ def _ring_average(obj):
     return ring
 
 
+def _spreading(obj):
+    """Sparse (N, P) float64 matrix from the cast vertices' values (:func:`_cast_subset`) to every
+    vertex's: each vertex takes its nearest cast vertex's, then :data:`SMOOTHING_PASSES` of
+    :func:`_ring_average` (built once; ``ΔT = _spreading(obj) @ cast``)."""
+    m = _SPREADS.get(obj)
+    if m is None:
+        import scipy.sparse as sp
+        subset, nearest = _cast_subset(obj)
+        m = sp.csr_matrix((np.ones(len(nearest)), (np.arange(len(nearest)), nearest)),
+                          shape=(len(nearest), len(subset)))
+        ring = _ring_average(obj)
+        for _ in range(SMOOTHING_PASSES):
+            m = ring @ m
+        m = m.tocsr()
+        m.sum_duplicates()
+        m.sort_indices()
+        m = _SPREADS[obj] = sp.csr_matrix((m.data, m.indices.astype(np.int64), m.indptr.astype(np.int64)),
+                                          shape=m.shape)
+    return m
+
+
 _raycaster = raycaster     # the old private name
 
 
@@ -287,6 +309,7 @@ def occlusion_transfer(objects: Sequence[PlacedObject], index: int, *, samples: 
         Lambertian vertex loses under world lighting ``c``; subtract it from
         ``T @ c_obj``), or None when no other object can shadow it.
     """
+    from .pair_kernels import spread
     me = objects[index]
     total = None
     others = [o for k, o in enumerate(objects) if k != index] + list(occluders)
@@ -294,14 +317,15 @@ def occlusion_transfer(objects: Sequence[PlacedObject], index: int, *, samples: 
         part = _pair_blocked(me.object, me.placement, other.object, other.placement, samples, seed)
         if part is not None:
             total = part.copy() if total is None else total + part
-    return total
+    # the occluders' sums, then spread and smoothed once (the smoothing is linear)
+    return None if total is None else spread(_spreading(me.object), total)
 
 
 def _pair_blocked(obj, placement: Placement, other, other_placement: Placement, samples: int,
                   seed: int) -> np.ndarray | None:
-    """``ΔT`` (N, 9) float32 of ``obj``'s vertices from the one occluder ``other``, or None
-    (memoised on the two objects and placements: dragging one object of three re-casts
-    only the pairs it is in)."""
+    """``Σ w Y(d)`` (P, 9) float64 of ``obj``'s cast vertices (:func:`_cast_subset`) over their rays
+    that the one occluder ``other`` blocks, or None (memoised on the two objects and placements:
+    dragging one object of three re-casts only the pairs it is in)."""
     key = (id(obj), placement, id(other), other_placement, samples, seed)
     hit = _PAIRS.get(key)
     if hit is not None and hit[0] is obj and hit[1] is other:
@@ -358,9 +382,10 @@ def _cast_frame(obj, placement: Placement) -> tuple[np.ndarray, np.ndarray, floa
 
 def _cast_pair(obj, placement: Placement, other, other_placement: Placement, samples: int,
                seed: int) -> np.ndarray | None:
+    """``Σ w Y(d)`` (P, 9) float64 per cast vertex of ``obj`` over its rays blocked by ``other``
+    and not by itself, or None (:func:`occlusion_transfer` spreads and smooths the sum)."""
     from . import pair_kernels as pk
     from .cone_kernels import cone_rays
-    subset, nearest = _cast_subset(obj)
     p, n, eps = _cast_frame(obj, placement)
     centre, radius = bounding_sphere(other, other_placement)
     axis, cos_max, live = pk.cone_setup(p, n, centre, radius)
@@ -384,13 +409,8 @@ def _cast_pair(obj, placement: Placement, other, other_placement: Placement, sam
     cast, blocked = pk.accumulate_blocked(hit, ray_vertex, safe, self_blocked, dirs, weight, len(p))
     if not blocked:
         return None
-    out = cast[nearest]                 # every vertex takes its nearest cast vertex's, then is smoothed
-    ring = _ring_average(obj)
-    for _ in range(SMOOTHING_PASSES):
-        out = ring @ out
-    out = out.astype(np.float32)
-    out.setflags(write=False)
-    return out
+    cast.setflags(write=False)
+    return cast
 
 
 #: Rays per floor point of :func:`floor_numerator`.

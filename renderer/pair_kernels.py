@@ -16,7 +16,10 @@ passes without the GIL:
   plane cannot: :func:`renderer.multi_object._self_heights`);
 - :func:`accumulate_blocked`: ``Σ w Y(d)`` per vertex over the blocked rays,
   in the rays' order and in :func:`renderer.sh.sh_basis`'s float32
-  arithmetic, as the numpy version summed them.
+  arithmetic, as the numpy version summed them;
+- :func:`spread`: a receiver's cast vertices' sums (of all its occluders)
+  given to every vertex and smoothed, one sparse product (scipy's took
+  0.3–0.5 ms a pair on the mug's 5,176 vertices, twice, for each occluder).
 """
 from __future__ import annotations
 
@@ -187,3 +190,39 @@ def accumulate_blocked(hit: np.ndarray, vertex: np.ndarray, safe: np.ndarray, se
     blocked = _accumulate_blocked(hit, vertex, safe, np.ascontiguousarray(self_blocked, np.bool_),
                                   dirs, weight, cast)
     return cast, blocked
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _spread(indptr, indices, data, cast, out):  # pragma: no cover - compiled
+    k = cast.shape[1]
+    acc = np.empty(k, np.float64)
+    for i in range(out.shape[0]):
+        acc[:] = 0.0
+        for j in range(indptr[i], indptr[i + 1]):
+            c = indices[j]
+            w = data[j]
+            for a in range(k):
+                acc[a] += w * cast[c, a]
+        for a in range(k):
+            out[i, a] = np.float32(acc[a])
+
+
+def spread(matrix, cast: np.ndarray) -> np.ndarray:
+    """``matrix @ cast`` in float32: the cast vertices' values given to every vertex.
+
+    Parameters
+    ----------
+    matrix : scipy.sparse.csr_matrix, (N, P) float64
+        Rows: the receiver's vertices; columns: its cast vertices
+        (:func:`renderer.multi_object._spreading`).
+    cast : (P, 9) float64
+        Per cast vertex, ``Σ w Y(d)`` over its blocked rays (world basis).
+
+    Returns
+    -------
+    (N, 9) float32
+        Summed in float64 in each row's stored order, rounded once.
+    """
+    out = np.empty((matrix.shape[0], cast.shape[1]), np.float32)
+    _spread(matrix.indptr, matrix.indices, matrix.data, np.ascontiguousarray(cast, np.float64), out)
+    return out

@@ -299,7 +299,8 @@ def test_the_compiled_cone_rays_are_the_numpy_cone_sampling():
 
 
 def _numpy_pair_shadow(obj, placement, other, other_placement, samples=25, seed=16):
-    """The mutual shadow of one pair as numpy computed it before renderer.pair_kernels: the reference."""
+    """The mutual shadow of one pair as numpy computed it before renderer.pair_kernels: the reference,
+    the cast vertices' sums (P, 9) float64 and ΔT (N, 9) float32 of every vertex, smoothed."""
     from renderer.cone_kernels import cone_rays
     from renderer.multi_object import (_cast_subset, _hits, _object_normals, _ring_average, _samples,
                                        bounding_sphere)
@@ -330,13 +331,16 @@ def _numpy_pair_shadow(obj, placement, other, other_placement, samples=25, seed=
     out = cast[nearest]
     for _ in range(2):
         out = _ring_average(obj) @ out
-    return out.astype(np.float32)
+    return cast, out.astype(np.float32)
 
 
 def test_the_compiled_pair_shadow_is_the_numpy_one(ball, block, cache):
     """renderer.multi_object._cast_pair (renderer.pair_kernels) gives the numpy version's ΔT bit for
-    bit: a torus (concave: most of its vertices cast the self test) and a box, near and far, yawed."""
-    from renderer.multi_object import _cast_pair
+    bit: a torus (concave: most of its vertices cast the self test) and a box, near and far, yawed;
+    spread to every vertex and smoothed in one sparse product (renderer.pair_kernels.spread), the
+    nearest cast vertex's value averaged over the 1-ring twice, to float32 rounding."""
+    from renderer.multi_object import _cast_pair, _spreading
+    from renderer.pair_kernels import spread
     torus = _prepared(trimesh.creation.torus(major_radius=60.0, minor_radius=22.0), "torus", cache)
     cases = [(torus, Placement(x_mm=-90.0, yaw_deg=30.0), block, Placement(x_mm=40.0, yaw_deg=-15.0)),
              (block, Placement(x_mm=40.0, yaw_deg=-15.0), torus, Placement(x_mm=-90.0, yaw_deg=30.0)),
@@ -346,7 +350,10 @@ def test_the_compiled_pair_shadow_is_the_numpy_one(ball, block, cache):
         want = _numpy_pair_shadow(obj, pl, other, other_pl)
         got = _cast_pair(obj, pl, other, other_pl, 25, 16)
         assert want is not None and got is not None
-        assert np.array_equal(got, want)
+        assert np.array_equal(got, want[0])
+        smoothed = spread(_spreading(obj), got)
+        assert smoothed.dtype == np.float32 and smoothed.shape == want[1].shape
+        np.testing.assert_allclose(smoothed, want[1], rtol=1e-6, atol=1e-7 * float(np.abs(want[1]).max()))
 
 
 def test_a_vertex_below_its_own_mesh_cannot_see_itself(cache):
