@@ -85,6 +85,8 @@ _RINGS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _SPREADS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 # Their ray-casting scenes (object frame).
 _SCENES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+# Their box and inner ball, where rays need no Embree (see _cull_volume).
+_VOLUMES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 # Their cast vertices' heights of the mesh above the tangent plane (see _self_heights).
 _HEIGHTS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 # Their cast vertices placed in the world, by placement (see _cast_frame).
@@ -197,6 +199,70 @@ def _ring_average(obj):
         a.data[:] = 1.0                       # duplicates (shared edges) count once
         ring = _RINGS[obj] = sp.diags(1.0 / np.asarray(a.sum(axis=1)).ravel()) @ a
     return ring
+
+
+#: An inner ball smaller than this share of the bounding sphere's radius is not kept (a thin or
+#: hollow solid, such as a mug's wall: it would settle almost no ray).
+INNER_BALL_MIN_SHARE = 0.1
+
+
+def _cull_volume(obj) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """``(lo, hi, centre, radius)`` in the object's frame, mm (built once): a box holding every
+    triangle (its vertices' float32 bounds, widened by a 1e-5 share of its size) and, for a closed
+    mesh (``obj.closed``), a ball inside the solid (radius 0: none).  Rays towards an occluder
+    that miss the box miss it; rays through the ball hit it (:func:`renderer.pair_kernels.rays_to_cast`).
+
+    The ball: of 12³ points of the box, the one inside the solid (open3d's occupancy, 5 rays a
+    point) farthest from the surface (open3d's distance), moved six times to the farthest of the
+    3³ points about it within half that distance (which stay inside), at halving steps; checked
+    inside again with 9 rays; its radius 0.999 of the distance.  Once per object, 10-50 ms (a
+    sphere's centre is the slowest point to measure: every triangle is as near)."""
+    hit = _VOLUMES.get(obj)
+    if hit is not None:
+        return hit
+    v = np.asarray(obj.mesh.vertices, np.float32).astype(np.float64)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    margin = 1e-5 * float(np.max(hi - lo)) + 1e-6
+    centre, radius = 0.5 * (lo + hi), 0.0
+    if getattr(obj, "closed", False):
+        centre, radius = _inner_ball(obj, v, lo, hi, centre)
+    hit = _VOLUMES[obj] = (lo - margin, hi + margin, centre, radius)
+    return hit
+
+
+def _inner_ball(obj, v: np.ndarray, lo: np.ndarray, hi: np.ndarray, box_centre: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre (3,) and radius of a ball inside the closed mesh ``obj`` (see :func:`_cull_volume`),
+    or the box's centre and 0."""
+    import open3d as o3d
+    scene = raycaster(obj)
+
+    def depth(points: np.ndarray) -> np.ndarray:       # distance to the surface
+        return scene.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy().astype(np.float64)
+
+    def inside(points: np.ndarray, rays: int) -> np.ndarray:
+        return scene.compute_occupancy(o3d.core.Tensor(points.astype(np.float32)), nsamples=rays).numpy() > 0.5
+
+    axes = [np.linspace(lo[k], hi[k], 14)[1:-1] for k in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    grid = grid[inside(grid, 5)]
+    if not len(grid):
+        return box_centre, 0.0
+    depths = depth(grid)
+    best, best_depth = grid[np.argmax(depths)], float(depths.max())
+    # 3³ points about the best within half its depth (so inside the solid), at halving steps
+    offsets = np.stack(np.meshgrid(*[np.array([-1.0, 0.0, 1.0])] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    step = 0.5 * best_depth / np.sqrt(3.0)
+    for _ in range(6):
+        near = best + offsets * min(step, 0.5 * best_depth / np.sqrt(3.0))
+        d = depth(near)
+        if float(d.max()) > best_depth:
+            best, best_depth = near[np.argmax(d)], float(d.max())
+        else:
+            step *= 0.5
+    sphere_radius = float(np.linalg.norm(v - 0.5 * (lo + hi), axis=1).max())
+    if best_depth <= INNER_BALL_MIN_SHARE * sphere_radius or not inside(best[None], 9)[0]:
+        return box_centre, 0.0
+    return best, 0.999 * best_depth
 
 
 def _spreading(obj):
@@ -396,8 +462,11 @@ def _cast_pair(obj, placement: Placement, other, other_placement: Placement, sam
     origins, dirs, weight, ray_vertex = cone_rays(p, n, axis, cos_max, u, cphi, sphi, eps, rows=live)
     if not len(dirs):
         return None
-    hit = _occluded(other, pk.rays_in_frame(origins, dirs, other_placement.world_to_object(),
-                                            other_placement.rotation()))
+    # Embree only for the rays whose answer the occluder's box and inner ball leave open
+    rays, rows, hit = pk.rays_to_cast(origins, dirs, other_placement.world_to_object(), other_placement.rotation(),
+                                      _cull_volume(other))
+    if len(rows):
+        hit[rows] = _occluded(other, rays)
     if not np.any(hit):
         return None
     safe = _self_heights(obj) * float(placement.scale) < 0.5 * eps

@@ -11,6 +11,9 @@ passes without the GIL:
   bounding sphere, and whether it reaches above the vertex's tangent plane;
 - :func:`renderer.cone_kernels.cone_rays`'s loop over the live vertices;
 - :func:`rays_in_frame`: rays moved into an object's own frame for open3d;
+- :func:`rays_to_cast`: the same for the occluder test, with the rays whose
+  answer needs no Embree settled first (those that miss the occluder's box,
+  and those that pass through a ball inside a closed one);
 - :func:`self_candidates`: the rays that hit the occluder and could also hit
   the receiver itself (a vertex whose whole mesh lies below its tangent
   plane cannot: :func:`renderer.multi_object._self_heights`);
@@ -111,6 +114,88 @@ def rays_in_frame(origins: np.ndarray, dirs: np.ndarray, world_to_object: np.nda
                    np.ascontiguousarray(world_to_object[:3, 3], np.float64),
                    np.ascontiguousarray(rotation, np.float64), out)
     return out
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _rays_to_cast(origins, dirs, m, b, r, lo, hi, ball, ball_r2, out, rows, hit):  # pragma: no cover - compiled
+    count = 0
+    o = np.empty(3, np.float64)
+    d = np.empty(3, np.float64)
+    for j in range(origins.shape[0]):
+        ox, oy, oz = origins[j, 0], origins[j, 1], origins[j, 2]
+        dx, dy, dz = np.float64(dirs[j, 0]), np.float64(dirs[j, 1]), np.float64(dirs[j, 2])
+        for a in range(3):
+            o[a] = np.float32(m[a, 0] * ox + m[a, 1] * oy + m[a, 2] * oz + b[a])
+            d[a] = np.float32(r[0, a] * dx + r[1, a] * dy + r[2, a] * dz)
+        # the box, for t >= 0 (slabs)
+        t0, t1 = 0.0, np.inf
+        for a in range(3):
+            if d[a] == 0.0:
+                if o[a] < lo[a] or o[a] > hi[a]:
+                    t0 = np.inf
+            else:
+                ta, tb = (lo[a] - o[a]) / d[a], (hi[a] - o[a]) / d[a]
+                if ta > tb:
+                    ta, tb = tb, ta
+                t0, t1 = max(t0, ta), min(t1, tb)
+        if t0 > t1:
+            hit[j] = False
+            continue
+        if ball_r2 > 0.0:       # through the inner ball: into the solid, so through its surface
+            cx, cy, cz = ball[0] - o[0], ball[1] - o[1], ball[2] - o[2]
+            dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+            along = cx * d[0] + cy * d[1] + cz * d[2]
+            gap = cx * cx + cy * cy + cz * cz - ball_r2
+            if gap < 0.0 or (along > 0.0 and along * along > gap * dd):
+                hit[j] = True
+                continue
+        for a in range(3):
+            out[count, a] = o[a]
+            out[count, 3 + a] = d[a]
+        rows[count] = j
+        count += 1
+    return count
+
+
+def rays_to_cast(origins: np.ndarray, dirs: np.ndarray, world_to_object: np.ndarray, rotation: np.ndarray,
+                 volume) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The occluder test's rays in its frame (:func:`rays_in_frame`), less those whose answer is known.
+
+    Parameters
+    ----------
+    origins : (R, 3) float64
+        World origins, mm.
+    dirs : (R, 3) float32
+        World directions.
+    world_to_object : (4, 4) float, rotation : (3, 3) float
+        The occluder's placement (:class:`renderer.placement.Placement`).
+    volume : tuple
+        ``(lo, hi, centre, radius)`` (object frame, mm; :func:`renderer.multi_object._cull_volume`):
+        a box holding every triangle, and a ball inside the solid (radius 0: none, the mesh
+        is not closed).  A ray that misses the box (for ``t >= 0``) misses the mesh; one that
+        passes through the ball, or starts in it, enters the solid or is inside it, so it
+        crosses the surface.
+
+    Returns
+    -------
+    rays : (C, 6) float32
+        The rays still to cast, open3d's layout, in their order (the same floats as
+        :func:`rays_in_frame`'s).
+    rows : (C,) int64
+        Their indices among the R rays.
+    hit : (R,) bool
+        The known answers; the ``rows`` entries are the caller's to fill.
+    """
+    lo, hi, centre, radius = volume
+    out = np.empty((len(origins), 6), np.float32)
+    rows = np.empty(len(origins), np.int64)
+    hit = np.empty(len(origins), np.bool_)
+    count = _rays_to_cast(origins, dirs, np.ascontiguousarray(world_to_object[:3, :3], np.float64),
+                          np.ascontiguousarray(world_to_object[:3, 3], np.float64),
+                          np.ascontiguousarray(rotation, np.float64), np.asarray(lo, np.float64),
+                          np.asarray(hi, np.float64), np.asarray(centre, np.float64), float(radius) ** 2,
+                          out, rows, hit)
+    return out[:count], rows[:count], hit
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
