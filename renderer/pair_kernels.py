@@ -116,44 +116,45 @@ def rays_in_frame(origins: np.ndarray, dirs: np.ndarray, world_to_object: np.nda
     return out
 
 
+@njit(inline="always")
+def _slab(o, d, lo, hi, t0, t1):  # pragma: no cover - compiled
+    """The ray's interval [t0, t1] clipped to one slab (empty: t0 > t1)."""
+    if d == 0.0:
+        if o < lo or o > hi:
+            return np.inf, t1
+        return t0, t1
+    ta, tb = (lo - o) / d, (hi - o) / d
+    return max(t0, min(ta, tb)), min(t1, max(ta, tb))
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def _rays_to_cast(origins, dirs, m, b, r, lo, hi, ball, ball_r2, out, rows, hit):  # pragma: no cover - compiled
     count = 0
-    o = np.empty(3, np.float64)
-    d = np.empty(3, np.float64)
     for j in range(origins.shape[0]):
-        ox, oy, oz = origins[j, 0], origins[j, 1], origins[j, 2]
-        dx, dy, dz = np.float64(dirs[j, 0]), np.float64(dirs[j, 1]), np.float64(dirs[j, 2])
-        for a in range(3):
-            o[a] = np.float32(m[a, 0] * ox + m[a, 1] * oy + m[a, 2] * oz + b[a])
-            d[a] = np.float32(r[0, a] * dx + r[1, a] * dy + r[2, a] * dz)
-        # the box, for t >= 0 (slabs)
-        t0, t1 = 0.0, np.inf
-        for a in range(3):
-            if d[a] == 0.0:
-                if o[a] < lo[a] or o[a] > hi[a]:
-                    t0 = np.inf
-            else:
-                ta, tb = (lo[a] - o[a]) / d[a], (hi[a] - o[a]) / d[a]
-                if ta > tb:
-                    ta, tb = tb, ta
-                t0, t1 = max(t0, ta), min(t1, tb)
-        if t0 > t1:
-            hit[j] = False
-            continue
+        wx, wy, wz = origins[j, 0], origins[j, 1], origins[j, 2]
+        ex, ey, ez = np.float64(dirs[j, 0]), np.float64(dirs[j, 1]), np.float64(dirs[j, 2])
+        # the floats open3d would get (rays_in_frame's)
+        ox = np.float32(m[0, 0] * wx + m[0, 1] * wy + m[0, 2] * wz + b[0])
+        oy = np.float32(m[1, 0] * wx + m[1, 1] * wy + m[1, 2] * wz + b[1])
+        oz = np.float32(m[2, 0] * wx + m[2, 1] * wy + m[2, 2] * wz + b[2])
+        dx = np.float32(r[0, 0] * ex + r[1, 0] * ey + r[2, 0] * ez)
+        dy = np.float32(r[0, 1] * ex + r[1, 1] * ey + r[2, 1] * ez)
+        dz = np.float32(r[0, 2] * ex + r[1, 2] * ey + r[2, 2] * ez)
+        t0, t1 = _slab(np.float64(ox), np.float64(dx), lo[0], hi[0], 0.0, np.inf)     # the box, t >= 0
+        t0, t1 = _slab(np.float64(oy), np.float64(dy), lo[1], hi[1], t0, t1)
+        t0, t1 = _slab(np.float64(oz), np.float64(dz), lo[2], hi[2], t0, t1)
+        through = False
         if ball_r2 > 0.0:       # through the inner ball: into the solid, so through its surface
-            cx, cy, cz = ball[0] - o[0], ball[1] - o[1], ball[2] - o[2]
-            dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-            along = cx * d[0] + cy * d[1] + cz * d[2]
+            cx, cy, cz = ball[0] - ox, ball[1] - oy, ball[2] - oz
+            along = cx * dx + cy * dy + cz * dz
             gap = cx * cx + cy * cy + cz * cz - ball_r2
-            if gap < 0.0 or (along > 0.0 and along * along > gap * dd):
-                hit[j] = True
-                continue
-        for a in range(3):
-            out[count, a] = o[a]
-            out[count, 3 + a] = d[a]
-        rows[count] = j
-        count += 1
+            through = gap < 0.0 or (along > 0.0 and along * along > gap * (dx * dx + dy * dy + dz * dz))
+        hit[j] = through
+        if t0 <= t1 and not through:        # Embree must answer
+            out[count, 0], out[count, 1], out[count, 2] = ox, oy, oz
+            out[count, 3], out[count, 4], out[count, 5] = dx, dy, dz
+            rows[count] = j
+            count += 1
     return count
 
 
