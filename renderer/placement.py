@@ -64,29 +64,20 @@ class Placement:
 
     def rotation(self) -> np.ndarray:
         """(3, 3) float64 rotation ``R_z(yaw)`` (object frame to world frame)."""
-        a = math.radians(float(self.yaw_deg))
-        c, s = math.cos(a), math.sin(a)
-        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        return self._matrix("rotation").copy()
 
     def object_to_world(self) -> np.ndarray:
         """(4, 4) float64 matrix taking object-frame points (mm) to world points (mm)."""
-        m = np.eye(4)
-        m[:3, :3] = self.rotation() * float(self.scale)
-        m[:3, 3] = (float(self.x_mm), float(self.y_mm), float(self.z_mm))
-        return m
+        return self._matrix("object_to_world").copy()
 
     def world_to_object(self) -> np.ndarray:
         """(4, 4) float64 inverse of :meth:`object_to_world`."""
-        m = np.eye(4)
-        rt = self.rotation().T / float(self.scale)
-        m[:3, :3] = rt
-        m[:3, 3] = -rt @ np.array([float(self.x_mm), float(self.y_mm), float(self.z_mm)])
-        return m
+        return self._matrix("world_to_object").copy()
 
     def object_to_world_points(self, points) -> np.ndarray:
         """Object-frame points (..., 3) mm to world points (..., 3) float64 mm."""
         p = np.asarray(points, dtype=np.float64)
-        m = self.object_to_world()
+        m = self._matrix("object_to_world")
         return p @ m[:3, :3].T + m[:3, 3]
 
     def world_to_object_points(self, points) -> np.ndarray:
@@ -95,8 +86,33 @@ class Placement:
         ``R_z(-yaw) (p - (x, y, z)) / scale``.
         """
         p = np.asarray(points, dtype=np.float64)
-        m = self.world_to_object()
+        m = self._matrix("world_to_object")
         return p @ m[:3, :3].T + m[:3, 3]
+
+    def _matrix(self, name: str) -> np.ndarray:
+        """One of the matrices above, made once per placement (a frame asks for each a few dozen
+        times) and kept beside the fields (not compared, hashed or shown); callers get copies."""
+        kept = self.__dict__.get("_matrices")
+        if kept is None:
+            kept = {}
+            object.__setattr__(self, "_matrices", kept)
+        m = kept.get(name)
+        if m is None:
+            if name == "rotation":
+                a = math.radians(float(self.yaw_deg))
+                c, s = math.cos(a), math.sin(a)
+                m = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            elif name == "object_to_world":
+                m = np.eye(4)
+                m[:3, :3] = self._matrix("rotation") * float(self.scale)
+                m[:3, 3] = (float(self.x_mm), float(self.y_mm), float(self.z_mm))
+            else:
+                m = np.eye(4)
+                rt = self._matrix("rotation").T / float(self.scale)
+                m[:3, :3] = rt
+                m[:3, 3] = -rt @ np.array([float(self.x_mm), float(self.y_mm), float(self.z_mm)])
+            kept[name] = m
+        return m
 
     def to_dict(self) -> dict:
         """JSON-ready dict of the fields (floats)."""

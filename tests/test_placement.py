@@ -77,3 +77,20 @@ def test_from_dict_refuses_unknown_fields():
         Placement.from_dict({"z_mm": -1.0})
     with pytest.raises(InputError, match="placement"):
         Placement.from_dict([1, 2])
+
+
+def test_the_matrices_are_made_once_and_handed_out_as_copies():
+    """A placement keeps its matrices (a frame asks for each many times): a caller that writes into
+    one does not change the next; equality, hashing and pickling still see the fields only."""
+    import pickle
+    p = Placement(x_mm=40.0, y_mm=-15.0, yaw_deg=25.0, scale=1.5)
+    fresh = Placement(x_mm=40.0, y_mm=-15.0, yaw_deg=25.0, scale=1.5)
+    for name in ("rotation", "object_to_world", "world_to_object"):
+        m = getattr(p, name)()
+        want = m.copy()
+        m[...] = 7.0
+        np.testing.assert_array_equal(getattr(p, name)(), want)
+        np.testing.assert_array_equal(getattr(fresh, name)(), want)
+    points = np.array([[1.0, 2.0, 3.0], [-4.0, 5.0, 0.5]])
+    np.testing.assert_allclose(p.world_to_object_points(p.object_to_world_points(points)), points, atol=1e-12)
+    assert p == fresh and hash(p) == hash(fresh) and pickle.loads(pickle.dumps(p)) == fresh
