@@ -177,6 +177,7 @@ class Evaluator:
         self._lock = threading.RLock()
         self._branches = BranchRunner(self, machine_threads() if threads is None else threads, parallel)
         self._pulled: dict[str, set[str]] | None = None     # this evaluation's pulled ports (see evaluate)
+        self._links_in: dict[str, dict[str, tuple[str, str]]] | None = None  # this evaluation's (see _inputs_of)
 
     # ----- keys ------------------------------------------------------------------
     def node_key(self, node_id: str, _memo: dict[str, str] | None = None) -> str:
@@ -186,7 +187,7 @@ class Evaluator:
             return memo[node_id]
         node = self.graph.node(node_id)
         schema = node.schema
-        inputs = {port: self.port_key(src, sport, memo) for port, (src, sport) in self.graph.inputs_of(node_id).items()}
+        inputs = {port: self.port_key(src, sport, memo) for port, (src, sport) in self._inputs_of(node_id).items()}
         files = {name: file_fingerprint(resolve_path(node.params[name], self.graph.base_dir))
                  for name in schema.file_params if node.params.get(name)}
         key = digest(schema.type_id, str(schema.version), canonical_json(node.params), str(node.bypass),
@@ -195,6 +196,15 @@ class Evaluator:
             key = digest(key, "proxy", str(self.proxy))
         memo[node_id] = key
         return key
+
+    def _inputs_of(self, node_id: str) -> dict[str, tuple[str, str]]:
+        """``Graph.inputs_of``; during an evaluation from an index of the links made at its
+        start (a frame asks for each node's a few times, and each ask scanned every link;
+        the graph does not change during an evaluation).  Callers do not write the dict."""
+        index = self._links_in
+        if index is None:
+            return self.graph.inputs_of(node_id)
+        return index.get(node_id, _NO_LINKS)
 
     def _proxied(self, schema, node) -> bool:
         return self.proxy > 1 and bool(schema.proxy_outputs) and not node.bypass
@@ -240,7 +250,8 @@ class Evaluator:
             t0 = time.perf_counter()
             try:
                 targets = list(targets)
-                self._pulled = pulled_ports(self.graph, targets)
+                self._links_in = links_by_node(self.graph)
+                self._pulled = pulled_ports(self.graph, targets, self._links_in)
                 self._branches.prefetch(targets, report, memo)
                 out: dict = {}
                 for t in targets:
@@ -250,6 +261,7 @@ class Evaluator:
                         out[t] = self._port_value(t[0], t[1], report, memo)
                 return out
             finally:
+                self._links_in = None
                 report.total_ms = (time.perf_counter() - t0) * 1000.0
 
     def value(self, node_id: str, port: str) -> Any:
@@ -375,7 +387,7 @@ class Evaluator:
         """
         node = self.graph.node(node_id)
         schema = node.schema
-        links = self.graph.inputs_of(node_id)
+        links = self._inputs_of(node_id)
         passed = set(schema.bypass.values()) if node.bypass else None
         read: dict[str, tuple[str, str]] = {}
         for port in schema.inputs:
@@ -431,11 +443,23 @@ class Evaluator:
         self.graph.events.emit(GraphEvent("node_failed", node_id, {"error": str(err)}))
 
 
-def pulled_ports(graph, targets) -> dict[str, set[str]]:
+_NO_LINKS: dict[str, tuple[str, str]] = {}
+
+
+def links_by_node(graph) -> dict[str, dict[str, tuple[str, str]]]:
+    """Every node's ``Graph.inputs_of`` at once: ``{node id: {input port: (src id, src port)}}``."""
+    out: dict[str, dict[str, tuple[str, str]]] = {}
+    for (dst, port), src in graph.links.items():
+        out.setdefault(dst, {})[port] = src
+    return out
+
+
+def pulled_ports(graph, targets, links: dict | None = None) -> dict[str, set[str]]:
     """Which output ports of which nodes an evaluation of ``targets`` may read: the targets
     (a bare node id: all its outputs) and, upstream, every output linked into an input of a
     node it reaches (a bypassed node's bypass inputs only; every other input, the node's
-    ``bypass_only`` ones aside).  Used for the lazy outputs (:class:`nodes.schema.Port`)."""
+    ``bypass_only`` ones aside).  Used for the lazy outputs (:class:`nodes.schema.Port`).
+    ``links``: :func:`links_by_node` of the graph, if made already."""
     pulled: dict[str, set[str]] = {}
     todo: list[str] = []
     for t in targets:
@@ -452,7 +476,7 @@ def pulled_ports(graph, targets) -> dict[str, set[str]]:
             continue
         seen.add(node_id)
         node = graph.nodes[node_id]
-        inputs = graph.inputs_of(node_id)
+        inputs = graph.inputs_of(node_id) if links is None else links.get(node_id, {})
         if node.bypass:
             names = set(node.schema.bypass.values())
         else:

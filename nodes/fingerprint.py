@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import stat
 import threading
 from typing import Any
 
@@ -24,13 +25,13 @@ def file_fingerprint(path: str) -> str:
         st = os.stat(path)
     except OSError:
         return f"missing:{path}"
-    if os.path.isdir(path):     # a folder of files (a cube map's six faces): its files' fingerprints
+    if stat.S_ISDIR(st.st_mode):    # a folder of files (a cube map's six faces): its files' fingerprints
         try:
             names = sorted(n for n in os.listdir(path) if os.path.isfile(os.path.join(path, n)))
         except OSError:
             return f"unreadable:{path}"
         return "folder:" + _digest_parts(*(f"{n}:{file_fingerprint(os.path.join(path, n))}" for n in names))
-    if not os.path.isfile(path):
+    if not stat.S_ISREG(st.st_mode):      # (one stat a call: a frame asks for each file's)
         return f"not-a-file:{path}"
     key = (path, st.st_size, st.st_mtime_ns)
     with _lock:

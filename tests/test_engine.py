@@ -280,3 +280,41 @@ def test_remove_node_removes_its_links(chain):
     chain.remove_node("b")
     assert ("add", "b") not in chain.links and "b" not in chain.nodes
     assert np.allclose(Evaluator(chain).value("add", "image"), 2.0)
+
+
+def test_the_links_index_of_an_evaluation_is_the_graphs_inputs():
+    """nodes.evaluate.links_by_node (an evaluation reads links from it, not by scanning them
+    for every node): every bundled graph's nodes get what Graph.inputs_of gives."""
+    from pathlib import Path
+
+    from nodes.evaluate import links_by_node
+    from nodes.graph_file import load_graph
+    from resources import RESOURCES_DIR
+    graphs = sorted((Path(RESOURCES_DIR) / "graphs").glob("*.json"))
+    assert graphs
+    for path in graphs:
+        graph = load_graph(path)
+        index = links_by_node(graph)
+        assert sum(len(v) for v in index.values()) == len(graph.links) > 0
+        for node_id in graph.nodes:
+            assert index.get(node_id, {}) == graph.inputs_of(node_id), (path.name, node_id)
+
+
+def test_a_file_fingerprint_follows_its_kind(tmp_path):
+    """nodes.fingerprint.file_fingerprint with one stat: a file's content, a folder's files, a
+    missing path and something that is neither (a fifo) each get their own kind of key."""
+    import os
+
+    from nodes.fingerprint import file_fingerprint
+    f = tmp_path / "a.bin"
+    f.write_bytes(b"one")
+    first = file_fingerprint(str(f))
+    f.write_bytes(b"two!")
+    assert file_fingerprint(str(f)) != first and len(first) == 64
+    folder = tmp_path / "faces"
+    folder.mkdir()
+    (folder / "px.png").write_bytes(b"x")
+    assert file_fingerprint(str(folder)).startswith("folder:")
+    assert file_fingerprint(str(tmp_path / "none")).startswith("missing:")
+    os.mkfifo(tmp_path / "pipe")
+    assert file_fingerprint(str(tmp_path / "pipe")).startswith("not-a-file:")
