@@ -36,7 +36,7 @@ from .types import check_value
 INPUT_CHECKS: dict[str, Callable[[set[str]], dict[str, str]]] = {}
 
 
-def missing_inputs(graph: Graph, node_id: str) -> dict[str, str]:
+def missing_inputs(graph: Graph, node_id: str, links: dict[str, tuple[str, str]] | None = None) -> dict[str, str]:
     """The inputs ``node_id`` needs that are not connected: ``{port: why}``.
 
     A required input (``Port(optional=False)``) the node reads, and an optional
@@ -44,10 +44,11 @@ def missing_inputs(graph: Graph, node_id: str) -> dict[str, str]:
     bypassed node needs only what its bypass passes through.  The evaluator
     refuses a missing required input (:meth:`Evaluator.read_links`) and notes
     the others on the node's run; the node editor shows them as a badge.
+    ``links``: the node's ``Graph.inputs_of``, if known already.
     """
     node = graph.node(node_id)
     schema = node.schema
-    links = graph.inputs_of(node_id)
+    links = graph.inputs_of(node_id) if links is None else links
     passed = set(schema.bypass.values()) if node.bypass else None
     out: dict[str, str] = {}
     for port in schema.inputs:
@@ -62,12 +63,12 @@ def missing_inputs(graph: Graph, node_id: str) -> dict[str, str]:
     return out
 
 
-def input_notes(graph: Graph, node_id: str) -> list[str]:
+def input_notes(graph: Graph, node_id: str, links: dict[str, tuple[str, str]] | None = None) -> list[str]:
     """The evaluator's notes on a node about inputs it needs but that are not
     connected (the optional ones of :data:`INPUT_CHECKS`; a missing required
     input is an error, not a note)."""
     schema = graph.node(node_id).schema
-    return [f"input '{port}' {why}" for port, why in missing_inputs(graph, node_id).items()
+    return [f"input '{port}' {why}" for port, why in missing_inputs(graph, node_id, links).items()
             if schema.input(port) is not None and schema.input(port).optional]
 
 
@@ -300,7 +301,8 @@ class Evaluator:
         if hit is not None and not self._has_pulled(schema, node_id, hit):
             hit = None                   # a run that left out a lazy output this evaluation pulls
         if hit is not None:
-            report.runs.setdefault(node_id, NodeRun(cached=True, notes=input_notes(self.graph, node_id)))
+            report.runs.setdefault(node_id, NodeRun(cached=True, notes=input_notes(self.graph, node_id,
+                                                                                   self._inputs_of(node_id))))
             self.last_values[node_id] = hit
             return hit
         flight, owner = self._branches.flights.claim(node_id)
@@ -358,7 +360,7 @@ class Evaluator:
             raise err from exc
         ms = (time.perf_counter() - t0) * 1000.0
         report.runs[node_id] = NodeRun(time_ms=ms, cached=False,
-                                       notes=list(ctx.notes) + input_notes(self.graph, node_id))
+                                       notes=list(ctx.notes) + input_notes(self.graph, node_id, self._inputs_of(node_id)))
         self.cache.run_ms[self._run_key(node_id)] = ms
         if schema.cacheable:
             self.cache.put(key, outputs)
