@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .layer_support import EMPTY, Box, forget_support, mark_support
+from .layer_support import EMPTY, Box, forget_support, known_support, mark_support
 
 #: Buffers smaller than this (bytes) are not pooled: a fresh one costs less than the bookkeeping.
 MIN_BYTES = 1 << 20
@@ -78,12 +78,44 @@ class _Slot:
     box: Box = EMPTY                    #: where it differs from that photo
 
 
-def _clear_box(a: np.ndarray, box: Box | None) -> None:
+def _claim_cost(box: Box | None, filled: Box | None, shape: tuple) -> int:
+    """How unsuited a free buffer whose last support is ``box`` (None: unknown) is to a caller
+    that fills ``filled``: the pixels :func:`_clear_box` zeroes, less those of ``filled`` it
+    covers (a buffer the same layer left last frame covers most: taking it leaves the buffers
+    that other layers of the shape left to them)."""
     if box is None:
-        a.fill(0)
-    elif box != EMPTY:
-        y0, y1, x0, x1 = box
-        a[y0:y1, x0:x1] = 0
+        box = (0, shape[0], 0, shape[1])
+    elif box == EMPTY:
+        return 0
+    y0, y1, x0, x1 = box
+    area = (y1 - y0) * (x1 - x0)
+    if filled is None or filled == EMPTY:
+        return area
+    fy0, fy1, fx0, fx1 = filled
+    inside = max(0, min(y1, fy1) - max(y0, fy0)) * max(0, min(x1, fx1) - max(x0, fx0))
+    return area - 2 * inside
+
+
+def _clear_box(a: np.ndarray, box: Box | None, filled: Box | None = None) -> None:
+    """Zero ``a`` in ``box`` (None: everywhere), except in ``filled``, which its caller writes."""
+    if box is None:
+        box = (0, a.shape[0], 0, a.shape[1])
+    elif box == EMPTY:
+        return
+    y0, y1, x0, x1 = box
+    if filled is None or filled == EMPTY:
+        if (y0, y1, x0, x1) == (0, a.shape[0], 0, a.shape[1]):
+            a.fill(0)
+        else:
+            a[y0:y1, x0:x1] = 0
+        return
+    fy0, fy1, fx0, fx1 = filled
+    a[y0:min(y1, fy0), x0:x1] = 0                    # the rows above the filled box, then below it
+    a[max(y0, fy1):y1, x0:x1] = 0
+    ry0, ry1 = max(y0, fy0), min(y1, fy1)            # beside it, in its rows
+    if ry0 < ry1:
+        a[ry0:ry1, x0:min(x1, fx0)] = 0
+        a[ry0:ry1, max(x0, fx1):x1] = 0
 
 
 class FrameBuffers:
@@ -156,28 +188,35 @@ class FrameBuffers:
                     self._slots.setdefault(key, []).insert(0, _Slot(a))
                     self.reserved += 1
 
-    def _free_slot(self, key: tuple) -> tuple[_Claimed | None, bool]:
+    def _free_slot(self, key: tuple, filled: Box | None = None) -> tuple[_Claimed | None, bool]:
         """Claim a buffer of ``key`` (its kind, ``"zeros"`` or ``"photo"``, and shape) that nothing
         else holds, and say whether a new buffer may join the pool.
 
         The pool keeps the buffers claimed or made most recently: when all of
         a key's are held, the one claimed longest ago (a frame the cache or the
         viewer keeps) is forgotten, as its holder will free it, to make room
-        for the new one, which a drag's next frame is likely to free.
+        for the new one, which a drag's next frame is likely to free.  Of
+        several free "zeros" buffers the one that suits ``filled`` best is taken
+        (:func:`_claim_cost`): a frame's layers of one shape (the colour and
+        the reflection) then keep to the buffers they left, which they
+        overwrite, instead of clearing each other's boxes.
         """
         with self._lock:
             self._counted(key)
             slots = self._slots.pop(key, [])
             self._slots[key] = slots                    # most recently used key last
-            for slot in slots:
-                if sys.getrefcount(slot.array) == _POOL_ONLY:
-                    slots.remove(slot)
-                    slots.append(slot)                  # most recently claimed last
-                    photo_ref, box = slot.photo, slot.box
-                    slot.photo, slot.box = None, EMPTY
-                    slot.array.flags.writeable = True         # its maker or the Blend sealed it
-                    # its next value is marked by its next maker; the last one's box says what to clear
-                    return _Claimed(slot.array, slot, photo_ref, box, forget_support(slot.array)), False
+            free = [slot for slot in slots if sys.getrefcount(slot.array) == _POOL_ONLY]
+            if len(free) > 1 and key[0] == "zeros":
+                free.sort(key=lambda slot: _claim_cost(known_support(slot.array), filled, key[1]))
+            if free:
+                slot = free[0]
+                slots.remove(slot)
+                slots.append(slot)                      # most recently claimed last
+                photo_ref, box = slot.photo, slot.box
+                slot.photo, slot.box = None, EMPTY
+                slot.array.flags.writeable = True             # its maker or the Blend sealed it
+                # its next value is marked by its next maker; the last one's box says what to clear
+                return _Claimed(slot.array, slot, photo_ref, box, forget_support(slot.array)), False
             if len(slots) >= self.per_shape:
                 del slots[0]
             return None, self._make_room(int(np.prod(key[1])) * 4)
@@ -248,13 +287,16 @@ class FrameBuffers:
             time.sleep(0.005)
         return False
 
-    def zeros(self, shape: tuple[int, ...]) -> np.ndarray:
+    def zeros(self, shape: tuple[int, ...], filled: Box | None = None) -> np.ndarray:
         """An (H, W, C) float32 array of zeros, the caller's to write and then mark.
 
         Parameters
         ----------
         shape : tuple of int
             (H, W, C).
+        filled : (y0, y1, x0, x1), optional
+            A box the caller writes wholly next: there the array holds whatever
+            the buffer's last user left (it is not cleared first).
 
         Returns
         -------
@@ -267,11 +309,11 @@ class FrameBuffers:
         shape = tuple(int(v) for v in shape)
         if int(np.prod(shape)) * 4 < MIN_BYTES:
             return np.zeros(shape, np.float32)
-        claimed, room = self._free_slot(("zeros", shape))
+        claimed, room = self._free_slot(("zeros", shape), filled)
         if claimed is None:
             return self._new(("zeros", shape), room)[0]
         a = claimed.array
-        _clear_box(a, claimed.support)
+        _clear_box(a, claimed.support, filled)
         self.reused += 1
         return a
 

@@ -219,11 +219,11 @@ def upsample_supported(layer: np.ndarray, width: int, height: int) -> np.ndarray
         return np.ascontiguousarray(resize_layer(a, width, height), dtype=np.float32)
     from .frame_buffers import FRAMES       # (it imports this module)
     box = nonzero_box(a)
-    out = FRAMES.zeros((height, width, a.shape[2]))
     if box == EMPTY:
-        return mark_support(out, EMPTY)
+        return mark_support(FRAMES.zeros((height, width, a.shape[2])), EMPTY)
     sy0, sy1, dy0, dy1 = _aligned_span(box[0], box[1], h, height)
     sx0, sx1, dx0, dx1 = _aligned_span(box[2], box[3], w, width)
+    out = FRAMES.zeros((height, width, a.shape[2]), filled=(dy0, dy1, dx0, dx1))    # the block written below
     crop = np.ascontiguousarray(a[sy0:sy1, sx0:sx1])
     block = out[dy0:dy1, dx0:dx1]
     target = block[..., 0] if a.shape[2] == 1 else block     # cv2's one-channel images are 2-D

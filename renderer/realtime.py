@@ -160,10 +160,11 @@ def _box_rect(view: View, corners_world: np.ndarray, net: bool):
 def _paste(shape, rect, values) -> np.ndarray:
     """``values`` in the rectangle ``rect`` (x0, y0, x1, y1) of a float32 array of zeros of ``shape``
     (a full-frame one from :data:`renderer.frame_buffers.FRAMES`: mark its support once made)."""
-    out = FRAMES.zeros(shape)
-    if rect is not None:
-        x0, y0, x1, y1 = rect
-        out[y0:y1, x0:x1] = values
+    if rect is None:
+        return FRAMES.zeros(shape)
+    x0, y0, x1, y1 = rect
+    out = FRAMES.zeros(shape, filled=(y0, y1, x0, x1))
+    out[y0:y1, x0:x1] = values
     return out
 
 
@@ -625,8 +626,9 @@ def _colour_layers(prem: np.ndarray, cov: np.ndarray, rect, view: View, c: np.nd
         colour_b = np.zeros((nb, view.height, view.width, 3), np.float32)
         colour_b[:, y0:y1, x0:x1] = slices
         colour = _paste((view.height, view.width, 3), rect, relight(slices, c.astype(np.float32)))
-    else:
-        colour = colour_b = _paste((view.height, view.width, 3), rect, _straight(prem, cov))
+    else:       # divided straight into the frame
+        colour = colour_b = FRAMES.zeros((view.height, view.width, 3), filled=(y0, y1, x0, x1))
+        _straight(prem, cov, out=colour[y0:y1, x0:x1])
     alpha = _paste((view.height, view.width, 1), rect, cov[..., None])
     for layer in (colour, alpha):   # zero outside the drawn rectangle (renderer.layer_support)
         mark_support(layer, (y0, y1, x0, x1))
@@ -638,19 +640,28 @@ def _colour_layers(prem: np.ndarray, cov: np.ndarray, rect, view: View, c: np.nd
     return colour, colour_b, alpha, (1.0 - hidden)[..., None], _ms(t)
 
 
-def _straight(prem: np.ndarray, cov: np.ndarray) -> np.ndarray:
+def _straight(prem: np.ndarray, cov: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Straight colour ``prem / cov`` where ``cov > 0``, 0 elsewhere: (h, w, K) float32.
 
     Where ``cov`` is 0 no sample was drawn, so ``prem`` is 0 too and is divided
     by 1.  The divisor is repeated over the channels first (``cv2.merge``):
     numpy's broadcast over a short innermost axis, or a masked divide, runs
-    10x slower (11 ms for an object filling half the photo).
+    10x slower (11 ms for an object filling half the photo).  ``out``: an (h, w, K)
+    float32 view to write it into (a frame's rectangle, rows apart), returned.
     """
     den = np.where(cov > 0, cov, np.float32(1.0)).astype(np.float32, copy=False)
     k = prem.shape[-1]
     if k <= 4:
-        return cv2.divide(np.ascontiguousarray(prem), cv2.merge([den] * k)).reshape(prem.shape)
-    return prem / den[..., None]
+        got = cv2.divide(np.ascontiguousarray(prem), cv2.merge([den] * k), dst=out)
+        if out is None:
+            return got.reshape(prem.shape)
+        if not np.shares_memory(got, out):        # written in place as a rule; a copy if cv2 declines
+            out[...] = got.reshape(out.shape)
+        return out
+    if out is None:
+        return prem / den[..., None]
+    np.divide(prem, den[..., None], out=out)
+    return out
 
 
 def _contiguous32(a: np.ndarray) -> np.ndarray:

@@ -57,6 +57,27 @@ def test_a_reused_zeros_buffer_is_all_zero_whatever_its_last_user_wrote(uses):
     assert pool.reused == len(uses) - 1 and pool.made == 1
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(boxes, st.booleans(), boxes), min_size=2, max_size=6))
+def test_a_reused_buffer_is_zero_outside_the_box_its_caller_fills(uses):
+    """FrameBuffers.zeros(shape, filled=box): the last user's support is cleared except where the
+    caller says it writes next, so that once the caller has written that box the array is what a
+    fresh one written there would be; whatever the boxes (overlapping, apart, inside each other)."""
+    pool = FrameBuffers()
+    rng = np.random.default_rng(2)
+    for box, marked, filled in uses:
+        a = pool.zeros(SHAPE, filled=filled)
+        fy0, fy1, fx0, fx1 = filled
+        a[fy0:fy1, fx0:fx1] = 0.0                 # what the caller writes (here: zeros)
+        assert not a.any()
+        y0, y1, x0, x1 = box
+        a[y0:y1, x0:x1] = rng.random((y1 - y0, x1 - x0, 3), dtype=np.float32) + 0.5
+        if marked:
+            mark_support(a, box)
+        del a
+    assert pool.made == 1
+
+
 def test_a_buffer_that_anything_holds_is_not_handed_out_again():
     pool = FrameBuffers()
     kept = pool.zeros(SHAPE)
