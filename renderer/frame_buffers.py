@@ -96,26 +96,30 @@ def _claim_cost(box: Box | None, filled: Box | None, shape: tuple) -> int:
     return area - 2 * inside
 
 
+def _outside(box: Box, filled: Box | None) -> list[Box]:
+    """``box`` less ``filled``, as at most four boxes (rows above and below, then beside it)."""
+    if filled is None or filled == EMPTY:
+        return [box]
+    y0, y1, x0, x1 = box
+    fy0, fy1, fx0, fx1 = filled
+    ry0, ry1 = max(y0, fy0), min(y1, fy1)
+    parts = [(y0, min(y1, fy0), x0, x1), (max(y0, fy1), y1, x0, x1)]
+    if ry0 < ry1:
+        parts += [(ry0, ry1, x0, min(x1, fx0)), (ry0, ry1, max(x0, fx1), x1)]
+    return [b for b in parts if b[0] < b[1] and b[2] < b[3]]
+
+
 def _clear_box(a: np.ndarray, box: Box | None, filled: Box | None = None) -> None:
     """Zero ``a`` in ``box`` (None: everywhere), except in ``filled``, which its caller writes."""
     if box is None:
+        if filled is None or filled == EMPTY:
+            a.fill(0)
+            return
         box = (0, a.shape[0], 0, a.shape[1])
     elif box == EMPTY:
         return
-    y0, y1, x0, x1 = box
-    if filled is None or filled == EMPTY:
-        if (y0, y1, x0, x1) == (0, a.shape[0], 0, a.shape[1]):
-            a.fill(0)
-        else:
-            a[y0:y1, x0:x1] = 0
-        return
-    fy0, fy1, fx0, fx1 = filled
-    a[y0:min(y1, fy0), x0:x1] = 0                    # the rows above the filled box, then below it
-    a[max(y0, fy1):y1, x0:x1] = 0
-    ry0, ry1 = max(y0, fy0), min(y1, fy1)            # beside it, in its rows
-    if ry0 < ry1:
-        a[ry0:ry1, x0:min(x1, fx0)] = 0
-        a[ry0:ry1, max(x0, fx1):x1] = 0
+    for y0, y1, x0, x1 in _outside(box, filled):
+        a[y0:y1, x0:x1] = 0
 
 
 class FrameBuffers:
@@ -330,8 +334,8 @@ class FrameBuffers:
         Returns
         -------
         (H, W, C) float32, C-contiguous.  A pooled buffer that last held this
-        same ``photo`` array has the photo copied back only in its last box;
-        another has the photo copied outside ``box``.
+        same ``photo`` array has the photo copied back only in its last box,
+        outside ``box``; another has the photo copied outside ``box``.
         """
         shape = tuple(photo.shape)
         if photo.dtype != np.float32 or photo.nbytes < MIN_BYTES or not photo.flags.c_contiguous:
@@ -343,8 +347,8 @@ class FrameBuffers:
         else:
             out, slot = claimed.array, claimed.slot
             if claimed.photo is not None and claimed.photo() is photo:
-                y0, y1, x0, x1 = claimed.box
-                out[y0:y1, x0:x1] = photo[y0:y1, x0:x1]
+                for y0, y1, x0, x1 in _outside(claimed.box, box):     # where the caller does not write
+                    out[y0:y1, x0:x1] = photo[y0:y1, x0:x1]
             else:
                 _copy_outside(out, photo, box)
             self.reused += 1
