@@ -78,6 +78,10 @@ class _Slot:
     box: Box = EMPTY                    #: where it differs from that photo
 
 
+def _area(box: Box) -> int:
+    return max(0, box[1] - box[0]) * max(0, box[3] - box[2])
+
+
 def _claim_cost(box: Box | None, filled: Box | None, shape: tuple) -> int:
     """How unsuited a free buffer whose last support is ``box`` (None: unknown) is to a caller
     that fills ``filled``: the pixels :func:`_clear_box` zeroes, less those of ``filled`` it
@@ -212,6 +216,17 @@ class FrameBuffers:
             free = [slot for slot in slots if sys.getrefcount(slot.array) == _POOL_ONLY]
             if len(free) > 1 and key[0] == "zeros":
                 free.sort(key=lambda slot: _claim_cost(known_support(slot.array), filled, key[1]))
+            if free and filled is not None and key[0] == "zeros" and len(slots) < self.per_shape:
+                # The best one would be cleared in a box much larger than the caller fills: a frame's
+                # two layers of this shape alternate over one free buffer then, each clearing the
+                # other's box every frame.  One more buffer ends that (each keeps to its own).
+                last = known_support(free[0].array)
+                shape = key[1]
+                to_clear = sum(_area(b) for b in _outside((0, shape[0], 0, shape[1]) if last is None else last,
+                                                         filled)) if last != EMPTY else 0
+                if to_clear > max(4 * _area(filled), shape[0] * shape[1] // 8) \
+                        and self._make_room(int(np.prod(shape)) * 4, drop_held=False):
+                    return None, True
             if free:
                 slot = free[0]
                 slots.remove(slot)

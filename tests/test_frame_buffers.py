@@ -75,7 +75,33 @@ def test_a_reused_buffer_is_zero_outside_the_box_its_caller_fills(uses):
         if marked:
             mark_support(a, box)
         del a
-    assert pool.made == 1
+    assert pool.made + pool.reused == len(uses)
+
+
+def test_two_layers_of_one_shape_keep_to_their_own_buffers():
+    """A frame's two layers of one shape (the colour, a small box, and the reflection, a large one),
+    each made while the other's last is still held: after a few frames each takes the buffer it
+    left (nothing of the other's large box to clear), and the pool holds one buffer more, not more."""
+    from renderer import frame_buffers as fb
+    pool = FrameBuffers()
+    small, large = (50, 90, 100, 180), (120, 300, 20, 390)
+    held = {}
+    cleared = []
+    real = fb._clear_box
+    try:
+        fb._clear_box = lambda a, box, filled=None: (cleared.append(sum(
+            (b[1] - b[0]) * (b[3] - b[2]) for b in fb._outside(box or (0, a.shape[0], 0, a.shape[1]), filled))
+            if box != (0, 0, 0, 0) else 0), real(a, box, filled))
+        for frame in range(8):
+            for name, box in (("colour", small), ("reflection", large)):
+                a = pool.zeros(SHAPE, filled=box)
+                y0, y1, x0, x1 = box
+                a[y0:y1, x0:x1] = 1.0
+                held[name] = mark_support(a, box)      # the last frame's is freed now
+    finally:
+        fb._clear_box = real
+    assert pool.made <= 4
+    assert max(cleared[-6:]) < (small[1] - small[0]) * (small[3] - small[2])
 
 
 def test_a_buffer_that_anything_holds_is_not_handed_out_again():
