@@ -13,10 +13,18 @@ reference count is the pool's own), it is returned after clearing only where
 it can differ from what is asked:
 
 - :meth:`FrameBuffers.zeros`: the support box its last user recorded with
-  :func:`~renderer.layer_support.mark_support` (the whole frame if none);
-- :meth:`FrameBuffers.photo_outside`: the box its last user was given, when
-  it held the same photo array (graph values are never modified in place, so
-  the same array object has the same pixels).
+  :func:`~renderer.layer_support.mark_support` (the whole frame if none), less
+  the box its caller says it writes next (``filled``);
+- :meth:`FrameBuffers.photo_outside`: the box its last user was given, less the
+  caller's, when it held the same photo array (graph values are never modified
+  in place, so the same array object has the same pixels).
+
+Of several free buffers of a shape, a ``filled`` caller gets the one that suits
+its box (:func:`_claim_cost`), and one more buffer is made when even that one
+would be cleared far beyond the box: a frame's two layers of one shape (the
+colour and the reflection, the alpha and the shadow) otherwise alternate over
+one free buffer, each clearing the other's box every frame (docs/performance.md,
+session 23).
 
 A buffer of at least :data:`SPARE_MIN_BYTES` that had to be made new also gets
 one spare of its kind and shape, made on a helper thread and written once, so
