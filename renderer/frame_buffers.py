@@ -90,22 +90,24 @@ def _area(box: Box) -> int:
     return max(0, box[1] - box[0]) * max(0, box[3] - box[2])
 
 
+def _cleared(box: Box | None, filled: Box | None, shape: tuple) -> int:
+    """Pixels :func:`_clear_box` zeroes for a last support ``box`` (None: unknown) and ``filled``."""
+    if box == EMPTY:
+        return 0
+    return sum(_area(b) for b in _outside((0, shape[0], 0, shape[1]) if box is None else box, filled))
+
+
 def _claim_cost(box: Box | None, filled: Box | None, shape: tuple) -> int:
     """How unsuited a free buffer whose last support is ``box`` (None: unknown) is to a caller
     that fills ``filled``: the pixels :func:`_clear_box` zeroes, less those of ``filled`` it
     covers (a buffer the same layer left last frame covers most: taking it leaves the buffers
     that other layers of the shape left to them)."""
-    if box is None:
-        box = (0, shape[0], 0, shape[1])
-    elif box == EMPTY:
-        return 0
-    y0, y1, x0, x1 = box
-    area = (y1 - y0) * (x1 - x0)
-    if filled is None or filled == EMPTY:
-        return area
+    cleared = _cleared(box, filled, shape)
+    if box == EMPTY or filled is None or filled == EMPTY:
+        return cleared
+    y0, y1, x0, x1 = (0, shape[0], 0, shape[1]) if box is None else box
     fy0, fy1, fx0, fx1 = filled
-    inside = max(0, min(y1, fy1) - max(y0, fy0)) * max(0, min(x1, fx1) - max(x0, fx0))
-    return area - 2 * inside
+    return cleared - _area((max(y0, fy0), min(y1, fy1), max(x0, fx0), min(x1, fx1)))
 
 
 def _outside(box: Box, filled: Box | None) -> list[Box]:
@@ -228,10 +230,8 @@ class FrameBuffers:
                 # The best one would be cleared in a box much larger than the caller fills: a frame's
                 # two layers of this shape alternate over one free buffer then, each clearing the
                 # other's box every frame.  One more buffer ends that (each keeps to its own).
-                last = known_support(free[0].array)
                 shape = key[1]
-                to_clear = sum(_area(b) for b in _outside((0, shape[0], 0, shape[1]) if last is None else last,
-                                                         filled)) if last != EMPTY else 0
+                to_clear = _cleared(known_support(free[0].array), filled, shape)
                 if to_clear > max(4 * _area(filled), shape[0] * shape[1] // 8) \
                         and self._make_room(int(np.prod(shape)) * 4, drop_held=False):
                     return None, True

@@ -146,15 +146,20 @@ def _object_normals(obj) -> np.ndarray:
     return n
 
 
-def bounding_sphere(obj, placement: Placement) -> tuple[np.ndarray, float]:
-    """Centre (3,) and radius (mm) of a sphere holding the placed object: about its box's
-    centre, through its farthest vertex (tighter than the box's own sphere)."""
+def _object_sphere(obj) -> tuple[np.ndarray, float]:
+    """:func:`bounding_sphere` in the object's own frame (built once)."""
     hit = _SPHERES.get(obj)
     if hit is None:
         v = np.asarray(obj.mesh.vertices, np.float64)
         c = 0.5 * (v.min(axis=0) + v.max(axis=0))
         hit = _SPHERES[obj] = (c, float(np.linalg.norm(v - c, axis=1).max()) * (1.0 + 1e-6))
-    centre, radius = hit
+    return hit
+
+
+def bounding_sphere(obj, placement: Placement) -> tuple[np.ndarray, float]:
+    """Centre (3,) and radius (mm) of a sphere holding the placed object: about its box's
+    centre, through its farthest vertex (tighter than the box's own sphere)."""
+    centre, radius = _object_sphere(obj)
     return placement.object_to_world_points(centre), radius * float(placement.scale)
 
 
@@ -223,16 +228,15 @@ def _cull_volume(obj) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     v = np.asarray(obj.mesh.vertices, np.float32).astype(np.float64)
     lo, hi = v.min(axis=0), v.max(axis=0)
     margin = 1e-5 * float(np.max(hi - lo)) + 1e-6
-    centre, radius = 0.5 * (lo + hi), 0.0
-    if getattr(obj, "closed", False):
-        centre, radius = _inner_ball(obj, v, lo, hi, centre)
+    ball = _inner_ball(obj, lo, hi) if getattr(obj, "closed", False) else None
+    centre, radius = ball if ball is not None else (0.5 * (lo + hi), 0.0)
     hit = _VOLUMES[obj] = (lo - margin, hi + margin, centre, radius)
     return hit
 
 
-def _inner_ball(obj, v: np.ndarray, lo: np.ndarray, hi: np.ndarray, box_centre: np.ndarray) -> tuple[np.ndarray, float]:
-    """Centre (3,) and radius of a ball inside the closed mesh ``obj`` (see :func:`_cull_volume`),
-    or the box's centre and 0."""
+def _inner_ball(obj, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """Centre (3,) and radius of a ball inside the closed mesh ``obj`` whose vertices lie in the
+    box ``lo``-``hi`` (see :func:`_cull_volume`), or None."""
     import open3d as o3d
     scene = raycaster(obj)
 
@@ -246,7 +250,7 @@ def _inner_ball(obj, v: np.ndarray, lo: np.ndarray, hi: np.ndarray, box_centre: 
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     grid = grid[inside(grid, 5)]
     if not len(grid):
-        return box_centre, 0.0
+        return None
     depths = depth(grid)
     best, best_depth = grid[np.argmax(depths)], float(depths.max())
     # 3³ points about the best within half its depth (so inside the solid), at halving steps
@@ -259,9 +263,8 @@ def _inner_ball(obj, v: np.ndarray, lo: np.ndarray, hi: np.ndarray, box_centre: 
             best, best_depth = near[np.argmax(d)], float(d.max())
         else:
             step *= 0.5
-    sphere_radius = float(np.linalg.norm(v - 0.5 * (lo + hi), axis=1).max())
-    if best_depth <= INNER_BALL_MIN_SHARE * sphere_radius or not inside(best[None], 9)[0]:
-        return box_centre, 0.0
+    if best_depth <= INNER_BALL_MIN_SHARE * _object_sphere(obj)[1] or not inside(best[None], 9)[0]:
+        return None
     return best, 0.999 * best_depth
 
 

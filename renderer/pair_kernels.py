@@ -86,15 +86,25 @@ def cone_setup(p: np.ndarray, n: np.ndarray, centre: np.ndarray, radius: float):
     return axis, cos_max, live[:k]
 
 
+@njit(inline="always")
+def _ray_in_frame(origins, dirs, j, m, b, r):  # pragma: no cover - compiled
+    """Ray ``j`` in the object's frame: origin ``m o + b``, direction ``R^T d``, as float32."""
+    wx, wy, wz = origins[j, 0], origins[j, 1], origins[j, 2]
+    ex, ey, ez = np.float64(dirs[j, 0]), np.float64(dirs[j, 1]), np.float64(dirs[j, 2])
+    return (np.float32(m[0, 0] * wx + m[0, 1] * wy + m[0, 2] * wz + b[0]),
+            np.float32(m[1, 0] * wx + m[1, 1] * wy + m[1, 2] * wz + b[1]),
+            np.float32(m[2, 0] * wx + m[2, 1] * wy + m[2, 2] * wz + b[2]),
+            np.float32(r[0, 0] * ex + r[1, 0] * ey + r[2, 0] * ez),
+            np.float32(r[0, 1] * ex + r[1, 1] * ey + r[2, 1] * ez),
+            np.float32(r[0, 2] * ex + r[1, 2] * ey + r[2, 2] * ez))
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def _rays_in_frame(origins, dirs, rows, m, b, r, out):  # pragma: no cover - compiled
     for k in range(rows.shape[0]):
-        j = rows[k]
-        ox, oy, oz = origins[j, 0], origins[j, 1], origins[j, 2]
-        dx, dy, dz = np.float64(dirs[j, 0]), np.float64(dirs[j, 1]), np.float64(dirs[j, 2])
-        for a in range(3):
-            out[k, a] = np.float32(m[a, 0] * ox + m[a, 1] * oy + m[a, 2] * oz + b[a])
-            out[k, 3 + a] = np.float32(r[0, a] * dx + r[1, a] * dy + r[2, a] * dz)
+        ox, oy, oz, dx, dy, dz = _ray_in_frame(origins, dirs, rows[k], m, b, r)
+        out[k, 0], out[k, 1], out[k, 2] = ox, oy, oz
+        out[k, 3], out[k, 4], out[k, 5] = dx, dy, dz
 
 
 def rays_in_frame(origins: np.ndarray, dirs: np.ndarray, world_to_object: np.ndarray, rotation: np.ndarray,
@@ -131,15 +141,7 @@ def _slab(o, d, lo, hi, t0, t1):  # pragma: no cover - compiled
 def _rays_to_cast(origins, dirs, m, b, r, lo, hi, ball, ball_r2, out, rows, hit):  # pragma: no cover - compiled
     count = 0
     for j in range(origins.shape[0]):
-        wx, wy, wz = origins[j, 0], origins[j, 1], origins[j, 2]
-        ex, ey, ez = np.float64(dirs[j, 0]), np.float64(dirs[j, 1]), np.float64(dirs[j, 2])
-        # the floats open3d would get (rays_in_frame's)
-        ox = np.float32(m[0, 0] * wx + m[0, 1] * wy + m[0, 2] * wz + b[0])
-        oy = np.float32(m[1, 0] * wx + m[1, 1] * wy + m[1, 2] * wz + b[1])
-        oz = np.float32(m[2, 0] * wx + m[2, 1] * wy + m[2, 2] * wz + b[2])
-        dx = np.float32(r[0, 0] * ex + r[1, 0] * ey + r[2, 0] * ez)
-        dy = np.float32(r[0, 1] * ex + r[1, 1] * ey + r[2, 1] * ez)
-        dz = np.float32(r[0, 2] * ex + r[1, 2] * ey + r[2, 2] * ez)
+        ox, oy, oz, dx, dy, dz = _ray_in_frame(origins, dirs, j, m, b, r)    # the floats open3d would get
         t0, t1 = _slab(np.float64(ox), np.float64(dx), lo[0], hi[0], 0.0, np.inf)     # the box, t >= 0
         t0, t1 = _slab(np.float64(oy), np.float64(dy), lo[1], hi[1], t0, t1)
         t0, t1 = _slab(np.float64(oz), np.float64(dz), lo[2], hi[2], t0, t1)
